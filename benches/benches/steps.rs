@@ -1,0 +1,86 @@
+//! One law step and one plant step for each law and model, and a whole 800-tick thesis run.
+//!
+//! `cargo bench -p tsm-benches` (add `-- --quick` for a short run).
+
+use std::hint::black_box;
+use std::path::Path;
+
+use controller_proc::Controller;
+use criterion::{criterion_group, criterion_main, Criterion};
+use nalgebra::Vector2;
+use plant_proc::{Plant, PlantModel};
+use shared_types::reference::ReferencePoint;
+use shared_types::scenario::Scenario;
+
+fn scenario(rel: &str) -> Scenario {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios").join(format!("{rel}.toml"));
+    Scenario::load(&path, &[]).expect("scenario")
+}
+
+/// A state a little off the reference, where the switching branch acts.
+fn state() -> (Vector2<f64>, Vector2<f64>, ReferencePoint) {
+    let r = ReferencePoint {
+        qr: Vector2::new(0.3, 1.9),
+        qdr: Vector2::new(0.35, -0.2),
+        qddr: Vector2::new(1.2, -0.8),
+        r: Vector2::new(5.0, 5.0),
+    };
+    (Vector2::new(0.31, 1.87), Vector2::new(0.4, -0.25), r)
+}
+
+fn law_steps(c: &mut Criterion) {
+    let mut g = c.benchmark_group("law_step");
+    for (label, rel) in [
+        ("ch3_appendix", "thesis/fig3_11"),
+        ("ch3_appendix_boundary_layer", "thesis/fig3_26"),
+        ("ch3_derived", "standard/fig3_11"),
+        ("ch4_appendix", "thesis/fig4_32"),
+        ("ch4_appendix_boundary_layer", "thesis/fig4_44"),
+        ("ch4_derived", "standard/fig4_32"),
+    ] {
+        let mut s = scenario(rel);
+        // Only the active law steps (no shadow law), to time one law.
+        s.controller.switch_policy = shared_types::scenario::SwitchPolicy::Reset;
+        let mut controller = Controller::from_scenario(&s);
+        let (q, qd, r) = state();
+        g.bench_function(label, |b| {
+            b.iter(|| black_box(controller.step(black_box(5), black_box(&q), black_box(&qd), &r)))
+        });
+    }
+    let s = scenario("default");
+    let mut both = Controller::from_scenario(&s);
+    let (q, qd, r) = state();
+    g.bench_function("both_laws_warm", |b| {
+        b.iter(|| black_box(both.step(black_box(5), black_box(&q), black_box(&qd), &r)))
+    });
+    g.finish();
+}
+
+fn plant_steps(c: &mut Criterion) {
+    let mut g = c.benchmark_group("plant_step");
+    for (label, rel, substeps) in [
+        ("thesis_appendix", "thesis/fig3_11", 1),
+        ("planar_2link_rk4", "standard/fig3_11", 1),
+        ("planar_2link_rk4_x10", "standard/fig3_11", 10),
+    ] {
+        let mut s = scenario(rel);
+        s.plant.substeps = substeps;
+        let mut plant = Plant::from_scenario(&s);
+        let x = plant.initial_state();
+        let u = Vector2::new(3.0, -2.0);
+        g.bench_function(label, |b| b.iter(|| black_box(plant.step(black_box(&x), black_box(&u)))));
+    }
+    g.finish();
+}
+
+fn whole_runs(c: &mut Criterion) {
+    let mut g = c.benchmark_group("thesis_run_800_ticks");
+    for name in ["fig3_11", "fig3_26", "fig4_32", "fig4_44"] {
+        let s = scenario(&format!("thesis/{name}"));
+        g.bench_function(name, |b| b.iter(|| black_box(supervisor::simulate::run(black_box(&s)))));
+    }
+    g.finish();
+}
+
+criterion_group!(benches, law_steps, plant_steps, whole_runs);
+criterion_main!(benches);

@@ -1,0 +1,16 @@
+//! Types shared by every tsm-rt process: scenarios, the two-link arm's dynamic terms, the
+//! reference model, and the numerical kernels that reproduce the thesis code's arithmetic.
+//!
+//! Data flow of the stack: `plant-proc` (the arm) → state → `controller-proc` (the laws) →
+//! torque → `plant-proc`, with the `supervisor` watching. The sample types that cross the
+//! process boundary live here too, so that every process agrees on their layout.
+
+#![warn(missing_docs)]
+
+pub mod arm;
+pub mod law_id;
+pub mod numerics;
+pub mod reference;
+pub mod scenario;
+
+pub use law_id::LawId;

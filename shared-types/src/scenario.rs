@@ -1,0 +1,862 @@
+//! Scenario files: what one run simulates (plant, reference, both laws, timing).
+//!
+//! A scenario is a TOML file; every key has a default (the thesis's two-link case of §3.4), so
+//! an empty file is a valid scenario. Unknown keys, wrong types and values that make no sense
+//! are refused with a [`ScenarioError`] that names the file, the key, the reason and, where the
+//! parser knows it, the line and column. The README documents every key.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use serde::de::{self, Deserializer, SeqAccess, Visitor};
+use serde::{Deserialize, Serialize};
+
+use crate::arm::TwoLinkParams;
+use crate::law_id::LawId;
+
+/// A number or an array of exactly `N` numbers (`eta = 10` or `eta = [10, 10, 10, 10, 10, 10, 10]`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PerElement<const N: usize>(pub [f64; N]);
+
+impl<const N: usize> Serialize for PerElement<N> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeSeq;
+        let mut seq = s.serialize_seq(Some(N))?;
+        for v in &self.0 {
+            seq.serialize_element(v)?;
+        }
+        seq.end()
+    }
+}
+
+impl<const N: usize> PerElement<N> {
+    /// The same value for every element.
+    pub const fn splat(v: f64) -> Self {
+        Self([v; N])
+    }
+}
+
+impl<'de, const N: usize> Deserialize<'de> for PerElement<N> {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V<const N: usize>;
+        impl<'de, const N: usize> Visitor<'de> for V<N> {
+            type Value = PerElement<N>;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                write!(f, "a number or an array of {N} numbers")
+            }
+            fn visit_f64<E: de::Error>(self, v: f64) -> Result<Self::Value, E> {
+                Ok(PerElement([v; N]))
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<Self::Value, E> {
+                Ok(PerElement([v as f64; N]))
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<Self::Value, E> {
+                Ok(PerElement([v as f64; N]))
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
+                let mut out = [0.0; N];
+                for (i, slot) in out.iter_mut().enumerate() {
+                    *slot = seq.next_element::<f64>()?.ok_or_else(|| de::Error::invalid_length(i, &self))?;
+                }
+                if seq.next_element::<de::IgnoredAny>()?.is_some() {
+                    return Err(de::Error::invalid_length(N + 1, &self));
+                }
+                Ok(PerElement(out))
+            }
+        }
+        d.deserialize_any(V::<N>)
+    }
+}
+
+/// Plant models `plant-proc` can emulate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PlantModelKind {
+    /// The two-link arm exactly as the thesis code computes it (semi-implicit Euler, one step per tick).
+    ThesisAppendix,
+    /// The physically standard planar two-link arm, classic RK4.
+    #[serde(rename = "planar-2link")]
+    Planar2Link,
+}
+
+impl PlantModelKind {
+    /// The name used in scenario files.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            PlantModelKind::ThesisAppendix => "thesis-appendix",
+            PlantModelKind::Planar2Link => "planar-2link",
+        }
+    }
+}
+
+/// `[plant]`: the arm and its initial state.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantConfig {
+    /// `thesis-appendix` or `planar-2link`.
+    pub model: PlantModelKind,
+    /// Link masses, kg.
+    pub masses: [f64; 2],
+    /// Link lengths, m.
+    pub lengths: [f64; 2],
+    /// Joint inertias, kg·m².
+    pub inertias: [f64; 2],
+    /// Gravity, m/s².
+    pub gravity: f64,
+    /// Initial joint angles `q(0)`, rad.
+    pub q0: [f64; 2],
+    /// Initial joint velocities `q̇(0)`, rad/s.
+    pub qd0: [f64; 2],
+    /// RK4 substeps per tick (`planar-2link` only; the torque is held over the tick).
+    pub substeps: u32,
+}
+
+impl Default for PlantConfig {
+    fn default() -> Self {
+        let p = TwoLinkParams::THESIS;
+        Self {
+            model: PlantModelKind::ThesisAppendix,
+            masses: p.masses,
+            lengths: p.lengths,
+            inertias: p.inertias,
+            gravity: p.gravity,
+            q0: [0.2, 2.0],
+            qd0: [0.0, 0.0],
+            substeps: 1,
+        }
+    }
+}
+
+impl PlantConfig {
+    /// The arm's physical parameters.
+    pub fn params(&self) -> TwoLinkParams {
+        TwoLinkParams { masses: self.masses, lengths: self.lengths, inertias: self.inertias, gravity: self.gravity }
+    }
+}
+
+/// Reference trajectory kinds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ReferenceKind {
+    /// The closed form of §3.4.
+    Thesis,
+    /// The general linear model, discretized exactly.
+    Linear,
+}
+
+/// `[reference]`: the reference model `q̈_r = Ar1 q_r + Ar2 q̇_r + Br1 r` (eq. 2.5).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReferenceConfig {
+    /// `thesis` (closed form, needs the defaults below) or `linear`.
+    pub kind: ReferenceKind,
+    /// `Ar1`, row-major.
+    pub ar1: [[f64; 2]; 2],
+    /// `Ar2`, row-major.
+    pub ar2: [[f64; 2]; 2],
+    /// `Br1`, row-major.
+    pub br1: [[f64; 2]; 2],
+    /// Constant reference input `r`.
+    pub r: [f64; 2],
+    /// `q_r(0)`, rad.
+    pub qr0: [f64; 2],
+    /// `q̇_r(0)`, rad/s.
+    pub qdr0: [f64; 2],
+}
+
+impl Default for ReferenceConfig {
+    fn default() -> Self {
+        Self {
+            kind: ReferenceKind::Thesis,
+            ar1: [[-4.0, 0.0], [0.0, -4.0]],
+            ar2: [[-5.0, 0.0], [0.0, -5.0]],
+            br1: [[1.0, 0.0], [0.0, 1.0]],
+            r: [5.0, 5.0],
+            qr0: [0.2, 2.0],
+            qdr0: [0.0, 0.0],
+        }
+    }
+}
+
+/// `[sliding]`: the terminal sliding variable `s = C1 ε̃ + C2 ε̇` (eqs. 2.37–2.41).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SlidingConfig {
+    /// Numerator of the power `p1/p2` (odd, `p1 < p2`).
+    pub p1: u32,
+    /// Denominator of the power `p1/p2` (odd).
+    pub p2: u32,
+    /// `C1`, row-major.
+    pub c1: [[f64; 2]; 2],
+    /// `C2`, row-major.
+    pub c2: [[f64; 2]; 2],
+}
+
+impl Default for SlidingConfig {
+    fn default() -> Self {
+        Self { p1: 3, p2: 5, c1: [[1.0, 0.0], [0.0, 1.0]], c2: [[1.0, 0.0], [0.0, 1.0]] }
+    }
+}
+
+/// Named presets of the law variant switches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum VariantPreset {
+    /// What the thesis code computes (used by `scenarios/thesis/`).
+    Appendix,
+    /// The equations as the proofs need them.
+    Derived,
+}
+
+/// How `ε̃̇` (eq. 2.45) is computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EpsDotForm {
+    /// The code's `p·sign(ε)·|ε|^(p−1)·ε̇`, with the extra `sign(ε)` (reference note 6).
+    AppendixSign,
+    /// The true derivative `p·|ε|^(p−1)·ε̇` of `sign(ε)|ε|^p`.
+    True,
+}
+
+/// Which matrix norm the laws use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NormKind {
+    /// Frobenius everywhere, as the code (reference note 12).
+    Frobenius,
+    /// The induced 2-norm of §1.1 (matters for `‖C B M0⁻¹‖` only; vector norms are equal).
+    Induced2,
+}
+
+/// What the law does at tick 0.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FirstTick {
+    /// `u = 0` and no adaptation at tick 0, as the code (reference note 13).
+    Zero,
+    /// The law is evaluated from tick 0 on.
+    Law,
+}
+
+/// `[variant]`: where the thesis code and the derivations differ, one switch each.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VariantConfig {
+    /// `appendix` or `derived`: sets every switch below that is not given.
+    pub preset: VariantPreset,
+    /// `appendix-sign` or `true`.
+    pub eps_dot: Option<EpsDotForm>,
+    /// `frobenius` or `induced2`.
+    pub norm: Option<NormKind>,
+    /// `zero` or `law`.
+    pub first_tick: Option<FirstTick>,
+}
+
+impl Default for VariantConfig {
+    fn default() -> Self {
+        Self { preset: VariantPreset::Appendix, eps_dot: None, norm: None, first_tick: None }
+    }
+}
+
+/// The resolved variant switches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LawVariant {
+    /// Form of `ε̃̇`.
+    pub eps_dot: EpsDotForm,
+    /// Matrix norm.
+    pub norm: NormKind,
+    /// Behaviour at tick 0.
+    pub first_tick: FirstTick,
+}
+
+impl LawVariant {
+    /// The thesis code's arithmetic.
+    pub const APPENDIX: Self =
+        Self { eps_dot: EpsDotForm::AppendixSign, norm: NormKind::Frobenius, first_tick: FirstTick::Zero };
+    /// The equations as the proofs need them.
+    pub const DERIVED: Self = Self { eps_dot: EpsDotForm::True, norm: NormKind::Induced2, first_tick: FirstTick::Law };
+}
+
+impl VariantConfig {
+    /// The preset with the explicit switches applied.
+    pub fn resolve(&self) -> LawVariant {
+        let base = match self.preset {
+            VariantPreset::Appendix => LawVariant::APPENDIX,
+            VariantPreset::Derived => LawVariant::DERIVED,
+        };
+        LawVariant {
+            eps_dot: self.eps_dot.unwrap_or(base.eps_dot),
+            norm: self.norm.unwrap_or(base.norm),
+            first_tick: self.first_tick.unwrap_or(base.first_tick),
+        }
+    }
+}
+
+/// `[ch3]`: the Chapter 3 law (Theorem 3.1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Ch3Config {
+    /// Initial estimates `k̂1(0)..k̂7(0)`.
+    pub k_hat0: PerElement<7>,
+    /// Adaptive constants `η1..η7` (> 0).
+    pub eta: PerElement<7>,
+    /// Boundary layer `δ` (eq. 3.20); 0 = none.
+    pub delta: f64,
+}
+
+impl Default for Ch3Config {
+    fn default() -> Self {
+        Self { k_hat0: PerElement::splat(5.0), eta: PerElement::splat(10.0), delta: 0.0 }
+    }
+}
+
+/// `[ch4]`: the Chapter 4 law (Theorem 4.1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Ch4Config {
+    /// Initial estimates `b̂0(0)..b̂2(0)`.
+    pub b_hat0: PerElement<3>,
+    /// Adaptive constants `κ0..κ2` (> 0).
+    pub kappa: PerElement<3>,
+    /// Boundary layer `δ` (eq. 4.26); 0 = none.
+    pub delta: f64,
+    /// Masses of the nominal model `M0, h0`, kg (the rest is the plant's).
+    pub nominal_masses: [f64; 2],
+    /// Form of the nominal model; default: the plant's.
+    pub nominal_model: Option<PlantModelKind>,
+    /// Feedback gain `K = [K1 K2]` (2×4, row-major), eq. 4.9.
+    pub k_gain: [[f64; 4]; 2],
+}
+
+impl Default for Ch4Config {
+    fn default() -> Self {
+        Self {
+            b_hat0: PerElement::splat(0.5),
+            kappa: PerElement::splat(10.0),
+            delta: 0.0,
+            nominal_masses: [0.4, 1.2],
+            nominal_model: None,
+            k_gain: [[-4.0, 0.0, -5.0, 0.0], [0.0, -4.0, 0.0, -5.0]],
+        }
+    }
+}
+
+/// `[limits]`: the safety envelope.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct LimitsConfig {
+    /// Torque saturation `|uᵢ| ≤ torque_max`, N·m; absent = none. Counted when it acts.
+    pub torque_max: Option<PerElement<2>>,
+}
+
+/// `[[switch]]`: a law switch scheduled at a time or tick.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScheduledSwitch {
+    /// Time of the switch, s (rounded to the nearest tick).
+    pub t: Option<f64>,
+    /// Tick of the switch (instead of `t`).
+    pub tick: Option<u64>,
+    /// The law to switch to.
+    pub law: LawId,
+}
+
+/// How the law that is switched in starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum SwitchPolicy {
+    /// Both laws step every tick; the inactive one in the shadow, so its estimates are warm.
+    #[default]
+    Warm,
+    /// The incoming law restarts from its initial estimates.
+    Reset,
+}
+
+/// `[controller]`: how the controller runs its two laws.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerConfig {
+    /// `warm` or `reset`.
+    pub switch_policy: SwitchPolicy,
+}
+
+/// A whole scenario file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scenario {
+    /// A short name (default: the file stem).
+    pub name: Option<String>,
+    /// Free text.
+    pub description: Option<String>,
+    /// The law active at tick 0: `ch3` or `ch4`.
+    pub law: LawId,
+    /// Tick length `h`, s.
+    pub dt: f64,
+    /// Number of ticks `N` (rows of trace.csv).
+    pub ticks: Option<u64>,
+    /// Run length, s, instead of `ticks` (`ticks = round(duration / dt)`).
+    pub duration: Option<f64>,
+    /// The plant.
+    pub plant: PlantConfig,
+    /// The reference model.
+    pub reference: ReferenceConfig,
+    /// The sliding variable.
+    pub sliding: SlidingConfig,
+    /// Text-versus-code switches.
+    pub variant: VariantConfig,
+    /// Chapter 3 law.
+    pub ch3: Ch3Config,
+    /// Chapter 4 law.
+    pub ch4: Ch4Config,
+    /// Safety envelope.
+    pub limits: LimitsConfig,
+    /// Controller settings.
+    pub controller: ControllerConfig,
+    /// Scheduled law switches.
+    #[serde(rename = "switch")]
+    pub switches: Vec<ScheduledSwitch>,
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        Self {
+            name: None,
+            description: None,
+            law: LawId::Ch3,
+            dt: 0.01,
+            ticks: None,
+            duration: None,
+            plant: PlantConfig::default(),
+            reference: ReferenceConfig::default(),
+            sliding: SlidingConfig::default(),
+            variant: VariantConfig::default(),
+            ch3: Ch3Config::default(),
+            ch4: Ch4Config::default(),
+            limits: LimitsConfig::default(),
+            controller: ControllerConfig::default(),
+            switches: Vec::new(),
+        }
+    }
+}
+
+/// A scenario that cannot be used, with where and why.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ScenarioError {
+    /// The file could not be read.
+    #[error("{file}: cannot read: {reason}")]
+    Io {
+        /// The file.
+        file: PathBuf,
+        /// The OS error.
+        reason: String,
+    },
+    /// A `--set KEY=VALUE` override is malformed.
+    #[error("--set {arg}: {reason}")]
+    Override {
+        /// The override as given.
+        arg: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The file is not valid TOML, or a key is unknown or of the wrong type or value.
+    #[error("{}", format_invalid(file, key, *line_col, reason))]
+    Invalid {
+        /// The file.
+        file: PathBuf,
+        /// The dotted key (`ch3.eta`), empty for the whole file.
+        key: String,
+        /// 1-based line and column, where known.
+        line_col: Option<(usize, usize)>,
+        /// Why.
+        reason: String,
+    },
+}
+
+fn format_invalid(file: &Path, key: &str, line_col: Option<(usize, usize)>, reason: &str) -> String {
+    let mut s = file.display().to_string();
+    if let Some((l, c)) = line_col {
+        s.push_str(&format!(":{l}:{c}"));
+    }
+    if key.is_empty() {
+        format!("{s}: {reason}")
+    } else {
+        format!("{s}: key `{key}`: {reason}")
+    }
+}
+
+impl ScenarioError {
+    /// The dotted key the error is about (empty when it is about the whole file).
+    pub fn key(&self) -> &str {
+        match self {
+            ScenarioError::Invalid { key, .. } => key,
+            _ => "",
+        }
+    }
+}
+
+/// Converts a byte offset into a 1-based (line, column).
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let offset = offset.min(text.len());
+    let before = &text[..offset];
+    let line = before.matches('\n').count() + 1;
+    let col = before.rfind('\n').map_or(before.chars().count(), |p| before[p + 1..].chars().count()) + 1;
+    (line, col)
+}
+
+/// Finds the span of a dotted key's value in a TOML text (for errors found after parsing).
+fn key_span(text: &str, key: &str) -> Option<std::ops::Range<usize>> {
+    use toml::de::{DeTable, DeValue};
+    let root = DeTable::parse(text).ok()?;
+    let mut parts = key.split('.').peekable();
+    let mut table = root.get_ref();
+    while let Some(part) = parts.next() {
+        let (name, index) = match part.find('[') {
+            Some(p) => (&part[..p], part[p + 1..part.len() - 1].parse::<usize>().ok()),
+            None => (part, None),
+        };
+        let (k, v) = table.iter().find(|(k, _)| k.get_ref().as_ref() == name)?;
+        let mut value = v;
+        if let Some(i) = index {
+            if let DeValue::Array(a) = value.get_ref() {
+                value = a.get(i)?;
+            }
+        }
+        if parts.peek().is_none() {
+            return Some(value.span());
+        }
+        match value.get_ref() {
+            DeValue::Table(t) => table = t,
+            _ => return Some(k.span()),
+        }
+    }
+    None
+}
+
+/// Splits `KEY=VALUE` and applies it to a TOML table (`VALUE` is TOML; a bare word is a string).
+fn apply_override(table: &mut toml::Table, arg: &str) -> Result<(), ScenarioError> {
+    let err = |reason: &str| ScenarioError::Override { arg: arg.to_string(), reason: reason.to_string() };
+    let (key, value) = arg.split_once('=').ok_or_else(|| err("expected KEY=VALUE"))?;
+    let key = key.trim();
+    if key.is_empty() || key.split('.').any(str::is_empty) {
+        return Err(err("empty key"));
+    }
+    let value = value.trim();
+    let parsed: toml::Value = match format!("v = {value}").parse::<toml::Table>() {
+        Ok(mut t) => t.remove("v").expect("parsed key"),
+        Err(_) => toml::Value::String(value.to_string()),
+    };
+    let mut parts: Vec<&str> = key.split('.').collect();
+    let last = parts.pop().expect("non-empty key");
+    let mut cur = table;
+    for p in parts {
+        let entry = cur.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        cur = match entry {
+            toml::Value::Table(t) => t,
+            _ => return Err(err(&format!("`{p}` is not a table"))),
+        };
+    }
+    cur.insert(last.to_string(), parsed);
+    Ok(())
+}
+
+impl Scenario {
+    /// Reads and validates a scenario file, applying `--set KEY=VALUE` overrides first.
+    pub fn load(path: &Path, overrides: &[String]) -> Result<Scenario, ScenarioError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ScenarioError::Io { file: path.to_path_buf(), reason: e.to_string() })?;
+        let mut scenario = Self::parse(&text, path, overrides)?;
+        if scenario.name.is_none() {
+            scenario.name = path.file_stem().map(|s| s.to_string_lossy().into_owned());
+        }
+        Ok(scenario)
+    }
+
+    /// Parses and validates scenario text; `file` names it in errors.
+    pub fn parse(text: &str, file: &Path, overrides: &[String]) -> Result<Scenario, ScenarioError> {
+        let invalid =
+            |key: String, span: Option<std::ops::Range<usize>>, reason: String, src: &str| ScenarioError::Invalid {
+                file: file.to_path_buf(),
+                key,
+                line_col: span.map(|s| line_col(src, s.start)),
+                reason,
+            };
+        // With overrides, the text is re-rendered from the patched table; positions then refer
+        // to the original file only where the key was not overridden, so they are dropped.
+        let owned;
+        let (src, positions) = if overrides.is_empty() {
+            (text, true)
+        } else {
+            let mut table: toml::Table = text
+                .parse()
+                .map_err(|e: toml::de::Error| invalid(String::new(), e.span(), e.message().to_string(), text))?;
+            for o in overrides {
+                apply_override(&mut table, o)?;
+            }
+            owned = toml::to_string(&table)
+                .map_err(|e| ScenarioError::Override { arg: overrides.join(" "), reason: e.to_string() })?;
+            (owned.as_str(), false)
+        };
+        let de = toml::Deserializer::parse(src)
+            .map_err(|e| invalid(String::new(), e.span(), e.message().to_string(), src))?;
+        let scenario: Scenario = serde_path_to_error::deserialize(de).map_err(|e| {
+            let key = e.path().to_string();
+            let key = if key == "." { String::new() } else { key };
+            let inner = e.into_inner();
+            let span = if positions { inner.span() } else { None };
+            invalid(key, span, inner.message().to_string(), src)
+        })?;
+        if let Err((key, reason)) = scenario.validate() {
+            let span = if positions { key_span(src, &key) } else { None };
+            return Err(invalid(key, span, reason, src));
+        }
+        Ok(scenario)
+    }
+
+    /// Checks the values that the types alone do not; returns the offending key and why.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        fn fail<T>(key: &str, reason: impl Into<String>) -> Result<T, (String, String)> {
+            Err((key.to_string(), reason.into()))
+        }
+        /// A scalar given for every element: errors name the key without an index.
+        fn uniform(vals: &[f64]) -> bool {
+            vals.iter().all(|v| v.to_bits() == vals[0].to_bits())
+        }
+        fn finite(key: &str, vals: &[f64]) -> Result<(), (String, String)> {
+            match vals.iter().position(|v| !v.is_finite()) {
+                Some(i) if !uniform(vals) => fail(&format!("{key}[{i}]"), "must be a finite number"),
+                Some(_) => fail(key, "must be a finite number"),
+                None => Ok(()),
+            }
+        }
+        fn positive(key: &str, vals: &[f64], what: &str) -> Result<(), (String, String)> {
+            finite(key, vals)?;
+            match vals.iter().position(|v| *v <= 0.0) {
+                Some(i) if !uniform(vals) => {
+                    fail(&format!("{key}[{i}]"), format!("{what} must be > 0, got {}", vals[i]))
+                }
+                Some(i) => fail(key, format!("{what} must be > 0, got {}", vals[i])),
+                None => Ok(()),
+            }
+        }
+        let flat = |m: &[[f64; 2]; 2]| [m[0][0], m[0][1], m[1][0], m[1][1]];
+
+        positive("dt", &[self.dt], "the tick length dt")?;
+        if let Some(d) = self.duration {
+            positive("duration", &[d], "the duration")?;
+            if self.ticks.is_some() {
+                return fail("duration", "give `ticks` or `duration`, not both");
+            }
+        }
+        if self.ticks == Some(0) {
+            return fail("ticks", "must be at least 1");
+        }
+        if self.tick_count() > 100_000_000 {
+            return fail(if self.ticks.is_some() { "ticks" } else { "duration" }, "more than 10^8 ticks");
+        }
+
+        let p = &self.plant;
+        positive("plant.masses", &p.masses, "a mass")?;
+        positive("plant.lengths", &p.lengths, "a length")?;
+        finite("plant.inertias", &p.inertias)?;
+        if p.inertias.iter().any(|j| *j < 0.0) {
+            return fail("plant.inertias", "inertias must be ≥ 0");
+        }
+        finite("plant.gravity", &[p.gravity])?;
+        finite("plant.q0", &p.q0)?;
+        finite("plant.qd0", &p.qd0)?;
+        if p.substeps == 0 {
+            return fail("plant.substeps", "must be at least 1");
+        }
+        if p.model == PlantModelKind::ThesisAppendix && p.substeps != 1 {
+            return fail(
+                "plant.substeps",
+                "the thesis-appendix model does one Euler step per tick; substeps apply to planar-2link",
+            );
+        }
+
+        let r = &self.reference;
+        finite("reference.ar1", &flat(&r.ar1))?;
+        finite("reference.ar2", &flat(&r.ar2))?;
+        finite("reference.br1", &flat(&r.br1))?;
+        finite("reference.r", &r.r)?;
+        finite("reference.qr0", &r.qr0)?;
+        finite("reference.qdr0", &r.qdr0)?;
+        if r.kind == ReferenceKind::Thesis {
+            let d = ReferenceConfig::default();
+            for (key, same) in [
+                ("reference.ar1", r.ar1 == d.ar1),
+                ("reference.ar2", r.ar2 == d.ar2),
+                ("reference.br1", r.br1 == d.br1),
+                ("reference.r", r.r == d.r),
+                ("reference.qr0", r.qr0 == d.qr0),
+                ("reference.qdr0", r.qdr0 == d.qdr0),
+            ] {
+                if !same {
+                    return fail(key, "the thesis closed form holds only for Ar1 = -4I, Ar2 = -5I, Br1 = I, r = (5, 5), qr0 = (0.2, 2.0), qdr0 = 0; set reference.kind = \"linear\" to change it");
+                }
+            }
+        }
+
+        let s = &self.sliding;
+        for (key, v) in [("sliding.p1", s.p1), ("sliding.p2", s.p2)] {
+            if v % 2 == 0 {
+                return fail(key, format!("must be a positive odd integer (eq. 2.41), got {v}"));
+            }
+        }
+        if s.p1 >= s.p2 {
+            return fail("sliding.p1", format!("p1 must be less than p2 (eq. 2.41), got p1 = {}, p2 = {}", s.p1, s.p2));
+        }
+        finite("sliding.c1", &flat(&s.c1))?;
+        finite("sliding.c2", &flat(&s.c2))?;
+
+        finite("ch3.k_hat0", &self.ch3.k_hat0.0)?;
+        positive("ch3.eta", &self.ch3.eta.0, "an adaptive constant η")?;
+        finite("ch3.delta", &[self.ch3.delta])?;
+        if self.ch3.delta < 0.0 {
+            return fail("ch3.delta", format!("the boundary layer δ must be ≥ 0 (0 = none), got {}", self.ch3.delta));
+        }
+        finite("ch4.b_hat0", &self.ch4.b_hat0.0)?;
+        positive("ch4.kappa", &self.ch4.kappa.0, "an adaptive constant κ")?;
+        finite("ch4.delta", &[self.ch4.delta])?;
+        if self.ch4.delta < 0.0 {
+            return fail("ch4.delta", format!("the boundary layer δ must be ≥ 0 (0 = none), got {}", self.ch4.delta));
+        }
+        positive("ch4.nominal_masses", &self.ch4.nominal_masses, "a nominal mass")?;
+        let k = &self.ch4.k_gain;
+        finite("ch4.k_gain", &[k[0][0], k[0][1], k[0][2], k[0][3], k[1][0], k[1][1], k[1][2], k[1][3]])?;
+
+        if let Some(t) = &self.limits.torque_max {
+            positive("limits.torque_max", &t.0, "a torque limit")?;
+        }
+
+        let n = self.tick_count();
+        for (i, sw) in self.switches.iter().enumerate() {
+            let key = format!("switch[{i}]");
+            match (sw.t, sw.tick) {
+                (Some(_), Some(_)) => return fail(&format!("{key}.t"), "give `t` or `tick`, not both"),
+                (None, None) => return fail(&key, "a switch needs `t` (s) or `tick`"),
+                (Some(t), None) if !(t.is_finite() && t >= 0.0) => {
+                    return fail(&format!("{key}.t"), "must be a finite time ≥ 0")
+                }
+                _ => {}
+            }
+            let tick = self.switch_tick(sw);
+            if tick >= n {
+                return fail(&key, format!("tick {tick} is past the end of the run ({n} ticks)"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The number of ticks of the run (default 800).
+    pub fn tick_count(&self) -> u64 {
+        match (self.ticks, self.duration) {
+            (Some(n), _) => n,
+            (None, Some(d)) => (d / self.dt).round().max(1.0) as u64,
+            (None, None) => 800,
+        }
+    }
+
+    /// The tick at which a scheduled switch takes effect.
+    pub fn switch_tick(&self, sw: &ScheduledSwitch) -> u64 {
+        match (sw.tick, sw.t) {
+            (Some(k), _) => k,
+            (None, Some(t)) => (t / self.dt).round() as u64,
+            (None, None) => 0,
+        }
+    }
+
+    /// The resolved variant switches.
+    pub fn law_variant(&self) -> LawVariant {
+        self.variant.resolve()
+    }
+
+    /// The display name.
+    pub fn display_name(&self) -> &str {
+        self.name.as_deref().unwrap_or("scenario")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Scenario, ScenarioError> {
+        Scenario::parse(text, Path::new("s.toml"), &[])
+    }
+
+    #[test]
+    fn an_empty_file_is_the_thesis_case() {
+        let s = parse("").unwrap();
+        assert_eq!(s.tick_count(), 800);
+        assert_eq!(s.dt, 0.01);
+        assert_eq!(s.law, LawId::Ch3);
+        assert_eq!(s.law_variant(), LawVariant::APPENDIX);
+    }
+
+    #[test]
+    fn scalars_and_arrays_both_fill_per_element_values() {
+        let s = parse("[ch3]\neta = 30\nk_hat0 = [1, 2, 3, 4, 5, 6, 7]\n").unwrap();
+        assert_eq!(s.ch3.eta.0, [30.0; 7]);
+        assert_eq!(s.ch3.k_hat0.0[6], 7.0);
+        let e = parse("[ch3]\nk_hat0 = [1, 2]\n").unwrap_err();
+        assert_eq!(e.key(), "ch3.k_hat0");
+    }
+
+    #[test]
+    fn errors_name_the_key_and_position() {
+        let e = parse("dt = 0.01\n[ch3]\netaa = 3\n").unwrap_err();
+        assert_eq!(e.key(), "ch3.etaa");
+        let msg = e.to_string();
+        assert!(msg.starts_with("s.toml:3:"), "{msg}");
+        assert!(msg.contains("etaa"), "{msg}");
+
+        let e = parse("dt = \"fast\"\n").unwrap_err();
+        assert_eq!(e.key(), "dt");
+        assert!(e.to_string().starts_with("s.toml:1:6"), "{e}");
+
+        let e = parse("[ch3]\ndelta = -0.1\n").unwrap_err();
+        assert_eq!(e.key(), "ch3.delta");
+        assert!(e.to_string().starts_with("s.toml:2:9"), "{e}");
+    }
+
+    #[test]
+    fn bad_values_are_refused() {
+        for (text, key) in [
+            ("dt = 0", "dt"),
+            ("dt = -1", "dt"),
+            ("[sliding]\np1 = 2", "sliding.p1"),
+            ("[sliding]\np1 = 5\np2 = 3", "sliding.p1"),
+            ("[sliding]\np2 = 4", "sliding.p2"),
+            ("[ch3]\neta = 0", "ch3.eta"),
+            ("[ch3]\neta = [1, 1, 1, -1, 1, 1, 1]", "ch3.eta[3]"),
+            ("[ch4]\nkappa = -2", "ch4.kappa"),
+            ("[ch4]\ndelta = -1", "ch4.delta"),
+            ("law = \"ch5\"", "law"),
+            ("[plant]\nmodel = \"scara\"", "plant.model"),
+            ("[reference]\nr = [1, 1]", "reference.r"),
+            ("ticks = 10\nduration = 1.0", "duration"),
+            ("ticks = 10\n[[switch]]\ntick = 10\nlaw = \"ch4\"", "switch[0]"),
+            ("[plant]\nsubsteps = 4", "plant.substeps"),
+        ] {
+            let e = parse(text).expect_err(text);
+            assert_eq!(e.key(), key, "{text}: {e}");
+        }
+    }
+
+    #[test]
+    fn overrides_change_any_key() {
+        let s = Scenario::parse(
+            "[plant]\nq0 = [0.2, 2.0]\n",
+            Path::new("s.toml"),
+            &["plant.q0=[0.4, 1.8]".into(), "law=ch4".into(), "ch3.delta=0.06".into()],
+        )
+        .unwrap();
+        assert_eq!(s.plant.q0, [0.4, 1.8]);
+        assert_eq!(s.law, LawId::Ch4);
+        assert_eq!(s.ch3.delta, 0.06);
+        let e = Scenario::parse("", Path::new("s.toml"), &["ch3.delta=-1".into()]).unwrap_err();
+        assert_eq!(e.key(), "ch3.delta");
+        assert!(Scenario::parse("", Path::new("s.toml"), &["nokey".into()]).is_err());
+    }
+}

@@ -1,0 +1,27 @@
+//! The tsm-rt supervisor: runs scenarios, in one process (`simulate`) or as the three-process
+//! stack, and writes their records.
+
+#![warn(missing_docs)]
+
+pub mod output;
+pub mod simulate;
+
+use std::path::Path;
+
+use shared_types::scenario::Scenario;
+
+/// Runs `scenario` in-process and writes `trace.csv`, `summary.json` and `figures/` into `out`.
+pub fn simulate_to_dir(scenario: &Scenario, out: &Path) -> Result<output::summary::Summary, output::OutputError> {
+    simulate_to_dir_with(scenario, out, true)
+}
+
+/// As [`simulate_to_dir`], drawing the figures only when `figures` is set.
+pub fn simulate_to_dir_with(
+    scenario: &Scenario,
+    out: &Path,
+    figures: bool,
+) -> Result<output::summary::Summary, output::OutputError> {
+    output::create_dir(out)?;
+    let trace = simulate::run(scenario);
+    output::write_all(out, &trace, scenario.display_name(), "simulate", figures)
+}

@@ -1,0 +1,86 @@
+//! `supervisor`: the tsm-rt entry point (see `supervisor --help` and the README).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use shared_types::scenario::Scenario;
+
+/// Exit code of a run that ended in a safety stop or failed checks.
+const EXIT_SAFETY: u8 = 1;
+/// Exit code of bad usage or bad input.
+const EXIT_USAGE: u8 = 2;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "supervisor",
+    version,
+    about = "tsm-rt: adaptive terminal sliding mode control of a two-link arm, in one process or as a real-time multi-process stack"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// One process, no IPC, deterministic: plant, reference and law stepped in lockstep.
+    Simulate {
+        /// Scenario file (TOML).
+        #[arg(long)]
+        scenario: PathBuf,
+        /// Output directory (created): trace.csv, summary.json, figures/.
+        #[arg(long)]
+        out: PathBuf,
+        /// Override a scenario key, e.g. `--set plant.q0=[0.4,1.8]` (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Skip drawing figures/.
+        #[arg(long)]
+        no_figures: bool,
+    },
+}
+
+fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
+}
+
+fn load_scenario(path: &std::path::Path, set: &[String]) -> Result<Scenario, ExitCode> {
+    Scenario::load(path, set).map_err(|e| {
+        eprintln!("error: {e}");
+        ExitCode::from(EXIT_USAGE)
+    })
+}
+
+fn simulate(scenario: PathBuf, out: PathBuf, set: Vec<String>, no_figures: bool) -> ExitCode {
+    let scenario = match load_scenario(&scenario, &set) {
+        Ok(s) => s,
+        Err(code) => return code,
+    };
+    let result = supervisor::simulate_to_dir_with(&scenario, &out, !no_figures);
+    match result {
+        Ok(summary) => {
+            println!("{}", supervisor::output::summary::one_line(&summary));
+            println!("wrote {}", out.display());
+            if let Some(reason) = &summary.safety_stop {
+                eprintln!("safety stop: {reason}");
+                return ExitCode::from(EXIT_SAFETY);
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(EXIT_USAGE)
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    init_logging();
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Simulate { scenario, out, set, no_figures } => simulate(scenario, out, set, no_figures),
+    }
+}

@@ -1,0 +1,112 @@
+//! A counting global allocator shows that law steps and plant steps allocate nothing.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use controller_proc::Controller;
+use nalgebra::Vector2;
+use plant_proc::{Plant, PlantModel};
+use shared_types::scenario::Scenario;
+use tsm_tests::scenario;
+
+struct Counting;
+
+thread_local! {
+    /// Allocations made by this thread (other test threads do not count).
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn bump() {
+    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        bump();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        bump();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Allocations made by `f` on this thread.
+fn count<F: FnOnce()>(f: F) -> usize {
+    let before = ALLOCATIONS.with(Cell::get);
+    f();
+    ALLOCATIONS.with(Cell::get) - before
+}
+
+fn steps(s: &Scenario, ticks: u64) -> usize {
+    let mut plant = Plant::from_scenario(s);
+    let mut controller = Controller::from_scenario(s);
+    let mut reference = supervisor::simulate::reference_for(s);
+    let mut x = plant.initial_state();
+    count(|| {
+        for k in 0..ticks {
+            if k == ticks / 2 {
+                controller.switch_to(controller.active().other());
+            }
+            let r = reference.at(k);
+            let out = controller.step(k, &x.q, &x.qd, &r);
+            x = plant.step(&x, &out.u);
+        }
+        std::hint::black_box(x);
+    })
+}
+
+#[test]
+fn law_and_plant_steps_allocate_nothing() {
+    for name in ["thesis/fig3_11", "thesis/fig4_44", "standard/fig3_26", "standard/fig4_32", "default"] {
+        let s = scenario(name);
+        assert_eq!(steps(&s, 2000), 0, "{name}");
+    }
+}
+
+#[test]
+fn a_single_plant_step_allocates_nothing() {
+    // The counter sees allocations.
+    assert_eq!(
+        count(|| {
+            std::hint::black_box(vec![1_u8]);
+        }),
+        1
+    );
+    let mut s = Scenario::default();
+    for model in
+        [shared_types::scenario::PlantModelKind::ThesisAppendix, shared_types::scenario::PlantModelKind::Planar2Link]
+    {
+        s.plant.model = model;
+        let mut plant = Plant::from_scenario(&s);
+        let x = plant.initial_state();
+        assert_eq!(
+            count(|| {
+                std::hint::black_box(plant.step(&x, &Vector2::new(1.0, -1.0)));
+            }),
+            0
+        );
+    }
+}
+
+/// The in-process run allocates its trace up front: the count does not grow with the ticks.
+#[test]
+fn simulate_allocations_do_not_grow_with_ticks() {
+    let mut short = scenario("thesis/fig3_26");
+    short.ticks = Some(100);
+    let mut long = short.clone();
+    long.ticks = Some(800);
+    let a = count(|| {
+        std::hint::black_box(supervisor::simulate::run(&short));
+    });
+    let b = count(|| {
+        std::hint::black_box(supervisor::simulate::run(&long));
+    });
+    assert_eq!(a, b, "allocations: {a} for 100 ticks, {b} for 800");
+}
