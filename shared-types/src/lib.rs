@@ -8,9 +8,11 @@
 #![warn(missing_docs)]
 
 pub mod arm;
+pub mod ipc;
 pub mod law_id;
 pub mod numerics;
 pub mod reference;
+pub mod rt;
 pub mod scenario;
 
 pub use law_id::LawId;

@@ -1,0 +1,493 @@
+//! What crosses the process boundary: the iceoryx2 sample types of the stack and the names of
+//! its services.
+//!
+//! ```text
+//!            state (StateSample)                 torque (TorqueSample)
+//! plant-proc ───────────────────▶ controller-proc ──────────────────▶ plant-proc
+//!     │ record (TickRecord, deep buffer)         ▲ controller-cmd (ControllerCommand)
+//!     ▼                                          │
+//! supervisor ─── plant-cmd (PlantCommand) ──▶ plant-proc
+//!     ▲  control (ControlRequest → ControlResponse, request-response): supervisor CLI verbs
+//!     └─ lifecycle (Lifecycle): children say ready / exiting
+//! ```
+//!
+//! Every type is `#[repr(C)]`, `ZeroCopySend`, fixed-size, and carries a stable
+//! `#[type_name]` so that processes built separately agree on it. All services of one stack are
+//! named `tsm-rt/<NAME>/<service>`, so stacks under different names never meet.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Version of the sample layouts; part of every type name, so incompatible builds refuse
+/// each other with a clear `IncompatibleTypes` instead of misreading bytes.
+pub const LAYOUT_VERSION: u32 = 1;
+
+/// Flag of [`StateSample::flags`]: this is the last tick of the run.
+pub const STATE_LAST: u32 = 1;
+
+/// Plant state at tick `k`, sent by `plant-proc` to `controller-proc`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("tsm-rt/StateSample/v1")]
+#[repr(C)]
+pub struct StateSample {
+    /// Tick `k`.
+    pub tick: u64,
+    /// Sequence number of the sample (counts every state sent, also repeats).
+    pub seq: u64,
+    /// Ideal (scheduled) time of the tick, CLOCK_MONOTONIC ns (lockstep: when it was sent).
+    pub t_ideal_ns: u64,
+    /// When the plant sent this sample, CLOCK_MONOTONIC ns.
+    pub t_sent_ns: u64,
+    /// Plant (simulated) time `t = k·h`, s.
+    pub plant_time: f64,
+    /// Joint angles `q`, rad.
+    pub q: [f64; 2],
+    /// Joint velocities `q̇`, rad/s.
+    pub qd: [f64; 2],
+    /// Reference `q_r`, rad.
+    pub qr: [f64; 2],
+    /// Reference `q̇_r`, rad/s.
+    pub qdr: [f64; 2],
+    /// Reference `q̈_r`, rad/s².
+    pub qddr: [f64; 2],
+    /// Reference input `r`.
+    pub r: [f64; 2],
+    /// [`STATE_LAST`] and future flags.
+    pub flags: u32,
+    /// Padding.
+    pub reserved: u32,
+}
+
+/// Law codes on the wire.
+pub mod law_code {
+    /// Chapter 3.
+    pub const CH3: u32 = 3;
+    /// Chapter 4.
+    pub const CH4: u32 = 4;
+}
+
+/// Torque answering the state of tick `tick`, sent by `controller-proc` to `plant-proc`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("tsm-rt/TorqueSample/v1")]
+#[repr(C)]
+pub struct TorqueSample {
+    /// The tick whose state this answers.
+    pub tick: u64,
+    /// Sequence number of the answered state sample.
+    pub state_seq: u64,
+    /// Torque `u`, N·m.
+    pub u: [f64; 2],
+    /// Sliding variable `s` of the active law.
+    pub s: [f64; 2],
+    /// `k̂1..k̂7` after this tick.
+    pub k_hat: [f64; 7],
+    /// `b̂0..b̂2` after this tick.
+    pub b_hat: [f64; 3],
+    /// When the controller received the state, CLOCK_MONOTONIC ns.
+    pub t_state_received_ns: u64,
+    /// When the controller sent this torque, CLOCK_MONOTONIC ns.
+    pub t_torque_sent_ns: u64,
+    /// Time spent in the law step, ns.
+    pub compute_ns: u64,
+    /// The law that produced `u` ([`law_code`]).
+    pub law: u32,
+    /// The law's branch (0 first tick, 1 otherwise, 2 switching, 3 boundary layer).
+    pub branch: u32,
+    /// 1 when the torque limit clipped `u`.
+    pub saturated: u32,
+    /// Padding.
+    pub reserved: u32,
+}
+
+/// What the plant applied when no valid torque arrived in time.
+pub mod fallback_code {
+    /// A valid torque for this tick arrived in time: none.
+    pub const NONE: u32 = 0;
+    /// Held the last applied torque.
+    pub const HOLD: u32 = 1;
+    /// Applied zero torque.
+    pub const ZERO: u32 = 2;
+    /// Applied a damping torque `−D q̇`.
+    pub const DAMPING: u32 = 3;
+}
+
+/// Why a tick missed its deadline.
+pub mod miss_code {
+    /// No miss.
+    pub const NONE: u32 = 0;
+    /// No torque for this tick arrived before the deadline.
+    pub const NO_TORQUE: u32 = 1;
+    /// The torque for this tick was not finite.
+    pub const NON_FINITE: u32 = 2;
+}
+
+/// Flag of [`TickRecord::flags`]: the last record of the run.
+pub const RECORD_LAST: u32 = 1;
+
+/// One tick as the plant saw it, sent to the supervisor for trace.csv and the statistics.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("tsm-rt/TickRecord/v1")]
+#[repr(C)]
+pub struct TickRecord {
+    /// Tick `k`.
+    pub tick: u64,
+    /// Plant time `t = k·h`, s.
+    pub t: f64,
+    /// Reference `q_r`.
+    pub qr: [f64; 2],
+    /// Joint angles at `t`.
+    pub q: [f64; 2],
+    /// Joint velocities at `t`.
+    pub qd: [f64; 2],
+    /// Torque applied over `[t, t+h)`.
+    pub u: [f64; 2],
+    /// Sliding variable reported with the torque (0 under a fallback).
+    pub s: [f64; 2],
+    /// Estimates reported with the torque (the last known under a fallback).
+    pub k_hat: [f64; 7],
+    /// Estimates reported with the torque.
+    pub b_hat: [f64; 3],
+    /// Ideal tick time, ns.
+    pub t_ideal_ns: u64,
+    /// When the plant woke for the tick, ns.
+    pub t_wake_ns: u64,
+    /// When the state was sent, ns.
+    pub t_state_sent_ns: u64,
+    /// When the controller received it, ns (0 without a torque).
+    pub t_state_received_ns: u64,
+    /// When the controller sent the torque, ns (0 without a torque).
+    pub t_torque_sent_ns: u64,
+    /// When the plant received the torque, ns (0 without a torque).
+    pub t_torque_received_ns: u64,
+    /// Law step time, ns.
+    pub compute_ns: u64,
+    /// Torques discarded at this tick because they answered another tick (stale/late).
+    pub stale: u32,
+    /// Torques discarded because they repeated one already taken.
+    pub duplicate: u32,
+    /// Law of the applied torque ([`law_code`]; the last known under a fallback).
+    pub law: u32,
+    /// Branch of the law (as [`TorqueSample::branch`]; 255 under a fallback).
+    pub branch: u32,
+    /// 1 when the torque limit clipped `u`.
+    pub saturated: u32,
+    /// [`fallback_code`].
+    pub fallback: u32,
+    /// [`miss_code`].
+    pub miss: u32,
+    /// [`RECORD_LAST`].
+    pub flags: u32,
+}
+
+/// Commands from the supervisor to the plant.
+pub mod plant_cmd {
+    /// Start ticking (sent once both children are ready).
+    pub const START: u32 = 1;
+    /// Stop after the current tick.
+    pub const STOP: u32 = 2;
+}
+
+/// A command from the supervisor to `plant-proc`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("tsm-rt/PlantCommand/v1")]
+#[repr(C)]
+pub struct PlantCommand {
+    /// [`plant_cmd`].
+    pub kind: u32,
+    /// Padding.
+    pub reserved: u32,
+    /// CLOCK_MONOTONIC ns at which tick 0 is scheduled (START; 0 = as soon as received).
+    pub t0_ns: u64,
+}
+
+/// `at_tick` of a [`ControllerCommand`] meaning "at the next tick boundary".
+pub const NEXT_TICK: u64 = u64::MAX;
+
+/// A law switch from the supervisor to `controller-proc`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("tsm-rt/ControllerCommand/v1")]
+#[repr(C)]
+pub struct ControllerCommand {
+    /// Law to switch to ([`law_code`]).
+    pub law: u32,
+    /// Padding.
+    pub reserved: u32,
+    /// First tick of the new law, or [`NEXT_TICK`].
+    pub at_tick: u64,
+    /// Request id, echoed in the torque stream's switch.
+    pub id: u64,
+}
+
+/// Roles of the processes of a stack.
+pub mod role {
+    /// `plant-proc`.
+    pub const PLANT: u32 = 1;
+    /// `controller-proc`.
+    pub const CONTROLLER: u32 = 2;
+}
+
+/// Lifecycle events.
+pub mod lifecycle_event {
+    /// Ports open; waiting for START (plant) or state samples (controller).
+    pub const READY: u32 = 1;
+    /// Leaving normally.
+    pub const EXITING: u32 = 2;
+    /// Leaving because of an error; `detail` says why.
+    pub const FAILED: u32 = 3;
+}
+
+/// Length of the fixed text fields.
+pub const TEXT_LEN: usize = 160;
+
+/// A child's ready / exiting message to the supervisor.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("tsm-rt/Lifecycle/v1")]
+#[repr(C)]
+pub struct Lifecycle {
+    /// [`role`].
+    pub role: u32,
+    /// [`lifecycle_event`].
+    pub event: u32,
+    /// The child's process id.
+    pub pid: u32,
+    /// Padding.
+    pub reserved: u32,
+    /// UTF-8 detail, NUL-padded.
+    pub detail: [u8; TEXT_LEN],
+}
+
+impl Default for Lifecycle {
+    fn default() -> Self {
+        Self { role: 0, event: 0, pid: 0, reserved: 0, detail: [0; TEXT_LEN] }
+    }
+}
+
+/// Copies `text` into a fixed NUL-padded field (truncating at a char boundary).
+pub fn put_text(field: &mut [u8; TEXT_LEN], text: &str) {
+    *field = [0; TEXT_LEN];
+    let mut end = text.len().min(TEXT_LEN);
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    field[..end].copy_from_slice(&text.as_bytes()[..end]);
+}
+
+/// The text of a fixed NUL-padded field.
+pub fn get_text(field: &[u8; TEXT_LEN]) -> String {
+    let end = field.iter().position(|b| *b == 0).unwrap_or(TEXT_LEN);
+    String::from_utf8_lossy(&field[..end]).into_owned()
+}
+
+/// Requests of the CLI verbs.
+pub mod request_kind {
+    /// `status`.
+    pub const STATUS: u32 = 1;
+    /// `stats`.
+    pub const STATS: u32 = 2;
+    /// `switch`.
+    pub const SWITCH: u32 = 3;
+    /// `stop`.
+    pub const STOP: u32 = 4;
+}
+
+/// A CLI verb's request to a running supervisor.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("tsm-rt/ControlRequest/v1")]
+#[repr(C)]
+pub struct ControlRequest {
+    /// [`request_kind`].
+    pub kind: u32,
+    /// Law for SWITCH ([`law_code`]).
+    pub law: u32,
+}
+
+/// Percentiles p50, p90, p99, p99.9, p99.99, max, in ns, and the sample count.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("tsm-rt/Percentiles/v1")]
+pub struct WirePercentiles {
+    /// [p50, p90, p99, p99.9, p99.99, max].
+    pub values: [u64; 6],
+    /// Number of samples.
+    pub count: u64,
+}
+
+/// Process health codes.
+pub mod health {
+    /// Not started yet.
+    pub const STARTING: u32 = 0;
+    /// Running.
+    pub const ALIVE: u32 = 1;
+    /// Exited normally.
+    pub const EXITED: u32 = 2;
+    /// Died or failed.
+    pub const DEAD: u32 = 3;
+}
+
+/// Run states.
+pub mod run_state {
+    /// Children starting.
+    pub const STARTING: u32 = 0;
+    /// Ticking.
+    pub const RUNNING: u32 = 1;
+    /// Finished or stopping.
+    pub const STOPPING: u32 = 2;
+}
+
+/// The supervisor's answer to a [`ControlRequest`].
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("tsm-rt/ControlResponse/v1")]
+#[repr(C)]
+pub struct ControlResponse {
+    /// 1 when the request was carried out.
+    pub ok: u32,
+    /// [`run_state`].
+    pub state: u32,
+    /// Active law ([`law_code`]).
+    pub active_law: u32,
+    /// `plant-proc` [`health`].
+    pub plant_health: u32,
+    /// `controller-proc` [`health`].
+    pub controller_health: u32,
+    /// 1 for real-time mode, 0 for lockstep.
+    pub realtime: u32,
+    /// Last tick recorded.
+    pub tick: u64,
+    /// Ticks in the run.
+    pub ticks_total: u64,
+    /// For SWITCH: the tick at which the new law took effect.
+    pub switch_tick: u64,
+    /// Deadline misses so far.
+    pub deadline_misses: u64,
+    /// Tick rate, Hz.
+    pub rate_hz: f64,
+    /// Round trip state sent → torque received.
+    pub roundtrip: WirePercentiles,
+    /// Tick lateness against the ideal schedule.
+    pub lateness: WirePercentiles,
+    /// Controller compute time.
+    pub compute: WirePercentiles,
+    /// State one-way latency.
+    pub state_oneway: WirePercentiles,
+    /// Torque one-way latency.
+    pub torque_oneway: WirePercentiles,
+    /// UTF-8 message, NUL-padded (errors, scenario name).
+    pub message: [u8; TEXT_LEN],
+}
+
+impl Default for ControlResponse {
+    fn default() -> Self {
+        Self {
+            ok: 0,
+            state: 0,
+            active_law: 0,
+            plant_health: 0,
+            controller_health: 0,
+            realtime: 0,
+            tick: 0,
+            ticks_total: 0,
+            switch_tick: 0,
+            deadline_misses: 0,
+            rate_hz: 0.0,
+            roundtrip: WirePercentiles::default(),
+            lateness: WirePercentiles::default(),
+            compute: WirePercentiles::default(),
+            state_oneway: WirePercentiles::default(),
+            torque_oneway: WirePercentiles::default(),
+            message: [0; TEXT_LEN],
+        }
+    }
+}
+
+/// A stack name that can be used in service names.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("invalid stack name `{0}`: use 1 to 48 characters from A-Z a-z 0-9 _ - .")]
+pub struct InvalidStackName(pub String);
+
+/// Checks a stack NAME.
+pub fn validate_stack_name(name: &str) -> Result<(), InvalidStackName> {
+    let ok = !name.is_empty()
+        && name.len() <= 48
+        && name.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'));
+    if ok {
+        Ok(())
+    } else {
+        Err(InvalidStackName(name.to_string()))
+    }
+}
+
+/// Prefix of every tsm-rt service name.
+pub const SERVICE_PREFIX: &str = "tsm-rt/";
+
+/// The service names of the stack `name`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ServiceNames {
+    /// Plant → controller states.
+    pub state: String,
+    /// Controller → plant torques.
+    pub torque: String,
+    /// Plant → supervisor records.
+    pub record: String,
+    /// Supervisor → plant commands.
+    pub plant_cmd: String,
+    /// Supervisor → controller commands.
+    pub controller_cmd: String,
+    /// Children → supervisor lifecycle.
+    pub lifecycle: String,
+    /// CLI → supervisor requests.
+    pub control: String,
+}
+
+impl ServiceNames {
+    /// The names for stack `name` (not validated here).
+    pub fn of(name: &str) -> Self {
+        let n = |s: &str| format!("{SERVICE_PREFIX}{name}/{s}");
+        Self {
+            state: n("state"),
+            torque: n("torque"),
+            record: n("record"),
+            plant_cmd: n("plant-cmd"),
+            controller_cmd: n("controller-cmd"),
+            lifecycle: n("lifecycle"),
+            control: n("control"),
+        }
+    }
+
+    /// The stack name of a control service name, if it is one.
+    pub fn stack_of_control(service: &str) -> Option<&str> {
+        service.strip_prefix(SERVICE_PREFIX)?.strip_suffix("/control")
+    }
+}
+
+/// Depth of the record service's subscriber buffer (ticks the supervisor may lag behind).
+pub const RECORD_BUFFER: usize = 65_536;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip() {
+        let n = ServiceNames::of("bench-1");
+        assert_eq!(n.control, "tsm-rt/bench-1/control");
+        assert_eq!(ServiceNames::stack_of_control(&n.control), Some("bench-1"));
+        assert_eq!(ServiceNames::stack_of_control(&n.state), None);
+        assert!(validate_stack_name("a.b_c-1").is_ok());
+        assert!(validate_stack_name("a/b").is_err());
+        assert!(validate_stack_name("").is_err());
+    }
+
+    #[test]
+    fn text_fields_truncate_at_char_boundaries() {
+        let mut f = [0u8; TEXT_LEN];
+        put_text(&mut f, "δ".repeat(100).as_str());
+        assert!(get_text(&f).chars().all(|c| c == 'δ'));
+        put_text(&mut f, "ok");
+        assert_eq!(get_text(&f), "ok");
+    }
+
+    #[test]
+    fn sample_sizes_are_stable() {
+        assert_eq!(std::mem::size_of::<StateSample>(), 144);
+        assert_eq!(std::mem::size_of::<TorqueSample>(), 168);
+    }
+}

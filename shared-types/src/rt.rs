@@ -1,0 +1,205 @@
+//! Real-time helpers shared by the processes: the monotonic clock, the three wait strategies,
+//! core pinning, SCHED_FIFO and mlockall.
+//!
+//! Everything here that a loop calls per tick ([`now_ns`], [`WaitStrategy::wait_until`]) makes
+//! no allocation and no syscall beyond reading the clock and, for `sleep`/`hybrid`, one
+//! `clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`.
+
+use serde::{Deserialize, Serialize};
+
+/// CLOCK_MONOTONIC in ns (the same clock in every process of the machine).
+#[inline]
+pub fn now_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: `ts` is a valid out-pointer; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Sleeps until the absolute CLOCK_MONOTONIC time `t_ns` (returns at once if it has passed).
+#[inline]
+pub fn sleep_until_ns(t_ns: u64) {
+    let ts = libc::timespec { tv_sec: (t_ns / 1_000_000_000) as libc::time_t, tv_nsec: (t_ns % 1_000_000_000) as _ };
+    loop {
+        // SAFETY: valid timespec; a null remainder is allowed with TIMER_ABSTIME.
+        let rc = unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
+        if rc != libc::EINTR {
+            break;
+        }
+    }
+}
+
+/// How a loop waits for a point in time or for a sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum WaitKind {
+    /// Busy-poll: lowest latency, burns a core.
+    Spin,
+    /// `clock_nanosleep` to absolute times (and short sleeps between polls).
+    Sleep,
+    /// Sleep until shortly before, then spin.
+    #[default]
+    Hybrid,
+}
+
+impl WaitKind {
+    /// The name used on the command line and in files.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            WaitKind::Spin => "spin",
+            WaitKind::Sleep => "sleep",
+            WaitKind::Hybrid => "hybrid",
+        }
+    }
+}
+
+impl std::str::FromStr for WaitKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "spin" => Ok(WaitKind::Spin),
+            "sleep" => Ok(WaitKind::Sleep),
+            "hybrid" => Ok(WaitKind::Hybrid),
+            o => Err(format!("unknown wait strategy `{o}` (expected spin, sleep or hybrid)")),
+        }
+    }
+}
+
+impl std::fmt::Display for WaitKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// A wait strategy with its parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WaitStrategy {
+    /// Which strategy.
+    pub kind: WaitKind,
+    /// `hybrid`: how long before the target to stop sleeping and spin, ns.
+    pub spin_margin_ns: u64,
+    /// `sleep`: the nap between two polls of a sample, ns.
+    pub poll_nap_ns: u64,
+}
+
+impl WaitStrategy {
+    /// Default margins: hybrid wakes 200 µs early (above this VM's p99 timer lateness); sleep
+    /// polls every 20 µs.
+    pub const fn new(kind: WaitKind) -> Self {
+        Self { kind, spin_margin_ns: 200_000, poll_nap_ns: 20_000 }
+    }
+
+    /// Waits until CLOCK_MONOTONIC reaches `t_ns` and returns the time of waking.
+    #[inline]
+    pub fn wait_until(&self, t_ns: u64) -> u64 {
+        match self.kind {
+            WaitKind::Spin => spin_until(t_ns),
+            WaitKind::Sleep => {
+                sleep_until_ns(t_ns);
+                now_ns()
+            }
+            WaitKind::Hybrid => {
+                if t_ns > self.spin_margin_ns {
+                    let early = t_ns - self.spin_margin_ns;
+                    if now_ns() < early {
+                        sleep_until_ns(early);
+                    }
+                }
+                spin_until(t_ns)
+            }
+        }
+    }
+
+    /// Between two polls of a sample: nothing (spin, hybrid) or a short sleep (sleep).
+    #[inline]
+    pub fn between_polls(&self) {
+        match self.kind {
+            WaitKind::Spin | WaitKind::Hybrid => std::hint::spin_loop(),
+            WaitKind::Sleep => sleep_until_ns(now_ns() + self.poll_nap_ns),
+        }
+    }
+}
+
+#[inline]
+fn spin_until(t_ns: u64) -> u64 {
+    loop {
+        let now = now_ns();
+        if now >= t_ns {
+            return now;
+        }
+        std::hint::spin_loop();
+    }
+}
+
+/// What a process asked for of the scheduler, and what it got.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+pub struct RtSetup {
+    /// The core the process is pinned to, if pinning took effect.
+    pub pinned_core: Option<usize>,
+    /// The SCHED_FIFO priority in effect, if any.
+    pub fifo_priority: Option<i32>,
+    /// Whether mlockall took effect.
+    pub mlocked: bool,
+    /// Warnings for what was asked and not granted.
+    pub warnings: Vec<String>,
+}
+
+/// Pins the calling thread to `core`, sets SCHED_FIFO `priority` and locks memory, as asked.
+/// What is not permitted is reported in [`RtSetup::warnings`], never fatal.
+pub fn setup_realtime(core: Option<usize>, fifo_priority: Option<i32>, mlock: bool) -> RtSetup {
+    let mut out = RtSetup::default();
+    if let Some(c) = core {
+        let cores = core_affinity::get_core_ids().unwrap_or_default();
+        match cores.iter().find(|id| id.id == c) {
+            Some(id) if core_affinity::set_for_current(*id) => out.pinned_core = Some(c),
+            Some(_) => out.warnings.push(format!("could not pin to core {c}")),
+            None => out.warnings.push(format!("no core {c} on this machine ({} cores)", cores.len())),
+        }
+    }
+    if let Some(p) = fifo_priority {
+        let param = libc::sched_param { sched_priority: p };
+        // SAFETY: valid pointer to a sched_param; pid 0 is the calling thread.
+        let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+        if rc == 0 {
+            out.fifo_priority = Some(p);
+        } else {
+            out.warnings.push(format!(
+                "SCHED_FIFO priority {p} not granted ({}); running SCHED_OTHER",
+                std::io::Error::last_os_error()
+            ));
+        }
+    }
+    if mlock {
+        // SAFETY: plain syscall.
+        let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+        if rc == 0 {
+            out.mlocked = true;
+        } else {
+            out.warnings.push(format!("mlockall not granted ({})", std::io::Error::last_os_error()));
+        }
+    }
+    out
+}
+
+/// Number of cores this process may run on.
+pub fn core_count() -> usize {
+    core_affinity::get_core_ids().map_or(1, |c| c.len()).max(1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn clock_is_monotonic_and_waits_do_not_return_early() {
+        for kind in [WaitKind::Spin, WaitKind::Sleep, WaitKind::Hybrid] {
+            let w = WaitStrategy::new(kind);
+            let target = now_ns() + 300_000;
+            let woke = w.wait_until(target);
+            assert!(woke >= target, "{kind}");
+            assert!(now_ns() >= woke);
+        }
+        assert_eq!("hybrid".parse::<WaitKind>(), Ok(WaitKind::Hybrid));
+        assert!("nap".parse::<WaitKind>().is_err());
+    }
+}
