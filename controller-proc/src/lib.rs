@@ -29,6 +29,7 @@ pub mod ch3;
 pub mod ch4;
 pub mod controller;
 pub mod law;
+pub mod process;
 pub mod sliding;
 
 pub use controller::{ControlOutput, Controller, Estimates, NominalArm};

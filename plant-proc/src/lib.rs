@@ -23,6 +23,8 @@
 
 #![warn(missing_docs)]
 
+pub mod process;
+
 use nalgebra::{SVector, Vector2};
 use shared_types::arm::{ArmDynamics, Planar2LinkArm, ThesisAppendixArm, TwoLinkParams};
 use shared_types::numerics::solve_spd;

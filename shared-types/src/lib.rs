@@ -7,6 +7,7 @@
 
 #![warn(missing_docs)]
 
+pub mod alloc_count;
 pub mod arm;
 pub mod ipc;
 pub mod law_id;
@@ -14,5 +15,7 @@ pub mod numerics;
 pub mod reference;
 pub mod rt;
 pub mod scenario;
+pub mod signals;
+pub mod stack;
 
 pub use law_id::LawId;

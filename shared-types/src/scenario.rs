@@ -380,6 +380,80 @@ pub struct ControllerConfig {
     pub switch_policy: SwitchPolicy,
 }
 
+/// How the stack runs: lockstep or on the wall clock.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum RunMode {
+    /// The plant steps only when the torque for the current tick has arrived.
+    Lockstep,
+    /// The plant ticks on an absolute CLOCK_MONOTONIC schedule and applies what arrived in time.
+    #[default]
+    Realtime,
+}
+
+/// What the plant applies when the torque of a tick is missing, late, stale or not finite.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Fallback {
+    /// The last torque applied.
+    #[default]
+    Hold,
+    /// Zero torque.
+    Zero,
+    /// A damping torque `−D q̇`.
+    Damping,
+}
+
+/// `[realtime]`: how `supervisor run` runs the stack (ignored by `simulate`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RealtimeConfig {
+    /// `lockstep` or `realtime`.
+    pub mode: RunMode,
+    /// Deadline for the torque after the tick start, µs; default: the period less the plant's
+    /// own work (its step and record, measured at start-up).
+    pub deadline_us: Option<f64>,
+    /// `hold`, `zero` or `damping`.
+    pub fallback: Fallback,
+    /// `D` of the damping fallback, N·m·s/rad.
+    pub damping: PerElement<2>,
+    /// Wait strategy of plant-proc: `spin`, `sleep` or `hybrid`.
+    pub plant_wait: crate::rt::WaitKind,
+    /// Wait strategy of controller-proc.
+    pub controller_wait: crate::rt::WaitKind,
+    /// `hybrid`: how long before a tick to stop sleeping and spin, µs.
+    pub spin_margin_us: f64,
+    /// Core to pin plant-proc to (default 0 on machines with 2+ cores; -1 = no pinning).
+    pub plant_core: Option<i64>,
+    /// Core to pin controller-proc to (default 1 on machines with 2+ cores; -1 = no pinning).
+    pub controller_core: Option<i64>,
+    /// SCHED_FIFO priority for both children (1–99), if wanted and permitted.
+    pub fifo_priority: Option<i32>,
+    /// mlockall in both children.
+    pub mlockall: bool,
+    /// Lockstep: how long the plant waits for a torque before it declares the controller lost, ms.
+    pub lockstep_timeout_ms: f64,
+}
+
+impl Default for RealtimeConfig {
+    fn default() -> Self {
+        Self {
+            mode: RunMode::Realtime,
+            deadline_us: None,
+            fallback: Fallback::Hold,
+            damping: PerElement::splat(5.0),
+            plant_wait: crate::rt::WaitKind::Hybrid,
+            controller_wait: crate::rt::WaitKind::Hybrid,
+            spin_margin_us: 200.0,
+            plant_core: None,
+            controller_core: None,
+            fifo_priority: None,
+            mlockall: false,
+            lockstep_timeout_ms: 2000.0,
+        }
+    }
+}
+
 /// A whole scenario file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -412,6 +486,8 @@ pub struct Scenario {
     pub limits: LimitsConfig,
     /// Controller settings.
     pub controller: ControllerConfig,
+    /// How `supervisor run` runs the stack.
+    pub realtime: RealtimeConfig,
     /// Scheduled law switches.
     #[serde(rename = "switch")]
     pub switches: Vec<ScheduledSwitch>,
@@ -434,6 +510,7 @@ impl Default for Scenario {
             ch4: Ch4Config::default(),
             limits: LimitsConfig::default(),
             controller: ControllerConfig::default(),
+            realtime: RealtimeConfig::default(),
             switches: Vec::new(),
         }
     }
@@ -729,6 +806,27 @@ impl Scenario {
             positive("limits.torque_max", &t.0, "a torque limit")?;
         }
 
+        let rt = &self.realtime;
+        if let Some(d) = rt.deadline_us {
+            positive("realtime.deadline_us", &[d], "the deadline")?;
+            if d * 1e-6 > self.dt {
+                return fail(
+                    "realtime.deadline_us",
+                    format!("the deadline ({d} µs) is longer than the tick ({} µs)", self.dt * 1e6),
+                );
+            }
+        }
+        finite("realtime.damping", &rt.damping.0)?;
+        if !(rt.spin_margin_us.is_finite() && rt.spin_margin_us >= 0.0) {
+            return fail("realtime.spin_margin_us", "must be a finite number ≥ 0");
+        }
+        if let Some(p) = rt.fifo_priority {
+            if !(1..=99).contains(&p) {
+                return fail("realtime.fifo_priority", format!("SCHED_FIFO priorities are 1 to 99, got {p}"));
+            }
+        }
+        positive("realtime.lockstep_timeout_ms", &[rt.lockstep_timeout_ms], "the lockstep timeout")?;
+
         let n = self.tick_count();
         for (i, sw) in self.switches.iter().enumerate() {
             let key = format!("switch[{i}]");
@@ -769,6 +867,51 @@ impl Scenario {
     /// The resolved variant switches.
     pub fn law_variant(&self) -> LawVariant {
         self.variant.resolve()
+    }
+
+    /// The tick rate `1/dt`, Hz.
+    pub fn rate_hz(&self) -> f64 {
+        1.0 / self.dt
+    }
+
+    /// The same run at another tick rate: `dt = 1/rate`, the same duration (ticks rescaled)
+    /// and switch times kept in seconds.
+    pub fn with_rate(&mut self, rate_hz: f64) {
+        let duration = self.tick_count() as f64 * self.dt;
+        let old_dt = self.dt;
+        self.dt = 1.0 / rate_hz;
+        self.ticks = Some((duration / self.dt).round().max(1.0) as u64);
+        self.duration = None;
+        for sw in &mut self.switches {
+            if let Some(k) = sw.tick.take() {
+                sw.t = Some(k as f64 * old_dt);
+            }
+        }
+    }
+
+    /// The same run for `seconds`.
+    pub fn with_duration(&mut self, seconds: f64) {
+        self.ticks = Some((seconds / self.dt).round().max(1.0) as u64);
+        self.duration = None;
+    }
+
+    /// The reference model of `[reference]`.
+    pub fn reference_model(&self) -> crate::reference::ReferenceModel {
+        use crate::reference::{LinearReference, ReferenceModel};
+        use nalgebra::{Matrix2, Vector2};
+        let r = &self.reference;
+        let m = |a: &[[f64; 2]; 2]| Matrix2::new(a[0][0], a[0][1], a[1][0], a[1][1]);
+        match r.kind {
+            ReferenceKind::Thesis => ReferenceModel::ThesisClosedForm,
+            ReferenceKind::Linear => ReferenceModel::Linear(LinearReference {
+                ar1: m(&r.ar1),
+                ar2: m(&r.ar2),
+                br1: m(&r.br1),
+                r: Vector2::from(r.r),
+                qr0: Vector2::from(r.qr0),
+                qdr0: Vector2::from(r.qdr0),
+            }),
+        }
     }
 
     /// The display name.

@@ -3,7 +3,10 @@
 
 #![warn(missing_docs)]
 
+pub mod bench;
+pub mod client;
 pub mod output;
+pub mod run;
 pub mod simulate;
 
 use std::path::Path;

@@ -39,6 +39,42 @@ enum Command {
         #[arg(long)]
         no_figures: bool,
     },
+    /// Start plant-proc and controller-proc joined by iceoryx2 under NAME and supervise them.
+    Run(supervisor::run::RunArgs),
+    /// Ask the running stack NAME to change law at the next tick boundary.
+    Switch {
+        /// Stack name.
+        #[arg(long)]
+        name: String,
+        /// Law to switch to: ch3 or ch4.
+        #[arg(long)]
+        law: shared_types::LawId,
+    },
+    /// Active law, tick, rate, deadline misses and each process's health.
+    Status {
+        /// Stack name.
+        #[arg(long)]
+        name: String,
+    },
+    /// Latency and jitter percentiles so far.
+    Stats {
+        /// Stack name.
+        #[arg(long)]
+        name: String,
+    },
+    /// Orderly stop; the run's output directory is complete afterwards.
+    Stop {
+        /// Stack name.
+        #[arg(long)]
+        name: String,
+    },
+    /// The stacks running on this machine.
+    List,
+    /// The deadline-miss benchmark.
+    Bench(supervisor::bench::BenchArgs),
+    /// Internal: the far side of a benchmark ping-pong.
+    #[command(hide = true)]
+    BenchPeer(supervisor::bench::PeerArgs),
 }
 
 fn init_logging() {
@@ -82,5 +118,13 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Simulate { scenario, out, set, no_figures } => simulate(scenario, out, set, no_figures),
+        Command::Run(args) => supervisor::run::run(args),
+        Command::Switch { name, law } => supervisor::client::switch(&name, law),
+        Command::Status { name } => supervisor::client::status(&name),
+        Command::Stats { name } => supervisor::client::stats(&name),
+        Command::Stop { name } => supervisor::client::stop(&name),
+        Command::List => supervisor::client::list(),
+        Command::Bench(args) => supervisor::bench::run(args),
+        Command::BenchPeer(args) => supervisor::bench::peer(args),
     }
 }

@@ -7,8 +7,8 @@ use controller_proc::law::Branch;
 use controller_proc::{Controller, Estimates};
 use nalgebra::Vector2;
 use plant_proc::{JointState, Plant, PlantModel};
-use shared_types::reference::{LinearReference, ReferenceGenerator, ReferenceModel};
-use shared_types::scenario::{ReferenceKind, Scenario};
+use shared_types::reference::ReferenceGenerator;
+use shared_types::scenario::Scenario;
 use shared_types::LawId;
 
 /// One row of `trace.csv`: the values at `t = k·h` and the torque applied over `[t, t+h)`.
@@ -30,12 +30,33 @@ pub struct TraceRow {
     pub law: LawId,
     /// Sliding variable of that law.
     pub s: Vector2<f64>,
-    /// Which branch of the law acted.
-    pub branch: Branch,
+    /// Which branch of the law acted (`None`: no law output; the plant applied a fallback).
+    pub branch: Option<Branch>,
     /// Whether the torque limit clipped `u`.
     pub saturated: bool,
     /// Both laws' estimates after this tick's adaptation.
     pub estimates: Estimates,
+    /// What the stack measured at this tick (`supervisor run` only).
+    pub run: Option<RunColumns>,
+}
+
+/// The columns `supervisor run` adds to a trace row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RunColumns {
+    /// Fallback applied (`shared_types::ipc::fallback_code`).
+    pub fallback: u32,
+    /// Deadline miss (`shared_types::ipc::miss_code`).
+    pub miss: u32,
+    /// Stale torques discarded at this tick.
+    pub stale: u32,
+    /// Duplicate torques discarded at this tick.
+    pub duplicate: u32,
+    /// Round trip state sent → torque received, ns (0 without a torque).
+    pub roundtrip_ns: u64,
+    /// Tick lateness against the ideal schedule, ns (0 in lockstep).
+    pub lateness_ns: u64,
+    /// Law step time, ns.
+    pub compute_ns: u64,
 }
 
 /// A law switch that took effect.
@@ -61,6 +82,8 @@ pub struct SafetyStop {
 /// The result of a run.
 #[derive(Debug, Clone, Default)]
 pub struct Trace {
+    /// Whether the rows carry [`RunColumns`] (written as extra columns).
+    pub has_run_columns: bool,
     /// Tick length, s.
     pub dt: f64,
     /// One row per tick, complete up to the end or the safety stop.
@@ -73,19 +96,7 @@ pub struct Trace {
 
 /// The reference generator a scenario describes.
 pub fn reference_for(scenario: &Scenario) -> ReferenceGenerator {
-    let r = &scenario.reference;
-    let model = match r.kind {
-        ReferenceKind::Thesis => ReferenceModel::ThesisClosedForm,
-        ReferenceKind::Linear => ReferenceModel::Linear(LinearReference {
-            ar1: nalgebra::Matrix2::new(r.ar1[0][0], r.ar1[0][1], r.ar1[1][0], r.ar1[1][1]),
-            ar2: nalgebra::Matrix2::new(r.ar2[0][0], r.ar2[0][1], r.ar2[1][0], r.ar2[1][1]),
-            br1: nalgebra::Matrix2::new(r.br1[0][0], r.br1[0][1], r.br1[1][0], r.br1[1][1]),
-            r: Vector2::from(r.r),
-            qr0: Vector2::from(r.qr0),
-            qdr0: Vector2::from(r.qdr0),
-        }),
-    };
-    ReferenceGenerator::new(model, scenario.dt)
+    ReferenceGenerator::new(scenario.reference_model(), scenario.dt)
 }
 
 /// Scheduled switches of a scenario as (tick, law), sorted by tick.
@@ -105,6 +116,7 @@ pub fn run(scenario: &Scenario) -> Trace {
     let schedule = scheduled_switches(scenario);
     let mut next_switch = 0;
     let mut trace = Trace {
+        has_run_columns: false,
         dt: scenario.dt,
         rows: Vec::with_capacity(n as usize),
         switches: Vec::with_capacity(schedule.len()),
@@ -131,9 +143,10 @@ pub fn run(scenario: &Scenario) -> Trace {
             u: out.u,
             law: out.law,
             s: out.s,
-            branch: out.branch,
+            branch: Some(out.branch),
             saturated: out.saturated,
             estimates: controller.estimates(),
+            run: None,
         });
         if !out.u.iter().all(|v| v.is_finite()) {
             trace.safety_stop = Some(SafetyStop { tick: k, reason: format!("non-finite torque at tick {k}") });

@@ -52,11 +52,22 @@ pub fn write_all(
     mode: &str,
     figures: bool,
 ) -> Result<summary::Summary, OutputError> {
-    trace::write(&out.join("trace.csv"), trace)?;
     let summary = summary::Summary::of(trace, name, mode);
     summary.write(&out.join("summary.json"))?;
+    write_trace_and_figures(out, trace, name, figures)?;
+    Ok(summary)
+}
+
+/// Writes `trace.csv` and (when `figures`) `figures/`.
+pub fn write_trace_and_figures(
+    out: &Path,
+    trace: &crate::simulate::Trace,
+    name: &str,
+    figures: bool,
+) -> Result<(), OutputError> {
+    trace::write(&out.join("trace.csv"), trace)?;
     if figures {
         figures::write_all(&out.join("figures"), trace, name)?;
     }
-    Ok(summary)
+    Ok(())
 }

@@ -5,10 +5,11 @@ use std::path::Path;
 use serde::Serialize;
 
 use super::{io_err, OutputError};
-use crate::simulate::{LawSwitch, Trace};
+use crate::simulate::Trace;
+use shared_types::LawId;
 
 /// Percentiles of a latency distribution, ns.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
 pub struct Percentiles {
     /// Median.
     pub p50: u64,
@@ -18,8 +19,93 @@ pub struct Percentiles {
     pub p99: u64,
     /// 99.9th percentile.
     pub p999: u64,
+    /// 99.99th percentile.
+    pub p9999: u64,
     /// Maximum.
     pub max: u64,
+    /// Number of samples.
+    pub count: u64,
+}
+
+impl Percentiles {
+    /// The percentiles of an hdrhistogram.
+    pub fn of(h: &hdrhistogram::Histogram<u64>) -> Self {
+        if h.is_empty() {
+            return Self::default();
+        }
+        Self {
+            p50: h.value_at_quantile(0.50),
+            p90: h.value_at_quantile(0.90),
+            p99: h.value_at_quantile(0.99),
+            p999: h.value_at_quantile(0.999),
+            p9999: h.value_at_quantile(0.9999),
+            max: h.max(),
+            count: h.len(),
+        }
+    }
+}
+
+/// A law switch and its transient.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SwitchReport {
+    /// First tick of the new law.
+    pub tick: u64,
+    /// Its time, s.
+    pub t: f64,
+    /// Law before.
+    pub from: LawId,
+    /// Law after.
+    pub to: LawId,
+    /// |u(k) − u(k−1)| at the switch tick, N·m.
+    pub torque_jump: [f64; 2],
+    /// max |eᵢ| over the second after the switch, rad.
+    pub max_abs_error_next_1s: [f64; 2],
+    /// max |eᵢ| over the second before the switch, rad (for comparison).
+    pub max_abs_error_prev_1s: [f64; 2],
+}
+
+/// What only `supervisor run` measures.
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
+pub struct RunStats {
+    /// `lockstep` or `realtime`.
+    pub run_mode: String,
+    /// Stack name.
+    pub name: String,
+    /// Tick rate, Hz.
+    pub rate_hz: f64,
+    /// Deadline used by the plant, ns after the tick start (real-time).
+    pub deadline_ns: Option<u64>,
+    /// Round trip state published → torque received by the plant.
+    pub latency_ns: Percentiles,
+    /// Tick lateness against the ideal schedule (real-time only; empty in lockstep).
+    pub tick_jitter_ns: Percentiles,
+    /// Controller compute time (law step).
+    pub compute_ns: Percentiles,
+    /// State one-way latency (plant send → controller receive).
+    pub state_oneway_ns: Percentiles,
+    /// Torque one-way latency (controller send → plant receive).
+    pub torque_oneway_ns: Percentiles,
+    /// Misses by kind.
+    pub misses_no_torque: u64,
+    /// Misses by kind.
+    pub misses_non_finite: u64,
+    /// Ticks on which a fallback torque was applied.
+    pub fallback_ticks: u64,
+    /// Torques discarded because they answered another tick.
+    pub stale_torques: u64,
+    /// Torques discarded as repeats.
+    pub duplicate_torques: u64,
+    /// Ticks the supervisor never received a record of (counted, never silently dropped).
+    pub records_lost: u64,
+    /// What the children reported of their set-up (pinning, FIFO, mlock, deadline).
+    pub rt: std::collections::BTreeMap<String, String>,
+    /// Heap allocations in the steady-state loops (tick 1 on), as the children counted them.
+    pub steady_state_allocations: std::collections::BTreeMap<String, u64>,
+    /// Samples the children sent over the same span: iceoryx2 0.10 allocates once per send,
+    /// so `steady_state_allocations − iceoryx2_sends` is what tsm-rt's own code allocated.
+    pub iceoryx2_sends: std::collections::BTreeMap<String, u64>,
+    /// Why the run ended: `completed`, `stop command`, `signal`, or a fault.
+    pub ended_by: String,
 }
 
 /// Final adaptive estimates of both laws.
@@ -42,8 +128,8 @@ pub struct Summary {
     pub dt: f64,
     /// Rows in trace.csv.
     pub ticks: u64,
-    /// Law switches that took effect.
-    pub law_switches: Vec<LawSwitch>,
+    /// Law switches that took effect, with their transients.
+    pub law_switches: Vec<SwitchReport>,
     /// max |eᵢ| over t ≥ 2 s, rad (null when the run is shorter).
     pub max_abs_error_after_2s: Option<[f64; 2]>,
     /// max |uᵢ| over the run, N·m.
@@ -61,6 +147,9 @@ pub struct Summary {
     pub final_estimates: FinalEstimates,
     /// Null, or why the run stopped early.
     pub safety_stop: Option<String>,
+    /// `supervisor run` only.
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    pub run: Option<RunStats>,
 }
 
 /// Error band used for `settling_time_s`, rad.
@@ -111,15 +200,16 @@ impl Summary {
             mode: mode.to_string(),
             dt: trace.dt,
             ticks: trace.rows.len() as u64,
-            law_switches: trace.switches.clone(),
+            law_switches: trace.switches.iter().map(|sw| switch_report(trace, sw)).collect(),
             max_abs_error_after_2s: max_err,
             max_abs_torque: max_u,
             p99_abs_torque_after_2s: p99,
             settling_time_s: settled_since,
             saturation_ticks: trace.rows.iter().filter(|r| r.saturated).count() as u64,
-            deadline_misses: 0,
+            deadline_misses: trace.rows.iter().filter(|r| r.run.is_some_and(|x| x.miss != 0)).count() as u64,
             final_estimates: FinalEstimates { k_hat: est.k_hat, b_hat: est.b_hat },
             safety_stop: trace.safety_stop.as_ref().map(|s| s.reason.clone()),
+            run: None,
         }
     }
 
@@ -128,6 +218,34 @@ impl Summary {
         let text = serde_json::to_string_pretty(self)
             .map_err(|source| OutputError::Json { path: path.to_path_buf(), source })?;
         std::fs::write(path, text + "\n").map_err(io_err(path))
+    }
+}
+
+/// The transient of one switch, from the trace.
+fn switch_report(trace: &Trace, sw: &crate::simulate::LawSwitch) -> SwitchReport {
+    let k = sw.tick as usize;
+    let rows = &trace.rows;
+    let jump = match (k.checked_sub(1).and_then(|p| rows.get(p)), rows.get(k)) {
+        (Some(a), Some(b)) => [(b.u[0] - a.u[0]).abs(), (b.u[1] - a.u[1]).abs()],
+        _ => [0.0; 2],
+    };
+    let second = (1.0 / trace.dt).round() as usize;
+    let band = |from: usize, to: usize| -> [f64; 2] {
+        let mut m = [0.0_f64; 2];
+        for r in &rows[from.min(rows.len())..to.min(rows.len())] {
+            m[0] = m[0].max(r.e[0].abs());
+            m[1] = m[1].max(r.e[1].abs());
+        }
+        m
+    };
+    SwitchReport {
+        tick: sw.tick,
+        t: sw.tick as f64 * trace.dt,
+        from: sw.from,
+        to: sw.to,
+        torque_jump: jump,
+        max_abs_error_next_1s: band(k, k + second),
+        max_abs_error_prev_1s: band(k.saturating_sub(second), k),
     }
 }
 

@@ -4,7 +4,10 @@
 //! adds `qd1,qd2` (joint velocities), `s1,s2` (sliding variable of the active law),
 //! `k1..k7` and `b0..b2` (both laws' estimates after the tick's adaptation), `branch`
 //! (`first-tick`, `otherwise`, `switching`, `boundary-layer`) and `saturated` (0/1).
-//! Numbers are printed with Rust's `{}` for f64, which round-trips.
+//! Numbers are printed with Rust's `{}` for f64, which round-trips. `supervisor run` adds
+//! `fallback` (`none`, `hold`, `zero`, `damping`: what the plant applied when no valid torque
+//! came in time), `miss` (`none`, `no-torque`, `non-finite`), `stale`, `duplicate` (torques
+//! discarded at the tick), `roundtrip_ns`, `lateness_ns`, `compute_ns`.
 
 use std::io::Write;
 use std::path::Path;
@@ -17,13 +20,40 @@ use crate::simulate::{Trace, TraceRow};
 /// The header line (without newline) of the columns written by [`write_row`].
 pub const HEADER: &str = "t,qr1,qr2,q1,q2,e1,e2,u1,u2,law,qd1,qd2,s1,s2,k1,k2,k3,k4,k5,k6,k7,b0,b1,b2,branch,saturated";
 
-/// The name of a branch in the `branch` column.
-pub fn branch_name(b: Branch) -> &'static str {
+/// The extra header columns of `supervisor run`.
+pub const RUN_HEADER: &str = ",fallback,miss,stale,duplicate,roundtrip_ns,lateness_ns,compute_ns";
+
+/// The name of a branch in the `branch` column (`fallback` when no law output was applied).
+pub fn branch_name(b: Option<Branch>) -> &'static str {
     match b {
-        Branch::FirstTick => "first-tick",
-        Branch::Otherwise => "otherwise",
-        Branch::Switching => "switching",
-        Branch::BoundaryLayer => "boundary-layer",
+        Some(Branch::FirstTick) => "first-tick",
+        Some(Branch::Otherwise) => "otherwise",
+        Some(Branch::Switching) => "switching",
+        Some(Branch::BoundaryLayer) => "boundary-layer",
+        None => "fallback",
+    }
+}
+
+/// The name of a fallback code.
+pub fn fallback_name(code: u32) -> &'static str {
+    use shared_types::ipc::fallback_code::*;
+    match code {
+        NONE => "none",
+        HOLD => "hold",
+        ZERO => "zero",
+        DAMPING => "damping",
+        _ => "unknown",
+    }
+}
+
+/// The name of a miss code.
+pub fn miss_name(code: u32) -> &'static str {
+    use shared_types::ipc::miss_code::*;
+    match code {
+        NONE => "none",
+        NO_TORQUE => "no-torque",
+        NON_FINITE => "non-finite",
+        _ => "unknown",
     }
 }
 
@@ -53,7 +83,21 @@ pub fn write_row<W: Write>(w: &mut W, r: &TraceRow) -> std::io::Result<()> {
     for b in &r.estimates.b_hat {
         write!(w, ",{b}")?;
     }
-    write!(w, ",{},{}", branch_name(r.branch), u8::from(r.saturated))
+    write!(w, ",{},{}", branch_name(r.branch), u8::from(r.saturated))?;
+    if let Some(x) = &r.run {
+        write!(
+            w,
+            ",{},{},{},{},{},{},{}",
+            fallback_name(x.fallback),
+            miss_name(x.miss),
+            x.stale,
+            x.duplicate,
+            x.roundtrip_ns,
+            x.lateness_ns,
+            x.compute_ns
+        )?;
+    }
+    Ok(())
 }
 
 /// Writes `trace.csv` for a whole trace.
@@ -61,7 +105,7 @@ pub fn write(path: &Path, trace: &Trace) -> Result<(), OutputError> {
     let file = std::fs::File::create(path).map_err(io_err(path))?;
     let mut w = std::io::BufWriter::new(file);
     let mut body = || -> std::io::Result<()> {
-        writeln!(w, "{HEADER}")?;
+        writeln!(w, "{HEADER}{}", if trace.has_run_columns { RUN_HEADER } else { "" })?;
         for r in &trace.rows {
             write_row(&mut w, r)?;
             writeln!(w)?;

@@ -1,0 +1,306 @@
+//! The `controller-proc` process: waits for each state sample, steps the active law, publishes
+//! the torque.
+//!
+//! Law switches arrive on the controller command service, either for the next tick boundary
+//! (`supervisor switch`) or for a given tick (scheduled in the scenario); a switch takes effect
+//! before the law step of its tick, so the torque of that tick is the new law's. The loop
+//! allocates nothing, takes no lock and logs nothing.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
+use nalgebra::Vector2;
+use shared_types::ipc::{self, lifecycle_event, ControllerCommand, Lifecycle, TorqueSample, NEXT_TICK};
+use shared_types::reference::ReferencePoint;
+use shared_types::rt::{now_ns, setup_realtime, WaitStrategy};
+use shared_types::scenario::{RunMode, Scenario};
+use shared_types::stack::{create_node, StackServices};
+use shared_types::{alloc_count, signals, LawId};
+
+use crate::law::Branch;
+use crate::Controller;
+
+/// Command line of `controller-proc`.
+#[derive(clap::Parser, Debug)]
+#[command(
+    name = "controller-proc",
+    version,
+    about = "tsm-rt controller: the Chapter 3 and Chapter 4 laws, answering state samples with torques over iceoryx2"
+)]
+pub struct ControllerArgs {
+    /// Stack name (the services `tsm-rt/NAME/*`, created by `supervisor run`).
+    #[arg(long)]
+    pub name: String,
+    /// Scenario file (the supervisor passes the resolved one from its output directory).
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// Override a scenario key (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// How long to wait for the supervisor's services, s.
+    #[arg(long, default_value_t = 30.0)]
+    pub start_timeout: f64,
+    /// Exit when no state sample arrived for this long after the first one, s.
+    #[arg(long, default_value_t = 5.0)]
+    pub idle_timeout: f64,
+}
+
+const EXIT_USAGE: u8 = 2;
+const EXIT_FAULT: u8 = 1;
+
+fn lifecycle(event: u32, detail: &str) -> Lifecycle {
+    let mut l = Lifecycle { role: ipc::role::CONTROLLER, event, pid: std::process::id(), ..Lifecycle::default() };
+    ipc::put_text(&mut l.detail, detail);
+    l
+}
+
+/// The wire code of a law.
+pub fn law_code(l: LawId) -> u32 {
+    match l {
+        LawId::Ch3 => ipc::law_code::CH3,
+        LawId::Ch4 => ipc::law_code::CH4,
+    }
+}
+
+/// The law of a wire code.
+pub fn law_of(code: u32) -> Option<LawId> {
+    match code {
+        ipc::law_code::CH3 => Some(LawId::Ch3),
+        ipc::law_code::CH4 => Some(LawId::Ch4),
+        _ => None,
+    }
+}
+
+/// The wire code of a branch.
+pub fn branch_code(b: Branch) -> u32 {
+    match b {
+        Branch::FirstTick => 0,
+        Branch::Otherwise => 1,
+        Branch::Switching => 2,
+        Branch::BoundaryLayer => 3,
+    }
+}
+
+/// Runs `controller-proc` until the plant's last state or a stop.
+pub fn run(args: ControllerArgs) -> ExitCode {
+    signals::install();
+    if let Err(e) = ipc::validate_stack_name(&args.name) {
+        eprintln!("controller-proc: error: {e}");
+        return ExitCode::from(EXIT_USAGE);
+    }
+    let scenario = match Scenario::load(&args.scenario, &args.set) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("controller-proc: error: {e}");
+            return ExitCode::from(EXIT_USAGE);
+        }
+    };
+    match run_scenario(&args, &scenario) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("controller-proc: error: {e}");
+            ExitCode::from(EXIT_FAULT)
+        }
+    }
+}
+
+/// Pending scheduled switches, kept sorted by tick in a fixed array (no allocation).
+struct Pending {
+    items: [(u64, LawId); 64],
+    len: usize,
+}
+
+impl Pending {
+    fn push(&mut self, tick: u64, law: LawId) {
+        if self.len == self.items.len() {
+            return;
+        }
+        let mut i = self.len;
+        while i > 0 && self.items[i - 1].0 > tick {
+            self.items[i] = self.items[i - 1];
+            i -= 1;
+        }
+        self.items[i] = (tick, law);
+        self.len += 1;
+    }
+
+    /// The last law due at or before `tick`, removing every due entry.
+    fn due(&mut self, tick: u64) -> Option<LawId> {
+        let n = self.items[..self.len].iter().take_while(|(t, _)| *t <= tick).count();
+        if n == 0 {
+            return None;
+        }
+        let law = self.items[n - 1].1;
+        self.items.copy_within(n..self.len, 0);
+        self.len -= n;
+        Some(law)
+    }
+}
+
+fn run_scenario(args: &ControllerArgs, s: &Scenario) -> Result<(), String> {
+    let rt = &s.realtime;
+    let core = match rt.controller_core {
+        Some(c) if c < 0 => None,
+        Some(c) => Some(c as usize),
+        None if shared_types::rt::core_count() >= 2 => Some(1),
+        None => None,
+    };
+    let setup = setup_realtime(core, rt.fifo_priority, rt.mlockall);
+    for w in &setup.warnings {
+        tracing::warn!("controller-proc {}: {w}", args.name);
+    }
+    let node = create_node(&args.name, "controller").map_err(|e| e.to_string())?;
+    let services = StackServices::open(&node, &args.name, Duration::from_secs_f64(args.start_timeout))
+        .map_err(|e| e.to_string())?;
+    let state_sub = services.state.subscriber_builder().create().map_err(|e| format!("state subscriber: {e:?}"))?;
+    let torque_pub = services.torque.publisher_builder().create().map_err(|e| format!("torque publisher: {e:?}"))?;
+    let cmd_sub =
+        services.controller_cmd.subscriber_builder().create().map_err(|e| format!("command subscriber: {e:?}"))?;
+    let life_pub = services
+        .lifecycle
+        .publisher_builder()
+        .backpressure_strategy(BackpressureStrategy::DiscardData)
+        .create()
+        .map_err(|e| format!("lifecycle publisher: {e:?}"))?;
+
+    let mut controller = Controller::from_scenario(s);
+    let mut wait = WaitStrategy::new(rt.controller_wait);
+    wait.spin_margin_ns = (rt.spin_margin_us * 1e3) as u64;
+    let lockstep = rt.mode == RunMode::Lockstep;
+    let period_ns = (s.dt * 1e9).round() as u64;
+    let detail =
+        format!("ready: core {:?}, fifo {:?}, mlock {}", setup.pinned_core, setup.fifo_priority, setup.mlocked);
+    let _ = life_pub.send_copy(lifecycle(lifecycle_event::READY, &detail));
+
+    let mut pending = Pending { items: [(0, LawId::Ch3); 64], len: 0 };
+    let mut next_tick_switch: Option<LawId> = None;
+    let idle_ns = (args.idle_timeout * 1e9) as u64;
+    let start_deadline = now_ns() + (args.start_timeout * 1e9) as u64;
+    let mut last_state_at: Option<u64> = None;
+    let mut next_ideal: Option<u64> = None;
+    let mut answered: u64 = 0;
+    let mut allocations_steady: Option<u64> = None;
+
+    let outcome = loop {
+        if signals::stop_requested() {
+            break Ok("stopped by signal");
+        }
+        // Real-time hybrid/sleep: nap until shortly before the next tick is due.
+        if let (false, Some(t)) = (lockstep, next_ideal) {
+            if now_ns() < t {
+                wait.wait_until(t);
+            }
+        }
+        // Take the newest state; older ones are stale (the plant would refuse their torque).
+        let mut newest: Option<ipc::StateSample> = None;
+        while let Ok(Some(sample)) = state_sub.receive() {
+            newest = Some(*sample);
+        }
+        let Some(state) = newest else {
+            let now = now_ns();
+            match last_state_at {
+                Some(t) if now - t > idle_ns => break Err("no state from the plant (plant dead?)".to_string()),
+                None if now > start_deadline => {
+                    break Err("no state from the plant before the start timeout".to_string())
+                }
+                _ => {}
+            }
+            wait.between_polls();
+            continue;
+        };
+        let t_recv = now_ns();
+        last_state_at = Some(t_recv);
+        if state.tick == u64::MAX {
+            break Ok("plant finished");
+        }
+        // Commands: switches for the next tick boundary or a given tick.
+        while let Ok(Some(cmd)) = cmd_sub.receive() {
+            let c: ControllerCommand = *cmd;
+            if let Some(law) = law_of(c.law) {
+                if c.at_tick == NEXT_TICK {
+                    next_tick_switch = Some(law);
+                } else {
+                    pending.push(c.at_tick, law);
+                }
+            }
+        }
+        if let Some(law) = pending.due(state.tick) {
+            controller.switch_to(law);
+        }
+        if let Some(law) = next_tick_switch.take() {
+            controller.switch_to(law);
+        }
+        let reference = ReferencePoint {
+            qr: Vector2::from(state.qr),
+            qdr: Vector2::from(state.qdr),
+            qddr: Vector2::from(state.qddr),
+            r: Vector2::from(state.r),
+        };
+        let t_compute = now_ns();
+        let out = controller.step(state.tick, &Vector2::from(state.q), &Vector2::from(state.qd), &reference);
+        let compute_ns = now_ns() - t_compute;
+        let est = controller.estimates();
+        let torque = TorqueSample {
+            tick: state.tick,
+            state_seq: state.seq,
+            u: out.u.into(),
+            s: out.s.into(),
+            k_hat: est.k_hat,
+            b_hat: est.b_hat,
+            t_state_received_ns: t_recv,
+            t_torque_sent_ns: 0,
+            compute_ns,
+            law: law_code(out.law),
+            branch: branch_code(out.branch),
+            saturated: u32::from(out.saturated),
+            reserved: 0,
+        };
+        let _ = torque_pub.send_copy(TorqueSample { t_torque_sent_ns: now_ns(), ..torque });
+        answered += 1;
+        if answered == 2 {
+            allocations_steady = Some(alloc_count::allocations());
+        }
+        if !lockstep && wait.kind != shared_types::rt::WaitKind::Spin {
+            next_ideal = Some((state.t_ideal_ns + period_ns).saturating_sub(wait.spin_margin_ns));
+        }
+        if state.flags & ipc::STATE_LAST != 0 {
+            break Ok("last tick answered");
+        }
+    };
+    let steady = allocations_steady.map_or(0, |a| alloc_count::allocations() - a);
+    // One torque sent per answered tick after the second (iceoryx2 allocates once per send).
+    let sends = answered.saturating_sub(2);
+    let (event, detail) = match &outcome {
+        Ok(why) => (
+            lifecycle_event::EXITING,
+            format!("{why}; {answered} ticks; iceoryx2 sends {sends}; steady-state allocations {steady}"),
+        ),
+        Err(e) => (
+            lifecycle_event::FAILED,
+            format!("{e}; {answered} ticks; iceoryx2 sends {sends}; steady-state allocations {steady}"),
+        ),
+    };
+    let _ = life_pub.send_copy(lifecycle(event, &detail));
+    std::thread::sleep(Duration::from_millis(20));
+    outcome.map(|_| ())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pending_switches_fire_in_tick_order() {
+        let mut p = Pending { items: [(0, LawId::Ch3); 64], len: 0 };
+        p.push(400, LawId::Ch4);
+        p.push(100, LawId::Ch4);
+        p.push(200, LawId::Ch3);
+        assert_eq!(p.due(50), None);
+        assert_eq!(p.due(100), Some(LawId::Ch4));
+        assert_eq!(p.due(399), Some(LawId::Ch3));
+        assert_eq!(p.due(1000), Some(LawId::Ch4));
+        assert_eq!(p.due(1001), None);
+    }
+}

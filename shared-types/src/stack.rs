@@ -1,0 +1,233 @@
+//! The iceoryx2 services of one stack: created by the supervisor, opened (with retry) by the
+//! children, always with the same settings.
+
+use std::time::{Duration, Instant};
+
+use iceoryx2::config::Config;
+use iceoryx2::node::{Node, NodeBuilder, NodeState, NodeView};
+use iceoryx2::prelude::{CallbackProgression, NodeName, ServiceName, SignalHandlingMode};
+use iceoryx2::service::port_factory::{publish_subscribe, request_response};
+use iceoryx2::service::Service as _;
+
+use crate::ipc::{
+    ControlRequest, ControlResponse, ControllerCommand, Lifecycle, PlantCommand, ServiceNames, StateSample, TickRecord,
+    TorqueSample, RECORD_BUFFER,
+};
+
+/// The iceoryx2 service flavour of the stack (inter-process).
+pub type Ipc = iceoryx2::service::ipc::Service;
+
+/// A publish-subscribe port factory of the stack.
+pub type PubSub<T> = publish_subscribe::PortFactory<Ipc, T, ()>;
+
+/// The control (request-response) port factory.
+pub type ControlService = request_response::PortFactory<Ipc, ControlRequest, (), ControlResponse, ()>;
+
+/// What can go wrong setting up a stack's IPC.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum StackError {
+    /// A stack of this name is already running.
+    #[error("a stack named `{0}` is already running on this machine (see `supervisor list`)")]
+    NameInUse(String),
+    /// No stack of this name is running.
+    #[error("no stack named `{0}` is running on this machine (see `supervisor list`)")]
+    NoSuchStack(String),
+    /// The peer was built with different sample types.
+    #[error("service `{service}` exists with a different sample type than this build's `{ours}` (processes built from different versions of tsm-rt?)")]
+    IncompatibleTypes {
+        /// The service.
+        service: String,
+        /// This build's type name.
+        ours: String,
+    },
+    /// Shared memory ran out (a full /dev/shm, say).
+    #[error("cannot create shared memory for `{service}`: {detail} (is /dev/shm full? `df -h /dev/shm`)")]
+    OutOfMemory {
+        /// The service.
+        service: String,
+        /// The iceoryx2 error.
+        detail: String,
+    },
+    /// Any other iceoryx2 failure.
+    #[error("iceoryx2: {what}: {detail}")]
+    Iox {
+        /// What was being done.
+        what: String,
+        /// The iceoryx2 error.
+        detail: String,
+    },
+}
+
+fn iox(what: impl Into<String>) -> impl FnOnce(String) -> StackError {
+    move |detail| StackError::Iox { what: what.into(), detail }
+}
+
+/// The iceoryx2 configuration every tsm-rt process uses: the built-in defaults, so that no
+/// configuration file is looked up (and no warning printed) and all processes agree.
+pub fn iox_config() -> Config {
+    Config::default()
+}
+
+/// Creates a node named `tsm-rt/<stack>/<role>` (dead nodes of crashed processes are cleaned
+/// up on the way). Signal handling is left to the process.
+pub fn create_node(stack: &str, role: &str) -> Result<Node<Ipc>, StackError> {
+    let name = NodeName::new(&format!("tsm-rt/{stack}/{role}")).map_err(|e| iox("node name")(format!("{e:?}")))?;
+    NodeBuilder::new()
+        .name(&name)
+        .config(&iox_config())
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc>()
+        .map_err(|e| iox("create node")(format!("{e:?}")))
+}
+
+fn service_name(s: &str) -> Result<ServiceName, StackError> {
+    ServiceName::new(s).map_err(|e| iox(format!("service name {s}"))(format!("{e:?}")))
+}
+
+/// All the services of one stack.
+pub struct StackServices {
+    /// Names.
+    pub names: ServiceNames,
+    /// Plant → controller.
+    pub state: PubSub<StateSample>,
+    /// Controller → plant.
+    pub torque: PubSub<TorqueSample>,
+    /// Plant → supervisor.
+    pub record: PubSub<TickRecord>,
+    /// Supervisor → plant.
+    pub plant_cmd: PubSub<PlantCommand>,
+    /// Supervisor → controller.
+    pub controller_cmd: PubSub<ControllerCommand>,
+    /// Children → supervisor.
+    pub lifecycle: PubSub<Lifecycle>,
+    /// CLI → supervisor (supervisor and CLI only).
+    pub control: Option<ControlService>,
+}
+
+/// How an open or create failed, in the words of [`StackError`].
+fn classify(stack: &str, service: &str, ours: &str, debug: String) -> StackError {
+    if debug.contains("AlreadyExists") {
+        StackError::NameInUse(stack.to_string())
+    } else if debug.contains("IncompatibleTypes") {
+        StackError::IncompatibleTypes { service: service.to_string(), ours: ours.to_string() }
+    } else if debug.contains("DoesNotExist") {
+        StackError::NoSuchStack(stack.to_string())
+    } else if debug.contains("OutOfMemory") || debug.contains("InsufficientMemory") || debug.contains("SharedMemory") {
+        StackError::OutOfMemory { service: service.to_string(), detail: debug }
+    } else {
+        StackError::Iox { what: format!("service {service}"), detail: debug }
+    }
+}
+
+macro_rules! pubsub {
+    ($node:expr, $stack:expr, $name:expr, $ty:ty, $buffer:expr, $overflow:expr, $create:expr) => {{
+        let sn = service_name($name)?;
+        let builder = $node.service_builder(&sn).publish_subscribe::<$ty>();
+        let ours = core::any::type_name::<$ty>();
+        if $create {
+            builder
+                .max_publishers(2)
+                .max_subscribers(4)
+                .max_nodes(8)
+                .history_size(0)
+                .subscriber_max_buffer_size($buffer)
+                .enable_safe_overflow($overflow)
+                .create()
+                .map_err(|e| classify($stack, $name, ours, format!("{e:?}")))?
+        } else {
+            builder.open().map_err(|e| classify($stack, $name, ours, format!("{e:?}")))?
+        }
+    }};
+}
+
+impl StackServices {
+    fn build(node: &Node<Ipc>, stack: &str, create: bool, with_control: bool) -> Result<Self, StackError> {
+        let names = ServiceNames::of(stack);
+        // The control service is created first: it is what `list` and the CLI look for, and
+        // its AlreadyExists is the clearest "name in use".
+        let control = if with_control {
+            let sn = service_name(&names.control)?;
+            let b = node.service_builder(&sn).request_response::<ControlRequest, ControlResponse>();
+            let ours = core::any::type_name::<ControlRequest>();
+            let err = |e: String| classify(stack, &names.control, ours, e);
+            Some(if create {
+                b.max_clients(16).max_servers(1).max_nodes(24).create().map_err(|e| err(format!("{e:?}")))?
+            } else {
+                b.open().map_err(|e| err(format!("{e:?}")))?
+            })
+        } else {
+            None
+        };
+        let state = pubsub!(node, stack, &names.state, StateSample, 4, true, create);
+        let torque = pubsub!(node, stack, &names.torque, TorqueSample, 4, true, create);
+        let record = pubsub!(node, stack, &names.record, TickRecord, RECORD_BUFFER, false, create);
+        let plant_cmd = pubsub!(node, stack, &names.plant_cmd, PlantCommand, 16, false, create);
+        let controller_cmd = pubsub!(node, stack, &names.controller_cmd, ControllerCommand, 64, false, create);
+        let lifecycle = pubsub!(node, stack, &names.lifecycle, Lifecycle, 16, false, create);
+        Ok(Self { names, state, torque, record, plant_cmd, controller_cmd, lifecycle, control })
+    }
+
+    /// Creates every service of stack `stack` (the supervisor's job).
+    pub fn create(node: &Node<Ipc>, stack: &str) -> Result<Self, StackError> {
+        Self::build(node, stack, true, true)
+    }
+
+    /// Opens the services of stack `stack`, retrying while they do not exist yet, up to
+    /// `timeout` (children start while the supervisor may still be creating them).
+    pub fn open(node: &Node<Ipc>, stack: &str, timeout: Duration) -> Result<Self, StackError> {
+        let start = Instant::now();
+        loop {
+            match Self::build(node, stack, false, false) {
+                Err(StackError::NoSuchStack(_)) if start.elapsed() < timeout => {
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                other => return other,
+            }
+        }
+    }
+}
+
+/// Opens the control service of stack `stack` for a CLI verb.
+pub fn open_control(node: &Node<Ipc>, stack: &str) -> Result<ControlService, StackError> {
+    let names = ServiceNames::of(stack);
+    let sn = service_name(&names.control)?;
+    node.service_builder(&sn)
+        .request_response::<ControlRequest, ControlResponse>()
+        .open()
+        .map_err(|e| classify(stack, &names.control, core::any::type_name::<ControlRequest>(), format!("{e:?}")))
+}
+
+/// Liveness of the node `tsm-rt/<stack>/<role>`: `Some(true)` alive, `Some(false)` dead (its
+/// process died without cleaning up), `None` not found.
+pub fn node_alive(stack: &str, role: &str) -> Option<bool> {
+    let wanted = format!("tsm-rt/{stack}/{role}");
+    let mut found = None;
+    let _ = Node::<Ipc>::list(&iox_config(), |state| {
+        let (alive, details) = match &state {
+            NodeState::Alive(v) => (true, v.details().clone()),
+            NodeState::Dead(v) => (false, v.details().clone()),
+            _ => return CallbackProgression::Continue,
+        };
+        if details.is_some_and(|d| d.name().as_str() == wanted) {
+            found = Some(found.unwrap_or(false) || alive);
+        }
+        CallbackProgression::Continue
+    });
+    found
+}
+
+/// Names of the stacks whose control service exists on this machine.
+pub fn list_stacks() -> Result<Vec<String>, StackError> {
+    let mut out = Vec::new();
+    Ipc::list(&iox_config(), |details| {
+        let name = details.static_details.name().to_string();
+        if let Some(stack) = ServiceNames::stack_of_control(&name) {
+            out.push(stack.to_string());
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| iox("list services")(format!("{e:?}")))?;
+    out.sort();
+    out.dedup();
+    Ok(out)
+}

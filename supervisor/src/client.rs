@@ -1,0 +1,202 @@
+//! The CLI verbs aimed at a running stack: `switch`, `status`, `stats`, `stop`, `list`.
+//!
+//! Each opens the stack's control service (request-response) and waits for the supervisor's
+//! answer. A NAME with no stack behind it is an error (exit 2) at once; a stack whose supervisor
+//! does not answer within a second (it died) is an error too. Nothing here can hang.
+
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use controller_proc::process::{law_code, law_of};
+use shared_types::ipc::{self, health, request_kind, run_state, ControlRequest, ControlResponse};
+use shared_types::stack::{create_node, list_stacks, node_alive, open_control, StackError};
+use shared_types::LawId;
+
+use crate::run::stats::{from_wire, table};
+
+const EXIT_USAGE: u8 = 2;
+const EXIT_FAILED: u8 = 1;
+
+/// Why a request got no answer.
+#[derive(Debug, thiserror::Error)]
+pub enum ClientError {
+    /// The NAME is not valid.
+    #[error("{0}")]
+    Name(#[from] ipc::InvalidStackName),
+    /// No stack, or an iceoryx2 failure.
+    #[error("{0}")]
+    Stack(#[from] StackError),
+    /// The supervisor did not answer in time.
+    #[error("stack `{0}` does not answer (its supervisor has died or is stopping)")]
+    NoAnswer(String),
+    /// Sending failed.
+    #[error("cannot send the request to `{name}`: {detail}")]
+    Send {
+        /// Stack.
+        name: String,
+        /// iceoryx2 error.
+        detail: String,
+    },
+}
+
+/// Sends `req` to the stack `name` and waits up to `timeout` for the answer.
+pub fn request(name: &str, req: ControlRequest, timeout: Duration) -> Result<ControlResponse, ClientError> {
+    ipc::validate_stack_name(name)?;
+    let node = create_node(name, &format!("cli-{}", std::process::id()))?;
+    let service = open_control(&node, name)?;
+    let client = service
+        .client_builder()
+        .create()
+        .map_err(|e| ClientError::Send { name: name.into(), detail: format!("{e:?}") })?;
+    let pending =
+        client.send_copy(req).map_err(|e| ClientError::Send { name: name.into(), detail: format!("{e:?}") })?;
+    let start = Instant::now();
+    while start.elapsed() < timeout {
+        if let Ok(Some(resp)) = pending.receive() {
+            return Ok(*resp);
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    Err(ClientError::NoAnswer(name.into()))
+}
+
+fn fail(e: ClientError) -> ExitCode {
+    eprintln!("error: {e}");
+    ExitCode::from(EXIT_USAGE)
+}
+
+fn health_name(h: u32) -> &'static str {
+    match h {
+        health::STARTING => "starting",
+        health::ALIVE => "alive",
+        health::EXITED => "exited",
+        _ => "dead",
+    }
+}
+
+fn state_name(s: u32) -> &'static str {
+    match s {
+        run_state::STARTING => "starting",
+        run_state::RUNNING => "running",
+        _ => "stopping",
+    }
+}
+
+fn law_name(code: u32) -> String {
+    law_of(code).map_or("?".into(), |l| l.to_string())
+}
+
+/// `supervisor switch --name NAME --law LAW`: prints the tick at which the law took effect.
+pub fn switch(name: &str, law: LawId) -> ExitCode {
+    let req = ControlRequest { kind: request_kind::SWITCH, law: law_code(law) };
+    match request(name, req, Duration::from_secs(5)) {
+        Ok(r) if r.ok == 1 => {
+            let msg = ipc::get_text(&r.message);
+            if msg.contains("already active") {
+                println!("{law} is already active (tick {})", r.switch_tick);
+            } else {
+                println!("switched to {law} at tick {}", r.switch_tick);
+            }
+            ExitCode::SUCCESS
+        }
+        Ok(r) => {
+            eprintln!("error: switch to {law} refused: {}", ipc::get_text(&r.message));
+            ExitCode::from(EXIT_FAILED)
+        }
+        Err(e) => fail(e),
+    }
+}
+
+/// `supervisor status --name NAME`.
+pub fn status(name: &str) -> ExitCode {
+    match request(name, ControlRequest { kind: request_kind::STATUS, law: 0 }, Duration::from_secs(1)) {
+        Ok(r) => {
+            println!("stack       {name}: {}", ipc::get_text(&r.message));
+            println!("state       {}", state_name(r.state));
+            println!("mode        {}", if r.realtime == 1 { "realtime" } else { "lockstep" });
+            println!("active law  {}", law_name(r.active_law));
+            println!("tick        {} of {}", r.tick, r.ticks_total);
+            println!("rate        {} Hz", r.rate_hz);
+            println!("misses      {}", r.deadline_misses);
+            println!("plant-proc       {}", health_name(r.plant_health));
+            println!("controller-proc  {}", health_name(r.controller_health));
+            ExitCode::SUCCESS
+        }
+        Err(e) => fail(e),
+    }
+}
+
+/// `supervisor stats --name NAME`.
+pub fn stats(name: &str) -> ExitCode {
+    match request(name, ControlRequest { kind: request_kind::STATS, law: 0 }, Duration::from_secs(1)) {
+        Ok(r) => {
+            println!("stack {name}: tick {} of {}, {} deadline misses", r.tick, r.ticks_total, r.deadline_misses);
+            print!(
+                "{}",
+                table(&[
+                    ("round trip", from_wire(&r.roundtrip)),
+                    ("tick lateness", from_wire(&r.lateness)),
+                    ("compute", from_wire(&r.compute)),
+                    ("state one-way", from_wire(&r.state_oneway)),
+                    ("torque one-way", from_wire(&r.torque_oneway)),
+                ])
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => fail(e),
+    }
+}
+
+/// `supervisor stop --name NAME`: asks for an orderly stop and waits until the stack is gone
+/// (its output directory is then complete).
+pub fn stop(name: &str) -> ExitCode {
+    match request(name, ControlRequest { kind: request_kind::STOP, law: 0 }, Duration::from_secs(1)) {
+        Ok(r) => {
+            println!("stopping `{name}` after tick {}", r.tick);
+            let start = Instant::now();
+            while start.elapsed() < Duration::from_secs(60) {
+                if !list_stacks().unwrap_or_default().iter().any(|s| s == name) {
+                    println!("stopped; its output directory is complete");
+                    return ExitCode::SUCCESS;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            eprintln!("error: `{name}` acknowledged the stop but has not finished after 60 s");
+            ExitCode::from(EXIT_FAILED)
+        }
+        Err(e) => fail(e),
+    }
+}
+
+/// `supervisor list`: the stacks on this machine, with their state.
+pub fn list() -> ExitCode {
+    let stacks = match list_stacks() {
+        Ok(s) => s,
+        Err(e) => return fail(e.into()),
+    };
+    if stacks.is_empty() {
+        println!("no tsm-rt stacks are running");
+        return ExitCode::SUCCESS;
+    }
+    println!("{:<32} {:<10} {:<6} {:>10} {:>8}", "NAME", "STATE", "LAW", "TICK", "MISSES");
+    for name in stacks {
+        match request(&name, ControlRequest { kind: request_kind::STATUS, law: 0 }, Duration::from_millis(300)) {
+            Ok(r) => println!(
+                "{:<32} {:<10} {:<6} {:>10} {:>8}",
+                name,
+                state_name(r.state),
+                law_name(r.active_law),
+                r.tick,
+                r.deadline_misses
+            ),
+            Err(_) => {
+                let why = match node_alive(&name, "supervisor") {
+                    Some(false) | None => "stale (supervisor dead; cleaned up by the next stack)",
+                    Some(true) => "not answering",
+                };
+                println!("{name:<32} {why}");
+            }
+        }
+    }
+    ExitCode::SUCCESS
+}

@@ -1,0 +1,842 @@
+//! `supervisor run`: the three-process stack.
+//!
+//! The supervisor creates the stack's iceoryx2 services (the children only open them, with
+//! retry, so start-up has no race), spawns `plant-proc` and `controller-proc` under the stack
+//! NAME, waits until both say they are ready, sends the scheduled switches and START, then
+//! watches: it drains the plant's per-tick records (a deep, preallocated record service),
+//! aggregates the latencies with hdrhistogram, serves the CLI verbs over request-response,
+//! forwards law switches, watches the children's liveness and stops the run in order on
+//! `stop`, Ctrl-C or SIGTERM. At the end it writes trace.csv, summary.json and the figures.
+
+pub mod stats;
+
+use std::io::IsTerminal;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, ExitCode};
+use std::time::{Duration, Instant};
+
+use controller_proc::law::Branch;
+use controller_proc::process::{law_code, law_of};
+use controller_proc::Estimates;
+use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
+use nalgebra::Vector2;
+use shared_types::ipc::{
+    self, health, lifecycle_event, plant_cmd, request_kind, role, run_state, ControlResponse, ControllerCommand,
+    PlantCommand, TickRecord, NEXT_TICK, RECORD_BUFFER,
+};
+use shared_types::rt::{now_ns, WaitKind};
+use shared_types::scenario::{Fallback, RunMode, Scenario};
+use shared_types::stack::{create_node, StackError, StackServices};
+use shared_types::{signals, LawId};
+
+use crate::output::summary::{Percentiles, RunStats, Summary};
+use crate::simulate::{LawSwitch, RunColumns, SafetyStop, Trace, TraceRow};
+use stats::RunHistograms;
+
+const EXIT_FAULT: u8 = 1;
+const EXIT_USAGE: u8 = 2;
+
+/// Arguments of `supervisor run`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct RunArgs {
+    /// Scenario file (TOML).
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// Output directory (created): trace.csv, summary.json, figures/, scenario.toml.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Stack name (default: a fresh unique name, printed at start).
+    #[arg(long)]
+    pub name: Option<String>,
+    /// `lockstep` (the plant steps when the torque has arrived) or `realtime` (wall clock).
+    #[arg(long, value_parser = parse_mode)]
+    pub mode: Option<RunMode>,
+    /// Tick rate, Hz (sets dt = 1/rate; the run keeps its duration).
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// Run length, s.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Law active at tick 0.
+    #[arg(long)]
+    pub law: Option<LawId>,
+    /// Wait strategy of both children: spin, sleep or hybrid.
+    #[arg(long)]
+    pub wait: Option<WaitKind>,
+    /// Torque deadline after the tick start, µs.
+    #[arg(long)]
+    pub deadline_us: Option<f64>,
+    /// Fallback torque on a miss: hold, zero or damping.
+    #[arg(long, value_parser = parse_fallback)]
+    pub fallback: Option<Fallback>,
+    /// Core to pin plant-proc to (-1: none).
+    #[arg(long, allow_negative_numbers = true)]
+    pub plant_core: Option<i64>,
+    /// Core to pin controller-proc to (-1: none).
+    #[arg(long, allow_negative_numbers = true)]
+    pub controller_core: Option<i64>,
+    /// SCHED_FIFO priority for both children (needs CAP_SYS_NICE; a warning otherwise).
+    #[arg(long)]
+    pub fifo: Option<i32>,
+    /// mlockall in both children.
+    #[arg(long)]
+    pub mlock: bool,
+    /// Override a scenario key (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Do not spawn this process; wait for one started by hand (`plant` or `controller`).
+    #[arg(long, value_parser = ["plant", "controller"])]
+    pub external: Vec<String>,
+    /// How long to wait for the children to be ready, s (default 10; 120 with --external).
+    #[arg(long)]
+    pub ready_timeout: Option<f64>,
+    /// Skip drawing figures/.
+    #[arg(long)]
+    pub no_figures: bool,
+    /// No live progress line.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+fn parse_mode(s: &str) -> Result<RunMode, String> {
+    match s {
+        "lockstep" => Ok(RunMode::Lockstep),
+        "realtime" => Ok(RunMode::Realtime),
+        o => Err(format!("unknown mode `{o}` (expected lockstep or realtime)")),
+    }
+}
+
+fn parse_fallback(s: &str) -> Result<Fallback, String> {
+    match s {
+        "hold" => Ok(Fallback::Hold),
+        "zero" => Ok(Fallback::Zero),
+        "damping" => Ok(Fallback::Damping),
+        o => Err(format!("unknown fallback `{o}` (expected hold, zero or damping)")),
+    }
+}
+
+/// A fresh stack name: `run-<pid>-<time>`.
+pub fn fresh_name() -> String {
+    format!("run-{}-{:x}", std::process::id(), now_ns() % 0xffff_ffff)
+}
+
+/// The scenario of a run: the file, `--set`, then the dedicated flags.
+pub fn resolve_scenario(args: &RunArgs) -> Result<Scenario, String> {
+    let mut s = Scenario::load(&args.scenario, &args.set).map_err(|e| e.to_string())?;
+    if let Some(rate) = args.rate {
+        if !(rate.is_finite() && rate > 0.0) {
+            return Err(format!("--rate: must be a positive number of Hz, got {rate}"));
+        }
+        s.with_rate(rate);
+    }
+    if let Some(d) = args.duration {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(format!("--duration: must be a positive number of seconds, got {d}"));
+        }
+        s.with_duration(d);
+    }
+    if let Some(l) = args.law {
+        s.law = l;
+    }
+    let rt = &mut s.realtime;
+    if let Some(m) = args.mode {
+        rt.mode = m;
+    }
+    if let Some(w) = args.wait {
+        rt.plant_wait = w;
+        rt.controller_wait = w;
+    }
+    if args.deadline_us.is_some() {
+        rt.deadline_us = args.deadline_us;
+    }
+    if let Some(f) = args.fallback {
+        rt.fallback = f;
+    }
+    if args.plant_core.is_some() {
+        rt.plant_core = args.plant_core;
+    }
+    if args.controller_core.is_some() {
+        rt.controller_core = args.controller_core;
+    }
+    if args.fifo.is_some() {
+        rt.fifo_priority = args.fifo;
+    }
+    rt.mlockall |= args.mlock;
+    // Switches past a shortened run are dropped rather than refused.
+    let n = s.tick_count();
+    let keep: Vec<_> = s.switches.iter().filter(|sw| s.switch_tick(sw) < n).cloned().collect();
+    s.switches = keep;
+    s.validate().map_err(|(key, reason)| {
+        format!("{}: key `{key}` (after the command-line flags): {reason}", args.scenario.display())
+    })?;
+    Ok(s)
+}
+
+/// Where the child binaries are: `$TSM_RT_BIN_DIR`, else beside this executable.
+pub fn child_binary(name: &str) -> Result<PathBuf, String> {
+    let dir = match std::env::var_os("TSM_RT_BIN_DIR") {
+        Some(d) => PathBuf::from(d),
+        None => std::env::current_exe()
+            .map_err(|e| format!("cannot locate the supervisor executable: {e}"))?
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_default(),
+    };
+    let path = dir.join(name);
+    if path.is_file() {
+        Ok(path)
+    } else {
+        Err(format!(
+            "cannot find `{name}` in {} (build the workspace: cargo build --release, or set TSM_RT_BIN_DIR)",
+            dir.display()
+        ))
+    }
+}
+
+/// One child process and what the supervisor knows of it.
+struct ChildProc {
+    role: &'static str,
+    child: Option<Child>,
+    health: u32,
+    ready: bool,
+    detail: String,
+    exit: Option<String>,
+}
+
+impl ChildProc {
+    fn poll(&mut self) {
+        if let Some(c) = &mut self.child {
+            if let Ok(Some(status)) = c.try_wait() {
+                self.exit = Some(status.to_string());
+                self.health = if status.success() { health::EXITED } else { health::DEAD };
+                self.child = None;
+            }
+        }
+    }
+
+    fn alive(&self) -> bool {
+        self.health == health::ALIVE || self.health == health::STARTING
+    }
+}
+
+/// The live state the control server reports.
+struct Live {
+    name: String,
+    state: u32,
+    active_law: LawId,
+    tick: Option<u64>,
+    ticks_total: u64,
+    misses: u64,
+    rate_hz: f64,
+    realtime: bool,
+}
+
+fn law_from(code: u32, fallback: LawId) -> LawId {
+    law_of(code).unwrap_or(fallback)
+}
+
+fn branch_of(code: u32) -> Option<Branch> {
+    match code {
+        0 => Some(Branch::FirstTick),
+        1 => Some(Branch::Otherwise),
+        2 => Some(Branch::Switching),
+        3 => Some(Branch::BoundaryLayer),
+        _ => None,
+    }
+}
+
+/// The trace row of a record.
+fn row_of(r: &TickRecord, realtime: bool, dt: f64, default_law: LawId) -> TraceRow {
+    let q = Vector2::from(r.q);
+    let qr = Vector2::from(r.qr);
+    TraceRow {
+        tick: r.tick,
+        t: r.tick as f64 * dt,
+        qr,
+        x: plant_proc::JointState { q, qd: Vector2::from(r.qd) },
+        e: q - qr,
+        u: Vector2::from(r.u),
+        law: law_from(r.law, default_law),
+        s: Vector2::from(r.s),
+        branch: if r.fallback == ipc::fallback_code::NONE { branch_of(r.branch) } else { None },
+        saturated: r.saturated != 0,
+        estimates: Estimates { k_hat: r.k_hat, b_hat: r.b_hat },
+        run: Some(RunColumns {
+            fallback: r.fallback,
+            miss: r.miss,
+            stale: r.stale,
+            duplicate: r.duplicate,
+            roundtrip_ns: if r.t_torque_received_ns != 0 {
+                r.t_torque_received_ns.saturating_sub(r.t_state_sent_ns)
+            } else {
+                0
+            },
+            lateness_ns: if realtime { r.t_wake_ns.saturating_sub(r.t_ideal_ns) } else { 0 },
+            compute_ns: r.compute_ns,
+        }),
+    }
+}
+
+fn spawn(role: &'static str, binary: &str, name: &str, scenario: &Path) -> Result<ChildProc, String> {
+    let path = child_binary(binary)?;
+    let child = std::process::Command::new(&path)
+        .arg("--name")
+        .arg(name)
+        .arg("--scenario")
+        .arg(scenario)
+        // Own process group: a terminal's Ctrl-C reaches the supervisor only, which stops the
+        // children in order.
+        .process_group(0)
+        .spawn()
+        .map_err(|e| format!("cannot start {}: {e}", path.display()))?;
+    Ok(ChildProc {
+        role,
+        child: Some(child),
+        health: health::STARTING,
+        ready: false,
+        detail: String::new(),
+        exit: None,
+    })
+}
+
+/// Runs `supervisor run`.
+pub fn run(args: RunArgs) -> ExitCode {
+    signals::install();
+    let name = args.name.clone().unwrap_or_else(fresh_name);
+    if let Err(e) = ipc::validate_stack_name(&name) {
+        eprintln!("error: --name: {e}");
+        return ExitCode::from(EXIT_USAGE);
+    }
+    let scenario = match resolve_scenario(&args) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(EXIT_USAGE);
+        }
+    };
+    match Supervisor::start(&args, name, scenario) {
+        Ok(sup) => sup.supervise(&args),
+        Err((code, msg)) => {
+            eprintln!("error: {msg}");
+            ExitCode::from(code)
+        }
+    }
+}
+
+struct Supervisor {
+    name: String,
+    scenario: Scenario,
+    out: PathBuf,
+    /// Kept alive for the run: its services and ports live as long as the node.
+    _node: iceoryx2::node::Node<shared_types::stack::Ipc>,
+    services: StackServices,
+    children: Vec<ChildProc>,
+    live: Live,
+}
+
+impl Supervisor {
+    fn start(args: &RunArgs, name: String, scenario: Scenario) -> Result<Self, (u8, String)> {
+        let usage = |m: String| (EXIT_USAGE, m);
+        crate::output::create_dir(&args.out).map_err(|e| usage(e.to_string()))?;
+        let resolved = args.out.join("scenario.toml");
+        let text = toml::to_string(&scenario).map_err(|e| usage(format!("cannot write the resolved scenario: {e}")))?;
+        std::fs::write(&resolved, text).map_err(|e| usage(format!("{}: {e}", resolved.display())))?;
+
+        let node = create_node(&name, "supervisor").map_err(|e| usage(e.to_string()))?;
+        let services = match StackServices::create(&node, &name) {
+            Ok(s) => s,
+            Err(e @ StackError::NameInUse(_)) => return Err(usage(e.to_string())),
+            Err(e) => return Err(usage(e.to_string())),
+        };
+        let mut children = Vec::new();
+        for (role_name, binary) in [("plant", "plant-proc"), ("controller", "controller-proc")] {
+            if args.external.iter().any(|e| e == role_name) {
+                children.push(ChildProc {
+                    role: role_name,
+                    child: None,
+                    health: health::STARTING,
+                    ready: false,
+                    detail: "external".into(),
+                    exit: None,
+                });
+            } else {
+                match spawn(role_name, binary, &name, &resolved) {
+                    Ok(c) => children.push(c),
+                    Err(e) => {
+                        for c in &mut children {
+                            if let Some(ch) = &mut c.child {
+                                let _ = ch.kill();
+                                let _ = ch.wait();
+                            }
+                        }
+                        return Err(usage(e));
+                    }
+                }
+            }
+        }
+        let live = Live {
+            name: name.clone(),
+            state: run_state::STARTING,
+            active_law: scenario.law,
+            tick: None,
+            ticks_total: scenario.tick_count(),
+            misses: 0,
+            rate_hz: scenario.rate_hz(),
+            realtime: scenario.realtime.mode == RunMode::Realtime,
+        };
+        Ok(Self { name, scenario, out: args.out.clone(), _node: node, services, children, live })
+    }
+
+    fn supervise(mut self, args: &RunArgs) -> ExitCode {
+        let s = self.scenario.clone();
+        let realtime = s.realtime.mode == RunMode::Realtime;
+        let n = s.tick_count();
+        eprintln!(
+            "tsm-rt: stack `{}`: {} ({} ticks at {} Hz, {}), output {}",
+            self.name,
+            s.display_name(),
+            n,
+            s.rate_hz(),
+            if realtime { "realtime" } else { "lockstep" },
+            self.out.display()
+        );
+        let ports = match Ports::new(&self.services) {
+            Ok(p) => p,
+            Err(e) => {
+                self.kill_children();
+                eprintln!("error: {e}");
+                return ExitCode::from(EXIT_USAGE);
+            }
+        };
+        let mut trace = Trace {
+            has_run_columns: true,
+            dt: s.dt,
+            rows: Vec::with_capacity(n as usize),
+            switches: Vec::new(),
+            safety_stop: None,
+        };
+        let mut hist = RunHistograms::default();
+        let mut run = RunStats {
+            run_mode: if realtime { "realtime".into() } else { "lockstep".into() },
+            name: self.name.clone(),
+            rate_hz: s.rate_hz(),
+            ..RunStats::default()
+        };
+        let mut pending_switches: Vec<(PendingRequest, LawId)> = Vec::new();
+        let mut stop_sent = false;
+        let mut ended_by: Option<String> = None;
+        let mut fault: Option<String> = None;
+        let mut done = false;
+        let mut last_progress = Instant::now();
+        let progress = !args.quiet && std::io::stderr().is_terminal();
+
+        // 1. Ready handshake.
+        let ready_timeout =
+            Duration::from_secs_f64(args.ready_timeout.unwrap_or(if args.external.is_empty() { 10.0 } else { 120.0 }));
+        let t_start = Instant::now();
+        while !self.children.iter().all(|c| c.ready) {
+            self.drain_lifecycle(&ports, &mut run);
+            for c in &mut self.children {
+                c.poll();
+            }
+            if let Some(c) = self.children.iter().find(|c| !c.alive()) {
+                let msg = format!("{} exited during start-up ({})", c.role, c.exit.clone().unwrap_or_default());
+                self.kill_children();
+                eprintln!("error: {msg}");
+                return ExitCode::from(EXIT_USAGE);
+            }
+            if signals::stop_requested() || t_start.elapsed() > ready_timeout {
+                let why = if signals::stop_requested() { "interrupted" } else { "timed out" };
+                let waiting: Vec<&str> = self.children.iter().filter(|c| !c.ready).map(|c| c.role).collect();
+                self.kill_children();
+                eprintln!("error: start-up {why} waiting for {}", waiting.join(" and "));
+                return ExitCode::from(EXIT_USAGE);
+            }
+            self.serve(&ports, &mut pending_switches, &mut stop_sent, &hist);
+            std::thread::sleep(Duration::from_millis(1));
+        }
+
+        // 2. Scheduled switches (the same path as `supervisor switch`), then START.
+        for (tick, law) in crate::simulate::scheduled_switches(&s) {
+            let _ =
+                ports.ctrl_cmd.send_copy(ControllerCommand { law: law_code(law), reserved: 0, at_tick: tick, id: 0 });
+        }
+        // Let the command reach the controller before the first state does.
+        std::thread::sleep(Duration::from_millis(5));
+        let t0 = now_ns() + 20_000_000;
+        let _ = ports.plant_cmd.send_copy(PlantCommand { kind: plant_cmd::START, reserved: 0, t0_ns: t0 });
+        self.live.state = run_state::RUNNING;
+
+        // 3. Watch.
+        let mut expected: u64 = 0;
+        while !done {
+            // Records.
+            let mut drained = 0;
+            while let Ok(Some(sample)) = ports.record.receive() {
+                let r: TickRecord = *sample;
+                drop(sample);
+                if r.tick > expected {
+                    run.records_lost += r.tick - expected;
+                }
+                if r.tick < expected && !trace.rows.is_empty() {
+                    continue;
+                }
+                expected = r.tick + 1;
+                let row = row_of(&r, realtime, s.dt, s.law);
+                if let Some(prev) = trace.rows.last() {
+                    if prev.law != row.law && r.fallback == ipc::fallback_code::NONE {
+                        trace.switches.push(LawSwitch { tick: r.tick, from: prev.law, to: row.law });
+                        // Answer the `switch` requests this satisfies.
+                        let mut i = 0;
+                        while i < pending_switches.len() {
+                            if pending_switches[i].1 == row.law {
+                                let (req, _) = pending_switches.swap_remove(i);
+                                let mut resp = self.response(&hist);
+                                resp.ok = 1;
+                                resp.switch_tick = r.tick;
+                                let _ = req.send_copy(resp);
+                            } else {
+                                i += 1;
+                            }
+                        }
+                    }
+                }
+                if r.fallback == ipc::fallback_code::NONE {
+                    self.live.active_law = row.law;
+                } else {
+                    run.fallback_ticks += 1;
+                }
+                match r.miss {
+                    ipc::miss_code::NO_TORQUE => run.misses_no_torque += 1,
+                    ipc::miss_code::NON_FINITE => run.misses_non_finite += 1,
+                    _ => {}
+                }
+                run.stale_torques += u64::from(r.stale);
+                run.duplicate_torques += u64::from(r.duplicate);
+                hist.add(&r, realtime);
+                self.live.tick = Some(r.tick);
+                self.live.misses = run.misses_no_torque + run.misses_non_finite;
+                trace.rows.push(row);
+                if r.flags & ipc::RECORD_LAST != 0 {
+                    done = true;
+                }
+                drained += 1;
+                if drained > 100_000 {
+                    break;
+                }
+            }
+            self.drain_lifecycle(&ports, &mut run);
+            self.serve(&ports, &mut pending_switches, &mut stop_sent, &hist);
+            if stop_sent && ended_by.is_none() {
+                ended_by = Some("stop command".into());
+            }
+            if signals::stop_requested() && !stop_sent {
+                let _ = ports.plant_cmd.send_copy(PlantCommand { kind: plant_cmd::STOP, ..Default::default() });
+                stop_sent = true;
+                ended_by = Some("signal".into());
+            }
+            for c in &mut self.children {
+                c.poll();
+            }
+            let plant_gone = !self.children[0].alive() || self.children[0].health == health::EXITED;
+            if plant_gone && !done {
+                // Take what is still buffered, then end.
+                while let Ok(Some(sample)) = ports.record.receive() {
+                    let r: TickRecord = *sample;
+                    if r.tick >= expected {
+                        run.records_lost += r.tick - expected;
+                        expected = r.tick + 1;
+                        hist.add(&r, realtime);
+                        trace.rows.push(row_of(&r, realtime, s.dt, s.law));
+                    }
+                }
+                self.drain_lifecycle(&ports, &mut run);
+                let why = self.children[0].exit.clone().unwrap_or_else(|| "vanished".into());
+                fault.get_or_insert_with(|| {
+                    let detail = self.children[0].detail.clone();
+                    format!(
+                        "plant-proc ended before the last tick ({why}){}",
+                        if detail.is_empty() { String::new() } else { format!(": {detail}") }
+                    )
+                });
+                done = true;
+            }
+            if progress && last_progress.elapsed() > Duration::from_millis(250) {
+                last_progress = Instant::now();
+                let rt99 = hist.roundtrip.value_at_quantile(0.99) as f64 / 1e3;
+                eprint!(
+                    "\r  tick {:>8}/{n}  misses {:>6}  law {}  p99 round trip {:>8.1} µs ",
+                    self.live.tick.map_or(0, |t| t + 1),
+                    self.live.misses,
+                    self.live.active_law,
+                    rt99
+                );
+            }
+            if !done {
+                shared_types::rt::sleep_until_ns(now_ns() + 1_000_000);
+            }
+        }
+        if progress {
+            eprintln!();
+        }
+        self.live.state = run_state::STOPPING;
+
+        // 4. Children leave: the controller on the plant's last state; wait, then insist.
+        let deadline = Instant::now() + Duration::from_secs(3);
+        while self.children.iter().any(|c| c.child.is_some()) && Instant::now() < deadline {
+            self.drain_lifecycle(&ports, &mut run);
+            for c in &mut self.children {
+                c.poll();
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        self.drain_lifecycle(&ports, &mut run);
+        for c in &mut self.children {
+            if let Some(ch) = &mut c.child {
+                tracing::warn!("{} did not exit; killing it", c.role);
+                let _ = ch.kill();
+                let _ = ch.wait();
+                c.child = None;
+            }
+        }
+        for (req, _) in pending_switches.drain(..) {
+            let mut resp = self.response(&hist);
+            ipc::put_text(&mut resp.message, "the run ended before the switch took effect");
+            let _ = req.send_copy(resp);
+        }
+
+        // 5. Records.
+        if let Some(f) = &fault {
+            let tick = trace.rows.last().map_or(0, |r| r.tick + 1);
+            trace.safety_stop = Some(SafetyStop { tick, reason: f.clone() });
+        }
+        run.ended_by = ended_by.unwrap_or_else(|| if fault.is_some() { "fault".into() } else { "completed".into() });
+        run.latency_ns = Percentiles::of(&hist.roundtrip);
+        run.tick_jitter_ns = Percentiles::of(&hist.lateness);
+        run.compute_ns = Percentiles::of(&hist.compute);
+        run.state_oneway_ns = Percentiles::of(&hist.state_oneway);
+        run.torque_oneway_ns = Percentiles::of(&hist.torque_oneway);
+        let mut summary = Summary::of(&trace, s.display_name(), "run");
+        summary.run = Some(run.clone());
+        let written = crate::output::write_trace_and_figures(&self.out, &trace, s.display_name(), !args.no_figures)
+            .and_then(|()| summary.write(&self.out.join("summary.json")));
+        if let Err(e) = written {
+            eprintln!("error: {e}");
+            return ExitCode::from(EXIT_FAULT);
+        }
+        println!("{}", crate::output::summary::one_line(&summary));
+        println!(
+            "deadline misses {} (no torque {}, non-finite {}), stale {}, duplicate {}, records lost {}",
+            summary.deadline_misses,
+            run.misses_no_torque,
+            run.misses_non_finite,
+            run.stale_torques,
+            run.duplicate_torques,
+            run.records_lost
+        );
+        print!(
+            "{}",
+            stats::table(&[
+                ("round trip", run.latency_ns),
+                ("tick lateness", run.tick_jitter_ns),
+                ("compute", run.compute_ns),
+                ("state one-way", run.state_oneway_ns),
+                ("torque one-way", run.torque_oneway_ns),
+            ])
+        );
+        println!("wrote {}", self.out.display());
+        match &fault {
+            Some(f) => {
+                eprintln!("safety stop: {f}");
+                ExitCode::from(EXIT_FAULT)
+            }
+            None => ExitCode::SUCCESS,
+        }
+    }
+
+    fn kill_children(&mut self) {
+        for c in &mut self.children {
+            if let Some(ch) = &mut c.child {
+                let _ = ch.kill();
+                let _ = ch.wait();
+            }
+            c.child = None;
+        }
+    }
+
+    fn drain_lifecycle(&mut self, ports: &Ports, run: &mut RunStats) {
+        while let Ok(Some(sample)) = ports.lifecycle.receive() {
+            let l = *sample;
+            let idx = match l.role {
+                role::PLANT => 0,
+                role::CONTROLLER => 1,
+                _ => continue,
+            };
+            let detail = ipc::get_text(&l.detail);
+            let c = &mut self.children[idx];
+            match l.event {
+                lifecycle_event::READY => {
+                    c.ready = true;
+                    c.health = health::ALIVE;
+                    run.rt.insert(c.role.to_string(), detail.clone());
+                }
+                lifecycle_event::EXITING | lifecycle_event::FAILED => {
+                    if let Some(n) = number_after(&detail, "steady-state allocations ") {
+                        run.steady_state_allocations.insert(c.role.to_string(), n);
+                    }
+                    if let Some(n) = number_after(&detail, "iceoryx2 sends ") {
+                        run.iceoryx2_sends.insert(c.role.to_string(), n);
+                    }
+                    if l.event == lifecycle_event::FAILED {
+                        tracing::warn!("{} reports: {detail}", c.role);
+                    }
+                    c.detail = detail;
+                }
+                _ => {}
+            }
+        }
+    }
+
+    fn response(&self, hist: &RunHistograms) -> ControlResponse {
+        let l = &self.live;
+        let mut r = ControlResponse {
+            ok: 1,
+            state: l.state,
+            active_law: law_code(l.active_law),
+            plant_health: self.children[0].health,
+            controller_health: self.children[1].health,
+            realtime: u32::from(l.realtime),
+            tick: l.tick.unwrap_or(0),
+            ticks_total: l.ticks_total,
+            switch_tick: 0,
+            deadline_misses: l.misses,
+            rate_hz: l.rate_hz,
+            roundtrip: stats::wire(&hist.roundtrip),
+            lateness: stats::wire(&hist.lateness),
+            compute: stats::wire(&hist.compute),
+            state_oneway: stats::wire(&hist.state_oneway),
+            torque_oneway: stats::wire(&hist.torque_oneway),
+            ..ControlResponse::default()
+        };
+        ipc::put_text(&mut r.message, &format!("{} ({})", l.name, self.scenario.display_name()));
+        r
+    }
+
+    fn serve(
+        &mut self,
+        ports: &Ports,
+        pending: &mut Vec<(PendingRequest, LawId)>,
+        stop_sent: &mut bool,
+        hist: &RunHistograms,
+    ) {
+        while let Ok(Some(req)) = ports.server.receive() {
+            let kind = req.kind;
+            let law = law_of(req.law);
+            let mut resp = self.response(hist);
+            match kind {
+                request_kind::STATUS | request_kind::STATS => {
+                    let _ = req.send_copy(resp);
+                }
+                request_kind::STOP => {
+                    if !*stop_sent {
+                        let _ = ports.plant_cmd.send_copy(PlantCommand { kind: plant_cmd::STOP, ..Default::default() });
+                        *stop_sent = true;
+                    }
+                    let _ = req.send_copy(resp);
+                }
+                request_kind::SWITCH => match law {
+                    Some(l) if self.live.state != run_state::RUNNING => {
+                        resp.ok = 0;
+                        ipc::put_text(&mut resp.message, &format!("the stack is not running; cannot switch to {l}"));
+                        let _ = req.send_copy(resp);
+                    }
+                    Some(l) if l == self.live.active_law && pending.is_empty() => {
+                        resp.ok = 1;
+                        resp.switch_tick = self.live.tick.unwrap_or(0);
+                        ipc::put_text(&mut resp.message, &format!("{l} is already active"));
+                        let _ = req.send_copy(resp);
+                    }
+                    Some(l) => {
+                        let _ = ports.ctrl_cmd.send_copy(ControllerCommand {
+                            law: law_code(l),
+                            reserved: 0,
+                            at_tick: NEXT_TICK,
+                            id: 0,
+                        });
+                        pending.push((req, l));
+                    }
+                    None => {
+                        resp.ok = 0;
+                        ipc::put_text(&mut resp.message, "unknown law");
+                        let _ = req.send_copy(resp);
+                    }
+                },
+                _ => {
+                    resp.ok = 0;
+                    ipc::put_text(&mut resp.message, "unknown request");
+                    let _ = req.send_copy(resp);
+                }
+            }
+        }
+    }
+}
+
+/// The number right after `key` in `text`.
+fn number_after(text: &str, key: &str) -> Option<u64> {
+    let rest = &text[text.find(key)? + key.len()..];
+    rest.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok()
+}
+
+/// A `switch` request held until its switch shows in the records.
+type PendingRequest =
+    iceoryx2::active_request::ActiveRequest<shared_types::stack::Ipc, ipc::ControlRequest, (), ControlResponse, ()>;
+
+/// The supervisor's ports.
+struct Ports {
+    record: iceoryx2::port::subscriber::Subscriber<shared_types::stack::Ipc, TickRecord, ()>,
+    lifecycle: iceoryx2::port::subscriber::Subscriber<shared_types::stack::Ipc, ipc::Lifecycle, ()>,
+    plant_cmd: iceoryx2::port::publisher::Publisher<shared_types::stack::Ipc, PlantCommand, ()>,
+    ctrl_cmd: iceoryx2::port::publisher::Publisher<shared_types::stack::Ipc, ControllerCommand, ()>,
+    server: iceoryx2::port::server::Server<shared_types::stack::Ipc, ipc::ControlRequest, (), ControlResponse, ()>,
+}
+
+impl Ports {
+    fn new(s: &StackServices) -> Result<Self, String> {
+        fn e(what: &'static str) -> impl Fn(String) -> String {
+            move |err| format!("{what}: {err}")
+        }
+        Ok(Self {
+            record: s
+                .record
+                .subscriber_builder()
+                .buffer_size(RECORD_BUFFER)
+                .create()
+                .map_err(|x| e("record subscriber")(format!("{x:?}")))?,
+            lifecycle: s
+                .lifecycle
+                .subscriber_builder()
+                .create()
+                .map_err(|x| e("lifecycle subscriber")(format!("{x:?}")))?,
+            plant_cmd: s
+                .plant_cmd
+                .publisher_builder()
+                .backpressure_strategy(BackpressureStrategy::DiscardData)
+                .create()
+                .map_err(|x| e("plant command publisher")(format!("{x:?}")))?,
+            ctrl_cmd: s
+                .controller_cmd
+                .publisher_builder()
+                .backpressure_strategy(BackpressureStrategy::DiscardData)
+                .create()
+                .map_err(|x| e("controller command publisher")(format!("{x:?}")))?,
+            server: s
+                .control
+                .as_ref()
+                .expect("the supervisor creates the control service")
+                .server_builder()
+                .create()
+                .map_err(|x| e("control server")(format!("{x:?}")))?,
+        })
+    }
+}

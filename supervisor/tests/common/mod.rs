@@ -1,0 +1,75 @@
+//! Helpers for the stack tests: run the built binaries, read their outputs.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The supervisor binary under test (plant-proc and controller-proc sit beside it).
+pub fn supervisor() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_supervisor"))
+}
+
+/// The workspace root.
+pub fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+}
+
+/// A fresh scratch directory for one test.
+pub fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("tsm-stack-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A stack name unique to this test process.
+pub fn stack_name(tag: &str) -> String {
+    format!("t{}-{tag}", std::process::id())
+}
+
+/// Panics with the output of a failed command.
+pub fn check(o: &Output, what: &str) {
+    assert!(
+        o.status.success(),
+        "{what} failed ({}):\nstdout:\n{}\nstderr:\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// `supervisor simulate` of a scenario into `out` (extra `--set`s allowed).
+pub fn simulate(scenario: &Path, out: &Path, set: &[&str]) {
+    let mut c = supervisor();
+    c.args(["simulate", "--no-figures", "--scenario"]).arg(scenario).arg("--out").arg(out);
+    for s in set {
+        c.args(["--set", s]);
+    }
+    check(&c.output().unwrap(), "simulate");
+}
+
+/// The first ten columns of trace.csv, as text lines.
+pub fn first_ten_columns(dir: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(dir.join("trace.csv")).unwrap();
+    text.lines().map(|l| l.split(',').take(10).collect::<Vec<_>>().join(",")).collect()
+}
+
+/// The rows of trace.csv as (header, rows of fields).
+pub fn trace(dir: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(dir.join("trace.csv")).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap().split(',').map(String::from).collect();
+    (header, lines.map(|l| l.split(',').map(String::from).collect()).collect())
+}
+
+/// summary.json.
+pub fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+/// Checks the percentile objects of a run's summary are present, finite and ordered.
+pub fn check_percentiles(s: &serde_json::Value, key: &str) {
+    let p = &s[key];
+    let v: Vec<u64> = ["p50", "p90", "p99", "p999", "max"].iter().map(|k| p[k].as_u64().unwrap_or_else(|| panic!("{key}.{k}"))).collect();
+    assert!(v.windows(2).all(|w| w[0] <= w[1]), "{key} not ordered: {v:?}");
+}

@@ -1,0 +1,176 @@
+//! The three-process stack in lockstep: bit-identical to `simulate`, scheduled switches,
+//! parallel stacks, allocation accounting, hand-started children, names in use.
+
+mod common;
+use common::*;
+
+use std::path::PathBuf;
+
+fn run_lockstep(scenario: &std::path::Path, out: &std::path::Path, name: &str, extra: &[&str]) -> std::process::Output {
+    let mut c = supervisor();
+    c.args(["run", "--mode", "lockstep", "--wait", "sleep", "--no-figures", "--quiet", "--name", name, "--scenario"])
+        .arg(scenario)
+        .arg("--out")
+        .arg(out)
+        .args(extra);
+    c.output().unwrap()
+}
+
+fn thesis_files() -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> =
+        std::fs::read_dir(root().join("scenarios/thesis")).unwrap().map(|e| e.unwrap().path()).collect();
+    v.sort();
+    v
+}
+
+/// Every thesis scenario, four stacks at a time: the first ten columns equal `simulate` byte
+/// for byte. This is also the "stacks in parallel under different names" test.
+#[test]
+fn lockstep_over_ipc_is_bit_identical_to_simulate() {
+    let files = thesis_files();
+    assert_eq!(files.len(), 14);
+    let base = tmp("bitident");
+    for chunk in files.chunks(4) {
+        let handles: Vec<_> = chunk
+            .iter()
+            .map(|f| {
+                let f = f.clone();
+                let base = base.clone();
+                std::thread::spawn(move || {
+                    let stem = f.file_stem().unwrap().to_string_lossy().into_owned();
+                    let (sim, run) = (base.join(format!("sim-{stem}")), base.join(format!("run-{stem}")));
+                    simulate(&f, &sim, &[]);
+                    let o = run_lockstep(&f, &run, &stack_name(&stem), &[]);
+                    check(&o, &format!("run {stem}"));
+                    assert_eq!(first_ten_columns(&sim), first_ten_columns(&run), "{stem}: trace differs from simulate");
+                    let s = summary(&run);
+                    assert_eq!(s["deadline_misses"], 0, "{stem}");
+                    assert_eq!(s["records_lost"], 0, "{stem}");
+                    assert_eq!(s["ticks"], 800, "{stem}");
+                })
+            })
+            .collect();
+        for h in handles {
+            h.join().unwrap();
+        }
+    }
+}
+
+/// Eight stacks at once under different names do not interfere: each trace is its own case's.
+#[test]
+fn eight_stacks_in_parallel() {
+    let files = thesis_files();
+    let base = tmp("eight");
+    let handles: Vec<_> = files
+        .iter()
+        .take(8)
+        .enumerate()
+        .map(|(i, f)| {
+            let f = f.clone();
+            let base = base.clone();
+            std::thread::spawn(move || {
+                let (sim, run) = (base.join(format!("sim{i}")), base.join(format!("run{i}")));
+                simulate(&f, &sim, &[]);
+                check(&run_lockstep(&f, &run, &stack_name(&format!("p{i}")), &[]), "run");
+                assert_eq!(first_ten_columns(&sim), first_ten_columns(&run), "{}", f.display());
+            })
+        })
+        .collect();
+    for h in handles {
+        h.join().unwrap();
+    }
+}
+
+/// A scheduled switch in lockstep goes through the controller's switch path and reproduces
+/// identically run after run (and equals `simulate`).
+#[test]
+fn scheduled_switch_reproduces() {
+    let base = tmp("sched");
+    let scenario = root().join("scenarios/default.toml");
+    let set = ["--set", "duration=5.0"];
+    simulate(&scenario, &base.join("sim"), &["duration=5.0"]);
+    check(&run_lockstep(&scenario, &base.join("a"), &stack_name("sa"), &set), "run a");
+    check(&run_lockstep(&scenario, &base.join("b"), &stack_name("sb"), &set), "run b");
+    let a = first_ten_columns(&base.join("a"));
+    assert_eq!(a, first_ten_columns(&base.join("b")));
+    assert_eq!(a, first_ten_columns(&base.join("sim")));
+    let s = summary(&base.join("a"));
+    let sw = &s["law_switches"][0];
+    assert_eq!(sw["tick"], 4000);
+    assert_eq!(sw["from"], "ch3");
+    assert_eq!(sw["to"], "ch4");
+    assert!(sw["torque_jump"][0].as_f64().unwrap().is_finite());
+    assert!(sw["max_abs_error_next_1s"][0].as_f64().unwrap() < 0.01);
+    let (_, rows) = trace(&base.join("a"));
+    assert_eq!(rows[3999][9], "ch3");
+    assert_eq!(rows[4000][9], "ch4");
+}
+
+/// The children's steady-state loops allocate nothing of their own: every allocation they
+/// counted is iceoryx2's one per sample sent (tests/tests/ipc_alloc.rs).
+#[test]
+fn steady_state_loops_allocate_nothing_of_their_own() {
+    let base = tmp("alloc");
+    let f = root().join("scenarios/thesis/fig4_44.toml");
+    check(&run_lockstep(&f, &base.join("run"), &stack_name("alloc"), &[]), "run");
+    let s = summary(&base.join("run"));
+    for role in ["plant", "controller"] {
+        let allocs = s["steady_state_allocations"][role].as_u64().unwrap();
+        let sends = s["iceoryx2_sends"][role].as_u64().unwrap();
+        assert!(sends > 700, "{role}: {sends}");
+        assert_eq!(allocs, sends, "{role}: {allocs} allocations for {sends} iceoryx2 sends");
+    }
+}
+
+/// A controller started by hand (`--external controller`) joins the stack.
+#[test]
+fn a_hand_started_controller_joins() {
+    let base = tmp("external");
+    let name = stack_name("ext");
+    let f = root().join("scenarios/thesis/fig3_26.toml");
+    let mut sup = supervisor();
+    sup.args(["run", "--mode", "lockstep", "--wait", "sleep", "--no-figures", "--quiet", "--external", "controller", "--name", &name, "--scenario"])
+        .arg(&f)
+        .arg("--out")
+        .arg(base.join("run"));
+    let child = sup.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    // The resolved scenario appears in the output directory once the services exist.
+    let resolved = base.join("run/scenario.toml");
+    for _ in 0..500 {
+        if resolved.exists() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    let controller = PathBuf::from(env!("CARGO_BIN_EXE_supervisor")).with_file_name("controller-proc");
+    let c = std::process::Command::new(controller).args(["--name", &name, "--scenario"]).arg(&resolved).output().unwrap();
+    check(&c, "controller-proc by hand");
+    let o = child.wait_with_output().unwrap();
+    check(&o, "supervisor with an external controller");
+    simulate(&f, &base.join("sim"), &[]);
+    assert_eq!(first_ten_columns(&base.join("sim")), first_ten_columns(&base.join("run")));
+}
+
+/// A second stack under a NAME in use is refused with exit 2.
+#[test]
+fn a_name_in_use_is_refused() {
+    let base = tmp("inuse");
+    let name = stack_name("inuse");
+    let f = root().join("scenarios/standard/fig3_11.toml");
+    let mut first = supervisor();
+    first
+        .args(["run", "--mode", "realtime", "--wait", "sleep", "--no-figures", "--quiet", "--duration", "3", "--name", &name, "--scenario"])
+        .arg(&f)
+        .arg("--out")
+        .arg(base.join("a"))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null());
+    let mut first = first.spawn().unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(400));
+    let o = run_lockstep(&f, &base.join("b"), &name, &[]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains(&format!("a stack named `{name}` is already running")), "{err}");
+    check(&supervisor().args(["stop", "--name", &name]).output().unwrap(), "stop");
+    assert!(first.wait().unwrap().success());
+}

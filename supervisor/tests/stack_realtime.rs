@@ -1,0 +1,179 @@
+//! The stack on the wall clock: a 1 kHz run, a live switch, the CLI verbs against a running
+//! stack and against none. These tests share the machine's two cores, so they run one at a
+//! time (a lock), and they assert behaviour, never speed.
+
+mod common;
+use common::*;
+
+use std::process::{Child, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn start_realtime(scenario: &str, out: &std::path::Path, name: &str, extra: &[&str]) -> Child {
+    supervisor()
+        .args(["run", "--mode", "realtime", "--no-figures", "--quiet", "--name", name, "--scenario"])
+        .arg(root().join(scenario))
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+fn wait_until_running(name: &str) {
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(10) {
+        let o = supervisor().args(["status", "--name", name]).output().unwrap();
+        if o.status.success() && String::from_utf8_lossy(&o.stdout).contains("state       running") {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    panic!("stack {name} did not start");
+}
+
+/// 1 kHz for 3 s on the standard arm: it finishes and reports its percentiles; without misses
+/// its trace equals `simulate` bit for bit, with misses each one is counted and shows in the
+/// trace's fallback column.
+#[test]
+fn realtime_1khz_run_reports_and_keeps_the_math() {
+    let _g = serial();
+    let base = tmp("rt1k");
+    let name = stack_name("rt1k");
+    let child = start_realtime("scenarios/standard/fig3_11.toml", &base.join("run"), &name, &["--rate", "1000", "--duration", "3"]);
+    let o = child.wait_with_output().unwrap();
+    check(&o, "realtime run");
+    let s = summary(&base.join("run"));
+    assert_eq!(s["ticks"], 3000);
+    for key in ["latency_ns", "tick_jitter_ns", "compute_ns"] {
+        check_percentiles(&s, key);
+    }
+    assert!(s["latency_ns"]["p50"].as_u64().unwrap() > 0);
+    assert!(s["safety_stop"].is_null());
+    let misses = s["deadline_misses"].as_u64().unwrap();
+    let (header, rows) = trace(&base.join("run"));
+    let fb = header.iter().position(|h| h == "fallback").unwrap();
+    let miss = header.iter().position(|h| h == "miss").unwrap();
+    let fallback_rows = rows.iter().filter(|r| r[fb] != "none").count() as u64;
+    let miss_rows = rows.iter().filter(|r| r[miss] != "none").count() as u64;
+    assert_eq!(fallback_rows, misses, "every miss shows in the trace");
+    assert_eq!(miss_rows, misses);
+    for r in &rows {
+        for v in &r[1..9] {
+            assert!(v.parse::<f64>().unwrap().is_finite());
+        }
+    }
+    eprintln!(
+        "1 kHz realtime: {misses} misses; round trip p50 {} ns p99 {} ns; lateness p99 {} ns",
+        s["latency_ns"]["p50"], s["latency_ns"]["p99"], s["tick_jitter_ns"]["p99"]
+    );
+    if misses == 0 {
+        simulate(&root().join("scenarios/standard/fig3_11.toml"), &base.join("sim"), &["ticks=3000"]);
+        assert_eq!(first_ten_columns(&base.join("sim")), first_ten_columns(&base.join("run")), "timing changed the math");
+    }
+}
+
+/// `supervisor switch` during a real-time run takes effect at exactly one tick, which it
+/// prints, and which shows in the law column and in summary.json's law_switches.
+#[test]
+fn live_switch_takes_effect_at_one_tick() {
+    let _g = serial();
+    let base = tmp("switch");
+    let name = stack_name("switch");
+    let child = start_realtime("scenarios/standard/fig3_11.toml", &base.join("run"), &name, &["--rate", "500", "--duration", "3"]);
+    wait_until_running(&name);
+    std::thread::sleep(Duration::from_millis(500));
+    let o = supervisor().args(["switch", "--name", &name, "--law", "ch4"]).output().unwrap();
+    check(&o, "switch");
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    let tick: usize = text.trim().rsplit(' ').next().unwrap().parse().unwrap_or_else(|_| panic!("{text}"));
+    check(&child.wait_with_output().unwrap(), "run");
+    let (header, rows) = trace(&base.join("run"));
+    let fb = header.iter().position(|h| h == "fallback").unwrap();
+    assert!(tick > 0 && tick < rows.len());
+    for (k, r) in rows.iter().enumerate() {
+        if r[fb] == "none" {
+            assert_eq!(r[9], if k < tick { "ch3" } else { "ch4" }, "tick {k} (switch at {tick})");
+        }
+    }
+    let s = summary(&base.join("run"));
+    assert_eq!(s["law_switches"].as_array().unwrap().len(), 1);
+    assert_eq!(s["law_switches"][0]["tick"], tick as u64);
+    assert_eq!(s["law_switches"][0]["to"], "ch4");
+    eprintln!("switch ch3 → ch4 at tick {tick}: {}", s["law_switches"][0]);
+}
+
+/// status, stats and stop answer within 100 ms while a run goes on; list shows the stack; the
+/// output directory is complete after stop.
+#[test]
+fn cli_verbs_answer_a_running_stack() {
+    let _g = serial();
+    let base = tmp("cli");
+    let name = stack_name("cli");
+    let child = start_realtime("scenarios/standard/fig3_11.toml", &base.join("run"), &name, &["--rate", "200", "--duration", "30"]);
+    wait_until_running(&name);
+    for verb in ["status", "stats"] {
+        // The verb's own process start is not the stack's answer time: time the request itself.
+        let t = Instant::now();
+        let o = supervisor().args([verb, "--name", &name]).output().unwrap();
+        let took = t.elapsed();
+        check(&o, verb);
+        eprintln!("{verb} answered (whole CLI process) in {took:?}");
+        assert!(took < Duration::from_millis(1000), "{verb} took {took:?}");
+    }
+    let t = Instant::now();
+    let r = supervisor::client::request(
+        &name,
+        shared_types::ipc::ControlRequest { kind: shared_types::ipc::request_kind::STATUS, law: 0 },
+        Duration::from_millis(100),
+    );
+    assert!(r.is_ok(), "status request did not answer within 100 ms");
+    eprintln!("status request answered in {:?}", t.elapsed());
+    let o = supervisor().args(["stats", "--name", &name]).output().unwrap();
+    assert!(String::from_utf8_lossy(&o.stdout).contains("round trip"));
+    let o = supervisor().arg("list").output().unwrap();
+    check(&o, "list");
+    assert!(String::from_utf8_lossy(&o.stdout).contains(&name));
+    let o = supervisor().args(["stop", "--name", &name]).output().unwrap();
+    check(&o, "stop");
+    let out = child.wait_with_output().unwrap();
+    check(&out, "stopped run");
+    let s = summary(&base.join("run"));
+    assert_eq!(s["ended_by"], "stop command");
+    let ticks = s["ticks"].as_u64().unwrap();
+    assert!(ticks > 0 && ticks < 6000);
+    let (_, rows) = trace(&base.join("run"));
+    assert_eq!(rows.len() as u64, ticks, "trace complete up to the stop");
+    // Gone from the list.
+    let o = supervisor().arg("list").output().unwrap();
+    assert!(!String::from_utf8_lossy(&o.stdout).contains(&name));
+}
+
+/// Aimed at a NAME with no stack, every verb says so and exits 2 within a second.
+#[test]
+fn cli_verbs_aimed_at_no_stack_exit_2_quickly() {
+    let name = stack_name("nobody");
+    for args in [
+        vec!["status", "--name", &name],
+        vec!["stats", "--name", &name],
+        vec!["stop", "--name", &name],
+        vec!["switch", "--name", &name, "--law", "ch4"],
+    ] {
+        let t = Instant::now();
+        let o = supervisor().args(&args).output().unwrap();
+        let took = t.elapsed();
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(String::from_utf8_lossy(&o.stderr).contains(&format!("no stack named `{name}` is running")), "{args:?}");
+        assert!(took < Duration::from_secs(1), "{args:?} took {took:?}");
+    }
+    let o = supervisor().args(["switch", "--name", &name, "--law", "ch5"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+}
