@@ -23,7 +23,8 @@ fn help_and_bad_input() {
 fn without_a_supervisor_it_gives_up_with_a_message() {
     let scenario = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/default.toml");
     let name = format!("nostack-controller-{}", std::process::id());
-    let o = controller().args(["--name", &name, "--start-timeout", "0.2", "--scenario"]).arg(&scenario).output().unwrap();
+    let o =
+        controller().args(["--name", &name, "--start-timeout", "0.2", "--scenario"]).arg(&scenario).output().unwrap();
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains(&format!("no stack named `{name}` is running")));
 }

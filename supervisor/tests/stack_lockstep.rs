@@ -129,10 +129,23 @@ fn a_hand_started_controller_joins() {
     let name = stack_name("ext");
     let f = root().join("scenarios/thesis/fig3_26.toml");
     let mut sup = supervisor();
-    sup.args(["run", "--mode", "lockstep", "--wait", "sleep", "--no-figures", "--quiet", "--external", "controller", "--name", &name, "--scenario"])
-        .arg(&f)
-        .arg("--out")
-        .arg(base.join("run"));
+    sup.args([
+        "run",
+        "--mode",
+        "lockstep",
+        "--wait",
+        "sleep",
+        "--no-figures",
+        "--quiet",
+        "--external",
+        "controller",
+        "--name",
+        &name,
+        "--scenario",
+    ])
+    .arg(&f)
+    .arg("--out")
+    .arg(base.join("run"));
     let child = sup.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
     // The resolved scenario appears in the output directory once the services exist.
     let resolved = base.join("run/scenario.toml");
@@ -143,7 +156,8 @@ fn a_hand_started_controller_joins() {
         std::thread::sleep(std::time::Duration::from_millis(10));
     }
     let controller = PathBuf::from(env!("CARGO_BIN_EXE_supervisor")).with_file_name("controller-proc");
-    let c = std::process::Command::new(controller).args(["--name", &name, "--scenario"]).arg(&resolved).output().unwrap();
+    let c =
+        std::process::Command::new(controller).args(["--name", &name, "--scenario"]).arg(&resolved).output().unwrap();
     check(&c, "controller-proc by hand");
     let o = child.wait_with_output().unwrap();
     check(&o, "supervisor with an external controller");
@@ -159,7 +173,20 @@ fn a_name_in_use_is_refused() {
     let f = root().join("scenarios/standard/fig3_11.toml");
     let mut first = supervisor();
     first
-        .args(["run", "--mode", "realtime", "--wait", "sleep", "--no-figures", "--quiet", "--duration", "3", "--name", &name, "--scenario"])
+        .args([
+            "run",
+            "--mode",
+            "realtime",
+            "--wait",
+            "sleep",
+            "--no-figures",
+            "--quiet",
+            "--duration",
+            "3",
+            "--name",
+            &name,
+            "--scenario",
+        ])
         .arg(&f)
         .arg("--out")
         .arg(base.join("a"))

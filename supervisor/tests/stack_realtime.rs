@@ -48,7 +48,12 @@ fn realtime_1khz_run_reports_and_keeps_the_math() {
     let _g = serial();
     let base = tmp("rt1k");
     let name = stack_name("rt1k");
-    let child = start_realtime("scenarios/standard/fig3_11.toml", &base.join("run"), &name, &["--rate", "1000", "--duration", "3"]);
+    let child = start_realtime(
+        "scenarios/standard/fig3_11.toml",
+        &base.join("run"),
+        &name,
+        &["--rate", "1000", "--duration", "3"],
+    );
     let o = child.wait_with_output().unwrap();
     check(&o, "realtime run");
     let s = summary(&base.join("run"));
@@ -77,7 +82,11 @@ fn realtime_1khz_run_reports_and_keeps_the_math() {
     );
     if misses == 0 {
         simulate(&root().join("scenarios/standard/fig3_11.toml"), &base.join("sim"), &["ticks=3000"]);
-        assert_eq!(first_ten_columns(&base.join("sim")), first_ten_columns(&base.join("run")), "timing changed the math");
+        assert_eq!(
+            first_ten_columns(&base.join("sim")),
+            first_ten_columns(&base.join("run")),
+            "timing changed the math"
+        );
     }
 }
 
@@ -88,7 +97,12 @@ fn live_switch_takes_effect_at_one_tick() {
     let _g = serial();
     let base = tmp("switch");
     let name = stack_name("switch");
-    let child = start_realtime("scenarios/standard/fig3_11.toml", &base.join("run"), &name, &["--rate", "500", "--duration", "3"]);
+    let child = start_realtime(
+        "scenarios/standard/fig3_11.toml",
+        &base.join("run"),
+        &name,
+        &["--rate", "500", "--duration", "3"],
+    );
     wait_until_running(&name);
     std::thread::sleep(Duration::from_millis(500));
     let o = supervisor().args(["switch", "--name", &name, "--law", "ch4"]).output().unwrap();
@@ -118,7 +132,12 @@ fn cli_verbs_answer_a_running_stack() {
     let _g = serial();
     let base = tmp("cli");
     let name = stack_name("cli");
-    let child = start_realtime("scenarios/standard/fig3_11.toml", &base.join("run"), &name, &["--rate", "200", "--duration", "30"]);
+    let child = start_realtime(
+        "scenarios/standard/fig3_11.toml",
+        &base.join("run"),
+        &name,
+        &["--rate", "200", "--duration", "30"],
+    );
     wait_until_running(&name);
     for verb in ["status", "stats"] {
         // The verb's own process start is not the stack's answer time: time the request itself.
@@ -171,9 +190,39 @@ fn cli_verbs_aimed_at_no_stack_exit_2_quickly() {
         let o = supervisor().args(&args).output().unwrap();
         let took = t.elapsed();
         assert_eq!(o.status.code(), Some(2), "{args:?}");
-        assert!(String::from_utf8_lossy(&o.stderr).contains(&format!("no stack named `{name}` is running")), "{args:?}");
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains(&format!("no stack named `{name}` is running")),
+            "{args:?}"
+        );
         assert!(took < Duration::from_secs(1), "{args:?} took {took:?}");
     }
     let o = supervisor().args(["switch", "--name", &name, "--law", "ch5"]).output().unwrap();
     assert_eq!(o.status.code(), Some(2));
+}
+
+/// Ctrl-C (SIGINT) to the supervisor stops the run in order, as `stop` does, with complete files.
+#[test]
+fn sigint_stops_in_order() {
+    let _g = serial();
+    let base = tmp("sigint");
+    let name = stack_name("sigint");
+    let child = start_realtime(
+        "scenarios/standard/fig4_32.toml",
+        &base.join("run"),
+        &name,
+        &["--rate", "200", "--duration", "30"],
+    );
+    wait_until_running(&name);
+    std::thread::sleep(Duration::from_millis(300));
+    // SAFETY: plain kill(2) on our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let o = child.wait_with_output().unwrap();
+    check(&o, "interrupted run");
+    let s = summary(&base.join("run"));
+    assert_eq!(s["ended_by"], "signal");
+    let (_, rows) = trace(&base.join("run"));
+    assert_eq!(rows.len() as u64, s["ticks"].as_u64().unwrap());
+    assert!(!rows.is_empty() && rows.len() < 6000);
+    let o = supervisor().args(["status", "--name", &name]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2), "the stack is gone");
 }

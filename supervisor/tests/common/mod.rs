@@ -70,6 +70,9 @@ pub fn summary(dir: &Path) -> serde_json::Value {
 /// Checks the percentile objects of a run's summary are present, finite and ordered.
 pub fn check_percentiles(s: &serde_json::Value, key: &str) {
     let p = &s[key];
-    let v: Vec<u64> = ["p50", "p90", "p99", "p999", "max"].iter().map(|k| p[k].as_u64().unwrap_or_else(|| panic!("{key}.{k}"))).collect();
+    let v: Vec<u64> = ["p50", "p90", "p99", "p999", "max"]
+        .iter()
+        .map(|k| p[k].as_u64().unwrap_or_else(|| panic!("{key}.{k}")))
+        .collect();
     assert!(v.windows(2).all(|w| w[0] <= w[1]), "{key} not ordered: {v:?}");
 }
