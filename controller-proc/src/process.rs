@@ -15,7 +15,7 @@ use nalgebra::Vector2;
 use shared_types::ipc::{self, lifecycle_event, ControllerCommand, Lifecycle, TorqueSample, NEXT_TICK};
 use shared_types::reference::ReferencePoint;
 use shared_types::rt::{now_ns, setup_realtime, WaitStrategy};
-use shared_types::scenario::{RunMode, Scenario};
+use shared_types::scenario::{FaultKind, RunMode, Scenario};
 use shared_types::stack::{create_node, StackServices};
 use shared_types::{alloc_count, signals, LawId};
 
@@ -42,9 +42,14 @@ pub struct ControllerArgs {
     /// How long to wait for the supervisor's services, s.
     #[arg(long, default_value_t = 30.0)]
     pub start_timeout: f64,
-    /// Exit when no state sample arrived for this long after the first one, s.
-    #[arg(long, default_value_t = 5.0)]
-    pub idle_timeout: f64,
+    /// Exit when no state sample arrived for this long after the first one, s (default: the
+    /// scenario's `safety.heartbeat_timeout_ms`).
+    #[arg(long)]
+    pub idle_timeout: Option<f64>,
+    /// This controller replaces one that died after answering this tick: injected faults at
+    /// or before it are not repeated.
+    #[arg(long)]
+    pub resume_after_tick: Option<u64>,
 }
 
 const EXIT_USAGE: u8 = 2;
@@ -139,6 +144,46 @@ impl Pending {
     }
 }
 
+/// A fault the controller injects into itself, resolved to ticks.
+#[derive(Debug, Clone, Copy)]
+struct Injected {
+    kind: FaultKind,
+    from: u64,
+    to: u64,
+    delay_ns: u64,
+    done: bool,
+}
+
+/// The faults of `s` that the controller executes, at ticks after `resume_after`.
+fn controller_faults(s: &Scenario, resume_after: Option<u64>) -> Vec<Injected> {
+    s.faults
+        .iter()
+        .filter(|f| {
+            matches!(
+                f.kind,
+                FaultKind::KillController
+                    | FaultKind::DelayController
+                    | FaultKind::DropTorque
+                    | FaultKind::NanTorque
+                    | FaultKind::FreezeController
+                    | FaultKind::StaleTorque
+                    | FaultKind::DuplicateTorque
+            )
+        })
+        .map(|f| {
+            let from = s.fault_tick(f);
+            Injected {
+                kind: f.kind,
+                from,
+                to: from + f.ticks.unwrap_or(1),
+                delay_ns: (f.delay_us.unwrap_or(0.0) * 1e3) as u64,
+                done: false,
+            }
+        })
+        .filter(|f| resume_after.is_none_or(|k| f.from > k))
+        .collect()
+}
+
 fn run_scenario(args: &ControllerArgs, s: &Scenario) -> Result<(), String> {
     let rt = &s.realtime;
     let core = match rt.controller_core {
@@ -176,7 +221,9 @@ fn run_scenario(args: &ControllerArgs, s: &Scenario) -> Result<(), String> {
 
     let mut pending = Pending { items: [(0, LawId::Ch3); 64], len: 0 };
     let mut next_tick_switch: Option<LawId> = None;
-    let idle_ns = (args.idle_timeout * 1e9) as u64;
+    let idle_ns = (args.idle_timeout.unwrap_or(s.safety.heartbeat_timeout_ms * 1e-3) * 1e9) as u64;
+    // Injected faults: resolved before the loop (the loop only reads this array).
+    let mut faults = controller_faults(s, args.resume_after_tick);
     let start_deadline = now_ns() + (args.start_timeout * 1e9) as u64;
     let mut last_state_at: Option<u64> = None;
     let mut next_ideal: Option<u64> = None;
@@ -238,14 +285,47 @@ fn run_scenario(args: &ControllerArgs, s: &Scenario) -> Result<(), String> {
             qddr: Vector2::from(state.qddr),
             r: Vector2::from(state.r),
         };
+        // Injected faults active at this tick.
+        let k = state.tick;
+        let (mut drop_it, mut nan, mut stale, mut duplicate, mut delay_ns, mut freeze_ns) =
+            (false, false, false, false, 0, 0);
+        for f in faults.iter_mut().filter(|f| !f.done && f.from <= k && k < f.to) {
+            match f.kind {
+                FaultKind::KillController => {
+                    // SAFETY: raise(2) on ourselves; SIGKILL is the point (a crash, no clean-up).
+                    unsafe { libc::raise(libc::SIGKILL) };
+                }
+                FaultKind::FreezeController => {
+                    freeze_ns = (f.to - f.from) * period_ns.max(1_000_000);
+                    f.done = true;
+                }
+                FaultKind::DropTorque => drop_it = true,
+                FaultKind::NanTorque => nan = true,
+                FaultKind::StaleTorque => stale = true,
+                FaultKind::DuplicateTorque => duplicate = true,
+                FaultKind::DelayController => delay_ns = f.delay_ns,
+                _ => {}
+            }
+        }
+        if freeze_ns > 0 {
+            // Alive but silent: take no state and send nothing for the span.
+            shared_types::rt::sleep_until_ns(now_ns() + freeze_ns);
+            while let Ok(Some(_)) = state_sub.receive() {}
+            last_state_at = Some(now_ns());
+            continue;
+        }
         let t_compute = now_ns();
         let out = controller.step(state.tick, &Vector2::from(state.q), &Vector2::from(state.qd), &reference);
         let compute_ns = now_ns() - t_compute;
         let est = controller.estimates();
+        let mut u: [f64; 2] = out.u.into();
+        if nan {
+            u = [f64::NAN; 2];
+        }
         let torque = TorqueSample {
-            tick: state.tick,
+            tick: if stale { state.tick.wrapping_sub(1) } else { state.tick },
             state_seq: state.seq,
-            u: out.u.into(),
+            u,
             s: out.s.into(),
             k_hat: est.k_hat,
             b_hat: est.b_hat,
@@ -257,7 +337,15 @@ fn run_scenario(args: &ControllerArgs, s: &Scenario) -> Result<(), String> {
             saturated: u32::from(out.saturated),
             reserved: 0,
         };
-        let _ = torque_pub.send_copy(TorqueSample { t_torque_sent_ns: now_ns(), ..torque });
+        if delay_ns > 0 {
+            shared_types::rt::sleep_until_ns(now_ns() + delay_ns);
+        }
+        if !drop_it {
+            let _ = torque_pub.send_copy(TorqueSample { t_torque_sent_ns: now_ns(), ..torque });
+            if duplicate {
+                let _ = torque_pub.send_copy(TorqueSample { t_torque_sent_ns: now_ns(), ..torque });
+            }
+        }
         answered += 1;
         if answered == 2 {
             allocations_steady = Some(alloc_count::allocations());

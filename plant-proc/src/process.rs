@@ -106,7 +106,23 @@ struct Knobs {
     damping: Vector2<f64>,
     wait: WaitStrategy,
     ticks: u64,
+    heartbeat_timeout_ns: u64,
+    safe_stop_ticks: u64,
+    q_min: [f64; 2],
+    q_max: [f64; 2],
+    qd_max: [f64; 2],
 }
+
+impl Knobs {
+    /// Whether a state is inside the joint-angle and velocity envelope.
+    fn inside(&self, x: &JointState<2>) -> bool {
+        (0..2).all(|i| x.q[i] >= self.q_min[i] && x.q[i] <= self.q_max[i] && x.qd[i].abs() <= self.qd_max[i])
+    }
+}
+
+/// Lockstep: how often the plant re-sends the state while it waits (a restarted controller
+/// that missed the first one picks up the repeat).
+const LOCKSTEP_RESEND_NS: u64 = 100_000_000;
 
 fn run_scenario(args: &PlantArgs, s: &Scenario) -> Result<(), String> {
     let rt = &s.realtime;
@@ -152,7 +168,18 @@ fn run_scenario(args: &PlantArgs, s: &Scenario) -> Result<(), String> {
         damping: Vector2::from(rt.damping.0),
         wait,
         ticks: s.tick_count(),
+        heartbeat_timeout_ns: (s.safety.heartbeat_timeout_ms * 1e6) as u64,
+        safe_stop_ticks: (s.safety.safe_stop_s / s.dt).ceil().max(1.0) as u64,
+        q_min: s.limits.q_min.map_or([f64::NEG_INFINITY; 2], |v| v.0),
+        q_max: s.limits.q_max.map_or([f64::INFINITY; 2], |v| v.0),
+        qd_max: s.limits.qd_max.map_or([f64::INFINITY; 2], |v| v.0),
     };
+    let kill_ticks: Vec<u64> = s
+        .faults
+        .iter()
+        .filter(|f| f.kind == shared_types::scenario::FaultKind::KillPlant)
+        .map(|f| s.fault_tick(f))
+        .collect();
     let detail = format!(
         "ready: core {:?}, fifo {:?}, mlock {}, deadline {} ns",
         setup.pinned_core, setup.fifo_priority, setup.mlocked, knobs.deadline_ns
@@ -190,6 +217,11 @@ fn run_scenario(args: &PlantArgs, s: &Scenario) -> Result<(), String> {
     let mut last_torque = ipc::TorqueSample { law: law_code(s.law), ..Default::default() };
     let mut seq: u64 = 0;
     let mut outcome: Result<(), String> = Ok(());
+    let mut last_heartbeat = now_ns();
+    // (tick, state sequence) of the last torque applied, to tell repeats from stale torques.
+    let mut last_applied: (u64, u64) = (u64::MAX, 0);
+    // A safe stop in progress: (first tick, reason flag).
+    let mut safe_stop: Option<(u64, u32)> = None;
     let allocations_at_start = alloc_count::allocations();
     let mut allocations_steady = 0;
     // iceoryx2 0.10 allocates once per sample sent (see tests/tests/ipc_alloc.rs): count the
@@ -206,9 +238,27 @@ fn run_scenario(args: &PlantArgs, s: &Scenario) -> Result<(), String> {
         let t_wake = if knobs.lockstep { t_ideal } else { knobs.wait.wait_until(t_ideal) };
         let mut stop = signals::stop_requested();
         while let Ok(Some(cmd)) = cmd_sub.receive() {
-            stop |= cmd.kind == plant_cmd::STOP;
+            last_heartbeat = now_ns();
+            match cmd.kind {
+                plant_cmd::STOP => stop = true,
+                plant_cmd::SAFE_STOP if safe_stop.is_none() => safe_stop = Some((k, ipc::RECORD_SAFE_STOP)),
+                _ => {}
+            }
         }
-        let last = last || stop;
+        if safe_stop.is_none() && now_ns().saturating_sub(last_heartbeat) > knobs.heartbeat_timeout_ns {
+            safe_stop = Some((k, ipc::RECORD_SUPERVISOR_LOST));
+        }
+        if kill_ticks.contains(&k) {
+            // SAFETY: raise(2) on ourselves; an injected crash.
+            unsafe { libc::raise(libc::SIGKILL) };
+        }
+        if safe_stop.is_none() && !knobs.inside(&x) {
+            safe_stop = Some((k, ipc::RECORD_ENVELOPE));
+        }
+        // A safe stop ends when the arm is at rest or its time is up.
+        let resting =
+            safe_stop.is_some_and(|(from, _)| k >= from + knobs.safe_stop_ticks || (k > from && x.qd.norm() < 1e-3));
+        let last = last || stop || resting;
 
         let r = reference.at(k);
         seq += 1;
@@ -251,12 +301,24 @@ fn run_scenario(args: &PlantArgs, s: &Scenario) -> Result<(), String> {
             flags: if last { ipc::RECORD_LAST } else { 0 },
             ..TickRecord::default()
         };
+        if let Some((_, reason)) = safe_stop {
+            rec.flags |= ipc::RECORD_SAFE_STOP | reason;
+        }
         let mut got: Option<ipc::TorqueSample> = None;
         let mut non_finite = false;
+        let mut last_send = t_sent;
         loop {
+            if safe_stop.is_some() {
+                // The controller's torques are not used while the arm is brought to rest.
+                while let Ok(Some(_)) = torque_sub.receive() {}
+                break;
+            }
             while let Ok(Some(sample)) = torque_sub.receive() {
                 let t = *sample;
-                if t.tick != k || t.state_seq != seq {
+                if t.tick == last_applied.0 && t.state_seq == last_applied.1 && k > 0 {
+                    // A repeat of the torque already applied at the previous tick.
+                    rec.duplicate += 1;
+                } else if t.tick != k || t.state_seq != seq {
                     rec.stale += 1;
                 } else if got.is_some() || non_finite {
                     rec.duplicate += 1;
@@ -267,13 +329,27 @@ fn run_scenario(args: &PlantArgs, s: &Scenario) -> Result<(), String> {
                     non_finite = true;
                 }
             }
-            if got.is_some() || non_finite || now_ns() >= deadline {
+            let now = now_ns();
+            if got.is_some() || non_finite || now >= deadline {
                 break;
+            }
+            if knobs.lockstep && now - last_send > LOCKSTEP_RESEND_NS {
+                seq += 1;
+                last_send = now;
+                let _ = state_pub.send_copy(StateSample { seq, t_sent_ns: now, ..state });
             }
             knobs.wait.between_polls();
         }
 
         let u = match got {
+            _ if safe_stop.is_some() => {
+                rec.law = last_torque.law;
+                rec.branch = 255;
+                rec.k_hat = last_torque.k_hat;
+                rec.b_hat = last_torque.b_hat;
+                rec.fallback = fallback_code::DAMPING;
+                -knobs.damping.component_mul(&x.qd)
+            }
             Some(t) => {
                 rec.t_state_received_ns = t.t_state_received_ns;
                 rec.t_torque_sent_ns = t.t_torque_sent_ns;
@@ -287,10 +363,14 @@ fn run_scenario(args: &PlantArgs, s: &Scenario) -> Result<(), String> {
                 rec.fallback = fallback_code::NONE;
                 rec.miss = miss_code::NONE;
                 last_torque = t;
+                last_applied = (t.tick, t.state_seq);
                 Vector2::from(t.u)
             }
             None => {
                 rec.miss = if non_finite { miss_code::NON_FINITE } else { miss_code::NO_TORQUE };
+                if knobs.lockstep && !non_finite {
+                    rec.flags |= ipc::RECORD_LOCKSTEP_TIMEOUT;
+                }
                 rec.law = last_torque.law;
                 rec.branch = 255;
                 rec.k_hat = last_torque.k_hat;
@@ -308,14 +388,15 @@ fn run_scenario(args: &PlantArgs, s: &Scenario) -> Result<(), String> {
         last_u = u;
         let _ = record_pub.send_copy(rec);
 
-        if knobs.lockstep && got.is_none() && !non_finite {
-            outcome = Err(format!(
-                "lockstep: no torque for tick {k} within {} ms (controller dead or hung)",
-                s.realtime.lockstep_timeout_ms
-            ));
-            break;
-        }
         if last {
+            if let Some((from, reason)) = safe_stop {
+                let why = match reason {
+                    ipc::RECORD_SUPERVISOR_LOST => "the supervisor went silent",
+                    ipc::RECORD_ENVELOPE => "the arm left its envelope",
+                    _ => "safe stop requested",
+                };
+                outcome = Err(format!("{why} at tick {from}; arm brought to rest by tick {k}"));
+            }
             break;
         }
         x = plant.step(&x, &u);

@@ -122,6 +122,14 @@ pub mod miss_code {
 
 /// Flag of [`TickRecord::flags`]: the last record of the run.
 pub const RECORD_LAST: u32 = 1;
+/// Flag of [`TickRecord::flags`]: the plant is bringing the arm to rest (safe stop).
+pub const RECORD_SAFE_STOP: u32 = 2;
+/// Flag of [`TickRecord::flags`]: the state left the joint-angle or velocity envelope.
+pub const RECORD_ENVELOPE: u32 = 4;
+/// Flag of [`TickRecord::flags`]: the plant heard nothing from the supervisor in time.
+pub const RECORD_SUPERVISOR_LOST: u32 = 8;
+/// Flag of [`TickRecord::flags`]: lockstep: the torque did not come within the timeout.
+pub const RECORD_LOCKSTEP_TIMEOUT: u32 = 16;
 
 /// One tick as the plant saw it, sent to the supervisor for trace.csv and the statistics.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
@@ -184,6 +192,10 @@ pub mod plant_cmd {
     pub const START: u32 = 1;
     /// Stop after the current tick.
     pub const STOP: u32 = 2;
+    /// The supervisor is alive (sent every 100 ms).
+    pub const HEARTBEAT: u32 = 3;
+    /// Bring the arm to rest, then end the run.
+    pub const SAFE_STOP: u32 = 4;
 }
 
 /// A command from the supervisor to `plant-proc`.

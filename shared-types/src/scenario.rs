@@ -347,6 +347,106 @@ impl Default for Ch4Config {
 pub struct LimitsConfig {
     /// Torque saturation `|uᵢ| ≤ torque_max`, N·m; absent = none. Counted when it acts.
     pub torque_max: Option<PerElement<2>>,
+    /// Lower joint-angle limits, rad; leaving them triggers a safe stop.
+    pub q_min: Option<PerElement<2>>,
+    /// Upper joint-angle limits, rad.
+    pub q_max: Option<PerElement<2>>,
+    /// Joint-velocity limits `|q̇ᵢ| ≤ qd_max`, rad/s.
+    pub qd_max: Option<PerElement<2>>,
+}
+
+/// What the supervisor does after too many consecutive deadline misses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum MissReaction {
+    /// Bring the arm to rest and end the run (exit 1).
+    #[default]
+    SafetyStop,
+    /// Switch to the other law.
+    SwitchLaw,
+}
+
+/// What the supervisor does when controller-proc dies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum DeathReaction {
+    /// Start a new controller-proc that resumes from the last published estimates.
+    #[default]
+    Restart,
+    /// Bring the arm to rest and end the run (exit 1).
+    SafeStop,
+}
+
+/// `[safety]`: how the stack reacts to faults.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SafetyConfig {
+    /// Consecutive deadline misses that the supervisor enforces (0 = never).
+    pub max_consecutive_misses: u64,
+    /// `safety-stop` or `switch-law`.
+    pub on_consecutive_misses: MissReaction,
+    /// `restart` or `safe-stop`.
+    pub on_controller_death: DeathReaction,
+    /// Restarts allowed before a controller death becomes a safe stop.
+    pub max_restarts: u32,
+    /// A child that hears nothing from the supervisor for this long puts the plant in a safe
+    /// state and exits, ms.
+    pub heartbeat_timeout_ms: f64,
+    /// How long a safe stop damps the arm (or until ‖q̇‖ < 1e-3 rad/s), s.
+    pub safe_stop_s: f64,
+}
+
+impl Default for SafetyConfig {
+    fn default() -> Self {
+        Self {
+            max_consecutive_misses: 100,
+            on_consecutive_misses: MissReaction::SafetyStop,
+            on_controller_death: DeathReaction::Restart,
+            max_restarts: 3,
+            heartbeat_timeout_ms: 1000.0,
+            safe_stop_s: 1.0,
+        }
+    }
+}
+
+/// Faults the stack can inject into itself (`[[fault]]`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FaultKind {
+    /// controller-proc kills itself (SIGKILL) at the tick.
+    KillController,
+    /// plant-proc kills itself (SIGKILL) at the tick.
+    KillPlant,
+    /// The supervisor kills itself (SIGKILL) once it has recorded the tick.
+    KillSupervisor,
+    /// controller-proc waits `delay_us` before sending each torque, for `ticks` ticks.
+    DelayController,
+    /// controller-proc sends no torque for `ticks` ticks.
+    DropTorque,
+    /// controller-proc sends NaN torques for `ticks` ticks.
+    NanTorque,
+    /// controller-proc stops answering (alive but silent) for `ticks` ticks' worth of time.
+    FreezeController,
+    /// controller-proc labels its torque with the previous tick, for `ticks` ticks.
+    StaleTorque,
+    /// controller-proc sends each torque twice, for `ticks` ticks.
+    DuplicateTorque,
+}
+
+/// `[[fault]]`: a fault injected at a time or tick.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultSpec {
+    /// What.
+    pub kind: FaultKind,
+    /// When, s (rounded to the nearest tick).
+    pub t: Option<f64>,
+    /// When, tick (instead of `t`).
+    pub tick: Option<u64>,
+    /// For how many ticks (span faults; default 1).
+    pub ticks: Option<u64>,
+    /// `delay-controller`: the delay, µs.
+    pub delay_us: Option<f64>,
 }
 
 /// `[[switch]]`: a law switch scheduled at a time or tick.
@@ -488,6 +588,11 @@ pub struct Scenario {
     pub controller: ControllerConfig,
     /// How `supervisor run` runs the stack.
     pub realtime: RealtimeConfig,
+    /// Fault reactions.
+    pub safety: SafetyConfig,
+    /// Injected faults.
+    #[serde(rename = "fault")]
+    pub faults: Vec<FaultSpec>,
     /// Scheduled law switches.
     #[serde(rename = "switch")]
     pub switches: Vec<ScheduledSwitch>,
@@ -511,6 +616,8 @@ impl Default for Scenario {
             limits: LimitsConfig::default(),
             controller: ControllerConfig::default(),
             realtime: RealtimeConfig::default(),
+            safety: SafetyConfig::default(),
+            faults: Vec::new(),
             switches: Vec::new(),
         }
     }
@@ -802,8 +909,58 @@ impl Scenario {
         let k = &self.ch4.k_gain;
         finite("ch4.k_gain", &[k[0][0], k[0][1], k[0][2], k[0][3], k[1][0], k[1][1], k[1][2], k[1][3]])?;
 
-        if let Some(t) = &self.limits.torque_max {
+        let l = &self.limits;
+        if let Some(t) = &l.torque_max {
             positive("limits.torque_max", &t.0, "a torque limit")?;
+        }
+        if let Some(t) = &l.qd_max {
+            positive("limits.qd_max", &t.0, "a velocity limit")?;
+        }
+        if let Some(t) = &l.q_min {
+            finite("limits.q_min", &t.0)?;
+        }
+        if let Some(t) = &l.q_max {
+            finite("limits.q_max", &t.0)?;
+        }
+        if let (Some(lo), Some(hi)) = (&l.q_min, &l.q_max) {
+            if lo.0.iter().zip(hi.0.iter()).any(|(a, b)| a >= b) {
+                return fail("limits.q_max", "each q_max must be greater than its q_min");
+            }
+        }
+        let q0 = self.plant.q0;
+        if l.q_min.is_some_and(|lo| q0.iter().zip(lo.0).any(|(q, m)| *q < m))
+            || l.q_max.is_some_and(|hi| q0.iter().zip(hi.0).any(|(q, m)| *q > m))
+        {
+            return fail("plant.q0", "the initial state is outside the joint-angle limits");
+        }
+        let sf = &self.safety;
+        positive("safety.heartbeat_timeout_ms", &[sf.heartbeat_timeout_ms], "the heartbeat timeout")?;
+        positive("safety.safe_stop_s", &[sf.safe_stop_s], "the safe-stop time")?;
+        for (i, f) in self.faults.iter().enumerate() {
+            let key = format!("fault[{i}]");
+            match (f.t, f.tick) {
+                (Some(_), Some(_)) => return fail(&format!("{key}.t"), "give `t` or `tick`, not both"),
+                (None, None) => return fail(&key, "a fault needs `t` (s) or `tick`"),
+                (Some(t), None) if !(t.is_finite() && t >= 0.0) => {
+                    return fail(&format!("{key}.t"), "must be a finite time ≥ 0")
+                }
+                _ => {}
+            }
+            if f.ticks == Some(0) {
+                return fail(&format!("{key}.ticks"), "must be at least 1");
+            }
+            match (f.kind, f.delay_us) {
+                (FaultKind::DelayController, None) => {
+                    return fail(&format!("{key}.delay_us"), "delay-controller needs `delay_us`")
+                }
+                (FaultKind::DelayController, Some(d)) if !(d.is_finite() && d > 0.0) => {
+                    return fail(&format!("{key}.delay_us"), "must be > 0")
+                }
+                (k, Some(_)) if k != FaultKind::DelayController => {
+                    return fail(&format!("{key}.delay_us"), "only delay-controller takes `delay_us`")
+                }
+                _ => {}
+            }
         }
 
         let rt = &self.realtime;
@@ -869,6 +1026,15 @@ impl Scenario {
         self.variant.resolve()
     }
 
+    /// The first tick of an injected fault.
+    pub fn fault_tick(&self, f: &FaultSpec) -> u64 {
+        match (f.tick, f.t) {
+            (Some(k), _) => k,
+            (None, Some(t)) => (t / self.dt).round() as u64,
+            (None, None) => 0,
+        }
+    }
+
     /// The tick rate `1/dt`, Hz.
     pub fn rate_hz(&self) -> f64 {
         1.0 / self.dt
@@ -885,6 +1051,11 @@ impl Scenario {
         for sw in &mut self.switches {
             if let Some(k) = sw.tick.take() {
                 sw.t = Some(k as f64 * old_dt);
+            }
+        }
+        for f in &mut self.faults {
+            if let Some(k) = f.tick.take() {
+                f.t = Some(k as f64 * old_dt);
             }
         }
     }

@@ -33,15 +33,17 @@ pub enum StackError {
     #[error("no stack named `{0}` is running on this machine (see `supervisor list`)")]
     NoSuchStack(String),
     /// The peer was built with different sample types.
-    #[error("service `{service}` exists with a different sample type than this build's `{ours}` (processes built from different versions of tsm-rt?)")]
+    #[error("service `{service}` carries `{theirs}` but this build sends `{ours}`: the processes were built from different versions of tsm-rt or another implementation uses other sample types")]
     IncompatibleTypes {
         /// The service.
         service: String,
         /// This build's type name.
         ours: String,
+        /// The type name the existing service was created with.
+        theirs: String,
     },
     /// Shared memory ran out (a full /dev/shm, say).
-    #[error("cannot create shared memory for `{service}`: {detail} (is /dev/shm full? `df -h /dev/shm`)")]
+    #[error("not enough shared memory for {service}: {detail} (free some: `df -h /dev/shm`)")]
     OutOfMemory {
         /// The service.
         service: String,
@@ -68,9 +70,57 @@ pub fn iox_config() -> Config {
     Config::default()
 }
 
+/// Sets iceoryx2's process-wide configuration to [`iox_config`] (iceoryx2 falls back to it while
+/// cleaning up dead nodes; without this it searches for config files and warns on stderr).
+fn init_global_config() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        use iceoryx2::prelude::{FilePath, SemanticString};
+        let Ok(text) = toml::to_string(&iox_config()) else { return };
+        let path = std::env::temp_dir().join(format!("tsm-rt-iceoryx2-{}.toml", std::process::id()));
+        if std::fs::write(&path, text).is_ok() {
+            if let Some(p) = path.to_str().and_then(|p| FilePath::new(p.as_bytes()).ok()) {
+                let _ = Config::setup_global_config_from_file(&p);
+            }
+            let _ = std::fs::remove_file(&path);
+        }
+    });
+}
+
+/// Space that one stack needs in /dev/shm, bytes (dominated by the record buffer).
+pub fn shm_bytes_needed() -> u64 {
+    let record = std::mem::size_of::<TickRecord>() as u64 + 64;
+    (RECORD_BUFFER as u64 + 64) * record + 16 * 1024 * 1024
+}
+
+/// Checks that /dev/shm has room for a stack (a full /dev/shm would otherwise surface as a
+/// SIGBUS on first touch of a segment).
+pub fn check_shm_space() -> Result<(), StackError> {
+    let path = std::ffi::CString::new("/dev/shm").expect("no NUL");
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: valid C string and out-pointer.
+    if unsafe { libc::statvfs(path.as_ptr(), &mut st) } != 0 {
+        return Ok(()); // No /dev/shm to check: let iceoryx2 report what it finds.
+    }
+    let free = st.f_bavail as u64 * st.f_frsize as u64;
+    let need = shm_bytes_needed();
+    if free < need {
+        return Err(StackError::OutOfMemory {
+            service: "the stack".into(),
+            detail: format!(
+                "/dev/shm has {:.1} MiB free, a stack needs about {:.1} MiB",
+                free as f64 / 1048576.0,
+                need as f64 / 1048576.0
+            ),
+        });
+    }
+    Ok(())
+}
+
 /// Creates a node named `tsm-rt/<stack>/<role>` (dead nodes of crashed processes are cleaned
 /// up on the way). Signal handling is left to the process.
 pub fn create_node(stack: &str, role: &str) -> Result<Node<Ipc>, StackError> {
+    init_global_config();
     let name = NodeName::new(&format!("tsm-rt/{stack}/{role}")).map_err(|e| iox("node name")(format!("{e:?}")))?;
     NodeBuilder::new()
         .name(&name)
@@ -109,7 +159,8 @@ fn classify(stack: &str, service: &str, ours: &str, debug: String) -> StackError
     if debug.contains("AlreadyExists") {
         StackError::NameInUse(stack.to_string())
     } else if debug.contains("IncompatibleTypes") {
-        StackError::IncompatibleTypes { service: service.to_string(), ours: ours.to_string() }
+        let theirs = existing_payload_type(service).unwrap_or_else(|| "another type".into());
+        StackError::IncompatibleTypes { service: service.to_string(), ours: ours.to_string(), theirs }
     } else if debug.contains("DoesNotExist") {
         StackError::NoSuchStack(stack.to_string())
     } else if debug.contains("OutOfMemory") || debug.contains("InsufficientMemory") || debug.contains("SharedMemory") {
@@ -123,7 +174,8 @@ macro_rules! pubsub {
     ($node:expr, $stack:expr, $name:expr, $ty:ty, $buffer:expr, $overflow:expr, $create:expr) => {{
         let sn = service_name($name)?;
         let builder = $node.service_builder(&sn).publish_subscribe::<$ty>();
-        let ours = core::any::type_name::<$ty>();
+        // SAFETY: `type_name` is only unsafe to implement; calling it is fine.
+        let ours = unsafe { <$ty as iceoryx2::prelude::ZeroCopySend>::type_name() };
         if $create {
             builder
                 .max_publishers(2)
@@ -167,14 +219,17 @@ impl StackServices {
         Ok(Self { names, state, torque, record, plant_cmd, controller_cmd, lifecycle, control })
     }
 
-    /// Creates every service of stack `stack` (the supervisor's job).
+    /// Creates every service of stack `stack` (the supervisor's job), after checking that
+    /// /dev/shm has room for them.
     pub fn create(node: &Node<Ipc>, stack: &str) -> Result<Self, StackError> {
+        check_shm_space()?;
         Self::build(node, stack, true, true)
     }
 
     /// Opens the services of stack `stack`, retrying while they do not exist yet, up to
     /// `timeout` (children start while the supervisor may still be creating them).
     pub fn open(node: &Node<Ipc>, stack: &str, timeout: Duration) -> Result<Self, StackError> {
+        check_shm_space()?;
         let start = Instant::now();
         loop {
             match Self::build(node, stack, false, false) {
@@ -185,6 +240,22 @@ impl StackServices {
             }
         }
     }
+}
+
+/// The payload type name an existing publish-subscribe service was created with.
+fn existing_payload_type(service: &str) -> Option<String> {
+    use iceoryx2::service::static_config::messaging_pattern::MessagingPattern;
+    let mut found = None;
+    let _ = Ipc::list(&iox_config(), |details| {
+        if details.static_details.name().as_str() == service {
+            if let MessagingPattern::PublishSubscribe(p) = details.static_details.messaging_pattern() {
+                found = Some(p.message_type_details().payload.type_name().to_string());
+            }
+            return CallbackProgression::Stop;
+        }
+        CallbackProgression::Continue
+    });
+    found
 }
 
 /// Opens the control service of stack `stack` for a CLI verb.

@@ -147,6 +147,8 @@ pub struct Summary {
     pub final_estimates: FinalEstimates,
     /// Null, or why the run stopped early.
     pub safety_stop: Option<String>,
+    /// Every fault of the run: tick, kind, detail, reaction, detection time.
+    pub faults: Vec<crate::run::faults::FaultReport>,
     /// `supervisor run` only.
     #[serde(flatten, skip_serializing_if = "Option::is_none")]
     pub run: Option<RunStats>,
@@ -209,6 +211,7 @@ impl Summary {
             deadline_misses: trace.rows.iter().filter(|r| r.run.is_some_and(|x| x.miss != 0)).count() as u64,
             final_estimates: FinalEstimates { k_hat: est.k_hat, b_hat: est.b_hat },
             safety_stop: trace.safety_stop.as_ref().map(|s| s.reason.clone()),
+            faults: Vec::new(),
             run: None,
         }
     }

@@ -8,6 +8,7 @@
 //! forwards law switches, watches the children's liveness and stops the run in order on
 //! `stop`, Ctrl-C or SIGTERM. At the end it writes trace.csv, summary.json and the figures.
 
+pub mod faults;
 pub mod stats;
 
 use std::io::IsTerminal;
@@ -32,6 +33,7 @@ use shared_types::{signals, LawId};
 
 use crate::output::summary::{Percentiles, RunStats, Summary};
 use crate::simulate::{LawSwitch, RunColumns, SafetyStop, Trace, TraceRow};
+use faults::{Enforce, FaultReport, FaultTracker};
 use stats::RunHistograms;
 
 const EXIT_FAULT: u8 = 1;
@@ -278,13 +280,14 @@ fn row_of(r: &TickRecord, realtime: bool, dt: f64, default_law: LawId) -> TraceR
     }
 }
 
-fn spawn(role: &'static str, binary: &str, name: &str, scenario: &Path) -> Result<ChildProc, String> {
+fn spawn(role: &'static str, binary: &str, name: &str, scenario: &Path, extra: &[String]) -> Result<ChildProc, String> {
     let path = child_binary(binary)?;
     let child = std::process::Command::new(&path)
         .arg("--name")
         .arg(name)
         .arg("--scenario")
         .arg(scenario)
+        .args(extra)
         // Own process group: a terminal's Ctrl-C reaches the supervisor only, which stops the
         // children in order.
         .process_group(0)
@@ -330,7 +333,9 @@ struct Supervisor {
     out: PathBuf,
     /// Kept alive for the run: its services and ports live as long as the node.
     _node: iceoryx2::node::Node<shared_types::stack::Ipc>,
-    services: StackServices,
+    /// Kept alive for the run (the ports below are made from it).
+    _services: StackServices,
+    ports: Option<Ports>,
     children: Vec<ChildProc>,
     live: Live,
 }
@@ -349,6 +354,9 @@ impl Supervisor {
             Err(e @ StackError::NameInUse(_)) => return Err(usage(e.to_string())),
             Err(e) => return Err(usage(e.to_string())),
         };
+        // The supervisor's ports exist before any child starts, so that no ready message is
+        // sent before its receiver exists.
+        let ports = Ports::new(&services).map_err(usage)?;
         let mut children = Vec::new();
         for (role_name, binary) in [("plant", "plant-proc"), ("controller", "controller-proc")] {
             if args.external.iter().any(|e| e == role_name) {
@@ -361,7 +369,7 @@ impl Supervisor {
                     exit: None,
                 });
             } else {
-                match spawn(role_name, binary, &name, &resolved) {
+                match spawn(role_name, binary, &name, &resolved, &[]) {
                     Ok(c) => children.push(c),
                     Err(e) => {
                         for c in &mut children {
@@ -385,7 +393,16 @@ impl Supervisor {
             rate_hz: scenario.rate_hz(),
             realtime: scenario.realtime.mode == RunMode::Realtime,
         };
-        Ok(Self { name, scenario, out: args.out.clone(), _node: node, services, children, live })
+        Ok(Self {
+            name,
+            scenario,
+            out: args.out.clone(),
+            _node: node,
+            _services: services,
+            ports: Some(ports),
+            children,
+            live,
+        })
     }
 
     fn supervise(mut self, args: &RunArgs) -> ExitCode {
@@ -401,14 +418,7 @@ impl Supervisor {
             if realtime { "realtime" } else { "lockstep" },
             self.out.display()
         );
-        let ports = match Ports::new(&self.services) {
-            Ok(p) => p,
-            Err(e) => {
-                self.kill_children();
-                eprintln!("error: {e}");
-                return ExitCode::from(EXIT_USAGE);
-            }
-        };
+        let ports = self.ports.take().expect("ports are made at start");
         let mut trace = Trace {
             has_run_columns: true,
             dt: s.dt,
@@ -427,6 +437,25 @@ impl Supervisor {
         let mut stop_sent = false;
         let mut ended_by: Option<String> = None;
         let mut fault: Option<String> = None;
+        let mut tracker = FaultTracker::new(
+            s.dt,
+            s.realtime.fallback,
+            s.safety.max_consecutive_misses,
+            s.safety.on_consecutive_misses,
+        );
+        let mut safe_stop_sent = false;
+        let mut restarts = 0_u32;
+        let mut last_heartbeat = Instant::now();
+        let mut last_liveness_check = Instant::now();
+        let mut last_torque_sent_ns: u64 = 0;
+        let mut last_record_ns: u64 = 0;
+        let kill_self_at: Option<u64> = s
+            .faults
+            .iter()
+            .filter(|f| f.kind == shared_types::scenario::FaultKind::KillSupervisor)
+            .map(|f| s.fault_tick(f))
+            .min();
+        let external_controller = args.external.iter().any(|e| e == "controller");
         let mut done = false;
         let mut last_progress = Instant::now();
         let progress = !args.quiet && std::io::stderr().is_terminal();
@@ -515,6 +544,48 @@ impl Supervisor {
                 run.stale_torques += u64::from(r.stale);
                 run.duplicate_torques += u64::from(r.duplicate);
                 hist.add(&r, realtime);
+                if r.t_torque_sent_ns != 0 {
+                    last_torque_sent_ns = r.t_torque_sent_ns;
+                }
+                last_record_ns = r.t_state_sent_ns.max(r.t_wake_ns);
+                match tracker.record(&r) {
+                    Enforce::SafetyStop if !safe_stop_sent => {
+                        let _ = ports
+                            .plant_cmd
+                            .send_copy(PlantCommand { kind: plant_cmd::SAFE_STOP, ..Default::default() });
+                        safe_stop_sent = true;
+                        fault.get_or_insert_with(|| {
+                            format!(
+                                "{} consecutive deadline misses from tick {}",
+                                s.safety.max_consecutive_misses,
+                                r.tick + 1 - s.safety.max_consecutive_misses
+                            )
+                        });
+                    }
+                    Enforce::SwitchLaw => {
+                        let other = self.live.active_law.other();
+                        let _ = ports.ctrl_cmd.send_copy(ControllerCommand {
+                            law: law_code(other),
+                            reserved: 0,
+                            at_tick: NEXT_TICK,
+                            id: 0,
+                        });
+                    }
+                    _ => {}
+                }
+                if r.flags & (ipc::RECORD_ENVELOPE | ipc::RECORD_SUPERVISOR_LOST) != 0 {
+                    fault.get_or_insert_with(|| {
+                        if r.flags & ipc::RECORD_ENVELOPE != 0 {
+                            format!("the arm left its envelope at tick {}", r.tick)
+                        } else {
+                            format!("the plant lost the supervisor at tick {}", r.tick)
+                        }
+                    });
+                }
+                if kill_self_at.is_some_and(|k| r.tick >= k) {
+                    // SAFETY: raise(2) on ourselves: the injected supervisor crash.
+                    unsafe { libc::raise(libc::SIGKILL) };
+                }
                 self.live.tick = Some(r.tick);
                 self.live.misses = run.misses_no_torque + run.misses_non_finite;
                 trace.rows.push(row);
@@ -536,8 +607,106 @@ impl Supervisor {
                 stop_sent = true;
                 ended_by = Some("signal".into());
             }
+            if last_heartbeat.elapsed() >= Duration::from_millis(100) {
+                last_heartbeat = Instant::now();
+                let _ = ports.plant_cmd.send_copy(PlantCommand { kind: plant_cmd::HEARTBEAT, ..Default::default() });
+            }
             for c in &mut self.children {
                 c.poll();
+            }
+            if external_controller && last_liveness_check.elapsed() >= Duration::from_millis(100) {
+                last_liveness_check = Instant::now();
+                if self.children[1].health == health::ALIVE
+                    && shared_types::stack::node_alive(&self.name, "controller") == Some(false)
+                {
+                    self.children[1].health = health::DEAD;
+                    self.children[1].exit = Some("its iceoryx2 node is dead".into());
+                }
+            }
+            // The controller died while the plant runs: restart it or bring the arm to rest.
+            let controller_died = self.children[1].health == health::DEAD
+                || (self.children[1].health == health::EXITED
+                    && self.children[0].alive()
+                    && !done
+                    && !stop_sent
+                    && !safe_stop_sent);
+            if controller_died && !done && self.children[0].alive() {
+                let detected = now_ns();
+                // The first tick the dead controller did not answer.
+                let last_answered =
+                    trace.rows.iter().rev().find(|r| r.run.is_some_and(|x| x.fallback == ipc::fallback_code::NONE));
+                let tick = last_answered.map_or(0, |r| r.tick + 1);
+                let status = self.children[1].exit.clone().unwrap_or_default();
+                self.children[1].health = health::STARTING;
+                let detection_ms =
+                    (last_torque_sent_ns > 0).then(|| detected.saturating_sub(last_torque_sent_ns) as f64 / 1e6);
+                let restart = s.safety.on_controller_death == shared_types::scenario::DeathReaction::Restart
+                    && restarts < s.safety.max_restarts
+                    && !external_controller;
+                let reaction = if restart {
+                    let (law, est) = last_answered.map_or((s.law, None), |r| (r.law, Some(r.estimates)));
+                    let mut extra = vec![
+                        "--resume-after-tick".to_string(),
+                        tick.saturating_sub(1).to_string(),
+                        "--set".into(),
+                        format!("law={law}"),
+                    ];
+                    if let Some(e) = est {
+                        let arr = |v: &[f64]| {
+                            format!("[{}]", v.iter().map(|x| format!("{x:?}")).collect::<Vec<_>>().join(", "))
+                        };
+                        extra.extend([
+                            "--set".into(),
+                            format!("ch3.k_hat0={}", arr(&e.k_hat)),
+                            "--set".into(),
+                            format!("ch4.b_hat0={}", arr(&e.b_hat)),
+                        ]);
+                    }
+                    let resolved = self.out.join("scenario.toml");
+                    match spawn("controller", "controller-proc", &self.name, &resolved, &extra) {
+                        Ok(c) => {
+                            restarts += 1;
+                            self.children[1] = c;
+                            // Scheduled switches still ahead go to the new controller.
+                            for (at, l) in crate::simulate::scheduled_switches(&s) {
+                                if at > tick {
+                                    let _ = ports.ctrl_cmd.send_copy(ControllerCommand {
+                                        law: law_code(l),
+                                        reserved: 0,
+                                        at_tick: at,
+                                        id: 0,
+                                    });
+                                }
+                            }
+                            format!("restarted controller-proc (restart {restarts} of {}), estimates restored from the last published torque; plant on fallback meanwhile", s.safety.max_restarts)
+                        }
+                        Err(e) => {
+                            let _ = ports
+                                .plant_cmd
+                                .send_copy(PlantCommand { kind: plant_cmd::SAFE_STOP, ..Default::default() });
+                            safe_stop_sent = true;
+                            fault.get_or_insert_with(|| {
+                                format!("controller-proc died at tick {tick} and could not be restarted: {e}")
+                            });
+                            "restart failed; safe stop".into()
+                        }
+                    }
+                } else {
+                    let _ =
+                        ports.plant_cmd.send_copy(PlantCommand { kind: plant_cmd::SAFE_STOP, ..Default::default() });
+                    safe_stop_sent = true;
+                    fault.get_or_insert_with(|| format!("controller-proc died at tick {tick}"));
+                    "safe stop: arm brought to rest, run ended".into()
+                };
+                tracker.push(FaultReport {
+                    tick,
+                    t: tick as f64 * s.dt,
+                    kind: "controller-died".into(),
+                    detail: format!("controller-proc exited: {status}"),
+                    reaction,
+                    detection_ms,
+                    ticks: 1,
+                });
             }
             let plant_gone = !self.children[0].alive() || self.children[0].health == health::EXITED;
             if plant_gone && !done {
@@ -553,13 +722,27 @@ impl Supervisor {
                 }
                 self.drain_lifecycle(&ports, &mut run);
                 let why = self.children[0].exit.clone().unwrap_or_else(|| "vanished".into());
-                fault.get_or_insert_with(|| {
-                    let detail = self.children[0].detail.clone();
-                    format!(
-                        "plant-proc ended before the last tick ({why}){}",
-                        if detail.is_empty() { String::new() } else { format!(": {detail}") }
-                    )
-                });
+                let detail = self.children[0].detail.clone();
+                let detail = if detail.is_empty() { String::new() } else { format!(": {detail}") };
+                let tick = trace.rows.last().map_or(0, |r| r.tick + 1);
+                if fault.is_none() {
+                    tracker.push(FaultReport {
+                        tick,
+                        t: tick as f64 * s.dt,
+                        kind: "plant-died".into(),
+                        detail: format!("plant-proc exited ({why}){detail}"),
+                        reaction: "controller stopped; records written up to the last tick".into(),
+                        detection_ms: (last_record_ns > 0)
+                            .then(|| now_ns().saturating_sub(last_record_ns) as f64 / 1e6),
+                        ticks: 1,
+                    });
+                }
+                fault.get_or_insert_with(|| format!("plant-proc ended before the last tick ({why}){detail}"));
+                // Stop the controller in order.
+                if let Some(c) = &self.children[1].child {
+                    // SAFETY: kill(2) with SIGTERM on our own child.
+                    unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+                }
                 done = true;
             }
             if progress && last_progress.elapsed() > Duration::from_millis(250) {
@@ -619,6 +802,7 @@ impl Supervisor {
         run.torque_oneway_ns = Percentiles::of(&hist.torque_oneway);
         let mut summary = Summary::of(&trace, s.display_name(), "run");
         summary.run = Some(run.clone());
+        summary.faults = tracker.faults.clone();
         let written = crate::output::write_trace_and_figures(&self.out, &trace, s.display_name(), !args.no_figures)
             .and_then(|()| summary.write(&self.out.join("summary.json")));
         if let Err(e) = written {

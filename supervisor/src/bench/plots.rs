@@ -1,0 +1,275 @@
+//! The bench's PNG plots: percentile curves of the stack against its floors (one figure per
+//! wait strategy for the round trip and one for the tick lateness), and misses against rate.
+
+use std::path::{Path, PathBuf};
+use std::sync::Once;
+
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+use shared_types::rt::WaitKind;
+
+use super::report::{BenchReport, Case, CaseKind, Percentiles, PERCENTILE_LABELS};
+
+static FONT: Once = Once::new();
+
+/// Registers the embedded DejaVu Sans (no system fonts needed).
+fn register_font() {
+    FONT.call_once(|| {
+        // Registration fails only for a malformed font, which the embedded one is not.
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
+    });
+}
+
+/// Distinct colours for the rates, in order.
+const RATE_COLORS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+];
+
+fn rate_color(i: usize) -> RGBColor {
+    RATE_COLORS[i % RATE_COLORS.len()]
+}
+
+/// One curve: a label, points, a colour and whether it is a floor (dashed).
+struct Curve {
+    label: String,
+    points: Vec<(f64, f64)>,
+    color: RGBColor,
+    dashed: bool,
+}
+
+fn percentile_points(p: &Percentiles) -> Vec<(f64, f64)> {
+    // µs, floored at 1 ns for the log axis.
+    p.values().iter().enumerate().map(|(i, &v)| (i as f64, (v.max(1) as f64) / 1000.0)).collect()
+}
+
+/// A µs axis label: as few digits as the magnitude needs.
+fn fmt_us(v: f64) -> String {
+    if v >= 10.0 {
+        format!("{v:.0}")
+    } else if v >= 1.0 {
+        format!("{v:.1}")
+    } else {
+        format!("{v:.2}")
+    }
+}
+
+type Fail = Box<dyn Fn(&dyn std::fmt::Display) -> String>;
+
+fn fail(path: &Path) -> Fail {
+    let p = path.display().to_string();
+    Box::new(move |e| format!("{p}: {e}"))
+}
+
+fn draw_series<'a, DB: DrawingBackend + 'a, CT>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    curves: &[Curve],
+    err: &Fail,
+) -> Result<(), String>
+where
+    CT: CoordTranslate<From = (f64, f64)>,
+{
+    for c in curves {
+        let style = ShapeStyle { color: c.color.to_rgba(), filled: false, stroke_width: 2 };
+        let marker = ShapeStyle { color: c.color.to_rgba(), filled: true, stroke_width: 1 };
+        if c.dashed {
+            chart
+                .draw_series(DashedLineSeries::new(c.points.iter().copied(), 6, 4, style))
+                .map_err(|e| err(&e))?
+                .label(c.label.as_str())
+                .legend(move |(x, y)| {
+                    EmptyElement::at((x, y))
+                        + PathElement::new(vec![(0, 0), (6, 0)], style)
+                        + PathElement::new(vec![(10, 0), (16, 0)], style)
+                });
+        } else {
+            chart
+                .draw_series(LineSeries::new(c.points.iter().copied(), style))
+                .map_err(|e| err(&e))?
+                .label(c.label.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+        }
+        chart.draw_series(c.points.iter().map(|&p| Circle::new(p, 3, marker))).map_err(|e| err(&e))?;
+    }
+    Ok(())
+}
+
+fn draw_percentiles(path: &Path, caption: &str, y_desc: &str, curves: &[Curve]) -> Result<(), String> {
+    let err = fail(path);
+    let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+    for c in curves {
+        for &(_, y) in &c.points {
+            lo = lo.min(y);
+            hi = hi.max(y);
+        }
+    }
+    if !lo.is_finite() {
+        (lo, hi) = (0.01, 10.0);
+    }
+    let (lo, hi) = (lo / 1.5, (hi * 1.5).max(lo * 10.0));
+    let root = BitMapBackend::new(path, (1000, 650)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(caption, ("sans-serif", 22))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(80)
+        .build_cartesian_2d(-0.15f64..5.15f64, (lo..hi).log_scale())
+        .map_err(|e| err(&e))?;
+    chart
+        .configure_mesh()
+        .x_labels(PERCENTILE_LABELS.len())
+        .x_label_formatter(&|x| {
+            let i = x.round();
+            if (x - i).abs() < 1e-6 && (0.0..6.0).contains(&i) {
+                PERCENTILE_LABELS[i as usize].to_string()
+            } else {
+                String::new()
+            }
+        })
+        .y_label_formatter(&|y| fmt_us(*y))
+        .x_desc("percentile")
+        .y_desc(y_desc)
+        .label_style(("sans-serif", 15))
+        .draw()
+        .map_err(|e| err(&e))?;
+    draw_series(&mut chart, curves, &err)?;
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(|e| err(&e))?;
+    root.present().map_err(|e| err(&e))
+}
+
+fn ok_cases(r: &BenchReport, kind: CaseKind, wait: WaitKind) -> impl Iterator<Item = &Case> {
+    r.cases.iter().filter(move |c| c.kind == kind && c.wait == wait && c.error.is_none())
+}
+
+/// Round trip of the stack at every rate against the transport and hardware floors.
+fn roundtrip_figure(r: &BenchReport, wait: WaitKind, rates: &[u32], path: &Path) -> Result<(), String> {
+    let mut curves = Vec::new();
+    for c in ok_cases(r, CaseKind::Stack, wait) {
+        let (Some(p), Some(rate)) = (c.roundtrip_ns, c.rate_hz) else { continue };
+        let i = rates.iter().position(|&x| x == rate).unwrap_or(0);
+        curves.push(Curve {
+            label: format!("stack {rate} Hz"),
+            points: percentile_points(&p),
+            color: rate_color(i),
+            dashed: false,
+        });
+    }
+    for (kind, color) in [(CaseKind::Transport, BLACK), (CaseKind::Hardware, RGBColor(128, 128, 128))] {
+        for c in ok_cases(r, kind, wait) {
+            let Some(p) = c.roundtrip_ns else { continue };
+            curves.push(Curve {
+                label: format!("floor: {} ping-pong", kind.as_str()),
+                points: percentile_points(&p),
+                color,
+                dashed: true,
+            });
+        }
+    }
+    draw_percentiles(path, &format!("Round trip, wait = {wait}: stack vs floors"), "round trip (µs, log)", &curves)
+}
+
+/// Tick lateness of the stack at every rate against the timer floor at the same rate.
+fn lateness_figure(r: &BenchReport, wait: WaitKind, rates: &[u32], path: &Path) -> Result<(), String> {
+    let mut curves = Vec::new();
+    for (kind, dashed, what) in [(CaseKind::Stack, false, "stack"), (CaseKind::Timer, true, "timer floor")] {
+        for c in ok_cases(r, kind, wait) {
+            let (Some(p), Some(rate)) = (c.lateness_ns, c.rate_hz) else { continue };
+            let i = rates.iter().position(|&x| x == rate).unwrap_or(0);
+            curves.push(Curve {
+                label: format!("{what} {rate} Hz"),
+                points: percentile_points(&p),
+                color: rate_color(i),
+                dashed,
+            });
+        }
+    }
+    draw_percentiles(
+        path,
+        &format!("Tick lateness, wait = {wait}: stack vs timer floor"),
+        "lateness (µs, log)",
+        &curves,
+    )
+}
+
+/// Deadline misses (% of ticks) against rate: the stack solid, the timer floor dashed.
+fn misses_figure(r: &BenchReport, waits: &[WaitKind], path: &Path) -> Result<(), String> {
+    let err = fail(path);
+    let mut curves = Vec::new();
+    for (i, &wait) in waits.iter().enumerate() {
+        for (kind, dashed, what) in [(CaseKind::Stack, false, "stack"), (CaseKind::Timer, true, "timer floor")] {
+            let mut points: Vec<(f64, f64)> =
+                ok_cases(r, kind, wait).filter_map(|c| Some((f64::from(c.rate_hz?), 100.0 * c.miss_rate?))).collect();
+            points.sort_by(|a, b| a.0.total_cmp(&b.0));
+            if !points.is_empty() {
+                curves.push(Curve { label: format!("{what}, {wait}"), points, color: rate_color(i), dashed });
+            }
+        }
+    }
+    let xs = curves.iter().flat_map(|c| c.points.iter().map(|p| p.0));
+    let (x_lo, x_hi) = xs.fold((f64::INFINITY, 0.0f64), |(lo, hi), x| (lo.min(x), hi.max(x)));
+    let (x_lo, x_hi) = if x_lo.is_finite() { (x_lo / 1.3, x_hi * 1.3) } else { (100.0, 100_000.0) };
+    let y_hi = curves.iter().flat_map(|c| c.points.iter().map(|p| p.1)).fold(0.0f64, f64::max);
+    let y_hi = if y_hi > 0.0 { y_hi * 1.15 } else { 1.0 };
+    let root = BitMapBackend::new(path, (1000, 650)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption("Deadline misses against rate: stack vs timer floor", ("sans-serif", 22))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(80)
+        .build_cartesian_2d((x_lo..x_hi).log_scale(), 0.0..y_hi)
+        .map_err(|e| err(&e))?;
+    chart
+        .configure_mesh()
+        .x_desc("tick rate (Hz, log)")
+        .y_desc("deadline misses (% of ticks)")
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .label_style(("sans-serif", 15))
+        .draw()
+        .map_err(|e| err(&e))?;
+    draw_series(&mut chart, &curves, &err)?;
+    if !curves.is_empty() {
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()
+            .map_err(|e| err(&e))?;
+    }
+    root.present().map_err(|e| err(&e))
+}
+
+/// Draws every plot into `dir`: `roundtrip_<wait>.png`, `lateness_<wait>.png` per wait
+/// strategy and `misses.png`; returns their paths.
+pub fn write_all(dir: &Path, report: &BenchReport) -> Result<Vec<PathBuf>, String> {
+    register_font();
+    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    let rates = &report.settings.rates_hz;
+    let mut written = Vec::new();
+    for &wait in &report.settings.waits {
+        let p = dir.join(format!("roundtrip_{wait}.png"));
+        roundtrip_figure(report, wait, rates, &p)?;
+        written.push(p);
+        let p = dir.join(format!("lateness_{wait}.png"));
+        lateness_figure(report, wait, rates, &p)?;
+        written.push(p);
+    }
+    let p = dir.join("misses.png");
+    misses_figure(report, &report.settings.waits, &p)?;
+    written.push(p);
+    Ok(written)
+}

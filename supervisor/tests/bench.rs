@@ -1,0 +1,147 @@
+//! `supervisor bench --quick` as a user runs it: bench.json's shape (all four kinds, finite
+//! figures, ordered percentiles), the plots, and exit code 2 for bad arguments. The issue's
+//! performance targets are reported by the bench, never asserted here.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde_json::Value;
+
+fn supervisor() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_supervisor"))
+}
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("tsm-bench-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+const PERCENTILES: [&str; 6] = ["p50", "p90", "p99", "p999", "p9999", "max"];
+
+/// Every number anywhere in `v` is finite (serde_json cannot even hold NaN, but a figure
+/// could be an absurd float where an integer count was meant).
+fn all_finite(v: &Value, at: &str) {
+    match v {
+        Value::Number(n) => assert!(n.as_f64().is_some_and(f64::is_finite), "{at}: {n}"),
+        Value::Array(a) => a.iter().enumerate().for_each(|(i, x)| all_finite(x, &format!("{at}[{i}]"))),
+        Value::Object(m) => m.iter().for_each(|(k, x)| all_finite(x, &format!("{at}.{k}"))),
+        _ => {}
+    }
+}
+
+/// `case[key]` is a percentile object: six non-negative integers in order.
+fn check_percentiles(case: &Value, key: &str, label: &str) {
+    let p = &case[key];
+    assert!(p.is_object(), "{label}: `{key}` missing: {case}");
+    let vals: Vec<u64> = PERCENTILES
+        .iter()
+        .map(|k| p[k].as_u64().unwrap_or_else(|| panic!("{label}: {key}.{k} is not an ns count: {p}")))
+        .collect();
+    assert!(vals.windows(2).all(|w| w[0] <= w[1]), "{label}: {key} percentiles out of order: {p}");
+}
+
+#[test]
+fn quick_bench_writes_all_four_kinds_with_ordered_percentiles() {
+    let out = tmp("quick");
+    let o = supervisor().current_dir(root()).args(["bench", "--quick", "--out"]).arg(&out).output().unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let code = o.status.code();
+    assert!(matches!(code, Some(0 | 1)), "exit {code:?}\n{stdout}\n{stderr}");
+    let text =
+        std::fs::read_to_string(out.join("bench.json")).unwrap_or_else(|e| panic!("no bench.json ({e})\n{stderr}"));
+    let bench: Value = serde_json::from_str(&text).unwrap();
+    all_finite(&bench, "bench");
+
+    let m = &bench["machine"];
+    assert!(m["cores"].as_u64().is_some_and(|c| c >= 1), "{m}");
+    for key in ["kernel", "cpu_model"] {
+        assert!(m[key].as_str().is_some_and(|s| !s.is_empty()), "machine.{key}: {m}");
+    }
+    for key in ["sched_fifo", "mlockall", "pinned"] {
+        assert!(m[key].is_boolean(), "machine.{key}: {m}");
+    }
+
+    let cases = bench["cases"].as_array().unwrap();
+    let mut errors = Vec::new();
+    for kind in ["stack", "timer", "transport", "hardware"] {
+        let of_kind: Vec<&Value> = cases.iter().filter(|c| c["kind"] == kind).collect();
+        // --quick: rates 1000 and 5000, waits spin and hybrid.
+        let expected = if matches!(kind, "stack" | "timer") { 4 } else { 2 };
+        assert_eq!(of_kind.len(), expected, "{kind} cases: {of_kind:?}");
+        for c in of_kind {
+            let label = format!("{kind} {} {}", c["rate_hz"], c["wait"]);
+            assert!(matches!(c["wait"].as_str(), Some("spin" | "hybrid")), "{label}");
+            for key in ["rate_hz", "misses", "ticks"] {
+                assert!(c.get(key).is_some(), "{label}: no `{key}`");
+            }
+            if let Some(e) = c.get("error") {
+                // Only the stack may fail here (e.g. while `run` or the child binaries are
+                // not built): it must still be present, with its reason.
+                assert_eq!(kind, "stack", "{label} failed: {e}");
+                assert!(e.as_str().is_some_and(|s| !s.is_empty()), "{label}");
+                errors.push(format!("{label}: {e}"));
+                continue;
+            }
+            assert!(c["ticks"].as_u64().is_some_and(|t| t > 0), "{label}: {c}");
+            match kind {
+                "stack" | "timer" => {
+                    assert!(c["rate_hz"].as_u64().is_some_and(|r| r == 1000 || r == 5000), "{label}");
+                    assert!(c["misses"].as_u64().is_some_and(|m| m <= c["ticks"].as_u64().unwrap()), "{label}");
+                    check_percentiles(c, "lateness_ns", &label);
+                }
+                _ => {
+                    assert!(c["rate_hz"].is_null(), "{label}");
+                    assert!(c["misses"].is_null(), "{label}");
+                    check_percentiles(c, "roundtrip_ns", &label);
+                }
+            }
+            if kind == "stack" {
+                check_percentiles(c, "roundtrip_ns", &label);
+                check_percentiles(c, "compute_ns", &label);
+                let r = &c["ratios"];
+                for key in ["roundtrip_vs_transport", "roundtrip_vs_hardware", "lateness_vs_timer"] {
+                    assert!(r[key].is_object(), "{label}: ratios.{key}: {r}");
+                    for p in ["p50", "p99", "p999"] {
+                        assert!(r[key][p].is_null() || r[key][p].as_f64().is_some_and(|v| v >= 0.0), "{label}: {r}");
+                    }
+                }
+            }
+        }
+    }
+    if errors.is_empty() {
+        assert_eq!(code, Some(0), "{stderr}");
+    } else {
+        assert_eq!(code, Some(1), "a failed case must make the exit code 1");
+        eprintln!("warning: the stack case could not run; only its presence was checked:\n  {}", errors.join("\n  "));
+    }
+
+    assert!(stdout.contains("p99.99") && stdout.contains("transport") && stdout.contains("hardware"), "{stdout}");
+    for f in ["roundtrip_spin.png", "lateness_hybrid.png", "misses.png"] {
+        let bytes = std::fs::read(out.join("figures").join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+        assert!(bytes.starts_with(b"\x89PNG"), "{f}");
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn bad_arguments_exit_2() {
+    let out = tmp("bad");
+    for args in [
+        &["--rates", "0"][..],
+        &["--wait", "nap"],
+        &["--duration", "-1"],
+        &["--ticks", "10", "--duration", "1"],
+        &["--scenario", "/nonexistent/scenario.toml"],
+    ] {
+        let o = supervisor().arg("bench").args(args).arg("--out").arg(&out).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
+        assert!(!String::from_utf8_lossy(&o.stderr).trim().is_empty(), "{args:?}");
+    }
+    assert!(!out.join("bench.json").exists());
+}

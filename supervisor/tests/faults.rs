@@ -1,0 +1,428 @@
+//! Faults, injected the way a user would (`[[fault]]` in the scenario): each is detected,
+//! answered, and leaves complete, parseable, finite records and no shared-memory files behind.
+//! The tests run one at a time (a lock): they share two cores and compare /dev/shm listings.
+
+mod common;
+use common::*;
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::process::{Output, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A standard scenario with extra TOML appended (faults, safety settings).
+fn scenario_with(dir: &Path, base: &str, extra: &str) -> PathBuf {
+    let text = std::fs::read_to_string(root().join(base)).unwrap();
+    let path = dir.join("scenario-in.toml");
+    std::fs::write(&path, format!("{text}\n{extra}\n")).unwrap();
+    path
+}
+
+fn run(scenario: &Path, out: &Path, name: &str, extra: &[&str]) -> Output {
+    supervisor()
+        .args(["run", "--no-figures", "--quiet", "--name", name, "--scenario"])
+        .arg(scenario)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+/// /dev/shm entries of iceoryx2.
+fn shm_files() -> BTreeSet<String> {
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.filter_map(|e| e.ok())
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with("iox2_"))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Services and nodes of stack `name` that iceoryx2 still lists.
+fn leftovers(name: &str) -> Vec<String> {
+    use iceoryx2::prelude::*;
+    let cfg = shared_types::stack::iox_config();
+    let prefix = format!("tsm-rt/{name}/");
+    let mut out = Vec::new();
+    let _ = shared_types::stack::Ipc::list(&cfg, |d| {
+        let n = d.static_details.name().to_string();
+        if n.starts_with(&prefix) {
+            out.push(format!("service {n}"));
+        }
+        CallbackProgression::Continue
+    });
+    let _ = iceoryx2::node::Node::<shared_types::stack::Ipc>::list(&cfg, |state| {
+        use iceoryx2::node::NodeView;
+        let details = match &state {
+            NodeState::Alive(v) => v.details().clone(),
+            NodeState::Dead(v) => v.details().clone(),
+            _ => None,
+        };
+        if let Some(d) = details {
+            if d.name().to_string().starts_with(&prefix) {
+                out.push(format!("node {}", d.name()));
+            }
+        }
+        CallbackProgression::Continue
+    });
+    out
+}
+
+/// After every fault run: complete and parseable records, nothing non-finite, no leftovers.
+fn check_records(out: &Path, name: &str) -> (serde_json::Value, Vec<String>, Vec<Vec<String>>) {
+    let s = summary(out);
+    let (header, rows) = trace(out);
+    assert_eq!(rows.len() as u64, s["ticks"].as_u64().unwrap(), "trace.csv complete up to the last tick");
+    for (k, r) in rows.iter().enumerate() {
+        assert_eq!(r.len(), header.len(), "row {k} has every column");
+        for v in &r[1..9] {
+            assert!(v.parse::<f64>().unwrap().is_finite(), "row {k}: non-finite value {v}");
+        }
+    }
+    let left = leftovers(name);
+    assert!(left.is_empty(), "iceoryx2 resources of `{name}` left behind: {left:?}");
+    (s, header, rows)
+}
+
+fn faults_of(s: &serde_json::Value, kind: &str) -> Vec<serde_json::Value> {
+    s["faults"].as_array().unwrap().iter().filter(|f| f["kind"] == kind).cloned().collect()
+}
+
+/// Item 1: The controller dies (kill -9) mid-run: the plant holds from the first missed tick, the
+/// supervisor detects the death and restarts the controller, which resumes from the last
+/// published estimates; with `safe-stop` the arm is brought to rest and the run ends (exit 1).
+#[test]
+fn controller_death_restart_and_safe_stop() {
+    let _g = serial();
+    let dir = tmp("fault-ctrl");
+    let scenario =
+        scenario_with(&dir, "scenarios/standard/fig3_11.toml", "[[fault]]\nkind = \"kill-controller\"\nt = 1.0\n");
+    let name = stack_name("kc");
+    let o = run(&scenario, &dir.join("restart"), &name, &["--rate", "200", "--duration", "3"]);
+    check(&o, "run with a controller death and restart");
+    let (s, header, rows) = check_records(&dir.join("restart"), &name);
+    let died = faults_of(&s, "controller-died");
+    assert_eq!(died.len(), 1, "{}", s["faults"]);
+    assert_eq!(died[0]["tick"], 200);
+    assert!(died[0]["reaction"].as_str().unwrap().starts_with("restarted"));
+    let detection = died[0]["detection_ms"].as_f64().unwrap();
+    assert!(detection > 0.0 && detection < 1000.0, "detection {detection} ms");
+    let fb = header.iter().position(|h| h == "fallback").unwrap();
+    assert_eq!(rows[200][fb], "hold", "the plant holds from the first missed tick");
+    assert!(rows[599][fb] == "none", "the restarted controller answers again");
+    assert!(s["deadline_misses"].as_u64().unwrap() >= 1);
+    assert!(s["max_abs_error_after_2s"][0].as_f64().unwrap() < 0.01, "tracking resumed");
+    eprintln!(
+        "controller death detected in {detection:.2} ms; {} misses until the restart answered",
+        s["deadline_misses"]
+    );
+
+    let name = stack_name("kc2");
+    let o = run(
+        &scenario,
+        &dir.join("safe"),
+        &name,
+        &["--rate", "200", "--duration", "3", "--set", "safety.on_controller_death=\"safe-stop\""],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
+    let (s, header, rows) = check_records(&dir.join("safe"), &name);
+    assert!(s["safety_stop"].as_str().unwrap().contains("controller-proc died"));
+    assert!(rows.len() < 600 && rows.len() > 200);
+    let fb = header.iter().position(|h| h == "fallback").unwrap();
+    assert_eq!(rows.last().unwrap()[fb], "damping", "the arm is brought to rest");
+}
+
+/// Item 2: The plant dies: the supervisor stops the controller, writes everything up to the last
+/// tick and exits 1 with the reason.
+#[test]
+fn plant_death() {
+    let _g = serial();
+    let dir = tmp("fault-plant");
+    let scenario =
+        scenario_with(&dir, "scenarios/standard/fig3_11.toml", "[[fault]]\nkind = \"kill-plant\"\nt = 0.5\n");
+    let name = stack_name("kp");
+    let o = run(&scenario, &dir.join("run"), &name, &["--rate", "200", "--duration", "3"]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("plant-proc ended before the last tick"), "{err}");
+    let (s, _, rows) = check_records(&dir.join("run"), &name);
+    assert_eq!(rows.len(), 100, "records up to the last tick before the death");
+    assert_eq!(faults_of(&s, "plant-died").len(), 1);
+}
+
+fn pids_of_stack(name: &str) -> Vec<i32> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else { continue };
+        if let Ok(cmd) = std::fs::read(e.path().join("cmdline")) {
+            let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
+            if cmd.contains(&format!("--name {name} "))
+                && (cmd.contains("plant-proc") || cmd.contains("controller-proc"))
+            {
+                out.push(pid);
+            }
+        }
+    }
+    out
+}
+
+/// Item 3: The supervisor dies (kill -9): plant and controller notice within about a second, bring
+/// the arm to rest and exit; the next stack started on the machine removes the stale
+/// resources, after which no /dev/shm or iceoryx2 files of the dead stack remain.
+#[test]
+fn supervisor_death_and_cleanup() {
+    let _g = serial();
+    let before = shm_files();
+    let dir = tmp("fault-sup");
+    let scenario =
+        scenario_with(&dir, "scenarios/standard/fig3_11.toml", "[[fault]]\nkind = \"kill-supervisor\"\nt = 0.5\n");
+    let name = stack_name("ks");
+    let start = Instant::now();
+    // Not `output()`: the children inherit the supervisor's stdio, and a pipe would make us
+    // wait for them too.
+    let status = supervisor()
+        .args(["run", "--no-figures", "--quiet", "--rate", "200", "--duration", "10", "--name", &name, "--scenario"])
+        .arg(&scenario)
+        .arg("--out")
+        .arg(dir.join("run"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert_eq!(status.code(), None, "the supervisor was killed by a signal");
+    let killed_at = Instant::now();
+    // The children notice and leave.
+    let mut gone_after = None;
+    while killed_at.elapsed() < Duration::from_secs(5) {
+        if pids_of_stack(&name).is_empty() {
+            gone_after = Some(killed_at.elapsed());
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let gone_after =
+        gone_after.unwrap_or_else(|| panic!("children of `{name}` still alive: {:?}", pids_of_stack(&name)));
+    eprintln!("children left {gone_after:?} after the supervisor's death (run started {:?} before)", killed_at - start);
+    assert!(gone_after < Duration::from_millis(2500), "{gone_after:?}");
+    // The dead supervisor's resources are stale until the next stack cleans them up.
+    let other = stack_name("ks-next");
+    let o = supervisor()
+        .args([
+            "run",
+            "--mode",
+            "lockstep",
+            "--wait",
+            "sleep",
+            "--no-figures",
+            "--quiet",
+            "--duration",
+            "0.1",
+            "--name",
+            &other,
+            "--scenario",
+        ])
+        .arg(root().join("scenarios/standard/fig3_11.toml"))
+        .arg("--out")
+        .arg(dir.join("next"))
+        .output()
+        .unwrap();
+    check(&o, "the next stack");
+    let left = leftovers(&name);
+    assert!(left.is_empty(), "left behind: {left:?}");
+    let after = shm_files();
+    let extra: Vec<_> = after.difference(&before).collect();
+    assert!(extra.is_empty(), "/dev/shm files left behind: {extra:?}");
+}
+
+/// Item 4: Late, stale, duplicated and non-finite torques and a hung controller: each counted and
+/// answered by the deadline policy; after N consecutive misses the supervisor enforces
+/// (switch law here, a safety stop below).
+#[test]
+fn bad_torques_and_a_hung_controller() {
+    let _g = serial();
+    let dir = tmp("fault-torques");
+    let faults = r#"
+[safety]
+max_consecutive_misses = 10
+on_consecutive_misses = "switch-law"
+
+[[fault]]
+kind = "delay-controller"
+t = 0.5
+ticks = 5
+delay_us = 7000.0
+
+[[fault]]
+kind = "stale-torque"
+t = 1.0
+ticks = 3
+
+[[fault]]
+kind = "duplicate-torque"
+t = 1.5
+ticks = 4
+
+[[fault]]
+kind = "nan-torque"
+t = 2.0
+ticks = 2
+
+[[fault]]
+kind = "freeze-controller"
+t = 2.5
+ticks = 40
+"#;
+    let scenario = scenario_with(&dir, "scenarios/standard/fig3_11.toml", faults);
+    let name = stack_name("bt");
+    let o = run(&scenario, &dir.join("run"), &name, &["--rate", "200", "--duration", "4"]);
+    check(&o, "run with bad torques");
+    let (s, header, rows) = check_records(&dir.join("run"), &name);
+    for kind in ["deadline-miss", "stale-torque", "duplicate-torque", "non-finite-torque", "consecutive-misses"] {
+        assert!(!faults_of(&s, kind).is_empty(), "no {kind} fault in {}", s["faults"]);
+    }
+    let nf = &faults_of(&s, "non-finite-torque")[0];
+    assert_eq!(nf["tick"], 400);
+    assert!(nf["reaction"].as_str().unwrap().contains("refused"));
+    let miss = header.iter().position(|h| h == "miss").unwrap();
+    assert_eq!(rows[400][miss], "non-finite");
+    assert_eq!(rows[401][miss], "non-finite");
+    let stale = header.iter().position(|h| h == "stale").unwrap();
+    assert!(rows[200..205].iter().any(|r| r[stale] != "0"), "stale torques counted at the ticks they arrived");
+    let cm = &faults_of(&s, "consecutive-misses")[0];
+    assert!(cm["reaction"].as_str().unwrap().contains("switched"));
+    assert_eq!(s["law_switches"][0]["to"], "ch4", "the supervisor enforced the switch");
+    assert!(s["deadline_misses"].as_u64().unwrap() >= 40);
+
+    // The same hang with the default reaction: a safety stop, exit 1.
+    let scenario = scenario_with(
+        &dir,
+        "scenarios/standard/fig3_11.toml",
+        "[safety]\nmax_consecutive_misses = 10\n[[fault]]\nkind = \"freeze-controller\"\nt = 1.0\nticks = 60\n",
+    );
+    let name = stack_name("bt2");
+    let o = run(&scenario, &dir.join("stop"), &name, &["--rate", "200", "--duration", "4"]);
+    assert_eq!(o.status.code(), Some(1));
+    let (s, _, _) = check_records(&dir.join("stop"), &name);
+    assert!(s["safety_stop"].as_str().unwrap().contains("consecutive deadline misses"));
+    assert_eq!(faults_of(&s, "consecutive-misses")[0]["tick"], 200);
+}
+
+/// Item 6: Envelopes: leaving the joint-velocity limit triggers the safe stop (exit 1).
+#[test]
+fn leaving_the_envelope_stops_safely() {
+    let _g = serial();
+    let dir = tmp("fault-env");
+    // Starting off the reference, the arm moves faster than 0.3 rad/s within the first second.
+    let scenario = scenario_with(&dir, "scenarios/standard/fig3_14.toml", "[limits]\nqd_max = 0.3\n");
+    let name = stack_name("env");
+    let o = run(&scenario, &dir.join("run"), &name, &["--rate", "200", "--duration", "4"]);
+    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
+    let (s, header, rows) = check_records(&dir.join("run"), &name);
+    let env = faults_of(&s, "envelope");
+    assert_eq!(env.len(), 1, "{}", s["faults"]);
+    assert!(s["safety_stop"].as_str().unwrap().contains("envelope"));
+    let fb = header.iter().position(|h| h == "fallback").unwrap();
+    assert_eq!(rows.last().unwrap()[fb], "damping");
+    assert!(rows.len() < 800);
+}
+
+/// Item 5: Bad input: contradictory scenarios, a second stack under a used NAME (see
+/// stack_lockstep.rs), CLI verbs aimed at no stack (stack_realtime.rs), processes built with
+/// different sample types, and a full /dev/shm: exit 2 (or 1 for a child) with a message that
+/// names what and where.
+#[test]
+fn bad_input_is_refused_clearly() {
+    let _g = serial();
+    let dir = tmp("badinput");
+    for (extra, needle) in [
+        (
+            "[realtime]\ndeadline_us = 5000.0\n",
+            "key `realtime.deadline_us`: the deadline (5000 µs) is longer than the tick (1000 µs)",
+        ),
+        ("[limits]\nq_min = [0.5, 0.0]\n", "key `plant.q0`: the initial state is outside the joint-angle limits"),
+        (
+            "[[fault]]\nkind = \"delay-controller\"\nt = 1.0\n",
+            "key `fault[0].delay_us`: delay-controller needs `delay_us`",
+        ),
+        ("[[fault]]\nkind = \"explode\"\nt = 1.0\n", "unknown variant `explode`"),
+    ] {
+        let scenario = scenario_with(&dir, "scenarios/standard/fig3_11.toml", extra);
+        let o = run(&scenario, &dir.join("o"), &stack_name("bad"), &[]);
+        assert_eq!(o.status.code(), Some(2), "{extra}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains("scenario-in.toml") && err.contains(needle), "{extra}: {err}");
+    }
+    let o = run(&root().join("scenarios/default.toml"), &dir.join("o"), "bad/name", &[]);
+    assert_eq!(o.status.code(), Some(2));
+    let o = run(&root().join("scenarios/default.toml"), &dir.join("o"), &stack_name("rate"), &["--rate", "0"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--rate"));
+}
+
+/// Item 5: A peer built with different sample types is refused with a message naming both.
+#[test]
+fn different_sample_types_are_refused() {
+    use iceoryx2::prelude::*;
+    let _g = serial();
+    /// A state sample of an incompatible build.
+    #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
+    #[type_name("tsm-rt/StateSample/v0")]
+    #[repr(C)]
+    struct OldState {
+        tick: u64,
+        q: [f64; 2],
+    }
+    let name = stack_name("types");
+    let node = shared_types::stack::create_node(&name, "supervisor").unwrap();
+    let names = shared_types::ipc::ServiceNames::of(&name);
+    let _state = node
+        .service_builder(&ServiceName::new(&names.state).unwrap())
+        .publish_subscribe::<OldState>()
+        .create()
+        .unwrap();
+    let plant = PathBuf::from(env!("CARGO_BIN_EXE_supervisor")).with_file_name("plant-proc");
+    let o = std::process::Command::new(plant)
+        .args(["--name", &name, "--start-timeout", "2", "--scenario"])
+        .arg(root().join("scenarios/default.toml"))
+        .stderr(Stdio::piped())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("tsm-rt/StateSample/v0") && err.contains("tsm-rt/StateSample/v1"), "{err}");
+    assert!(err.contains(&names.state), "{err}");
+}
+
+/// Item 5: A full /dev/shm: inside a private mount namespace with a 256 KiB tmpfs on /dev/shm the
+/// stack cannot create its services, and says so (exit 2), instead of crashing.
+#[test]
+fn a_full_dev_shm_is_reported() {
+    let _g = serial();
+    let probe = std::process::Command::new("unshare").args(["-m", "true"]).output();
+    assert!(
+        probe.as_ref().is_ok_and(|o| o.status.success()),
+        "this test needs `unshare -m` (util-linux, root): {probe:?}"
+    );
+    let dir = tmp("fullshm");
+    let script = format!(
+        "mount -t tmpfs -o size=256k tmpfs /dev/shm && exec {} run --no-figures --quiet --name {} --scenario {} --out {}",
+        env!("CARGO_BIN_EXE_supervisor"),
+        stack_name("shm"),
+        root().join("scenarios/default.toml").display(),
+        dir.join("o").display()
+    );
+    let o = std::process::Command::new("unshare").args(["-m", "sh", "-c", &script]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("/dev/shm"), "{err}");
+}
