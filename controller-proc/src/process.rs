@@ -54,6 +54,23 @@ pub struct ControllerArgs {
 
 const EXIT_USAGE: u8 = 2;
 const EXIT_FAULT: u8 = 1;
+/// Why the process ends early.
+#[derive(Debug, thiserror::Error)]
+enum RunError {
+    /// Set-up failed: no stack of that name, other sample types, no shared memory (bad input,
+    /// exit 2).
+    #[error("{0}")]
+    Setup(#[from] shared_types::stack::StackError),
+    /// A fault during the run (exit 1).
+    #[error("{0}")]
+    Fault(String),
+}
+
+impl From<String> for RunError {
+    fn from(s: String) -> Self {
+        RunError::Fault(s)
+    }
+}
 
 fn lifecycle(event: u32, detail: &str) -> Lifecycle {
     let mut l = Lifecycle { role: ipc::role::CONTROLLER, event, pid: std::process::id(), ..Lifecycle::default() };
@@ -106,7 +123,7 @@ pub fn run(args: ControllerArgs) -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("controller-proc: error: {e}");
-            ExitCode::from(EXIT_FAULT)
+            ExitCode::from(if matches!(e, RunError::Setup(_)) { EXIT_USAGE } else { EXIT_FAULT })
         }
     }
 }
@@ -184,7 +201,7 @@ fn controller_faults(s: &Scenario, resume_after: Option<u64>) -> Vec<Injected> {
         .collect()
 }
 
-fn run_scenario(args: &ControllerArgs, s: &Scenario) -> Result<(), String> {
+fn run_scenario(args: &ControllerArgs, s: &Scenario) -> Result<(), RunError> {
     let rt = &s.realtime;
     let core = match rt.controller_core {
         Some(c) if c < 0 => None,
@@ -196,9 +213,8 @@ fn run_scenario(args: &ControllerArgs, s: &Scenario) -> Result<(), String> {
     for w in &setup.warnings {
         tracing::warn!("controller-proc {}: {w}", args.name);
     }
-    let node = create_node(&args.name, "controller").map_err(|e| e.to_string())?;
-    let services = StackServices::open(&node, &args.name, Duration::from_secs_f64(args.start_timeout))
-        .map_err(|e| e.to_string())?;
+    let node = create_node(&args.name, "controller")?;
+    let services = StackServices::open(&node, &args.name, Duration::from_secs_f64(args.start_timeout))?;
     let state_sub = services.state.subscriber_builder().create().map_err(|e| format!("state subscriber: {e:?}"))?;
     let torque_pub = services.torque.publisher_builder().create().map_err(|e| format!("torque publisher: {e:?}"))?;
     let cmd_sub =
@@ -372,7 +388,7 @@ fn run_scenario(args: &ControllerArgs, s: &Scenario) -> Result<(), String> {
     };
     let _ = life_pub.send_copy(lifecycle(event, &detail));
     std::thread::sleep(Duration::from_millis(20));
-    outcome.map(|_| ())
+    outcome.map(|_| ()).map_err(RunError::Fault)
 }
 
 #[cfg(test)]

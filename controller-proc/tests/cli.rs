@@ -25,6 +25,6 @@ fn without_a_supervisor_it_gives_up_with_a_message() {
     let name = format!("nostack-controller-{}", std::process::id());
     let o =
         controller().args(["--name", &name, "--start-timeout", "0.2", "--scenario"]).arg(&scenario).output().unwrap();
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains(&format!("no stack named `{name}` is running")));
 }

@@ -56,6 +56,23 @@ pub struct PlantArgs {
 const EXIT_USAGE: u8 = 2;
 /// Exit code for a run that ended in a fault.
 const EXIT_FAULT: u8 = 1;
+/// Why the process ends early.
+#[derive(Debug, thiserror::Error)]
+enum RunError {
+    /// Set-up failed: no stack of that name, other sample types, no shared memory (bad input,
+    /// exit 2).
+    #[error("{0}")]
+    Setup(#[from] shared_types::stack::StackError),
+    /// A fault during the run (exit 1).
+    #[error("{0}")]
+    Fault(String),
+}
+
+impl From<String> for RunError {
+    fn from(s: String) -> Self {
+        RunError::Fault(s)
+    }
+}
 
 fn lifecycle(event: u32, detail: &str) -> Lifecycle {
     let mut l = Lifecycle { role: ipc::role::PLANT, event, pid: std::process::id(), ..Lifecycle::default() };
@@ -80,9 +97,8 @@ pub fn run(args: PlantArgs) -> ExitCode {
     match run_scenario(&args, &scenario) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            tracing::error!("plant-proc {}: {e}", args.name);
             eprintln!("plant-proc: error: {e}");
-            ExitCode::from(EXIT_FAULT)
+            ExitCode::from(if matches!(e, RunError::Setup(_)) { EXIT_USAGE } else { EXIT_FAULT })
         }
     }
 }
@@ -124,15 +140,14 @@ impl Knobs {
 /// that missed the first one picks up the repeat).
 const LOCKSTEP_RESEND_NS: u64 = 100_000_000;
 
-fn run_scenario(args: &PlantArgs, s: &Scenario) -> Result<(), String> {
+fn run_scenario(args: &PlantArgs, s: &Scenario) -> Result<(), RunError> {
     let rt = &s.realtime;
     let setup = setup_realtime(default_core(rt.plant_core, 0), rt.fifo_priority, rt.mlockall);
     for w in &setup.warnings {
         tracing::warn!("plant-proc {}: {w}", args.name);
     }
-    let node = create_node(&args.name, "plant").map_err(|e| e.to_string())?;
-    let services = StackServices::open(&node, &args.name, Duration::from_secs_f64(args.start_timeout))
-        .map_err(|e| e.to_string())?;
+    let node = create_node(&args.name, "plant")?;
+    let services = StackServices::open(&node, &args.name, Duration::from_secs_f64(args.start_timeout))?;
     let state_pub = services.state.publisher_builder().create().map_err(|e| format!("state publisher: {e:?}"))?;
     let torque_sub = services.torque.subscriber_builder().create().map_err(|e| format!("torque subscriber: {e:?}"))?;
     let record_pub = services
@@ -206,7 +221,7 @@ fn run_scenario(args: &PlantArgs, s: &Scenario) -> Result<(), String> {
         if now_ns() > start_deadline {
             let msg = "no START from the supervisor";
             let _ = life_pub.send_copy(lifecycle(lifecycle_event::FAILED, msg));
-            return Err(msg.into());
+            return Err(RunError::Fault(msg.into()));
         }
         std::thread::sleep(Duration::from_millis(1));
     };
@@ -416,7 +431,7 @@ fn run_scenario(args: &PlantArgs, s: &Scenario) -> Result<(), String> {
     let _ = life_pub.send_copy(lifecycle(event, &detail));
     // Give the subscribers a moment to take the last samples before the ports go away.
     std::thread::sleep(Duration::from_millis(20));
-    outcome
+    outcome.map_err(RunError::Fault)
 }
 
 fn law_code(l: shared_types::LawId) -> u32 {

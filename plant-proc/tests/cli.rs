@@ -24,6 +24,6 @@ fn without_a_supervisor_it_gives_up_with_a_message() {
     let scenario = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/default.toml");
     let name = format!("nostack-plant-{}", std::process::id());
     let o = plant().args(["--name", &name, "--start-timeout", "0.2", "--scenario"]).arg(&scenario).output().unwrap();
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains(&format!("no stack named `{name}` is running")));
 }

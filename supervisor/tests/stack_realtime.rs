@@ -21,6 +21,9 @@ fn start_realtime(scenario: &str, out: &std::path::Path, name: &str, extra: &[&s
         .arg(root().join(scenario))
         .arg("--out")
         .arg(out)
+        // These tests look at misses, not at their enforcement (tests/faults.rs does): a VM
+        // stall must not end the run.
+        .args(["--set", "safety.max_consecutive_misses=0"])
         .args(extra)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())

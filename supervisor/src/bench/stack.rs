@@ -3,7 +3,8 @@
 //!
 //! The bench does not reimplement the stack. It only writes a derived copy of the scenario so
 //! that the run is valid and comparable at every rate: `dt = 1/rate`, the bench's duration,
-//! the deadline the timer floor is judged by (`[realtime] deadline_us`), and no scheduled law
+//! the deadline the timer floor is judged by (`[realtime] deadline_us`), no enforcement of
+//! consecutive misses (`[safety] max_consecutive_misses = 0`: the bench counts them), and no scheduled law
 //! switch at or past the end of the (shorter) run.
 
 use std::path::{Path, PathBuf};
@@ -112,6 +113,10 @@ fn derived_scenario(table: &toml::Table, rate_hz: u32, secs: f64, deadline_ns: u
     let rt = t.entry("realtime").or_insert_with(|| toml::Value::Table(toml::Table::new()));
     let toml::Value::Table(rt) = rt else { return Err("scenario: `realtime` is not a table".into()) };
     rt.insert("deadline_us".into(), toml::Value::Float(deadline_ns as f64 / 1e3));
+    // The bench counts misses; it must not end the run when they pile up.
+    let safety = t.entry("safety").or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    let toml::Value::Table(safety) = safety else { return Err("scenario: `safety` is not a table".into()) };
+    safety.insert("max_consecutive_misses".into(), toml::Value::Integer(0));
     let mut dropped = 0;
     if let Some(toml::Value::Array(switches)) = t.get_mut("switch") {
         let before = switches.len();

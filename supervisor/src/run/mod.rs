@@ -39,6 +39,10 @@ use stats::RunHistograms;
 const EXIT_FAULT: u8 = 1;
 const EXIT_USAGE: u8 = 2;
 
+/// How often the supervisor drains records and serves the CLI while a run goes on. The record
+/// buffer holds 65 536 ticks, so this costs no records; fewer wake-ups disturb the children less.
+const SUPERVISOR_POLL_NS: u64 = 2_000_000;
+
 /// Arguments of `supervisor run`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct RunArgs {
@@ -757,7 +761,7 @@ impl Supervisor {
                 );
             }
             if !done {
-                shared_types::rt::sleep_until_ns(now_ns() + 1_000_000);
+                shared_types::rt::sleep_until_ns(now_ns() + SUPERVISOR_POLL_NS);
             }
         }
         if progress {
@@ -863,6 +867,9 @@ impl Supervisor {
                 lifecycle_event::READY => {
                     c.ready = true;
                     c.health = health::ALIVE;
+                    if l.role == role::PLANT {
+                        run.deadline_ns = number_after(&detail, "deadline ");
+                    }
                     run.rt.insert(c.role.to_string(), detail.clone());
                 }
                 lifecycle_event::EXITING | lifecycle_event::FAILED => {
