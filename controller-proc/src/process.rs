@@ -12,6 +12,8 @@ use std::time::Duration;
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use nalgebra::Vector2;
+use shared_types::child::{core_for, RunError, EXIT_USAGE};
+use shared_types::ipc::law_code;
 use shared_types::ipc::{self, lifecycle_event, ControllerCommand, Lifecycle, TorqueSample, NEXT_TICK};
 use shared_types::reference::ReferencePoint;
 use shared_types::rt::{now_ns, setup_realtime, WaitStrategy};
@@ -52,47 +54,8 @@ pub struct ControllerArgs {
     pub resume_after_tick: Option<u64>,
 }
 
-const EXIT_USAGE: u8 = 2;
-const EXIT_FAULT: u8 = 1;
-/// Why the process ends early.
-#[derive(Debug, thiserror::Error)]
-enum RunError {
-    /// Set-up failed: no stack of that name, other sample types, no shared memory (bad input,
-    /// exit 2).
-    #[error("{0}")]
-    Setup(#[from] shared_types::stack::StackError),
-    /// A fault during the run (exit 1).
-    #[error("{0}")]
-    Fault(String),
-}
-
-impl From<String> for RunError {
-    fn from(s: String) -> Self {
-        RunError::Fault(s)
-    }
-}
-
 fn lifecycle(event: u32, detail: &str) -> Lifecycle {
-    let mut l = Lifecycle { role: ipc::role::CONTROLLER, event, pid: std::process::id(), ..Lifecycle::default() };
-    ipc::put_text(&mut l.detail, detail);
-    l
-}
-
-/// The wire code of a law.
-pub fn law_code(l: LawId) -> u32 {
-    match l {
-        LawId::Ch3 => ipc::law_code::CH3,
-        LawId::Ch4 => ipc::law_code::CH4,
-    }
-}
-
-/// The law of a wire code.
-pub fn law_of(code: u32) -> Option<LawId> {
-    match code {
-        ipc::law_code::CH3 => Some(LawId::Ch3),
-        ipc::law_code::CH4 => Some(LawId::Ch4),
-        _ => None,
-    }
+    shared_types::child::lifecycle(ipc::role::CONTROLLER, event, detail)
 }
 
 /// The wire code of a branch.
@@ -123,7 +86,7 @@ pub fn run(args: ControllerArgs) -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("controller-proc: error: {e}");
-            ExitCode::from(if matches!(e, RunError::Setup(_)) { EXIT_USAGE } else { EXIT_FAULT })
+            ExitCode::from(e.exit_code())
         }
     }
 }
@@ -203,13 +166,7 @@ fn controller_faults(s: &Scenario, resume_after: Option<u64>) -> Vec<Injected> {
 
 fn run_scenario(args: &ControllerArgs, s: &Scenario) -> Result<(), RunError> {
     let rt = &s.realtime;
-    let core = match rt.controller_core {
-        Some(c) if c < 0 => None,
-        Some(c) => Some(c as usize),
-        None if shared_types::rt::core_count() >= 2 => Some(1),
-        None => None,
-    };
-    let setup = setup_realtime(core, rt.fifo_priority, rt.mlockall);
+    let setup = setup_realtime(core_for(rt.controller_core, 1), rt.fifo_priority, rt.mlockall);
     for w in &setup.warnings {
         tracing::warn!("controller-proc {}: {w}", args.name);
     }
@@ -281,7 +238,7 @@ fn run_scenario(args: &ControllerArgs, s: &Scenario) -> Result<(), RunError> {
         // Commands: switches for the next tick boundary or a given tick.
         while let Ok(Some(cmd)) = cmd_sub.receive() {
             let c: ControllerCommand = *cmd;
-            if let Some(law) = law_of(c.law) {
+            if let Some(law) = law_code::law(c.law) {
                 if c.at_tick == NEXT_TICK {
                     next_tick_switch = Some(law);
                 } else {
@@ -348,7 +305,7 @@ fn run_scenario(args: &ControllerArgs, s: &Scenario) -> Result<(), RunError> {
             t_state_received_ns: t_recv,
             t_torque_sent_ns: 0,
             compute_ns,
-            law: law_code(out.law),
+            law: law_code::of(out.law),
             branch: branch_code(out.branch),
             saturated: u32::from(out.saturated),
             reserved: 0,

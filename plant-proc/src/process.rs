@@ -20,6 +20,7 @@ use std::time::Duration;
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use nalgebra::Vector2;
+use shared_types::child::{core_for, RunError, EXIT_USAGE};
 use shared_types::ipc::{
     self, fallback_code, lifecycle_event, miss_code, plant_cmd, Lifecycle, StateSample, TickRecord,
 };
@@ -52,32 +53,8 @@ pub struct PlantArgs {
     pub start_timeout: f64,
 }
 
-/// Exit code for bad input.
-const EXIT_USAGE: u8 = 2;
-/// Exit code for a run that ended in a fault.
-const EXIT_FAULT: u8 = 1;
-/// Why the process ends early.
-#[derive(Debug, thiserror::Error)]
-enum RunError {
-    /// Set-up failed: no stack of that name, other sample types, no shared memory (bad input,
-    /// exit 2).
-    #[error("{0}")]
-    Setup(#[from] shared_types::stack::StackError),
-    /// A fault during the run (exit 1).
-    #[error("{0}")]
-    Fault(String),
-}
-
-impl From<String> for RunError {
-    fn from(s: String) -> Self {
-        RunError::Fault(s)
-    }
-}
-
 fn lifecycle(event: u32, detail: &str) -> Lifecycle {
-    let mut l = Lifecycle { role: ipc::role::PLANT, event, pid: std::process::id(), ..Lifecycle::default() };
-    ipc::put_text(&mut l.detail, detail);
-    l
+    shared_types::child::lifecycle(ipc::role::PLANT, event, detail)
 }
 
 /// Runs `plant-proc` to the end of the scenario or a stop.
@@ -98,18 +75,8 @@ pub fn run(args: PlantArgs) -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("plant-proc: error: {e}");
-            ExitCode::from(if matches!(e, RunError::Setup(_)) { EXIT_USAGE } else { EXIT_FAULT })
+            ExitCode::from(e.exit_code())
         }
-    }
-}
-
-/// Default core of a role on this machine: plant 0, controller 1, on machines with 2+ cores.
-pub fn default_core(configured: Option<i64>, default: usize) -> Option<usize> {
-    match configured {
-        Some(c) if c < 0 => None,
-        Some(c) => Some(c as usize),
-        None if shared_types::rt::core_count() >= 2 => Some(default),
-        None => None,
     }
 }
 
@@ -142,7 +109,7 @@ const LOCKSTEP_RESEND_NS: u64 = 100_000_000;
 
 fn run_scenario(args: &PlantArgs, s: &Scenario) -> Result<(), RunError> {
     let rt = &s.realtime;
-    let setup = setup_realtime(default_core(rt.plant_core, 0), rt.fifo_priority, rt.mlockall);
+    let setup = setup_realtime(core_for(rt.plant_core, 0), rt.fifo_priority, rt.mlockall);
     for w in &setup.warnings {
         tracing::warn!("plant-proc {}: {w}", args.name);
     }
@@ -229,7 +196,7 @@ fn run_scenario(args: &PlantArgs, s: &Scenario) -> Result<(), RunError> {
     let mut reference = shared_types::reference::ReferenceGenerator::new(s.reference_model(), s.dt);
     let mut x = plant.initial_state();
     let mut last_u = Vector2::<f64>::zeros();
-    let mut last_torque = ipc::TorqueSample { law: law_code(s.law), ..Default::default() };
+    let mut last_torque = ipc::TorqueSample { law: ipc::law_code::of(s.law), ..Default::default() };
     let mut seq: u64 = 0;
     let mut outcome: Result<(), String> = Ok(());
     let mut last_heartbeat = now_ns();
@@ -432,13 +399,6 @@ fn run_scenario(args: &PlantArgs, s: &Scenario) -> Result<(), RunError> {
     // Give the subscribers a moment to take the last samples before the ports go away.
     std::thread::sleep(Duration::from_millis(20));
     outcome.map_err(RunError::Fault)
-}
-
-fn law_code(l: shared_types::LawId) -> u32 {
-    match l {
-        shared_types::LawId::Ch3 => ipc::law_code::CH3,
-        shared_types::LawId::Ch4 => ipc::law_code::CH4,
-    }
 }
 
 /// The worst of 200 warm plant steps, ns (for the default deadline).

@@ -59,10 +59,29 @@ pub struct StateSample {
 
 /// Law codes on the wire.
 pub mod law_code {
+    use crate::LawId;
+
     /// Chapter 3.
     pub const CH3: u32 = 3;
     /// Chapter 4.
     pub const CH4: u32 = 4;
+
+    /// The wire code of a law.
+    pub const fn of(law: LawId) -> u32 {
+        match law {
+            LawId::Ch3 => CH3,
+            LawId::Ch4 => CH4,
+        }
+    }
+
+    /// The law of a wire code.
+    pub const fn law(code: u32) -> Option<LawId> {
+        match code {
+            CH3 => Some(LawId::Ch3),
+            CH4 => Some(LawId::Ch4),
+            _ => None,
+        }
+    }
 }
 
 /// Torque answering the state of tick `tick`, sent by `controller-proc` to `plant-proc`.

@@ -9,6 +9,7 @@
 
 pub mod alloc_count;
 pub mod arm;
+pub mod child;
 pub mod ipc;
 pub mod law_id;
 pub mod numerics;

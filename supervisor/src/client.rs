@@ -7,7 +7,7 @@
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use controller_proc::process::{law_code, law_of};
+use shared_types::ipc::law_code::{law as law_of, of as law_code};
 use shared_types::ipc::{self, health, request_kind, run_state, ControlRequest, ControlResponse};
 use shared_types::stack::{create_node, list_stacks, node_alive, open_control, StackError};
 use shared_types::LawId;

@@ -3,7 +3,6 @@
 
 use std::fmt::Write as _;
 
-use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
 use shared_types::rt::WaitKind;
 
@@ -33,60 +32,10 @@ impl CaseKind {
     }
 }
 
-/// Percentiles of one quantity, ns.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-pub struct Percentiles {
-    /// Median.
-    pub p50: u64,
-    /// 90th percentile.
-    pub p90: u64,
-    /// 99th percentile.
-    pub p99: u64,
-    /// 99.9th percentile.
-    pub p999: u64,
-    /// 99.99th percentile.
-    pub p9999: u64,
-    /// Largest sample.
-    pub max: u64,
-    /// Number of samples (a p99.99 needs well over 10⁴ to mean anything).
-    #[serde(default)]
-    pub count: u64,
-}
-
-impl Percentiles {
-    /// The percentiles of a histogram (hdrhistogram's highest-equivalent values, so that the
-    /// six figures are always ordered).
-    pub fn of(h: &Histogram<u64>) -> Self {
-        Self {
-            p50: h.value_at_quantile(0.50),
-            p90: h.value_at_quantile(0.90),
-            p99: h.value_at_quantile(0.99),
-            p999: h.value_at_quantile(0.999),
-            p9999: h.value_at_quantile(0.9999),
-            max: h.max(),
-            count: h.len(),
-        }
-    }
-
-    /// The six figures in order p50, p90, p99, p99.9, p99.99, max.
-    pub fn values(&self) -> [u64; 6] {
-        [self.p50, self.p90, self.p99, self.p999, self.p9999, self.max]
-    }
-
-    /// Whether p50 ≤ p90 ≤ p99 ≤ p99.9 ≤ p99.99 ≤ max.
-    pub fn ordered(&self) -> bool {
-        self.values().windows(2).all(|w| w[0] <= w[1])
-    }
-}
+pub use crate::output::summary::{new_histogram, Percentiles};
 
 /// Labels of [`Percentiles::values`].
 pub const PERCENTILE_LABELS: [&str; 6] = ["p50", "p90", "p99", "p99.9", "p99.99", "max"];
-
-/// A new histogram for ns values from 1 ns to 60 s at 3 significant digits (0.1 %).
-pub fn new_histogram() -> Histogram<u64> {
-    // The bounds are constants that hdrhistogram accepts.
-    Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid histogram bounds")
-}
 
 /// What a measuring process asked of the scheduler and got.
 #[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]

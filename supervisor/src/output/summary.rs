@@ -8,8 +8,14 @@ use super::{io_err, OutputError};
 use crate::simulate::Trace;
 use shared_types::LawId;
 
+/// A histogram for ns values from 1 ns to 100 s at 3 significant digits (0.1 %); larger values
+/// are clamped by `saturating_record`.
+pub fn new_histogram() -> hdrhistogram::Histogram<u64> {
+    hdrhistogram::Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("valid histogram bounds")
+}
+
 /// Percentiles of a latency distribution, ns.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize, Default)]
 pub struct Percentiles {
     /// Median.
     pub p50: u64,
@@ -23,11 +29,22 @@ pub struct Percentiles {
     pub p9999: u64,
     /// Maximum.
     pub max: u64,
-    /// Number of samples.
+    /// Number of samples (a p99.99 needs well over 10⁴ to mean anything).
+    #[serde(default)]
     pub count: u64,
 }
 
 impl Percentiles {
+    /// The six figures in order p50, p90, p99, p99.9, p99.99, max.
+    pub fn values(&self) -> [u64; 6] {
+        [self.p50, self.p90, self.p99, self.p999, self.p9999, self.max]
+    }
+
+    /// Whether p50 ≤ p90 ≤ p99 ≤ p99.9 ≤ p99.99 ≤ max.
+    pub fn ordered(&self) -> bool {
+        self.values().windows(2).all(|w| w[0] <= w[1])
+    }
+
     /// The percentiles of an hdrhistogram.
     pub fn of(h: &hdrhistogram::Histogram<u64>) -> Self {
         if h.is_empty() {

@@ -18,10 +18,10 @@ use std::process::{Child, ExitCode};
 use std::time::{Duration, Instant};
 
 use controller_proc::law::Branch;
-use controller_proc::process::{law_code, law_of};
 use controller_proc::Estimates;
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use nalgebra::Vector2;
+use shared_types::ipc::law_code::{law as law_of, of as law_code};
 use shared_types::ipc::{
     self, health, lifecycle_event, plant_cmd, request_kind, role, run_state, ControlResponse, ControllerCommand,
     PlantCommand, TickRecord, NEXT_TICK, RECORD_BUFFER,

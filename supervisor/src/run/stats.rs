@@ -20,10 +20,7 @@ pub struct RunHistograms {
     pub torque_oneway: Histogram<u64>,
 }
 
-fn hist() -> Histogram<u64> {
-    // 1 ns to 100 s at 3 significant digits; values beyond are clamped (`saturating_record`).
-    Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("valid histogram bounds")
-}
+use crate::output::summary::new_histogram as hist;
 
 impl Default for RunHistograms {
     fn default() -> Self {
