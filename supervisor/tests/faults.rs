@@ -334,6 +334,20 @@ fn leaving_the_envelope_stops_safely() {
     let fb = header.iter().position(|h| h == "fallback").unwrap();
     assert_eq!(rows.last().unwrap()[fb], "damping");
     assert!(rows.len() < 800);
+
+    // The joint-angle limit: q1 starts at 0.4 rad and rises towards the reference (1.25 rad).
+    let scenario =
+        scenario_with(&dir, "scenarios/standard/fig3_14.toml", "[limits]\nq_min = [-1.0, -1.0]\nq_max = [0.6, 3.0]\n");
+    let name = stack_name("env-q");
+    let o = run(&scenario, &dir.join("q"), &name, &["--rate", "200", "--duration", "4"]);
+    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
+    let (s, header, rows) = check_records(&dir.join("q"), &name);
+    let env = faults_of(&s, "envelope");
+    assert_eq!(env.len(), 1, "{}", s["faults"]);
+    let k = env[0]["tick"].as_u64().unwrap() as usize;
+    let q1 = header.iter().position(|h| h == "q1").unwrap();
+    assert!(rows[k][q1].parse::<f64>().unwrap() > 0.6, "detected at the tick the state left the envelope");
+    assert!(rows[k - 1][q1].parse::<f64>().unwrap() <= 0.6);
 }
 
 /// Item 5: Bad input: contradictory scenarios, a second stack under a used NAME (see

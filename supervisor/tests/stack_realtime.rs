@@ -151,21 +151,30 @@ fn cli_verbs_answer_a_running_stack() {
         eprintln!("{verb} answered (whole CLI process) in {took:?}");
         assert!(took < Duration::from_millis(1000), "{verb} took {took:?}");
     }
-    let t = Instant::now();
-    let r = supervisor::client::request(
-        &name,
-        shared_types::ipc::ControlRequest { kind: shared_types::ipc::request_kind::STATUS, law: 0 },
-        Duration::from_millis(100),
-    );
-    assert!(r.is_ok(), "status request did not answer within 100 ms");
-    eprintln!("status request answered in {:?}", t.elapsed());
+    use shared_types::ipc::{request_kind, ControlRequest};
+    for (verb, kind) in [("status", request_kind::STATUS), ("stats", request_kind::STATS)] {
+        let t = Instant::now();
+        let r = supervisor::client::request(&name, ControlRequest { kind, law: 0 }, Duration::from_millis(100));
+        assert!(r.is_ok(), "{verb} request did not answer within 100 ms");
+        eprintln!("{verb} request answered in {:?}", t.elapsed());
+    }
     let o = supervisor().args(["stats", "--name", &name]).output().unwrap();
     assert!(String::from_utf8_lossy(&o.stdout).contains("round trip"));
     let o = supervisor().arg("list").output().unwrap();
     check(&o, "list");
     assert!(String::from_utf8_lossy(&o.stdout).contains(&name));
+    // The stop request itself answers within 100 ms; `supervisor stop` then waits until the
+    // stack is gone and its files are complete.
+    let t = Instant::now();
+    let r = supervisor::client::request(
+        &name,
+        ControlRequest { kind: request_kind::STOP, law: 0 },
+        Duration::from_millis(100),
+    );
+    assert!(r.is_ok(), "stop request did not answer within 100 ms");
+    eprintln!("stop request answered in {:?}", t.elapsed());
     let o = supervisor().args(["stop", "--name", &name]).output().unwrap();
-    check(&o, "stop");
+    assert!(o.status.success() || o.status.code() == Some(2), "a second stop finds the stack stopping or gone");
     let out = child.wait_with_output().unwrap();
     check(&out, "stopped run");
     let s = summary(&base.join("run"));
