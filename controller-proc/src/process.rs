@@ -12,7 +12,7 @@ use std::time::Duration;
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use nalgebra::Vector2;
-use shared_types::child::{core_for, RunError, EXIT_USAGE};
+use shared_types::child::{core_for, RunError};
 use shared_types::ipc::law_code;
 use shared_types::ipc::{self, lifecycle_event, ControllerCommand, Lifecycle, TorqueSample, NEXT_TICK};
 use shared_types::reference::ReferencePoint;
@@ -68,27 +68,20 @@ pub fn branch_code(b: Branch) -> u32 {
     }
 }
 
+/// The branch of a wire code (`None`: no law output, e.g. a fallback's 255).
+pub fn branch_of(code: u32) -> Option<Branch> {
+    match code {
+        0 => Some(Branch::FirstTick),
+        1 => Some(Branch::Otherwise),
+        2 => Some(Branch::Switching),
+        3 => Some(Branch::BoundaryLayer),
+        _ => None,
+    }
+}
+
 /// Runs `controller-proc` until the plant's last state or a stop.
 pub fn run(args: ControllerArgs) -> ExitCode {
-    signals::install();
-    if let Err(e) = ipc::validate_stack_name(&args.name) {
-        eprintln!("controller-proc: error: {e}");
-        return ExitCode::from(EXIT_USAGE);
-    }
-    let scenario = match Scenario::load(&args.scenario, &args.set) {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("controller-proc: error: {e}");
-            return ExitCode::from(EXIT_USAGE);
-        }
-    };
-    match run_scenario(&args, &scenario) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("controller-proc: error: {e}");
-            ExitCode::from(e.exit_code())
-        }
-    }
+    shared_types::child::run_child("controller-proc", &args.name, &args.scenario, &args.set, |s| run_scenario(&args, s))
 }
 
 /// Pending scheduled switches, kept sorted by tick in a fixed array (no allocation).

@@ -20,7 +20,7 @@ use std::time::Duration;
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use nalgebra::Vector2;
-use shared_types::child::{core_for, RunError, EXIT_USAGE};
+use shared_types::child::{core_for, RunError};
 use shared_types::ipc::{
     self, fallback_code, lifecycle_event, miss_code, plant_cmd, Lifecycle, StateSample, TickRecord,
 };
@@ -59,25 +59,7 @@ fn lifecycle(event: u32, detail: &str) -> Lifecycle {
 
 /// Runs `plant-proc` to the end of the scenario or a stop.
 pub fn run(args: PlantArgs) -> ExitCode {
-    signals::install();
-    if let Err(e) = ipc::validate_stack_name(&args.name) {
-        eprintln!("plant-proc: error: {e}");
-        return ExitCode::from(EXIT_USAGE);
-    }
-    let scenario = match Scenario::load(&args.scenario, &args.set) {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("plant-proc: error: {e}");
-            return ExitCode::from(EXIT_USAGE);
-        }
-    };
-    match run_scenario(&args, &scenario) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("plant-proc: error: {e}");
-            ExitCode::from(e.exit_code())
-        }
-    }
+    shared_types::child::run_child("plant-proc", &args.name, &args.scenario, &args.set, |s| run_scenario(&args, s))
 }
 
 /// Fixed knobs of one run, resolved from the scenario.

@@ -1,7 +1,11 @@
 //! What `plant-proc` and `controller-proc` share as processes of a stack: their exit codes,
 //! how they end early, their lifecycle messages and their default cores.
 
-use crate::ipc::{put_text, Lifecycle};
+use std::path::Path;
+use std::process::ExitCode;
+
+use crate::ipc::{put_text, validate_stack_name, Lifecycle};
+use crate::scenario::Scenario;
 use crate::stack::StackError;
 
 /// Exit code of a run that ended in a fault.
@@ -51,5 +55,42 @@ pub fn core_for(configured: Option<i64>, default: usize) -> Option<usize> {
         Some(c) => Some(c as usize),
         None if crate::rt::core_count() >= 2 => Some(default),
         None => None,
+    }
+}
+
+/// Logs to stderr through `tracing`, at the level `RUST_LOG` sets (default `info`).
+pub fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
+}
+
+/// The common frame of a child process `who`: signal handling, the stack name and the scenario
+/// checked (exit 2 with a message when bad), then `body`, whose error sets the exit code.
+pub fn run_child(
+    who: &str,
+    name: &str,
+    scenario: &Path,
+    set: &[String],
+    body: impl FnOnce(&Scenario) -> Result<(), RunError>,
+) -> ExitCode {
+    crate::signals::install();
+    if let Err(e) = validate_stack_name(name) {
+        eprintln!("{who}: error: {e}");
+        return ExitCode::from(EXIT_USAGE);
+    }
+    let scenario = match Scenario::load(scenario, set) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("{who}: error: {e}");
+            return ExitCode::from(EXIT_USAGE);
+        }
+    };
+    match body(&scenario) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{who}: error: {e}");
+            ExitCode::from(e.exit_code())
+        }
     }
 }

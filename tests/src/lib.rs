@@ -88,3 +88,42 @@ pub fn mean_abs_du(rows: &[(f64, [f64; 2])], from: f64) -> [f64; 2] {
         sum / (late.len() - 1) as f64
     })
 }
+
+/// A global allocator that counts, per thread, the allocations and reallocations made (other
+/// test threads do not disturb the count). Install it in a test binary with
+/// `#[global_allocator] static A: tsm_tests::ThreadCountingAllocator = tsm_tests::ThreadCountingAllocator;`
+/// and measure with [`count_allocations`].
+pub struct ThreadCountingAllocator;
+
+thread_local! {
+    static ALLOCATIONS: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+fn bump() {
+    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+}
+
+// SAFETY: forwards to the system allocator unchanged.
+unsafe impl std::alloc::GlobalAlloc for ThreadCountingAllocator {
+    unsafe fn alloc(&self, layout: std::alloc::Layout) -> *mut u8 {
+        bump();
+        // SAFETY: same contract as the caller's.
+        unsafe { std::alloc::System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: std::alloc::Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { std::alloc::System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: std::alloc::Layout, new_size: usize) -> *mut u8 {
+        bump();
+        // SAFETY: same contract as the caller's.
+        unsafe { std::alloc::System.realloc(ptr, layout, new_size) }
+    }
+}
+
+/// Allocations made by `f` on this thread (needs [`ThreadCountingAllocator`] installed).
+pub fn count_allocations<F: FnOnce()>(f: F) -> usize {
+    let before = ALLOCATIONS.with(std::cell::Cell::get);
+    f();
+    ALLOCATIONS.with(std::cell::Cell::get) - before
+}

@@ -5,40 +5,13 @@
 //! sample is sent). tsm-rt's own per-tick code allocates nothing; the stack reports its
 //! steady-state allocations next to its iceoryx2 sends so that the two can be told apart.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use shared_types::ipc::{StateSample, TorqueSample};
 use shared_types::stack::{create_node, StackServices};
 
-struct Counting;
-thread_local! {
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-fn bump() {
-    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-}
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        bump();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        bump();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: tsm_tests::ThreadCountingAllocator = tsm_tests::ThreadCountingAllocator;
 
-fn count<F: FnOnce()>(f: F) -> usize {
-    let before = ALLOCATIONS.with(Cell::get);
-    f();
-    ALLOCATIONS.with(Cell::get) - before
-}
+use tsm_tests::count_allocations as count;
 
 #[test]
 fn send_and_receive_allocate_nothing() {

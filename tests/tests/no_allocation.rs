@@ -1,48 +1,15 @@
 //! A counting global allocator shows that law steps and plant steps allocate nothing.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use controller_proc::Controller;
 use nalgebra::Vector2;
 use plant_proc::{Plant, PlantModel};
 use shared_types::scenario::Scenario;
 use tsm_tests::scenario;
 
-struct Counting;
-
-thread_local! {
-    /// Allocations made by this thread (other test threads do not count).
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-fn bump() {
-    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        bump();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        bump();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: tsm_tests::ThreadCountingAllocator = tsm_tests::ThreadCountingAllocator;
 
-/// Allocations made by `f` on this thread.
-fn count<F: FnOnce()>(f: F) -> usize {
-    let before = ALLOCATIONS.with(Cell::get);
-    f();
-    ALLOCATIONS.with(Cell::get) - before
-}
+use tsm_tests::count_allocations as count;
 
 fn steps(s: &Scenario, ticks: u64) -> usize {
     let mut plant = Plant::from_scenario(s);

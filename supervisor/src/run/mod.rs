@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, ExitCode};
 use std::time::{Duration, Instant};
 
-use controller_proc::law::Branch;
+use controller_proc::process::branch_of;
 use controller_proc::Estimates;
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use nalgebra::Vector2;
@@ -240,16 +240,6 @@ struct Live {
 
 fn law_from(code: u32, fallback: LawId) -> LawId {
     law_of(code).unwrap_or(fallback)
-}
-
-fn branch_of(code: u32) -> Option<Branch> {
-    match code {
-        0 => Some(Branch::FirstTick),
-        1 => Some(Branch::Otherwise),
-        2 => Some(Branch::Switching),
-        3 => Some(Branch::BoundaryLayer),
-        _ => None,
-    }
 }
 
 /// The trace row of a record.
