@@ -18,7 +18,7 @@ fn scenario(rel: &str) -> Scenario {
 }
 
 /// A state a little off the reference, where the switching branch acts.
-fn state() -> (Vector2<f64>, Vector2<f64>, ReferencePoint) {
+fn state() -> (Vector2<f64>, Vector2<f64>, ReferencePoint<2>) {
     let r = ReferencePoint {
         qr: Vector2::new(0.3, 1.9),
         qdr: Vector2::new(0.35, -0.2),
@@ -41,14 +41,14 @@ fn law_steps(c: &mut Criterion) {
         let mut s = scenario(rel);
         // Only the active law steps (no shadow law), to time one law.
         s.controller.switch_policy = shared_types::scenario::SwitchPolicy::Reset;
-        let mut controller = Controller::from_scenario(&s);
+        let mut controller = Controller::<2>::from_scenario(&s);
         let (q, qd, r) = state();
         g.bench_function(label, |b| {
             b.iter(|| black_box(controller.step(black_box(5), black_box(&q), black_box(&qd), &r)))
         });
     }
     let s = scenario("default");
-    let mut both = Controller::from_scenario(&s);
+    let mut both = Controller::<2>::from_scenario(&s);
     let (q, qd, r) = state();
     g.bench_function("both_laws_warm", |b| {
         b.iter(|| black_box(both.step(black_box(5), black_box(&q), black_box(&qd), &r)))
@@ -65,7 +65,7 @@ fn plant_steps(c: &mut Criterion) {
     ] {
         let mut s = scenario(rel);
         s.plant.substeps = substeps;
-        let mut plant = Plant::from_scenario(&s);
+        let mut plant = Plant::<2>::from_scenario(&s);
         let x = plant.initial_state();
         let u = Vector2::new(3.0, -2.0);
         g.bench_function(label, |b| b.iter(|| black_box(plant.step(black_box(&x), black_box(&u)))));
@@ -77,7 +77,7 @@ fn whole_runs(c: &mut Criterion) {
     let mut g = c.benchmark_group("thesis_run_800_ticks");
     for name in ["fig3_11", "fig3_26", "fig4_32", "fig4_44"] {
         let s = scenario(&format!("thesis/{name}"));
-        g.bench_function(name, |b| b.iter(|| black_box(supervisor::simulate::run(black_box(&s)))));
+        g.bench_function(name, |b| b.iter(|| black_box(supervisor::simulate::run::<2>(black_box(&s)))));
     }
     g.finish();
 }

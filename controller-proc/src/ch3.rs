@@ -72,8 +72,9 @@ impl<const N: usize> Ch3Law<N> {
             + k[6] * norm_qd * norm_qd
     }
 
-    /// One tick: adapt `k̂` by one Euler step (eqs. 3.2–3.8), then the torque of eq. 3.9, or
-    /// eq. 3.20 inside the boundary layer, with the new estimates (reference note 8).
+    /// One tick: adapt `k̂` by one Euler step (eqs. 3.2–3.8), and the torque of eq. 3.9, or
+    /// eq. 3.20 inside the boundary layer, with the new estimates (`variant.adapt_first`, the
+    /// code's order, reference note 8) or the ones before the step.
     /// Allocates nothing.
     pub fn step(&mut self, x: &LawInput<N>) -> LawOutput<N> {
         let p = self.params;
@@ -92,6 +93,7 @@ impl<const N: usize> Ch3Law<N> {
         let nt = octave_norm_vec(&regressor);
         let nq = octave_norm_vec(&x.q);
         let nqd = octave_norm_vec(&x.qd);
+        let k_before = self.k_hat;
         let (h, eta, k) = (p.dt, p.eta, &mut self.k_hat);
         k[0] += h * eta[0] * norm_s * nt; // eq. 3.2
         k[1] += 0.5 * h * eta[1] * norm_s.powi(2); // eq. 3.3
@@ -100,7 +102,10 @@ impl<const N: usize> Ch3Law<N> {
         k[4] += h * eta[4] * norm_s; // eq. 3.6
         k[5] += h * eta[5] * norm_s * nq; // eq. 3.7
         k[6] += h * eta[6] * norm_s * nqd.powi(2); // eq. 3.8
-        let w = Self::w(k, nt, norm_s, nq, nqd);
+                                                   // `adapt_first`: u(n) from k̂(n+1), the code's order (reference note 8); otherwise from
+                                                   // k̂(n), the zero-order hold of the continuous law.
+        let k_used = if p.variant.adapt_first { &*k } else { &k_before };
+        let w = Self::w(k_used, nt, norm_s, nq, nqd);
         if !bounded || norm_s >= p.delta {
             // Eq. 3.9: u = −(s/‖s‖) w.
             LawOutput { u: -(st.s / norm_s) * w, s: st.s, branch: Branch::Switching }

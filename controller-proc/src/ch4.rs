@@ -150,15 +150,19 @@ impl<const N: usize, A: ArmDynamics<N>> Ch4Law<N, A> {
         let nq = octave_norm_vec(&x.q);
         let nqd = octave_norm_vec(&x.qd);
         let b_value = norm_s * self.norm_cbm0inv(&m0);
+        let b_before = self.b_hat;
         let (h, kappa, b) = (p.dt, p.kappa, &mut self.b_hat);
         b[0] += h * kappa[0] * b_value; // eq. 4.13
         b[1] += h * kappa[1] * b_value * nq; // eq. 4.14
         b[2] += h * kappa[2] * b_value * nqd.powi(2); // eq. 4.15
-                                                      // w of eq. 4.18 with the signs the proof needs (reference note 11):
-                                                      // −sᵀ C A_k e − ‖s‖‖CBM0⁻¹‖(b̂0 + b̂1‖q‖ + b̂2‖q̇‖²) − sᵀ C1 ε̃̇ + sᵀ C1 ε̇,
-                                                      // where C A_k e = C1 ε̇ + C2 (K1 ε + K2 ε̇) for A_k = A + BK (eq. 4.10).
+
+        // w of eq. 4.18 with the signs the proof needs (reference note 11):
+        // −sᵀ C A_k e − ‖s‖‖CBM0⁻¹‖(b̂0 + b̂1‖q‖ + b̂2‖q̇‖²) − sᵀ C1 ε̃̇ + sᵀ C1 ε̇,
+        // where C A_k e = C1 ε̇ + C2 (K1 ε + K2 ε̇) for A_k = A + BK (eq. 4.10).
         let c = &p.surface;
         let fterm1 = Self::minus_s_c_ak_e(c, &p.k1, &p.k2, &st.s, &st.eps, &st.eps_dot);
+        // `adapt_first`: the estimates after this tick's step (the code) or before it.
+        let b = if p.variant.adapt_first { &*b } else { &b_before };
         let fterm2 = -b_value * (b[0] + b[1] * nq + b[2] * nqd.powi(2));
         let fterm3 = -st.s.dot(&(c.c1 * st.eps_tilde_dot));
         let fterm4 = st.s.dot(&(c.c1 * st.eps_dot));

@@ -1,6 +1,6 @@
 //! The controller: both laws built from one scenario, the active one chosen per tick.
 
-use nalgebra::{Matrix2, Vector2};
+use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
 use shared_types::arm::{ArmDynamics, Planar2LinkArm, ThesisAppendixArm};
 use shared_types::reference::ReferencePoint;
 use shared_types::scenario::{PlantModelKind, Scenario, SwitchPolicy};
@@ -11,42 +11,93 @@ use crate::ch4::{Ch4Law, Ch4Params};
 use crate::law::{Branch, LawInput, LawOutput};
 use crate::sliding::SlidingSurface;
 
-/// Chapter 4's nominal model of the two-link arm, in the form the plant is written in.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum NominalArm {
+/// Chapter 4's nominal model, in the form the plant is written in.
+#[derive(Debug, Clone, PartialEq)]
+pub enum NominalArm<const N: usize> {
     /// Appendix C's nominal model (its `f2` has the opposite sign of the plant's, note 5).
+    /// Two joints.
     ThesisAppendix(ThesisAppendixArm),
-    /// The standard arm with nominal masses.
+    /// The standard two-link arm with nominal masses.
     Planar2Link(Planar2LinkArm),
+    /// A URDF arm: the plant's chain with scaled masses, or a second URDF.
+    Rigid(shared_types::urdf_arm::RigidArm<N>),
 }
 
-impl ArmDynamics<2> for NominalArm {
-    fn mass_matrix(&self, q: &Vector2<f64>) -> Matrix2<f64> {
+/// The first two entries of `v` (the two-link models have `N = 2`).
+#[inline]
+fn narrow<const N: usize>(v: &SVector<f64, N>) -> Vector2<f64> {
+    Vector2::new(v[0], v[1])
+}
+
+#[inline]
+fn widen<const N: usize>(v: Vector2<f64>) -> SVector<f64, N> {
+    SVector::from_fn(|i, _| if i < 2 { v[i] } else { 0.0 })
+}
+
+#[inline]
+fn widen_m<const N: usize>(m: Matrix2<f64>) -> SMatrix<f64, N, N> {
+    SMatrix::from_fn(|i, j| if i < 2 && j < 2 { m[(i, j)] } else { 0.0 })
+}
+
+impl<const N: usize> ArmDynamics<N> for NominalArm<N> {
+    fn mass_matrix(&self, q: &SVector<f64, N>) -> SMatrix<f64, N, N> {
         match self {
-            NominalArm::ThesisAppendix(a) => a.mass_matrix(q),
-            NominalArm::Planar2Link(a) => a.mass_matrix(q),
+            NominalArm::ThesisAppendix(a) => widen_m(a.mass_matrix(&narrow(q))),
+            NominalArm::Planar2Link(a) => widen_m(a.mass_matrix(&narrow(q))),
+            NominalArm::Rigid(a) => a.mass_matrix(q),
         }
     }
 
-    fn bias(&self, q: &Vector2<f64>, qd: &Vector2<f64>) -> Vector2<f64> {
+    fn bias(&self, q: &SVector<f64, N>, qd: &SVector<f64, N>) -> SVector<f64, N> {
         match self {
-            NominalArm::ThesisAppendix(a) => a.bias(q, qd),
-            NominalArm::Planar2Link(a) => a.bias(q, qd),
+            NominalArm::ThesisAppendix(a) => widen(a.bias(&narrow(q), &narrow(qd))),
+            NominalArm::Planar2Link(a) => widen(a.bias(&narrow(q), &narrow(qd))),
+            NominalArm::Rigid(a) => a.bias(q, qd),
         }
     }
 }
+
+impl<const N: usize> NominalArm<N> {
+    /// The nominal model `scenario` describes (`[ch4] nominal_*`, the plant's form by default).
+    pub fn from_scenario(scenario: &Scenario) -> Result<Self, String> {
+        let c4 = &scenario.ch4;
+        match c4.nominal_model.unwrap_or(scenario.plant.model) {
+            PlantModelKind::ThesisAppendix => Ok(NominalArm::ThesisAppendix(ThesisAppendixArm::nominal(
+                scenario.plant.params().with_masses(c4.nominal_masses),
+            ))),
+            PlantModelKind::Planar2Link => Ok(NominalArm::Planar2Link(Planar2LinkArm {
+                params: scenario.plant.params().with_masses(c4.nominal_masses),
+            })),
+            PlantModelKind::Urdf => {
+                let arm = match &c4.nominal_urdf {
+                    Some(path) => shared_types::urdf_arm::rigid_arm_for::<N>(path, &scenario.plant)?,
+                    None => {
+                        let path = scenario.arm.urdf().ok_or("a URDF nominal model needs a URDF plant")?;
+                        shared_types::urdf_arm::rigid_arm_for::<N>(path, &scenario.plant)?
+                            .scaled(c4.nominal_mass_scale.unwrap_or(DEFAULT_NOMINAL_MASS_SCALE))
+                    }
+                };
+                Ok(NominalArm::Rigid(arm))
+            }
+        }
+    }
+}
+
+/// The nominal model of a URDF arm when the scenario gives none: every mass and inertia × 0.8,
+/// the thesis's 20 % mass error (0.4/0.5 and 1.2/1.5).
+pub const DEFAULT_NOMINAL_MASS_SCALE: f64 = 0.8;
 
 /// The torque of one tick and how it came about.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ControlOutput {
+pub struct ControlOutput<const N: usize> {
     /// Torque to apply over the tick (after saturation), N·m.
-    pub u: Vector2<f64>,
+    pub u: SVector<f64, N>,
     /// The law that produced it.
     pub law: LawId,
     /// The active law's branch.
     pub branch: Branch,
     /// Sliding variable of the active law.
-    pub s: Vector2<f64>,
+    pub s: SVector<f64, N>,
     /// Whether the torque limit clipped some joint.
     pub saturated: bool,
 }
@@ -67,35 +118,42 @@ pub struct Estimates {
 /// along the run; `reset` steps only the active law and restarts the incoming one from its
 /// initial estimates. A switch asked for before tick `k` is stepped takes effect at tick `k`.
 #[derive(Debug, Clone)]
-pub struct Controller {
-    ch3: Ch3Law<2>,
-    ch4: Ch4Law<2, NominalArm>,
+pub struct Controller<const N: usize> {
+    ch3: Ch3Law<N>,
+    ch4: Ch4Law<N, NominalArm<N>>,
     active: LawId,
     policy: SwitchPolicy,
-    torque_max: Option<[f64; 2]>,
+    torque_max: Option<SVector<f64, N>>,
 }
 
-fn mat2(m: &[[f64; 2]; 2]) -> Matrix2<f64> {
-    Matrix2::new(m[0][0], m[0][1], m[1][0], m[1][1])
-}
-
-impl Controller {
-    /// Both laws of `scenario`, with `scenario.law` active.
+impl<const N: usize> Controller<N> {
+    /// Both laws of `scenario` (an arm of `N` joints), with `scenario.law` active.
+    ///
+    /// # Panics
+    /// When `N` is not the scenario's DOF, or a URDF nominal model cannot be read (use
+    /// [`Controller::try_from_scenario`] to get that as an error).
     pub fn from_scenario(scenario: &Scenario) -> Self {
+        Self::try_from_scenario(scenario).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// Both laws of `scenario`, or why the nominal model cannot be built.
+    pub fn try_from_scenario(scenario: &Scenario) -> Result<Self, String> {
         let variant = scenario.law_variant();
+        let j = scenario.joints::<N>();
         let sl = &scenario.sliding;
         let surface = SlidingSurface {
             p: f64::from(sl.p1) / f64::from(sl.p2),
-            c1: mat2(&sl.c1),
-            c2: mat2(&sl.c2),
+            c1: j.c1,
+            c2: j.c2,
             eps_dot_form: variant.eps_dot,
         };
-        let r = &scenario.reference;
+        let reference = shared_types::reference::ReferenceGenerator::new(j.reference, scenario.dt);
+        let r = reference.params();
         let ch3 = Ch3Law::new(Ch3Params {
             surface,
-            ar1: mat2(&r.ar1),
-            ar2: mat2(&r.ar2),
-            br1: mat2(&r.br1),
+            ar1: r.ar1,
+            ar2: r.ar2,
+            br1: r.br1,
             eta: scenario.ch3.eta.0,
             k_hat0: scenario.ch3.k_hat0.0,
             delta: scenario.ch3.delta,
@@ -103,32 +161,20 @@ impl Controller {
             variant,
         });
         let c4 = &scenario.ch4;
-        let k = &c4.k_gain;
-        let nominal_params = scenario.plant.params().with_masses(c4.nominal_masses);
-        let nominal = match c4.nominal_model.unwrap_or(scenario.plant.model) {
-            PlantModelKind::ThesisAppendix => NominalArm::ThesisAppendix(ThesisAppendixArm::nominal(nominal_params)),
-            PlantModelKind::Planar2Link => NominalArm::Planar2Link(Planar2LinkArm { params: nominal_params }),
-        };
         let ch4 = Ch4Law::new(
             Ch4Params {
                 surface,
-                k1: Matrix2::new(k[0][0], k[0][1], k[1][0], k[1][1]),
-                k2: Matrix2::new(k[0][2], k[0][3], k[1][2], k[1][3]),
+                k1: j.k1,
+                k2: j.k2,
                 kappa: c4.kappa.0,
                 b_hat0: c4.b_hat0.0,
                 delta: c4.delta,
                 dt: scenario.dt,
                 variant,
             },
-            nominal,
+            NominalArm::from_scenario(scenario)?,
         );
-        Self {
-            ch3,
-            ch4,
-            active: scenario.law,
-            policy: scenario.controller.switch_policy,
-            torque_max: scenario.limits.torque_max.map(|t| t.0),
-        }
+        Ok(Self { ch3, ch4, active: scenario.law, policy: scenario.controller.switch_policy, torque_max: j.torque_max })
     }
 
     /// The active law.
@@ -168,12 +214,12 @@ impl Controller {
     }
 
     /// The Chapter 3 law.
-    pub fn ch3(&self) -> &Ch3Law<2> {
+    pub fn ch3(&self) -> &Ch3Law<N> {
         &self.ch3
     }
 
     /// The Chapter 4 law.
-    pub fn ch4(&self) -> &Ch4Law<2, NominalArm> {
+    pub fn ch4(&self) -> &Ch4Law<N, NominalArm<N>> {
         &self.ch4
     }
 
@@ -182,10 +228,10 @@ impl Controller {
     pub fn step(
         &mut self,
         tick: u64,
-        q: &Vector2<f64>,
-        qd: &Vector2<f64>,
-        reference: &ReferencePoint,
-    ) -> ControlOutput {
+        q: &SVector<f64, N>,
+        qd: &SVector<f64, N>,
+        reference: &ReferencePoint<N>,
+    ) -> ControlOutput<N> {
         let input = LawInput {
             tick,
             q: *q,
@@ -196,7 +242,7 @@ impl Controller {
             r: reference.r,
         };
         let warm = self.policy == SwitchPolicy::Warm;
-        let out: LawOutput<2> = match self.active {
+        let out: LawOutput<N> = match self.active {
             LawId::Ch3 => {
                 if warm {
                     self.ch4.step(&input);
@@ -212,8 +258,8 @@ impl Controller {
         };
         let mut u = out.u;
         let mut saturated = false;
-        if let Some(max) = self.torque_max {
-            for i in 0..2 {
+        if let Some(max) = &self.torque_max {
+            for i in 0..N {
                 if u[i].abs() > max[i] {
                     u[i] = max[i].copysign(u[i]);
                     saturated = true;

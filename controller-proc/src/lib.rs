@@ -17,8 +17,8 @@
 //! use shared_types::scenario::Scenario;
 //!
 //! let scenario = Scenario::default(); // the thesis case, Chapter 3 law
-//! let mut controller = Controller::from_scenario(&scenario);
 //! let r = thesis_closed_form(scenario.dt, 1);
+//! let mut controller = Controller::<2>::from_scenario(&scenario);
 //! let out = controller.step(1, &Vector2::new(0.2002, 2.0001), &Vector2::new(0.02, 0.01), &r);
 //! assert!(out.u.iter().all(|u| u.is_finite()));
 //! ```
@@ -29,7 +29,9 @@ pub mod ch3;
 pub mod ch4;
 pub mod controller;
 pub mod law;
+pub mod node;
 pub mod process;
 pub mod sliding;
 
 pub use controller::{ControlOutput, Controller, Estimates, NominalArm};
+pub use node::{Answer, ControllerNode};

@@ -1,5 +1,6 @@
-//! The `controller-proc` process: waits for each state sample, steps the active law, publishes
-//! the torque.
+//! The `controller-proc` process: waits for each state sample, hands it to the
+//! [`ControllerNode`] (the laws, switches and injected faults), publishes the torque. This file
+//! holds only ports and waiting.
 //!
 //! Law switches arrive on the controller command service, either for the next tick boundary
 //! (`supervisor switch`) or for a given tick (scheduled in the scenario); a switch takes effect
@@ -11,18 +12,14 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
-use nalgebra::Vector2;
 use shared_types::child::{core_for, RunError};
-use shared_types::ipc::law_code;
-use shared_types::ipc::{self, lifecycle_event, ControllerCommand, Lifecycle, TorqueSample, NEXT_TICK};
-use shared_types::reference::ReferencePoint;
+use shared_types::ipc::{self, lifecycle_event, Lifecycle, StateSample, TorqueSample};
 use shared_types::rt::{now_ns, setup_realtime, WaitStrategy};
-use shared_types::scenario::{FaultKind, RunMode, Scenario};
+use shared_types::scenario::{RunMode, Scenario};
 use shared_types::stack::{create_node, StackServices};
-use shared_types::{alloc_count, signals, LawId};
+use shared_types::{alloc_count, signals};
 
-use crate::law::Branch;
-use crate::Controller;
+use crate::node::{Answer, ControllerNode};
 
 /// Command line of `controller-proc`.
 #[derive(clap::Parser, Debug)]
@@ -58,113 +55,23 @@ fn lifecycle(event: u32, detail: &str) -> Lifecycle {
     shared_types::child::lifecycle(ipc::role::CONTROLLER, event, detail)
 }
 
-/// The wire code of a branch.
-pub fn branch_code(b: Branch) -> u32 {
-    match b {
-        Branch::FirstTick => 0,
-        Branch::Otherwise => 1,
-        Branch::Switching => 2,
-        Branch::BoundaryLayer => 3,
-    }
-}
-
-/// The branch of a wire code (`None`: no law output, e.g. a fallback's 255).
-pub fn branch_of(code: u32) -> Option<Branch> {
-    match code {
-        0 => Some(Branch::FirstTick),
-        1 => Some(Branch::Otherwise),
-        2 => Some(Branch::Switching),
-        3 => Some(Branch::BoundaryLayer),
-        _ => None,
-    }
-}
-
 /// Runs `controller-proc` until the plant's last state or a stop.
 pub fn run(args: ControllerArgs) -> ExitCode {
     shared_types::child::run_child("controller-proc", &args.name, &args.scenario, &args.set, |s| run_scenario(&args, s))
 }
 
-/// Pending scheduled switches, kept sorted by tick in a fixed array (no allocation).
-struct Pending {
-    items: [(u64, LawId); 64],
-    len: usize,
-}
-
-impl Pending {
-    fn push(&mut self, tick: u64, law: LawId) {
-        if self.len == self.items.len() {
-            return;
-        }
-        let mut i = self.len;
-        while i > 0 && self.items[i - 1].0 > tick {
-            self.items[i] = self.items[i - 1];
-            i -= 1;
-        }
-        self.items[i] = (tick, law);
-        self.len += 1;
-    }
-
-    /// The last law due at or before `tick`, removing every due entry.
-    fn due(&mut self, tick: u64) -> Option<LawId> {
-        let n = self.items[..self.len].iter().take_while(|(t, _)| *t <= tick).count();
-        if n == 0 {
-            return None;
-        }
-        let law = self.items[n - 1].1;
-        self.items.copy_within(n..self.len, 0);
-        self.len -= n;
-        Some(law)
-    }
-}
-
-/// A fault the controller injects into itself, resolved to ticks.
-#[derive(Debug, Clone, Copy)]
-struct Injected {
-    kind: FaultKind,
-    from: u64,
-    to: u64,
-    delay_ns: u64,
-    done: bool,
-}
-
-/// The faults of `s` that the controller executes, at ticks after `resume_after`.
-fn controller_faults(s: &Scenario, resume_after: Option<u64>) -> Vec<Injected> {
-    s.faults
-        .iter()
-        .filter(|f| {
-            matches!(
-                f.kind,
-                FaultKind::KillController
-                    | FaultKind::DelayController
-                    | FaultKind::DropTorque
-                    | FaultKind::NanTorque
-                    | FaultKind::FreezeController
-                    | FaultKind::StaleTorque
-                    | FaultKind::DuplicateTorque
-            )
-        })
-        .map(|f| {
-            let from = s.fault_tick(f);
-            Injected {
-                kind: f.kind,
-                from,
-                to: from + f.ticks.unwrap_or(1),
-                delay_ns: (f.delay_us.unwrap_or(0.0) * 1e3) as u64,
-                done: false,
-            }
-        })
-        .filter(|f| resume_after.is_none_or(|k| f.from > k))
-        .collect()
-}
-
 fn run_scenario(args: &ControllerArgs, s: &Scenario) -> Result<(), RunError> {
+    shared_types::with_dof!(s.dof(), N => run_arm::<N>(args, s), else Err(RunError::Fault(format!("{} joints: not built for this DOF", s.dof()))))
+}
+
+fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), RunError> {
     let rt = &s.realtime;
     let setup = setup_realtime(core_for(rt.controller_core, 1), rt.fifo_priority, rt.mlockall);
     for w in &setup.warnings {
         tracing::warn!("controller-proc {}: {w}", args.name);
     }
     let node = create_node(&args.name, "controller")?;
-    let services = StackServices::open(&node, &args.name, Duration::from_secs_f64(args.start_timeout))?;
+    let services = StackServices::<N>::open(&node, &args.name, Duration::from_secs_f64(args.start_timeout))?;
     let state_sub = services.state.subscriber_builder().create().map_err(|e| format!("state subscriber: {e:?}"))?;
     let torque_pub = services.torque.publisher_builder().create().map_err(|e| format!("torque publisher: {e:?}"))?;
     let cmd_sub =
@@ -176,7 +83,7 @@ fn run_scenario(args: &ControllerArgs, s: &Scenario) -> Result<(), RunError> {
         .create()
         .map_err(|e| format!("lifecycle publisher: {e:?}"))?;
 
-    let mut controller = Controller::from_scenario(s);
+    let mut cnode = ControllerNode::<N>::new(s, true, args.resume_after_tick).map_err(RunError::Fault)?;
     let mut wait = WaitStrategy::new(rt.controller_wait);
     wait.spin_margin_ns = (rt.spin_margin_us * 1e3) as u64;
     let lockstep = rt.mode == RunMode::Lockstep;
@@ -185,11 +92,7 @@ fn run_scenario(args: &ControllerArgs, s: &Scenario) -> Result<(), RunError> {
         format!("ready: core {:?}, fifo {:?}, mlock {}", setup.pinned_core, setup.fifo_priority, setup.mlocked);
     let _ = life_pub.send_copy(lifecycle(lifecycle_event::READY, &detail));
 
-    let mut pending = Pending { items: [(0, LawId::Ch3); 64], len: 0 };
-    let mut next_tick_switch: Option<LawId> = None;
     let idle_ns = (args.idle_timeout.unwrap_or(s.safety.heartbeat_timeout_ms * 1e-3) * 1e9) as u64;
-    // Injected faults: resolved before the loop (the loop only reads this array).
-    let mut faults = controller_faults(s, args.resume_after_tick);
     let start_deadline = now_ns() + (args.start_timeout * 1e9) as u64;
     let mut last_state_at: Option<u64> = None;
     let mut next_ideal: Option<u64> = None;
@@ -207,7 +110,7 @@ fn run_scenario(args: &ControllerArgs, s: &Scenario) -> Result<(), RunError> {
             }
         }
         // Take the newest state; older ones are stale (the plant would refuse their torque).
-        let mut newest: Option<ipc::StateSample> = None;
+        let mut newest: Option<StateSample<N>> = None;
         while let Ok(Some(sample)) = state_sub.receive() {
             newest = Some(*sample);
         }
@@ -230,86 +133,29 @@ fn run_scenario(args: &ControllerArgs, s: &Scenario) -> Result<(), RunError> {
         }
         // Commands: switches for the next tick boundary or a given tick.
         while let Ok(Some(cmd)) = cmd_sub.receive() {
-            let c: ControllerCommand = *cmd;
-            if let Some(law) = law_code::law(c.law) {
-                if c.at_tick == NEXT_TICK {
-                    next_tick_switch = Some(law);
-                } else {
-                    pending.push(c.at_tick, law);
-                }
+            cnode.command(&cmd);
+        }
+        match cnode.answer(&state, t_recv, now_ns) {
+            Answer::Kill => {
+                // SAFETY: raise(2) on ourselves; SIGKILL is the point (a crash, no clean-up).
+                unsafe { libc::raise(libc::SIGKILL) };
             }
-        }
-        if let Some(law) = pending.due(state.tick) {
-            controller.switch_to(law);
-        }
-        if let Some(law) = next_tick_switch.take() {
-            controller.switch_to(law);
-        }
-        let reference = ReferencePoint {
-            qr: Vector2::from(state.qr),
-            qdr: Vector2::from(state.qdr),
-            qddr: Vector2::from(state.qddr),
-            r: Vector2::from(state.r),
-        };
-        // Injected faults active at this tick.
-        let k = state.tick;
-        let (mut drop_it, mut nan, mut stale, mut duplicate, mut delay_ns, mut freeze_ns) =
-            (false, false, false, false, 0, 0);
-        for f in faults.iter_mut().filter(|f| !f.done && f.from <= k && k < f.to) {
-            match f.kind {
-                FaultKind::KillController => {
-                    // SAFETY: raise(2) on ourselves; SIGKILL is the point (a crash, no clean-up).
-                    unsafe { libc::raise(libc::SIGKILL) };
-                }
-                FaultKind::FreezeController => {
-                    freeze_ns = (f.to - f.from) * period_ns.max(1_000_000);
-                    f.done = true;
-                }
-                FaultKind::DropTorque => drop_it = true,
-                FaultKind::NanTorque => nan = true,
-                FaultKind::StaleTorque => stale = true,
-                FaultKind::DuplicateTorque => duplicate = true,
-                FaultKind::DelayController => delay_ns = f.delay_ns,
-                _ => {}
+            Answer::Freeze(ns) => {
+                // Alive but silent: take no state and send nothing for the span.
+                shared_types::rt::sleep_until_ns(now_ns() + ns);
+                while let Ok(Some(_)) = state_sub.receive() {}
+                last_state_at = Some(now_ns());
+                continue;
             }
-        }
-        if freeze_ns > 0 {
-            // Alive but silent: take no state and send nothing for the span.
-            shared_types::rt::sleep_until_ns(now_ns() + freeze_ns);
-            while let Ok(Some(_)) = state_sub.receive() {}
-            last_state_at = Some(now_ns());
-            continue;
-        }
-        let t_compute = now_ns();
-        let out = controller.step(state.tick, &Vector2::from(state.q), &Vector2::from(state.qd), &reference);
-        let compute_ns = now_ns() - t_compute;
-        let est = controller.estimates();
-        let mut u: [f64; 2] = out.u.into();
-        if nan {
-            u = [f64::NAN; 2];
-        }
-        let torque = TorqueSample {
-            tick: if stale { state.tick.wrapping_sub(1) } else { state.tick },
-            state_seq: state.seq,
-            u,
-            s: out.s.into(),
-            k_hat: est.k_hat,
-            b_hat: est.b_hat,
-            t_state_received_ns: t_recv,
-            t_torque_sent_ns: 0,
-            compute_ns,
-            law: law_code::of(out.law),
-            branch: branch_code(out.branch),
-            saturated: u32::from(out.saturated),
-            reserved: 0,
-        };
-        if delay_ns > 0 {
-            shared_types::rt::sleep_until_ns(now_ns() + delay_ns);
-        }
-        if !drop_it {
-            let _ = torque_pub.send_copy(TorqueSample { t_torque_sent_ns: now_ns(), ..torque });
-            if duplicate {
+            Answer::Drop => {}
+            Answer::Send { torque, twice, delay_ns } => {
+                if delay_ns > 0 {
+                    shared_types::rt::sleep_until_ns(now_ns() + delay_ns);
+                }
                 let _ = torque_pub.send_copy(TorqueSample { t_torque_sent_ns: now_ns(), ..torque });
+                if twice {
+                    let _ = torque_pub.send_copy(TorqueSample { t_torque_sent_ns: now_ns(), ..torque });
+                }
             }
         }
         answered += 1;
@@ -319,7 +165,7 @@ fn run_scenario(args: &ControllerArgs, s: &Scenario) -> Result<(), RunError> {
         if !lockstep && wait.kind != shared_types::rt::WaitKind::Spin {
             next_ideal = Some((state.t_ideal_ns + period_ns).saturating_sub(wait.spin_margin_ns));
         }
-        if state.flags & ipc::STATE_LAST != 0 {
+        if ControllerNode::is_last(&state) {
             break Ok("last tick answered");
         }
     };
@@ -339,22 +185,4 @@ fn run_scenario(args: &ControllerArgs, s: &Scenario) -> Result<(), RunError> {
     let _ = life_pub.send_copy(lifecycle(event, &detail));
     std::thread::sleep(Duration::from_millis(20));
     outcome.map(|_| ()).map_err(RunError::Fault)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn pending_switches_fire_in_tick_order() {
-        let mut p = Pending { items: [(0, LawId::Ch3); 64], len: 0 };
-        p.push(400, LawId::Ch4);
-        p.push(100, LawId::Ch4);
-        p.push(200, LawId::Ch3);
-        assert_eq!(p.due(50), None);
-        assert_eq!(p.due(100), Some(LawId::Ch4));
-        assert_eq!(p.due(399), Some(LawId::Ch3));
-        assert_eq!(p.due(1000), Some(LawId::Ch4));
-        assert_eq!(p.due(1001), None);
-    }
 }

@@ -8,6 +8,10 @@
 //!   and `g` (reference notes 1–4). `scenarios/thesis/` use it to reproduce the figures.
 //! * [`Planar2LinkPlant`]: the physically standard arm
 //!   `q̈ = M(q)⁻¹ (u − C(q, q̇) q̇ − G(q))`, classic RK4 with a configurable number of substeps.
+//! * [`UrdfPlant`]: any serial arm from a URDF, rigid-body dynamics (ABA), classic RK4.
+//!
+//! [`PlantNode`] holds the plant's per-tick logic (torque gate, fallback, safe stop, envelope)
+//! that `plant-proc` and `supervisor simulate` both drive.
 //!
 //! ```
 //! use nalgebra::Vector2;
@@ -15,7 +19,7 @@
 //! use shared_types::scenario::Scenario;
 //!
 //! let scenario = Scenario::default();
-//! let mut plant = Plant::from_scenario(&scenario);
+//! let mut plant = Plant::<2>::from_scenario(&scenario);
 //! let x0 = plant.initial_state();
 //! let x1 = plant.step(&x0, &Vector2::zeros());
 //! assert!(x1.q != x0.q); // gravity acts
@@ -23,12 +27,16 @@
 
 #![warn(missing_docs)]
 
+pub mod node;
 pub mod process;
 
 use nalgebra::{SVector, Vector2};
 use shared_types::arm::{ArmDynamics, Planar2LinkArm, ThesisAppendixArm, TwoLinkParams};
 use shared_types::numerics::solve_spd;
 use shared_types::scenario::{PlantModelKind, Scenario};
+use shared_types::urdf_arm::{rigid_arm_for, RigidArm};
+
+pub use node::PlantNode;
 
 pub use shared_types::arm::JointState;
 
@@ -74,6 +82,34 @@ impl PlantModel<2> for ThesisAppendixPlant {
     }
 }
 
+/// One classic RK4 step of `arm` over `dt`, in `substeps` equal pieces, with the torque `u`
+/// held over the step. Allocates nothing.
+#[inline]
+pub fn rk4<const N: usize, A: ArmDynamics<N>>(
+    arm: &A,
+    x: &JointState<N>,
+    u: &SVector<f64, N>,
+    dt: f64,
+    substeps: u32,
+) -> JointState<N> {
+    let h = dt / f64::from(substeps);
+    let acc = |q: &SVector<f64, N>, qd: &SVector<f64, N>| arm.acceleration(q, qd, u);
+    let (mut q, mut qd) = (x.q, x.qd);
+    for _ in 0..substeps {
+        let k1q = qd;
+        let k1v = acc(&q, &qd);
+        let k2q = qd + k1v * (0.5 * h);
+        let k2v = acc(&(q + k1q * (0.5 * h)), &k2q);
+        let k3q = qd + k2v * (0.5 * h);
+        let k3v = acc(&(q + k2q * (0.5 * h)), &k3q);
+        let k4q = qd + k3v * h;
+        let k4v = acc(&(q + k3q * h), &k4q);
+        q += (k1q + k2q * 2.0 + k3q * 2.0 + k4q) * (h / 6.0);
+        qd += (k1v + k2v * 2.0 + k3v * 2.0 + k4v) * (h / 6.0);
+    }
+    JointState { q, qd }
+}
+
 /// The standard planar two-link arm integrated by classic RK4, `substeps` per tick.
 #[derive(Debug, Clone)]
 pub struct Planar2LinkPlant {
@@ -96,22 +132,7 @@ impl Planar2LinkPlant {
 
 impl PlantModel<2> for Planar2LinkPlant {
     fn step(&mut self, x: &JointState<2>, u: &Vector2<f64>) -> JointState<2> {
-        let h = self.dt / f64::from(self.substeps);
-        let acc = |q: &Vector2<f64>, qd: &Vector2<f64>| self.arm.acceleration(q, qd, u);
-        let (mut q, mut qd) = (x.q, x.qd);
-        for _ in 0..self.substeps {
-            let k1q = qd;
-            let k1v = acc(&q, &qd);
-            let k2q = qd + k1v * (0.5 * h);
-            let k2v = acc(&(q + k1q * (0.5 * h)), &k2q);
-            let k3q = qd + k2v * (0.5 * h);
-            let k3v = acc(&(q + k2q * (0.5 * h)), &k3q);
-            let k4q = qd + k3v * h;
-            let k4v = acc(&(q + k3q * h), &k4q);
-            q += (k1q + k2q * 2.0 + k3q * 2.0 + k4q) * (h / 6.0);
-            qd += (k1v + k2v * 2.0 + k3v * 2.0 + k4v) * (h / 6.0);
-        }
-        JointState { q, qd }
+        rk4(&self.arm, x, u, self.dt, self.substeps)
     }
 
     fn dt(&self) -> f64 {
@@ -119,27 +140,73 @@ impl PlantModel<2> for Planar2LinkPlant {
     }
 }
 
-/// The two models, as an enum so that stepping needs no allocation or dynamic dispatch.
+/// A URDF arm (rigid-body dynamics, forward dynamics by ABA) integrated by classic RK4,
+/// `substeps` per tick.
 #[derive(Debug, Clone)]
-pub enum PlantKind {
+pub struct UrdfPlant<const N: usize> {
+    arm: RigidArm<N>,
+    dt: f64,
+    substeps: u32,
+}
+
+impl<const N: usize> UrdfPlant<N> {
+    /// The plant of `arm` with tick `dt` and `substeps` RK4 steps per tick.
+    pub fn new(arm: RigidArm<N>, dt: f64, substeps: u32) -> Self {
+        Self { arm, dt, substeps: substeps.max(1) }
+    }
+
+    /// The arm's dynamics.
+    pub fn arm(&self) -> &RigidArm<N> {
+        &self.arm
+    }
+}
+
+impl<const N: usize> PlantModel<N> for UrdfPlant<N> {
+    fn step(&mut self, x: &JointState<N>, u: &SVector<f64, N>) -> JointState<N> {
+        rk4(&self.arm, x, u, self.dt, self.substeps)
+    }
+
+    fn dt(&self) -> f64 {
+        self.dt
+    }
+}
+
+/// The models, as an enum so that stepping needs no allocation or dynamic dispatch. The
+/// two-link models exist for `N = 2` only.
+#[derive(Debug, Clone)]
+pub enum PlantKind<const N: usize> {
     /// `thesis-appendix`.
     ThesisAppendix(ThesisAppendixPlant),
     /// `planar-2link`.
     Planar2Link(Planar2LinkPlant),
+    /// `urdf`.
+    Urdf(UrdfPlant<N>),
 }
 
 /// The plant a scenario names, with its initial state.
 #[derive(Debug, Clone)]
-pub struct Plant {
+pub struct Plant<const N: usize> {
     /// The model.
-    pub model: PlantKind,
-    x0: JointState<2>,
+    pub model: PlantKind<N>,
+    x0: JointState<N>,
 }
 
-impl Plant {
+impl<const N: usize> Plant<N> {
     /// The plant of `scenario` (`[plant]`, `dt`).
+    ///
+    /// # Panics
+    /// When `N` is not the scenario's DOF or its URDF cannot be read (see
+    /// [`Plant::try_from_scenario`]).
     pub fn from_scenario(scenario: &Scenario) -> Self {
+        Self::try_from_scenario(scenario).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// The plant of `scenario`, or why it cannot be built.
+    pub fn try_from_scenario(scenario: &Scenario) -> Result<Self, String> {
         let p = &scenario.plant;
+        if p.is_two_link() && N != 2 {
+            return Err(format!("{} is a two-joint model, not {N}", p.model.as_str()));
+        }
         let model = match p.model {
             PlantModelKind::ThesisAppendix => {
                 PlantKind::ThesisAppendix(ThesisAppendixPlant::new(p.params(), scenario.dt))
@@ -147,22 +214,39 @@ impl Plant {
             PlantModelKind::Planar2Link => {
                 PlantKind::Planar2Link(Planar2LinkPlant::new(p.params(), scenario.dt, p.substeps))
             }
+            PlantModelKind::Urdf => {
+                let path = scenario.arm.urdf().ok_or("a URDF plant without its URDF")?;
+                PlantKind::Urdf(UrdfPlant::new(rigid_arm_for::<N>(path, p)?, scenario.dt, p.substeps))
+            }
         };
-        Self { model, x0: JointState { q: Vector2::from(p.q0), qd: Vector2::from(p.qd0) } }
+        let j = scenario.joints::<N>();
+        Ok(Self { model, x0: JointState { q: j.q0, qd: j.qd0 } })
     }
 
     /// `q(0)`, `q̇(0)` of the scenario.
-    pub fn initial_state(&self) -> JointState<2> {
+    pub fn initial_state(&self) -> JointState<N> {
         self.x0
     }
 }
 
-impl PlantModel<2> for Plant {
+#[inline]
+fn narrow<const N: usize>(x: &JointState<N>) -> JointState<2> {
+    JointState { q: Vector2::new(x.q[0], x.q[1]), qd: Vector2::new(x.qd[0], x.qd[1]) }
+}
+
+#[inline]
+fn widen<const N: usize>(x: &JointState<2>) -> JointState<N> {
+    let w = |v: &Vector2<f64>| SVector::<f64, N>::from_fn(|i, _| if i < 2 { v[i] } else { 0.0 });
+    JointState { q: w(&x.q), qd: w(&x.qd) }
+}
+
+impl<const N: usize> PlantModel<N> for Plant<N> {
     #[inline]
-    fn step(&mut self, x: &JointState<2>, u: &Vector2<f64>) -> JointState<2> {
+    fn step(&mut self, x: &JointState<N>, u: &SVector<f64, N>) -> JointState<N> {
         match &mut self.model {
-            PlantKind::ThesisAppendix(p) => p.step(x, u),
-            PlantKind::Planar2Link(p) => p.step(x, u),
+            PlantKind::ThesisAppendix(p) => widen(&p.step(&narrow(x), &Vector2::new(u[0], u[1]))),
+            PlantKind::Planar2Link(p) => widen(&p.step(&narrow(x), &Vector2::new(u[0], u[1]))),
+            PlantKind::Urdf(p) => p.step(x, u),
         }
     }
 
@@ -170,6 +254,7 @@ impl PlantModel<2> for Plant {
         match &self.model {
             PlantKind::ThesisAppendix(p) => p.dt(),
             PlantKind::Planar2Link(p) => p.dt(),
+            PlantKind::Urdf(p) => p.dt(),
         }
     }
 }

@@ -19,16 +19,40 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of the sample layouts; part of every type name, so incompatible builds refuse
 /// each other with a clear `IncompatibleTypes` instead of misreading bytes.
-pub const LAYOUT_VERSION: u32 = 1;
+pub const LAYOUT_VERSION: u32 = 2;
+
+/// Implements `ZeroCopySend` for a sample generic over the joint count `N`, with a type name
+/// that carries the DOF (`tsm-rt/StateSample/v2/dof6`), so that a 2-joint controller and a
+/// 7-joint plant refuse each other with `IncompatibleTypes`.
+macro_rules! zero_copy_send_per_dof {
+    ($ty:ident, $base:literal) => {
+        // SAFETY: `$ty<N>` is `#[repr(C)]`, `Copy`, and holds only numbers and arrays of
+        // numbers; its name names its layout (base, version and N).
+        unsafe impl<const N: usize> ZeroCopySend for $ty<N> {
+            unsafe fn type_name() -> &'static str {
+                const NAMES: [&str; crate::dof::MAX_DOF + 1] = [
+                    concat!($base, "/dof0"),
+                    concat!($base, "/dof1"),
+                    concat!($base, "/dof2"),
+                    concat!($base, "/dof3"),
+                    concat!($base, "/dof4"),
+                    concat!($base, "/dof5"),
+                    concat!($base, "/dof6"),
+                    concat!($base, "/dof7"),
+                ];
+                NAMES[N]
+            }
+        }
+    };
+}
 
 /// Flag of [`StateSample::flags`]: this is the last tick of the run.
 pub const STATE_LAST: u32 = 1;
 
-/// Plant state at tick `k`, sent by `plant-proc` to `controller-proc`.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("tsm-rt/StateSample/v1")]
+/// Plant state at tick `k` of an `N`-joint arm, sent by `plant-proc` to `controller-proc`.
+#[derive(Debug, Clone, Copy, PartialEq)]
 #[repr(C)]
-pub struct StateSample {
+pub struct StateSample<const N: usize> {
     /// Tick `k`.
     pub tick: u64,
     /// Sequence number of the sample (counts every state sent, also repeats).
@@ -40,21 +64,43 @@ pub struct StateSample {
     /// Plant (simulated) time `t = k·h`, s.
     pub plant_time: f64,
     /// Joint angles `q`, rad.
-    pub q: [f64; 2],
+    pub q: [f64; N],
     /// Joint velocities `q̇`, rad/s.
-    pub qd: [f64; 2],
+    pub qd: [f64; N],
     /// Reference `q_r`, rad.
-    pub qr: [f64; 2],
+    pub qr: [f64; N],
     /// Reference `q̇_r`, rad/s.
-    pub qdr: [f64; 2],
+    pub qdr: [f64; N],
     /// Reference `q̈_r`, rad/s².
-    pub qddr: [f64; 2],
+    pub qddr: [f64; N],
     /// Reference input `r`.
-    pub r: [f64; 2],
+    pub r: [f64; N],
     /// [`STATE_LAST`] and future flags.
     pub flags: u32,
     /// Padding.
     pub reserved: u32,
+}
+
+zero_copy_send_per_dof!(StateSample, "tsm-rt/StateSample/v2");
+
+impl<const N: usize> Default for StateSample<N> {
+    fn default() -> Self {
+        Self {
+            tick: 0,
+            seq: 0,
+            t_ideal_ns: 0,
+            t_sent_ns: 0,
+            plant_time: 0.0,
+            q: [0.0; N],
+            qd: [0.0; N],
+            qr: [0.0; N],
+            qdr: [0.0; N],
+            qddr: [0.0; N],
+            r: [0.0; N],
+            flags: 0,
+            reserved: 0,
+        }
+    }
 }
 
 /// Law codes on the wire.
@@ -85,18 +131,17 @@ pub mod law_code {
 }
 
 /// Torque answering the state of tick `tick`, sent by `controller-proc` to `plant-proc`.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("tsm-rt/TorqueSample/v1")]
+#[derive(Debug, Clone, Copy, PartialEq)]
 #[repr(C)]
-pub struct TorqueSample {
+pub struct TorqueSample<const N: usize> {
     /// The tick whose state this answers.
     pub tick: u64,
     /// Sequence number of the answered state sample.
     pub state_seq: u64,
     /// Torque `u`, N·m.
-    pub u: [f64; 2],
+    pub u: [f64; N],
     /// Sliding variable `s` of the active law.
-    pub s: [f64; 2],
+    pub s: [f64; N],
     /// `k̂1..k̂7` after this tick.
     pub k_hat: [f64; 7],
     /// `b̂0..b̂2` after this tick.
@@ -115,6 +160,28 @@ pub struct TorqueSample {
     pub saturated: u32,
     /// Padding.
     pub reserved: u32,
+}
+
+zero_copy_send_per_dof!(TorqueSample, "tsm-rt/TorqueSample/v2");
+
+impl<const N: usize> Default for TorqueSample<N> {
+    fn default() -> Self {
+        Self {
+            tick: 0,
+            state_seq: 0,
+            u: [0.0; N],
+            s: [0.0; N],
+            k_hat: [0.0; 7],
+            b_hat: [0.0; 3],
+            t_state_received_ns: 0,
+            t_torque_sent_ns: 0,
+            compute_ns: 0,
+            law: 0,
+            branch: 0,
+            saturated: 0,
+            reserved: 0,
+        }
+    }
 }
 
 /// What the plant applied when no valid torque arrived in time.
@@ -151,24 +218,23 @@ pub const RECORD_SUPERVISOR_LOST: u32 = 8;
 pub const RECORD_LOCKSTEP_TIMEOUT: u32 = 16;
 
 /// One tick as the plant saw it, sent to the supervisor for trace.csv and the statistics.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("tsm-rt/TickRecord/v1")]
+#[derive(Debug, Clone, Copy, PartialEq)]
 #[repr(C)]
-pub struct TickRecord {
+pub struct TickRecord<const N: usize> {
     /// Tick `k`.
     pub tick: u64,
     /// Plant time `t = k·h`, s.
     pub t: f64,
     /// Reference `q_r`.
-    pub qr: [f64; 2],
+    pub qr: [f64; N],
     /// Joint angles at `t`.
-    pub q: [f64; 2],
+    pub q: [f64; N],
     /// Joint velocities at `t`.
-    pub qd: [f64; 2],
+    pub qd: [f64; N],
     /// Torque applied over `[t, t+h)`.
-    pub u: [f64; 2],
+    pub u: [f64; N],
     /// Sliding variable reported with the torque (0 under a fallback).
-    pub s: [f64; 2],
+    pub s: [f64; N],
     /// Estimates reported with the torque (the last known under a fallback).
     pub k_hat: [f64; 7],
     /// Estimates reported with the torque.
@@ -203,6 +269,39 @@ pub struct TickRecord {
     pub miss: u32,
     /// [`RECORD_LAST`].
     pub flags: u32,
+}
+
+zero_copy_send_per_dof!(TickRecord, "tsm-rt/TickRecord/v2");
+
+impl<const N: usize> Default for TickRecord<N> {
+    fn default() -> Self {
+        Self {
+            tick: 0,
+            t: 0.0,
+            qr: [0.0; N],
+            q: [0.0; N],
+            qd: [0.0; N],
+            u: [0.0; N],
+            s: [0.0; N],
+            k_hat: [0.0; 7],
+            b_hat: [0.0; 3],
+            t_ideal_ns: 0,
+            t_wake_ns: 0,
+            t_state_sent_ns: 0,
+            t_state_received_ns: 0,
+            t_torque_sent_ns: 0,
+            t_torque_received_ns: 0,
+            compute_ns: 0,
+            stale: 0,
+            duplicate: 0,
+            law: 0,
+            branch: 0,
+            saturated: 0,
+            fallback: 0,
+            miss: 0,
+            flags: 0,
+        }
+    }
 }
 
 /// Commands from the supervisor to the plant.
@@ -518,7 +617,11 @@ mod tests {
 
     #[test]
     fn sample_sizes_are_stable() {
-        assert_eq!(std::mem::size_of::<StateSample>(), 144);
-        assert_eq!(std::mem::size_of::<TorqueSample>(), 168);
+        assert_eq!(std::mem::size_of::<StateSample<2>>(), 144);
+        assert_eq!(std::mem::size_of::<TorqueSample<2>>(), 168);
+        assert_eq!(std::mem::size_of::<StateSample<7>>(), 384);
+        // SAFETY: reading a type name.
+        let (a, b) = unsafe { (StateSample::<2>::type_name(), StateSample::<7>::type_name()) };
+        assert_eq!((a, b), ("tsm-rt/StateSample/v2/dof2", "tsm-rt/StateSample/v2/dof7"));
     }
 }

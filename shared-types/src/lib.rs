@@ -10,6 +10,7 @@
 pub mod alloc_count;
 pub mod arm;
 pub mod child;
+pub mod dof;
 pub mod ipc;
 pub mod law_id;
 pub mod numerics;
@@ -18,5 +19,6 @@ pub mod rt;
 pub mod scenario;
 pub mod signals;
 pub mod stack;
+pub mod urdf_arm;
 
 pub use law_id::LawId;

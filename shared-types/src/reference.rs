@@ -7,39 +7,45 @@
 //!   `ẋ_r = A_r x_r + B_r r` with `x_r = [q_r; q̇_r]`, `A_r = [0 I; Ar1 Ar2]`, `B_r = [0; Br1]`
 //!   and constant `r`, discretized exactly (zero-order hold on `r`, matrix exponential).
 
-use nalgebra::{Matrix2, SMatrix, Vector2};
+use nalgebra::{DMatrix, Matrix2, SMatrix, SVector, Vector2};
 
 /// The reference at one tick, with what the laws need of it.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct ReferencePoint {
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReferencePoint<const N: usize> {
     /// `q_r`, rad.
-    pub qr: Vector2<f64>,
+    pub qr: SVector<f64, N>,
     /// `q̇_r`, rad/s.
-    pub qdr: Vector2<f64>,
+    pub qdr: SVector<f64, N>,
     /// `q̈_r`, rad/s² (Chapter 4's nominal input, eq. 4.9).
-    pub qddr: Vector2<f64>,
+    pub qddr: SVector<f64, N>,
     /// The reference input `r` (eq. 2.5).
-    pub r: Vector2<f64>,
+    pub r: SVector<f64, N>,
+}
+
+impl<const N: usize> Default for ReferencePoint<N> {
+    fn default() -> Self {
+        Self { qr: SVector::zeros(), qdr: SVector::zeros(), qddr: SVector::zeros(), r: SVector::zeros() }
+    }
 }
 
 /// Parameters of the linear reference model `q̈_r = Ar1 q_r + Ar2 q̇_r + Br1 r` (eq. 2.5).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LinearReference {
+pub struct LinearReference<const N: usize> {
     /// `Ar1`.
-    pub ar1: Matrix2<f64>,
+    pub ar1: SMatrix<f64, N, N>,
     /// `Ar2`.
-    pub ar2: Matrix2<f64>,
+    pub ar2: SMatrix<f64, N, N>,
     /// `Br1`.
-    pub br1: Matrix2<f64>,
+    pub br1: SMatrix<f64, N, N>,
     /// Constant reference input `r`.
-    pub r: Vector2<f64>,
+    pub r: SVector<f64, N>,
     /// `q_r(0)`.
-    pub qr0: Vector2<f64>,
+    pub qr0: SVector<f64, N>,
     /// `q̇_r(0)`.
-    pub qdr0: Vector2<f64>,
+    pub qdr0: SVector<f64, N>,
 }
 
-impl LinearReference {
+impl LinearReference<2> {
     /// The model of §3.4 (Man, Paplinski and Wu 1994).
     pub fn thesis() -> Self {
         Self {
@@ -51,61 +57,84 @@ impl LinearReference {
             qdr0: Vector2::zeros(),
         }
     }
+}
 
-    fn acceleration(&self, qr: &Vector2<f64>, qdr: &Vector2<f64>) -> Vector2<f64> {
+impl<const N: usize> LinearReference<N> {
+    fn acceleration(&self, qr: &SVector<f64, N>, qdr: &SVector<f64, N>) -> SVector<f64, N> {
         self.ar1 * qr + self.ar2 * qdr + self.br1 * self.r
     }
 }
 
 /// Which reference trajectory a scenario tracks.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum ReferenceModel {
-    /// The closed form of §3.4 (appendices B and C).
+pub enum ReferenceModel<const N: usize> {
+    /// The closed form of §3.4 (appendices B and C; two joints only).
     ThesisClosedForm,
     /// The general linear model, discretized exactly.
-    Linear(LinearReference),
+    Linear(LinearReference<N>),
+}
+
+/// Copies the first `N` entries of a two-vector (the closed form of §3.4 is for `N = 2`).
+fn widen<const N: usize>(v: &Vector2<f64>) -> SVector<f64, N> {
+    SVector::from_fn(|i, _| if i < 2 { v[i] } else { 0.0 })
 }
 
 /// Generates the reference tick by tick; allocation-free and cheap enough for the hot path.
+///
+/// The linear model advances by the exact one-tick transition `x_{k+1} = Φ x_k + Γ r` of
+/// `x = [q_r; q̇_r]`, with `Φ` and `Γ` kept as `N×N` blocks.
 #[derive(Debug, Clone)]
-pub struct ReferenceGenerator {
-    model: ReferenceModel,
-    params: LinearReference,
+pub struct ReferenceGenerator<const N: usize> {
+    model: ReferenceModel<N>,
+    params: LinearReference<N>,
     dt: f64,
-    /// Exact one-tick transition `x_{k+1} = Φ x_k + Γ r` (linear model only).
-    phi: SMatrix<f64, 4, 4>,
-    gamma: SMatrix<f64, 4, 2>,
+    /// `Φ = [[p11, p12], [p21, p22]]`.
+    phi: [[SMatrix<f64, N, N>; 2]; 2],
+    /// `Γ = [g1; g2]`.
+    gamma: [SMatrix<f64, N, N>; 2],
     tick: u64,
-    x: SMatrix<f64, 4, 1>,
+    qr: SVector<f64, N>,
+    qdr: SVector<f64, N>,
 }
 
-impl ReferenceGenerator {
-    /// A generator for `model` at tick length `dt` (s). For the closed form, `params` must be
-    /// [`LinearReference::thesis`] (the laws read `Ar1`, `Ar2`, `Br1` and `r` from it).
-    pub fn new(model: ReferenceModel, dt: f64) -> Self {
+impl<const N: usize> ReferenceGenerator<N> {
+    /// A generator for `model` at tick length `dt` (s). The closed form needs `N = 2`.
+    pub fn new(model: ReferenceModel<N>, dt: f64) -> Self {
         let params = match model {
-            ReferenceModel::ThesisClosedForm => LinearReference::thesis(),
+            ReferenceModel::ThesisClosedForm => {
+                assert_eq!(N, 2, "the thesis closed form is a two-joint reference");
+                let t = LinearReference::thesis();
+                let m = |a: &Matrix2<f64>| SMatrix::<f64, N, N>::from_fn(|i, j| a[(i, j)]);
+                LinearReference {
+                    ar1: m(&t.ar1),
+                    ar2: m(&t.ar2),
+                    br1: m(&t.br1),
+                    r: widen(&t.r),
+                    qr0: widen(&t.qr0),
+                    qdr0: widen(&t.qdr0),
+                }
+            }
             ReferenceModel::Linear(p) => p,
         };
-        // Augmented matrix [[A_r, B_r r], [0, 0]] (5×5): its exponential gives Φ and Γ r.
-        let mut aug = SMatrix::<f64, 6, 6>::zeros();
-        for i in 0..2 {
-            aug[(i, i + 2)] = 1.0;
-            for j in 0..2 {
-                aug[(i + 2, j)] = params.ar1[(i, j)];
-                aug[(i + 2, j + 2)] = params.ar2[(i, j)];
-                aug[(i + 2, j + 4)] = params.br1[(i, j)];
+        // Augmented matrix [[A_r, B_r], [0, 0]] (3N×3N, built once): its exponential gives Φ and Γ.
+        let mut aug = DMatrix::<f64>::zeros(3 * N, 3 * N);
+        for i in 0..N {
+            aug[(i, i + N)] = 1.0;
+            for j in 0..N {
+                aug[(i + N, j)] = params.ar1[(i, j)];
+                aug[(i + N, j + N)] = params.ar2[(i, j)];
+                aug[(i + N, j + 2 * N)] = params.br1[(i, j)];
             }
         }
         let e = (aug * dt).exp();
-        let phi = e.fixed_view::<4, 4>(0, 0).into_owned();
-        let gamma = e.fixed_view::<4, 2>(0, 4).into_owned();
-        let x = SMatrix::<f64, 4, 1>::new(params.qr0[0], params.qr0[1], params.qdr0[0], params.qdr0[1]);
-        Self { model, params, dt, phi, gamma, tick: 0, x }
+        let block = |r: usize, c: usize| SMatrix::<f64, N, N>::from_fn(|i, j| e[(r * N + i, c * N + j)]);
+        let phi = [[block(0, 0), block(0, 1)], [block(1, 0), block(1, 1)]];
+        let gamma = [block(0, 2), block(1, 2)];
+        Self { model, params, dt, phi, gamma, tick: 0, qr: params.qr0, qdr: params.qdr0 }
     }
 
     /// The parameters `Ar1, Ar2, Br1, r` the laws use.
-    pub fn params(&self) -> &LinearReference {
+    pub fn params(&self) -> &LinearReference<N> {
         &self.params
     }
 
@@ -116,21 +145,28 @@ impl ReferenceGenerator {
 
     /// The reference at tick `k` (t = k·dt). Ticks are meant to be asked for in order; asking
     /// for an earlier tick of the linear model restarts it from tick 0.
-    pub fn at(&mut self, k: u64) -> ReferencePoint {
+    pub fn at(&mut self, k: u64) -> ReferencePoint<N> {
         match self.model {
-            ReferenceModel::ThesisClosedForm => thesis_closed_form(self.dt, k),
+            ReferenceModel::ThesisClosedForm => {
+                let p = thesis_closed_form(self.dt, k);
+                ReferencePoint { qr: widen(&p.qr), qdr: widen(&p.qdr), qddr: widen(&p.qddr), r: widen(&p.r) }
+            }
             ReferenceModel::Linear(p) => {
                 if k < self.tick {
                     self.tick = 0;
-                    self.x = SMatrix::<f64, 4, 1>::new(p.qr0[0], p.qr0[1], p.qdr0[0], p.qdr0[1]);
+                    self.qr = p.qr0;
+                    self.qdr = p.qdr0;
                 }
                 while self.tick < k {
-                    self.x = self.phi * self.x + self.gamma * p.r;
+                    let [[p11, p12], [p21, p22]] = &self.phi;
+                    let [g1, g2] = &self.gamma;
+                    let qr = p11 * self.qr + p12 * self.qdr + g1 * p.r;
+                    let qdr = p21 * self.qr + p22 * self.qdr + g2 * p.r;
+                    self.qr = qr;
+                    self.qdr = qdr;
                     self.tick += 1;
                 }
-                let qr = Vector2::new(self.x[0], self.x[1]);
-                let qdr = Vector2::new(self.x[2], self.x[3]);
-                ReferencePoint { qr, qdr, qddr: p.acceleration(&qr, &qdr), r: p.r }
+                ReferencePoint { qr: self.qr, qdr: self.qdr, qddr: p.acceleration(&self.qr, &self.qdr), r: p.r }
             }
         }
     }
@@ -139,7 +175,7 @@ impl ReferenceGenerator {
 /// The closed-form reference of §3.4 at tick `k`, evaluated as appendices B and C do
 /// (`exp(-interval * count)`, the same constants in the same order). Tick 0 returns the initial
 /// values the code starts from, `q_r = (0.2, 2.0)`, `q̇_r = 0`.
-pub fn thesis_closed_form(dt: f64, k: u64) -> ReferencePoint {
+pub fn thesis_closed_form(dt: f64, k: u64) -> ReferencePoint<2> {
     let r = Vector2::new(5.0, 5.0);
     if k == 0 {
         return ReferencePoint {

@@ -88,14 +88,14 @@ fn init_global_config() {
 }
 
 /// Space that one stack needs in /dev/shm, bytes (dominated by the record buffer).
-pub fn shm_bytes_needed() -> u64 {
-    let record = std::mem::size_of::<TickRecord>() as u64 + 64;
+pub fn shm_bytes_needed<const N: usize>() -> u64 {
+    let record = std::mem::size_of::<TickRecord<N>>() as u64 + 64;
     (RECORD_BUFFER as u64 + 64) * record + 16 * 1024 * 1024
 }
 
 /// Checks that /dev/shm has room for a stack (a full /dev/shm would otherwise surface as a
 /// SIGBUS on first touch of a segment).
-pub fn check_shm_space() -> Result<(), StackError> {
+pub fn check_shm_space<const N: usize>() -> Result<(), StackError> {
     let path = std::ffi::CString::new("/dev/shm").expect("no NUL");
     let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
     // SAFETY: valid C string and out-pointer.
@@ -103,7 +103,7 @@ pub fn check_shm_space() -> Result<(), StackError> {
         return Ok(()); // No /dev/shm to check: let iceoryx2 report what it finds.
     }
     let free = st.f_bavail as u64 * st.f_frsize as u64;
-    let need = shm_bytes_needed();
+    let need = shm_bytes_needed::<N>();
     if free < need {
         return Err(StackError::OutOfMemory {
             service: "the stack".into(),
@@ -134,16 +134,16 @@ fn service_name(s: &str) -> Result<ServiceName, StackError> {
     ServiceName::new(s).map_err(|e| iox(format!("service name {s}"))(format!("{e:?}")))
 }
 
-/// All the services of one stack.
-pub struct StackServices {
+/// All the services of one stack of an `N`-joint arm.
+pub struct StackServices<const N: usize> {
     /// Names.
     pub names: ServiceNames,
     /// Plant → controller.
-    pub state: PubSub<StateSample>,
+    pub state: PubSub<StateSample<N>>,
     /// Controller → plant.
-    pub torque: PubSub<TorqueSample>,
+    pub torque: PubSub<TorqueSample<N>>,
     /// Plant → supervisor.
-    pub record: PubSub<TickRecord>,
+    pub record: PubSub<TickRecord<N>>,
     /// Supervisor → plant.
     pub plant_cmd: PubSub<PlantCommand>,
     /// Supervisor → controller.
@@ -192,7 +192,7 @@ macro_rules! pubsub {
     }};
 }
 
-impl StackServices {
+impl<const N: usize> StackServices<N> {
     fn build(node: &Node<Ipc>, stack: &str, create: bool, with_control: bool) -> Result<Self, StackError> {
         let names = ServiceNames::of(stack);
         // The control service is created first: it is what `list` and the CLI look for, and
@@ -210,9 +210,9 @@ impl StackServices {
         } else {
             None
         };
-        let state = pubsub!(node, stack, &names.state, StateSample, 4, true, create);
-        let torque = pubsub!(node, stack, &names.torque, TorqueSample, 4, true, create);
-        let record = pubsub!(node, stack, &names.record, TickRecord, RECORD_BUFFER, false, create);
+        let state = pubsub!(node, stack, &names.state, StateSample<N>, 4, true, create);
+        let torque = pubsub!(node, stack, &names.torque, TorqueSample<N>, 4, true, create);
+        let record = pubsub!(node, stack, &names.record, TickRecord<N>, RECORD_BUFFER, false, create);
         let plant_cmd = pubsub!(node, stack, &names.plant_cmd, PlantCommand, 16, false, create);
         let controller_cmd = pubsub!(node, stack, &names.controller_cmd, ControllerCommand, 64, false, create);
         let lifecycle = pubsub!(node, stack, &names.lifecycle, Lifecycle, 16, false, create);
@@ -222,14 +222,14 @@ impl StackServices {
     /// Creates every service of stack `stack` (the supervisor's job), after checking that
     /// /dev/shm has room for them.
     pub fn create(node: &Node<Ipc>, stack: &str) -> Result<Self, StackError> {
-        check_shm_space()?;
+        check_shm_space::<N>()?;
         Self::build(node, stack, true, true)
     }
 
     /// Opens the services of stack `stack`, retrying while they do not exist yet, up to
     /// `timeout` (children start while the supervisor may still be creating them).
     pub fn open(node: &Node<Ipc>, stack: &str, timeout: Duration) -> Result<Self, StackError> {
-        check_shm_space()?;
+        check_shm_space::<N>()?;
         let start = Instant::now();
         loop {
             match Self::build(node, stack, false, false) {

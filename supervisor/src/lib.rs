@@ -25,6 +25,8 @@ pub fn simulate_to_dir_with(
     figures: bool,
 ) -> Result<output::summary::Summary, output::OutputError> {
     output::create_dir(out)?;
-    let trace = simulate::run(scenario);
-    output::write_all(out, &trace, scenario.display_name(), "simulate", figures)
+    shared_types::with_dof!(scenario.dof(), N => {
+        let trace = simulate::try_run::<N>(scenario).map_err(output::OutputError::Setup)?;
+        output::write_all(out, &trace, scenario.display_name(), "simulate", figures)
+    }, else Err(output::OutputError::Setup(format!("{} joints: tsm-rt is built for 1 to {}", scenario.dof(), shared_types::dof::MAX_DOF))))
 }

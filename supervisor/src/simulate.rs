@@ -1,35 +1,38 @@
 //! `supervisor simulate`: plant, reference and controller stepped in lockstep in one process.
 //!
-//! This is the fast, deterministic path that reproduces the thesis. The IPC stack runs the
-//! same three pieces in separate processes and must produce the same trace.
+//! This is the fast, deterministic path that reproduces the thesis. It drives the same
+//! per-tick nodes as the IPC stack, [`PlantNode`] and [`ControllerNode`], without ports or
+//! clocks, so that lockstep over IPC produces the same trace byte for byte.
 
 use controller_proc::law::Branch;
-use controller_proc::{Controller, Estimates};
-use nalgebra::Vector2;
-use plant_proc::{JointState, Plant, PlantModel};
-use shared_types::reference::ReferenceGenerator;
+use controller_proc::node::branch_of;
+use controller_proc::{Answer, ControllerNode, Estimates};
+use nalgebra::SVector;
+use plant_proc::node::Ended;
+use plant_proc::{JointState, PlantNode};
+use shared_types::ipc::{self, law_code, ControllerCommand, TickRecord};
 use shared_types::scenario::Scenario;
 use shared_types::LawId;
 
 /// One row of `trace.csv`: the values at `t = k·h` and the torque applied over `[t, t+h)`.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TraceRow {
+pub struct TraceRow<const N: usize> {
     /// Tick `k`.
     pub tick: u64,
     /// `t = k·h`, s.
     pub t: f64,
     /// Reference `q_r`.
-    pub qr: Vector2<f64>,
+    pub qr: SVector<f64, N>,
     /// Plant state.
-    pub x: JointState<2>,
+    pub x: JointState<N>,
     /// Error `e = q − q_r`.
-    pub e: Vector2<f64>,
+    pub e: SVector<f64, N>,
     /// Applied torque.
-    pub u: Vector2<f64>,
+    pub u: SVector<f64, N>,
     /// Law that produced `u`.
     pub law: LawId,
     /// Sliding variable of that law.
-    pub s: Vector2<f64>,
+    pub s: SVector<f64, N>,
     /// Which branch of the law acted (`None`: no law output; the plant applied a fallback).
     pub branch: Option<Branch>,
     /// Whether the torque limit clipped `u`.
@@ -80,23 +83,69 @@ pub struct SafetyStop {
 }
 
 /// The result of a run.
-#[derive(Debug, Clone, Default)]
-pub struct Trace {
+#[derive(Debug, Clone)]
+pub struct Trace<const N: usize> {
     /// Whether the rows carry [`RunColumns`] (written as extra columns).
     pub has_run_columns: bool,
     /// Tick length, s.
     pub dt: f64,
     /// One row per tick, complete up to the end or the safety stop.
-    pub rows: Vec<TraceRow>,
+    pub rows: Vec<TraceRow<N>>,
     /// Switches in order.
     pub switches: Vec<LawSwitch>,
     /// Set when the run stopped early.
     pub safety_stop: Option<SafetyStop>,
 }
 
-/// The reference generator a scenario describes.
-pub fn reference_for(scenario: &Scenario) -> ReferenceGenerator {
-    ReferenceGenerator::new(scenario.reference_model(), scenario.dt)
+impl<const N: usize> Trace<N> {
+    /// An empty trace with room for `ticks` rows.
+    pub fn with_capacity(dt: f64, ticks: u64, has_run_columns: bool) -> Self {
+        Self { has_run_columns, dt, rows: Vec::with_capacity(ticks as usize), switches: Vec::new(), safety_stop: None }
+    }
+
+    /// Appends the row of a record, noting a law switch when the law changed.
+    pub fn push(&mut self, row: TraceRow<N>, first_law: LawId) {
+        let prev = self.rows.last().map_or(first_law, |r| r.law);
+        if row.law != prev {
+            self.switches.push(LawSwitch { tick: row.tick, from: prev, to: row.law });
+        }
+        self.rows.push(row);
+    }
+}
+
+impl<const N: usize> TraceRow<N> {
+    /// The row of a plant's record (`run`: with the stack's columns; `realtime`: lateness is
+    /// measured). `default_law` names the law of a record without one.
+    pub fn of_record(r: &TickRecord<N>, dt: f64, default_law: LawId, run: bool, realtime: bool) -> Self {
+        let q = SVector::from(r.q);
+        let qr = SVector::from(r.qr);
+        TraceRow {
+            tick: r.tick,
+            t: r.tick as f64 * dt,
+            qr,
+            x: JointState { q, qd: SVector::from(r.qd) },
+            e: q - qr,
+            u: SVector::from(r.u),
+            law: law_code::law(r.law).unwrap_or(default_law),
+            s: SVector::from(r.s),
+            branch: if r.fallback == ipc::fallback_code::NONE { branch_of(r.branch) } else { None },
+            saturated: r.saturated != 0,
+            estimates: Estimates { k_hat: r.k_hat, b_hat: r.b_hat },
+            run: run.then(|| RunColumns {
+                fallback: r.fallback,
+                miss: r.miss,
+                stale: r.stale,
+                duplicate: r.duplicate,
+                roundtrip_ns: if r.t_torque_received_ns != 0 {
+                    r.t_torque_received_ns.saturating_sub(r.t_state_sent_ns)
+                } else {
+                    0
+                },
+                lateness_ns: if realtime { r.t_wake_ns.saturating_sub(r.t_ideal_ns) } else { 0 },
+                compute_ns: r.compute_ns,
+            }),
+        }
+    }
 }
 
 /// Scheduled switches of a scenario as (tick, law), sorted by tick.
@@ -106,58 +155,52 @@ pub fn scheduled_switches(scenario: &Scenario) -> Vec<(u64, LawId)> {
     v
 }
 
-/// Steps the whole scenario in lockstep. The per-tick work allocates nothing beyond the
-/// preallocated trace.
-pub fn run(scenario: &Scenario) -> Trace {
+/// Steps the whole scenario in lockstep through the plant and controller nodes. The per-tick
+/// work allocates nothing beyond the preallocated trace. Injected faults are the stack's:
+/// `simulate` runs without them.
+///
+/// # Panics
+/// When `N` is not the scenario's DOF or a URDF cannot be read (see [`try_run`]).
+pub fn run<const N: usize>(scenario: &Scenario) -> Trace<N> {
+    try_run(scenario).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// [`run`], or why the plant or controller cannot be built.
+pub fn try_run<const N: usize>(scenario: &Scenario) -> Result<Trace<N>, String> {
     let n = scenario.tick_count();
-    let mut plant = Plant::from_scenario(scenario);
-    let mut controller = Controller::from_scenario(scenario);
-    let mut reference = reference_for(scenario);
-    let schedule = scheduled_switches(scenario);
-    let mut next_switch = 0;
-    let mut trace = Trace {
-        has_run_columns: false,
-        dt: scenario.dt,
-        rows: Vec::with_capacity(n as usize),
-        switches: Vec::with_capacity(schedule.len()),
-        safety_stop: None,
-    };
-    let mut x = plant.initial_state();
+    let mut plant = PlantNode::<N>::new(scenario)?;
+    let mut controller = ControllerNode::<N>::new(scenario, false, None)?;
+    // Scheduled switches take the path of the stack's: commands to the controller.
+    for (tick, law) in scheduled_switches(scenario) {
+        controller.command(&ControllerCommand { law: law_code::of(law), reserved: 0, at_tick: tick, id: 0 });
+    }
+    let mut trace = Trace::with_capacity(scenario.dt, n, false);
     for k in 0..n {
-        while next_switch < schedule.len() && schedule[next_switch].0 == k {
-            let from = controller.active();
-            let to = schedule[next_switch].1;
-            if controller.switch_to(to) {
-                trace.switches.push(LawSwitch { tick: k, from, to });
+        let state = plant.begin(k, 0, 0, false);
+        if let Answer::Send { torque, .. } = controller.answer(&state, 0, || 0) {
+            if !torque.u.iter().all(|v| v.is_finite()) {
+                trace.safety_stop = Some(SafetyStop { tick: k, reason: format!("non-finite torque at tick {k}") });
+                let mut row = TraceRow::of_record(&plant.finish(false).0, scenario.dt, scenario.law, false, false);
+                row.u = SVector::from(torque.u);
+                trace.push(row, scenario.law);
+                break;
             }
-            next_switch += 1;
+            plant.offer(&torque, 0);
         }
-        let r = reference.at(k);
-        let out = controller.step(k, &x.q, &x.qd, &r);
-        trace.rows.push(TraceRow {
-            tick: k,
-            t: k as f64 * scenario.dt,
-            qr: r.qr,
-            x,
-            e: x.q - r.qr,
-            u: out.u,
-            law: out.law,
-            s: out.s,
-            branch: Some(out.branch),
-            saturated: out.saturated,
-            estimates: controller.estimates(),
-            run: None,
-        });
-        if !out.u.iter().all(|v| v.is_finite()) {
-            trace.safety_stop = Some(SafetyStop { tick: k, reason: format!("non-finite torque at tick {k}") });
-            break;
-        }
-        x = plant.step(&x, &out.u);
-        if !x.is_finite() {
-            trace.safety_stop =
-                Some(SafetyStop { tick: k + 1, reason: format!("plant state not finite after tick {k}") });
-            break;
+        let (rec, ended) = plant.finish(false);
+        trace.push(TraceRow::of_record(&rec, scenario.dt, scenario.law, false, false), scenario.law);
+        match ended {
+            None | Some(Ended::Normally) => {}
+            Some(Ended::NotFinite(k)) => {
+                trace.safety_stop =
+                    Some(SafetyStop { tick: k + 1, reason: format!("plant state not finite after tick {k}") });
+                break;
+            }
+            Some(e @ Ended::SafeStop { at, .. }) => {
+                trace.safety_stop = Some(SafetyStop { tick: at, reason: e.describe().unwrap_or_default() });
+                break;
+            }
         }
     }
-    trace
+    Ok(trace)
 }

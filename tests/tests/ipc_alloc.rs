@@ -17,7 +17,7 @@ use tsm_tests::count_allocations as count;
 fn send_and_receive_allocate_nothing() {
     let name = format!("alloc-probe-{}", std::process::id());
     let node = create_node(&name, "supervisor").unwrap();
-    let services = StackServices::create(&node, &name).unwrap();
+    let services = StackServices::<2>::create(&node, &name).unwrap();
     let state_pub = services.state.publisher_builder().create().unwrap();
     let state_sub = services.state.subscriber_builder().create().unwrap();
     let torque_pub = services.torque.publisher_builder().create().unwrap();

@@ -29,7 +29,7 @@ fn ch3(variant: LawVariant, delta: f64, dt: f64) -> Ch3Law<2> {
     })
 }
 
-fn ch4(variant: LawVariant, delta: f64, dt: f64, nominal: NominalArm) -> Ch4Law<2, NominalArm> {
+fn ch4(variant: LawVariant, delta: f64, dt: f64, nominal: NominalArm<2>) -> Ch4Law<2, NominalArm<2>> {
     Ch4Law::new(
         Ch4Params {
             surface: surface(variant.eps_dot),
@@ -120,7 +120,7 @@ fn ch4_step_by_hand() {
         ),
     ];
     for (variant, nominal, u1, b, u) in cases {
-        let mut law = ch4(variant, 0.0, 0.01, nominal);
+        let mut law = ch4(variant, 0.0, 0.01, nominal.clone());
         let m0 = nominal.mass_matrix(&x.q);
         let nom = law.nominal_input(&x, &m0);
         close(nom[0], u1[0], "u1 nominal (eq. 4.9)");
@@ -149,7 +149,7 @@ fn variant_switches_act_one_at_a_time() {
     let nominal = NominalArm::ThesisAppendix(ThesisAppendixArm::nominal(nominal_params()));
     let frob = LawVariant { norm: NormKind::Frobenius, ..LawVariant::APPENDIX };
     let ind = LawVariant { norm: NormKind::Induced2, ..LawVariant::APPENDIX };
-    let (mut lf, mut li) = (ch4(frob, 0.0, 0.01, nominal), ch4(ind, 0.0, 0.01, nominal));
+    let (mut lf, mut li) = (ch4(frob, 0.0, 0.01, nominal.clone()), ch4(ind, 0.0, 0.01, nominal.clone()));
     lf.step(&x);
     li.step(&x);
     assert!(lf.b_hat[0] > li.b_hat[0]);
@@ -174,7 +174,7 @@ fn otherwise_branches() {
     assert_eq!((o.branch, o.u), (Branch::Otherwise, Vector2::zeros()));
     assert_eq!(l3.k_hat, [5.0; 7]);
     let nominal = NominalArm::ThesisAppendix(ThesisAppendixArm::nominal(nominal_params()));
-    let mut l4 = ch4(LawVariant::APPENDIX, 0.0, 0.01, nominal);
+    let mut l4 = ch4(LawVariant::APPENDIX, 0.0, 0.01, nominal.clone());
     let m0 = nominal.mass_matrix(&x.q);
     let nom = l4.nominal_input(&x, &m0);
     let o = l4.step(&x);
@@ -212,7 +212,7 @@ fn boundary_layer_torque_is_continuous() {
     // Chapter 4: the test is on ‖sᵀ C B M0⁻¹‖ against δ.
     let nominal = NominalArm::ThesisAppendix(ThesisAppendixArm::nominal(nominal_params()));
     let delta4 = 0.015;
-    let law4 = ch4(LawVariant::APPENDIX, delta4, 0.01, nominal);
+    let law4 = ch4(LawVariant::APPENDIX, delta4, 0.01, nominal.clone());
     let probe = input_with_s(dir);
     let m0 = nominal.mass_matrix(&probe.q);
     let unit_interim = shared_types::numerics::solve_spd(&m0, &dir).unwrap().norm();
@@ -236,8 +236,8 @@ fn lyapunov_series(law: LawId, ticks: usize) -> Vec<f64> {
     let mut scenario = Scenario { dt, law, ..Scenario::default() };
     scenario.plant.model = shared_types::scenario::PlantModelKind::Planar2Link;
     scenario.variant.preset = shared_types::scenario::VariantPreset::Derived;
-    let mut controller = Controller::from_scenario(&scenario);
-    let mut reference = supervisor::simulate::reference_for(&scenario);
+    let mut controller = Controller::<2>::from_scenario(&scenario);
+    let mut reference = shared_types::reference::ReferenceGenerator::<2>::new(scenario.reference_model(), scenario.dt);
     let mut plant = Planar2LinkPlant::new(params, dt, 1);
     let mut x = JointState { q: Vector2::new(0.5, 1.7), qd: Vector2::zeros() };
     // Bounds that hold for this arm near the trajectory (Assumptions 3.1–3.3; 4.11).
@@ -275,7 +275,7 @@ fn switch_policies() {
     let mut scenario = Scenario::default();
     let x = fixed_input();
     let r = shared_types::reference::ReferencePoint { qr: x.qr, qdr: x.qdr, qddr: x.qddr, r: x.r };
-    let mut warm = Controller::from_scenario(&scenario);
+    let mut warm = Controller::<2>::from_scenario(&scenario);
     warm.step(1, &x.q, &x.qd, &r);
     assert!(warm.estimates().b_hat[0] > 0.5, "the shadow law adapted");
     assert!(warm.switch_to(LawId::Ch4));
@@ -283,7 +283,7 @@ fn switch_policies() {
     assert_eq!(warm.step(2, &x.q, &x.qd, &r).law, LawId::Ch4);
 
     scenario.controller.switch_policy = shared_types::scenario::SwitchPolicy::Reset;
-    let mut reset = Controller::from_scenario(&scenario);
+    let mut reset = Controller::<2>::from_scenario(&scenario);
     reset.step(1, &x.q, &x.qd, &r);
     assert_eq!(reset.estimates().b_hat, [0.5; 3], "the inactive law is not stepped");
     reset.switch_to(LawId::Ch4);
@@ -296,10 +296,10 @@ fn switch_policies() {
 #[test]
 fn torque_saturation_is_reported() {
     let mut scenario = Scenario::default();
-    scenario.limits.torque_max = Some(shared_types::scenario::PerElement([5.0, 100.0]));
+    scenario.limits.torque_max = Some(shared_types::scenario::PerJoint::Each(vec![5.0, 100.0]));
     let x = fixed_input();
     let r = shared_types::reference::ReferencePoint { qr: x.qr, qdr: x.qdr, qddr: x.qddr, r: x.r };
-    let mut c = Controller::from_scenario(&scenario);
+    let mut c = Controller::<2>::from_scenario(&scenario);
     let out = c.step(5, &x.q, &x.qd, &r);
     assert!(out.saturated);
     assert_eq!(out.u[0], -5.0);

@@ -12,9 +12,9 @@ static GLOBAL: tsm_tests::ThreadCountingAllocator = tsm_tests::ThreadCountingAll
 use tsm_tests::count_allocations as count;
 
 fn steps(s: &Scenario, ticks: u64) -> usize {
-    let mut plant = Plant::from_scenario(s);
-    let mut controller = Controller::from_scenario(s);
-    let mut reference = supervisor::simulate::reference_for(s);
+    let mut plant = Plant::<2>::from_scenario(s);
+    let mut controller = Controller::<2>::from_scenario(s);
+    let mut reference = shared_types::reference::ReferenceGenerator::<2>::new(s.reference_model(), s.dt);
     let mut x = plant.initial_state();
     count(|| {
         for k in 0..ticks {
@@ -51,7 +51,7 @@ fn a_single_plant_step_allocates_nothing() {
         [shared_types::scenario::PlantModelKind::ThesisAppendix, shared_types::scenario::PlantModelKind::Planar2Link]
     {
         s.plant.model = model;
-        let mut plant = Plant::from_scenario(&s);
+        let mut plant = Plant::<2>::from_scenario(&s);
         let x = plant.initial_state();
         assert_eq!(
             count(|| {
@@ -70,10 +70,10 @@ fn simulate_allocations_do_not_grow_with_ticks() {
     let mut long = short.clone();
     long.ticks = Some(800);
     let a = count(|| {
-        std::hint::black_box(supervisor::simulate::run(&short));
+        std::hint::black_box(supervisor::simulate::run::<2>(&short));
     });
     let b = count(|| {
-        std::hint::black_box(supervisor::simulate::run(&long));
+        std::hint::black_box(supervisor::simulate::run::<2>(&long));
     });
     assert_eq!(a, b, "allocations: {a} for 100 ticks, {b} for 800");
 }

@@ -93,7 +93,7 @@ fn inertia_matrix_is_symmetric_positive_definite() {
 fn derived_laws_track_the_standard_arm() {
     for name in ["fig3_08", "fig3_11", "fig3_26", "fig4_32", "fig4_44"] {
         let s = scenario(&format!("standard/{name}"));
-        let trace = run(&s);
+        let trace = run::<2>(&s);
         assert!(trace.safety_stop.is_none());
         let e = Summary::of(&trace, name, "simulate").max_abs_error_after_2s.unwrap();
         eprintln!("standard/{name}: max |e| after 2 s = {:.3e}, {:.3e} rad", e[0], e[1]);
@@ -105,7 +105,7 @@ fn derived_laws_track_the_standard_arm() {
 /// thesis plant: it tracks to 1e-3 rad from 4 s on (see the README).
 #[test]
 fn standard_fig4_35_tracks_after_four_seconds() {
-    let trace = run(&scenario("standard/fig4_35"));
+    let trace = run::<2>(&scenario("standard/fig4_35"));
     let late = trace.rows.iter().filter(|r| r.t >= 4.0).map(|r| r.e[0].abs().max(r.e[1].abs())).fold(0.0, f64::max);
     assert!(late < 1e-3, "{late}");
 }
@@ -118,13 +118,13 @@ fn every_standard_case_runs() {
     for entry in std::fs::read_dir(dir).unwrap() {
         let path = entry.unwrap().path();
         let s = shared_types::scenario::Scenario::load(&path, &[]).unwrap();
-        let trace = run(&s);
+        let trace = run::<2>(&s);
         assert!(trace.safety_stop.is_none(), "{}", path.display());
         assert_eq!(trace.rows.len() as u64, s.tick_count());
         n += 1;
     }
     assert_eq!(n, 14);
-    let d = run(&scenario("default"));
+    let d = run::<2>(&scenario("default"));
     assert_eq!(d.switches.len(), 1);
     assert_eq!(d.switches[0].tick, 4000);
 }

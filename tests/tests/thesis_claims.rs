@@ -5,8 +5,8 @@ use supervisor::output::summary::Summary;
 use supervisor::simulate::{run, Trace};
 use tsm_tests::{mean_abs_du, scenario};
 
-fn case(name: &str) -> (Trace, Summary) {
-    let trace = run(&scenario(&format!("thesis/{name}")));
+fn case(name: &str) -> (Trace<2>, Summary) {
+    let trace = run::<2>(&scenario(&format!("thesis/{name}")));
     assert!(trace.safety_stop.is_none(), "{name}: {:?}", trace.safety_stop);
     assert_eq!(trace.rows.len(), 800);
     let summary = Summary::of(&trace, name, "simulate");
@@ -18,11 +18,11 @@ fn settle(s: &Summary) -> [f64; 2] {
 }
 
 fn max_err(s: &Summary) -> f64 {
-    let e = s.max_abs_error_after_2s.expect("8 s run");
+    let e = s.max_abs_error_after_2s.clone().expect("8 s run");
     e[0].max(e[1])
 }
 
-fn chatter(t: &Trace) -> f64 {
+fn chatter(t: &Trace<2>) -> f64 {
     let u: Vec<(f64, [f64; 2])> = t.rows.iter().map(|r| (r.t, [r.u[0], r.u[1]])).collect();
     let d = mean_abs_du(&u, 2.0);
     d[0].max(d[1])
@@ -33,7 +33,7 @@ fn max_abs_u(s: &Summary) -> f64 {
 }
 
 fn p99_u(s: &Summary) -> f64 {
-    let p = s.p99_abs_torque_after_2s.expect("8 s run");
+    let p = s.p99_abs_torque_after_2s.clone().expect("8 s run");
     p[0].max(p[1])
 }
 

@@ -9,9 +9,9 @@ struct Deviation {
     identical_rows: usize,
 }
 
-fn compare(name: &str, until: f64) -> (Vec<RefRow>, supervisor::simulate::Trace, Deviation) {
+fn compare(name: &str, until: f64) -> (Vec<RefRow>, supervisor::simulate::Trace<2>, Deviation) {
     let reference = reference_trace(name);
-    let trace = supervisor::simulate::run(&scenario(&format!("thesis/{name}")));
+    let trace = supervisor::simulate::run::<2>(&scenario(&format!("thesis/{name}")));
     assert_eq!(trace.rows.len(), reference.len(), "{name}: row count");
     let mut d = Deviation { max_dq: 0.0, max_du: 0.0, identical_rows: 0 };
     for (r, o) in reference.iter().zip(&trace.rows) {

@@ -25,7 +25,12 @@ use std::time::Duration;
 use hdrhistogram::Histogram;
 use iceoryx2::prelude::ServiceName;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
-use shared_types::ipc::{StateSample, TorqueSample, STATE_LAST};
+use shared_types::ipc::STATE_LAST;
+
+/// The floors exchange the samples of a two-joint stack (the shipped default scenario's).
+type StateSample = shared_types::ipc::StateSample<2>;
+/// See [`StateSample`].
+type TorqueSample = shared_types::ipc::TorqueSample<2>;
 use shared_types::rt::{now_ns, setup_realtime, WaitKind, WaitStrategy};
 use shared_types::stack::{create_node, Ipc};
 

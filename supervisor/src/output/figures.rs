@@ -106,17 +106,17 @@ fn draw(
     root.present().map_err(|e| err(&e))
 }
 
-/// Draws the six figures into `dir` and returns their paths:
-/// `tracking_joint{1,2}.png`, `error_joint{1,2}.png`, `torque_joint{1,2}.png`.
-pub fn write_all(dir: &Path, trace: &Trace, title: &str) -> Result<Vec<PathBuf>, OutputError> {
+/// Draws three figures per joint into `dir` and returns their paths:
+/// `tracking_joint{j}.png`, `error_joint{j}.png`, `torque_joint{j}.png` for j = 1..N.
+pub fn write_all<const N: usize>(dir: &Path, trace: &Trace<N>, title: &str) -> Result<Vec<PathBuf>, OutputError> {
     register_font();
     super::create_dir(dir)?;
     let t_end = trace.rows.last().map_or(1.0, |r| r.t + trace.dt);
-    let series = |f: &dyn Fn(&crate::simulate::TraceRow) -> f64| -> Vec<(f64, f64)> {
+    let series = |f: &dyn Fn(&crate::simulate::TraceRow<N>) -> f64| -> Vec<(f64, f64)> {
         trace.rows.iter().map(|r| (r.t, f(r))).collect()
     };
     let mut written = Vec::new();
-    for j in 0..2 {
+    for j in 0..N {
         let n = j + 1;
         let path = dir.join(format!("tracking_joint{n}.png"));
         let qr_label = format!("qr{n} (reference)");

@@ -25,6 +25,9 @@ pub enum OutputError {
         /// Why.
         reason: String,
     },
+    /// The plant or the controller could not be built (a URDF that cannot be read, say).
+    #[error("{0}")]
+    Setup(String),
     /// The summary could not be serialised.
     #[error("{path}: {source}")]
     Json {
@@ -45,9 +48,9 @@ pub fn create_dir(dir: &Path) -> Result<(), OutputError> {
 }
 
 /// Writes `trace.csv`, `summary.json` and (when `figures`) `figures/` for a finished trace.
-pub fn write_all(
+pub fn write_all<const N: usize>(
     out: &Path,
-    trace: &crate::simulate::Trace,
+    trace: &crate::simulate::Trace<N>,
     name: &str,
     mode: &str,
     figures: bool,
@@ -59,9 +62,9 @@ pub fn write_all(
 }
 
 /// Writes `trace.csv` and (when `figures`) `figures/`.
-pub fn write_trace_and_figures(
+pub fn write_trace_and_figures<const N: usize>(
     out: &Path,
-    trace: &crate::simulate::Trace,
+    trace: &crate::simulate::Trace<N>,
     name: &str,
     figures: bool,
 ) -> Result<(), OutputError> {

@@ -63,7 +63,7 @@ impl Percentiles {
 }
 
 /// A law switch and its transient.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SwitchReport {
     /// First tick of the new law.
     pub tick: u64,
@@ -74,11 +74,11 @@ pub struct SwitchReport {
     /// Law after.
     pub to: LawId,
     /// |u(k) − u(k−1)| at the switch tick, N·m.
-    pub torque_jump: [f64; 2],
+    pub torque_jump: Vec<f64>,
     /// max |eᵢ| over the second after the switch, rad.
-    pub max_abs_error_next_1s: [f64; 2],
+    pub max_abs_error_next_1s: Vec<f64>,
     /// max |eᵢ| over the second before the switch, rad (for comparison).
-    pub max_abs_error_prev_1s: [f64; 2],
+    pub max_abs_error_prev_1s: Vec<f64>,
 }
 
 /// What only `supervisor run` measures.
@@ -147,15 +147,17 @@ pub struct Summary {
     pub ticks: u64,
     /// Law switches that took effect, with their transients.
     pub law_switches: Vec<SwitchReport>,
-    /// max |eᵢ| over t ≥ 2 s, rad (null when the run is shorter).
-    pub max_abs_error_after_2s: Option<[f64; 2]>,
-    /// max |uᵢ| over the run, N·m.
-    pub max_abs_torque: [f64; 2],
+    /// Joints of the arm (the length of every per-joint array).
+    pub dof: usize,
+    /// max |eᵢ| over t ≥ 2 s, rad, per joint (null when the run is shorter).
+    pub max_abs_error_after_2s: Option<Vec<f64>>,
+    /// max |uᵢ| over the run, N·m, per joint.
+    pub max_abs_torque: Vec<f64>,
     /// 99th percentile of |uᵢ| over t ≥ 2 s, N·m (robust against the single-tick spikes of
     /// the terminal-sliding singularity).
-    pub p99_abs_torque_after_2s: Option<[f64; 2]>,
-    /// First time after which |eᵢ| < 0.01 rad for the rest of the run, s.
-    pub settling_time_s: [Option<f64>; 2],
+    pub p99_abs_torque_after_2s: Option<Vec<f64>>,
+    /// First time after which |eᵢ| < 0.01 rad for the rest of the run, s, per joint.
+    pub settling_time_s: Vec<Option<f64>>,
     /// Ticks whose torque the limit clipped.
     pub saturation_ticks: u64,
     /// Deadline misses (always 0 in lockstep).
@@ -186,17 +188,17 @@ pub fn quantile(v: &mut [f64], p: f64) -> f64 {
 
 impl Summary {
     /// The summary of a trace.
-    pub fn of(trace: &Trace, scenario: &str, mode: &str) -> Self {
+    pub fn of<const N: usize>(trace: &Trace<N>, scenario: &str, mode: &str) -> Self {
         let after = |t: f64| t >= 2.0 - 1e-9;
-        let mut max_err: Option<[f64; 2]> = None;
-        let mut max_u = [0.0_f64; 2];
-        let mut late_u: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
-        let mut settled_since: [Option<f64>; 2] = [None, None];
+        let mut max_err: Option<Vec<f64>> = None;
+        let mut max_u = vec![0.0_f64; N];
+        let mut late_u: Vec<Vec<f64>> = vec![Vec::new(); N];
+        let mut settled_since: Vec<Option<f64>> = vec![None; N];
         for r in &trace.rows {
-            for j in 0..2 {
+            for j in 0..N {
                 max_u[j] = max_u[j].max(r.u[j].abs());
                 if after(r.t) {
-                    let m = max_err.get_or_insert([0.0; 2]);
+                    let m = max_err.get_or_insert_with(|| vec![0.0; N]);
                     m[j] = m[j].max(r.e[j].abs());
                     late_u[j].push(r.u[j].abs());
                 }
@@ -207,11 +209,8 @@ impl Summary {
                 }
             }
         }
-        let p99 = if late_u[0].is_empty() {
-            None
-        } else {
-            Some([quantile(&mut late_u[0], 0.99), quantile(&mut late_u[1], 0.99)])
-        };
+        let p99 =
+            if late_u[0].is_empty() { None } else { Some(late_u.iter_mut().map(|v| quantile(v, 0.99)).collect()) };
         let last = trace.rows.last();
         let est = last.map(|r| r.estimates).unwrap_or_default();
         Summary {
@@ -219,6 +218,7 @@ impl Summary {
             mode: mode.to_string(),
             dt: trace.dt,
             ticks: trace.rows.len() as u64,
+            dof: N,
             law_switches: trace.switches.iter().map(|sw| switch_report(trace, sw)).collect(),
             max_abs_error_after_2s: max_err,
             max_abs_torque: max_u,
@@ -242,19 +242,20 @@ impl Summary {
 }
 
 /// The transient of one switch, from the trace.
-fn switch_report(trace: &Trace, sw: &crate::simulate::LawSwitch) -> SwitchReport {
+fn switch_report<const N: usize>(trace: &Trace<N>, sw: &crate::simulate::LawSwitch) -> SwitchReport {
     let k = sw.tick as usize;
     let rows = &trace.rows;
     let jump = match (k.checked_sub(1).and_then(|p| rows.get(p)), rows.get(k)) {
-        (Some(a), Some(b)) => [(b.u[0] - a.u[0]).abs(), (b.u[1] - a.u[1]).abs()],
-        _ => [0.0; 2],
+        (Some(a), Some(b)) => (0..N).map(|j| (b.u[j] - a.u[j]).abs()).collect(),
+        _ => vec![0.0; N],
     };
     let second = (1.0 / trace.dt).round() as usize;
-    let band = |from: usize, to: usize| -> [f64; 2] {
-        let mut m = [0.0_f64; 2];
+    let band = |from: usize, to: usize| -> Vec<f64> {
+        let mut m = vec![0.0_f64; N];
         for r in &rows[from.min(rows.len())..to.min(rows.len())] {
-            m[0] = m[0].max(r.e[0].abs());
-            m[1] = m[1].max(r.e[1].abs());
+            for j in 0..N {
+                m[j] = m[j].max(r.e[j].abs());
+            }
         }
         m
     };
@@ -271,14 +272,18 @@ fn switch_report(trace: &Trace, sw: &crate::simulate::LawSwitch) -> SwitchReport
 
 /// A one-line digest of a summary for the terminal.
 pub fn one_line(s: &Summary) -> String {
-    let err = s.max_abs_error_after_2s.map_or("n/a".to_string(), |e| format!("({:.3e}, {:.3e}) rad", e[0], e[1]));
+    let list = |v: &[f64], prec: usize, exp: bool| {
+        let items: Vec<String> =
+            v.iter().map(|x| if exp { format!("{x:.prec$e}") } else { format!("{x:.prec$}") }).collect();
+        format!("({})", items.join(", "))
+    };
+    let err = s.max_abs_error_after_2s.as_deref().map_or("n/a".to_string(), |e| format!("{} rad", list(e, 3, true)));
     format!(
-        "{}: {} ticks, max|e| after 2 s {}, max|u| ({:.2}, {:.2}) N·m, {} law switch(es)",
+        "{}: {} ticks, max|e| after 2 s {}, max|u| {} N·m, {} law switch(es)",
         s.scenario,
         s.ticks,
         err,
-        s.max_abs_torque[0],
-        s.max_abs_torque[1],
+        list(&s.max_abs_torque, 2, false),
         s.law_switches.len()
     )
 }

@@ -1,7 +1,8 @@
 //! `trace.csv`: one header line, one row per tick.
 //!
-//! The first ten columns are fixed by the contract: `t,qr1,qr2,q1,q2,e1,e2,u1,u2,law`. tsm-rt
-//! adds `qd1,qd2` (joint velocities), `s1,s2` (sliding variable of the active law),
+//! The first columns are fixed by the contract: `t, qr1..qrN, q1..qN, e1..eN, u1..uN, law`
+//! (for two joints `t,qr1,qr2,q1,q2,e1,e2,u1,u2,law`). tsm-rt adds `qd1..qdN` (joint
+//! velocities), `s1..sN` (sliding variable of the active law),
 //! `k1..k7` and `b0..b2` (both laws' estimates after the tick's adaptation), `branch`
 //! (`first-tick`, `otherwise`, `switching`, `boundary-layer`) and `saturated` (0/1).
 //! Numbers are printed with Rust's `{}` for f64, which round-trips. `supervisor run` adds
@@ -17,8 +18,25 @@ use controller_proc::law::Branch;
 use super::{io_err, OutputError};
 use crate::simulate::{Trace, TraceRow};
 
-/// The header line (without newline) of the columns written by [`write_row`].
-pub const HEADER: &str = "t,qr1,qr2,q1,q2,e1,e2,u1,u2,law,qd1,qd2,s1,s2,k1,k2,k3,k4,k5,k6,k7,b0,b1,b2,branch,saturated";
+/// The header line (without newline) of the columns written by [`write_row`] for an arm of
+/// `n` joints: `t, qr1..qrN, q1..qN, e1..eN, u1..uN, law, qd1..qdN, s1..sN, k1..k7, b0..b2,
+/// branch, saturated` (for `n = 2`, the ten columns of the contract first).
+pub fn header(n: usize) -> String {
+    let mut h = String::from("t");
+    for prefix in ["qr", "q", "e", "u"] {
+        for j in 1..=n {
+            h.push_str(&format!(",{prefix}{j}"));
+        }
+    }
+    h.push_str(",law");
+    for prefix in ["qd", "s"] {
+        for j in 1..=n {
+            h.push_str(&format!(",{prefix}{j}"));
+        }
+    }
+    h.push_str(",k1,k2,k3,k4,k5,k6,k7,b0,b1,b2,branch,saturated");
+    h
+}
 
 /// The extra header columns of `supervisor run`.
 pub const RUN_HEADER: &str = ",fallback,miss,stale,duplicate,roundtrip_ns,lateness_ns,compute_ns";
@@ -58,25 +76,19 @@ pub fn miss_name(code: u32) -> &'static str {
 }
 
 /// Writes one row (without newline).
-pub fn write_row<W: Write>(w: &mut W, r: &TraceRow) -> std::io::Result<()> {
-    write!(
-        w,
-        "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-        r.t,
-        r.qr[0],
-        r.qr[1],
-        r.x.q[0],
-        r.x.q[1],
-        r.e[0],
-        r.e[1],
-        r.u[0],
-        r.u[1],
-        r.law,
-        r.x.qd[0],
-        r.x.qd[1],
-        r.s[0],
-        r.s[1]
-    )?;
+pub fn write_row<W: Write, const N: usize>(w: &mut W, r: &TraceRow<N>) -> std::io::Result<()> {
+    write!(w, "{}", r.t)?;
+    for v in [&r.qr, &r.x.q, &r.e, &r.u] {
+        for x in v.iter() {
+            write!(w, ",{x}")?;
+        }
+    }
+    write!(w, ",{}", r.law)?;
+    for v in [&r.x.qd, &r.s] {
+        for x in v.iter() {
+            write!(w, ",{x}")?;
+        }
+    }
     for k in &r.estimates.k_hat {
         write!(w, ",{k}")?;
     }
@@ -101,11 +113,11 @@ pub fn write_row<W: Write>(w: &mut W, r: &TraceRow) -> std::io::Result<()> {
 }
 
 /// Writes `trace.csv` for a whole trace.
-pub fn write(path: &Path, trace: &Trace) -> Result<(), OutputError> {
+pub fn write<const N: usize>(path: &Path, trace: &Trace<N>) -> Result<(), OutputError> {
     let file = std::fs::File::create(path).map_err(io_err(path))?;
     let mut w = std::io::BufWriter::new(file);
     let mut body = || -> std::io::Result<()> {
-        writeln!(w, "{HEADER}{}", if trace.has_run_columns { RUN_HEADER } else { "" })?;
+        writeln!(w, "{}{}", header(N), if trace.has_run_columns { RUN_HEADER } else { "" })?;
         for r in &trace.rows {
             write_row(&mut w, r)?;
             writeln!(w)?;

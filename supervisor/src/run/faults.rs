@@ -125,11 +125,11 @@ impl FaultTracker {
     }
 
     /// Takes one record; returns what the supervisor must enforce.
-    pub fn record(&mut self, r: &TickRecord) -> Enforce {
+    pub fn record<const N: usize>(&mut self, r: &TickRecord<N>) -> Enforce {
         // Detection time of a miss: the deadline passed and the record reached us; we see the
         // record when we drain, so measure from the tick's ideal time.
         let fallback = self.fallback;
-        let detect = |r: &TickRecord| Some(shared_types::rt::now_ns().saturating_sub(r.t_ideal_ns) as f64 / 1e6);
+        let detect = |r: &TickRecord<N>| Some(shared_types::rt::now_ns().saturating_sub(r.t_ideal_ns) as f64 / 1e6);
         match r.miss {
             miss_code::NO_TORQUE if r.flags & ipc::RECORD_LOCKSTEP_TIMEOUT != 0 => {
                 self.episode(TIMEOUT, r.tick, 1, "lockstep-timeout", fallback, detect(r))

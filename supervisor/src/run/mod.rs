@@ -17,10 +17,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, ExitCode};
 use std::time::{Duration, Instant};
 
-use controller_proc::process::branch_of;
-use controller_proc::Estimates;
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
-use nalgebra::Vector2;
 use shared_types::ipc::law_code::{law as law_of, of as law_code};
 use shared_types::ipc::{
     self, health, lifecycle_event, plant_cmd, request_kind, role, run_state, ControlResponse, ControllerCommand,
@@ -32,7 +29,7 @@ use shared_types::stack::{create_node, StackError, StackServices};
 use shared_types::{signals, LawId};
 
 use crate::output::summary::{Percentiles, RunStats, Summary};
-use crate::simulate::{LawSwitch, RunColumns, SafetyStop, Trace, TraceRow};
+use crate::simulate::{LawSwitch, SafetyStop, Trace, TraceRow};
 use faults::{Enforce, FaultReport, FaultTracker};
 use stats::RunHistograms;
 
@@ -238,42 +235,6 @@ struct Live {
     realtime: bool,
 }
 
-fn law_from(code: u32, fallback: LawId) -> LawId {
-    law_of(code).unwrap_or(fallback)
-}
-
-/// The trace row of a record.
-fn row_of(r: &TickRecord, realtime: bool, dt: f64, default_law: LawId) -> TraceRow {
-    let q = Vector2::from(r.q);
-    let qr = Vector2::from(r.qr);
-    TraceRow {
-        tick: r.tick,
-        t: r.tick as f64 * dt,
-        qr,
-        x: plant_proc::JointState { q, qd: Vector2::from(r.qd) },
-        e: q - qr,
-        u: Vector2::from(r.u),
-        law: law_from(r.law, default_law),
-        s: Vector2::from(r.s),
-        branch: if r.fallback == ipc::fallback_code::NONE { branch_of(r.branch) } else { None },
-        saturated: r.saturated != 0,
-        estimates: Estimates { k_hat: r.k_hat, b_hat: r.b_hat },
-        run: Some(RunColumns {
-            fallback: r.fallback,
-            miss: r.miss,
-            stale: r.stale,
-            duplicate: r.duplicate,
-            roundtrip_ns: if r.t_torque_received_ns != 0 {
-                r.t_torque_received_ns.saturating_sub(r.t_state_sent_ns)
-            } else {
-                0
-            },
-            lateness_ns: if realtime { r.t_wake_ns.saturating_sub(r.t_ideal_ns) } else { 0 },
-            compute_ns: r.compute_ns,
-        }),
-    }
-}
-
 fn spawn(role: &'static str, binary: &str, name: &str, scenario: &Path, extra: &[String]) -> Result<ChildProc, String> {
     let path = child_binary(binary)?;
     let child = std::process::Command::new(&path)
@@ -312,29 +273,32 @@ pub fn run(args: RunArgs) -> ExitCode {
             return ExitCode::from(EXIT_USAGE);
         }
     };
-    match Supervisor::start(&args, name, scenario) {
+    shared_types::with_dof!(scenario.dof(), N => match Supervisor::<N>::start(&args, name, scenario) {
         Ok(sup) => sup.supervise(&args),
         Err((code, msg)) => {
             eprintln!("error: {msg}");
             ExitCode::from(code)
         }
-    }
+    }, else {
+        eprintln!("error: {} joints: tsm-rt is built for 1 to {}", scenario.dof(), shared_types::dof::MAX_DOF);
+        ExitCode::from(EXIT_USAGE)
+    })
 }
 
-struct Supervisor {
+struct Supervisor<const N: usize> {
     name: String,
     scenario: Scenario,
     out: PathBuf,
     /// Kept alive for the run: its services and ports live as long as the node.
     _node: iceoryx2::node::Node<shared_types::stack::Ipc>,
     /// Kept alive for the run (the ports below are made from it).
-    _services: StackServices,
-    ports: Option<Ports>,
+    _services: StackServices<N>,
+    ports: Option<Ports<N>>,
     children: Vec<ChildProc>,
     live: Live,
 }
 
-impl Supervisor {
+impl<const N: usize> Supervisor<N> {
     fn start(args: &RunArgs, name: String, scenario: Scenario) -> Result<Self, (u8, String)> {
         let usage = |m: String| (EXIT_USAGE, m);
         crate::output::create_dir(&args.out).map_err(|e| usage(e.to_string()))?;
@@ -497,7 +461,7 @@ impl Supervisor {
             // Records.
             let mut drained = 0;
             while let Ok(Some(sample)) = ports.record.receive() {
-                let r: TickRecord = *sample;
+                let r: TickRecord<N> = *sample;
                 drop(sample);
                 if r.tick > expected {
                     run.records_lost += r.tick - expected;
@@ -506,7 +470,7 @@ impl Supervisor {
                     continue;
                 }
                 expected = r.tick + 1;
-                let row = row_of(&r, realtime, s.dt, s.law);
+                let row = TraceRow::of_record(&r, s.dt, s.law, true, realtime);
                 if let Some(prev) = trace.rows.last() {
                     if prev.law != row.law && r.fallback == ipc::fallback_code::NONE {
                         trace.switches.push(LawSwitch { tick: r.tick, from: prev.law, to: row.law });
@@ -706,12 +670,12 @@ impl Supervisor {
             if plant_gone && !done {
                 // Take what is still buffered, then end.
                 while let Ok(Some(sample)) = ports.record.receive() {
-                    let r: TickRecord = *sample;
+                    let r: TickRecord<N> = *sample;
                     if r.tick >= expected {
                         run.records_lost += r.tick - expected;
                         expected = r.tick + 1;
                         hist.add(&r, realtime);
-                        trace.rows.push(row_of(&r, realtime, s.dt, s.law));
+                        trace.rows.push(TraceRow::of_record(&r, s.dt, s.law, true, realtime));
                     }
                 }
                 self.drain_lifecycle(&ports, &mut run);
@@ -843,7 +807,7 @@ impl Supervisor {
         }
     }
 
-    fn drain_lifecycle(&mut self, ports: &Ports, run: &mut RunStats) {
+    fn drain_lifecycle(&mut self, ports: &Ports<N>, run: &mut RunStats) {
         while let Ok(Some(sample)) = ports.lifecycle.receive() {
             let l = *sample;
             let idx = match l.role {
@@ -906,7 +870,7 @@ impl Supervisor {
 
     fn serve(
         &mut self,
-        ports: &Ports,
+        ports: &Ports<N>,
         pending: &mut Vec<(PendingRequest, LawId)>,
         stop_sent: &mut bool,
         hist: &RunHistograms,
@@ -974,16 +938,16 @@ type PendingRequest =
     iceoryx2::active_request::ActiveRequest<shared_types::stack::Ipc, ipc::ControlRequest, (), ControlResponse, ()>;
 
 /// The supervisor's ports.
-struct Ports {
-    record: iceoryx2::port::subscriber::Subscriber<shared_types::stack::Ipc, TickRecord, ()>,
+struct Ports<const N: usize> {
+    record: iceoryx2::port::subscriber::Subscriber<shared_types::stack::Ipc, TickRecord<N>, ()>,
     lifecycle: iceoryx2::port::subscriber::Subscriber<shared_types::stack::Ipc, ipc::Lifecycle, ()>,
     plant_cmd: iceoryx2::port::publisher::Publisher<shared_types::stack::Ipc, PlantCommand, ()>,
     ctrl_cmd: iceoryx2::port::publisher::Publisher<shared_types::stack::Ipc, ControllerCommand, ()>,
     server: iceoryx2::port::server::Server<shared_types::stack::Ipc, ipc::ControlRequest, (), ControlResponse, ()>,
 }
 
-impl Ports {
-    fn new(s: &StackServices) -> Result<Self, String> {
+impl<const N: usize> Ports<N> {
+    fn new(s: &StackServices<N>) -> Result<Self, String> {
         fn e(what: &'static str) -> impl Fn(String) -> String {
             move |err| format!("{what}: {err}")
         }

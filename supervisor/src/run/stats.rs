@@ -30,7 +30,7 @@ impl Default for RunHistograms {
 
 impl RunHistograms {
     /// Adds one tick's timings (`realtime`: whether lateness applies).
-    pub fn add(&mut self, r: &TickRecord, realtime: bool) {
+    pub fn add<const N: usize>(&mut self, r: &TickRecord<N>, realtime: bool) {
         if realtime {
             self.lateness.saturating_record(r.t_wake_ns.saturating_sub(r.t_ideal_ns).max(1));
         }

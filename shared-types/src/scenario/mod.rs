@@ -5,6 +5,7 @@
 //! are refused with a [`ScenarioError`] that names the file, the key, the reason and, where the
 //! parser knows it, the line and column. The README documents every key.
 
+use std::collections::BTreeMap;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
@@ -13,6 +14,12 @@ use serde::{Deserialize, Serialize};
 
 use crate::arm::TwoLinkParams;
 use crate::law_id::LawId;
+
+mod joints;
+pub use joints::{GainMatrix, Gravity, JointMatrix, PerJoint};
+
+mod arm;
+pub use arm::{ArmInfo, JointSetup};
 
 /// A number or an array of exactly `N` numbers (`eta = 10` or `eta = [10, 10, 10, 10, 10, 10, 10]`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -77,6 +84,8 @@ pub enum PlantModelKind {
     /// The physically standard planar two-link arm, classic RK4.
     #[serde(rename = "planar-2link")]
     Planar2Link,
+    /// A serial chain from a URDF file (rigid-body dynamics, classic RK4).
+    Urdf,
 }
 
 impl PlantModelKind {
@@ -85,6 +94,7 @@ impl PlantModelKind {
         match self {
             PlantModelKind::ThesisAppendix => "thesis-appendix",
             PlantModelKind::Planar2Link => "planar-2link",
+            PlantModelKind::Urdf => "urdf",
         }
     }
 }
@@ -93,22 +103,30 @@ impl PlantModelKind {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlantConfig {
-    /// `thesis-appendix` or `planar-2link`.
+    /// `thesis-appendix`, `planar-2link` or `urdf`.
     pub model: PlantModelKind,
-    /// Link masses, kg.
+    /// Link masses, kg (two-link models).
     pub masses: [f64; 2],
-    /// Link lengths, m.
+    /// Link lengths, m (two-link models).
     pub lengths: [f64; 2],
-    /// Joint inertias, kg·m².
+    /// Joint inertias, kg·m² (two-link models).
     pub inertias: [f64; 2],
-    /// Gravity, m/s².
-    pub gravity: f64,
-    /// Initial joint angles `q(0)`, rad.
-    pub q0: [f64; 2],
-    /// Initial joint velocities `q̇(0)`, rad/s.
-    pub qd0: [f64; 2],
-    /// RK4 substeps per tick (`planar-2link` only; the torque is held over the tick).
+    /// Gravity: `G`, m/s², or (URDF) a world-frame vector.
+    pub gravity: Gravity,
+    /// Initial joint angles `q(0)`, rad (default: (0.2, 2.0) for the two-link models, 0
+    /// clamped into the joint limits for a URDF arm).
+    pub q0: Option<PerJoint>,
+    /// Initial joint velocities `q̇(0)`, rad/s (default 0).
+    pub qd0: Option<PerJoint>,
+    /// RK4 substeps per tick (`planar-2link` and `urdf`; the torque is held over the tick).
     pub substeps: u32,
+    /// `urdf`: the URDF file, relative to the scenario file (resolved to an absolute path).
+    pub urdf: Option<PathBuf>,
+    /// `urdf`: rotor inertia reflected through each joint, kg·m² (default 0).
+    pub armature: Option<PerJoint>,
+    /// `urdf`: joints locked at a value (`lock = { panda_finger_joint1 = 0.0 }`), merged into
+    /// their parent body as Pinocchio does.
+    pub lock: BTreeMap<String, f64>,
 }
 
 impl Default for PlantConfig {
@@ -119,18 +137,30 @@ impl Default for PlantConfig {
             masses: p.masses,
             lengths: p.lengths,
             inertias: p.inertias,
-            gravity: p.gravity,
-            q0: [0.2, 2.0],
-            qd0: [0.0, 0.0],
+            gravity: Gravity::Magnitude(p.gravity),
+            q0: None,
+            qd0: None,
             substeps: 1,
+            urdf: None,
+            armature: None,
+            lock: BTreeMap::new(),
         }
     }
 }
 
 impl PlantConfig {
-    /// The arm's physical parameters.
+    /// The two-link arm's physical parameters (`G` is the magnitude of `gravity`).
     pub fn params(&self) -> TwoLinkParams {
-        TwoLinkParams { masses: self.masses, lengths: self.lengths, inertias: self.inertias, gravity: self.gravity }
+        let gravity = match self.gravity {
+            Gravity::Magnitude(g) => g,
+            Gravity::Vector(v) => (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt(),
+        };
+        TwoLinkParams { masses: self.masses, lengths: self.lengths, inertias: self.inertias, gravity }
+    }
+
+    /// Whether the model is one of the two-link arms of §3.4.
+    pub fn is_two_link(&self) -> bool {
+        self.model != PlantModelKind::Urdf
     }
 }
 
@@ -138,42 +168,48 @@ impl PlantConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ReferenceKind {
-    /// The closed form of §3.4.
+    /// The closed form of §3.4 (two joints).
     Thesis,
     /// The general linear model, discretized exactly.
     Linear,
 }
 
-/// `[reference]`: the reference model `q̈_r = Ar1 q_r + Ar2 q̇_r + Br1 r` (eq. 2.5).
+/// `[reference]`: the reference model `q̈_r = Ar1 q_r + Ar2 q̇_r + Br1 r` (eq. 2.5), per joint
+/// for an arm of any joint count.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ReferenceConfig {
-    /// `thesis` (closed form, needs the defaults below) or `linear`.
-    pub kind: ReferenceKind,
-    /// `Ar1`, row-major.
-    pub ar1: [[f64; 2]; 2],
-    /// `Ar2`, row-major.
-    pub ar2: [[f64; 2]; 2],
-    /// `Br1`, row-major.
-    pub br1: [[f64; 2]; 2],
-    /// Constant reference input `r`.
-    pub r: [f64; 2],
-    /// `q_r(0)`, rad.
-    pub qr0: [f64; 2],
+    /// `thesis` (closed form, two joints, needs the defaults below) or `linear`; default
+    /// `thesis` for the two-link models, `linear` for a URDF arm.
+    pub kind: Option<ReferenceKind>,
+    /// `Ar1`: a number (times I), the diagonal, or rows.
+    pub ar1: JointMatrix,
+    /// `Ar2`.
+    pub ar2: JointMatrix,
+    /// `Br1`.
+    pub br1: JointMatrix,
+    /// Constant reference input `r` (default 5, or from `target`).
+    pub r: Option<PerJoint>,
+    /// Instead of `r`: the rest position the reference settles to, rad
+    /// (`r = −Br1⁻¹ Ar1 target`).
+    pub target: Option<PerJoint>,
+    /// `q_r(0)`, rad (default (0.2, 2.0) for the two-link models, `q(0)` for a URDF arm).
+    pub qr0: Option<PerJoint>,
     /// `q̇_r(0)`, rad/s.
-    pub qdr0: [f64; 2],
+    pub qdr0: PerJoint,
 }
 
 impl Default for ReferenceConfig {
     fn default() -> Self {
         Self {
-            kind: ReferenceKind::Thesis,
-            ar1: [[-4.0, 0.0], [0.0, -4.0]],
-            ar2: [[-5.0, 0.0], [0.0, -5.0]],
-            br1: [[1.0, 0.0], [0.0, 1.0]],
-            r: [5.0, 5.0],
-            qr0: [0.2, 2.0],
-            qdr0: [0.0, 0.0],
+            kind: None,
+            ar1: JointMatrix::Scaled(-4.0),
+            ar2: JointMatrix::Scaled(-5.0),
+            br1: JointMatrix::Scaled(1.0),
+            r: None,
+            target: None,
+            qr0: None,
+            qdr0: PerJoint::Same(0.0),
         }
     }
 }
@@ -186,15 +222,15 @@ pub struct SlidingConfig {
     pub p1: u32,
     /// Denominator of the power `p1/p2` (odd).
     pub p2: u32,
-    /// `C1`, row-major.
-    pub c1: [[f64; 2]; 2],
-    /// `C2`, row-major.
-    pub c2: [[f64; 2]; 2],
+    /// `C1`: a number (times I), the diagonal, or rows.
+    pub c1: JointMatrix,
+    /// `C2`.
+    pub c2: JointMatrix,
 }
 
 impl Default for SlidingConfig {
     fn default() -> Self {
-        Self { p1: 3, p2: 5, c1: [[1.0, 0.0], [0.0, 1.0]], c2: [[1.0, 0.0], [0.0, 1.0]] }
+        Self { p1: 3, p2: 5, c1: JointMatrix::Scaled(1.0), c2: JointMatrix::Scaled(1.0) }
     }
 }
 
@@ -250,11 +286,15 @@ pub struct VariantConfig {
     pub norm: Option<NormKind>,
     /// `zero` or `law`.
     pub first_tick: Option<FirstTick>,
+    /// Whether `u(n)` uses the estimates after this tick's adaptation step (`true`, the
+    /// code's order) or before it (`false`, the zero-order-hold discretisation of the text's
+    /// continuous laws).
+    pub adapt_first: Option<bool>,
 }
 
 impl Default for VariantConfig {
     fn default() -> Self {
-        Self { preset: VariantPreset::Appendix, eps_dot: None, norm: None, first_tick: None }
+        Self { preset: VariantPreset::Appendix, eps_dot: None, norm: None, first_tick: None, adapt_first: None }
     }
 }
 
@@ -267,14 +307,21 @@ pub struct LawVariant {
     pub norm: NormKind,
     /// Behaviour at tick 0.
     pub first_tick: FirstTick,
+    /// `u(n)` from `k̂(n+1)` (adapt first, the code) or from `k̂(n)` (zero-order hold).
+    pub adapt_first: bool,
 }
 
 impl LawVariant {
     /// The thesis code's arithmetic.
-    pub const APPENDIX: Self =
-        Self { eps_dot: EpsDotForm::AppendixSign, norm: NormKind::Frobenius, first_tick: FirstTick::Zero };
-    /// The equations as the proofs need them.
-    pub const DERIVED: Self = Self { eps_dot: EpsDotForm::True, norm: NormKind::Induced2, first_tick: FirstTick::Law };
+    pub const APPENDIX: Self = Self {
+        eps_dot: EpsDotForm::AppendixSign,
+        norm: NormKind::Frobenius,
+        first_tick: FirstTick::Zero,
+        adapt_first: true,
+    };
+    /// The equations as the proofs need them (the README says why `adapt_first` is `true`).
+    pub const DERIVED: Self =
+        Self { eps_dot: EpsDotForm::True, norm: NormKind::Induced2, first_tick: FirstTick::Law, adapt_first: true };
 }
 
 impl VariantConfig {
@@ -288,6 +335,7 @@ impl VariantConfig {
             eps_dot: self.eps_dot.unwrap_or(base.eps_dot),
             norm: self.norm.unwrap_or(base.norm),
             first_tick: self.first_tick.unwrap_or(base.first_tick),
+            adapt_first: self.adapt_first.unwrap_or(base.adapt_first),
         }
     }
 }
@@ -320,12 +368,17 @@ pub struct Ch4Config {
     pub kappa: PerElement<3>,
     /// Boundary layer `δ` (eq. 4.26); 0 = none.
     pub delta: f64,
-    /// Masses of the nominal model `M0, h0`, kg (the rest is the plant's).
+    /// Masses of the nominal model `M0, h0`, kg (two-link models; the rest is the plant's).
     pub nominal_masses: [f64; 2],
     /// Form of the nominal model; default: the plant's.
     pub nominal_model: Option<PlantModelKind>,
-    /// Feedback gain `K = [K1 K2]` (2×4, row-major), eq. 4.9.
-    pub k_gain: [[f64; 4]; 2],
+    /// URDF arm: the nominal model is the plant's URDF with every mass and inertia scaled by
+    /// this factor (default 0.8, the thesis's 20 % mass error).
+    pub nominal_mass_scale: Option<f64>,
+    /// URDF arm: a second URDF for the nominal model (same joints), relative to the scenario.
+    pub nominal_urdf: Option<PathBuf>,
+    /// Feedback gain `K = [K1 K2]`, eq. 4.9: `[k1, k2]` for `[k1·I k2·I]`, or N rows of 2N.
+    pub k_gain: GainMatrix,
 }
 
 impl Default for Ch4Config {
@@ -336,7 +389,9 @@ impl Default for Ch4Config {
             delta: 0.0,
             nominal_masses: [0.4, 1.2],
             nominal_model: None,
-            k_gain: [[-4.0, 0.0, -5.0, 0.0], [0.0, -4.0, 0.0, -5.0]],
+            nominal_mass_scale: None,
+            nominal_urdf: None,
+            k_gain: GainMatrix::Scaled(-4.0, -5.0),
         }
     }
 }
@@ -345,14 +400,16 @@ impl Default for Ch4Config {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct LimitsConfig {
-    /// Torque saturation `|uᵢ| ≤ torque_max`, N·m; absent = none. Counted when it acts.
-    pub torque_max: Option<PerElement<2>>,
-    /// Lower joint-angle limits, rad; leaving them triggers a safe stop.
-    pub q_min: Option<PerElement<2>>,
+    /// Torque saturation `|uᵢ| ≤ torque_max`, N·m; absent = none (a URDF arm: its effort
+    /// limits). Counted when it acts.
+    pub torque_max: Option<PerJoint>,
+    /// Lower joint-angle limits, rad; leaving them triggers a safe stop (a URDF arm: its
+    /// joint limits).
+    pub q_min: Option<PerJoint>,
     /// Upper joint-angle limits, rad.
-    pub q_max: Option<PerElement<2>>,
-    /// Joint-velocity limits `|q̇ᵢ| ≤ qd_max`, rad/s.
-    pub qd_max: Option<PerElement<2>>,
+    pub q_max: Option<PerJoint>,
+    /// Joint-velocity limits `|q̇ᵢ| ≤ qd_max`, rad/s (a URDF arm: its velocity limits).
+    pub qd_max: Option<PerJoint>,
 }
 
 /// What the supervisor does after too many consecutive deadline misses.
@@ -515,8 +572,8 @@ pub struct RealtimeConfig {
     pub deadline_us: Option<f64>,
     /// `hold`, `zero` or `damping`.
     pub fallback: Fallback,
-    /// `D` of the damping fallback, N·m·s/rad.
-    pub damping: PerElement<2>,
+    /// `D` of the damping fallback, N·m·s/rad, per joint.
+    pub damping: PerJoint,
     /// Wait strategy of plant-proc: `spin`, `sleep` or `hybrid`.
     pub plant_wait: crate::rt::WaitKind,
     /// Wait strategy of controller-proc.
@@ -541,7 +598,7 @@ impl Default for RealtimeConfig {
             mode: RunMode::Realtime,
             deadline_us: None,
             fallback: Fallback::Hold,
-            damping: PerElement::splat(5.0),
+            damping: PerJoint::Same(5.0),
             plant_wait: crate::rt::WaitKind::Hybrid,
             controller_wait: crate::rt::WaitKind::Hybrid,
             spin_margin_us: 200.0,
@@ -596,6 +653,10 @@ pub struct Scenario {
     /// Scheduled law switches.
     #[serde(rename = "switch")]
     pub switches: Vec<ScheduledSwitch>,
+    /// The arm the plant model describes: its DOF and joint limits (resolved on load; a URDF
+    /// arm is read from its file).
+    #[serde(skip)]
+    pub arm: ArmInfo,
 }
 
 impl Default for Scenario {
@@ -619,6 +680,7 @@ impl Default for Scenario {
             safety: SafetyConfig::default(),
             faults: Vec::new(),
             switches: Vec::new(),
+            arm: ArmInfo::two_link(),
         }
     }
 }
@@ -789,7 +851,8 @@ impl Scenario {
             let span = if positions { inner.span() } else { None };
             invalid(key, span, inner.message().to_string(), src)
         })?;
-        if let Err((key, reason)) = scenario.validate() {
+        let mut scenario = scenario;
+        if let Err((key, reason)) = scenario.resolve_arm(file).and_then(|()| scenario.validate()) {
             let span = if positions { key_span(src, &key) } else { None };
             return Err(invalid(key, span, reason, src));
         }
@@ -822,7 +885,16 @@ impl Scenario {
                 None => Ok(()),
             }
         }
-        let flat = |m: &[[f64; 2]; 2]| [m[0][0], m[0][1], m[1][0], m[1][1]];
+        let dof = self.arm.dof;
+        let arm = self.arm.describe();
+        let per_joint = |key: &str, v: &PerJoint| -> Result<(), (String, String)> {
+            v.check_len(dof).map_err(|r| (key.to_string(), format!("{r} for {arm}")))?;
+            finite(key, v.written())
+        };
+        let square = |key: &str, m: &JointMatrix| -> Result<(), (String, String)> {
+            m.check_shape(dof).map_err(|r| (key.to_string(), format!("{r} for {arm}")))?;
+            finite(key, &m.written())
+        };
 
         positive("dt", &[self.dt], "the tick length dt")?;
         if let Some(d) = self.duration {
@@ -839,41 +911,82 @@ impl Scenario {
         }
 
         let p = &self.plant;
-        positive("plant.masses", &p.masses, "a mass")?;
-        positive("plant.lengths", &p.lengths, "a length")?;
-        finite("plant.inertias", &p.inertias)?;
-        if p.inertias.iter().any(|j| *j < 0.0) {
-            return fail("plant.inertias", "inertias must be ≥ 0");
+        if p.is_two_link() {
+            positive("plant.masses", &p.masses, "a mass")?;
+            positive("plant.lengths", &p.lengths, "a length")?;
+            finite("plant.inertias", &p.inertias)?;
+            if p.inertias.iter().any(|j| *j < 0.0) {
+                return fail("plant.inertias", "inertias must be ≥ 0");
+            }
+            if let Gravity::Vector(_) = p.gravity {
+                return fail("plant.gravity", "a two-link arm takes the magnitude G, not a vector");
+            }
+            for (key, given) in [
+                ("plant.urdf", p.urdf.is_some()),
+                ("plant.armature", p.armature.is_some()),
+                ("plant.lock", !p.lock.is_empty()),
+                ("ch4.nominal_mass_scale", self.ch4.nominal_mass_scale.is_some()),
+                ("ch4.nominal_urdf", self.ch4.nominal_urdf.is_some()),
+            ] {
+                if given {
+                    return fail(key, format!("applies to `model = \"urdf\"` only, not {}", p.model.as_str()));
+                }
+            }
+        } else if let Some(a) = &p.armature {
+            per_joint("plant.armature", a)?;
+            if a.written().iter().any(|j| *j < 0.0) {
+                return fail("plant.armature", "armature (rotor inertia) must be ≥ 0");
+            }
         }
-        finite("plant.gravity", &[p.gravity])?;
-        finite("plant.q0", &p.q0)?;
-        finite("plant.qd0", &p.qd0)?;
+        finite("plant.gravity", &p.gravity.written())?;
+        if let Some(q0) = &p.q0 {
+            per_joint("plant.q0", q0)?;
+        }
+        if let Some(qd0) = &p.qd0 {
+            per_joint("plant.qd0", qd0)?;
+        }
         if p.substeps == 0 {
             return fail("plant.substeps", "must be at least 1");
         }
         if p.model == PlantModelKind::ThesisAppendix && p.substeps != 1 {
             return fail(
                 "plant.substeps",
-                "the thesis-appendix model does one Euler step per tick; substeps apply to planar-2link",
+                "the thesis-appendix model does one Euler step per tick; substeps apply to planar-2link and urdf",
             );
         }
 
         let r = &self.reference;
-        finite("reference.ar1", &flat(&r.ar1))?;
-        finite("reference.ar2", &flat(&r.ar2))?;
-        finite("reference.br1", &flat(&r.br1))?;
-        finite("reference.r", &r.r)?;
-        finite("reference.qr0", &r.qr0)?;
-        finite("reference.qdr0", &r.qdr0)?;
-        if r.kind == ReferenceKind::Thesis {
-            let d = ReferenceConfig::default();
+        square("reference.ar1", &r.ar1)?;
+        square("reference.ar2", &r.ar2)?;
+        square("reference.br1", &r.br1)?;
+        if r.r.is_some() && r.target.is_some() {
+            return fail("reference.target", "give `r` or `target`, not both");
+        }
+        for (key, v) in [("reference.r", &r.r), ("reference.target", &r.target), ("reference.qr0", &r.qr0)] {
+            if let Some(v) = v {
+                per_joint(key, v)?;
+            }
+        }
+        per_joint("reference.qdr0", &r.qdr0)?;
+        if self.reference_kind() == ReferenceKind::Thesis {
+            if dof != 2 {
+                return fail(
+                    "reference.kind",
+                    format!(
+                        "the thesis closed form is for two joints; {arm} has {dof}: set reference.kind = \"linear\""
+                    ),
+                );
+            }
+            let is = |m: &JointMatrix, a: f64| m.to_matrix::<2>() == nalgebra::Matrix2::from_diagonal_element(a);
+            let vec_is = |v: &Option<PerJoint>, x: [f64; 2]| v.as_ref().is_none_or(|v| v.to_vec(2) == x);
             for (key, same) in [
-                ("reference.ar1", r.ar1 == d.ar1),
-                ("reference.ar2", r.ar2 == d.ar2),
-                ("reference.br1", r.br1 == d.br1),
-                ("reference.r", r.r == d.r),
-                ("reference.qr0", r.qr0 == d.qr0),
-                ("reference.qdr0", r.qdr0 == d.qdr0),
+                ("reference.ar1", is(&r.ar1, -4.0)),
+                ("reference.ar2", is(&r.ar2, -5.0)),
+                ("reference.br1", is(&r.br1, 1.0)),
+                ("reference.r", vec_is(&r.r, [5.0, 5.0])),
+                ("reference.target", r.target.is_none()),
+                ("reference.qr0", vec_is(&r.qr0, [0.2, 2.0])),
+                ("reference.qdr0", r.qdr0.to_vec(2) == [0.0, 0.0]),
             ] {
                 if !same {
                     return fail(key, "the thesis closed form holds only for Ar1 = -4I, Ar2 = -5I, Br1 = I, r = (5, 5), qr0 = (0.2, 2.0), qdr0 = 0; set reference.kind = \"linear\" to change it");
@@ -890,8 +1003,8 @@ impl Scenario {
         if s.p1 >= s.p2 {
             return fail("sliding.p1", format!("p1 must be less than p2 (eq. 2.41), got p1 = {}, p2 = {}", s.p1, s.p2));
         }
-        finite("sliding.c1", &flat(&s.c1))?;
-        finite("sliding.c2", &flat(&s.c2))?;
+        square("sliding.c1", &s.c1)?;
+        square("sliding.c2", &s.c2)?;
 
         finite("ch3.k_hat0", &self.ch3.k_hat0.0)?;
         positive("ch3.eta", &self.ch3.eta.0, "an adaptive constant η")?;
@@ -906,33 +1019,43 @@ impl Scenario {
             return fail("ch4.delta", format!("the boundary layer δ must be ≥ 0 (0 = none), got {}", self.ch4.delta));
         }
         positive("ch4.nominal_masses", &self.ch4.nominal_masses, "a nominal mass")?;
-        let k = &self.ch4.k_gain;
-        finite("ch4.k_gain", &[k[0][0], k[0][1], k[0][2], k[0][3], k[1][0], k[1][1], k[1][2], k[1][3]])?;
-
-        let l = &self.limits;
-        if let Some(t) = &l.torque_max {
-            positive("limits.torque_max", &t.0, "a torque limit")?;
-        }
-        if let Some(t) = &l.qd_max {
-            positive("limits.qd_max", &t.0, "a velocity limit")?;
-        }
-        if let Some(t) = &l.q_min {
-            finite("limits.q_min", &t.0)?;
-        }
-        if let Some(t) = &l.q_max {
-            finite("limits.q_max", &t.0)?;
-        }
-        if let (Some(lo), Some(hi)) = (&l.q_min, &l.q_max) {
-            if lo.0.iter().zip(hi.0.iter()).any(|(a, b)| a >= b) {
-                return fail("limits.q_max", "each q_max must be greater than its q_min");
+        if let Some(scale) = self.ch4.nominal_mass_scale {
+            positive("ch4.nominal_mass_scale", &[scale], "the nominal mass scale")?;
+            if self.ch4.nominal_urdf.is_some() {
+                return fail("ch4.nominal_urdf", "give `nominal_mass_scale` or `nominal_urdf`, not both");
             }
         }
-        let q0 = self.plant.q0;
-        if l.q_min.is_some_and(|lo| q0.iter().zip(lo.0).any(|(q, m)| *q < m))
-            || l.q_max.is_some_and(|hi| q0.iter().zip(hi.0).any(|(q, m)| *q > m))
-        {
-            return fail("plant.q0", "the initial state is outside the joint-angle limits");
+        match (self.ch4.nominal_model, p.model) {
+            (Some(PlantModelKind::Urdf), m) if m != PlantModelKind::Urdf => {
+                return fail("ch4.nominal_model", "a URDF nominal model needs a URDF plant")
+            }
+            (Some(m), PlantModelKind::Urdf) if m != PlantModelKind::Urdf => {
+                return fail("ch4.nominal_model", "a URDF plant's nominal model is a URDF (scaled, or `nominal_urdf`)")
+            }
+            _ => {}
         }
+        self.ch4.k_gain.check_shape(dof).map_err(|r| ("ch4.k_gain".to_string(), format!("{r} for {arm}")))?;
+        finite("ch4.k_gain", &self.ch4.k_gain.written())?;
+
+        let l = &self.limits;
+        for (key, v) in [
+            ("limits.torque_max", &l.torque_max),
+            ("limits.qd_max", &l.qd_max),
+            ("limits.q_min", &l.q_min),
+            ("limits.q_max", &l.q_max),
+        ] {
+            if let Some(v) = v {
+                per_joint(key, v)?;
+            }
+        }
+        if let Some(t) = &l.torque_max {
+            positive("limits.torque_max", t.written(), "a torque limit")?;
+        }
+        if let Some(t) = &l.qd_max {
+            positive("limits.qd_max", t.written(), "a velocity limit")?;
+        }
+        per_joint("realtime.damping", &self.realtime.damping)?;
+        crate::with_dof!(dof, N => self.validate_joints::<N>()?, else return fail("plant", format!("{arm} has {dof} moving joints; tsm-rt runs arms of 1 to {} joints", crate::dof::MAX_DOF)));
         let sf = &self.safety;
         positive("safety.heartbeat_timeout_ms", &[sf.heartbeat_timeout_ms], "the heartbeat timeout")?;
         positive("safety.safe_stop_s", &[sf.safe_stop_s], "the safe-stop time")?;
@@ -973,7 +1096,6 @@ impl Scenario {
                 );
             }
         }
-        finite("realtime.damping", &rt.damping.0)?;
         if !(rt.spin_margin_us.is_finite() && rt.spin_margin_us >= 0.0) {
             return fail("realtime.spin_margin_us", "must be a finite number ≥ 0");
         }
@@ -1000,6 +1122,52 @@ impl Scenario {
                 return fail(&key, format!("tick {tick} is past the end of the run ({n} ticks)"));
             }
         }
+        Ok(())
+    }
+
+    /// The checks that need the per-joint values resolved for the arm's `N`.
+    fn validate_joints<const N: usize>(&self) -> Result<(), (String, String)> {
+        let fail = |key: &str, reason: &str| Err((key.to_string(), reason.to_string()));
+        let j = self.joints::<N>();
+        if j.q_min.iter().zip(j.q_max.iter()).any(|(a, b)| a >= b) {
+            return fail("limits.q_max", "each q_max must be greater than its q_min");
+        }
+        if j.q0.iter().zip(j.q_min.iter()).any(|(q, m)| q < m) || j.q0.iter().zip(j.q_max.iter()).any(|(q, m)| q > m) {
+            return fail("plant.q0", "the initial state is outside the joint-angle limits");
+        }
+        if let crate::reference::ReferenceModel::Linear(r) = &j.reference {
+            if !r.r.iter().all(|v| v.is_finite()) {
+                return fail("reference.br1", "Br1 must be invertible to reach `target`");
+            }
+        }
+        Ok(())
+    }
+
+    /// Reads the arm the plant model describes: a URDF plant's file (resolved relative to the
+    /// scenario `file` and rewritten as an absolute path, so that a resolved scenario written
+    /// elsewhere still finds it) and its joints.
+    fn resolve_arm(&mut self, file: &Path) -> Result<(), (String, String)> {
+        let base = file.parent().unwrap_or(Path::new("."));
+        let absolute = |p: &Path| -> PathBuf {
+            let joined = if p.is_absolute() { p.to_path_buf() } else { base.join(p) };
+            std::fs::canonicalize(&joined).unwrap_or(joined)
+        };
+        if let Some(n) = &self.ch4.nominal_urdf {
+            self.ch4.nominal_urdf = Some(absolute(n));
+        }
+        if self.plant.model != PlantModelKind::Urdf {
+            self.arm = ArmInfo::two_link();
+            return Ok(());
+        }
+        let Some(path) = &self.plant.urdf else {
+            return Err((
+                "plant.urdf".into(),
+                "`model = \"urdf\"` needs `urdf = PATH` (relative to the scenario file)".into(),
+            ));
+        };
+        let path = absolute(path);
+        self.arm = ArmInfo::from_urdf(&path, &self.plant).map_err(|e| ("plant.urdf".to_string(), e))?;
+        self.plant.urdf = Some(path);
         Ok(())
     }
 
@@ -1066,23 +1234,9 @@ impl Scenario {
         self.duration = None;
     }
 
-    /// The reference model of `[reference]`.
-    pub fn reference_model(&self) -> crate::reference::ReferenceModel {
-        use crate::reference::{LinearReference, ReferenceModel};
-        use nalgebra::{Matrix2, Vector2};
-        let r = &self.reference;
-        let m = |a: &[[f64; 2]; 2]| Matrix2::new(a[0][0], a[0][1], a[1][0], a[1][1]);
-        match r.kind {
-            ReferenceKind::Thesis => ReferenceModel::ThesisClosedForm,
-            ReferenceKind::Linear => ReferenceModel::Linear(LinearReference {
-                ar1: m(&r.ar1),
-                ar2: m(&r.ar2),
-                br1: m(&r.br1),
-                r: Vector2::from(r.r),
-                qr0: Vector2::from(r.qr0),
-                qdr0: Vector2::from(r.qdr0),
-            }),
-        }
+    /// The reference model of `[reference]` for the arm's `N` joints.
+    pub fn reference_model<const N: usize>(&self) -> crate::reference::ReferenceModel<N> {
+        self.joints::<N>().reference
     }
 
     /// The display name.
@@ -1166,7 +1320,7 @@ mod tests {
             &["plant.q0=[0.4, 1.8]".into(), "law=ch4".into(), "ch3.delta=0.06".into()],
         )
         .unwrap();
-        assert_eq!(s.plant.q0, [0.4, 1.8]);
+        assert_eq!(s.joints::<2>().q0, nalgebra::Vector2::new(0.4, 1.8));
         assert_eq!(s.law, LawId::Ch4);
         assert_eq!(s.ch3.delta, 0.06);
         let e = Scenario::parse("", Path::new("s.toml"), &["ch3.delta=-1".into()]).unwrap_err();

@@ -1,0 +1,259 @@
+//! The controller's per-tick logic, free of ports and waiting: [`ControllerNode::answer`] turns
+//! the state of tick `k` into the torque that answers it. `controller-proc` drives it from its
+//! iceoryx2 ports; `supervisor simulate` drives it directly, so that simulate, lockstep and
+//! real time run the same code.
+//!
+//! It holds the [`Controller`] (both laws), the law switches waiting for their tick, and the
+//! faults the scenario injects into the controller.
+
+use shared_types::ipc::{self, law_code, ControllerCommand, StateSample, TorqueSample, NEXT_TICK};
+use shared_types::reference::ReferencePoint;
+use shared_types::scenario::{FaultKind, Scenario};
+use shared_types::LawId;
+
+use crate::law::Branch;
+use crate::Controller;
+
+/// The wire code of a branch.
+pub fn branch_code(b: Branch) -> u32 {
+    match b {
+        Branch::FirstTick => 0,
+        Branch::Otherwise => 1,
+        Branch::Switching => 2,
+        Branch::BoundaryLayer => 3,
+    }
+}
+
+/// The branch of a wire code (`None`: no law output, e.g. a fallback's 255).
+pub fn branch_of(code: u32) -> Option<Branch> {
+    match code {
+        0 => Some(Branch::FirstTick),
+        1 => Some(Branch::Otherwise),
+        2 => Some(Branch::Switching),
+        3 => Some(Branch::BoundaryLayer),
+        _ => None,
+    }
+}
+
+/// Pending scheduled switches, kept sorted by tick in a fixed array (no allocation).
+#[derive(Debug, Clone)]
+struct Pending {
+    items: [(u64, LawId); 64],
+    len: usize,
+}
+
+impl Pending {
+    fn new() -> Self {
+        Self { items: [(0, LawId::Ch3); 64], len: 0 }
+    }
+
+    fn push(&mut self, tick: u64, law: LawId) {
+        if self.len == self.items.len() {
+            return;
+        }
+        let mut i = self.len;
+        while i > 0 && self.items[i - 1].0 > tick {
+            self.items[i] = self.items[i - 1];
+            i -= 1;
+        }
+        self.items[i] = (tick, law);
+        self.len += 1;
+    }
+
+    /// The last law due at or before `tick`, removing every due entry.
+    fn due(&mut self, tick: u64) -> Option<LawId> {
+        let n = self.items[..self.len].iter().take_while(|(t, _)| *t <= tick).count();
+        if n == 0 {
+            return None;
+        }
+        let law = self.items[n - 1].1;
+        self.items.copy_within(n..self.len, 0);
+        self.len -= n;
+        Some(law)
+    }
+}
+
+/// A fault the controller injects into itself, resolved to ticks.
+#[derive(Debug, Clone, Copy)]
+struct Injected {
+    kind: FaultKind,
+    from: u64,
+    to: u64,
+    delay_ns: u64,
+    done: bool,
+}
+
+/// The faults of `s` that the controller executes, at ticks after `resume_after`.
+fn controller_faults(s: &Scenario, resume_after: Option<u64>) -> Vec<Injected> {
+    s.faults
+        .iter()
+        .filter(|f| {
+            matches!(
+                f.kind,
+                FaultKind::KillController
+                    | FaultKind::DelayController
+                    | FaultKind::DropTorque
+                    | FaultKind::NanTorque
+                    | FaultKind::FreezeController
+                    | FaultKind::StaleTorque
+                    | FaultKind::DuplicateTorque
+            )
+        })
+        .map(|f| {
+            let from = s.fault_tick(f);
+            Injected {
+                kind: f.kind,
+                from,
+                to: from + f.ticks.unwrap_or(1),
+                delay_ns: (f.delay_us.unwrap_or(0.0) * 1e3) as u64,
+                done: false,
+            }
+        })
+        .filter(|f| resume_after.is_none_or(|k| f.from > k))
+        .collect()
+}
+
+/// What the controller does with one state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Answer<const N: usize> {
+    /// Send `torque` (`twice`: an injected duplicate) after waiting `delay_ns` (an injected
+    /// delay; 0 normally).
+    Send {
+        /// The torque (its `t_torque_sent_ns` is set when it is sent).
+        torque: TorqueSample<N>,
+        /// Send it a second time.
+        twice: bool,
+        /// Hold it this long first, ns.
+        delay_ns: u64,
+    },
+    /// An injected drop: the law stepped, nothing is sent.
+    Drop,
+    /// An injected freeze: take no state and send nothing for this long, ns.
+    Freeze(u64),
+    /// An injected crash: the process kills itself.
+    Kill,
+}
+
+/// The controller's per-tick logic for an arm of `N` joints.
+#[derive(Debug, Clone)]
+pub struct ControllerNode<const N: usize> {
+    controller: Controller<N>,
+    pending: Pending,
+    next_tick_switch: Option<LawId>,
+    faults: Vec<Injected>,
+    period_ns: u64,
+}
+
+impl<const N: usize> ControllerNode<N> {
+    /// The node of `scenario` (without injected faults: `faults = false`, as `simulate`).
+    /// `resume_after`: this node replaces a controller that answered up to that tick, so
+    /// faults at or before it are not repeated.
+    pub fn new(scenario: &Scenario, faults: bool, resume_after: Option<u64>) -> Result<Self, String> {
+        Ok(Self {
+            controller: Controller::try_from_scenario(scenario)?,
+            pending: Pending::new(),
+            next_tick_switch: None,
+            faults: if faults { controller_faults(scenario, resume_after) } else { Vec::new() },
+            period_ns: (scenario.dt * 1e9).round() as u64,
+        })
+    }
+
+    /// The controller.
+    pub fn controller(&self) -> &Controller<N> {
+        &self.controller
+    }
+
+    /// The controller, to restore estimates or switch law before the first tick.
+    pub fn controller_mut(&mut self) -> &mut Controller<N> {
+        &mut self.controller
+    }
+
+    /// Queues a law switch: for a given tick, or for the next tick boundary.
+    pub fn command(&mut self, c: &ControllerCommand) {
+        if let Some(law) = law_code::law(c.law) {
+            if c.at_tick == NEXT_TICK {
+                self.next_tick_switch = Some(law);
+            } else {
+                self.pending.push(c.at_tick, law);
+            }
+        }
+    }
+
+    /// The answer to `state` received at `t_recv_ns`; `clock` reads the time around the law
+    /// step (its difference is `compute_ns`; `simulate` passes a clock that reads 0).
+    /// Allocates nothing.
+    #[inline]
+    pub fn answer(&mut self, state: &StateSample<N>, t_recv_ns: u64, mut clock: impl FnMut() -> u64) -> Answer<N> {
+        if let Some(law) = self.pending.due(state.tick) {
+            self.controller.switch_to(law);
+        }
+        if let Some(law) = self.next_tick_switch.take() {
+            self.controller.switch_to(law);
+        }
+        let k = state.tick;
+        let (mut drop_it, mut nan, mut stale, mut duplicate, mut delay_ns) = (false, false, false, false, 0);
+        for f in self.faults.iter_mut().filter(|f| !f.done && f.from <= k && k < f.to) {
+            match f.kind {
+                FaultKind::KillController => return Answer::Kill,
+                FaultKind::FreezeController => {
+                    f.done = true;
+                    return Answer::Freeze((f.to - f.from) * self.period_ns.max(1_000_000));
+                }
+                FaultKind::DropTorque => drop_it = true,
+                FaultKind::NanTorque => nan = true,
+                FaultKind::StaleTorque => stale = true,
+                FaultKind::DuplicateTorque => duplicate = true,
+                FaultKind::DelayController => delay_ns = f.delay_ns,
+                _ => {}
+            }
+        }
+        let reference =
+            ReferencePoint { qr: state.qr.into(), qdr: state.qdr.into(), qddr: state.qddr.into(), r: state.r.into() };
+        let t_compute = clock();
+        let out = self.controller.step(state.tick, &state.q.into(), &state.qd.into(), &reference);
+        let compute_ns = clock().saturating_sub(t_compute);
+        if drop_it {
+            return Answer::Drop;
+        }
+        let est = self.controller.estimates();
+        let torque = TorqueSample {
+            tick: if stale { state.tick.wrapping_sub(1) } else { state.tick },
+            state_seq: state.seq,
+            u: if nan { [f64::NAN; N] } else { out.u.into() },
+            s: out.s.into(),
+            k_hat: est.k_hat,
+            b_hat: est.b_hat,
+            t_state_received_ns: t_recv_ns,
+            t_torque_sent_ns: 0,
+            compute_ns,
+            law: law_code::of(out.law),
+            branch: branch_code(out.branch),
+            saturated: u32::from(out.saturated),
+            reserved: 0,
+        };
+        Answer::Send { torque, twice: duplicate, delay_ns }
+    }
+
+    /// Whether `state` is the plant's last.
+    pub fn is_last(state: &StateSample<N>) -> bool {
+        state.flags & ipc::STATE_LAST != 0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pending_switches_fire_in_tick_order() {
+        let mut p = Pending::new();
+        p.push(400, LawId::Ch4);
+        p.push(100, LawId::Ch4);
+        p.push(200, LawId::Ch3);
+        assert_eq!(p.due(50), None);
+        assert_eq!(p.due(100), Some(LawId::Ch4));
+        assert_eq!(p.due(399), Some(LawId::Ch3));
+        assert_eq!(p.due(1000), Some(LawId::Ch4));
+        assert_eq!(p.due(1001), None);
+    }
+}

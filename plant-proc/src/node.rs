@@ -1,0 +1,305 @@
+//! The plant's per-tick logic, free of ports and waiting. `plant-proc` drives it from its
+//! iceoryx2 ports on its schedule; `supervisor simulate` drives it directly, so that simulate,
+//! lockstep and real time run the same code.
+//!
+//! One tick `k`:
+//! 1. [`PlantNode::begin`]: the state of tick `k` with the reference, after the envelope and
+//!    safe-stop checks decide whether this is the last tick;
+//! 2. [`PlantNode::offer`], for every torque that arrives: the torque gate. A torque for
+//!    another tick or state is stale (counted, never applied), a repeat is a duplicate
+//!    (counted), a non-finite one is refused;
+//! 3. [`PlantNode::finish`]: the torque that answers tick `k`, or the fallback (hold, zero,
+//!    damping) with a deadline miss counted, or the damping of a safe stop; the tick's record;
+//!    the arm stepped over the tick.
+//!
+//! Nothing here allocates, locks, logs or reads a clock: the caller passes the times.
+
+use nalgebra::SVector;
+use shared_types::ipc::{self, fallback_code, miss_code, StateSample, TickRecord, TorqueSample};
+use shared_types::reference::ReferenceGenerator;
+use shared_types::scenario::{Fallback, Scenario};
+
+use crate::{JointState, Plant, PlantModel};
+
+/// How a run ended at its last tick.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Ended {
+    /// The scenario's last tick, or a stop.
+    Normally,
+    /// A safe stop brought the arm to rest (supervisor lost, envelope left, or asked for).
+    SafeStop {
+        /// Tick the safe stop began.
+        from: u64,
+        /// [`ipc::RECORD_SUPERVISOR_LOST`], [`ipc::RECORD_ENVELOPE`] or [`ipc::RECORD_SAFE_STOP`].
+        reason: u32,
+        /// Tick it ended.
+        at: u64,
+    },
+    /// The plant state stopped being finite after this tick.
+    NotFinite(u64),
+}
+
+impl Ended {
+    /// The reason, in words, for a run that did not end normally.
+    pub fn describe(&self) -> Option<String> {
+        match self {
+            Ended::Normally => None,
+            Ended::SafeStop { from, reason, at } => {
+                let why = match *reason {
+                    ipc::RECORD_SUPERVISOR_LOST => "the supervisor went silent",
+                    ipc::RECORD_ENVELOPE => "the arm left its envelope",
+                    _ => "safe stop requested",
+                };
+                Some(format!("{why} at tick {from}; arm brought to rest by tick {at}"))
+            }
+            Ended::NotFinite(k) => Some(format!("plant state not finite after tick {k}")),
+        }
+    }
+}
+
+/// The plant's per-tick logic for an arm of `N` joints.
+#[derive(Debug, Clone)]
+pub struct PlantNode<const N: usize> {
+    plant: Plant<N>,
+    reference: ReferenceGenerator<N>,
+    x: JointState<N>,
+    dt: f64,
+    ticks: u64,
+    fallback: Fallback,
+    damping: SVector<f64, N>,
+    q_min: SVector<f64, N>,
+    q_max: SVector<f64, N>,
+    qd_max: SVector<f64, N>,
+    safe_stop_ticks: u64,
+    /// The last torque applied (for `hold`).
+    last_u: SVector<f64, N>,
+    /// The last torque sample taken (law and estimates carried through fallbacks).
+    last_torque: TorqueSample<N>,
+    /// (tick, state sequence) of the last torque applied, to tell repeats from stale torques.
+    last_applied: (u64, u64),
+    /// A safe stop in progress: (first tick, reason flag).
+    safe_stop: Option<(u64, u32)>,
+    seq: u64,
+    // The tick in progress.
+    state: StateSample<N>,
+    rec: TickRecord<N>,
+    got: Option<TorqueSample<N>>,
+    non_finite: bool,
+    last: bool,
+}
+
+impl<const N: usize> PlantNode<N> {
+    /// The node of `scenario`: its plant, reference, fallback, envelope and safe-stop time.
+    pub fn new(scenario: &Scenario) -> Result<Self, String> {
+        let plant = Plant::<N>::try_from_scenario(scenario)?;
+        let j = scenario.joints::<N>();
+        let x = plant.initial_state();
+        Ok(Self {
+            plant,
+            reference: ReferenceGenerator::new(j.reference, scenario.dt),
+            x,
+            dt: scenario.dt,
+            ticks: scenario.tick_count(),
+            fallback: scenario.realtime.fallback,
+            damping: j.damping,
+            q_min: j.q_min,
+            q_max: j.q_max,
+            qd_max: j.qd_max,
+            safe_stop_ticks: (scenario.safety.safe_stop_s / scenario.dt).ceil().max(1.0) as u64,
+            last_u: SVector::zeros(),
+            last_torque: TorqueSample { law: ipc::law_code::of(scenario.law), ..TorqueSample::default() },
+            last_applied: (u64::MAX, 0),
+            safe_stop: None,
+            seq: 0,
+            state: StateSample::default(),
+            rec: TickRecord::default(),
+            got: None,
+            non_finite: false,
+            last: false,
+        })
+    }
+
+    /// The plant model (for its start-up timing, say).
+    pub fn plant_mut(&mut self) -> &mut Plant<N> {
+        &mut self.plant
+    }
+
+    /// The number of ticks of the run.
+    pub fn ticks(&self) -> u64 {
+        self.ticks
+    }
+
+    /// Whether a state is inside the joint-angle and velocity envelope.
+    fn inside(&self, x: &JointState<N>) -> bool {
+        (0..N).all(|i| x.q[i] >= self.q_min[i] && x.q[i] <= self.q_max[i] && x.qd[i].abs() <= self.qd_max[i])
+    }
+
+    /// Begins a safe stop at the next [`begin`](Self::begin) (`reason`: a `RECORD_*` flag),
+    /// unless one is in progress.
+    pub fn request_safe_stop(&mut self, k: u64, reason: u32) {
+        if self.safe_stop.is_none() {
+            self.safe_stop = Some((k, reason));
+        }
+    }
+
+    /// Whether a safe stop is in progress.
+    pub fn safe_stopping(&self) -> bool {
+        self.safe_stop.is_some()
+    }
+
+    /// Begins tick `k` (ideal time `t_ideal_ns`, woken at `t_wake_ns`; `stop`: a stop was
+    /// asked for) and returns its state sample (`t_sent_ns` is the caller's to set).
+    pub fn begin(&mut self, k: u64, t_ideal_ns: u64, t_wake_ns: u64, stop: bool) -> StateSample<N> {
+        if self.safe_stop.is_none() && !self.inside(&self.x) {
+            self.safe_stop = Some((k, ipc::RECORD_ENVELOPE));
+        }
+        // A safe stop ends when the arm is at rest or its time is up.
+        let resting = self
+            .safe_stop
+            .is_some_and(|(from, _)| k >= from + self.safe_stop_ticks || (k > from && self.x.qd.norm() < 1e-3));
+        self.last = k + 1 == self.ticks || stop || resting;
+        let r = self.reference.at(k);
+        self.seq += 1;
+        let x = self.x;
+        self.state = StateSample {
+            tick: k,
+            seq: self.seq,
+            t_ideal_ns,
+            t_sent_ns: 0,
+            plant_time: k as f64 * self.dt,
+            q: x.q.into(),
+            qd: x.qd.into(),
+            qr: r.qr.into(),
+            qdr: r.qdr.into(),
+            qddr: r.qddr.into(),
+            r: r.r.into(),
+            flags: if self.last { ipc::STATE_LAST } else { 0 },
+            reserved: 0,
+        };
+        self.rec = TickRecord {
+            tick: k,
+            t: k as f64 * self.dt,
+            qr: r.qr.into(),
+            q: x.q.into(),
+            qd: x.qd.into(),
+            t_ideal_ns,
+            t_wake_ns,
+            flags: if self.last { ipc::RECORD_LAST } else { 0 },
+            ..TickRecord::default()
+        };
+        if let Some((_, reason)) = self.safe_stop {
+            self.rec.flags |= ipc::RECORD_SAFE_STOP | reason;
+        }
+        self.got = None;
+        self.non_finite = false;
+        self.state
+    }
+
+    /// The state of this tick was sent at `t_sent_ns`.
+    pub fn sent(&mut self, t_sent_ns: u64) {
+        self.rec.t_state_sent_ns = t_sent_ns;
+    }
+
+    /// A repeat of this tick's state (lockstep: a restarted controller picks it up), with a
+    /// new sequence number.
+    pub fn repeat_state(&mut self, t_sent_ns: u64) -> StateSample<N> {
+        self.seq += 1;
+        self.state.seq = self.seq;
+        self.state.t_sent_ns = t_sent_ns;
+        self.state
+    }
+
+    /// The torque gate: takes `t` (received at `t_received_ns`) if it answers this tick's
+    /// state, and counts it as stale, duplicate or non-finite otherwise.
+    pub fn offer(&mut self, t: &TorqueSample<N>, t_received_ns: u64) {
+        let k = self.state.tick;
+        if self.safe_stop.is_some() {
+            // The controller's torques are not used while the arm is brought to rest.
+        } else if t.tick == self.last_applied.0 && t.state_seq == self.last_applied.1 && k > 0 {
+            // A repeat of the torque already applied at the previous tick.
+            self.rec.duplicate += 1;
+        } else if t.tick != k || t.state_seq != self.seq {
+            self.rec.stale += 1;
+        } else if self.got.is_some() || self.non_finite {
+            self.rec.duplicate += 1;
+        } else if t.u.iter().all(|v| v.is_finite()) {
+            self.rec.t_torque_received_ns = t_received_ns;
+            self.got = Some(*t);
+        } else {
+            self.non_finite = true;
+        }
+    }
+
+    /// Whether the tick needs no more torques: one was taken or refused, or a safe stop is
+    /// in progress.
+    pub fn settled(&self) -> bool {
+        self.got.is_some() || self.non_finite || self.safe_stop.is_some()
+    }
+
+    /// Ends the tick: applies the torque taken, or the fallback (`lockstep_timeout`: the
+    /// lockstep wait ran out), steps the arm and returns the tick's record, and how the run
+    /// ended if this was its last tick.
+    pub fn finish(&mut self, lockstep_timeout: bool) -> (TickRecord<N>, Option<Ended>) {
+        let rec = &mut self.rec;
+        let x = self.x;
+        let u = match self.got {
+            _ if self.safe_stop.is_some() => {
+                rec.law = self.last_torque.law;
+                rec.branch = 255;
+                rec.k_hat = self.last_torque.k_hat;
+                rec.b_hat = self.last_torque.b_hat;
+                rec.fallback = fallback_code::DAMPING;
+                -self.damping.component_mul(&x.qd)
+            }
+            Some(t) => {
+                rec.t_state_received_ns = t.t_state_received_ns;
+                rec.t_torque_sent_ns = t.t_torque_sent_ns;
+                rec.compute_ns = t.compute_ns;
+                rec.law = t.law;
+                rec.branch = t.branch;
+                rec.saturated = t.saturated;
+                rec.s = t.s;
+                rec.k_hat = t.k_hat;
+                rec.b_hat = t.b_hat;
+                rec.fallback = fallback_code::NONE;
+                rec.miss = miss_code::NONE;
+                self.last_torque = t;
+                self.last_applied = (t.tick, t.state_seq);
+                SVector::from(t.u)
+            }
+            None => {
+                rec.miss = if self.non_finite { miss_code::NON_FINITE } else { miss_code::NO_TORQUE };
+                if lockstep_timeout && !self.non_finite {
+                    rec.flags |= ipc::RECORD_LOCKSTEP_TIMEOUT;
+                }
+                rec.law = self.last_torque.law;
+                rec.branch = 255;
+                rec.k_hat = self.last_torque.k_hat;
+                rec.b_hat = self.last_torque.b_hat;
+                let (code, u) = match self.fallback {
+                    Fallback::Hold => (fallback_code::HOLD, self.last_u),
+                    Fallback::Zero => (fallback_code::ZERO, SVector::zeros()),
+                    Fallback::Damping => (fallback_code::DAMPING, -self.damping.component_mul(&x.qd)),
+                };
+                rec.fallback = code;
+                u
+            }
+        };
+        rec.u = u.into();
+        self.last_u = u;
+        let rec = *rec;
+        let k = rec.tick;
+        if self.last {
+            let ended = match self.safe_stop {
+                Some((from, reason)) => Ended::SafeStop { from, reason, at: k },
+                None => Ended::Normally,
+            };
+            return (rec, Some(ended));
+        }
+        self.x = self.plant.step(&x, &u);
+        if !self.x.is_finite() {
+            return (rec, Some(Ended::NotFinite(k)));
+        }
+        (rec, None)
+    }
+}
