@@ -1,5 +1,8 @@
 //! `scenarios/thesis/` against the traces of the thesis code itself (tests/data, made by
 //! appendices B and C run in Octave; see tests/data/REFERENCE.md).
+//!
+//! `*_is_bit_identical_to_the_reference` asserts the README's claim, every bit of every row;
+//! the tolerance tests below are the portable fallback for platforms where it is not run.
 
 use tsm_tests::{mean_abs_du, quantile, reference_trace, scenario, settling_time, RefRow};
 
@@ -34,6 +37,58 @@ fn compare(name: &str, until: f64) -> (Vec<RefRow>, supervisor::simulate::Trace,
         reference.len()
     );
     (reference, trace, d)
+}
+
+/// Every one of the reference's rows of q, u, e and the estimates equals ours to the last bit
+/// (`f64::to_bits`), and the time column too. Panics at the first row that differs, with both
+/// values, their bits and their distance in ulps.
+fn assert_bit_identical(name: &str) {
+    let reference = reference_trace(name);
+    let trace = supervisor::simulate::run(&scenario(&format!("thesis/{name}")));
+    assert_eq!(trace.rows.len(), 800, "{name}: row count of ours");
+    assert_eq!(reference.len(), 800, "{name}: row count of the reference");
+    for (n, (r, o)) in reference.iter().zip(&trace.rows).enumerate() {
+        let estimates: &[f64] = match r.estimates.len() {
+            7 => &o.estimates.k_hat,
+            3 => &o.estimates.b_hat,
+            k => panic!("{name}: {k} estimate columns"),
+        };
+        let columns = [("t", r.t, o.t), ("q1", r.q[0], o.x.q[0]), ("q2", r.q[1], o.x.q[1])]
+            .into_iter()
+            .chain([("u1", r.u[0], o.u[0]), ("u2", r.u[1], o.u[1]), ("e1", r.e[0], o.e[0]), ("e2", r.e[1], o.e[1])])
+            .chain(r.estimates.iter().zip(estimates).map(|(a, b)| ("estimate", *a, *b)));
+        for (i, (col, want, got)) in columns.enumerate() {
+            assert!(
+                want.to_bits() == got.to_bits(),
+                "{name}: row {n} (t = {}), column {col} (#{i}): reference {want:e} ({:#018x}), ours {got:e} ({:#018x}), {} ulp apart",
+                r.t,
+                want.to_bits(),
+                got.to_bits(),
+                (want.to_bits() as i64).wrapping_sub(got.to_bits() as i64).unsigned_abs()
+            );
+        }
+    }
+}
+
+// Bit identity needs the same libm as the reference's port was checked with: the laws and the
+// plant call sin, cos, powf and exp, whose last bit IEEE 754 leaves to the platform's libm
+// (here glibc on x86_64). Elsewhere the tolerance tests below are the check.
+#[cfg(all(target_arch = "x86_64", target_os = "linux"))]
+#[test]
+fn fig3_11_is_bit_identical_to_the_reference() {
+    assert_bit_identical("fig3_11");
+}
+
+#[cfg(all(target_arch = "x86_64", target_os = "linux"))]
+#[test]
+fn fig3_26_is_bit_identical_to_the_reference() {
+    assert_bit_identical("fig3_26");
+}
+
+#[cfg(all(target_arch = "x86_64", target_os = "linux"))]
+#[test]
+fn fig4_32_is_bit_identical_to_the_reference() {
+    assert_bit_identical("fig4_32");
 }
 
 /// The boundary-layer run is numerically stable: the whole trace matches.
