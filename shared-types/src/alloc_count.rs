@@ -2,11 +2,22 @@
 //! `controller-proc` prove, on every run, that their steady-state loops allocate nothing
 //! (the count is reported to the supervisor and lands in summary.json).
 //!
+//! Installed, it counts every allocation (this doc-test is its own binary and installs it):
+//!
 //! ```
 //! use shared_types::alloc_count::{allocations, CountingAllocator};
-//! // In a binary: #[global_allocator] static A: CountingAllocator = CountingAllocator;
-//! let before = allocations();
-//! assert!(allocations() >= before);
+//!
+//! #[global_allocator]
+//! static A: CountingAllocator = CountingAllocator;
+//!
+//! fn main() {
+//!     let before = allocations();
+//!     let v = std::hint::black_box(vec![1_u8; 16]);
+//!     assert_eq!(allocations() - before, 1, "one allocation between two reads counts one");
+//!     let before = allocations();
+//!     std::hint::black_box(v.iter().map(|&x| u64::from(x)).sum::<u64>());
+//!     assert_eq!(allocations(), before, "code that does not allocate leaves the count alone");
+//! }
 //! ```
 
 use std::alloc::{GlobalAlloc, Layout, System};
