@@ -14,7 +14,7 @@ static GLOBAL: tsm_tests::ThreadCountingAllocator = tsm_tests::ThreadCountingAll
 use tsm_tests::count_allocations as count;
 
 #[test]
-fn send_and_receive_allocate_nothing() {
+fn iceoryx2_allocates_once_per_send_and_nothing_else_does() {
     let name = format!("alloc-probe-{}", std::process::id());
     let node = create_node(&name, "supervisor").unwrap();
     let services = StackServices::create(&node, &name).unwrap();
