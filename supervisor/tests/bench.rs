@@ -2,26 +2,10 @@
 //! figures, ordered percentiles), the plots, and exit code 2 for bad arguments. The issue's
 //! performance targets are reported by the bench, never asserted here.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
+use common::{check_percentiles, root, supervisor, tmp};
 
 use serde_json::Value;
-
-fn supervisor() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_supervisor"))
-}
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("tsm-bench-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
-
-const PERCENTILES: [&str; 6] = ["p50", "p90", "p99", "p999", "p9999", "max"];
 
 /// Every number anywhere in `v` is finite (serde_json cannot even hold NaN, but a figure
 /// could be an absurd float where an integer count was meant).
@@ -32,17 +16,6 @@ fn all_finite(v: &Value, at: &str) {
         Value::Object(m) => m.iter().for_each(|(k, x)| all_finite(x, &format!("{at}.{k}"))),
         _ => {}
     }
-}
-
-/// `case[key]` is a percentile object: six non-negative integers in order.
-fn check_percentiles(case: &Value, key: &str, label: &str) {
-    let p = &case[key];
-    assert!(p.is_object(), "{label}: `{key}` missing: {case}");
-    let vals: Vec<u64> = PERCENTILES
-        .iter()
-        .map(|k| p[k].as_u64().unwrap_or_else(|| panic!("{label}: {key}.{k} is not an ns count: {p}")))
-        .collect();
-    assert!(vals.windows(2).all(|w| w[0] <= w[1]), "{label}: {key} percentiles out of order: {p}");
 }
 
 #[test]

@@ -1,21 +1,7 @@
 //! `supervisor simulate` as a user runs it: files written, exit codes, error messages.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
-
-fn supervisor() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_supervisor"))
-}
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("tsm-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
+mod common;
+use common::{root, supervisor, tmp};
 
 #[test]
 fn simulate_writes_trace_summary_and_figures() {

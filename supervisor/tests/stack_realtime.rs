@@ -62,7 +62,7 @@ fn realtime_1khz_run_reports_and_keeps_the_math() {
     let s = summary(&base.join("run"));
     assert_eq!(s["ticks"], 3000);
     for key in ["latency_ns", "tick_jitter_ns", "compute_ns"] {
-        check_percentiles(&s, key);
+        check_percentiles(&s, key, "summary.json");
     }
     assert!(s["latency_ns"]["p50"].as_u64().unwrap() > 0);
     assert!(s["safety_stop"].is_null());

@@ -1,4 +1,5 @@
-//! Helpers for the stack tests: run the built binaries, read their outputs.
+//! Helpers for the supervisor's tests (`mod common;` in each): run the built binaries, read
+//! their outputs.
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
@@ -14,9 +15,9 @@ pub fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
 }
 
-/// A fresh scratch directory for one test.
+/// A fresh, empty scratch directory for one test.
 pub fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("tsm-stack-{}-{name}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("tsm-test-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
@@ -67,12 +68,16 @@ pub fn summary(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
 
-/// Checks the percentile objects of a run's summary are present, finite and ordered.
-pub fn check_percentiles(s: &serde_json::Value, key: &str) {
-    let p = &s[key];
-    let v: Vec<u64> = ["p50", "p90", "p99", "p999", "max"]
+/// The keys of a percentile object (summary.json's `*_ns`, bench.json's cases), in order.
+pub const PERCENTILES: [&str; 6] = ["p50", "p90", "p99", "p999", "p9999", "max"];
+
+/// `v[key]` is a percentile object: six ns counts, in order (`label` says whose).
+pub fn check_percentiles(v: &serde_json::Value, key: &str, label: &str) {
+    let p = &v[key];
+    assert!(p.is_object(), "{label}: `{key}` missing: {v}");
+    let vals: Vec<u64> = PERCENTILES
         .iter()
-        .map(|k| p[k].as_u64().unwrap_or_else(|| panic!("{key}.{k}")))
+        .map(|k| p[k].as_u64().unwrap_or_else(|| panic!("{label}: {key}.{k} is not an ns count: {p}")))
         .collect();
-    assert!(v.windows(2).all(|w| w[0] <= w[1]), "{key} not ordered: {v:?}");
+    assert!(vals.windows(2).all(|w| w[0] <= w[1]), "{label}: {key} percentiles out of order: {p}");
 }
