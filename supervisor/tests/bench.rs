@@ -41,7 +41,6 @@ fn quick_bench_writes_all_four_kinds_with_ordered_percentiles() {
     }
 
     let cases = bench["cases"].as_array().unwrap();
-    let mut errors = Vec::new();
     for kind in ["stack", "timer", "transport", "hardware"] {
         let of_kind: Vec<&Value> = cases.iter().filter(|c| c["kind"] == kind).collect();
         // --quick: rates 1000 and 5000, waits spin and hybrid.
@@ -53,14 +52,10 @@ fn quick_bench_writes_all_four_kinds_with_ordered_percentiles() {
             for key in ["rate_hz", "misses", "ticks"] {
                 assert!(c.get(key).is_some(), "{label}: no `{key}`");
             }
-            if let Some(e) = c.get("error") {
-                // Only the stack may fail here (e.g. while `run` or the child binaries are
-                // not built): it must still be present, with its reason.
-                assert_eq!(kind, "stack", "{label} failed: {e}");
-                assert!(e.as_str().is_some_and(|s| !s.is_empty()), "{label}");
-                errors.push(format!("{label}: {e}"));
-                continue;
-            }
+            // No case may fail, the stack's included: `cargo test --workspace` builds
+            // plant-proc and controller-proc beside the supervisor (their own CLI tests make
+            // cargo build them), so a stack case that cannot run is a failure, never a skip.
+            assert!(c.get("error").is_none(), "{label} failed: {}\nexit {code:?}\n{stdout}\n{stderr}", c["error"]);
             assert!(c["ticks"].as_u64().is_some_and(|t| t > 0), "{label}: {c}");
             match kind {
                 "stack" | "timer" => {
@@ -87,12 +82,7 @@ fn quick_bench_writes_all_four_kinds_with_ordered_percentiles() {
             }
         }
     }
-    if errors.is_empty() {
-        assert_eq!(code, Some(0), "{stderr}");
-    } else {
-        assert_eq!(code, Some(1), "a failed case must make the exit code 1");
-        eprintln!("warning: the stack case could not run; only its presence was checked:\n  {}", errors.join("\n  "));
-    }
+    assert_eq!(code, Some(0), "every case ran, so the exit code is 0\n{stderr}");
 
     assert!(stdout.contains("p99.99") && stdout.contains("transport") && stdout.contains("hardware"), "{stdout}");
     for f in ["roundtrip_spin.png", "lateness_hybrid.png", "misses.png"] {
