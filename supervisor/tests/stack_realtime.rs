@@ -173,10 +173,16 @@ fn cli_verbs_answer_a_running_stack() {
     );
     assert!(r.is_ok(), "stop request did not answer within 100 ms");
     eprintln!("stop request answered in {:?}", t.elapsed());
-    let o = supervisor().args(["stop", "--name", &name]).output().unwrap();
-    assert!(o.status.success() || o.status.code() == Some(2), "a second stop finds the stack stopping or gone");
     let out = child.wait_with_output().unwrap();
     check(&out, "stopped run");
+    // A second stop once the stack is gone finds no stack: exit 2, at once. (A second stop
+    // while the first is still under way: `a_second_stop_during_the_first_waits_for_it`.)
+    let t = Instant::now();
+    let o = supervisor().args(["stop", "--name", &name]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2), "a second stop after the stack is gone");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains(&format!("no stack named `{name}` is running")), "{err}");
+    assert!(t.elapsed() < Duration::from_secs(1), "took {:?}", t.elapsed());
     let s = summary(&base.join("run"));
     assert_eq!(s["ended_by"], "stop command");
     let ticks = s["ticks"].as_u64().unwrap();
@@ -186,6 +192,45 @@ fn cli_verbs_answer_a_running_stack() {
     // Gone from the list.
     let o = supervisor().arg("list").output().unwrap();
     assert!(!String::from_utf8_lossy(&o.stdout).contains(&name));
+}
+
+/// A second `supervisor stop` while the first is still under way (the plant has not reached its
+/// next tick yet) is served like the first: it exits 0 once the stack is gone, and the output
+/// directory is complete when it returns. At 1 Hz the first stop, sent just after a tick, leaves
+/// the stack running for most of a second, so the second one lands inside it.
+#[test]
+fn a_second_stop_during_the_first_waits_for_it() {
+    use shared_types::ipc::{request_kind, ControlRequest};
+    use supervisor::client::request;
+    let _g = serial();
+    let base = tmp("stop2");
+    let name = stack_name("stop2");
+    let out = base.join("run");
+    let child = start_realtime("scenarios/standard/fig3_11.toml", &out, &name, &["--rate", "1", "--duration", "30"]);
+    wait_until_running(&name);
+    let status = ControlRequest { kind: request_kind::STATUS, law: 0 };
+    let tick = |what: &str| request(&name, status, Duration::from_millis(500)).expect(what).tick;
+    let k = tick("status");
+    let start = Instant::now();
+    while tick("status") == k {
+        assert!(start.elapsed() < Duration::from_secs(3), "no new tick");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let first = request(&name, ControlRequest { kind: request_kind::STOP, law: 0 }, Duration::from_millis(500));
+    let stopped_after = first.expect("the first stop is answered").tick;
+    let t = Instant::now();
+    let o = supervisor().args(["stop", "--name", &name]).output().unwrap();
+    eprintln!("second stop: {:?} after {:?}", o.status, t.elapsed());
+    check(&o, "second stop");
+    let said = String::from_utf8_lossy(&o.stdout);
+    assert!(said.contains(&format!("stopping `{name}` after tick {stopped_after}")), "{said}");
+    assert!(said.contains("stopped; its output directory is complete"), "{said}");
+    // Complete on return, before the supervisor's exit is even collected.
+    let s = summary(&out);
+    assert_eq!(s["ended_by"], "stop command");
+    assert_eq!(s["ticks"].as_u64().unwrap(), stopped_after + 2, "the stop ends the run after the next tick");
+    assert_eq!(trace(&out).1.len() as u64, stopped_after + 2);
+    check(&child.wait_with_output().unwrap(), "stopped run");
 }
 
 /// Aimed at a NAME with no stack, every verb says so and exits 2 within a second.
