@@ -48,19 +48,22 @@ fn assert_bit_identical(name: &str) {
     assert_eq!(trace.rows.len(), 800, "{name}: row count of ours");
     assert_eq!(reference.len(), 800, "{name}: row count of the reference");
     for (n, (r, o)) in reference.iter().zip(&trace.rows).enumerate() {
-        let estimates: &[f64] = match r.estimates.len() {
-            7 => &o.estimates.k_hat,
-            3 => &o.estimates.b_hat,
+        // The columns k1..k7 (Chapter 3) or b0..b2 (Chapter 4).
+        let (estimates, letter, base): (&[f64], char, usize) = match r.estimates.len() {
+            7 => (&o.estimates.k_hat, 'k', 1),
+            3 => (&o.estimates.b_hat, 'b', 0),
             k => panic!("{name}: {k} estimate columns"),
         };
-        let columns = [("t", r.t, o.t), ("q1", r.q[0], o.x.q[0]), ("q2", r.q[1], o.x.q[1])]
+        let fixed = [("t", r.t, o.t), ("q1", r.q[0], o.x.q[0]), ("q2", r.q[1], o.x.q[1]), ("u1", r.u[0], o.u[0])]
             .into_iter()
-            .chain([("u1", r.u[0], o.u[0]), ("u2", r.u[1], o.u[1]), ("e1", r.e[0], o.e[0]), ("e2", r.e[1], o.e[1])])
-            .chain(r.estimates.iter().zip(estimates).map(|(a, b)| ("estimate", *a, *b)));
-        for (i, (col, want, got)) in columns.enumerate() {
+            .chain([("u2", r.u[1], o.u[1]), ("e1", r.e[0], o.e[0]), ("e2", r.e[1], o.e[1])])
+            .map(|(c, a, b)| (c.to_string(), a, b));
+        let adaptive =
+            r.estimates.iter().zip(estimates).enumerate().map(|(i, (a, b))| (format!("{letter}{}", i + base), *a, *b));
+        for (col, want, got) in fixed.chain(adaptive) {
             assert!(
                 want.to_bits() == got.to_bits(),
-                "{name}: row {n} (t = {}), column {col} (#{i}): reference {want:e} ({:#018x}), ours {got:e} ({:#018x}), {} ulp apart",
+                "{name}: row {n} (t = {}), column {col}: reference {want:e} ({:#018x}), ours {got:e} ({:#018x}), {} ulp apart",
                 r.t,
                 want.to_bits(),
                 got.to_bits(),
