@@ -438,5 +438,8 @@ fn a_full_dev_shm_is_reported() {
     let o = std::process::Command::new("unshare").args(["-m", "sh", "-c", &script]).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(err.contains("/dev/shm"), "{err}");
+    // The README quotes this message: `not enough shared memory for the stack: /dev/shm has 0.2
+    // MiB free, a stack needs about 38.1 MiB`.
+    assert!(err.contains("not enough shared memory for the stack: /dev/shm has "), "{err}");
+    assert!(err.contains(" MiB free, a stack needs about ") && err.contains(" MiB"), "{err}");
 }
