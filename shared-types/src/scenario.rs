@@ -1171,6 +1171,8 @@ mod tests {
         assert_eq!(s.ch3.delta, 0.06);
         let e = Scenario::parse("", Path::new("s.toml"), &["ch3.delta=-1".into()]).unwrap_err();
         assert_eq!(e.key(), "ch3.delta");
+        // An overridden key has no line in the file: the message names the key, no position.
+        assert!(e.to_string().starts_with("s.toml: key `ch3.delta`: "), "{e}");
         assert!(Scenario::parse("", Path::new("s.toml"), &["nokey".into()]).is_err());
     }
 }
