@@ -2,26 +2,10 @@
 //! figures, ordered percentiles), the plots, and exit code 2 for bad arguments. The issue's
 //! performance targets are reported by the bench, never asserted here.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
+use common::{check_percentiles, root, supervisor, tmp};
 
 use serde_json::Value;
-
-fn supervisor() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_supervisor"))
-}
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("tsm-bench-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
-
-const PERCENTILES: [&str; 6] = ["p50", "p90", "p99", "p999", "p9999", "max"];
 
 /// Every number anywhere in `v` is finite (serde_json cannot even hold NaN, but a figure
 /// could be an absurd float where an integer count was meant).
@@ -32,17 +16,6 @@ fn all_finite(v: &Value, at: &str) {
         Value::Object(m) => m.iter().for_each(|(k, x)| all_finite(x, &format!("{at}.{k}"))),
         _ => {}
     }
-}
-
-/// `case[key]` is a percentile object: six non-negative integers in order.
-fn check_percentiles(case: &Value, key: &str, label: &str) {
-    let p = &case[key];
-    assert!(p.is_object(), "{label}: `{key}` missing: {case}");
-    let vals: Vec<u64> = PERCENTILES
-        .iter()
-        .map(|k| p[k].as_u64().unwrap_or_else(|| panic!("{label}: {key}.{k} is not an ns count: {p}")))
-        .collect();
-    assert!(vals.windows(2).all(|w| w[0] <= w[1]), "{label}: {key} percentiles out of order: {p}");
 }
 
 #[test]
@@ -68,7 +41,6 @@ fn quick_bench_writes_all_four_kinds_with_ordered_percentiles() {
     }
 
     let cases = bench["cases"].as_array().unwrap();
-    let mut errors = Vec::new();
     for kind in ["stack", "timer", "transport", "hardware"] {
         let of_kind: Vec<&Value> = cases.iter().filter(|c| c["kind"] == kind).collect();
         // --quick: rates 1000 and 5000, waits spin and hybrid.
@@ -80,14 +52,10 @@ fn quick_bench_writes_all_four_kinds_with_ordered_percentiles() {
             for key in ["rate_hz", "misses", "ticks"] {
                 assert!(c.get(key).is_some(), "{label}: no `{key}`");
             }
-            if let Some(e) = c.get("error") {
-                // Only the stack may fail here (e.g. while `run` or the child binaries are
-                // not built): it must still be present, with its reason.
-                assert_eq!(kind, "stack", "{label} failed: {e}");
-                assert!(e.as_str().is_some_and(|s| !s.is_empty()), "{label}");
-                errors.push(format!("{label}: {e}"));
-                continue;
-            }
+            // No case may fail, the stack's included: `cargo test --workspace` builds
+            // plant-proc and controller-proc beside the supervisor (their own CLI tests make
+            // cargo build them), so a stack case that cannot run is a failure, never a skip.
+            assert!(c.get("error").is_none(), "{label} failed: {}\nexit {code:?}\n{stdout}\n{stderr}", c["error"]);
             assert!(c["ticks"].as_u64().is_some_and(|t| t > 0), "{label}: {c}");
             match kind {
                 "stack" | "timer" => {
@@ -114,12 +82,7 @@ fn quick_bench_writes_all_four_kinds_with_ordered_percentiles() {
             }
         }
     }
-    if errors.is_empty() {
-        assert_eq!(code, Some(0), "{stderr}");
-    } else {
-        assert_eq!(code, Some(1), "a failed case must make the exit code 1");
-        eprintln!("warning: the stack case could not run; only its presence was checked:\n  {}", errors.join("\n  "));
-    }
+    assert_eq!(code, Some(0), "every case ran, so the exit code is 0\n{stderr}");
 
     assert!(stdout.contains("p99.99") && stdout.contains("transport") && stdout.contains("hardware"), "{stdout}");
     for f in ["roundtrip_spin.png", "lateness_hybrid.png", "misses.png"] {
