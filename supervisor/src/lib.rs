@@ -5,6 +5,7 @@
 
 pub mod bench;
 pub mod client;
+pub mod model;
 pub mod output;
 pub mod run;
 pub mod simulate;

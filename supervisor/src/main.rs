@@ -70,6 +70,8 @@ enum Command {
     },
     /// The stacks running on this machine.
     List,
+    /// The serial chain of a URDF, and its dynamics on given states (`--eval`).
+    Model(supervisor::model::ModelArgs),
     /// The deadline-miss benchmark.
     Bench(supervisor::bench::BenchArgs),
     /// Internal: the far side of a benchmark ping-pong.
@@ -124,6 +126,7 @@ fn main() -> ExitCode {
         Command::Stats { name } => supervisor::client::stats(&name),
         Command::Stop { name } => supervisor::client::stop(&name),
         Command::List => supervisor::client::list(),
+        Command::Model(args) => supervisor::model::run(args),
         Command::Bench(args) => supervisor::bench::run(args),
         Command::BenchPeer(args) => supervisor::bench::peer(args),
     }

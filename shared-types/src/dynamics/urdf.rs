@@ -72,7 +72,7 @@ pub enum UrdfError {
         kind: String,
     },
     /// A link with more than one child subtree that contains a moving joint.
-    #[error("{path}: not a serial chain: link `{link}` has moving joints in more than one branch ({})", joints.join(", "))]
+    #[error("{path}: not a serial chain: link `{link}` has moving joints in more than one branch ({}); lock all but one branch's joints at a value", joints.join(", "))]
     BranchingTree {
         /// The file.
         path: String,
@@ -347,7 +347,7 @@ impl Chain {
         let _ = writeln!(
             s,
             "{:<3} {:<28} {:<10} {:<24} {:>10} {:>10} {:>9} {:>9} {:>9} {:>9}",
-            "#", "joint", "type", "axis", "lower", "upper", "velocity", "effort", "armature", "mass"
+            "#", "joint", "type", "axis", "lower", "upper", "velocity", "effort", "armature", "body kg"
         );
         for (i, j) in self.joints.iter().enumerate() {
             let a = j.axis;
