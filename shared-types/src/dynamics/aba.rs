@@ -18,7 +18,8 @@ impl<const N: usize> RigidArm<N> {
         let mut vp = Motion::ZERO;
         for i in 0..N {
             let b = &self.bodies[i];
-            w = w.compose(&b.local_pose(q[i]));
+            let l = b.local_pose(q[i]);
+            w = if i == 0 { l } else { w.compose(&l) };
             let si = b.world_subspace(&w);
             let vj = si.scale(v[i]);
             let vi = vp + vj;

@@ -77,6 +77,27 @@ impl Body {
         }
     }
 
+    /// `I S` for an inertia `i` in the body frame.
+    #[inline(always)]
+    pub fn inertia_times_subspace(&self, i: &RigidInertia) -> Force {
+        if self.prismatic {
+            Force { n: i.h.cross(&self.axis), f: self.axis * i.m }
+        } else {
+            Force { n: i.i * self.axis, f: self.axis.cross(&i.h) }
+        }
+    }
+
+    /// `m ×ₘ (S x)`, the velocity-product acceleration of the joint's own motion `S x`.
+    #[inline(always)]
+    pub fn cross_subspace(&self, m: &Motion, x: f64) -> Motion {
+        let a = self.axis * x;
+        if self.prismatic {
+            Motion::new(V3::zeros(), m.w.cross(&a))
+        } else {
+            Motion::new(m.w.cross(&a), m.v.cross(&a))
+        }
+    }
+
     /// `Sᵀ f` (in the body frame).
     #[inline(always)]
     pub fn project(&self, f: &Force) -> f64 {
@@ -165,7 +186,8 @@ impl<const N: usize> RigidArm<N> {
         let mut out = [Pose::IDENTITY; N];
         let mut w = Pose::IDENTITY;
         for i in 0..N {
-            w = w.compose(&self.bodies[i].local_pose(q[i]));
+            let l = self.bodies[i].local_pose(q[i]);
+            w = if i == 0 { l } else { w.compose(&l) };
             out[i] = w;
         }
         out

@@ -1,34 +1,38 @@
-//! The composite-rigid-body algorithm (Featherstone, Table 6.2), in world coordinates: the
-//! composite inertias are suffix sums and each `M[j][i]` is one 6-vector product.
+//! The composite-rigid-body algorithm (Featherstone, Table 6.2), in body coordinates.
+//!
+//! (A world-coordinate form, with the composite inertias as suffix sums and one 6-vector product
+//! per entry, measured slower: it rotates every body's inertia into the world, one more
+//! transform than this form needs for the chain, and it composes the world poses.)
 
 use nalgebra::{SMatrix, SVector};
 
-use super::spatial::{Motion, Pose, RigidInertia};
+use super::spatial::{Pose, RigidInertia};
 use super::RigidArm;
 
 impl<const N: usize> RigidArm<N> {
     /// The joint-space inertia matrix `M(q)` (symmetric, armature on the diagonal).
     #[inline]
     pub fn crba(&self, q: &SVector<f64, N>) -> SMatrix<f64, N, N> {
-        let mut s = [Motion::ZERO; N];
+        let mut poses = [Pose::IDENTITY; N];
         let mut ic = [RigidInertia::ZERO; N];
-        let mut w = Pose::IDENTITY;
         for i in 0..N {
-            let b = &self.bodies[i];
-            w = w.compose(&b.local_pose(q[i]));
-            s[i] = b.world_subspace(&w);
-            ic[i] = b.inertia.to_parent(&w);
+            poses[i] = self.bodies[i].local_pose(q[i]);
+            ic[i] = self.bodies[i].inertia;
         }
-        for i in (0..N.saturating_sub(1)).rev() {
-            let next = ic[i + 1];
-            ic[i] += next;
+        // Composite inertias, tip to base, each in its own body frame.
+        for i in (1..N).rev() {
+            let up = ic[i].to_parent(&poses[i]);
+            ic[i - 1] += up;
         }
         let mut m = SMatrix::<f64, N, N>::zeros();
         for i in 0..N {
-            let f = ic[i].mul(&s[i]);
-            m[(i, i)] = s[i].dot(&f) + self.bodies[i].armature;
-            for j in 0..i {
-                let mji = s[j].dot(&f);
+            let b = &self.bodies[i];
+            // F = Icᵢ Sᵢ, then carried to each ancestor j and projected on Sⱼ.
+            let mut f = b.inertia_times_subspace(&ic[i]);
+            m[(i, i)] = b.project(&f) + b.armature;
+            for j in (0..i).rev() {
+                f = poses[j + 1].force_to_parent(&f);
+                let mji = self.bodies[j].project(&f);
                 m[(j, i)] = mji;
                 m[(i, j)] = mji;
             }

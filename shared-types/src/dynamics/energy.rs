@@ -28,7 +28,8 @@ impl<const N: usize> RigidArm<N> {
         let mut moment = V3::zeros();
         for i in 0..N {
             let b = &self.bodies[i];
-            w = w.compose(&b.local_pose(q[i]));
+            let l = b.local_pose(q[i]);
+            w = if i == 0 { l } else { w.compose(&l) };
             moment += w.p * b.inertia.m + w.r * b.inertia.h;
         }
         -self.gravity.dot(&moment)

@@ -18,7 +18,7 @@ impl<const N: usize> RigidArm<N> {
             let x = b.local_pose(q[i]);
             let vj = b.motion(v[i]);
             let vi = x.motion_to_child(&vp) + vj;
-            let ai = x.motion_to_child(&ap) + b.motion(a[i]) + vi.cross_motion(&vj);
+            let ai = x.motion_to_child(&ap) + b.motion(a[i]) + b.cross_subspace(&vi, v[i]);
             let iv = b.inertia.mul(&vi);
             f[i] = b.inertia.mul(&ai) + vi.cross_force(&iv);
             poses[i] = x;
@@ -49,7 +49,7 @@ impl<const N: usize> RigidArm<N> {
             let x = b.local_pose(q[i]);
             let vj = b.motion(v[i]);
             let vi = x.motion_to_child(&vp) + vj;
-            let ai = x.motion_to_child(&ap) + vi.cross_motion(&vj);
+            let ai = x.motion_to_child(&ap) + b.cross_subspace(&vi, v[i]);
             let iv = b.inertia.mul(&vi);
             f[i] = b.inertia.mul(&ai) + vi.cross_force(&iv);
             poses[i] = x;

@@ -294,15 +294,17 @@ impl RigidInertia {
         let r = &pose.r;
         let p = &pose.p;
         let hr = r * self.h;
-        let ir = r * self.i * r.transpose();
         let hp = hr + p * self.m;
-        // −[p]×[hr]× − [hp]×[p]×, with [a]×[b]× = b aᵀ − (a·b) 1.
+        // R I Rᵀ (symmetric: six entries), then −[p]×[hr]× − [hp]×[p]×, with
+        // [a]×[b]× = b aᵀ − (a·b) 1.
+        let a = r * self.i;
         let d = p.dot(&hr) + hp.dot(p);
-        let mut i = ir - hr * p.transpose() - p * hp.transpose();
-        i[(0, 0)] += d;
-        i[(1, 1)] += d;
-        i[(2, 2)] += d;
-        RigidInertia { m: self.m, h: hp, i }
+        let e = |j: usize, k: usize| {
+            a[(j, 0)] * r[(k, 0)] + a[(j, 1)] * r[(k, 1)] + a[(j, 2)] * r[(k, 2)] - hr[j] * p[k] - p[j] * hp[k]
+        };
+        let (i00, i11, i22) = (e(0, 0) + d, e(1, 1) + d, e(2, 2) + d);
+        let (i01, i02, i12) = (e(0, 1), e(0, 2), e(1, 2));
+        RigidInertia { m: self.m, h: hp, i: M3::new(i00, i01, i02, i01, i11, i12, i02, i12, i22) }
     }
 
     /// All of it scaled by `s` (mass, first moment and rotational inertia).
