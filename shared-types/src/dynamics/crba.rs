@@ -6,7 +6,7 @@
 
 use nalgebra::{SMatrix, SVector};
 
-use super::spatial::{Pose, RigidInertia};
+use super::spatial::{Force, Pose, RigidInertia};
 use super::RigidArm;
 
 impl<const N: usize> RigidArm<N> {
@@ -25,14 +25,20 @@ impl<const N: usize> RigidArm<N> {
             ic[i - 1] += up;
         }
         let mut m = SMatrix::<f64, N, N>::zeros();
+        // Fᵢ = Icᵢ Sᵢ, then carried down to each ancestor j and projected on Sⱼ. Level by level
+        // (all Fᵢ through the same transform), so the Fᵢ are independent work.
+        let mut f = [Force::ZERO; N];
         for i in 0..N {
             let b = &self.bodies[i];
-            // F = Icᵢ Sᵢ, then carried to each ancestor j and projected on Sⱼ.
-            let mut f = b.inertia_times_subspace(&ic[i]);
-            m[(i, i)] = b.project(&f) + b.armature;
-            for j in (0..i).rev() {
-                f = poses[j + 1].force_to_parent(&f);
-                let mji = self.bodies[j].project(&f);
+            f[i] = b.inertia_times_subspace(&ic[i]);
+            m[(i, i)] = b.project(&f[i]) + b.armature;
+        }
+        for j in (0..N.saturating_sub(1)).rev() {
+            let x = &poses[j + 1];
+            let bj = &self.bodies[j];
+            for i in j + 1..N {
+                f[i] = x.force_to_parent(&f[i]);
+                let mji = bj.project(&f[i]);
                 m[(j, i)] = mji;
                 m[(i, j)] = mji;
             }
