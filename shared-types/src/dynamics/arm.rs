@@ -30,6 +30,8 @@ pub struct Body {
     pub axis_kind: AxisKind,
     /// `−1` for a negative unit axis, else `+1` (the angle's sign in the specialised rotation).
     pub axis_sign: f64,
+    /// For a unit axis, its index (x 0, y 1, z 2).
+    pub axis_index: usize,
     /// Prismatic (else revolute or continuous).
     pub prismatic: bool,
     /// The body's spatial inertia in its own frame.
@@ -46,7 +48,13 @@ impl Body {
             [0.0, 0.0, z] if z.abs() == 1.0 => (AxisKind::Z, *z),
             _ => (AxisKind::General, 1.0),
         };
-        Self { origin, axis, axis_kind, axis_sign, prismatic, inertia, armature }
+        let axis_index = match axis_kind {
+            AxisKind::X => 0,
+            AxisKind::Y => 1,
+            AxisKind::Z => 2,
+            AxisKind::General => 0,
+        };
+        Self { origin, axis, axis_kind, axis_sign, axis_index, prismatic, inertia, armature }
     }
 
     /// The body frame in the parent body's frame at joint position `q`.
@@ -82,8 +90,18 @@ impl Body {
     pub fn inertia_times_subspace(&self, i: &RigidInertia) -> Force {
         if self.prismatic {
             Force { n: i.h.cross(&self.axis), f: self.axis * i.m }
-        } else {
+        } else if self.axis_kind == AxisKind::General {
             Force { n: i.i * self.axis, f: self.axis.cross(&i.h) }
+        } else {
+            // A unit axis: a column of I, and eₖ × h.
+            let (k, s, h) = (self.axis_index, self.axis_sign, &i.h);
+            let n = V3::new(i.i[(0, k)], i.i[(1, k)], i.i[(2, k)]) * s;
+            let f = match k {
+                0 => V3::new(0.0, -h.z, h.y),
+                1 => V3::new(h.z, 0.0, -h.x),
+                _ => V3::new(-h.y, h.x, 0.0),
+            } * s;
+            Force { n, f }
         }
     }
 
@@ -101,10 +119,11 @@ impl Body {
     /// `Sᵀ f` (in the body frame).
     #[inline(always)]
     pub fn project(&self, f: &Force) -> f64 {
-        if self.prismatic {
-            self.axis.dot(&f.f)
+        let x = if self.prismatic { &f.f } else { &f.n };
+        if self.axis_kind == AxisKind::General {
+            self.axis.dot(x)
         } else {
-            self.axis.dot(&f.n)
+            x[self.axis_index] * self.axis_sign
         }
     }
 

@@ -33,7 +33,7 @@ impl<const N: usize> RigidArm<N> {
             f[i] = b.inertia_times_subspace(&ic[i]);
             m[(i, i)] = b.project(&f[i]) + b.armature;
         }
-        for j in (0..N.saturating_sub(1)).rev() {
+        for j in (1..N.saturating_sub(1)).rev() {
             let x = &poses[j + 1];
             let bj = &self.bodies[j];
             for i in j + 1..N {
@@ -41,6 +41,16 @@ impl<const N: usize> RigidArm<N> {
                 let mji = bj.project(&f[i]);
                 m[(j, i)] = mji;
                 m[(i, j)] = mji;
+            }
+        }
+        // The last level needs only projections: S₀ carried up into frame 1 once,
+        // M[0][i] = (¹X₀ S₀) · Fᵢ.
+        if N > 1 {
+            let s0 = poses[1].motion_to_child(&self.bodies[0].motion(1.0));
+            for i in 1..N {
+                let m0i = s0.dot(&f[i]);
+                m[(0, i)] = m0i;
+                m[(i, 0)] = m0i;
             }
         }
         m

@@ -240,9 +240,13 @@ mod tests {
                 _ => spatial::V3::z(),
             };
             a.bodies[2].axis_kind = kind;
+            a.bodies[2].axis_sign = 1.0;
+            a.bodies[2].axis_index = kind as usize;
             let mut b = a.clone();
             b.bodies[2].axis_kind = AxisKind::General;
             assert!((a.crba(&q) - b.crba(&q)).amax() < 1e-13, "{kind:?}");
+            assert!((a.rnea(&q, &v, &tau) - b.rnea(&q, &v, &tau)).amax() < 1e-12, "{kind:?}");
+            assert!((a.aba(&q, &v, &tau) - b.aba(&q, &v, &tau)).amax() < 1e-11, "{kind:?}");
         }
     }
 
