@@ -74,7 +74,7 @@ impl<const N: usize> NominalArm<N> {
                     None => {
                         let path = scenario.arm.urdf().ok_or("a URDF nominal model needs a URDF plant")?;
                         shared_types::urdf_arm::rigid_arm_for::<N>(path, &scenario.plant)?
-                            .scaled(c4.nominal_mass_scale.unwrap_or(DEFAULT_NOMINAL_MASS_SCALE))
+                            .with_mass_scale(c4.nominal_mass_scale.unwrap_or(DEFAULT_NOMINAL_MASS_SCALE))
                     }
                 };
                 Ok(NominalArm::Rigid(arm))

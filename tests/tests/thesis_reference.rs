@@ -44,7 +44,7 @@ fn compare(name: &str, until: f64) -> (Vec<RefRow>, supervisor::simulate::Trace<
 /// values, their bits and their distance in ulps.
 fn assert_bit_identical(name: &str) {
     let reference = reference_trace(name);
-    let trace = supervisor::simulate::run(&scenario(&format!("thesis/{name}")));
+    let trace = supervisor::simulate::run::<2>(&scenario(&format!("thesis/{name}")));
     assert_eq!(trace.rows.len(), 800, "{name}: row count of ours");
     assert_eq!(reference.len(), 800, "{name}: row count of the reference");
     for (n, (r, o)) in reference.iter().zip(&trace.rows).enumerate() {

@@ -61,15 +61,16 @@ impl ArmInfo {
     /// The arm of a URDF plant: the chain `plant` describes (armature, locks, gravity) read
     /// from `path`.
     pub fn from_urdf(path: &Path, plant: &PlantConfig) -> Result<Self, String> {
-        let joints = urdf_joints(path, plant)?;
+        let chain = crate::urdf_arm::load_chain(path, plant, false)?;
+        let j = &chain.joints;
         Ok(Self {
-            dof: joints.len(),
+            dof: j.len(),
             source: ArmSource::Urdf(path.to_path_buf()),
-            joint_names: joints.iter().map(|j| j.0.clone()).collect(),
-            q_lower: joints.iter().map(|j| j.1).collect(),
-            q_upper: joints.iter().map(|j| j.2).collect(),
-            velocity: joints.iter().map(|j| j.3).collect(),
-            effort: joints.iter().map(|j| j.4).collect(),
+            joint_names: j.iter().map(|j| j.name.clone()).collect(),
+            q_lower: j.iter().map(|j| j.limits.lower).collect(),
+            q_upper: j.iter().map(|j| j.limits.upper).collect(),
+            velocity: j.iter().map(|j| j.limits.velocity).collect(),
+            effort: j.iter().map(|j| j.limits.effort).collect(),
         })
     }
 
@@ -206,9 +207,3 @@ fn target_input<const N: usize>(
     crate::numerics::lu_solve(br1, &(-ar1 * target)).unwrap_or_else(|| SVector::repeat(f64::NAN))
 }
 
-/// The moving joints of a URDF chain: (name, lower, upper, velocity, effort).
-type UrdfJoint = (String, f64, f64, f64, f64);
-
-fn urdf_joints(path: &Path, _plant: &PlantConfig) -> Result<Vec<UrdfJoint>, String> {
-    Err(format!("{}: URDF plants are not built in yet", path.display()))
-}
