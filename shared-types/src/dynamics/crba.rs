@@ -13,22 +13,26 @@ impl<const N: usize> RigidArm<N> {
     /// The joint-space inertia matrix `M(q)` (symmetric, armature on the diagonal).
     #[inline]
     pub fn crba(&self, q: &SVector<f64, N>) -> SMatrix<f64, N, N> {
+        let mut m = SMatrix::<f64, N, N>::zeros();
+        if N == 0 {
+            return m;
+        }
         let mut poses = [Pose::IDENTITY; N];
         let mut ic = [RigidInertia::ZERO; N];
         for i in 0..N {
             poses[i] = self.bodies[i].local_pose(q[i]);
             ic[i] = self.bodies[i].inertia;
         }
-        // Composite inertias, tip to base, each in its own body frame.
-        for i in (1..N).rev() {
+        // Composite inertias, tip to body 1, each in its own body frame (body 0's composite is
+        // only needed for M[0][0], done below without it).
+        for i in (2..N).rev() {
             let up = ic[i].to_parent(&poses[i]);
             ic[i - 1] += up;
         }
-        let mut m = SMatrix::<f64, N, N>::zeros();
         // Fᵢ = Icᵢ Sᵢ, then carried down to each ancestor j and projected on Sⱼ. Level by level
         // (all Fᵢ through the same transform), so the Fᵢ are independent work.
         let mut f = [Force::ZERO; N];
-        for i in 0..N {
+        for i in 1..N {
             let b = &self.bodies[i];
             f[i] = b.inertia_times_subspace(&ic[i]);
             m[(i, i)] = b.project(&f[i]) + b.armature;
@@ -44,9 +48,12 @@ impl<const N: usize> RigidArm<N> {
             }
         }
         // The last level needs only projections: S₀ carried up into frame 1 once,
-        // M[0][i] = (¹X₀ S₀) · Fᵢ.
+        // M[0][i] = (¹X₀ S₀) · Fᵢ, and M[0][0] = S₀ᵀ I₀ S₀ + (¹X₀ S₀)ᵀ Ic₁ (¹X₀ S₀).
+        let b0 = &self.bodies[0];
+        m[(0, 0)] = b0.project(&b0.inertia_times_subspace(&b0.inertia)) + b0.armature;
         if N > 1 {
-            let s0 = poses[1].motion_to_child(&self.bodies[0].motion(1.0));
+            let s0 = poses[1].motion_to_child(&b0.motion(1.0));
+            m[(0, 0)] += s0.dot(&ic[1].mul(&s0));
             for i in 1..N {
                 let m0i = s0.dot(&f[i]);
                 m[(0, i)] = m0i;
