@@ -10,6 +10,7 @@
 pub mod alloc_count;
 pub mod arm;
 pub mod child;
+pub mod dof;
 pub mod dynamics;
 pub mod ipc;
 pub mod law_id;

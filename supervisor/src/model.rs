@@ -14,7 +14,8 @@ use std::process::ExitCode;
 use nalgebra::SVector;
 use serde_json::{json, Map, Value};
 use shared_types::child::EXIT_USAGE;
-use shared_types::dynamics::{Chain, ChainOptions, RigidArm, DEFAULT_GRAVITY, MAX_DOF};
+use shared_types::dof::MAX_DOF;
+use shared_types::dynamics::{Chain, ChainOptions, RigidArm, DEFAULT_GRAVITY};
 
 /// Arguments of `supervisor model`.
 #[derive(clap::Args, Debug, Clone)]

@@ -11,6 +11,7 @@
 //!   [`RigidArm::rnea`] (inverse dynamics), [`RigidArm::crba`] (`M(q)`), [`RigidArm::aba`]
 //!   (forward dynamics), [`RigidArm::bias`] (`h = C(q, v) v + g(q)`), [`RigidArm::gravity`]
 //!   (`g(q)`), [`RigidArm::kinetic_energy`], [`RigidArm::potential_energy`].
+//! * The run-time DOF is dispatched to `N` with [`with_dof!`](crate::with_dof) ([`crate::dof`]).
 //! * It implements [`crate::arm::ArmDynamics`]: `mass_matrix` is the CRBA, `bias` is `h`, and
 //!   `acceleration` is the ABA.
 //!
@@ -45,54 +46,6 @@ pub mod urdf;
 
 pub use arm::{AxisKind, Body, RigidArm};
 pub use urdf::{Chain, ChainJoint, ChainOptions, JointKind, JointLimits, LinkInfo, UrdfError, DEFAULT_GRAVITY};
-
-/// The largest DOF that [`with_dof!`](crate::with_dof) dispatches.
-pub const MAX_DOF: usize = 7;
-
-/// Runs `$body` with the const `$n` set to the runtime DOF `$dof` (1..=7), else `$fallback`.
-///
-/// ```
-/// fn zeros<const N: usize>() -> usize { nalgebra::SVector::<f64, N>::zeros().len() }
-/// let dof = 6;
-/// let len = shared_types::with_dof!(dof, N => zeros::<N>(), else 0);
-/// assert_eq!(len, 6);
-/// ```
-#[macro_export]
-macro_rules! with_dof {
-    ($dof:expr, $n:ident => $body:expr, else $fallback:expr) => {
-        match $dof {
-            1 => {
-                const $n: usize = 1;
-                $body
-            }
-            2 => {
-                const $n: usize = 2;
-                $body
-            }
-            3 => {
-                const $n: usize = 3;
-                $body
-            }
-            4 => {
-                const $n: usize = 4;
-                $body
-            }
-            5 => {
-                const $n: usize = 5;
-                $body
-            }
-            6 => {
-                const $n: usize = 6;
-                $body
-            }
-            7 => {
-                const $n: usize = 7;
-                $body
-            }
-            _ => $fallback,
-        }
-    };
-}
 
 #[cfg(test)]
 mod tests {
@@ -293,7 +246,7 @@ mod tests {
         }
         for dof in 0..=8 {
             let got = crate::with_dof!(dof, K => n::<K>(), else 0);
-            assert_eq!(got, if (1..=MAX_DOF).contains(&dof) { dof } else { 0 });
+            assert_eq!(got, if (1..=crate::dof::MAX_DOF).contains(&dof) { dof } else { 0 });
         }
     }
 }
