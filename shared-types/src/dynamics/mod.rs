@@ -11,6 +11,7 @@
 //!   [`RigidArm::rnea`] (inverse dynamics), [`RigidArm::crba`] (`M(q)`), [`RigidArm::aba`]
 //!   (forward dynamics), [`RigidArm::bias`] (`h = C(q, v) v + g(q)`), [`RigidArm::gravity`]
 //!   (`g(q)`), [`RigidArm::kinetic_energy`], [`RigidArm::potential_energy`].
+//! * The run-time DOF is dispatched to `N` with [`with_dof!`](crate::with_dof) ([`crate::dof`]).
 //! * It implements [`crate::arm::ArmDynamics`]: `mass_matrix` is the CRBA, `bias` is `h`, and
 //!   `acceleration` is the ABA.
 //!
@@ -45,9 +46,6 @@ pub mod urdf;
 
 pub use arm::{AxisKind, Body, RigidArm};
 pub use urdf::{Chain, ChainJoint, ChainOptions, JointKind, JointLimits, LinkInfo, UrdfError, DEFAULT_GRAVITY};
-
-/// The largest DOF that [`with_dof!`](crate::with_dof) dispatches.
-pub use crate::dof::MAX_DOF;
 
 #[cfg(test)]
 mod tests {
@@ -248,7 +246,7 @@ mod tests {
         }
         for dof in 0..=8 {
             let got = crate::with_dof!(dof, K => n::<K>(), else 0);
-            assert_eq!(got, if (1..=MAX_DOF).contains(&dof) { dof } else { 0 });
+            assert_eq!(got, if (1..=crate::dof::MAX_DOF).contains(&dof) { dof } else { 0 });
         }
     }
 }
