@@ -206,4 +206,3 @@ fn target_input<const N: usize>(
 ) -> SVector<f64, N> {
     crate::numerics::lu_solve(br1, &(-ar1 * target)).unwrap_or_else(|| SVector::repeat(f64::NAN))
 }
-
