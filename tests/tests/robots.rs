@@ -143,7 +143,7 @@ fn per_joint_keys_are_checked_against_the_urdf() {
     let j = s.joints::<6>();
     assert_eq!(j.torque_max, Some(SVector::<f64, 6>::from([150.0, 150.0, 150.0, 28.0, 28.0, 28.0])));
     assert_eq!(j.qd_max[3], 3.2);
-    assert_eq!(j.q_max[2], 3.14159265359);
+    assert_eq!(j.q_max[2].to_string(), "3.14159265359", "the URDF elbow limit");
 }
 
 /// `variant.adapt_first`: on a boundary-layer case the two orders differ by O(h), and they

@@ -145,8 +145,14 @@ impl<'de> Deserialize<'de> for Cell {
     }
 }
 
+/// An array as written: numbers, or rows of numbers.
+enum Cells {
+    Numbers(Vec<f64>),
+    Rows(Vec<Vec<f64>>),
+}
+
 /// A number, an array of numbers, or an array of rows, as written.
-fn read_cells<'de, A: SeqAccess<'de>>(mut seq: A) -> Result<Result<Vec<f64>, Vec<Vec<f64>>>, A::Error> {
+fn read_cells<'de, A: SeqAccess<'de>>(mut seq: A) -> Result<Cells, A::Error> {
     let mut numbers = Vec::new();
     let mut rows = Vec::new();
     while let Some(c) = seq.next_element::<Cell>()? {
@@ -156,8 +162,8 @@ fn read_cells<'de, A: SeqAccess<'de>>(mut seq: A) -> Result<Result<Vec<f64>, Vec
         }
     }
     match (numbers.is_empty(), rows.is_empty()) {
-        (_, true) => Ok(Ok(numbers)),
-        (true, false) => Ok(Err(rows)),
+        (_, true) => Ok(Cells::Numbers(numbers)),
+        (true, false) => Ok(Cells::Rows(rows)),
         (false, false) => Err(de::Error::custom("mixes numbers and rows; give a number, a diagonal or rows")),
     }
 }
@@ -254,8 +260,8 @@ impl<'de> Deserialize<'de> for JointMatrix {
             }
             fn visit_seq<A: SeqAccess<'de>>(self, seq: A) -> Result<Self::Value, A::Error> {
                 Ok(match read_cells(seq)? {
-                    Ok(d) => JointMatrix::Diagonal(d),
-                    Err(r) => JointMatrix::Rows(r),
+                    Cells::Numbers(d) => JointMatrix::Diagonal(d),
+                    Cells::Rows(r) => JointMatrix::Rows(r),
                 })
             }
         }
@@ -280,7 +286,7 @@ impl GainMatrix {
             GainMatrix::Scaled(a, b) => (SMatrix::from_diagonal_element(*a), SMatrix::from_diagonal_element(*b)),
             GainMatrix::Rows(r) => {
                 let at = |i: usize, j: usize| r.get(i).and_then(|row| row.get(j)).copied().unwrap_or(f64::NAN);
-                (SMatrix::from_fn(|i, j| at(i, j)), SMatrix::from_fn(|i, j| at(i, j + N)))
+                (SMatrix::from_fn(at), SMatrix::from_fn(|i, j| at(i, j + N)))
             }
         }
     }
@@ -323,9 +329,9 @@ impl<'de> Deserialize<'de> for GainMatrix {
             }
             fn visit_seq<A: SeqAccess<'de>>(self, seq: A) -> Result<Self::Value, A::Error> {
                 match read_cells(seq)? {
-                    Ok(v) if v.len() == 2 => Ok(GainMatrix::Scaled(v[0], v[1])),
-                    Ok(v) => Err(de::Error::custom(format!("[k1, k2] takes 2 numbers, got {}", v.len()))),
-                    Err(r) => Ok(GainMatrix::Rows(r)),
+                    Cells::Numbers(v) if v.len() == 2 => Ok(GainMatrix::Scaled(v[0], v[1])),
+                    Cells::Numbers(v) => Err(de::Error::custom(format!("[k1, k2] takes 2 numbers, got {}", v.len()))),
+                    Cells::Rows(r) => Ok(GainMatrix::Rows(r)),
                 }
             }
         }

@@ -253,8 +253,8 @@ fn switch_report<const N: usize>(trace: &Trace<N>, sw: &crate::simulate::LawSwit
     let band = |from: usize, to: usize| -> Vec<f64> {
         let mut m = vec![0.0_f64; N];
         for r in &rows[from.min(rows.len())..to.min(rows.len())] {
-            for j in 0..N {
-                m[j] = m[j].max(r.e[j].abs());
+            for (m, e) in m.iter_mut().zip(r.e.iter()) {
+                *m = m.max(e.abs());
             }
         }
         m
