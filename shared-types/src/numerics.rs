@@ -165,18 +165,24 @@ pub fn induced_norm2<const N: usize>(a: &SMatrix<f64, N, N>) -> f64 {
         let rad = (0.25 * (p - r) * (p - r) + q * q).sqrt();
         (mean + rad).max(0.0).sqrt()
     } else {
-        // Power iteration on AᵀA (symmetric positive semi-definite), allocation-free.
+        // Power iteration on AᵀA (symmetric positive semi-definite), allocation-free, until the
+        // Rayleigh quotient settles to rounding (at most 200 steps).
         let ata = a.transpose() * a;
         let mut v = SVector::<f64, N>::repeat(1.0);
-        let mut lambda = 0.0;
+        let mut lambda = 0.0_f64;
         for _ in 0..200 {
             let w = ata * v;
             let n = w.norm();
             if n == 0.0 {
                 return 0.0;
             }
-            lambda = v.dot(&w) / v.dot(&v);
+            let next = v.dot(&w) / v.dot(&v);
             v = w / n;
+            let settled = (next - lambda).abs() <= 4.0 * f64::EPSILON * next.abs();
+            lambda = next;
+            if settled {
+                break;
+            }
         }
         lambda.max(0.0).sqrt()
     }
@@ -218,5 +224,12 @@ mod tests {
         let expected = svd.singular_values.max();
         assert!((induced_norm2(&a) - expected).abs() < 1e-12);
         assert!((induced_norm2(&Matrix2::identity()) - 1.0).abs() < 1e-15);
+        // The power iteration (N > 2) against the SVD, on an ill-conditioned 6×6.
+        let m = nalgebra::SMatrix::<f64, 6, 6>::from_fn(|i, j| {
+            1.0 / (1.0 + i as f64 + j as f64) + if i == j { 0.01 * (i + 1) as f64 } else { 0.0 }
+        });
+        let inv = m.try_inverse().unwrap();
+        let expected = inv.svd(false, false).singular_values.max();
+        assert!((induced_norm2(&inv) - expected).abs() <= 1e-12 * expected, "{} vs {expected}", induced_norm2(&inv));
     }
 }
