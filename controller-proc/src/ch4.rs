@@ -3,23 +3,7 @@
 
 use nalgebra::{SMatrix, SVector};
 use shared_types::arm::ArmDynamics;
-use shared_types::numerics::{
-    cholesky_lower, cholesky_solve, induced_norm2, lu_solve, octave_norm_mat, octave_norm_vec,
-};
-
-/// `M0 \ b` with `M0`'s Cholesky factor computed once per tick: exactly
-/// [`solve_spd`](shared_types::numerics::solve_spd) (Cholesky, else LU; NaN when singular).
-#[inline]
-fn solve_m0<const N: usize>(
-    m0: &SMatrix<f64, N, N>,
-    l: &Option<SMatrix<f64, N, N>>,
-    b: &SVector<f64, N>,
-) -> SVector<f64, N> {
-    match l {
-        Some(l) => cholesky_solve(l, b),
-        None => lu_solve(m0, b).unwrap_or(SVector::repeat(f64::NAN)),
-    }
-}
+use shared_types::numerics::{induced_norm2, octave_norm_mat, octave_norm_vec, solve_spd};
 use shared_types::scenario::{FirstTick, LawVariant, NormKind};
 
 use crate::law::{Branch, LawInput, LawOutput};
@@ -91,12 +75,12 @@ impl<const N: usize, A: ArmDynamics<N>> Ch4Law<N, A> {
 
     /// `‖C B M0⁻¹‖ = ‖C2 M0⁻¹‖` in the configured norm (reference note 12).
     #[inline]
-    fn norm_cbm0inv(&self, m0: &SMatrix<f64, N, N>, l: &Option<SMatrix<f64, N, N>>) -> f64 {
+    fn norm_cbm0inv(&self, m0: &SMatrix<f64, N, N>) -> f64 {
         let c2t = self.params.surface.c2.transpose();
         // (M0 \ C2ᵀ)ᵀ = C2 M0⁻¹, column by column.
         let mut x = SMatrix::<f64, N, N>::zeros();
         for j in 0..N {
-            let col = solve_m0(m0, l, &c2t.column(j).into_owned());
+            let col = solve_spd(m0, &c2t.column(j).into_owned()).unwrap_or(SVector::repeat(f64::NAN));
             x.set_column(j, &col);
         }
         let cbm0inv = x.transpose();
@@ -157,8 +141,7 @@ impl<const N: usize, A: ArmDynamics<N>> Ch4Law<N, A> {
         let m0 = self.nominal.mass_matrix(&x.q);
         let u1 = self.nominal_input(x, &m0);
         // (sᵀ C B M0⁻¹)ᵀ = M0⁻¹ C2ᵀ s, as the code's `spvar' * C * B / n_Mmatrix`.
-        let l0 = cholesky_lower(&m0);
-        let interim = solve_m0(&m0, &l0, &(p.surface.c2.transpose() * st.s));
+        let interim = solve_spd(&m0, &(p.surface.c2.transpose() * st.s)).unwrap_or(SVector::repeat(f64::NAN));
         let norm_interim = octave_norm_vec(&interim);
         // Eq. 4.17 "otherwise": only the compensator is zero, and the adaptation is frozen.
         if (norm_interim == 0.0 && !bounded) || (norm_interim != 0.0 && st.some_eps_zero()) {
@@ -166,7 +149,7 @@ impl<const N: usize, A: ArmDynamics<N>> Ch4Law<N, A> {
         }
         let nq = octave_norm_vec(&x.q);
         let nqd = octave_norm_vec(&x.qd);
-        let b_value = norm_s * self.norm_cbm0inv(&m0, &l0);
+        let b_value = norm_s * self.norm_cbm0inv(&m0);
         let b_before = self.b_hat;
         let (h, kappa, b) = (p.dt, p.kappa, &mut self.b_hat);
         b[0] += h * kappa[0] * b_value; // eq. 4.13

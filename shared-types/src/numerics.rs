@@ -165,24 +165,18 @@ pub fn induced_norm2<const N: usize>(a: &SMatrix<f64, N, N>) -> f64 {
         let rad = (0.25 * (p - r) * (p - r) + q * q).sqrt();
         (mean + rad).max(0.0).sqrt()
     } else {
-        // Power iteration on AᵀA (symmetric positive semi-definite), allocation-free, until the
-        // Rayleigh quotient settles to rounding (at most 200 steps).
+        // Power iteration on AᵀA (symmetric positive semi-definite), allocation-free.
         let ata = a.transpose() * a;
         let mut v = SVector::<f64, N>::repeat(1.0);
-        let mut lambda = 0.0_f64;
+        let mut lambda = 0.0;
         for _ in 0..200 {
             let w = ata * v;
             let n = w.norm();
             if n == 0.0 {
                 return 0.0;
             }
-            let next = v.dot(&w) / v.dot(&v);
+            lambda = v.dot(&w) / v.dot(&v);
             v = w / n;
-            let settled = (next - lambda).abs() <= 4.0 * f64::EPSILON * next.abs();
-            lambda = next;
-            if settled {
-                break;
-            }
         }
         lambda.max(0.0).sqrt()
     }

@@ -146,6 +146,26 @@ fn per_joint_keys_are_checked_against_the_urdf() {
     assert_eq!(j.q_max[2].to_string(), "3.14159265359", "the URDF elbow limit");
 }
 
+/// Chapter 4's nominal model from a second URDF: the plant's own URDF as `nominal_urdf` is the
+/// same model as `nominal_mass_scale = 1`, to the last bit; the default scale 0.8 differs.
+#[test]
+fn a_second_urdf_as_the_nominal_model() {
+    let file = root().join("scenarios/robots/ur5_ch4_bl.toml");
+    let load = |set: &[&str]| {
+        let mut v: Vec<String> = set.iter().map(|s| s.to_string()).collect();
+        v.push("duration=1.0".into());
+        supervisor::simulate::run::<6>(&Scenario::load(&file, &v).unwrap())
+    };
+    let same = load(&["ch4.nominal_urdf=\"../../robots/ur5/ur5_robot.urdf\""]);
+    let scale1 = load(&["ch4.nominal_mass_scale=1.0"]);
+    let default = load(&[]);
+    let u = |t: &supervisor::simulate::Trace<6>| t.rows.iter().map(|r| r.u).collect::<Vec<_>>();
+    assert_eq!(u(&same), u(&scale1));
+    assert_ne!(u(&same), u(&default));
+    let e = Scenario::load(&file, &["ch4.nominal_urdf=\"../../robots/panda/panda.urdf\"".into()]).unwrap_err();
+    assert_eq!(e.key(), "ch4.nominal_urdf", "a 7-joint nominal URDF for a 6-joint plant: {e}");
+}
+
 /// `variant.adapt_first`: on a boundary-layer case the two orders differ by O(h), and they
 /// agree as h → 0 (the difference halves with the tick).
 #[test]

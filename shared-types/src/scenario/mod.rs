@@ -1168,6 +1168,21 @@ impl Scenario {
         let path = absolute(path);
         self.arm = ArmInfo::from_urdf(&path, &self.plant).map_err(|e| ("plant.urdf".to_string(), e))?;
         self.plant.urdf = Some(path);
+        if let Some(n) = &self.ch4.nominal_urdf {
+            let nominal = ArmInfo::from_urdf(n, &self.plant).map_err(|e| ("ch4.nominal_urdf".to_string(), e))?;
+            if nominal.dof != self.arm.dof {
+                return Err((
+                    "ch4.nominal_urdf".into(),
+                    format!(
+                        "{} has {} moving joints, the plant's {} has {}",
+                        nominal.describe(),
+                        nominal.dof,
+                        self.arm.describe(),
+                        self.arm.dof
+                    ),
+                ));
+            }
+        }
         Ok(())
     }
 
