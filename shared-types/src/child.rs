@@ -7,11 +7,7 @@ use std::process::ExitCode;
 use crate::ipc::{put_text, validate_stack_name, Lifecycle};
 use crate::scenario::Scenario;
 use crate::stack::StackError;
-
-/// Exit code of a run that ended in a fault.
-pub const EXIT_FAULT: u8 = 1;
-/// Exit code of bad usage or bad input (including a set-up the stack refuses).
-pub const EXIT_USAGE: u8 = 2;
+use crate::Exit;
 
 /// Why a child process ends early.
 #[derive(Debug, thiserror::Error)]
@@ -32,10 +28,10 @@ impl From<String> for RunError {
 
 impl RunError {
     /// The process exit code for this error.
-    pub fn exit_code(&self) -> u8 {
+    pub fn exit_code(&self) -> Exit {
         match self {
-            RunError::Setup(_) => EXIT_USAGE,
-            RunError::Fault(_) => EXIT_FAULT,
+            RunError::Setup(_) => Exit::Usage,
+            RunError::Fault(_) => Exit::Fault,
         }
     }
 }
@@ -77,17 +73,17 @@ pub fn run_child(
     crate::signals::install();
     if let Err(e) = validate_stack_name(name) {
         eprintln!("{who}: error: {e}");
-        return ExitCode::from(EXIT_USAGE);
+        return ExitCode::from(Exit::Usage);
     }
     let scenario = match Scenario::load(scenario, set) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("{who}: error: {e}");
-            return ExitCode::from(EXIT_USAGE);
+            return ExitCode::from(Exit::Usage);
         }
     };
     match body(&scenario) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(()) => ExitCode::from(Exit::Success),
         Err(e) => {
             eprintln!("{who}: error: {e}");
             ExitCode::from(e.exit_code())

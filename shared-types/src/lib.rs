@@ -12,6 +12,7 @@ pub mod arm;
 pub mod child;
 pub mod dof;
 pub mod dynamics;
+pub mod exit;
 pub mod ipc;
 pub mod law_id;
 pub mod numerics;
@@ -22,4 +23,5 @@ pub mod signals;
 pub mod stack;
 pub mod urdf_arm;
 
+pub use exit::Exit;
 pub use law_id::LawId;

@@ -10,12 +10,9 @@ use std::time::{Duration, Instant};
 use shared_types::ipc::law_code::{law as law_of, of as law_code};
 use shared_types::ipc::{self, health, request_kind, run_state, ControlRequest, ControlResponse};
 use shared_types::stack::{create_node, list_stacks, node_alive, open_control, StackError};
-use shared_types::LawId;
+use shared_types::{Exit, LawId};
 
 use crate::run::stats::{from_wire, table};
-
-const EXIT_USAGE: u8 = 2;
-const EXIT_FAILED: u8 = 1;
 
 /// Why a request got no answer.
 #[derive(Debug, thiserror::Error)]
@@ -62,7 +59,7 @@ pub fn request(name: &str, req: ControlRequest, timeout: Duration) -> Result<Con
 
 fn fail(e: ClientError) -> ExitCode {
     eprintln!("error: {e}");
-    ExitCode::from(EXIT_USAGE)
+    ExitCode::from(Exit::Usage)
 }
 
 fn health_name(h: u32) -> &'static str {
@@ -101,7 +98,7 @@ pub fn switch(name: &str, law: LawId) -> ExitCode {
         }
         Ok(r) => {
             eprintln!("error: switch to {law} refused: {}", ipc::get_text(&r.message));
-            ExitCode::from(EXIT_FAILED)
+            ExitCode::from(Exit::Fault)
         }
         Err(e) => fail(e),
     }
@@ -162,7 +159,7 @@ pub fn stop(name: &str) -> ExitCode {
                 std::thread::sleep(Duration::from_millis(20));
             }
             eprintln!("error: `{name}` acknowledged the stop but has not finished after 60 s");
-            ExitCode::from(EXIT_FAILED)
+            ExitCode::from(Exit::Fault)
         }
         Err(e) => fail(e),
     }

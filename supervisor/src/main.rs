@@ -5,11 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use shared_types::scenario::Scenario;
-
-/// Exit code of a run that ended in a safety stop or failed checks.
-const EXIT_SAFETY: u8 = 1;
-/// Exit code of bad usage or bad input.
-const EXIT_USAGE: u8 = 2;
+use shared_types::Exit;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -88,7 +84,7 @@ fn init_logging() {
 fn load_scenario(path: &std::path::Path, set: &[String]) -> Result<Scenario, ExitCode> {
     Scenario::load(path, set).map_err(|e| {
         eprintln!("error: {e}");
-        ExitCode::from(EXIT_USAGE)
+        ExitCode::from(Exit::Usage)
     })
 }
 
@@ -104,13 +100,13 @@ fn simulate(scenario: PathBuf, out: PathBuf, set: Vec<String>, no_figures: bool)
             println!("wrote {}", out.display());
             if let Some(reason) = &summary.safety_stop {
                 eprintln!("safety stop: {reason}");
-                return ExitCode::from(EXIT_SAFETY);
+                return ExitCode::from(Exit::Fault);
             }
             ExitCode::SUCCESS
         }
         Err(e) => {
             eprintln!("error: {e}");
-            ExitCode::from(EXIT_USAGE)
+            ExitCode::from(Exit::Usage)
         }
     }
 }

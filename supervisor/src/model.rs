@@ -13,9 +13,9 @@ use std::process::ExitCode;
 
 use nalgebra::SVector;
 use serde_json::{json, Map, Value};
-use shared_types::child::EXIT_USAGE;
 use shared_types::dof::MAX_DOF;
 use shared_types::dynamics::{Chain, ChainOptions, RigidArm, DEFAULT_GRAVITY};
+use shared_types::Exit;
 
 /// Arguments of `supervisor model`.
 #[derive(clap::Args, Debug, Clone)]
@@ -64,7 +64,7 @@ pub fn run(args: ModelArgs) -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");
-            ExitCode::from(EXIT_USAGE)
+            ExitCode::from(Exit::Usage)
         }
     }
 }

@@ -738,7 +738,7 @@ pub fn peer(args: PeerArgs) -> ExitCode {
         }
         Err(e) => {
             eprintln!("bench-peer {}: error: {e}", args.kind.as_str());
-            ExitCode::from(1)
+            ExitCode::from(shared_types::Exit::Fault)
         }
     }
 }

@@ -23,14 +23,10 @@ use std::process::ExitCode;
 
 use shared_types::rt::{core_count, now_ns, WaitKind};
 use shared_types::scenario::Scenario;
+use shared_types::Exit;
 
 use self::floors::FloorConfig;
 use self::report::{BenchReport, Case, CaseKind, Machine, RtFacts, RunSettings};
-
-/// Exit code of a bench in which some case failed.
-const EXIT_FAILED: u8 = 1;
-/// Exit code of bad usage or bad input.
-const EXIT_USAGE: u8 = 2;
 
 /// Rates of a full run, Hz.
 pub const DEFAULT_RATES: [u32; 5] = [1000, 2000, 5000, 10_000, 20_000];
@@ -407,14 +403,14 @@ pub fn run(args: BenchArgs) -> ExitCode {
         Ok(p) => p,
         Err(e) => {
             eprintln!("error: {e}");
-            return ExitCode::from(EXIT_USAGE);
+            return ExitCode::from(Exit::Usage);
         }
     };
     let (report, failed) = match execute(&plan) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("error: {e}");
-            return ExitCode::from(EXIT_USAGE);
+            return ExitCode::from(Exit::Usage);
         }
     };
     let mut failed = failed;
@@ -428,7 +424,7 @@ pub fn run(args: BenchArgs) -> ExitCode {
     println!("wrote {}", plan.out.join("bench.json").display());
     if failed {
         eprintln!("bench: some cases failed; see their `error` in bench.json");
-        ExitCode::from(EXIT_FAILED)
+        ExitCode::from(Exit::Fault)
     } else {
         ExitCode::SUCCESS
     }

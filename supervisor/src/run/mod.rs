@@ -26,15 +26,12 @@ use shared_types::ipc::{
 use shared_types::rt::{now_ns, WaitKind};
 use shared_types::scenario::{Fallback, RunMode, Scenario};
 use shared_types::stack::{create_node, StackError, StackServices};
-use shared_types::{signals, LawId};
+use shared_types::{signals, Exit, LawId};
 
 use crate::output::summary::{Percentiles, RunStats, Summary};
 use crate::simulate::{LawSwitch, SafetyStop, Trace, TraceRow};
 use faults::{Enforce, FaultReport, FaultTracker};
 use stats::RunHistograms;
-
-const EXIT_FAULT: u8 = 1;
-const EXIT_USAGE: u8 = 2;
 
 /// How often the supervisor drains records and serves the CLI while a run goes on. The record
 /// buffer holds 65 536 ticks, so this costs no records; fewer wake-ups disturb the children less.
@@ -264,13 +261,13 @@ pub fn run(args: RunArgs) -> ExitCode {
     let name = args.name.clone().unwrap_or_else(fresh_name);
     if let Err(e) = ipc::validate_stack_name(&name) {
         eprintln!("error: --name: {e}");
-        return ExitCode::from(EXIT_USAGE);
+        return ExitCode::from(Exit::Usage);
     }
     let scenario = match resolve_scenario(&args) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("error: {e}");
-            return ExitCode::from(EXIT_USAGE);
+            return ExitCode::from(Exit::Usage);
         }
     };
     shared_types::with_dof!(scenario.dof(), N => match Supervisor::<N>::start(&args, name, scenario) {
@@ -281,7 +278,7 @@ pub fn run(args: RunArgs) -> ExitCode {
         }
     }, else {
         eprintln!("error: {} joints: tsm-rt is built for 1 to {}", scenario.dof(), shared_types::dof::MAX_DOF);
-        ExitCode::from(EXIT_USAGE)
+        ExitCode::from(Exit::Usage)
     })
 }
 
@@ -299,8 +296,8 @@ struct Supervisor<const N: usize> {
 }
 
 impl<const N: usize> Supervisor<N> {
-    fn start(args: &RunArgs, name: String, scenario: Scenario) -> Result<Self, (u8, String)> {
-        let usage = |m: String| (EXIT_USAGE, m);
+    fn start(args: &RunArgs, name: String, scenario: Scenario) -> Result<Self, (Exit, String)> {
+        let usage = |m: String| (Exit::Usage, m);
         crate::output::create_dir(&args.out).map_err(|e| usage(e.to_string()))?;
         let resolved = args.out.join("scenario.toml");
         let text = toml::to_string(&scenario).map_err(|e| usage(format!("cannot write the resolved scenario: {e}")))?;
@@ -431,14 +428,14 @@ impl<const N: usize> Supervisor<N> {
                 let msg = format!("{} exited during start-up ({})", c.role, c.exit.clone().unwrap_or_default());
                 self.kill_children();
                 eprintln!("error: {msg}");
-                return ExitCode::from(EXIT_USAGE);
+                return ExitCode::from(Exit::Usage);
             }
             if signals::stop_requested() || t_start.elapsed() > ready_timeout {
                 let why = if signals::stop_requested() { "interrupted" } else { "timed out" };
                 let waiting: Vec<&str> = self.children.iter().filter(|c| !c.ready).map(|c| c.role).collect();
                 self.kill_children();
                 eprintln!("error: start-up {why} waiting for {}", waiting.join(" and "));
-                return ExitCode::from(EXIT_USAGE);
+                return ExitCode::from(Exit::Usage);
             }
             self.serve(&ports, &mut pending_switches, &mut stop_sent, &hist);
             std::thread::sleep(Duration::from_millis(1));
@@ -765,7 +762,7 @@ impl<const N: usize> Supervisor<N> {
             .and_then(|()| summary.write(&self.out.join("summary.json")));
         if let Err(e) = written {
             eprintln!("error: {e}");
-            return ExitCode::from(EXIT_FAULT);
+            return ExitCode::from(Exit::Fault);
         }
         println!("{}", crate::output::summary::one_line(&summary));
         println!(
@@ -791,7 +788,7 @@ impl<const N: usize> Supervisor<N> {
         match &fault {
             Some(f) => {
                 eprintln!("safety stop: {f}");
-                ExitCode::from(EXIT_FAULT)
+                ExitCode::from(Exit::Fault)
             }
             None => ExitCode::SUCCESS,
         }
