@@ -6,6 +6,8 @@ use std::time::{Duration, Instant};
 use iceoryx2::config::Config;
 use iceoryx2::node::{Node, NodeBuilder, NodeState, NodeView};
 use iceoryx2::prelude::{CallbackProgression, NodeName, ServiceName, SignalHandlingMode};
+use iceoryx2::service::builder::publish_subscribe::{PublishSubscribeCreateError, PublishSubscribeOpenError};
+use iceoryx2::service::builder::request_response::{RequestResponseCreateError, RequestResponseOpenError};
 use iceoryx2::service::port_factory::{publish_subscribe, request_response};
 use iceoryx2::service::Service as _;
 
@@ -154,19 +156,73 @@ pub struct StackServices<const N: usize> {
     pub control: Option<ControlService>,
 }
 
-/// How an open or create failed, in the words of [`StackError`].
-fn classify(stack: &str, service: &str, ours: &str, debug: String) -> StackError {
-    if debug.contains("AlreadyExists") {
-        StackError::NameInUse(stack.to_string())
-    } else if debug.contains("IncompatibleTypes") {
-        let theirs = existing_payload_type(service).unwrap_or_else(|| "another type".into());
-        StackError::IncompatibleTypes { service: service.to_string(), ours: ours.to_string(), theirs }
-    } else if debug.contains("DoesNotExist") {
-        StackError::NoSuchStack(stack.to_string())
-    } else if debug.contains("OutOfMemory") || debug.contains("InsufficientMemory") || debug.contains("SharedMemory") {
-        StackError::OutOfMemory { service: service.to_string(), detail: debug }
-    } else {
-        StackError::Iox { what: format!("service {service}"), detail: debug }
+/// What an iceoryx2 service create or open error means for a stack.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Failure {
+    /// The service exists already (create).
+    AlreadyExists,
+    /// The service does not exist (open).
+    DoesNotExist,
+    /// The service exists with other payload types (open).
+    IncompatibleTypes,
+    /// Anything else.
+    Other,
+}
+
+/// The iceoryx2 service-builder errors, sorted into [`Failure`]s by variant.
+trait ServiceError: core::fmt::Debug {
+    /// What the error means for a stack.
+    fn failure(&self) -> Failure;
+}
+
+impl ServiceError for PublishSubscribeCreateError {
+    fn failure(&self) -> Failure {
+        match self {
+            PublishSubscribeCreateError::AlreadyExists => Failure::AlreadyExists,
+            _ => Failure::Other,
+        }
+    }
+}
+
+impl ServiceError for PublishSubscribeOpenError {
+    fn failure(&self) -> Failure {
+        match self {
+            PublishSubscribeOpenError::DoesNotExist => Failure::DoesNotExist,
+            PublishSubscribeOpenError::IncompatibleTypes => Failure::IncompatibleTypes,
+            _ => Failure::Other,
+        }
+    }
+}
+
+impl ServiceError for RequestResponseCreateError {
+    fn failure(&self) -> Failure {
+        match self {
+            RequestResponseCreateError::AlreadyExists => Failure::AlreadyExists,
+            _ => Failure::Other,
+        }
+    }
+}
+
+impl ServiceError for RequestResponseOpenError {
+    fn failure(&self) -> Failure {
+        match self {
+            RequestResponseOpenError::DoesNotExist => Failure::DoesNotExist,
+            RequestResponseOpenError::IncompatibleRequestOrResponseType => Failure::IncompatibleTypes,
+            _ => Failure::Other,
+        }
+    }
+}
+
+/// How an open or create of `service` failed, in the words of [`StackError`].
+fn classify(stack: &str, service: &str, ours: &str, e: &impl ServiceError) -> StackError {
+    match e.failure() {
+        Failure::AlreadyExists => StackError::NameInUse(stack.to_string()),
+        Failure::IncompatibleTypes => {
+            let theirs = existing_payload_type(service).unwrap_or_else(|| "another type".into());
+            StackError::IncompatibleTypes { service: service.to_string(), ours: ours.to_string(), theirs }
+        }
+        Failure::DoesNotExist => StackError::NoSuchStack(stack.to_string()),
+        Failure::Other => StackError::Iox { what: format!("service {service}"), detail: format!("{e:?}") },
     }
 }
 
@@ -185,9 +241,9 @@ macro_rules! pubsub {
                 .subscriber_max_buffer_size($buffer)
                 .enable_safe_overflow($overflow)
                 .create()
-                .map_err(|e| classify($stack, $name, ours, format!("{e:?}")))?
+                .map_err(|e| classify($stack, $name, ours, &e))?
         } else {
-            builder.open().map_err(|e| classify($stack, $name, ours, format!("{e:?}")))?
+            builder.open().map_err(|e| classify($stack, $name, ours, &e))?
         }
     }};
 }
@@ -201,11 +257,14 @@ impl<const N: usize> StackServices<N> {
             let sn = service_name(&names.control)?;
             let b = node.service_builder(&sn).request_response::<ControlRequest, ControlResponse>();
             let ours = core::any::type_name::<ControlRequest>();
-            let err = |e: String| classify(stack, &names.control, ours, e);
             Some(if create {
-                b.max_clients(16).max_servers(1).max_nodes(24).create().map_err(|e| err(format!("{e:?}")))?
+                b.max_clients(16)
+                    .max_servers(1)
+                    .max_nodes(24)
+                    .create()
+                    .map_err(|e| classify(stack, &names.control, ours, &e))?
             } else {
-                b.open().map_err(|e| err(format!("{e:?}")))?
+                b.open().map_err(|e| classify(stack, &names.control, ours, &e))?
             })
         } else {
             None
@@ -265,7 +324,7 @@ pub fn open_control(node: &Node<Ipc>, stack: &str) -> Result<ControlService, Sta
     node.service_builder(&sn)
         .request_response::<ControlRequest, ControlResponse>()
         .open()
-        .map_err(|e| classify(stack, &names.control, core::any::type_name::<ControlRequest>(), format!("{e:?}")))
+        .map_err(|e| classify(stack, &names.control, core::any::type_name::<ControlRequest>(), &e))
 }
 
 /// Liveness of the node `tsm-rt/<stack>/<role>`: `Some(true)` alive, `Some(false)` dead (its
