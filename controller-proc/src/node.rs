@@ -6,7 +6,7 @@
 //! It holds the [`Controller`] (both laws), the law switches waiting for their tick, and the
 //! faults the scenario injects into the controller.
 
-use shared_types::ipc::{self, law_code, ControllerCommand, StateSample, TorqueSample, NEXT_TICK};
+use shared_types::ipc::{self, BranchCode, ControllerCommand, LawCode, StateSample, TorqueSample, NEXT_TICK};
 use shared_types::reference::ReferencePoint;
 use shared_types::scenario::{FaultKind, Scenario};
 use shared_types::LawId;
@@ -15,22 +15,22 @@ use crate::law::Branch;
 use crate::Controller;
 
 /// The wire code of a branch.
-pub fn branch_code(b: Branch) -> u32 {
+pub fn branch_code(b: Branch) -> BranchCode {
     match b {
-        Branch::FirstTick => 0,
-        Branch::Otherwise => 1,
-        Branch::Switching => 2,
-        Branch::BoundaryLayer => 3,
+        Branch::FirstTick => BranchCode::FIRST_TICK,
+        Branch::Otherwise => BranchCode::OTHERWISE,
+        Branch::Switching => BranchCode::SWITCHING,
+        Branch::BoundaryLayer => BranchCode::BOUNDARY_LAYER,
     }
 }
 
-/// The branch of a wire code (`None`: no law output, e.g. a fallback's 255).
-pub fn branch_of(code: u32) -> Option<Branch> {
+/// The branch of a wire code (`None`: no law output, e.g. a fallback's [`BranchCode::NONE`]).
+pub fn branch_of(code: BranchCode) -> Option<Branch> {
     match code {
-        0 => Some(Branch::FirstTick),
-        1 => Some(Branch::Otherwise),
-        2 => Some(Branch::Switching),
-        3 => Some(Branch::BoundaryLayer),
+        BranchCode::FIRST_TICK => Some(Branch::FirstTick),
+        BranchCode::OTHERWISE => Some(Branch::Otherwise),
+        BranchCode::SWITCHING => Some(Branch::Switching),
+        BranchCode::BOUNDARY_LAYER => Some(Branch::BoundaryLayer),
         _ => None,
     }
 }
@@ -170,7 +170,7 @@ impl<const N: usize> ControllerNode<N> {
 
     /// Queues a law switch: for a given tick, or for the next tick boundary.
     pub fn command(&mut self, c: &ControllerCommand) {
-        if let Some(law) = law_code::law(c.law) {
+        if let Some(law) = c.law.law() {
             if c.at_tick == NEXT_TICK {
                 self.next_tick_switch = Some(law);
             } else {
@@ -226,7 +226,7 @@ impl<const N: usize> ControllerNode<N> {
             t_state_received_ns: t_recv_ns,
             t_torque_sent_ns: 0,
             compute_ns,
-            law: law_code::of(out.law),
+            law: LawCode::of(out.law),
             branch: branch_code(out.branch),
             saturated: u32::from(out.saturated),
             reserved: 0,

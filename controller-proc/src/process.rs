@@ -13,7 +13,7 @@ use std::time::Duration;
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use shared_types::child::{core_for, RunError};
-use shared_types::ipc::{self, lifecycle_event, Lifecycle, StateSample, TorqueSample};
+use shared_types::ipc::{self, Lifecycle, LifecycleEvent, StateSample, TorqueSample};
 use shared_types::rt::{now_ns, setup_realtime, WaitStrategy};
 use shared_types::scenario::{RunMode, Scenario};
 use shared_types::stack::{create_node, StackServices};
@@ -51,8 +51,8 @@ pub struct ControllerArgs {
     pub resume_after_tick: Option<u64>,
 }
 
-fn lifecycle(event: u32, detail: &str) -> Lifecycle {
-    shared_types::child::lifecycle(ipc::role::CONTROLLER, event, detail)
+fn lifecycle(event: LifecycleEvent, detail: &str) -> Lifecycle {
+    shared_types::child::lifecycle(ipc::Role::CONTROLLER, event, detail)
 }
 
 /// Runs `controller-proc` until the plant's last state or a stop.
@@ -90,7 +90,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
     let period_ns = (s.dt * 1e9).round() as u64;
     let detail =
         format!("ready: core {:?}, fifo {:?}, mlock {}", setup.pinned_core, setup.fifo_priority, setup.mlocked);
-    let _ = life_pub.send_copy(lifecycle(lifecycle_event::READY, &detail));
+    let _ = life_pub.send_copy(lifecycle(LifecycleEvent::READY, &detail));
 
     let idle_ns = (args.idle_timeout.unwrap_or(s.safety.heartbeat_timeout_ms * 1e-3) * 1e9) as u64;
     let start_deadline = now_ns() + (args.start_timeout * 1e9) as u64;
@@ -174,11 +174,11 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
     let sends = answered.saturating_sub(2);
     let (event, detail) = match &outcome {
         Ok(why) => (
-            lifecycle_event::EXITING,
+            LifecycleEvent::EXITING,
             format!("{why}; {answered} ticks; iceoryx2 sends {sends}; steady-state allocations {steady}"),
         ),
         Err(e) => (
-            lifecycle_event::FAILED,
+            LifecycleEvent::FAILED,
             format!("{e}; {answered} ticks; iceoryx2 sends {sends}; steady-state allocations {steady}"),
         ),
     };

@@ -15,7 +15,7 @@
 //! Nothing here allocates, locks, logs or reads a clock: the caller passes the times.
 
 use nalgebra::SVector;
-use shared_types::ipc::{self, fallback_code, miss_code, StateSample, TickRecord, TorqueSample};
+use shared_types::ipc::{self, BranchCode, FallbackCode, MissCode, StateSample, TickRecord, TorqueSample};
 use shared_types::reference::ReferenceGenerator;
 use shared_types::scenario::{Fallback, Scenario};
 
@@ -107,7 +107,7 @@ impl<const N: usize> PlantNode<N> {
             qd_max: j.qd_max,
             safe_stop_ticks: (scenario.safety.safe_stop_s / scenario.dt).ceil().max(1.0) as u64,
             last_u: SVector::zeros(),
-            last_torque: TorqueSample { law: ipc::law_code::of(scenario.law), ..TorqueSample::default() },
+            last_torque: TorqueSample { law: ipc::LawCode::of(scenario.law), ..TorqueSample::default() },
             last_applied: (u64::MAX, 0),
             safe_stop: None,
             seq: 0,
@@ -245,10 +245,10 @@ impl<const N: usize> PlantNode<N> {
         let u = match self.got {
             _ if self.safe_stop.is_some() => {
                 rec.law = self.last_torque.law;
-                rec.branch = 255;
+                rec.branch = BranchCode::NONE;
                 rec.k_hat = self.last_torque.k_hat;
                 rec.b_hat = self.last_torque.b_hat;
-                rec.fallback = fallback_code::DAMPING;
+                rec.fallback = FallbackCode::DAMPING;
                 -self.damping.component_mul(&x.qd)
             }
             Some(t) => {
@@ -261,25 +261,25 @@ impl<const N: usize> PlantNode<N> {
                 rec.s = t.s;
                 rec.k_hat = t.k_hat;
                 rec.b_hat = t.b_hat;
-                rec.fallback = fallback_code::NONE;
-                rec.miss = miss_code::NONE;
+                rec.fallback = FallbackCode::NONE;
+                rec.miss = MissCode::NONE;
                 self.last_torque = t;
                 self.last_applied = (t.tick, t.state_seq);
                 SVector::from(t.u)
             }
             None => {
-                rec.miss = if self.non_finite { miss_code::NON_FINITE } else { miss_code::NO_TORQUE };
+                rec.miss = if self.non_finite { MissCode::NON_FINITE } else { MissCode::NO_TORQUE };
                 if lockstep_timeout && !self.non_finite {
                     rec.flags |= ipc::RECORD_LOCKSTEP_TIMEOUT;
                 }
                 rec.law = self.last_torque.law;
-                rec.branch = 255;
+                rec.branch = BranchCode::NONE;
                 rec.k_hat = self.last_torque.k_hat;
                 rec.b_hat = self.last_torque.b_hat;
                 let (code, u) = match self.fallback {
-                    Fallback::Hold => (fallback_code::HOLD, self.last_u),
-                    Fallback::Zero => (fallback_code::ZERO, SVector::zeros()),
-                    Fallback::Damping => (fallback_code::DAMPING, -self.damping.component_mul(&x.qd)),
+                    Fallback::Hold => (FallbackCode::HOLD, self.last_u),
+                    Fallback::Zero => (FallbackCode::ZERO, SVector::zeros()),
+                    Fallback::Damping => (FallbackCode::DAMPING, -self.damping.component_mul(&x.qd)),
                 };
                 rec.fallback = code;
                 u

@@ -22,7 +22,7 @@ use std::time::Duration;
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use nalgebra::SVector;
 use shared_types::child::{core_for, RunError};
-use shared_types::ipc::{self, lifecycle_event, plant_cmd, Lifecycle, StateSample};
+use shared_types::ipc::{self, Lifecycle, LifecycleEvent, PlantCmd, StateSample};
 use shared_types::rt::{now_ns, setup_realtime, WaitStrategy};
 use shared_types::scenario::{RunMode, Scenario};
 use shared_types::stack::{create_node, StackServices};
@@ -52,8 +52,8 @@ pub struct PlantArgs {
     pub start_timeout: f64,
 }
 
-fn lifecycle(event: u32, detail: &str) -> Lifecycle {
-    shared_types::child::lifecycle(ipc::role::PLANT, event, detail)
+fn lifecycle(event: LifecycleEvent, detail: &str) -> Lifecycle {
+    shared_types::child::lifecycle(ipc::Role::PLANT, event, detail)
 }
 
 /// Runs `plant-proc` to the end of the scenario or a stop.
@@ -118,20 +118,20 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
         "ready: core {:?}, fifo {:?}, mlock {}, deadline {} ns",
         setup.pinned_core, setup.fifo_priority, setup.mlocked, deadline_ns
     );
-    let _ = life_pub.send_copy(lifecycle(lifecycle_event::READY, &detail));
+    let _ = life_pub.send_copy(lifecycle(LifecycleEvent::READY, &detail));
 
     // Wait for START (the supervisor sends it once both children are ready).
     let start_deadline = now_ns() + (args.start_timeout * 1e9) as u64;
     let t0 = loop {
         if signals::stop_requested() {
-            let _ = life_pub.send_copy(lifecycle(lifecycle_event::EXITING, "stopped before start"));
+            let _ = life_pub.send_copy(lifecycle(LifecycleEvent::EXITING, "stopped before start"));
             return Ok(());
         }
         if let Ok(Some(cmd)) = cmd_sub.receive() {
             match cmd.kind {
-                plant_cmd::START => break if cmd.t0_ns == 0 { now_ns() } else { cmd.t0_ns },
-                plant_cmd::STOP => {
-                    let _ = life_pub.send_copy(lifecycle(lifecycle_event::EXITING, "stopped before start"));
+                PlantCmd::START => break if cmd.t0_ns == 0 { now_ns() } else { cmd.t0_ns },
+                PlantCmd::STOP => {
+                    let _ = life_pub.send_copy(lifecycle(LifecycleEvent::EXITING, "stopped before start"));
                     return Ok(());
                 }
                 _ => {}
@@ -139,7 +139,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
         }
         if now_ns() > start_deadline {
             let msg = "no START from the supervisor";
-            let _ = life_pub.send_copy(lifecycle(lifecycle_event::FAILED, msg));
+            let _ = life_pub.send_copy(lifecycle(LifecycleEvent::FAILED, msg));
             return Err(RunError::Fault(msg.into()));
         }
         std::thread::sleep(Duration::from_millis(1));
@@ -164,8 +164,8 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
         while let Ok(Some(cmd)) = cmd_sub.receive() {
             last_heartbeat = now_ns();
             match cmd.kind {
-                plant_cmd::STOP => stop = true,
-                plant_cmd::SAFE_STOP => pnode.request_safe_stop(k, ipc::RECORD_SAFE_STOP),
+                PlantCmd::STOP => stop = true,
+                PlantCmd::SAFE_STOP => pnode.request_safe_stop(k, ipc::RECORD_SAFE_STOP),
                 _ => {}
             }
         }
@@ -222,7 +222,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
         Ok(()) => format!("done; iceoryx2 sends {sends_steady}; steady-state allocations {steady}"),
         Err(e) => format!("{e}; iceoryx2 sends {sends_steady}; steady-state allocations {steady}"),
     };
-    let event = if outcome.is_ok() { lifecycle_event::EXITING } else { lifecycle_event::FAILED };
+    let event = if outcome.is_ok() { LifecycleEvent::EXITING } else { LifecycleEvent::FAILED };
     let _ = life_pub.send_copy(lifecycle(event, &detail));
     // Give the subscribers a moment to take the last samples before the ports go away.
     std::thread::sleep(Duration::from_millis(20));

@@ -4,7 +4,7 @@
 use std::path::Path;
 use std::process::ExitCode;
 
-use crate::ipc::{put_text, validate_stack_name, Lifecycle};
+use crate::ipc::{put_text, validate_stack_name, Lifecycle, LifecycleEvent, Role};
 use crate::scenario::Scenario;
 use crate::stack::StackError;
 use crate::Exit;
@@ -37,7 +37,7 @@ impl RunError {
 }
 
 /// A lifecycle message of this process.
-pub fn lifecycle(role: u32, event: u32, detail: &str) -> Lifecycle {
+pub fn lifecycle(role: Role, event: LifecycleEvent, detail: &str) -> Lifecycle {
     let mut l = Lifecycle { role, event, pid: std::process::id(), ..Lifecycle::default() };
     put_text(&mut l.detail, detail);
     l

@@ -17,6 +17,8 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
+use crate::LawId;
+
 /// Version of the sample layouts; part of every type name, so incompatible builds refuse
 /// each other with a clear `IncompatibleTypes` instead of misreading bytes.
 pub const LAYOUT_VERSION: u32 = 2;
@@ -41,6 +43,50 @@ macro_rules! zero_copy_send_per_dof {
                     concat!($base, "/dof7"),
                 ];
                 NAMES[N]
+            }
+        }
+    };
+}
+
+/// A wire code that is not one of its type's values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("unknown {what} code {code}")]
+pub struct UnknownCode {
+    /// Which code table.
+    pub what: &'static str,
+    /// The number received.
+    pub code: u32,
+}
+
+/// Defines a `#[repr(transparent)]` wire code over `u32`, its named values, and its
+/// `TryFrom<u32>` / `From<_> for u32` conversions.
+macro_rules! wire_code {
+    ($(#[$meta:meta])* $name:ident, $what:literal { $($(#[$vmeta:meta])* $value:ident = $n:expr),+ $(,)? }) => {
+        $(#[$meta])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+        #[repr(transparent)]
+        pub struct $name(u32);
+
+        // SAFETY: `#[repr(transparent)]` over a `u32`: plain bytes, no pointers.
+        unsafe impl ZeroCopySend for $name {}
+
+        impl $name {
+            $($(#[$vmeta])* pub const $value: Self = Self($n);)+
+        }
+
+        impl TryFrom<u32> for $name {
+            type Error = UnknownCode;
+            fn try_from(code: u32) -> Result<Self, UnknownCode> {
+                match code {
+                    $($n => Ok(Self::$value),)+
+                    _ => Err(UnknownCode { what: $what, code }),
+                }
+            }
+        }
+
+        impl From<$name> for u32 {
+            fn from(c: $name) -> u32 {
+                c.0
             }
         }
     };
@@ -103,30 +149,54 @@ impl<const N: usize> Default for StateSample<N> {
     }
 }
 
-/// Law codes on the wire.
-pub mod law_code {
-    use crate::LawId;
+wire_code! {
+    /// A law on the wire.
+    LawCode, "law" {
+        /// Chapter 3.
+        CH3 = 3,
+        /// Chapter 4.
+        CH4 = 4,
+    }
+}
 
-    /// Chapter 3.
-    pub const CH3: u32 = 3;
-    /// Chapter 4.
-    pub const CH4: u32 = 4;
-
+impl LawCode {
     /// The wire code of a law.
-    pub const fn of(law: LawId) -> u32 {
+    pub const fn of(law: LawId) -> Self {
         match law {
-            LawId::Ch3 => CH3,
-            LawId::Ch4 => CH4,
+            LawId::Ch3 => Self::CH3,
+            LawId::Ch4 => Self::CH4,
         }
     }
 
-    /// The law of a wire code.
-    pub const fn law(code: u32) -> Option<LawId> {
-        match code {
-            CH3 => Some(LawId::Ch3),
-            CH4 => Some(LawId::Ch4),
+    /// The law of this code (`None` for a code that names no law).
+    pub const fn law(self) -> Option<LawId> {
+        match self.0 {
+            3 => Some(LawId::Ch3),
+            4 => Some(LawId::Ch4),
             _ => None,
         }
+    }
+}
+
+impl From<LawId> for LawCode {
+    fn from(law: LawId) -> Self {
+        Self::of(law)
+    }
+}
+
+wire_code! {
+    /// The branch of the law that produced a torque (Chapter 3/4 switching logic), or none.
+    BranchCode, "branch" {
+        /// The first tick (no previous state).
+        FIRST_TICK = 0,
+        /// The law's ordinary branch.
+        OTHERWISE = 1,
+        /// The switching branch.
+        SWITCHING = 2,
+        /// Inside the boundary layer.
+        BOUNDARY_LAYER = 3,
+        /// No law output (the plant applied a fallback).
+        NONE = 255,
     }
 }
 
@@ -152,10 +222,10 @@ pub struct TorqueSample<const N: usize> {
     pub t_torque_sent_ns: u64,
     /// Time spent in the law step, ns.
     pub compute_ns: u64,
-    /// The law that produced `u` ([`law_code`]).
-    pub law: u32,
-    /// The law's branch (0 first tick, 1 otherwise, 2 switching, 3 boundary layer).
-    pub branch: u32,
+    /// The law that produced `u`.
+    pub law: LawCode,
+    /// The law's branch.
+    pub branch: BranchCode,
     /// 1 when the torque limit clipped `u`.
     pub saturated: u32,
     /// Padding.
@@ -176,34 +246,38 @@ impl<const N: usize> Default for TorqueSample<N> {
             t_state_received_ns: 0,
             t_torque_sent_ns: 0,
             compute_ns: 0,
-            law: 0,
-            branch: 0,
+            law: LawCode::default(),
+            branch: BranchCode::default(),
             saturated: 0,
             reserved: 0,
         }
     }
 }
 
-/// What the plant applied when no valid torque arrived in time.
-pub mod fallback_code {
-    /// A valid torque for this tick arrived in time: none.
-    pub const NONE: u32 = 0;
-    /// Held the last applied torque.
-    pub const HOLD: u32 = 1;
-    /// Applied zero torque.
-    pub const ZERO: u32 = 2;
-    /// Applied a damping torque `−D q̇`.
-    pub const DAMPING: u32 = 3;
+wire_code! {
+    /// What the plant applied when no valid torque arrived in time.
+    FallbackCode, "fallback" {
+        /// A valid torque for this tick arrived in time: none.
+        NONE = 0,
+        /// Held the last applied torque.
+        HOLD = 1,
+        /// Applied zero torque.
+        ZERO = 2,
+        /// Applied a damping torque `−D q̇`.
+        DAMPING = 3,
+    }
 }
 
-/// Why a tick missed its deadline.
-pub mod miss_code {
-    /// No miss.
-    pub const NONE: u32 = 0;
-    /// No torque for this tick arrived before the deadline.
-    pub const NO_TORQUE: u32 = 1;
-    /// The torque for this tick was not finite.
-    pub const NON_FINITE: u32 = 2;
+wire_code! {
+    /// Why a tick missed its deadline.
+    MissCode, "miss" {
+        /// No miss.
+        NONE = 0,
+        /// No torque for this tick arrived before the deadline.
+        NO_TORQUE = 1,
+        /// The torque for this tick was not finite.
+        NON_FINITE = 2,
+    }
 }
 
 /// Flag of [`TickRecord::flags`]: the last record of the run.
@@ -257,16 +331,16 @@ pub struct TickRecord<const N: usize> {
     pub stale: u32,
     /// Torques discarded because they repeated one already taken.
     pub duplicate: u32,
-    /// Law of the applied torque ([`law_code`]; the last known under a fallback).
-    pub law: u32,
-    /// Branch of the law (as [`TorqueSample::branch`]; 255 under a fallback).
-    pub branch: u32,
+    /// Law of the applied torque (the last known under a fallback).
+    pub law: LawCode,
+    /// Branch of the law (as [`TorqueSample::branch`]; [`BranchCode::NONE`] under a fallback).
+    pub branch: BranchCode,
     /// 1 when the torque limit clipped `u`.
     pub saturated: u32,
-    /// [`fallback_code`].
-    pub fallback: u32,
-    /// [`miss_code`].
-    pub miss: u32,
+    /// What the plant applied instead of a torque, if anything.
+    pub fallback: FallbackCode,
+    /// Why the tick missed its deadline, if it did.
+    pub miss: MissCode,
     /// [`RECORD_LAST`].
     pub flags: u32,
 }
@@ -294,26 +368,28 @@ impl<const N: usize> Default for TickRecord<N> {
             compute_ns: 0,
             stale: 0,
             duplicate: 0,
-            law: 0,
-            branch: 0,
+            law: LawCode::default(),
+            branch: BranchCode::default(),
             saturated: 0,
-            fallback: 0,
-            miss: 0,
+            fallback: FallbackCode::NONE,
+            miss: MissCode::NONE,
             flags: 0,
         }
     }
 }
 
-/// Commands from the supervisor to the plant.
-pub mod plant_cmd {
-    /// Start ticking (sent once both children are ready).
-    pub const START: u32 = 1;
-    /// Stop after the current tick.
-    pub const STOP: u32 = 2;
-    /// The supervisor is alive (sent every 100 ms).
-    pub const HEARTBEAT: u32 = 3;
-    /// Bring the arm to rest, then end the run.
-    pub const SAFE_STOP: u32 = 4;
+wire_code! {
+    /// A command from the supervisor to the plant.
+    PlantCmd, "plant command" {
+        /// Start ticking (sent once both children are ready).
+        START = 1,
+        /// Stop after the current tick.
+        STOP = 2,
+        /// The supervisor is alive (sent every 100 ms).
+        HEARTBEAT = 3,
+        /// Bring the arm to rest, then end the run.
+        SAFE_STOP = 4,
+    }
 }
 
 /// A command from the supervisor to `plant-proc`.
@@ -321,8 +397,8 @@ pub mod plant_cmd {
 #[type_name("tsm-rt/PlantCommand/v1")]
 #[repr(C)]
 pub struct PlantCommand {
-    /// [`plant_cmd`].
-    pub kind: u32,
+    /// What to do.
+    pub kind: PlantCmd,
     /// Padding.
     pub reserved: u32,
     /// CLOCK_MONOTONIC ns at which tick 0 is scheduled (START; 0 = as soon as received).
@@ -337,8 +413,8 @@ pub const NEXT_TICK: u64 = u64::MAX;
 #[type_name("tsm-rt/ControllerCommand/v1")]
 #[repr(C)]
 pub struct ControllerCommand {
-    /// Law to switch to ([`law_code`]).
-    pub law: u32,
+    /// Law to switch to.
+    pub law: LawCode,
     /// Padding.
     pub reserved: u32,
     /// First tick of the new law, or [`NEXT_TICK`].
@@ -347,22 +423,26 @@ pub struct ControllerCommand {
     pub id: u64,
 }
 
-/// Roles of the processes of a stack.
-pub mod role {
-    /// `plant-proc`.
-    pub const PLANT: u32 = 1;
-    /// `controller-proc`.
-    pub const CONTROLLER: u32 = 2;
+wire_code! {
+    /// The role of a process of a stack.
+    Role, "role" {
+        /// `plant-proc`.
+        PLANT = 1,
+        /// `controller-proc`.
+        CONTROLLER = 2,
+    }
 }
 
-/// Lifecycle events.
-pub mod lifecycle_event {
-    /// Ports open; waiting for START (plant) or state samples (controller).
-    pub const READY: u32 = 1;
-    /// Leaving normally.
-    pub const EXITING: u32 = 2;
-    /// Leaving because of an error; `detail` says why.
-    pub const FAILED: u32 = 3;
+wire_code! {
+    /// A lifecycle event of a child process.
+    LifecycleEvent, "lifecycle event" {
+        /// Ports open; waiting for START (plant) or state samples (controller).
+        READY = 1,
+        /// Leaving normally.
+        EXITING = 2,
+        /// Leaving because of an error; `detail` says why.
+        FAILED = 3,
+    }
 }
 
 /// Length of the fixed text fields.
@@ -373,10 +453,10 @@ pub const TEXT_LEN: usize = 160;
 #[type_name("tsm-rt/Lifecycle/v1")]
 #[repr(C)]
 pub struct Lifecycle {
-    /// [`role`].
-    pub role: u32,
-    /// [`lifecycle_event`].
-    pub event: u32,
+    /// Who sends it.
+    pub role: Role,
+    /// What happened.
+    pub event: LifecycleEvent,
     /// The child's process id.
     pub pid: u32,
     /// Padding.
@@ -387,7 +467,7 @@ pub struct Lifecycle {
 
 impl Default for Lifecycle {
     fn default() -> Self {
-        Self { role: 0, event: 0, pid: 0, reserved: 0, detail: [0; TEXT_LEN] }
+        Self { role: Role::default(), event: LifecycleEvent::default(), pid: 0, reserved: 0, detail: [0; TEXT_LEN] }
     }
 }
 
@@ -407,16 +487,18 @@ pub fn get_text(field: &[u8; TEXT_LEN]) -> String {
     String::from_utf8_lossy(&field[..end]).into_owned()
 }
 
-/// Requests of the CLI verbs.
-pub mod request_kind {
-    /// `status`.
-    pub const STATUS: u32 = 1;
-    /// `stats`.
-    pub const STATS: u32 = 2;
-    /// `switch`.
-    pub const SWITCH: u32 = 3;
-    /// `stop`.
-    pub const STOP: u32 = 4;
+wire_code! {
+    /// The request of a CLI verb.
+    RequestKind, "request" {
+        /// `status`.
+        STATUS = 1,
+        /// `stats`.
+        STATS = 2,
+        /// `switch`.
+        SWITCH = 3,
+        /// `stop`.
+        STOP = 4,
+    }
 }
 
 /// A CLI verb's request to a running supervisor.
@@ -424,10 +506,10 @@ pub mod request_kind {
 #[type_name("tsm-rt/ControlRequest/v1")]
 #[repr(C)]
 pub struct ControlRequest {
-    /// [`request_kind`].
-    pub kind: u32,
-    /// Law for SWITCH ([`law_code`]).
-    pub law: u32,
+    /// Which verb.
+    pub kind: RequestKind,
+    /// Law for SWITCH.
+    pub law: LawCode,
 }
 
 /// Percentiles p50, p90, p99, p99.9, p99.99, max, in ns, and the sample count.
@@ -441,26 +523,30 @@ pub struct WirePercentiles {
     pub count: u64,
 }
 
-/// Process health codes.
-pub mod health {
-    /// Not started yet.
-    pub const STARTING: u32 = 0;
-    /// Running.
-    pub const ALIVE: u32 = 1;
-    /// Exited normally.
-    pub const EXITED: u32 = 2;
-    /// Died or failed.
-    pub const DEAD: u32 = 3;
+wire_code! {
+    /// The health of a child process.
+    Health, "health" {
+        /// Not started yet.
+        STARTING = 0,
+        /// Running.
+        ALIVE = 1,
+        /// Exited normally.
+        EXITED = 2,
+        /// Died or failed.
+        DEAD = 3,
+    }
 }
 
-/// Run states.
-pub mod run_state {
-    /// Children starting.
-    pub const STARTING: u32 = 0;
-    /// Ticking.
-    pub const RUNNING: u32 = 1;
-    /// Finished or stopping.
-    pub const STOPPING: u32 = 2;
+wire_code! {
+    /// The state of a run.
+    RunState, "run state" {
+        /// Children starting.
+        STARTING = 0,
+        /// Ticking.
+        RUNNING = 1,
+        /// Finished or stopping.
+        STOPPING = 2,
+    }
 }
 
 /// The supervisor's answer to a [`ControlRequest`].
@@ -470,14 +556,14 @@ pub mod run_state {
 pub struct ControlResponse {
     /// 1 when the request was carried out.
     pub ok: u32,
-    /// [`run_state`].
-    pub state: u32,
-    /// Active law ([`law_code`]).
-    pub active_law: u32,
-    /// `plant-proc` [`health`].
-    pub plant_health: u32,
-    /// `controller-proc` [`health`].
-    pub controller_health: u32,
+    /// State of the run.
+    pub state: RunState,
+    /// Active law.
+    pub active_law: LawCode,
+    /// `plant-proc`'s health.
+    pub plant_health: Health,
+    /// `controller-proc`'s health.
+    pub controller_health: Health,
     /// 1 for real-time mode, 0 for lockstep.
     pub realtime: u32,
     /// Last tick recorded.
@@ -508,10 +594,10 @@ impl Default for ControlResponse {
     fn default() -> Self {
         Self {
             ok: 0,
-            state: 0,
-            active_law: 0,
-            plant_health: 0,
-            controller_health: 0,
+            state: RunState::default(),
+            active_law: LawCode::default(),
+            plant_health: Health::default(),
+            controller_health: Health::default(),
             realtime: 0,
             tick: 0,
             ticks_total: 0,
@@ -613,6 +699,18 @@ mod tests {
         assert!(get_text(&f).chars().all(|c| c == 'δ'));
         put_text(&mut f, "ok");
         assert_eq!(get_text(&f), "ok");
+    }
+
+    #[test]
+    fn wire_codes_round_trip() {
+        assert_eq!(LawCode::try_from(4), Ok(LawCode::CH4));
+        assert_eq!(u32::from(LawCode::of(LawId::Ch3)), 3);
+        assert_eq!(LawCode::CH4.law(), Some(LawId::Ch4));
+        assert_eq!(LawCode::default().law(), None);
+        assert_eq!(u32::from(BranchCode::NONE), 255);
+        assert_eq!(PlantCmd::try_from(4), Ok(PlantCmd::SAFE_STOP));
+        assert_eq!(Health::try_from(9), Err(UnknownCode { what: "health", code: 9 }));
+        assert_eq!(std::mem::size_of::<Health>(), 4);
     }
 
     #[test]

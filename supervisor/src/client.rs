@@ -7,8 +7,7 @@
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use shared_types::ipc::law_code::{law as law_of, of as law_code};
-use shared_types::ipc::{self, health, request_kind, run_state, ControlRequest, ControlResponse};
+use shared_types::ipc::{self, ControlRequest, ControlResponse, Health, LawCode, RequestKind, RunState};
 use shared_types::stack::{create_node, list_stacks, node_alive, open_control, StackError};
 use shared_types::{Exit, LawId};
 
@@ -62,30 +61,30 @@ fn fail(e: ClientError) -> ExitCode {
     ExitCode::from(Exit::Usage)
 }
 
-fn health_name(h: u32) -> &'static str {
+fn health_name(h: Health) -> &'static str {
     match h {
-        health::STARTING => "starting",
-        health::ALIVE => "alive",
-        health::EXITED => "exited",
+        Health::STARTING => "starting",
+        Health::ALIVE => "alive",
+        Health::EXITED => "exited",
         _ => "dead",
     }
 }
 
-fn state_name(s: u32) -> &'static str {
+fn state_name(s: RunState) -> &'static str {
     match s {
-        run_state::STARTING => "starting",
-        run_state::RUNNING => "running",
+        RunState::STARTING => "starting",
+        RunState::RUNNING => "running",
         _ => "stopping",
     }
 }
 
-fn law_name(code: u32) -> String {
-    law_of(code).map_or("?".into(), |l| l.to_string())
+fn law_name(code: LawCode) -> String {
+    code.law().map_or("?".into(), |l| l.to_string())
 }
 
 /// `supervisor switch --name NAME --law LAW`: prints the tick at which the law took effect.
 pub fn switch(name: &str, law: LawId) -> ExitCode {
-    let req = ControlRequest { kind: request_kind::SWITCH, law: law_code(law) };
+    let req = ControlRequest { kind: RequestKind::SWITCH, law: LawCode::of(law) };
     match request(name, req, Duration::from_secs(5)) {
         Ok(r) if r.ok == 1 => {
             let msg = ipc::get_text(&r.message);
@@ -106,7 +105,7 @@ pub fn switch(name: &str, law: LawId) -> ExitCode {
 
 /// `supervisor status --name NAME`.
 pub fn status(name: &str) -> ExitCode {
-    match request(name, ControlRequest { kind: request_kind::STATUS, law: 0 }, Duration::from_secs(1)) {
+    match request(name, ControlRequest { kind: RequestKind::STATUS, law: LawCode::default() }, Duration::from_secs(1)) {
         Ok(r) => {
             println!("stack       {name}: {}", ipc::get_text(&r.message));
             println!("state       {}", state_name(r.state));
@@ -125,7 +124,7 @@ pub fn status(name: &str) -> ExitCode {
 
 /// `supervisor stats --name NAME`.
 pub fn stats(name: &str) -> ExitCode {
-    match request(name, ControlRequest { kind: request_kind::STATS, law: 0 }, Duration::from_secs(1)) {
+    match request(name, ControlRequest { kind: RequestKind::STATS, law: LawCode::default() }, Duration::from_secs(1)) {
         Ok(r) => {
             println!("stack {name}: tick {} of {}, {} deadline misses", r.tick, r.ticks_total, r.deadline_misses);
             print!(
@@ -147,7 +146,7 @@ pub fn stats(name: &str) -> ExitCode {
 /// `supervisor stop --name NAME`: asks for an orderly stop and waits until the stack is gone
 /// (its output directory is then complete).
 pub fn stop(name: &str) -> ExitCode {
-    match request(name, ControlRequest { kind: request_kind::STOP, law: 0 }, Duration::from_secs(1)) {
+    match request(name, ControlRequest { kind: RequestKind::STOP, law: LawCode::default() }, Duration::from_secs(1)) {
         Ok(r) => {
             println!("stopping `{name}` after tick {}", r.tick);
             let start = Instant::now();
@@ -177,7 +176,11 @@ pub fn list() -> ExitCode {
     }
     println!("{:<32} {:<10} {:<6} {:>10} {:>8}", "NAME", "STATE", "LAW", "TICK", "MISSES");
     for name in stacks {
-        match request(&name, ControlRequest { kind: request_kind::STATUS, law: 0 }, Duration::from_millis(300)) {
+        match request(
+            &name,
+            ControlRequest { kind: RequestKind::STATUS, law: LawCode::default() },
+            Duration::from_millis(300),
+        ) {
             Ok(r) => println!(
                 "{:<32} {:<10} {:<6} {:>10} {:>8}",
                 name,

@@ -10,7 +10,7 @@ use controller_proc::{Answer, ControllerNode, Estimates};
 use nalgebra::SVector;
 use plant_proc::node::Ended;
 use plant_proc::{JointState, PlantNode};
-use shared_types::ipc::{self, law_code, ControllerCommand, TickRecord};
+use shared_types::ipc::{self, ControllerCommand, LawCode, TickRecord};
 use shared_types::scenario::Scenario;
 use shared_types::LawId;
 
@@ -46,10 +46,10 @@ pub struct TraceRow<const N: usize> {
 /// The columns `supervisor run` adds to a trace row.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct RunColumns {
-    /// Fallback applied (`shared_types::ipc::fallback_code`).
-    pub fallback: u32,
-    /// Deadline miss (`shared_types::ipc::miss_code`).
-    pub miss: u32,
+    /// Fallback applied.
+    pub fallback: ipc::FallbackCode,
+    /// Deadline miss.
+    pub miss: ipc::MissCode,
     /// Stale torques discarded at this tick.
     pub stale: u32,
     /// Duplicate torques discarded at this tick.
@@ -126,9 +126,9 @@ impl<const N: usize> TraceRow<N> {
             x: JointState { q, qd: SVector::from(r.qd) },
             e: q - qr,
             u: SVector::from(r.u),
-            law: law_code::law(r.law).unwrap_or(default_law),
+            law: r.law.law().unwrap_or(default_law),
             s: SVector::from(r.s),
-            branch: if r.fallback == ipc::fallback_code::NONE { branch_of(r.branch) } else { None },
+            branch: if r.fallback == ipc::FallbackCode::NONE { branch_of(r.branch) } else { None },
             saturated: r.saturated != 0,
             estimates: Estimates { k_hat: r.k_hat, b_hat: r.b_hat },
             run: run.then(|| RunColumns {
@@ -172,7 +172,7 @@ pub fn try_run<const N: usize>(scenario: &Scenario) -> Result<Trace<N>, String> 
     let mut controller = ControllerNode::<N>::new(scenario, false, None)?;
     // Scheduled switches take the path of the stack's: commands to the controller.
     for (tick, law) in scheduled_switches(scenario) {
-        controller.command(&ControllerCommand { law: law_code::of(law), reserved: 0, at_tick: tick, id: 0 });
+        controller.command(&ControllerCommand { law: LawCode::of(law), reserved: 0, at_tick: tick, id: 0 });
     }
     let mut trace = Trace::with_capacity(scenario.dt, n, false);
     for k in 0..n {

@@ -151,10 +151,14 @@ fn cli_verbs_answer_a_running_stack() {
         eprintln!("{verb} answered (whole CLI process) in {took:?}");
         assert!(took < Duration::from_millis(1000), "{verb} took {took:?}");
     }
-    use shared_types::ipc::{request_kind, ControlRequest};
-    for (verb, kind) in [("status", request_kind::STATUS), ("stats", request_kind::STATS)] {
+    use shared_types::ipc::{ControlRequest, LawCode, RequestKind};
+    for (verb, kind) in [("status", RequestKind::STATUS), ("stats", RequestKind::STATS)] {
         let t = Instant::now();
-        let r = supervisor::client::request(&name, ControlRequest { kind, law: 0 }, Duration::from_millis(100));
+        let r = supervisor::client::request(
+            &name,
+            ControlRequest { kind, law: LawCode::default() },
+            Duration::from_millis(100),
+        );
         assert!(r.is_ok(), "{verb} request did not answer within 100 ms");
         eprintln!("{verb} request answered in {:?}", t.elapsed());
     }
@@ -168,7 +172,7 @@ fn cli_verbs_answer_a_running_stack() {
     let t = Instant::now();
     let r = supervisor::client::request(
         &name,
-        ControlRequest { kind: request_kind::STOP, law: 0 },
+        ControlRequest { kind: RequestKind::STOP, law: LawCode::default() },
         Duration::from_millis(100),
     );
     assert!(r.is_ok(), "stop request did not answer within 100 ms");
@@ -200,7 +204,7 @@ fn cli_verbs_answer_a_running_stack() {
 /// the stack running for most of a second, so the second one lands inside it.
 #[test]
 fn a_second_stop_during_the_first_waits_for_it() {
-    use shared_types::ipc::{request_kind, ControlRequest};
+    use shared_types::ipc::{ControlRequest, LawCode, RequestKind};
     use supervisor::client::request;
     let _g = serial();
     let base = tmp("stop2");
@@ -208,7 +212,7 @@ fn a_second_stop_during_the_first_waits_for_it() {
     let out = base.join("run");
     let child = start_realtime("scenarios/standard/fig3_11.toml", &out, &name, &["--rate", "1", "--duration", "30"]);
     wait_until_running(&name);
-    let status = ControlRequest { kind: request_kind::STATUS, law: 0 };
+    let status = ControlRequest { kind: RequestKind::STATUS, law: LawCode::default() };
     let tick = |what: &str| request(&name, status, Duration::from_millis(500)).expect(what).tick;
     let k = tick("status");
     let start = Instant::now();
@@ -216,7 +220,8 @@ fn a_second_stop_during_the_first_waits_for_it() {
         assert!(start.elapsed() < Duration::from_secs(3), "no new tick");
         std::thread::sleep(Duration::from_millis(2));
     }
-    let first = request(&name, ControlRequest { kind: request_kind::STOP, law: 0 }, Duration::from_millis(500));
+    let first =
+        request(&name, ControlRequest { kind: RequestKind::STOP, law: LawCode::default() }, Duration::from_millis(500));
     let stopped_after = first.expect("the first stop is answered").tick;
     let t = Instant::now();
     let o = supervisor().args(["stop", "--name", &name]).output().unwrap();

@@ -225,7 +225,11 @@ impl Summary {
             p99_abs_torque_after_2s: p99,
             settling_time_s: settled_since,
             saturation_ticks: trace.rows.iter().filter(|r| r.saturated).count() as u64,
-            deadline_misses: trace.rows.iter().filter(|r| r.run.is_some_and(|x| x.miss != 0)).count() as u64,
+            deadline_misses: trace
+                .rows
+                .iter()
+                .filter(|r| r.run.is_some_and(|x| x.miss != shared_types::ipc::MissCode::NONE))
+                .count() as u64,
             final_estimates: FinalEstimates { k_hat: est.k_hat, b_hat: est.b_hat },
             safety_stop: trace.safety_stop.as_ref().map(|s| s.reason.clone()),
             faults: Vec::new(),

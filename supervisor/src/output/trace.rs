@@ -14,6 +14,7 @@ use std::io::Write;
 use std::path::Path;
 
 use controller_proc::law::Branch;
+use shared_types::ipc::{FallbackCode, MissCode};
 
 use super::{io_err, OutputError};
 use crate::simulate::{Trace, TraceRow};
@@ -53,24 +54,22 @@ pub fn branch_name(b: Option<Branch>) -> &'static str {
 }
 
 /// The name of a fallback code.
-pub fn fallback_name(code: u32) -> &'static str {
-    use shared_types::ipc::fallback_code::*;
+pub fn fallback_name(code: FallbackCode) -> &'static str {
     match code {
-        NONE => "none",
-        HOLD => "hold",
-        ZERO => "zero",
-        DAMPING => "damping",
+        FallbackCode::NONE => "none",
+        FallbackCode::HOLD => "hold",
+        FallbackCode::ZERO => "zero",
+        FallbackCode::DAMPING => "damping",
         _ => "unknown",
     }
 }
 
 /// The name of a miss code.
-pub fn miss_name(code: u32) -> &'static str {
-    use shared_types::ipc::miss_code::*;
+pub fn miss_name(code: MissCode) -> &'static str {
     match code {
-        NONE => "none",
-        NO_TORQUE => "no-torque",
-        NON_FINITE => "non-finite",
+        MissCode::NONE => "none",
+        MissCode::NO_TORQUE => "no-torque",
+        MissCode::NON_FINITE => "non-finite",
         _ => "unknown",
     }
 }

@@ -3,7 +3,7 @@
 //! took to detect.
 
 use serde::Serialize;
-use shared_types::ipc::{self, miss_code, TickRecord};
+use shared_types::ipc::{self, FallbackCode, MissCode, TickRecord};
 use shared_types::scenario::{Fallback, MissReaction};
 
 /// One fault of a run.
@@ -131,11 +131,11 @@ impl FaultTracker {
         let fallback = self.fallback;
         let detect = |r: &TickRecord<N>| Some(shared_types::rt::now_ns().saturating_sub(r.t_ideal_ns) as f64 / 1e6);
         match r.miss {
-            miss_code::NO_TORQUE if r.flags & ipc::RECORD_LOCKSTEP_TIMEOUT != 0 => {
+            MissCode::NO_TORQUE if r.flags & ipc::RECORD_LOCKSTEP_TIMEOUT != 0 => {
                 self.episode(TIMEOUT, r.tick, 1, "lockstep-timeout", fallback, detect(r))
             }
-            miss_code::NO_TORQUE => self.episode(MISS, r.tick, 1, "deadline-miss", fallback, detect(r)),
-            miss_code::NON_FINITE => {
+            MissCode::NO_TORQUE => self.episode(MISS, r.tick, 1, "deadline-miss", fallback, detect(r)),
+            MissCode::NON_FINITE => {
                 self.episode(NON_FINITE, r.tick, 1, "non-finite-torque", &format!("refused; {fallback}"), detect(r))
             }
             _ => {}
@@ -170,9 +170,9 @@ impl FaultTracker {
                 });
             }
         }
-        if r.miss != miss_code::NONE && r.flags & ipc::RECORD_SAFE_STOP == 0 {
+        if r.miss != MissCode::NONE && r.flags & ipc::RECORD_SAFE_STOP == 0 {
             self.consecutive_misses += 1;
-        } else if r.fallback == ipc::fallback_code::NONE {
+        } else if r.fallback == FallbackCode::NONE {
             self.consecutive_misses = 0;
             self.enforced_in_streak = false;
         }

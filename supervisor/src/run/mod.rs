@@ -18,10 +18,9 @@ use std::process::{Child, ExitCode};
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
-use shared_types::ipc::law_code::{law as law_of, of as law_code};
 use shared_types::ipc::{
-    self, health, lifecycle_event, plant_cmd, request_kind, role, run_state, ControlResponse, ControllerCommand,
-    PlantCommand, TickRecord, NEXT_TICK, RECORD_BUFFER,
+    self, ControlResponse, ControllerCommand, FallbackCode, Health, LawCode, LifecycleEvent, MissCode, PlantCmd,
+    PlantCommand, RequestKind, Role, RunState, TickRecord, NEXT_TICK, RECORD_BUFFER,
 };
 use shared_types::rt::{now_ns, WaitKind};
 use shared_types::scenario::{Fallback, RunMode, Scenario};
@@ -198,7 +197,7 @@ pub fn child_binary(name: &str) -> Result<PathBuf, String> {
 struct ChildProc {
     role: &'static str,
     child: Option<Child>,
-    health: u32,
+    health: Health,
     ready: bool,
     detail: String,
     exit: Option<String>,
@@ -209,21 +208,21 @@ impl ChildProc {
         if let Some(c) = &mut self.child {
             if let Ok(Some(status)) = c.try_wait() {
                 self.exit = Some(status.to_string());
-                self.health = if status.success() { health::EXITED } else { health::DEAD };
+                self.health = if status.success() { Health::EXITED } else { Health::DEAD };
                 self.child = None;
             }
         }
     }
 
     fn alive(&self) -> bool {
-        self.health == health::ALIVE || self.health == health::STARTING
+        self.health == Health::ALIVE || self.health == Health::STARTING
     }
 }
 
 /// The live state the control server reports.
 struct Live {
     name: String,
-    state: u32,
+    state: RunState,
     active_law: LawId,
     tick: Option<u64>,
     ticks_total: u64,
@@ -248,7 +247,7 @@ fn spawn(role: &'static str, binary: &str, name: &str, scenario: &Path, extra: &
     Ok(ChildProc {
         role,
         child: Some(child),
-        health: health::STARTING,
+        health: Health::STARTING,
         ready: false,
         detail: String::new(),
         exit: None,
@@ -318,7 +317,7 @@ impl<const N: usize> Supervisor<N> {
                 children.push(ChildProc {
                     role: role_name,
                     child: None,
-                    health: health::STARTING,
+                    health: Health::STARTING,
                     ready: false,
                     detail: "external".into(),
                     exit: None,
@@ -340,7 +339,7 @@ impl<const N: usize> Supervisor<N> {
         }
         let live = Live {
             name: name.clone(),
-            state: run_state::STARTING,
+            state: RunState::STARTING,
             active_law: scenario.law,
             tick: None,
             ticks_total: scenario.tick_count(),
@@ -443,14 +442,18 @@ impl<const N: usize> Supervisor<N> {
 
         // 2. Scheduled switches (the same path as `supervisor switch`), then START.
         for (tick, law) in crate::simulate::scheduled_switches(&s) {
-            let _ =
-                ports.ctrl_cmd.send_copy(ControllerCommand { law: law_code(law), reserved: 0, at_tick: tick, id: 0 });
+            let _ = ports.ctrl_cmd.send_copy(ControllerCommand {
+                law: LawCode::of(law),
+                reserved: 0,
+                at_tick: tick,
+                id: 0,
+            });
         }
         // Let the command reach the controller before the first state does.
         std::thread::sleep(Duration::from_millis(5));
         let t0 = now_ns() + 20_000_000;
-        let _ = ports.plant_cmd.send_copy(PlantCommand { kind: plant_cmd::START, reserved: 0, t0_ns: t0 });
-        self.live.state = run_state::RUNNING;
+        let _ = ports.plant_cmd.send_copy(PlantCommand { kind: PlantCmd::START, reserved: 0, t0_ns: t0 });
+        self.live.state = RunState::RUNNING;
 
         // 3. Watch.
         let mut expected: u64 = 0;
@@ -469,7 +472,7 @@ impl<const N: usize> Supervisor<N> {
                 expected = r.tick + 1;
                 let row = TraceRow::of_record(&r, s.dt, s.law, true, realtime);
                 if let Some(prev) = trace.rows.last() {
-                    if prev.law != row.law && r.fallback == ipc::fallback_code::NONE {
+                    if prev.law != row.law && r.fallback == FallbackCode::NONE {
                         trace.switches.push(LawSwitch { tick: r.tick, from: prev.law, to: row.law });
                         // Answer the `switch` requests this satisfies.
                         let mut i = 0;
@@ -486,14 +489,14 @@ impl<const N: usize> Supervisor<N> {
                         }
                     }
                 }
-                if r.fallback == ipc::fallback_code::NONE {
+                if r.fallback == FallbackCode::NONE {
                     self.live.active_law = row.law;
                 } else {
                     run.fallback_ticks += 1;
                 }
                 match r.miss {
-                    ipc::miss_code::NO_TORQUE => run.misses_no_torque += 1,
-                    ipc::miss_code::NON_FINITE => run.misses_non_finite += 1,
+                    MissCode::NO_TORQUE => run.misses_no_torque += 1,
+                    MissCode::NON_FINITE => run.misses_non_finite += 1,
                     _ => {}
                 }
                 run.stale_torques += u64::from(r.stale);
@@ -505,9 +508,8 @@ impl<const N: usize> Supervisor<N> {
                 last_record_ns = r.t_state_sent_ns.max(r.t_wake_ns);
                 match tracker.record(&r) {
                     Enforce::SafetyStop if !safe_stop_sent => {
-                        let _ = ports
-                            .plant_cmd
-                            .send_copy(PlantCommand { kind: plant_cmd::SAFE_STOP, ..Default::default() });
+                        let _ =
+                            ports.plant_cmd.send_copy(PlantCommand { kind: PlantCmd::SAFE_STOP, ..Default::default() });
                         safe_stop_sent = true;
                         fault.get_or_insert_with(|| {
                             format!(
@@ -520,7 +522,7 @@ impl<const N: usize> Supervisor<N> {
                     Enforce::SwitchLaw => {
                         let other = self.live.active_law.other();
                         let _ = ports.ctrl_cmd.send_copy(ControllerCommand {
-                            law: law_code(other),
+                            law: LawCode::of(other),
                             reserved: 0,
                             at_tick: NEXT_TICK,
                             id: 0,
@@ -558,29 +560,29 @@ impl<const N: usize> Supervisor<N> {
                 ended_by = Some("stop command".into());
             }
             if signals::stop_requested() && !stop_sent {
-                let _ = ports.plant_cmd.send_copy(PlantCommand { kind: plant_cmd::STOP, ..Default::default() });
+                let _ = ports.plant_cmd.send_copy(PlantCommand { kind: PlantCmd::STOP, ..Default::default() });
                 stop_sent = true;
                 ended_by = Some("signal".into());
             }
             if last_heartbeat.elapsed() >= Duration::from_millis(100) {
                 last_heartbeat = Instant::now();
-                let _ = ports.plant_cmd.send_copy(PlantCommand { kind: plant_cmd::HEARTBEAT, ..Default::default() });
+                let _ = ports.plant_cmd.send_copy(PlantCommand { kind: PlantCmd::HEARTBEAT, ..Default::default() });
             }
             for c in &mut self.children {
                 c.poll();
             }
             if external_controller && last_liveness_check.elapsed() >= Duration::from_millis(100) {
                 last_liveness_check = Instant::now();
-                if self.children[1].health == health::ALIVE
+                if self.children[1].health == Health::ALIVE
                     && shared_types::stack::node_alive(&self.name, "controller") == Some(false)
                 {
-                    self.children[1].health = health::DEAD;
+                    self.children[1].health = Health::DEAD;
                     self.children[1].exit = Some("its iceoryx2 node is dead".into());
                 }
             }
             // The controller died while the plant runs: restart it or bring the arm to rest.
-            let controller_died = self.children[1].health == health::DEAD
-                || (self.children[1].health == health::EXITED
+            let controller_died = self.children[1].health == Health::DEAD
+                || (self.children[1].health == Health::EXITED
                     && self.children[0].alive()
                     && !done
                     && !stop_sent
@@ -589,10 +591,10 @@ impl<const N: usize> Supervisor<N> {
                 let detected = now_ns();
                 // The first tick the dead controller did not answer.
                 let last_answered =
-                    trace.rows.iter().rev().find(|r| r.run.is_some_and(|x| x.fallback == ipc::fallback_code::NONE));
+                    trace.rows.iter().rev().find(|r| r.run.is_some_and(|x| x.fallback == FallbackCode::NONE));
                 let tick = last_answered.map_or(0, |r| r.tick + 1);
                 let status = self.children[1].exit.clone().unwrap_or_default();
-                self.children[1].health = health::STARTING;
+                self.children[1].health = Health::STARTING;
                 let detection_ms =
                     (last_torque_sent_ns > 0).then(|| detected.saturating_sub(last_torque_sent_ns) as f64 / 1e6);
                 let restart = s.safety.on_controller_death == shared_types::scenario::DeathReaction::Restart
@@ -626,7 +628,7 @@ impl<const N: usize> Supervisor<N> {
                             for (at, l) in crate::simulate::scheduled_switches(&s) {
                                 if at > tick {
                                     let _ = ports.ctrl_cmd.send_copy(ControllerCommand {
-                                        law: law_code(l),
+                                        law: LawCode::of(l),
                                         reserved: 0,
                                         at_tick: at,
                                         id: 0,
@@ -638,7 +640,7 @@ impl<const N: usize> Supervisor<N> {
                         Err(e) => {
                             let _ = ports
                                 .plant_cmd
-                                .send_copy(PlantCommand { kind: plant_cmd::SAFE_STOP, ..Default::default() });
+                                .send_copy(PlantCommand { kind: PlantCmd::SAFE_STOP, ..Default::default() });
                             safe_stop_sent = true;
                             fault.get_or_insert_with(|| {
                                 format!("controller-proc died at tick {tick} and could not be restarted: {e}")
@@ -647,8 +649,7 @@ impl<const N: usize> Supervisor<N> {
                         }
                     }
                 } else {
-                    let _ =
-                        ports.plant_cmd.send_copy(PlantCommand { kind: plant_cmd::SAFE_STOP, ..Default::default() });
+                    let _ = ports.plant_cmd.send_copy(PlantCommand { kind: PlantCmd::SAFE_STOP, ..Default::default() });
                     safe_stop_sent = true;
                     fault.get_or_insert_with(|| format!("controller-proc died at tick {tick}"));
                     "safe stop: arm brought to rest, run ended".into()
@@ -663,7 +664,7 @@ impl<const N: usize> Supervisor<N> {
                     ticks: 1,
                 });
             }
-            let plant_gone = !self.children[0].alive() || self.children[0].health == health::EXITED;
+            let plant_gone = !self.children[0].alive() || self.children[0].health == Health::EXITED;
             if plant_gone && !done {
                 // Take what is still buffered, then end.
                 while let Ok(Some(sample)) = ports.record.receive() {
@@ -718,7 +719,7 @@ impl<const N: usize> Supervisor<N> {
         if progress {
             eprintln!();
         }
-        self.live.state = run_state::STOPPING;
+        self.live.state = RunState::STOPPING;
 
         // 4. Children leave: the controller on the plant's last state; wait, then insist.
         let deadline = Instant::now() + Duration::from_secs(3);
@@ -808,29 +809,29 @@ impl<const N: usize> Supervisor<N> {
         while let Ok(Some(sample)) = ports.lifecycle.receive() {
             let l = *sample;
             let idx = match l.role {
-                role::PLANT => 0,
-                role::CONTROLLER => 1,
+                Role::PLANT => 0,
+                Role::CONTROLLER => 1,
                 _ => continue,
             };
             let detail = ipc::get_text(&l.detail);
             let c = &mut self.children[idx];
             match l.event {
-                lifecycle_event::READY => {
+                LifecycleEvent::READY => {
                     c.ready = true;
-                    c.health = health::ALIVE;
-                    if l.role == role::PLANT {
+                    c.health = Health::ALIVE;
+                    if l.role == Role::PLANT {
                         run.deadline_ns = number_after(&detail, "deadline ");
                     }
                     run.rt.insert(c.role.to_string(), detail.clone());
                 }
-                lifecycle_event::EXITING | lifecycle_event::FAILED => {
+                LifecycleEvent::EXITING | LifecycleEvent::FAILED => {
                     if let Some(n) = number_after(&detail, "steady-state allocations ") {
                         run.steady_state_allocations.insert(c.role.to_string(), n);
                     }
                     if let Some(n) = number_after(&detail, "iceoryx2 sends ") {
                         run.iceoryx2_sends.insert(c.role.to_string(), n);
                     }
-                    if l.event == lifecycle_event::FAILED {
+                    if l.event == LifecycleEvent::FAILED {
                         tracing::warn!("{} reports: {detail}", c.role);
                     }
                     c.detail = detail;
@@ -845,7 +846,7 @@ impl<const N: usize> Supervisor<N> {
         let mut r = ControlResponse {
             ok: 1,
             state: l.state,
-            active_law: law_code(l.active_law),
+            active_law: LawCode::of(l.active_law),
             plant_health: self.children[0].health,
             controller_health: self.children[1].health,
             realtime: u32::from(l.realtime),
@@ -874,21 +875,21 @@ impl<const N: usize> Supervisor<N> {
     ) {
         while let Ok(Some(req)) = ports.server.receive() {
             let kind = req.kind;
-            let law = law_of(req.law);
+            let law = req.law.law();
             let mut resp = self.response(hist);
             match kind {
-                request_kind::STATUS | request_kind::STATS => {
+                RequestKind::STATUS | RequestKind::STATS => {
                     let _ = req.send_copy(resp);
                 }
-                request_kind::STOP => {
+                RequestKind::STOP => {
                     if !*stop_sent {
-                        let _ = ports.plant_cmd.send_copy(PlantCommand { kind: plant_cmd::STOP, ..Default::default() });
+                        let _ = ports.plant_cmd.send_copy(PlantCommand { kind: PlantCmd::STOP, ..Default::default() });
                         *stop_sent = true;
                     }
                     let _ = req.send_copy(resp);
                 }
-                request_kind::SWITCH => match law {
-                    Some(l) if self.live.state != run_state::RUNNING => {
+                RequestKind::SWITCH => match law {
+                    Some(l) if self.live.state != RunState::RUNNING => {
                         resp.ok = 0;
                         ipc::put_text(&mut resp.message, &format!("the stack is not running; cannot switch to {l}"));
                         let _ = req.send_copy(resp);
@@ -901,7 +902,7 @@ impl<const N: usize> Supervisor<N> {
                     }
                     Some(l) => {
                         let _ = ports.ctrl_cmd.send_copy(ControllerCommand {
-                            law: law_code(l),
+                            law: LawCode::of(l),
                             reserved: 0,
                             at_tick: NEXT_TICK,
                             id: 0,
