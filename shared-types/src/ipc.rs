@@ -549,13 +549,38 @@ wire_code! {
     }
 }
 
+wire_code! {
+    /// How the supervisor answered a [`ControlRequest`].
+    ResponseStatus, "response status" {
+        /// Carried out.
+        OK = 1,
+        /// `switch`: the law asked for is already active (nothing to do; a success).
+        ALREADY_ACTIVE = 2,
+        /// The request kind is not one the supervisor knows.
+        UNKNOWN_REQUEST = 3,
+        /// `switch`: the stack is not running (starting or stopping).
+        NOT_RUNNING = 4,
+        /// `switch`: the law code names no law.
+        BAD_LAW = 5,
+        /// `switch`: the run ended before the switch took effect.
+        RUN_ENDED = 6,
+    }
+}
+
+impl ResponseStatus {
+    /// Whether the request succeeded ([`Self::OK`] or [`Self::ALREADY_ACTIVE`]).
+    pub fn is_success(self) -> bool {
+        self == Self::OK || self == Self::ALREADY_ACTIVE
+    }
+}
+
 /// The supervisor's answer to a [`ControlRequest`].
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("tsm-rt/ControlResponse/v1")]
+#[type_name("tsm-rt/ControlResponse/v2")]
 #[repr(C)]
 pub struct ControlResponse {
-    /// 1 when the request was carried out.
-    pub ok: u32,
+    /// How the request was answered.
+    pub status: ResponseStatus,
     /// State of the run.
     pub state: RunState,
     /// Active law.
@@ -593,7 +618,7 @@ pub struct ControlResponse {
 impl Default for ControlResponse {
     fn default() -> Self {
         Self {
-            ok: 0,
+            status: ResponseStatus::default(),
             state: RunState::default(),
             active_law: LawCode::default(),
             plant_health: Health::default(),

@@ -7,7 +7,9 @@
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use shared_types::ipc::{self, ControlRequest, ControlResponse, Health, LawCode, RequestKind, RunState};
+use shared_types::ipc::{
+    self, ControlRequest, ControlResponse, Health, LawCode, RequestKind, ResponseStatus, RunState,
+};
 use shared_types::stack::{create_node, list_stacks, node_alive, open_control, StackError};
 use shared_types::{Exit, LawId};
 
@@ -86,9 +88,8 @@ fn law_name(code: LawCode) -> String {
 pub fn switch(name: &str, law: LawId) -> ExitCode {
     let req = ControlRequest { kind: RequestKind::SWITCH, law: LawCode::of(law) };
     match request(name, req, Duration::from_secs(5)) {
-        Ok(r) if r.ok == 1 => {
-            let msg = ipc::get_text(&r.message);
-            if msg.contains("already active") {
+        Ok(r) if r.status.is_success() => {
+            if r.status == ResponseStatus::ALREADY_ACTIVE {
                 println!("{law} is already active (tick {})", r.switch_tick);
             } else {
                 println!("switched to {law} at tick {}", r.switch_tick);

@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use shared_types::ipc::{
     self, ControlResponse, ControllerCommand, FallbackCode, Health, LawCode, LifecycleEvent, MissCode, PlantCmd,
-    PlantCommand, RequestKind, Role, RunState, TickRecord, NEXT_TICK, RECORD_BUFFER,
+    PlantCommand, RequestKind, ResponseStatus, Role, RunState, TickRecord, NEXT_TICK, RECORD_BUFFER,
 };
 use shared_types::rt::{now_ns, WaitKind};
 use shared_types::scenario::{Fallback, RunMode, Scenario};
@@ -480,7 +480,7 @@ impl<const N: usize> Supervisor<N> {
                             if pending_switches[i].1 == row.law {
                                 let (req, _) = pending_switches.swap_remove(i);
                                 let mut resp = self.response(&hist);
-                                resp.ok = 1;
+                                resp.status = ResponseStatus::OK;
                                 resp.switch_tick = r.tick;
                                 let _ = req.send_copy(resp);
                             } else {
@@ -741,6 +741,7 @@ impl<const N: usize> Supervisor<N> {
         }
         for (req, _) in pending_switches.drain(..) {
             let mut resp = self.response(&hist);
+            resp.status = ResponseStatus::RUN_ENDED;
             ipc::put_text(&mut resp.message, "the run ended before the switch took effect");
             let _ = req.send_copy(resp);
         }
@@ -844,7 +845,7 @@ impl<const N: usize> Supervisor<N> {
     fn response(&self, hist: &RunHistograms) -> ControlResponse {
         let l = &self.live;
         let mut r = ControlResponse {
-            ok: 1,
+            status: ResponseStatus::OK,
             state: l.state,
             active_law: LawCode::of(l.active_law),
             plant_health: self.children[0].health,
@@ -890,12 +891,12 @@ impl<const N: usize> Supervisor<N> {
                 }
                 RequestKind::SWITCH => match law {
                     Some(l) if self.live.state != RunState::RUNNING => {
-                        resp.ok = 0;
+                        resp.status = ResponseStatus::NOT_RUNNING;
                         ipc::put_text(&mut resp.message, &format!("the stack is not running; cannot switch to {l}"));
                         let _ = req.send_copy(resp);
                     }
                     Some(l) if l == self.live.active_law && pending.is_empty() => {
-                        resp.ok = 1;
+                        resp.status = ResponseStatus::ALREADY_ACTIVE;
                         resp.switch_tick = self.live.tick.unwrap_or(0);
                         ipc::put_text(&mut resp.message, &format!("{l} is already active"));
                         let _ = req.send_copy(resp);
@@ -910,13 +911,13 @@ impl<const N: usize> Supervisor<N> {
                         pending.push((req, l));
                     }
                     None => {
-                        resp.ok = 0;
+                        resp.status = ResponseStatus::BAD_LAW;
                         ipc::put_text(&mut resp.message, "unknown law");
                         let _ = req.send_copy(resp);
                     }
                 },
                 _ => {
-                    resp.ok = 0;
+                    resp.status = ResponseStatus::UNKNOWN_REQUEST;
                     ipc::put_text(&mut resp.message, "unknown request");
                     let _ = req.send_copy(resp);
                 }
