@@ -3,7 +3,7 @@
 
 use nalgebra::{SMatrix, SVector};
 use shared_types::arm::ArmDynamics;
-use shared_types::numerics::{induced_norm2, octave_norm_mat, octave_norm_vec, solve_spd};
+use shared_types::numerics::{induced_norm2, octave_norm_mat, octave_norm_vec, SpdSolver};
 use shared_types::scenario::{FirstTick, LawVariant, NormKind};
 
 use crate::law::{Branch, LawInput, LawOutput};
@@ -75,12 +75,12 @@ impl<const N: usize, A: ArmDynamics<N>> Ch4Law<N, A> {
 
     /// `‖C B M0⁻¹‖ = ‖C2 M0⁻¹‖` in the configured norm (reference note 12).
     #[inline]
-    fn norm_cbm0inv(&self, m0: &SMatrix<f64, N, N>) -> f64 {
+    fn norm_cbm0inv(&self, m0: &SpdSolver<N>) -> f64 {
         let c2t = self.params.surface.c2.transpose();
         // (M0 \ C2ᵀ)ᵀ = C2 M0⁻¹, column by column.
         let mut x = SMatrix::<f64, N, N>::zeros();
         for j in 0..N {
-            let col = solve_spd(m0, &c2t.column(j).into_owned()).unwrap_or(SVector::repeat(f64::NAN));
+            let col = m0.solve(&c2t.column(j).into_owned()).unwrap_or(SVector::repeat(f64::NAN));
             x.set_column(j, &col);
         }
         let cbm0inv = x.transpose();
@@ -141,7 +141,9 @@ impl<const N: usize, A: ArmDynamics<N>> Ch4Law<N, A> {
         let m0 = self.nominal.mass_matrix(&x.q);
         let u1 = self.nominal_input(x, &m0);
         // (sᵀ C B M0⁻¹)ᵀ = M0⁻¹ C2ᵀ s, as the code's `spvar' * C * B / n_Mmatrix`.
-        let interim = solve_spd(&m0, &(p.surface.c2.transpose() * st.s)).unwrap_or(SVector::repeat(f64::NAN));
+        // M0 factored once for this and the N solves of ‖C B M0⁻¹‖ (bit for bit `solve_spd`).
+        let m0_solver = SpdSolver::new(&m0);
+        let interim = m0_solver.solve(&(p.surface.c2.transpose() * st.s)).unwrap_or(SVector::repeat(f64::NAN));
         let norm_interim = octave_norm_vec(&interim);
         // Eq. 4.17 "otherwise": only the compensator is zero, and the adaptation is frozen.
         if (norm_interim == 0.0 && !bounded) || (norm_interim != 0.0 && st.some_eps_zero()) {
@@ -149,7 +151,7 @@ impl<const N: usize, A: ArmDynamics<N>> Ch4Law<N, A> {
         }
         let nq = octave_norm_vec(&x.q);
         let nqd = octave_norm_vec(&x.qd);
-        let b_value = norm_s * self.norm_cbm0inv(&m0);
+        let b_value = norm_s * self.norm_cbm0inv(&m0_solver);
         let b_before = self.b_hat;
         let (h, kappa, b) = (p.dt, p.kappa, &mut self.b_hat);
         b[0] += h * kappa[0] * b_value; // eq. 4.13

@@ -24,17 +24,14 @@ fn simulate_columns(dir: &Path, n: usize) -> Vec<String> {
     text.lines().map(|l| l.split(',').take(n).collect::<Vec<_>>().join(",")).collect()
 }
 
-/// URDF arms in lockstep over IPC. The Panda, both laws: equal to `simulate` in every column
-/// `simulate` writes, byte for byte. The UR5 is NOT compared byte for byte: its Chapter 4 law
-/// (active, or warm in the shadow) computes a last-bit different torque in controller-proc
-/// than in the supervisor's `simulate` from tick 1 on, deterministically (an open defect, see the
-/// README, "Your own arm"); its run is still checked for completeness and allocations.
+/// URDF arms in lockstep over IPC, UR5 and Panda, both laws, with and without a boundary layer:
+/// equal to `simulate` in every column `simulate` writes, byte for byte.
 #[test]
 fn urdf_arms_in_lockstep() {
     let base = tmp("robots-lockstep");
-    let handles: Vec<_> = [("ur5_ch3_bl", false), ("ur5_ch4", false), ("panda_ch4_bl", true), ("panda_ch3", true)]
+    let handles: Vec<_> = ["ur5_ch3_bl", "ur5_ch4", "panda_ch4_bl", "panda_ch3"]
         .into_iter()
-        .map(|(stem, bit_identical)| {
+        .map(|stem| {
             let base = base.clone();
             std::thread::spawn(move || {
                 let f = root().join(format!("scenarios/robots/{stem}.toml"));
@@ -50,11 +47,7 @@ fn urdf_arms_in_lockstep() {
                 let (a, b) = (simulate_columns(&sim, header.len()), simulate_columns(&out, header.len()));
                 assert_eq!(a.len(), 2001, "{stem}");
                 assert_eq!(b.len(), 2001, "{stem}");
-                if bit_identical {
-                    assert_eq!(a, b, "{stem}: lockstep differs from simulate");
-                } else {
-                    eprintln!("{stem}: not compared byte for byte (the open UR5 Chapter 4 defect)");
-                }
+                assert_eq!(a, b, "{stem}: lockstep differs from simulate");
                 let s = summary(&out);
                 assert_eq!(s["dof"], dof, "{stem}");
                 assert_eq!(s["max_abs_torque"].as_array().unwrap().len(), dof, "{stem}");
