@@ -36,7 +36,17 @@ fn simulate_writes_trace_summary_and_figures() {
     }
     assert_eq!(summary["ticks"], 800);
     assert!(summary["safety_stop"].is_null());
-    for f in ["tracking_joint1", "tracking_joint2", "error_joint1", "error_joint2", "torque_joint1", "torque_joint2"] {
+    for f in [
+        "tracking_joint1",
+        "tracking_joint2",
+        "error_joint1",
+        "error_joint2",
+        "torque_joint1",
+        "torque_joint2",
+        "tracking",
+        "error",
+        "torque",
+    ] {
         let png = std::fs::read(out.join("figures").join(format!("{f}.png"))).unwrap();
         assert_eq!(&png[1..4], b"PNG", "{f}");
         assert!(png.len() > 10_000, "{f} is suspiciously small");

@@ -1,5 +1,7 @@
 //! `figures/*.png`: plots in the thesis's manner (figures 3.8–4.49), one figure per quantity
-//! and joint: output tracking (reference solid, robot dotted), position error, control input.
+//! and joint: output tracking (reference solid, robot dotted), position error, control input;
+//! and one overview per quantity with a panel per joint (`tracking.png`, `error.png`,
+//! `torque.png`).
 
 use std::path::{Path, PathBuf};
 use std::sync::Once;
@@ -51,6 +53,14 @@ fn y_range(curves: &[Curve], min_span: f64) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// One chart (caption, y label, curves) on a drawing area.
+struct Panel<'a> {
+    caption: String,
+    y_label: String,
+    curves: Vec<Curve<'a>>,
+    min_span: f64,
+}
+
 fn draw(
     path: &Path,
     caption: &str,
@@ -62,9 +72,37 @@ fn draw(
     let err = |e: &dyn std::fmt::Display| OutputError::Figure { path: path.to_path_buf(), reason: e.to_string() };
     let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
+    draw_on(&root, path, caption, y_label, curves, t_end, min_span, 22)?;
+    root.present().map_err(|e| err(&e))
+}
+
+/// One overview figure: the panels stacked, one per joint.
+fn draw_panels(path: &Path, panels: &[Panel], t_end: f64) -> Result<(), OutputError> {
+    let err = |e: &dyn std::fmt::Display| OutputError::Figure { path: path.to_path_buf(), reason: e.to_string() };
+    let height = (260 * panels.len() as u32).max(600);
+    let root = BitMapBackend::new(path, (900, height)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    for (area, p) in root.split_evenly((panels.len().max(1), 1)).iter().zip(panels) {
+        draw_on(area, path, &p.caption, &p.y_label, &p.curves, t_end, p.min_span, 18)?;
+    }
+    root.present().map_err(|e| err(&e))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn draw_on(
+    root: &DrawingArea<BitMapBackend, plotters::coord::Shift>,
+    path: &Path,
+    caption: &str,
+    y_label: &str,
+    curves: &[Curve],
+    t_end: f64,
+    min_span: f64,
+    caption_size: u32,
+) -> Result<(), OutputError> {
+    let err = |e: &dyn std::fmt::Display| OutputError::Figure { path: path.to_path_buf(), reason: e.to_string() };
     let (lo, hi) = y_range(curves, min_span);
-    let mut chart = ChartBuilder::on(&root)
-        .caption(caption, ("sans-serif", 22))
+    let mut chart = ChartBuilder::on(root)
+        .caption(caption, ("sans-serif", caption_size))
         .margin(15)
         .x_label_area_size(45)
         .y_label_area_size(80)
@@ -103,11 +141,12 @@ fn draw(
             .draw()
             .map_err(|e| err(&e))?;
     }
-    root.present().map_err(|e| err(&e))
+    Ok(())
 }
 
 /// Draws three figures per joint into `dir` and returns their paths:
-/// `tracking_joint{j}.png`, `error_joint{j}.png`, `torque_joint{j}.png` for j = 1..N.
+/// `tracking_joint{j}.png`, `error_joint{j}.png`, `torque_joint{j}.png` for j = 1..N, then the
+/// three overviews `tracking.png`, `error.png`, `torque.png` with one panel per joint.
 pub fn write_all<const N: usize>(dir: &Path, trace: &Trace<N>, title: &str) -> Result<Vec<PathBuf>, OutputError> {
     register_font();
     super::create_dir(dir)?;
@@ -154,6 +193,51 @@ pub fn write_all<const N: usize>(dir: &Path, trace: &Trace<N>, title: &str) -> R
             t_end,
             1.0,
         )?;
+        written.push(path);
+    }
+    let labels: Vec<(String, String)> =
+        (1..=N).map(|n| (format!("qr{n} (reference)"), format!("q{n} (robot)"))).collect();
+    let overviews: [(&str, Vec<Panel>); 3] = [
+        (
+            "tracking.png",
+            (0..N)
+                .map(|j| Panel {
+                    caption: format!("{title}: joint {}", j + 1),
+                    y_label: format!("q{} (rad)", j + 1),
+                    curves: vec![
+                        Curve { label: &labels[j].0, points: series(&|r| r.qr[j]), dotted: false, color: BLUE },
+                        Curve { label: &labels[j].1, points: series(&|r| r.x.q[j]), dotted: true, color: RED },
+                    ],
+                    min_span: 0.1,
+                })
+                .collect(),
+        ),
+        (
+            "error.png",
+            (0..N)
+                .map(|j| Panel {
+                    caption: format!("{title}: error of joint {}", j + 1),
+                    y_label: format!("e{} (rad)", j + 1),
+                    curves: vec![Curve { label: "e", points: series(&|r| r.e[j]), dotted: false, color: BLUE }],
+                    min_span: 0.002,
+                })
+                .collect(),
+        ),
+        (
+            "torque.png",
+            (0..N)
+                .map(|j| Panel {
+                    caption: format!("{title}: input of joint {}", j + 1),
+                    y_label: format!("u{} (Nm)", j + 1),
+                    curves: vec![Curve { label: "u", points: series(&|r| r.u[j]), dotted: false, color: BLUE }],
+                    min_span: 1.0,
+                })
+                .collect(),
+        ),
+    ];
+    for (file, panels) in &overviews {
+        let path = dir.join(file);
+        draw_panels(&path, panels, t_end)?;
         written.push(path);
     }
     Ok(written)
