@@ -307,6 +307,7 @@ fn machine_facts(cases: &[Case], floors: &FloorConfig, steal_pct: Option<f64>) -
         rt_warnings: warnings,
         clocksource: machine::clocksource(),
         steal_pct,
+        host: None,
     }
 }
 
@@ -314,7 +315,16 @@ fn execute(plan: &Plan) -> Result<(BenchReport, bool), BenchError> {
     std::fs::create_dir_all(&plan.out).map_err(io_err(&plan.out))?;
     let started = now_ns();
     let cpu_start = machine::CpuTimes::now();
+    let mut host = machine::HostFacts::read();
     let mut bench_rt_warnings = Vec::new();
+    // A configuration that RT throttling will stop gets its warning before it runs: the floors
+    // and the stack spin on both sides, so `spin` with SCHED_FIFO covers two cores.
+    if plan.waits.contains(&WaitKind::Spin) {
+        if let Some(w) = machine::throttle_warning(&host, plan.floors.fifo_priority.is_some(), 2, core_count()) {
+            tracing::warn!("{w}");
+            bench_rt_warnings.push(w);
+        }
+    }
     if plan.floors.mlockall {
         // Process-wide; the peers lock themselves.
         let s = shared_types::rt::setup_realtime(None, None, true);
@@ -366,6 +376,8 @@ fn execute(plan: &Plan) -> Result<(BenchReport, bool), BenchError> {
     let steal = cpu_start.zip(machine::CpuTimes::now()).and_then(|(a, b)| a.steal_pct_until(&b));
     let mut machine = machine_facts(&cases, &plan.floors, steal);
     machine.rt_warnings.extend(bench_rt_warnings);
+    host.finish();
+    machine.host = Some(host);
     let failed = cases.iter().any(|c| c.error.is_some());
     let report = BenchReport {
         machine,

@@ -212,6 +212,10 @@ pub struct Machine {
     pub clocksource: String,
     /// The CPU time stolen by the hypervisor over the whole bench, %.
     pub steal_pct: Option<f64>,
+    /// Host settings: RT throttling, isolated cores, clock source, governor, CONFIG_HZ,
+    /// preemption model, steal time before and after.
+    #[serde(default)]
+    pub host: Option<super::machine::HostFacts>,
 }
 
 /// The settings of the run.
@@ -342,6 +346,12 @@ pub fn table(report: &BenchReport) -> String {
         if m.pinned { "yes" } else { "no" },
         m.steal_pct.map_or_else(|| "unknown".to_string(), |s| format!("{s:.2} %")),
     );
+    if let Some(h) = &m.host {
+        let _ = writeln!(out, "{}", h.line());
+    }
+    for w in &m.rt_warnings {
+        let _ = writeln!(out, "warning: {w}");
+    }
     let _ = writeln!(out, "all times in µs");
     let _ = writeln!(
         out,

@@ -269,6 +269,7 @@ pub fn run(args: RunArgs) -> ExitCode {
             return ExitCode::from(Exit::Usage);
         }
     };
+    warn_if_throttled(&scenario);
     shared_types::with_dof!(scenario.dof(), N => match Supervisor::<N>::start(&args, name, scenario) {
         Ok(sup) => sup.supervise(&args),
         Err((code, msg)) => {
@@ -279,6 +280,26 @@ pub fn run(args: RunArgs) -> ExitCode {
         eprintln!("error: {} joints: tsm-rt is built for 1 to {}", scenario.dof(), shared_types::dof::MAX_DOF);
         ExitCode::from(Exit::Usage)
     })
+}
+
+/// Warns, before the children start, when RT throttling will stop them: SCHED_FIFO and both
+/// children spinning on a machine with no core left over.
+fn warn_if_throttled(scenario: &Scenario) {
+    let rt = &scenario.realtime;
+    if rt.mode != shared_types::scenario::RunMode::Realtime {
+        return;
+    }
+    let spinning =
+        [rt.plant_wait, rt.controller_wait].iter().filter(|w| **w == shared_types::rt::WaitKind::Spin).count();
+    let host = crate::bench::machine::HostFacts::read();
+    if let Some(w) = crate::bench::machine::throttle_warning(
+        &host,
+        rt.fifo_priority.is_some(),
+        spinning,
+        shared_types::rt::core_count(),
+    ) {
+        tracing::warn!("{w}");
+    }
 }
 
 struct Supervisor<const N: usize> {
