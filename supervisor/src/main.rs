@@ -78,7 +78,7 @@ enum Command {
 fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
+    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(supervisor::terminal::LogWriter).try_init();
 }
 
 fn load_scenario(path: &std::path::Path, set: &[String]) -> Result<Scenario, ExitCode> {

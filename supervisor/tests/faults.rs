@@ -302,6 +302,31 @@ ticks = 40
     assert!(cm["reaction"].as_str().unwrap().contains("switched"));
     assert_eq!(s["law_switches"][0]["to"], "ch4", "the supervisor enforced the switch");
     assert!(s["deadline_misses"].as_u64().unwrap() >= 40);
+    // The terminal: per-tick faults in at most one WARN line per second (the first at once),
+    // whose counts add up to exactly what summary.json counts.
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let (mut misses, mut stale, mut duplicate, mut lines) = (0u64, 0u64, 0u64, 0usize);
+    for line in stderr.lines().filter(|l| l.contains("WARN")) {
+        let Some(i) = line.find(" deadline miss(es), ") else { continue };
+        let number_before = |end: usize| -> u64 {
+            let head = &line[..end];
+            let start = head.rfind(|c: char| !c.is_ascii_digit()).map_or(0, |p| p + 1);
+            head[start..].parse().unwrap_or_else(|_| panic!("no count in {line:?}"))
+        };
+        let j = line.find(" stale torque(s), ").unwrap();
+        let k = line.find(" duplicate torque(s)").unwrap();
+        misses += number_before(i);
+        stale += number_before(j);
+        duplicate += number_before(k);
+        lines += 1;
+    }
+    assert!(stderr.contains("first fault of the run: "), "{stderr}");
+    assert_eq!(misses, s["deadline_misses"].as_u64().unwrap(), "{stderr}");
+    assert_eq!(stale, s["stale_torques"].as_u64().unwrap(), "{stderr}");
+    assert_eq!(duplicate, s["duplicate_torques"].as_u64().unwrap(), "{stderr}");
+    assert!((2..=8).contains(&lines), "{lines} count lines over a 4 s run:\n{stderr}");
+    let per_tick = stderr.lines().filter(|l| l.contains("WARN") && l.contains(": deadline-miss:")).count();
+    assert!(per_tick <= 1, "per-tick deadline-miss lines at info:\n{stderr}");
 
     // The same hang with the default reaction: a safety stop, exit 1.
     let scenario = scenario_with(

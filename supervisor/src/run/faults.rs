@@ -1,6 +1,11 @@
 //! Fault bookkeeping of a run: every fault the supervisor sees becomes one entry of
-//! summary.json's `faults` (and a log line), with the tick, what, the reaction and the time it
-//! took to detect.
+//! summary.json's `faults`, with the tick, what, the reaction and the time it took to detect.
+//!
+//! The terminal stays readable: per-tick faults (deadline misses, stale, duplicate and
+//! non-finite torques, lockstep timeouts) are logged one by one only at `debug`
+//! (`RUST_LOG=debug`); at `info` the first of the run is a WARN line at once, and the rest are
+//! summed into at most one WARN line per second with their counts and the worst tick lateness
+//! ([`MissLog`]). Everything else (safety stops, envelope, deaths) is logged when it happens.
 
 use serde::Serialize;
 use shared_types::ipc::{self, FallbackCode, MissCode, TickRecord};
@@ -45,6 +50,111 @@ pub enum Enforce {
     SwitchLaw,
 }
 
+/// The counts behind one aggregated WARN line.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct MissCounts {
+    /// Ticks without a usable torque (no torque, non-finite, lockstep timeout).
+    pub misses: u64,
+    /// Stale torques (another tick's) discarded.
+    pub stale: u64,
+    /// Duplicate torques discarded.
+    pub duplicate: u64,
+    /// The worst tick lateness (wake-up after the tick's ideal time) among the counted ticks, ns.
+    pub worst_lateness_ns: u64,
+}
+
+impl MissCounts {
+    fn is_empty(&self) -> bool {
+        self.misses == 0 && self.stale == 0 && self.duplicate == 0
+    }
+
+    /// The counts as text (what a test parses back).
+    pub fn counted(&self) -> String {
+        format!(
+            "{} deadline miss(es), {} stale torque(s), {} duplicate torque(s); worst tick lateness {:.3} ms",
+            self.misses,
+            self.stale,
+            self.duplicate,
+            self.worst_lateness_ns as f64 / 1e6
+        )
+    }
+
+    /// The aggregated line.
+    pub fn line(&self, window_s: f64) -> String {
+        format!("in the last {window_s:.1} s: {}", self.counted())
+    }
+}
+
+/// At most one WARN line per second for the per-tick faults; the first of the run at once.
+#[derive(Debug)]
+pub struct MissLog {
+    pending: MissCounts,
+    window_start: std::time::Instant,
+    first_logged: bool,
+    interval: std::time::Duration,
+    /// What the WARN lines reported so far (the first one included): equals the run's totals
+    /// once [`MissLog::flush`] has run.
+    pub reported: MissCounts,
+}
+
+impl MissLog {
+    /// A log that writes at most one aggregated line per `interval`.
+    pub fn new(interval: std::time::Duration) -> Self {
+        Self {
+            pending: MissCounts::default(),
+            window_start: std::time::Instant::now(),
+            first_logged: false,
+            interval,
+            reported: MissCounts::default(),
+        }
+    }
+
+    /// Counts one record's per-tick faults.
+    fn count<const N: usize>(&mut self, r: &TickRecord<N>, first_line: impl FnOnce() -> String) {
+        let misses = u64::from(r.miss != MissCode::NONE);
+        let (stale, duplicate) = (u64::from(r.stale), u64::from(r.duplicate));
+        if misses + stale + duplicate == 0 {
+            return;
+        }
+        let lateness = r.t_wake_ns.saturating_sub(r.t_ideal_ns);
+        if !self.first_logged {
+            self.first_logged = true;
+            let c = MissCounts { misses, stale, duplicate, worst_lateness_ns: lateness };
+            tracing::warn!("first fault of the run: {}; {}", first_line(), c.counted());
+            self.add_reported(&c);
+            self.window_start = std::time::Instant::now();
+            return;
+        }
+        self.pending.misses += misses;
+        self.pending.stale += stale;
+        self.pending.duplicate += duplicate;
+        self.pending.worst_lateness_ns = self.pending.worst_lateness_ns.max(lateness);
+        if self.window_start.elapsed() >= self.interval {
+            self.flush();
+        }
+    }
+
+    fn add_reported(&mut self, c: &MissCounts) {
+        self.reported.misses += c.misses;
+        self.reported.stale += c.stale;
+        self.reported.duplicate += c.duplicate;
+        self.reported.worst_lateness_ns = self.reported.worst_lateness_ns.max(c.worst_lateness_ns);
+    }
+
+    /// Writes the pending counts as one WARN line (at the end of a run, or when a second has
+    /// passed).
+    pub fn flush(&mut self) {
+        if !self.pending.is_empty() {
+            let window = self.window_start.elapsed().as_secs_f64();
+            tracing::warn!("{}", self.pending.line(window));
+            let c = self.pending;
+            self.add_reported(&c);
+        }
+        self.pending = MissCounts::default();
+        self.window_start = std::time::Instant::now();
+    }
+}
+
 /// Turns the per-tick records into fault episodes.
 #[derive(Debug)]
 pub struct FaultTracker {
@@ -58,6 +168,8 @@ pub struct FaultTracker {
     reaction: MissReaction,
     enforced_in_streak: bool,
     flags_seen: u32,
+    /// The aggregated terminal lines of the per-tick faults.
+    pub miss_log: MissLog,
 }
 
 const MISS: usize = 0;
@@ -83,12 +195,27 @@ impl FaultTracker {
             reaction,
             enforced_in_streak: false,
             flags_seen: 0,
+            miss_log: MissLog::new(std::time::Duration::from_secs(1)),
         }
     }
 
-    /// Adds a fault entry and logs it.
+    /// Adds a fault entry and logs it (WARN).
     pub fn push(&mut self, f: FaultReport) -> usize {
-        tracing::warn!(
+        tracing::warn!("{}", Self::text(&f));
+        self.faults.push(f);
+        self.faults.len() - 1
+    }
+
+    /// Adds a per-tick fault entry; its line goes to `debug` only (the aggregated WARN lines of
+    /// [`MissLog`] carry it at `info`).
+    fn push_quiet(&mut self, f: FaultReport) -> usize {
+        tracing::debug!("{}", Self::text(&f));
+        self.faults.push(f);
+        self.faults.len() - 1
+    }
+
+    fn text(f: &FaultReport) -> String {
+        format!(
             "fault at tick {} ({:.3} s): {}: {}; reaction: {}{}",
             f.tick,
             f.t,
@@ -96,9 +223,7 @@ impl FaultTracker {
             f.detail,
             f.reaction,
             f.detection_ms.map_or(String::new(), |d| format!("; detected in {d:.2} ms"))
-        );
-        self.faults.push(f);
-        self.faults.len() - 1
+        )
     }
 
     fn episode(&mut self, slot: usize, tick: u64, n: u64, kind: &str, reaction: &str, detection_ms: Option<f64>) {
@@ -112,7 +237,7 @@ impl FaultTracker {
                 return;
             }
         }
-        let index = self.push(FaultReport {
+        let index = self.push_quiet(FaultReport {
             tick,
             t: tick as f64 * self.dt,
             kind: kind.into(),
@@ -146,6 +271,8 @@ impl FaultTracker {
         if r.duplicate > 0 {
             self.episode(DUPLICATE, r.tick, u64::from(r.duplicate), "duplicate-torque", "discarded", None);
         }
+        let faults = &self.faults;
+        self.miss_log.count(r, || faults.last().map(Self::text).unwrap_or_default());
         for (flag, kind, reaction) in [
             (ipc::RECORD_ENVELOPE, "envelope", "safe stop: arm brought to rest, run ended"),
             (ipc::RECORD_SUPERVISOR_LOST, "supervisor-lost", "plant brought the arm to rest and exited"),

@@ -725,20 +725,20 @@ impl<const N: usize> Supervisor<N> {
             if progress && last_progress.elapsed() > Duration::from_millis(250) {
                 last_progress = Instant::now();
                 let rt99 = hist.roundtrip.value_at_quantile(0.99) as f64 / 1e3;
-                eprint!(
-                    "\r  tick {:>8}/{n}  misses {:>6}  law {}  p99 round trip {:>8.1} µs ",
+                crate::terminal::show_progress(format!(
+                    "  tick {:>8}/{n}  misses {:>6}  law {}  p99 round trip {:>8.1} µs ",
                     self.live.tick.map_or(0, |t| t + 1),
                     self.live.misses,
                     self.live.active_law,
                     rt99
-                );
+                ));
             }
             if !done {
                 shared_types::rt::sleep_until_ns(now_ns() + SUPERVISOR_POLL_NS);
             }
         }
         if progress {
-            eprintln!();
+            crate::terminal::end_progress();
         }
         self.live.state = RunState::STOPPING;
 
@@ -780,6 +780,7 @@ impl<const N: usize> Supervisor<N> {
         run.torque_oneway_ns = Percentiles::of(&hist.torque_oneway);
         let mut summary = Summary::of(&trace, s.display_name(), "run");
         summary.run = Some(run.clone());
+        tracker.miss_log.flush();
         summary.faults = tracker.faults.clone();
         let written = crate::output::write_trace_and_figures(&self.out, &trace, s.display_name(), !args.no_figures)
             .and_then(|()| summary.write(&self.out.join("summary.json")));
