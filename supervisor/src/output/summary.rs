@@ -123,6 +123,13 @@ pub struct RunStats {
     pub iceoryx2_sends: std::collections::BTreeMap<String, u64>,
     /// Why the run ended: `completed`, `stop command`, `signal`, or a fault.
     pub ended_by: String,
+    /// CPU time of the supervisor process itself (user + system, its children excluded, from
+    /// /proc/self/stat), s.
+    pub supervisor_cpu_s: f64,
+    /// The same per second of plant time.
+    pub supervisor_cpu_per_s: f64,
+    /// How often the supervisor woke to drain records, ms (it sleeps between).
+    pub drain_interval_ms: f64,
 }
 
 /// Final adaptive estimates of both laws.

@@ -34,7 +34,14 @@ use stats::RunHistograms;
 
 /// How often the supervisor drains records and serves the CLI while a run goes on. The record
 /// buffer holds 65 536 ticks, so this costs no records; fewer wake-ups disturb the children less.
-const SUPERVISOR_POLL_NS: u64 = 2_000_000;
+/// How often the supervisor wakes to drain records and serve the CLI: 20 ms, or less where the
+/// record buffer would fill beyond a quarter in that time (above ~800 kHz, i.e. never at the
+/// rates tsm-rt runs). A child's death wakes it at once (SIGCHLD interrupts the sleep).
+pub fn drain_interval_ns(rate_hz: f64) -> u64 {
+    const LONGEST: u64 = 20_000_000;
+    let quarter_buffer_ns = (RECORD_BUFFER as f64 / 4.0 / rate_hz.max(1.0) * 1e9) as u64;
+    LONGEST.min(quarter_buffer_ns).max(1_000_000)
+}
 
 /// Arguments of `supervisor run`.
 #[derive(clap::Args, Debug, Clone)]
@@ -257,6 +264,7 @@ fn spawn(role: &'static str, binary: &str, name: &str, scenario: &Path, extra: &
 /// Runs `supervisor run`.
 pub fn run(args: RunArgs) -> ExitCode {
     signals::install();
+    signals::wake_on_child_exit();
     let name = args.name.clone().unwrap_or_else(fresh_name);
     if let Err(e) = ipc::validate_stack_name(&name) {
         eprintln!("error: --name: {e}");
@@ -383,6 +391,8 @@ impl<const N: usize> Supervisor<N> {
     fn supervise(mut self, args: &RunArgs) -> ExitCode {
         let s = self.scenario.clone();
         let realtime = s.realtime.mode == RunMode::Realtime;
+        // Lockstep runs as fast as the pair can: size the interval for 200 000 ticks a second.
+        let drain_ns = drain_interval_ns(if realtime { s.rate_hz() } else { 200_000.0 });
         let n = s.tick_count();
         eprintln!(
             "tsm-rt: stack `{}`: {} ({} ticks at {} Hz, {}), output {}",
@@ -734,7 +744,7 @@ impl<const N: usize> Supervisor<N> {
                 ));
             }
             if !done {
-                shared_types::rt::sleep_until_ns(now_ns() + SUPERVISOR_POLL_NS);
+                shared_types::signals::sleep_until_ns_or_signal(now_ns() + drain_ns);
             }
         }
         if progress {
@@ -773,6 +783,10 @@ impl<const N: usize> Supervisor<N> {
             trace.safety_stop = Some(SafetyStop { tick, reason: f.clone() });
         }
         run.ended_by = ended_by.unwrap_or_else(|| if fault.is_some() { "fault".into() } else { "completed".into() });
+        run.supervisor_cpu_s = stats::own_cpu_seconds().unwrap_or(f64::NAN);
+        let plant_seconds = trace.rows.last().map_or(0.0, |r| r.t + trace.dt);
+        run.supervisor_cpu_per_s = if plant_seconds > 0.0 { run.supervisor_cpu_s / plant_seconds } else { f64::NAN };
+        run.drain_interval_ms = drain_ns as f64 / 1e6;
         run.latency_ns = Percentiles::of(&hist.roundtrip);
         run.tick_jitter_ns = Percentiles::of(&hist.lateness);
         run.compute_ns = Percentiles::of(&hist.compute);
