@@ -201,3 +201,39 @@ fn a_name_in_use_is_refused() {
     check(&supervisor().args(["stop", "--name", &name]).output().unwrap(), "stop");
     assert!(first.wait().unwrap().success());
 }
+
+/// The quiet supervisor drains only every 20 ms: at 20 kHz, in lockstep (which runs as fast as
+/// the pair can) and in real time (misses allowed, the N-miss policy off), no record is lost, and
+/// every tick is in trace.csv.
+#[test]
+fn no_record_is_lost_at_20_khz_with_the_longest_drain_interval() {
+    let out = tmp("realtime-20khz");
+    let f = root().join("scenarios/default.toml");
+    let mut c = supervisor();
+    c.args(["run", "--mode", "realtime", "--wait", "hybrid", "--no-figures", "--quiet", "--name", &stack_name("r20k")])
+        .args(["--rate", "20000", "--duration", "2", "--set", "safety.max_consecutive_misses=0", "--scenario"])
+        .arg(&f)
+        .arg("--out")
+        .arg(&out);
+    let o = c.output().unwrap();
+    check(&o, "20 kHz real time");
+    let s = summary(&out);
+    assert_eq!(s["drain_interval_ms"], 20.0, "{s}");
+    assert_eq!(s["records_lost"], 0);
+    assert_eq!(s["ticks"], 40_000);
+    assert_eq!(trace(&out).1.len(), 40_000);
+
+    let out = tmp("lockstep-20khz");
+    let f = root().join("scenarios/default.toml");
+    let o = run_lockstep(&f, &out, &stack_name("l20k"), &["--rate", "20000", "--duration", "3"]);
+    check(&o, "20 kHz lockstep");
+    let s = summary(&out);
+    assert_eq!(s["drain_interval_ms"], 20.0, "{s}");
+    assert_eq!(s["records_lost"], 0);
+    assert_eq!(s["ticks"], 60_000);
+    let (_, rows) = trace(&out);
+    assert_eq!(rows.len(), 60_000);
+    for (k, r) in rows.iter().enumerate().step_by(997) {
+        assert!((r[0].parse::<f64>().unwrap() - k as f64 / 20_000.0).abs() < 1e-9, "row {k}: {}", r[0]);
+    }
+}
