@@ -6,7 +6,9 @@
 //! It holds the [`Controller`] (both laws), the law switches waiting for their tick, and the
 //! faults the scenario injects into the controller.
 
-use shared_types::ipc::{self, BranchCode, ControllerCommand, LawCode, StateSample, TorqueSample, NEXT_TICK};
+use shared_types::ipc::{
+    self, BranchCode, ControllerCommand, Diagnostics, LawCode, StateSample, TorqueSample, NEXT_TICK,
+};
 use shared_types::reference::ReferencePoint;
 use shared_types::scenario::{FaultKind, Scenario};
 use shared_types::LawId;
@@ -117,10 +119,12 @@ fn controller_faults(s: &Scenario, resume_after: Option<u64>) -> Vec<Injected> {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Answer<const N: usize> {
     /// Send `torque` (`twice`: an injected duplicate) after waiting `delay_ns` (an injected
-    /// delay; 0 normally).
+    /// delay; 0 normally), then its `diagnostics`.
     Send {
         /// The torque (its `t_torque_sent_ns` is set when it is sent).
         torque: TorqueSample<N>,
+        /// The law's internals behind it (the optional diagnostics service).
+        diagnostics: Diagnostics<N>,
         /// Send it a second time.
         twice: bool,
         /// Hold it this long first, ns.
@@ -216,22 +220,29 @@ impl<const N: usize> ControllerNode<N> {
             return Answer::Drop;
         }
         let est = self.controller.estimates();
+        let tick = if stale { state.tick.wrapping_sub(1) } else { state.tick };
         let torque = TorqueSample {
-            tick: if stale { state.tick.wrapping_sub(1) } else { state.tick },
+            tick,
             state_seq: state.seq,
             u: if nan { [f64::NAN; N] } else { out.u.into() },
-            s: out.s.into(),
-            k_hat: est.k_hat,
-            b_hat: est.b_hat,
             t_state_received_ns: t_recv_ns,
             t_torque_sent_ns: 0,
             compute_ns,
+            flags: 0,
+            reserved: 0,
+        };
+        let diagnostics = Diagnostics {
+            tick,
+            state_seq: state.seq,
+            s: out.s.into(),
+            k_hat: est.k_hat,
+            b_hat: est.b_hat,
             law: LawCode::of(out.law),
             branch: branch_code(out.branch),
             saturated: u32::from(out.saturated),
             reserved: 0,
         };
-        Answer::Send { torque, twice: duplicate, delay_ns }
+        Answer::Send { torque, diagnostics, twice: duplicate, delay_ns }
     }
 
     /// Whether `state` is the plant's last.

@@ -12,11 +12,11 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
-use shared_types::child::{core_for, RunError};
+use shared_types::child::{core_for, LoopCounts, RunError};
 use shared_types::ipc::{self, Lifecycle, LifecycleEvent, StateSample, TorqueSample};
-use shared_types::rt::{now_ns, setup_realtime, WaitStrategy};
+use shared_types::rt::{now_ns, setup_realtime, RtSetup, WaitStrategy};
 use shared_types::scenario::{RunMode, Scenario};
-use shared_types::stack::{create_node, StackServices};
+use shared_types::stack::{create_node, port_error, StackServices};
 use shared_types::{alloc_count, signals};
 
 use crate::node::{Answer, ControllerNode};
@@ -51,8 +51,8 @@ pub struct ControllerArgs {
     pub resume_after_tick: Option<u64>,
 }
 
-fn lifecycle(event: LifecycleEvent, detail: &str) -> Lifecycle {
-    shared_types::child::lifecycle(ipc::Role::CONTROLLER, event, detail)
+fn lifecycle(event: LifecycleEvent, setup: &RtSetup, detail: &str) -> Lifecycle {
+    shared_types::child::lifecycle(ipc::Role::CONTROLLER, event, setup, detail)
 }
 
 /// Runs `controller-proc` until the plant's last state or a stop.
@@ -72,25 +72,38 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
     }
     let node = create_node(&args.name, "controller")?;
     let services = StackServices::<N>::open(&node, &args.name, Duration::from_secs_f64(args.start_timeout))?;
-    let state_sub = services.state.subscriber_builder().create().map_err(|e| format!("state subscriber: {e:?}"))?;
-    let torque_pub = services.torque.publisher_builder().create().map_err(|e| format!("torque publisher: {e:?}"))?;
-    let cmd_sub =
-        services.controller_cmd.subscriber_builder().create().map_err(|e| format!("command subscriber: {e:?}"))?;
+    // The torque publisher comes last: the supervisor sees the controller ready when the state
+    // has a subscriber and the torque a publisher, so everything else must exist by then.
+    let names = &services.names;
+    let cmd_sub = services
+        .controller_cmd
+        .subscriber_builder()
+        .create()
+        .map_err(port_error("subscriber", &names.controller_cmd))?;
     let life_pub = services
         .lifecycle
         .publisher_builder()
         .backpressure_strategy(BackpressureStrategy::DiscardData)
         .create()
-        .map_err(|e| format!("lifecycle publisher: {e:?}"))?;
+        .map_err(port_error("publisher", &names.lifecycle))?;
+    let diag_pub = services
+        .diagnostics
+        .publisher_builder()
+        .backpressure_strategy(BackpressureStrategy::DiscardData)
+        .create()
+        .map_err(port_error("publisher", &names.diagnostics))?;
+    let state_sub = services.state.subscriber_builder().create().map_err(port_error("subscriber", &names.state))?;
+    let torque_pub = services.torque.publisher_builder().create().map_err(port_error("publisher", &names.torque))?;
 
     let mut cnode = ControllerNode::<N>::new(s, true, args.resume_after_tick).map_err(RunError::Fault)?;
     let mut wait = WaitStrategy::new(rt.controller_wait);
     wait.spin_margin_ns = (rt.spin_margin_us * 1e3) as u64;
     let lockstep = rt.mode == RunMode::Lockstep;
     let period_ns = (s.dt * 1e9).round() as u64;
-    let detail =
-        format!("ready: core {:?}, fifo {:?}, mlock {}", setup.pinned_core, setup.fifo_priority, setup.mlocked);
-    let _ = life_pub.send_copy(lifecycle(LifecycleEvent::READY, &detail));
+    let mut counts = LoopCounts::default();
+    if life_pub.send_copy(lifecycle(LifecycleEvent::READY, &setup, "ports open")).is_err() {
+        counts.send_failures += 1;
+    }
 
     let idle_ns = (args.idle_timeout.unwrap_or(s.safety.heartbeat_timeout_ms * 1e-3) * 1e9) as u64;
     let start_deadline = now_ns() + (args.start_timeout * 1e9) as u64;
@@ -111,8 +124,15 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
         }
         // Take the newest state; older ones are stale (the plant would refuse their torque).
         let mut newest: Option<StateSample<N>> = None;
-        while let Ok(Some(sample)) = state_sub.receive() {
-            newest = Some(*sample);
+        loop {
+            match state_sub.receive() {
+                Ok(Some(sample)) => newest = Some(*sample),
+                Ok(None) => break,
+                Err(_) => {
+                    counts.receive_failures += 1;
+                    break;
+                }
+            }
         }
         let Some(state) = newest else {
             let now = now_ns();
@@ -132,8 +152,15 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
             break Ok("plant finished");
         }
         // Commands: switches for the next tick boundary or a given tick.
-        while let Ok(Some(cmd)) = cmd_sub.receive() {
-            cnode.command(&cmd);
+        loop {
+            match cmd_sub.receive() {
+                Ok(Some(cmd)) => cnode.command(&cmd),
+                Ok(None) => break,
+                Err(_) => {
+                    counts.receive_failures += 1;
+                    break;
+                }
+            }
         }
         match cnode.answer(&state, t_recv, now_ns) {
             Answer::Kill => {
@@ -143,18 +170,24 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
             Answer::Freeze(ns) => {
                 // Alive but silent: take no state and send nothing for the span.
                 shared_types::rt::sleep_until_ns(now_ns() + ns);
-                while let Ok(Some(_)) = state_sub.receive() {}
+                while let Ok(Some(_)) = state_sub.receive() {} // dropped on purpose: a freeze
                 last_state_at = Some(now_ns());
                 continue;
             }
             Answer::Drop => {}
-            Answer::Send { torque, twice, delay_ns } => {
+            Answer::Send { torque, diagnostics, twice, delay_ns } => {
                 if delay_ns > 0 {
                     shared_types::rt::sleep_until_ns(now_ns() + delay_ns);
                 }
-                let _ = torque_pub.send_copy(TorqueSample { t_torque_sent_ns: now_ns(), ..torque });
-                if twice {
-                    let _ = torque_pub.send_copy(TorqueSample { t_torque_sent_ns: now_ns(), ..torque });
+                if torque_pub.send_copy(TorqueSample { t_torque_sent_ns: now_ns(), ..torque }).is_err() {
+                    counts.send_failures += 1;
+                }
+                if twice && torque_pub.send_copy(TorqueSample { t_torque_sent_ns: now_ns(), ..torque }).is_err() {
+                    counts.send_failures += 1;
+                }
+                // After the torque, so that the round trip does not wait for it.
+                if diag_pub.send_copy(diagnostics).is_err() {
+                    counts.send_failures += 1;
                 }
             }
         }
@@ -170,19 +203,16 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
         }
     };
     let steady = allocations_steady.map_or(0, |a| alloc_count::allocations() - a);
-    // One torque sent per answered tick after the second (iceoryx2 allocates once per send).
-    let sends = answered.saturating_sub(2);
+    // A torque and its diagnostics per answered tick after the second (iceoryx2 allocates once
+    // per send).
+    counts.ticks = answered;
+    counts.iceoryx2_sends = 2 * answered.saturating_sub(2);
+    counts.steady_state_allocations = steady;
     let (event, detail) = match &outcome {
-        Ok(why) => (
-            LifecycleEvent::EXITING,
-            format!("{why}; {answered} ticks; iceoryx2 sends {sends}; steady-state allocations {steady}"),
-        ),
-        Err(e) => (
-            LifecycleEvent::FAILED,
-            format!("{e}; {answered} ticks; iceoryx2 sends {sends}; steady-state allocations {steady}"),
-        ),
+        Ok(why) => (LifecycleEvent::EXITING, why.to_string()),
+        Err(e) => (LifecycleEvent::FAILED, e.clone()),
     };
-    let _ = life_pub.send_copy(lifecycle(event, &detail));
+    let _ = life_pub.send_copy(counts.into_lifecycle(lifecycle(event, &setup, &detail)));
     std::thread::sleep(Duration::from_millis(20));
     outcome.map(|_| ()).map_err(RunError::Fault)
 }

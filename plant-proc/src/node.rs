@@ -15,7 +15,7 @@
 //! Nothing here allocates, locks, logs or reads a clock: the caller passes the times.
 
 use nalgebra::SVector;
-use shared_types::ipc::{self, BranchCode, FallbackCode, MissCode, StateSample, TickRecord, TorqueSample};
+use shared_types::ipc::{self, FallbackCode, MissCode, StateSample, TickRecord, TorqueSample};
 use shared_types::reference::ReferenceGenerator;
 use shared_types::scenario::{Fallback, Scenario};
 
@@ -73,8 +73,6 @@ pub struct PlantNode<const N: usize> {
     safe_stop_ticks: u64,
     /// The last torque applied (for `hold`).
     last_u: SVector<f64, N>,
-    /// The last torque sample taken (law and estimates carried through fallbacks).
-    last_torque: TorqueSample<N>,
     /// (tick, state sequence) of the last torque applied, to tell repeats from stale torques.
     last_applied: (u64, u64),
     /// A safe stop in progress: (first tick, reason flag).
@@ -107,7 +105,6 @@ impl<const N: usize> PlantNode<N> {
             qd_max: j.qd_max,
             safe_stop_ticks: (scenario.safety.safe_stop_s / scenario.dt).ceil().max(1.0) as u64,
             last_u: SVector::zeros(),
-            last_torque: TorqueSample { law: ipc::LawCode::of(scenario.law), ..TorqueSample::default() },
             last_applied: (u64::MAX, 0),
             safe_stop: None,
             seq: 0,
@@ -244,10 +241,6 @@ impl<const N: usize> PlantNode<N> {
         let x = self.x;
         let u = match self.got {
             _ if self.safe_stop.is_some() => {
-                rec.law = self.last_torque.law;
-                rec.branch = BranchCode::NONE;
-                rec.k_hat = self.last_torque.k_hat;
-                rec.b_hat = self.last_torque.b_hat;
                 rec.fallback = FallbackCode::DAMPING;
                 -self.damping.component_mul(&x.qd)
             }
@@ -255,15 +248,9 @@ impl<const N: usize> PlantNode<N> {
                 rec.t_state_received_ns = t.t_state_received_ns;
                 rec.t_torque_sent_ns = t.t_torque_sent_ns;
                 rec.compute_ns = t.compute_ns;
-                rec.law = t.law;
-                rec.branch = t.branch;
-                rec.saturated = t.saturated;
-                rec.s = t.s;
-                rec.k_hat = t.k_hat;
-                rec.b_hat = t.b_hat;
+                rec.state_seq = t.state_seq;
                 rec.fallback = FallbackCode::NONE;
                 rec.miss = MissCode::NONE;
-                self.last_torque = t;
                 self.last_applied = (t.tick, t.state_seq);
                 SVector::from(t.u)
             }
@@ -272,10 +259,6 @@ impl<const N: usize> PlantNode<N> {
                 if lockstep_timeout && !self.non_finite {
                     rec.flags |= ipc::RECORD_LOCKSTEP_TIMEOUT;
                 }
-                rec.law = self.last_torque.law;
-                rec.branch = BranchCode::NONE;
-                rec.k_hat = self.last_torque.k_hat;
-                rec.b_hat = self.last_torque.b_hat;
                 let (code, u) = match self.fallback {
                     Fallback::Hold => (FallbackCode::HOLD, self.last_u),
                     Fallback::Zero => (FallbackCode::ZERO, SVector::zeros()),

@@ -21,11 +21,11 @@ use std::time::Duration;
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use nalgebra::SVector;
-use shared_types::child::{core_for, RunError};
+use shared_types::child::{core_for, LoopCounts, RunError};
 use shared_types::ipc::{self, Lifecycle, LifecycleEvent, PlantCmd, StateSample};
-use shared_types::rt::{now_ns, setup_realtime, WaitStrategy};
+use shared_types::rt::{now_ns, setup_realtime, RtSetup, WaitStrategy};
 use shared_types::scenario::{RunMode, Scenario};
-use shared_types::stack::{create_node, StackServices};
+use shared_types::stack::{create_node, port_error, StackServices};
 use shared_types::{alloc_count, signals};
 
 use crate::{JointState, Plant, PlantModel, PlantNode};
@@ -52,8 +52,8 @@ pub struct PlantArgs {
     pub start_timeout: f64,
 }
 
-fn lifecycle(event: LifecycleEvent, detail: &str) -> Lifecycle {
-    shared_types::child::lifecycle(ipc::Role::PLANT, event, detail)
+fn lifecycle(event: LifecycleEvent, setup: &RtSetup, detail: &str) -> Lifecycle {
+    shared_types::child::lifecycle(ipc::Role::PLANT, event, setup, detail)
 }
 
 /// Runs `plant-proc` to the end of the scenario or a stop.
@@ -77,21 +77,23 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     }
     let node = create_node(&args.name, "plant")?;
     let services = StackServices::<N>::open(&node, &args.name, Duration::from_secs_f64(args.start_timeout))?;
-    let state_pub = services.state.publisher_builder().create().map_err(|e| format!("state publisher: {e:?}"))?;
-    let torque_sub = services.torque.subscriber_builder().create().map_err(|e| format!("torque subscriber: {e:?}"))?;
+    let names = &services.names;
+    let state_pub = services.state.publisher_builder().create().map_err(port_error("publisher", &names.state))?;
+    let torque_sub = services.torque.subscriber_builder().create().map_err(port_error("subscriber", &names.torque))?;
     let record_pub = services
         .record
         .publisher_builder()
         .backpressure_strategy(BackpressureStrategy::DiscardData)
         .create()
-        .map_err(|e| format!("record publisher: {e:?}"))?;
-    let cmd_sub = services.plant_cmd.subscriber_builder().create().map_err(|e| format!("command subscriber: {e:?}"))?;
+        .map_err(port_error("publisher", &names.record))?;
+    let cmd_sub =
+        services.plant_cmd.subscriber_builder().create().map_err(port_error("subscriber", &names.plant_cmd))?;
     let life_pub = services
         .lifecycle
         .publisher_builder()
         .backpressure_strategy(BackpressureStrategy::DiscardData)
         .create()
-        .map_err(|e| format!("lifecycle publisher: {e:?}"))?;
+        .map_err(port_error("publisher", &names.lifecycle))?;
 
     let mut pnode = PlantNode::<N>::new(s).map_err(RunError::Fault)?;
     let period_ns = (s.dt * 1e9).round() as u64;
@@ -114,32 +116,34 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
         .filter(|f| f.kind == shared_types::scenario::FaultKind::KillPlant)
         .map(|f| s.fault_tick(f))
         .collect();
-    let detail = format!(
-        "ready: core {:?}, fifo {:?}, mlock {}, deadline {} ns",
-        setup.pinned_core, setup.fifo_priority, setup.mlocked, deadline_ns
-    );
-    let _ = life_pub.send_copy(lifecycle(LifecycleEvent::READY, &detail));
+    let mut counts = LoopCounts::default();
+    let ready = Lifecycle { deadline_ns, ..lifecycle(LifecycleEvent::READY, &setup, "ports open") };
+    if life_pub.send_copy(ready).is_err() {
+        counts.send_failures += 1;
+    }
 
     // Wait for START (the supervisor sends it once both children are ready).
     let start_deadline = now_ns() + (args.start_timeout * 1e9) as u64;
     let t0 = loop {
         if signals::stop_requested() {
-            let _ = life_pub.send_copy(lifecycle(LifecycleEvent::EXITING, "stopped before start"));
+            let _ = life_pub.send_copy(lifecycle(LifecycleEvent::EXITING, &setup, "stopped before start"));
             return Ok(());
         }
-        if let Ok(Some(cmd)) = cmd_sub.receive() {
-            match cmd.kind {
+        match cmd_sub.receive() {
+            Ok(Some(cmd)) => match cmd.kind {
                 PlantCmd::START => break if cmd.t0_ns == 0 { now_ns() } else { cmd.t0_ns },
                 PlantCmd::STOP => {
-                    let _ = life_pub.send_copy(lifecycle(LifecycleEvent::EXITING, "stopped before start"));
+                    let _ = life_pub.send_copy(lifecycle(LifecycleEvent::EXITING, &setup, "stopped before start"));
                     return Ok(());
                 }
                 _ => {}
-            }
+            },
+            Ok(None) => {}
+            Err(_) => counts.receive_failures += 1,
         }
         if now_ns() > start_deadline {
             let msg = "no START from the supervisor";
-            let _ = life_pub.send_copy(lifecycle(LifecycleEvent::FAILED, msg));
+            let _ = life_pub.send_copy(lifecycle(LifecycleEvent::FAILED, &setup, msg));
             return Err(RunError::Fault(msg.into()));
         }
         std::thread::sleep(Duration::from_millis(1));
@@ -161,12 +165,21 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
         let t_ideal = if lockstep { now_ns() } else { t0 + k * period_ns };
         let t_wake = if lockstep { t_ideal } else { wait.wait_until(t_ideal) };
         let mut stop = signals::stop_requested();
-        while let Ok(Some(cmd)) = cmd_sub.receive() {
-            last_heartbeat = now_ns();
-            match cmd.kind {
-                PlantCmd::STOP => stop = true,
-                PlantCmd::SAFE_STOP => pnode.request_safe_stop(k, ipc::RECORD_SAFE_STOP),
-                _ => {}
+        loop {
+            match cmd_sub.receive() {
+                Ok(Some(cmd)) => {
+                    last_heartbeat = now_ns();
+                    match cmd.kind {
+                        PlantCmd::STOP => stop = true,
+                        PlantCmd::SAFE_STOP => pnode.request_safe_stop(k, ipc::RECORD_SAFE_STOP),
+                        _ => {}
+                    }
+                }
+                Ok(None) => break,
+                Err(_) => {
+                    counts.receive_failures += 1;
+                    break;
+                }
             }
         }
         if now_ns().saturating_sub(last_heartbeat) > heartbeat_timeout_ns {
@@ -178,7 +191,9 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
         }
         let state = pnode.begin(k, t_ideal, t_wake, stop);
         let t_sent = now_ns();
-        let _ = state_pub.send_copy(StateSample { t_sent_ns: t_sent, ..state });
+        if state_pub.send_copy(StateSample { t_sent_ns: t_sent, ..state }).is_err() {
+            counts.send_failures += 1;
+        }
         pnode.sent(t_sent);
         if k >= 1 {
             sends_steady += 2; // this state and this tick's record
@@ -189,8 +204,15 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
         let mut last_send = t_sent;
         let mut timed_out = false;
         loop {
-            while let Ok(Some(sample)) = torque_sub.receive() {
-                pnode.offer(&sample, now_ns());
+            loop {
+                match torque_sub.receive() {
+                    Ok(Some(sample)) => pnode.offer(&sample, now_ns()),
+                    Ok(None) => break,
+                    Err(_) => {
+                        counts.receive_failures += 1;
+                        break;
+                    }
+                }
             }
             let now = now_ns();
             if pnode.settled() {
@@ -202,12 +224,17 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
             }
             if lockstep && now - last_send > LOCKSTEP_RESEND_NS {
                 last_send = now;
-                let _ = state_pub.send_copy(pnode.repeat_state(now));
+                if state_pub.send_copy(pnode.repeat_state(now)).is_err() {
+                    counts.send_failures += 1;
+                }
             }
             wait.between_polls();
         }
         let (rec, ended) = pnode.finish(lockstep && timed_out);
-        let _ = record_pub.send_copy(rec);
+        counts.ticks += 1;
+        if record_pub.send_copy(rec).is_err() {
+            counts.send_failures += 1;
+        }
         if let Some(ended) = ended {
             if let Some(why) = ended.describe() {
                 outcome = Err(why);
@@ -217,13 +244,16 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     }
     let steady = alloc_count::allocations() - allocations_steady.max(allocations_at_start);
     // Let the controller stop even when the loop ended early.
-    let _ = state_pub.send_copy(StateSample { tick: u64::MAX, flags: ipc::STATE_LAST, ..StateSample::default() });
-    let detail = match &outcome {
-        Ok(()) => format!("done; iceoryx2 sends {sends_steady}; steady-state allocations {steady}"),
-        Err(e) => format!("{e}; iceoryx2 sends {sends_steady}; steady-state allocations {steady}"),
+    if state_pub.send_copy(StateSample { tick: u64::MAX, flags: ipc::STATE_LAST, ..StateSample::default() }).is_err() {
+        counts.send_failures += 1;
+    }
+    counts.iceoryx2_sends = sends_steady;
+    counts.steady_state_allocations = steady;
+    let (event, detail) = match &outcome {
+        Ok(()) => (LifecycleEvent::EXITING, "done"),
+        Err(e) => (LifecycleEvent::FAILED, e.as_str()),
     };
-    let event = if outcome.is_ok() { LifecycleEvent::EXITING } else { LifecycleEvent::FAILED };
-    let _ = life_pub.send_copy(lifecycle(event, &detail));
+    let _ = life_pub.send_copy(counts.into_lifecycle(Lifecycle { deadline_ns, ..lifecycle(event, &setup, detail) }));
     // Give the subscribers a moment to take the last samples before the ports go away.
     std::thread::sleep(Duration::from_millis(20));
     outcome.map_err(RunError::Fault)

@@ -5,6 +5,7 @@ use std::path::Path;
 use std::process::ExitCode;
 
 use crate::ipc::{put_text, validate_stack_name, Lifecycle, LifecycleEvent, Role};
+use crate::rt::RtSetup;
 use crate::scenario::Scenario;
 use crate::stack::StackError;
 use crate::Exit;
@@ -12,7 +13,8 @@ use crate::Exit;
 /// Why a child process ends early.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
-    /// Set-up failed: no stack of that name, other sample types, no shared memory (bad input).
+    /// Set-up failed: no stack of that name, other sample types, no shared memory, a port that
+    /// cannot be made (bad input, exit 2).
     #[error("{0}")]
     Setup(#[from] StackError),
     /// A fault during the run.
@@ -36,11 +38,47 @@ impl RunError {
     }
 }
 
-/// A lifecycle message of this process.
-pub fn lifecycle(role: Role, event: LifecycleEvent, detail: &str) -> Lifecycle {
-    let mut l = Lifecycle { role, event, pid: std::process::id(), ..Lifecycle::default() };
+/// A lifecycle message of this process: its real-time set-up in typed fields, `detail` for
+/// people only.
+pub fn lifecycle(role: Role, event: LifecycleEvent, setup: &RtSetup, detail: &str) -> Lifecycle {
+    let mut l = Lifecycle {
+        role,
+        event,
+        pid: std::process::id(),
+        pinned_core: setup.pinned_core.map_or(-1, |c| c as i32),
+        fifo_priority: setup.fifo_priority.unwrap_or(0),
+        mlocked: u32::from(setup.mlocked),
+        ..Lifecycle::default()
+    };
     put_text(&mut l.detail, detail);
     l
+}
+
+/// What a child's loop counted, for its EXITING / FAILED message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct LoopCounts {
+    /// Ticks handled.
+    pub ticks: u64,
+    /// iceoryx2 sends of the steady state.
+    pub iceoryx2_sends: u64,
+    /// Heap allocations of the steady state.
+    pub steady_state_allocations: u64,
+    /// Sends iceoryx2 refused.
+    pub send_failures: u64,
+    /// Receives iceoryx2 refused.
+    pub receive_failures: u64,
+}
+
+impl LoopCounts {
+    /// Writes the counts into `l`.
+    pub fn into_lifecycle(self, mut l: Lifecycle) -> Lifecycle {
+        l.ticks = self.ticks;
+        l.iceoryx2_sends = self.iceoryx2_sends;
+        l.steady_state_allocations = self.steady_state_allocations;
+        l.send_failures = self.send_failures;
+        l.receive_failures = self.receive_failures;
+        l
+    }
 }
 
 /// The core to pin to: the configured one (negative: none), else `default` on machines with

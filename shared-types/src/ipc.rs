@@ -8,8 +8,12 @@
 //!     ▼                                          │
 //! supervisor ─── plant-cmd (PlantCommand) ──▶ plant-proc
 //!     ▲  control (ControlRequest → ControlResponse, request-response): supervisor CLI verbs
-//!     └─ lifecycle (Lifecycle): children say ready / exiting
+//!     ├─ lifecycle (Lifecycle): tsm-rt's children say ready / exiting (typed fields)
+//!     └─ diagnostics (Diagnostics): controller-proc's law internals, optional
 //! ```
+//!
+//! The wire a foreign controller speaks is only `state` (subscribe) and `torque` (publish); see
+//! `docs/WIRE.md` (checked against these types by `supervisor wire --json`).
 //!
 //! Every type is `#[repr(C)]`, `ZeroCopySend`, fixed-size, and carries a stable
 //! `#[type_name]` so that processes built separately agree on it. All services of one stack are
@@ -19,9 +23,16 @@ use iceoryx2::prelude::ZeroCopySend;
 
 use crate::LawId;
 
-/// Version of the sample layouts; part of every type name, so incompatible builds refuse
-/// each other with a clear `IncompatibleTypes` instead of misreading bytes.
-pub const LAYOUT_VERSION: u32 = 2;
+/// Version of the per-DOF sample layouts ([`StateSample`], [`TorqueSample`], [`Diagnostics`],
+/// [`TickRecord`]); part of their type names (`tsm-rt/StateSample/v3/dof2`), so incompatible
+/// builds refuse each other with a clear `IncompatibleTypes` instead of misreading bytes.
+///
+/// The version rule (docs/WIRE.md): any change of a field, its type, order or meaning in one of
+/// these samples bumps this number and every one of their type names. Service names do not
+/// carry it, so that a peer of another version meets the service and is refused by type name
+/// rather than waiting on a service that never appears. The fixed-size internal messages
+/// (commands, lifecycle, control) carry their own `/vK` and bump it when they change.
+pub const LAYOUT_VERSION: u32 = 3;
 
 /// Implements `ZeroCopySend` for a sample generic over the joint count `N`, with a type name
 /// that carries the DOF (`tsm-rt/StateSample/v2/dof6`), so that a 2-joint controller and a
@@ -127,7 +138,7 @@ pub struct StateSample<const N: usize> {
     pub reserved: u32,
 }
 
-zero_copy_send_per_dof!(StateSample, "tsm-rt/StateSample/v2");
+zero_copy_send_per_dof!(StateSample, "tsm-rt/StateSample/v3");
 
 impl<const N: usize> Default for StateSample<N> {
     fn default() -> Self {
@@ -200,39 +211,30 @@ wire_code! {
     }
 }
 
-/// Torque answering the state of tick `tick`, sent by `controller-proc` to `plant-proc`.
+/// Torque answering the state of tick `tick`, sent by the controller (`controller-proc` or a
+/// foreign one) to `plant-proc`: only what every controller knows.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[repr(C)]
 pub struct TorqueSample<const N: usize> {
-    /// The tick whose state this answers.
+    /// The tick whose state this answers ([`StateSample::tick`]).
     pub tick: u64,
-    /// Sequence number of the answered state sample.
+    /// Sequence number of the answered state sample ([`StateSample::seq`]).
     pub state_seq: u64,
     /// Torque `u`, N·m.
     pub u: [f64; N],
-    /// Sliding variable `s` of the active law.
-    pub s: [f64; N],
-    /// `k̂1..k̂7` after this tick.
-    pub k_hat: [f64; 7],
-    /// `b̂0..b̂2` after this tick.
-    pub b_hat: [f64; 3],
-    /// When the controller received the state, CLOCK_MONOTONIC ns.
+    /// When the controller received the state, CLOCK_MONOTONIC ns (0: not measured).
     pub t_state_received_ns: u64,
-    /// When the controller sent this torque, CLOCK_MONOTONIC ns.
+    /// When the controller sent this torque, CLOCK_MONOTONIC ns (0: not measured).
     pub t_torque_sent_ns: u64,
-    /// Time spent in the law step, ns.
+    /// Time the controller spent computing `u`, ns (0: not measured).
     pub compute_ns: u64,
-    /// The law that produced `u`.
-    pub law: LawCode,
-    /// The law's branch.
-    pub branch: BranchCode,
-    /// 1 when the torque limit clipped `u`.
-    pub saturated: u32,
-    /// Padding.
+    /// No flags are defined yet: send 0; receivers ignore bits they do not know.
+    pub flags: u32,
+    /// Padding, 0.
     pub reserved: u32,
 }
 
-zero_copy_send_per_dof!(TorqueSample, "tsm-rt/TorqueSample/v2");
+zero_copy_send_per_dof!(TorqueSample, "tsm-rt/TorqueSample/v3");
 
 impl<const N: usize> Default for TorqueSample<N> {
     fn default() -> Self {
@@ -240,12 +242,51 @@ impl<const N: usize> Default for TorqueSample<N> {
             tick: 0,
             state_seq: 0,
             u: [0.0; N],
-            s: [0.0; N],
-            k_hat: [0.0; 7],
-            b_hat: [0.0; 3],
             t_state_received_ns: 0,
             t_torque_sent_ns: 0,
             compute_ns: 0,
+            flags: 0,
+            reserved: 0,
+        }
+    }
+}
+
+/// The internals of the law behind one torque, published by `controller-proc` on the optional
+/// diagnostics service right after the torque; the supervisor merges them into trace.csv by
+/// tick. A foreign controller need not publish them (the columns stay empty).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C)]
+pub struct Diagnostics<const N: usize> {
+    /// The tick of the torque these describe.
+    pub tick: u64,
+    /// The state sequence number that torque answered.
+    pub state_seq: u64,
+    /// Sliding variable `s` of the active law.
+    pub s: [f64; N],
+    /// `k̂1..k̂7` after this tick's adaptation.
+    pub k_hat: [f64; 7],
+    /// `b̂0..b̂2` after this tick's adaptation.
+    pub b_hat: [f64; 3],
+    /// The law that produced `u`.
+    pub law: LawCode,
+    /// The law's branch.
+    pub branch: BranchCode,
+    /// 1 when the torque limit clipped `u`.
+    pub saturated: u32,
+    /// Padding, 0.
+    pub reserved: u32,
+}
+
+zero_copy_send_per_dof!(Diagnostics, "tsm-rt/Diagnostics/v3");
+
+impl<const N: usize> Default for Diagnostics<N> {
+    fn default() -> Self {
+        Self {
+            tick: 0,
+            state_seq: 0,
+            s: [0.0; N],
+            k_hat: [0.0; 7],
+            b_hat: [0.0; 3],
             law: LawCode::default(),
             branch: BranchCode::default(),
             saturated: 0,
@@ -307,12 +348,8 @@ pub struct TickRecord<const N: usize> {
     pub qd: [f64; N],
     /// Torque applied over `[t, t+h)`.
     pub u: [f64; N],
-    /// Sliding variable reported with the torque (0 under a fallback).
-    pub s: [f64; N],
-    /// Estimates reported with the torque (the last known under a fallback).
-    pub k_hat: [f64; 7],
-    /// Estimates reported with the torque.
-    pub b_hat: [f64; 3],
+    /// Sequence number of the state the applied torque answered (0 under a fallback).
+    pub state_seq: u64,
     /// Ideal tick time, ns.
     pub t_ideal_ns: u64,
     /// When the plant woke for the tick, ns.
@@ -331,21 +368,17 @@ pub struct TickRecord<const N: usize> {
     pub stale: u32,
     /// Torques discarded because they repeated one already taken.
     pub duplicate: u32,
-    /// Law of the applied torque (the last known under a fallback).
-    pub law: LawCode,
-    /// Branch of the law (as [`TorqueSample::branch`]; [`BranchCode::NONE`] under a fallback).
-    pub branch: BranchCode,
-    /// 1 when the torque limit clipped `u`.
-    pub saturated: u32,
     /// What the plant applied instead of a torque, if anything.
     pub fallback: FallbackCode,
     /// Why the tick missed its deadline, if it did.
     pub miss: MissCode,
     /// [`RECORD_LAST`].
     pub flags: u32,
+    /// Padding.
+    pub reserved: u32,
 }
 
-zero_copy_send_per_dof!(TickRecord, "tsm-rt/TickRecord/v2");
+zero_copy_send_per_dof!(TickRecord, "tsm-rt/TickRecord/v3");
 
 impl<const N: usize> Default for TickRecord<N> {
     fn default() -> Self {
@@ -356,9 +389,7 @@ impl<const N: usize> Default for TickRecord<N> {
             q: [0.0; N],
             qd: [0.0; N],
             u: [0.0; N],
-            s: [0.0; N],
-            k_hat: [0.0; 7],
-            b_hat: [0.0; 3],
+            state_seq: 0,
             t_ideal_ns: 0,
             t_wake_ns: 0,
             t_state_sent_ns: 0,
@@ -368,12 +399,10 @@ impl<const N: usize> Default for TickRecord<N> {
             compute_ns: 0,
             stale: 0,
             duplicate: 0,
-            law: LawCode::default(),
-            branch: BranchCode::default(),
-            saturated: 0,
             fallback: FallbackCode::NONE,
             miss: MissCode::NONE,
             flags: 0,
+            reserved: 0,
         }
     }
 }
@@ -448,9 +477,10 @@ wire_code! {
 /// Length of the fixed text fields.
 pub const TEXT_LEN: usize = 160;
 
-/// A child's ready / exiting message to the supervisor.
+/// A child's ready / exiting message to the supervisor: typed fields, and a text for people
+/// only (never parsed).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("tsm-rt/Lifecycle/v1")]
+#[type_name("tsm-rt/Lifecycle/v2")]
 #[repr(C)]
 pub struct Lifecycle {
     /// Who sends it.
@@ -459,15 +489,45 @@ pub struct Lifecycle {
     pub event: LifecycleEvent,
     /// The child's process id.
     pub pid: u32,
-    /// Padding.
-    pub reserved: u32,
-    /// UTF-8 detail, NUL-padded.
+    /// The core the child is pinned to, or −1 for none.
+    pub pinned_core: i32,
+    /// The SCHED_FIFO priority in effect, 0 for none.
+    pub fifo_priority: i32,
+    /// 1 when mlockall took effect.
+    pub mlocked: u32,
+    /// The plant's torque deadline after the tick start, ns (0: not the plant's message).
+    pub deadline_ns: u64,
+    /// EXITING / FAILED: ticks handled.
+    pub ticks: u64,
+    /// EXITING / FAILED: iceoryx2 sends of the steady state (tick 1 on).
+    pub iceoryx2_sends: u64,
+    /// EXITING / FAILED: heap allocations of the steady state (tick 1 on).
+    pub steady_state_allocations: u64,
+    /// EXITING / FAILED: sends that iceoryx2 refused.
+    pub send_failures: u64,
+    /// EXITING / FAILED: receives that iceoryx2 refused.
+    pub receive_failures: u64,
+    /// UTF-8 explanation for people (FAILED: why), NUL-padded; never parsed.
     pub detail: [u8; TEXT_LEN],
 }
 
 impl Default for Lifecycle {
     fn default() -> Self {
-        Self { role: Role::default(), event: LifecycleEvent::default(), pid: 0, reserved: 0, detail: [0; TEXT_LEN] }
+        Self {
+            role: Role::default(),
+            event: LifecycleEvent::default(),
+            pid: 0,
+            pinned_core: -1,
+            fifo_priority: 0,
+            mlocked: 0,
+            deadline_ns: 0,
+            ticks: 0,
+            iceoryx2_sends: 0,
+            steady_state_allocations: 0,
+            send_failures: 0,
+            receive_failures: 0,
+            detail: [0; TEXT_LEN],
+        }
     }
 }
 
@@ -674,6 +734,8 @@ pub struct ServiceNames {
     pub controller_cmd: String,
     /// Children → supervisor lifecycle.
     pub lifecycle: String,
+    /// Controller → supervisor law internals (optional).
+    pub diagnostics: String,
     /// CLI → supervisor requests.
     pub control: String,
 }
@@ -689,6 +751,7 @@ impl ServiceNames {
             plant_cmd: n("plant-cmd"),
             controller_cmd: n("controller-cmd"),
             lifecycle: n("lifecycle"),
+            diagnostics: n("diagnostics"),
             control: n("control"),
         }
     }
@@ -741,10 +804,21 @@ mod tests {
     #[test]
     fn sample_sizes_are_stable() {
         assert_eq!(std::mem::size_of::<StateSample<2>>(), 144);
-        assert_eq!(std::mem::size_of::<TorqueSample<2>>(), 168);
+        assert_eq!(std::mem::size_of::<TorqueSample<2>>(), 64);
         assert_eq!(std::mem::size_of::<StateSample<7>>(), 384);
         // SAFETY: reading a type name.
         let (a, b) = unsafe { (StateSample::<2>::type_name(), StateSample::<7>::type_name()) };
-        assert_eq!((a, b), ("tsm-rt/StateSample/v2/dof2", "tsm-rt/StateSample/v2/dof7"));
+        assert_eq!((a, b), ("tsm-rt/StateSample/v3/dof2", "tsm-rt/StateSample/v3/dof7"));
+        let v = format!("/v{LAYOUT_VERSION}/");
+        // SAFETY: reading type names.
+        let names = unsafe {
+            [
+                StateSample::<2>::type_name(),
+                TorqueSample::<2>::type_name(),
+                Diagnostics::<2>::type_name(),
+                TickRecord::<2>::type_name(),
+            ]
+        };
+        assert!(names.iter().all(|n| n.contains(&v)), "{names:?} must carry {v}");
     }
 }

@@ -22,6 +22,7 @@ pub mod scenario;
 pub mod signals;
 pub mod stack;
 pub mod urdf_arm;
+pub mod wire_layout;
 
 pub use exit::Exit;
 pub use law_id::LawId;

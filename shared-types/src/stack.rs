@@ -8,12 +8,12 @@ use iceoryx2::node::{Node, NodeBuilder, NodeState, NodeView};
 use iceoryx2::prelude::{CallbackProgression, NodeName, ServiceName, SignalHandlingMode};
 use iceoryx2::service::builder::publish_subscribe::{PublishSubscribeCreateError, PublishSubscribeOpenError};
 use iceoryx2::service::builder::request_response::{RequestResponseCreateError, RequestResponseOpenError};
-use iceoryx2::service::port_factory::{publish_subscribe, request_response};
+use iceoryx2::service::port_factory::{publish_subscribe, request_response, PortFactory as _};
 use iceoryx2::service::Service as _;
 
 use crate::ipc::{
-    ControlRequest, ControlResponse, ControllerCommand, Lifecycle, PlantCommand, ServiceNames, StateSample, TickRecord,
-    TorqueSample, RECORD_BUFFER,
+    ControlRequest, ControlResponse, ControllerCommand, Diagnostics, Lifecycle, PlantCommand, ServiceNames,
+    StateSample, TickRecord, TorqueSample, RECORD_BUFFER,
 };
 
 /// The iceoryx2 service flavour of the stack (inter-process).
@@ -52,6 +52,16 @@ pub enum StackError {
         /// The iceoryx2 error.
         detail: String,
     },
+    /// A port (publisher, subscriber, server) could not be made: a set-up error.
+    #[error("cannot create the {port} of `{service}`: {detail}")]
+    Port {
+        /// Which port.
+        port: &'static str,
+        /// The service.
+        service: String,
+        /// The iceoryx2 error.
+        detail: String,
+    },
     /// Any other iceoryx2 failure.
     #[error("iceoryx2: {what}: {detail}")]
     Iox {
@@ -60,6 +70,11 @@ pub enum StackError {
         /// The iceoryx2 error.
         detail: String,
     },
+}
+
+/// The [`StackError::Port`] of a failed port creation on `service`.
+pub fn port_error<'a, E: core::fmt::Debug>(port: &'static str, service: &'a str) -> impl FnOnce(E) -> StackError + 'a {
+    move |e| StackError::Port { port, service: service.to_string(), detail: format!("{e:?}") }
 }
 
 fn iox(what: impl Into<String>) -> impl FnOnce(String) -> StackError {
@@ -136,6 +151,71 @@ fn service_name(s: &str) -> Result<ServiceName, StackError> {
     ServiceName::new(s).map_err(|e| iox(format!("service name {s}"))(format!("{e:?}")))
 }
 
+/// How the supervisor creates a publish-subscribe service (the first creator fixes the
+/// settings; the others open it as it is).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct ServiceQos {
+    /// `max_publishers`.
+    pub max_publishers: usize,
+    /// `max_subscribers`.
+    pub max_subscribers: usize,
+    /// `max_nodes`.
+    pub max_nodes: usize,
+    /// `history_size` (samples a late subscriber gets on connecting).
+    pub history_size: usize,
+    /// `subscriber_max_buffer_size` (samples a subscriber holds before overflow).
+    pub subscriber_max_buffer_size: usize,
+    /// `enable_safe_overflow`: a full buffer drops its oldest sample (true) instead of applying
+    /// the publisher's backpressure strategy (false).
+    pub safe_overflow: bool,
+}
+
+const fn qos(subscriber_max_buffer_size: usize, safe_overflow: bool) -> ServiceQos {
+    ServiceQos {
+        max_publishers: 2,
+        max_subscribers: 4,
+        max_nodes: 8,
+        history_size: 0,
+        subscriber_max_buffer_size,
+        safe_overflow,
+    }
+}
+
+/// Every publish-subscribe service of a stack: (name after `tsm-rt/NAME/`, who publishes →
+/// who subscribes, settings). The builder below and `supervisor wire` both read this table.
+pub const SERVICE_QOS: [(&str, &str, ServiceQos); 7] = [
+    ("state", "plant-proc → controller", qos(4, true)),
+    ("torque", "controller → plant-proc", qos(4, true)),
+    ("diagnostics", "controller-proc → supervisor (optional)", qos(4096, true)),
+    ("record", "plant-proc → supervisor", qos(RECORD_BUFFER, false)),
+    ("plant-cmd", "supervisor → plant-proc", qos(16, false)),
+    ("controller-cmd", "supervisor → controller-proc", qos(64, false)),
+    ("lifecycle", "plant-proc, controller-proc → supervisor", qos(16, false)),
+];
+
+fn qos_of(service: &str) -> ServiceQos {
+    SERVICE_QOS.iter().find(|(s, _, _)| *s == service).map(|(_, _, q)| *q).expect("every service is in SERVICE_QOS")
+}
+
+/// What the torque and state services show of the controller: its ports, and whether a node
+/// holding its torque publisher has died (kill -9 leaves the port registered until clean-up).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ControllerPeer {
+    /// Subscribers of the state service (the controller's).
+    pub state_subscribers: usize,
+    /// Publishers of the torque service (the controller's).
+    pub torque_publishers: usize,
+    /// A node that holds a torque publisher is dead.
+    pub dead: bool,
+}
+
+impl ControllerPeer {
+    /// Whether a controller is there: it subscribes to the state and publishes torques.
+    pub fn ready(&self) -> bool {
+        self.state_subscribers > 0 && self.torque_publishers > 0 && !self.dead
+    }
+}
+
 /// All the services of one stack of an `N`-joint arm.
 pub struct StackServices<const N: usize> {
     /// Names.
@@ -152,6 +232,8 @@ pub struct StackServices<const N: usize> {
     pub controller_cmd: PubSub<ControllerCommand>,
     /// Children → supervisor.
     pub lifecycle: PubSub<Lifecycle>,
+    /// controller-proc → supervisor (optional for other controllers).
+    pub diagnostics: PubSub<Diagnostics<N>>,
     /// CLI → supervisor (supervisor and CLI only).
     pub control: Option<ControlService>,
 }
@@ -227,19 +309,20 @@ fn classify(stack: &str, service: &str, ours: &str, e: &impl ServiceError) -> St
 }
 
 macro_rules! pubsub {
-    ($node:expr, $stack:expr, $name:expr, $ty:ty, $buffer:expr, $overflow:expr, $create:expr) => {{
+    ($node:expr, $stack:expr, $name:expr, $ty:ty, $service:literal, $create:expr) => {{
         let sn = service_name($name)?;
         let builder = $node.service_builder(&sn).publish_subscribe::<$ty>();
         // SAFETY: `type_name` is only unsafe to implement; calling it is fine.
         let ours = unsafe { <$ty as iceoryx2::prelude::ZeroCopySend>::type_name() };
         if $create {
+            let q = qos_of($service);
             builder
-                .max_publishers(2)
-                .max_subscribers(4)
-                .max_nodes(8)
-                .history_size(0)
-                .subscriber_max_buffer_size($buffer)
-                .enable_safe_overflow($overflow)
+                .max_publishers(q.max_publishers)
+                .max_subscribers(q.max_subscribers)
+                .max_nodes(q.max_nodes)
+                .history_size(q.history_size)
+                .subscriber_max_buffer_size(q.subscriber_max_buffer_size)
+                .enable_safe_overflow(q.safe_overflow)
                 .create()
                 .map_err(|e| classify($stack, $name, ours, &e))?
         } else {
@@ -269,13 +352,48 @@ impl<const N: usize> StackServices<N> {
         } else {
             None
         };
-        let state = pubsub!(node, stack, &names.state, StateSample<N>, 4, true, create);
-        let torque = pubsub!(node, stack, &names.torque, TorqueSample<N>, 4, true, create);
-        let record = pubsub!(node, stack, &names.record, TickRecord<N>, RECORD_BUFFER, false, create);
-        let plant_cmd = pubsub!(node, stack, &names.plant_cmd, PlantCommand, 16, false, create);
-        let controller_cmd = pubsub!(node, stack, &names.controller_cmd, ControllerCommand, 64, false, create);
-        let lifecycle = pubsub!(node, stack, &names.lifecycle, Lifecycle, 16, false, create);
-        Ok(Self { names, state, torque, record, plant_cmd, controller_cmd, lifecycle, control })
+        let state = pubsub!(node, stack, &names.state, StateSample<N>, "state", create);
+        let torque = pubsub!(node, stack, &names.torque, TorqueSample<N>, "torque", create);
+        let diagnostics = pubsub!(node, stack, &names.diagnostics, Diagnostics<N>, "diagnostics", create);
+        let record = pubsub!(node, stack, &names.record, TickRecord<N>, "record", create);
+        let plant_cmd = pubsub!(node, stack, &names.plant_cmd, PlantCommand, "plant-cmd", create);
+        let controller_cmd = pubsub!(node, stack, &names.controller_cmd, ControllerCommand, "controller-cmd", create);
+        let lifecycle = pubsub!(node, stack, &names.lifecycle, Lifecycle, "lifecycle", create);
+        Ok(Self { names, state, torque, record, plant_cmd, controller_cmd, lifecycle, diagnostics, control })
+    }
+
+    /// What the services show of the controller (ports and a dead node), from iceoryx2's
+    /// dynamic configuration: no message of tsm-rt's own is needed.
+    pub fn controller_peer(&self) -> ControllerPeer {
+        let torque = self.torque.dynamic_config();
+        let mut publisher_nodes = [None; 8];
+        let mut n = 0;
+        torque.list_publishers(|p| {
+            if n < publisher_nodes.len() {
+                publisher_nodes[n] = Some(p.node_id);
+                n += 1;
+            }
+            CallbackProgression::Continue
+        });
+        let mut dead = false;
+        let _ = self.torque.nodes(|state| {
+            if let NodeState::Dead(v) = &state {
+                if publisher_nodes.iter().flatten().any(|id| id == v.id()) {
+                    dead = true;
+                }
+            }
+            CallbackProgression::Continue
+        });
+        ControllerPeer {
+            state_subscribers: self.state.dynamic_config().number_of_subscribers(),
+            torque_publishers: torque.number_of_publishers(),
+            dead,
+        }
+    }
+
+    /// Whether a controller publishes diagnostics.
+    pub fn diagnostics_published(&self) -> bool {
+        self.diagnostics.dynamic_config().number_of_publishers() > 0
     }
 
     /// Creates every service of stack `stack` (the supervisor's job), after checking that

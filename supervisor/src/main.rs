@@ -70,6 +70,8 @@ enum Command {
     Model(supervisor::model::ModelArgs),
     /// The deadline-miss benchmark.
     Bench(supervisor::bench::BenchArgs),
+    /// The wire layouts a foreign process writes against (services, QoS, sample fields).
+    Wire(supervisor::wire::WireArgs),
     /// Internal: the far side of a benchmark ping-pong.
     #[command(hide = true)]
     BenchPeer(supervisor::bench::PeerArgs),
@@ -125,5 +127,6 @@ fn main() -> ExitCode {
         Command::Model(args) => supervisor::model::run(args),
         Command::Bench(args) => supervisor::bench::run(args),
         Command::BenchPeer(args) => supervisor::bench::peer(args),
+        Command::Wire(args) => supervisor::wire::run(args),
     }
 }

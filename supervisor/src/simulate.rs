@@ -10,7 +10,7 @@ use controller_proc::{Answer, ControllerNode, Estimates};
 use nalgebra::SVector;
 use plant_proc::node::Ended;
 use plant_proc::{JointState, PlantNode};
-use shared_types::ipc::{self, ControllerCommand, LawCode, TickRecord};
+use shared_types::ipc::{self, ControllerCommand, Diagnostics, LawCode, TickRecord};
 use shared_types::scenario::Scenario;
 use shared_types::LawId;
 
@@ -39,6 +39,9 @@ pub struct TraceRow<const N: usize> {
     pub saturated: bool,
     /// Both laws' estimates after this tick's adaptation.
     pub estimates: Estimates,
+    /// Whether `law`, `s`, `branch`, `saturated` and `estimates` come from the controller's
+    /// diagnostics (false: a controller that publishes none; trace.csv leaves them empty).
+    pub diagnostics: bool,
     /// What the stack measured at this tick (`supervisor run` only).
     pub run: Option<RunColumns>,
 }
@@ -115,7 +118,8 @@ impl<const N: usize> Trace<N> {
 
 impl<const N: usize> TraceRow<N> {
     /// The row of a plant's record (`run`: with the stack's columns; `realtime`: lateness is
-    /// measured). `default_law` names the law of a record without one.
+    /// measured), without the law's internals: `law` is `default_law` until
+    /// [`with_diagnostics`](Self::with_diagnostics) says otherwise.
     pub fn of_record(r: &TickRecord<N>, dt: f64, default_law: LawId, run: bool, realtime: bool) -> Self {
         let q = SVector::from(r.q);
         let qr = SVector::from(r.qr);
@@ -126,11 +130,12 @@ impl<const N: usize> TraceRow<N> {
             x: JointState { q, qd: SVector::from(r.qd) },
             e: q - qr,
             u: SVector::from(r.u),
-            law: r.law.law().unwrap_or(default_law),
-            s: SVector::from(r.s),
-            branch: if r.fallback == ipc::FallbackCode::NONE { branch_of(r.branch) } else { None },
-            saturated: r.saturated != 0,
-            estimates: Estimates { k_hat: r.k_hat, b_hat: r.b_hat },
+            law: default_law,
+            s: SVector::zeros(),
+            branch: None,
+            saturated: false,
+            estimates: Estimates { k_hat: [0.0; 7], b_hat: [0.0; 3] },
+            diagnostics: false,
             run: run.then(|| RunColumns {
                 fallback: r.fallback,
                 miss: r.miss,
@@ -145,6 +150,22 @@ impl<const N: usize> TraceRow<N> {
                 compute_ns: r.compute_ns,
             }),
         }
+    }
+}
+
+impl<const N: usize> TraceRow<N> {
+    /// The row with the law's internals of `d`: those of the applied torque (`applied`), or,
+    /// under a fallback, the last applied torque's law and estimates (no `s`, no branch).
+    pub fn with_diagnostics(mut self, d: &Diagnostics<N>, applied: bool) -> Self {
+        self.law = d.law.law().unwrap_or(self.law);
+        self.estimates = Estimates { k_hat: d.k_hat, b_hat: d.b_hat };
+        if applied {
+            self.s = SVector::from(d.s);
+            self.branch = branch_of(d.branch);
+            self.saturated = d.saturated != 0;
+        }
+        self.diagnostics = true;
+        self
     }
 }
 
@@ -175,20 +196,33 @@ pub fn try_run<const N: usize>(scenario: &Scenario) -> Result<Trace<N>, String> 
         controller.command(&ControllerCommand { law: LawCode::of(law), reserved: 0, at_tick: tick, id: 0 });
     }
     let mut trace = Trace::with_capacity(scenario.dt, n, false);
+    // The law's internals of the last applied torque (carried through fallback rows).
+    let mut last_applied = Diagnostics::<N> { law: LawCode::of(scenario.law), ..Diagnostics::default() };
     for k in 0..n {
         let state = plant.begin(k, 0, 0, false);
-        if let Answer::Send { torque, .. } = controller.answer(&state, 0, || 0) {
+        let mut diagnostics = None;
+        if let Answer::Send { torque, diagnostics: d, .. } = controller.answer(&state, 0, || 0) {
             if !torque.u.iter().all(|v| v.is_finite()) {
                 trace.safety_stop = Some(SafetyStop { tick: k, reason: format!("non-finite torque at tick {k}") });
-                let mut row = TraceRow::of_record(&plant.finish(false).0, scenario.dt, scenario.law, false, false);
+                let mut row = TraceRow::of_record(&plant.finish(false).0, scenario.dt, scenario.law, false, false)
+                    .with_diagnostics(&last_applied, false);
                 row.u = SVector::from(torque.u);
                 trace.push(row, scenario.law);
                 break;
             }
             plant.offer(&torque, 0);
+            diagnostics = Some(d);
         }
         let (rec, ended) = plant.finish(false);
-        trace.push(TraceRow::of_record(&rec, scenario.dt, scenario.law, false, false), scenario.law);
+        let row = TraceRow::of_record(&rec, scenario.dt, scenario.law, false, false);
+        let row = match diagnostics {
+            Some(d) if rec.fallback == ipc::FallbackCode::NONE => {
+                last_applied = d;
+                row.with_diagnostics(&d, true)
+            }
+            _ => row.with_diagnostics(&last_applied, false),
+        };
+        trace.push(row, scenario.law);
         match ended {
             None | Some(Ended::Normally) => {}
             Some(Ended::NotFinite(k)) => {

@@ -81,6 +81,34 @@ pub struct SwitchReport {
     pub max_abs_error_prev_1s: Vec<f64>,
 }
 
+/// A child's real-time set-up, from its typed ready message.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct ChildRt {
+    /// Process id.
+    pub pid: u32,
+    /// Pinned core, if any.
+    pub pinned_core: Option<u32>,
+    /// SCHED_FIFO priority, if any.
+    pub fifo_priority: Option<i32>,
+    /// Whether mlockall took effect.
+    pub mlocked: bool,
+    /// The plant's torque deadline after the tick start, ns.
+    pub deadline_ns: Option<u64>,
+}
+
+impl ChildRt {
+    /// The set-up a lifecycle message reports.
+    pub fn of(l: &shared_types::ipc::Lifecycle) -> Self {
+        Self {
+            pid: l.pid,
+            pinned_core: u32::try_from(l.pinned_core).ok(),
+            fifo_priority: (l.fifo_priority > 0).then_some(l.fifo_priority),
+            mlocked: l.mlocked != 0,
+            deadline_ns: (l.deadline_ns > 0).then_some(l.deadline_ns),
+        }
+    }
+}
+
 /// What only `supervisor run` measures.
 #[derive(Debug, Clone, PartialEq, Serialize, Default)]
 pub struct RunStats {
@@ -115,12 +143,17 @@ pub struct RunStats {
     /// Ticks the supervisor never received a record of (counted, never silently dropped).
     pub records_lost: u64,
     /// What the children reported of their set-up (pinning, FIFO, mlock, deadline).
-    pub rt: std::collections::BTreeMap<String, String>,
+    pub rt: std::collections::BTreeMap<String, ChildRt>,
     /// Heap allocations in the steady-state loops (tick 1 on), as the children counted them.
     pub steady_state_allocations: std::collections::BTreeMap<String, u64>,
     /// Samples the children sent over the same span: iceoryx2 0.10 allocates once per send,
     /// so `steady_state_allocations − iceoryx2_sends` is what tsm-rt's own code allocated.
     pub iceoryx2_sends: std::collections::BTreeMap<String, u64>,
+    /// Sends iceoryx2 refused, per process (`plant`, `controller`, `supervisor`); a child
+    /// missing here did not report (a foreign controller, or one that died).
+    pub send_failures: std::collections::BTreeMap<String, u64>,
+    /// Receives iceoryx2 refused, per process.
+    pub receive_failures: std::collections::BTreeMap<String, u64>,
     /// Why the run ended: `completed`, `stop command`, `signal`, or a fault.
     pub ended_by: String,
 }

@@ -5,7 +5,9 @@
 //! velocities), `s1..sN` (sliding variable of the active law),
 //! `k1..k7` and `b0..b2` (both laws' estimates after the tick's adaptation), `branch`
 //! (`first-tick`, `otherwise`, `switching`, `boundary-layer`) and `saturated` (0/1).
-//! Numbers are printed with Rust's `{}` for f64, which round-trips. `supervisor run` adds
+//! Numbers are printed with Rust's `{}` for f64, which round-trips. `law`, `s`, the estimates,
+//! `branch` and `saturated` come from the controller's diagnostics service; for a controller
+//! that publishes none (a foreign one) they are empty. `supervisor run` adds
 //! `fallback` (`none`, `hold`, `zero`, `damping`: what the plant applied when no valid torque
 //! came in time), `miss` (`none`, `no-torque`, `non-finite`), `stale`, `duplicate` (torques
 //! discarded at the tick), `roundtrip_ns`, `lateness_ns`, `compute_ns`.
@@ -82,19 +84,31 @@ pub fn write_row<W: Write, const N: usize>(w: &mut W, r: &TraceRow<N>) -> std::i
             write!(w, ",{x}")?;
         }
     }
-    write!(w, ",{}", r.law)?;
-    for v in [&r.x.qd, &r.s] {
-        for x in v.iter() {
+    if r.diagnostics {
+        write!(w, ",{}", r.law)?;
+    } else {
+        write!(w, ",")?;
+    }
+    for x in r.x.qd.iter() {
+        write!(w, ",{x}")?;
+    }
+    if r.diagnostics {
+        for x in r.s.iter() {
             write!(w, ",{x}")?;
         }
+        for k in &r.estimates.k_hat {
+            write!(w, ",{k}")?;
+        }
+        for b in &r.estimates.b_hat {
+            write!(w, ",{b}")?;
+        }
+        write!(w, ",{},{}", branch_name(r.branch), u8::from(r.saturated))?;
+    } else {
+        // A controller without diagnostics: law, s, estimates, branch and saturated unknown.
+        for _ in 0..N + 7 + 3 + 2 {
+            write!(w, ",")?;
+        }
     }
-    for k in &r.estimates.k_hat {
-        write!(w, ",{k}")?;
-    }
-    for b in &r.estimates.b_hat {
-        write!(w, ",{b}")?;
-    }
-    write!(w, ",{},{}", branch_name(r.branch), u8::from(r.saturated))?;
     if let Some(x) = &r.run {
         write!(
             w,

@@ -9,6 +9,7 @@
 //! `stop`, Ctrl-C or SIGTERM. At the end it writes trace.csv, summary.json and the figures.
 
 pub mod faults;
+pub mod ingest;
 pub mod stats;
 
 use std::io::IsTerminal;
@@ -24,12 +25,13 @@ use shared_types::ipc::{
 };
 use shared_types::rt::{now_ns, WaitKind};
 use shared_types::scenario::{Fallback, RunMode, Scenario};
-use shared_types::stack::{create_node, StackError, StackServices};
+use shared_types::stack::{create_node, port_error, StackError, StackServices};
 use shared_types::{signals, Exit, LawId};
 
-use crate::output::summary::{Percentiles, RunStats, Summary};
-use crate::simulate::{LawSwitch, SafetyStop, Trace, TraceRow};
+use crate::output::summary::{ChildRt, Percentiles, RunStats, Summary};
+use crate::simulate::{LawSwitch, SafetyStop, Trace};
 use faults::{Enforce, FaultReport, FaultTracker};
+use ingest::DiagnosticsJoin;
 use stats::RunHistograms;
 
 /// How often the supervisor drains records and serves the CLI while a run goes on. The record
@@ -287,8 +289,9 @@ struct Supervisor<const N: usize> {
     out: PathBuf,
     /// Kept alive for the run: its services and ports live as long as the node.
     _node: iceoryx2::node::Node<shared_types::stack::Ipc>,
-    /// Kept alive for the run (the ports below are made from it).
-    _services: StackServices<N>,
+    /// Kept alive for the run (the ports below are made from it); its dynamic configuration
+    /// shows the controller's ports.
+    services: StackServices<N>,
     ports: Option<Ports<N>>,
     children: Vec<ChildProc>,
     live: Live,
@@ -310,7 +313,7 @@ impl<const N: usize> Supervisor<N> {
         };
         // The supervisor's ports exist before any child starts, so that no ready message is
         // sent before its receiver exists.
-        let ports = Ports::new(&services).map_err(usage)?;
+        let ports = Ports::new(&services).map_err(|e| usage(e.to_string()))?;
         let mut children = Vec::new();
         for (role_name, binary) in [("plant", "plant-proc"), ("controller", "controller-proc")] {
             if args.external.iter().any(|e| e == role_name) {
@@ -347,16 +350,7 @@ impl<const N: usize> Supervisor<N> {
             rate_hz: scenario.rate_hz(),
             realtime: scenario.realtime.mode == RunMode::Realtime,
         };
-        Ok(Self {
-            name,
-            scenario,
-            out: args.out.clone(),
-            _node: node,
-            _services: services,
-            ports: Some(ports),
-            children,
-            live,
-        })
+        Ok(Self { name, scenario, out: args.out.clone(), _node: node, services, ports: Some(ports), children, live })
     }
 
     fn supervise(mut self, args: &RunArgs) -> ExitCode {
@@ -423,6 +417,12 @@ impl<const N: usize> Supervisor<N> {
             for c in &mut self.children {
                 c.poll();
             }
+            // The controller is ready when it subscribes to the state and publishes torques:
+            // iceoryx2's port counts, no message of tsm-rt's own (a foreign controller sends none).
+            if !self.children[1].ready && self.services.controller_peer().ready() {
+                self.children[1].ready = true;
+                self.children[1].health = Health::ALIVE;
+            }
             if let Some(c) = self.children.iter().find(|c| !c.alive()) {
                 let msg = format!("{} exited during start-up ({})", c.role, c.exit.clone().unwrap_or_default());
                 self.kill_children();
@@ -442,27 +442,30 @@ impl<const N: usize> Supervisor<N> {
 
         // 2. Scheduled switches (the same path as `supervisor switch`), then START.
         for (tick, law) in crate::simulate::scheduled_switches(&s) {
-            let _ = ports.ctrl_cmd.send_copy(ControllerCommand {
+            ports.count(ports.ctrl_cmd.send_copy(ControllerCommand {
                 law: LawCode::of(law),
                 reserved: 0,
                 at_tick: tick,
                 id: 0,
-            });
+            }));
         }
         // Let the command reach the controller before the first state does.
         std::thread::sleep(Duration::from_millis(5));
         let t0 = now_ns() + 20_000_000;
-        let _ = ports.plant_cmd.send_copy(PlantCommand { kind: PlantCmd::START, reserved: 0, t0_ns: t0 });
+        ports.count(ports.plant_cmd.send_copy(PlantCommand { kind: PlantCmd::START, reserved: 0, t0_ns: t0 }));
         self.live.state = RunState::RUNNING;
 
         // 3. Watch.
         let mut expected: u64 = 0;
+        let mut join = DiagnosticsJoin::<N>::new(s.dt, s.law, realtime);
         while !done {
-            // Records.
+            // Records, then the diagnostics (sent after their torque, so before the record of
+            // the next tick), joined by tick.
             let mut drained = 0;
-            while let Ok(Some(sample)) = ports.record.receive() {
-                let r: TickRecord<N> = *sample;
-                drop(sample);
+            ports.drain_records(&mut join);
+            ports.drain_diagnostics(&mut join);
+            let published = self.services.diagnostics_published();
+            while let Some((r, row)) = join.next(now_ns(), published, false) {
                 if r.tick > expected {
                     run.records_lost += r.tick - expected;
                 }
@@ -470,7 +473,6 @@ impl<const N: usize> Supervisor<N> {
                     continue;
                 }
                 expected = r.tick + 1;
-                let row = TraceRow::of_record(&r, s.dt, s.law, true, realtime);
                 if let Some(prev) = trace.rows.last() {
                     if prev.law != row.law && r.fallback == FallbackCode::NONE {
                         trace.switches.push(LawSwitch { tick: r.tick, from: prev.law, to: row.law });
@@ -482,7 +484,7 @@ impl<const N: usize> Supervisor<N> {
                                 let mut resp = self.response(&hist);
                                 resp.status = ResponseStatus::OK;
                                 resp.switch_tick = r.tick;
-                                let _ = req.send_copy(resp);
+                                ports.count(req.send_copy(resp));
                             } else {
                                 i += 1;
                             }
@@ -508,8 +510,9 @@ impl<const N: usize> Supervisor<N> {
                 last_record_ns = r.t_state_sent_ns.max(r.t_wake_ns);
                 match tracker.record(&r) {
                     Enforce::SafetyStop if !safe_stop_sent => {
-                        let _ =
-                            ports.plant_cmd.send_copy(PlantCommand { kind: PlantCmd::SAFE_STOP, ..Default::default() });
+                        ports.count(
+                            ports.plant_cmd.send_copy(PlantCommand { kind: PlantCmd::SAFE_STOP, ..Default::default() }),
+                        );
                         safe_stop_sent = true;
                         fault.get_or_insert_with(|| {
                             format!(
@@ -521,12 +524,12 @@ impl<const N: usize> Supervisor<N> {
                     }
                     Enforce::SwitchLaw => {
                         let other = self.live.active_law.other();
-                        let _ = ports.ctrl_cmd.send_copy(ControllerCommand {
+                        ports.count(ports.ctrl_cmd.send_copy(ControllerCommand {
                             law: LawCode::of(other),
                             reserved: 0,
                             at_tick: NEXT_TICK,
                             id: 0,
-                        });
+                        }));
                     }
                     _ => {}
                 }
@@ -560,24 +563,30 @@ impl<const N: usize> Supervisor<N> {
                 ended_by = Some("stop command".into());
             }
             if signals::stop_requested() && !stop_sent {
-                let _ = ports.plant_cmd.send_copy(PlantCommand { kind: PlantCmd::STOP, ..Default::default() });
+                ports.count(ports.plant_cmd.send_copy(PlantCommand { kind: PlantCmd::STOP, ..Default::default() }));
                 stop_sent = true;
                 ended_by = Some("signal".into());
             }
             if last_heartbeat.elapsed() >= Duration::from_millis(100) {
                 last_heartbeat = Instant::now();
-                let _ = ports.plant_cmd.send_copy(PlantCommand { kind: PlantCmd::HEARTBEAT, ..Default::default() });
+                ports
+                    .count(ports.plant_cmd.send_copy(PlantCommand { kind: PlantCmd::HEARTBEAT, ..Default::default() }));
             }
             for c in &mut self.children {
                 c.poll();
             }
             if external_controller && last_liveness_check.elapsed() >= Duration::from_millis(100) {
                 last_liveness_check = Instant::now();
-                if self.children[1].health == Health::ALIVE
-                    && shared_types::stack::node_alive(&self.name, "controller") == Some(false)
-                {
+                // A controller we did not start: dead when its torque publisher is gone or the
+                // node that holds it is dead (iceoryx2's dynamic configuration and node list).
+                let peer = self.services.controller_peer();
+                if self.children[1].health == Health::ALIVE && (peer.dead || peer.torque_publishers == 0) {
                     self.children[1].health = Health::DEAD;
-                    self.children[1].exit = Some("its iceoryx2 node is dead".into());
+                    self.children[1].exit = Some(if peer.dead {
+                        "the iceoryx2 node holding its torque publisher is dead".into()
+                    } else {
+                        "its torque publisher is gone".into()
+                    });
                 }
             }
             // The controller died while the plant runs: restart it or bring the arm to rest.
@@ -627,20 +636,22 @@ impl<const N: usize> Supervisor<N> {
                             // Scheduled switches still ahead go to the new controller.
                             for (at, l) in crate::simulate::scheduled_switches(&s) {
                                 if at > tick {
-                                    let _ = ports.ctrl_cmd.send_copy(ControllerCommand {
+                                    ports.count(ports.ctrl_cmd.send_copy(ControllerCommand {
                                         law: LawCode::of(l),
                                         reserved: 0,
                                         at_tick: at,
                                         id: 0,
-                                    });
+                                    }));
                                 }
                             }
                             format!("restarted controller-proc (restart {restarts} of {}), estimates restored from the last published torque; plant on fallback meanwhile", s.safety.max_restarts)
                         }
                         Err(e) => {
-                            let _ = ports
-                                .plant_cmd
-                                .send_copy(PlantCommand { kind: PlantCmd::SAFE_STOP, ..Default::default() });
+                            ports.count(
+                                ports
+                                    .plant_cmd
+                                    .send_copy(PlantCommand { kind: PlantCmd::SAFE_STOP, ..Default::default() }),
+                            );
                             safe_stop_sent = true;
                             fault.get_or_insert_with(|| {
                                 format!("controller-proc died at tick {tick} and could not be restarted: {e}")
@@ -649,16 +660,24 @@ impl<const N: usize> Supervisor<N> {
                         }
                     }
                 } else {
-                    let _ = ports.plant_cmd.send_copy(PlantCommand { kind: PlantCmd::SAFE_STOP, ..Default::default() });
+                    ports.count(
+                        ports.plant_cmd.send_copy(PlantCommand { kind: PlantCmd::SAFE_STOP, ..Default::default() }),
+                    );
                     safe_stop_sent = true;
-                    fault.get_or_insert_with(|| format!("controller-proc died at tick {tick}"));
-                    "safe stop: arm brought to rest, run ended".into()
+                    if external_controller {
+                        fault.get_or_insert_with(|| format!("the external controller died at tick {tick}"));
+                        "safe stop: arm brought to rest, run ended (no restart: tsm-rt cannot restart a controller it did not start)".into()
+                    } else {
+                        fault.get_or_insert_with(|| format!("controller-proc died at tick {tick}"));
+                        "safe stop: arm brought to rest, run ended".into()
+                    }
                 };
+                let who = if external_controller { "the external controller" } else { "controller-proc" };
                 tracker.push(FaultReport {
                     tick,
                     t: tick as f64 * s.dt,
                     kind: "controller-died".into(),
-                    detail: format!("controller-proc exited: {status}"),
+                    detail: format!("{who} exited: {status}"),
                     reaction,
                     detection_ms,
                     ticks: 1,
@@ -667,13 +686,14 @@ impl<const N: usize> Supervisor<N> {
             let plant_gone = !self.children[0].alive() || self.children[0].health == Health::EXITED;
             if plant_gone && !done {
                 // Take what is still buffered, then end.
-                while let Ok(Some(sample)) = ports.record.receive() {
-                    let r: TickRecord<N> = *sample;
+                ports.drain_records(&mut join);
+                ports.drain_diagnostics(&mut join);
+                while let Some((r, row)) = join.next(now_ns(), false, true) {
                     if r.tick >= expected {
                         run.records_lost += r.tick - expected;
                         expected = r.tick + 1;
                         hist.add(&r, realtime);
-                        trace.rows.push(TraceRow::of_record(&r, s.dt, s.law, true, realtime));
+                        trace.rows.push(row);
                     }
                 }
                 self.drain_lifecycle(&ports, &mut run);
@@ -743,8 +763,10 @@ impl<const N: usize> Supervisor<N> {
             let mut resp = self.response(&hist);
             resp.status = ResponseStatus::RUN_ENDED;
             ipc::put_text(&mut resp.message, "the run ended before the switch took effect");
-            let _ = req.send_copy(resp);
+            ports.count(req.send_copy(resp));
         }
+        run.send_failures.insert("supervisor".into(), ports.send_failures.get());
+        run.receive_failures.insert("supervisor".into(), ports.receive_failures.get());
 
         // 5. Records.
         if let Some(f) = &fault {
@@ -807,35 +829,41 @@ impl<const N: usize> Supervisor<N> {
     }
 
     fn drain_lifecycle(&mut self, ports: &Ports<N>, run: &mut RunStats) {
-        while let Ok(Some(sample)) = ports.lifecycle.receive() {
-            let l = *sample;
+        loop {
+            let l = match ports.lifecycle.receive() {
+                Ok(Some(sample)) => *sample,
+                Ok(None) => break,
+                Err(_) => {
+                    ports.receive_failures.set(ports.receive_failures.get() + 1);
+                    break;
+                }
+            };
             let idx = match l.role {
                 Role::PLANT => 0,
                 Role::CONTROLLER => 1,
                 _ => continue,
             };
-            let detail = ipc::get_text(&l.detail);
             let c = &mut self.children[idx];
+            let role = c.role.to_string();
             match l.event {
                 LifecycleEvent::READY => {
                     c.ready = true;
                     c.health = Health::ALIVE;
                     if l.role == Role::PLANT {
-                        run.deadline_ns = number_after(&detail, "deadline ");
+                        run.deadline_ns = Some(l.deadline_ns);
                     }
-                    run.rt.insert(c.role.to_string(), detail.clone());
+                    run.rt.insert(role, ChildRt::of(&l));
                 }
                 LifecycleEvent::EXITING | LifecycleEvent::FAILED => {
-                    if let Some(n) = number_after(&detail, "steady-state allocations ") {
-                        run.steady_state_allocations.insert(c.role.to_string(), n);
-                    }
-                    if let Some(n) = number_after(&detail, "iceoryx2 sends ") {
-                        run.iceoryx2_sends.insert(c.role.to_string(), n);
-                    }
+                    run.steady_state_allocations.insert(role.clone(), l.steady_state_allocations);
+                    run.iceoryx2_sends.insert(role.clone(), l.iceoryx2_sends);
+                    run.send_failures.insert(role.clone(), l.send_failures);
+                    run.receive_failures.insert(role, l.receive_failures);
+                    let detail = ipc::get_text(&l.detail);
                     if l.event == LifecycleEvent::FAILED {
                         tracing::warn!("{} reports: {detail}", c.role);
+                        c.detail = detail;
                     }
-                    c.detail = detail;
                 }
                 _ => {}
             }
@@ -874,113 +902,157 @@ impl<const N: usize> Supervisor<N> {
         stop_sent: &mut bool,
         hist: &RunHistograms,
     ) {
-        while let Ok(Some(req)) = ports.server.receive() {
+        loop {
+            let req = match ports.server.receive() {
+                Ok(Some(req)) => req,
+                Ok(None) => break,
+                Err(_) => {
+                    ports.receive_failures.set(ports.receive_failures.get() + 1);
+                    break;
+                }
+            };
             let kind = req.kind;
             let law = req.law.law();
             let mut resp = self.response(hist);
             match kind {
                 RequestKind::STATUS | RequestKind::STATS => {
-                    let _ = req.send_copy(resp);
+                    ports.count(req.send_copy(resp));
                 }
                 RequestKind::STOP => {
                     if !*stop_sent {
-                        let _ = ports.plant_cmd.send_copy(PlantCommand { kind: PlantCmd::STOP, ..Default::default() });
+                        ports.count(
+                            ports.plant_cmd.send_copy(PlantCommand { kind: PlantCmd::STOP, ..Default::default() }),
+                        );
                         *stop_sent = true;
                     }
-                    let _ = req.send_copy(resp);
+                    ports.count(req.send_copy(resp));
                 }
                 RequestKind::SWITCH => match law {
                     Some(l) if self.live.state != RunState::RUNNING => {
                         resp.status = ResponseStatus::NOT_RUNNING;
                         ipc::put_text(&mut resp.message, &format!("the stack is not running; cannot switch to {l}"));
-                        let _ = req.send_copy(resp);
+                        ports.count(req.send_copy(resp));
                     }
                     Some(l) if l == self.live.active_law && pending.is_empty() => {
                         resp.status = ResponseStatus::ALREADY_ACTIVE;
                         resp.switch_tick = self.live.tick.unwrap_or(0);
                         ipc::put_text(&mut resp.message, &format!("{l} is already active"));
-                        let _ = req.send_copy(resp);
+                        ports.count(req.send_copy(resp));
                     }
                     Some(l) => {
-                        let _ = ports.ctrl_cmd.send_copy(ControllerCommand {
+                        ports.count(ports.ctrl_cmd.send_copy(ControllerCommand {
                             law: LawCode::of(l),
                             reserved: 0,
                             at_tick: NEXT_TICK,
                             id: 0,
-                        });
+                        }));
                         pending.push((req, l));
                     }
                     None => {
                         resp.status = ResponseStatus::BAD_LAW;
                         ipc::put_text(&mut resp.message, "unknown law");
-                        let _ = req.send_copy(resp);
+                        ports.count(req.send_copy(resp));
                     }
                 },
                 _ => {
                     resp.status = ResponseStatus::UNKNOWN_REQUEST;
                     ipc::put_text(&mut resp.message, "unknown request");
-                    let _ = req.send_copy(resp);
+                    ports.count(req.send_copy(resp));
                 }
             }
         }
     }
 }
 
-/// The number right after `key` in `text`.
-fn number_after(text: &str, key: &str) -> Option<u64> {
-    let rest = &text[text.find(key)? + key.len()..];
-    rest.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok()
-}
-
 /// A `switch` request held until its switch shows in the records.
 type PendingRequest =
     iceoryx2::active_request::ActiveRequest<shared_types::stack::Ipc, ipc::ControlRequest, (), ControlResponse, ()>;
 
-/// The supervisor's ports.
+/// The supervisor's ports, and what they failed to send or receive.
 struct Ports<const N: usize> {
     record: iceoryx2::port::subscriber::Subscriber<shared_types::stack::Ipc, TickRecord<N>, ()>,
+    diagnostics: iceoryx2::port::subscriber::Subscriber<shared_types::stack::Ipc, ipc::Diagnostics<N>, ()>,
     lifecycle: iceoryx2::port::subscriber::Subscriber<shared_types::stack::Ipc, ipc::Lifecycle, ()>,
     plant_cmd: iceoryx2::port::publisher::Publisher<shared_types::stack::Ipc, PlantCommand, ()>,
     ctrl_cmd: iceoryx2::port::publisher::Publisher<shared_types::stack::Ipc, ControllerCommand, ()>,
     server: iceoryx2::port::server::Server<shared_types::stack::Ipc, ipc::ControlRequest, (), ControlResponse, ()>,
+    send_failures: std::cell::Cell<u64>,
+    receive_failures: std::cell::Cell<u64>,
 }
 
 impl<const N: usize> Ports<N> {
-    fn new(s: &StackServices<N>) -> Result<Self, String> {
-        fn e(what: &'static str) -> impl Fn(String) -> String {
-            move |err| format!("{what}: {err}")
-        }
+    fn new(s: &StackServices<N>) -> Result<Self, StackError> {
+        let n = &s.names;
         Ok(Self {
             record: s
                 .record
                 .subscriber_builder()
                 .buffer_size(RECORD_BUFFER)
                 .create()
-                .map_err(|x| e("record subscriber")(format!("{x:?}")))?,
-            lifecycle: s
-                .lifecycle
+                .map_err(port_error("subscriber", &n.record))?,
+            diagnostics: s
+                .diagnostics
                 .subscriber_builder()
                 .create()
-                .map_err(|x| e("lifecycle subscriber")(format!("{x:?}")))?,
+                .map_err(port_error("subscriber", &n.diagnostics))?,
+            lifecycle: s.lifecycle.subscriber_builder().create().map_err(port_error("subscriber", &n.lifecycle))?,
             plant_cmd: s
                 .plant_cmd
                 .publisher_builder()
                 .backpressure_strategy(BackpressureStrategy::DiscardData)
                 .create()
-                .map_err(|x| e("plant command publisher")(format!("{x:?}")))?,
+                .map_err(port_error("publisher", &n.plant_cmd))?,
             ctrl_cmd: s
                 .controller_cmd
                 .publisher_builder()
                 .backpressure_strategy(BackpressureStrategy::DiscardData)
                 .create()
-                .map_err(|x| e("controller command publisher")(format!("{x:?}")))?,
+                .map_err(port_error("publisher", &n.controller_cmd))?,
             server: s
                 .control
                 .as_ref()
                 .expect("the supervisor creates the control service")
                 .server_builder()
                 .create()
-                .map_err(|x| e("control server")(format!("{x:?}")))?,
+                .map_err(port_error("server", &n.control))?,
+            send_failures: std::cell::Cell::new(0),
+            receive_failures: std::cell::Cell::new(0),
         })
+    }
+
+    /// Counts a failed send.
+    fn count<T, E>(&self, sent: Result<T, E>) {
+        if sent.is_err() {
+            self.send_failures.set(self.send_failures.get() + 1);
+        }
+    }
+
+    /// Moves every record waiting in the record service into `join`.
+    fn drain_records(&self, join: &mut DiagnosticsJoin<N>) {
+        let now = now_ns();
+        loop {
+            match self.record.receive() {
+                Ok(Some(sample)) => join.record(*sample, now),
+                Ok(None) => break,
+                Err(_) => {
+                    self.receive_failures.set(self.receive_failures.get() + 1);
+                    break;
+                }
+            }
+        }
+    }
+
+    /// Moves every diagnostics sample waiting into `join`.
+    fn drain_diagnostics(&self, join: &mut DiagnosticsJoin<N>) {
+        loop {
+            match self.diagnostics.receive() {
+                Ok(Some(sample)) => join.diagnostics(*sample),
+                Ok(None) => break,
+                Err(_) => {
+                    self.receive_failures.set(self.receive_failures.get() + 1);
+                    break;
+                }
+            }
+        }
     }
 }

@@ -1,0 +1,26 @@
+//! Item 5: a port that cannot be made is a set-up error (exit 2, the port and service named),
+//! not a fault of the run.
+
+mod common;
+use common::*;
+
+use std::path::PathBuf;
+
+#[test]
+fn a_port_that_cannot_be_made_exits_2() {
+    let name = stack_name("ports");
+    let node = shared_types::stack::create_node(&name, "supervisor").unwrap();
+    let services = shared_types::stack::StackServices::<2>::create(&node, &name).unwrap();
+    // The torque service takes two publishers: take both, so controller-proc's cannot be made.
+    let _a = services.torque.publisher_builder().create().unwrap();
+    let _b = services.torque.publisher_builder().create().unwrap();
+    let controller = PathBuf::from(env!("CARGO_BIN_EXE_supervisor")).with_file_name("controller-proc");
+    let o = std::process::Command::new(controller)
+        .args(["--name", &name, "--start-timeout", "2", "--scenario"])
+        .arg(root().join("scenarios/default.toml"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains(&format!("cannot create the publisher of `tsm-rt/{name}/torque`")), "{err}");
+}
