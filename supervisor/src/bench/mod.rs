@@ -63,6 +63,12 @@ pub struct BenchArgs {
     /// Measure the floors only.
     #[arg(long)]
     pub no_stack: bool,
+    /// Run the stack cases with this controller in place of controller-proc (`supervisor run
+    /// --external controller`): a shell command in which `{name}` is replaced by the stack
+    /// NAME, `{dof}` by the arm's joints and `{wait}` by the case's wait strategy, e.g.
+    /// `python3 clients/python/pd_controller.py --name {name} --wait {wait}`.
+    #[arg(long, value_name = "CMD")]
+    pub controller_cmd: Option<String>,
     /// Skip the PNG plots.
     #[arg(long)]
     pub no_figures: bool,
@@ -207,6 +213,7 @@ struct Plan {
     quick: bool,
     no_stack: bool,
     no_figures: bool,
+    controller_cmd: Option<String>,
     out: PathBuf,
 }
 
@@ -261,6 +268,7 @@ fn plan(args: BenchArgs) -> Result<Plan, BenchError> {
         quick: args.quick,
         no_stack: args.no_stack,
         no_figures: args.no_figures,
+        controller_cmd: args.controller_cmd,
         out: args.out,
     })
 }
@@ -333,6 +341,8 @@ fn execute(plan: &Plan) -> Result<(BenchReport, bool), BenchError> {
             scenario: plan.scenario_path.clone(),
             table,
             keep_dir: plan.out.join("stack"),
+            controller_cmd: plan.controller_cmd.clone(),
+            dof: plan.scenario.dof(),
         };
         Some((stack::probe(&sp.exe), sp))
     };

@@ -29,6 +29,10 @@ pub struct StackPlan {
     pub table: toml::Table,
     /// Where the derived scenarios and the stacks' summaries are kept (`<out>/stack/`).
     pub keep_dir: PathBuf,
+    /// A controller command to run in place of controller-proc (`{name}`, `{dof}`, `{wait}`).
+    pub controller_cmd: Option<String>,
+    /// Joints of the arm (for `{dof}`).
+    pub dof: usize,
 }
 
 /// Checks that this build has the `run` subcommand (`<exe> run --help` succeeds).
@@ -196,6 +200,9 @@ fn run_in(
         .stdin(Stdio::null())
         .stdout(log("stdout.log")?)
         .stderr(log("stderr.log")?);
+    if plan.controller_cmd.is_some() {
+        cmd.args(["--external", "controller", "--ready-timeout", "30"]);
+    }
     let shown = format!(
         "{} run --scenario {} --mode realtime --rate {rate_hz} --duration {secs} --wait {wait} --name {name} --out {} --no-figures",
         plan.exe.display(),
@@ -203,6 +210,31 @@ fn run_in(
         out.display()
     );
     let mut child = cmd.spawn().map_err(|e| format!("cannot start `{shown}`: {e}"))?;
+    // The foreign controller beside it: it opens the services with retry, and the supervisor
+    // sees it ready when its torque publisher appears.
+    let mut foreign = match &plan.controller_cmd {
+        Some(template) => {
+            let line = template
+                .replace("{name}", name)
+                .replace("{dof}", &plan.dof.to_string())
+                .replace("{wait}", wait.as_str());
+            match Command::new("sh")
+                .args(["-c", &line])
+                .stdin(Stdio::null())
+                .stdout(log("controller.stdout.log")?)
+                .stderr(log("controller.stderr.log")?)
+                .spawn()
+            {
+                Ok(c) => Some(c),
+                Err(e) => {
+                    let _ = child.kill();
+                    let _ = child.wait();
+                    return Err(format!("cannot start the controller `{line}`: {e}"));
+                }
+            }
+        }
+        None => None,
+    };
     let limit_ns = ((secs + 60.0) * 1e9) as u64;
     let start = now_ns();
     let status = loop {
@@ -217,6 +249,17 @@ fn run_in(
             Err(e) => return Err(format!("cannot wait for the stack: {e}")),
         }
     };
+    if let Some(c) = &mut foreign {
+        // It leaves on the last state; insist after a grace period.
+        let until = now_ns() + 3_000_000_000;
+        while matches!(c.try_wait(), Ok(None)) && now_ns() < until {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        if matches!(c.try_wait(), Ok(None)) {
+            let _ = c.kill();
+        }
+        let _ = c.wait();
+    }
     let stderr = std::fs::read_to_string(tmp.join("stderr.log")).unwrap_or_default();
     let tail = || {
         let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
@@ -245,6 +288,9 @@ fn run_in(
     case.set_misses(summary.deadline_misses);
     case.rt = summary.rt;
     let mut notes = Vec::new();
+    if let Some(c) = &plan.controller_cmd {
+        notes.push(format!("controller: `{c}` (in place of controller-proc)"));
+    }
     if let Some(reason) = summary.safety_stop {
         notes.push(format!("the run ended in a safety stop: {reason}"));
     } else if !status.success() {
