@@ -307,3 +307,44 @@ fn a_seven_joint_plant_refuses_a_two_joint_python_layout() {
     assert!(err.contains("tsm-rt/StateSample/v3/dof7") && err.contains("tsm-rt/StateSample/v3/dof2"), "{err}");
     assert!(err.contains(&format!("tsm-rt/{name}/state")), "{err}");
 }
+
+#[test]
+fn the_bench_runs_its_stack_cases_with_a_foreign_controller() {
+    let Some(py) = python() else { return };
+    let _g = serial();
+    let base = tmp("py-bench");
+    let cmd = format!(
+        "{} {} --name {{name}} --dof {{dof}} --wait {{wait}}",
+        py.display(),
+        client("pd_controller.py").display()
+    );
+    let o = supervisor()
+        .args([
+            "bench",
+            "--rates",
+            "1000",
+            "--wait",
+            "spin",
+            "--duration",
+            "0.5",
+            "--no-figures",
+            "--controller-cmd",
+            &cmd,
+        ])
+        .arg("--out")
+        .arg(base.join("bench"))
+        .output()
+        .unwrap();
+    check(&o, "supervisor bench --controller-cmd");
+    let b: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(base.join("bench/bench.json")).unwrap()).unwrap();
+    let stack: Vec<&serde_json::Value> =
+        b["cases"].as_array().unwrap().iter().filter(|c| c["kind"] == "stack").collect();
+    assert_eq!(stack.len(), 1, "{b}");
+    let c = stack[0];
+    assert!(c["error"].is_null(), "{c}");
+    assert_eq!(c["ticks"], 500, "{c}");
+    assert!(c["note"].as_str().unwrap_or_default().contains("pd_controller.py"), "{c}");
+    check_percentiles(c, "roundtrip_ns", "foreign stack case");
+    assert!(c["misses"].is_u64(), "{c}");
+}
