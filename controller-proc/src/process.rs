@@ -70,6 +70,8 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
     for w in &setup.warnings {
         tracing::warn!("controller-proc {}: {w}", args.name);
     }
+    // The laws first: the torque publisher (our "ready") only appears once we can answer.
+    let mut cnode = ControllerNode::<N>::new(s, true, args.resume_after_tick).map_err(RunError::Fault)?;
     let node = create_node(&args.name, "controller")?;
     let services = StackServices::<N>::open(&node, &args.name, Duration::from_secs_f64(args.start_timeout))?;
     // The torque publisher comes last: the supervisor sees the controller ready when the state
@@ -95,7 +97,6 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
     let state_sub = services.state.subscriber_builder().create().map_err(port_error("subscriber", &names.state))?;
     let torque_pub = services.torque.publisher_builder().create().map_err(port_error("publisher", &names.torque))?;
 
-    let mut cnode = ControllerNode::<N>::new(s, true, args.resume_after_tick).map_err(RunError::Fault)?;
     let mut wait = WaitStrategy::new(rt.controller_wait);
     wait.spin_margin_ns = (rt.spin_margin_us * 1e3) as u64;
     let lockstep = rt.mode == RunMode::Lockstep;

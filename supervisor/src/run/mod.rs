@@ -419,7 +419,9 @@ impl<const N: usize> Supervisor<N> {
             }
             // The controller is ready when it subscribes to the state and publishes torques:
             // iceoryx2's port counts, no message of tsm-rt's own (a foreign controller sends none).
-            if !self.children[1].ready && self.services.controller_peer().ready() {
+            // A controller-proc we started also says ready on the lifecycle service, once it can
+            // answer; we wait for that, so that START does not outrun its set-up.
+            if external_controller && !self.children[1].ready && self.services.controller_peer().ready() {
                 self.children[1].ready = true;
                 self.children[1].health = Health::ALIVE;
             }
