@@ -10,6 +10,7 @@ pub mod output;
 pub mod run;
 pub mod simulate;
 pub mod terminal;
+pub mod wire;
 
 use std::path::Path;
 
