@@ -7,15 +7,20 @@ pub mod bench;
 pub mod client;
 pub mod model;
 pub mod output;
+pub mod record;
 pub mod run;
 pub mod simulate;
+pub mod summarize;
 
 use std::path::Path;
 
 use shared_types::scenario::Scenario;
 
 /// Runs `scenario` in-process and writes `trace.csv`, `summary.json` and `figures/` into `out`.
-pub fn simulate_to_dir(scenario: &Scenario, out: &Path) -> Result<output::summary::Summary, output::OutputError> {
+pub fn simulate_to_dir(
+    scenario: &Scenario,
+    out: &Path,
+) -> Result<output::summary::Summary, output::stream::StreamError> {
     simulate_to_dir_with(scenario, out, true)
 }
 
@@ -24,10 +29,56 @@ pub fn simulate_to_dir_with(
     scenario: &Scenario,
     out: &Path,
     figures: bool,
-) -> Result<output::summary::Summary, output::OutputError> {
+) -> Result<output::summary::Summary, output::stream::StreamError> {
+    simulate_streamed(scenario, out, figures, None)
+}
+
+/// Runs `scenario` in-process, streaming trace.csv (and, with `record`, an MCAP recording)
+/// row by row, then writes summary.json and (when `figures`) figures/.
+pub fn simulate_streamed(
+    scenario: &Scenario,
+    out: &Path,
+    figures: bool,
+    record: Option<&Path>,
+) -> Result<output::summary::Summary, output::stream::StreamError> {
+    use output::stream::{StreamError, TraceSink};
     output::create_dir(out)?;
+    let setup = |m: String| StreamError::Output(output::OutputError::Setup(m));
     shared_types::with_dof!(scenario.dof(), N => {
-        let trace = simulate::try_run::<N>(scenario).map_err(output::OutputError::Setup)?;
-        output::write_all(out, &trace, scenario.display_name(), "simulate", figures)
-    }, else Err(output::OutputError::Setup(format!("{} joints: tsm-rt is built for 1 to {}", scenario.dof(), shared_types::dof::MAX_DOF))))
+        let facts = record::writer::RunFacts {
+            mode: "simulate".into(),
+            t0_unix_ns: record::writer::unix_now_ns(),
+            extra: Default::default(),
+        };
+        let mcap = match record {
+            Some(p) => {
+                let mut m = record::writer::McapRecorder::<N>::create(p, scenario)?;
+                m.facts(&facts)?;
+                Some(m)
+            }
+            None => None,
+        };
+        let mut sink = TraceSink::<N>::create(out, scenario.dt, false, figures, mcap)?;
+        let stop = simulate::drive::<N>(scenario, |row, sw| {
+            if let Some(sw) = sw {
+                sink.switch(sw);
+            }
+            sink.row(&row, None);
+        })
+        .map_err(setup)?;
+        if let Some(s) = &stop {
+            sink.event(record::EventMsg {
+                tick: s.tick,
+                t: 0.0,
+                kind: "safety-stop".into(),
+                detail: s.reason.clone(),
+                from: None,
+                to: None,
+            });
+        }
+        let summary = sink.summary(scenario.display_name(), "simulate", stop.map(|s| s.reason));
+        sink.finish(out, scenario.display_name())?;
+        summary.write(&out.join("summary.json"))?;
+        Ok(summary)
+    }, else Err(setup(format!("{} joints: tsm-rt is built for 1 to {}", scenario.dof(), shared_types::dof::MAX_DOF))))
 }

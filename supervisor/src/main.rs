@@ -34,6 +34,9 @@ enum Command {
         /// Skip drawing figures/.
         #[arg(long)]
         no_figures: bool,
+        /// Record the run into an MCAP file (Foxglove opens it; `replay` and `inspect` read it).
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<PathBuf>,
     },
     /// Start plant-proc and controller-proc joined by iceoryx2 under NAME and supervise them.
     Run(supervisor::run::RunArgs),
@@ -66,6 +69,12 @@ enum Command {
     },
     /// The stacks running on this machine.
     List,
+    /// A recording at a glance: channels, message counts, time span, scenario, law switches.
+    Inspect(supervisor::record::inspect::InspectArgs),
+    /// Open-loop replay of a recording's states into a (changed) controller; diff of the torques.
+    Replay(supervisor::record::replay::ReplayArgs),
+    /// Rebuild summary.json (and figures/) of an output directory from its trace.csv.
+    Summarize(supervisor::summarize::SummarizeArgs),
     /// The serial chain of a URDF, and its dynamics on given states (`--eval`).
     Model(supervisor::model::ModelArgs),
     /// The deadline-miss benchmark.
@@ -88,16 +97,20 @@ fn load_scenario(path: &std::path::Path, set: &[String]) -> Result<Scenario, Exi
     })
 }
 
-fn simulate(scenario: PathBuf, out: PathBuf, set: Vec<String>, no_figures: bool) -> ExitCode {
+fn simulate(scenario: PathBuf, out: PathBuf, set: Vec<String>, no_figures: bool, record: Option<PathBuf>) -> ExitCode {
     let scenario = match load_scenario(&scenario, &set) {
         Ok(s) => s,
         Err(code) => return code,
     };
-    let result = supervisor::simulate_to_dir_with(&scenario, &out, !no_figures);
+    let record = record.or_else(|| scenario.record.mcap.as_ref().map(|p| out.join(p)));
+    let result = supervisor::simulate_streamed(&scenario, &out, !no_figures, record.as_deref());
     match result {
         Ok(summary) => {
             println!("{}", supervisor::output::summary::one_line(&summary));
             println!("wrote {}", out.display());
+            if let Some(r) = &record {
+                println!("recorded {}", r.display());
+            }
             if let Some(reason) = &summary.safety_stop {
                 eprintln!("safety stop: {reason}");
                 return ExitCode::from(Exit::Fault);
@@ -115,13 +128,18 @@ fn main() -> ExitCode {
     init_logging();
     let cli = Cli::parse();
     match cli.command {
-        Command::Simulate { scenario, out, set, no_figures } => simulate(scenario, out, set, no_figures),
+        Command::Simulate { scenario, out, set, no_figures, record } => {
+            simulate(scenario, out, set, no_figures, record)
+        }
         Command::Run(args) => supervisor::run::run(args),
         Command::Switch { name, law } => supervisor::client::switch(&name, law),
         Command::Status { name } => supervisor::client::status(&name),
         Command::Stats { name } => supervisor::client::stats(&name),
         Command::Stop { name } => supervisor::client::stop(&name),
         Command::List => supervisor::client::list(),
+        Command::Inspect(args) => supervisor::record::inspect::run(args),
+        Command::Replay(args) => supervisor::record::replay::run(args),
+        Command::Summarize(args) => supervisor::summarize::run(args),
         Command::Model(args) => supervisor::model::run(args),
         Command::Bench(args) => supervisor::bench::run(args),
         Command::BenchPeer(args) => supervisor::bench::peer(args),

@@ -167,6 +167,23 @@ pub fn run<const N: usize>(scenario: &Scenario) -> Trace<N> {
 
 /// [`run`], or why the plant or controller cannot be built.
 pub fn try_run<const N: usize>(scenario: &Scenario) -> Result<Trace<N>, String> {
+    let mut trace = Trace::with_capacity(scenario.dt, scenario.tick_count(), false);
+    trace.safety_stop = drive::<N>(scenario, |row, sw| {
+        if let Some(sw) = sw {
+            trace.switches.push(sw);
+        }
+        trace.rows.push(row);
+    })?;
+    Ok(trace)
+}
+
+/// Steps the whole scenario and hands each row to `on_row`, with the law switch that takes
+/// effect at it (if any), in tick order; returns why the run stopped early, if it did.
+/// Allocates nothing per tick itself.
+pub fn drive<const N: usize>(
+    scenario: &Scenario,
+    mut on_row: impl FnMut(TraceRow<N>, Option<LawSwitch>),
+) -> Result<Option<SafetyStop>, String> {
     let n = scenario.tick_count();
     let mut plant = PlantNode::<N>::new(scenario)?;
     let mut controller = ControllerNode::<N>::new(scenario, false, None)?;
@@ -174,33 +191,34 @@ pub fn try_run<const N: usize>(scenario: &Scenario) -> Result<Trace<N>, String> 
     for (tick, law) in scheduled_switches(scenario) {
         controller.command(&ControllerCommand { law: LawCode::of(law), reserved: 0, at_tick: tick, id: 0 });
     }
-    let mut trace = Trace::with_capacity(scenario.dt, n, false);
+    let mut prev_law = scenario.law;
+    let mut push = |row: TraceRow<N>| {
+        let sw = (row.law != prev_law).then_some(LawSwitch { tick: row.tick, from: prev_law, to: row.law });
+        prev_law = row.law;
+        on_row(row, sw);
+    };
     for k in 0..n {
         let state = plant.begin(k, 0, 0, false);
         if let Answer::Send { torque, .. } = controller.answer(&state, 0, || 0) {
             if !torque.u.iter().all(|v| v.is_finite()) {
-                trace.safety_stop = Some(SafetyStop { tick: k, reason: format!("non-finite torque at tick {k}") });
                 let mut row = TraceRow::of_record(&plant.finish(false).0, scenario.dt, scenario.law, false, false);
                 row.u = SVector::from(torque.u);
-                trace.push(row, scenario.law);
-                break;
+                push(row);
+                return Ok(Some(SafetyStop { tick: k, reason: format!("non-finite torque at tick {k}") }));
             }
             plant.offer(&torque, 0);
         }
         let (rec, ended) = plant.finish(false);
-        trace.push(TraceRow::of_record(&rec, scenario.dt, scenario.law, false, false), scenario.law);
+        push(TraceRow::of_record(&rec, scenario.dt, scenario.law, false, false));
         match ended {
             None | Some(Ended::Normally) => {}
             Some(Ended::NotFinite(k)) => {
-                trace.safety_stop =
-                    Some(SafetyStop { tick: k + 1, reason: format!("plant state not finite after tick {k}") });
-                break;
+                return Ok(Some(SafetyStop { tick: k + 1, reason: format!("plant state not finite after tick {k}") }));
             }
             Some(e @ Ended::SafeStop { at, .. }) => {
-                trace.safety_stop = Some(SafetyStop { tick: at, reason: e.describe().unwrap_or_default() });
-                break;
+                return Ok(Some(SafetyStop { tick: at, reason: e.describe().unwrap_or_default() }));
             }
         }
     }
-    Ok(trace)
+    Ok(None)
 }

@@ -611,6 +611,16 @@ impl Default for RealtimeConfig {
     }
 }
 
+/// `[record]`: recordings of a run.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecordConfig {
+    /// An MCAP file to record the run into (a relative path is taken in the output directory;
+    /// `--record` on the command line wins).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mcap: Option<std::path::PathBuf>,
+}
+
 /// A whole scenario file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -653,6 +663,8 @@ pub struct Scenario {
     /// Scheduled law switches.
     #[serde(rename = "switch")]
     pub switches: Vec<ScheduledSwitch>,
+    /// `[record]`: what `run` and `simulate` record beside trace.csv.
+    pub record: RecordConfig,
     /// The arm the plant model describes: its DOF and joint limits (resolved on load; a URDF
     /// arm is read from its file).
     #[serde(skip)]
@@ -680,6 +692,7 @@ impl Default for Scenario {
             safety: SafetyConfig::default(),
             faults: Vec::new(),
             switches: Vec::new(),
+            record: RecordConfig::default(),
             arm: ArmInfo::two_link(),
         }
     }

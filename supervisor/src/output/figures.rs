@@ -106,15 +106,113 @@ fn draw(
     root.present().map_err(|e| err(&e))
 }
 
+/// The points the figures are drawn from, in bounded memory: every row while the run has at
+/// most [`FIGURE_BUCKETS`] ticks; beyond that, a min/max envelope of buckets of 2, 4, 8 … rows
+/// (each bucket is drawn as its minimum and its maximum, so chattering and spikes stay visible).
+#[derive(Debug, Clone)]
+pub struct FigureData<const N: usize> {
+    dt: f64,
+    stride: u64,
+    buckets: Vec<Bucket<N>>,
+    t_end: f64,
+}
+
+/// Most buckets kept; at twice as many, neighbours merge and the stride doubles.
+pub const FIGURE_BUCKETS: usize = 16_384;
+
+/// Quantities per joint: reference, angle, error, torque.
+const QUANTITIES: usize = 4;
+
+#[derive(Debug, Clone, Copy)]
+struct Bucket<const N: usize> {
+    t0: f64,
+    t1: f64,
+    rows: u64,
+    min: [[f64; N]; QUANTITIES],
+    max: [[f64; N]; QUANTITIES],
+}
+
+impl<const N: usize> Bucket<N> {
+    fn merge(&mut self, o: &Self) {
+        self.t1 = o.t1;
+        self.rows += o.rows;
+        for q in 0..QUANTITIES {
+            for j in 0..N {
+                self.min[q][j] = self.min[q][j].min(o.min[q][j]);
+                self.max[q][j] = self.max[q][j].max(o.max[q][j]);
+            }
+        }
+    }
+}
+
+impl<const N: usize> FigureData<N> {
+    /// Empty, for tick length `dt`.
+    pub fn new(dt: f64) -> Self {
+        Self { dt, stride: 1, buckets: Vec::with_capacity(2 * FIGURE_BUCKETS), t_end: 1.0 }
+    }
+
+    /// Adds one row.
+    pub fn row(&mut self, r: &crate::simulate::TraceRow<N>) {
+        let v = [r.qr.into(), r.x.q.into(), r.e.into(), r.u.into()];
+        let b = Bucket { t0: r.t, t1: r.t, rows: 1, min: v, max: v };
+        self.t_end = r.t + self.dt;
+        match self.buckets.last_mut() {
+            Some(last) if last.rows < self.stride => last.merge(&b),
+            _ => self.buckets.push(b),
+        }
+        if self.buckets.len() >= 2 * FIGURE_BUCKETS {
+            let old = std::mem::take(&mut self.buckets);
+            for pair in old.chunks(2) {
+                let mut m = pair[0];
+                if let Some(o) = pair.get(1) {
+                    m.merge(o);
+                }
+                self.buckets.push(m);
+            }
+            self.stride *= 2;
+        }
+    }
+
+    /// Rows per bucket (1: every row is drawn).
+    pub fn stride(&self) -> u64 {
+        self.stride
+    }
+
+    fn series(&self, q: usize, j: usize) -> Vec<(f64, f64)> {
+        let mut v = Vec::with_capacity(2 * self.buckets.len());
+        for b in &self.buckets {
+            if b.rows == 1 {
+                v.push((b.t0, b.min[q][j]));
+            } else {
+                v.push((b.t0, b.min[q][j]));
+                v.push((b.t1, b.max[q][j]));
+            }
+        }
+        v
+    }
+
+    /// The data of a whole trace.
+    pub fn of(trace: &Trace<N>) -> Self {
+        let mut d = Self::new(trace.dt);
+        for r in &trace.rows {
+            d.row(r);
+        }
+        d
+    }
+}
+
 /// Draws three figures per joint into `dir` and returns their paths:
 /// `tracking_joint{j}.png`, `error_joint{j}.png`, `torque_joint{j}.png` for j = 1..N.
 pub fn write_all<const N: usize>(dir: &Path, trace: &Trace<N>, title: &str) -> Result<Vec<PathBuf>, OutputError> {
+    write_data(dir, &FigureData::of(trace), title)
+}
+
+/// [`write_all`] from [`FigureData`].
+pub fn write_data<const N: usize>(dir: &Path, data: &FigureData<N>, title: &str) -> Result<Vec<PathBuf>, OutputError> {
     register_font();
     super::create_dir(dir)?;
-    let t_end = trace.rows.last().map_or(1.0, |r| r.t + trace.dt);
-    let series = |f: &dyn Fn(&crate::simulate::TraceRow<N>) -> f64| -> Vec<(f64, f64)> {
-        trace.rows.iter().map(|r| (r.t, f(r))).collect()
-    };
+    let t_end = if data.buckets.is_empty() { 1.0 } else { data.t_end };
+    let series = |q: usize, j: usize| data.series(q, j);
     let mut written = Vec::new();
     for j in 0..N {
         let n = j + 1;
@@ -126,8 +224,8 @@ pub fn write_all<const N: usize>(dir: &Path, trace: &Trace<N>, title: &str) -> R
             &format!("{title}: output tracking of joint {n}"),
             &format!("The output tracking of joint {n} (rad)"),
             &[
-                Curve { label: &qr_label, points: series(&|r| r.qr[j]), dotted: false, color: BLUE },
-                Curve { label: &q_label, points: series(&|r| r.x.q[j]), dotted: true, color: RED },
+                Curve { label: &qr_label, points: series(0, j), dotted: false, color: BLUE },
+                Curve { label: &q_label, points: series(1, j), dotted: true, color: RED },
             ],
             t_end,
             0.1,
@@ -139,7 +237,7 @@ pub fn write_all<const N: usize>(dir: &Path, trace: &Trace<N>, title: &str) -> R
             &path,
             &format!("{title}: position error of joint {n}"),
             &format!("The output tracking error of joint {n} (rad)"),
-            &[Curve { label: "e", points: series(&|r| r.e[j]), dotted: false, color: BLUE }],
+            &[Curve { label: "e", points: series(2, j), dotted: false, color: BLUE }],
             t_end,
             0.002,
         )?;
@@ -150,7 +248,7 @@ pub fn write_all<const N: usize>(dir: &Path, trace: &Trace<N>, title: &str) -> R
             &path,
             &format!("{title}: control input of joint {n}"),
             &format!("The control input of joint {n} (Nm)"),
-            &[Curve { label: "u", points: series(&|r| r.u[j]), dotted: false, color: BLUE }],
+            &[Curve { label: "u", points: series(3, j), dotted: false, color: BLUE }],
             t_end,
             1.0,
         )?;

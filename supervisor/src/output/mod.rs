@@ -1,6 +1,7 @@
 //! What a run leaves in its output directory: `trace.csv`, `summary.json`, `figures/`.
 
 pub mod figures;
+pub mod stream;
 pub mod summary;
 pub mod trace;
 

@@ -171,6 +171,9 @@ pub struct Summary {
     /// `supervisor run` only.
     #[serde(flatten, skip_serializing_if = "Option::is_none")]
     pub run: Option<RunStats>,
+    /// `supervisor replay` only: the replayed torques against the recorded ones.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub replay: Option<crate::record::replay::ReplayStats>,
 }
 
 /// Error band used for `settling_time_s`, rad.
@@ -187,54 +190,20 @@ pub fn quantile(v: &mut [f64], p: f64) -> f64 {
 }
 
 impl Summary {
-    /// The summary of a trace.
+    /// The summary of a trace (the same figures as [`SummaryBuilder`] fed row by row).
     pub fn of<const N: usize>(trace: &Trace<N>, scenario: &str, mode: &str) -> Self {
-        let after = |t: f64| t >= 2.0 - 1e-9;
-        let mut max_err: Option<Vec<f64>> = None;
-        let mut max_u = vec![0.0_f64; N];
-        let mut late_u: Vec<Vec<f64>> = vec![Vec::new(); N];
-        let mut settled_since: Vec<Option<f64>> = vec![None; N];
+        let mut b = SummaryBuilder::<N>::new(trace.dt);
+        let mut switches = trace.switches.iter().peekable();
         for r in &trace.rows {
-            for j in 0..N {
-                max_u[j] = max_u[j].max(r.u[j].abs());
-                if after(r.t) {
-                    let m = max_err.get_or_insert_with(|| vec![0.0; N]);
-                    m[j] = m[j].max(r.e[j].abs());
-                    late_u[j].push(r.u[j].abs());
-                }
-                if r.e[j].abs() < SETTLING_BAND {
-                    settled_since[j].get_or_insert(r.t);
-                } else {
-                    settled_since[j] = None;
-                }
+            while let Some(sw) = switches.next_if(|sw| sw.tick <= r.tick) {
+                b.switch(*sw);
             }
+            b.row(r);
         }
-        let p99 =
-            if late_u[0].is_empty() { None } else { Some(late_u.iter_mut().map(|v| quantile(v, 0.99)).collect()) };
-        let last = trace.rows.last();
-        let est = last.map(|r| r.estimates).unwrap_or_default();
-        Summary {
-            scenario: scenario.to_string(),
-            mode: mode.to_string(),
-            dt: trace.dt,
-            ticks: trace.rows.len() as u64,
-            dof: N,
-            law_switches: trace.switches.iter().map(|sw| switch_report(trace, sw)).collect(),
-            max_abs_error_after_2s: max_err,
-            max_abs_torque: max_u,
-            p99_abs_torque_after_2s: p99,
-            settling_time_s: settled_since,
-            saturation_ticks: trace.rows.iter().filter(|r| r.saturated).count() as u64,
-            deadline_misses: trace
-                .rows
-                .iter()
-                .filter(|r| r.run.is_some_and(|x| x.miss != shared_types::ipc::MissCode::NONE))
-                .count() as u64,
-            final_estimates: FinalEstimates { k_hat: est.k_hat, b_hat: est.b_hat },
-            safety_stop: trace.safety_stop.as_ref().map(|s| s.reason.clone()),
-            faults: Vec::new(),
-            run: None,
+        for sw in switches {
+            b.switch(*sw);
         }
+        b.finish(scenario, mode, trace.safety_stop.as_ref().map(|s| s.reason.clone()))
     }
 
     /// Writes `summary.json` (pretty-printed).
@@ -245,32 +214,190 @@ impl Summary {
     }
 }
 
-/// The transient of one switch, from the trace.
-fn switch_report<const N: usize>(trace: &Trace<N>, sw: &crate::simulate::LawSwitch) -> SwitchReport {
-    let k = sw.tick as usize;
-    let rows = &trace.rows;
-    let jump = match (k.checked_sub(1).and_then(|p| rows.get(p)), rows.get(k)) {
-        (Some(a), Some(b)) => (0..N).map(|j| (b.u[j] - a.u[j]).abs()).collect(),
-        _ => vec![0.0; N],
-    };
-    let second = (1.0 / trace.dt).round() as usize;
-    let band = |from: usize, to: usize| -> Vec<f64> {
-        let mut m = vec![0.0_f64; N];
-        for r in &rows[from.min(rows.len())..to.min(rows.len())] {
-            for (m, e) in m.iter_mut().zip(r.e.iter()) {
-                *m = m.max(e.abs());
+/// Torques are binned at 1 µN·m for `p99_abs_torque_after_2s` (3 significant digits).
+const TORQUE_UNIT: f64 = 1e-6;
+
+/// A switch whose second after is still being watched.
+#[derive(Debug, Clone)]
+struct OpenSwitch {
+    report: SwitchReport,
+    until: u64,
+}
+
+/// [`Summary`] computed online, row by row, in memory that does not grow with the run: running
+/// maxima, settling tracked as "inside the band since", an hdrhistogram per joint for the
+/// torque percentile (3 significant digits), and a ring of the last second's errors for the
+/// switch transients. `supervisor run` feeds it as it drains; `simulate` and
+/// [`Summary::of`] use it too, so both report the same figures.
+pub struct SummaryBuilder<const N: usize> {
+    dt: f64,
+    second: usize,
+    ticks: u64,
+    max_err: Option<[f64; N]>,
+    max_u: [f64; N],
+    late_u: Vec<hdrhistogram::Histogram<u64>>,
+    settled_since: [Option<f64>; N],
+    saturation_ticks: u64,
+    deadline_misses: u64,
+    last: Option<(u64, [f64; N], controller_proc::Estimates)>,
+    /// |e| of the last `second` rows, oldest first once full.
+    ring: std::collections::VecDeque<[f64; N]>,
+    open: Vec<OpenSwitch>,
+    pending: Vec<crate::simulate::LawSwitch>,
+    done: Vec<SwitchReport>,
+}
+
+impl<const N: usize> SummaryBuilder<N> {
+    /// A builder for a run of tick length `dt`.
+    pub fn new(dt: f64) -> Self {
+        let second = ((1.0 / dt).round() as usize).max(1);
+        Self {
+            dt,
+            second,
+            ticks: 0,
+            max_err: None,
+            max_u: [0.0; N],
+            late_u: (0..N)
+                .map(|_| hdrhistogram::Histogram::new_with_bounds(1, 1_000_000_000_000_000, 3).expect("valid bounds"))
+                .collect(),
+            settled_since: [None; N],
+            saturation_ticks: 0,
+            deadline_misses: 0,
+            last: None,
+            ring: std::collections::VecDeque::with_capacity(second + 1),
+            open: Vec::new(),
+            pending: Vec::new(),
+            done: Vec::new(),
+        }
+    }
+
+    /// Notes a law switch; its row follows (or has just been given).
+    pub fn switch(&mut self, sw: crate::simulate::LawSwitch) {
+        self.pending.push(sw);
+    }
+
+    /// Adds one row.
+    pub fn row(&mut self, r: &crate::simulate::TraceRow<N>) {
+        let after = r.t >= 2.0 - 1e-9;
+        for sw in std::mem::take(&mut self.pending) {
+            let jump = match self.last {
+                Some((tick, u, _)) if tick + 1 == sw.tick => (0..N).map(|j| (r.u[j] - u[j]).abs()).collect(),
+                _ => vec![0.0; N],
+            };
+            let mut prev = vec![0.0_f64; N];
+            for e in &self.ring {
+                for j in 0..N {
+                    prev[j] = prev[j].max(e[j]);
+                }
+            }
+            self.open.push(OpenSwitch {
+                report: SwitchReport {
+                    tick: sw.tick,
+                    t: sw.tick as f64 * self.dt,
+                    from: sw.from,
+                    to: sw.to,
+                    torque_jump: jump,
+                    max_abs_error_next_1s: vec![0.0; N],
+                    max_abs_error_prev_1s: prev,
+                },
+                until: sw.tick + self.second as u64,
+            });
+        }
+        let mut abs_e = [0.0; N];
+        for j in 0..N {
+            abs_e[j] = r.e[j].abs();
+            self.max_u[j] = self.max_u[j].max(r.u[j].abs());
+            if after {
+                let m = self.max_err.get_or_insert([0.0; N]);
+                m[j] = m[j].max(abs_e[j]);
+                let v = (r.u[j].abs() / TORQUE_UNIT).round();
+                if v.is_finite() {
+                    self.late_u[j].saturating_record((v as u64).max(1));
+                }
+            }
+            if abs_e[j] < SETTLING_BAND {
+                self.settled_since[j].get_or_insert(r.t);
+            } else {
+                self.settled_since[j] = None;
             }
         }
-        m
-    };
-    SwitchReport {
-        tick: sw.tick,
-        t: sw.tick as f64 * trace.dt,
-        from: sw.from,
-        to: sw.to,
-        torque_jump: jump,
-        max_abs_error_next_1s: band(k, k + second),
-        max_abs_error_prev_1s: band(k.saturating_sub(second), k),
+        for o in &mut self.open {
+            if r.tick < o.until {
+                for (m, e) in o.report.max_abs_error_next_1s.iter_mut().zip(abs_e) {
+                    *m = m.max(e);
+                }
+            }
+        }
+        let mut i = 0;
+        while i < self.open.len() {
+            if r.tick + 1 >= self.open[i].until {
+                let o = self.open.remove(i);
+                self.done.push(o.report);
+            } else {
+                i += 1;
+            }
+        }
+        if self.ring.len() == self.second {
+            self.ring.pop_front();
+        }
+        self.ring.push_back(abs_e);
+        self.saturation_ticks += u64::from(r.saturated);
+        if r.run.is_some_and(|x| x.miss != shared_types::ipc::MissCode::NONE) {
+            self.deadline_misses += 1;
+        }
+        self.ticks += 1;
+        self.last = Some((r.tick, r.u.into(), r.estimates));
+    }
+
+    /// Tick length, s.
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    /// Rows so far.
+    pub fn ticks(&self) -> u64 {
+        self.ticks
+    }
+
+    /// The summary of the rows so far.
+    pub fn finish(&self, scenario: &str, mode: &str, safety_stop: Option<String>) -> Summary {
+        let mut switches = self.done.clone();
+        switches.extend(self.open.iter().map(|o| o.report.clone()));
+        // Switches after the last row (none in practice) still count.
+        switches.extend(self.pending.iter().map(|sw| SwitchReport {
+            tick: sw.tick,
+            t: sw.tick as f64 * self.dt,
+            from: sw.from,
+            to: sw.to,
+            torque_jump: vec![0.0; N],
+            max_abs_error_next_1s: vec![0.0; N],
+            max_abs_error_prev_1s: vec![0.0; N],
+        }));
+        switches.sort_by_key(|s| s.tick);
+        let p99 = self
+            .max_err
+            .is_some()
+            .then(|| self.late_u.iter().map(|h| h.value_at_quantile(0.99) as f64 * TORQUE_UNIT).collect());
+        let est = self.last.map(|l| l.2).unwrap_or_default();
+        Summary {
+            scenario: scenario.to_string(),
+            mode: mode.to_string(),
+            dt: self.dt,
+            ticks: self.ticks,
+            dof: N,
+            law_switches: switches,
+            max_abs_error_after_2s: self.max_err.map(|m| m.to_vec()),
+            max_abs_torque: self.max_u.to_vec(),
+            p99_abs_torque_after_2s: p99,
+            settling_time_s: self.settled_since.to_vec(),
+            saturation_ticks: self.saturation_ticks,
+            deadline_misses: self.deadline_misses,
+            final_estimates: FinalEstimates { k_hat: est.k_hat, b_hat: est.b_hat },
+            safety_stop,
+            faults: Vec::new(),
+            run: None,
+            replay: None,
+        }
     }
 }
 

@@ -125,3 +125,89 @@ pub fn write<const N: usize>(path: &Path, trace: &Trace<N>) -> Result<(), Output
     };
     body().map_err(io_err(path))
 }
+
+/// The branch of a `branch` column value ([`branch_name`]'s inverse; `fallback` is `None`).
+pub fn parse_branch(s: &str) -> Option<Option<Branch>> {
+    Some(match s {
+        "first-tick" => Some(Branch::FirstTick),
+        "otherwise" => Some(Branch::Otherwise),
+        "switching" => Some(Branch::Switching),
+        "boundary-layer" => Some(Branch::BoundaryLayer),
+        "fallback" => None,
+        _ => return None,
+    })
+}
+
+/// Parses one line written by [`write_row`] (`run_columns`: with the columns of `run`).
+pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool) -> Result<TraceRow<N>, String> {
+    use nalgebra::SVector;
+    let f: Vec<&str> = line.split(',').collect();
+    let want = 1 + 6 * N + 1 + 7 + 3 + 2 + if run_columns { 7 } else { 0 };
+    if f.len() != want {
+        return Err(format!("{} fields, expected {want}", f.len()));
+    }
+    let num = |i: usize| f[i].parse::<f64>().map_err(|e| format!("field {}: `{}`: {e}", i + 1, f[i]));
+    let int = |i: usize| f[i].parse::<u64>().map_err(|e| format!("field {}: `{}`: {e}", i + 1, f[i]));
+    let vec = |from: usize| -> Result<SVector<f64, N>, String> {
+        let mut v = SVector::zeros();
+        for j in 0..N {
+            v[j] = num(from + j)?;
+        }
+        Ok(v)
+    };
+    let t = num(0)?;
+    let law_at = 1 + 4 * N;
+    let law = f[law_at].parse().map_err(|e| format!("field {}: {e}", law_at + 1))?;
+    let est_at = law_at + 1 + 2 * N;
+    let mut k_hat = [0.0; 7];
+    let mut b_hat = [0.0; 3];
+    for (i, k) in k_hat.iter_mut().enumerate() {
+        *k = num(est_at + i)?;
+    }
+    for (i, b) in b_hat.iter_mut().enumerate() {
+        *b = num(est_at + 7 + i)?;
+    }
+    let br_at = est_at + 10;
+    let branch = parse_branch(f[br_at]).ok_or_else(|| format!("field {}: unknown branch `{}`", br_at + 1, f[br_at]))?;
+    let run = if run_columns {
+        let at = br_at + 2;
+        let fallback = match f[at] {
+            "none" => FallbackCode::NONE,
+            "hold" => FallbackCode::HOLD,
+            "zero" => FallbackCode::ZERO,
+            "damping" => FallbackCode::DAMPING,
+            o => return Err(format!("field {}: unknown fallback `{o}`", at + 1)),
+        };
+        let miss = match f[at + 1] {
+            "none" => MissCode::NONE,
+            "no-torque" => MissCode::NO_TORQUE,
+            "non-finite" => MissCode::NON_FINITE,
+            o => return Err(format!("field {}: unknown miss `{o}`", at + 2)),
+        };
+        Some(crate::simulate::RunColumns {
+            fallback,
+            miss,
+            stale: int(at + 2)? as u32,
+            duplicate: int(at + 3)? as u32,
+            roundtrip_ns: int(at + 4)?,
+            lateness_ns: int(at + 5)?,
+            compute_ns: int(at + 6)?,
+        })
+    } else {
+        None
+    };
+    Ok(TraceRow {
+        tick: (t / dt).round() as u64,
+        t,
+        qr: vec(1)?,
+        x: plant_proc::JointState { q: vec(1 + N)?, qd: vec(law_at + 1)? },
+        e: vec(1 + 2 * N)?,
+        u: vec(1 + 3 * N)?,
+        law,
+        s: vec(law_at + 1 + N)?,
+        branch,
+        saturated: f[br_at + 1] == "1",
+        estimates: controller_proc::Estimates { k_hat, b_hat },
+        run,
+    })
+}

@@ -27,8 +27,11 @@ use shared_types::scenario::{Fallback, RunMode, Scenario};
 use shared_types::stack::{create_node, StackError, StackServices};
 use shared_types::{signals, Exit, LawId};
 
-use crate::output::summary::{Percentiles, RunStats, Summary};
-use crate::simulate::{LawSwitch, SafetyStop, Trace, TraceRow};
+use crate::output::stream::TraceSink;
+use crate::output::summary::{Percentiles, RunStats};
+use crate::record::writer::{McapRecorder, RunFacts, Stamps};
+use crate::record::EventMsg;
+use crate::simulate::{LawSwitch, TraceRow};
 use faults::{Enforce, FaultReport, FaultTracker};
 use stats::RunHistograms;
 
@@ -96,6 +99,10 @@ pub struct RunArgs {
     /// No live progress line.
     #[arg(long)]
     pub quiet: bool,
+    /// Record the run into an MCAP file as it is drained (Foxglove opens it; `replay` and
+    /// `inspect` read it). Default: the scenario's `[record] mcap`, taken in the output directory.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
 }
 
 fn parse_mode(s: &str) -> Result<RunMode, String> {
@@ -292,6 +299,8 @@ struct Supervisor<const N: usize> {
     ports: Option<Ports<N>>,
     children: Vec<ChildProc>,
     live: Live,
+    /// trace.csv, the recording, the online summary and figures, fed as records are drained.
+    sink: Option<TraceSink<N>>,
 }
 
 impl<const N: usize> Supervisor<N> {
@@ -301,6 +310,14 @@ impl<const N: usize> Supervisor<N> {
         let resolved = args.out.join("scenario.toml");
         let text = toml::to_string(&scenario).map_err(|e| usage(format!("cannot write the resolved scenario: {e}")))?;
         std::fs::write(&resolved, text).map_err(|e| usage(format!("{}: {e}", resolved.display())))?;
+        // The outputs are opened before any child starts, so a bad path is bad input.
+        let record = args.record.clone().or_else(|| scenario.record.mcap.as_ref().map(|p| args.out.join(p)));
+        let mcap = match &record {
+            Some(p) => Some(McapRecorder::<N>::create(p, &scenario).map_err(|e| usage(e.to_string()))?),
+            None => None,
+        };
+        let sink = TraceSink::<N>::create(&args.out, scenario.dt, true, !args.no_figures, mcap)
+            .map_err(|e| usage(e.to_string()))?;
 
         let node = create_node(&name, "supervisor").map_err(|e| usage(e.to_string()))?;
         let services = match StackServices::create(&node, &name) {
@@ -356,6 +373,7 @@ impl<const N: usize> Supervisor<N> {
             ports: Some(ports),
             children,
             live,
+            sink: Some(sink),
         })
     }
 
@@ -373,13 +391,8 @@ impl<const N: usize> Supervisor<N> {
             self.out.display()
         );
         let ports = self.ports.take().expect("ports are made at start");
-        let mut trace = Trace {
-            has_run_columns: true,
-            dt: s.dt,
-            rows: Vec::with_capacity(n as usize),
-            switches: Vec::new(),
-            safety_stop: None,
-        };
+        let mut sink = self.sink.take().expect("the sink is made at start");
+        let mut faults_recorded = 0_usize;
         let mut hist = RunHistograms::default();
         let mut run = RunStats {
             run_mode: if realtime { "realtime".into() } else { "lockstep".into() },
@@ -452,6 +465,19 @@ impl<const N: usize> Supervisor<N> {
         // Let the command reach the controller before the first state does.
         std::thread::sleep(Duration::from_millis(5));
         let t0 = now_ns() + 20_000_000;
+        sink.record_facts(&RunFacts {
+            mode: format!("run ({})", if realtime { "realtime" } else { "lockstep" }),
+            t0_unix_ns: crate::record::writer::unix_now_ns() + t0.saturating_sub(now_ns()),
+            extra: [("stack".to_string(), self.name.clone()), ("rate_hz".to_string(), s.rate_hz().to_string())]
+                .into_iter()
+                .collect(),
+        });
+        // Publish times of the recording, on the log-time base (tick 0 ideally at t0).
+        let stamps = |r: &TickRecord<N>| Stamps {
+            state_ns: r.t_state_sent_ns.saturating_sub(t0),
+            torque_ns: if r.t_torque_received_ns != 0 { r.t_torque_received_ns } else { r.t_state_sent_ns }
+                .saturating_sub(t0),
+        };
         let _ = ports.plant_cmd.send_copy(PlantCommand { kind: PlantCmd::START, reserved: 0, t0_ns: t0 });
         self.live.state = RunState::RUNNING;
 
@@ -466,14 +492,14 @@ impl<const N: usize> Supervisor<N> {
                 if r.tick > expected {
                     run.records_lost += r.tick - expected;
                 }
-                if r.tick < expected && !trace.rows.is_empty() {
+                if r.tick < expected && sink.ticks() > 0 {
                     continue;
                 }
                 expected = r.tick + 1;
                 let row = TraceRow::of_record(&r, s.dt, s.law, true, realtime);
-                if let Some(prev) = trace.rows.last() {
-                    if prev.law != row.law && r.fallback == FallbackCode::NONE {
-                        trace.switches.push(LawSwitch { tick: r.tick, from: prev.law, to: row.law });
+                if let Some(prev) = sink.last().map(|p| p.law) {
+                    if prev != row.law && r.fallback == FallbackCode::NONE {
+                        sink.switch(LawSwitch { tick: r.tick, from: prev, to: row.law });
                         // Answer the `switch` requests this satisfies.
                         let mut i = 0;
                         while i < pending_switches.len() {
@@ -545,7 +571,7 @@ impl<const N: usize> Supervisor<N> {
                 }
                 self.live.tick = Some(r.tick);
                 self.live.misses = run.misses_no_torque + run.misses_non_finite;
-                trace.rows.push(row);
+                sink.row(&row, Some(stamps(&r)));
                 if r.flags & ipc::RECORD_LAST != 0 {
                     done = true;
                 }
@@ -554,6 +580,8 @@ impl<const N: usize> Supervisor<N> {
                     break;
                 }
             }
+            record_faults(&mut sink, &tracker, &mut faults_recorded);
+            sink.maybe_flush();
             self.drain_lifecycle(&ports, &mut run);
             self.serve(&ports, &mut pending_switches, &mut stop_sent, &hist);
             if stop_sent && ended_by.is_none() {
@@ -590,8 +618,7 @@ impl<const N: usize> Supervisor<N> {
             if controller_died && !done && self.children[0].alive() {
                 let detected = now_ns();
                 // The first tick the dead controller did not answer.
-                let last_answered =
-                    trace.rows.iter().rev().find(|r| r.run.is_some_and(|x| x.fallback == FallbackCode::NONE));
+                let last_answered = sink.last_answered().copied();
                 let tick = last_answered.map_or(0, |r| r.tick + 1);
                 let status = self.children[1].exit.clone().unwrap_or_default();
                 self.children[1].health = Health::STARTING;
@@ -673,14 +700,14 @@ impl<const N: usize> Supervisor<N> {
                         run.records_lost += r.tick - expected;
                         expected = r.tick + 1;
                         hist.add(&r, realtime);
-                        trace.rows.push(TraceRow::of_record(&r, s.dt, s.law, true, realtime));
+                        sink.row(&TraceRow::of_record(&r, s.dt, s.law, true, realtime), Some(stamps(&r)));
                     }
                 }
                 self.drain_lifecycle(&ports, &mut run);
                 let why = self.children[0].exit.clone().unwrap_or_else(|| "vanished".into());
                 let detail = self.children[0].detail.clone();
                 let detail = if detail.is_empty() { String::new() } else { format!(": {detail}") };
-                let tick = trace.rows.last().map_or(0, |r| r.tick + 1);
+                let tick = sink.last().map_or(0, |r| r.tick + 1);
                 if fault.is_none() {
                     tracker.push(FaultReport {
                         tick,
@@ -747,9 +774,10 @@ impl<const N: usize> Supervisor<N> {
         }
 
         // 5. Records.
+        record_faults(&mut sink, &tracker, &mut faults_recorded);
         if let Some(f) = &fault {
-            let tick = trace.rows.last().map_or(0, |r| r.tick + 1);
-            trace.safety_stop = Some(SafetyStop { tick, reason: f.clone() });
+            let tick = sink.last().map_or(0, |r| r.tick + 1);
+            sink.event(EventMsg { tick, t: 0.0, kind: "safety-stop".into(), detail: f.clone(), from: None, to: None });
         }
         run.ended_by = ended_by.unwrap_or_else(|| if fault.is_some() { "fault".into() } else { "completed".into() });
         run.latency_ns = Percentiles::of(&hist.roundtrip);
@@ -757,11 +785,11 @@ impl<const N: usize> Supervisor<N> {
         run.compute_ns = Percentiles::of(&hist.compute);
         run.state_oneway_ns = Percentiles::of(&hist.state_oneway);
         run.torque_oneway_ns = Percentiles::of(&hist.torque_oneway);
-        let mut summary = Summary::of(&trace, s.display_name(), "run");
+        let mut summary = sink.summary(s.display_name(), "run", fault.clone());
         summary.run = Some(run.clone());
         summary.faults = tracker.faults.clone();
-        let written = crate::output::write_trace_and_figures(&self.out, &trace, s.display_name(), !args.no_figures)
-            .and_then(|()| summary.write(&self.out.join("summary.json")));
+        let written =
+            sink.finish(&self.out, s.display_name()).and_then(|()| Ok(summary.write(&self.out.join("summary.json"))?));
         if let Err(e) = written {
             eprintln!("error: {e}");
             return ExitCode::from(Exit::Fault);
@@ -924,6 +952,21 @@ impl<const N: usize> Supervisor<N> {
             }
         }
     }
+}
+
+/// Writes the faults the tracker has opened since the last call as recording events.
+fn record_faults<const N: usize>(sink: &mut TraceSink<N>, tracker: &FaultTracker, seen: &mut usize) {
+    for f in &tracker.faults[(*seen).min(tracker.faults.len())..] {
+        sink.event(EventMsg {
+            tick: f.tick,
+            t: 0.0,
+            kind: "fault".into(),
+            detail: format!("{}: {}; reaction: {}", f.kind, f.detail, f.reaction),
+            from: None,
+            to: None,
+        });
+    }
+    *seen = tracker.faults.len();
 }
 
 /// The number right after `key` in `text`.

@@ -1,0 +1,206 @@
+//! Outputs written as the rows come: trace.csv (and the MCAP recording, when asked) are
+//! appended row by row and flushed at least every [`FLUSH_EVERY`], the summary is computed
+//! online ([`SummaryBuilder`]) and the figures from a bounded min/max decimation
+//! ([`FigureData`]). Nothing here grows with the run's length, so a run of any length runs in
+//! constant memory, and a supervisor killed mid-run leaves trace.csv complete up to the last
+//! flush (rows are written whole, so the file never ends in a torn row; see
+//! [`crate::summarize`] for the reader's side).
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use super::figures::FigureData;
+use super::summary::{Summary, SummaryBuilder};
+use super::{io_err, trace, OutputError};
+use crate::record::writer::{McapRecorder, RecordWriteError, Stamps};
+use crate::record::EventMsg;
+use crate::simulate::{LawSwitch, TraceRow};
+
+/// Longest time between two flushes of trace.csv and the recording.
+pub const FLUSH_EVERY: Duration = Duration::from_millis(500);
+
+/// Why the streamed outputs failed.
+#[derive(Debug, thiserror::Error)]
+pub enum StreamError {
+    /// trace.csv, a figure or summary.json.
+    #[error(transparent)]
+    Output(#[from] OutputError),
+    /// The MCAP recording.
+    #[error(transparent)]
+    Record(#[from] RecordWriteError),
+}
+
+/// The outputs of one run, fed row by row.
+pub struct TraceSink<const N: usize> {
+    csv: BufWriter<File>,
+    csv_path: PathBuf,
+    line: Vec<u8>,
+    summary: SummaryBuilder<N>,
+    figures: Option<FigureData<N>>,
+    mcap: Option<McapRecorder<N>>,
+    last_flush: Instant,
+    last: Option<TraceRow<N>>,
+    last_answered: Option<TraceRow<N>>,
+    switches: Vec<LawSwitch>,
+    error: Option<StreamError>,
+}
+
+impl<const N: usize> TraceSink<N> {
+    /// Creates `out/trace.csv` and writes its header (`run_columns`: the columns of `run`).
+    /// `figures`: keep the points for figures/. `mcap`: a recording to write beside it.
+    pub fn create(
+        out: &Path,
+        dt: f64,
+        run_columns: bool,
+        figures: bool,
+        mcap: Option<McapRecorder<N>>,
+    ) -> Result<Self, StreamError> {
+        let csv_path = out.join("trace.csv");
+        let file = File::create(&csv_path).map_err(io_err(&csv_path))?;
+        let mut csv = BufWriter::with_capacity(1 << 16, file);
+        writeln!(csv, "{}{}", trace::header(N), if run_columns { trace::RUN_HEADER } else { "" })
+            .and_then(|()| csv.flush())
+            .map_err(io_err(&csv_path))?;
+        Ok(Self {
+            csv,
+            csv_path,
+            line: Vec::with_capacity(1024),
+            summary: SummaryBuilder::new(dt),
+            figures: figures.then(|| FigureData::new(dt)),
+            mcap,
+            last_flush: Instant::now(),
+            last: None,
+            last_answered: None,
+            switches: Vec::new(),
+            error: None,
+        })
+    }
+
+    fn keep(&mut self, r: Result<(), StreamError>) {
+        if let Err(e) = r {
+            if self.error.is_none() {
+                tracing::error!("{e}");
+                self.error = Some(e);
+            }
+        }
+    }
+
+    /// Writes the run's facts into the recording, if there is one (once, at the start).
+    pub fn record_facts(&mut self, facts: &crate::record::writer::RunFacts) {
+        if let Some(m) = &mut self.mcap {
+            let r = m.facts(facts).map_err(StreamError::from);
+            self.keep(r);
+        }
+    }
+
+    /// Notes a law switch that takes effect at the row that follows.
+    pub fn switch(&mut self, sw: LawSwitch) {
+        self.summary.switch(sw);
+        self.switches.push(sw);
+        let ev = EventMsg {
+            tick: sw.tick,
+            t: 0.0,
+            kind: "law-switch".into(),
+            detail: format!("{} -> {}", sw.from, sw.to),
+            from: Some(sw.from.to_string()),
+            to: Some(sw.to.to_string()),
+        };
+        self.event(ev);
+    }
+
+    /// Writes an event to the recording (nothing without one); `t` is filled in from the tick.
+    pub fn event(&mut self, mut ev: EventMsg) {
+        ev.t = ev.tick as f64 * self.summary_dt();
+        if let Some(m) = &mut self.mcap {
+            let r = m.event(&ev).map_err(StreamError::from);
+            self.keep(r);
+        }
+    }
+
+    fn summary_dt(&self) -> f64 {
+        self.summary.dt()
+    }
+
+    /// Appends one row (`stamps`: when `run` measured it).
+    pub fn row(&mut self, r: &TraceRow<N>, stamps: Option<Stamps>) {
+        self.line.clear();
+        let _ = trace::write_row(&mut self.line, r);
+        self.line.push(b'\n');
+        // One write of a whole row: the buffer goes out in whole rows.
+        let res = self.csv.write_all(&self.line).map_err(io_err(&self.csv_path)).map_err(StreamError::from);
+        self.keep(res);
+        if let Some(m) = &mut self.mcap {
+            let res = m.row(r, stamps).map_err(StreamError::from);
+            self.keep(res);
+        }
+        self.summary.row(r);
+        if let Some(f) = &mut self.figures {
+            f.row(r);
+        }
+        if r.run.is_none_or(|x| x.fallback == shared_types::ipc::FallbackCode::NONE) {
+            self.last_answered = Some(*r);
+        }
+        self.last = Some(*r);
+    }
+
+    /// Flushes when [`FLUSH_EVERY`] has passed since the last flush.
+    pub fn maybe_flush(&mut self) {
+        if self.last_flush.elapsed() >= FLUSH_EVERY {
+            self.flush();
+        }
+    }
+
+    /// Writes trace.csv's buffer out and ends the recording's chunk.
+    pub fn flush(&mut self) {
+        self.last_flush = Instant::now();
+        let res = self.csv.flush().map_err(io_err(&self.csv_path)).map_err(StreamError::from);
+        self.keep(res);
+        if let Some(m) = &mut self.mcap {
+            let res = m.flush().map_err(StreamError::from);
+            self.keep(res);
+        }
+    }
+
+    /// The last row written.
+    pub fn last(&self) -> Option<&TraceRow<N>> {
+        self.last.as_ref()
+    }
+
+    /// The last row whose torque came from the law (not a fallback).
+    pub fn last_answered(&self) -> Option<&TraceRow<N>> {
+        self.last_answered.as_ref()
+    }
+
+    /// Rows written.
+    pub fn ticks(&self) -> u64 {
+        self.summary.ticks()
+    }
+
+    /// The switches so far.
+    pub fn switches(&self) -> &[LawSwitch] {
+        &self.switches
+    }
+
+    /// The summary of the rows so far.
+    pub fn summary(&self, scenario: &str, mode: &str, safety_stop: Option<String>) -> Summary {
+        self.summary.finish(scenario, mode, safety_stop)
+    }
+
+    /// Flushes trace.csv, finishes the recording (summary section and index) and draws the
+    /// figures (`title` in their captions). The first error of the run, if any, comes back.
+    pub fn finish(mut self, out: &Path, title: &str) -> Result<(), StreamError> {
+        self.flush();
+        if let Some(e) = self.error.take() {
+            return Err(e);
+        }
+        if let Some(m) = self.mcap.take() {
+            m.finish()?;
+        }
+        if let Some(f) = &self.figures {
+            super::figures::write_data(&out.join("figures"), f, title)?;
+        }
+        Ok(())
+    }
+}

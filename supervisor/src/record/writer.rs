@@ -1,0 +1,253 @@
+//! The MCAP writer: the supervisor hands it every row it drains (never the children's per-tick
+//! loops), in chunks of zstd-compressed messages with message and chunk indexes, so that a
+//! viewer opens a file at once; [`McapRecorder::flush`] ends the chunk and writes it out, so an
+//! unfinished file (a killed supervisor) reads up to the last flush.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use shared_types::reference::ReferenceGenerator;
+use shared_types::scenario::Scenario;
+
+use super::{
+    log_time, schemas, DiagnosticsMsg, EventMsg, StateMsg, TimingMsg, TorqueMsg, METADATA_NAME, SCENARIO_ATTACHMENT,
+};
+use crate::output::trace::{branch_name, fallback_name, miss_name};
+use crate::simulate::TraceRow;
+
+/// Why a recording could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordWriteError {
+    /// The file could not be created.
+    #[error("{path}: cannot create the recording: {source}")]
+    Create {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The MCAP writer failed (a write error underneath, usually).
+    #[error("{path}: cannot write the recording: {source}")]
+    Mcap {
+        /// The file.
+        path: PathBuf,
+        /// The writer's error.
+        source: mcap::McapError,
+    },
+}
+
+/// When the values of a tick were measured, ns on the log-time base (`run` only; `simulate`
+/// publishes at the log time).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Stamps {
+    /// The plant sent the state.
+    pub state_ns: u64,
+    /// The plant received the torque (the state's time when none came).
+    pub torque_ns: u64,
+}
+
+/// What the recording says about the run, beside the scenario.
+#[derive(Debug, Clone, Default)]
+pub struct RunFacts {
+    /// `simulate` or `run` (with its mode).
+    pub mode: String,
+    /// Wall-clock time of tick 0, ns since the Unix epoch.
+    pub t0_unix_ns: u64,
+    /// More facts (stack name, rate, …).
+    pub extra: BTreeMap<String, String>,
+}
+
+/// An MCAP file being written, for an arm of `N` joints.
+pub struct McapRecorder<const N: usize> {
+    meta: BTreeMap<String, String>,
+    w: mcap::Writer<BufWriter<File>>,
+    path: PathBuf,
+    dt: f64,
+    channels: [u16; 5],
+    seq: u32,
+    buf: Vec<u8>,
+    reference: ReferenceGenerator<N>,
+}
+
+/// The facts of this machine, for the metadata record.
+pub fn machine_facts() -> BTreeMap<String, String> {
+    use crate::bench::machine;
+    let mut m = BTreeMap::new();
+    m.insert("machine.kernel".into(), machine::kernel());
+    m.insert("machine.cpu".into(), machine::cpu_model());
+    m.insert("machine.virtualization".into(), machine::virtualization());
+    m.insert("machine.clocksource".into(), machine::clocksource());
+    m.insert(
+        "machine.cpus".into(),
+        std::thread::available_parallelism().map_or("unknown".into(), |n| n.get().to_string()),
+    );
+    m.insert(
+        "machine.hostname".into(),
+        std::fs::read_to_string("/proc/sys/kernel/hostname").map_or("unknown".into(), |s| s.trim().to_string()),
+    );
+    m
+}
+
+/// Now, ns since the Unix epoch.
+pub fn unix_now_ns() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+}
+
+impl<const N: usize> McapRecorder<N> {
+    /// Creates `path` and writes its header, schemas, channels and the resolved scenario as
+    /// the `scenario.toml` attachment; [`Self::facts`] adds the `tsm-rt` metadata.
+    pub fn create(path: &Path, scenario: &Scenario) -> Result<Self, RecordWriteError> {
+        let mcap_err = |source| RecordWriteError::Mcap { path: path.to_path_buf(), source };
+        let file =
+            File::create(path).map_err(|source| RecordWriteError::Create { path: path.to_path_buf(), source })?;
+        let opts = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_threads(0)
+            .profile("")
+            .library(format!("tsm-rt/{} mcap-rust/{}", env!("CARGO_PKG_VERSION"), mcap::VERSION));
+        let mut w = opts.create(BufWriter::with_capacity(1 << 16, file)).map_err(mcap_err)?;
+        let mut channels = [0_u16; 5];
+        for (i, (topic, name, schema)) in schemas(N).into_iter().enumerate() {
+            let sid = w.add_schema(name, "jsonschema", &schema).map_err(mcap_err)?;
+            channels[i] = w.add_channel(sid, topic, "json", &BTreeMap::new()).map_err(mcap_err)?;
+        }
+        let text = toml::to_string(scenario).unwrap_or_default();
+        w.attach(&mcap::Attachment {
+            log_time: 0,
+            create_time: unix_now_ns(),
+            name: SCENARIO_ATTACHMENT.into(),
+            media_type: "application/toml".into(),
+            data: std::borrow::Cow::Owned(text.into_bytes()),
+        })
+        .map_err(mcap_err)?;
+        let mut meta = machine_facts();
+        meta.insert("scenario".into(), scenario.display_name().to_string());
+        meta.insert("dof".into(), N.to_string());
+        meta.insert("dt".into(), format!("{:?}", scenario.dt));
+        meta.insert("ticks".into(), scenario.tick_count().to_string());
+        meta.insert("law".into(), scenario.law.to_string());
+        meta.insert("tsm_rt_version".into(), env!("CARGO_PKG_VERSION").to_string());
+        Ok(Self {
+            meta,
+            w,
+            path: path.to_path_buf(),
+            dt: scenario.dt,
+            channels,
+            seq: 0,
+            buf: Vec::with_capacity(1024),
+            reference: ReferenceGenerator::new(scenario.joints::<N>().reference, scenario.dt),
+        })
+    }
+
+    /// Writes the `tsm-rt` metadata record: the scenario's and the machine's facts with
+    /// `facts` (call it once, when tick 0 is about to start).
+    pub fn facts(&mut self, facts: &RunFacts) -> Result<(), RecordWriteError> {
+        let mut meta = std::mem::take(&mut self.meta);
+        meta.insert("mode".into(), facts.mode.clone());
+        meta.insert("t0_unix_ns".into(), facts.t0_unix_ns.to_string());
+        meta.extend(facts.extra.clone());
+        let res = self.w.write_metadata(&mcap::records::Metadata { name: METADATA_NAME.into(), metadata: meta });
+        res.map_err(self.err())
+    }
+
+    fn err(&self) -> impl Fn(mcap::McapError) -> RecordWriteError + '_ {
+        move |source| RecordWriteError::Mcap { path: self.path.clone(), source }
+    }
+
+    fn put<T: serde::Serialize>(&mut self, ch: usize, log: u64, publish: u64, msg: &T) -> Result<(), RecordWriteError> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, msg).expect("the messages serialise");
+        self.seq = self.seq.wrapping_add(1);
+        let header = mcap::records::MessageHeader {
+            channel_id: self.channels[ch],
+            sequence: self.seq,
+            log_time: log,
+            publish_time: publish,
+        };
+        let res = self.w.write_to_known_channel(&header, &self.buf);
+        res.map_err(self.err())
+    }
+
+    /// Writes the messages of one row: state, torque, diagnostics and (`run`) timing.
+    pub fn row(&mut self, r: &TraceRow<N>, stamps: Option<Stamps>) -> Result<(), RecordWriteError> {
+        let log = log_time(r.tick, self.dt);
+        let (p_state, p_torque) = stamps.map_or((log, log), |s| (s.state_ns, s.torque_ns));
+        let refp = self.reference.at(r.tick);
+        let state = StateMsg {
+            tick: r.tick,
+            t: r.t,
+            q: r.x.q.as_slice(),
+            qd: r.x.qd.as_slice(),
+            qr: r.qr.as_slice(),
+            qdr: refp.qdr.as_slice(),
+            qddr: refp.qddr.as_slice(),
+            r: refp.r.as_slice(),
+            e: r.e.as_slice(),
+        };
+        self.put(0, log, p_state, &state)?;
+        let fallback = r.run.map_or(shared_types::ipc::FallbackCode::NONE, |x| x.fallback);
+        let law = r.law.to_string();
+        let torque = TorqueMsg {
+            tick: r.tick,
+            law: law.clone(),
+            u: r.u.as_slice(),
+            u_law: (fallback == shared_types::ipc::FallbackCode::NONE).then_some(r.u.as_slice()),
+            fallback: fallback_name(fallback).to_string(),
+            saturated: r.saturated,
+        };
+        self.put(1, log, p_torque, &torque)?;
+        let diag = DiagnosticsMsg {
+            tick: r.tick,
+            law,
+            s: r.s.as_slice(),
+            k_hat: &r.estimates.k_hat[..],
+            b_hat: &r.estimates.b_hat[..],
+            branch: branch_name(r.branch).to_string(),
+        };
+        self.put(2, log, p_torque, &diag)?;
+        if let Some(x) = &r.run {
+            let timing = TimingMsg {
+                tick: r.tick,
+                roundtrip_ns: x.roundtrip_ns,
+                compute_ns: x.compute_ns,
+                lateness_ns: x.lateness_ns,
+                miss: miss_name(x.miss).to_string(),
+                stale: x.stale,
+                duplicate: x.duplicate,
+            };
+            self.put(3, log, p_torque, &timing)?;
+            if x.miss != shared_types::ipc::MissCode::NONE {
+                self.event(&EventMsg {
+                    tick: r.tick,
+                    t: r.t,
+                    kind: "miss".into(),
+                    detail: format!("{} (fallback {})", miss_name(x.miss), fallback_name(x.fallback)),
+                    from: None,
+                    to: None,
+                })?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes an event at its tick's log time.
+    pub fn event(&mut self, e: &EventMsg) -> Result<(), RecordWriteError> {
+        let log = log_time(e.tick, self.dt);
+        self.put(4, log, log, e)
+    }
+
+    /// Ends the current chunk and writes it out (an unfinished file reads up to here).
+    pub fn flush(&mut self) -> Result<(), RecordWriteError> {
+        let res = self.w.flush();
+        res.map_err(self.err())
+    }
+
+    /// Writes the summary section (statistics, indexes) and the footer.
+    pub fn finish(mut self) -> Result<(), RecordWriteError> {
+        let res = self.w.finish();
+        res.map_err(self.err())?;
+        Ok(())
+    }
+}

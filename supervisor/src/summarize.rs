@@ -1,0 +1,228 @@
+//! `supervisor summarize DIR`: rebuilds summary.json (and figures/) from what a run left on
+//! disk, e.g. after the supervisor was killed: trace.csv is read row by row in bounded memory;
+//! a last row that was cut off (no newline, or the wrong number of fields) is dropped and said
+//! so. The run's timing percentiles are rebuilt from trace.csv's `roundtrip_ns`,
+//! `lateness_ns` and `compute_ns`; what only the supervisor knew (one-way latencies, the
+//! children's reports, faults) is missing.
+
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use shared_types::ipc::{FallbackCode, MissCode};
+use shared_types::scenario::Scenario;
+use shared_types::Exit;
+
+use crate::output::figures::FigureData;
+use crate::output::summary::{new_histogram, Percentiles, RunStats, Summary, SummaryBuilder};
+use crate::output::trace::{header, parse_row, RUN_HEADER};
+use crate::simulate::LawSwitch;
+
+/// Arguments of `supervisor summarize`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct SummarizeArgs {
+    /// An output directory of `run` or `simulate` (trace.csv, and scenario.toml when there is one).
+    pub dir: PathBuf,
+    /// Skip drawing figures/.
+    #[arg(long)]
+    pub no_figures: bool,
+}
+
+/// Why a directory cannot be summarised.
+#[derive(Debug, thiserror::Error)]
+pub enum SummarizeError {
+    /// A file cannot be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// trace.csv is not one tsm-rt wrote.
+    #[error("{path}:{line}: {reason}")]
+    BadTrace {
+        /// The file.
+        path: PathBuf,
+        /// Line number (1-based).
+        line: usize,
+        /// Why.
+        reason: String,
+    },
+    /// scenario.toml does not load.
+    #[error("{0}")]
+    Scenario(#[from] shared_types::scenario::ScenarioError),
+    /// The outputs cannot be written.
+    #[error(transparent)]
+    Output(#[from] crate::output::OutputError),
+}
+
+/// What summarize did.
+#[derive(Debug, Clone)]
+pub struct Summarized {
+    /// The summary written.
+    pub summary: Summary,
+    /// Whether a cut-off last row was dropped.
+    pub dropped_torn_row: bool,
+}
+
+/// Runs `supervisor summarize`.
+pub fn run(args: SummarizeArgs) -> ExitCode {
+    match summarize(&args.dir, !args.no_figures) {
+        Ok(s) => {
+            if s.dropped_torn_row {
+                eprintln!("note: the last row of trace.csv was cut off; it is left out");
+            }
+            println!("{}", crate::output::summary::one_line(&s.summary));
+            println!("wrote {}", args.dir.join("summary.json").display());
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(Exit::Usage)
+        }
+    }
+}
+
+/// Rebuilds `dir/summary.json` (and, when `figures`, `dir/figures/`) from `dir/trace.csv`.
+pub fn summarize(dir: &Path, figures: bool) -> Result<Summarized, SummarizeError> {
+    let path = dir.join("trace.csv");
+    let io = |p: &Path| {
+        let p = p.to_path_buf();
+        move |source| SummarizeError::Io { path: p, source }
+    };
+    let open = || std::fs::File::open(&path).map(|f| std::io::BufReader::with_capacity(1 << 16, f)).map_err(io(&path));
+    let scenario_path = dir.join("scenario.toml");
+    let scenario = if scenario_path.is_file() { Some(Scenario::load(&scenario_path, &[])?) } else { None };
+    // The header and the first two times (for dt when there is no scenario.toml).
+    let mut first = open()?;
+    let mut head = String::new();
+    first.read_line(&mut head).map_err(io(&path))?;
+    let head = head.trim_end().to_string();
+    let bad = |line: usize, reason: String| SummarizeError::BadTrace { path: path.clone(), line, reason };
+    let n = head.split(',').filter(|c| c.starts_with("qr")).count();
+    let run_columns = head.ends_with(RUN_HEADER);
+    if n == 0 || head != format!("{}{}", header(n), if run_columns { RUN_HEADER } else { "" }) {
+        return Err(bad(1, "not a tsm-rt trace.csv header".into()));
+    }
+    let dt = match &scenario {
+        Some(s) => s.dt,
+        None => {
+            let mut t = [0.0_f64; 2];
+            for v in &mut t {
+                let mut l = String::new();
+                first.read_line(&mut l).map_err(io(&path))?;
+                *v = l.split(',').next().and_then(|x| x.parse().ok()).unwrap_or(0.0);
+            }
+            if t[1] > t[0] {
+                t[1] - t[0]
+            } else {
+                0.01
+            }
+        }
+    };
+    drop(first);
+    let name = scenario.as_ref().map_or_else(
+        || dir.file_name().map_or("scenario".into(), |f| f.to_string_lossy().into_owned()),
+        |s| s.display_name().to_string(),
+    );
+    let mut reader = open()?;
+    let mut skip = String::new();
+    reader.read_line(&mut skip).map_err(io(&path))?;
+    let result = shared_types::with_dof!(n, N => {
+        rebuild::<N>(reader, dt, run_columns, &name, figures).map_err(|(line, reason)| bad(line, reason))
+    }, else Err(bad(1, format!("{n} joints: tsm-rt is built for 1 to {}", shared_types::dof::MAX_DOF))));
+    let (mut summary, dropped, data) = result?;
+    if let Some(s) = &scenario {
+        if let Some(run) = &mut summary.run {
+            run.rate_hz = s.rate_hz();
+            run.run_mode = match s.realtime.mode {
+                shared_types::scenario::RunMode::Lockstep => "lockstep".into(),
+                shared_types::scenario::RunMode::Realtime => "realtime".into(),
+            };
+        }
+    }
+    summary.write(&dir.join("summary.json"))?;
+    if let Some(draw) = data {
+        draw(&dir.join("figures"), &name)?;
+    }
+    Ok(Summarized { summary, dropped_torn_row: dropped })
+}
+
+type Draw = Box<dyn FnOnce(&Path, &str) -> Result<(), crate::output::OutputError>>;
+
+#[allow(clippy::type_complexity)]
+fn rebuild<const N: usize>(
+    mut reader: impl BufRead,
+    dt: f64,
+    run_columns: bool,
+    name: &str,
+    figures: bool,
+) -> Result<(Summary, bool, Option<Draw>), (usize, String)> {
+    let mut b = SummaryBuilder::<N>::new(dt);
+    let mut fig = figures.then(|| FigureData::<N>::new(dt));
+    let (mut rt, mut late, mut comp) = (new_histogram(), new_histogram(), new_histogram());
+    let mut run = RunStats::default();
+    let mut prev: Option<shared_types::LawId> = None;
+    let mut dropped = false;
+    let mut line = Vec::with_capacity(1024);
+    let mut i = 1;
+    loop {
+        line.clear();
+        let got = reader.read_until(b'\n', &mut line).map_err(|e| (i + 1, e.to_string()))?;
+        i += 1;
+        if got == 0 {
+            break;
+        }
+        let complete = line.last() == Some(&b'\n');
+        let text = String::from_utf8_lossy(&line);
+        let text = text.trim_end_matches('\n');
+        if text.is_empty() {
+            continue;
+        }
+        if !complete {
+            // The file ends without a newline there: the supervisor died writing it.
+            dropped = true;
+            break;
+        }
+        let row = parse_row::<N>(text, dt, run_columns).map_err(|e| (i, e))?;
+        let answered = row.run.is_none_or(|x| x.fallback == FallbackCode::NONE);
+        match prev {
+            Some(p) if p != row.law && answered => b.switch(LawSwitch { tick: row.tick, from: p, to: row.law }),
+            _ => {}
+        }
+        if answered || prev.is_none() {
+            prev = Some(row.law);
+        }
+        if let Some(x) = &row.run {
+            if x.roundtrip_ns > 0 {
+                rt.saturating_record(x.roundtrip_ns);
+                comp.saturating_record(x.compute_ns.max(1));
+            }
+            if x.lateness_ns > 0 {
+                late.saturating_record(x.lateness_ns);
+            }
+            run.fallback_ticks += u64::from(x.fallback != FallbackCode::NONE);
+            run.misses_no_torque += u64::from(x.miss == MissCode::NO_TORQUE);
+            run.misses_non_finite += u64::from(x.miss == MissCode::NON_FINITE);
+            run.stale_torques += u64::from(x.stale);
+            run.duplicate_torques += u64::from(x.duplicate);
+        }
+        b.row(&row);
+        if let Some(f) = &mut fig {
+            f.row(&row);
+        }
+    }
+    let mut s = b.finish(name, if run_columns { "run" } else { "simulate" }, None);
+    if run_columns {
+        run.latency_ns = Percentiles::of(&rt);
+        run.tick_jitter_ns = Percentiles::of(&late);
+        run.compute_ns = Percentiles::of(&comp);
+        run.ended_by = "unknown: summary rebuilt by `supervisor summarize` from trace.csv".into();
+        s.run = Some(run);
+    }
+    let draw: Option<Draw> = fig.map(|f| -> Draw {
+        Box::new(move |dir: &Path, title: &str| crate::output::figures::write_data(dir, &f, title).map(|_| ()))
+    });
+    Ok((s, dropped, draw))
+}
