@@ -105,6 +105,8 @@ impl<const N: usize> McapRecorder<N> {
         let opts = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .compression_threads(0)
+            // zstd's fastest level: the writer shares the machine with a real-time stack.
+            .compression_level(1)
             .profile("")
             .library(format!("tsm-rt/{} mcap-rust/{}", env!("CARGO_PKG_VERSION"), mcap::VERSION));
         let mut w = opts.create(BufWriter::with_capacity(1 << 16, file)).map_err(mcap_err)?;

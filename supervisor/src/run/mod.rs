@@ -39,6 +39,10 @@ use stats::RunHistograms;
 /// buffer holds 65 536 ticks, so this costs no records; fewer wake-ups disturb the children less.
 const SUPERVISOR_POLL_NS: u64 = 2_000_000;
 
+/// Longest stretch the supervisor drains (and writes) records before it serves the CLI and
+/// sends a heartbeat again.
+const DRAIN_BUDGET: Duration = Duration::from_millis(50);
+
 /// Arguments of `supervisor run`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct RunArgs {
@@ -484,8 +488,11 @@ impl<const N: usize> Supervisor<N> {
         // 3. Watch.
         let mut expected: u64 = 0;
         while !done {
-            // Records.
+            // Records: at most DRAIN_BUDGET at a time, so that heartbeats, the CLI and the
+            // liveness checks keep their pace however far behind the writing is.
             let mut drained = 0;
+            let drain_started = Instant::now();
+            let mut behind = false;
             while let Ok(Some(sample)) = ports.record.receive() {
                 let r: TickRecord<N> = *sample;
                 drop(sample);
@@ -576,7 +583,8 @@ impl<const N: usize> Supervisor<N> {
                     done = true;
                 }
                 drained += 1;
-                if drained > 100_000 {
+                if drained % 256 == 0 && drain_started.elapsed() > DRAIN_BUDGET {
+                    behind = true;
                     break;
                 }
             }
@@ -739,7 +747,7 @@ impl<const N: usize> Supervisor<N> {
                     rt99
                 );
             }
-            if !done {
+            if !done && !behind {
                 shared_types::rt::sleep_until_ns(now_ns() + SUPERVISOR_POLL_NS);
             }
         }

@@ -1,0 +1,423 @@
+//! Record and replay (issue 12): MCAP recordings of `simulate` and `run`, read by the `mcap`
+//! crate's own reader (and, in `record_python.rs`, by PyPI `mcap`), `inspect`, open-loop
+//! `replay`, `summarize`, and what a killed supervisor leaves on disk.
+
+mod common;
+use common::*;
+
+use std::path::{Path, PathBuf};
+use std::process::{Output, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+static SERIAL: Mutex<()> = Mutex::new(());
+
+/// The stack tests share the machine's two cores: one at a time.
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn simulate_record(scenario: &str, dir: &Path, set: &[&str]) -> PathBuf {
+    let file = dir.join("run.mcap");
+    let mut c = supervisor();
+    c.args(["simulate", "--no-figures", "--scenario"]).arg(root().join(scenario)).arg("--out").arg(dir);
+    c.arg("--record").arg(&file);
+    for s in set {
+        c.args(["--set", s]);
+    }
+    check(&c.output().unwrap(), "simulate --record");
+    file
+}
+
+fn replay(file: &Path, out: &Path, extra: &[&str]) -> Output {
+    supervisor().arg("replay").arg(file).arg("--out").arg(out).arg("--no-figures").args(extra).output().unwrap()
+}
+
+fn replay_stats(out: &Path) -> serde_json::Value {
+    summary(out)["replay"].clone()
+}
+
+/// (topic → messages as JSON values) of a recording, read with the `mcap` crate's reader.
+fn messages(file: &Path) -> std::collections::BTreeMap<String, Vec<serde_json::Value>> {
+    let buf = std::fs::read(file).unwrap();
+    let mut out = std::collections::BTreeMap::<String, Vec<serde_json::Value>>::new();
+    for m in mcap::MessageStream::new(&buf).unwrap() {
+        let m = m.unwrap();
+        assert_eq!(m.channel.message_encoding, "json");
+        let schema = m.channel.schema.as_ref().expect("every channel has a schema");
+        assert_eq!(schema.encoding, "jsonschema");
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        // Log time is the tick's ideal time.
+        if let Some(k) = v["tick"].as_u64() {
+            if m.channel.topic != "/events" {
+                assert_eq!(m.log_time, (k as f64 * v_dt(file) * 1e9).round() as u64, "{}", m.channel.topic);
+            }
+        }
+        out.entry(m.channel.topic.clone()).or_default().push(v);
+    }
+    out
+}
+
+fn v_dt(file: &Path) -> f64 {
+    let buf = std::fs::read(file).unwrap();
+    let s = mcap::Summary::read(&buf).unwrap().expect("summary");
+    let idx = s.metadata_indexes.iter().find(|i| i.name == "tsm-rt").expect("tsm-rt metadata");
+    mcap::read::metadata(&buf, idx).unwrap().metadata["dt"].parse().unwrap()
+}
+
+fn f(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap()
+}
+
+/// A recorded `simulate` of a thesis case: exactly one state and one torque message per tick,
+/// with q, q̇, q_r and u equal to trace.csv's bit for bit; the file is chunked, compressed and
+/// indexed, with the scenario attached.
+#[test]
+fn recorded_simulate_has_one_state_and_one_torque_per_tick_equal_to_trace_csv() {
+    let dir = tmp("rec-sim");
+    let file = simulate_record("scenarios/thesis/fig3_14.toml", &dir, &[]);
+    let (head, rows) = trace(&dir);
+    assert_eq!(rows.len(), 800);
+    let col = |name: &str| head.iter().position(|h| h == name).unwrap();
+    let m = messages(&file);
+    let (states, torques) = (&m["/state"], &m["/torque"]);
+    assert_eq!(states.len(), rows.len(), "one state message per tick");
+    assert_eq!(torques.len(), rows.len(), "one torque message per tick");
+    assert_eq!(m["/diagnostics"].len(), rows.len());
+    for (k, row) in rows.iter().enumerate() {
+        let (s, t) = (&states[k], &torques[k]);
+        assert_eq!(s["tick"], k as u64);
+        assert_eq!(t["tick"], k as u64);
+        for j in 0..2 {
+            let csv = |c: &str| row[col(&format!("{c}{}", j + 1))].parse::<f64>().unwrap();
+            assert_eq!(f(&s["q"][j]).to_bits(), csv("q").to_bits(), "tick {k} q{}", j + 1);
+            assert_eq!(f(&s["qd"][j]).to_bits(), csv("qd").to_bits(), "tick {k} qd{}", j + 1);
+            assert_eq!(f(&s["qr"][j]).to_bits(), csv("qr").to_bits(), "tick {k} qr{}", j + 1);
+            assert_eq!(f(&s["e"][j]).to_bits(), csv("e").to_bits(), "tick {k} e{}", j + 1);
+            assert_eq!(f(&t["u"][j]).to_bits(), csv("u").to_bits(), "tick {k} u{}", j + 1);
+            assert_eq!(f(&t["u_law"][j]).to_bits(), csv("u").to_bits(), "tick {k} u_law{}", j + 1);
+        }
+        assert_eq!(t["law"], row[col("law")].as_str());
+    }
+    let buf = std::fs::read(&file).unwrap();
+    let s = mcap::Summary::read(&buf).unwrap().expect("a summary section");
+    assert!(!s.chunk_indexes.is_empty(), "chunked, with a chunk index");
+    assert!(s.chunk_indexes.iter().all(|c| c.compression == "zstd"), "zstd chunks");
+    assert_eq!(s.stats.as_ref().unwrap().message_count, 3 * 800);
+    assert!(s.attachment_indexes.iter().any(|a| a.name == "scenario.toml"));
+}
+
+/// `inspect`: channels, counts, time span, scenario name and law switches.
+#[test]
+fn inspect_shows_channels_counts_span_scenario_and_switches() {
+    let dir = tmp("rec-inspect");
+    let file = simulate_record("scenarios/default.toml", &dir, &["duration=5"]);
+    let o = supervisor().arg("inspect").arg(&file).output().unwrap();
+    check(&o, "inspect");
+    let text = String::from_utf8_lossy(&o.stdout);
+    eprintln!("{text}");
+    for want in
+        ["complete", "scenario:  default", "/state", "/torque", "/diagnostics", "/events", "5000", "0 s .. 4.999 s"]
+    {
+        assert!(text.contains(want), "`{want}` missing:\n{text}");
+    }
+    assert!(text.contains("tick 4000 (t = 4 s): ch3 -> ch4"), "{text}");
+}
+
+/// Replay of an unchanged scenario gives exactly 0 on every tick, for a Chapter 3 case, a
+/// Chapter 4 case and a run with a scheduled switch.
+#[test]
+fn replay_of_an_unchanged_scenario_is_exactly_zero_for_both_laws() {
+    for (case, set) in [
+        ("scenarios/thesis/fig3_11.toml", vec![]),
+        ("scenarios/thesis/fig4_38.toml", vec![]),
+        ("scenarios/default.toml", vec!["duration=6"]),
+    ] {
+        let dir = tmp(&format!("rec-zero-{}", Path::new(case).file_stem().unwrap().to_string_lossy()));
+        let file = simulate_record(case, &dir.join("sim"), &set);
+        let o = replay(&file, &dir.join("replay"), &[]);
+        check(&o, "replay");
+        let r = replay_stats(&dir.join("replay"));
+        assert_eq!(r["first_differing_tick"], serde_json::Value::Null, "{case}: {r}");
+        assert_eq!(r["max_abs_diff"], serde_json::json!([0.0, 0.0]), "{case}");
+        assert_eq!(r["rms_diff"], serde_json::json!([0.0, 0.0]), "{case}");
+        assert_eq!(r["open_loop"], true);
+        let diff = std::fs::read_to_string(dir.join("replay").join("replay_diff.csv")).unwrap();
+        let lines: Vec<&str> = diff.lines().collect();
+        assert_eq!(lines[0], "tick,t,u_recorded1,u_recorded2,u_replayed1,u_replayed2,du1,du2,recorded_fallback");
+        assert_eq!(lines.len() as u64, 1 + summary(&dir.join("sim"))["ticks"].as_u64().unwrap());
+        for l in &lines[1..] {
+            let v: Vec<&str> = l.split(',').collect();
+            assert_eq!((v[6], v[7]), ("0", "0"), "{case}: {l}");
+        }
+        // The replayed trace has the recorded states: its first columns equal the recording's
+        // trace up to u.
+        let (_, a) = trace(&dir.join("sim"));
+        let (_, b) = trace(&dir.join("replay"));
+        assert_eq!(a, b, "{case}: the replay's trace.csv is the recorded run's");
+    }
+}
+
+/// With `--set ch3.eta=30` the replayed torque differs, and it starts at the first tick the
+/// change can affect: the first tick where a closed-loop simulate with the same change departs
+/// (up to it both runs saw the same states). On the default scenario (ch3, switched to ch4 at
+/// 4 s), a change of the Chapter 4 law starts exactly at the switch.
+#[test]
+fn replay_with_a_changed_parameter_differs_from_the_first_tick_it_can_affect() {
+    let dir = tmp("rec-changed");
+    let file = simulate_record("scenarios/thesis/fig3_14.toml", &dir.join("sim"), &[]);
+    simulate(&root().join("scenarios/thesis/fig3_14.toml"), &dir.join("sim30"), &["ch3.eta=30"]);
+    let (_, a) = trace(&dir.join("sim"));
+    let (_, b) = trace(&dir.join("sim30"));
+    let first = (0..a.len()).find(|&k| a[k][7..9] != b[k][7..9]).expect("eta changes the torque") as u64;
+    check(&replay(&file, &dir.join("replay"), &["--set", "ch3.eta=30"]), "replay --set ch3.eta=30");
+    let r = replay_stats(&dir.join("replay"));
+    eprintln!("eta 10 -> 30: {r}");
+    assert_eq!(r["first_differing_tick"], first, "{r}");
+    assert!(f(&r["max_abs_diff"][0]) > 0.0 && f(&r["rms_diff"][1]) > 0.0, "{r}");
+
+    let file = simulate_record("scenarios/default.toml", &dir.join("default"), &["duration=6"]);
+    check(&replay(&file, &dir.join("replay4"), &["--set", "ch4.kappa=30"]), "replay --set ch4.kappa=30");
+    let r = replay_stats(&dir.join("replay4"));
+    eprintln!("ch4 kappa 10 -> 30 on the default run: {r}");
+    assert_eq!(r["first_differing_tick"], 4000, "{r}");
+}
+
+/// A live switch (`supervisor switch` during a lockstep run over IPC), recorded with `--record`:
+/// the recording holds the switch, and replaying it gives exactly 0.
+#[test]
+fn replay_of_a_run_with_a_live_switch_is_exactly_zero() {
+    let _g = serial();
+    let dir = tmp("rec-live");
+    let name = stack_name("rec-live");
+    let file = dir.join("run.mcap");
+    let child = supervisor()
+        .args(["run", "--mode", "lockstep", "--wait", "sleep", "--no-figures", "--quiet", "--duration", "15"])
+        .args(["--name", &name, "--scenario"])
+        .arg(root().join("scenarios/standard/fig3_11.toml"))
+        .arg("--out")
+        .arg(dir.join("run"))
+        .arg("--record")
+        .arg(&file)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    loop {
+        let o = supervisor().args(["status", "--name", &name]).output().unwrap();
+        if o.status.success() && String::from_utf8_lossy(&o.stdout).contains("state       running") {
+            break;
+        }
+        assert!(start.elapsed() < Duration::from_secs(10), "stack did not start");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let o = supervisor().args(["switch", "--name", &name, "--law", "ch4"]).output().unwrap();
+    check(&o, "switch");
+    let o = child.wait_with_output().unwrap();
+    check(&o, "run --record");
+    let s = summary(&dir.join("run"));
+    let tick = s["law_switches"][0]["tick"].as_u64().expect("one live switch");
+    let out = supervisor().arg("inspect").arg(&file).output().unwrap();
+    check(&out, "inspect");
+    assert!(String::from_utf8_lossy(&out.stdout).contains(&format!("tick {tick} ")), "the switch is recorded");
+    let m = messages(&file);
+    assert_eq!(m["/state"].len() as u64, s["ticks"].as_u64().unwrap());
+    assert_eq!(m["/timing"].len() as u64, s["ticks"].as_u64().unwrap());
+    check(&replay(&file, &dir.join("replay"), &[]), "replay");
+    let r = replay_stats(&dir.join("replay"));
+    eprintln!("live switch at tick {tick}: {r}");
+    assert_eq!(r["first_differing_tick"], serde_json::Value::Null, "{r}");
+    assert_eq!(r["max_abs_diff"], serde_json::json!([0.0, 0.0]));
+    assert_eq!(r["compared_ticks"], s["ticks"]);
+}
+
+/// Bad input exits 2 with a message naming the file: not MCAP, truncated, a scenario whose
+/// DOF does not match the recording.
+#[test]
+fn bad_recordings_and_mismatched_scenarios_exit_2() {
+    let dir = tmp("rec-bad");
+    let file = simulate_record("scenarios/thesis/fig3_11.toml", &dir.join("sim"), &[]);
+    let not_mcap = dir.join("not.mcap");
+    std::fs::write(&not_mcap, "t,q1\n0,1\n").unwrap();
+    let truncated = dir.join("truncated.mcap");
+    let bytes = std::fs::read(&file).unwrap();
+    std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (vec!["replay".into(), not_mcap.display().to_string()], "not an MCAP file"),
+        (vec!["inspect".into(), not_mcap.display().to_string()], "not an MCAP file"),
+        (vec!["replay".into(), truncated.display().to_string()], "truncated"),
+        (
+            vec![
+                "replay".into(),
+                file.display().to_string(),
+                "--scenario".into(),
+                root().join("scenarios/robots/ur5_ch3.toml").display().to_string(),
+            ],
+            "6 joints",
+        ),
+        (vec!["replay".into(), file.display().to_string(), "--set".into(), "ch3.eta=-1".into()], "ch3.eta"),
+    ];
+    for (args, want) in cases {
+        let mut c = supervisor();
+        c.args(&args);
+        if args[0] == "replay" {
+            c.arg("--out").arg(dir.join("o"));
+        }
+        let o = c.output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(want), "{args:?}: `{want}` not in: {err}");
+        eprintln!("{args:?}: {}", err.trim());
+    }
+}
+
+fn scenario_with(dir: &Path, base: &str, extra: &str) -> PathBuf {
+    let text = std::fs::read_to_string(root().join(base)).unwrap();
+    let path = dir.join("scenario-in.toml");
+    std::fs::write(&path, format!("{text}\n{extra}\n")).unwrap();
+    path
+}
+
+/// kill -9 of the supervisor mid-run (the `kill-supervisor` fault: SIGKILL to itself while it
+/// drains tick 2500 of a 1 kHz real-time run): trace.csv holds every tick from 0 up to at most
+/// 1 s before the kill, ending in a whole row; the unfinished MCAP file is recovered up to its
+/// last chunk (`inspect` says so, its states equal trace.csv's); `summarize` rebuilds
+/// summary.json from trace.csv.
+#[test]
+fn a_killed_supervisor_leaves_trace_csv_and_a_recoverable_mcap() {
+    let _g = serial();
+    let dir = tmp("rec-kill");
+    let scenario =
+        scenario_with(&dir, "scenarios/standard/fig3_11.toml", "[[fault]]\nkind = \"kill-supervisor\"\nt = 2.5\n");
+    let name = stack_name("rec-kill");
+    let out = dir.join("run");
+    let status = supervisor()
+        .args(["run", "--mode", "realtime", "--no-figures", "--quiet", "--duration", "6", "--name", &name])
+        .args(["--set", "safety.max_consecutive_misses=0", "--scenario"])
+        .arg(&scenario)
+        .arg("--out")
+        .arg(&out)
+        .arg("--record")
+        .arg(out.join("run.mcap"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert_eq!(status.code(), None, "the supervisor was killed by a signal");
+    // The children notice the lost heartbeat and leave (faults.rs tests that); let them.
+    std::thread::sleep(Duration::from_millis(2500));
+    let text = std::fs::read_to_string(out.join("trace.csv")).unwrap();
+    assert!(text.ends_with('\n'), "trace.csv ends in a whole row");
+    let (head, rows) = trace(&out);
+    assert!(rows.iter().all(|r| r.len() == head.len()), "no torn row");
+    for (k, r) in rows.iter().enumerate() {
+        assert_eq!(r[0].parse::<f64>().unwrap(), k as f64 * 0.001, "row {k} is tick {k}");
+    }
+    // The kill came while the supervisor drained tick 2500 (t = 2.5 s).
+    eprintln!("trace.csv holds {} ticks after the kill at tick 2500", rows.len());
+    assert!(rows.len() >= 1500, "only {} rows: more than 1 s before the kill is lost", rows.len());
+    assert!(rows.len() <= 2501);
+
+    let o = supervisor().arg("inspect").arg(out.join("run.mcap")).output().unwrap();
+    check(&o, "inspect of the unfinished file");
+    let text = String::from_utf8_lossy(&o.stdout);
+    eprintln!("{text}");
+    assert!(text.contains("UNFINISHED, recovered"), "{text}");
+    let rec = supervisor::record::reader::read(&out.join("run.mcap"), true).unwrap();
+    assert!(rec.damage.is_some());
+    assert!(rec.states.len() >= 1500, "the recording holds {} ticks", rec.states.len());
+    assert!(rec.states.len() <= rows.len() + 600);
+    for s in rec.states.iter().take(rows.len()) {
+        let row = &rows[s.tick as usize];
+        assert_eq!(s.q[0].to_bits(), row[3].parse::<f64>().unwrap().to_bits());
+    }
+    // A strict read refuses it; `replay --recover` replays what is there.
+    let o = supervisor().arg("replay").arg(out.join("run.mcap")).arg("--out").arg(dir.join("r")).output().unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = replay(&out.join("run.mcap"), &dir.join("r"), &["--recover"]);
+    check(&o, "replay --recover");
+
+    assert!(!out.join("summary.json").exists());
+    let o = supervisor().arg("summarize").arg(&out).arg("--no-figures").output().unwrap();
+    check(&o, "summarize");
+    let s = summary(&out);
+    assert_eq!(s["ticks"].as_u64().unwrap(), rows.len() as u64);
+    assert_eq!(s["mode"], "run");
+    assert!(s["latency_ns"]["p50"].as_u64().unwrap() > 0, "{s}");
+}
+
+/// A real-time run ended by a `kill-plant` fault: the supervisor finishes the recording, so it
+/// has its summary section and index, holds every tick of trace.csv and the fault event.
+#[test]
+fn a_kill_plant_fault_leaves_a_complete_mcap() {
+    let _g = serial();
+    let dir = tmp("rec-kp");
+    let scenario =
+        scenario_with(&dir, "scenarios/standard/fig3_11.toml", "[[fault]]\nkind = \"kill-plant\"\nt = 1.0\n");
+    let out = dir.join("run");
+    let o = supervisor()
+        .args(["run", "--mode", "realtime", "--no-figures", "--quiet", "--duration", "3"])
+        .args(["--name", &stack_name("rec-kp"), "--set", "safety.max_consecutive_misses=0", "--scenario"])
+        .arg(&scenario)
+        .arg("--out")
+        .arg(&out)
+        .arg("--record")
+        .arg(out.join("run.mcap"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
+    let (_, rows) = trace(&out);
+    assert_eq!(rows.len(), 1000, "records up to the last tick before the death");
+    let buf = std::fs::read(out.join("run.mcap")).unwrap();
+    let s = mcap::Summary::read(&buf).unwrap().expect("a finished file has its summary section");
+    assert!(!s.chunk_indexes.is_empty());
+    let m = messages(&out.join("run.mcap"));
+    assert_eq!(m["/state"].len(), 1000);
+    let events = &m["/events"];
+    assert!(events.iter().any(|e| e["kind"] == "fault" && e["detail"].as_str().unwrap().contains("plant-died")));
+    assert!(events.iter().any(|e| e["kind"] == "safety-stop"));
+}
+
+/// Peak RSS of `supervisor`, from wait4 (which also reaps it).
+#[allow(clippy::zombie_processes)]
+fn peak_rss_kib(mut c: std::process::Command) -> (i64, std::process::ExitStatus) {
+    use std::os::unix::process::ExitStatusExt;
+    let child = c.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let mut status = 0;
+    // SAFETY: wait4 on our own child with valid out-pointers.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    let pid = unsafe { libc::wait4(child.id() as i32, &mut status, 0, &mut ru) };
+    assert_eq!(pid, child.id() as i32);
+    (ru.ru_maxrss, std::process::ExitStatus::from_raw(status))
+}
+
+/// Memory stays bounded: a 60 s lockstep run at 10 kHz (600 000 ticks, recorded, figures
+/// drawn) peaks within 10 % of the RSS of a 6 s one.
+#[test]
+fn memory_of_a_60_s_run_is_that_of_a_6_s_run() {
+    let _g = serial();
+    let dir = tmp("rec-mem");
+    let mut rss = Vec::new();
+    for d in ["6", "60"] {
+        let out = dir.join(format!("run{d}"));
+        let mut c = supervisor();
+        c.args(["run", "--mode", "lockstep", "--wait", "spin", "--rate", "10000", "--duration", d, "--quiet"])
+            .args(["--name", &stack_name(&format!("mem{d}")), "--scenario"])
+            .arg(root().join("scenarios/standard/fig3_11.toml"))
+            .arg("--out")
+            .arg(&out)
+            .arg("--record")
+            .arg(out.join("run.mcap"));
+        let (kib, status) = peak_rss_kib(c);
+        assert!(status.success(), "{d} s run: {status}");
+        let s = summary(&out);
+        assert_eq!(s["ticks"].as_u64().unwrap(), d.parse::<u64>().unwrap() * 10_000);
+        assert_eq!(s["records_lost"], 0);
+        eprintln!("{d} s at 10 kHz, lockstep, recorded: peak RSS {kib} KiB");
+        rss.push(kib as f64);
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    assert!(rss[1] <= 1.1 * rss[0], "peak RSS {} KiB (60 s) against {} KiB (6 s)", rss[1], rss[0]);
+}
