@@ -106,9 +106,10 @@ fn draw(
     root.present().map_err(|e| err(&e))
 }
 
-/// The points the figures are drawn from, in bounded memory: every row while the run has at
-/// most [`FIGURE_BUCKETS`] ticks; beyond that, a min/max envelope of buckets of 2, 4, 8 … rows
-/// (each bucket is drawn as its minimum and its maximum, so chattering and spikes stay visible).
+/// The points the figures are drawn from, in bounded memory: every row while the run has
+/// fewer than 2 × [`FIGURE_BUCKETS`] ticks; beyond that, a min/max envelope of
+/// [`FIGURE_BUCKETS`] to 2 × [`FIGURE_BUCKETS`] buckets of 2, 4, 8 … rows (each bucket is drawn
+/// as its minimum and its maximum, so chattering and spikes stay visible).
 #[derive(Debug, Clone)]
 pub struct FigureData<const N: usize> {
     dt: f64,
