@@ -60,6 +60,11 @@ impl<const N: usize> DiagnosticsJoin<N> {
         self.pending.push_back((r, now_ns));
     }
 
+    /// Records waiting for their diagnostics or to be taken.
+    pub fn backlog(&self) -> usize {
+        self.pending.len()
+    }
+
     /// The law's internals of the last applied torque, if any came.
     pub fn last_applied(&self) -> Option<&Diagnostics<N>> {
         self.last_applied.as_ref()

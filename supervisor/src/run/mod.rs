@@ -28,8 +28,11 @@ use shared_types::scenario::{Fallback, RunMode, Scenario};
 use shared_types::stack::{create_node, port_error, StackError, StackServices};
 use shared_types::{signals, Exit, LawId};
 
-use crate::output::summary::{ChildRt, Percentiles, RunStats, Summary};
-use crate::simulate::{LawSwitch, SafetyStop, Trace};
+use crate::output::stream::TraceSink;
+use crate::output::summary::{ChildRt, Percentiles, RunStats};
+use crate::record::writer::{McapRecorder, RunFacts, Stamps};
+use crate::record::EventMsg;
+use crate::simulate::LawSwitch;
 use faults::{Enforce, FaultReport, FaultTracker};
 use ingest::DiagnosticsJoin;
 use stats::RunHistograms;
@@ -44,6 +47,13 @@ pub fn drain_interval_ns(rate_hz: f64) -> u64 {
     let quarter_buffer_ns = (RECORD_BUFFER as f64 / 4.0 / rate_hz.max(1.0) * 1e9) as u64;
     LONGEST.min(quarter_buffer_ns).max(1_000_000)
 }
+
+/// Most records held in the diagnostics join at once (the rest wait in the record buffer).
+const JOIN_BACKLOG: usize = 8192;
+
+/// Longest stretch the supervisor drains (and writes) records before it serves the CLI and
+/// sends a heartbeat again.
+const DRAIN_BUDGET: Duration = Duration::from_millis(50);
 
 /// Arguments of `supervisor run`.
 #[derive(clap::Args, Debug, Clone)]
@@ -105,6 +115,10 @@ pub struct RunArgs {
     /// No live progress line.
     #[arg(long)]
     pub quiet: bool,
+    /// Record the run into an MCAP file as it is drained (Foxglove opens it; `replay` and
+    /// `inspect` read it). Default: the scenario's `[record] mcap`, taken in the output directory.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
 }
 
 fn parse_mode(s: &str) -> Result<RunMode, String> {
@@ -324,6 +338,8 @@ struct Supervisor<const N: usize> {
     ports: Option<Ports<N>>,
     children: Vec<ChildProc>,
     live: Live,
+    /// trace.csv, the recording, the online summary and figures, fed as records are drained.
+    sink: Option<TraceSink<N>>,
 }
 
 impl<const N: usize> Supervisor<N> {
@@ -333,6 +349,14 @@ impl<const N: usize> Supervisor<N> {
         let resolved = args.out.join("scenario.toml");
         let text = toml::to_string(&scenario).map_err(|e| usage(format!("cannot write the resolved scenario: {e}")))?;
         std::fs::write(&resolved, text).map_err(|e| usage(format!("{}: {e}", resolved.display())))?;
+        // The outputs are opened before any child starts, so a bad path is bad input.
+        let record = args.record.clone().or_else(|| scenario.record.mcap.as_ref().map(|p| args.out.join(p)));
+        let mcap = match &record {
+            Some(p) => Some(McapRecorder::<N>::create(p, &scenario).map_err(|e| usage(e.to_string()))?),
+            None => None,
+        };
+        let sink = TraceSink::<N>::create(&args.out, scenario.dt, true, !args.no_figures, mcap)
+            .map_err(|e| usage(e.to_string()))?;
 
         let node = create_node(&name, "supervisor").map_err(|e| usage(e.to_string()))?;
         let services = match StackServices::create(&node, &name) {
@@ -379,7 +403,17 @@ impl<const N: usize> Supervisor<N> {
             rate_hz: scenario.rate_hz(),
             realtime: scenario.realtime.mode == RunMode::Realtime,
         };
-        Ok(Self { name, scenario, out: args.out.clone(), _node: node, services, ports: Some(ports), children, live })
+        Ok(Self {
+            name,
+            scenario,
+            out: args.out.clone(),
+            _node: node,
+            services,
+            ports: Some(ports),
+            children,
+            live,
+            sink: Some(sink),
+        })
     }
 
     fn supervise(mut self, args: &RunArgs) -> ExitCode {
@@ -398,13 +432,8 @@ impl<const N: usize> Supervisor<N> {
             self.out.display()
         );
         let ports = self.ports.take().expect("ports are made at start");
-        let mut trace = Trace {
-            has_run_columns: true,
-            dt: s.dt,
-            rows: Vec::with_capacity(n as usize),
-            switches: Vec::new(),
-            safety_stop: None,
-        };
+        let mut sink = self.sink.take().expect("the sink is made at start");
+        let mut faults_recorded = 0_usize;
         let mut hist = RunHistograms::default();
         let mut run = RunStats {
             run_mode: if realtime { "realtime".into() } else { "lockstep".into() },
@@ -485,6 +514,19 @@ impl<const N: usize> Supervisor<N> {
         // Let the command reach the controller before the first state does.
         std::thread::sleep(Duration::from_millis(5));
         let t0 = now_ns() + 20_000_000;
+        sink.record_facts(&RunFacts {
+            mode: format!("run ({})", if realtime { "realtime" } else { "lockstep" }),
+            t0_unix_ns: crate::record::writer::unix_now_ns() + t0.saturating_sub(now_ns()),
+            extra: [("stack".to_string(), self.name.clone()), ("rate_hz".to_string(), s.rate_hz().to_string())]
+                .into_iter()
+                .collect(),
+        });
+        // Publish times of the recording, on the log-time base (tick 0 ideally at t0).
+        let stamps = |r: &TickRecord<N>| Stamps {
+            state_ns: r.t_state_sent_ns.saturating_sub(t0),
+            torque_ns: if r.t_torque_received_ns != 0 { r.t_torque_received_ns } else { r.t_state_sent_ns }
+                .saturating_sub(t0),
+        };
         ports.count(ports.plant_cmd.send_copy(PlantCommand { kind: PlantCmd::START, reserved: 0, t0_ns: t0 }));
         self.live.state = RunState::RUNNING;
 
@@ -493,8 +535,12 @@ impl<const N: usize> Supervisor<N> {
         let mut join = DiagnosticsJoin::<N>::new(s.dt, s.law, realtime);
         while !done {
             // Records, then the diagnostics (sent after their torque, so before the record of
-            // the next tick), joined by tick.
+            // the next tick), joined by tick; at most DRAIN_BUDGET of them at a time, so that
+            // heartbeats, the CLI and the liveness checks keep their pace however far behind
+            // the writing is.
             let mut drained = 0;
+            let drain_started = Instant::now();
+            let mut behind = false;
             ports.drain_records(&mut join);
             ports.drain_diagnostics(&mut join);
             let published = self.services.diagnostics_published();
@@ -502,13 +548,13 @@ impl<const N: usize> Supervisor<N> {
                 if r.tick > expected {
                     run.records_lost += r.tick - expected;
                 }
-                if r.tick < expected && !trace.rows.is_empty() {
+                if r.tick < expected && sink.ticks() > 0 {
                     continue;
                 }
                 expected = r.tick + 1;
-                if let Some(prev) = trace.rows.last() {
-                    if prev.law != row.law && r.fallback == FallbackCode::NONE {
-                        trace.switches.push(LawSwitch { tick: r.tick, from: prev.law, to: row.law });
+                if let Some(prev) = sink.last().map(|p| p.law) {
+                    if prev != row.law && r.fallback == FallbackCode::NONE {
+                        sink.switch(LawSwitch { tick: r.tick, from: prev, to: row.law });
                         // Answer the `switch` requests this satisfies.
                         let mut i = 0;
                         while i < pending_switches.len() {
@@ -581,15 +627,18 @@ impl<const N: usize> Supervisor<N> {
                 }
                 self.live.tick = Some(r.tick);
                 self.live.misses = run.misses_no_torque + run.misses_non_finite;
-                trace.rows.push(row);
+                sink.row(&row, Some(stamps(&r)));
                 if r.flags & ipc::RECORD_LAST != 0 {
                     done = true;
                 }
                 drained += 1;
-                if drained > 100_000 {
+                if drained % 256 == 0 && drain_started.elapsed() > DRAIN_BUDGET {
+                    behind = true;
                     break;
                 }
             }
+            record_faults(&mut sink, &tracker, &mut faults_recorded);
+            sink.maybe_flush();
             self.drain_lifecycle(&ports, &mut run);
             self.serve(&ports, &mut pending_switches, &mut stop_sent, &hist);
             if stop_sent && ended_by.is_none() {
@@ -632,8 +681,7 @@ impl<const N: usize> Supervisor<N> {
             if controller_died && !done && self.children[0].alive() {
                 let detected = now_ns();
                 // The first tick the dead controller did not answer.
-                let last_answered =
-                    trace.rows.iter().rev().find(|r| r.run.is_some_and(|x| x.fallback == FallbackCode::NONE));
+                let last_answered = sink.last_answered().copied();
                 let tick = last_answered.map_or(0, |r| r.tick + 1);
                 let status = self.children[1].exit.clone().unwrap_or_default();
                 self.children[1].health = Health::STARTING;
@@ -726,14 +774,14 @@ impl<const N: usize> Supervisor<N> {
                         run.records_lost += r.tick - expected;
                         expected = r.tick + 1;
                         hist.add(&r, realtime);
-                        trace.rows.push(row);
+                        sink.row(&row, Some(stamps(&r)));
                     }
                 }
                 self.drain_lifecycle(&ports, &mut run);
                 let why = self.children[0].exit.clone().unwrap_or_else(|| "vanished".into());
                 let detail = self.children[0].detail.clone();
                 let detail = if detail.is_empty() { String::new() } else { format!(": {detail}") };
-                let tick = trace.rows.last().map_or(0, |r| r.tick + 1);
+                let tick = sink.last().map_or(0, |r| r.tick + 1);
                 if fault.is_none() {
                     tracker.push(FaultReport {
                         tick,
@@ -765,7 +813,7 @@ impl<const N: usize> Supervisor<N> {
                     rt99
                 ));
             }
-            if !done {
+            if !done && !behind {
                 shared_types::signals::sleep_until_ns_or_signal(now_ns() + drain_ns);
             }
         }
@@ -802,13 +850,14 @@ impl<const N: usize> Supervisor<N> {
         run.receive_failures.insert("supervisor".into(), ports.receive_failures.get());
 
         // 5. Records.
+        record_faults(&mut sink, &tracker, &mut faults_recorded);
         if let Some(f) = &fault {
-            let tick = trace.rows.last().map_or(0, |r| r.tick + 1);
-            trace.safety_stop = Some(SafetyStop { tick, reason: f.clone() });
+            let tick = sink.last().map_or(0, |r| r.tick + 1);
+            sink.event(EventMsg { tick, t: 0.0, kind: "safety-stop".into(), detail: f.clone(), from: None, to: None });
         }
         run.ended_by = ended_by.unwrap_or_else(|| if fault.is_some() { "fault".into() } else { "completed".into() });
         run.supervisor_cpu_s = stats::own_cpu_seconds().unwrap_or(f64::NAN);
-        let plant_seconds = trace.rows.last().map_or(0.0, |r| r.t + trace.dt);
+        let plant_seconds = sink.last().map_or(0.0, |r| r.t + s.dt);
         run.supervisor_cpu_per_s = if plant_seconds > 0.0 { run.supervisor_cpu_s / plant_seconds } else { f64::NAN };
         run.drain_interval_ms = drain_ns as f64 / 1e6;
         run.latency_ns = Percentiles::of(&hist.roundtrip);
@@ -816,12 +865,12 @@ impl<const N: usize> Supervisor<N> {
         run.compute_ns = Percentiles::of(&hist.compute);
         run.state_oneway_ns = Percentiles::of(&hist.state_oneway);
         run.torque_oneway_ns = Percentiles::of(&hist.torque_oneway);
-        let mut summary = Summary::of(&trace, s.display_name(), "run");
+        let mut summary = sink.summary(s.display_name(), "run", fault.clone());
         summary.run = Some(run.clone());
         tracker.miss_log.flush();
         summary.faults = tracker.faults.clone();
-        let written = crate::output::write_trace_and_figures(&self.out, &trace, s.display_name(), !args.no_figures)
-            .and_then(|()| summary.write(&self.out.join("summary.json")));
+        let written =
+            sink.finish(&self.out, s.display_name()).and_then(|()| Ok(summary.write(&self.out.join("summary.json"))?));
         if let Err(e) = written {
             eprintln!("error: {e}");
             return ExitCode::from(Exit::Fault);
@@ -1002,6 +1051,21 @@ impl<const N: usize> Supervisor<N> {
     }
 }
 
+/// Writes the faults the tracker has opened since the last call as recording events.
+fn record_faults<const N: usize>(sink: &mut TraceSink<N>, tracker: &FaultTracker, seen: &mut usize) {
+    for f in &tracker.faults[(*seen).min(tracker.faults.len())..] {
+        sink.event(EventMsg {
+            tick: f.tick,
+            t: 0.0,
+            kind: "fault".into(),
+            detail: format!("{}: {}; reaction: {}", f.kind, f.detail, f.reaction),
+            from: None,
+            to: None,
+        });
+    }
+    *seen = tracker.faults.len();
+}
+
 /// A `switch` request held until its switch shows in the records.
 type PendingRequest =
     iceoryx2::active_request::ActiveRequest<shared_types::stack::Ipc, ipc::ControlRequest, (), ControlResponse, ()>;
@@ -1068,7 +1132,8 @@ impl<const N: usize> Ports<N> {
     /// Moves every record waiting in the record service into `join`.
     fn drain_records(&self, join: &mut DiagnosticsJoin<N>) {
         let now = now_ns();
-        loop {
+        // Bounded: what the writer has not taken yet stays in iceoryx2's record buffer.
+        while join.backlog() < JOIN_BACKLOG {
             match self.record.receive() {
                 Ok(Some(sample)) => join.record(*sample, now),
                 Ok(None) => break,
