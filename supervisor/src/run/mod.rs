@@ -765,7 +765,10 @@ impl<const N: usize> Supervisor<N> {
                 });
             }
             let plant_gone = !self.children[0].alive() || self.children[0].health == Health::EXITED;
-            if plant_gone && !done {
+            // A plant that ran ahead of the writer may have ended normally: first take every
+            // record it left (the normal path above sees its last-tick flag), then judge.
+            let records_waiting = join.backlog() > 0 || ports.record.has_samples().unwrap_or(false);
+            if plant_gone && !done && !records_waiting {
                 // Take what is still buffered, then end.
                 ports.drain_records(&mut join);
                 ports.drain_diagnostics(&mut join);
