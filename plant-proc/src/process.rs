@@ -17,9 +17,12 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use nalgebra::SVector;
 use shared_types::child::{core_for, LoopCounts, RunError};
 use shared_types::ipc::{self, Lifecycle, LifecycleEvent, PlantCmd, StateSample};
@@ -80,12 +83,32 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     let names = &services.names;
     let state_pub = services.state.publisher_builder().create().map_err(port_error("publisher", &names.state))?;
     let torque_sub = services.torque.subscriber_builder().create().map_err(port_error("subscriber", &names.torque))?;
-    let record_pub = services
-        .record
-        .publisher_builder()
-        .backpressure_strategy(BackpressureStrategy::DiscardData)
-        .create()
-        .map_err(port_error("publisher", &names.record))?;
+    let lockstep = rt.mode == RunMode::Lockstep;
+    let record_pub = services.record.publisher_builder().backpressure_strategy(BackpressureStrategy::DiscardData);
+    let record_pub = if lockstep {
+        // A lockstep run keeps no clock and its records are its result: when the supervisor's
+        // record buffer is full, the plant waits for room (iceoryx2's adaptive wait) rather than
+        // drop a record, for at most the heartbeat timeout. A supervisor that takes no record
+        // for that long is taken as gone; from then on records that find the buffer full are
+        // dropped at once (the supervisor, if it comes back, counts them as lost).
+        let limit = Duration::from_secs_f64(s.safety.heartbeat_timeout_ms / 1e3);
+        let given_up = Arc::new(AtomicBool::new(false));
+        record_pub.set_backpressure_handler(move |info: &BackpressureInfo| {
+            if given_up.load(Ordering::Relaxed) {
+                BackpressureAction::DiscardData
+            } else if info.elapsed_time >= limit {
+                given_up.store(true, Ordering::Relaxed);
+                BackpressureAction::DiscardData
+            } else {
+                BackpressureAction::Retry
+            }
+        })
+    } else {
+        // Real time: the plant never waits for the recorder; a full buffer loses the record,
+        // which the supervisor counts (`records_lost`).
+        record_pub
+    };
+    let record_pub = record_pub.create().map_err(port_error("publisher", &names.record))?;
     let cmd_sub =
         services.plant_cmd.subscriber_builder().create().map_err(port_error("subscriber", &names.plant_cmd))?;
     let life_pub = services
@@ -106,7 +129,6 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     };
     let mut wait = WaitStrategy::new(rt.plant_wait);
     wait.spin_margin_ns = (rt.spin_margin_us * 1e3) as u64;
-    let lockstep = rt.mode == RunMode::Lockstep;
     let lockstep_timeout_ns = (rt.lockstep_timeout_ms * 1e6) as u64;
     let heartbeat_timeout_ns = (s.safety.heartbeat_timeout_ms * 1e6) as u64;
     let ticks = pnode.ticks();

@@ -244,6 +244,44 @@ fn supervisor_death_and_cleanup() {
     assert!(extra.is_empty(), "/dev/shm files left behind: {extra:?}");
 }
 
+/// In lockstep the plant waits for room in a full record buffer instead of dropping records
+/// (record.rs shows none is lost), but never for a dead supervisor: killed at tick 5000 of a
+/// fast 10 kHz lockstep run, the plant fills the buffer, waits at most the heartbeat timeout
+/// (1 s), drops records from then on, notices the lost heartbeat and leaves with the controller.
+#[test]
+fn a_lockstep_plant_does_not_wait_for_a_dead_supervisor() {
+    let _g = serial();
+    let dir = tmp("fault-sup-lockstep");
+    let scenario =
+        scenario_with(&dir, "scenarios/standard/fig3_11.toml", "[[fault]]\nkind = \"kill-supervisor\"\nt = 0.5\n");
+    let name = stack_name("ksl");
+    let status = supervisor()
+        .args(["run", "--mode", "lockstep", "--wait", "spin", "--no-figures", "--quiet", "--rate", "10000"])
+        .args(["--duration", "600", "--name", &name, "--scenario"])
+        .arg(&scenario)
+        .arg("--out")
+        .arg(dir.join("run"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert_eq!(status.code(), None, "the supervisor was killed by a signal");
+    let killed_at = Instant::now();
+    let mut gone_after = None;
+    while killed_at.elapsed() < Duration::from_secs(10) {
+        if pids_of_stack(&name).is_empty() {
+            gone_after = Some(killed_at.elapsed());
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let gone_after =
+        gone_after.unwrap_or_else(|| panic!("children of `{name}` still alive: {:?}", pids_of_stack(&name)));
+    eprintln!("lockstep: children left {gone_after:?} after the supervisor's death");
+    // Buffer fill (< 1 s at this pace) + the 1 s wait + the 1 s heartbeat timeout + the safe stop.
+    assert!(gone_after < Duration::from_secs(5), "{gone_after:?}");
+}
+
 /// Item 4: Late, stale, duplicated and non-finite torques and a hung controller: each counted and
 /// answered by the deadline policy; after N consecutive misses the supervisor enforces
 /// (switch law here, a safety stop below).

@@ -540,8 +540,8 @@ impl<const N: usize> Supervisor<N> {
             // the writing is.
             let mut drained = 0;
             let drain_started = Instant::now();
-            let mut behind = false;
-            ports.drain_records(&mut join);
+            // A full join leaves records in the buffer: no sleep before the next round.
+            let mut behind = ports.drain_records(&mut join);
             ports.drain_diagnostics(&mut join);
             let published = self.services.diagnostics_published();
             while let Some((r, row)) = join.next(now_ns(), published, false) {
@@ -770,7 +770,7 @@ impl<const N: usize> Supervisor<N> {
             let records_waiting = join.backlog() > 0 || ports.record.has_samples().unwrap_or(false);
             if plant_gone && !done && !records_waiting {
                 // Take what is still buffered, then end.
-                ports.drain_records(&mut join);
+                let _ = ports.drain_records(&mut join);
                 ports.drain_diagnostics(&mut join);
                 while let Some((r, row)) = join.next(now_ns(), false, true) {
                     if r.tick >= expected {
@@ -1132,20 +1132,22 @@ impl<const N: usize> Ports<N> {
         }
     }
 
-    /// Moves every record waiting in the record service into `join`.
-    fn drain_records(&self, join: &mut DiagnosticsJoin<N>) {
+    /// Moves the records waiting in the record service into `join`, up to [`JOIN_BACKLOG`]
+    /// held; true when it stopped there (more may wait).
+    fn drain_records(&self, join: &mut DiagnosticsJoin<N>) -> bool {
         let now = now_ns();
         // Bounded: what the writer has not taken yet stays in iceoryx2's record buffer.
         while join.backlog() < JOIN_BACKLOG {
             match self.record.receive() {
                 Ok(Some(sample)) => join.record(*sample, now),
-                Ok(None) => break,
+                Ok(None) => return false,
                 Err(_) => {
                     self.receive_failures.set(self.receive_failures.get() + 1);
-                    break;
+                    return false;
                 }
             }
         }
+        true
     }
 
     /// Moves every diagnostics sample waiting into `join`.
