@@ -380,21 +380,33 @@ fn a_kill_plant_fault_leaves_a_complete_mcap() {
     assert!(events.iter().any(|e| e["kind"] == "safety-stop"));
 }
 
-/// Peak RSS of `supervisor`, from wait4 (which also reaps it).
-#[allow(clippy::zombie_processes)]
-fn peak_rss_kib(mut c: std::process::Command) -> (i64, std::process::ExitStatus) {
-    use std::os::unix::process::ExitStatusExt;
-    let child = c.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
-    let mut status = 0;
-    // SAFETY: wait4 on our own child with valid out-pointers.
-    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
-    let pid = unsafe { libc::wait4(child.id() as i32, &mut status, 0, &mut ru) };
-    assert_eq!(pid, child.id() as i32);
-    (ru.ru_maxrss, std::process::ExitStatus::from_raw(status))
+/// The supervisor's peak private memory (RssAnon, sampled every 5 ms while it runs), KiB. Not
+/// ru_maxrss: that counts the shared-memory pages of the record buffer the plant and supervisor
+/// touch, which depend on how far the writer lags within the fixed buffer, not on the run's length.
+fn peak_anon_kib(mut c: std::process::Command) -> (u64, std::process::ExitStatus) {
+    let mut child = c.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let status_file = format!("/proc/{}/status", child.id());
+    let mut peak = 0;
+    loop {
+        if let Ok(text) = std::fs::read_to_string(&status_file) {
+            if let Some(kib) = text
+                .lines()
+                .find_map(|l| l.strip_prefix("RssAnon:"))
+                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+            {
+                peak = peak.max(kib);
+            }
+        }
+        if let Some(status) = child.try_wait().unwrap() {
+            assert!(peak > 0, "no RssAnon read from {status_file}");
+            return (peak, status);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
 }
 
 /// Memory stays bounded: a 60 s lockstep run at 10 kHz (600 000 ticks, recorded, figures
-/// drawn) peaks within 10 % of the RSS of a 6 s one.
+/// drawn): the supervisor's private memory peaks within 10 % of that of a 6 s one.
 #[test]
 fn memory_of_a_60_s_run_is_that_of_a_6_s_run() {
     let _g = serial();
@@ -410,14 +422,14 @@ fn memory_of_a_60_s_run_is_that_of_a_6_s_run() {
             .arg(&out)
             .arg("--record")
             .arg(out.join("run.mcap"));
-        let (kib, status) = peak_rss_kib(c);
+        let (kib, status) = peak_anon_kib(c);
         assert!(status.success(), "{d} s run: {status}");
         let s = summary(&out);
         assert_eq!(s["ticks"].as_u64().unwrap(), d.parse::<u64>().unwrap() * 10_000);
         assert_eq!(s["records_lost"], 0);
-        eprintln!("{d} s at 10 kHz, lockstep, recorded: peak RSS {kib} KiB");
+        eprintln!("{d} s at 10 kHz, lockstep, recorded: supervisor's peak RssAnon {kib} KiB");
         rss.push(kib as f64);
         let _ = std::fs::remove_dir_all(&out);
     }
-    assert!(rss[1] <= 1.1 * rss[0], "peak RSS {} KiB (60 s) against {} KiB (6 s)", rss[1], rss[0]);
+    assert!(rss[1] <= 1.1 * rss[0], "peak RssAnon {} KiB (60 s) against {} KiB (6 s)", rss[1], rss[0]);
 }
