@@ -383,23 +383,24 @@ fn a_kill_plant_fault_leaves_a_complete_mcap() {
 /// The supervisor's peak private memory (RssAnon, sampled every 5 ms while it runs), KiB. Not
 /// ru_maxrss: that counts the shared-memory pages of the record buffer the plant and supervisor
 /// touch, which depend on how far the writer lags within the fixed buffer, not on the run's length.
-fn peak_anon_kib(mut c: std::process::Command) -> (u64, std::process::ExitStatus) {
+/// Also gives the last VmHWM read (peak RSS, shared pages included), for the log.
+fn peak_anon_kib(mut c: std::process::Command) -> (u64, u64, std::process::ExitStatus) {
     let mut child = c.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
     let status_file = format!("/proc/{}/status", child.id());
-    let mut peak = 0;
+    let field = |text: &str, name: &str| {
+        text.lines()
+            .find_map(|l| l.strip_prefix(name))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+    };
+    let (mut peak, mut hwm) = (0, 0);
     loop {
         if let Ok(text) = std::fs::read_to_string(&status_file) {
-            if let Some(kib) = text
-                .lines()
-                .find_map(|l| l.strip_prefix("RssAnon:"))
-                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
-            {
-                peak = peak.max(kib);
-            }
+            peak = peak.max(field(&text, "RssAnon:").unwrap_or(0));
+            hwm = hwm.max(field(&text, "VmHWM:").unwrap_or(0));
         }
         if let Some(status) = child.try_wait().unwrap() {
             assert!(peak > 0, "no RssAnon read from {status_file}");
-            return (peak, status);
+            return (peak, hwm, status);
         }
         std::thread::sleep(Duration::from_millis(5));
     }
@@ -422,12 +423,12 @@ fn memory_of_a_60_s_run_is_that_of_a_6_s_run() {
             .arg(&out)
             .arg("--record")
             .arg(out.join("run.mcap"));
-        let (kib, status) = peak_anon_kib(c);
+        let (kib, hwm, status) = peak_anon_kib(c);
         assert!(status.success(), "{d} s run: {status}");
         let s = summary(&out);
         assert_eq!(s["ticks"].as_u64().unwrap(), d.parse::<u64>().unwrap() * 10_000);
         assert_eq!(s["records_lost"], 0);
-        eprintln!("{d} s at 10 kHz, lockstep, recorded: supervisor's peak RssAnon {kib} KiB");
+        eprintln!("{d} s at 10 kHz, lockstep, recorded: supervisor's peak RssAnon {kib} KiB (VmHWM {hwm} KiB)");
         rss.push(kib as f64);
         let _ = std::fs::remove_dir_all(&out);
     }
