@@ -108,3 +108,35 @@ fn bad_arguments_exit_2() {
     }
     assert!(!out.join("bench.json").exists());
 }
+
+/// The transport floor exchanges the scenario arm's samples: for the Panda (7 joints) the
+/// 7-joint state and torque, as the stack would, not the two-link's.
+#[test]
+fn the_transport_floor_carries_the_scenario_arms_samples() {
+    use shared_types::ipc::{StateSample, TorqueSample};
+    for (scenario, bytes) in [
+        ("scenarios/default.toml", [size_of::<StateSample<2>>(), size_of::<TorqueSample<2>>()]),
+        ("scenarios/robots/panda_ch4_bl.toml", [size_of::<StateSample<7>>(), size_of::<TorqueSample<7>>()]),
+    ] {
+        let out = tmp("floor-dof");
+        let o = supervisor()
+            .current_dir(root())
+            .args(["bench", "--quick", "--no-stack", "--no-figures", "--wait", "spin", "--scenario", scenario, "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{scenario}: {}", String::from_utf8_lossy(&o.stderr));
+        let v: Value = serde_json::from_str(&std::fs::read_to_string(out.join("bench.json")).unwrap()).unwrap();
+        let transport: Vec<&Value> =
+            v["cases"].as_array().unwrap().iter().filter(|c| c["kind"] == "transport").collect();
+        assert_eq!(transport.len(), 1, "{scenario}");
+        let got: Vec<usize> = transport[0]["sample_bytes"]
+            .as_array()
+            .unwrap_or_else(|| panic!("{scenario}: no sample_bytes"))
+            .iter()
+            .map(|b| b.as_u64().unwrap() as usize)
+            .collect();
+        assert_eq!(got, bytes, "{scenario}");
+        assert!(transport[0]["ticks"].as_u64().unwrap() > 0, "{scenario}: no round trip measured");
+    }
+}

@@ -4,7 +4,8 @@
 //!   wait strategy, recording how late it woke (what cyclictest measures) and the misses it
 //!   would have had under the stack's deadline;
 //! * **transport**: a raw iceoryx2 ping-pong between this process and a `bench-peer` process,
-//!   [`StateSample`] one way and [`TorqueSample`] back, with the stack's polling;
+//!   the scenario arm's `StateSample<N>` one way and `TorqueSample<N>` back (the samples the
+//!   stack exchanges, so a 7-joint arm's floor carries 7-joint samples), with the stack's polling;
 //! * **hardware**: a raw ping-pong over one cache line of a `MAP_SHARED` mapping of a file in
 //!   /dev/shm (atomics only, no iceoryx2).
 //!
@@ -25,12 +26,7 @@ use std::time::Duration;
 use hdrhistogram::Histogram;
 use iceoryx2::prelude::ServiceName;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
-use shared_types::ipc::STATE_LAST;
-
-/// The floors exchange the samples of a two-joint stack (the shipped default scenario's).
-type StateSample = shared_types::ipc::StateSample<2>;
-/// See [`StateSample`].
-type TorqueSample = shared_types::ipc::TorqueSample<2>;
+use shared_types::ipc::{StateSample, TorqueSample, STATE_LAST};
 use shared_types::rt::{now_ns, setup_realtime, WaitKind, WaitStrategy};
 use shared_types::stack::{create_node, Ipc};
 
@@ -55,6 +51,8 @@ pub struct FloorConfig {
     pub spin_margin_ns: u64,
     /// `sleep`: nap between polls, ns.
     pub poll_nap_ns: u64,
+    /// Joints of the scenario's arm: the transport floor sends its samples.
+    pub dof: usize,
 }
 
 impl FloorConfig {
@@ -153,7 +151,8 @@ impl Peer {
         cmd.arg("bench-peer")
             .args(["--kind", kind.as_str(), "--channel", channel, "--wait", wait.as_str()])
             .args(["--spin-margin-ns", &cfg.spin_margin_ns.to_string()])
-            .args(["--poll-nap-ns", &cfg.poll_nap_ns.to_string()]);
+            .args(["--poll-nap-ns", &cfg.poll_nap_ns.to_string()])
+            .args(["--dof", &cfg.dof.to_string()]);
         if let Some(c) = cfg.controller_core {
             cmd.args(["--core", &c.to_string()]);
         }
@@ -306,8 +305,8 @@ fn ping_pong_case(
 // ---------------------------------------------------------------------------------------------
 // Floor 2: iceoryx2 transport.
 
-type StatePubSub = PortFactory<Ipc, StateSample, ()>;
-type TorquePubSub = PortFactory<Ipc, TorqueSample, ()>;
+type StatePubSub<const N: usize> = PortFactory<Ipc, StateSample<N>, ()>;
+type TorquePubSub<const N: usize> = PortFactory<Ipc, TorqueSample<N>, ()>;
 
 fn service_name(s: &str) -> Result<ServiceName, String> {
     ServiceName::new(s).map_err(|e| format!("service name `{s}`: {e:?}"))
@@ -315,17 +314,17 @@ fn service_name(s: &str) -> Result<ServiceName, String> {
 
 /// The two services of a transport ping-pong: `tsm-rt/<channel>/ping` and `.../pong`,
 /// created with the stack's settings (see `shared_types::stack`).
-fn transport_services(
+fn transport_services<const N: usize>(
     node: &iceoryx2::node::Node<Ipc>,
     channel: &str,
     create: bool,
-) -> Result<(StatePubSub, TorquePubSub), String> {
+) -> Result<(StatePubSub<N>, TorquePubSub<N>), String> {
     let ping = service_name(&format!("tsm-rt/{channel}/ping"))?;
     let pong = service_name(&format!("tsm-rt/{channel}/pong"))?;
     if create {
         let state = node
             .service_builder(&ping)
-            .publish_subscribe::<StateSample>()
+            .publish_subscribe::<StateSample<N>>()
             .max_publishers(2)
             .max_subscribers(4)
             .max_nodes(8)
@@ -336,7 +335,7 @@ fn transport_services(
             .map_err(|e| format!("create service {ping}: {e:?}"))?;
         let torque = node
             .service_builder(&pong)
-            .publish_subscribe::<TorqueSample>()
+            .publish_subscribe::<TorqueSample<N>>()
             .max_publishers(2)
             .max_subscribers(4)
             .max_nodes(8)
@@ -349,20 +348,29 @@ fn transport_services(
     } else {
         let state = node
             .service_builder(&ping)
-            .publish_subscribe::<StateSample>()
+            .publish_subscribe::<StateSample<N>>()
             .open()
             .map_err(|e| format!("open service {ping}: {e:?}"))?;
         let torque = node
             .service_builder(&pong)
-            .publish_subscribe::<TorqueSample>()
+            .publish_subscribe::<TorqueSample<N>>()
             .open()
             .map_err(|e| format!("open service {pong}: {e:?}"))?;
         Ok((state, torque))
     }
 }
 
-/// Floor 2: the iceoryx2 ping-pong with `wait`'s polling on both sides.
+/// Floor 2: the iceoryx2 ping-pong with `wait`'s polling on both sides, with the samples of
+/// the scenario's arm (`cfg.dof` joints).
 pub fn transport(cfg: &FloorConfig, wait: WaitKind, amount: Amount) -> Case {
+    shared_types::with_dof!(cfg.dof, N => transport_n::<N>(cfg, wait, amount), else failed(
+        CaseKind::Transport,
+        wait,
+        format!("{} joints: not built for this DOF", cfg.dof),
+    ))
+}
+
+fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount) -> Case {
     let channel = unique_name();
     let strategy = cfg.strategy(wait);
     // The peer is started from this (unpinned) thread: a child inherits the affinity of the
@@ -373,7 +381,7 @@ pub fn transport(cfg: &FloorConfig, wait: WaitKind, amount: Amount) -> Case {
     };
     let result = on_plant_thread(cfg, || -> Result<PingPong, String> {
         let node = create_node(&channel, "ping").map_err(|e| e.to_string())?;
-        let (state, torque) = transport_services(&node, &channel, true)?;
+        let (state, torque) = transport_services::<N>(&node, &channel, true)?;
         let publisher = state.publisher_builder().create().map_err(|e| format!("ping publisher: {e:?}"))?;
         let subscriber = torque.subscriber_builder().create().map_err(|e| format!("pong subscriber: {e:?}"))?;
         let peer = &mut peer;
@@ -385,7 +393,7 @@ pub fn transport(cfg: &FloorConfig, wait: WaitKind, amount: Amount) -> Case {
         'handshake: loop {
             seq += 1;
             publisher
-                .send_copy(StateSample { seq, t_sent_ns: now_ns(), ..StateSample::default() })
+                .send_copy(StateSample { seq, t_sent_ns: now_ns(), ..StateSample::<N>::default() })
                 .map_err(|e| format!("send ping: {e:?}"))?;
             std::thread::sleep(Duration::from_millis(1));
             while let Some(s) = subscriber.receive().map_err(|e| format!("receive pong: {e:?}"))? {
@@ -409,7 +417,7 @@ pub fn transport(cfg: &FloorConfig, wait: WaitKind, amount: Amount) -> Case {
                     seq,
                     t_ideal_ns: t_sent,
                     t_sent_ns: t_sent,
-                    ..StateSample::default()
+                    ..StateSample::<N>::default()
                 })
                 .map_err(|e| format!("send ping: {e:?}"))?;
             let mut polls = 0u64;
@@ -447,20 +455,26 @@ pub fn transport(cfg: &FloorConfig, wait: WaitKind, amount: Amount) -> Case {
             now = t_received;
         }
         publisher
-            .send_copy(StateSample { flags: STATE_LAST, ..StateSample::default() })
+            .send_copy(StateSample { flags: STATE_LAST, ..StateSample::<N>::default() })
             .map_err(|e| format!("send stop: {e:?}"))?;
         Ok(PingPong { roundtrip: Percentiles::of(&h), count: measured })
     });
     let peer = finish_peer(peer, &result);
-    ping_pong_case(CaseKind::Transport, wait, result, peer)
+    let mut case = ping_pong_case(CaseKind::Transport, wait, result, peer);
+    case.sample_bytes = Some([size_of::<StateSample<N>>(), size_of::<TorqueSample<N>>()]);
+    case
 }
 
 /// The transport peer: answers every ping with a pong until told to stop.
 fn transport_peer(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), String> {
+    shared_types::with_dof!(args.dof, N => transport_peer_n::<N>(args, strategy), else Err(format!("{} joints: not built for this DOF", args.dof)))
+}
+
+fn transport_peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), String> {
     let node = create_node(&args.channel, "pong").map_err(|e| e.to_string())?;
     let start = now_ns();
     let (state, torque) = loop {
-        match transport_services(&node, &args.channel, false) {
+        match transport_services::<N>(&node, &args.channel, false) {
             Ok(s) => break s,
             Err(e) if now_ns() - start > HANDSHAKE_TIMEOUT_NS => return Err(e),
             Err(_) => std::thread::sleep(Duration::from_millis(5)),
@@ -486,7 +500,7 @@ fn transport_peer(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), String>
                         state_seq: ping.seq,
                         t_state_received_ns: t_received,
                         t_torque_sent_ns: now_ns(),
-                        ..TorqueSample::default()
+                        ..TorqueSample::<N>::default()
                     })
                     .map_err(|e| format!("send pong: {e:?}"))?;
             }

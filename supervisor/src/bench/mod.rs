@@ -124,6 +124,9 @@ pub struct PeerArgs {
     /// mlockall.
     #[arg(long)]
     pub mlockall: bool,
+    /// transport: joints of the samples (the scenario arm's).
+    #[arg(long, default_value_t = 2)]
+    pub dof: usize,
     /// Give up after this many seconds without a ping.
     #[arg(long, default_value_t = 20.0)]
     pub idle_timeout: f64,
@@ -257,6 +260,7 @@ fn plan(args: BenchArgs) -> Result<Plan, BenchError> {
         mlockall: rt.mlockall,
         spin_margin_ns: (rt.spin_margin_us * 1e3).round() as u64,
         poll_nap_ns: shared_types::rt::WaitStrategy::new(WaitKind::Sleep).poll_nap_ns,
+        dof: scenario.dof(),
     };
     Ok(Plan {
         rates,

@@ -126,6 +126,10 @@ pub struct Case {
     /// Controller compute (law step) time, ns.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub compute_ns: Option<Percentiles>,
+    /// Transport floor: bytes of the state and torque samples it exchanged (the scenario
+    /// arm's, as the stack sends them).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sample_bytes: Option<[usize; 2]>,
     /// Stack / floor ratios (stack cases).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ratios: Option<Ratios>,
@@ -163,6 +167,7 @@ impl Case {
             roundtrip_ns: None,
             lateness_ns: None,
             compute_ns: None,
+            sample_bytes: None,
             ratios: None,
             targets: None,
             wall_s: 0.0,
