@@ -15,13 +15,18 @@ use shared_types::reference::ReferenceGenerator;
 use shared_types::scenario::Scenario;
 use shared_types::LawId;
 
-fn scenario(name: &str) -> Scenario {
+fn scenario(name: &str, overrides: &[&str]) -> Scenario {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/robots").join(format!("{name}.toml"));
-    Scenario::load(&path, &[]).expect("scenario")
+    let overrides: Vec<String> = overrides.iter().map(|o| o.to_string()).collect();
+    Scenario::load(&path, &overrides).expect("scenario")
 }
 
 fn robot<const N: usize>(c: &mut Criterion, name: &str, file: &str) {
-    let s = scenario(file);
+    robot_with::<N>(c, name, file, &[]);
+}
+
+fn robot_with<const N: usize>(c: &mut Criterion, name: &str, file: &str, overrides: &[&str]) {
+    let s = scenario(file, overrides);
     let mut g = c.benchmark_group(format!("robots/{name}"));
     // A state near the reference, 0.5 s into the run (the laws off their first tick).
     let mut reference = ReferenceGenerator::<N>::new(s.reference_model(), s.dt);
@@ -78,6 +83,9 @@ fn robot<const N: usize>(c: &mut Criterion, name: &str, file: &str) {
 fn robots(c: &mut Criterion) {
     robot::<6>(c, "ur5", "ur5_ch4_bl");
     robot::<7>(c, "panda", "panda_ch4_bl");
+    // The same arm with the code's Frobenius norm for ‖C B M0⁻¹‖ in place of the induced
+    // 2-norm (an eigenvalue per tick): what that eigenvalue costs the Chapter 4 step.
+    robot_with::<7>(c, "panda_frobenius", "panda_ch4_bl", &["variant.norm=frobenius"]);
 }
 
 criterion_group!(benches, robots);
