@@ -28,6 +28,7 @@ fn simulate_columns(dir: &Path, n: usize) -> Vec<String> {
 /// equal to `simulate` in every column `simulate` writes, byte for byte.
 #[test]
 fn urdf_arms_in_lockstep() {
+    let _g = serial();
     let base = tmp("robots-lockstep");
     let handles: Vec<_> = ["ur5_ch3_bl", "ur5_ch4", "panda_ch4_bl", "panda_ch3"]
         .into_iter()
@@ -73,6 +74,8 @@ fn urdf_arms_in_lockstep() {
 /// latencies; the figures have one file per joint and quantity.
 #[test]
 fn ur5_and_panda_realtime_1khz_complete() {
+    // Not beside the lockstep runs of this file, whose spinning children take both cores.
+    let _g = serial();
     for (stem, dof) in [("ur5_ch3_bl", 6), ("panda_ch4_bl", 7)] {
         let out = tmp(&format!("robots-rt-{stem}"));
         let c = supervisor()
@@ -108,6 +111,7 @@ fn ur5_and_panda_realtime_1khz_complete() {
 /// and a killed controller is restarted with the estimates of its last torque.
 #[test]
 fn faults_on_a_six_joint_arm() {
+    let _g = serial();
     let dir = tmp("robots-faults");
     let f = dir.join("ur5_faults.toml");
     let text = std::fs::read_to_string(root().join("scenarios/robots/ur5_ch4_bl.toml")).unwrap();

@@ -6,6 +6,13 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 /// The supervisor binary under test (plant-proc and controller-proc sit beside it).
+/// One stack at a time within a test binary, for tests whose timing another stack's spinning
+/// children would disturb (two cores).
+pub fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 pub fn supervisor() -> Command {
     Command::new(env!("CARGO_BIN_EXE_supervisor"))
 }
