@@ -31,6 +31,7 @@ use shared_types::rt::{now_ns, setup_realtime, WaitKind, WaitStrategy};
 use shared_types::stack::{create_node, Ipc};
 
 use super::report::{new_histogram, Case, CaseKind, Percentiles, RtFacts};
+use super::stalls::StallWatch;
 use super::{Amount, PeerArgs, PeerKind};
 
 /// How the floors run: cores, scheduler and wait parameters, mirroring the scenario's
@@ -63,15 +64,15 @@ impl FloorConfig {
 }
 
 /// Round trips run before measuring (mapping segments, warming caches and branch predictors).
-const WARMUP_ROUND_TRIPS: u64 = 200;
+pub(super) const WARMUP_ROUND_TRIPS: u64 = 200;
 /// How long the handshake with a starting peer may take.
-const HANDSHAKE_TIMEOUT_NS: u64 = 15_000_000_000;
+pub(super) const HANDSHAKE_TIMEOUT_NS: u64 = 15_000_000_000;
 /// A round trip that takes longer than this means the peer is gone.
-const ROUND_TRIP_TIMEOUT_NS: u64 = 2_000_000_000;
+pub(super) const ROUND_TRIP_TIMEOUT_NS: u64 = 2_000_000_000;
 /// Polls between two clock reads of a loop's timeout check (a power of two).
 const POLLS_PER_CHECK: u64 = 1024;
 /// `polls & CHECK_MASK == 0` every [`POLLS_PER_CHECK`] polls.
-const CHECK_MASK: u64 = POLLS_PER_CHECK - 1;
+pub(super) const CHECK_MASK: u64 = POLLS_PER_CHECK - 1;
 
 static CHANNEL_COUNTER: AtomicU64 = AtomicU64::new(0);
 
@@ -82,7 +83,10 @@ pub fn unique_name() -> String {
 
 /// Runs `f` on a new thread pinned (and scheduled) like the plant, returning its result and
 /// what the scheduler granted.
-fn on_plant_thread<T: Send>(cfg: &FloorConfig, f: impl FnOnce() -> T + Send) -> Result<(T, RtFacts), String> {
+pub(super) fn on_plant_thread<T: Send>(
+    cfg: &FloorConfig,
+    f: impl FnOnce() -> T + Send,
+) -> Result<(T, RtFacts), String> {
     std::thread::scope(|s| {
         s.spawn(|| {
             let setup = setup_realtime(cfg.plant_core, cfg.fifo_priority, false);
@@ -117,6 +121,7 @@ pub fn timer(cfg: &FloorConfig, rate_hz: u32, wait: WaitKind, amount: Amount, de
     let result = on_plant_thread(cfg, || {
         let mut h = new_histogram();
         let mut misses = 0u64;
+        let mut stalls = StallWatch::new(period, 0);
         // Start 2 ms ahead, so that the first wait is a real one.
         let t0 = now_ns() + 2_000_000;
         for k in 0..n {
@@ -124,15 +129,18 @@ pub fn timer(cfg: &FloorConfig, rate_hz: u32, wait: WaitKind, amount: Amount, de
             let woke = strategy.wait_until(target);
             let late = woke.saturating_sub(target);
             h.saturating_record(late);
+            stalls.observe(k, late);
             misses += u64::from(late > deadline_ns);
         }
-        (Percentiles::of(&h), misses)
+        (Percentiles::of(&h), misses, stalls.finish())
     });
     match result {
-        Ok(((p, misses), facts)) => {
+        Ok(((p, misses, (stalls, dropped)), facts)) => {
             case.ticks = n;
             case.lateness_ns = Some(p);
             case.set_misses(misses);
+            case.stalls = Some(stalls);
+            case.stalls_dropped = dropped;
             case.rt = Some(serde_json::json!({ "timer": facts }));
         }
         Err(e) => case.error = Some(e),
@@ -141,18 +149,33 @@ pub fn timer(cfg: &FloorConfig, rate_hz: u32, wait: WaitKind, amount: Amount, de
 }
 
 /// The peer process of a ping-pong; killed if still running when dropped.
-struct Peer {
+pub(super) struct Peer {
     child: Option<Child>,
 }
 
 impl Peer {
-    fn spawn(cfg: &FloorConfig, kind: PeerKind, channel: &str, wait: WaitKind) -> Result<Self, String> {
+    pub(super) fn spawn(cfg: &FloorConfig, kind: PeerKind, channel: &str, wait: WaitKind) -> Result<Self, String> {
+        Self::spawn_paced(cfg, kind, channel, wait, None)
+    }
+
+    /// A peer that, like `controller-proc`, naps between ticks of period `period_ns` with
+    /// `hybrid` and `sleep`.
+    pub(super) fn spawn_paced(
+        cfg: &FloorConfig,
+        kind: PeerKind,
+        channel: &str,
+        wait: WaitKind,
+        period_ns: Option<u64>,
+    ) -> Result<Self, String> {
         let mut cmd = Command::new(&cfg.exe);
         cmd.arg("bench-peer")
             .args(["--kind", kind.as_str(), "--channel", channel, "--wait", wait.as_str()])
             .args(["--spin-margin-ns", &cfg.spin_margin_ns.to_string()])
             .args(["--poll-nap-ns", &cfg.poll_nap_ns.to_string()])
             .args(["--dof", &cfg.dof.to_string()]);
+        if let Some(h) = period_ns {
+            cmd.args(["--period-ns", &h.to_string()]);
+        }
         if let Some(c) = cfg.controller_core {
             cmd.args(["--core", &c.to_string()]);
         }
@@ -169,7 +192,7 @@ impl Peer {
     }
 
     /// `Some(description)` once the peer has exited.
-    fn exited(&mut self) -> Option<String> {
+    pub(super) fn exited(&mut self) -> Option<String> {
         let child = self.child.as_mut()?;
         match child.try_wait() {
             Ok(Some(status)) => Some(format!("the peer exited early ({status}){}", stderr_tail(child))),
@@ -180,7 +203,7 @@ impl Peer {
 
     /// Waits for the peer to exit (it was told to) and returns what it says about its
     /// scheduler setup.
-    fn finish(mut self) -> Result<RtFacts, String> {
+    pub(super) fn finish(mut self) -> Result<RtFacts, String> {
         let Some(mut child) = self.child.take() else { return Err("no peer".into()) };
         let deadline = now_ns() + 5_000_000_000;
         let status = loop {
@@ -272,7 +295,7 @@ fn finish_peer<T>(peer: Peer, result: &Result<(Result<T, String>, RtFacts), Stri
     }
 }
 
-fn failed(kind: CaseKind, wait: WaitKind, error: String) -> Case {
+pub(super) fn failed(kind: CaseKind, wait: WaitKind, error: String) -> Case {
     let mut case = Case::new(kind, None, wait);
     case.error = Some(error);
     case
@@ -314,7 +337,7 @@ fn service_name(s: &str) -> Result<ServiceName, String> {
 
 /// The two services of a transport ping-pong: `tsm-rt/<channel>/ping` and `.../pong`,
 /// created with the stack's settings (see `shared_types::stack`).
-fn transport_services<const N: usize>(
+pub(super) fn transport_services<const N: usize>(
     node: &iceoryx2::node::Node<Ipc>,
     channel: &str,
     create: bool,
@@ -517,23 +540,23 @@ fn transport_peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> 
 
 /// Detects a vanished parent without reading the clock on the fast path: the clock is read
 /// only every [`POLLS_PER_CHECK`] idle polls.
-struct IdleWatch {
+pub(super) struct IdleWatch {
     polls: u64,
     since: u64,
 }
 
 impl IdleWatch {
-    fn new() -> Self {
+    pub(super) fn new() -> Self {
         Self { polls: 0, since: now_ns() }
     }
 
     #[inline]
-    fn reset(&mut self) {
+    pub(super) fn reset(&mut self) {
         self.polls = 0;
     }
 
     #[inline]
-    fn idle_too_long(&mut self, limit_ns: u64) -> bool {
+    pub(super) fn idle_too_long(&mut self, limit_ns: u64) -> bool {
         self.polls += 1;
         if self.polls & CHECK_MASK != 0 {
             return false;
@@ -743,6 +766,7 @@ pub fn peer(args: PeerArgs) -> ExitCode {
     let result = match args.kind {
         PeerKind::Transport => transport_peer(&args, strategy),
         PeerKind::Hardware => hardware_peer(&args, strategy),
+        PeerKind::Pair => super::pair::peer(&args, strategy),
     };
     match result {
         Ok(()) => {

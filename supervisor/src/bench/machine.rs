@@ -236,6 +236,23 @@ fn steal_seconds() -> Option<f64> {
     CpuTimes::now().map(|c| c.steal as f64 / 100.0)
 }
 
+/// The clock's resolution as this process sees it: the median step between two consecutive
+/// CLOCK_MONOTONIC reads that differ, ns (at least 1). A time difference of a few of these is
+/// at the limit of what the clock can tell apart.
+pub fn clock_resolution_ns() -> u64 {
+    const READS: usize = 10_001;
+    let mut t = Vec::with_capacity(READS);
+    for _ in 0..READS {
+        t.push(shared_types::rt::now_ns());
+    }
+    let mut steps: Vec<u64> = t.windows(2).map(|w| w[1] - w[0]).filter(|&d| d > 0).collect();
+    if steps.is_empty() {
+        return 1;
+    }
+    let mid = steps.len() / 2;
+    *steps.select_nth_unstable(mid).1
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -5,7 +5,13 @@
 //! 1. floor 3, **hardware**: a ping-pong over one shared cache line between two processes;
 //! 2. floor 2, **transport**: a raw iceoryx2 ping-pong with the stack's sample types;
 //! 3. for each rate: floor 1, **timer** (a bare loop on the absolute tick schedule), then the
-//!    **stack** itself (`supervisor run --mode realtime` as a subprocess).
+//!    miss floor, the **pair** (two processes on the stack's schedule, [`pair`]), and the
+//!    **stack** itself (`supervisor run --mode realtime` as a subprocess), interleaved in
+//!    blocks: pair, stack, pair, stack, … (`--blocks`), so that a rare stall of the machine
+//!    has the same chance to hit either.
+//!
+//! `--find-max-rate` instead searches, per wait strategy, for the highest rate the stack and
+//! the pair sustain ([`knee`]).
 //!
 //! It writes `DIR/bench.json` ([`report::BenchReport`]), `DIR/stack/` (for each stack case the
 //! derived scenario it ran and its own summary.json), `DIR/figures/*.png`, and prints a table
@@ -13,10 +19,13 @@
 //! 2 bad usage or bad input.
 
 pub mod floors;
+pub mod knee;
 pub mod machine;
+pub mod pair;
 pub mod plots;
 pub mod report;
 pub mod stack;
+pub mod stalls;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -36,6 +45,10 @@ pub const QUICK_RATES: [u32; 2] = [1000, 5000];
 pub const DEFAULT_SECONDS: f64 = 5.0;
 /// Seconds per case of `--quick`.
 pub const QUICK_SECONDS: f64 = 1.0;
+/// Interleaved pair/stack blocks per rate and wait of a full run.
+pub const DEFAULT_BLOCKS: u32 = 5;
+/// Interleaved pair/stack blocks per rate and wait of `--quick`.
+pub const QUICK_BLOCKS: u32 = 2;
 
 /// Arguments of `supervisor bench`.
 #[derive(clap::Args, Debug, Clone)]
@@ -60,9 +73,21 @@ pub struct BenchArgs {
     /// directory, else in the workspace of this executable].
     #[arg(long)]
     pub scenario: Option<PathBuf>,
-    /// Measure the floors only.
+    /// Measure the floors only (the pair included).
     #[arg(long)]
     pub no_stack: bool,
+    /// Blocks per rate and wait: the pair and the stack alternate (pair, stack, pair, …),
+    /// each block running 1/blocks of the case's duration [default: 5; --quick: 2].
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    pub blocks: Option<u32>,
+    /// Find the knee instead: per wait strategy, raise the rate until the stack misses more
+    /// than the paced pair + 0.01 % of ticks; writes max_rate.json and figures/max_rate.png.
+    #[arg(long)]
+    pub find_max_rate: bool,
+    /// `--find-max-rate`: seconds of each kind per rate tried (split into --blocks blocks)
+    /// [default: 2].
+    #[arg(long, value_parser = parse_seconds, requires = "find_max_rate")]
+    pub rate_duration: Option<f64>,
     /// Run the stack cases with this controller in place of controller-proc (`supervisor run
     /// --external controller`): a shell command in which `{name}` is replaced by the stack
     /// NAME, `{dof}` by the arm's joints and `{wait}` by the case's wait strategy, e.g.
@@ -84,6 +109,9 @@ pub enum PeerKind {
     Transport,
     /// One shared-memory cache line.
     Hardware,
+    /// The paced pair: iceoryx2 publish-subscribe on the tick schedule, napping between ticks
+    /// like `controller-proc`.
+    Pair,
 }
 
 impl PeerKind {
@@ -92,6 +120,7 @@ impl PeerKind {
         match self {
             PeerKind::Transport => "transport",
             PeerKind::Hardware => "hardware",
+            PeerKind::Pair => "pair",
         }
     }
 }
@@ -127,6 +156,9 @@ pub struct PeerArgs {
     /// transport: joints of the samples (the scenario arm's).
     #[arg(long, default_value_t = 2)]
     pub dof: usize,
+    /// pair: the tick period, ns (`hybrid` and `sleep` nap until shortly before the next tick).
+    #[arg(long)]
+    pub period_ns: Option<u64>,
     /// Give up after this many seconds without a ping.
     #[arg(long, default_value_t = 20.0)]
     pub idle_timeout: f64,
@@ -206,7 +238,12 @@ pub fn deadline_ns(rate_hz: u32, configured_us: Option<f64>) -> u64 {
 }
 
 /// The resolved plan of one bench.
-struct Plan {
+pub(crate) struct Plan {
+    blocks: u32,
+    find_max_rate: bool,
+    rate_duration_given: Option<f64>,
+    rates_given: bool,
+    waits_given: bool,
     rates: Vec<u32>,
     waits: Vec<WaitKind>,
     amount: Amount,
@@ -232,6 +269,8 @@ fn dedup<T: PartialEq + Copy>(v: Vec<T>) -> Vec<T> {
 
 fn plan(args: BenchArgs) -> Result<Plan, BenchError> {
     let exe = std::env::current_exe().map_err(io_err(Path::new("current executable")))?;
+    let rates_given = args.rates.is_some();
+    let waits_given = args.wait.is_some();
     let rates =
         dedup(args.rates.unwrap_or_else(|| if args.quick { QUICK_RATES.to_vec() } else { DEFAULT_RATES.to_vec() }));
     let waits = dedup(args.wait.unwrap_or_else(|| {
@@ -263,6 +302,11 @@ fn plan(args: BenchArgs) -> Result<Plan, BenchError> {
         dof: scenario.dof(),
     };
     Ok(Plan {
+        blocks: args.blocks.unwrap_or(if args.quick || args.find_max_rate { QUICK_BLOCKS } else { DEFAULT_BLOCKS }),
+        find_max_rate: args.find_max_rate,
+        rate_duration_given: args.rate_duration,
+        rates_given,
+        waits_given,
         rates,
         waits,
         amount,
@@ -319,8 +363,27 @@ fn machine_facts(cases: &[Case], floors: &FloorConfig, steal_pct: Option<f64>) -
         rt_warnings: warnings,
         clocksource: machine::clocksource(),
         steal_pct,
+        clock_resolution_ns: 0,
+        ratio_floor_min_ns: 0,
         host: None,
     }
+}
+
+/// How the stack cases run: the scenario's table, where their files are kept.
+fn stack_plan(plan: &Plan) -> Result<stack::StackPlan, BenchError> {
+    let text = std::fs::read_to_string(&plan.scenario_path).map_err(io_err(&plan.scenario_path))?;
+    let table: toml::Table = text.parse().map_err(|e: toml::de::Error| BenchError::Io {
+        path: plan.scenario_path.clone(),
+        reason: e.message().to_string(),
+    })?;
+    Ok(stack::StackPlan {
+        exe: plan.floors.exe.clone(),
+        scenario: plan.scenario_path.clone(),
+        table,
+        keep_dir: plan.out.join("stack"),
+        controller_cmd: plan.controller_cmd.clone(),
+        dof: plan.scenario.dof(),
+    })
 }
 
 fn execute(plan: &Plan) -> Result<(BenchReport, bool), BenchError> {
@@ -345,19 +408,7 @@ fn execute(plan: &Plan) -> Result<(BenchReport, bool), BenchError> {
     let stack_plan = if plan.no_stack {
         None
     } else {
-        let text = std::fs::read_to_string(&plan.scenario_path).map_err(io_err(&plan.scenario_path))?;
-        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| BenchError::Io {
-            path: plan.scenario_path.clone(),
-            reason: e.message().to_string(),
-        })?;
-        let sp = stack::StackPlan {
-            exe: plan.floors.exe.clone(),
-            scenario: plan.scenario_path.clone(),
-            table,
-            keep_dir: plan.out.join("stack"),
-            controller_cmd: plan.controller_cmd.clone(),
-            dof: plan.scenario.dof(),
-        };
+        let sp = stack_plan(plan)?;
         Some((stack::probe(&sp.exe), sp))
     };
 
@@ -372,23 +423,24 @@ fn execute(plan: &Plan) -> Result<(BenchReport, bool), BenchError> {
             cases.push(measure(&format!("timer {rate} Hz, {wait}"), || {
                 floors::timer(f, rate, wait, plan.amount, deadline)
             }));
-            match &stack_plan {
-                None => {}
-                Some((Err(why), _)) => {
-                    let mut c = Case::new(CaseKind::Stack, Some(rate), wait);
-                    c.deadline_ns = Some(deadline);
-                    c.error = Some(why.clone());
-                    cases.push(c);
-                }
-                Some((Ok(()), sp)) => cases.push(measure(&format!("stack {rate} Hz, {wait}"), || {
-                    stack::run_case(sp, rate, wait, plan.amount, deadline)
-                })),
-            }
+            let stack = match &stack_plan {
+                None => StackSide::None,
+                Some((Err(why), _)) => StackSide::Unavailable(why.clone()),
+                Some((Ok(()), sp)) => StackSide::Run(sp),
+            };
+            let (pair, stack) =
+                interleaved(plan, &stack, Point { rate_hz: rate, wait, deadline_ns: deadline }, plan.amount, started);
+            cases.push(pair);
+            cases.extend(stack);
         }
     }
-    report::add_ratios(&mut cases);
+    let clock_resolution = machine::clock_resolution_ns();
+    let min_floor = report::ratio_floor_min_ns(clock_resolution);
+    report::add_ratios(&mut cases, min_floor);
     let steal = cpu_start.zip(machine::CpuTimes::now()).and_then(|(a, b)| a.steal_pct_until(&b));
     let mut machine = machine_facts(&cases, &plan.floors, steal);
+    machine.clock_resolution_ns = clock_resolution;
+    machine.ratio_floor_min_ns = min_floor;
     machine.rt_warnings.extend(bench_rt_warnings);
     host.finish();
     machine.host = Some(host);
@@ -412,6 +464,7 @@ fn execute(plan: &Plan) -> Result<(BenchReport, bool), BenchError> {
             plant_core: plan.floors.plant_core,
             controller_core: plan.floors.controller_core,
             quick: plan.quick,
+            blocks: plan.blocks,
             wall_s: (now_ns() - started) as f64 * 1e-9,
         },
         cases,
@@ -432,6 +485,9 @@ pub fn run(args: BenchArgs) -> ExitCode {
             return ExitCode::from(Exit::Usage);
         }
     };
+    if plan.find_max_rate {
+        return knee::run(&plan);
+    }
     let (report, failed) = match execute(&plan) {
         Ok(r) => r,
         Err(e) => {
@@ -454,6 +510,190 @@ pub fn run(args: BenchArgs) -> ExitCode {
     } else {
         ExitCode::SUCCESS
     }
+}
+
+/// How the stack side of an interleaved measurement runs.
+pub(crate) enum StackSide<'a> {
+    /// `--no-stack`.
+    None,
+    /// This build cannot run it: why.
+    Unavailable(String),
+    /// Run it with this plan.
+    Run(&'a stack::StackPlan),
+}
+
+/// A rate, wait strategy and deadline to measure at.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Point {
+    pub rate_hz: u32,
+    pub wait: WaitKind,
+    pub deadline_ns: u64,
+}
+
+/// `amount` split into `blocks` blocks (at least one tick each).
+fn per_block(amount: Amount, blocks: u32, rate_hz: u32) -> Amount {
+    let b = u64::from(blocks.max(1));
+    match amount {
+        Amount::Ticks(n) => Amount::Ticks(n.div_ceil(b).max(1)),
+        Amount::Duration(s) => Amount::Ticks(floors::ticks_at(Amount::Duration(s / b as f64), rate_hz)),
+    }
+}
+
+/// Adds `from` into `into`, both made by [`report::new_histogram`].
+fn merge(into: &mut hdrhistogram::Histogram<u64>, from: &hdrhistogram::Histogram<u64>) -> Result<(), String> {
+    into.add(from).map_err(|e| format!("merging block histograms: {e:?}"))
+}
+
+/// The paced pair and the stack at one rate and wait, interleaved in `plan.blocks` blocks
+/// (pair, stack, pair, stack, …), each `amount / blocks` long; returns the merged pair case
+/// and the merged stack case (none with `--no-stack`).
+pub(crate) fn interleaved(
+    plan: &Plan,
+    stack_side: &StackSide<'_>,
+    at: Point,
+    amount: Amount,
+    bench_start: u64,
+) -> (Case, Option<Case>) {
+    let Point { rate_hz, wait, deadline_ns } = at;
+    let block_amount = per_block(amount, plan.blocks, rate_hz);
+    let block_ticks = floors::ticks_at(block_amount, rate_hz);
+    let since = |t: u64| (t - bench_start) as f64 * 1e-9;
+    let before = machine::CpuTimes::now();
+
+    let mut pair = Case::new(CaseKind::Pair, Some(rate_hz), wait);
+    pair.deadline_ns = Some(deadline_ns);
+    let mut pair_h = (report::new_histogram(), report::new_histogram());
+    let mut pair_stalls = Vec::new();
+    let mut pair_misses = 0u64;
+
+    let mut stack = match stack_side {
+        StackSide::None => None,
+        StackSide::Unavailable(why) => {
+            let mut c = Case::new(CaseKind::Stack, Some(rate_hz), wait);
+            c.deadline_ns = Some(deadline_ns);
+            c.error = Some(why.clone());
+            Some(c)
+        }
+        StackSide::Run(_) => {
+            let mut c = Case::new(CaseKind::Stack, Some(rate_hz), wait);
+            c.deadline_ns = Some(deadline_ns);
+            Some(c)
+        }
+    };
+    let mut stack_h = (report::new_histogram(), report::new_histogram(), report::new_histogram());
+    let mut stack_stalls = Vec::new();
+    let mut stack_misses = 0u64;
+    let mut stack_notes: Vec<String> = Vec::new();
+
+    for index in 0..plan.blocks {
+        let n = plan.blocks;
+        if pair.error.is_none() {
+            eprint!("bench: pair {rate_hz} Hz, {wait}, block {}/{n} ... ", index + 1);
+            let t = now_ns();
+            match pair::block(&plan.floors, rate_hz, wait, block_ticks, deadline_ns, index) {
+                Ok(b) => {
+                    let wall = (now_ns() - t) as f64 * 1e-9;
+                    eprintln!("{wall:.1} s, {} misses", b.misses);
+                    let merged = merge(&mut pair_h.0, &b.roundtrip).and_then(|()| merge(&mut pair_h.1, &b.lateness));
+                    if let Err(e) = merged {
+                        pair.error = Some(e);
+                    }
+                    pair.blocks.push(report::Block {
+                        index,
+                        started_s: since(t),
+                        wall_s: wall,
+                        ticks: b.ticks,
+                        misses: b.misses,
+                        stalls: b.stalls.len() as u64 + b.stalls_dropped,
+                    });
+                    pair.ticks += b.ticks;
+                    pair.wall_s += wall;
+                    pair_misses += b.misses;
+                    pair_stalls.extend(b.stalls);
+                    pair.stalls_dropped += b.stalls_dropped;
+                    pair.sample_bytes = Some(b.sample_bytes);
+                    if pair.rt.is_none() {
+                        pair.rt = Some(b.rt);
+                    }
+                }
+                Err(e) => {
+                    eprintln!("failed: {e}");
+                    pair.error = Some(e);
+                }
+            }
+        }
+        let (StackSide::Run(sp), Some(sc)) = (stack_side, stack.as_mut()) else { continue };
+        if sc.error.is_some() {
+            continue;
+        }
+        eprint!("bench: stack {rate_hz} Hz, {wait}, block {}/{n} ... ", index + 1);
+        let t = now_ns();
+        let (c, trace) = stack::run_block(sp, rate_hz, wait, block_amount, deadline_ns, index);
+        let wall = (now_ns() - t) as f64 * 1e-9;
+        match (c.error, trace) {
+            (None, Some(tr)) => {
+                let misses = c.misses.unwrap_or(0);
+                eprintln!("{wall:.1} s, {misses} misses");
+                let merged = merge(&mut stack_h.0, &tr.roundtrip)
+                    .and_then(|()| merge(&mut stack_h.1, &tr.lateness))
+                    .and_then(|()| merge(&mut stack_h.2, &tr.compute));
+                if let Err(e) = merged {
+                    sc.error = Some(e);
+                }
+                sc.blocks.push(report::Block {
+                    index,
+                    started_s: since(t),
+                    wall_s: wall,
+                    ticks: c.ticks,
+                    misses,
+                    stalls: tr.stalls.len() as u64 + tr.stalls_dropped,
+                });
+                sc.ticks += c.ticks;
+                sc.wall_s += wall;
+                stack_misses += misses;
+                stack_stalls.extend(tr.stalls);
+                sc.stalls_dropped += tr.stalls_dropped;
+                if sc.rt.is_none() {
+                    sc.rt = c.rt;
+                }
+                if let Some(d) = c.deadline_ns {
+                    sc.deadline_ns = Some(d);
+                }
+                for note in c.note.iter().flat_map(|n| n.split("; ")) {
+                    if !stack_notes.iter().any(|x| x == note) {
+                        stack_notes.push(note.to_string());
+                    }
+                }
+            }
+            (e, _) => {
+                let e = e.unwrap_or_else(|| "no trace".into());
+                eprintln!("failed: {e}");
+                sc.error = Some(e);
+            }
+        }
+    }
+    let steal = before.zip(machine::CpuTimes::now()).and_then(|(a, b)| a.steal_pct_until(&b));
+    if pair.error.is_none() {
+        pair.roundtrip_ns = Some(report::Percentiles::of(&pair_h.0));
+        pair.lateness_ns = Some(report::Percentiles::of(&pair_h.1));
+        pair.set_misses(pair_misses);
+        pair.stalls = Some(pair_stalls);
+    }
+    pair.steal_pct = steal;
+    if let Some(sc) = stack.as_mut() {
+        if sc.error.is_none() {
+            sc.roundtrip_ns = Some(report::Percentiles::of(&stack_h.0));
+            sc.lateness_ns = Some(report::Percentiles::of(&stack_h.1));
+            sc.compute_ns = Some(report::Percentiles::of(&stack_h.2));
+            sc.set_misses(stack_misses);
+            sc.stalls = Some(stack_stalls);
+            if !stack_notes.is_empty() {
+                sc.note = Some(stack_notes.join("; "));
+            }
+        }
+        sc.steal_pct = steal;
+    }
+    (pair, stack)
 }
 
 /// Runs the hidden ping-pong peer.

@@ -166,6 +166,16 @@ fn roundtrip_figure(r: &BenchReport, wait: WaitKind, rates: &[u32], path: &Path)
             dashed: false,
         });
     }
+    for c in ok_cases(r, CaseKind::Pair, wait) {
+        let (Some(p), Some(rate)) = (c.roundtrip_ns, c.rate_hz) else { continue };
+        let i = rates.iter().position(|&x| x == rate).unwrap_or(0);
+        curves.push(Curve {
+            label: format!("floor: paced pair {rate} Hz"),
+            points: percentile_points(&p),
+            color: rate_color(i),
+            dashed: true,
+        });
+    }
     for (kind, color) in [(CaseKind::Transport, BLACK), (CaseKind::Hardware, RGBColor(128, 128, 128))] {
         for c in ok_cases(r, kind, wait) {
             let Some(p) = c.roundtrip_ns else { continue };
@@ -177,13 +187,22 @@ fn roundtrip_figure(r: &BenchReport, wait: WaitKind, rates: &[u32], path: &Path)
             });
         }
     }
-    draw_percentiles(path, &format!("Round trip, wait = {wait}: stack vs floors"), "round trip (µs, log)", &curves)
+    draw_percentiles(
+        path,
+        &format!("Round trip, wait = {wait}: stack vs paced pair and ping-pongs"),
+        "round trip (µs, log)",
+        &curves,
+    )
 }
 
 /// Tick lateness of the stack at every rate against the timer floor at the same rate.
 fn lateness_figure(r: &BenchReport, wait: WaitKind, rates: &[u32], path: &Path) -> Result<(), String> {
     let mut curves = Vec::new();
-    for (kind, dashed, what) in [(CaseKind::Stack, false, "stack"), (CaseKind::Timer, true, "timer floor")] {
+    for (kind, dashed, what) in [
+        (CaseKind::Stack, false, "stack"),
+        (CaseKind::Pair, true, "paced pair"),
+        (CaseKind::Timer, true, "timer floor"),
+    ] {
         for c in ok_cases(r, kind, wait) {
             let (Some(p), Some(rate)) = (c.lateness_ns, c.rate_hz) else { continue };
             let i = rates.iter().position(|&x| x == rate).unwrap_or(0);
@@ -197,18 +216,22 @@ fn lateness_figure(r: &BenchReport, wait: WaitKind, rates: &[u32], path: &Path) 
     }
     draw_percentiles(
         path,
-        &format!("Tick lateness, wait = {wait}: stack vs timer floor"),
+        &format!("Tick lateness, wait = {wait}: stack vs paced pair and timer"),
         "lateness (µs, log)",
         &curves,
     )
 }
 
-/// Deadline misses (% of ticks) against rate: the stack solid, the timer floor dashed.
+/// Deadline misses (% of ticks) against rate: the stack solid, the pair and timer dashed.
 fn misses_figure(r: &BenchReport, waits: &[WaitKind], path: &Path) -> Result<(), String> {
     let err = fail(path);
     let mut curves = Vec::new();
     for (i, &wait) in waits.iter().enumerate() {
-        for (kind, dashed, what) in [(CaseKind::Stack, false, "stack"), (CaseKind::Timer, true, "timer floor")] {
+        for (kind, dashed, what) in [
+            (CaseKind::Stack, false, "stack"),
+            (CaseKind::Pair, true, "paced pair"),
+            (CaseKind::Timer, true, "timer floor"),
+        ] {
             let mut points: Vec<(f64, f64)> =
                 ok_cases(r, kind, wait).filter_map(|c| Some((f64::from(c.rate_hz?), 100.0 * c.miss_rate?))).collect();
             points.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -225,7 +248,7 @@ fn misses_figure(r: &BenchReport, waits: &[WaitKind], path: &Path) -> Result<(),
     let root = BitMapBackend::new(path, (1000, 650)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let mut chart = ChartBuilder::on(&root)
-        .caption("Deadline misses against rate: stack vs timer floor", ("sans-serif", 22))
+        .caption("Deadline misses against rate: stack vs paced pair and timer", ("sans-serif", 22))
         .margin(15)
         .x_label_area_size(45)
         .y_label_area_size(80)
@@ -272,4 +295,98 @@ pub fn write_all(dir: &Path, report: &BenchReport) -> Result<Vec<PathBuf>, Strin
     misses_figure(report, &report.settings.waits, &p)?;
     written.push(p);
     Ok(written)
+}
+
+/// `c` halfway to white.
+fn lighter(c: RGBColor) -> RGBColor {
+    let half = |v: u8| ((u16::from(v) + 255) / 2) as u8;
+    RGBColor(half(c.0), half(c.1), half(c.2))
+}
+
+/// Misses floored at this share of ticks, %, on the knee's log axis (0 has no place there).
+const MISS_PCT_FLOOR: f64 = 1e-4;
+
+/// `--find-max-rate`: misses (% of ticks, log) against rate (log) per wait strategy, the stack
+/// solid and the pair dashed, the threshold of the criterion (pair + 0.01 %) dotted, and each
+/// side's highest sustainable rate marked by a vertical line.
+pub fn max_rate(path: &Path, r: &super::knee::MaxRateReport) -> Result<(), String> {
+    register_font();
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    }
+    let err = fail(path);
+    let mut curves = Vec::new();
+    let mut marks: Vec<(String, f64, RGBColor, bool)> = Vec::new();
+    for (i, w) in r.waits.iter().enumerate() {
+        let color = rate_color(i);
+        let pair: Vec<(f64, f64)> =
+            w.steps.iter().map(|s| (f64::from(s.rate_hz), s.pair_miss_pct.max(MISS_PCT_FLOOR))).collect();
+        let stack: Vec<(f64, f64)> = w
+            .steps
+            .iter()
+            .filter_map(|s| Some((f64::from(s.rate_hz), s.stack_miss_pct?.max(MISS_PCT_FLOOR))))
+            .collect();
+        let limit: Vec<(f64, f64)> = w
+            .steps
+            .iter()
+            .map(|s| (f64::from(s.rate_hz), (s.pair_miss_pct + super::knee::MISS_MARGIN_PCT).max(MISS_PCT_FLOOR)))
+            .collect();
+        if !stack.is_empty() {
+            curves.push(Curve { label: format!("stack, {}", w.wait), points: stack, color, dashed: false });
+        }
+        curves.push(Curve { label: format!("paced pair, {}", w.wait), points: pair, color, dashed: true });
+        curves.push(Curve {
+            label: format!("pair + {} %, {}", super::knee::MISS_MARGIN_PCT, w.wait),
+            points: limit,
+            color: lighter(color),
+            dashed: true,
+        });
+        if let Some(m) = w.stack_max_rate_hz {
+            marks.push((format!("stack max {m} Hz, {}", w.wait), f64::from(m), color, false));
+        }
+        if let Some(m) = w.pair_max_rate_hz {
+            marks.push((format!("pair max {m} Hz, {}", w.wait), f64::from(m), color, true));
+        }
+    }
+    let xs = curves.iter().flat_map(|c| c.points.iter().map(|p| p.0));
+    let (x_lo, x_hi) = xs.fold((f64::INFINITY, 0.0f64), |(lo, hi), x| (lo.min(x), hi.max(x)));
+    let (x_lo, x_hi) = if x_lo.is_finite() { (x_lo / 1.3, x_hi * 1.3) } else { (500.0, 200_000.0) };
+    let y_hi = curves.iter().flat_map(|c| c.points.iter().map(|p| p.1)).fold(0.1f64, f64::max) * 2.0;
+    let y_lo = MISS_PCT_FLOOR / 2.0;
+    let root = BitMapBackend::new(path, (1000, 650)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption("The knee: deadline misses against rate, stack vs paced pair", ("sans-serif", 22))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(80)
+        .build_cartesian_2d((x_lo..x_hi).log_scale(), (y_lo..y_hi).log_scale())
+        .map_err(|e| err(&e))?;
+    chart
+        .configure_mesh()
+        .x_desc("tick rate (Hz, log)")
+        .y_desc("deadline misses (% of ticks, log; 0 drawn at 0.0001)")
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_label_formatter(&|y| format!("{y}"))
+        .label_style(("sans-serif", 15))
+        .draw()
+        .map_err(|e| err(&e))?;
+    draw_series(&mut chart, &curves, &err)?;
+    for (label, x, color, dashed) in marks {
+        let style = ShapeStyle { color: color.to_rgba(), filled: false, stroke_width: if dashed { 1 } else { 3 } };
+        chart
+            .draw_series(LineSeries::new([(x, y_lo), (x, y_hi)], style))
+            .map_err(|e| err(&e))?
+            .label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x + 10, y - 6), (x + 10, y + 6)], style));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(|e| err(&e))?;
+    root.present().map_err(|e| err(&e))
 }

@@ -18,6 +18,9 @@ pub enum CaseKind {
     Transport,
     /// Floor 3: a raw ping-pong over one shared-memory cache line between two processes.
     Hardware,
+    /// The miss floor: two processes on the stack's schedule, cores, scheduling and wait
+    /// strategy exchanging the stack's samples each tick, with no law, records or supervisor.
+    Pair,
 }
 
 impl CaseKind {
@@ -28,6 +31,7 @@ impl CaseKind {
             CaseKind::Timer => "timer",
             CaseKind::Transport => "transport",
             CaseKind::Hardware => "hardware",
+            CaseKind::Pair => "pair",
         }
     }
 }
@@ -57,33 +61,109 @@ impl From<shared_types::rt::RtSetup> for RtFacts {
     }
 }
 
-/// Stack / floor at p50, p99 and p99.9 (null where the floor is 0 or missing).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
-pub struct RatioSet {
-    /// At the median.
-    pub p50: Option<f64>,
-    /// At p99.
-    pub p99: Option<f64>,
-    /// At p99.9.
-    pub p999: Option<f64>,
+/// A floor below this is too close to the clock's resolution for a ratio to mean anything:
+/// `max(1 µs, 20 × the measured clock resolution)` (see [`ratio_floor_min_ns`]).
+pub const RATIO_FLOOR_MIN_NS: u64 = 1_000;
+/// The floor must be at least this many clock resolutions for a ratio.
+pub const RATIO_FLOOR_RESOLUTIONS: u64 = 20;
+
+/// The smallest floor value that gets a ratio, for a clock of resolution `clock_resolution_ns`.
+pub fn ratio_floor_min_ns(clock_resolution_ns: u64) -> u64 {
+    RATIO_FLOOR_MIN_NS.max(RATIO_FLOOR_RESOLUTIONS.saturating_mul(clock_resolution_ns))
 }
 
-impl RatioSet {
-    /// `stack / floor` at p50, p99, p99.9.
-    pub fn of(stack: &Percentiles, floor: &Percentiles) -> Self {
-        let r = |a: u64, b: u64| if b == 0 { None } else { Some(a as f64 / b as f64) };
-        Self { p50: r(stack.p50, floor.p50), p99: r(stack.p99, floor.p99), p999: r(stack.p999, floor.p999) }
+/// The stack against a floor at one percentile: `ratio` (stack / floor) where the floor is at
+/// least `min_floor_ns`, else `excess_us` (stack − floor, µs); exactly one of the two is set.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Versus {
+    /// The stack's value, ns.
+    pub stack_ns: u64,
+    /// The floor's value, ns.
+    pub floor_ns: u64,
+    /// `stack_ns / floor_ns` (null where the floor is below the ratio threshold).
+    pub ratio: Option<f64>,
+    /// `(stack_ns − floor_ns) / 1000` (null where `ratio` is given).
+    pub excess_us: Option<f64>,
+}
+
+impl Versus {
+    /// The comparison of `stack` with `floor` under the threshold `min_floor_ns`.
+    pub fn of(stack: u64, floor: u64, min_floor_ns: u64) -> Self {
+        if floor >= min_floor_ns.max(1) {
+            Self { stack_ns: stack, floor_ns: floor, ratio: Some(stack as f64 / floor as f64), excess_us: None }
+        } else {
+            Self { stack_ns: stack, floor_ns: floor, ratio: None, excess_us: Some((stack as f64 - floor as f64) / 1e3) }
+        }
+    }
+
+    /// `1.23×` or `+4.56 µs`.
+    pub fn show(&self) -> String {
+        match (self.ratio, self.excess_us) {
+            (Some(r), _) if r >= 1000.0 => format!("{r:.0}×"),
+            (Some(r), _) if r >= 0.1 => format!("{r:.2}×"),
+            (Some(r), _) => format!("{r:.4}×"),
+            (None, Some(e)) => format!("{e:+.2}µs"),
+            (None, None) => "-".into(),
+        }
     }
 }
 
-/// The side-by-side ratios of one stack case.
+/// Stack against floor at p50, p99 and p99.9.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RatioSet {
+    /// At the median.
+    pub p50: Versus,
+    /// At p99.
+    pub p99: Versus,
+    /// At p99.9.
+    pub p999: Versus,
+}
+
+impl RatioSet {
+    /// The comparisons at p50, p99, p99.9.
+    pub fn of(stack: &Percentiles, floor: &Percentiles, min_floor_ns: u64) -> Self {
+        Self {
+            p50: Versus::of(stack.p50, floor.p50, min_floor_ns),
+            p99: Versus::of(stack.p99, floor.p99, min_floor_ns),
+            p999: Versus::of(stack.p999, floor.p999, min_floor_ns),
+        }
+    }
+}
+
+/// The pair's misses need at least this many for a ratio of the stack's to them.
+pub const MISS_RATIO_MIN: u64 = 10;
+
+/// The stack's deadline misses against the paced pair's at the same rate and wait.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MissesVersus {
+    /// The stack's misses.
+    pub stack: u64,
+    /// The pair's misses.
+    pub pair: u64,
+    /// The stack's misses, % of its ticks.
+    pub stack_pct: f64,
+    /// The pair's misses, % of its ticks.
+    pub pair_pct: f64,
+    /// `stack_pct − pair_pct`, percentage points of ticks (what `--find-max-rate` judges).
+    pub excess_pct: f64,
+    /// `stack / pair` (null unless the pair missed at least [`MISS_RATIO_MIN`] ticks).
+    pub ratio: Option<f64>,
+}
+
+/// The side-by-side comparisons of one stack case.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct Ratios {
-    /// Stack round trip / transport round trip (same wait strategy).
+    /// Stack round trip against the paced pair's (same rate and wait strategy).
+    pub roundtrip_vs_pair: Option<RatioSet>,
+    /// Stack tick lateness against the paced pair's (same rate and wait strategy).
+    pub lateness_vs_pair: Option<RatioSet>,
+    /// Stack deadline misses against the paced pair's (same rate and wait strategy).
+    pub misses_vs_pair: Option<MissesVersus>,
+    /// Stack round trip against the transport floor (same wait strategy).
     pub roundtrip_vs_transport: Option<RatioSet>,
-    /// Stack round trip / hardware round trip (same wait strategy).
+    /// Stack round trip against the hardware floor (same wait strategy).
     pub roundtrip_vs_hardware: Option<RatioSet>,
-    /// Stack tick lateness / timer lateness (same rate and wait strategy).
+    /// Stack tick lateness against the timer floor (same rate and wait strategy).
     pub lateness_vs_timer: Option<RatioSet>,
 }
 
@@ -97,6 +177,12 @@ pub struct Targets {
     pub lateness_within_1_1x_timer: Option<bool>,
     /// Deadline misses ≤ the timer floor's (rates up to 10 kHz only).
     pub misses_at_most_timer: Option<bool>,
+    /// Deadline misses ≤ the paced pair's + 0.01 % of ticks (rates up to 10 kHz only).
+    #[serde(default)]
+    pub misses_within_pair_plus_0_01pct: Option<bool>,
+    /// Round-trip p99 ≤ 1.2 × the paced pair's.
+    #[serde(default)]
+    pub roundtrip_p99_within_1_2x_pair: Option<bool>,
 }
 
 /// One measured case.
@@ -130,7 +216,17 @@ pub struct Case {
     /// arm's, as the stack sends them).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sample_bytes: Option<[usize; 2]>,
-    /// Stack / floor ratios (stack cases).
+    /// Stalls (gaps between wake-ups longer than 10 periods) as events (timer, pair, stack),
+    /// apart from the percentiles.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stalls: Option<Vec<super::stalls::StallEvent>>,
+    /// Stalls beyond the kept events (more than 256 in a block).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub stalls_dropped: u64,
+    /// The interleaved blocks this case was measured in (pair and stack), in run order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub blocks: Vec<Block>,
+    /// Stack against its floors (stack cases).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ratios: Option<Ratios>,
     /// The targets (stack cases).
@@ -168,6 +264,9 @@ impl Case {
             lateness_ns: None,
             compute_ns: None,
             sample_bytes: None,
+            stalls: None,
+            stalls_dropped: 0,
+            blocks: Vec::new(),
             ratios: None,
             targets: None,
             wall_s: 0.0,
@@ -191,6 +290,28 @@ impl Case {
             None => format!("{} {}", self.kind.as_str(), self.wait),
         }
     }
+}
+
+fn is_zero(v: &u64) -> bool {
+    *v == 0
+}
+
+/// One block of an interleaved measurement (pair and stack alternate: P S P S …).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Block {
+    /// Its place among the blocks of this rate and wait (0, 1, …); pair and stack blocks of
+    /// the same index ran one right after the other, the pair first.
+    pub index: u32,
+    /// When it started, s after the bench started.
+    pub started_s: f64,
+    /// Its wall time, s (the stack's includes starting and stopping `supervisor run`).
+    pub wall_s: f64,
+    /// Ticks measured.
+    pub ticks: u64,
+    /// Deadline misses.
+    pub misses: u64,
+    /// Stalls found in it.
+    pub stalls: u64,
 }
 
 /// Facts about the machine and the run.
@@ -217,6 +338,14 @@ pub struct Machine {
     pub clocksource: String,
     /// The CPU time stolen by the hypervisor over the whole bench, %.
     pub steal_pct: Option<f64>,
+    /// The clock's resolution as measured: the median step between two consecutive
+    /// CLOCK_MONOTONIC reads, ns.
+    #[serde(default)]
+    pub clock_resolution_ns: u64,
+    /// Floors below this get the excess (stack − floor, µs) instead of a ratio:
+    /// `max(1 µs, 20 × clock_resolution_ns)`.
+    #[serde(default)]
+    pub ratio_floor_min_ns: u64,
     /// Host settings: RT throttling, isolated cores, clock source, governor, CONFIG_HZ,
     /// preemption model, steal time before and after.
     #[serde(default)]
@@ -246,6 +375,10 @@ pub struct RunSettings {
     pub controller_core: Option<usize>,
     /// Whether `--quick` was given.
     pub quick: bool,
+    /// Interleaved blocks per rate and wait (pair and stack alternate, each block
+    /// `1 / blocks` of the case's duration or ticks).
+    #[serde(default)]
+    pub blocks: u32,
     /// Wall time of the whole bench, s.
     pub wall_s: f64,
 }
@@ -265,8 +398,9 @@ fn find(cases: &[Case], kind: CaseKind, rate: Option<u32>, wait: WaitKind) -> Op
     cases.iter().find(|c| c.kind == kind && c.rate_hz == rate && c.wait == wait && c.error.is_none())
 }
 
-/// Fills in `ratios` and `targets` of every stack case from the floors measured beside it.
-pub fn add_ratios(cases: &mut [Case]) {
+/// Fills in `ratios` and `targets` of every stack case from the floors measured beside it;
+/// floors below `min_floor_ns` get the excess in µs instead of a ratio.
+pub fn add_ratios(cases: &mut [Case], min_floor_ns: u64) {
     let mut filled = Vec::new();
     for (i, c) in cases.iter().enumerate() {
         if c.kind != CaseKind::Stack || c.error.is_some() {
@@ -275,8 +409,27 @@ pub fn add_ratios(cases: &mut [Case]) {
         let transport = find(cases, CaseKind::Transport, None, c.wait).and_then(|f| f.roundtrip_ns);
         let hardware = find(cases, CaseKind::Hardware, None, c.wait).and_then(|f| f.roundtrip_ns);
         let timer = find(cases, CaseKind::Timer, c.rate_hz, c.wait);
-        let ratio = |s: Option<Percentiles>, f: Option<Percentiles>| Some(RatioSet::of(&s?, &f?));
+        let pair = find(cases, CaseKind::Pair, c.rate_hz, c.wait);
+        let ratio = |s: Option<Percentiles>, f: Option<Percentiles>| Some(RatioSet::of(&s?, &f?, min_floor_ns));
+        let misses_vs_pair = match (c.misses, pair.and_then(|p| p.misses)) {
+            (Some(s), Some(f)) => {
+                let pct = |m: u64, n: u64| if n == 0 { 0.0 } else { 100.0 * m as f64 / n as f64 };
+                let (stack_pct, pair_pct) = (pct(s, c.ticks), pct(f, pair.map_or(0, |p| p.ticks)));
+                Some(MissesVersus {
+                    stack: s,
+                    pair: f,
+                    stack_pct,
+                    pair_pct,
+                    excess_pct: stack_pct - pair_pct,
+                    ratio: (f >= MISS_RATIO_MIN).then(|| s as f64 / f as f64),
+                })
+            }
+            _ => None,
+        };
         let ratios = Ratios {
+            roundtrip_vs_pair: ratio(c.roundtrip_ns, pair.and_then(|p| p.roundtrip_ns)),
+            lateness_vs_pair: ratio(c.lateness_ns, pair.and_then(|p| p.lateness_ns)),
+            misses_vs_pair,
             roundtrip_vs_transport: ratio(c.roundtrip_ns, transport),
             roundtrip_vs_hardware: ratio(c.roundtrip_ns, hardware),
             lateness_vs_timer: ratio(c.lateness_ns, timer.and_then(|t| t.lateness_ns)),
@@ -293,14 +446,20 @@ pub fn add_ratios(cases: &mut [Case]) {
             ),
             _ => None,
         };
-        let miss_target = match (c.rate_hz, c.misses, timer.and_then(|t| t.misses)) {
-            (Some(r), Some(s), Some(f)) if r <= 10_000 => Some(s <= f),
+        let up_to_10k = c.rate_hz.is_some_and(|r| r <= 10_000);
+        let miss_target = match (c.misses, timer.and_then(|t| t.misses)) {
+            (Some(s), Some(f)) if up_to_10k => Some(s <= f),
             _ => None,
         };
         let targets = Targets {
             roundtrip_within_1_2x_transport_plus_compute: rt_target,
             lateness_within_1_1x_timer: late_target,
             misses_at_most_timer: miss_target,
+            misses_within_pair_plus_0_01pct: misses_vs_pair.filter(|_| up_to_10k).map(|m| m.excess_pct <= 0.01),
+            roundtrip_p99_within_1_2x_pair: match (c.roundtrip_ns, pair.and_then(|p| p.roundtrip_ns)) {
+                (Some(s), Some(f)) => Some(s.p99 as f64 <= 1.2 * f.p99 as f64),
+                _ => None,
+            },
         };
         filled.push((i, ratios, targets));
     }
@@ -320,10 +479,6 @@ fn us(ns: u64) -> String {
     } else {
         format!("{v:.2}")
     }
-}
-
-fn ratio(r: Option<f64>) -> String {
-    r.map_or_else(|| "-".to_string(), |v| if v >= 1000.0 { format!("{v:.0}") } else { format!("{v:.2}") })
 }
 
 fn yes_no(b: Option<bool>) -> &'static str {
@@ -404,14 +559,47 @@ pub fn table(report: &BenchReport) -> String {
             );
         }
     }
+    let stalled: Vec<&Case> =
+        report.cases.iter().filter(|c| c.stalls.as_ref().is_some_and(|v| !v.is_empty())).collect();
+    if !stalled.is_empty() {
+        let _ = writeln!(out);
+        let _ = writeln!(out, "stalls (gaps between wake-ups > 10 periods), apart from the percentiles");
+        for c in stalled {
+            let ev = c.stalls.as_deref().unwrap_or_default();
+            let worst = ev.iter().map(|e| e.duration_ms).fold(0.0f64, f64::max);
+            let total: f64 = ev.iter().map(|e| e.duration_ms).sum();
+            let first: Vec<String> = ev
+                .iter()
+                .take(4)
+                .map(|e| {
+                    format!("block {} tick {} at {:.1} ms for {:.2} ms", e.block, e.tick, e.start_ms, e.duration_ms)
+                })
+                .collect();
+            let _ = writeln!(
+                out,
+                "  {:<24} {:>4} stalls, {:.2} ms in all, worst {:.2} ms{}: {}{}",
+                c.label(),
+                ev.len() as u64 + c.stalls_dropped,
+                total,
+                worst,
+                if c.stalls_dropped > 0 { format!(" ({} not kept)", c.stalls_dropped) } else { String::new() },
+                first.join("; "),
+                if ev.len() > 4 { "; …" } else { "" }
+            );
+        }
+    }
     let stacks: Vec<&Case> = report.cases.iter().filter(|c| c.kind == CaseKind::Stack && c.ratios.is_some()).collect();
     if !stacks.is_empty() {
         let _ = writeln!(out);
-        let _ = writeln!(out, "stack / floor, side by side (targets are reported, not enforced)");
         let _ = writeln!(
             out,
-            "{:>6} {:<7} {:<22} {:>8} {:>8} {:>8}   target",
-            "rate", "wait", "ratio", "p50", "p99", "p99.9"
+            "stack against its floors, side by side: N.NN× = stack / floor; +N.NNµs = stack − floor where the floor is below {:.2} µs (ratio threshold); targets are reported, not enforced",
+            m.ratio_floor_min_ns as f64 / 1e3
+        );
+        let _ = writeln!(
+            out,
+            "{:>6} {:<7} {:<22} {:>11} {:>11} {:>11}   target",
+            "rate", "wait", "vs", "p50", "p99", "p99.9"
         );
         for c in stacks {
             let r = c.ratios.unwrap_or_default();
@@ -425,6 +613,12 @@ pub fn table(report: &BenchReport) -> String {
                 .map_or_else(|| "-".to_string(), |m| m.to_string());
             let stack_misses = c.misses.map_or_else(|| "-".to_string(), |m| m.to_string());
             let rows = [
+                (
+                    "roundtrip / pair",
+                    r.roundtrip_vs_pair,
+                    format!("roundtrip p99 ≤ 1.2×pair: {}", yes_no(t.roundtrip_p99_within_1_2x_pair)),
+                ),
+                ("lateness / pair", r.lateness_vs_pair, String::new()),
                 (
                     "roundtrip / transport",
                     r.roundtrip_vs_transport,
@@ -444,18 +638,34 @@ pub fn table(report: &BenchReport) -> String {
                     format!("misses ≤ timer's ({stack_misses} vs {timer_misses}): {}", yes_no(t.misses_at_most_timer)),
                 ),
             ];
+            let cell = |v: Option<Versus>| v.map_or_else(|| "-".to_string(), |v| v.show());
             for (i, (name, set, target)) in rows.iter().enumerate() {
-                let s = set.unwrap_or_default();
                 let _ = writeln!(
                     out,
-                    "{:>6} {:<7} {:<22} {:>8} {:>8} {:>8}   {}",
+                    "{:>6} {:<7} {:<22} {:>11} {:>11} {:>11}   {}",
                     if i == 0 { rate.as_str() } else { "" },
                     if i == 0 { c.wait.as_str() } else { "" },
                     name,
-                    ratio(s.p50),
-                    ratio(s.p99),
-                    ratio(s.p999),
+                    cell(set.map(|s| s.p50)),
+                    cell(set.map(|s| s.p99)),
+                    cell(set.map(|s| s.p999)),
                     target
+                );
+            }
+            if let Some(mv) = r.misses_vs_pair {
+                let _ = writeln!(
+                    out,
+                    "{:>6} {:<7} {:<22} stack {} ({:.3} %) vs pair {} ({:.3} %): {:+.3} % of ticks{}   misses ≤ pair + 0.01 %: {}",
+                    "",
+                    "",
+                    "misses / pair",
+                    mv.stack,
+                    mv.stack_pct,
+                    mv.pair,
+                    mv.pair_pct,
+                    mv.excess_pct,
+                    mv.ratio.map_or_else(String::new, |x| format!(", {x:.2}×")),
+                    yes_no(t.misses_within_pair_plus_0_01pct)
                 );
             }
         }
@@ -498,15 +708,33 @@ mod tests {
         let mut timer = Case::new(CaseKind::Timer, Some(1000), WaitKind::Spin);
         timer.lateness_ns = Some(p(50));
         timer.misses = Some(0);
-        let mut cases = vec![transport, other, timer, stack];
-        add_ratios(&mut cases);
-        let r = cases[3].ratios.unwrap();
-        assert_eq!(r.roundtrip_vs_transport.unwrap().p50, Some(1.1));
-        assert_eq!(r.lateness_vs_timer.unwrap().p99, Some(2.0));
+        let mut pair = Case::new(CaseKind::Pair, Some(1000), WaitKind::Spin);
+        pair.ticks = 200;
+        pair.roundtrip_ns = Some(p(1000));
+        pair.lateness_ns = Some(p(20));
+        pair.set_misses(20);
+        let mut cases = vec![transport, other, timer, pair, stack];
+        add_ratios(&mut cases, 1000);
+        let r = cases[4].ratios.unwrap();
+        assert_eq!(r.roundtrip_vs_transport.unwrap().p50.ratio, Some(1.1));
+        assert_eq!(r.roundtrip_vs_pair.unwrap().p99.ratio, Some(1.1));
+        // Timer and pair lateness floors are below 1 µs: the excess, not a ratio.
+        let late = r.lateness_vs_timer.unwrap().p99;
+        assert_eq!((late.ratio, late.excess_us), (None, Some(0.15)));
+        let late = r.lateness_vs_pair.unwrap().p50;
+        assert_eq!((late.ratio, late.excess_us), (None, Some(0.08)));
         assert!(r.roundtrip_vs_hardware.is_none());
-        let t = cases[3].targets.unwrap();
+        let m = r.misses_vs_pair.unwrap();
+        assert_eq!((m.stack, m.pair, m.stack_pct, m.pair_pct), (1, 20, 1.0, 10.0));
+        assert_eq!(m.excess_pct, -9.0);
+        assert_eq!(m.ratio, Some(0.05));
+        let t = cases[4].targets.unwrap();
         assert_eq!(t.roundtrip_within_1_2x_transport_plus_compute, Some(true));
         assert_eq!(t.lateness_within_1_1x_timer, Some(false));
         assert_eq!(t.misses_at_most_timer, Some(false));
+        assert_eq!(t.misses_within_pair_plus_0_01pct, Some(true));
+        assert_eq!(t.roundtrip_p99_within_1_2x_pair, Some(true));
+        assert_eq!(ratio_floor_min_ns(20), 1000);
+        assert_eq!(ratio_floor_min_ns(80), 1600);
     }
 }

@@ -15,7 +15,10 @@ use serde::Deserialize;
 use shared_types::rt::{now_ns, WaitKind};
 
 use super::floors::{ticks_at, unique_name};
-use super::report::{Case, CaseKind, Percentiles};
+use hdrhistogram::Histogram;
+
+use super::report::{new_histogram, Case, CaseKind, Percentiles};
+use super::stalls::{StallEvent, StallWatch};
 use super::Amount;
 
 /// Where and how to run the stack.
@@ -140,44 +143,95 @@ fn derived_scenario(table: &toml::Table, rate_hz: u32, secs: f64, deadline_ns: u
     toml::to_string(&t).map(|s| (s, dropped)).map_err(|e| format!("cannot write the derived scenario: {e}"))
 }
 
-/// Runs the stack at `rate_hz` with `wait` for `amount` and reads its summary.json.
-pub fn run_case(plan: &StackPlan, rate_hz: u32, wait: WaitKind, amount: Amount, deadline_ns: u64) -> Case {
-    let mut case = Case::new(CaseKind::Stack, Some(rate_hz), wait);
-    case.deadline_ns = Some(deadline_ns);
-    if let Err(e) = run_into(plan, rate_hz, wait, amount, deadline_ns, &mut case) {
-        case.error = Some(e);
-    }
-    case
+/// The per-tick figures of one stack run, read back from its trace.csv: what lets blocks of
+/// the stack be merged, and stalls be found, exactly as for the pair.
+pub struct TraceStats {
+    /// State sent → torque received, ns, for every tick with a torque.
+    pub roundtrip: Histogram<u64>,
+    /// Wake-up − due time, ns, every tick.
+    pub lateness: Histogram<u64>,
+    /// Law step, ns, for every tick with a torque.
+    pub compute: Histogram<u64>,
+    /// Stalls found in the lateness sequence.
+    pub stalls: Vec<StallEvent>,
+    /// Stalls not kept.
+    pub stalls_dropped: u64,
 }
 
-fn run_into(
+/// Runs the stack at `rate_hz` with `wait` for `amount` as block `index` and reads its
+/// summary.json (into the case) and trace.csv (into the [`TraceStats`]).
+pub fn run_block(
     plan: &StackPlan,
     rate_hz: u32,
     wait: WaitKind,
     amount: Amount,
     deadline_ns: u64,
-    case: &mut Case,
-) -> Result<(), String> {
+    index: u32,
+) -> (Case, Option<TraceStats>) {
+    let mut case = Case::new(CaseKind::Stack, Some(rate_hz), wait);
+    case.deadline_ns = Some(deadline_ns);
     let name = unique_name();
     let tmp = std::env::temp_dir().join(format!("tsm-rt-{name}"));
     let _ = std::fs::remove_dir_all(&tmp);
-    std::fs::create_dir_all(&tmp).map_err(|e| format!("cannot create {}: {e}", tmp.display()))?;
-    let result = run_in(plan, rate_hz, wait, amount, deadline_ns, case, &name, &tmp);
+    if let Err(e) = std::fs::create_dir_all(&tmp) {
+        case.error = Some(format!("cannot create {}: {e}", tmp.display()));
+        return (case, None);
+    }
+    let block = Block { rate_hz, wait, amount, deadline_ns, index };
+    let result = run_in(plan, &block, &mut case, &name, &tmp);
     let _ = std::fs::remove_dir_all(&tmp);
-    result
+    match result {
+        Ok(t) => (case, Some(t)),
+        Err(e) => {
+            case.error = Some(e);
+            (case, None)
+        }
+    }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn run_in(
-    plan: &StackPlan,
+/// What one stack block runs.
+struct Block {
     rate_hz: u32,
     wait: WaitKind,
     amount: Amount,
     deadline_ns: u64,
-    case: &mut Case,
-    name: &str,
-    tmp: &Path,
-) -> Result<(), String> {
+    index: u32,
+}
+
+/// Reads trace.csv of a run at `rate_hz` of an arm of `dof` joints.
+fn read_trace(path: &Path, dof: usize, rate_hz: u32, index: u32) -> Result<TraceStats, String> {
+    shared_types::with_dof!(dof, N => read_trace_n::<N>(path, rate_hz, index),
+        else Err(format!("{dof} joints: not built for this DOF")))
+}
+
+fn read_trace_n<const N: usize>(path: &Path, rate_hz: u32, index: u32) -> Result<TraceStats, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let dt = 1.0 / f64::from(rate_hz);
+    let mut stats = TraceStats {
+        roundtrip: new_histogram(),
+        lateness: new_histogram(),
+        compute: new_histogram(),
+        stalls: Vec::new(),
+        stalls_dropped: 0,
+    };
+    let mut watch = StallWatch::new(super::floors::period_ns(rate_hz), index);
+    for (i, line) in text.lines().enumerate().skip(1) {
+        let row = crate::output::trace::parse_row::<N>(line, dt, true)
+            .map_err(|e| format!("{} line {}: {e}", path.display(), i + 1))?;
+        let Some(x) = row.run else { return Err(format!("{} line {}: no run columns", path.display(), i + 1)) };
+        stats.lateness.saturating_record(x.lateness_ns);
+        watch.observe(row.tick, x.lateness_ns);
+        if x.roundtrip_ns > 0 {
+            stats.roundtrip.saturating_record(x.roundtrip_ns);
+            stats.compute.saturating_record(x.compute_ns.max(1));
+        }
+    }
+    (stats.stalls, stats.stalls_dropped) = watch.finish();
+    Ok(stats)
+}
+
+fn run_in(plan: &StackPlan, block: &Block, case: &mut Case, name: &str, tmp: &Path) -> Result<TraceStats, String> {
+    let Block { rate_hz, wait, amount, deadline_ns, index } = *block;
     let secs = seconds(amount, rate_hz);
     let (text, dropped) = derived_scenario(&plan.table, rate_hz, secs, deadline_ns)?;
     // Kept beside bench.json, so that the command in an error can be run again by hand.
@@ -272,7 +326,7 @@ fn run_in(
         Err(e) => return Err(format!("`{shown}` wrote no {}: {e}", summary_path.display())),
     };
     // Keep the summary beside bench.json (the trace of every case would be large).
-    let kept = plan.keep_dir.join(format!("{rate_hz}hz-{wait}.summary.json"));
+    let kept = plan.keep_dir.join(format!("{rate_hz}hz-{wait}-block{index}.summary.json"));
     let _ = std::fs::write(&kept, &text);
     let summary: StackSummary = serde_json::from_str(&text)
         .map_err(|e| format!("{}: not the expected summary: {e}", summary_path.display()))?;
@@ -308,7 +362,7 @@ fn run_in(
     if !notes.is_empty() {
         case.note = Some(notes.join("; "));
     }
-    Ok(())
+    read_trace(&out.join("trace.csv"), plan.dof, rate_hz, index)
 }
 
 #[cfg(test)]

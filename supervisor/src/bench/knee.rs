@@ -1,0 +1,428 @@
+//! `supervisor bench --find-max-rate`: the knee. Per wait strategy the rate is raised along a
+//! ladder (1, 2, 4, … 128 kHz, or `--rates`) and, at each rate, the paced pair and the stack
+//! run interleaved in blocks ([`super::interleaved`]). A rate is sustainable
+//!
+//! * for the **pair** when its misses are at most [`MISS_MARGIN_PCT`] % of its ticks;
+//! * for the **stack** when the pair sustains it and the stack's misses exceed the pair's by
+//!   at most [`MISS_MARGIN_PCT`] % of ticks (so the stack's highest rate is never above the
+//!   pair's).
+//!
+//! Once the stack fails, the ladder goes on with the pair alone until the pair fails too;
+//! then [`BISECT_STEPS`] bisections between the last sustained and the first failed rate
+//! sharpen each knee. The highest sustainable rate of a side is the highest sustained rate
+//! below its lowest failed one. Writes `DIR/max_rate.json` ([`MaxRateReport`]) and
+//! `DIR/figures/max_rate.png`, and prints a table.
+
+use std::process::ExitCode;
+
+use serde::{Deserialize, Serialize};
+use shared_types::rt::{now_ns, WaitKind};
+use shared_types::Exit;
+
+use super::machine::{self, HostFacts};
+use super::report::Case;
+use super::{deadline_ns, interleaved, stack, Amount, Plan, Point, StackSide};
+
+/// The stack may miss at most this many percentage points of ticks more than the pair.
+pub const MISS_MARGIN_PCT: f64 = 0.01;
+/// The default ladder: 1 kHz doubled up to 128 kHz.
+pub const LADDER_HZ: [u32; 8] = [1000, 2000, 4000, 8000, 16_000, 32_000, 64_000, 128_000];
+/// Bisections between the last sustained and the first failed rate, per side.
+pub const BISECT_STEPS: u32 = 2;
+/// Bisection stops when the two rates are this close, Hz.
+pub const BISECT_RESOLUTION_HZ: u32 = 100;
+/// Default seconds per kind per rate, at least.
+pub const DEFAULT_RATE_SECONDS: f64 = 2.0;
+/// Without `--rate-duration`, each rate runs at least this many ticks per kind, so that a
+/// single miss is within [`MISS_MARGIN_PCT`] (1 in 10 000 is 0.01 %).
+pub const DEFAULT_MIN_TICKS: u64 = 10_000;
+
+/// One rate tried.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Step {
+    /// Rate, Hz.
+    pub rate_hz: u32,
+    /// The deadline both sides were judged by, ns after the tick was due.
+    pub deadline_ns: u64,
+    /// Ticks of the pair (all blocks).
+    pub pair_ticks: u64,
+    /// The pair's misses.
+    pub pair_misses: u64,
+    /// The pair's misses, % of its ticks.
+    pub pair_miss_pct: f64,
+    /// The pair's stalls (gaps > 10 periods).
+    pub pair_stalls: u64,
+    /// The pair's round-trip p99, ns.
+    pub pair_roundtrip_p99_ns: Option<u64>,
+    /// Whether the pair sustains the rate (`pair_miss_pct ≤ 0.01`).
+    pub pair_ok: bool,
+    /// Ticks of the stack (null where the stack was not run: above its knee).
+    pub stack_ticks: Option<u64>,
+    /// The stack's misses.
+    pub stack_misses: Option<u64>,
+    /// The stack's misses, % of its ticks.
+    pub stack_miss_pct: Option<f64>,
+    /// The stack's stalls.
+    pub stack_stalls: Option<u64>,
+    /// The stack's round-trip p99, ns.
+    pub stack_roundtrip_p99_ns: Option<u64>,
+    /// `stack_miss_pct − pair_miss_pct`, percentage points.
+    pub excess_pct: Option<f64>,
+    /// Whether the stack sustains the rate (`pair_ok` and `excess_pct ≤ 0.01`).
+    pub stack_ok: Option<bool>,
+    /// Why a side could not be measured.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+}
+
+/// The knee of one wait strategy.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WaitKnee {
+    /// The wait strategy.
+    pub wait: WaitKind,
+    /// The highest rate the stack sustains (null: not even the lowest tried).
+    pub stack_max_rate_hz: Option<u32>,
+    /// The lowest rate the stack failed at (null: it sustained every rate tried).
+    pub stack_first_failed_hz: Option<u32>,
+    /// The highest rate the pair sustains.
+    pub pair_max_rate_hz: Option<u32>,
+    /// The lowest rate the pair failed at.
+    pub pair_first_failed_hz: Option<u32>,
+    /// Every rate tried, by rate.
+    pub steps: Vec<Step>,
+}
+
+/// `max_rate.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MaxRateReport {
+    /// How a rate is judged.
+    pub criterion: String,
+    /// [`MISS_MARGIN_PCT`].
+    pub margin_pct: f64,
+    /// Seconds per kind per rate (`null`: the default, max(2 s, 10 000 ticks)).
+    pub rate_duration_s: Option<f64>,
+    /// Interleaved blocks per rate.
+    pub blocks: u32,
+    /// The scenario the stack ran.
+    pub scenario: String,
+    /// Cores this process may use.
+    pub cores: usize,
+    /// `uname -r`.
+    pub kernel: String,
+    /// /proc/loadavg at the start and at the end.
+    pub loadavg: [Option<String>; 2],
+    /// Host settings (RT throttling, isolated cores, …).
+    pub host: HostFacts,
+    /// Per wait strategy.
+    pub waits: Vec<WaitKnee>,
+    /// Wall time, s.
+    pub wall_s: f64,
+}
+
+fn loadavg() -> Option<String> {
+    std::fs::read_to_string("/proc/loadavg").ok().map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+}
+
+/// Rounding slack of the percentage comparisons.
+const PCT_EPSILON: f64 = 1e-9;
+
+/// The amount per kind at `rate_hz`.
+fn amount_at(rate_hz: u32, given: Option<f64>) -> Amount {
+    Amount::Duration(given.unwrap_or_else(|| DEFAULT_RATE_SECONDS.max(DEFAULT_MIN_TICKS as f64 / f64::from(rate_hz))))
+}
+
+fn pct(m: u64, n: u64) -> f64 {
+    if n == 0 {
+        100.0
+    } else {
+        100.0 * m as f64 / n as f64
+    }
+}
+
+/// Measures one rate; with `with_stack` false the pair alone.
+fn step(plan: &Plan, side: &StackSide<'_>, wait: WaitKind, rate_hz: u32, given: Option<f64>, start: u64) -> Step {
+    let deadline = deadline_ns(rate_hz, plan.scenario.realtime.deadline_us);
+    let (pair, stack) =
+        interleaved(plan, side, Point { rate_hz, wait, deadline_ns: deadline }, amount_at(rate_hz, given), start);
+    judge(rate_hz, deadline, &pair, stack.as_ref())
+}
+
+/// A step from the pair's and the stack's cases.
+pub fn judge(rate_hz: u32, deadline_ns: u64, pair: &Case, stack: Option<&Case>) -> Step {
+    let mut errors = Vec::new();
+    if let Some(e) = &pair.error {
+        errors.push(format!("pair: {e}"));
+    }
+    let pair_misses = pair.misses.unwrap_or(pair.ticks);
+    let pair_miss_pct = pct(pair_misses, pair.ticks);
+    let pair_ok = pair.error.is_none() && pair_miss_pct <= MISS_MARGIN_PCT + PCT_EPSILON;
+    let stalls = |c: &Case| c.stalls.as_ref().map_or(0, |v| v.len() as u64) + c.stalls_dropped;
+    let mut s = Step {
+        rate_hz,
+        deadline_ns,
+        pair_ticks: pair.ticks,
+        pair_misses,
+        pair_miss_pct,
+        pair_stalls: stalls(pair),
+        pair_roundtrip_p99_ns: pair.roundtrip_ns.map(|p| p.p99),
+        pair_ok,
+        stack_ticks: None,
+        stack_misses: None,
+        stack_miss_pct: None,
+        stack_stalls: None,
+        stack_roundtrip_p99_ns: None,
+        excess_pct: None,
+        stack_ok: None,
+        error: None,
+    };
+    if let Some(c) = stack {
+        match &c.error {
+            Some(e) => {
+                errors.push(format!("stack: {e}"));
+                s.stack_ok = Some(false);
+            }
+            None => {
+                let m = c.misses.unwrap_or(c.ticks);
+                let p = pct(m, c.ticks);
+                let excess = p - pair_miss_pct;
+                s.stack_ticks = Some(c.ticks);
+                s.stack_misses = Some(m);
+                s.stack_miss_pct = Some(p);
+                s.stack_stalls = Some(stalls(c));
+                s.stack_roundtrip_p99_ns = c.roundtrip_ns.map(|p| p.p99);
+                s.excess_pct = Some(excess);
+                s.stack_ok = Some(pair_ok && excess <= MISS_MARGIN_PCT + PCT_EPSILON);
+            }
+        }
+    }
+    if !errors.is_empty() {
+        s.error = Some(errors.join("; "));
+    }
+    s
+}
+
+/// The highest rate with `ok` below the lowest rate with `!ok` (rates with no verdict are
+/// ignored), and that lowest failed rate.
+pub fn knee(steps: &[Step], ok: impl Fn(&Step) -> Option<bool>) -> (Option<u32>, Option<u32>) {
+    let failed = steps.iter().filter(|s| ok(s) == Some(false)).map(|s| s.rate_hz).min();
+    let max =
+        steps.iter().filter(|s| ok(s) == Some(true) && failed.is_none_or(|f| s.rate_hz < f)).map(|s| s.rate_hz).max();
+    (max, failed)
+}
+
+fn search(plan: &Plan, side: &StackSide<'_>, wait: WaitKind, start: u64) -> WaitKnee {
+    let given = plan.rate_duration_given;
+    let ladder: Vec<u32> = if plan.rates_given {
+        let mut r = plan.rates.clone();
+        r.sort_unstable();
+        r
+    } else {
+        LADDER_HZ.to_vec()
+    };
+    let mut steps: Vec<Step> = Vec::new();
+    let pair_only = StackSide::None;
+    for &rate in &ladder {
+        let stack_failed = knee(&steps, |s| s.stack_ok).1.is_some();
+        let s = step(plan, if stack_failed { &pair_only } else { side }, wait, rate, given, start);
+        let pair_failed = !s.pair_ok;
+        steps.push(s);
+        if pair_failed {
+            break;
+        }
+    }
+    // Sharpen each knee: the stack's (with the stack), then the pair's (the pair alone).
+    for stack_side in [true, false] {
+        for _ in 0..BISECT_STEPS {
+            let (ok, failed) =
+                if stack_side { knee(&steps, |s| s.stack_ok) } else { knee(&steps, |s| Some(s.pair_ok)) };
+            let (Some(lo), Some(hi)) = (ok, failed) else { break };
+            let mid = ((lo / 2 + hi / 2) / BISECT_RESOLUTION_HZ) * BISECT_RESOLUTION_HZ;
+            if mid <= lo || mid >= hi || hi - lo <= BISECT_RESOLUTION_HZ {
+                break;
+            }
+            let s = step(plan, if stack_side { side } else { &pair_only }, wait, mid, given, start);
+            steps.push(s);
+        }
+    }
+    steps.sort_by_key(|s| s.rate_hz);
+    let (stack_max_rate_hz, stack_first_failed_hz) = knee(&steps, |s| s.stack_ok);
+    let (pair_max_rate_hz, pair_first_failed_hz) = knee(&steps, |s| Some(s.pair_ok));
+    WaitKnee { wait, stack_max_rate_hz, stack_first_failed_hz, pair_max_rate_hz, pair_first_failed_hz, steps }
+}
+
+fn hz(r: Option<u32>) -> String {
+    r.map_or_else(|| "none".to_string(), |r| format!("{r} Hz"))
+}
+
+/// The table printed to stdout.
+pub fn table(r: &MaxRateReport) -> String {
+    use std::fmt::Write as _;
+    let mut out = String::new();
+    let _ = writeln!(out, "{}", r.host.line());
+    let _ = writeln!(
+        out,
+        "load average {} at the start, {} at the end",
+        r.loadavg[0].as_deref().unwrap_or("?"),
+        r.loadavg[1].as_deref().unwrap_or("?")
+    );
+    let _ = writeln!(out, "criterion: {}", r.criterion);
+    let _ = writeln!(
+        out,
+        "{:<7} {:>7} {:>20} {:>20} {:>9} {:>6} {:>6} {:>8} {:>8}",
+        "wait", "rate", "pair misses", "stack misses", "excess %", "pair", "stack", "stalls P", "stalls S"
+    );
+    for w in &r.waits {
+        for s in &w.steps {
+            let stack = match (s.stack_misses, s.stack_ticks) {
+                (Some(m), Some(n)) => format!("{m}/{n} ({:.3} %)", pct(m, n)),
+                _ => "-".into(),
+            };
+            let verdict = |b: Option<bool>| match b {
+                Some(true) => "ok",
+                Some(false) => "FAIL",
+                None => "-",
+            };
+            let _ = writeln!(
+                out,
+                "{:<7} {:>7} {:>20} {:>20} {:>9} {:>6} {:>6} {:>8} {:>8}{}",
+                w.wait.as_str(),
+                s.rate_hz,
+                format!("{}/{} ({:.3} %)", s.pair_misses, s.pair_ticks, s.pair_miss_pct),
+                stack,
+                s.excess_pct.map_or_else(|| "-".into(), |e| format!("{e:+.3}")),
+                verdict(Some(s.pair_ok)),
+                verdict(s.stack_ok),
+                s.pair_stalls,
+                s.stack_stalls.map_or_else(|| "-".into(), |n| n.to_string()),
+                s.error.as_ref().map_or_else(String::new, |e| format!("  error: {}", e.lines().next().unwrap_or("")))
+            );
+        }
+        let _ = writeln!(
+            out,
+            "{}: the stack sustains up to {} (fails at {}), the pair up to {} (fails at {})",
+            w.wait,
+            hz(w.stack_max_rate_hz),
+            hz(w.stack_first_failed_hz),
+            hz(w.pair_max_rate_hz),
+            hz(w.pair_first_failed_hz)
+        );
+    }
+    out
+}
+
+/// Runs `supervisor bench --find-max-rate`.
+pub(crate) fn run(plan: &Plan) -> ExitCode {
+    let started = now_ns();
+    if let Err(e) = std::fs::create_dir_all(&plan.out) {
+        eprintln!("error: {}: {e}", plan.out.display());
+        return ExitCode::from(Exit::Usage);
+    }
+    let load_start = loadavg();
+    let mut host = HostFacts::read();
+    let sp = if plan.no_stack {
+        None
+    } else {
+        match super::stack_plan(plan) {
+            Ok(sp) => Some((stack::probe(&sp.exe), sp)),
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(Exit::Usage);
+            }
+        }
+    };
+    let side = match &sp {
+        None => StackSide::None,
+        Some((Err(why), _)) => StackSide::Unavailable(why.clone()),
+        Some((Ok(()), sp)) => StackSide::Run(sp),
+    };
+    let waits = if plan.waits_given { plan.waits.clone() } else { vec![WaitKind::Spin, WaitKind::Hybrid] };
+    let waits: Vec<WaitKnee> = waits.iter().map(|&w| search(plan, &side, w, started)).collect();
+    host.finish();
+    let report = MaxRateReport {
+        criterion: format!(
+            "pair: misses ≤ {MISS_MARGIN_PCT} % of ticks; stack: the pair sustains the rate and the stack's misses ≤ the pair's + {MISS_MARGIN_PCT} % of ticks"
+        ),
+        margin_pct: MISS_MARGIN_PCT,
+        rate_duration_s: plan.rate_duration_given,
+        blocks: plan.blocks,
+        scenario: plan.scenario_path.display().to_string(),
+        cores: shared_types::rt::core_count(),
+        kernel: machine::kernel(),
+        loadavg: [load_start, loadavg()],
+        host,
+        waits,
+        wall_s: (now_ns() - started) as f64 * 1e-9,
+    };
+    let json = plan.out.join("max_rate.json");
+    let text = match serde_json::to_string_pretty(&report) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("error: {}: {e}", json.display());
+            return ExitCode::from(Exit::Fault);
+        }
+    };
+    if let Err(e) = std::fs::write(&json, text + "\n") {
+        eprintln!("error: {}: {e}", json.display());
+        return ExitCode::from(Exit::Fault);
+    }
+    let mut failed = report.waits.iter().flat_map(|w| &w.steps).any(|s| s.error.is_some());
+    if !plan.no_figures {
+        if let Err(e) = super::plots::max_rate(&plan.out.join("figures").join("max_rate.png"), &report) {
+            eprintln!("error: figures: {e}");
+            failed = true;
+        }
+    }
+    print!("{}", table(&report));
+    println!("wrote {}", json.display());
+    if failed {
+        eprintln!("bench: some rates could not be measured; see their `error` in max_rate.json");
+        ExitCode::from(Exit::Fault)
+    } else {
+        ExitCode::SUCCESS
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn s(rate_hz: u32, pair_ok: bool, stack_ok: Option<bool>) -> Step {
+        let mut pair = Case::new(super::super::report::CaseKind::Pair, Some(rate_hz), WaitKind::Spin);
+        pair.ticks = 10_000;
+        pair.set_misses(if pair_ok { 1 } else { 2 });
+        let mut st = judge(rate_hz, 1, &pair, None);
+        st.stack_ok = stack_ok;
+        st
+    }
+
+    #[test]
+    fn the_knee_is_below_the_first_failure() {
+        let steps =
+            [s(1000, true, Some(true)), s(2000, true, Some(false)), s(4000, true, Some(true)), s(8000, false, None)];
+        assert_eq!(knee(&steps, |s| s.stack_ok), (Some(1000), Some(2000)));
+        assert_eq!(knee(&steps, |s| Some(s.pair_ok)), (Some(4000), Some(8000)));
+        assert_eq!(knee(&steps[..1], |s| s.stack_ok), (Some(1000), None));
+        assert_eq!(knee(&[s(1000, false, Some(false))], |s| s.stack_ok), (None, Some(1000)));
+    }
+
+    #[test]
+    fn a_step_judges_the_stack_against_the_pair() {
+        use super::super::report::CaseKind;
+        let mut pair = Case::new(CaseKind::Pair, Some(1000), WaitKind::Spin);
+        pair.ticks = 10_000;
+        pair.set_misses(1); // 0.01 %: sustained
+        let mut stack = Case::new(CaseKind::Stack, Some(1000), WaitKind::Spin);
+        stack.ticks = 10_000;
+        stack.set_misses(2); // 0.02 %: 0.01 points more, still within
+        let st = judge(1000, 995_000, &pair, Some(&stack));
+        assert!(st.pair_ok);
+        assert_eq!(st.stack_ok, Some(true));
+        stack.set_misses(3);
+        assert_eq!(judge(1000, 995_000, &pair, Some(&stack)).stack_ok, Some(false));
+        pair.set_misses(2);
+        stack.set_misses(2);
+        let st = judge(1000, 995_000, &pair, Some(&stack));
+        assert!(!st.pair_ok);
+        assert_eq!(st.stack_ok, Some(false), "never sustained where the pair is not");
+    }
+}

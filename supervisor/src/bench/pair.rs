@@ -1,0 +1,261 @@
+//! The miss floor, **the paced pair**: two processes with the stack's pinning, scheduling,
+//! wait strategy, rate and deadline, and nothing else.
+//!
+//! The measuring side (a thread of the bench, pinned and scheduled like `plant-proc`) waits
+//! for the absolute schedule `t0 + k·h` as the plant does, sends the scenario arm's
+//! `StateSample<N>` and polls for the `TorqueSample<N>` answering it until the stack's deadline
+//! `t0 + k·h + deadline`; a torque that has not arrived by then is a miss. The peer (a
+//! `bench-peer --kind pair` process, pinned like `controller-proc`) answers every state at
+//! once and, with `hybrid` and `sleep`, naps until shortly before the next tick as
+//! `controller-proc` does. No law, no plant step, no records, no supervisor: what is left is
+//! what this machine does to two processes on this schedule.
+//!
+//! The hot loop allocates nothing (histograms and the stall list are made before it), takes
+//! no lock of ours and logs nothing.
+
+use std::time::Duration;
+
+use hdrhistogram::Histogram;
+use shared_types::ipc::{StateSample, TorqueSample, STATE_LAST};
+use shared_types::rt::{now_ns, WaitKind, WaitStrategy};
+use shared_types::stack::create_node;
+
+use super::floors::{
+    on_plant_thread, period_ns, transport_services, unique_name, FloorConfig, IdleWatch, Peer, HANDSHAKE_TIMEOUT_NS,
+    WARMUP_ROUND_TRIPS,
+};
+use super::report::new_histogram;
+use super::stalls::{StallEvent, StallWatch};
+use super::{PeerArgs, PeerKind};
+
+/// What one block of the pair measured.
+pub struct PairBlock {
+    /// State sent → torque received, ns, for every tick answered in time.
+    pub roundtrip: Histogram<u64>,
+    /// Wake-up − due time, ns, every tick.
+    pub lateness: Histogram<u64>,
+    /// Ticks run.
+    pub ticks: u64,
+    /// Ticks whose torque had not arrived by the deadline.
+    pub misses: u64,
+    /// Stalls found.
+    pub stalls: Vec<StallEvent>,
+    /// Stalls not kept.
+    pub stalls_dropped: u64,
+    /// Scheduler facts of both sides: `{"ping": .., "pong": ..}`.
+    pub rt: serde_json::Value,
+    /// Bytes of the state and torque samples.
+    pub sample_bytes: [usize; 2],
+}
+
+/// Runs one block of `ticks` ticks at `rate_hz` with `wait`, judged by `deadline_ns`.
+pub fn block(
+    cfg: &FloorConfig,
+    rate_hz: u32,
+    wait: WaitKind,
+    ticks: u64,
+    deadline_ns: u64,
+    index: u32,
+) -> Result<PairBlock, String> {
+    shared_types::with_dof!(cfg.dof, N => block_n::<N>(cfg, rate_hz, wait, ticks, deadline_ns, index),
+        else Err(format!("{} joints: not built for this DOF", cfg.dof)))
+}
+
+/// The measuring loop's result before the peer is collected.
+struct Measured {
+    roundtrip: Histogram<u64>,
+    lateness: Histogram<u64>,
+    misses: u64,
+    stalls: (Vec<StallEvent>, u64),
+}
+
+fn block_n<const N: usize>(
+    cfg: &FloorConfig,
+    rate_hz: u32,
+    wait: WaitKind,
+    ticks: u64,
+    deadline_ns: u64,
+    index: u32,
+) -> Result<PairBlock, String> {
+    let channel = unique_name();
+    let period = period_ns(rate_hz);
+    let strategy = cfg.strategy(wait);
+    // Started from this (unpinned) thread: a child inherits the affinity of its parent thread.
+    let mut peer = Peer::spawn_paced(cfg, PeerKind::Pair, &channel, wait, Some(period))?;
+    let result = on_plant_thread(cfg, || -> Result<Measured, String> {
+        let node = create_node(&channel, "ping").map_err(|e| e.to_string())?;
+        let (state, torque) = transport_services::<N>(&node, &channel, true)?;
+        let publisher = state.publisher_builder().create().map_err(|e| format!("ping publisher: {e:?}"))?;
+        let subscriber = torque.subscriber_builder().create().map_err(|e| format!("pong subscriber: {e:?}"))?;
+        let peer = &mut peer;
+
+        // Handshake, then warm-up round trips unpaced (`t_ideal_ns = 0`: the peer does not
+        // nap after them), so that the first tick does not map segments.
+        let mut seq = 0u64;
+        let start = now_ns();
+        let mut warm = 0u64;
+        while warm < WARMUP_ROUND_TRIPS {
+            seq += 1;
+            publisher
+                .send_copy(StateSample { seq, t_sent_ns: now_ns(), ..StateSample::<N>::default() })
+                .map_err(|e| format!("send state: {e:?}"))?;
+            let sent = now_ns();
+            let answered = loop {
+                match subscriber.receive().map_err(|e| format!("receive torque: {e:?}"))? {
+                    Some(s) if s.state_seq == seq => break true,
+                    Some(_) => {}
+                    None if now_ns() - sent > 1_000_000 => break false,
+                    None => std::hint::spin_loop(),
+                }
+            };
+            if answered {
+                warm += 1;
+                continue;
+            }
+            if let Some(e) = peer.exited() {
+                return Err(e);
+            }
+            if now_ns() - start > HANDSHAKE_TIMEOUT_NS {
+                return Err("the pair's peer did not answer within 15 s".into());
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+
+        let mut roundtrip = new_histogram();
+        let mut lateness = new_histogram();
+        let mut stalls = StallWatch::new(period, index);
+        let mut misses = 0u64;
+        // Start 2 ms ahead, so that the first wait is a real one (as the timer floor does).
+        let t0 = now_ns() + 2_000_000;
+        for k in 0..ticks {
+            let due = t0 + k * period;
+            let woke = strategy.wait_until(due);
+            let late = woke.saturating_sub(due);
+            lateness.saturating_record(late);
+            stalls.observe(k, late);
+            seq += 1;
+            let t_sent = now_ns();
+            publisher
+                .send_copy(StateSample {
+                    tick: k,
+                    seq,
+                    t_ideal_ns: due,
+                    t_sent_ns: t_sent,
+                    ..StateSample::<N>::default()
+                })
+                .map_err(|e| format!("send state: {e:?}"))?;
+            let deadline = due + deadline_ns;
+            let mut answered = None;
+            loop {
+                match subscriber.receive() {
+                    Ok(Some(s)) => {
+                        if s.state_seq == seq {
+                            answered = Some(now_ns());
+                            break;
+                        }
+                    }
+                    Ok(None) => {
+                        if now_ns() >= deadline {
+                            break;
+                        }
+                        strategy.between_polls();
+                    }
+                    Err(e) => return Err(format!("receive torque: {e:?}")),
+                }
+            }
+            match answered {
+                Some(t) => {
+                    roundtrip.saturating_record(t - t_sent);
+                }
+                None => misses += 1,
+            }
+        }
+        publisher
+            .send_copy(StateSample { flags: STATE_LAST, ..StateSample::<N>::default() })
+            .map_err(|e| format!("send stop: {e:?}"))?;
+        if let Some(e) = peer.exited() {
+            return Err(format!("the pair's peer died during the block: {e}"));
+        }
+        Ok(Measured { roundtrip, lateness, misses, stalls: stalls.finish() })
+    });
+    let (measured, ping) = match result {
+        Ok((Ok(m), facts)) => (m, facts),
+        Ok((Err(e), _)) | Err(e) => return Err(e),
+    };
+    let pong = peer.finish()?;
+    Ok(PairBlock {
+        roundtrip: measured.roundtrip,
+        lateness: measured.lateness,
+        ticks,
+        misses: measured.misses,
+        stalls: measured.stalls.0,
+        stalls_dropped: measured.stalls.1,
+        rt: serde_json::json!({ "ping": ping, "pong": pong }),
+        sample_bytes: [size_of::<StateSample<N>>(), size_of::<TorqueSample<N>>()],
+    })
+}
+
+/// The pair's peer: answers the newest state at once; with `hybrid` and `sleep` then naps
+/// until `spin margin` before the next tick is due, as `controller-proc` does.
+pub(super) fn peer(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), String> {
+    shared_types::with_dof!(args.dof, N => peer_n::<N>(args, strategy),
+        else Err(format!("{} joints: not built for this DOF", args.dof)))
+}
+
+fn peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), String> {
+    let node = create_node(&args.channel, "pong").map_err(|e| e.to_string())?;
+    let start = now_ns();
+    let (state, torque) = loop {
+        match transport_services::<N>(&node, &args.channel, false) {
+            Ok(s) => break s,
+            Err(e) if now_ns() - start > HANDSHAKE_TIMEOUT_NS => return Err(e),
+            Err(_) => std::thread::sleep(Duration::from_millis(5)),
+        }
+    };
+    let subscriber = state.subscriber_builder().create().map_err(|e| format!("state subscriber: {e:?}"))?;
+    let publisher = torque.publisher_builder().create().map_err(|e| format!("torque publisher: {e:?}"))?;
+    let period = args.period_ns.unwrap_or(0);
+    let naps = strategy.kind != WaitKind::Spin && period > 0;
+    let idle_limit_ns = (args.idle_timeout * 1e9) as u64;
+    let mut idle = IdleWatch::new();
+    let mut next_due: Option<u64> = None;
+    loop {
+        if let Some(t) = next_due.take() {
+            if now_ns() < t {
+                strategy.wait_until(t);
+            }
+        }
+        let mut newest: Option<StateSample<N>> = None;
+        loop {
+            match subscriber.receive() {
+                Ok(Some(sample)) => newest = Some(*sample),
+                Ok(None) => break,
+                Err(e) => return Err(format!("receive state: {e:?}")),
+            }
+        }
+        let Some(state) = newest else {
+            if idle.idle_too_long(idle_limit_ns) {
+                return Err(format!("no state for {} s; giving up", args.idle_timeout));
+            }
+            strategy.between_polls();
+            continue;
+        };
+        let t_received = now_ns();
+        if state.flags & STATE_LAST != 0 {
+            return Ok(());
+        }
+        idle.reset();
+        publisher
+            .send_copy(TorqueSample {
+                tick: state.tick,
+                state_seq: state.seq,
+                t_state_received_ns: t_received,
+                t_torque_sent_ns: now_ns(),
+                ..TorqueSample::<N>::default()
+            })
+            .map_err(|e| format!("send torque: {e:?}"))?;
+        if naps && state.t_ideal_ns != 0 {
+            next_due = Some((state.t_ideal_ns + period).saturating_sub(strategy.spin_margin_ns));
+        }
+    }
+}
