@@ -1,6 +1,8 @@
-//! `supervisor bench --quick` as a user runs it: bench.json's shape (all four kinds, finite
-//! figures, ordered percentiles), the plots, and exit code 2 for bad arguments. The issue's
-//! performance targets are reported by the bench, never asserted here.
+//! `supervisor bench --quick` as a user runs it: bench.json's shape (all five kinds, finite
+//! figures, ordered percentiles), the stack's comparisons with the paced pair recomputed from
+//! the same json, the interleaved blocks and stall events, the plots, `--find-max-rate`, and
+//! exit code 2 for bad arguments. The performance targets are reported by the bench,
+//! never asserted here.
 
 mod common;
 use common::{check_percentiles, root, supervisor, tmp};
@@ -18,8 +20,62 @@ fn all_finite(v: &Value, at: &str) {
     }
 }
 
+/// `a` and `b` agree to a relative 1e-9 (json round trips f64 exactly, but be lenient).
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0)
+}
+
+/// The comparison `v` of a stack case with a floor at percentile `p`: its values are the two
+/// cases', and it is the ratio where the floor reaches the threshold, else the excess in µs.
+fn check_versus(v: &Value, stack: &Value, floor: &Value, p: &str, min_floor_ns: u64, at: &str) {
+    let s = stack[p].as_u64().unwrap_or_else(|| panic!("{at}: stack {p}: {stack}"));
+    let f = floor[p].as_u64().unwrap_or_else(|| panic!("{at}: floor {p}: {floor}"));
+    assert_eq!(v["stack_ns"].as_u64(), Some(s), "{at}: {v}");
+    assert_eq!(v["floor_ns"].as_u64(), Some(f), "{at}: {v}");
+    if f >= min_floor_ns {
+        let r =
+            v["ratio"].as_f64().unwrap_or_else(|| panic!("{at}: floor {f} ns ≥ {min_floor_ns} ns, so a ratio: {v}"));
+        assert!(close(r, s as f64 / f as f64), "{at}: ratio {r} ≠ {s}/{f}");
+        assert!(v["excess_us"].is_null(), "{at}: {v}");
+    } else {
+        let e = v["excess_us"]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{at}: floor {f} ns < {min_floor_ns} ns, so the excess: {v}"));
+        assert!(close(e, (s as f64 - f as f64) / 1e3), "{at}: excess {e} ≠ ({s} − {f}) / 1000");
+        assert!(v["ratio"].is_null(), "{at}: {v}");
+    }
+}
+
+/// Stall events of a paced case: each in a block that ran, at a tick of it, longer than ten
+/// periods, and as many per block as the block counts.
+fn check_stalls(c: &Value, blocks: u64, label: &str) {
+    let period_ms = 1e3 / c["rate_hz"].as_f64().unwrap();
+    let events = c["stalls"].as_array().unwrap_or_else(|| panic!("{label}: no `stalls` array: {c}"));
+    let per_block: Vec<u64> = match c["blocks"].as_array() {
+        Some(b) => b.iter().map(|b| b["ticks"].as_u64().unwrap()).collect(),
+        None => vec![c["ticks"].as_u64().unwrap()],
+    };
+    for e in events {
+        let block = e["block"].as_u64().unwrap_or_else(|| panic!("{label}: {e}"));
+        assert!(block < blocks.max(1), "{label}: {e}");
+        let tick = e["tick"].as_u64().unwrap();
+        assert!(tick >= 1 && tick < per_block[block as usize], "{label}: {e}");
+        let (start, dur, periods) =
+            (e["start_ms"].as_f64().unwrap(), e["duration_ms"].as_f64().unwrap(), e["periods"].as_f64().unwrap());
+        assert!(dur > 10.0 * period_ms * (1.0 - 1e-9), "{label}: a stall is longer than 10 periods: {e}");
+        assert!(periods > 10.0 && close(periods, dur / period_ms), "{label}: {e}");
+        // It starts at the previous tick's wake-up: not before that tick was due.
+        assert!(start >= (tick - 1) as f64 * period_ms * (1.0 - 1e-9), "{label}: {e}");
+    }
+    if let Some(bl) = c["blocks"].as_array() {
+        let dropped = c["stalls_dropped"].as_u64().unwrap_or(0);
+        let counted: u64 = bl.iter().map(|b| b["stalls"].as_u64().unwrap()).sum();
+        assert_eq!(counted, events.len() as u64 + dropped, "{label}: block stall counts vs events");
+    }
+}
+
 #[test]
-fn quick_bench_writes_all_four_kinds_with_ordered_percentiles() {
+fn quick_bench_writes_all_five_kinds_with_ordered_percentiles() {
     let out = tmp("quick");
     let o = supervisor().current_dir(root()).args(["bench", "--quick", "--out"]).arg(&out).output().unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);
@@ -41,10 +97,15 @@ fn quick_bench_writes_all_four_kinds_with_ordered_percentiles() {
     }
 
     let cases = bench["cases"].as_array().unwrap();
-    for kind in ["stack", "timer", "transport", "hardware"] {
+    let blocks = bench["settings"]["blocks"].as_u64().unwrap();
+    assert_eq!(blocks, 2, "--quick interleaves two blocks");
+    let min_floor = m["ratio_floor_min_ns"].as_u64().unwrap();
+    let resolution = m["clock_resolution_ns"].as_u64().unwrap();
+    assert!(resolution >= 1 && min_floor >= 1000 && min_floor >= 20 * resolution, "{m}");
+    for kind in ["stack", "timer", "transport", "hardware", "pair"] {
         let of_kind: Vec<&Value> = cases.iter().filter(|c| c["kind"] == kind).collect();
         // --quick: rates 1000 and 5000, waits spin and hybrid.
-        let expected = if matches!(kind, "stack" | "timer") { 4 } else { 2 };
+        let expected = if matches!(kind, "stack" | "timer" | "pair") { 4 } else { 2 };
         assert_eq!(of_kind.len(), expected, "{kind} cases: {of_kind:?}");
         for c in of_kind {
             let label = format!("{kind} {} {}", c["rate_hz"], c["wait"]);
@@ -58,10 +119,11 @@ fn quick_bench_writes_all_four_kinds_with_ordered_percentiles() {
             assert!(c.get("error").is_none(), "{label} failed: {}\nexit {code:?}\n{stdout}\n{stderr}", c["error"]);
             assert!(c["ticks"].as_u64().is_some_and(|t| t > 0), "{label}: {c}");
             match kind {
-                "stack" | "timer" => {
+                "stack" | "timer" | "pair" => {
                     assert!(c["rate_hz"].as_u64().is_some_and(|r| r == 1000 || r == 5000), "{label}");
                     assert!(c["misses"].as_u64().is_some_and(|m| m <= c["ticks"].as_u64().unwrap()), "{label}");
                     check_percentiles(c, "lateness_ns", &label);
+                    check_stalls(c, blocks, &label);
                 }
                 _ => {
                     assert!(c["rate_hz"].is_null(), "{label}");
@@ -69,22 +131,92 @@ fn quick_bench_writes_all_four_kinds_with_ordered_percentiles() {
                     check_percentiles(c, "roundtrip_ns", &label);
                 }
             }
-            if kind == "stack" {
+            if matches!(kind, "stack" | "pair") {
+                // Interleaved: `blocks` blocks each, their ticks and misses adding up.
+                let bl = c["blocks"].as_array().unwrap_or_else(|| panic!("{label}: no blocks: {c}"));
+                assert_eq!(bl.len() as u64, blocks, "{label}");
+                for (i, b) in bl.iter().enumerate() {
+                    assert_eq!(b["index"].as_u64(), Some(i as u64), "{label}: {b}");
+                }
+                let sum = |k: &str| bl.iter().map(|b| b[k].as_u64().unwrap()).sum::<u64>();
+                assert_eq!(sum("ticks"), c["ticks"].as_u64().unwrap(), "{label}");
+                assert_eq!(sum("misses"), c["misses"].as_u64().unwrap(), "{label}");
                 check_percentiles(c, "roundtrip_ns", &label);
+            }
+            if kind == "pair" {
+                let sizes = c["sample_bytes"].as_array().unwrap_or_else(|| panic!("{label}: no sample_bytes"));
+                assert_eq!(sizes.len(), 2, "{label}");
+            }
+            if kind == "stack" {
                 check_percentiles(c, "compute_ns", &label);
-                let r = &c["ratios"];
-                for key in ["roundtrip_vs_transport", "roundtrip_vs_hardware", "lateness_vs_timer"] {
-                    assert!(r[key].is_object(), "{label}: ratios.{key}: {r}");
-                    for p in ["p50", "p99", "p999"] {
-                        assert!(r[key][p].is_null() || r[key][p].as_f64().is_some_and(|v| v >= 0.0), "{label}: {r}");
+                let pair = cases
+                    .iter()
+                    .find(|p| p["kind"] == "pair" && p["rate_hz"] == c["rate_hz"] && p["wait"] == c["wait"])
+                    .unwrap_or_else(|| panic!("{label}: no pair case beside it"));
+                // Pair and stack blocks alternate: pair i, stack i, pair i+1, …
+                let starts = |x: &Value| -> Vec<f64> {
+                    x["blocks"].as_array().unwrap().iter().map(|b| b["started_s"].as_f64().unwrap()).collect()
+                };
+                let (ps, ss) = (starts(pair), starts(c));
+                for i in 0..ps.len() {
+                    assert!(ps[i] < ss[i], "{label}: pair block {i} runs before stack block {i}: {ps:?} {ss:?}");
+                    if i + 1 < ps.len() {
+                        assert!(ss[i] < ps[i + 1], "{label}: stack block {i} before pair block {}", i + 1);
                     }
                 }
+                let r = &c["ratios"];
+                for (key, quantity, floor) in
+                    [("roundtrip_vs_pair", "roundtrip_ns", pair), ("lateness_vs_pair", "lateness_ns", pair)]
+                {
+                    for p in ["p50", "p99", "p999"] {
+                        let at = format!("{label}: ratios.{key}.{p}");
+                        check_versus(&r[key][p], &c[quantity], &floor[quantity], p, min_floor, &at);
+                    }
+                }
+                for (key, quantity, floor_kind) in [
+                    ("roundtrip_vs_transport", "roundtrip_ns", "transport"),
+                    ("roundtrip_vs_hardware", "roundtrip_ns", "hardware"),
+                    ("lateness_vs_timer", "lateness_ns", "timer"),
+                ] {
+                    let floor = cases
+                        .iter()
+                        .find(|f| {
+                            f["kind"] == floor_kind
+                                && f["wait"] == c["wait"]
+                                && (floor_kind != "timer" || f["rate_hz"] == c["rate_hz"])
+                        })
+                        .unwrap();
+                    for p in ["p50", "p99", "p999"] {
+                        let at = format!("{label}: ratios.{key}.{p}");
+                        check_versus(&r[key][p], &c[quantity], &floor[quantity], p, min_floor, &at);
+                    }
+                }
+                let mv = &r["misses_vs_pair"];
+                let (sm, pm) = (c["misses"].as_u64().unwrap(), pair["misses"].as_u64().unwrap());
+                let (st, pt) = (c["ticks"].as_u64().unwrap(), pair["ticks"].as_u64().unwrap());
+                assert_eq!((mv["stack"].as_u64(), mv["pair"].as_u64()), (Some(sm), Some(pm)), "{label}: {mv}");
+                let (sp, pp) = (100.0 * sm as f64 / st as f64, 100.0 * pm as f64 / pt as f64);
+                assert!(close(mv["excess_pct"].as_f64().unwrap(), sp - pp), "{label}: {mv}");
+                match mv["ratio"].as_f64() {
+                    Some(x) => assert!(pm >= 10 && close(x, sm as f64 / pm as f64), "{label}: {mv}"),
+                    None => assert!(pm < 10, "{label}: the pair missed {pm} ticks, so a ratio: {mv}"),
+                }
+                let within = c["targets"]["misses_within_pair_plus_0_01pct"].as_bool();
+                assert_eq!(within, Some(sp - pp <= 0.01 + 1e-9), "{label}: {}", c["targets"]);
             }
         }
     }
     assert_eq!(code, Some(0), "every case ran, so the exit code is 0\n{stderr}");
 
     assert!(stdout.contains("p99.99") && stdout.contains("transport") && stdout.contains("hardware"), "{stdout}");
+    assert!(stdout.contains("roundtrip / pair") && stdout.contains("misses / pair"), "{stdout}");
+    // Every comparison cell is a ratio (×) or an excess (µs), never a bare number.
+    let rows: Vec<&str> = stdout.lines().filter(|l| l.contains(" / pair") && !l.contains("misses / pair")).collect();
+    assert_eq!(rows.len(), 8, "{stdout}");
+    for row in rows {
+        let cells: Vec<&str> = row.split_whitespace().filter(|w| w.ends_with('×') || w.ends_with("µs")).collect();
+        assert_eq!(cells.len(), 3, "p50, p99, p99.9 as ratio or excess: {row}");
+    }
     for f in ["roundtrip_spin.png", "lateness_hybrid.png", "misses.png"] {
         let bytes = std::fs::read(out.join("figures").join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
         assert!(bytes.starts_with(b"\x89PNG"), "{f}");
@@ -101,6 +233,8 @@ fn bad_arguments_exit_2() {
         &["--duration", "-1"],
         &["--ticks", "10", "--duration", "1"],
         &["--scenario", "/nonexistent/scenario.toml"],
+        &["--blocks", "0"],
+        &["--rate-duration", "1"],
     ] {
         let o = supervisor().arg("bench").args(args).arg("--out").arg(&out).output().unwrap();
         assert_eq!(o.status.code(), Some(2), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
@@ -139,4 +273,83 @@ fn the_transport_floor_carries_the_scenario_arms_samples() {
         assert_eq!(got, bytes, "{scenario}");
         assert!(transport[0]["ticks"].as_u64().unwrap() > 0, "{scenario}: no round trip measured");
     }
+}
+
+/// `--find-max-rate` with a tiny per-rate duration: max_rate.json and its figure, every step
+/// judged by the documented rule (recomputed here from its own numbers), the highest
+/// sustainable rates read off the steps, and the stack's never above the pair's.
+#[test]
+fn find_max_rate_reports_knees_consistent_with_its_steps() {
+    let out = tmp("knee");
+    let o = supervisor()
+        .current_dir(root())
+        .args(["bench", "--find-max-rate", "--rates", "1000,2000", "--rate-duration", "0.2", "--blocks", "1"])
+        .args(["--wait", "spin", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{stdout}\n{stderr}");
+    let v: Value = serde_json::from_str(&std::fs::read_to_string(out.join("max_rate.json")).unwrap()).unwrap();
+    all_finite(&v, "max_rate");
+    assert_eq!(v["rate_duration_s"].as_f64(), Some(0.2));
+    let margin = v["margin_pct"].as_f64().unwrap();
+    assert_eq!(margin, 0.01);
+    let waits = v["waits"].as_array().unwrap();
+    assert_eq!(waits.len(), 1);
+    let w = &waits[0];
+    assert_eq!(w["wait"], "spin");
+    let steps = w["steps"].as_array().unwrap();
+    assert!(!steps.is_empty() && steps[0]["rate_hz"] == 1000, "{w}");
+    let rates: Vec<u64> = steps.iter().map(|s| s["rate_hz"].as_u64().unwrap()).collect();
+    assert!(rates.windows(2).all(|r| r[0] < r[1]), "{rates:?}");
+    assert!(rates.iter().all(|&r| (1000..=2000).contains(&r)), "{rates:?}");
+    let (mut stack_fail, mut pair_fail) = (None::<u64>, None::<u64>);
+    for s in steps {
+        assert!(s.get("error").is_none(), "{s}");
+        let rate = s["rate_hz"].as_u64().unwrap();
+        let (pm, pt) = (s["pair_misses"].as_u64().unwrap(), s["pair_ticks"].as_u64().unwrap());
+        assert_eq!(pt, (0.2 * rate as f64).round() as u64, "{s}");
+        let pp = 100.0 * pm as f64 / pt as f64;
+        assert!(close(s["pair_miss_pct"].as_f64().unwrap(), pp), "{s}");
+        let pair_ok = pp <= margin + 1e-9;
+        assert_eq!(s["pair_ok"].as_bool(), Some(pair_ok), "{s}");
+        if !pair_ok && pair_fail.is_none() {
+            pair_fail = Some(rate);
+        }
+        if let Some(sm) = s["stack_misses"].as_u64() {
+            let st = s["stack_ticks"].as_u64().unwrap();
+            assert!(st > 0 && sm <= st, "{s}");
+            let sp = 100.0 * sm as f64 / st as f64;
+            assert!(close(s["excess_pct"].as_f64().unwrap(), sp - pp), "{s}");
+            let ok = pair_ok && sp - pp <= margin + 1e-9;
+            assert_eq!(s["stack_ok"].as_bool(), Some(ok), "{s}");
+            if !ok && stack_fail.is_none() {
+                stack_fail = Some(rate);
+            }
+        } else {
+            // The stack is left out only above a rate it already failed.
+            assert!(s["stack_ok"].is_null() && stack_fail.is_some_and(|f| f < rate), "{s}");
+        }
+    }
+    let highest_ok = |key: &str, fail: Option<u64>| {
+        steps
+            .iter()
+            .filter(|s| s[key].as_bool() == Some(true) && fail.is_none_or(|f| s["rate_hz"].as_u64().unwrap() < f))
+            .map(|s| s["rate_hz"].as_u64().unwrap())
+            .max()
+    };
+    assert_eq!(w["stack_first_failed_hz"].as_u64(), stack_fail, "{w}");
+    assert_eq!(w["pair_first_failed_hz"].as_u64(), pair_fail, "{w}");
+    let (stack_max, pair_max) = (w["stack_max_rate_hz"].as_u64(), w["pair_max_rate_hz"].as_u64());
+    assert_eq!(stack_max, highest_ok("stack_ok", stack_fail), "{w}");
+    assert_eq!(pair_max, highest_ok("pair_ok", pair_fail), "{w}");
+    if let Some(s) = stack_max {
+        assert!(pair_max.is_some_and(|p| s <= p), "the stack never sustains more than the pair: {w}");
+    }
+    assert!(stdout.contains("the stack sustains up to") && stdout.contains("the pair up to"), "{stdout}");
+    let png = std::fs::read(out.join("figures").join("max_rate.png")).unwrap();
+    assert!(png.starts_with(b"\x89PNG"));
+    let _ = std::fs::remove_dir_all(&out);
 }
