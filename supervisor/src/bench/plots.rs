@@ -209,7 +209,8 @@ fn lateness_figure(r: &BenchReport, wait: WaitKind, rates: &[u32], path: &Path) 
             curves.push(Curve {
                 label: format!("{what} {rate} Hz"),
                 points: percentile_points(&p),
-                color: rate_color(i),
+                // The timer lighter, so that it stands apart from the pair (both dashed).
+                color: if kind == CaseKind::Timer { lighter(rate_color(i)) } else { rate_color(i) },
                 dashed,
             });
         }
@@ -236,7 +237,8 @@ fn misses_figure(r: &BenchReport, waits: &[WaitKind], path: &Path) -> Result<(),
                 ok_cases(r, kind, wait).filter_map(|c| Some((f64::from(c.rate_hz?), 100.0 * c.miss_rate?))).collect();
             points.sort_by(|a, b| a.0.total_cmp(&b.0));
             if !points.is_empty() {
-                curves.push(Curve { label: format!("{what}, {wait}"), points, color: rate_color(i), dashed });
+                let color = if kind == CaseKind::Timer { lighter(rate_color(i)) } else { rate_color(i) };
+                curves.push(Curve { label: format!("{what}, {wait}"), points, color, dashed });
             }
         }
     }
