@@ -77,15 +77,16 @@ pub struct BenchArgs {
     #[arg(long)]
     pub no_stack: bool,
     /// Blocks per rate and wait: the pair and the stack alternate (pair, stack, pair, …),
-    /// each block running 1/blocks of the case's duration [default: 5; --quick: 2].
+    /// each block running 1/blocks of the case's duration [default: 5; --quick and
+    /// --find-max-rate: 2].
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1000))]
     pub blocks: Option<u32>,
     /// Find the knee instead: per wait strategy, raise the rate until the stack misses more
     /// than the paced pair + 0.01 % of ticks; writes max_rate.json and figures/max_rate.png.
     #[arg(long)]
     pub find_max_rate: bool,
-    /// `--find-max-rate`: seconds of each kind per rate tried (split into --blocks blocks)
-    /// [default: 2].
+    /// `--find-max-rate`: seconds of each kind (pair, stack) per rate tried, split into
+    /// --blocks blocks [default: max(2 s, 10 000 ticks), so that one miss is within 0.01 %].
     #[arg(long, value_parser = parse_seconds, requires = "find_max_rate")]
     pub rate_duration: Option<f64>,
     /// Run the stack cases with this controller in place of controller-proc (`supervisor run
