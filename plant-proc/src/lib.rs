@@ -29,6 +29,7 @@
 
 pub mod node;
 pub mod process;
+pub mod schedule;
 
 use nalgebra::{SVector, Vector2};
 use shared_types::arm::{ArmDynamics, Planar2LinkArm, ThesisAppendixArm, TwoLinkParams};
@@ -37,6 +38,7 @@ use shared_types::scenario::{PlantModelKind, Scenario};
 use shared_types::urdf_arm::{rigid_arm_for, RigidArm};
 
 pub use node::PlantNode;
+pub use schedule::Schedule;
 
 pub use shared_types::arm::JointState;
 

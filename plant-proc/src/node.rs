@@ -192,6 +192,17 @@ impl<const N: usize> PlantNode<N> {
         self.state
     }
 
+    /// Tick `k` skipped after a stall (`overrun = "skip"`; due at `t_ideal_ns`, the plant woke
+    /// at `t_wake_ns`): its state is offered to no one; the arm is advanced over it with the
+    /// fallback torque (the damping of a safe stop during one), as for a deadline miss, and
+    /// its record is flagged [`ipc::RECORD_SKIPPED`]. Returns the record and how the run
+    /// ended, as [`finish`](Self::finish) does.
+    pub fn skip(&mut self, k: u64, t_ideal_ns: u64, t_wake_ns: u64) -> (TickRecord<N>, Option<Ended>) {
+        self.begin(k, t_ideal_ns, t_wake_ns, false);
+        self.rec.flags |= ipc::RECORD_SKIPPED;
+        self.finish(false)
+    }
+
     /// The state of this tick was sent at `t_sent_ns`.
     pub fn sent(&mut self, t_sent_ns: u64) {
         self.rec.t_state_sent_ns = t_sent_ns;
@@ -284,5 +295,80 @@ impl<const N: usize> PlantNode<N> {
             return (rec, Some(Ended::NotFinite(k)));
         }
         (rec, None)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{PlantModel, Schedule};
+    use shared_types::ipc::{FallbackCode, MissCode};
+    use shared_types::scenario::OverrunPolicy;
+
+    fn torque(k: u64, seq: u64) -> TorqueSample<2> {
+        TorqueSample { tick: k, state_seq: seq, u: [1.0, -0.5], ..TorqueSample::default() }
+    }
+
+    /// The plant loop on a simulated clock (a controller that answers at once, 0.1 h of work a
+    /// tick), stalled for 5.5 h at tick 10: the records it publishes.
+    fn run(policy: OverrunPolicy) -> Vec<TickRecord<2>> {
+        let h = 1_000_000;
+        let mut s = Scenario::default();
+        s.realtime.fallback = Fallback::Hold;
+        s.ticks = Some(40);
+        let mut node = PlantNode::<2>::new(&s).unwrap();
+        let mut schedule = Schedule::new(0, h, policy);
+        let (mut now, mut k, mut out) = (0, 0, Vec::new());
+        while k < 40 {
+            let mut due = schedule.due(k);
+            if k == 10 {
+                now = now.max(due) + 5 * h + h / 2;
+            }
+            now = now.max(due);
+            let m = schedule.overrun(k, now, 39);
+            for j in k..k + m {
+                out.push(node.skip(j, due + (j - k) * h, now).0);
+            }
+            k += m;
+            if m > 0 {
+                due = schedule.due(k);
+            }
+            let state = node.begin(k, due, now, false);
+            node.offer(&torque(k, state.seq), now);
+            out.push(node.finish(false).0);
+            now += h / 10;
+            k += 1;
+        }
+        out
+    }
+
+    #[test]
+    fn skip_flags_the_missed_ticks_and_advances_the_arm_with_the_fallback() {
+        let recs = run(OverrunPolicy::Skip);
+        assert_eq!(recs.iter().map(|r| r.tick).collect::<Vec<_>>(), (0..40).collect::<Vec<_>>(), "complete, in order");
+        let skipped: Vec<u64> = recs.iter().filter(|r| r.flags & ipc::RECORD_SKIPPED != 0).map(|r| r.tick).collect();
+        assert_eq!(skipped, (10..15).collect::<Vec<_>>());
+        for r in recs.iter().filter(|r| r.flags & ipc::RECORD_SKIPPED != 0) {
+            assert_eq!((r.miss, r.fallback), (MissCode::NO_TORQUE, FallbackCode::HOLD));
+            assert_eq!(r.u, [1.0, -0.5], "hold: the last torque applied");
+        }
+        let misses = recs.iter().filter(|r| r.miss != MissCode::NONE).count();
+        assert_eq!(misses, 5, "the skipped ticks are the only misses");
+        let late = recs.iter().filter(|r| r.flags & ipc::RECORD_SKIPPED == 0 && r.t_wake_ns > r.t_ideal_ns).count();
+        assert_eq!(late, 0, "every tick run is on its (re-anchored) schedule");
+        // The arm went through the skipped ticks: the state of tick 15 is tick 14's stepped.
+        let mut plant = Plant::<2>::from_scenario(&Scenario::default());
+        let x14 = JointState { q: SVector::from(recs[14].q), qd: SVector::from(recs[14].qd) };
+        let x15 = plant.step(&x14, &SVector::from(recs[14].u));
+        assert_eq!(recs[15].q, <[f64; 2]>::from(x15.q));
+    }
+
+    #[test]
+    fn catch_up_runs_every_tick_late_instead() {
+        let recs = run(OverrunPolicy::CatchUp);
+        assert_eq!(recs.len(), 40);
+        assert!(recs.iter().all(|r| r.flags & ipc::RECORD_SKIPPED == 0 && r.miss == MissCode::NONE));
+        let late: Vec<u64> = recs.iter().filter(|r| r.t_wake_ns > r.t_ideal_ns).map(|r| r.tick).collect();
+        assert_eq!(late, (10..=16).collect::<Vec<_>>(), "the stall becomes a burst of late ticks");
     }
 }

@@ -2,7 +2,10 @@
 //!
 //! Per tick `k` (see the README, "The stack"):
 //! 1. wait for the tick (real-time: the absolute CLOCK_MONOTONIC schedule `t0 + k·h`;
-//!    lockstep: at once);
+//!    lockstep: at once); a wake-up more than a period late is an overrun, handled by
+//!    `realtime.overrun` ([`Schedule`]): `catch-up` runs the missed ticks back to back, `skip`
+//!    advances the arm over them with the fallback torque (records flagged skipped) and
+//!    re-anchors the schedule;
 //! 2. publish the state of tick `k` with the reference;
 //! 3. poll the torque service until the torque answering tick `k` arrives or the deadline
 //!    passes; torques for other ticks are stale (counted, never applied), repeats are
@@ -31,7 +34,7 @@ use shared_types::scenario::{RunMode, Scenario};
 use shared_types::stack::{create_node, port_error, StackServices};
 use shared_types::{alloc_count, signals};
 
-use crate::{JointState, Plant, PlantModel, PlantNode};
+use crate::{JointState, Plant, PlantModel, PlantNode, Schedule};
 
 /// Command line of `plant-proc`.
 #[derive(clap::Parser, Debug)]
@@ -138,6 +141,13 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
         .filter(|f| f.kind == shared_types::scenario::FaultKind::KillPlant)
         .map(|f| s.fault_tick(f))
         .collect();
+    // Injected plant stalls: (tick, ns).
+    let stalls: Vec<(u64, u64)> = s
+        .faults
+        .iter()
+        .filter(|f| f.kind == shared_types::scenario::FaultKind::StallPlant)
+        .map(|f| (s.fault_tick(f), (f.ms.unwrap_or(0.0) * 1e6) as u64))
+        .collect();
     let mut counts = LoopCounts::default();
     let ready = Lifecycle { deadline_ns, ..lifecycle(LifecycleEvent::READY, &setup, "ports open") };
     if life_pub.send_copy(ready).is_err() {
@@ -179,12 +189,20 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     // sends of the steady state so that the report can tell those from any of ours.
     let mut sends_steady: u64 = 0;
 
-    for k in 0..ticks {
-        if k == 1 {
+    let mut schedule = Schedule::new(t0, period_ns, rt.overrun);
+    let mut k: u64 = 0;
+    let mut steady = false;
+    'run: while k < ticks {
+        if k >= 1 && !steady {
             // The first tick may still map the peers' segments; steady state starts after it.
+            steady = true;
             allocations_steady = alloc_count::allocations();
         }
-        let t_ideal = if lockstep { now_ns() } else { t0 + k * period_ns };
+        let mut t_ideal = if lockstep { now_ns() } else { schedule.due(k) };
+        if let Some(&(_, ns)) = stalls.iter().find(|(at, _)| *at == k) {
+            // The injected stall: the plant is held up past the tick's time, as by the host.
+            shared_types::rt::sleep_until_ns(t_ideal.max(now_ns()) + ns);
+        }
         let t_wake = if lockstep { t_ideal } else { wait.wait_until(t_ideal) };
         let mut stop = signals::stop_requested();
         loop {
@@ -206,6 +224,29 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
         }
         if now_ns().saturating_sub(last_heartbeat) > heartbeat_timeout_ns {
             pnode.request_safe_stop(k, ipc::RECORD_SUPERVISOR_LOST);
+        }
+        if !lockstep && !stop {
+            let skipped = schedule.overrun(k, t_wake, ticks - 1);
+            for j in k..k + skipped {
+                let (rec, ended) = pnode.skip(j, t_ideal + (j - k) * period_ns, t_wake);
+                counts.ticks += 1;
+                if j >= 1 {
+                    sends_steady += 1; // this tick's record
+                }
+                if record_pub.send_copy(rec).is_err() {
+                    counts.send_failures += 1;
+                }
+                if let Some(ended) = ended {
+                    if let Some(why) = ended.describe() {
+                        outcome = Err(why);
+                    }
+                    break 'run;
+                }
+            }
+            if skipped > 0 {
+                k += skipped;
+                t_ideal = schedule.due(k);
+            }
         }
         if kill_ticks.contains(&k) {
             // SAFETY: raise(2) on ourselves; an injected crash.
@@ -263,6 +304,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
             }
             break;
         }
+        k += 1;
     }
     let steady = alloc_count::allocations() - allocations_steady.max(allocations_at_start);
     // Let the controller stop even when the loop ended early.

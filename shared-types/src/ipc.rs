@@ -331,6 +331,10 @@ pub const RECORD_ENVELOPE: u32 = 4;
 pub const RECORD_SUPERVISOR_LOST: u32 = 8;
 /// Flag of [`TickRecord::flags`]: lockstep: the torque did not come within the timeout.
 pub const RECORD_LOCKSTEP_TIMEOUT: u32 = 16;
+/// Flag of [`TickRecord::flags`]: real time, `overrun = "skip"`: the plant woke more than one
+/// period behind its schedule and advanced the arm over this tick with the fallback torque,
+/// without offering its state to the controller (the record's `miss` is `NO_TORQUE`).
+pub const RECORD_SKIPPED: u32 = 32;
 
 /// One tick as the plant saw it, sent to the supervisor for trace.csv and the statistics.
 #[derive(Debug, Clone, Copy, PartialEq)]

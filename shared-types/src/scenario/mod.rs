@@ -488,6 +488,9 @@ pub enum FaultKind {
     StaleTorque,
     /// controller-proc sends each torque twice, for `ticks` ticks.
     DuplicateTorque,
+    /// plant-proc stalls for `ms` before the tick (a VM or host stall, as seen by the plant):
+    /// it wakes `ms` late, and `realtime.overrun` decides what happens to the ticks it missed.
+    StallPlant,
 }
 
 /// `[[fault]]`: a fault injected at a time or tick.
@@ -504,6 +507,9 @@ pub struct FaultSpec {
     pub ticks: Option<u64>,
     /// `delay-controller`: the delay, µs.
     pub delay_us: Option<f64>,
+    /// `stall-plant`: how long the plant stalls, ms.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ms: Option<f64>,
 }
 
 /// `[[switch]]`: a law switch scheduled at a time or tick.
@@ -561,6 +567,58 @@ pub enum Fallback {
     Damping,
 }
 
+/// What the plant does when it wakes more than one period behind its schedule (a stall).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum OverrunPolicy {
+    /// Run the missed ticks back to back until the schedule is met again (each late, each
+    /// offering its state to the controller).
+    CatchUp,
+    /// Advance the arm over the missed ticks with the fallback torque (each recorded as a
+    /// miss flagged `RECORD_SKIPPED`), re-anchor the schedule at the wake-up and go on: one
+    /// stall event, the ticks after it on time.
+    #[default]
+    Skip,
+}
+
+/// How the supervisor's watch loop is scheduled (the children are not affected).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum SupervisorPriority {
+    /// SCHED_IDLE: runs only when no normal task wants the core; never preempts a child.
+    /// Nice 19 where SCHED_IDLE is refused.
+    #[default]
+    Idle,
+    /// SCHED_OTHER at nice 19.
+    #[serde(rename = "nice19")]
+    Nice19,
+    /// Unchanged (SCHED_OTHER, the nice it was started with).
+    Normal,
+}
+
+impl SupervisorPriority {
+    /// The name used in scenario files and on the command line.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            SupervisorPriority::Idle => "idle",
+            SupervisorPriority::Nice19 => "nice19",
+            SupervisorPriority::Normal => "normal",
+        }
+    }
+}
+
+impl std::str::FromStr for SupervisorPriority {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "idle" => Ok(SupervisorPriority::Idle),
+            "nice19" => Ok(SupervisorPriority::Nice19),
+            "normal" => Ok(SupervisorPriority::Normal),
+            o => Err(format!("unknown supervisor priority `{o}` (expected idle, nice19 or normal)")),
+        }
+    }
+}
+
 /// `[realtime]`: how `supervisor run` runs the stack (ignored by `simulate`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -590,6 +648,10 @@ pub struct RealtimeConfig {
     pub mlockall: bool,
     /// Lockstep: how long the plant waits for a torque before it declares the controller lost, ms.
     pub lockstep_timeout_ms: f64,
+    /// `skip` or `catch-up`: what the plant does with the ticks a stall made it miss.
+    pub overrun: OverrunPolicy,
+    /// `idle`, `nice19` or `normal`: the supervisor's own scheduling.
+    pub supervisor_priority: SupervisorPriority,
 }
 
 impl Default for RealtimeConfig {
@@ -607,6 +669,8 @@ impl Default for RealtimeConfig {
             fifo_priority: None,
             mlockall: false,
             lockstep_timeout_ms: 2000.0,
+            overrun: OverrunPolicy::default(),
+            supervisor_priority: SupervisorPriority::default(),
         }
     }
 }
@@ -1097,6 +1161,16 @@ impl Scenario {
                 }
                 _ => {}
             }
+            match (f.kind, f.ms) {
+                (FaultKind::StallPlant, None) => return fail(&format!("{key}.ms"), "stall-plant needs `ms`"),
+                (FaultKind::StallPlant, Some(ms)) if !(ms.is_finite() && ms > 0.0 && ms <= 60_000.0) => {
+                    return fail(&format!("{key}.ms"), "must be > 0 and at most 60000 (ms)")
+                }
+                (k, Some(_)) if k != FaultKind::StallPlant => {
+                    return fail(&format!("{key}.ms"), "only stall-plant takes `ms`")
+                }
+                _ => {}
+            }
         }
 
         let rt = &self.realtime;
@@ -1334,10 +1408,43 @@ mod tests {
             ("ticks = 10\nduration = 1.0", "duration"),
             ("ticks = 10\n[[switch]]\ntick = 10\nlaw = \"ch4\"", "switch[0]"),
             ("[plant]\nsubsteps = 4", "plant.substeps"),
+            ("[realtime]\noverrun = \"later\"", "realtime.overrun"),
+            ("[realtime]\nsupervisor_priority = \"high\"", "realtime.supervisor_priority"),
+            ("[[fault]]\nkind = \"stall-plant\"\nt = 1.0", "fault[0].ms"),
+            ("[[fault]]\nkind = \"stall-plant\"\nt = 1.0\nms = -5", "fault[0].ms"),
+            ("[[fault]]\nkind = \"drop-torque\"\nt = 1.0\nms = 5", "fault[0].ms"),
         ] {
             let e = parse(text).expect_err(text);
             assert_eq!(e.key(), key, "{text}: {e}");
         }
+    }
+
+    #[test]
+    fn the_overrun_policy_and_supervisor_priority_are_keys() {
+        let s = parse("").unwrap();
+        assert_eq!(s.realtime.overrun, OverrunPolicy::Skip);
+        assert_eq!(s.realtime.supervisor_priority, SupervisorPriority::Idle);
+        let s = parse("[realtime]\noverrun = \"catch-up\"\nsupervisor_priority = \"nice19\"\n").unwrap();
+        assert_eq!(s.realtime.overrun, OverrunPolicy::CatchUp);
+        assert_eq!(s.realtime.supervisor_priority, SupervisorPriority::Nice19);
+        let s = Scenario::parse(
+            "",
+            Path::new("s.toml"),
+            &["realtime.overrun=catch-up".into(), "realtime.supervisor_priority=normal".into()],
+        )
+        .unwrap();
+        assert_eq!(s.realtime.overrun, OverrunPolicy::CatchUp);
+        assert_eq!(s.realtime.supervisor_priority, SupervisorPriority::Normal);
+        // A bad value names the file, line and column, and the values allowed.
+        let e = parse("dt = 0.001\n[realtime]\noverrun = \"later\"\n").unwrap_err();
+        assert!(matches!(e, ScenarioError::Invalid { .. }), "{e:?}");
+        let msg = e.to_string();
+        assert!(msg.starts_with("s.toml:3:11: key `realtime.overrun`"), "{msg}");
+        assert!(msg.contains("catch-up") && msg.contains("skip"), "{msg}");
+        let e = Scenario::parse("", Path::new("s.toml"), &["realtime.overrun=later".into()]).unwrap_err();
+        assert_eq!(e.key(), "realtime.overrun");
+        let s = parse("[[fault]]\nkind = \"stall-plant\"\nt = 0.5\nms = 40\n").unwrap();
+        assert_eq!((s.faults[0].kind, s.faults[0].ms), (FaultKind::StallPlant, Some(40.0)));
     }
 
     #[test]
