@@ -506,3 +506,148 @@ fn a_full_dev_shm_is_reported() {
     assert!(err.contains("not enough shared memory for the stack: /dev/shm has "), "{err}");
     assert!(err.contains(" MiB free, a stack needs about ") && err.contains(" MiB"), "{err}");
 }
+
+/// Item 6 of issue 11, the overrun policy: the plant stalls 55 ms at tick 50 of a 100 Hz run
+/// (5.5 periods). `skip`: the missed ticks are advanced with the fallback, counted as misses
+/// and as one stall event, and the ticks after it are on time again. `catch-up`: no tick is
+/// skipped; the missed ones run back to back, each late by more than a period.
+#[test]
+fn a_plant_stall_is_skipped_or_caught_up() {
+    let _g = serial();
+    let dir = tmp("stall");
+    let scenario =
+        scenario_with(&dir, "scenarios/default.toml", "[[fault]]\nkind = \"stall-plant\"\nt = 0.5\nms = 55\n");
+    let period_ns = 10_000_000_u64;
+    let lateness = |rows: &[Vec<String>], header: &[String]| -> Vec<u64> {
+        let at = header.iter().position(|h| h == "lateness_ns").unwrap();
+        rows.iter().map(|r| r[at].parse().unwrap()).collect()
+    };
+
+    let name = stack_name("skip");
+    let out = dir.join("skip");
+    let o = run(&scenario, &out, &name, &["--rate", "100", "--duration", "1.5", "--set", "realtime.overrun=skip"]);
+    check(&o, "run with a plant stall, skip");
+    let (s, header, rows) = check_records(&out, &name);
+    assert_eq!(s["overrun"], "skip");
+    let stalls = s["stalls"].as_array().unwrap();
+    assert_eq!(s["stall_count"].as_u64().unwrap(), stalls.len() as u64, "every event kept (far below the bound)");
+    let sum: u64 = stalls.iter().map(|e| e["ticks_skipped"].as_u64().unwrap()).sum();
+    assert_eq!(s["ticks_skipped"].as_u64().unwrap(), sum);
+    let ours: Vec<_> = stalls.iter().filter(|e| e["tick"] == 50).collect();
+    assert_eq!(ours.len(), 1, "the stall is one event: {stalls:?}");
+    let skipped = ours[0]["ticks_skipped"].as_u64().unwrap();
+    // ⌊(55 ms + wake-up delay) / 10 ms⌋: 5 unless the machine added 5 ms more.
+    assert!((5..=6).contains(&skipped), "{stalls:?}");
+    assert!(ours[0]["duration_ms"].as_f64().unwrap() >= 55.0, "{stalls:?}");
+    assert!(s["deadline_misses"].as_u64().unwrap() >= sum, "skipped ticks are misses");
+    let late = lateness(&rows, &header);
+    let miss = header.iter().position(|h| h == "miss").unwrap();
+    for (k, row) in rows.iter().enumerate().skip(50).take(skipped as usize) {
+        assert_eq!(row[miss], "no-torque", "skipped tick {k} is a miss with a row of its own");
+    }
+    // The tick the plant resumed at is due at the wake-up: on time, as are the ones after it
+    // (apart from any other stall the machine caused, each its own event).
+    let resumed = 50 + skipped as usize;
+    assert!(late[resumed] < period_ns, "tick {resumed} late by {} ns", late[resumed]);
+    let other_stalls = stalls.len() - 1;
+    let late_after = late[resumed..].iter().filter(|&&l| l > period_ns).count();
+    assert!(late_after <= other_stalls * 10, "{late_after} ticks a period late after the stall");
+
+    let name = stack_name("catchup");
+    let out = dir.join("catch-up");
+    let o = run(&scenario, &out, &name, &["--rate", "100", "--duration", "1.5", "--set", "realtime.overrun=catch-up"]);
+    check(&o, "run with a plant stall, catch-up");
+    let (s, header, rows) = check_records(&out, &name);
+    assert_eq!(s["overrun"], "catch-up");
+    assert_eq!((s["stall_count"].as_u64(), s["ticks_skipped"].as_u64()), (Some(0), Some(0)));
+    let late = lateness(&rows, &header);
+    // Ticks 50..=54 all run, back to back, each still more than a period behind.
+    for (k, l) in late.iter().enumerate().take(55).skip(50) {
+        assert!(*l > period_ns, "tick {k} late by {l} ns only");
+    }
+    assert!(late[50] >= 55_000_000, "the stall shows as the first late tick's lateness: {}", late[50]);
+}
+
+/// Fields of /proc/PID/stat after the command name: (ppid, nice, policy).
+fn proc_sched(pid: u32) -> Option<(u32, i64, u32)> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let f: Vec<&str> = stat[stat.rfind(')')? + 2..].split_whitespace().collect();
+    Some((f.get(1)?.parse().ok()?, f.get(16)?.parse().ok()?, f.get(38)?.parse().ok()?))
+}
+
+fn children_of(pid: u32) -> Vec<u32> {
+    std::fs::read_dir("/proc")
+        .unwrap()
+        .filter_map(|e| e.ok()?.file_name().to_str()?.parse::<u32>().ok())
+        .filter(|&p| proc_sched(p).is_some_and(|(ppid, _, _)| ppid == pid))
+        .collect()
+}
+
+/// Item 1 of issue 11, the priority part: the supervisor's watch loop runs SCHED_IDLE (the
+/// default) or at nice 19, as the kernel shows it from outside (/proc) and as summary.json
+/// reports it; its children, the controller restarted after a crash included, are not
+/// SCHED_IDLE and keep the nice value of whoever started the supervisor.
+#[test]
+fn the_supervisor_runs_low_and_its_children_do_not() {
+    let _g = serial();
+    const SCHED_IDLE: u32 = 5;
+    let own_nice = proc_sched(std::process::id()).unwrap().1;
+    let dir = tmp("prio");
+    let scenario =
+        scenario_with(&dir, "scenarios/standard/fig3_11.toml", "[[fault]]\nkind = \"kill-controller\"\nt = 1.0\n");
+    for (priority, policy, nice) in [("idle", "idle", own_nice), ("nice19", "other", 19)] {
+        let name = stack_name(&format!("prio-{priority}"));
+        let out = dir.join(priority);
+        let mut child = supervisor()
+            .args(["run", "--no-figures", "--quiet", "--name", &name, "--rate", "200", "--duration", "3"])
+            .args(["--supervisor-priority", priority, "--scenario"])
+            .arg(&scenario)
+            .arg("--out")
+            .arg(&out)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let pid = child.id();
+        let mut seen_supervisor = None;
+        let mut seen_children = std::collections::BTreeMap::new();
+        let mut first_child_at = None;
+        while child.try_wait().unwrap().is_none() {
+            for c in children_of(pid) {
+                if let Some((_, n, p)) = proc_sched(c) {
+                    seen_children.insert(c, (n, p));
+                    first_child_at.get_or_insert_with(Instant::now);
+                }
+            }
+            // The watch loop lowers itself right after the children start.
+            if first_child_at.is_some_and(|t| t.elapsed() > Duration::from_millis(500)) {
+                if let Some((_, n, p)) = proc_sched(pid) {
+                    seen_supervisor.get_or_insert((n, p));
+                }
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        let status = child.wait().unwrap();
+        // Plant, controller and the restarted controller.
+        assert!(seen_children.len() >= 3, "{priority}: children seen {seen_children:?}");
+        for (c, (n, p)) in &seen_children {
+            assert_ne!(*p, SCHED_IDLE, "{priority}: child {c} runs SCHED_IDLE");
+            assert_eq!(*n, own_nice, "{priority}: child {c} runs at nice {n}");
+        }
+        assert!(status.success(), "{priority}: the run failed ({status})");
+        let s = summary(&out);
+        let sup = &s["supervisor_sched"];
+        assert_eq!(sup["requested"], priority);
+        assert_eq!((sup["policy"].as_str().unwrap(), sup["nice"].as_i64().unwrap()), (policy, nice), "{sup}");
+        let (n, p) = seen_supervisor.expect("the supervisor was sampled while it ran");
+        assert_eq!(p == SCHED_IDLE, policy == "idle", "{priority}: /proc shows policy {p}, summary.json {sup}");
+        assert_eq!(n, nice, "{priority}: /proc shows nice {n}, summary.json {sup}");
+        let restarted = s["rt"]["controller"]["pid"].as_u64().unwrap() as u32;
+        assert!(seen_children.contains_key(&restarted), "the restarted controller's pid is reported");
+        assert_eq!(faults_of(&s, "controller-died").len(), 1);
+        for role in ["plant", "controller"] {
+            let rt = &s["rt"][role];
+            assert_eq!((rt["policy"].as_str(), rt["nice"].as_i64()), (Some("other"), Some(own_nice)), "{role}: {rt}");
+        }
+    }
+}

@@ -94,6 +94,11 @@ pub struct ChildRt {
     pub mlocked: bool,
     /// The plant's torque deadline after the tick start, ns.
     pub deadline_ns: Option<u64>,
+    /// Its scheduling policy (`other`, `fifo`, `idle`, ...), read back by the supervisor with
+    /// sched_getscheduler once it said ready.
+    pub policy: Option<String>,
+    /// Its nice value, read back with getpriority.
+    pub nice: Option<i32>,
 }
 
 impl ChildRt {
@@ -105,7 +110,18 @@ impl ChildRt {
             fifo_priority: (l.fifo_priority > 0).then_some(l.fifo_priority),
             mlocked: l.mlocked != 0,
             deadline_ns: (l.deadline_ns > 0).then_some(l.deadline_ns),
+            policy: None,
+            nice: None,
         }
+    }
+
+    /// The same with the process's policy and nice value read back (`None` where it is gone).
+    pub fn with_sched_read_back(mut self) -> Self {
+        if let Some((policy, nice)) = i32::try_from(self.pid).ok().and_then(crate::run::sched::read_back) {
+            self.policy = Some(crate::run::sched::policy_name(policy).into());
+            self.nice = Some(nice);
+        }
+        self
     }
 }
 
@@ -163,6 +179,17 @@ pub struct RunStats {
     pub supervisor_cpu_per_s: f64,
     /// How often the supervisor woke to drain records, ms (it sleeps between).
     pub drain_interval_ms: f64,
+    /// The supervisor's own scheduling (`realtime.supervisor_priority`), read back.
+    pub supervisor_sched: Option<crate::run::sched::SupervisorSched>,
+    /// `realtime.overrun`: `skip` or `catch-up`.
+    pub overrun: String,
+    /// The plant's stalls that skipped ticks (`overrun = "skip"`): the first
+    /// [`STALLS_KEPT`](crate::run::stalls::STALLS_KEPT), one event per stall.
+    pub stalls: Vec<crate::run::stalls::StallEvent>,
+    /// All stall events.
+    pub stall_count: u64,
+    /// All ticks skipped (each also a deadline miss).
+    pub ticks_skipped: u64,
 }
 
 /// Final adaptive estimates of both laws.

@@ -10,6 +10,8 @@
 
 pub mod faults;
 pub mod ingest;
+pub mod sched;
+pub mod stalls;
 pub mod stats;
 
 use std::io::IsTerminal;
@@ -19,6 +21,7 @@ use std::process::{Child, ExitCode};
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
+use shared_types::child::core_for;
 use shared_types::ipc::{
     self, ControlResponse, ControllerCommand, FallbackCode, Health, LawCode, LifecycleEvent, MissCode, PlantCmd,
     PlantCommand, RequestKind, ResponseStatus, Role, RunState, TickRecord, NEXT_TICK, RECORD_BUFFER,
@@ -100,6 +103,10 @@ pub struct RunArgs {
     /// mlockall in both children.
     #[arg(long)]
     pub mlock: bool,
+    /// The supervisor's own scheduling: idle (SCHED_IDLE), nice19 or normal (the children
+    /// keep theirs). Sets `realtime.supervisor_priority`.
+    #[arg(long, value_name = "idle|nice19|normal")]
+    pub supervisor_priority: Option<shared_types::scenario::SupervisorPriority>,
     /// Override a scenario key (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
@@ -185,6 +192,9 @@ pub fn resolve_scenario(args: &RunArgs) -> Result<Scenario, String> {
         rt.fifo_priority = args.fifo;
     }
     rt.mlockall |= args.mlock;
+    if let Some(p) = args.supervisor_priority {
+        rt.supervisor_priority = p;
+    }
     // Switches past a shortened run are dropped rather than refused.
     let n = s.tick_count();
     let keep: Vec<_> = s.switches.iter().filter(|sw| s.switch_tick(sw) < n).cloned().collect();
@@ -254,19 +264,31 @@ struct Live {
     realtime: bool,
 }
 
-fn spawn(role: &'static str, binary: &str, name: &str, scenario: &Path, extra: &[String]) -> Result<ChildProc, String> {
+/// Starts a child from the spawner thread, so that it does not inherit the watch loop's low
+/// priority (see [`sched`]).
+fn spawn(
+    spawner: &sched::Spawner,
+    role: &'static str,
+    binary: &str,
+    name: &str,
+    scenario: &Path,
+    extra: &[String],
+) -> Result<ChildProc, String> {
     let path = child_binary(binary)?;
-    let child = std::process::Command::new(&path)
-        .arg("--name")
-        .arg(name)
-        .arg("--scenario")
-        .arg(scenario)
-        .args(extra)
-        // Own process group: a terminal's Ctrl-C reaches the supervisor only, which stops the
-        // children in order.
-        .process_group(0)
-        .spawn()
-        .map_err(|e| format!("cannot start {}: {e}", path.display()))?;
+    let (name, scenario, extra) = (name.to_string(), scenario.to_path_buf(), extra.to_vec());
+    let child = spawner.run(move || {
+        std::process::Command::new(&path)
+            .arg("--name")
+            .arg(name)
+            .arg("--scenario")
+            .arg(scenario)
+            .args(extra)
+            // Own process group: a terminal's Ctrl-C reaches the supervisor only, which stops
+            // the children in order.
+            .process_group(0)
+            .spawn()
+            .map_err(|e| format!("cannot start {}: {e}", path.display()))
+    })?;
     Ok(ChildProc {
         role,
         child: Some(child),
@@ -340,6 +362,8 @@ struct Supervisor<const N: usize> {
     live: Live,
     /// trace.csv, the recording, the online summary and figures, fed as records are drained.
     sink: Option<TraceSink<N>>,
+    /// Starts the children (and restarts) at the supervisor's original priority.
+    spawner: sched::Spawner,
 }
 
 impl<const N: usize> Supervisor<N> {
@@ -367,6 +391,7 @@ impl<const N: usize> Supervisor<N> {
         // The supervisor's ports exist before any child starts, so that no ready message is
         // sent before its receiver exists.
         let ports = Ports::new(&services).map_err(|e| usage(e.to_string()))?;
+        let spawner = sched::Spawner::start();
         let mut children = Vec::new();
         for (role_name, binary) in [("plant", "plant-proc"), ("controller", "controller-proc")] {
             if args.external.iter().any(|e| e == role_name) {
@@ -379,7 +404,7 @@ impl<const N: usize> Supervisor<N> {
                     exit: None,
                 });
             } else {
-                match spawn(role_name, binary, &name, &resolved, &[]) {
+                match spawn(&spawner, role_name, binary, &name, &resolved, &[]) {
                     Ok(c) => children.push(c),
                     Err(e) => {
                         for c in &mut children {
@@ -413,6 +438,7 @@ impl<const N: usize> Supervisor<N> {
             children,
             live,
             sink: Some(sink),
+            spawner,
         })
     }
 
@@ -431,6 +457,15 @@ impl<const N: usize> Supervisor<N> {
             if realtime { "realtime" } else { "lockstep" },
             self.out.display()
         );
+        // The watch loop goes low now that the children run (restarts come from the spawner).
+        let rt = &s.realtime;
+        let child_cores: Vec<usize> =
+            [core_for(rt.plant_core, 0), core_for(rt.controller_core, 1)].into_iter().flatten().collect();
+        let supervisor_sched = sched::lower(rt.supervisor_priority, &child_cores);
+        for n in &supervisor_sched.notes {
+            tracing::debug!("supervisor scheduling: {n}");
+        }
+        let mut stalls = stalls::StallLog::new(s.dt);
         let ports = self.ports.take().expect("ports are made at start");
         let mut sink = self.sink.take().expect("the sink is made at start");
         let mut faults_recorded = 0_usize;
@@ -583,6 +618,7 @@ impl<const N: usize> Supervisor<N> {
                 run.stale_torques += u64::from(r.stale);
                 run.duplicate_torques += u64::from(r.duplicate);
                 hist.add(&r, realtime);
+                stalls.record(&r);
                 if r.t_torque_sent_ns != 0 {
                     last_torque_sent_ns = r.t_torque_sent_ns;
                 }
@@ -710,7 +746,7 @@ impl<const N: usize> Supervisor<N> {
                         ]);
                     }
                     let resolved = self.out.join("scenario.toml");
-                    match spawn("controller", "controller-proc", &self.name, &resolved, &extra) {
+                    match spawn(&self.spawner, "controller", "controller-proc", &self.name, &resolved, &extra) {
                         Ok(c) => {
                             restarts += 1;
                             self.children[1] = c;
@@ -777,6 +813,7 @@ impl<const N: usize> Supervisor<N> {
                         run.records_lost += r.tick - expected;
                         expected = r.tick + 1;
                         hist.add(&r, realtime);
+                        stalls.record(&r);
                         sink.row(&row, Some(stamps(&r)));
                     }
                 }
@@ -863,6 +900,14 @@ impl<const N: usize> Supervisor<N> {
         let plant_seconds = sink.last().map_or(0.0, |r| r.t + s.dt);
         run.supervisor_cpu_per_s = if plant_seconds > 0.0 { run.supervisor_cpu_s / plant_seconds } else { f64::NAN };
         run.drain_interval_ms = drain_ns as f64 / 1e6;
+        run.supervisor_sched = Some(supervisor_sched);
+        run.overrun = match s.realtime.overrun {
+            shared_types::scenario::OverrunPolicy::Skip => "skip".into(),
+            shared_types::scenario::OverrunPolicy::CatchUp => "catch-up".into(),
+        };
+        run.stall_count = stalls.count;
+        run.ticks_skipped = stalls.ticks_skipped;
+        run.stalls = stalls.events;
         run.latency_ns = Percentiles::of(&hist.roundtrip);
         run.tick_jitter_ns = Percentiles::of(&hist.lateness);
         run.compute_ns = Percentiles::of(&hist.compute);
@@ -942,7 +987,7 @@ impl<const N: usize> Supervisor<N> {
                     if l.role == Role::PLANT {
                         run.deadline_ns = Some(l.deadline_ns);
                     }
-                    run.rt.insert(role, ChildRt::of(&l));
+                    run.rt.insert(role, ChildRt::of(&l).with_sched_read_back());
                 }
                 LifecycleEvent::EXITING | LifecycleEvent::FAILED => {
                     run.steady_state_allocations.insert(role.clone(), l.steady_state_allocations);
