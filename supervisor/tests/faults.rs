@@ -583,8 +583,8 @@ fn children_of(pid: u32) -> Vec<u32> {
         .collect()
 }
 
-/// Item 1 of issue 11, the priority part: the supervisor's watch loop runs SCHED_IDLE (the
-/// default) or at nice 19, as the kernel shows it from outside (/proc) and as summary.json
+/// Item 1 of issue 11, the priority part: the supervisor's watch loop runs SCHED_IDLE or at
+/// nice 19 when asked, as the kernel shows it from outside (/proc) and as summary.json
 /// reports it; its children, the controller restarted after a crash included, are not
 /// SCHED_IDLE and keep the nice value of whoever started the supervisor.
 #[test]

@@ -587,12 +587,13 @@ pub enum OverrunPolicy {
 pub enum SupervisorPriority {
     /// SCHED_IDLE: runs only when no normal task wants the core; never preempts a child.
     /// Nice 19 where SCHED_IDLE is refused.
-    #[default]
     Idle,
     /// SCHED_OTHER at nice 19.
     #[serde(rename = "nice19")]
     Nice19,
-    /// Unchanged (SCHED_OTHER, the nice it was started with).
+    /// Unchanged (SCHED_OTHER, the nice it was started with). The default: a lowered
+    /// supervisor starves, and its heartbeat with it, where the children keep every core busy.
+    #[default]
     Normal,
 }
 
@@ -1423,7 +1424,7 @@ mod tests {
     fn the_overrun_policy_and_supervisor_priority_are_keys() {
         let s = parse("").unwrap();
         assert_eq!(s.realtime.overrun, OverrunPolicy::Skip);
-        assert_eq!(s.realtime.supervisor_priority, SupervisorPriority::Idle);
+        assert_eq!(s.realtime.supervisor_priority, SupervisorPriority::Normal);
         let s = parse("[realtime]\noverrun = \"catch-up\"\nsupervisor_priority = \"nice19\"\n").unwrap();
         assert_eq!(s.realtime.overrun, OverrunPolicy::CatchUp);
         assert_eq!(s.realtime.supervisor_priority, SupervisorPriority::Nice19);
