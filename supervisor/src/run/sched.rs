@@ -2,9 +2,11 @@
 //! children's.
 //!
 //! The supervisor watches; it must not take a core from plant-proc or controller-proc when
-//! they need it. Its watch loop (the main thread, and the threads it starts later) is lowered
-//! to SCHED_IDLE (`idle`), or nice 19 (`nice19`, also where SCHED_IDLE is refused), and, where
-//! the machine has more cores than the children are pinned to, kept off theirs.
+//! they need it. When asked, its watch loop (the main thread, and the threads it starts later)
+//! is lowered to SCHED_IDLE (`idle`), or nice 19 (`nice19`, also where SCHED_IDLE is refused),
+//! and, where the machine has more cores than the children are pinned to, kept off theirs. The
+//! default, `normal`, changes nothing: a lowered supervisor starves (and the plant loses its
+//! heartbeat) where the children keep every core busy (measured; see the README).
 //!
 //! The children must not inherit this: a process forked by a SCHED_IDLE or nice-19 thread
 //! starts so, and an unprivileged one cannot leave it (sched(7): leaving SCHED_IDLE or lowering
