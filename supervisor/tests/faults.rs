@@ -176,6 +176,17 @@ fn pids_of_stack(name: &str) -> Vec<i32> {
     out
 }
 
+/// How long after `since` the last process of stack `name` was gone; panics after `limit`.
+fn children_gone(name: &str, since: Instant, limit: Duration) -> Duration {
+    while since.elapsed() < limit {
+        if pids_of_stack(name).is_empty() {
+            return since.elapsed();
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    panic!("children of `{name}` still alive after {limit:?}: {:?}", pids_of_stack(name));
+}
+
 /// Item 3: The supervisor dies (kill -9): plant and controller notice within about a second, bring
 /// the arm to rest and exit; the next stack started on the machine removes the stale
 /// resources, after which no /dev/shm or iceoryx2 files of the dead stack remain.
@@ -202,16 +213,7 @@ fn supervisor_death_and_cleanup() {
     assert_eq!(status.code(), None, "the supervisor was killed by a signal");
     let killed_at = Instant::now();
     // The children notice and leave.
-    let mut gone_after = None;
-    while killed_at.elapsed() < Duration::from_secs(5) {
-        if pids_of_stack(&name).is_empty() {
-            gone_after = Some(killed_at.elapsed());
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let gone_after =
-        gone_after.unwrap_or_else(|| panic!("children of `{name}` still alive: {:?}", pids_of_stack(&name)));
+    let gone_after = children_gone(&name, killed_at, Duration::from_secs(5));
     eprintln!("children left {gone_after:?} after the supervisor's death (run started {:?} before)", killed_at - start);
     assert!(gone_after < Duration::from_millis(2500), "{gone_after:?}");
     // The dead supervisor's resources are stale until the next stack cleans them up.
@@ -267,16 +269,7 @@ fn a_lockstep_plant_does_not_wait_for_a_dead_supervisor() {
         .unwrap();
     assert_eq!(status.code(), None, "the supervisor was killed by a signal");
     let killed_at = Instant::now();
-    let mut gone_after = None;
-    while killed_at.elapsed() < Duration::from_secs(10) {
-        if pids_of_stack(&name).is_empty() {
-            gone_after = Some(killed_at.elapsed());
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let gone_after =
-        gone_after.unwrap_or_else(|| panic!("children of `{name}` still alive: {:?}", pids_of_stack(&name)));
+    let gone_after = children_gone(&name, killed_at, Duration::from_secs(10));
     eprintln!("lockstep: children left {gone_after:?} after the supervisor's death");
     // Buffer fill (< 1 s at this pace) + the 1 s wait + the 1 s heartbeat timeout + the safe stop.
     assert!(gone_after < Duration::from_secs(5), "{gone_after:?}");
