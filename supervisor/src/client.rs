@@ -46,12 +46,22 @@ pub fn request(name: &str, req: ControlRequest, timeout: Duration) -> Result<Con
         .client_builder()
         .create()
         .map_err(|e| ClientError::Send { name: name.into(), detail: format!("{e:?}") })?;
-    let pending =
-        client.send_copy(req).map_err(|e| ClientError::Send { name: name.into(), detail: format!("{e:?}") })?;
+    // Requests that change nothing when repeated (status, stats, stop) are sent again every
+    // RESEND within the timeout, in case the first one met the server before it took this
+    // client's connection; a switch is sent once.
+    const RESEND: Duration = Duration::from_millis(250);
+    let idempotent = matches!(req.kind, RequestKind::STATUS | RequestKind::STATS | RequestKind::STOP);
+    let send = || client.send_copy(req).map_err(|e| ClientError::Send { name: name.into(), detail: format!("{e:?}") });
+    let mut pending = send()?;
     let start = Instant::now();
+    let mut sent_at = Instant::now();
     while start.elapsed() < timeout {
         if let Ok(Some(resp)) = pending.receive() {
             return Ok(*resp);
+        }
+        if idempotent && sent_at.elapsed() >= RESEND {
+            pending = send()?;
+            sent_at = Instant::now();
         }
         std::thread::sleep(Duration::from_micros(200));
     }
