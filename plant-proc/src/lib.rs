@@ -27,6 +27,7 @@
 
 #![warn(missing_docs)]
 
+pub mod link;
 pub mod node;
 pub mod process;
 
@@ -226,6 +227,26 @@ impl<const N: usize> Plant<N> {
     /// `q(0)`, `q̇(0)` of the scenario.
     pub fn initial_state(&self) -> JointState<N> {
         self.x0
+    }
+
+    /// Whether the model integrates a tick piecewise when a torque arrives inside it (RK4
+    /// models); the thesis-appendix model takes one Euler step per tick with the torque in
+    /// effect at its start.
+    pub fn splits_ticks(&self) -> bool {
+        !matches!(self.model, PlantKind::ThesisAppendix(_))
+    }
+
+    /// The state `tau` seconds after `x` with `u` held: one RK4 step of the plant's substeps
+    /// over `tau` (a piece of a tick); the thesis-appendix model, one Euler step of `tau`.
+    pub fn step_for(&mut self, x: &JointState<N>, u: &SVector<f64, N>, tau: f64) -> JointState<N> {
+        match &self.model {
+            PlantKind::ThesisAppendix(p) => {
+                let mut piece = ThesisAppendixPlant { arm: p.arm, dt: tau };
+                widen(&piece.step(&narrow(x), &Vector2::new(u[0], u[1])))
+            }
+            PlantKind::Planar2Link(p) => widen(&rk4(&p.arm, &narrow(x), &Vector2::new(u[0], u[1]), tau, p.substeps)),
+            PlantKind::Urdf(p) => rk4(&p.arm, x, u, tau, p.substeps),
+        }
     }
 }
 

@@ -12,6 +12,12 @@
 //!    damping) with a deadline miss counted, or the damping of a safe stop; the tick's record;
 //!    the arm stepped over the tick.
 //!
+//! With `[link]` the torque of tick `k` goes through an emulated [`Link`] (delay, jitter,
+//! loss; virtual time `t_k = k·period`, integer ns) and the arm is stepped under the newest
+//! torque that has arrived: from the tick's start, and (RK4 models) piecewise from each
+//! arrival inside the tick. The record's `u` is then the law's output for the tick's state,
+//! `u_applied` and `age` what acted.
+//!
 //! Nothing here allocates, locks, logs or reads a clock: the caller passes the times.
 
 use nalgebra::SVector;
@@ -19,6 +25,7 @@ use shared_types::ipc::{self, BranchCode, FallbackCode, MissCode, StateSample, T
 use shared_types::reference::ReferenceGenerator;
 use shared_types::scenario::{Fallback, Scenario};
 
+use crate::link::{Link, Sent};
 use crate::{JointState, Plant, PlantModel};
 
 /// How a run ended at its last tick.
@@ -86,6 +93,10 @@ pub struct PlantNode<const N: usize> {
     got: Option<TorqueSample<N>>,
     non_finite: bool,
     last: bool,
+    /// The emulated `[link]`, if any.
+    link: Option<Link<TorqueSample<N>>>,
+    /// The tick in ns (the link's virtual clock).
+    period_ns: u64,
 }
 
 impl<const N: usize> PlantNode<N> {
@@ -116,7 +127,19 @@ impl<const N: usize> PlantNode<N> {
             got: None,
             non_finite: false,
             last: false,
+            link: scenario.link.as_ref().map(|c| Link::new(c, (scenario.dt * 1e9).round() as u64)),
+            period_ns: (scenario.dt * 1e9).round() as u64,
         })
+    }
+
+    /// Whether the node emulates a `[link]`.
+    pub fn emulates_link(&self) -> bool {
+        self.link.is_some()
+    }
+
+    /// The emulated link (its totals: lost, discarded), if any.
+    pub fn link(&self) -> Option<&Link<TorqueSample<N>>> {
+        self.link.as_ref()
     }
 
     /// The plant model (for its start-up timing, say).
@@ -287,8 +310,21 @@ impl<const N: usize> PlantNode<N> {
         };
         rec.u = u.into();
         self.last_u = u;
-        let rec = *rec;
         let k = rec.tick;
+        let linked = match &mut self.link {
+            Some(link) if self.safe_stop.is_none() => {
+                Some(Self::through_link(link, &mut self.plant, rec, self.got.as_ref(), &x, k, self.period_ns))
+            }
+            Some(_) => {
+                // A safe stop damps the arm directly, past the link.
+                rec.flags |= ipc::RECORD_LINK;
+                rec.u_applied = rec.u;
+                rec.age = ipc::AGE_NONE;
+                None
+            }
+            None => None,
+        };
+        let rec = *rec;
         if self.last {
             let ended = match self.safe_stop {
                 Some((from, reason)) => Ended::SafeStop { from, reason, at: k },
@@ -296,10 +332,60 @@ impl<const N: usize> PlantNode<N> {
             };
             return (rec, Some(ended));
         }
-        self.x = self.plant.step(&x, &u);
+        self.x = linked.unwrap_or_else(|| self.plant.step(&x, &u));
         if !self.x.is_finite() {
             return (rec, Some(Ended::NotFinite(k)));
         }
         (rec, None)
+    }
+}
+
+impl<const N: usize> PlantNode<N> {
+    /// The tick through the link: sends this tick's torque (if one was taken), takes what has
+    /// arrived by `t_k`, fills the record's link fields and returns the state at `t_k + h`
+    /// under the newest arrived torque (zero before the first arrival): the thesis-appendix
+    /// model with the torque in effect at `t_k`, the RK4 models piecewise, split at each
+    /// arrival inside the tick.
+    fn through_link(
+        link: &mut Link<TorqueSample<N>>,
+        plant: &mut Plant<N>,
+        rec: &mut TickRecord<N>,
+        got: Option<&TorqueSample<N>>,
+        x: &JointState<N>,
+        k: u64,
+        period_ns: u64,
+    ) -> JointState<N> {
+        let t_k = k * period_ns;
+        rec.flags |= ipc::RECORD_LINK;
+        if let Some(t) = got {
+            match link.send(k, t_k, *t) {
+                Sent::Lost => rec.link_lost = 1,
+                Sent::Queued { discarded, .. } => rec.link_discarded += discarded,
+            }
+        }
+        link.deliver(t_k);
+        let applied =
+            |link: &Link<TorqueSample<N>>| link.current().map_or(SVector::zeros(), |(_, t)| SVector::from(t.u));
+        let mut u = applied(link);
+        rec.u_applied = u.into();
+        let next = if plant.splits_ticks() {
+            let end = t_k + period_ns;
+            let (mut t, mut xs, mut split) = (t_k, *x, false);
+            while let Some(a) = link.next_arrival_before(end) {
+                xs = plant.step_for(&xs, &u, (a - t) as f64 * 1e-9);
+                link.deliver(a);
+                u = applied(link);
+                (t, split) = (a, true);
+            }
+            if split {
+                plant.step_for(&xs, &u, (end - t) as f64 * 1e-9)
+            } else {
+                plant.step(x, &u)
+            }
+        } else {
+            plant.step(x, &u)
+        };
+        rec.age = link.current().map_or(ipc::AGE_NONE, |(j, _)| (k - j).min(u64::from(u32::MAX - 1)) as u32);
+        next
     }
 }

@@ -290,6 +290,11 @@ pub const RECORD_ENVELOPE: u32 = 4;
 pub const RECORD_SUPERVISOR_LOST: u32 = 8;
 /// Flag of [`TickRecord::flags`]: lockstep: the torque did not come within the timeout.
 pub const RECORD_LOCKSTEP_TIMEOUT: u32 = 16;
+/// Flag of [`TickRecord::flags`]: the plant emulates a `[link]` (the `u_applied`, `age`,
+/// `link_lost` and `link_discarded` fields are meaningful).
+pub const RECORD_LINK: u32 = 32;
+/// [`TickRecord::age`] when no torque has arrived yet (the link's fallback acted).
+pub const AGE_NONE: u32 = u32::MAX;
 
 /// One tick as the plant saw it, sent to the supervisor for trace.csv and the statistics.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -305,8 +310,11 @@ pub struct TickRecord<const N: usize> {
     pub q: [f64; N],
     /// Joint velocities at `t`.
     pub qd: [f64; N],
-    /// Torque applied over `[t, t+h)`.
+    /// Torque applied over `[t, t+h)`; with [`RECORD_LINK`], the law's output computed from
+    /// this tick's state (what acted on the plant is `u_applied`).
     pub u: [f64; N],
+    /// [`RECORD_LINK`]: the torque in effect at `t` (the newest arrived by then).
+    pub u_applied: [f64; N],
     /// Sliding variable reported with the torque (0 under a fallback).
     pub s: [f64; N],
     /// Estimates reported with the torque (the last known under a fallback).
@@ -343,9 +351,18 @@ pub struct TickRecord<const N: usize> {
     pub miss: MissCode,
     /// [`RECORD_LAST`].
     pub flags: u32,
+    /// [`RECORD_LINK`]: age in ticks of the newest torque applied over the tick (`k − j` for
+    /// the torque of tick `j`), [`AGE_NONE`] before the first arrival.
+    pub age: u32,
+    /// [`RECORD_LINK`]: 1 when this tick's torque was lost on the link.
+    pub link_lost: u32,
+    /// [`RECORD_LINK`]: torques discarded at this tick because a newer one arrives no later.
+    pub link_discarded: u32,
+    /// Padding.
+    pub link_reserved: u32,
 }
 
-zero_copy_send_per_dof!(TickRecord, "tsm-rt/TickRecord/v2");
+zero_copy_send_per_dof!(TickRecord, "tsm-rt/TickRecord/v3");
 
 impl<const N: usize> Default for TickRecord<N> {
     fn default() -> Self {
@@ -356,6 +373,7 @@ impl<const N: usize> Default for TickRecord<N> {
             q: [0.0; N],
             qd: [0.0; N],
             u: [0.0; N],
+            u_applied: [0.0; N],
             s: [0.0; N],
             k_hat: [0.0; 7],
             b_hat: [0.0; 3],
@@ -374,6 +392,10 @@ impl<const N: usize> Default for TickRecord<N> {
             fallback: FallbackCode::NONE,
             miss: MissCode::NONE,
             flags: 0,
+            age: 0,
+            link_lost: 0,
+            link_discarded: 0,
+            link_reserved: 0,
         }
     }
 }

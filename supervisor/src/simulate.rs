@@ -41,6 +41,22 @@ pub struct TraceRow<const N: usize> {
     pub estimates: Estimates,
     /// What the stack measured at this tick (`supervisor run` only).
     pub run: Option<RunColumns>,
+    /// What acted on the plant through an emulated `[link]` (scenarios with one).
+    pub link: Option<LinkColumns<N>>,
+}
+
+/// The columns a `[link]` adds to a trace row.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinkColumns<const N: usize> {
+    /// The torque in effect at the tick's start (the newest arrived by then; zero before the
+    /// first arrival).
+    pub u_applied: SVector<f64, N>,
+    /// Age in ticks of the newest torque applied over the tick (`None` before the first).
+    pub age: Option<u32>,
+    /// This tick's torque was lost.
+    pub lost: bool,
+    /// Torques discarded at this tick because a newer one arrives no later.
+    pub discarded: u32,
 }
 
 /// The columns `supervisor run` adds to a trace row.
@@ -143,6 +159,12 @@ impl<const N: usize> TraceRow<N> {
                 },
                 lateness_ns: if realtime { r.t_wake_ns.saturating_sub(r.t_ideal_ns) } else { 0 },
                 compute_ns: r.compute_ns,
+            }),
+            link: (r.flags & ipc::RECORD_LINK != 0).then(|| LinkColumns {
+                u_applied: SVector::from(r.u_applied),
+                age: (r.age != ipc::AGE_NONE).then_some(r.age),
+                lost: r.link_lost != 0,
+                discarded: r.link_discarded,
             }),
         }
     }

@@ -77,3 +77,31 @@ fn simulate_allocations_do_not_grow_with_ticks() {
     });
     assert_eq!(a, b, "allocations: {a} for 100 ticks, {b} for 800");
 }
+
+/// The plant and controller nodes with a jittered, lossy `[link]` (its in-flight queue is
+/// preallocated): no allocation per tick.
+#[test]
+fn node_ticks_through_a_link_allocate_nothing() {
+    for (name, set) in [
+        ("thesis/fig3_26", ["link.delay_us=30000", "link.jitter_us=25000", "link.jitter=exponential", "link.loss=0.1"]),
+        ("standard/fig4_44", ["link.delay_us=2500", "link.jitter_us=800", "link.jitter=normal", "link.loss=0.05"]),
+    ] {
+        let path = tsm_tests::root().join("scenarios").join(format!("{name}.toml"));
+        let set: Vec<String> = set.iter().map(|s| s.to_string()).collect();
+        let s = Scenario::load(&path, &set).unwrap();
+        let mut plant = plant_proc::PlantNode::<2>::new(&s).unwrap();
+        let mut controller = controller_proc::ControllerNode::<2>::new(&s, false, None).unwrap();
+        let n = 600;
+        let allocations = count(|| {
+            for k in 0..n {
+                let state = plant.begin(k, 0, 0, false);
+                if let controller_proc::Answer::Send { torque, .. } = controller.answer(&state, 0, || 0) {
+                    plant.offer(&torque, 0);
+                }
+                std::hint::black_box(plant.finish(false));
+            }
+        });
+        assert_eq!(allocations, 0, "{name}");
+        assert!(plant.link().unwrap().lost() > 0, "{name}");
+    }
+}

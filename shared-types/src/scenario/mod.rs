@@ -21,6 +21,9 @@ pub use joints::{GainMatrix, Gravity, JointMatrix, PerJoint};
 mod arm;
 pub use arm::{ArmInfo, JointSetup};
 
+mod link;
+pub use link::{us_to_ns, JitterKind, LinkConfig};
+
 /// A number or an array of exactly `N` numbers (`eta = 10` or `eta = [10, 10, 10, 10, 10, 10, 10]`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PerElement<const N: usize>(pub [f64; N]);
@@ -653,6 +656,8 @@ pub struct Scenario {
     /// Scheduled law switches.
     #[serde(rename = "switch")]
     pub switches: Vec<ScheduledSwitch>,
+    /// An emulated link on the torque path (absent: none).
+    pub link: Option<LinkConfig>,
     /// The arm the plant model describes: its DOF and joint limits (resolved on load; a URDF
     /// arm is read from its file).
     #[serde(skip)]
@@ -680,6 +685,7 @@ impl Default for Scenario {
             safety: SafetyConfig::default(),
             faults: Vec::new(),
             switches: Vec::new(),
+            link: None,
             arm: ArmInfo::two_link(),
         }
     }
@@ -1105,6 +1111,9 @@ impl Scenario {
             }
         }
         positive("realtime.lockstep_timeout_ms", &[rt.lockstep_timeout_ms], "the lockstep timeout")?;
+        if let Some(link) = &self.link {
+            link.validate()?;
+        }
 
         let n = self.tick_count();
         for (i, sw) in self.switches.iter().enumerate() {

@@ -171,6 +171,37 @@ pub struct Summary {
     /// `supervisor run` only.
     #[serde(flatten, skip_serializing_if = "Option::is_none")]
     pub run: Option<RunStats>,
+    /// Scenarios with a `[link]` only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub link: Option<LinkSummary>,
+}
+
+/// What the emulated `[link]` did over the run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LinkSummary {
+    /// Torques lost.
+    pub lost: u64,
+    /// Torques discarded because a newer one arrived no later.
+    pub discarded: u64,
+    /// Ticks before the first arrival (the link's zero fallback acted).
+    pub ticks_without_torque: u64,
+    /// Largest age of a torque applied, ticks.
+    pub max_age: Option<u32>,
+}
+
+impl LinkSummary {
+    /// The link totals of a trace's rows, if it has a link.
+    pub fn of<const N: usize>(trace: &Trace<N>) -> Option<Self> {
+        trace.rows.first()?.link?;
+        let mut s = LinkSummary { lost: 0, discarded: 0, ticks_without_torque: 0, max_age: None };
+        for l in trace.rows.iter().filter_map(|r| r.link) {
+            s.lost += u64::from(l.lost);
+            s.discarded += u64::from(l.discarded);
+            s.ticks_without_torque += u64::from(l.age.is_none());
+            s.max_age = s.max_age.max(l.age);
+        }
+        Some(s)
+    }
 }
 
 /// Error band used for `settling_time_s`, rad.
@@ -234,6 +265,7 @@ impl Summary {
             safety_stop: trace.safety_stop.as_ref().map(|s| s.reason.clone()),
             faults: Vec::new(),
             run: None,
+            link: LinkSummary::of(trace),
         }
     }
 

@@ -8,7 +8,11 @@
 //! Numbers are printed with Rust's `{}` for f64, which round-trips. `supervisor run` adds
 //! `fallback` (`none`, `hold`, `zero`, `damping`: what the plant applied when no valid torque
 //! came in time), `miss` (`none`, `no-torque`, `non-finite`), `stale`, `duplicate` (torques
-//! discarded at the tick), `roundtrip_ns`, `lateness_ns`, `compute_ns`.
+//! discarded at the tick), `roundtrip_ns`, `lateness_ns`, `compute_ns`. A scenario with a
+//! `[link]` adds `ua1..uaN` (the torque in effect at the tick's start; `u1..uN` stay the law's
+//! output computed from the row's state), `age` (ticks since the state of the newest torque
+//! applied over the tick; -1 before the first arrival), `lost` (0/1: this tick's torque was
+//! lost) and `discarded` (torques discarded at the tick because a newer one arrives no later).
 
 use std::io::Write;
 use std::path::Path;
@@ -41,6 +45,16 @@ pub fn header(n: usize) -> String {
 
 /// The extra header columns of `supervisor run`.
 pub const RUN_HEADER: &str = ",fallback,miss,stale,duplicate,roundtrip_ns,lateness_ns,compute_ns";
+
+/// The extra header columns of a `[link]` for an arm of `n` joints.
+pub fn link_header(n: usize) -> String {
+    let mut h = String::new();
+    for j in 1..=n {
+        h.push_str(&format!(",ua{j}"));
+    }
+    h.push_str(",age,lost,discarded");
+    h
+}
 
 /// The name of a branch in the `branch` column (`fallback` when no law output was applied).
 pub fn branch_name(b: Option<Branch>) -> &'static str {
@@ -108,6 +122,16 @@ pub fn write_row<W: Write, const N: usize>(w: &mut W, r: &TraceRow<N>) -> std::i
             x.compute_ns
         )?;
     }
+    if let Some(l) = &r.link {
+        for x in l.u_applied.iter() {
+            write!(w, ",{x}")?;
+        }
+        match l.age {
+            Some(a) => write!(w, ",{a}")?,
+            None => write!(w, ",-1")?,
+        }
+        write!(w, ",{},{}", u8::from(l.lost), l.discarded)?;
+    }
     Ok(())
 }
 
@@ -116,7 +140,8 @@ pub fn write<const N: usize>(path: &Path, trace: &Trace<N>) -> Result<(), Output
     let file = std::fs::File::create(path).map_err(io_err(path))?;
     let mut w = std::io::BufWriter::new(file);
     let mut body = || -> std::io::Result<()> {
-        writeln!(w, "{}{}", header(N), if trace.has_run_columns { RUN_HEADER } else { "" })?;
+        let link = if trace.rows.first().is_some_and(|r| r.link.is_some()) { link_header(N) } else { String::new() };
+        writeln!(w, "{}{}{link}", header(N), if trace.has_run_columns { RUN_HEADER } else { "" })?;
         for r in &trace.rows {
             write_row(&mut w, r)?;
             writeln!(w)?;

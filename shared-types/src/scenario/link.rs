@@ -1,0 +1,100 @@
+//! `[link]`: an emulated link on the torque path (delay, jitter, loss), for HIL latency
+//! testing. The semantics are the README's ("Latency margins"):
+//!
+//! - the torque computed from the state of tick k arrives at `a_k = t_k + c_k + d_k`
+//!   (`c_k`, the compute time, is 0 in `simulate` and lockstep; `d_k` is `delay_us` plus a
+//!   jitter draw);
+//! - at any time the plant applies the newest torque that has arrived; one that arrives no
+//!   earlier than a newer one is discarded (counted); before the first arrival it applies zero;
+//! - times are integer nanoseconds, so `delay_us = m·dt` lands exactly on a tick.
+
+use serde::{Deserialize, Serialize};
+
+/// The distribution of the extra per-tick delay (all non-negative, scale `jitter_us`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum JitterKind {
+    /// No jitter.
+    #[default]
+    None,
+    /// Uniform on `[0, jitter_us]`.
+    Uniform,
+    /// Half-normal: `|N(0, jitter_us²)|`.
+    Normal,
+    /// Exponential with mean `jitter_us`.
+    Exponential,
+}
+
+impl JitterKind {
+    /// The name used in scenario files.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            JitterKind::None => "none",
+            JitterKind::Uniform => "uniform",
+            JitterKind::Normal => "normal",
+            JitterKind::Exponential => "exponential",
+        }
+    }
+}
+
+/// `[link]`: present = the link is emulated (even with every value 0, so that a sweep's
+/// zero-delay case runs the same code as the others).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LinkConfig {
+    /// Constant delay on the torque path, µs (≥ 0).
+    pub delay_us: f64,
+    /// Scale of the extra per-tick delay, µs (≥ 0; needs `jitter` other than `none`).
+    pub jitter_us: f64,
+    /// `none`, `uniform`, `normal` or `exponential`.
+    pub jitter: JitterKind,
+    /// Seed of the jitter and loss generators.
+    pub seed: u64,
+    /// Probability that a torque sample is lost, `[0, 1]`.
+    pub loss: f64,
+}
+
+impl Default for LinkConfig {
+    fn default() -> Self {
+        Self { delay_us: 0.0, jitter_us: 0.0, jitter: JitterKind::None, seed: 0, loss: 0.0 }
+    }
+}
+
+/// Nanoseconds from microseconds, rounded to the nearest integer.
+pub fn us_to_ns(us: f64) -> u64 {
+    (us * 1e3).round() as u64
+}
+
+impl LinkConfig {
+    /// The constant delay, ns.
+    pub fn delay_ns(&self) -> u64 {
+        us_to_ns(self.delay_us)
+    }
+
+    /// Checks the values the types alone do not; returns the offending key and why.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let fail = |key: &str, reason: String| Err((format!("link.{key}"), reason));
+        if !(self.delay_us.is_finite() && self.delay_us >= 0.0) {
+            return fail("delay_us", format!("must be a finite delay ≥ 0 µs, got {}", self.delay_us));
+        }
+        if self.delay_us > 60e6 {
+            return fail("delay_us", format!("more than 60 s, got {} µs", self.delay_us));
+        }
+        if !(self.jitter_us.is_finite() && self.jitter_us >= 0.0) {
+            return fail("jitter_us", format!("must be a finite scale ≥ 0 µs, got {}", self.jitter_us));
+        }
+        if self.jitter_us > 60e6 {
+            return fail("jitter_us", format!("more than 60 s, got {} µs", self.jitter_us));
+        }
+        if self.jitter_us > 0.0 && self.jitter == JitterKind::None {
+            return fail(
+                "jitter",
+                "`jitter_us` > 0 needs a distribution: `jitter = \"uniform\" | \"normal\" | \"exponential\"`".into(),
+            );
+        }
+        if !(self.loss.is_finite() && (0.0..=1.0).contains(&self.loss)) {
+            return fail("loss", format!("must be a probability in [0, 1], got {}", self.loss));
+        }
+        Ok(())
+    }
+}
