@@ -9,6 +9,7 @@ pub mod model;
 pub mod output;
 pub mod run;
 pub mod simulate;
+pub mod sweep;
 
 use std::path::Path;
 

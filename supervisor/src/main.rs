@@ -68,6 +68,8 @@ enum Command {
     List,
     /// The serial chain of a URDF, and its dynamics on given states (`--eval`).
     Model(supervisor::model::ModelArgs),
+    /// A grid of runs over scenario keys, with latency margins.
+    Sweep(supervisor::sweep::SweepArgs),
     /// The deadline-miss benchmark.
     Bench(supervisor::bench::BenchArgs),
     /// Internal: the far side of a benchmark ping-pong.
@@ -123,6 +125,7 @@ fn main() -> ExitCode {
         Command::Stop { name } => supervisor::client::stop(&name),
         Command::List => supervisor::client::list(),
         Command::Model(args) => supervisor::model::run(args),
+        Command::Sweep(args) => supervisor::sweep::run(args),
         Command::Bench(args) => supervisor::bench::run(args),
         Command::BenchPeer(args) => supervisor::bench::peer(args),
     }

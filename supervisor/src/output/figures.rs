@@ -13,7 +13,7 @@ use crate::simulate::Trace;
 static FONT: Once = Once::new();
 
 /// Registers the embedded DejaVu Sans as the plots' font (no system fonts needed).
-fn register_font() {
+pub(crate) fn register_font() {
     FONT.call_once(|| {
         // Registration fails only for a malformed font, which the embedded one is not.
         let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());

@@ -1,0 +1,125 @@
+//! `supervisor sweep`: the grid, its margins, determinism and input validation.
+
+mod common;
+
+use common::{check, root, supervisor, tmp};
+
+/// Equal up to the last bit serde_json's default float parser may lose (it is not correctly
+/// rounded without its `float_roundtrip` feature); sweep.csv itself round-trips.
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 4.0 * f64::EPSILON * a.abs().max(b.abs())
+}
+
+fn sweep(out: &std::path::Path, extra: &[&str]) -> std::process::Output {
+    let mut c = supervisor();
+    c.args(["sweep", "--quiet", "--scenario"]).arg(root().join("scenarios/sweeps/thesis_bl.toml"));
+    c.arg("--out").arg(out).args(extra);
+    c.output().unwrap()
+}
+
+/// The rows of sweep.csv as (header, rows of fields).
+fn csv(dir: &std::path::Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(dir.join("sweep.csv")).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap().split(',').map(str::to_string).collect();
+    (header, lines.map(|l| l.split(',').map(str::to_string).collect()).collect())
+}
+
+#[test]
+fn two_laws_by_five_delays_give_ten_rows_the_margins_they_imply_and_the_same_files_twice() {
+    let dir = tmp("sweep-grid");
+    let vary = ["--vary", "link.delay_us=0:80000:20000", "--vary", "law=ch3,ch4"];
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    let o = sweep(&a, &[&vary[..], &["--jobs", "2"]].concat());
+    check(&o, "sweep a");
+    let o = sweep(&b, &[&vary[..], &["--jobs", "1"]].concat());
+    check(&o, "sweep b");
+    for f in ["sweep.csv", "sweep.json"] {
+        assert_eq!(std::fs::read(a.join(f)).unwrap(), std::fs::read(b.join(f)).unwrap(), "{f} differs");
+    }
+    for f in ["max_e_norm_after_2s.png", "rms_e.png", "p99_abs_u.png", "chatter.png"] {
+        assert!(a.join("figures").join(f).is_file(), "{f}");
+    }
+
+    let (header, rows) = csv(&a);
+    assert_eq!(rows.len(), 10);
+    assert_eq!(&header[..2], ["link.delay_us", "law"]);
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    let (err, outcome) = (col("max_e_norm_after_2s"), col("outcome"));
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(a.join("sweep.json")).unwrap()).unwrap();
+    assert_eq!(json["margin_key"], "link.delay_us");
+    let margins = json["margins"].as_array().unwrap();
+    assert_eq!(margins.len(), 2);
+    for (m, law) in margins.iter().zip(["ch3", "ch4"]) {
+        assert_eq!(m["others"][0], serde_json::json!(["law", law]));
+        // The margins the rows imply: tolerance 10x the zero-delay error; the largest delay up
+        // to which every row is ok and within it; the smallest delay that diverged.
+        let mine: Vec<&Vec<String>> = rows.iter().filter(|r| r[1] == law).collect();
+        assert_eq!(mine.len(), 5);
+        let zero: f64 = mine[0][err].parse().unwrap();
+        assert_eq!(mine[0][0], "0");
+        let tol = 10.0 * zero;
+        assert!(close(m["tolerance_rad"].as_f64().unwrap(), tol), "{law}: {} vs {tol}", m["tolerance_rad"]);
+        let mut largest = None;
+        for r in &mine {
+            let e: f64 = r[err].parse().unwrap_or(f64::INFINITY);
+            if r[outcome] != "ok" || e > tol {
+                break;
+            }
+            largest = Some(r[0].parse::<f64>().unwrap());
+        }
+        let diverged = mine.iter().find(|r| r[outcome] == "diverged").map(|r| r[0].parse::<f64>().unwrap());
+        assert_eq!(m["largest_within_tolerance"].as_f64(), largest, "{law}");
+        assert_eq!(m["smallest_diverged"].as_f64(), diverged, "{law}");
+        eprintln!("{law}: tolerance {tol:e} rad, within up to {largest:?} µs, diverges from {diverged:?} µs");
+    }
+    // An absolute tolerance is used as given.
+    let c = dir.join("c");
+    check(&sweep(&c, &[&vary[..], &["--tolerance-rad", "0.05", "--no-figures"]].concat()), "sweep c");
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(c.join("sweep.json")).unwrap()).unwrap();
+    assert_eq!(json["margins"][0]["tolerance_rad"].as_f64(), Some(0.05));
+    assert_eq!(json["margins"][0]["tolerance_basis"], "absolute");
+}
+
+#[test]
+fn the_zero_delay_case_of_a_sweep_is_the_thesis_case() {
+    // Row `link.delay_us = 0, law = ch3` is fig3_26: its metrics equal simulate's summary.
+    let dir = tmp("sweep-zero");
+    check(&sweep(&dir.join("s"), &["--vary", "link.delay_us=0", "--vary", "law=ch3", "--keep-traces"]), "sweep");
+    common::simulate(&root().join("scenarios/thesis/fig3_26.toml"), &dir.join("sim"), &[]);
+    let a = common::summary(&dir.join("s/cases/0000"));
+    let b = common::summary(&dir.join("sim"));
+    assert_eq!(a["max_abs_error_after_2s"], b["max_abs_error_after_2s"]);
+    let (header, rows) = csv(&dir.join("s"));
+    for j in 0..2 {
+        let e = header.iter().position(|h| *h == format!("max_abs_e{}_after_2s", j + 1)).unwrap();
+        let (mine, theirs) = (rows[0][e].parse::<f64>().unwrap(), b["max_abs_error_after_2s"][j].as_f64().unwrap());
+        assert!(close(mine, theirs), "{mine} vs {theirs}");
+    }
+}
+
+#[test]
+fn bad_input_exits_2_with_a_clear_message_before_any_case_runs() {
+    let dir = tmp("sweep-bad");
+    for (i, (vary, needle)) in [
+        ("link.dely_us=0,10", "dely_us"),
+        ("link.delay_us=10:0:1", "empty range"),
+        ("link.delay_us=0:10:0", "step is 0"),
+        ("link.delay_us=0,abc", "link.delay_us"),
+        ("ch3.delta=0:x:1", "not a number"),
+        ("realtime.rate=fast", "not a number"),
+        ("law=ch3,ch5", "law"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let out = dir.join(format!("o{i}"));
+        let o = sweep(&out, &["--vary", "law=ch3,ch4", "--vary", vary]);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{vary}: {stderr}");
+        assert!(stderr.contains(needle), "{vary}: {stderr}");
+        assert!(!out.join("sweep.csv").exists(), "{vary}: a case ran");
+    }
+    let o = sweep(&dir.join("j"), &["--vary", "law=ch3", "--jobs", "0"]);
+    assert_eq!(o.status.code(), Some(2));
+}
