@@ -201,3 +201,48 @@ fn a_name_in_use_is_refused() {
     check(&supervisor().args(["stop", "--name", &name]).output().unwrap(), "stop");
     assert!(first.wait().unwrap().success());
 }
+
+/// A jittered, lossy `[link]` in lockstep over IPC: the plant node emulates it in the same
+/// virtual time as `simulate`, so the whole trace, link columns included, matches byte for byte.
+/// In real time a `[link]` is refused (exit 2) until real-time emulation exists.
+#[test]
+fn a_link_in_lockstep_is_bit_identical_to_simulate() {
+    let f = root().join("scenarios/sweeps/thesis_bl.toml");
+    let base = tmp("link-lockstep");
+    let set = [
+        "law=ch4",
+        "link.delay_us=20000",
+        "link.jitter=uniform",
+        "link.jitter_us=15000",
+        "link.loss=0.1",
+        "link.seed=4",
+    ];
+    simulate(&f, &base.join("sim"), &set);
+    let mut extra = Vec::new();
+    for s in set {
+        extra.extend(["--set", s]);
+    }
+    let o = run_lockstep(&f, &base.join("run"), &stack_name("link"), &extra);
+    check(&o, "run with a link");
+    let (h_sim, sim) = trace(&base.join("sim"));
+    let (h_run, run) = trace(&base.join("run"));
+    let link_cols = ["ua1", "ua2", "age", "lost", "discarded"];
+    for c in link_cols {
+        assert!(h_sim.iter().any(|h| h == c) && h_run.iter().any(|h| h == c), "{c}");
+    }
+    assert_eq!(sim.len(), run.len());
+    let pick = |h: &[String], rows: &[Vec<String>]| -> Vec<Vec<String>> {
+        let idx: Vec<usize> = (0..10).chain(link_cols.iter().map(|c| h.iter().position(|x| x == c).unwrap())).collect();
+        rows.iter().map(|r| idx.iter().map(|&i| r[i].clone()).collect()).collect()
+    };
+    assert_eq!(pick(&h_sim, &sim), pick(&h_run, &run));
+    assert_eq!(summary(&base.join("sim"))["link"], summary(&base.join("run"))["link"]);
+
+    let mut c = supervisor();
+    c.args(["run", "--mode", "realtime", "--no-figures", "--quiet", "--scenario"])
+        .arg(&f)
+        .arg("--out")
+        .arg(base.join("rt"));
+    let o = c.output().unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+}

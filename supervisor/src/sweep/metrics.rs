@@ -174,7 +174,7 @@ impl CaseMetrics {
         let rms_e = if s.t.is_empty() { f64::NAN } else { (sq / s.t.len() as f64).sqrt() };
         // A non-finite state or torque, or the envelope left: the loop went unstable.
         let diverged_reason = stop_reason.as_deref().is_some_and(|r| r.contains("finite") || r.contains("envelope"));
-        let outcome = if diverged_reason || max_norm.is_some_and(|m| !(m < DIVERGED_RAD)) {
+        let outcome = if diverged_reason || max_norm.is_some_and(|m| m.is_nan() || m >= DIVERGED_RAD) {
             Outcome::Diverged
         } else if stop_reason.is_some() {
             Outcome::SafetyStop

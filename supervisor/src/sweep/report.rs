@@ -8,7 +8,7 @@ use serde::Serialize;
 
 use super::grid::Axis;
 use super::margins::Margin;
-use super::metrics::CaseMetrics;
+use super::metrics::{CaseMetrics, Outcome};
 use crate::output::{io_err, OutputError};
 
 /// `sweep.json`.
@@ -154,7 +154,8 @@ const COLORS: [RGBColor; 8] = [
 ];
 
 /// One figure per metric against the first varied key, one curve per combination of the
-/// others, log y axis (points ≤ 0 or not finite are left out). Returns the files written.
+/// others, log y axis (diverged cases, and points ≤ 0 or not finite, are left out: the table
+/// and sweep.csv give where the runs diverge). Returns the files written.
 pub fn figures(
     dir: &Path,
     axes: &[Axis],
@@ -200,7 +201,7 @@ pub fn figures(
                 let mut pts: Vec<(f64, f64)> = cases
                     .iter()
                     .zip(&report.cases)
-                    .filter(|(c, _)| c[1..] == others[..])
+                    .filter(|(c, r)| c[1..] == others[..] && r.metrics.outcome != Outcome::Diverged)
                     .filter_map(|(c, r)| pick(&r.metrics).filter(|y| y.is_finite() && *y > 0.0).map(|y| (x_of(c), y)))
                     .collect();
                 pts.sort_by(|a, b| a.0.total_cmp(&b.0));
