@@ -335,6 +335,11 @@ pub const RECORD_LOCKSTEP_TIMEOUT: u32 = 16;
 /// period behind its schedule and advanced the arm over this tick with the fallback torque,
 /// without offering its state to the controller (the record's `miss` is `NO_TORQUE`).
 pub const RECORD_SKIPPED: u32 = 32;
+/// Flag of [`TickRecord::flags`]: the plant emulates a `[link]` (the `u_applied`, `age`,
+/// `link_lost` and `link_discarded` fields are meaningful).
+pub const RECORD_LINK: u32 = 64;
+/// [`TickRecord::age`] when no torque has arrived yet (the link's fallback acted).
+pub const AGE_NONE: u32 = u32::MAX;
 
 /// One tick as the plant saw it, sent to the supervisor for trace.csv and the statistics.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -350,10 +355,13 @@ pub struct TickRecord<const N: usize> {
     pub q: [f64; N],
     /// Joint velocities at `t`.
     pub qd: [f64; N],
-    /// Torque applied over `[t, t+h)`.
+    /// Torque applied over `[t, t+h)`; with [`RECORD_LINK`], the law's output computed from
+    /// this tick's state (what acted on the plant is `u_applied`).
     pub u: [f64; N],
     /// Sequence number of the state the applied torque answered (0 under a fallback).
     pub state_seq: u64,
+    /// [`RECORD_LINK`]: the torque in effect at `t` (the newest arrived by then).
+    pub u_applied: [f64; N],
     /// Ideal tick time, ns.
     pub t_ideal_ns: u64,
     /// When the plant woke for the tick, ns.
@@ -378,11 +386,16 @@ pub struct TickRecord<const N: usize> {
     pub miss: MissCode,
     /// [`RECORD_LAST`].
     pub flags: u32,
-    /// Padding.
-    pub reserved: u32,
+    /// [`RECORD_LINK`]: age in ticks of the newest torque applied over the tick (`k − j` for
+    /// the torque of tick `j`), [`AGE_NONE`] before the first arrival.
+    pub age: u32,
+    /// [`RECORD_LINK`]: 1 when this tick's torque was lost on the link.
+    pub link_lost: u32,
+    /// [`RECORD_LINK`]: torques discarded at this tick because a newer one arrives no later.
+    pub link_discarded: u32,
 }
 
-zero_copy_send_per_dof!(TickRecord, "tsm-rt/TickRecord/v3");
+zero_copy_send_per_dof!(TickRecord, "tsm-rt/TickRecord/v4");
 
 impl<const N: usize> Default for TickRecord<N> {
     fn default() -> Self {
@@ -394,6 +407,7 @@ impl<const N: usize> Default for TickRecord<N> {
             qd: [0.0; N],
             u: [0.0; N],
             state_seq: 0,
+            u_applied: [0.0; N],
             t_ideal_ns: 0,
             t_wake_ns: 0,
             t_state_sent_ns: 0,
@@ -406,7 +420,9 @@ impl<const N: usize> Default for TickRecord<N> {
             fallback: FallbackCode::NONE,
             miss: MissCode::NONE,
             flags: 0,
-            reserved: 0,
+            age: 0,
+            link_lost: 0,
+            link_discarded: 0,
         }
     }
 }

@@ -165,6 +165,7 @@ pub fn wire_layout<const N: usize>() -> WireLayout {
             qd: f64, "rad/s";
             u: f64, "N·m";
             state_seq: u64, "count";
+            u_applied: f64, "N·m";
             t_ideal_ns: u64, "ns";
             t_wake_ns: u64, "ns";
             t_state_sent_ns: u64, "ns";
@@ -177,7 +178,9 @@ pub fn wire_layout<const N: usize>() -> WireLayout {
             fallback: u32, "code";
             miss: u32, "code";
             flags: u32, "bits";
-            reserved: u32, "0";
+            age: u32, "ticks";
+            link_lost: u32, "0/1";
+            link_discarded: u32, "count";
         ),
     );
     let payload_of = |service: &str| match service {

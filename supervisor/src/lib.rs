@@ -11,6 +11,7 @@ pub mod record;
 pub mod run;
 pub mod simulate;
 pub mod summarize;
+pub mod sweep;
 pub mod terminal;
 pub mod wire;
 
@@ -60,7 +61,7 @@ pub fn simulate_streamed(
             }
             None => None,
         };
-        let mut sink = TraceSink::<N>::create(out, scenario.dt, false, figures, mcap)?;
+        let mut sink = TraceSink::<N>::create(out, scenario.dt, false, scenario.link.is_some(), figures, mcap)?;
         let stop = simulate::drive::<N>(scenario, |row, sw| {
             if let Some(sw) = sw {
                 sink.switch(sw);

@@ -77,6 +77,8 @@ enum Command {
     Summarize(supervisor::summarize::SummarizeArgs),
     /// The serial chain of a URDF, and its dynamics on given states (`--eval`).
     Model(supervisor::model::ModelArgs),
+    /// A grid of runs over scenario keys, with latency margins.
+    Sweep(supervisor::sweep::SweepArgs),
     /// The deadline-miss benchmark.
     Bench(supervisor::bench::BenchArgs),
     /// The wire layouts a foreign process writes against (services, QoS, sample fields).
@@ -143,6 +145,7 @@ fn main() -> ExitCode {
         Command::Replay(args) => supervisor::record::replay::run(args),
         Command::Summarize(args) => supervisor::summarize::run(args),
         Command::Model(args) => supervisor::model::run(args),
+        Command::Sweep(args) => supervisor::sweep::run(args),
         Command::Bench(args) => supervisor::bench::run(args),
         Command::BenchPeer(args) => supervisor::bench::peer(args),
         Command::Wire(args) => supervisor::wire::run(args),

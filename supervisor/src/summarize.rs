@@ -15,7 +15,7 @@ use shared_types::Exit;
 
 use crate::output::figures::FigureData;
 use crate::output::summary::{new_histogram, Percentiles, RunStats, Summary, SummaryBuilder};
-use crate::output::trace::{header, parse_row, RUN_HEADER};
+use crate::output::trace::{header, link_header, parse_row, RUN_HEADER};
 use crate::simulate::LawSwitch;
 
 /// Arguments of `supervisor summarize`.
@@ -101,8 +101,10 @@ pub fn summarize(dir: &Path, figures: bool) -> Result<Summarized, SummarizeError
     let head = head.trim_end().to_string();
     let bad = |line: usize, reason: String| SummarizeError::BadTrace { path: path.clone(), line, reason };
     let n = head.split(',').filter(|c| c.starts_with("qr")).count();
-    let run_columns = head.ends_with(RUN_HEADER);
-    if n == 0 || head != format!("{}{}", header(n), if run_columns { RUN_HEADER } else { "" }) {
+    let link = n > 0 && head.ends_with(&link_header(n));
+    let bare = if link { &head[..head.len() - link_header(n).len()] } else { &head[..] };
+    let run_columns = bare.ends_with(RUN_HEADER);
+    if n == 0 || bare != format!("{}{}", header(n), if run_columns { RUN_HEADER } else { "" }) {
         return Err(bad(1, "not a tsm-rt trace.csv header".into()));
     }
     let dt = match &scenario {
@@ -130,7 +132,7 @@ pub fn summarize(dir: &Path, figures: bool) -> Result<Summarized, SummarizeError
     let mut skip = String::new();
     reader.read_line(&mut skip).map_err(io(&path))?;
     let result = shared_types::with_dof!(n, N => {
-        rebuild::<N>(reader, dt, run_columns, &name, figures).map_err(|(line, reason)| bad(line, reason))
+        rebuild::<N>(reader, dt, (run_columns, link), &name, figures).map_err(|(line, reason)| bad(line, reason))
     }, else Err(bad(1, format!("{n} joints: tsm-rt is built for 1 to {}", shared_types::dof::MAX_DOF))));
     let (mut summary, dropped, data) = result?;
     if let Some(s) = &scenario {
@@ -155,7 +157,7 @@ type Draw = Box<dyn FnOnce(&Path, &str) -> Result<(), crate::output::OutputError
 fn rebuild<const N: usize>(
     mut reader: impl BufRead,
     dt: f64,
-    run_columns: bool,
+    (run_columns, link): (bool, bool),
     name: &str,
     figures: bool,
 ) -> Result<(Summary, bool, Option<Draw>), (usize, String)> {
@@ -185,7 +187,7 @@ fn rebuild<const N: usize>(
             dropped = true;
             break;
         }
-        let row = parse_row::<N>(text, dt, run_columns).map_err(|e| (i, e))?;
+        let row = parse_row::<N>(text, dt, run_columns, link).map_err(|e| (i, e))?;
         let answered = row.run.is_none_or(|x| x.fallback == FallbackCode::NONE);
         match prev {
             Some(p) if p != row.law && answered => b.switch(LawSwitch { tick: row.tick, from: p, to: row.law }),

@@ -216,7 +216,7 @@ fn read_trace_n<const N: usize>(path: &Path, rate_hz: u32, index: u32) -> Result
     };
     let mut watch = StallWatch::new(super::floors::period_ns(rate_hz), index);
     for (i, line) in text.lines().enumerate().skip(1) {
-        let row = crate::output::trace::parse_row::<N>(line, dt, true)
+        let row = crate::output::trace::parse_row::<N>(line, dt, true, false)
             .map_err(|e| format!("{} line {}: {e}", path.display(), i + 1))?;
         let Some(x) = row.run else { return Err(format!("{} line {}: no run columns", path.display(), i + 1)) };
         stats.lateness.saturating_record(x.lateness_ns);

@@ -48,19 +48,22 @@ pub struct TraceSink<const N: usize> {
 }
 
 impl<const N: usize> TraceSink<N> {
-    /// Creates `out/trace.csv` and writes its header (`run_columns`: the columns of `run`).
-    /// `figures`: keep the points for figures/. `mcap`: a recording to write beside it.
+    /// Creates `out/trace.csv` and writes its header (`run_columns`: the columns of `run`;
+    /// `link`: those of a `[link]`). `figures`: keep the points for figures/. `mcap`: a
+    /// recording to write beside it.
     pub fn create(
         out: &Path,
         dt: f64,
         run_columns: bool,
+        link: bool,
         figures: bool,
         mcap: Option<McapRecorder<N>>,
     ) -> Result<Self, StreamError> {
         let csv_path = out.join("trace.csv");
         let file = File::create(&csv_path).map_err(io_err(&csv_path))?;
         let mut csv = BufWriter::with_capacity(1 << 16, file);
-        writeln!(csv, "{}{}", trace::header(N), if run_columns { trace::RUN_HEADER } else { "" })
+        let link = if link { trace::link_header(N) } else { String::new() };
+        writeln!(csv, "{}{}{link}", trace::header(N), if run_columns { trace::RUN_HEADER } else { "" })
             .and_then(|()| csv.flush())
             .map_err(io_err(&csv_path))?;
         Ok(Self {

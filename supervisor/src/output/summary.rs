@@ -241,6 +241,32 @@ pub struct Summary {
     /// `supervisor replay` only: the replayed torques against the recorded ones.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub replay: Option<crate::record::replay::ReplayStats>,
+    /// Scenarios with a `[link]` only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub link: Option<LinkSummary>,
+}
+
+/// What the emulated `[link]` did over the run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LinkSummary {
+    /// Torques lost.
+    pub lost: u64,
+    /// Torques discarded because a newer one arrived no later.
+    pub discarded: u64,
+    /// Ticks before the first arrival (the link's zero fallback acted).
+    pub ticks_without_torque: u64,
+    /// Largest age of a torque applied, ticks.
+    pub max_age: Option<u32>,
+}
+
+impl LinkSummary {
+    /// Adds one row's link figures.
+    pub fn add<const N: usize>(&mut self, l: &crate::simulate::LinkColumns<N>) {
+        self.lost += u64::from(l.lost);
+        self.discarded += u64::from(l.discarded);
+        self.ticks_without_torque += u64::from(l.age.is_none());
+        self.max_age = self.max_age.max(l.age);
+    }
 }
 
 /// Error band used for `settling_time_s`, rad.
@@ -312,6 +338,7 @@ pub struct SummaryBuilder<const N: usize> {
     open: Vec<OpenSwitch>,
     pending: Vec<crate::simulate::LawSwitch>,
     done: Vec<SwitchReport>,
+    link: Option<LinkSummary>,
 }
 
 impl<const N: usize> SummaryBuilder<N> {
@@ -335,6 +362,7 @@ impl<const N: usize> SummaryBuilder<N> {
             open: Vec::new(),
             pending: Vec::new(),
             done: Vec::new(),
+            link: None,
         }
     }
 
@@ -412,6 +440,11 @@ impl<const N: usize> SummaryBuilder<N> {
         if r.run.is_some_and(|x| x.miss != shared_types::ipc::MissCode::NONE) {
             self.deadline_misses += 1;
         }
+        if let Some(l) = &r.link {
+            self.link
+                .get_or_insert(LinkSummary { lost: 0, discarded: 0, ticks_without_torque: 0, max_age: None })
+                .add(l);
+        }
         self.ticks += 1;
         self.last = Some((r.tick, r.u.into(), r.estimates));
     }
@@ -464,6 +497,7 @@ impl<const N: usize> SummaryBuilder<N> {
             faults: Vec::new(),
             run: None,
             replay: None,
+            link: self.link,
         }
     }
 }

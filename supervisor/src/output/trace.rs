@@ -10,7 +10,11 @@
 //! that publishes none (a foreign one) they are empty. `supervisor run` adds
 //! `fallback` (`none`, `hold`, `zero`, `damping`: what the plant applied when no valid torque
 //! came in time), `miss` (`none`, `no-torque`, `non-finite`), `stale`, `duplicate` (torques
-//! discarded at the tick), `roundtrip_ns`, `lateness_ns`, `compute_ns`.
+//! discarded at the tick), `roundtrip_ns`, `lateness_ns`, `compute_ns`. A scenario with a
+//! `[link]` adds `ua1..uaN` (the torque in effect at the tick's start; `u1..uN` stay the law's
+//! output computed from the row's state), `age` (ticks since the state of the newest torque
+//! applied over the tick; -1 before the first arrival), `lost` (0/1: this tick's torque was
+//! lost) and `discarded` (torques discarded at the tick because a newer one arrives no later).
 
 use shared_types::LawId;
 use std::io::Write;
@@ -44,6 +48,16 @@ pub fn header(n: usize) -> String {
 
 /// The extra header columns of `supervisor run`.
 pub const RUN_HEADER: &str = ",fallback,miss,stale,duplicate,roundtrip_ns,lateness_ns,compute_ns";
+
+/// The extra header columns of a `[link]` for an arm of `n` joints.
+pub fn link_header(n: usize) -> String {
+    let mut h = String::new();
+    for j in 1..=n {
+        h.push_str(&format!(",ua{j}"));
+    }
+    h.push_str(",age,lost,discarded");
+    h
+}
 
 /// The name of a branch in the `branch` column (`fallback` when no law output was applied).
 pub fn branch_name(b: Option<Branch>) -> &'static str {
@@ -123,6 +137,16 @@ pub fn write_row<W: Write, const N: usize>(w: &mut W, r: &TraceRow<N>) -> std::i
             x.compute_ns
         )?;
     }
+    if let Some(l) = &r.link {
+        for x in l.u_applied.iter() {
+            write!(w, ",{x}")?;
+        }
+        match l.age {
+            Some(a) => write!(w, ",{a}")?,
+            None => write!(w, ",-1")?,
+        }
+        write!(w, ",{},{}", u8::from(l.lost), l.discarded)?;
+    }
     Ok(())
 }
 
@@ -131,7 +155,8 @@ pub fn write<const N: usize>(path: &Path, trace: &Trace<N>) -> Result<(), Output
     let file = std::fs::File::create(path).map_err(io_err(path))?;
     let mut w = std::io::BufWriter::new(file);
     let mut body = || -> std::io::Result<()> {
-        writeln!(w, "{}{}", header(N), if trace.has_run_columns { RUN_HEADER } else { "" })?;
+        let link = if trace.rows.first().is_some_and(|r| r.link.is_some()) { link_header(N) } else { String::new() };
+        writeln!(w, "{}{}{link}", header(N), if trace.has_run_columns { RUN_HEADER } else { "" })?;
         for r in &trace.rows {
             write_row(&mut w, r)?;
             writeln!(w)?;
@@ -153,11 +178,13 @@ pub fn parse_branch(s: &str) -> Option<Option<Branch>> {
     })
 }
 
-/// Parses one line written by [`write_row`] (`run_columns`: with the columns of `run`).
-pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool) -> Result<TraceRow<N>, String> {
+/// Parses one line written by [`write_row`] (`run_columns`: with the columns of `run`;
+/// `link`: with those of a `[link]`).
+pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool, link: bool) -> Result<TraceRow<N>, String> {
     use nalgebra::SVector;
     let f: Vec<&str> = line.split(',').collect();
-    let want = 1 + 6 * N + 1 + 7 + 3 + 2 + if run_columns { 7 } else { 0 };
+    let base = 1 + 6 * N + 1 + 7 + 3 + 2 + if run_columns { 7 } else { 0 };
+    let want = base + if link { N + 3 } else { 0 };
     if f.len() != want {
         return Err(format!("{} fields, expected {want}", f.len()));
     }
@@ -220,6 +247,17 @@ pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool) -> Resu
     } else {
         None
     };
+    let link = if link {
+        let age = f[base + N].parse::<i64>().map_err(|e| format!("field {}: `{}`: {e}", base + N + 1, f[base + N]))?;
+        Some(crate::simulate::LinkColumns {
+            u_applied: vec(base)?,
+            age: u32::try_from(age).ok(),
+            lost: f[base + N + 1] == "1",
+            discarded: int(base + N + 2)? as u32,
+        })
+    } else {
+        None
+    };
     Ok(TraceRow {
         tick: (t / dt).round() as u64,
         t,
@@ -234,5 +272,6 @@ pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool) -> Resu
         estimates: controller_proc::Estimates { k_hat, b_hat },
         run,
         diagnostics,
+        link,
     })
 }

@@ -218,7 +218,7 @@ fn replay_n<const N: usize>(
             ctl.command(&ControllerCommand { law: LawCode::of(law), reserved: 0, at_tick: sw.tick, id: 0 });
         }
     }
-    let mut sink = TraceSink::<N>::create(out, scenario.dt, false, figures, None)?;
+    let mut sink = TraceSink::<N>::create(out, scenario.dt, false, false, figures, None)?;
     let diff_path = out.join("replay_diff.csv");
     let io = |source| ReplayError::Io { path: diff_path.clone(), source };
     let mut diff = std::io::BufWriter::new(std::fs::File::create(&diff_path).map_err(io)?);
@@ -280,6 +280,7 @@ fn replay_n<const N: usize>(
             estimates: Estimates { k_hat: diagnostics.k_hat, b_hat: diagnostics.b_hat },
             run: None,
             diagnostics: true,
+            link: None,
         };
         sink.row(&row, None);
         let Some(recorded) = torques.get(&k) else { continue };

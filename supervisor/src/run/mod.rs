@@ -202,6 +202,12 @@ pub fn resolve_scenario(args: &RunArgs) -> Result<Scenario, String> {
     s.validate().map_err(|(key, reason)| {
         format!("{}: key `{key}` (after the command-line flags): {reason}", args.scenario.display())
     })?;
+    if s.link.is_some() && s.realtime.mode == RunMode::Realtime {
+        return Err(format!(
+            "{}: key `link`: the emulated link runs in simulate and lockstep; real-time link emulation is not built yet (use --mode lockstep)",
+            args.scenario.display()
+        ));
+    }
     Ok(s)
 }
 
@@ -379,8 +385,9 @@ impl<const N: usize> Supervisor<N> {
             Some(p) => Some(McapRecorder::<N>::create(p, &scenario).map_err(|e| usage(e.to_string()))?),
             None => None,
         };
-        let sink = TraceSink::<N>::create(&args.out, scenario.dt, true, !args.no_figures, mcap)
-            .map_err(|e| usage(e.to_string()))?;
+        let sink =
+            TraceSink::<N>::create(&args.out, scenario.dt, true, scenario.link.is_some(), !args.no_figures, mcap)
+                .map_err(|e| usage(e.to_string()))?;
 
         let node = create_node(&name, "supervisor").map_err(|e| usage(e.to_string()))?;
         let services = match StackServices::create(&node, &name) {
