@@ -240,7 +240,10 @@ impl<const N: usize> ControllerNode<N> {
             law: LawCode::of(out.law),
             branch: branch_code(out.branch),
             saturated: u32::from(out.saturated),
+            link_lost: 0,
+            link_discarded: 0,
             reserved: 0,
+            u: torque.u,
         };
         Answer::Send { torque, diagnostics, twice: duplicate, delay_ns }
     }

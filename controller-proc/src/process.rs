@@ -6,6 +6,13 @@
 //! (`supervisor switch`) or for a given tick (scheduled in the scenario); a switch takes effect
 //! before the law step of its tick, so the torque of that tick is the new law's. The loop
 //! allocates nothing, takes no lock and logs nothing.
+//!
+//! Real time with a `[link]`: each torque is held until it is due (its send time plus the
+//! link's delay and jitter draw; or lost by the loss draw) in the [`Link`]'s queue,
+//! preallocated for the longest delay the configuration allows, while the loop goes on
+//! answering later states; the diagnostics go out at once and say what the link did
+//! (`link_lost`, `link_discarded`). In simulate and lockstep the plant emulates the link in
+//! virtual time instead.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -14,6 +21,7 @@ use std::time::Duration;
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use shared_types::child::{core_for, LoopCounts, RunError};
 use shared_types::ipc::{self, Lifecycle, LifecycleEvent, StateSample, TorqueSample};
+use shared_types::link::{Link, Sent};
 use shared_types::rt::{now_ns, setup_realtime, RtSetup, WaitStrategy};
 use shared_types::scenario::{RunMode, Scenario};
 use shared_types::stack::{create_node, port_error, StackServices};
@@ -112,16 +120,28 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
     let mut next_ideal: Option<u64> = None;
     let mut answered: u64 = 0;
     let mut allocations_steady: Option<u64> = None;
+    let mut link: Option<Link<TorqueSample<N>>> =
+        if lockstep { None } else { s.link.as_ref().map(|c| Link::new(c, period_ns)) };
+    let mut last_ideal: u64 = 0;
 
     let outcome = loop {
         if signals::stop_requested() {
             break Ok("stopped by signal");
         }
-        // Real-time hybrid/sleep: nap until shortly before the next tick is due.
-        if let (false, Some(t)) = (lockstep, next_ideal) {
+        // Real-time hybrid/sleep: nap until shortly before the next tick is due (or the next
+        // torque held by the link is).
+        let due = link.as_ref().and_then(|l| l.next_arrival_before(u64::MAX));
+        let nap = match (next_ideal, due) {
+            (Some(t), Some(d)) => Some(t.min(d)),
+            (t, d) => t.or(d.filter(|_| wait.kind != shared_types::rt::WaitKind::Spin)),
+        };
+        if let (false, Some(t)) = (lockstep, nap) {
             if now_ns() < t {
                 wait.wait_until(t);
             }
+        }
+        if let Some(l) = &mut link {
+            release_due(l, now_ns(), &torque_pub, &mut counts);
         }
         // Take the newest state; older ones are stale (the plant would refuse their torque).
         let mut newest: Option<StateSample<N>> = None;
@@ -176,6 +196,24 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
                 continue;
             }
             Answer::Drop => {}
+            Answer::Send { torque, mut diagnostics, twice, delay_ns } if link.is_some() => {
+                if delay_ns > 0 {
+                    shared_types::rt::sleep_until_ns(now_ns() + delay_ns);
+                }
+                let l = link.as_mut().expect("matched");
+                let now = now_ns();
+                for _ in 0..1 + u32::from(twice) {
+                    match l.send(torque.tick, now, TorqueSample { t_torque_sent_ns: now, ..torque }) {
+                        Sent::Lost => diagnostics.link_lost = 1,
+                        Sent::Queued { discarded, .. } => diagnostics.link_discarded += discarded,
+                    }
+                }
+                // A zero delay is due now.
+                release_due(l, now_ns(), &torque_pub, &mut counts);
+                if diag_pub.send_copy(diagnostics).is_err() {
+                    counts.send_failures += 1;
+                }
+            }
             Answer::Send { torque, diagnostics, twice, delay_ns } => {
                 if delay_ns > 0 {
                     shared_types::rt::sleep_until_ns(now_ns() + delay_ns);
@@ -199,10 +237,19 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
         if !lockstep && wait.kind != shared_types::rt::WaitKind::Spin {
             next_ideal = Some((state.t_ideal_ns + period_ns).saturating_sub(wait.spin_margin_ns));
         }
+        last_ideal = state.t_ideal_ns;
         if ControllerNode::is_last(&state) {
             break Ok("last tick answered");
         }
     };
+    // The plant waits for torques until its last tick's deadline: release what falls due by
+    // the end of that tick.
+    if let (Some(l), Ok(_)) = (&mut link, &outcome) {
+        while let Some(a) = l.next_arrival_before(last_ideal + period_ns) {
+            wait.wait_until(a);
+            release_due(l, now_ns(), &torque_pub, &mut counts);
+        }
+    }
     let steady = allocations_steady.map_or(0, |a| alloc_count::allocations() - a);
     // A torque and its diagnostics per answered tick after the second (iceoryx2 allocates once
     // per send).
@@ -216,4 +263,22 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
     let _ = life_pub.send_copy(counts.into_lifecycle(lifecycle(event, &setup, &detail)));
     std::thread::sleep(Duration::from_millis(20));
     outcome.map(|_| ()).map_err(RunError::Fault)
+}
+
+/// Sends every torque the link holds that is due by `now`, one by one in the order they
+/// arrive (the plant keeps the newest and counts the ones it supersedes).
+fn release_due<const N: usize>(
+    link: &mut Link<TorqueSample<N>>,
+    now: u64,
+    torque_pub: &iceoryx2::port::publisher::Publisher<iceoryx2::service::ipc::Service, TorqueSample<N>, ()>,
+    counts: &mut LoopCounts,
+) {
+    while let Some(a) = link.next_arrival_before(now + 1) {
+        link.deliver(a);
+        if let Some((_, t)) = link.current() {
+            if torque_pub.send_copy(TorqueSample { t_torque_sent_ns: now_ns(), ..*t }).is_err() {
+                counts.send_failures += 1;
+            }
+        }
+    }
 }

@@ -27,7 +27,7 @@
 
 #![warn(missing_docs)]
 
-pub mod link;
+pub use shared_types::link;
 pub mod node;
 pub mod process;
 pub mod schedule;

@@ -23,7 +23,7 @@
 use nalgebra::SVector;
 use shared_types::ipc::{self, FallbackCode, MissCode, StateSample, TickRecord, TorqueSample};
 use shared_types::reference::ReferenceGenerator;
-use shared_types::scenario::{Fallback, Scenario};
+use shared_types::scenario::{AcceptPolicy, Fallback, Scenario};
 
 use crate::link::{Link, Sent};
 use crate::{JointState, Plant, PlantModel};
@@ -95,7 +95,20 @@ pub struct PlantNode<const N: usize> {
     link: Option<Link<TorqueSample<N>>>,
     /// The tick in ns (the link's virtual clock).
     period_ns: u64,
+    /// The torque gate: `this-tick` except in real time (see [`real_time`](Self::real_time)).
+    accept: AcceptPolicy,
+    /// `realtime.accept` of the scenario, for [`real_time`](Self::real_time).
+    accept_cfg: AcceptPolicy,
+    /// Real time with a `[link]`: `controller-proc` holds the torques for the link's delay;
+    /// the node only records what acted (no virtual link).
+    real_link: bool,
+    /// `accept = "newest"`: (state sequence, send time) of the last [`SENT_RING`] ticks, to
+    /// check an older tick's torque and to time its round trip.
+    sent_ring: Vec<(u64, u64)>,
 }
+
+/// Ticks back an `accept = "newest"` plant can take a torque from (older ones are stale).
+pub const SENT_RING: usize = 4096;
 
 impl<const N: usize> PlantNode<N> {
     /// The node of `scenario`: its plant, reference, fallback, envelope and safe-stop time.
@@ -126,7 +139,30 @@ impl<const N: usize> PlantNode<N> {
             last: false,
             link: scenario.link.as_ref().map(|c| Link::new(c, (scenario.dt * 1e9).round() as u64)),
             period_ns: (scenario.dt * 1e9).round() as u64,
+            accept: AcceptPolicy::ThisTick,
+            accept_cfg: scenario.realtime.accept,
+            real_link: false,
+            sent_ring: Vec::new(),
         })
+    }
+
+    /// Switches the node to real time (before the first tick): the torque gate becomes the
+    /// scenario's `realtime.accept`, and a `[link]` is no longer emulated here in virtual time
+    /// (`controller-proc` holds each torque until it is due) — the records still carry what
+    /// acted (`u_applied`, `age`). Allocates the `newest` gate's ring once, here.
+    pub fn real_time(&mut self) {
+        self.accept = self.accept_cfg;
+        if self.link.take().is_some() {
+            self.real_link = true;
+        }
+        if self.accept == AcceptPolicy::Newest {
+            self.sent_ring = vec![(0, 0); SENT_RING];
+        }
+    }
+
+    /// The tick of the torque in effect (the last applied), if any.
+    fn applied_tick(&self) -> Option<u64> {
+        (self.last_applied.0 != u64::MAX).then_some(self.last_applied.0)
     }
 
     /// Whether the node emulates a `[link]`.
@@ -229,6 +265,9 @@ impl<const N: usize> PlantNode<N> {
     /// The state of this tick was sent at `t_sent_ns`.
     pub fn sent(&mut self, t_sent_ns: u64) {
         self.rec.t_state_sent_ns = t_sent_ns;
+        if !self.sent_ring.is_empty() {
+            self.sent_ring[(self.state.tick % SENT_RING as u64) as usize] = (self.seq, t_sent_ns);
+        }
     }
 
     /// A repeat of this tick's state (lockstep: a restarted controller picks it up), with a
@@ -243,6 +282,9 @@ impl<const N: usize> PlantNode<N> {
     /// The torque gate: takes `t` (received at `t_received_ns`) if it answers this tick's
     /// state, and counts it as stale, duplicate or non-finite otherwise.
     pub fn offer(&mut self, t: &TorqueSample<N>, t_received_ns: u64) {
+        if self.accept == AcceptPolicy::Newest {
+            return self.offer_newest(t, t_received_ns);
+        }
         let k = self.state.tick;
         if self.safe_stop.is_some() {
             // The controller's torques are not used while the arm is brought to rest.
@@ -261,16 +303,70 @@ impl<const N: usize> PlantNode<N> {
         }
     }
 
-    /// Whether the tick needs no more torques: one was taken or refused, or a safe stop is
-    /// in progress.
+    /// The `newest` gate: takes `t` if it answers a state of the last [`SENT_RING`] ticks
+    /// and is newer than the torque in effect and than any taken this tick. An older one is
+    /// discarded (counted in `link_discarded` with a `[link]`, as stale without); a repeat of
+    /// the one taken or in effect is a duplicate; a non-finite one is refused.
+    fn offer_newest(&mut self, t: &TorqueSample<N>, t_received_ns: u64) {
+        let k = self.state.tick;
+        let j = t.tick;
+        if self.safe_stop.is_some() {
+            return;
+        }
+        let known =
+            j <= k && k - j < SENT_RING as u64 && self.sent_ring[(j % SENT_RING as u64) as usize].0 == t.state_seq;
+        if !known {
+            self.rec.stale += 1;
+            return;
+        }
+        let repeat = |at: Option<(u64, u64)>| at == Some((j, t.state_seq));
+        if repeat(self.applied_tick().map(|a| (a, self.last_applied.1)))
+            || repeat(self.got.map(|g| (g.tick, g.state_seq)))
+        {
+            self.rec.duplicate += 1;
+            return;
+        }
+        let newest = self.got.map(|g| g.tick).or(self.applied_tick());
+        if newest.is_some_and(|n| j <= n) {
+            if self.real_link {
+                self.rec.link_discarded += 1;
+            } else {
+                self.rec.stale += 1;
+            }
+            return;
+        }
+        if !t.u.iter().all(|v| v.is_finite()) {
+            self.non_finite |= j == k;
+            return;
+        }
+        if self.got.is_some() {
+            // Superseded before it could act.
+            if self.real_link {
+                self.rec.link_discarded += 1;
+            } else {
+                self.rec.stale += 1;
+            }
+        }
+        self.rec.t_torque_received_ns = t_received_ns;
+        self.got = Some(*t);
+    }
+
+    /// Whether the tick needs no more torques: one was taken or refused (under `newest`: the
+    /// one answering this tick, nothing can be newer), or a safe stop is in progress.
     pub fn settled(&self) -> bool {
-        self.got.is_some() || self.non_finite || self.safe_stop.is_some()
+        match self.accept {
+            AcceptPolicy::ThisTick => self.got.is_some() || self.non_finite || self.safe_stop.is_some(),
+            AcceptPolicy::Newest => {
+                self.got.is_some_and(|g| g.tick == self.state.tick) || self.non_finite || self.safe_stop.is_some()
+            }
+        }
     }
 
     /// Ends the tick: applies the torque taken, or the fallback (`lockstep_timeout`: the
     /// lockstep wait ran out), steps the arm and returns the tick's record, and how the run
     /// ended if this was its last tick.
     pub fn finish(&mut self, lockstep_timeout: bool) -> (TickRecord<N>, Option<Ended>) {
+        let held = self.applied_tick();
         let rec = &mut self.rec;
         let x = self.x;
         let u = match self.got {
@@ -279,6 +375,10 @@ impl<const N: usize> PlantNode<N> {
                 -self.damping.component_mul(&x.qd)
             }
             Some(t) => {
+                if self.accept == AcceptPolicy::Newest {
+                    // The round trip of the torque applied: from its own state's send.
+                    rec.t_state_sent_ns = self.sent_ring[(t.tick % SENT_RING as u64) as usize].1;
+                }
                 rec.t_state_received_ns = t.t_state_received_ns;
                 rec.t_torque_sent_ns = t.t_torque_sent_ns;
                 rec.compute_ns = t.compute_ns;
@@ -305,6 +405,16 @@ impl<const N: usize> PlantNode<N> {
         rec.u = u.into();
         self.last_u = u;
         let k = rec.tick;
+        if self.real_link {
+            rec.flags |= ipc::RECORD_LINK;
+            rec.u_applied = rec.u;
+            let acting = match self.got {
+                Some(t) if self.safe_stop.is_none() => Some(t.tick),
+                None if self.safe_stop.is_none() && self.fallback == Fallback::Hold => held,
+                _ => None,
+            };
+            rec.age = acting.map_or(ipc::AGE_NONE, |j| (k - j).min(u64::from(u32::MAX - 1)) as u32);
+        }
         let linked = match &mut self.link {
             Some(link) if self.safe_stop.is_none() => {
                 Some(Self::through_link(link, &mut self.plant, rec, self.got.as_ref(), &x, k, self.period_ns))

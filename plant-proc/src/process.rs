@@ -122,6 +122,10 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
         .map_err(port_error("publisher", &names.lifecycle))?;
 
     let mut pnode = PlantNode::<N>::new(s).map_err(RunError::Fault)?;
+    if !lockstep {
+        // Real time: the scenario's torque gate; a `[link]` is held by controller-proc.
+        pnode.real_time();
+    }
     let period_ns = (s.dt * 1e9).round() as u64;
     // Default deadline: the period less the plant's own work after it (step + record),
     // measured here as the worst of 200 warm steps, with a 5 µs floor.

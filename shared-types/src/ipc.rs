@@ -24,7 +24,7 @@ use iceoryx2::prelude::ZeroCopySend;
 use crate::LawId;
 
 /// Version of the per-DOF sample layouts ([`StateSample`], [`TorqueSample`], [`Diagnostics`],
-/// [`TickRecord`]); part of their type names (`tsm-rt/StateSample/v3/dof2`), so incompatible
+/// [`TickRecord`]); part of their type names (`tsm-rt/StateSample/v4/dof2`), so incompatible
 /// builds refuse each other with a clear `IncompatibleTypes` instead of misreading bytes.
 ///
 /// The version rule (docs/WIRE.md): any change of a field, its type, order or meaning in one of
@@ -32,7 +32,7 @@ use crate::LawId;
 /// carry it, so that a peer of another version meets the service and is refused by type name
 /// rather than waiting on a service that never appears. The fixed-size internal messages
 /// (commands, lifecycle, control) carry their own `/vK` and bump it when they change.
-pub const LAYOUT_VERSION: u32 = 3;
+pub const LAYOUT_VERSION: u32 = 4;
 
 /// Implements `ZeroCopySend` for a sample generic over the joint count `N`, with a type name
 /// that carries the DOF (`tsm-rt/StateSample/v2/dof6`), so that a 2-joint controller and a
@@ -138,7 +138,7 @@ pub struct StateSample<const N: usize> {
     pub reserved: u32,
 }
 
-zero_copy_send_per_dof!(StateSample, "tsm-rt/StateSample/v3");
+zero_copy_send_per_dof!(StateSample, "tsm-rt/StateSample/v4");
 
 impl<const N: usize> Default for StateSample<N> {
     fn default() -> Self {
@@ -234,7 +234,7 @@ pub struct TorqueSample<const N: usize> {
     pub reserved: u32,
 }
 
-zero_copy_send_per_dof!(TorqueSample, "tsm-rt/TorqueSample/v3");
+zero_copy_send_per_dof!(TorqueSample, "tsm-rt/TorqueSample/v4");
 
 impl<const N: usize> Default for TorqueSample<N> {
     fn default() -> Self {
@@ -273,11 +273,19 @@ pub struct Diagnostics<const N: usize> {
     pub branch: BranchCode,
     /// 1 when the torque limit clipped `u`.
     pub saturated: u32,
+    /// Real time with a `[link]`: 1 when the emulated link lost this torque (`controller-proc`
+    /// holds torques for the link's delay); 0 otherwise.
+    pub link_lost: u32,
+    /// Real time with a `[link]`: older torques in flight discarded because this one arrives
+    /// no later; 0 otherwise.
+    pub link_discarded: u32,
     /// Padding, 0.
     pub reserved: u32,
+    /// The law's output `u` for the state of `tick` (what the torque carries, before the link).
+    pub u: [f64; N],
 }
 
-zero_copy_send_per_dof!(Diagnostics, "tsm-rt/Diagnostics/v3");
+zero_copy_send_per_dof!(Diagnostics, "tsm-rt/Diagnostics/v4");
 
 impl<const N: usize> Default for Diagnostics<N> {
     fn default() -> Self {
@@ -290,7 +298,10 @@ impl<const N: usize> Default for Diagnostics<N> {
             law: LawCode::default(),
             branch: BranchCode::default(),
             saturated: 0,
+            link_lost: 0,
+            link_discarded: 0,
             reserved: 0,
+            u: [0.0; N],
         }
     }
 }
@@ -828,7 +839,7 @@ mod tests {
         assert_eq!(std::mem::size_of::<StateSample<7>>(), 384);
         // SAFETY: reading a type name.
         let (a, b) = unsafe { (StateSample::<2>::type_name(), StateSample::<7>::type_name()) };
-        assert_eq!((a, b), ("tsm-rt/StateSample/v3/dof2", "tsm-rt/StateSample/v3/dof7"));
+        assert_eq!((a, b), ("tsm-rt/StateSample/v4/dof2", "tsm-rt/StateSample/v4/dof7"));
         let v = format!("/v{LAYOUT_VERSION}/");
         // SAFETY: reading type names.
         let names = unsafe {

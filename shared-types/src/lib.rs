@@ -15,6 +15,7 @@ pub mod dynamics;
 pub mod exit;
 pub mod ipc;
 pub mod law_id;
+pub mod link;
 pub mod numerics;
 pub mod reference;
 pub mod rt;

@@ -31,7 +31,7 @@ pub struct FieldLayout {
 pub struct TypeLayout {
     /// The Rust name (`TorqueSample`).
     pub name: &'static str,
-    /// The iceoryx2 type name peers must use (`tsm-rt/TorqueSample/v3/dof2`).
+    /// The iceoryx2 type name peers must use (`tsm-rt/TorqueSample/v4/dof2`).
     pub type_name: &'static str,
     /// `size_of`.
     pub size: usize,
@@ -152,7 +152,10 @@ pub fn wire_layout<const N: usize>() -> WireLayout {
             law: u32, "code";
             branch: u32, "code";
             saturated: u32, "0/1";
+            link_lost: u32, "0/1";
+            link_discarded: u32, "count";
             reserved: u32, "0";
+            u: f64, "N·m";
         ),
     );
     let record = type_layout::<TickRecord<N>>(
@@ -229,6 +232,6 @@ mod tests {
         }
         let w = wire_layout::<2>();
         assert_eq!(w.types[1].size, 64);
-        assert_eq!(w.types[1].type_name, "tsm-rt/TorqueSample/v3/dof2");
+        assert_eq!(w.types[1].type_name, "tsm-rt/TorqueSample/v4/dof2");
     }
 }

@@ -288,3 +288,70 @@ fn sigint_stops_in_order() {
     let o = supervisor().args(["status", "--name", &name]).output().unwrap();
     assert_eq!(o.status.code(), Some(2), "the stack is gone");
 }
+
+/// Real time through a `[link]` of 3 ticks at 1 kHz with `accept = "newest"` (HIL zero-order
+/// hold): controller-proc holds each torque 3 ms after computing it, the plant applies the
+/// newest arrived.
+/// - Every applied torque's round trip is at least the delay (by construction: exact).
+/// - The plant applies torques of age 3: at least 90 % of the ticks after the first three.
+///   A tick at which the plant woke late, or the controller was slow, applies an age of 2 or
+///   of 4 or more instead; on the quiet 2-vCPU VM that is well under 1 % of the ticks, the 90 %
+///   leaves room for a loaded one.
+/// - Tracking matches `simulate` with the same delay: the joint angles within 2·10⁻³ rad of
+///   it over the whole run and max|e| after 2 s at most 3× its. Timing noise moves a few
+///   torques by a tick; `simulate` with 4 ticks of delay instead of 3 is itself 2.2× worse
+///   in max|e| after 2 s on joint 2, so 3× allows about one tick of noise at the worst tick.
+/// - The trace's `u` columns are the law's outputs for each row's state (the diagnostics'),
+///   equal to `simulate`'s at the rows where the state matches exactly (tick 0).
+#[test]
+fn a_realtime_link_of_three_ticks_applies_torques_of_age_three_and_tracks_like_simulate() {
+    let _g = serial();
+    let base = tmp("rt-link");
+    let f = root().join("scenarios/sweeps/standard_bl_1khz.toml");
+    let set = ["link.delay_us=3000", "ticks=3000"];
+    simulate(&f, &base.join("sim"), &set);
+    let name = stack_name("rtlink");
+    let mut extra = vec!["--rate", "1000", "--set", "realtime.accept=newest"];
+    for s in ["link.delay_us=3000", "ticks=3000"] {
+        extra.extend(["--set", s]);
+    }
+    let child = start_realtime("scenarios/sweeps/standard_bl_1khz.toml", &base.join("run"), &name, &extra);
+    let o = child.wait_with_output().unwrap();
+    check(&o, "real time with a link");
+    let (h, run) = trace(&base.join("run"));
+    let (_, sim) = trace(&base.join("sim"));
+    assert_eq!(run.len(), 3000);
+    assert_eq!(sim.len(), 3000);
+    let col = |c: &str| h.iter().position(|x| x == c).unwrap_or_else(|| panic!("no column {c}"));
+    let (rt_at, age_at, q1, q2) = (col("roundtrip_ns"), col("age"), col("q1"), col("q2"));
+    let f64_at = |r: &Vec<String>, i: usize| r[i].parse::<f64>().unwrap();
+    let mut applied = 0;
+    for r in &run {
+        let rt: u64 = r[rt_at].parse().unwrap();
+        if rt > 0 {
+            applied += 1;
+            assert!(rt >= 3_000_000, "a round trip of {rt} ns under a 3 ms link at t = {}", r[0]);
+        }
+    }
+    assert!(applied > 2000, "{applied} ticks with a torque");
+    let ages: Vec<i64> = run[3..].iter().map(|r| r[age_at].parse().unwrap()).collect();
+    let three = ages.iter().filter(|a| **a == 3).count();
+    assert!(three * 10 >= ages.len() * 9, "age 3 at {three} of {} ticks", ages.len());
+    assert!(run[..3].iter().all(|r| r[age_at] == "-1"), "no torque can act before tick 3");
+    let s = summary(&base.join("run"));
+    assert_eq!(s["link"]["ticks_without_torque"], 3, "{}", s["link"]);
+    assert!(s["latency_ns"]["p50"].as_f64().unwrap() >= 3e6, "{}", s["latency_ns"]);
+    let dq = run
+        .iter()
+        .zip(&sim)
+        .map(|(a, b)| (f64_at(a, q1) - f64_at(b, q1)).abs().max((f64_at(a, q2) - f64_at(b, q2)).abs()))
+        .fold(0.0, f64::max);
+    assert!(dq < 2e-3, "joint angles {dq} rad from simulate's");
+    let e_run = s["max_abs_error_after_2s"].as_array().unwrap().clone();
+    let e_sim = summary(&base.join("sim"))["max_abs_error_after_2s"].as_array().unwrap().clone();
+    for (a, b) in e_run.iter().zip(&e_sim) {
+        assert!(a.as_f64().unwrap() <= 3.0 * b.as_f64().unwrap(), "max|e| after 2 s {a} against simulate's {b}");
+    }
+    let u1 = col("u1");
+    assert_eq!(run[0][u1], sim[0][u1], "the law's output for the first state");
+}

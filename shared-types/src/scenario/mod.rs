@@ -584,6 +584,20 @@ pub enum OverrunPolicy {
     Skip,
 }
 
+/// Which torque the plant applies in real time (`realtime.accept`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum AcceptPolicy {
+    /// Only the torque answering this tick's state, by the deadline (a strict deadline: any
+    /// other is stale, counted and never applied).
+    #[default]
+    ThisTick,
+    /// HIL zero-order hold: the newest torque that has arrived by the deadline, whatever tick
+    /// it answers (its age in ticks is recorded); a tick misses only when nothing newer than
+    /// the torque in effect arrived.
+    Newest,
+}
+
 /// How the supervisor's watch loop is scheduled (the children are not affected).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
@@ -654,6 +668,8 @@ pub struct RealtimeConfig {
     pub lockstep_timeout_ms: f64,
     /// `skip` or `catch-up`: what the plant does with the ticks a stall made it miss.
     pub overrun: OverrunPolicy,
+    /// `this-tick` or `newest`: which torque the plant applies.
+    pub accept: AcceptPolicy,
     /// `idle`, `nice19` or `normal`: the supervisor's own scheduling.
     pub supervisor_priority: SupervisorPriority,
 }
@@ -674,6 +690,7 @@ impl Default for RealtimeConfig {
             mlockall: false,
             lockstep_timeout_ms: 2000.0,
             overrun: OverrunPolicy::default(),
+            accept: AcceptPolicy::default(),
             supervisor_priority: SupervisorPriority::default(),
         }
     }

@@ -9,7 +9,7 @@
 
 use std::collections::VecDeque;
 
-use shared_types::ipc::{Diagnostics, FallbackCode, TickRecord};
+use shared_types::ipc::{self, Diagnostics, FallbackCode, TickRecord};
 use shared_types::LawId;
 
 use crate::simulate::TraceRow;
@@ -77,11 +77,26 @@ impl<const N: usize> DiagnosticsJoin<N> {
         let slot = (r.tick % RING as u64) as usize;
         let found = self.ring[slot].filter(|d| d.tick == r.tick);
         let hopeless = !published || self.newest.is_some_and(|n| n > r.tick) || now_ns.saturating_sub(at) >= HOLD_NS;
-        if found.is_none() && !hopeless && !flush && r.fallback == FallbackCode::NONE {
+        // Real time through a `[link]`: the tick's own diagnostics carry the law's output for
+        // its state and what the link did with it, whether or not a torque acted this tick.
+        let linked = self.realtime && r.flags & ipc::RECORD_LINK != 0;
+        if found.is_none() && !hopeless && !flush && (r.fallback == FallbackCode::NONE || linked) {
             return None;
         }
         self.pending.pop_front();
         let row = TraceRow::of_record(&r, self.dt, self.default_law, true, self.realtime);
+        if let (true, Some(d)) = (linked, found) {
+            if r.fallback == FallbackCode::NONE {
+                self.last_applied = Some(d);
+            }
+            let mut row = row.with_diagnostics(&d, true);
+            row.u = d.u.into();
+            if let Some(l) = &mut row.link {
+                l.lost = d.link_lost != 0;
+                l.discarded += d.link_discarded;
+            }
+            return Some((r, row));
+        }
         let row = match found {
             Some(d) if r.fallback == FallbackCode::NONE => {
                 self.last_applied = Some(d);

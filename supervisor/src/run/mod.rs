@@ -202,12 +202,6 @@ pub fn resolve_scenario(args: &RunArgs) -> Result<Scenario, String> {
     s.validate().map_err(|(key, reason)| {
         format!("{}: key `{key}` (after the command-line flags): {reason}", args.scenario.display())
     })?;
-    if s.link.is_some() && s.realtime.mode == RunMode::Realtime {
-        return Err(format!(
-            "{}: key `link`: the emulated link runs in simulate and lockstep; real-time link emulation is not built yet (use --mode lockstep)",
-            args.scenario.display()
-        ));
-    }
     Ok(s)
 }
 

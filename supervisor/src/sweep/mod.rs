@@ -144,12 +144,6 @@ pub fn plan(args: &SweepArgs) -> Result<Plan, SweepError> {
         } else if s.dof() != plan.dof {
             return Err(usage("the cases have different joint counts".into()));
         }
-        if args.mode == "realtime" && s.link.is_some() {
-            return Err(usage(
-                "--mode realtime: the emulated [link] runs in simulate and lockstep; real-time link emulation is not built yet"
-                    .into(),
-            ));
-        }
         plan.scenarios.push(s);
         plan.sets.push(sets);
         plan.rates.push(rate);

@@ -9,10 +9,10 @@
 
 use std::collections::VecDeque;
 
+use crate::scenario::{us_to_ns, JitterKind, LinkConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Exp, Normal};
-use shared_types::scenario::{us_to_ns, JitterKind, LinkConfig};
 
 /// The most samples in flight a link holds; one more is counted as lost.
 pub const MAX_IN_FLIGHT: usize = 1 << 17;
