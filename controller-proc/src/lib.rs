@@ -31,7 +31,9 @@ pub mod controller;
 pub mod law;
 pub mod node;
 pub mod process;
+pub mod resume;
 pub mod sliding;
 
 pub use controller::{ControlOutput, Controller, Estimates, NominalArm};
 pub use node::{Answer, ControllerNode};
+pub use resume::ResumeState;

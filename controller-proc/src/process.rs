@@ -45,10 +45,11 @@ pub struct ControllerArgs {
     /// scenario's `safety.heartbeat_timeout_ms`).
     #[arg(long)]
     pub idle_timeout: Option<f64>,
-    /// This controller replaces one that died after answering this tick: injected faults at
-    /// or before it are not repeated.
-    #[arg(long)]
-    pub resume_after_tick: Option<u64>,
+    /// This controller replaces one that died: resume from the state in FILE (written by the
+    /// supervisor; see [`crate::resume`]): its law, its estimates, and no repeat of the injected
+    /// faults at or before the last tick it answered.
+    #[arg(long, value_name = "FILE")]
+    pub resume: Option<PathBuf>,
 }
 
 fn lifecycle(event: LifecycleEvent, setup: &RtSetup, detail: &str) -> Lifecycle {
@@ -71,7 +72,12 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
         tracing::warn!("controller-proc {}: {w}", args.name);
     }
     // The laws first: the torque publisher (our "ready") only appears once we can answer.
-    let mut cnode = ControllerNode::<N>::new(s, true, args.resume_after_tick).map_err(RunError::Fault)?;
+    let resume = args.resume.as_deref().map(crate::resume::ResumeState::read).transpose();
+    let resume = resume.map_err(|e| RunError::Fault(e.to_string()))?;
+    let mut cnode = ControllerNode::<N>::new(s, true, resume.and_then(|r| r.after_tick)).map_err(RunError::Fault)?;
+    if let Some(r) = &resume {
+        r.apply(cnode.controller_mut());
+    }
     let node = create_node(&args.name, "controller")?;
     let services = StackServices::<N>::open(&node, &args.name, Duration::from_secs_f64(args.start_timeout))?;
     // The torque publisher comes last: the supervisor sees the controller ready when the state

@@ -156,6 +156,16 @@ impl Spawner {
     pub fn start() -> Self {
         let (tx, rx) = mpsc::channel::<Job>();
         let started = std::thread::Builder::new().name("spawner".into()).spawn(move || {
+            // The children are this thread's, so the kernel would prefer it for their SIGCHLD,
+            // which must interrupt the watch loop's wait instead: block it here (the children
+            // start with an empty signal mask; std's spawn resets it).
+            // SAFETY: a valid, initialised sigset; pthread_sigmask only changes this thread.
+            unsafe {
+                let mut set: libc::sigset_t = std::mem::zeroed();
+                libc::sigemptyset(&mut set);
+                libc::sigaddset(&mut set, libc::SIGCHLD);
+                libc::pthread_sigmask(libc::SIG_BLOCK, &set, std::ptr::null_mut());
+            }
             while let Ok(job) = rx.recv() {
                 job();
             }

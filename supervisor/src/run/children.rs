@@ -1,0 +1,260 @@
+//! The child set of a stack: `plant-proc` and `controller-proc` (or hand-started processes in
+//! their place), their processes, spawning, killing, reaping, and which of them died.
+
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::Child;
+use std::time::{Duration, Instant};
+
+use shared_types::ipc::Health;
+use shared_types::stack::ControllerPeer;
+
+use super::{child_binary, sched};
+
+/// One child process and what the supervisor knows of it.
+#[derive(Debug)]
+pub struct ChildProc {
+    /// `plant` or `controller`.
+    pub role: &'static str,
+    child: Option<Child>,
+    /// Its health as the supervisor sees it.
+    pub health: Health,
+    /// It said it is ready (lifecycle READY, or a foreign controller's ports).
+    pub ready: bool,
+    /// What it reported on failing.
+    pub detail: String,
+    /// Its exit status, once reaped.
+    pub exit: Option<String>,
+}
+
+impl ChildProc {
+    fn spawned(role: &'static str, child: Child) -> Self {
+        Self { role, child: Some(child), health: Health::STARTING, ready: false, detail: String::new(), exit: None }
+    }
+
+    fn external(role: &'static str) -> Self {
+        Self { role, child: None, health: Health::STARTING, ready: false, detail: "external".into(), exit: None }
+    }
+
+    /// Reaps the process if it ended.
+    fn poll(&mut self) {
+        if let Some(c) = &mut self.child {
+            if let Ok(Some(status)) = c.try_wait() {
+                self.exit = Some(status.to_string());
+                self.health = if status.success() { Health::EXITED } else { Health::DEAD };
+                self.child = None;
+            }
+        }
+    }
+
+    /// Starting or alive.
+    pub fn alive(&self) -> bool {
+        self.health == Health::ALIVE || self.health == Health::STARTING
+    }
+
+    /// Its process id, while it runs (none for a hand-started process).
+    pub fn pid(&self) -> Option<u32> {
+        self.child.as_ref().map(Child::id)
+    }
+
+    fn kill(&mut self) {
+        if let Some(ch) = &mut self.child {
+            let _ = ch.kill();
+            let _ = ch.wait();
+        }
+        self.child = None;
+    }
+}
+
+/// Which child.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Which {
+    /// plant-proc.
+    Plant,
+    /// controller-proc.
+    Controller,
+}
+
+/// The plant and the controller of one stack.
+pub struct ChildSet {
+    /// The plant.
+    pub plant: ChildProc,
+    /// The controller.
+    pub controller: ChildProc,
+    /// The controller was started by hand (or is foreign): its liveness is read from its ports.
+    pub external_controller: bool,
+    name: String,
+    scenario: PathBuf,
+    /// Starts the children (and restarts) at the supervisor's original priority.
+    spawner: sched::Spawner,
+}
+
+impl ChildSet {
+    /// Starts the children of stack `name` on the resolved `scenario`, except the roles in
+    /// `external` (`plant`, `controller`), which are waited for.
+    pub fn start(name: &str, scenario: &Path, external: &[String]) -> Result<Self, String> {
+        let spawner = sched::Spawner::start();
+        let is_external = |role: &str| external.iter().any(|e| e == role);
+        let plant = if is_external("plant") {
+            ChildProc::external("plant")
+        } else {
+            ChildProc::spawned("plant", spawn(&spawner, "plant-proc", name, scenario, &[])?)
+        };
+        let controller = if is_external("controller") {
+            ChildProc::external("controller")
+        } else {
+            match spawn(&spawner, "controller-proc", name, scenario, &[]) {
+                Ok(c) => ChildProc::spawned("controller", c),
+                Err(e) => {
+                    let mut plant = plant;
+                    plant.kill();
+                    return Err(e);
+                }
+            }
+        };
+        Ok(Self {
+            plant,
+            controller,
+            external_controller: is_external("controller"),
+            name: name.to_string(),
+            scenario: scenario.to_path_buf(),
+            spawner,
+        })
+    }
+
+    /// The child of `which`.
+    pub fn get_mut(&mut self, which: Which) -> &mut ChildProc {
+        match which {
+            Which::Plant => &mut self.plant,
+            Which::Controller => &mut self.controller,
+        }
+    }
+
+    /// Reaps the children that ended.
+    pub fn poll(&mut self) {
+        self.plant.poll();
+        self.controller.poll();
+    }
+
+    /// Both said they are ready.
+    pub fn all_ready(&self) -> bool {
+        self.plant.ready && self.controller.ready
+    }
+
+    /// The roles not ready yet.
+    pub fn waiting(&self) -> Vec<&'static str> {
+        [&self.plant, &self.controller].into_iter().filter(|c| !c.ready).map(|c| c.role).collect()
+    }
+
+    /// The first child that is neither starting nor alive.
+    pub fn ended(&self) -> Option<&ChildProc> {
+        [&self.plant, &self.controller].into_iter().find(|c| !c.alive())
+    }
+
+    /// Whether a process the set started still runs.
+    pub fn any_running(&self) -> bool {
+        self.plant.child.is_some() || self.controller.child.is_some()
+    }
+
+    /// Kills (SIGKILL) and reaps both.
+    pub fn kill_all(&mut self) {
+        self.plant.kill();
+        self.controller.kill();
+    }
+
+    /// A hand-started controller: ready once it subscribes to the state and publishes torques
+    /// (iceoryx2's port counts, no message of tsm-rt's own: a foreign controller sends none).
+    pub fn note_external_controller_ready(&mut self, peer: ControllerPeer) {
+        if self.external_controller && !self.controller.ready && peer.ready() {
+            self.controller.ready = true;
+            self.controller.health = Health::ALIVE;
+        }
+    }
+
+    /// A hand-started controller is dead when its torque publisher is gone or the node that
+    /// holds it is dead (iceoryx2's dynamic configuration and node list).
+    pub fn check_external_controller(&mut self, peer: ControllerPeer) {
+        if self.external_controller
+            && self.controller.health == Health::ALIVE
+            && (peer.dead || peer.torque_publishers == 0)
+        {
+            self.controller.health = Health::DEAD;
+            self.controller.exit = Some(if peer.dead {
+                "the iceoryx2 node holding its torque publisher is dead".into()
+            } else {
+                "its torque publisher is gone".into()
+            });
+        }
+    }
+
+    /// The controller died while the plant runs (`ending`: the run is ending anyway, so a
+    /// controller that exited normally did not die).
+    pub fn controller_died(&self, ending: bool) -> bool {
+        self.plant.alive()
+            && (self.controller.health == Health::DEAD || (self.controller.health == Health::EXITED && !ending))
+    }
+
+    /// The plant is gone (reaped, or exited).
+    pub fn plant_gone(&self) -> bool {
+        !self.plant.alive() || self.plant.health == Health::EXITED
+    }
+
+    /// Asks the controller to stop (SIGTERM): the plant is gone.
+    pub fn terminate_controller(&self) {
+        if let Some(pid) = self.controller.pid() {
+            // SAFETY: kill(2) with SIGTERM on our own child.
+            unsafe { libc::kill(pid as i32, libc::SIGTERM) };
+        }
+    }
+
+    /// Starts a new controller-proc with the extra arguments `extra` in place of the dead one.
+    pub fn restart_controller(&mut self, extra: &[String]) -> Result<(), String> {
+        let c = spawn(&self.spawner, "controller-proc", &self.name, &self.scenario, extra)?;
+        self.controller = ChildProc::spawned("controller", c);
+        Ok(())
+    }
+
+    /// Waits up to `grace` for both to exit (calling `between` every 2 ms), then kills what is
+    /// left, with a warning.
+    pub fn leave(&mut self, grace: Duration, mut between: impl FnMut(&mut Self)) {
+        let deadline = Instant::now() + grace;
+        while self.any_running() && Instant::now() < deadline {
+            between(self);
+            self.poll();
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        between(self);
+        for c in [&mut self.plant, &mut self.controller] {
+            if c.child.is_some() {
+                tracing::warn!("{} did not exit; killing it", c.role);
+                c.kill();
+            }
+        }
+    }
+}
+
+/// Starts a child from the spawner thread, so that it does not inherit the watch loop's low
+/// priority (see [`sched`]).
+fn spawn(
+    spawner: &sched::Spawner,
+    binary: &str,
+    name: &str,
+    scenario: &Path,
+    extra: &[String],
+) -> Result<Child, String> {
+    let path = child_binary(binary)?;
+    let (name, scenario, extra) = (name.to_string(), scenario.to_path_buf(), extra.to_vec());
+    spawner.run(move || {
+        std::process::Command::new(&path)
+            .arg("--name")
+            .arg(name)
+            .arg("--scenario")
+            .arg(scenario)
+            .args(extra)
+            // Own process group: a terminal's Ctrl-C reaches the supervisor only, which stops
+            // the children in order.
+            .process_group(0)
+            .spawn()
+            .map_err(|e| format!("cannot start {}: {e}", path.display()))
+    })
+}

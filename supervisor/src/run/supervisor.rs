@@ -1,0 +1,553 @@
+//! The supervisor of one stack: a small state machine over typed parts.
+//!
+//! ```text
+//!  Starting ──ready──▶ Running ──last record / stop / plant gone──▶ Stopping ──▶ written
+//!     │ child exits, timeout, Ctrl-C                                    (children leave,
+//!     ▼                                                                  outputs written)
+//!   exit 2
+//! ```
+//!
+//! The parts: the [`ChildSet`] (plant and controller processes), the [`Ports`], the
+//! [`RecordIngest`] (one path for every record, during the run and after a plant's death), the
+//! [`ControlServer`] (the CLI verbs), the [`FaultPolicy`] (stack events → reactions) and the
+//! restart from a typed [`ResumeState`](controller_proc::ResumeState) ([`restart`]). While
+//! running, the supervisor sleeps for its drain interval ([`drain_interval_ns`]), or less on a
+//! signal (a child's SIGCHLD, SIGINT, SIGTERM).
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use shared_types::child::core_for;
+use shared_types::ipc::{Health, LifecycleEvent, PlantCmd, Role, RunState, NEXT_TICK};
+use shared_types::rt::now_ns;
+use shared_types::scenario::{RunMode, Scenario};
+use shared_types::stack::{create_node, Ipc, StackError, StackServices};
+use shared_types::{ipc, signals, Exit};
+
+use super::children::{ChildSet, Which};
+use super::control::{ControlServer, Live};
+use super::ingest::{RecordIngest, Taken};
+use super::policy::{FaultPolicy, Reaction, StackEvent};
+use super::ports::Ports;
+use super::{drain_interval_ns, restart, sched, stats, RunArgs};
+use crate::output::stream::TraceSink;
+use crate::output::summary::{ChildRt, Percentiles, RunStats};
+use crate::record::writer::{McapRecorder, RunFacts};
+use crate::record::EventMsg;
+
+/// Longest stretch the supervisor drains (and writes) records before it serves the CLI and
+/// sends a heartbeat again.
+const DRAIN_BUDGET: Duration = Duration::from_millis(50);
+
+/// How often the supervisor tells the plant it is alive.
+const HEARTBEAT: Duration = Duration::from_millis(100);
+
+/// How often a hand-started controller's liveness is read from its ports.
+const LIVENESS_CHECK: Duration = Duration::from_millis(100);
+
+/// The supervisor of one stack of an `N`-joint arm.
+pub struct Supervisor<const N: usize> {
+    scenario: Scenario,
+    out: PathBuf,
+    /// Kept alive for the run: its services and ports live as long as the node.
+    _node: iceoryx2::node::Node<Ipc>,
+    /// Kept alive for the run (the ports are made from it); its dynamic configuration shows
+    /// the controller's ports.
+    services: StackServices<N>,
+    ports: Ports<N>,
+    children: ChildSet,
+    live: Live,
+    /// trace.csv, the recording, the online summary and figures, fed as records are taken.
+    sink: TraceSink<N>,
+    ingest: RecordIngest<N>,
+    control: ControlServer,
+    policy: FaultPolicy,
+    run: RunStats,
+    ended_by: Option<String>,
+    /// The plant's last record is in (or the plant is gone).
+    done: bool,
+}
+
+impl<const N: usize> Supervisor<N> {
+    /// Creates the outputs, the services and the ports, then starts the children.
+    pub fn start(args: &RunArgs, name: String, scenario: Scenario) -> Result<Self, (Exit, String)> {
+        let usage = |m: String| (Exit::Usage, m);
+        crate::output::create_dir(&args.out).map_err(|e| usage(e.to_string()))?;
+        let resolved = args.out.join("scenario.toml");
+        let text = toml::to_string(&scenario).map_err(|e| usage(format!("cannot write the resolved scenario: {e}")))?;
+        std::fs::write(&resolved, text).map_err(|e| usage(format!("{}: {e}", resolved.display())))?;
+        // The outputs are opened before any child starts, so a bad path is bad input.
+        let record = args.record.clone().or_else(|| scenario.record.mcap.as_ref().map(|p| args.out.join(p)));
+        let mcap = match &record {
+            Some(p) => Some(McapRecorder::<N>::create(p, &scenario).map_err(|e| usage(e.to_string()))?),
+            None => None,
+        };
+        let sink = TraceSink::<N>::create(&args.out, scenario.dt, true, !args.no_figures, mcap)
+            .map_err(|e| usage(e.to_string()))?;
+
+        let node = create_node(&name, "supervisor").map_err(|e| usage(e.to_string()))?;
+        let services = match StackServices::create(&node, &name) {
+            Ok(s) => s,
+            Err(e @ StackError::NameInUse(_)) => return Err(usage(e.to_string())),
+            Err(e) => return Err(usage(e.to_string())),
+        };
+        // The supervisor's ports exist before any child starts, so that no ready message is
+        // sent before its receiver exists.
+        let ports = Ports::new(&services).map_err(|e| usage(e.to_string()))?;
+        let children = ChildSet::start(&name, &resolved, &args.external).map_err(usage)?;
+        let realtime = scenario.realtime.mode == RunMode::Realtime;
+        let live = Live {
+            name: name.clone(),
+            scenario: scenario.display_name().to_string(),
+            state: RunState::STARTING,
+            active_law: scenario.law,
+            tick: None,
+            ticks_total: scenario.tick_count(),
+            misses: 0,
+            rate_hz: scenario.rate_hz(),
+            realtime,
+            plant: Health::STARTING,
+            controller: Health::STARTING,
+        };
+        let run = RunStats {
+            run_mode: if realtime { "realtime".into() } else { "lockstep".into() },
+            name,
+            rate_hz: scenario.rate_hz(),
+            ..RunStats::default()
+        };
+        Ok(Self {
+            ingest: RecordIngest::new(scenario.dt, scenario.law, realtime),
+            policy: FaultPolicy::new(&scenario, children.external_controller),
+            control: ControlServer::new(),
+            out: args.out.clone(),
+            _node: node,
+            services,
+            ports,
+            children,
+            live,
+            sink,
+            run,
+            ended_by: None,
+            done: false,
+            scenario,
+        })
+    }
+
+    fn realtime(&self) -> bool {
+        self.scenario.realtime.mode == RunMode::Realtime
+    }
+
+    /// Runs the stack through its phases and writes the outputs.
+    pub fn supervise(mut self, args: &RunArgs) -> ExitCode {
+        let realtime = self.realtime();
+        // Lockstep runs as fast as the pair can: size the interval for 200 000 ticks a second.
+        let drain_ns = drain_interval_ns(if realtime { self.scenario.rate_hz() } else { 200_000.0 });
+        let s = &self.scenario;
+        eprintln!(
+            "tsm-rt: stack `{}`: {} ({} ticks at {} Hz, {}), output {}",
+            self.live.name,
+            s.display_name(),
+            s.tick_count(),
+            s.rate_hz(),
+            if realtime { "realtime" } else { "lockstep" },
+            self.out.display()
+        );
+        // The watch loop goes low now that the children run (restarts come from the spawner).
+        let rt = &s.realtime;
+        let child_cores: Vec<usize> =
+            [core_for(rt.plant_core, 0), core_for(rt.controller_core, 1)].into_iter().flatten().collect();
+        let supervisor_sched = sched::lower(rt.supervisor_priority, &child_cores);
+        for n in &supervisor_sched.notes {
+            tracing::debug!("supervisor scheduling: {n}");
+        }
+        self.run.supervisor_sched = Some(supervisor_sched);
+        self.run.drain_interval_ms = drain_ns as f64 / 1e6;
+
+        // Starting.
+        if let Err(msg) = self.start_up(args) {
+            self.children.kill_all();
+            eprintln!("error: {msg}");
+            return ExitCode::from(Exit::Usage);
+        }
+        self.begin();
+        // Running.
+        let progress = !args.quiet && std::io::stderr().is_terminal();
+        self.watch(drain_ns, progress);
+        if progress {
+            crate::terminal::end_progress();
+        }
+        // Stopping: the controller leaves on the plant's last state; wait, then insist.
+        self.live.state = RunState::STOPPING;
+        let (ports, run) = (&self.ports, &mut self.run);
+        self.children.leave(Duration::from_secs(3), |children| drain_lifecycle(ports, children, run));
+        self.sync_live();
+        self.control.finish(&self.ports, &self.live, &self.ingest.hist);
+        self.write()
+    }
+
+    /// The ready handshake: both children ready, or an error (exit 2).
+    fn start_up(&mut self, args: &RunArgs) -> Result<(), String> {
+        let ready_timeout =
+            Duration::from_secs_f64(args.ready_timeout.unwrap_or(if args.external.is_empty() { 10.0 } else { 120.0 }));
+        let t_start = Instant::now();
+        while !self.children.all_ready() {
+            drain_lifecycle(&self.ports, &mut self.children, &mut self.run);
+            self.children.poll();
+            // A controller-proc we started also says ready on the lifecycle service, once it
+            // can answer; we wait for that, so that START does not outrun its set-up.
+            self.children.note_external_controller_ready(self.services.controller_peer());
+            if let Some(c) = self.children.ended() {
+                return Err(format!("{} exited during start-up ({})", c.role, c.exit.clone().unwrap_or_default()));
+            }
+            if signals::stop_requested() || t_start.elapsed() > ready_timeout {
+                let why = if signals::stop_requested() { "interrupted" } else { "timed out" };
+                return Err(format!("start-up {why} waiting for {}", self.children.waiting().join(" and ")));
+            }
+            self.serve();
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        Ok(())
+    }
+
+    /// The scheduled switches (the same path as `supervisor switch`), then START.
+    fn begin(&mut self) {
+        for (tick, law) in crate::simulate::scheduled_switches(&self.scenario) {
+            self.ports.switch_law(law, tick);
+        }
+        // Let the command reach the controller before the first state does.
+        std::thread::sleep(Duration::from_millis(5));
+        let t0 = now_ns() + 20_000_000;
+        let realtime = self.realtime();
+        self.sink.record_facts(&RunFacts {
+            mode: format!("run ({})", if realtime { "realtime" } else { "lockstep" }),
+            t0_unix_ns: crate::record::writer::unix_now_ns() + t0.saturating_sub(now_ns()),
+            extra: [
+                ("stack".to_string(), self.live.name.clone()),
+                ("rate_hz".to_string(), self.scenario.rate_hz().to_string()),
+            ]
+            .into_iter()
+            .collect(),
+        });
+        self.ingest.started(t0);
+        self.ports.start_plant(t0);
+        self.live.state = RunState::RUNNING;
+    }
+
+    /// Running: drain, serve, watch the children, then sleep for the drain interval or until a
+    /// signal.
+    fn watch(&mut self, drain_ns: u64, progress: bool) {
+        let mut last_heartbeat = Instant::now();
+        let mut last_liveness_check = Instant::now();
+        let mut last_progress = Instant::now();
+        while !self.done {
+            // Records, then the diagnostics (sent after their torque, so before the record of
+            // the next tick), joined by tick; at most DRAIN_BUDGET of them at a time, so that
+            // heartbeats, the CLI and the liveness checks keep their pace however far behind
+            // the writing is.
+            let behind = self.drain(false);
+            self.sink.maybe_flush();
+            drain_lifecycle(&self.ports, &mut self.children, &mut self.run);
+            self.serve();
+            if self.control.stop_sent() && self.ended_by.is_none() {
+                self.ended_by = Some("stop command".into());
+            }
+            if signals::stop_requested() && !self.control.stop_sent() {
+                self.control.stop(&self.ports);
+                self.ended_by = Some("signal".into());
+            }
+            if last_heartbeat.elapsed() >= HEARTBEAT {
+                last_heartbeat = Instant::now();
+                self.ports.plant(PlantCmd::HEARTBEAT);
+            }
+            self.children.poll();
+            if self.children.external_controller && last_liveness_check.elapsed() >= LIVENESS_CHECK {
+                last_liveness_check = Instant::now();
+                self.children.check_external_controller(self.services.controller_peer());
+            }
+            let ending = self.done || self.control.stop_sent() || self.policy.safe_stop_sent();
+            if !self.done && self.children.controller_died(ending) {
+                self.on_controller_death();
+            }
+            // A plant that ran ahead of the writer may have ended normally: first take every
+            // record it left (the drain above sees its last-tick flag), then judge.
+            let records_waiting = self.ingest.backlog() > 0 || self.ports.records_waiting();
+            if self.children.plant_gone() && !self.done && !records_waiting {
+                self.on_plant_death();
+            }
+            if progress && last_progress.elapsed() > Duration::from_millis(250) {
+                last_progress = Instant::now();
+                let rt99 = self.ingest.hist.roundtrip.value_at_quantile(0.99) as f64 / 1e3;
+                crate::terminal::show_progress(format!(
+                    "  tick {:>8}/{}  misses {:>6}  law {}  p99 round trip {:>8.1} µs ",
+                    self.live.tick.map_or(0, |t| t + 1),
+                    self.live.ticks_total,
+                    self.live.misses,
+                    self.live.active_law,
+                    rt99
+                ));
+            }
+            if !self.done && !behind {
+                signals::sleep_until_ns_or_signal(now_ns() + drain_ns);
+            }
+        }
+    }
+
+    /// Takes the records the join releases, through the one ingest path, and carries out what
+    /// each asks for. `flush`: the plant is gone (release everything; no budget). Returns
+    /// whether records were left waiting (the budget ran out or the join is full).
+    fn drain(&mut self, flush: bool) -> bool {
+        let mut behind = self.ports.drain_records(self.ingest.join_mut());
+        self.ports.drain_diagnostics(self.ingest.join_mut());
+        let published = !flush && self.services.diagnostics_published();
+        let started = Instant::now();
+        let mut taken = 0_u64;
+        while let Some(t) = self.ingest.take_next(now_ns(), published, flush, &mut self.sink, &mut self.policy) {
+            self.after_record(t);
+            taken += 1;
+            if !flush && taken % 256 == 0 && started.elapsed() > DRAIN_BUDGET {
+                behind = true;
+                break;
+            }
+        }
+        let new: Vec<_> = self.policy.new_faults().to_vec();
+        for f in new {
+            self.sink.event(EventMsg {
+                tick: f.tick,
+                t: 0.0,
+                kind: "fault".into(),
+                detail: format!("{}: {}; reaction: {}", f.kind, f.detail, f.reaction),
+                from: None,
+                to: None,
+            });
+        }
+        behind
+    }
+
+    fn sync_live(&mut self) {
+        self.live.active_law = self.ingest.active_law;
+        self.live.tick = self.ingest.tick;
+        self.live.misses = self.ingest.counts.misses();
+        self.live.plant = self.children.plant.health;
+        self.live.controller = self.children.controller.health;
+    }
+
+    fn serve(&mut self) {
+        self.sync_live();
+        self.control.serve(&self.ports, &self.live, &self.ingest.hist);
+    }
+
+    /// What a taken record asks for.
+    fn after_record(&mut self, t: Taken) {
+        self.sync_live();
+        if let Some(law) = t.switched_to {
+            // Answer the `switch` requests this satisfies.
+            self.control.switched(&self.ports, law, t.tick, &self.live, &self.ingest.hist);
+        }
+        self.carry_out(t.reaction);
+        if t.last {
+            self.done = true;
+        }
+    }
+
+    fn carry_out(&mut self, reaction: Reaction) {
+        match reaction {
+            Reaction::Nothing => {}
+            Reaction::SafeStop => self.ports.plant(PlantCmd::SAFE_STOP),
+            Reaction::SwitchLaw => self.ports.switch_law(self.ingest.active_law.other(), NEXT_TICK),
+            Reaction::RestartController => {
+                let (tick, state) = restart::resume_state(self.sink.last_answered(), &self.scenario);
+                let n = self.policy.restarts() + 1;
+                let event =
+                    match restart::restart(&mut self.children, &self.ports, &self.scenario, &self.out, n, tick, &state)
+                    {
+                        Ok(()) => StackEvent::<'_, N>::Restarted,
+                        Err(e) => StackEvent::RestartFailed(e),
+                    };
+                let next = self.policy.react(event);
+                self.carry_out(next);
+            }
+            Reaction::EndRun => {
+                // Stop the controller in order.
+                self.children.terminate_controller();
+                self.done = true;
+            }
+            Reaction::KillSelf => {
+                // SAFETY: raise(2) on ourselves: the injected supervisor crash.
+                unsafe { libc::raise(libc::SIGKILL) };
+            }
+        }
+    }
+
+    /// The controller died while the plant runs: restart it or bring the arm to rest.
+    fn on_controller_death(&mut self) {
+        let detected = now_ns();
+        // The first tick the dead controller did not answer.
+        let tick = self.sink.last_answered().map_or(0, |r| r.tick + 1);
+        let status = self.children.controller.exit.clone().unwrap_or_default();
+        self.children.controller.health = Health::STARTING;
+        let sent = self.ingest.last_torque_sent_ns;
+        let detection_ms = (sent > 0).then(|| detected.saturating_sub(sent) as f64 / 1e6);
+        let event: StackEvent<'_, N> = StackEvent::ControllerDied { tick, status, detection_ms };
+        let reaction = self.policy.react(event);
+        self.carry_out(reaction);
+    }
+
+    /// The plant is gone before its last record: take what it left (the same ingest path,
+    /// flushing), then end.
+    fn on_plant_death(&mut self) {
+        self.drain(true);
+        drain_lifecycle(&self.ports, &mut self.children, &mut self.run);
+        let why = self.children.plant.exit.clone().unwrap_or_else(|| "vanished".into());
+        let detail = self.children.plant.detail.clone();
+        let tick = self.sink.last().map_or(0, |r| r.tick + 1);
+        let last = self.ingest.last_record_ns;
+        let detection_ms = (last > 0).then(|| now_ns().saturating_sub(last) as f64 / 1e6);
+        let event: StackEvent<'_, N> = StackEvent::PlantDied { tick, why, detail, detection_ms };
+        let reaction = self.policy.react(event);
+        self.carry_out(reaction);
+    }
+
+    /// Writes trace.csv, summary.json, the figures and the recording; the exit code of the run.
+    fn write(mut self) -> ExitCode {
+        let s = &self.scenario;
+        let c = self.ingest.counts;
+        let run = &mut self.run;
+        run.misses_no_torque = c.misses_no_torque;
+        run.misses_non_finite = c.misses_non_finite;
+        run.fallback_ticks = c.fallback_ticks;
+        run.stale_torques = c.stale_torques;
+        run.duplicate_torques = c.duplicate_torques;
+        run.records_lost = c.records_lost;
+        run.send_failures.insert("supervisor".into(), self.ports.send_failures.get());
+        run.receive_failures.insert("supervisor".into(), self.ports.receive_failures.get());
+
+        let new: Vec<_> = self.policy.new_faults().to_vec();
+        for f in new {
+            self.sink.event(EventMsg {
+                tick: f.tick,
+                t: 0.0,
+                kind: "fault".into(),
+                detail: format!("{}: {}; reaction: {}", f.kind, f.detail, f.reaction),
+                from: None,
+                to: None,
+            });
+        }
+        let fault = self.policy.fault.clone();
+        if let Some(f) = &fault {
+            let tick = self.sink.last().map_or(0, |r| r.tick + 1);
+            self.sink.event(EventMsg {
+                tick,
+                t: 0.0,
+                kind: "safety-stop".into(),
+                detail: f.clone(),
+                from: None,
+                to: None,
+            });
+        }
+        let run = &mut self.run;
+        run.ended_by =
+            self.ended_by.take().unwrap_or_else(|| if fault.is_some() { "fault".into() } else { "completed".into() });
+        run.supervisor_cpu_s = stats::own_cpu_seconds().unwrap_or(f64::NAN);
+        let plant_seconds = self.sink.last().map_or(0.0, |r| r.t + s.dt);
+        run.supervisor_cpu_per_s = if plant_seconds > 0.0 { run.supervisor_cpu_s / plant_seconds } else { f64::NAN };
+        run.overrun = match s.realtime.overrun {
+            shared_types::scenario::OverrunPolicy::Skip => "skip".into(),
+            shared_types::scenario::OverrunPolicy::CatchUp => "catch-up".into(),
+        };
+        let stalls = std::mem::take(&mut self.ingest.stalls);
+        run.stall_count = stalls.count;
+        run.ticks_skipped = stalls.ticks_skipped;
+        run.stalls = stalls.events;
+        let hist = &self.ingest.hist;
+        run.latency_ns = Percentiles::of(&hist.roundtrip);
+        run.tick_jitter_ns = Percentiles::of(&hist.lateness);
+        run.compute_ns = Percentiles::of(&hist.compute);
+        run.state_oneway_ns = Percentiles::of(&hist.state_oneway);
+        run.torque_oneway_ns = Percentiles::of(&hist.torque_oneway);
+        let mut summary = self.sink.summary(s.display_name(), "run", fault.clone());
+        summary.run = Some(run.clone());
+        self.policy.tracker.miss_log.flush();
+        summary.faults = self.policy.tracker.faults.clone();
+        let title = s.display_name().to_string();
+        let run = self.run.clone();
+        let written =
+            self.sink.finish(&self.out, &title).and_then(|()| Ok(summary.write(&self.out.join("summary.json"))?));
+        if let Err(e) = written {
+            eprintln!("error: {e}");
+            return ExitCode::from(Exit::Fault);
+        }
+        println!("{}", crate::output::summary::one_line(&summary));
+        println!(
+            "deadline misses {} (no torque {}, non-finite {}), stale {}, duplicate {}, records lost {}",
+            summary.deadline_misses,
+            run.misses_no_torque,
+            run.misses_non_finite,
+            run.stale_torques,
+            run.duplicate_torques,
+            run.records_lost
+        );
+        print!(
+            "{}",
+            stats::table(&[
+                ("round trip", run.latency_ns),
+                ("tick lateness", run.tick_jitter_ns),
+                ("compute", run.compute_ns),
+                ("state one-way", run.state_oneway_ns),
+                ("torque one-way", run.torque_oneway_ns),
+            ])
+        );
+        println!("wrote {}", self.out.display());
+        match &fault {
+            Some(f) => {
+                eprintln!("safety stop: {f}");
+                ExitCode::from(Exit::Fault)
+            }
+            None => ExitCode::SUCCESS,
+        }
+    }
+}
+
+/// Takes the children's lifecycle messages: ready, and what they report on leaving.
+fn drain_lifecycle<const N: usize>(ports: &Ports<N>, children: &mut ChildSet, run: &mut RunStats) {
+    loop {
+        let l = match ports.lifecycle.receive() {
+            Ok(Some(sample)) => *sample,
+            Ok(None) => break,
+            Err(_) => {
+                ports.receive_failed();
+                break;
+            }
+        };
+        let which = match l.role {
+            Role::PLANT => Which::Plant,
+            Role::CONTROLLER => Which::Controller,
+            _ => continue,
+        };
+        let c = children.get_mut(which);
+        let role = c.role.to_string();
+        match l.event {
+            LifecycleEvent::READY => {
+                c.ready = true;
+                c.health = Health::ALIVE;
+                if l.role == Role::PLANT {
+                    run.deadline_ns = Some(l.deadline_ns);
+                }
+                run.rt.insert(role, ChildRt::of(&l).with_sched_read_back());
+            }
+            LifecycleEvent::EXITING | LifecycleEvent::FAILED => {
+                run.steady_state_allocations.insert(role.clone(), l.steady_state_allocations);
+                run.iceoryx2_sends.insert(role.clone(), l.iceoryx2_sends);
+                run.send_failures.insert(role.clone(), l.send_failures);
+                run.receive_failures.insert(role, l.receive_failures);
+                let detail = ipc::get_text(&l.detail);
+                if l.event == LifecycleEvent::FAILED {
+                    tracing::warn!("{} reports: {detail}", c.role);
+                    c.detail = detail;
+                }
+            }
+            _ => {}
+        }
+    }
+}
