@@ -31,7 +31,7 @@ use shared_types::child::{core_for, LoopCounts, RunError};
 use shared_types::ipc::{self, Lifecycle, LifecycleEvent, PlantCmd, StateSample};
 use shared_types::rt::{now_ns, setup_realtime, RtSetup, WaitStrategy};
 use shared_types::scenario::{RunMode, Scenario};
-use shared_types::stack::{create_node, port_error, StackServices};
+use shared_types::stack::{create_node, port_error, StackServices, RECORDS_NOTIFY_EVERY};
 use shared_types::{alloc_count, signals};
 
 use crate::{JointState, Plant, PlantModel, PlantNode, Schedule};
@@ -114,6 +114,8 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     let record_pub = record_pub.create().map_err(port_error("publisher", &names.record))?;
     let cmd_sub =
         services.plant_cmd.subscriber_builder().create().map_err(port_error("subscriber", &names.plant_cmd))?;
+    let records_notifier =
+        services.records_event.notifier_builder().create().map_err(port_error("notifier", &names.record))?;
     let life_pub = services
         .lifecycle
         .publisher_builder()
@@ -298,6 +300,12 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
         if record_pub.send_copy(rec).is_err() {
             counts.send_failures += 1;
         }
+        // One notify (a syscall) per RECORDS_NOTIFY_EVERY ticks, a quarter of the record buffer:
+        // rare enough to cost nothing per tick, often enough that the supervisor never sleeps
+        // past a full buffer. Its drain interval does the rest.
+        if (k + 1) % RECORDS_NOTIFY_EVERY == 0 && records_notifier.notify().is_err() {
+            counts.send_failures += 1;
+        }
         if let Some(ended) = ended {
             if let Some(why) = ended.describe() {
                 outcome = Err(why);
@@ -309,6 +317,10 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     let steady = alloc_count::allocations() - allocations_steady.max(allocations_at_start);
     // Let the controller stop even when the loop ended early.
     if state_pub.send_copy(StateSample { tick: u64::MAX, flags: ipc::STATE_LAST, ..StateSample::default() }).is_err() {
+        counts.send_failures += 1;
+    }
+    // The last record is out: wake the supervisor now rather than at its next interval.
+    if records_notifier.notify().is_err() {
         counts.send_failures += 1;
     }
     counts.iceoryx2_sends = sends_steady;

@@ -6,9 +6,10 @@ use std::time::{Duration, Instant};
 use iceoryx2::config::Config;
 use iceoryx2::node::{Node, NodeBuilder, NodeState, NodeView};
 use iceoryx2::prelude::{CallbackProgression, NodeName, ServiceName, SignalHandlingMode};
+use iceoryx2::service::builder::event::{EventCreateError, EventOpenError};
 use iceoryx2::service::builder::publish_subscribe::{PublishSubscribeCreateError, PublishSubscribeOpenError};
 use iceoryx2::service::builder::request_response::{RequestResponseCreateError, RequestResponseOpenError};
-use iceoryx2::service::port_factory::{publish_subscribe, request_response, PortFactory as _};
+use iceoryx2::service::port_factory::{event, publish_subscribe, request_response, PortFactory as _};
 use iceoryx2::service::Service as _;
 
 use crate::ipc::{
@@ -21,6 +22,15 @@ pub type Ipc = iceoryx2::service::ipc::Service;
 
 /// A publish-subscribe port factory of the stack.
 pub type PubSub<T> = publish_subscribe::PortFactory<Ipc, T, ()>;
+
+/// An event port factory of the stack.
+pub type Event = event::PortFactory<Ipc>;
+
+/// How many ticks `plant-proc` lets pass between two notifications of the records event (and
+/// after its last record): a quarter of the record buffer, so that a supervisor asleep for its
+/// whole drain interval is woken before the buffer fills, at any rate. A notification is one
+/// syscall; at most one per this many ticks keeps it off the hot path's cost.
+pub const RECORDS_NOTIFY_EVERY: u64 = (RECORD_BUFFER / 4) as u64;
 
 /// The control (request-response) port factory.
 pub type ControlService = request_response::PortFactory<Ipc, ControlRequest, (), ControlResponse, ()>;
@@ -236,6 +246,9 @@ pub struct StackServices<const N: usize> {
     pub diagnostics: PubSub<Diagnostics<N>>,
     /// CLI → supervisor (supervisor and CLI only).
     pub control: Option<ControlService>,
+    /// plant-proc → supervisor: "records are waiting" (the event service beside `record`, of
+    /// the same name), notified every [`RECORDS_NOTIFY_EVERY`] ticks and after the last record.
+    pub records_event: Event,
 }
 
 /// What an iceoryx2 service create or open error means for a stack.
@@ -271,6 +284,24 @@ impl ServiceError for PublishSubscribeOpenError {
         match self {
             PublishSubscribeOpenError::DoesNotExist => Failure::DoesNotExist,
             PublishSubscribeOpenError::IncompatibleTypes => Failure::IncompatibleTypes,
+            _ => Failure::Other,
+        }
+    }
+}
+
+impl ServiceError for EventCreateError {
+    fn failure(&self) -> Failure {
+        match self {
+            EventCreateError::AlreadyExists => Failure::AlreadyExists,
+            _ => Failure::Other,
+        }
+    }
+}
+
+impl ServiceError for EventOpenError {
+    fn failure(&self) -> Failure {
+        match self {
+            EventOpenError::DoesNotExist => Failure::DoesNotExist,
             _ => Failure::Other,
         }
     }
@@ -359,7 +390,31 @@ impl<const N: usize> StackServices<N> {
         let plant_cmd = pubsub!(node, stack, &names.plant_cmd, PlantCommand, "plant-cmd", create);
         let controller_cmd = pubsub!(node, stack, &names.controller_cmd, ControllerCommand, "controller-cmd", create);
         let lifecycle = pubsub!(node, stack, &names.lifecycle, Lifecycle, "lifecycle", create);
-        Ok(Self { names, state, torque, record, plant_cmd, controller_cmd, lifecycle, diagnostics, control })
+        let records_event = {
+            let sn = service_name(&names.record)?;
+            let b = node.service_builder(&sn).event();
+            if create {
+                b.max_notifiers(2)
+                    .max_listeners(2)
+                    .max_nodes(8)
+                    .create()
+                    .map_err(|e| classify(stack, &names.record, "event", &e))?
+            } else {
+                b.open().map_err(|e| classify(stack, &names.record, "event", &e))?
+            }
+        };
+        Ok(Self {
+            names,
+            state,
+            torque,
+            record,
+            plant_cmd,
+            controller_cmd,
+            lifecycle,
+            diagnostics,
+            control,
+            records_event,
+        })
     }
 
     /// What the services show of the controller (ports and a dead node), from iceoryx2's

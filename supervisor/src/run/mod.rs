@@ -30,13 +30,16 @@ use shared_types::{signals, Exit, LawId};
 
 use self::supervisor::Supervisor;
 
-/// How often the supervisor wakes to drain records and serve the CLI: 20 ms, or less where the
-/// record buffer would fill beyond a quarter in that time (above ~800 kHz, i.e. never at the
-/// rates tsm-rt runs). A child's death wakes it at once (SIGCHLD interrupts the sleep).
+/// The interval of the supervisor's WaitSet while a run goes on (it drains records, serves the
+/// CLI, sends heartbeats): 20 ms, or less where the record buffer (65 536 ticks) would fill
+/// beyond a quarter in that time (above ~800 kHz), never below 10 ms: beyond that the plant's
+/// "records waiting" event, every quarter buffer, wakes it in time. Fewer wake-ups disturb the
+/// children less. A child's death wakes it at once (SIGCHLD interrupts the wait).
 pub fn drain_interval_ns(rate_hz: f64) -> u64 {
     const LONGEST: u64 = 20_000_000;
+    const SHORTEST: u64 = 10_000_000;
     let quarter_buffer_ns = (RECORD_BUFFER as f64 / 4.0 / rate_hz.max(1.0) * 1e9) as u64;
-    LONGEST.min(quarter_buffer_ns).max(1_000_000)
+    LONGEST.min(quarter_buffer_ns).max(SHORTEST)
 }
 
 /// Arguments of `supervisor run`.

@@ -13,9 +13,15 @@ pub const JOIN_BACKLOG: usize = 8192;
 /// A `switch` request held until its switch shows in the records.
 pub type PendingRequest = iceoryx2::active_request::ActiveRequest<Ipc, ipc::ControlRequest, (), ControlResponse, ()>;
 
+/// The listener of the plant's "records waiting" event.
+pub type RecordsListener = iceoryx2::port::listener::Listener<Ipc>;
+
 /// The supervisor's ports, and what they failed to send or receive.
 pub struct Ports<const N: usize> {
     pub(crate) record: iceoryx2::port::subscriber::Subscriber<Ipc, TickRecord<N>, ()>,
+    /// "Records are waiting", notified by plant-proc every few thousand ticks and after its
+    /// last record: what the watch loop's WaitSet waits on besides its interval.
+    records_ready: Option<RecordsListener>,
     diagnostics: iceoryx2::port::subscriber::Subscriber<Ipc, ipc::Diagnostics<N>, ()>,
     pub(crate) lifecycle: iceoryx2::port::subscriber::Subscriber<Ipc, ipc::Lifecycle, ()>,
     plant_cmd: iceoryx2::port::publisher::Publisher<Ipc, PlantCommand, ()>,
@@ -36,6 +42,9 @@ impl<const N: usize> Ports<N> {
                 .buffer_size(RECORD_BUFFER)
                 .create()
                 .map_err(port_error("subscriber", &n.record))?,
+            records_ready: Some(
+                s.records_event.listener_builder().create().map_err(port_error("listener", &n.record))?,
+            ),
             diagnostics: s
                 .diagnostics
                 .subscriber_builder()
@@ -101,6 +110,12 @@ impl<const N: usize> Ports<N> {
     /// Whether records wait in the record service.
     pub fn records_waiting(&self) -> bool {
         self.record.has_samples().unwrap_or(false)
+    }
+
+    /// The records event's listener, for the watch loop's WaitSet (made with the ports, before
+    /// any child starts, so that no notification is missed); `None` once taken.
+    pub fn take_records_listener(&mut self) -> Option<RecordsListener> {
+        self.records_ready.take()
     }
 
     /// Moves the records waiting in the record service into `join`, up to [`JOIN_BACKLOG`]

@@ -11,26 +11,28 @@
 //! [`RecordIngest`] (one path for every record, during the run and after a plant's death), the
 //! [`ControlServer`] (the CLI verbs), the [`FaultPolicy`] (stack events → reactions) and the
 //! restart from a typed [`ResumeState`](controller_proc::ResumeState) ([`restart`]). While
-//! running, the supervisor sleeps for its drain interval ([`drain_interval_ns`]), or less on a
-//! signal (a child's SIGCHLD, SIGINT, SIGTERM).
+//! running, the supervisor sleeps in an iceoryx2 WaitSet: it wakes on the plant's "records
+//! waiting" event (every [`RECORDS_NOTIFY_EVERY`] ticks and after the last record), on its
+//! drain interval ([`drain_interval_ns`]), or on a signal (a child's SIGCHLD, SIGINT, SIGTERM).
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
+use iceoryx2::prelude::{CallbackProgression, SignalHandlingMode, WaitSet, WaitSetBuilder, WaitSetGuard};
 use shared_types::child::core_for;
 use shared_types::ipc::{Health, LifecycleEvent, PlantCmd, Role, RunState, NEXT_TICK};
 use shared_types::rt::now_ns;
 use shared_types::scenario::{RunMode, Scenario};
-use shared_types::stack::{create_node, Ipc, StackError, StackServices};
+use shared_types::stack::{create_node, Ipc, StackError, StackServices, RECORDS_NOTIFY_EVERY};
 use shared_types::{ipc, signals, Exit};
 
 use super::children::{ChildSet, Which};
 use super::control::{ControlServer, Live};
 use super::ingest::{RecordIngest, Taken};
 use super::policy::{FaultPolicy, Reaction, StackEvent};
-use super::ports::Ports;
+use super::ports::{Ports, RecordsListener};
 use super::{drain_interval_ns, restart, sched, stats, RunArgs};
 use crate::output::stream::TraceSink;
 use crate::output::summary::{ChildRt, Percentiles, RunStats};
@@ -235,9 +237,32 @@ impl<const N: usize> Supervisor<N> {
         self.live.state = RunState::RUNNING;
     }
 
-    /// Running: drain, serve, watch the children, then sleep for the drain interval or until a
-    /// signal.
+    /// Running: drain, serve, watch the children, then sleep in the WaitSet until the plant's
+    /// event, the drain interval or a signal.
     fn watch(&mut self, drain_ns: u64, progress: bool) {
+        let interval = Duration::from_nanos(drain_ns);
+        let listener = self.ports.take_records_listener();
+        let waitset = WaitSetBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<Ipc>();
+        // Without a WaitSet (an iceoryx2 resource limit) the loop sleeps for its interval: the
+        // plant's event is a shortcut, the interval alone is enough.
+        let waker = match (&waitset, &listener) {
+            (Ok(ws), Some(l)) => match (ws.attach_notification(l), ws.attach_interval(interval)) {
+                (Ok(records), Ok(tick)) => Some((ws, l, records, tick)),
+                (n, t) => {
+                    tracing::warn!(
+                        "the watch loop sleeps for its interval: cannot attach to a WaitSet ({:?}, {:?})",
+                        n.err(),
+                        t.err()
+                    );
+                    None
+                }
+            },
+            (Err(e), _) => {
+                tracing::warn!("the watch loop sleeps for its interval: no WaitSet ({e:?})");
+                None
+            }
+            (Ok(_), None) => None,
+        };
         let mut last_heartbeat = Instant::now();
         let mut last_liveness_check = Instant::now();
         let mut last_progress = Instant::now();
@@ -289,9 +314,36 @@ impl<const N: usize> Supervisor<N> {
                 ));
             }
             if !self.done && !behind {
-                signals::sleep_until_ns_or_signal(now_ns() + drain_ns);
+                self.wait(waker.as_ref().map(|(ws, l, records, _)| (*ws, *l, records)), drain_ns);
             }
         }
+    }
+
+    /// Sleeps until the plant's records event, the WaitSet's interval or a signal (SIGCHLD of a
+    /// dead child, SIGINT, SIGTERM interrupt the wait: `WaitSetRunResult::Interrupt`); without
+    /// a WaitSet, or should a wait fail, for the interval or until a signal.
+    fn wait(&self, waker: Option<(&WaitSet<Ipc>, &RecordsListener, &WaitSetGuard<'_, '_, Ipc>)>, drain_ns: u64) {
+        if let Some((ws, listener, records)) = waker {
+            let mut failed_takes = 0;
+            let woke = ws.wait_and_process_once_with_timeout(
+                |id| {
+                    // Consume the notifications, or the WaitSet reports them again at once.
+                    if id.has_event_from(records) && listener.try_wait(|_| {}).is_err() {
+                        failed_takes += 1;
+                    }
+                    CallbackProgression::Continue
+                },
+                Duration::from_nanos(drain_ns),
+            );
+            for _ in 0..failed_takes {
+                self.ports.receive_failed();
+            }
+            if woke.is_ok() {
+                return;
+            }
+            self.ports.receive_failed();
+        }
+        signals::sleep_until_ns_or_signal(now_ns() + drain_ns);
     }
 
     /// Takes the records the join releases, through the one ingest path, and carries out what
@@ -551,3 +603,6 @@ fn drain_lifecycle<const N: usize>(ports: &Ports<N>, children: &mut ChildSet, ru
         }
     }
 }
+
+// The plant's notification cadence is part of this file's contract (see the module text).
+const _: () = assert!(RECORDS_NOTIFY_EVERY > 0);
