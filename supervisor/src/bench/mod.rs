@@ -634,7 +634,13 @@ pub(crate) fn interleaved(
         match (c.error, trace) {
             (None, Some(tr)) => {
                 let misses = c.misses.unwrap_or(0);
-                eprintln!("{wall:.1} s, {misses} misses");
+                match c.supervisor_cpu_per_s {
+                    Some(cpu) => eprintln!("{wall:.1} s, {misses} misses, supervisor CPU {:.3} ms/s", cpu * 1e3),
+                    None => eprintln!("{wall:.1} s, {misses} misses"),
+                }
+                if let Some(cpu) = c.supervisor_cpu_s {
+                    sc.supervisor_cpu_s = Some(sc.supervisor_cpu_s.unwrap_or(0.0) + cpu);
+                }
                 let merged = merge(&mut stack_h.0, &tr.roundtrip)
                     .and_then(|()| merge(&mut stack_h.1, &tr.lateness))
                     .and_then(|()| merge(&mut stack_h.2, &tr.compute));
@@ -688,6 +694,7 @@ pub(crate) fn interleaved(
             sc.compute_ns = Some(report::Percentiles::of(&stack_h.2));
             sc.set_misses(stack_misses);
             sc.stalls = Some(stack_stalls);
+            sc.supervisor_cpu_per_s = sc.supervisor_cpu_s.map(|c| c / (sc.ticks.max(1) as f64 / f64::from(rate_hz)));
             if !stack_notes.is_empty() {
                 sc.note = Some(stack_notes.join("; "));
             }

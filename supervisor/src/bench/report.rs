@@ -232,6 +232,13 @@ pub struct Case {
     /// The targets (stack cases).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub targets: Option<Targets>,
+    /// CPU time the supervisor itself used (getrusage of `supervisor run`, its children
+    /// excluded) over all blocks, s (stack cases).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub supervisor_cpu_s: Option<f64>,
+    /// The same per simulated second (per second of plant time), s/s (stack cases).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub supervisor_cpu_per_s: Option<f64>,
     /// Wall time of the measurement, s.
     pub wall_s: f64,
     /// Share of the machine's CPU time stolen by the hypervisor during the case, % (from
@@ -269,6 +276,8 @@ impl Case {
             blocks: Vec::new(),
             ratios: None,
             targets: None,
+            supervisor_cpu_s: None,
+            supervisor_cpu_per_s: None,
             wall_s: 0.0,
             steal_pct: None,
             rt: None,
@@ -556,6 +565,21 @@ pub fn table(report: &BenchReport) -> String {
                 v[3],
                 v[4],
                 v[5]
+            );
+        }
+    }
+    let watched: Vec<&Case> = report.cases.iter().filter(|c| c.supervisor_cpu_per_s.is_some()).collect();
+    if !watched.is_empty() {
+        let _ = writeln!(out);
+        let _ = writeln!(out, "supervisor CPU time (its own, children excluded), per simulated second");
+        for c in watched {
+            let _ = writeln!(
+                out,
+                "  {:<24} {:>8.3} ms/s ({:.3} s over {} ticks)",
+                c.label(),
+                c.supervisor_cpu_per_s.unwrap_or(f64::NAN) * 1e3,
+                c.supervisor_cpu_s.unwrap_or(f64::NAN),
+                c.ticks
             );
         }
     }

@@ -100,6 +100,9 @@ struct StackSummary {
     /// The deadline the plant used, ns after the tick start.
     #[serde(default)]
     deadline_ns: Option<u64>,
+    /// The supervisor's own CPU time, s.
+    #[serde(default)]
+    supervisor_cpu_s: Option<f64>,
 }
 
 fn seconds(amount: Amount, rate_hz: u32) -> f64 {
@@ -341,6 +344,8 @@ fn run_in(plan: &StackPlan, block: &Block, case: &mut Case, name: &str, tmp: &Pa
     case.compute_ns = Some(need(&summary.compute_ns, "compute_ns")?);
     case.set_misses(summary.deadline_misses);
     case.rt = summary.rt;
+    case.supervisor_cpu_s = summary.supervisor_cpu_s.filter(|c| c.is_finite());
+    case.supervisor_cpu_per_s = case.supervisor_cpu_s.map(|c| c / (case.ticks.max(1) as f64 / f64::from(rate_hz)));
     let mut notes = Vec::new();
     if let Some(c) = &plan.controller_cmd {
         notes.push(format!("controller: `{c}` (in place of controller-proc)"));

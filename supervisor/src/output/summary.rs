@@ -173,7 +173,7 @@ pub struct RunStats {
     /// Why the run ended: `completed`, `stop command`, `signal`, or a fault.
     pub ended_by: String,
     /// CPU time of the supervisor process itself (user + system, its children excluded, from
-    /// /proc/self/stat), s.
+    /// getrusage(RUSAGE_SELF), to the µs), s.
     pub supervisor_cpu_s: f64,
     /// The same per second of plant time.
     pub supervisor_cpu_per_s: f64,

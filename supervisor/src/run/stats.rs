@@ -78,16 +78,36 @@ pub fn table(rows: &[(&str, Percentiles)]) -> String {
     s
 }
 
-/// CPU time of this process alone (utime + stime of /proc/self/stat, its children excluded), s.
+/// CPU time of this process alone (user + system, all its threads, its children excluded), s.
+/// From getrusage(RUSAGE_SELF), which the kernel gives to the microsecond; /proc/self/stat has
+/// the same figure in clock ticks (10 ms at CONFIG_HZ=100), too coarse for a supervisor that
+/// uses about 10 ms per second.
 pub fn own_cpu_seconds() -> Option<f64> {
-    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
-    // Fields after the command name (which may hold spaces) start after the last ')'.
-    let rest = &stat[stat.rfind(')')? + 2..];
-    let fields: Vec<&str> = rest.split_whitespace().collect();
-    // rest starts at field 3 (state): utime is field 14, stime field 15.
-    let utime: f64 = fields.get(11)?.parse().ok()?;
-    let stime: f64 = fields.get(12)?.parse().ok()?;
-    // SAFETY: sysconf has no preconditions.
-    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
-    (hz > 0).then(|| (utime + stime) / hz as f64)
+    // SAFETY: a zeroed rusage is a valid out-parameter.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: valid pointer to a rusage.
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
+        return None;
+    }
+    let s = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    Some(s(u.ru_utime) + s(u.ru_stime))
+}
+
+#[cfg(test)]
+mod cpu_tests {
+    /// The figure moves in steps far finer than a 10 ms clock tick.
+    #[test]
+    fn own_cpu_time_is_finer_than_a_clock_tick() {
+        let a = super::own_cpu_seconds().unwrap();
+        let t = std::time::Instant::now();
+        let mut x = 0_u64;
+        let b = loop {
+            x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+            let b = super::own_cpu_seconds().unwrap();
+            if b > a || t.elapsed() > std::time::Duration::from_secs(5) {
+                break b;
+            }
+        };
+        assert!(b > a && b - a < 0.002, "{a} → {b}");
+    }
 }
