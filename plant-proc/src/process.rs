@@ -303,7 +303,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
         // One notify (a syscall) per RECORDS_NOTIFY_EVERY ticks, a quarter of the record buffer:
         // rare enough to cost nothing per tick, often enough that the supervisor never sleeps
         // past a full buffer. Its drain interval does the rest.
-        if (k + 1) % RECORDS_NOTIFY_EVERY == 0 && records_notifier.notify().is_err() {
+        if (k + 1).is_multiple_of(RECORDS_NOTIFY_EVERY) && records_notifier.notify().is_err() {
             counts.send_failures += 1;
         }
         if let Some(ended) = ended {

@@ -333,7 +333,9 @@ impl<const N: usize> Supervisor<N> {
                     }
                     CallbackProgression::Continue
                 },
-                Duration::from_nanos(drain_ns),
+                // The interval attachment paces the loop; a timeout of the same length from
+                // each wait's start would add a wake-up out of phase with it.
+                Duration::from_nanos(drain_ns.saturating_mul(2)),
             );
             for _ in 0..failed_takes {
                 self.ports.receive_failed();
@@ -358,7 +360,7 @@ impl<const N: usize> Supervisor<N> {
         while let Some(t) = self.ingest.take_next(now_ns(), published, flush, &mut self.sink, &mut self.policy) {
             self.after_record(t);
             taken += 1;
-            if !flush && taken % 256 == 0 && started.elapsed() > DRAIN_BUDGET {
+            if !flush && taken.is_multiple_of(256) && started.elapsed() > DRAIN_BUDGET {
                 behind = true;
                 break;
             }
