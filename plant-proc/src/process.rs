@@ -128,6 +128,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
         // Real time: the scenario's torque gate; a `[link]` is held by controller-proc.
         pnode.real_time();
     }
+    let newest = !lockstep && s.realtime.accept == shared_types::scenario::AcceptPolicy::Newest;
     let period_ns = (s.dt * 1e9).round() as u64;
     // Default deadline: the period less the plant's own work after it (step + record),
     // measured here as the worst of 200 warm steps, with a 5 µs floor.
@@ -302,7 +303,11 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
                     counts.send_failures += 1;
                 }
             }
-            wait.between_polls();
+            if newest {
+                wait.between_long_polls();
+            } else {
+                wait.between_polls();
+            }
         }
         let (rec, ended) = pnode.finish(lockstep && timed_out);
         counts.ticks += 1;

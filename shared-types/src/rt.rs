@@ -111,6 +111,19 @@ impl WaitStrategy {
         }
     }
 
+    /// Between two polls of a wait that may last most of a period (the plant's `newest`
+    /// gate holds out until the deadline for the tick's own torque): `hybrid` naps like
+    /// `sleep`, so that a plant waiting most of its period is not taken for a CPU hog and
+    /// preempted for whole scheduler time slices (4 ms here, measured: every ~10 ticks at
+    /// 1 kHz under load while it spun); `spin` spins.
+    #[inline]
+    pub fn between_long_polls(&self) {
+        match self.kind {
+            WaitKind::Spin => std::hint::spin_loop(),
+            WaitKind::Sleep | WaitKind::Hybrid => sleep_until_ns(now_ns() + self.poll_nap_ns),
+        }
+    }
+
     /// Between two polls of a sample: nothing (spin, hybrid) or a short sleep (sleep).
     #[inline]
     pub fn between_polls(&self) {

@@ -240,7 +240,6 @@ fn no_record_is_lost_at_20_khz_with_the_longest_drain_interval() {
 
 /// A jittered, lossy `[link]` in lockstep over IPC: the plant node emulates it in the same
 /// virtual time as `simulate`, so the whole trace, link columns included, matches byte for byte.
-/// In real time a `[link]` is refused (exit 2) until real-time emulation exists.
 #[test]
 fn a_link_in_lockstep_is_bit_identical_to_simulate() {
     let f = root().join("scenarios/sweeps/thesis_bl.toml");
@@ -273,12 +272,8 @@ fn a_link_in_lockstep_is_bit_identical_to_simulate() {
     };
     assert_eq!(pick(&h_sim, &sim), pick(&h_run, &run));
     assert_eq!(summary(&base.join("sim"))["link"], summary(&base.join("run"))["link"]);
-
-    let mut c = supervisor();
-    c.args(["run", "--mode", "realtime", "--no-figures", "--quiet", "--scenario"])
-        .arg(&f)
-        .arg("--out")
-        .arg(base.join("rt"));
-    let o = c.output().unwrap();
-    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    // `supervisor summarize` reads the link columns back into the same totals.
+    let o = supervisor().args(["summarize", "--no-figures"]).arg(base.join("run")).output().unwrap();
+    check(&o, "summarize a linked trace");
+    assert_eq!(summary(&base.join("sim"))["link"], summary(&base.join("run"))["link"]);
 }
