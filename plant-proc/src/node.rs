@@ -567,4 +567,60 @@ mod tests {
         let late: Vec<u64> = recs.iter().filter(|r| r.t_wake_ns > r.t_ideal_ns).map(|r| r.tick).collect();
         assert_eq!(late, (10..=16).collect::<Vec<_>>(), "the stall becomes a burst of late ticks");
     }
+
+    /// The `newest` gate in real time with a `[link]`: an older tick's torque acts (its age and
+    /// its own state's round trip recorded), one older than the torque in effect or superseded
+    /// within the tick is discarded, a repeat is a duplicate, a tick with nothing newer misses
+    /// and holds.
+    #[test]
+    fn the_newest_gate_takes_the_newest_arrived_and_counts_the_rest() {
+        let mut s = Scenario::default();
+        s.realtime.fallback = Fallback::Hold;
+        s.realtime.accept = AcceptPolicy::Newest;
+        s.link = Some(shared_types::scenario::LinkConfig::default());
+        s.ticks = Some(10);
+        let mut node = PlantNode::<2>::new(&s).unwrap();
+        node.real_time();
+        assert!(!node.emulates_link(), "the controller holds the torques in real time");
+        let mut seqs = Vec::new();
+        let mut tick = |node: &mut PlantNode<2>, k: u64, offers: &[(u64, u64)], seqs: &mut Vec<u64>| {
+            let st = node.begin(k, k * 1000, k * 1000, false);
+            node.sent(k * 1000 + 10);
+            seqs.push(st.seq);
+            for &(j, seq) in offers {
+                node.offer(
+                    &TorqueSample { tick: j, state_seq: seq, u: [j as f64, 0.0], ..TorqueSample::default() },
+                    k * 1000 + 500,
+                );
+            }
+            node.finish(false).0
+        };
+        let r0 = tick(&mut node, 0, &[], &mut seqs);
+        assert_eq!(
+            (r0.miss, r0.age, r0.flags & ipc::RECORD_LINK),
+            (MissCode::NO_TORQUE, ipc::AGE_NONE, ipc::RECORD_LINK)
+        );
+        let r1 = tick(&mut node, 1, &[], &mut seqs);
+        assert_eq!(r1.age, ipc::AGE_NONE);
+        // Tick 2: the torques of ticks 0 and 1 arrive; 1 supersedes 0 before it acts.
+        let (s0, s1) = (seqs[0], seqs[1]);
+        let r2 = tick(&mut node, 2, &[(0, s0), (1, s1)], &mut seqs);
+        assert_eq!((r2.miss, r2.age, r2.link_discarded, r2.u), (MissCode::NONE, 1, 1, [1.0, 0.0]));
+        assert_eq!(r2.t_state_sent_ns, 1010, "the round trip runs from tick 1's state");
+        // Tick 3: tick 0's again (older than the one in effect), tick 1's again (a repeat), a
+        // wrong sequence number (stale): nothing newer, a miss that holds tick 1's torque.
+        let r3 = tick(&mut node, 3, &[(0, s0), (1, s1), (2, 999)], &mut seqs);
+        assert_eq!((r3.miss, r3.fallback, r3.age), (MissCode::NO_TORQUE, FallbackCode::HOLD, 2));
+        assert_eq!((r3.link_discarded, r3.duplicate, r3.stale, r3.u), (1, 1, 1, [1.0, 0.0]));
+        // Tick 4: its own torque settles the tick at once, age 0.
+        let st = node.begin(4, 4000, 4000, false);
+        node.sent(4010);
+        assert!(!node.settled());
+        node.offer(&TorqueSample { tick: 3, state_seq: seqs[3], u: [3.0, 0.0], ..TorqueSample::default() }, 4100);
+        assert!(!node.settled(), "holds out for the tick's own torque");
+        node.offer(&TorqueSample { tick: 4, state_seq: st.seq, u: [4.0, 0.0], ..TorqueSample::default() }, 4200);
+        assert!(node.settled());
+        let r4 = node.finish(false).0;
+        assert_eq!((r4.age, r4.link_discarded, r4.u), (0, 1, [4.0, 0.0]));
+    }
 }
