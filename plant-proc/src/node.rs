@@ -583,7 +583,7 @@ mod tests {
         node.real_time();
         assert!(!node.emulates_link(), "the controller holds the torques in real time");
         let mut seqs = Vec::new();
-        let mut tick = |node: &mut PlantNode<2>, k: u64, offers: &[(u64, u64)], seqs: &mut Vec<u64>| {
+        let tick = |node: &mut PlantNode<2>, k: u64, offers: &[(u64, u64)], seqs: &mut Vec<u64>| {
             let st = node.begin(k, k * 1000, k * 1000, false);
             node.sent(k * 1000 + 10);
             seqs.push(st.seq);
