@@ -190,6 +190,7 @@ fn simulate_case<const N: usize>(s: &Scenario, keep: Option<&Path>) -> Result<Ca
 }
 
 fn simulate_all<const N: usize>(plan: &Plan, args: &SweepArgs, jobs: usize) -> Result<Vec<CaseMetrics>, SweepError> {
+    keep_freed_memory();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs)
         .build()
@@ -208,6 +209,19 @@ fn simulate_all<const N: usize>(plan: &Plan, args: &SweepArgs, jobs: usize) -> R
     });
     pb.finish_and_clear();
     results.into_iter().enumerate().map(|(i, r)| r.map_err(|e| SweepError::Failed(format!("case {i}: {e}")))).collect()
+}
+
+/// Keeps freed heap memory in the process instead of returning it to the kernel: each case's
+/// trace (megabytes) is otherwise an `mmap` and a `munmap`, and the page faults of refilling
+/// it serialise the workers on the address space's lock. Measured, the 100-case standard-arm
+/// sweep on 2 idle vCPUs: `--jobs 2` 0.32–0.34 s against 0.54 s for `--jobs 1` (1.6×) before,
+/// 0.28 s (1.95×) with glibc's thresholds raised this way.
+fn keep_freed_memory() {
+    // SAFETY: mallopt(3) only sets glibc allocator parameters; called before the workers start.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
+    }
 }
 
 /// One `supervisor run` child per case, one at a time.
