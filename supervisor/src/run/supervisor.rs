@@ -366,6 +366,12 @@ impl<const N: usize> Supervisor<N> {
                 break;
             }
         }
+        self.record_new_faults();
+        behind
+    }
+
+    /// The faults the policy reported since the last call, as events of the recording.
+    fn record_new_faults(&mut self) {
         let new: Vec<_> = self.policy.new_faults().to_vec();
         for f in new {
             self.sink.event(EventMsg {
@@ -377,7 +383,6 @@ impl<const N: usize> Supervisor<N> {
                 to: None,
             });
         }
-        behind
     }
 
     fn sync_live(&mut self) {
@@ -466,6 +471,7 @@ impl<const N: usize> Supervisor<N> {
 
     /// Writes trace.csv, summary.json, the figures and the recording; the exit code of the run.
     fn write(mut self) -> ExitCode {
+        self.record_new_faults();
         let s = &self.scenario;
         let c = self.ingest.counts;
         let run = &mut self.run;
@@ -478,17 +484,6 @@ impl<const N: usize> Supervisor<N> {
         run.send_failures.insert("supervisor".into(), self.ports.send_failures.get());
         run.receive_failures.insert("supervisor".into(), self.ports.receive_failures.get());
 
-        let new: Vec<_> = self.policy.new_faults().to_vec();
-        for f in new {
-            self.sink.event(EventMsg {
-                tick: f.tick,
-                t: 0.0,
-                kind: "fault".into(),
-                detail: format!("{}: {}; reaction: {}", f.kind, f.detail, f.reaction),
-                from: None,
-                to: None,
-            });
-        }
         let fault = self.policy.fault.clone();
         if let Some(f) = &fault {
             let tick = self.sink.last().map_or(0, |r| r.tick + 1);
