@@ -20,11 +20,11 @@ use std::time::Duration;
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use shared_types::child::{core_for, LoopCounts, RunError};
-use shared_types::ipc::{self, Lifecycle, LifecycleEvent, StateSample, TorqueSample};
+use shared_types::ipc::{self, Heartbeat, Lifecycle, LifecycleEvent, StateSample, TorqueSample};
 use shared_types::link::{Link, Sent};
 use shared_types::rt::{now_ns, setup_realtime, RtSetup, WaitStrategy};
 use shared_types::scenario::{RunMode, Scenario};
-use shared_types::stack::{create_node, port_error, StackServices};
+use shared_types::stack::{create_node, link_wake_notifier, port_error, ControllerServices, StackServices};
 use shared_types::{alloc_count, signals};
 
 use crate::node::{Answer, ControllerNode};
@@ -58,6 +58,16 @@ pub struct ControllerArgs {
     /// faults at or before the last tick it answered.
     #[arg(long, value_name = "FILE")]
     pub resume: Option<PathBuf>,
+    /// The plant is on another host, joined by a `link-proc` on this one: open only the
+    /// services the link mirrors (no control service, no records), publish a heartbeat
+    /// (`tsm-rt/NAME/heartbeat`) for the plant's supervisor, and wait up to 30 s (default) for
+    /// states after a gap (a partition of the network is not the plant's end).
+    #[arg(long)]
+    pub remote: bool,
+    /// Notify this host's `link-proc` (its `link-wake` event) after each publish, so that a
+    /// link run with `--wake event` relays at once.
+    #[arg(long)]
+    pub link_wake: bool,
 }
 
 fn lifecycle(event: LifecycleEvent, setup: &RtSetup, detail: &str) -> Lifecycle {
@@ -87,7 +97,27 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
         r.apply(cnode.controller_mut());
     }
     let node = create_node(&args.name, "controller")?;
-    let services = StackServices::<N>::open(&node, &args.name, Duration::from_secs_f64(args.start_timeout))?;
+    let start_timeout = Duration::from_secs_f64(args.start_timeout);
+    let services: ControllerServices<N> = if args.remote {
+        ControllerServices::open_remote(&node, &args.name, start_timeout)?
+    } else {
+        StackServices::<N>::open(&node, &args.name, start_timeout)?.into()
+    };
+    let link_wake = if args.link_wake { Some(link_wake_notifier(&node, &args.name, start_timeout)?) } else { None };
+    let hb_pub = match &services.heartbeat {
+        Some(h) => Some(
+            h.publisher_builder()
+                .backpressure_strategy(BackpressureStrategy::DiscardData)
+                .create()
+                .map_err(port_error("publisher", &services.names.heartbeat))?,
+        ),
+        None => None,
+    };
+    let wake_link = || {
+        if let Some(w) = &link_wake {
+            let _ = w.notify();
+        }
+    };
     // The torque publisher comes last: the supervisor sees the controller ready when the state
     // has a subscriber and the torque a publisher, so everything else must exist by then.
     let names = &services.names;
@@ -119,8 +149,21 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
     if life_pub.send_copy(lifecycle(LifecycleEvent::READY, &setup, "ports open")).is_err() {
         counts.send_failures += 1;
     }
+    wake_link();
 
-    let idle_ns = (args.idle_timeout.unwrap_or(s.safety.heartbeat_timeout_ms * 1e-3) * 1e9) as u64;
+    let default_idle_s = if args.remote { 30.0 } else { s.safety.heartbeat_timeout_ms * 1e-3 };
+    let idle_ns = (args.idle_timeout.unwrap_or(default_idle_s) * 1e9) as u64;
+    let hb_period_ns = ipc::HEARTBEAT_PERIOD_MS * 1_000_000;
+    let mut hb = Heartbeat {
+        seq: 0,
+        t_sent_ns: 0,
+        last_tick: u64::MAX,
+        answered: 0,
+        pid: std::process::id(),
+        role: ipc::Role::CONTROLLER,
+    };
+    let mut next_hb: u64 = 0;
+    let mut hb_sends_steady: u64 = 0;
     let start_deadline = now_ns() + (args.start_timeout * 1e9) as u64;
     let mut last_state_at: Option<u64> = None;
     let mut next_ideal: Option<u64> = None;
@@ -133,6 +176,23 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
     let outcome = loop {
         if signals::stop_requested() {
             break Ok("stopped by signal");
+        }
+        // Remote: the heartbeat, on its period (a clock read per round; a send every 100 ms).
+        if let Some(p) = &hb_pub {
+            let now = now_ns();
+            if now >= next_hb {
+                next_hb = now + hb_period_ns;
+                hb.t_sent_ns = now;
+                hb.answered = answered;
+                if p.send_copy(hb).is_err() {
+                    counts.send_failures += 1;
+                }
+                if allocations_steady.is_some() {
+                    hb_sends_steady += 1;
+                }
+                hb.seq += 1;
+                wake_link();
+            }
         }
         // Real-time hybrid/sleep: nap until shortly before the next tick is due (or the next
         // torque held by the link is).
@@ -147,7 +207,9 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
             }
         }
         if let Some(l) = &mut link {
-            release_due(l, now_ns(), &torque_pub, &mut counts);
+            if release_due(l, now_ns(), &torque_pub, &mut counts) > 0 {
+                wake_link();
+            }
         }
         // Take the newest state; older ones are stale (the plant would refuse their torque).
         let mut newest: Option<StateSample<N>> = None;
@@ -219,6 +281,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
                 if diag_pub.send_copy(diagnostics).is_err() {
                     counts.send_failures += 1;
                 }
+                wake_link();
             }
             Answer::Send { torque, diagnostics, twice, delay_ns } => {
                 if delay_ns > 0 {
@@ -230,13 +293,16 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
                 if twice && torque_pub.send_copy(TorqueSample { t_torque_sent_ns: now_ns(), ..torque }).is_err() {
                     counts.send_failures += 1;
                 }
-                // After the torque, so that the round trip does not wait for it.
+                // After the torque, so that the round trip does not wait for it (the link is
+                // woken once, after both).
                 if diag_pub.send_copy(diagnostics).is_err() {
                     counts.send_failures += 1;
                 }
+                wake_link();
             }
         }
         answered += 1;
+        hb.last_tick = state.tick;
         if answered == 2 {
             allocations_steady = Some(alloc_count::allocations());
         }
@@ -254,20 +320,23 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
         while let Some(a) = l.next_arrival_before(last_ideal + period_ns) {
             wait.wait_until(a);
             release_due(l, now_ns(), &torque_pub, &mut counts);
+            wake_link();
         }
     }
     let steady = allocations_steady.map_or(0, |a| alloc_count::allocations() - a);
     // A torque and its diagnostics per answered tick after the second (iceoryx2 allocates once
     // per send).
     counts.ticks = answered;
-    counts.iceoryx2_sends = 2 * answered.saturating_sub(2);
+    counts.iceoryx2_sends = 2 * answered.saturating_sub(2) + hb_sends_steady;
     counts.steady_state_allocations = steady;
     let (event, detail) = match &outcome {
         Ok(why) => (LifecycleEvent::EXITING, why.to_string()),
         Err(e) => (LifecycleEvent::FAILED, e.clone()),
     };
     let _ = life_pub.send_copy(counts.into_lifecycle(lifecycle(event, &setup, &detail)));
-    std::thread::sleep(Duration::from_millis(20));
+    wake_link();
+    // Across a link the relay needs a moment more to carry the last messages.
+    std::thread::sleep(Duration::from_millis(if args.remote { 200 } else { 20 }));
     outcome.map(|_| ()).map_err(RunError::Fault)
 }
 
@@ -278,13 +347,16 @@ fn release_due<const N: usize>(
     now: u64,
     torque_pub: &iceoryx2::port::publisher::Publisher<iceoryx2::service::ipc::Service, TorqueSample<N>, ()>,
     counts: &mut LoopCounts,
-) {
+) -> u32 {
+    let mut released = 0;
     while let Some(a) = link.next_arrival_before(now + 1) {
         link.deliver(a);
         if let Some((_, t)) = link.current() {
+            released += 1;
             if torque_pub.send_copy(TorqueSample { t_torque_sent_ns: now_ns(), ..*t }).is_err() {
                 counts.send_failures += 1;
             }
         }
     }
+    released
 }

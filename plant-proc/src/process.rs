@@ -31,7 +31,7 @@ use shared_types::child::{core_for, LoopCounts, RunError};
 use shared_types::ipc::{self, Lifecycle, LifecycleEvent, PlantCmd, StateSample};
 use shared_types::rt::{now_ns, setup_realtime, RtSetup, WaitStrategy};
 use shared_types::scenario::{RunMode, Scenario};
-use shared_types::stack::{create_node, port_error, StackServices, RECORDS_NOTIFY_EVERY};
+use shared_types::stack::{create_node, link_wake_notifier, port_error, StackServices, RECORDS_NOTIFY_EVERY};
 use shared_types::{alloc_count, signals};
 
 use crate::{JointState, Plant, PlantModel, PlantNode, Schedule};
@@ -56,6 +56,10 @@ pub struct PlantArgs {
     /// How long to wait for the supervisor's services and START, s.
     #[arg(long, default_value_t = 30.0)]
     pub start_timeout: f64,
+    /// Notify this host's `link-proc` (its `link-wake` event) after each state, so that a link
+    /// run with `--wake event` relays it at once (the controller is on another host).
+    #[arg(long)]
+    pub link_wake: bool,
 }
 
 fn lifecycle(event: LifecycleEvent, setup: &RtSetup, detail: &str) -> Lifecycle {
@@ -85,6 +89,17 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     let services = StackServices::<N>::open(&node, &args.name, Duration::from_secs_f64(args.start_timeout))?;
     let names = &services.names;
     let state_pub = services.state.publisher_builder().create().map_err(port_error("publisher", &names.state))?;
+    let link_wake = if args.link_wake {
+        Some(link_wake_notifier(&node, &args.name, Duration::from_secs_f64(args.start_timeout))?)
+    } else {
+        None
+    };
+    // One syscall after a state that should cross to another host.
+    let wake_link = || {
+        if let Some(w) = &link_wake {
+            let _ = w.notify();
+        }
+    };
     let torque_sub = services.torque.subscriber_builder().create().map_err(port_error("subscriber", &names.torque))?;
     let lockstep = rt.mode == RunMode::Lockstep;
     let record_pub = services.record.publisher_builder().backpressure_strategy(BackpressureStrategy::DiscardData);
@@ -269,6 +284,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
         if state_pub.send_copy(StateSample { t_sent_ns: t_sent, ..state }).is_err() {
             counts.send_failures += 1;
         }
+        wake_link();
         pnode.sent(t_sent);
         if k >= 1 {
             sends_steady += 2; // this state and this tick's record
@@ -302,6 +318,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
                 if state_pub.send_copy(pnode.repeat_state(now)).is_err() {
                     counts.send_failures += 1;
                 }
+                wake_link();
             }
             if newest {
                 wait.between_long_polls();
@@ -333,6 +350,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     if state_pub.send_copy(StateSample { tick: u64::MAX, flags: ipc::STATE_LAST, ..StateSample::default() }).is_err() {
         counts.send_failures += 1;
     }
+    wake_link();
     // The last record is out: wake the supervisor now rather than at its next interval.
     if records_notifier.notify().is_err() {
         counts.send_failures += 1;

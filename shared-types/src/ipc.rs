@@ -508,6 +508,32 @@ wire_code! {
 /// Length of the fixed text fields.
 pub const TEXT_LEN: usize = 160;
 
+/// The remote side's sign of life across a link (`tsm-rt/NAME/heartbeat`): a controller on
+/// another host (`controller-proc --remote`) publishes one every
+/// [`HEARTBEAT_PERIOD_MS`] ms, from its start until it leaves; the plant's supervisor, which
+/// cannot see the remote process, watches it (with the torque flow). The tunnel carries no
+/// request-response, hence a publish-subscribe service.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("tsm-rt/Heartbeat/v1")]
+#[repr(C)]
+pub struct Heartbeat {
+    /// Counts from 0 at the sender's start.
+    pub seq: u64,
+    /// The sender's CLOCK_MONOTONIC at sending, ns (its own host's clock: for people only).
+    pub t_sent_ns: u64,
+    /// The last state tick the sender answered, or `u64::MAX` before the first.
+    pub last_tick: u64,
+    /// States answered so far.
+    pub answered: u64,
+    /// The sender's process id (on its host).
+    pub pid: u32,
+    /// Who sends it ([`Role::CONTROLLER`]).
+    pub role: Role,
+}
+
+/// How often a remote controller sends its [`Heartbeat`], ms.
+pub const HEARTBEAT_PERIOD_MS: u64 = 100;
+
 /// A child's ready / exiting message to the supervisor: typed fields, and a text for people
 /// only (never parsed).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -769,6 +795,11 @@ pub struct ServiceNames {
     pub diagnostics: String,
     /// CLI → supervisor requests.
     pub control: String,
+    /// Remote controller → supervisor heartbeats (two hosts only).
+    pub heartbeat: String,
+    /// The event that wakes a host's `link-proc` after a publish (two hosts only; created by
+    /// `link-proc`, never relayed).
+    pub link_wake: String,
 }
 
 impl ServiceNames {
@@ -784,6 +815,8 @@ impl ServiceNames {
             lifecycle: n("lifecycle"),
             diagnostics: n("diagnostics"),
             control: n("control"),
+            heartbeat: n("heartbeat"),
+            link_wake: n("link-wake"),
         }
     }
 

@@ -13,7 +13,7 @@ use iceoryx2::service::port_factory::{event, publish_subscribe, request_response
 use iceoryx2::service::Service as _;
 
 use crate::ipc::{
-    ControlRequest, ControlResponse, ControllerCommand, Diagnostics, Lifecycle, PlantCommand, ServiceNames,
+    ControlRequest, ControlResponse, ControllerCommand, Diagnostics, Heartbeat, Lifecycle, PlantCommand, ServiceNames,
     StateSample, TickRecord, TorqueSample, RECORD_BUFFER,
 };
 
@@ -488,6 +488,125 @@ fn existing_payload_type(service: &str) -> Option<String> {
         CallbackProgression::Continue
     });
     found
+}
+
+/// The settings the supervisor creates the heartbeat service with (two hosts only; not one of
+/// the [`SERVICE_QOS`] of every stack).
+pub const HEARTBEAT_QOS: ServiceQos = qos(16, true);
+
+/// Creates (the supervisor, `create`) or opens the heartbeat service of stack `stack`.
+pub fn heartbeat_service(node: &Node<Ipc>, stack: &str, create: bool) -> Result<PubSub<Heartbeat>, StackError> {
+    let names = ServiceNames::of(stack);
+    let sn = service_name(&names.heartbeat)?;
+    let builder = node.service_builder(&sn).publish_subscribe::<Heartbeat>();
+    // SAFETY: reading a type name.
+    let ours = unsafe { <Heartbeat as iceoryx2::prelude::ZeroCopySend>::type_name() };
+    let q = HEARTBEAT_QOS;
+    if create {
+        builder
+            .max_publishers(q.max_publishers)
+            .max_subscribers(q.max_subscribers)
+            .max_nodes(q.max_nodes)
+            .history_size(q.history_size)
+            .subscriber_max_buffer_size(q.subscriber_max_buffer_size)
+            .enable_safe_overflow(q.safe_overflow)
+            .create()
+            .map_err(|e| classify(stack, &names.heartbeat, ours, &e))
+    } else {
+        builder.open().map_err(|e| classify(stack, &names.heartbeat, ours, &e))
+    }
+}
+
+/// The services a controller uses, opened on its own host: there all of the stack's, or, on
+/// a host joined to the plant's by a link (`controller-proc --remote`), only those the link
+/// mirrors (state, torque, controller-cmd, diagnostics, lifecycle, heartbeat).
+pub struct ControllerServices<const N: usize> {
+    /// Names.
+    pub names: ServiceNames,
+    /// Plant → controller.
+    pub state: PubSub<StateSample<N>>,
+    /// Controller → plant.
+    pub torque: PubSub<TorqueSample<N>>,
+    /// Supervisor → controller.
+    pub controller_cmd: PubSub<ControllerCommand>,
+    /// Children → supervisor.
+    pub lifecycle: PubSub<Lifecycle>,
+    /// controller-proc → supervisor.
+    pub diagnostics: PubSub<Diagnostics<N>>,
+    /// Remote controller → supervisor (remote only).
+    pub heartbeat: Option<PubSub<Heartbeat>>,
+}
+
+impl<const N: usize> From<StackServices<N>> for ControllerServices<N> {
+    fn from(s: StackServices<N>) -> Self {
+        Self {
+            names: s.names,
+            state: s.state,
+            torque: s.torque,
+            controller_cmd: s.controller_cmd,
+            lifecycle: s.lifecycle,
+            diagnostics: s.diagnostics,
+            heartbeat: None,
+        }
+    }
+}
+
+impl<const N: usize> ControllerServices<N> {
+    fn build_remote(node: &Node<Ipc>, stack: &str) -> Result<Self, StackError> {
+        let names = ServiceNames::of(stack);
+        let state = pubsub!(node, stack, &names.state, StateSample<N>, "state", false);
+        let torque = pubsub!(node, stack, &names.torque, TorqueSample<N>, "torque", false);
+        let diagnostics = pubsub!(node, stack, &names.diagnostics, Diagnostics<N>, "diagnostics", false);
+        let controller_cmd = pubsub!(node, stack, &names.controller_cmd, ControllerCommand, "controller-cmd", false);
+        let lifecycle = pubsub!(node, stack, &names.lifecycle, Lifecycle, "lifecycle", false);
+        let heartbeat = Some(heartbeat_service(node, stack, false)?);
+        Ok(Self { names, state, torque, controller_cmd, lifecycle, diagnostics, heartbeat })
+    }
+
+    /// Opens the mirrors of stack `stack`'s services on a controller's host, retrying while
+    /// they do not exist yet (the link mirrors them once it has met the plant's side), up to
+    /// `timeout`. A mirror of other sample types (a plant built for another arm or another
+    /// version) is [`StackError::IncompatibleTypes`].
+    pub fn open_remote(node: &Node<Ipc>, stack: &str, timeout: Duration) -> Result<Self, StackError> {
+        let start = Instant::now();
+        loop {
+            match Self::build_remote(node, stack) {
+                Err(StackError::NoSuchStack(_)) if start.elapsed() < timeout => {
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                other => return other,
+            }
+        }
+    }
+}
+
+/// The notifier of the event that wakes this host's `link-proc` (`tsm-rt/NAME/link-wake`,
+/// created by it), opened with retry up to `timeout`: a process notifies it after each
+/// publish that should cross (`--link-wake`).
+pub fn link_wake_notifier(
+    node: &Node<Ipc>,
+    stack: &str,
+    timeout: Duration,
+) -> Result<iceoryx2::port::notifier::Notifier<Ipc>, StackError> {
+    let names = ServiceNames::of(stack);
+    let sn = service_name(&names.link_wake)?;
+    let start = Instant::now();
+    let service = loop {
+        match node.service_builder(&sn).event().open() {
+            Ok(s) => break s,
+            Err(EventOpenError::DoesNotExist) if start.elapsed() < timeout => {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            Err(EventOpenError::DoesNotExist) => {
+                return Err(StackError::Iox {
+                    what: format!("service {}", names.link_wake),
+                    detail: "no link-proc of this stack runs on this host (start it first, or drop --link-wake)".into(),
+                })
+            }
+            Err(e) => return Err(classify(stack, &names.link_wake, "event", &e)),
+        }
+    };
+    service.notifier_builder().create().map_err(port_error("notifier", &names.link_wake))
 }
 
 /// Opens the control service of stack `stack` for a CLI verb.

@@ -75,14 +75,20 @@ pub enum Which {
     Controller,
 }
 
-/// The plant and the controller of one stack.
+/// The plant and the controller of one stack (and, with the controller on another host, this
+/// host's link-proc).
 pub struct ChildSet {
     /// The plant.
     pub plant: ChildProc,
-    /// The controller.
+    /// The controller (on another host: known from its lifecycle and heartbeat only).
     pub controller: ChildProc,
     /// The controller was started by hand (or is foreign): its liveness is read from its ports.
     pub external_controller: bool,
+    /// The controller is on another host (`--remote-controller`); its liveness is read from its
+    /// heartbeat ([`super::remote::RemoteWatch`]), not from ports (they are the link's here).
+    pub remote_controller: bool,
+    /// This host's link-proc (two hosts only).
+    pub link: Option<ChildProc>,
     name: String,
     scenario: PathBuf,
     /// Starts the children (and restarts) at the supervisor's original priority.
@@ -92,15 +98,39 @@ pub struct ChildSet {
 impl ChildSet {
     /// Starts the children of stack `name` on the resolved `scenario`, except the roles in
     /// `external` (`plant`, `controller`), which are waited for.
-    pub fn start(name: &str, scenario: &Path, external: &[String]) -> Result<Self, String> {
+    pub fn start(
+        name: &str,
+        scenario: &Path,
+        external: &[String],
+        remote: Option<&super::remote::LinkArgs>,
+    ) -> Result<Self, String> {
         let spawner = sched::Spawner::start();
         let is_external = |role: &str| external.iter().any(|e| e == role);
+        // The link first: the plant notifies its wake event, which link-proc creates.
+        let mut link = match remote {
+            Some(l) => Some(ChildProc::spawned("link-proc", spawn_link(&spawner, &l.link_proc_args(name))?)),
+            None => None,
+        };
+        let plant_extra: Vec<String> =
+            if remote.is_some_and(|l| l.event_wake()) { vec!["--link-wake".into()] } else { vec![] };
         let plant = if is_external("plant") {
             ChildProc::external("plant")
         } else {
-            ChildProc::spawned("plant", spawn(&spawner, "plant-proc", name, scenario, &[])?)
+            match spawn(&spawner, "plant-proc", name, scenario, &plant_extra) {
+                Ok(c) => ChildProc::spawned("plant", c),
+                Err(e) => {
+                    if let Some(l) = &mut link {
+                        l.kill();
+                    }
+                    return Err(e);
+                }
+            }
         };
-        let controller = if is_external("controller") {
+        let controller = if remote.is_some() {
+            let mut c = ChildProc::external("controller");
+            c.detail = "remote".into();
+            c
+        } else if is_external("controller") {
             ChildProc::external("controller")
         } else {
             match spawn(&spawner, "controller-proc", name, scenario, &[]) {
@@ -115,7 +145,9 @@ impl ChildSet {
         Ok(Self {
             plant,
             controller,
-            external_controller: is_external("controller"),
+            external_controller: is_external("controller") || remote.is_some(),
+            remote_controller: remote.is_some(),
+            link,
             name: name.to_string(),
             scenario: scenario.to_path_buf(),
             spawner,
@@ -134,6 +166,15 @@ impl ChildSet {
     pub fn poll(&mut self) {
         self.plant.poll();
         self.controller.poll();
+        if let Some(l) = &mut self.link {
+            l.poll();
+        }
+    }
+
+    /// This host's link-proc ended (two hosts only): its exit status.
+    pub fn link_ended(&self) -> Option<String> {
+        let l = self.link.as_ref()?;
+        (!l.alive()).then(|| l.exit.clone().unwrap_or_else(|| "vanished".into()))
     }
 
     /// Both said they are ready.
@@ -148,7 +189,7 @@ impl ChildSet {
 
     /// The first child that is neither starting nor alive.
     pub fn ended(&self) -> Option<&ChildProc> {
-        [&self.plant, &self.controller].into_iter().find(|c| !c.alive())
+        [&self.plant, &self.controller].into_iter().chain(self.link.as_ref()).find(|c| !c.alive())
     }
 
     /// Whether a process the set started still runs.
@@ -160,6 +201,9 @@ impl ChildSet {
     pub fn kill_all(&mut self) {
         self.plant.kill();
         self.controller.kill();
+        if let Some(l) = &mut self.link {
+            l.kill();
+        }
     }
 
     /// A hand-started controller: ready once it subscribes to the state and publishes torques
@@ -190,7 +234,9 @@ impl ChildSet {
     /// The controller died while the plant runs (`ending`: the run is ending anyway, so a
     /// controller that exited normally did not die).
     pub fn controller_died(&self, ending: bool) -> bool {
-        self.plant.alive()
+        // A remote controller's loss is seen by its heartbeat (`RemoteLost`), not here.
+        !self.remote_controller
+            && self.plant.alive()
             && (self.controller.health == Health::DEAD || (self.controller.health == Health::EXITED && !ending))
     }
 
@@ -223,14 +269,43 @@ impl ChildSet {
             self.poll();
             std::thread::sleep(Duration::from_millis(2));
         }
+        // The link last: it carries the remote controller's last messages, then leaves on
+        // SIGTERM.
+        if let Some(pid) = self.link.as_ref().and_then(ChildProc::pid) {
+            let until = Instant::now() + Duration::from_millis(300);
+            while Instant::now() < until {
+                between(self);
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            // SAFETY: kill(2) with SIGTERM on our own child.
+            unsafe { libc::kill(pid as i32, libc::SIGTERM) };
+            let until = Instant::now() + Duration::from_secs(2);
+            while self.link.as_ref().is_some_and(|l| l.child.is_some()) && Instant::now() < until {
+                self.poll();
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
         between(self);
-        for c in [&mut self.plant, &mut self.controller] {
+        for c in [&mut self.plant, &mut self.controller].into_iter().chain(self.link.as_mut()) {
             if c.child.is_some() {
                 tracing::warn!("{} did not exit; killing it", c.role);
                 c.kill();
             }
         }
     }
+}
+
+/// Starts this host's link-proc (from the spawner thread, as the children).
+fn spawn_link(spawner: &sched::Spawner, args: &[String]) -> Result<Child, String> {
+    let path = child_binary("link-proc")?;
+    let args = args.to_vec();
+    spawner.run(move || {
+        std::process::Command::new(&path)
+            .args(args)
+            .process_group(0)
+            .spawn()
+            .map_err(|e| format!("cannot start {}: {e}", path.display()))
+    })
 }
 
 /// Starts a child from the spawner thread, so that it does not inherit the watch loop's low

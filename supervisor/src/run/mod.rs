@@ -14,6 +14,7 @@ pub mod faults;
 pub mod ingest;
 pub mod policy;
 pub mod ports;
+pub mod remote;
 pub mod restart;
 pub mod sched;
 pub mod stalls;
@@ -110,6 +111,9 @@ pub struct RunArgs {
     /// `inspect` read it). Default: the scenario's `[record] mcap`, taken in the output directory.
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
+    /// Two hosts (the controller on another, joined by link-proc).
+    #[command(flatten)]
+    pub link: remote::LinkArgs,
 }
 
 fn parse_mode(s: &str) -> Result<RunMode, String> {
@@ -217,6 +221,14 @@ pub fn run(args: RunArgs) -> ExitCode {
     let name = args.name.clone().unwrap_or_else(fresh_name);
     if let Err(e) = ipc::validate_stack_name(&name) {
         eprintln!("error: --name: {e}");
+        return ExitCode::from(Exit::Usage);
+    }
+    if let Err(e) = args.link.check() {
+        eprintln!("error: {e}");
+        return ExitCode::from(Exit::Usage);
+    }
+    if args.link.remote_controller && args.external.iter().any(|e| e == "controller") {
+        eprintln!("error: --remote-controller and --external controller exclude each other");
         return ExitCode::from(Exit::Usage);
     }
     let scenario = match resolve_scenario(&args) {

@@ -26,6 +26,16 @@ pub enum StackEvent<'a, const N: usize> {
     Restarted,
     /// The new controller-proc could not be started.
     RestartFailed(String),
+    /// The remote controller (on another host) is lost: its heartbeat went silent or this
+    /// host's link-proc died.
+    RemoteLost {
+        /// The first tick not answered.
+        tick: u64,
+        /// How it was seen.
+        why: String,
+        /// Last torque sent → loss noticed, ms.
+        detection_ms: Option<f64>,
+    },
     /// The plant ended before its last tick.
     PlantDied {
         /// The tick after the last record.
@@ -181,6 +191,21 @@ impl FaultPolicy {
                 self.fault.get_or_insert_with(|| {
                     format!("controller-proc died at tick {tick} and could not be restarted: {e}")
                 });
+                self.safe_stop_sent = true;
+                Reaction::SafeStop
+            }
+            StackEvent::RemoteLost { tick, why, detection_ms } => {
+                self.tracker.push(FaultReport {
+                    tick,
+                    t: tick as f64 * self.dt,
+                    kind: "remote-lost".into(),
+                    detail: format!("the remote controller is lost: {why}"),
+                    reaction: "safe stop: arm brought to rest, run ended (a controller on another host is not restarted from here)".into(),
+                    detection_ms,
+                    ticks: 1,
+                });
+                self.fault.get_or_insert_with(|| format!("the remote controller was lost at tick {tick}: {why}"));
+                // Sent even after an earlier safe stop: the loss ends the run.
                 self.safe_stop_sent = true;
                 Reaction::SafeStop
             }

@@ -33,6 +33,7 @@ use super::control::{ControlServer, Live};
 use super::ingest::{RecordIngest, Taken};
 use super::policy::{FaultPolicy, Reaction, StackEvent};
 use super::ports::{Ports, RecordsListener};
+use super::remote::RemoteWatch;
 use super::{drain_interval_ns, restart, sched, stats, RunArgs};
 use crate::output::stream::TraceSink;
 use crate::output::summary::{ChildRt, Percentiles, RunStats};
@@ -70,6 +71,8 @@ pub struct Supervisor<const N: usize> {
     ended_by: Option<String>,
     /// The plant's last record is in (or the plant is gone).
     done: bool,
+    /// Two hosts: the remote controller's heartbeat.
+    remote: Option<RemoteWatch>,
 }
 
 impl<const N: usize> Supervisor<N> {
@@ -99,7 +102,15 @@ impl<const N: usize> Supervisor<N> {
         // The supervisor's ports exist before any child starts, so that no ready message is
         // sent before its receiver exists.
         let ports = Ports::new(&services).map_err(|e| usage(e.to_string()))?;
-        let children = ChildSet::start(&name, &resolved, &args.external).map_err(usage)?;
+        let remote = if args.link.remote_controller {
+            let timeout = Duration::from_secs_f64(scenario.safety.heartbeat_timeout_ms / 1e3);
+            Some(RemoteWatch::create(&node, &name, timeout).map_err(|e| usage(e.to_string()))?)
+        } else {
+            None
+        };
+        let children =
+            ChildSet::start(&name, &resolved, &args.external, args.link.remote_controller.then_some(&args.link))
+                .map_err(usage)?;
         let realtime = scenario.realtime.mode == RunMode::Realtime;
         let live = Live {
             name: name.clone(),
@@ -134,6 +145,7 @@ impl<const N: usize> Supervisor<N> {
             run,
             ended_by: None,
             done: false,
+            remote,
             scenario,
         })
     }
@@ -192,15 +204,31 @@ impl<const N: usize> Supervisor<N> {
 
     /// The ready handshake: both children ready, or an error (exit 2).
     fn start_up(&mut self, args: &RunArgs) -> Result<(), String> {
+        let waits_for_other = !args.external.is_empty() || args.link.remote_controller;
         let ready_timeout =
-            Duration::from_secs_f64(args.ready_timeout.unwrap_or(if args.external.is_empty() { 10.0 } else { 120.0 }));
+            Duration::from_secs_f64(args.ready_timeout.unwrap_or(if waits_for_other { 120.0 } else { 10.0 }));
+        if self.remote.is_some() {
+            eprintln!(
+                "tsm-rt: stack `{}`: waiting for its controller on the other host (controller-proc --remote --name {} beside a link-proc --name {})",
+                self.live.name, self.live.name, self.live.name
+            );
+        }
         let t_start = Instant::now();
         while !self.children.all_ready() {
             drain_lifecycle(&self.ports, &mut self.children, &mut self.run);
             self.children.poll();
             // A controller-proc we started also says ready on the lifecycle service, once it
             // can answer; we wait for that, so that START does not outrun its set-up.
-            self.children.note_external_controller_ready(self.services.controller_peer());
+            if let Some(r) = &mut self.remote {
+                // The remote controller: its lifecycle READY (above) or its first heartbeat.
+                let ports = &self.ports;
+                if r.poll(|| ports.receive_failed()) && !self.children.controller.ready {
+                    self.children.controller.ready = true;
+                    self.children.controller.health = Health::ALIVE;
+                }
+            } else {
+                self.children.note_external_controller_ready(self.services.controller_peer());
+            }
             if let Some(c) = self.children.ended() {
                 return Err(format!("{} exited during start-up ({})", c.role, c.exit.clone().unwrap_or_default()));
             }
@@ -288,7 +316,9 @@ impl<const N: usize> Supervisor<N> {
                 self.ports.plant(PlantCmd::HEARTBEAT);
             }
             self.children.poll();
-            if self.children.external_controller && last_liveness_check.elapsed() >= LIVENESS_CHECK {
+            if self.remote.is_some() {
+                self.watch_remote();
+            } else if self.children.external_controller && last_liveness_check.elapsed() >= LIVENESS_CHECK {
                 last_liveness_check = Instant::now();
                 self.children.check_external_controller(self.services.controller_peer());
             }
@@ -438,6 +468,37 @@ impl<const N: usize> Supervisor<N> {
                 unsafe { libc::raise(libc::SIGKILL) };
             }
         }
+    }
+
+    /// Two hosts: the remote controller's heartbeat and this host's link-proc. A silent
+    /// heartbeat or a dead link-proc, while the plant runs, is a `RemoteLost` (once).
+    fn watch_remote(&mut self) {
+        let Some(r) = &mut self.remote else { return };
+        let ports = &self.ports;
+        r.poll(|| ports.receive_failed());
+        let ending = self.done || self.control.stop_sent() || self.policy.safe_stop_sent();
+        if r.lost_reported || ending || self.children.plant_gone() {
+            return;
+        }
+        let why = match (self.children.link_ended(), r.silent_for()) {
+            (Some(status), _) => format!("this host's link-proc exited ({status})"),
+            (None, Some(d)) => format!(
+                "no heartbeat for {:.0} ms (timeout {} ms; the controller, its host or the network is gone)",
+                d.as_secs_f64() * 1e3,
+                self.scenario.safety.heartbeat_timeout_ms
+            ),
+            (None, None) => return,
+        };
+        r.lost_reported = true;
+        self.children.controller.health = Health::DEAD;
+        self.children.controller.exit = Some(why.clone());
+        let tick = self.sink.last_answered().map_or(0, |r| r.tick + 1);
+        let sent = self.ingest.last_torque_sent_ns;
+        let detection_ms = (sent > 0).then(|| now_ns().saturating_sub(sent) as f64 / 1e6);
+        tracing::warn!("remote controller lost at tick {tick}: {why}");
+        let event: StackEvent<'_, N> = StackEvent::RemoteLost { tick, why, detection_ms };
+        let reaction = self.policy.react(event);
+        self.carry_out(reaction);
     }
 
     /// The controller died while the plant runs: restart it or bring the arm to rest.

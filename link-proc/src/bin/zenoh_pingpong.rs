@@ -1,0 +1,191 @@
+//! `zenoh-pingpong`: plain Zenoh ping-pong between two hosts with the payload sizes of a
+//! tsm-rt round trip (a state out, a torque back), on the link's own Zenoh configuration: the
+//! floor that the stack across the link is compared with (`scripts/two-hosts-bench.sh`).
+//!
+//! `zenoh-pingpong pong --listen tcp/ADDR:PORT` answers every ping; `zenoh-pingpong ping --peer
+//! tcp/HOST:PORT --count N --period-us P` sends one ping every P µs (the stack's tick), waits
+//! for its pong and prints the round trip percentiles as one JSON line.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use link_proc::config::{zenoh_config, Endpoints, TlsFiles};
+use shared_types::exit::Exit;
+use shared_types::rt::{now_ns, sleep_until_ns};
+use zenoh::Wait;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Role {
+    Ping,
+    Pong,
+}
+
+/// Command line of `zenoh-pingpong`.
+#[derive(clap::Parser, Debug)]
+#[command(
+    name = "zenoh-pingpong",
+    version,
+    about = "plain Zenoh ping-pong of a tsm-rt round trip's payloads (the link's floor)"
+)]
+#[command(group(clap::ArgGroup::new("side").required(true).args(["listen", "peer"])))]
+struct Args {
+    /// ping (measures) or pong (answers).
+    #[arg(value_enum)]
+    role: Role,
+    /// Listen on this endpoint.
+    #[arg(long)]
+    listen: Vec<String>,
+    /// Connect to this endpoint.
+    #[arg(long)]
+    peer: Vec<String>,
+    /// TLS with mutual authentication (DIR as for link-proc).
+    #[arg(long)]
+    tls: Option<PathBuf>,
+    /// Pings measured (after the warm-up).
+    #[arg(long, default_value_t = 3000)]
+    count: u64,
+    /// Pings sent first and not measured.
+    #[arg(long, default_value_t = 200)]
+    warmup: u64,
+    /// One ping every this many µs.
+    #[arg(long, default_value_t = 1000)]
+    period_us: u64,
+    /// Ping payload, bytes (StateSample<2>).
+    #[arg(long, default_value_t = 144)]
+    ping_bytes: usize,
+    /// Pong payload, bytes (TorqueSample<2>).
+    #[arg(long, default_value_t = 64)]
+    pong_bytes: usize,
+    /// Ping: how long to wait for the pong side, s.
+    #[arg(long, default_value_t = 20.0)]
+    connect_timeout: f64,
+}
+
+const PING: &str = "tsm-rt-pingpong/ping";
+const PONG: &str = "tsm-rt-pingpong/pong";
+
+fn main() -> ExitCode {
+    let args: Args = clap::Parser::parse();
+    shared_types::signals::install();
+    let tls = match args.tls.as_deref().map(TlsFiles::in_dir).transpose() {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("zenoh-pingpong: error: {e}");
+            return ExitCode::from(Exit::Usage);
+        }
+    };
+    let endpoints = if args.listen.is_empty() {
+        Endpoints::Peer(args.peer.clone())
+    } else {
+        Endpoints::Listen(args.listen.clone())
+    };
+    let config = match zenoh_config(&endpoints, tls.as_ref()) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("zenoh-pingpong: error: {e}");
+            return ExitCode::from(Exit::Usage);
+        }
+    };
+    let session = match zenoh::open(config).wait() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("zenoh-pingpong: error: cannot open the session: {e}");
+            return ExitCode::from(Exit::Fault);
+        }
+    };
+    match args.role {
+        Role::Pong => pong(&session, &args),
+        Role::Ping => ping(&session, &args),
+    }
+}
+
+fn pong(session: &zenoh::Session, args: &Args) -> ExitCode {
+    let publisher = session.declare_publisher(PONG).wait().expect("declare the pong publisher");
+    let reply = vec![0u8; args.pong_bytes];
+    let _sub = session
+        .declare_subscriber(PING)
+        .callback(move |sample| {
+            // Echo the ping's first 8 bytes (its sequence number) in a pong of the pong size.
+            let mut r = reply.clone();
+            let bytes = sample.payload().to_bytes();
+            let n = bytes.len().min(8).min(r.len());
+            r[..n].copy_from_slice(&bytes[..n]);
+            let _ = publisher.put(r).wait();
+        })
+        .wait()
+        .expect("declare the ping subscriber");
+    while !shared_types::signals::stop_requested() {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    ExitCode::from(Exit::Success)
+}
+
+fn ping(session: &zenoh::Session, args: &Args) -> ExitCode {
+    let publisher = session.declare_publisher(PING).wait().expect("declare the ping publisher");
+    let sub = session.declare_subscriber(PONG).wait().expect("declare the pong subscriber");
+    let mut payload = vec![0u8; args.ping_bytes.max(8)];
+    // Wait for the pong side: ping until one answer comes.
+    let deadline = now_ns() + (args.connect_timeout * 1e9) as u64;
+    loop {
+        let _ = publisher.put(payload.clone()).wait();
+        if sub.recv_timeout(Duration::from_millis(100)).ok().flatten().is_some() {
+            break;
+        }
+        if now_ns() > deadline || shared_types::signals::stop_requested() {
+            eprintln!("zenoh-pingpong: error: no pong within {} s", args.connect_timeout);
+            return ExitCode::from(Exit::Fault);
+        }
+    }
+    while let Ok(Some(_)) = sub.try_recv() {}
+    let mut hist = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("bounds");
+    let period = args.period_us * 1000;
+    let mut next = now_ns();
+    let mut lost = 0u64;
+    for seq in 0..args.warmup + args.count {
+        if shared_types::signals::stop_requested() {
+            break;
+        }
+        next += period;
+        payload[..8].copy_from_slice(&seq.to_le_bytes());
+        let t0 = now_ns();
+        let _ = publisher.put(payload.clone()).wait();
+        // The pong of this ping (older ones that come late are skipped).
+        let got = loop {
+            match sub.recv_timeout(Duration::from_millis(500)) {
+                Ok(Some(s)) => {
+                    let b = s.payload().to_bytes();
+                    if b.len() >= 8 && u64::from_le_bytes(b[..8].try_into().expect("8 bytes")) == seq {
+                        break true;
+                    }
+                }
+                _ => break false,
+            }
+        };
+        let rtt = now_ns() - t0;
+        if !got {
+            lost += 1;
+        } else if seq >= args.warmup {
+            let _ = hist.record(rtt.max(1));
+        }
+        if now_ns() < next {
+            sleep_until_ns(next);
+        } else {
+            next = now_ns();
+        }
+    }
+    let p = |q: f64| hist.value_at_quantile(q);
+    println!(
+        "{}",
+        serde_json::json!({
+            "kind": "zenoh-pingpong",
+            "ping_bytes": args.ping_bytes,
+            "pong_bytes": args.pong_bytes,
+            "period_us": args.period_us,
+            "count": hist.len(),
+            "lost": lost,
+            "roundtrip_ns": {"p50": p(0.5), "p90": p(0.9), "p99": p(0.99), "p999": p(0.999), "max": hist.max()},
+        })
+    );
+    ExitCode::from(Exit::Success)
+}

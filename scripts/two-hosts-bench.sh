@@ -1,0 +1,84 @@
+#!/usr/bin/env bash
+# scripts/two-hosts-bench.sh OUT [SECONDS]: the round trip of a stack across two hosts
+# (network namespaces, scripts/two-hosts.sh), against the same stack on one host's shared
+# memory and against plain Zenoh ping-pong of the same payloads between the namespaces (the
+# floor), all in the same run: 1 kHz real time on scenarios/default.toml, SECONDS each
+# (default 5). Writes OUT/<case>/ (each run's output) and OUT/bench.json, and prints a table
+# of p50 / p99 / p99.9 in µs. Needs root.
+set -uo pipefail
+here=$(cd "$(dirname "$0")" && pwd)
+bin=${TSM_RT_BIN_DIR:-$here/../target/release}
+out=${1:?usage: scripts/two-hosts-bench.sh OUT [SECONDS]}
+secs=${2:-5}
+scenario=$here/../scenarios/default.toml
+mkdir -p "$out"
+flags=(--mode realtime --rate 1000 --duration "$secs" --no-figures --quiet --set safety.max_consecutive_misses=1000000)
+id0=$(( ($$ % 500) * 100 + 50 ))
+
+echo "== one host, shared memory" >&2
+rm -rf "$out/shm"
+"$bin/supervisor" run --scenario "$scenario" --out "$out/shm" "${flags[@]}" >/dev/null || echo "shm run failed" >&2
+
+echo "== two hosts, link woken by events" >&2
+rm -rf "$out/link-event"
+TSM_TWO_HOSTS_ID=$((id0 + 1)) "$here/two-hosts.sh" "$scenario" "$out/link-event" "${flags[@]}" --link-wake event >/dev/null \
+    || echo "link-event run failed" >&2
+
+echo "== two hosts, link polling every 50 µs" >&2
+rm -rf "$out/link-poll"
+TSM_TWO_HOSTS_ID=$((id0 + 2)) "$here/two-hosts.sh" "$scenario" "$out/link-poll" "${flags[@]}" --link-wake poll --link-poll-us 50 >/dev/null \
+    || echo "link-poll run failed" >&2
+
+echo "== Zenoh ping-pong floor (144 B out, 64 B back, 1 kHz)" >&2
+id=$((id0 + 3)); nsp=tsmP$id; nsc=tsmC$id; vp=tvP$id; vc=tvC$id
+a=$((id / 250 % 250)); b=$((id % 250))
+ipp=10.$((100 + a % 100)).$b.1; ipc=10.$((100 + a % 100)).$b.2
+pong=
+cleanup() {
+    [ -n "$pong" ] && kill -TERM "$pong" 2>/dev/null
+    ip netns del "$nsp" 2>/dev/null; ip netns del "$nsc" 2>/dev/null; ip link del "$vp" 2>/dev/null
+    return 0
+}
+trap cleanup EXIT
+trap 'exit 130' INT
+trap 'exit 143' TERM
+ip netns add "$nsp" && ip netns add "$nsc" && ip link add "$vp" type veth peer name "$vc" \
+    && ip link set "$vp" netns "$nsp" && ip link set "$vc" netns "$nsc" \
+    && ip -n "$nsp" addr add "$ipp/24" dev "$vp" && ip -n "$nsc" addr add "$ipc/24" dev "$vc" \
+    && ip -n "$nsp" link set lo up && ip -n "$nsc" link set lo up \
+    && ip -n "$nsp" link set "$vp" up && ip -n "$nsc" link set "$vc" up \
+    || { echo "two-hosts-bench.sh: cannot make the namespaces" >&2; exit 2; }
+ip netns exec "$nsc" "$bin/zenoh-pingpong" pong --listen "tcp/$ipc:7448" & pong=$!
+ip netns exec "$nsp" "$bin/zenoh-pingpong" ping --peer "tcp/$ipc:7448" --count $((secs * 1000)) --period-us 1000 \
+    > "$out/zenoh-pingpong.json" || echo "ping-pong failed" >&2
+
+python3 - "$out" <<'PY'
+import json, os, sys, platform
+out = sys.argv[1]
+def stack(case):
+    try:
+        s = json.load(open(os.path.join(out, case, "summary.json")))
+        l = s["latency_ns"]
+        return {"p50": l["p50"], "p99": l["p99"], "p999": l["p999"], "max": l["max"], "ticks": s["ticks"], "misses": s["deadline_misses"]}
+    except Exception as e:
+        return {"error": str(e)}
+cases = {c: stack(c) for c in ["shm", "link-event", "link-poll"]}
+try:
+    z = json.load(open(os.path.join(out, "zenoh-pingpong.json")))
+    cases["zenoh-floor"] = dict(z["roundtrip_ns"], ticks=z["count"], misses=None, lost=z["lost"])
+except Exception as e:
+    cases["zenoh-floor"] = {"error": str(e)}
+load = open("/proc/loadavg").read().split()[:3]
+json.dump({"machine": {"host": platform.node(), "cpus": os.cpu_count(), "loadavg": load}, "cases": cases},
+          open(os.path.join(out, "bench.json"), "w"), indent=2)
+print(f"round trip, µs (load average {' '.join(load)}):")
+print(f"{'case':<12} {'p50':>9} {'p99':>9} {'p99.9':>9} {'max':>9}")
+for c, v in cases.items():
+    if "error" in v:
+        print(f"{c:<12} {v['error']}")
+    else:
+        print(f"{c:<12} " + " ".join(f"{v[k]/1e3:>9.1f}" for k in ["p50", "p99", "p999", "max"]))
+f = cases.get("zenoh-floor", {}); e = cases.get("link-event", {})
+if "p50" in f and "p50" in e:
+    print(f"link-event / floor: p50 {e['p50']/f['p50']:.2f}x, p99 {e['p99']/f['p99']:.2f}x")
+PY

@@ -1,0 +1,214 @@
+//! Two hosts: `supervisor run --remote-controller --link-listen ADDR | --link-peer ADDR`.
+//!
+//! The plant and its supervisor run on this host, the controller on another, joined by a
+//! `link-proc` on each host (upstream's iceoryx2 tunnel over Zenoh). The supervisor starts the
+//! plant and this host's `link-proc` and waits for a controller on the other host
+//! (`controller-proc --remote --name NAME` beside a `link-proc --name NAME` there). It cannot
+//! see that process, and the tunnel carries no request-response: it watches the remote
+//! controller through its lifecycle messages and its heartbeat (`tsm-rt/NAME/heartbeat`,
+//! every [`ipc::HEARTBEAT_PERIOD_MS`] ms), and the plant watches the torque flow (deadline
+//! misses, the N-miss policy). A silent heartbeat or a dead `link-proc` is a
+//! [`StackEvent::RemoteLost`](super::policy::StackEvent::RemoteLost). The CLI verbs work
+//! from this host as for any stack.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use shared_types::ipc::{self, Heartbeat};
+use shared_types::stack::{heartbeat_service, port_error, Ipc, PubSub, StackError};
+
+/// How the link learns of new samples (`link-proc --wake`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LinkWake {
+    /// The stack's processes notify the link's event after each publish.
+    Event,
+    /// The link polls every `--link-poll-us` µs.
+    Poll,
+}
+
+/// The link flags of `supervisor run`.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct LinkArgs {
+    /// The controller runs on another host: start the plant and this host's link-proc, and
+    /// wait for `controller-proc --remote` there (see "Two hosts" in the README).
+    #[arg(long)]
+    pub remote_controller: bool,
+    /// This host's link listens on this endpoint (tcp/ADDR:PORT); the other host connects.
+    #[arg(long, value_name = "tcp/ADDR:PORT", conflicts_with = "link_peer")]
+    pub link_listen: Option<String>,
+    /// This host's link connects to this endpoint (tcp/HOST:PORT) of the other host's.
+    #[arg(long, value_name = "tcp/HOST:PORT")]
+    pub link_peer: Option<String>,
+    /// TLS with mutual authentication; DIR holds ca.pem, cert.pem, key.pem
+    /// (scripts/link-certs.sh).
+    #[arg(long, value_name = "DIR")]
+    pub link_tls: Option<PathBuf>,
+    /// How the link learns of new samples: event (default) or poll.
+    #[arg(long, value_enum)]
+    pub link_wake: Option<LinkWake>,
+    /// The period of `--link-wake poll`, µs (default 50).
+    #[arg(long)]
+    pub link_poll_us: Option<u64>,
+}
+
+impl LinkArgs {
+    /// Checks the combination (exit 2 when bad).
+    pub fn check(&self) -> Result<(), String> {
+        let side = self.link_listen.is_some() || self.link_peer.is_some();
+        let others = self.link_tls.is_some() || self.link_wake.is_some() || self.link_poll_us.is_some();
+        if !self.remote_controller {
+            if side || others {
+                return Err(
+                    "--link-listen, --link-peer, --link-tls, --link-wake and --link-poll-us need --remote-controller"
+                        .into(),
+                );
+            }
+            return Ok(());
+        }
+        if !side {
+            return Err("--remote-controller needs --link-listen tcp/ADDR:PORT or --link-peer tcp/HOST:PORT".into());
+        }
+        if self.link_poll_us.is_some() && self.link_wake != Some(LinkWake::Poll) {
+            return Err("--link-poll-us needs --link-wake poll".into());
+        }
+        if self.link_poll_us == Some(0) {
+            return Err("--link-poll-us must be > 0".into());
+        }
+        Ok(())
+    }
+
+    /// Whether the stack's processes on this host notify the link.
+    pub fn event_wake(&self) -> bool {
+        self.link_wake.unwrap_or(LinkWake::Event) == LinkWake::Event
+    }
+
+    /// The arguments of this host's `link-proc` for stack `name`.
+    pub fn link_proc_args(&self, name: &str) -> Vec<String> {
+        let mut a = vec!["--name".to_string(), name.to_string()];
+        if let Some(l) = &self.link_listen {
+            a.extend(["--listen".to_string(), l.clone()]);
+        }
+        if let Some(p) = &self.link_peer {
+            a.extend(["--peer".to_string(), p.clone()]);
+        }
+        if let Some(d) = &self.link_tls {
+            a.extend(["--tls".to_string(), d.display().to_string()]);
+        }
+        match self.link_wake.unwrap_or(LinkWake::Event) {
+            LinkWake::Event => a.extend(["--wake".to_string(), "event".to_string()]),
+            LinkWake::Poll => {
+                a.extend(["--wake".to_string(), "poll".to_string()]);
+                a.extend(["--poll-us".to_string(), self.link_poll_us.unwrap_or(50).to_string()]);
+            }
+        }
+        a
+    }
+}
+
+/// The remote controller as the supervisor sees it: its heartbeats.
+pub struct RemoteWatch {
+    sub: iceoryx2::port::subscriber::Subscriber<Ipc, Heartbeat, ()>,
+    /// Kept for the subscriber's lifetime.
+    _service: PubSub<Heartbeat>,
+    last_seen: Option<Instant>,
+    /// Heartbeats received.
+    pub heartbeats: u64,
+    /// The newest heartbeat.
+    pub newest: Option<Heartbeat>,
+    timeout: Duration,
+    /// A loss was reported (once per run).
+    pub lost_reported: bool,
+}
+
+impl RemoteWatch {
+    /// Creates the heartbeat service of stack `stack` and subscribes to it; silence longer
+    /// than `timeout` after a first heartbeat is a loss.
+    pub fn create(node: &iceoryx2::node::Node<Ipc>, stack: &str, timeout: Duration) -> Result<Self, StackError> {
+        let service = heartbeat_service(node, stack, true)?;
+        let sub = service
+            .subscriber_builder()
+            .create()
+            .map_err(port_error("subscriber", &ipc::ServiceNames::of(stack).heartbeat))?;
+        Ok(Self { sub, _service: service, last_seen: None, heartbeats: 0, newest: None, timeout, lost_reported: false })
+    }
+
+    /// Takes the heartbeats that arrived; whether any did. Counts failed receives.
+    pub fn poll(&mut self, receive_failed: impl Fn()) -> bool {
+        let mut any = false;
+        loop {
+            match self.sub.receive() {
+                Ok(Some(h)) => {
+                    self.newest = Some(*h);
+                    self.heartbeats += 1;
+                    any = true;
+                }
+                Ok(None) => break,
+                Err(_) => {
+                    receive_failed();
+                    break;
+                }
+            }
+        }
+        if any {
+            self.last_seen = Some(Instant::now());
+        }
+        any
+    }
+
+    /// Whether a heartbeat came.
+    pub fn seen(&self) -> bool {
+        self.last_seen.is_some()
+    }
+
+    /// How long the heartbeat has been silent, when longer than the timeout.
+    pub fn silent_for(&self) -> Option<Duration> {
+        let since = self.last_seen?.elapsed();
+        (since > self.timeout).then_some(since)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(l: Option<&str>, p: Option<&str>) -> LinkArgs {
+        LinkArgs {
+            remote_controller: true,
+            link_listen: l.map(String::from),
+            link_peer: p.map(String::from),
+            ..LinkArgs::default()
+        }
+    }
+
+    #[test]
+    fn link_flags_need_remote_and_a_side() {
+        assert!(LinkArgs::default().check().is_ok());
+        let mut a = args(None, None);
+        assert!(a.check().unwrap_err().contains("--link-listen"));
+        a.remote_controller = false;
+        a.link_listen = Some("tcp/1.2.3.4:7447".into());
+        assert!(a.check().unwrap_err().contains("need --remote-controller"));
+        let mut a = args(Some("tcp/1.2.3.4:7447"), None);
+        assert!(a.check().is_ok());
+        a.link_poll_us = Some(20);
+        assert!(a.check().unwrap_err().contains("--link-wake poll"));
+        a.link_wake = Some(LinkWake::Poll);
+        assert!(a.check().is_ok());
+        a.link_poll_us = Some(0);
+        assert!(a.check().is_err());
+    }
+
+    #[test]
+    fn link_proc_gets_the_sides_endpoint_and_its_wake() {
+        let a = args(None, Some("tcp/10.0.0.2:7447"));
+        assert_eq!(a.link_proc_args("s"), ["--name", "s", "--peer", "tcp/10.0.0.2:7447", "--wake", "event"]);
+        let mut a = args(Some("tcp/0.0.0.0:7447"), None);
+        a.link_wake = Some(LinkWake::Poll);
+        a.link_tls = Some("/c".into());
+        assert_eq!(
+            a.link_proc_args("s"),
+            ["--name", "s", "--listen", "tcp/0.0.0.0:7447", "--tls", "/c", "--wake", "poll", "--poll-us", "50"]
+        );
+        assert!(!a.event_wake());
+    }
+}

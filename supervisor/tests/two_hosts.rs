@@ -1,0 +1,381 @@
+//! Two hosts on one machine (`scripts/two-hosts.sh`): the plant side and the controller side
+//! in two network namespaces joined by a veth pair, each with its own /dev/shm and
+//! /tmp/iceoryx2, joined only by `link-proc` (upstream's iceoryx2 tunnel over Zenoh).
+//!
+//! They need root (network namespaces, mounts); CI runs as root. Without the means to make
+//! namespaces they are skipped with a note, or fail when `TSM_REQUIRE_TWO_HOSTS=1` (as
+//! `.ci/run` sets). They run one at a time (a lock), each with its own stack, namespace and
+//! veth names (`TSM_TWO_HOSTS_ID`).
+
+mod common;
+use common::*;
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+/// Whether network namespaces can be made here; panics instead of skipping when
+/// `TSM_REQUIRE_TWO_HOSTS=1`.
+fn namespaces_possible() -> bool {
+    let probe = format!("tsmprobe{}", std::process::id() % 100_000);
+    let ok =
+        Command::new("ip").args(["netns", "add", &probe]).stderr(Stdio::null()).status().is_ok_and(|s| s.success())
+            && Command::new("unshare").args(["-m", "true"]).status().is_ok_and(|s| s.success());
+    let _ = Command::new("ip").args(["netns", "del", &probe]).stderr(Stdio::null()).status();
+    if !ok {
+        assert!(
+            std::env::var("TSM_REQUIRE_TWO_HOSTS").as_deref() != Ok("1"),
+            "TSM_REQUIRE_TWO_HOSTS=1 but network namespaces cannot be made here (root, iproute2, util-linux needed)"
+        );
+        eprintln!("skipped: network namespaces cannot be made here (needs root, ip, unshare)");
+    }
+    ok
+}
+
+/// A number unique to this test (namespace, veth and stack names).
+fn unique_id(tag: u32) -> u32 {
+    (std::process::id() % 500) * 100 + tag
+}
+
+fn bin_dir() -> PathBuf {
+    Path::new(env!("CARGO_BIN_EXE_supervisor")).parent().unwrap().to_path_buf()
+}
+
+/// `scripts/two-hosts.sh SCENARIO OUT ARGS..`, started.
+fn two_hosts(id: u32, scenario: &Path, out: &Path, state: &Path, args: &[&str], env: &[(&str, &str)]) -> Child {
+    assert!(
+        bin_dir().join("link-proc").is_file(),
+        "no link-proc beside the supervisor: build the workspace first (cargo build --release --workspace)"
+    );
+    let mut c = Command::new(root().join("scripts/two-hosts.sh"));
+    c.arg(scenario)
+        .arg(out)
+        .args(args)
+        .env("TSM_RT_BIN_DIR", bin_dir())
+        .env("TSM_TWO_HOSTS_ID", id.to_string())
+        .env("TSM_TWO_HOSTS_STATE", state)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    c.spawn().unwrap()
+}
+
+fn run_two_hosts(id: u32, scenario: &Path, out: &Path, args: &[&str]) -> Output {
+    let state = out.with_extension("state");
+    two_hosts(id, scenario, out, &state, args, &[]).wait_with_output().unwrap()
+}
+
+/// The KEY=VALUE lines the script writes.
+fn read_state(state: &Path) -> HashMap<String, String> {
+    std::fs::read_to_string(state)
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| l.split_once('=').map(|(k, v)| (k.to_string(), v.to_string())))
+        .collect()
+}
+
+/// Waits until the stack `name` has run `ticks` ticks (read from `supervisor status` inside
+/// the plant's namespace is not possible from here: the status file is the trace's length).
+fn wait_for_rows(out: &Path, rows: usize, timeout: Duration) {
+    let t = Instant::now();
+    while t.elapsed() < timeout {
+        let n = std::fs::read_to_string(out.join("trace.csv")).map_or(0, |s| s.lines().count());
+        if n > rows {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    panic!("{} did not reach {rows} rows in {timeout:?}", out.display());
+}
+
+fn text(o: &Output) -> String {
+    format!("stdout:\n{}\nstderr:\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+/// The columns both traces have that do not depend on timing (the state, the torques, the
+/// law and its internals).
+fn deterministic_columns(dir: &Path, header: &[String]) -> Vec<Vec<String>> {
+    let (h, rows) = trace(dir);
+    let idx: Vec<usize> = header.iter().map(|c| h.iter().position(|x| x == c).unwrap()).collect();
+    rows.iter().map(|r| idx.iter().map(|&i| r[i].clone()).collect()).collect()
+}
+
+fn faults_of(s: &serde_json::Value, kind: &str) -> Vec<serde_json::Value> {
+    s["faults"].as_array().unwrap().iter().filter(|f| f["kind"] == kind).cloned().collect()
+}
+
+/// Lockstep across the two namespaces is byte-identical to `simulate` on a thesis case: every
+/// column of trace.csv that does not hold a time (the state, the reference, the error, the
+/// torques, the law and its internals), and the trace has all 800 rows.
+#[test]
+fn lockstep_across_two_namespaces_is_byte_identical_to_simulate() {
+    let _g = serial();
+    if !namespaces_possible() {
+        return;
+    }
+    let base = tmp("2h-lockstep");
+    let f = root().join("scenarios/thesis/fig3_11.toml");
+    simulate(&f, &base.join("sim"), &[]);
+    let o = run_two_hosts(
+        unique_id(1),
+        &f,
+        &base.join("run"),
+        &["--mode", "lockstep", "--wait", "sleep", "--no-figures", "--quiet"],
+    );
+    check(&o, "two hosts, lockstep");
+    let (h_sim, _) = trace(&base.join("sim"));
+    let (h_run, _) = trace(&base.join("run"));
+    let common: Vec<String> = h_sim.iter().filter(|c| h_run.contains(c)).cloned().collect();
+    for c in ["t", "q1", "q2", "u1", "u2", "law", "s1", "s2", "k1", "k7"] {
+        assert!(common.iter().any(|x| x == c), "column {c} in both traces: {common:?}");
+    }
+    let sim = deterministic_columns(&base.join("sim"), &common);
+    let run = deterministic_columns(&base.join("run"), &common);
+    assert_eq!(run.len(), 800);
+    assert_eq!(sim, run, "the trace across two hosts differs from simulate");
+    assert_eq!(first_ten_columns(&base.join("sim")), first_ten_columns(&base.join("run")));
+    let s = summary(&base.join("run"));
+    assert_eq!(s["deadline_misses"], 0);
+    assert_eq!(s["records_lost"], 0);
+    assert_eq!(s["safety_stop"], serde_json::Value::Null);
+}
+
+/// Real time at 1 kHz for 3 s across the two namespaces completes, with its round trip
+/// reported (state sent → torque received, both on the plant's host).
+#[test]
+fn realtime_1khz_for_3s_across_two_namespaces_completes_with_its_round_trip() {
+    let _g = serial();
+    if !namespaces_possible() {
+        return;
+    }
+    let base = tmp("2h-rt");
+    let f = root().join("scenarios/default.toml");
+    let o = run_two_hosts(
+        unique_id(2),
+        &f,
+        &base.join("run"),
+        &["--mode", "realtime", "--rate", "1000", "--duration", "3", "--no-figures", "--quiet"],
+    );
+    check(&o, "two hosts, real time");
+    let s = summary(&base.join("run"));
+    assert_eq!(s["ticks"], 3000, "{s}");
+    assert_eq!(s["safety_stop"], serde_json::Value::Null);
+    let rt = &s["latency_ns"];
+    let p50 = rt["p50"].as_f64().unwrap();
+    // A hop through two link-procs and Zenoh over a veth: more than shared memory's few µs.
+    assert!(p50 > 10_000.0 && p50 < 1_000_000.0, "round trip p50 {p50} ns");
+    assert!(rt["p99"].as_f64().unwrap() >= p50);
+    let (h, rows) = trace(&base.join("run"));
+    let at = h.iter().position(|c| c == "roundtrip_ns").unwrap();
+    let answered = rows.iter().filter(|r| r[at].parse::<u64>().unwrap_or(0) > 0).count();
+    assert!(answered > 2700, "{answered} of 3000 ticks got their torque across the link");
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("round trip"), "{out}");
+}
+
+/// A `[link]` delay of 3 ticks on top of the network: the round trip grows by the delay (p50
+/// within −0.3 / +1.0 ms of 3 ms more than without), and tracking matches `simulate` with the
+/// same delay: joint angles within 5·10⁻³ rad of it over the run, max|e| after 2 s at most 3×
+/// its (the same-host test allows 2·10⁻³ and 3×; the network moves more torques by a tick).
+#[test]
+fn a_link_delay_of_3_ticks_adds_to_the_round_trip_and_tracks_like_simulate() {
+    let _g = serial();
+    if !namespaces_possible() {
+        return;
+    }
+    let base = tmp("2h-delay");
+    let f = root().join("scenarios/sweeps/standard_bl_1khz.toml");
+    simulate(&f, &base.join("sim"), &["link.delay_us=3000", "ticks=3000"]);
+    let common = ["--mode", "realtime", "--rate", "1000", "--set", "ticks=3000", "--no-figures", "--quiet"];
+    let o = run_two_hosts(unique_id(3), &f, &base.join("plain"), &common);
+    check(&o, "two hosts, no [link]");
+    let mut args = common.to_vec();
+    args.extend(["--set", "link.delay_us=3000", "--set", "realtime.accept=newest"]);
+    let o = run_two_hosts(unique_id(4), &f, &base.join("run"), &args);
+    check(&o, "two hosts with a 3-tick [link]");
+    let plain = summary(&base.join("plain"))["latency_ns"]["p50"].as_f64().unwrap();
+    let s = summary(&base.join("run"));
+    let delayed = s["latency_ns"]["p50"].as_f64().unwrap();
+    let grew = delayed - plain;
+    assert!((2.7e6..=4.0e6).contains(&grew), "round trip p50 {plain} ns → {delayed} ns: grew by {grew} ns, not 3 ms");
+    let (h, run) = trace(&base.join("run"));
+    let (_, sim) = trace(&base.join("sim"));
+    assert_eq!(run.len(), 3000);
+    let col = |c: &str| h.iter().position(|x| x == c).unwrap();
+    let (q1, q2) = (col("q1"), col("q2"));
+    let v = |r: &Vec<String>, i: usize| r[i].parse::<f64>().unwrap();
+    let dq = run
+        .iter()
+        .zip(&sim)
+        .map(|(a, b)| (v(a, q1) - v(b, q1)).abs().max((v(a, q2) - v(b, q2)).abs()))
+        .fold(0.0, f64::max);
+    assert!(dq < 5e-3, "joint angles {dq} rad from simulate's");
+    let e_run = s["max_abs_error_after_2s"].as_array().unwrap().clone();
+    let e_sim = summary(&base.join("sim"))["max_abs_error_after_2s"].as_array().unwrap().clone();
+    for (a, b) in e_run.iter().zip(&e_sim) {
+        assert!(a.as_f64().unwrap() <= 3.0 * b.as_f64().unwrap(), "max|e| after 2 s {a} against simulate's {b}");
+    }
+}
+
+/// Runs the default scenario in real time across two hosts and calls `act` with the script's
+/// state once `after_rows` ticks are in; returns the output and the output directory.
+fn realtime_with(
+    id: u32,
+    tag: &str,
+    extra: &[&str],
+    after_rows: usize,
+    act: impl FnOnce(&HashMap<String, String>),
+) -> (Output, PathBuf) {
+    let base = tmp(tag);
+    let out = base.join("run");
+    let state = base.join("state");
+    let f = root().join("scenarios/default.toml");
+    let mut args = vec!["--mode", "realtime", "--rate", "1000", "--duration", "8", "--no-figures", "--quiet"];
+    args.extend(extra);
+    let child = two_hosts(id, &f, &out, &state, &args, &[]);
+    wait_for_rows(&out, after_rows, Duration::from_secs(60));
+    act(&read_state(&state));
+    (child.wait_with_output().unwrap(), out)
+}
+
+/// Every row from tick 0 to the last one, in order, and summary.json's ticks agree.
+fn assert_complete_records(out: &Path) {
+    let (h, rows) = trace(out);
+    let t = h.iter().position(|c| c == "t").unwrap();
+    let s = summary(out);
+    assert_eq!(rows.len() as u64, s["ticks"].as_u64().unwrap());
+    for (k, r) in rows.iter().enumerate() {
+        let tk = r[t].parse::<f64>().unwrap();
+        assert!((tk - k as f64 * 1e-3).abs() < 1e-9, "row {k} has t = {tk}");
+    }
+    assert_eq!(s["records_lost"], 0);
+}
+
+/// A partition (the veth down for 2 s) in the middle of a real-time run: the plant applies
+/// its fallback (rows marked), counts the misses, and the N-miss policy (500 consecutive, the
+/// default scenario's) stops the run safely; the records are complete up to the stop.
+#[test]
+fn a_partition_of_2_s_falls_back_counts_misses_and_stops_safely() {
+    let _g = serial();
+    if !namespaces_possible() {
+        return;
+    }
+    let (o, out) = realtime_with(unique_id(5), "2h-partition", &[], 1500, |st| {
+        let (ns, veth) = (&st["NS_PLANT"], &st["VETH_PLANT"]);
+        let down = Command::new("ip").args(["-n", ns, "link", "set", veth, "down"]).status().unwrap();
+        assert!(down.success());
+        std::thread::sleep(Duration::from_secs(2));
+        let _ = Command::new("ip").args(["-n", ns, "link", "set", veth, "up"]).status();
+    });
+    assert_eq!(o.status.code(), Some(1), "a safety stop exits 1\n{}", text(&o));
+    let s = summary(&out);
+    assert!(s["deadline_misses"].as_u64().unwrap() >= 500, "{}", s["deadline_misses"]);
+    let stop = s["safety_stop"].as_str().unwrap_or_default();
+    assert!(stop.contains("500 consecutive deadline misses"), "safety_stop: {stop}");
+    let (h, rows) = trace(&out);
+    let fb = h.iter().position(|c| c == "fallback").unwrap();
+    let marked = rows.iter().filter(|r| !r[fb].is_empty() && r[fb] != "none" && r[fb] != "0").count();
+    assert!(marked >= 500, "{marked} rows on the fallback");
+    assert_complete_records(&out);
+}
+
+/// The remote controller killed (SIGKILL) mid-run: its heartbeat goes silent and the
+/// supervisor reports `remote-lost` and stops safely (the N-miss policy is set out of reach,
+/// so that the heartbeat is what detects it).
+#[test]
+fn a_killed_remote_controller_is_detected_by_its_heartbeat() {
+    let _g = serial();
+    if !namespaces_possible() {
+        return;
+    }
+    let (o, out) =
+        realtime_with(unique_id(6), "2h-kill-ctl", &["--set", "safety.max_consecutive_misses=100000"], 1000, |st| {
+            let pid: i32 = st["CONTROLLER_PID"].parse().unwrap();
+            // SAFETY: kill(2) on the controller-proc the script started for this test.
+            assert_eq!(unsafe { libc::kill(pid, libc::SIGKILL) }, 0);
+        });
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let s = summary(&out);
+    let lost = faults_of(&s, "remote-lost");
+    assert_eq!(lost.len(), 1, "{}", s["faults"]);
+    assert!(lost[0]["detail"].as_str().unwrap().contains("no heartbeat"), "{}", lost[0]);
+    let ms = lost[0]["detection_ms"].as_f64().unwrap();
+    assert!((1000.0..3000.0).contains(&ms), "detected {ms} ms after the last torque (timeout 1000 ms)");
+    assert!(s["safety_stop"].as_str().unwrap().contains("remote controller was lost"), "{}", s["safety_stop"]);
+    assert_complete_records(&out);
+}
+
+/// The plant host's link-proc killed (SIGKILL): the supervisor sees its child die and reports
+/// `remote-lost` at once, and stops safely.
+#[test]
+fn a_killed_link_proc_is_detected() {
+    let _g = serial();
+    if !namespaces_possible() {
+        return;
+    }
+    let (o, out) =
+        realtime_with(unique_id(7), "2h-kill-link", &["--set", "safety.max_consecutive_misses=100000"], 1000, |st| {
+            let sup: u32 = st["SUPERVISOR_PID"].parse().unwrap();
+            let link = children_named(sup, "link-proc");
+            assert_eq!(link.len(), 1, "the supervisor's link-proc: {link:?}");
+            // SAFETY: kill(2) on the link-proc of this test's supervisor.
+            assert_eq!(unsafe { libc::kill(link[0] as i32, libc::SIGKILL) }, 0);
+        });
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let s = summary(&out);
+    let lost = faults_of(&s, "remote-lost");
+    assert_eq!(lost.len(), 1, "{}", s["faults"]);
+    assert!(lost[0]["detail"].as_str().unwrap().contains("link-proc exited"), "{}", lost[0]);
+    assert!(lost[0]["detection_ms"].as_f64().unwrap() < 500.0, "{}", lost[0]);
+    assert_complete_records(&out);
+}
+
+/// The child processes of `pid` (any of its threads) whose command is `comm`.
+fn children_named(pid: u32, comm: &str) -> Vec<u32> {
+    let mut found = Vec::new();
+    for task in std::fs::read_dir(format!("/proc/{pid}/task")).unwrap().flatten() {
+        let children = std::fs::read_to_string(task.path().join("children")).unwrap_or_default();
+        for c in children.split_whitespace().filter_map(|c| c.parse::<u32>().ok()) {
+            if std::fs::read_to_string(format!("/proc/{c}/comm")).is_ok_and(|s| s.trim() == comm) {
+                found.push(c);
+            }
+        }
+    }
+    found
+}
+
+/// A controller built for other sample types (a six-joint arm against the plant's two) finds
+/// the mirrors of the plant's services and is refused with the incompatible-types message;
+/// the plant's supervisor never sees it ready.
+#[test]
+fn a_peer_with_other_sample_types_is_refused() {
+    let _g = serial();
+    if !namespaces_possible() {
+        return;
+    }
+    let base = tmp("2h-types");
+    let out = base.join("run");
+    let f = root().join("scenarios/thesis/fig3_11.toml");
+    let other = root().join("scenarios/robots/ur5_ch3.toml");
+    assert!(other.is_file());
+    let other = other.display().to_string();
+    let child = two_hosts(
+        unique_id(8),
+        &f,
+        &out,
+        &base.join("state"),
+        &["--mode", "lockstep", "--no-figures", "--quiet", "--ready-timeout", "15"],
+        &[("TSM_TWO_HOSTS_CONTROLLER_SCENARIO", &other)],
+    );
+    let o = child.wait_with_output().unwrap();
+    let all = text(&o);
+    assert_eq!(o.status.code(), Some(2), "{all}");
+    assert!(
+        all.contains("carries `tsm-rt/StateSample/v4/dof2` but this build sends `tsm-rt/StateSample/v4/dof6`"),
+        "{all}"
+    );
+    assert!(all.contains("start-up timed out waiting for controller"), "{all}");
+}
