@@ -158,11 +158,31 @@ impl Pump {
             .map_err(|e| port("link-wake event service")(format!("{e:?}")))?;
         let local: Listener<Ipc> =
             wake_service.listener_builder().create().map_err(|e| port("link-wake listener")(format!("{e:?}")))?;
-        // The carrier wakes this one when a frame or an offer arrives from the peer.
+        // The carrier wakes the tunnel's own listener when a frame or an offer arrives from the
+        // peer. That listener is of a process-local service, which an inter-process WaitSet
+        // does not see (measured: attached, it never fired, and each hop waited for the next
+        // discovery round); a thread waits on it and passes each wake on to the link-wake
+        // event, so one WaitSet hears both.
         let remote = self.link.listener().map_err(|e| port("the tunnel's wake listener")(format!("{e:?}")))?;
+        let relay = wake_service.notifier_builder().create().map_err(|e| port("link-wake notifier")(format!("{e:?}")))?;
+        let stop_relay = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let relay_thread = {
+            let stop_relay = stop_relay.clone();
+            std::thread::Builder::new()
+                .name("carrier-wake".into())
+                .spawn(move || {
+                    while !stop_relay.load(std::sync::atomic::Ordering::Relaxed) {
+                        let mut woke = false;
+                        let _ = remote.timed_wait(|_| woke = true, Duration::from_millis(50));
+                        if woke {
+                            let _ = relay.notify();
+                        }
+                    }
+                })
+                .map_err(|e| port("carrier wake thread")(e.to_string()))?
+        };
         let waitset = WaitSetBuilder::new().create::<Ipc>().map_err(|e| port("wait set")(format!("{e:?}")))?;
         let _g1 = waitset.attach_notification(&local).map_err(|e| port("wait set attach")(format!("{e:?}")))?;
-        let _g2 = waitset.attach_notification(&remote).map_err(|e| port("wait set attach")(format!("{e:?}")))?;
         // Discovery on its interval; the interval also bounds how late a stop is seen.
         let _g3 = waitset.attach_interval(discover_every).map_err(|e| port("wait set interval")(format!("{e:?}")))?;
         self.discover()?;
@@ -172,7 +192,6 @@ impl Pump {
             let r = waitset.wait_and_process_once(|_| CallbackProgression::Continue);
             // Drain both wakes, then move what is there (one round covers every wake-up).
             let _ = local.try_wait(|_| {});
-            let _ = remote.try_wait(|_| {});
             self.propagate();
             let now = now_ns();
             if now >= next_discover {
@@ -184,9 +203,15 @@ impl Pump {
             match r {
                 Ok(WaitSetRunResult::TerminationRequest) | Ok(WaitSetRunResult::StopRequest) => break,
                 Ok(_) => {}
-                Err(e) => return Err(port("wait set wait")(format!("{e:?}"))),
+                Err(e) => {
+                    stop_relay.store(true, std::sync::atomic::Ordering::Relaxed);
+                    let _ = relay_thread.join();
+                    return Err(port("wait set wait")(format!("{e:?}")));
+                }
             }
         }
+        stop_relay.store(true, std::sync::atomic::Ordering::Relaxed);
+        let _ = relay_thread.join();
         Ok(())
     }
 }

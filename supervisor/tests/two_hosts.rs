@@ -379,3 +379,104 @@ fn a_peer_with_other_sample_types_is_refused() {
     );
     assert!(all.contains("start-up timed out waiting for controller"), "{all}");
 }
+
+/// No stranger gets in: the link runs over TLS with mutual authentication (certificates from
+/// `scripts/link-certs.sh`). A third namespace, wired to the plant's, runs a link-proc and a
+/// `controller-proc --remote` for the same stack twice over: once with a certificate of
+/// another CA, once over plain TCP without one. Both are refused in the handshake: no mirror
+/// of the plant's services ever appears on their side (their controller-proc gives up with
+/// "no stack named …"), so none of their samples can reach the plant; the real controller, with
+/// the link's certificate, runs the stack to its end meanwhile.
+#[test]
+fn a_stranger_without_the_links_certificate_is_refused() {
+    let _g = serial();
+    if !namespaces_possible() {
+        return;
+    }
+    let base = tmp("2h-stranger");
+    let certs = base.join("certs");
+    let o = Command::new(root().join("scripts/link-certs.sh")).arg(&certs).output().unwrap();
+    check(&o, "link-certs.sh");
+    let out = base.join("run");
+    let state = base.join("state");
+    let id = unique_id(9);
+    let f = root().join("scenarios/default.toml");
+    let certs_s = certs.display().to_string();
+    let args = ["--mode", "realtime", "--rate", "1000", "--duration", "12", "--no-figures", "--quiet", "--link-tls", &certs_s];
+    let child = two_hosts(id, &f, &out, &state, &args, &[]);
+    wait_for_rows(&out, 500, Duration::from_secs(60));
+    let st = read_state(&state);
+    let stranger = Stranger::wire(id, &st["NS_PLANT"]);
+    let bin = bin_dir();
+    let endpoint = format!("tcp/{}:{}", st["IP_PLANT"], st["PORT"]);
+    let scenario = out.join("scenario.toml");
+    let attempt = |tls: Option<PathBuf>| {
+        let tls_arg = tls.map(|d| format!("--tls {}", d.display())).unwrap_or_default();
+        let script = format!(
+            "mount -t tmpfs tmpfs /dev/shm && mount -t tmpfs tmpfs /tmp/iceoryx2 && \
+             {bin}/link-proc --name {name} --peer {endpoint} {tls_arg} & link=$!; \
+             {bin}/controller-proc --name {name} --scenario {sc} --remote --start-timeout 5; rc=$?; \
+             kill -TERM $link; wait $link; exit $rc",
+            bin = bin.display(),
+            name = st["NAME"],
+            sc = scenario.display()
+        );
+        Command::new("ip")
+            .args(["netns", "exec", &stranger.ns, "unshare", "-m", "--propagation", "private", "sh", "-c", &script])
+            .output()
+            .unwrap()
+    };
+    let wrong_ca = attempt(Some(certs.join("stranger")));
+    let no_cert = attempt(None);
+    let o = child.wait_with_output().unwrap();
+    drop(stranger);
+    for (what, a) in [("a certificate of another CA", &wrong_ca), ("no certificate", &no_cert)] {
+        assert_eq!(a.status.code(), Some(2), "the stranger with {what}:\n{}", text(a));
+        assert!(
+            String::from_utf8_lossy(&a.stderr).contains("no stack named"),
+            "the stranger with {what} saw the plant's services:\n{}",
+            text(a)
+        );
+    }
+    check(&o, "the stack beside the strangers");
+    let s = summary(&out);
+    assert_eq!(s["ticks"], 12000);
+    assert_eq!(s["safety_stop"], serde_json::Value::Null);
+    assert_eq!(s["duplicate_torques"], 0, "torques from a second controller");
+}
+
+/// A third namespace wired to the plant's by a veth pair of its own (removed on drop).
+struct Stranger {
+    ns: String,
+    veth: String,
+}
+
+impl Stranger {
+    fn wire(id: u32, plant_ns: &str) -> Self {
+        let (ns, veth, peer) = (format!("tsmS{id}"), format!("tvS{id}"), format!("tvT{id}"));
+        let net = format!("10.250.{}", id % 250);
+        let ip = |args: &[&str]| {
+            let s = Command::new("ip").args(args).status().unwrap();
+            assert!(s.success(), "ip {args:?}");
+        };
+        let me = Self { ns: ns.clone(), veth: veth.clone() };
+        ip(&["netns", "add", &ns]);
+        ip(&["link", "add", &veth, "type", "veth", "peer", "name", &peer]);
+        ip(&["link", "set", &veth, "netns", &ns]);
+        ip(&["link", "set", &peer, "netns", plant_ns]);
+        ip(&["-n", &ns, "addr", "add", &format!("{net}.2/24"), "dev", &veth]);
+        ip(&["-n", plant_ns, "addr", "add", &format!("{net}.1/24"), "dev", &peer]);
+        ip(&["-n", &ns, "link", "set", "lo", "up"]);
+        ip(&["-n", &ns, "link", "set", &veth, "up"]);
+        ip(&["-n", plant_ns, "link", "set", &peer, "up"]);
+        ip(&["-n", &ns, "route", "add", "default", "via", &format!("{net}.1")]);
+        me
+    }
+}
+
+impl Drop for Stranger {
+    fn drop(&mut self) {
+        let _ = Command::new("ip").args(["netns", "del", &self.ns]).status();
+        let _ = Command::new("ip").args(["link", "del", &self.veth]).stderr(Stdio::null()).status();
+    }
+}
