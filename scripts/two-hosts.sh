@@ -86,7 +86,8 @@ fi
 # A side: its own mount namespace with a private /dev/shm and /tmp/iceoryx2.
 side() { # side NS COMMAND...
     local ns=$1; shift
-    ip netns exec "$ns" unshare -m --propagation private sh -c \
+    # exec: the background job's pid is the command's (the supervisor's, for the state file).
+    exec ip netns exec "$ns" unshare -m --propagation private sh -c \
         'mount -t tmpfs -o size=512m tmpfs /dev/shm && mount -t tmpfs tmpfs /tmp/iceoryx2 && exec "$@"' side "$@"
 }
 

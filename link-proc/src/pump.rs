@@ -164,18 +164,32 @@ impl Pump {
         // discovery round); a thread waits on it and passes each wake on to the link-wake
         // event, so one WaitSet hears both.
         let remote = self.link.listener().map_err(|e| port("the tunnel's wake listener")(format!("{e:?}")))?;
-        let relay = wake_service.notifier_builder().create().map_err(|e| port("link-wake notifier")(format!("{e:?}")))?;
         let stop_relay = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let relay_thread = {
             let stop_relay = stop_relay.clone();
+            let stack = self.stack.clone();
             std::thread::Builder::new()
                 .name("carrier-wake".into())
                 .spawn(move || {
+                    // iceoryx2's inter-process ports stay on the thread that made them.
+                    let relay = match create_node(&stack, "link-relay").map(|n| {
+                        let r = ServiceName::new(&self::wake_service(&stack))
+                            .ok()
+                            .and_then(|sn| n.service_builder(&sn).event().open().ok())
+                            .and_then(|s| s.notifier_builder().create().ok());
+                        (n, r)
+                    }) {
+                        Ok((n, Some(r))) => (n, r),
+                        _ => {
+                            tracing::error!("link-proc {stack}: cannot pass the carrier's wake on; frames from the peer wait for the next local wake or discovery round");
+                            return;
+                        }
+                    };
                     while !stop_relay.load(std::sync::atomic::Ordering::Relaxed) {
                         let mut woke = false;
                         let _ = remote.timed_wait(|_| woke = true, Duration::from_millis(50));
                         if woke {
-                            let _ = relay.notify();
+                            let _ = relay.1.notify();
                         }
                     }
                 })

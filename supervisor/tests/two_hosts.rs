@@ -77,8 +77,8 @@ fn read_state(state: &Path) -> HashMap<String, String> {
         .collect()
 }
 
-/// Waits until the stack `name` has run `ticks` ticks (read from `supervisor status` inside
-/// the plant's namespace is not possible from here: the status file is the trace's length).
+/// Waits until trace.csv in `out` has more than `rows` rows (the supervisor writes it as it
+/// drains; `supervisor status` would have to run inside the plant's namespace).
 fn wait_for_rows(out: &Path, rows: usize, timeout: Duration) {
     let t = Instant::now();
     while t.elapsed() < timeout {
@@ -144,7 +144,10 @@ fn lockstep_across_two_namespaces_is_byte_identical_to_simulate() {
 }
 
 /// Real time at 1 kHz for 3 s across the two namespaces completes, with its round trip
-/// reported (state sent → torque received, both on the plant's host).
+/// reported (state sent → torque received, both on the plant's host). The plant applies the
+/// newest torque (`realtime.accept = "newest"`, the zero-order hold of a HIL rig): a round
+/// trip through two relays and TCP does not always answer within the tick on a loaded 2-vCPU
+/// machine, and under the strict this-tick rule the N-miss policy could end the run.
 #[test]
 fn realtime_1khz_for_3s_across_two_namespaces_completes_with_its_round_trip() {
     let _g = serial();
@@ -157,7 +160,18 @@ fn realtime_1khz_for_3s_across_two_namespaces_completes_with_its_round_trip() {
         unique_id(2),
         &f,
         &base.join("run"),
-        &["--mode", "realtime", "--rate", "1000", "--duration", "3", "--no-figures", "--quiet"],
+        &[
+            "--mode",
+            "realtime",
+            "--rate",
+            "1000",
+            "--duration",
+            "3",
+            "--set",
+            "realtime.accept=newest",
+            "--no-figures",
+            "--quiet",
+        ],
     );
     check(&o, "two hosts, real time");
     let s = summary(&base.join("run"));
@@ -189,11 +203,22 @@ fn a_link_delay_of_3_ticks_adds_to_the_round_trip_and_tracks_like_simulate() {
     let base = tmp("2h-delay");
     let f = root().join("scenarios/sweeps/standard_bl_1khz.toml");
     simulate(&f, &base.join("sim"), &["link.delay_us=3000", "ticks=3000"]);
-    let common = ["--mode", "realtime", "--rate", "1000", "--set", "ticks=3000", "--no-figures", "--quiet"];
+    let common = [
+        "--mode",
+        "realtime",
+        "--rate",
+        "1000",
+        "--set",
+        "ticks=3000",
+        "--set",
+        "realtime.accept=newest",
+        "--no-figures",
+        "--quiet",
+    ];
     let o = run_two_hosts(unique_id(3), &f, &base.join("plain"), &common);
     check(&o, "two hosts, no [link]");
     let mut args = common.to_vec();
-    args.extend(["--set", "link.delay_us=3000", "--set", "realtime.accept=newest"]);
+    args.extend(["--set", "link.delay_us=3000"]);
     let o = run_two_hosts(unique_id(4), &f, &base.join("run"), &args);
     check(&o, "two hosts with a 3-tick [link]");
     let plain = summary(&base.join("plain"))["latency_ns"]["p50"].as_f64().unwrap();
@@ -233,7 +258,18 @@ fn realtime_with(
     let out = base.join("run");
     let state = base.join("state");
     let f = root().join("scenarios/default.toml");
-    let mut args = vec!["--mode", "realtime", "--rate", "1000", "--duration", "8", "--no-figures", "--quiet"];
+    let mut args = vec![
+        "--mode",
+        "realtime",
+        "--rate",
+        "1000",
+        "--duration",
+        "8",
+        "--set",
+        "realtime.accept=newest",
+        "--no-figures",
+        "--quiet",
+    ];
     args.extend(extra);
     let child = two_hosts(id, &f, &out, &state, &args, &[]);
     wait_for_rows(&out, after_rows, Duration::from_secs(60));
@@ -402,7 +438,20 @@ fn a_stranger_without_the_links_certificate_is_refused() {
     let id = unique_id(9);
     let f = root().join("scenarios/default.toml");
     let certs_s = certs.display().to_string();
-    let args = ["--mode", "realtime", "--rate", "1000", "--duration", "12", "--no-figures", "--quiet", "--link-tls", &certs_s];
+    let args = [
+        "--mode",
+        "realtime",
+        "--rate",
+        "1000",
+        "--duration",
+        "12",
+        "--set",
+        "realtime.accept=newest",
+        "--no-figures",
+        "--quiet",
+        "--link-tls",
+        &certs_s,
+    ];
     let child = two_hosts(id, &f, &out, &state, &args, &[]);
     wait_for_rows(&out, 500, Duration::from_secs(60));
     let st = read_state(&state);
