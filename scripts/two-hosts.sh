@@ -106,6 +106,8 @@ ctl_scenario=${TSM_TWO_HOSTS_CONTROLLER_SCENARIO:-$out/scenario.toml}
 if [ -s "$ctl_scenario" ]; then
     # shellcheck disable=SC2086
     side "$nsc" sh -c '
+        link=; ctl=
+        trap '"'"'kill -TERM $ctl $link 2>/dev/null; sleep 0.3; kill -KILL $ctl $link 2>/dev/null; exit 143'"'"' TERM INT
         "$1/link-proc" --name "$2" --peer "$3" $4 & link=$!
         [ -n "$6" ] && echo "LINK_PID=$link" >> "$6"
         "$1/controller-proc" --name "$2" --scenario "$5" --remote $7 $8 & ctl=$!

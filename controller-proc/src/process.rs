@@ -172,6 +172,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
     let mut link: Option<Link<TorqueSample<N>>> =
         if lockstep { None } else { s.link.as_ref().map(|c| Link::new(c, period_ns)) };
     let mut last_ideal: u64 = 0;
+    let mut last_torque: Option<TorqueSample<N>> = None;
 
     let outcome = loop {
         if signals::stop_requested() {
@@ -240,6 +241,19 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
         if state.tick == u64::MAX {
             break Ok("plant finished");
         }
+        // A repeat of the state just answered (lockstep: the plant re-sends after 100 ms without
+        // a torque, e.g. when the answer is still crossing a slow link): the same torque again,
+        // addressed to the repeat. Stepping the law again would advance its adaptation twice
+        // and lose the run's determinism.
+        if let Some(prev) = last_torque.filter(|p| p.tick == state.tick) {
+            let again =
+                TorqueSample { state_seq: state.seq, t_state_received_ns: t_recv, t_torque_sent_ns: now_ns(), ..prev };
+            if torque_pub.send_copy(again).is_err() {
+                counts.send_failures += 1;
+            }
+            wake_link();
+            continue;
+        }
         // Commands: switches for the next tick boundary or a given tick.
         loop {
             match cmd_sub.receive() {
@@ -287,6 +301,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
                 if delay_ns > 0 {
                     shared_types::rt::sleep_until_ns(now_ns() + delay_ns);
                 }
+                last_torque = Some(torque);
                 if torque_pub.send_copy(TorqueSample { t_torque_sent_ns: now_ns(), ..torque }).is_err() {
                     counts.send_failures += 1;
                 }
