@@ -12,7 +12,7 @@ out=${1:?usage: scripts/two-hosts-bench.sh OUT [SECONDS]}
 secs=${2:-5}
 scenario=$here/../scenarios/default.toml
 mkdir -p "$out"
-flags=(--mode realtime --rate 1000 --duration "$secs" --no-figures --quiet --set safety.max_consecutive_misses=1000000)
+flags=(--mode realtime --rate 1000 --duration "$secs" --no-figures --quiet --set safety.max_consecutive_misses=1000000 --set realtime.accept=newest)
 id0=$(( ($$ % 500) * 100 + 50 ))
 
 echo "== one host, shared memory" >&2
