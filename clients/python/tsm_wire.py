@@ -18,7 +18,7 @@ import os
 import sys
 import time
 
-LAYOUT_VERSION = 4
+LAYOUT_VERSION = 5
 STATE_LAST = 1
 TICK_NONE = 2**64 - 1
 

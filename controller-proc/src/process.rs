@@ -13,6 +13,12 @@
 //! answering later states; the diagnostics go out at once and say what the link did
 //! (`link_lost`, `link_discarded`). In simulate and lockstep the plant emulates the link in
 //! virtual time instead.
+//!
+//! With `path = "state"` or `"both"` the received states wait in a second queue until they
+//! are due (the plant's send time plus the delay and a draw, or lost); the loop answers the
+//! newest due state (older due ones are discarded and counted), and its torque goes out at once
+//! (`state`) or through the torque queue (`both`). A state the link lost gets diagnostics of
+//! its own (`branch` none, `link_lost` 1), so that its row says so.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -127,7 +133,15 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
     let mut answered: u64 = 0;
     let mut allocations_steady: Option<u64> = None;
     let mut link: Option<Link<TorqueSample<N>>> =
-        if lockstep { None } else { s.link.as_ref().map(|c| Link::new(c, period_ns)) };
+        if lockstep { None } else { s.link.as_ref().filter(|c| c.path.torques()).map(|c| Link::new(c, period_ns)) };
+    // The state path (`path = "state" | "both"`), and the states it discarded since the last
+    // answer (counted on the next answer's diagnostics).
+    let mut state_link: Option<Link<StateSample<N>>> = if lockstep {
+        None
+    } else {
+        s.link.as_ref().filter(|c| c.path.states()).map(|c| Link::new(&c.for_states(), period_ns))
+    };
+    let mut states_discarded: u32 = 0;
     let mut last_ideal: u64 = 0;
 
     let outcome = loop {
@@ -137,6 +151,10 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
         // Real-time hybrid/sleep: nap until shortly before the next tick is due (or the next
         // torque held by the link is).
         let due = link.as_ref().and_then(|l| l.next_arrival_before(u64::MAX));
+        let due = match (due, state_link.as_ref().and_then(|l| l.next_arrival_before(u64::MAX))) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        };
         let nap = match (next_ideal, due) {
             (Some(t), Some(d)) => Some(t.min(d)),
             (t, d) => t.or(d.filter(|_| wait.kind != shared_types::rt::WaitKind::Spin)),
@@ -150,15 +168,40 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
             release_due(l, now_ns(), &torque_pub, &mut counts);
         }
         // Take the newest state; older ones are stale (the plant would refuse their torque).
+        // Behind a state link every state enters the link's queue instead, and the newest one
+        // due by now is answered (older due ones are discarded, counted on its diagnostics).
         let mut newest: Option<StateSample<N>> = None;
         loop {
             match state_sub.receive() {
-                Ok(Some(sample)) => newest = Some(*sample),
+                Ok(Some(sample)) => match &mut state_link {
+                    // The plant's end bypasses the link.
+                    Some(sl) if sample.tick != u64::MAX => {
+                        let st = *sample;
+                        last_state_at = Some(now_ns());
+                        let sent_at = if st.t_sent_ns != 0 { st.t_sent_ns } else { now_ns() };
+                        match sl.send(st.tick, sent_at, st) {
+                            Sent::Lost => {
+                                if diag_pub.send_copy(lost_state(&st)).is_err() {
+                                    counts.send_failures += 1;
+                                }
+                            }
+                            Sent::Queued { discarded, .. } => states_discarded += discarded,
+                        }
+                    }
+                    _ => newest = Some(*sample),
+                },
                 Ok(None) => break,
                 Err(_) => {
                     counts.receive_failures += 1;
                     break;
                 }
+            }
+        }
+        if let (Some(sl), false) = (&mut state_link, newest.is_some_and(|st| st.tick == u64::MAX)) {
+            let now = now_ns();
+            while let Some((_, _, st)) = sl.pop_arrival_before(now + 1) {
+                states_discarded += u32::from(newest.is_some());
+                newest = Some(st);
             }
         }
         let Some(state) = newest else {
@@ -203,6 +246,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
             }
             Answer::Drop => {}
             Answer::Send { torque, mut diagnostics, twice, delay_ns } if link.is_some() => {
+                diagnostics.link_discarded += std::mem::take(&mut states_discarded);
                 if delay_ns > 0 {
                     shared_types::rt::sleep_until_ns(now_ns() + delay_ns);
                 }
@@ -220,7 +264,8 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
                     counts.send_failures += 1;
                 }
             }
-            Answer::Send { torque, diagnostics, twice, delay_ns } => {
+            Answer::Send { torque, mut diagnostics, twice, delay_ns } => {
+                diagnostics.link_discarded += std::mem::take(&mut states_discarded);
                 if delay_ns > 0 {
                     shared_types::rt::sleep_until_ns(now_ns() + delay_ns);
                 }
@@ -269,6 +314,19 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
     let _ = life_pub.send_copy(counts.into_lifecycle(lifecycle(event, &setup, &detail)));
     std::thread::sleep(Duration::from_millis(20));
     outcome.map(|_| ()).map_err(RunError::Fault)
+}
+
+/// The diagnostics of a state the state link lost: it never reached the law.
+fn lost_state<const N: usize>(st: &StateSample<N>) -> ipc::Diagnostics<N> {
+    ipc::Diagnostics {
+        tick: st.tick,
+        state_seq: st.seq,
+        s: [f64::NAN; N],
+        branch: ipc::BranchCode::NONE,
+        link_lost: 1,
+        u: [f64::NAN; N],
+        ..ipc::Diagnostics::default()
+    }
 }
 
 /// Sends every torque the link holds that is due by `now`, one by one in the order they

@@ -18,12 +18,19 @@
 //! arrival inside the tick. The record's `u` is then the law's output for the tick's state,
 //! `u_applied` and `age` what acted.
 //!
+//! With `path = "state"` or `"both"` the states go through a link too (sensor delay): the
+//! state of tick `k` is sent at `t_k` and reaches the controller at its arrival time; the
+//! caller takes the arrivals of each tick with [`PlantNode::next_delivery`] and offers the
+//! torque answering each one, which enters the torque link at that arrival time (compute time
+//! 0; `both`: delayed again, `state`: at once). The record's `u` is then NaN: the law's output
+//! for the tick's state comes later, with that state's diagnostics.
+//!
 //! Nothing here allocates, locks, logs or reads a clock: the caller passes the times.
 
 use nalgebra::SVector;
 use shared_types::ipc::{self, FallbackCode, MissCode, StateSample, TickRecord, TorqueSample};
 use shared_types::reference::ReferenceGenerator;
-use shared_types::scenario::{AcceptPolicy, Fallback, Scenario};
+use shared_types::scenario::{AcceptPolicy, Fallback, LinkConfig, Scenario};
 
 use crate::link::{Link, Sent};
 use crate::{JointState, Plant, PlantModel};
@@ -105,6 +112,23 @@ pub struct PlantNode<const N: usize> {
     /// `accept = "newest"`: (state sequence, send time) of the last [`SENT_RING`] ticks, to
     /// check an older tick's torque and to time its round trip.
     sent_ring: Vec<(u64, u64)>,
+    /// The state link of `path = "state" | "both"` (virtual time), if any.
+    state_link: Option<Link<StateSample<N>>>,
+    /// The `[link]` carries the states (`path = "state" | "both"`), in any mode.
+    states_linked: bool,
+    /// The torques go through the link's draws (`path = "torque" | "both"`); with `state` the
+    /// torque answering a delivered state acts from that state's arrival.
+    torques_linked: bool,
+    /// The state delivered last in this tick (state link), and whether its torque came.
+    delivery: Option<Delivery<N>>,
+}
+
+/// A state the state link delivered to the controller.
+#[derive(Debug, Clone, Copy)]
+struct Delivery<const N: usize> {
+    state: StateSample<N>,
+    arrive_ns: u64,
+    answered: bool,
 }
 
 /// Ticks back an `accept = "newest"` plant can take a torque from (older ones are stale).
@@ -116,6 +140,7 @@ impl<const N: usize> PlantNode<N> {
         let plant = Plant::<N>::try_from_scenario(scenario)?;
         let j = scenario.joints::<N>();
         let x = plant.initial_state();
+        let period_ns = (scenario.dt * 1e9).round() as u64;
         Ok(Self {
             plant,
             reference: ReferenceGenerator::new(j.reference, scenario.dt),
@@ -137,12 +162,24 @@ impl<const N: usize> PlantNode<N> {
             got: None,
             non_finite: false,
             last: false,
-            link: scenario.link.as_ref().map(|c| Link::new(c, (scenario.dt * 1e9).round() as u64)),
-            period_ns: (scenario.dt * 1e9).round() as u64,
+            link: scenario.link.as_ref().map(|c| {
+                // `path = "state"`: the torque leaves at the state's arrival and acts at once.
+                let torque_cfg = if c.path.torques() { c.clone() } else { LinkConfig::default() };
+                Link::new(&torque_cfg, period_ns)
+            }),
+            period_ns,
             accept: AcceptPolicy::ThisTick,
             accept_cfg: scenario.realtime.accept,
             real_link: false,
             sent_ring: Vec::new(),
+            state_link: scenario
+                .link
+                .as_ref()
+                .filter(|c| c.path.states())
+                .map(|c| Link::new(&c.for_states(), period_ns)),
+            states_linked: scenario.link.as_ref().is_some_and(|c| c.path.states()),
+            torques_linked: scenario.link.as_ref().is_none_or(|c| c.path.torques()),
+            delivery: None,
         })
     }
 
@@ -155,6 +192,7 @@ impl<const N: usize> PlantNode<N> {
         if self.link.take().is_some() {
             self.real_link = true;
         }
+        self.state_link = None;
         if self.accept == AcceptPolicy::Newest {
             self.sent_ring = vec![(0, 0); SENT_RING];
         }
@@ -168,6 +206,41 @@ impl<const N: usize> PlantNode<N> {
     /// Whether the node emulates a `[link]`.
     pub fn emulates_link(&self) -> bool {
         self.link.is_some()
+    }
+
+    /// Whether the node emulates a state link: the caller must take each tick's deliveries
+    /// with [`next_delivery`](Self::next_delivery) instead of handing the tick's own state to
+    /// the controller.
+    pub fn emulates_state_link(&self) -> bool {
+        self.state_link.is_some()
+    }
+
+    /// The ticks before this one have their fate settled on the state link (arrived, lost or
+    /// discarded): every tick before the oldest state still in flight, else every tick up to
+    /// the current one. Without a state link, every tick up to the current one.
+    pub fn states_settled_before(&self) -> u64 {
+        let next = self.state.tick + 1;
+        self.state_link.as_ref().and_then(|l| l.oldest_in_flight()).map_or(next, |j| j.min(next))
+    }
+
+    /// The next state that reaches the controller in this tick (`[t_k, t_k + h)`), in arrival
+    /// order; the torque answering it goes to [`offer`](Self::offer). An earlier delivery of
+    /// the tick left unanswered is a miss.
+    pub fn next_delivery(&mut self) -> Option<StateSample<N>> {
+        self.close_delivery();
+        let end = self.state.tick * self.period_ns + self.period_ns;
+        let (_, arrive_ns, state) = self.state_link.as_mut()?.pop_arrival_before(end)?;
+        self.delivery = Some(Delivery { state, arrive_ns, answered: false });
+        Some(state)
+    }
+
+    /// A delivery without its torque is this tick's miss.
+    fn close_delivery(&mut self) {
+        if let Some(d) = self.delivery.take() {
+            if !d.answered && self.safe_stop.is_none() && self.rec.miss == MissCode::NONE {
+                self.rec.miss = MissCode::NO_TORQUE;
+            }
+        }
     }
 
     /// The emulated link (its totals: lost, discarded), if any.
@@ -248,6 +321,14 @@ impl<const N: usize> PlantNode<N> {
         }
         self.got = None;
         self.non_finite = false;
+        self.delivery = None;
+        if let Some(link) = &mut self.state_link {
+            // The state of tick k leaves at t_k (virtual time).
+            match link.send(k, k * self.period_ns, self.state) {
+                Sent::Lost => self.rec.link_lost += 1,
+                Sent::Queued { discarded, .. } => self.rec.link_discarded += discarded,
+            }
+        }
         self.state
     }
 
@@ -274,6 +355,12 @@ impl<const N: usize> PlantNode<N> {
     /// new sequence number.
     pub fn repeat_state(&mut self, t_sent_ns: u64) -> StateSample<N> {
         self.seq += 1;
+        if let Some(d) = &mut self.delivery {
+            // Through a state link: the state delivered, which the torque must answer.
+            d.state.seq = self.seq;
+            d.state.t_sent_ns = t_sent_ns;
+            return d.state;
+        }
         self.state.seq = self.seq;
         self.state.t_sent_ns = t_sent_ns;
         self.state
@@ -284,6 +371,9 @@ impl<const N: usize> PlantNode<N> {
     pub fn offer(&mut self, t: &TorqueSample<N>, t_received_ns: u64) {
         if self.accept == AcceptPolicy::Newest {
             return self.offer_newest(t, t_received_ns);
+        }
+        if self.state_link.is_some() {
+            return self.offer_delivered(t, t_received_ns);
         }
         let k = self.state.tick;
         if self.safe_stop.is_some() {
@@ -300,6 +390,44 @@ impl<const N: usize> PlantNode<N> {
             self.got = Some(*t);
         } else {
             self.non_finite = true;
+        }
+    }
+
+    /// The gate behind a state link: takes `t` if it answers the state just delivered, and
+    /// sends it into the torque link at that state's arrival time.
+    fn offer_delivered(&mut self, t: &TorqueSample<N>, t_received_ns: u64) {
+        if self.safe_stop.is_some() {
+            return;
+        }
+        let Some(d) = &mut self.delivery else {
+            self.rec.stale += 1;
+            return;
+        };
+        if t.tick != d.state.tick || t.state_seq != d.state.seq {
+            self.rec.stale += 1;
+        } else if d.answered {
+            self.rec.duplicate += 1;
+        } else if !t.u.iter().all(|v| v.is_finite()) {
+            d.answered = true;
+            self.non_finite = true;
+            self.rec.miss = MissCode::NON_FINITE;
+        } else {
+            d.answered = true;
+            let link = self.link.as_mut().expect("a state link comes with a torque link");
+            let sent = if self.torques_linked {
+                link.send(t.tick, d.arrive_ns, *t)
+            } else {
+                link.send_at(t.tick, d.arrive_ns, *t)
+            };
+            match sent {
+                Sent::Lost => self.rec.link_lost += 1,
+                Sent::Queued { discarded, .. } => self.rec.link_discarded += discarded,
+            }
+            self.rec.t_torque_received_ns = t_received_ns;
+            self.rec.t_state_received_ns = t.t_state_received_ns;
+            self.rec.t_torque_sent_ns = t.t_torque_sent_ns;
+            self.rec.compute_ns = t.compute_ns;
+            self.rec.state_seq = t.state_seq;
         }
     }
 
@@ -354,6 +482,9 @@ impl<const N: usize> PlantNode<N> {
     /// Whether the tick needs no more torques: one was taken or refused (under `newest`: the
     /// one answering this tick, nothing can be newer), or a safe stop is in progress.
     pub fn settled(&self) -> bool {
+        if self.state_link.is_some() {
+            return self.delivery.is_none_or(|d| d.answered) || self.safe_stop.is_some();
+        }
         match self.accept {
             AcceptPolicy::ThisTick => self.got.is_some() || self.non_finite || self.safe_stop.is_some(),
             AcceptPolicy::Newest => {
@@ -366,6 +497,9 @@ impl<const N: usize> PlantNode<N> {
     /// lockstep wait ran out), steps the arm and returns the tick's record, and how the run
     /// ended if this was its last tick.
     pub fn finish(&mut self, lockstep_timeout: bool) -> (TickRecord<N>, Option<Ended>) {
+        if self.state_link.is_some() {
+            return self.finish_state_linked(lockstep_timeout);
+        }
         let held = self.applied_tick();
         let rec = &mut self.rec;
         let x = self.x;
@@ -408,6 +542,11 @@ impl<const N: usize> PlantNode<N> {
         if self.real_link {
             rec.flags |= ipc::RECORD_LINK;
             rec.u_applied = rec.u;
+            if self.states_linked {
+                // The law's output for this tick's state comes with its diagnostics.
+                rec.flags |= ipc::RECORD_LINK_STATE;
+                rec.u = [f64::NAN; N];
+            }
             let acting = match self.got {
                 Some(t) if self.safe_stop.is_none() => Some(t.tick),
                 None if self.safe_stop.is_none() && self.fallback == Fallback::Hold => held,
@@ -445,6 +584,46 @@ impl<const N: usize> PlantNode<N> {
 }
 
 impl<const N: usize> PlantNode<N> {
+    /// [`finish`](Self::finish) behind a state link (virtual time): the torques were sent into
+    /// the torque link as their states arrived; the arm is stepped under what has arrived.
+    fn finish_state_linked(&mut self, lockstep_timeout: bool) -> (TickRecord<N>, Option<Ended>) {
+        self.close_delivery();
+        let x = self.x;
+        let k = self.state.tick;
+        let rec = &mut self.rec;
+        rec.flags |= ipc::RECORD_LINK | ipc::RECORD_LINK_STATE;
+        if lockstep_timeout && rec.miss == MissCode::NO_TORQUE {
+            rec.flags |= ipc::RECORD_LOCKSTEP_TIMEOUT;
+        }
+        let next = if self.safe_stop.is_some() {
+            // A safe stop damps the arm directly, past the link.
+            rec.fallback = FallbackCode::DAMPING;
+            let u = -self.damping.component_mul(&x.qd);
+            rec.u_applied = u.into();
+            rec.age = ipc::AGE_NONE;
+            self.plant.step(&x, &u)
+        } else {
+            let link = self.link.as_mut().expect("a state link comes with a torque link");
+            Self::through_link(link, &mut self.plant, rec, None, &x, k, self.period_ns)
+        };
+        // No law output for this tick's state yet: it comes with the state's diagnostics.
+        rec.u = [f64::NAN; N];
+        self.last_u = SVector::from(rec.u_applied);
+        let rec = *rec;
+        if self.last {
+            let ended = match self.safe_stop {
+                Some((from, reason)) => Ended::SafeStop { from, reason, at: k },
+                None => Ended::Normally,
+            };
+            return (rec, Some(ended));
+        }
+        self.x = next;
+        if !self.x.is_finite() {
+            return (rec, Some(Ended::NotFinite(k)));
+        }
+        (rec, None)
+    }
+
     /// The tick through the link: sends this tick's torque (if one was taken), takes what has
     /// arrived by `t_k`, fills the record's link fields and returns the state at `t_k + h`
     /// under the newest arrived torque (zero before the first arrival): the thesis-appendix

@@ -14,6 +14,10 @@
 //!    deadline miss;
 //! 5. publish the tick's record to the supervisor, step the arm.
 //!
+//! Lockstep behind a state link (`[link] path = "state" | "both"`): step 2 publishes, instead
+//! of the tick's own state, each state that reaches the controller within the tick (the
+//! node's virtual link), and step 3 waits for the torque of each in turn.
+//!
 //! Steps 2–5 are [`PlantNode`]'s; this file holds only the ports, the schedule and the waiting.
 //! The loop allocates nothing, takes no lock, logs nothing and makes no syscall beyond the
 //! clock reads and the wait.
@@ -25,13 +29,15 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use nalgebra::SVector;
 use shared_types::child::{core_for, LoopCounts, RunError};
-use shared_types::ipc::{self, Lifecycle, LifecycleEvent, PlantCmd, StateSample};
+use shared_types::ipc::{self, Lifecycle, LifecycleEvent, PlantCmd, StateSample, TorqueSample};
 use shared_types::rt::{now_ns, setup_realtime, RtSetup, WaitStrategy};
 use shared_types::scenario::{RunMode, Scenario};
-use shared_types::stack::{create_node, port_error, StackServices, RECORDS_NOTIFY_EVERY};
+use shared_types::stack::{create_node, port_error, Ipc, StackServices, RECORDS_NOTIFY_EVERY};
 use shared_types::{alloc_count, signals};
 
 use crate::{JointState, Plant, PlantModel, PlantNode, Schedule};
@@ -265,6 +271,42 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
             unsafe { libc::raise(libc::SIGKILL) };
         }
         let state = pnode.begin(k, t_ideal, t_wake, stop);
+        if pnode.emulates_state_link() {
+            // Lockstep behind a state link: the controller gets the states that reach it in
+            // this tick, one by one, each answered (or timed out) before the next.
+            let mut timed_out = false;
+            while let Some(delivered) = pnode.next_delivery() {
+                let t_sent = now_ns();
+                if state_pub.send_copy(StateSample { t_sent_ns: t_sent, ..delivered }).is_err() {
+                    counts.send_failures += 1;
+                }
+                if k >= 1 {
+                    sends_steady += 1;
+                }
+                let deadline = t_sent + lockstep_timeout_ns;
+                timed_out |=
+                    await_torque(&torque_sub, &state_pub, &mut pnode, deadline, true, false, &mut wait, &mut counts);
+            }
+            let (rec, ended) = pnode.finish(timed_out);
+            counts.ticks += 1;
+            if record_pub.send_copy(rec).is_err() {
+                counts.send_failures += 1;
+            }
+            if k >= 1 {
+                sends_steady += 1; // this tick's record
+            }
+            if (k + 1).is_multiple_of(RECORDS_NOTIFY_EVERY) && records_notifier.notify().is_err() {
+                counts.send_failures += 1;
+            }
+            if let Some(ended) = ended {
+                if let Some(why) = ended.describe() {
+                    outcome = Err(why);
+                }
+                break;
+            }
+            k += 1;
+            continue;
+        }
         let t_sent = now_ns();
         if state_pub.send_copy(StateSample { t_sent_ns: t_sent, ..state }).is_err() {
             counts.send_failures += 1;
@@ -276,39 +318,8 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
 
         // Wait for the torque answering this tick, until the deadline.
         let deadline = if lockstep { t_sent + lockstep_timeout_ns } else { t_ideal + deadline_ns };
-        let mut last_send = t_sent;
-        let mut timed_out = false;
-        loop {
-            loop {
-                match torque_sub.receive() {
-                    Ok(Some(sample)) => pnode.offer(&sample, now_ns()),
-                    Ok(None) => break,
-                    Err(_) => {
-                        counts.receive_failures += 1;
-                        break;
-                    }
-                }
-            }
-            let now = now_ns();
-            if pnode.settled() {
-                break;
-            }
-            if now >= deadline {
-                timed_out = true;
-                break;
-            }
-            if lockstep && now - last_send > LOCKSTEP_RESEND_NS {
-                last_send = now;
-                if state_pub.send_copy(pnode.repeat_state(now)).is_err() {
-                    counts.send_failures += 1;
-                }
-            }
-            if newest {
-                wait.between_long_polls();
-            } else {
-                wait.between_polls();
-            }
-        }
+        let timed_out =
+            await_torque(&torque_sub, &state_pub, &mut pnode, deadline, lockstep, newest, &mut wait, &mut counts);
         let (rec, ended) = pnode.finish(lockstep && timed_out);
         counts.ticks += 1;
         if record_pub.send_copy(rec).is_err() {
@@ -347,6 +358,54 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     // Give the subscribers a moment to take the last samples before the ports go away.
     std::thread::sleep(Duration::from_millis(20));
     outcome.map_err(RunError::Fault)
+}
+
+/// Polls the torque service, offering every torque to the node's gate, until the tick is
+/// settled (returns false) or `deadline` passes (returns true). Lockstep re-sends the state
+/// every [`LOCKSTEP_RESEND_NS`] (a restarted controller picks up the repeat); `newest` naps
+/// longer between polls (the plant holds out until the deadline).
+#[allow(clippy::too_many_arguments)]
+fn await_torque<const N: usize>(
+    torque_sub: &Subscriber<Ipc, TorqueSample<N>, ()>,
+    state_pub: &Publisher<Ipc, StateSample<N>, ()>,
+    pnode: &mut PlantNode<N>,
+    deadline: u64,
+    lockstep: bool,
+    newest: bool,
+    wait: &mut WaitStrategy,
+    counts: &mut LoopCounts,
+) -> bool {
+    let mut last_send = now_ns();
+    loop {
+        loop {
+            match torque_sub.receive() {
+                Ok(Some(sample)) => pnode.offer(&sample, now_ns()),
+                Ok(None) => break,
+                Err(_) => {
+                    counts.receive_failures += 1;
+                    break;
+                }
+            }
+        }
+        let now = now_ns();
+        if pnode.settled() {
+            return false;
+        }
+        if now >= deadline {
+            return true;
+        }
+        if lockstep && now - last_send > LOCKSTEP_RESEND_NS {
+            last_send = now;
+            if state_pub.send_copy(pnode.repeat_state(now)).is_err() {
+                counts.send_failures += 1;
+            }
+        }
+        if newest {
+            wait.between_long_polls();
+        } else {
+            wait.between_polls();
+        }
+    }
 }
 
 /// The worst of 200 warm plant steps, ns (for the default deadline).

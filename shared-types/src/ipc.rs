@@ -24,7 +24,7 @@ use iceoryx2::prelude::ZeroCopySend;
 use crate::LawId;
 
 /// Version of the per-DOF sample layouts ([`StateSample`], [`TorqueSample`], [`Diagnostics`],
-/// [`TickRecord`]); part of their type names (`tsm-rt/StateSample/v4/dof2`), so incompatible
+/// [`TickRecord`]); part of their type names (`tsm-rt/StateSample/v5/dof2`), so incompatible
 /// builds refuse each other with a clear `IncompatibleTypes` instead of misreading bytes.
 ///
 /// The version rule (docs/WIRE.md): any change of a field, its type, order or meaning in one of
@@ -32,7 +32,7 @@ use crate::LawId;
 /// carry it, so that a peer of another version meets the service and is refused by type name
 /// rather than waiting on a service that never appears. The fixed-size internal messages
 /// (commands, lifecycle, control) carry their own `/vK` and bump it when they change.
-pub const LAYOUT_VERSION: u32 = 4;
+pub const LAYOUT_VERSION: u32 = 5;
 
 /// Implements `ZeroCopySend` for a sample generic over the joint count `N`, with a type name
 /// that carries the DOF (`tsm-rt/StateSample/v2/dof6`), so that a 2-joint controller and a
@@ -138,7 +138,7 @@ pub struct StateSample<const N: usize> {
     pub reserved: u32,
 }
 
-zero_copy_send_per_dof!(StateSample, "tsm-rt/StateSample/v4");
+zero_copy_send_per_dof!(StateSample, "tsm-rt/StateSample/v5");
 
 impl<const N: usize> Default for StateSample<N> {
     fn default() -> Self {
@@ -234,7 +234,7 @@ pub struct TorqueSample<const N: usize> {
     pub reserved: u32,
 }
 
-zero_copy_send_per_dof!(TorqueSample, "tsm-rt/TorqueSample/v4");
+zero_copy_send_per_dof!(TorqueSample, "tsm-rt/TorqueSample/v5");
 
 impl<const N: usize> Default for TorqueSample<N> {
     fn default() -> Self {
@@ -274,10 +274,12 @@ pub struct Diagnostics<const N: usize> {
     /// 1 when the torque limit clipped `u`.
     pub saturated: u32,
     /// Real time with a `[link]`: 1 when the emulated link lost this torque (`controller-proc`
-    /// holds torques for the link's delay); 0 otherwise.
+    /// holds torques for the link's delay) or, through a state link, this tick's state (then
+    /// `branch` is [`BranchCode::NONE`]: the state never reached the law, `s` and `u` are
+    /// NaN); 0 otherwise.
     pub link_lost: u32,
-    /// Real time with a `[link]`: older torques in flight discarded because this one arrives
-    /// no later; 0 otherwise.
+    /// Real time with a `[link]`: older samples in flight (torques; states through a state
+    /// link) discarded because this one arrives no later; 0 otherwise.
     pub link_discarded: u32,
     /// Padding, 0.
     pub reserved: u32,
@@ -285,7 +287,7 @@ pub struct Diagnostics<const N: usize> {
     pub u: [f64; N],
 }
 
-zero_copy_send_per_dof!(Diagnostics, "tsm-rt/Diagnostics/v4");
+zero_copy_send_per_dof!(Diagnostics, "tsm-rt/Diagnostics/v5");
 
 impl<const N: usize> Default for Diagnostics<N> {
     fn default() -> Self {
@@ -349,6 +351,11 @@ pub const RECORD_SKIPPED: u32 = 32;
 /// Flag of [`TickRecord::flags`]: the plant emulates a `[link]` (the `u_applied`, `age`,
 /// `link_lost` and `link_discarded` fields are meaningful).
 pub const RECORD_LINK: u32 = 64;
+/// Flag of [`TickRecord::flags`]: the `[link]` carries the states (`path = "state"` or
+/// `"both"`): the law's output for this tick's state is computed when the state reaches the
+/// controller, later, so the record's `u` is NaN and the supervisor takes it from the tick's
+/// [`Diagnostics`] (none: the state never reached the law).
+pub const RECORD_LINK_STATE: u32 = 128;
 /// [`TickRecord::age`] when no torque has arrived yet (the link's fallback acted).
 pub const AGE_NONE: u32 = u32::MAX;
 
@@ -400,13 +407,15 @@ pub struct TickRecord<const N: usize> {
     /// [`RECORD_LINK`]: age in ticks of the newest torque applied over the tick (`k − j` for
     /// the torque of tick `j`), [`AGE_NONE`] before the first arrival.
     pub age: u32,
-    /// [`RECORD_LINK`]: 1 when this tick's torque was lost on the link.
+    /// [`RECORD_LINK`]: 1 when this tick's torque (or, through a state link, this tick's
+    /// state or the torque answering it) was lost on the link.
     pub link_lost: u32,
-    /// [`RECORD_LINK`]: torques discarded at this tick because a newer one arrives no later.
+    /// [`RECORD_LINK`]: samples (torques, and states through a state link) discarded at this
+    /// tick because a newer one arrives no later.
     pub link_discarded: u32,
 }
 
-zero_copy_send_per_dof!(TickRecord, "tsm-rt/TickRecord/v4");
+zero_copy_send_per_dof!(TickRecord, "tsm-rt/TickRecord/v5");
 
 impl<const N: usize> Default for TickRecord<N> {
     fn default() -> Self {
@@ -839,7 +848,7 @@ mod tests {
         assert_eq!(std::mem::size_of::<StateSample<7>>(), 384);
         // SAFETY: reading a type name.
         let (a, b) = unsafe { (StateSample::<2>::type_name(), StateSample::<7>::type_name()) };
-        assert_eq!((a, b), ("tsm-rt/StateSample/v4/dof2", "tsm-rt/StateSample/v4/dof7"));
+        assert_eq!((a, b), ("tsm-rt/StateSample/v5/dof2", "tsm-rt/StateSample/v5/dof7"));
         let v = format!("/v{LAYOUT_VERSION}/");
         // SAFETY: reading type names.
         let names = unsafe {

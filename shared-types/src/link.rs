@@ -148,6 +148,22 @@ impl<T: Copy> Link<T> {
         changed
     }
 
+    /// Takes the next sample if it arrives before `t_end_ns`: (index, arrival time, sample).
+    /// It becomes the newest arrived. For a receiver that handles every arrival in turn (the
+    /// controller behind a state link), where [`deliver`](Self::deliver) keeps only the newest.
+    pub fn pop_arrival_before(&mut self, t_end_ns: u64) -> Option<(u64, u64, T)> {
+        let f = *self.queue.front().filter(|f| f.arrive_ns < t_end_ns)?;
+        self.queue.pop_front();
+        self.current = Some((f.index, f.item));
+        Some((f.index, f.arrive_ns, f.item))
+    }
+
+    /// The index of the oldest sample in flight (every older one has arrived, was lost or was
+    /// discarded).
+    pub fn oldest_in_flight(&self) -> Option<u64> {
+        self.queue.front().map(|f| f.index)
+    }
+
     /// The next arrival, if it falls before `t_end_ns`.
     pub fn next_arrival_before(&self, t_end_ns: u64) -> Option<u64> {
         self.queue.front().map(|f| f.arrive_ns).filter(|a| *a < t_end_ns)
@@ -199,6 +215,22 @@ mod tests {
         assert_eq!(l.send_at(1, 20_000, 0), Sent::Queued { arrive_ns: 20_000, discarded: 1 });
         assert_eq!(l.discarded(), 2);
         assert_eq!(l.in_flight(), 0);
+    }
+
+    #[test]
+    fn arrivals_are_popped_one_by_one_in_order() {
+        let mut l = link(LinkConfig::default());
+        l.send_at(0, 1_000, 10);
+        l.send_at(1, 1_500, 11);
+        l.send_at(2, 2_500, 12);
+        assert_eq!(l.oldest_in_flight(), Some(0));
+        assert_eq!(l.pop_arrival_before(2_000), Some((0, 1_000, 10)));
+        assert_eq!(l.pop_arrival_before(2_000), Some((1, 1_500, 11)));
+        assert_eq!(l.pop_arrival_before(2_000), None, "2 arrives at 2 500");
+        assert_eq!(l.current(), Some(&(1, 11)));
+        assert_eq!(l.oldest_in_flight(), Some(2));
+        assert_eq!(l.pop_arrival_before(2_501), Some((2, 2_500, 12)));
+        assert_eq!(l.oldest_in_flight(), None);
     }
 
     #[test]

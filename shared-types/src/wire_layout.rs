@@ -31,7 +31,7 @@ pub struct FieldLayout {
 pub struct TypeLayout {
     /// The Rust name (`TorqueSample`).
     pub name: &'static str,
-    /// The iceoryx2 type name peers must use (`tsm-rt/TorqueSample/v4/dof2`).
+    /// The iceoryx2 type name peers must use (`tsm-rt/TorqueSample/v5/dof2`).
     pub type_name: &'static str,
     /// `size_of`.
     pub size: usize,
@@ -182,7 +182,7 @@ pub fn wire_layout<const N: usize>() -> WireLayout {
             miss: u32, "code";
             flags: u32, "bits";
             age: u32, "ticks";
-            link_lost: u32, "0/1";
+            link_lost: u32, "count";
             link_discarded: u32, "count";
         ),
     );
@@ -232,6 +232,6 @@ mod tests {
         }
         let w = wire_layout::<2>();
         assert_eq!(w.types[1].size, 64);
-        assert_eq!(w.types[1].type_name, "tsm-rt/TorqueSample/v4/dof2");
+        assert_eq!(w.types[1].type_name, "tsm-rt/TorqueSample/v5/dof2");
     }
 }

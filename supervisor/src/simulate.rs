@@ -56,8 +56,9 @@ pub struct LinkColumns<const N: usize> {
     pub u_applied: SVector<f64, N>,
     /// Age in ticks of the newest torque applied over the tick (`None` before the first).
     pub age: Option<u32>,
-    /// This tick's torque was lost.
-    pub lost: bool,
+    /// Samples lost at this tick: its torque (torque path), or its state and the torque of a
+    /// state that reached the controller in it (state path).
+    pub lost: u32,
     /// Torques discarded at this tick because a newer one arrives no later.
     pub discarded: u32,
 }
@@ -168,7 +169,7 @@ impl<const N: usize> TraceRow<N> {
             link: (r.flags & ipc::RECORD_LINK != 0).then(|| LinkColumns {
                 u_applied: SVector::from(r.u_applied),
                 age: (r.age != ipc::AGE_NONE).then_some(r.age),
-                lost: r.link_lost != 0,
+                lost: r.link_lost,
                 discarded: r.link_discarded,
             }),
         }
@@ -189,6 +190,41 @@ impl<const N: usize> TraceRow<N> {
         self.diagnostics = true;
         self
     }
+}
+
+/// The row of a record whose state went through a state link ([`ipc::RECORD_LINK_STATE`]):
+/// the law's output and internals from the diagnostics of the row's own state (`found`), as
+/// without a link; when that state never reached the law (lost or discarded on the link, or
+/// still in flight at the end), `u` is NaN (trace.csv: `NaN`) and the law and estimates are
+/// those of the last row that had them (`last`, updated here). The same in `simulate` and in
+/// the stack's join, so that lockstep gives simulate's trace.
+pub fn state_linked_row<const N: usize>(
+    row: TraceRow<N>,
+    found: Option<&Diagnostics<N>>,
+    last: &mut Option<Diagnostics<N>>,
+) -> TraceRow<N> {
+    let mut row = match found {
+        Some(d) if d.branch != ipc::BranchCode::NONE => {
+            *last = Some(*d);
+            let mut row = row.with_diagnostics(d, true);
+            row.u = SVector::from(d.u);
+            row
+        }
+        _ => {
+            let mut row = match last {
+                Some(d) => row.with_diagnostics(d, false),
+                None => row,
+            };
+            row.u = SVector::repeat(f64::NAN);
+            row
+        }
+    };
+    if let (Some(d), Some(l)) = (found, &mut row.link) {
+        // Real time: what controller-proc's links did with this tick's state and torque.
+        l.lost += d.link_lost;
+        l.discarded += d.link_discarded;
+    }
+    row
 }
 
 /// Scheduled switches of a scenario as (tick, law), sorted by tick.
@@ -242,6 +278,9 @@ pub fn drive<const N: usize>(
         prev_law = row.law;
         on_row(row, sw);
     };
+    if plant.emulates_state_link() {
+        return drive_state_linked(scenario, plant, controller, push);
+    }
     for k in 0..n {
         let state = plant.begin(k, 0, 0, false);
         let mut diagnostics = None;
@@ -274,6 +313,71 @@ pub fn drive<const N: usize>(
             Some(e @ Ended::SafeStop { at, .. }) => {
                 return Ok(Some(SafetyStop { tick: at, reason: e.describe().unwrap_or_default() }));
             }
+        }
+    }
+    Ok(None)
+}
+
+/// [`drive`] behind a state link: each tick the controller answers the states that reach it
+/// in that tick; a row waits until its own state's fate is settled (answered, lost or
+/// discarded), then takes the law's output of its state ([`state_linked_row`]). Rows leave in
+/// tick order, as the stack's join releases them.
+fn drive_state_linked<const N: usize>(
+    scenario: &Scenario,
+    mut plant: PlantNode<N>,
+    mut controller: ControllerNode<N>,
+    mut push: impl FnMut(TraceRow<N>),
+) -> Result<Option<SafetyStop>, String> {
+    use std::collections::VecDeque;
+    let link = scenario.link.as_ref().expect("a state link");
+    let tail_ns = link.delay_ns() + shared_types::scenario::us_to_ns(40.0 * link.jitter_us);
+    let room = (tail_ns / ((scenario.dt * 1e9).round() as u64).max(1)) as usize + 8;
+    // Rows waiting for their state's diagnostics, and the diagnostics not yet matched (both in
+    // tick order).
+    let mut rows: VecDeque<TraceRow<N>> = VecDeque::with_capacity(room);
+    let mut answers: VecDeque<Diagnostics<N>> = VecDeque::with_capacity(room);
+    let mut last: Option<Diagnostics<N>> = None;
+    let mut release = |rows: &mut VecDeque<TraceRow<N>>, answers: &mut VecDeque<Diagnostics<N>>, before: u64| {
+        while let Some(row) = rows.front().filter(|r| r.tick < before).copied() {
+            rows.pop_front();
+            while answers.front().is_some_and(|d| d.tick < row.tick) {
+                answers.pop_front();
+            }
+            let found = answers.front().filter(|d| d.tick == row.tick).copied();
+            if found.is_some() {
+                answers.pop_front();
+            }
+            push(state_linked_row(row, found.as_ref(), &mut last));
+        }
+    };
+    let mut non_finite = None;
+    for k in 0..scenario.tick_count() {
+        plant.begin(k, 0, 0, false);
+        while let Some(state) = plant.next_delivery() {
+            if let Answer::Send { torque, diagnostics, .. } = controller.answer(&state, 0, || 0) {
+                if !torque.u.iter().all(|v| v.is_finite()) {
+                    non_finite.get_or_insert(state.tick);
+                }
+                plant.offer(&torque, 0);
+                answers.push_back(diagnostics);
+            }
+        }
+        let (rec, ended) = plant.finish(false);
+        rows.push_back(TraceRow::of_record(&rec, scenario.dt, scenario.law, false, false));
+        let stop = match (ended, non_finite) {
+            (_, Some(j)) => Some(SafetyStop { tick: k, reason: format!("non-finite torque at tick {j}") }),
+            (None | Some(Ended::Normally), None) => None,
+            (Some(Ended::NotFinite(k)), None) => {
+                Some(SafetyStop { tick: k + 1, reason: format!("plant state not finite after tick {k}") })
+            }
+            (Some(e @ Ended::SafeStop { at, .. }), None) => {
+                Some(SafetyStop { tick: at, reason: e.describe().unwrap_or_default() })
+            }
+        };
+        let last_tick = stop.is_some() || k + 1 == scenario.tick_count();
+        release(&mut rows, &mut answers, if last_tick { u64::MAX } else { plant.states_settled_before() });
+        if stop.is_some() {
+            return Ok(stop);
         }
     }
     Ok(None)

@@ -469,7 +469,7 @@ fn different_sample_types_are_refused() {
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("tsm-rt/StateSample/v0") && err.contains("tsm-rt/StateSample/v4/dof2"), "{err}");
+    assert!(err.contains("tsm-rt/StateSample/v0") && err.contains("tsm-rt/StateSample/v5/dof2"), "{err}");
     assert!(err.contains(&names.state), "{err}");
 }
 

@@ -304,7 +304,7 @@ fn a_seven_joint_plant_refuses_a_two_joint_python_layout() {
     let sup_err = format!("supervisor {}: {}", so.status, String::from_utf8_lossy(&so.stderr));
     assert_eq!(c.status.code(), Some(2), "{err}\n{sup_err}");
     assert!(err.contains("incompatible types"), "{err}\n{sup_err}");
-    assert!(err.contains("tsm-rt/StateSample/v4/dof7") && err.contains("tsm-rt/StateSample/v4/dof2"), "{err}");
+    assert!(err.contains("tsm-rt/StateSample/v5/dof7") && err.contains("tsm-rt/StateSample/v5/dof2"), "{err}");
     assert!(err.contains(&format!("tsm-rt/{name}/state")), "{err}");
 }
 

@@ -277,3 +277,48 @@ fn a_link_in_lockstep_is_bit_identical_to_simulate() {
     check(&o, "summarize a linked trace");
     assert_eq!(summary(&base.join("sim"))["link"], summary(&base.join("run"))["link"]);
 }
+
+/// The state path (`path = "state"`, `"both"`) in lockstep over IPC: the plant publishes the
+/// states as they reach the controller in virtual time and waits for each one's torque; the
+/// join takes each row's law output from its own state's diagnostics, which come ticks later.
+/// Every column simulate writes matches byte for byte, the law's internals and the NaN `u` of
+/// the rows whose state never reached the law included.
+#[test]
+fn a_state_link_in_lockstep_is_bit_identical_to_simulate() {
+    let f = root().join("scenarios/sweeps/thesis_bl.toml");
+    for path in ["state", "both"] {
+        let base = tmp(&format!("state-link-lockstep-{path}"));
+        let p = format!("link.path={path}");
+        let set = [
+            "law=ch4",
+            "link.delay_us=10000",
+            "link.jitter=uniform",
+            "link.jitter_us=15000",
+            "link.loss=0.1",
+            "link.seed=9",
+            &p,
+        ];
+        simulate(&f, &base.join("sim"), &set);
+        let mut extra = Vec::new();
+        for s in set {
+            extra.extend(["--set", s]);
+        }
+        let o = run_lockstep(&f, &base.join("run"), &stack_name("slink"), &extra);
+        check(&o, "run with a state link");
+        let (h_sim, sim) = trace(&base.join("sim"));
+        let (h_run, run) = trace(&base.join("run"));
+        assert_eq!(sim.len(), run.len(), "{path}");
+        let idx: Vec<usize> =
+            h_sim.iter().map(|c| h_run.iter().position(|x| x == c).unwrap_or_else(|| panic!("{c}"))).collect();
+        let nan_rows = sim.iter().filter(|r| r[7] == "NaN").count();
+        assert!(nan_rows > 10, "{path}: lost states leave rows without a law output ({nan_rows})");
+        for (k, (a, b)) in sim.iter().zip(&run).enumerate() {
+            let b: Vec<&String> = idx.iter().map(|&i| &b[i]).collect();
+            let a: Vec<&String> = a.iter().collect();
+            assert_eq!(a, b, "{path}: row {k}");
+        }
+        assert_eq!(summary(&base.join("sim"))["link"], summary(&base.join("run"))["link"], "{path}");
+        let s = summary(&base.join("run"));
+        assert_eq!(s["records_lost"], 0, "{path}: {s}");
+    }
+}

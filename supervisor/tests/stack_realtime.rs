@@ -306,14 +306,27 @@ fn sigint_stops_in_order() {
 ///   equal to `simulate`'s at the rows where the state matches exactly (tick 0).
 #[test]
 fn a_realtime_link_of_three_ticks_applies_torques_of_age_three_and_tracks_like_simulate() {
+    realtime_link_of_three_ticks("torque");
+}
+
+/// The same on the state path (sensor delay): controller-proc holds each state 3 ms before
+/// the law sees it, then answers at once; the plant's round trip runs from the applied
+/// torque's own state, so it includes the sensor delay.
+#[test]
+fn a_realtime_state_link_of_three_ticks_applies_torques_of_age_three_and_tracks_like_simulate() {
+    realtime_link_of_three_ticks("state");
+}
+
+fn realtime_link_of_three_ticks(path: &str) {
     let _g = serial();
-    let base = tmp("rt-link");
+    let base = tmp(&format!("rt-link-{path}"));
     let f = root().join("scenarios/sweeps/standard_bl_1khz.toml");
-    let set = ["link.delay_us=3000", "ticks=3000"];
+    let p = format!("link.path={path}");
+    let set = ["link.delay_us=3000", "ticks=3000", &p];
     simulate(&f, &base.join("sim"), &set);
     let name = stack_name("rtlink");
     let mut extra = vec!["--rate", "1000", "--set", "realtime.accept=newest"];
-    for s in ["link.delay_us=3000", "ticks=3000"] {
+    for s in set {
         extra.extend(["--set", s]);
     }
     let child = start_realtime("scenarios/sweeps/standard_bl_1khz.toml", &base.join("run"), &name, &extra);
@@ -357,4 +370,12 @@ fn a_realtime_link_of_three_ticks_applies_torques_of_age_three_and_tracks_like_s
     }
     let u1 = col("u1");
     assert_eq!(run[0][u1], sim[0][u1], "the law's output for the first state");
+    if path == "state" {
+        // A row whose state reached the law has its output. The last rows' states were still
+        // on their way at the end; elsewhere a state is passed over only when the controller
+        // woke late and found a newer one due as well (counted as discarded): at most 1 %.
+        let nan = run.iter().filter(|r| r[u1] == "NaN").count();
+        assert!((1..=30).contains(&nan), "{nan} rows without a law output");
+        assert_eq!(run.last().unwrap()[u1], "NaN", "the last state cannot have reached the law");
+    }
 }

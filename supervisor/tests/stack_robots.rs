@@ -157,5 +157,5 @@ fn a_two_joint_controller_and_a_seven_joint_plant_refuse_each_other() {
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("tsm-rt/StateSample/v4/dof7") && err.contains("tsm-rt/StateSample/v4/dof2"), "{err}");
+    assert!(err.contains("tsm-rt/StateSample/v5/dof7") && err.contains("tsm-rt/StateSample/v5/dof2"), "{err}");
 }

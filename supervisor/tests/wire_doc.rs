@@ -97,7 +97,7 @@ fn wire_json_covers_every_dof() {
     for dof in 1..=7 {
         let w = wire_json(dof);
         let torque = &w["types"][1];
-        assert_eq!(torque["type_name"], format!("tsm-rt/TorqueSample/v4/dof{dof}"));
+        assert_eq!(torque["type_name"], format!("tsm-rt/TorqueSample/v5/dof{dof}"));
         assert_eq!(torque["size"], 48 + 8 * dof as u64);
     }
     let o = supervisor().args(["wire", "--dof", "9"]).output().unwrap();

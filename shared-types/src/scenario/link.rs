@@ -1,5 +1,5 @@
-//! `[link]`: an emulated link on the torque path (delay, jitter, loss), for HIL latency
-//! testing. The semantics are the README's ("Latency margins"):
+//! `[link]`: an emulated link (delay, jitter, loss) on the torque path, the state path (sensor
+//! delay) or both, for HIL latency testing. The semantics are the README's ("Latency margins"):
 //!
 //! - the torque computed from the state of tick k arrives at `a_k = t_k + c_k + d_k`
 //!   (`c_k`, the compute time, is 0 in `simulate` and lockstep; `d_k` is `delay_us` plus a
@@ -37,6 +37,42 @@ impl JitterKind {
     }
 }
 
+/// Which samples go through the emulated link.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum LinkPath {
+    /// Controller → plant: the torque of tick k arrives at `t_k + c_k + d_k`.
+    #[default]
+    Torque,
+    /// Plant → controller (sensor delay): the state of tick k reaches the controller at
+    /// `t_k + d_k`, the controller answers it then, its torque arrives `c_k` later.
+    State,
+    /// Both, each with its own draws of the same `delay_us`, `jitter` and `loss` (the round
+    /// trip's constant part is twice `delay_us`).
+    Both,
+}
+
+impl LinkPath {
+    /// The name used in scenario files.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            LinkPath::Torque => "torque",
+            LinkPath::State => "state",
+            LinkPath::Both => "both",
+        }
+    }
+
+    /// Whether the states go through the link.
+    pub const fn states(self) -> bool {
+        matches!(self, LinkPath::State | LinkPath::Both)
+    }
+
+    /// Whether the torques go through the link.
+    pub const fn torques(self) -> bool {
+        matches!(self, LinkPath::Torque | LinkPath::Both)
+    }
+}
+
 /// `[link]`: present = the link is emulated (even with every value 0, so that a sweep's
 /// zero-delay case runs the same code as the others).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -50,13 +86,15 @@ pub struct LinkConfig {
     pub jitter: JitterKind,
     /// Seed of the jitter and loss generators.
     pub seed: u64,
-    /// Probability that a torque sample is lost, `[0, 1]`.
+    /// Probability that a sample is lost, `[0, 1]`.
     pub loss: f64,
+    /// `torque` (default), `state` or `both`.
+    pub path: LinkPath,
 }
 
 impl Default for LinkConfig {
     fn default() -> Self {
-        Self { delay_us: 0.0, jitter_us: 0.0, jitter: JitterKind::None, seed: 0, loss: 0.0 }
+        Self { delay_us: 0.0, jitter_us: 0.0, jitter: JitterKind::None, seed: 0, loss: 0.0, path: LinkPath::Torque }
     }
 }
 
@@ -69,6 +107,14 @@ impl LinkConfig {
     /// The constant delay, ns.
     pub fn delay_ns(&self) -> u64 {
         us_to_ns(self.delay_us)
+    }
+
+    /// The link of one path: the torque path keeps `seed`; with `path = "both"` the state
+    /// path draws from its own streams (`seed` mixed with a constant), so that the two paths'
+    /// delays and losses are independent.
+    pub fn for_states(&self) -> LinkConfig {
+        let seed = if self.path == LinkPath::Both { self.seed ^ 0x5157_a7e5_0f5e_75a7 } else { self.seed };
+        LinkConfig { seed, ..self.clone() }
     }
 
     /// Checks the values the types alone do not; returns the offending key and why.

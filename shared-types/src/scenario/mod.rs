@@ -22,7 +22,7 @@ mod arm;
 pub use arm::{ArmInfo, JointSetup};
 
 mod link;
-pub use link::{us_to_ns, JitterKind, LinkConfig};
+pub use link::{us_to_ns, JitterKind, LinkConfig, LinkPath};
 
 /// A number or an array of exactly `N` numbers (`eta = 10` or `eta = [10, 10, 10, 10, 10, 10, 10]`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -750,7 +750,7 @@ pub struct Scenario {
     pub switches: Vec<ScheduledSwitch>,
     /// `[record]`: what `run` and `simulate` record beside trace.csv.
     pub record: RecordConfig,
-    /// An emulated link on the torque path (absent: none).
+    /// An emulated link on the torque path, the state path or both (absent: none).
     pub link: Option<LinkConfig>,
     /// The arm the plant model describes: its DOF and joint limits (resolved on load; a URDF
     /// arm is read from its file).

@@ -145,7 +145,7 @@ pub fn write_row<W: Write, const N: usize>(w: &mut W, r: &TraceRow<N>) -> std::i
             Some(a) => write!(w, ",{a}")?,
             None => write!(w, ",-1")?,
         }
-        write!(w, ",{},{}", u8::from(l.lost), l.discarded)?;
+        write!(w, ",{},{}", l.lost, l.discarded)?;
     }
     Ok(())
 }
@@ -252,7 +252,7 @@ pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool, link: b
         Some(crate::simulate::LinkColumns {
             u_applied: vec(base)?,
             age: u32::try_from(age).ok(),
-            lost: f[base + N + 1] == "1",
+            lost: int(base + N + 1)? as u32,
             discarded: int(base + N + 2)? as u32,
         })
     } else {

@@ -120,8 +120,13 @@ impl<const N: usize> Supervisor<N> {
             rate_hz: scenario.rate_hz(),
             ..RunStats::default()
         };
+        let mut ingest = RecordIngest::new(scenario.dt, scenario.law, realtime);
+        if let Some(l) = scenario.link.as_ref().filter(|l| l.path.states()) {
+            // The state's diagnostics come after the state path's delay (and the jitter's tail).
+            ingest.join_mut().hold_for_state_link(l.delay_ns() + shared_types::scenario::us_to_ns(40.0 * l.jitter_us));
+        }
         Ok(Self {
-            ingest: RecordIngest::new(scenario.dt, scenario.law, realtime),
+            ingest,
             policy: FaultPolicy::new(&scenario, children.external_controller),
             control: ControlServer::new(),
             out: args.out.clone(),
