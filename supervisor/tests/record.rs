@@ -434,3 +434,28 @@ fn memory_of_a_60_s_run_is_that_of_a_6_s_run() {
     }
     assert!(rss[1] <= 1.1 * rss[0], "peak RssAnon {} KiB (60 s) against {} KiB (6 s)", rss[1], rss[0]);
 }
+
+/// Behind a state link (`path = "state"`, 2 ticks of sensor delay) the last rows' states never
+/// reached the law: trace.csv has `NaN` there, the recording `u_law` null (as under a
+/// fallback). The law was stepped on the same states in the same order, only later, so the
+/// open-loop replay is exactly zero on every row that has a law output, and the others are
+/// counted as the recording's fallbacks.
+#[test]
+fn replay_of_a_sensor_delayed_run_is_exactly_zero_where_the_law_answered() {
+    let _g = serial();
+    let dir = tmp("rec-state-link");
+    let file =
+        simulate_record("scenarios/thesis/fig4_38.toml", &dir.join("sim"), &["link.path=state", "link.delay_us=20000"]);
+    let o = replay(&file, &dir.join("replay"), &[]);
+    check(&o, "replay of a state-linked recording");
+    let r = replay_stats(&dir.join("replay"));
+    assert_eq!(r["first_differing_tick"], serde_json::Value::Null, "{r}");
+    assert_eq!(r["max_abs_diff"], serde_json::json!([0.0, 0.0]), "{r}");
+    let (h, rows) = trace(&dir.join("sim"));
+    let u1 = h.iter().position(|c| c == "u1").unwrap();
+    let nan = rows.iter().filter(|row| row[u1] == "NaN").count();
+    assert_eq!(nan, 2, "the last two states were on their way");
+    let diff = std::fs::read_to_string(dir.join("replay").join("replay_diff.csv")).unwrap();
+    let fallbacks = diff.lines().skip(1).filter(|l| l.ends_with(",1")).count();
+    assert_eq!(fallbacks, nan, "rows without a law output are not compared");
+}

@@ -191,11 +191,15 @@ impl<const N: usize> McapRecorder<N> {
         self.put(0, log, p_state, &state)?;
         let fallback = r.run.map_or(shared_types::ipc::FallbackCode::NONE, |x| x.fallback);
         let law = r.law.to_string();
+        // Behind a state link a row whose state never reached the law has no law output (NaN
+        // in trace.csv): `u` is then what acted and `u_law` null, as under a fallback.
+        let law_output = r.u.iter().all(|v| v.is_finite());
+        let u = if law_output { r.u } else { r.link.map_or(r.u, |l| l.u_applied) };
         let torque = TorqueMsg {
             tick: r.tick,
             law: law.clone(),
-            u: r.u.as_slice(),
-            u_law: (fallback == shared_types::ipc::FallbackCode::NONE).then_some(r.u.as_slice()),
+            u: u.as_slice(),
+            u_law: (fallback == shared_types::ipc::FallbackCode::NONE && law_output).then_some(r.u.as_slice()),
             fallback: fallback_name(fallback).to_string(),
             saturated: r.saturated,
         };
