@@ -105,3 +105,38 @@ fn node_ticks_through_a_link_allocate_nothing() {
         assert!(plant.link().unwrap().lost() > 0, "{name}");
     }
 }
+
+/// The same through a state link (`path = "state"`, `"both"`): the plant node's state queue is
+/// preallocated too; the controller answers each state as it is delivered.
+#[test]
+fn node_ticks_through_a_state_link_allocate_nothing() {
+    for (name, path) in [("thesis/fig3_26", "state"), ("standard/fig4_44", "both")] {
+        let set = [
+            "link.delay_us=2500".to_string(),
+            "link.jitter_us=800".into(),
+            "link.jitter=normal".into(),
+            "link.loss=0.05".into(),
+            format!("link.path={path}"),
+        ];
+        let path_file = tsm_tests::root().join("scenarios").join(format!("{name}.toml"));
+        let s = Scenario::load(&path_file, &set).unwrap();
+        let mut plant = plant_proc::PlantNode::<2>::new(&s).unwrap();
+        let mut controller = controller_proc::ControllerNode::<2>::new(&s, false, None).unwrap();
+        assert!(plant.emulates_state_link(), "{name}");
+        let mut answered = 0;
+        let allocations = count(|| {
+            for k in 0..600 {
+                plant.begin(k, 0, 0, false);
+                while let Some(state) = plant.next_delivery() {
+                    if let controller_proc::Answer::Send { torque, .. } = controller.answer(&state, 0, || 0) {
+                        plant.offer(&torque, 0);
+                        answered += 1;
+                    }
+                }
+                std::hint::black_box(plant.finish(false));
+            }
+        });
+        assert_eq!(allocations, 0, "{name} {path}");
+        assert!(answered > 400, "{name} {path}: {answered} states answered");
+    }
+}
