@@ -183,8 +183,11 @@ impl<const N: usize> ControllerNode<N> {
         }
     }
 
-    /// The answer to `state` received at `t_recv_ns`; `clock` reads the time around the law
-    /// step (its difference is `compute_ns`; `simulate` passes a clock that reads 0).
+    /// The answer to `state`, taken at `t_recv_ns`. `clock` is read once, after the law step:
+    /// that time is the torque's `t_torque_sent_ns` (the caller sends it at once), and
+    /// `compute_ns` is the span from `t_recv_ns` to it, so that a tick costs two clock reads on
+    /// the round trip's critical path (each read there costs 0.1–0.25 µs of round trip on the
+    /// 2-vCPU VM, docs/HOST_DISTURBANCES.md). `simulate` passes 0 and a clock that reads 0.
     /// Allocates nothing.
     #[inline]
     pub fn answer(&mut self, state: &StateSample<N>, t_recv_ns: u64, mut clock: impl FnMut() -> u64) -> Answer<N> {
@@ -213,9 +216,9 @@ impl<const N: usize> ControllerNode<N> {
         }
         let reference =
             ReferencePoint { qr: state.qr.into(), qdr: state.qdr.into(), qddr: state.qddr.into(), r: state.r.into() };
-        let t_compute = clock();
         let out = self.controller.step(state.tick, &state.q.into(), &state.qd.into(), &reference);
-        let compute_ns = clock().saturating_sub(t_compute);
+        let t_done = clock();
+        let compute_ns = t_done.saturating_sub(t_recv_ns);
         if drop_it {
             return Answer::Drop;
         }
@@ -226,7 +229,7 @@ impl<const N: usize> ControllerNode<N> {
             state_seq: state.seq,
             u: if nan { [f64::NAN; N] } else { out.u.into() },
             t_state_received_ns: t_recv_ns,
-            t_torque_sent_ns: 0,
+            t_torque_sent_ns: t_done,
             compute_ns,
             flags: 0,
             reserved: 0,

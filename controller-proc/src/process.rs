@@ -28,6 +28,7 @@ use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use shared_types::child::{core_for, LoopCounts, RunError};
 use shared_types::ipc::{self, Lifecycle, LifecycleEvent, StateSample, TorqueSample};
 use shared_types::link::{Link, Sent};
+use shared_types::preloan::Preloaned;
 use shared_types::rt::{now_ns, setup_realtime, RtSetup, WaitStrategy};
 use shared_types::scenario::{RunMode, Scenario};
 use shared_types::stack::{create_node, port_error, StackServices};
@@ -115,7 +116,10 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
         .create()
         .map_err(port_error("publisher", &names.diagnostics))?;
     let state_sub = services.state.subscriber_builder().create().map_err(port_error("subscriber", &names.state))?;
-    let torque_pub = services.torque.publisher_builder().create().map_err(port_error("publisher", &names.torque))?;
+    // The next torque sample is loaned ahead, off the round trip (shared_types::preloan).
+    let mut torque_pub = Preloaned::new(
+        services.torque.publisher_builder().create().map_err(port_error("publisher", &names.torque))?,
+    );
 
     let mut wait = WaitStrategy::new(rt.controller_wait);
     wait.spin_margin_ns = (rt.spin_margin_us * 1e3) as u64;
@@ -165,7 +169,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
             }
         }
         if let Some(l) = &mut link {
-            release_due(l, now_ns(), &torque_pub, &mut counts);
+            release_due(l, now_ns(), torque_pub.publisher(), &mut counts);
         }
         // Take the newest state; older ones are stale (the plant would refuse their torque).
         // Behind a state link every state enters the link's queue instead, and the newest one
@@ -216,8 +220,6 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
             wait.between_polls();
             continue;
         };
-        let t_recv = now_ns();
-        last_state_at = Some(t_recv);
         if state.tick == u64::MAX {
             break Ok("plant finished");
         }
@@ -232,6 +234,10 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
                 }
             }
         }
+        // Two clock reads per answer: here (the state taken, the law step's start) and after
+        // the step (its end, and the torque's send time). See `ControllerNode::answer`.
+        let t_recv = now_ns();
+        last_state_at = Some(t_recv);
         match cnode.answer(&state, t_recv, now_ns) {
             Answer::Kill => {
                 // SAFETY: raise(2) on ourselves; SIGKILL is the point (a crash, no clean-up).
@@ -259,26 +265,31 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
                     }
                 }
                 // A zero delay is due now.
-                release_due(l, now_ns(), &torque_pub, &mut counts);
+                release_due(l, now_ns(), torque_pub.publisher(), &mut counts);
                 if diag_pub.send_copy(diagnostics).is_err() {
                     counts.send_failures += 1;
                 }
             }
             Answer::Send { torque, mut diagnostics, twice, delay_ns } => {
                 diagnostics.link_discarded += std::mem::take(&mut states_discarded);
-                if delay_ns > 0 {
+                let torque = if delay_ns > 0 {
+                    // An injected delay: the torque leaves after it.
                     shared_types::rt::sleep_until_ns(now_ns() + delay_ns);
-                }
-                if torque_pub.send_copy(TorqueSample { t_torque_sent_ns: now_ns(), ..torque }).is_err() {
+                    TorqueSample { t_torque_sent_ns: now_ns(), ..torque }
+                } else {
+                    torque
+                };
+                if torque_pub.send(torque).is_err() {
                     counts.send_failures += 1;
                 }
-                if twice && torque_pub.send_copy(TorqueSample { t_torque_sent_ns: now_ns(), ..torque }).is_err() {
+                if twice && torque_pub.publisher().send_copy(torque).is_err() {
                     counts.send_failures += 1;
                 }
-                // After the torque, so that the round trip does not wait for it.
+                // After the torque, so that the round trip waits for neither.
                 if diag_pub.send_copy(diagnostics).is_err() {
                     counts.send_failures += 1;
                 }
+                torque_pub.reload();
             }
         }
         answered += 1;
@@ -298,7 +309,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
     if let (Some(l), Ok(_)) = (&mut link, &outcome) {
         while let Some(a) = l.next_arrival_before(last_ideal + period_ns) {
             wait.wait_until(a);
-            release_due(l, now_ns(), &torque_pub, &mut counts);
+            release_due(l, now_ns(), torque_pub.publisher(), &mut counts);
         }
     }
     let steady = allocations_steady.map_or(0, |a| alloc_count::allocations() - a);

@@ -35,6 +35,7 @@ use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use nalgebra::SVector;
 use shared_types::child::{core_for, LoopCounts, RunError};
 use shared_types::ipc::{self, Lifecycle, LifecycleEvent, PlantCmd, StateSample, TorqueSample};
+use shared_types::preloan::Preloaned;
 use shared_types::rt::{now_ns, setup_realtime, RtSetup, WaitStrategy};
 use shared_types::scenario::{RunMode, Scenario};
 use shared_types::stack::{create_node, port_error, Ipc, StackServices, RECORDS_NOTIFY_EVERY};
@@ -90,7 +91,9 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     let node = create_node(&args.name, "plant")?;
     let services = StackServices::<N>::open(&node, &args.name, Duration::from_secs_f64(args.start_timeout))?;
     let names = &services.names;
-    let state_pub = services.state.publisher_builder().create().map_err(port_error("publisher", &names.state))?;
+    // The next state sample is loaned ahead, off the round trip (shared_types::preloan).
+    let mut state_pub =
+        Preloaned::new(services.state.publisher_builder().create().map_err(port_error("publisher", &names.state))?);
     let torque_sub = services.torque.subscriber_builder().create().map_err(port_error("subscriber", &names.torque))?;
     let lockstep = rt.mode == RunMode::Lockstep;
     let record_pub = services.record.publisher_builder().backpressure_strategy(BackpressureStrategy::DiscardData);
@@ -277,7 +280,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
             let mut timed_out = false;
             while let Some(delivered) = pnode.next_delivery() {
                 let t_sent = now_ns();
-                if state_pub.send_copy(StateSample { t_sent_ns: t_sent, ..delivered }).is_err() {
+                if state_pub.send_and_reload(StateSample { t_sent_ns: t_sent, ..delivered }).is_err() {
                     counts.send_failures += 1;
                 }
                 if k >= 1 {
@@ -285,7 +288,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
                 }
                 let deadline = t_sent + lockstep_timeout_ns;
                 timed_out |=
-                    await_torque(&torque_sub, &state_pub, &mut pnode, deadline, true, false, &mut wait, &mut counts);
+                    await_torque(&torque_sub, state_pub.publisher(), &mut pnode, deadline, true, false, &mut wait, &mut counts);
             }
             let (rec, ended) = pnode.finish(timed_out);
             counts.ticks += 1;
@@ -308,7 +311,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
             continue;
         }
         let t_sent = now_ns();
-        if state_pub.send_copy(StateSample { t_sent_ns: t_sent, ..state }).is_err() {
+        if state_pub.send(StateSample { t_sent_ns: t_sent, ..state }).is_err() {
             counts.send_failures += 1;
         }
         pnode.sent(t_sent);
@@ -319,12 +322,14 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
         // Wait for the torque answering this tick, until the deadline.
         let deadline = if lockstep { t_sent + lockstep_timeout_ns } else { t_ideal + deadline_ns };
         let timed_out =
-            await_torque(&torque_sub, &state_pub, &mut pnode, deadline, lockstep, newest, &mut wait, &mut counts);
+            await_torque(&torque_sub, state_pub.publisher(), &mut pnode, deadline, lockstep, newest, &mut wait, &mut counts);
         let (rec, ended) = pnode.finish(lockstep && timed_out);
         counts.ticks += 1;
         if record_pub.send_copy(rec).is_err() {
             counts.send_failures += 1;
         }
+        // The next tick's state sample, loaned while nothing waits on this process.
+        state_pub.reload();
         // One notify (a syscall) per RECORDS_NOTIFY_EVERY ticks, a quarter of the record buffer:
         // rare enough to cost nothing per tick, often enough that the supervisor never sleeps
         // past a full buffer. Its drain interval does the rest.
@@ -341,7 +346,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     }
     let steady = alloc_count::allocations() - allocations_steady.max(allocations_at_start);
     // Let the controller stop even when the loop ended early.
-    if state_pub.send_copy(StateSample { tick: u64::MAX, flags: ipc::STATE_LAST, ..StateSample::default() }).is_err() {
+    if state_pub.publisher().send_copy(StateSample { tick: u64::MAX, flags: ipc::STATE_LAST, ..StateSample::default() }).is_err() {
         counts.send_failures += 1;
     }
     // The last record is out: wake the supervisor now rather than at its next interval.

@@ -17,6 +17,7 @@ pub mod ipc;
 pub mod law_id;
 pub mod link;
 pub mod numerics;
+pub mod preloan;
 pub mod reference;
 pub mod rt;
 pub mod scenario;

@@ -70,6 +70,9 @@ pub struct RunColumns {
     pub fallback: ipc::FallbackCode,
     /// Deadline miss.
     pub miss: ipc::MissCode,
+    /// The plant skipped the tick after a stall (`realtime.overrun = "skip"`; its record is
+    /// flagged `RECORD_SKIPPED`, its miss is `no-torque`): trace.csv's `miss` says `skipped`.
+    pub skipped: bool,
     /// Stale torques discarded at this tick.
     pub stale: u32,
     /// Duplicate torques discarded at this tick.
@@ -156,6 +159,7 @@ impl<const N: usize> TraceRow<N> {
             run: run.then(|| RunColumns {
                 fallback: r.fallback,
                 miss: r.miss,
+                skipped: r.flags & ipc::RECORD_SKIPPED != 0,
                 stale: r.stale,
                 duplicate: r.duplicate,
                 roundtrip_ns: if r.t_torque_received_ns != 0 {

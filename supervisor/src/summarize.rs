@@ -165,6 +165,7 @@ fn rebuild<const N: usize>(
     let mut fig = figures.then(|| FigureData::<N>::new(dt));
     let (mut rt, mut late, mut comp) = (new_histogram(), new_histogram(), new_histogram());
     let mut run = RunStats::default();
+    let mut stalls = crate::run::stalls::StallLog::new(dt);
     let mut prev: Option<shared_types::LawId> = None;
     let mut dropped = false;
     let mut line = Vec::with_capacity(1024);
@@ -209,6 +210,7 @@ fn rebuild<const N: usize>(
             run.misses_non_finite += u64::from(x.miss == MissCode::NON_FINITE);
             run.stale_torques += u64::from(x.stale);
             run.duplicate_torques += u64::from(x.duplicate);
+            stalls.row(row.tick, x.skipped, x.lateness_ns);
         }
         b.row(&row);
         if let Some(f) = &mut fig {
@@ -221,6 +223,10 @@ fn rebuild<const N: usize>(
         run.tick_jitter_ns = Percentiles::of(&late);
         run.compute_ns = Percentiles::of(&comp);
         run.ended_by = "unknown: summary rebuilt by `supervisor summarize` from trace.csv".into();
+        run.stall_count = stalls.count;
+        run.ticks_skipped = stalls.ticks_skipped;
+        run.ticks_caught_up = stalls.ticks_caught_up;
+        run.stalls = stalls.events;
         s.run = Some(run);
     }
     let draw: Option<Draw> = fig.map(|f| -> Draw {

@@ -1,4 +1,4 @@
-//! `supervisor bench --quick` as a user runs it: bench.json's shape (all five kinds, finite
+//! `supervisor bench --quick` as a user runs it: bench.json's shape (all six kinds, finite
 //! figures, ordered percentiles), the stack's comparisons with the paced pair recomputed from
 //! the same json, the interleaved blocks and stall events, the plots, `--find-max-rate`, and
 //! exit code 2 for bad arguments. The performance targets are reported by the bench,
@@ -75,7 +75,7 @@ fn check_stalls(c: &Value, blocks: u64, label: &str) {
 }
 
 #[test]
-fn quick_bench_writes_all_five_kinds_with_ordered_percentiles() {
+fn quick_bench_writes_all_six_kinds_with_ordered_percentiles() {
     let out = tmp("quick");
     let o = supervisor().current_dir(root()).args(["bench", "--quick", "--out"]).arg(&out).output().unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);
@@ -102,10 +102,14 @@ fn quick_bench_writes_all_five_kinds_with_ordered_percentiles() {
     let min_floor = m["ratio_floor_min_ns"].as_u64().unwrap();
     let resolution = m["clock_resolution_ns"].as_u64().unwrap();
     assert!(resolution >= 1 && min_floor >= 1000 && min_floor >= 20 * resolution, "{m}");
-    for kind in ["stack", "timer", "transport", "hardware", "pair"] {
+    for kind in ["stack", "timer", "transport", "hardware", "pair", "anchor"] {
         let of_kind: Vec<&Value> = cases.iter().filter(|c| c["kind"] == kind).collect();
-        // --quick: rates 1000 and 5000, waits spin and hybrid.
-        let expected = if matches!(kind, "stack" | "timer" | "pair") { 4 } else { 2 };
+        // --quick: rates 1000 and 5000, waits spin and hybrid; the anchor once per run.
+        let expected = match kind {
+            "stack" | "timer" | "pair" => 4,
+            "anchor" => 1,
+            _ => 2,
+        };
         assert_eq!(of_kind.len(), expected, "{kind} cases: {of_kind:?}");
         for c in of_kind {
             let label = format!("{kind} {} {}", c["rate_hz"], c["wait"]);
@@ -207,6 +211,16 @@ fn quick_bench_writes_all_five_kinds_with_ordered_percentiles() {
         }
     }
     assert_eq!(code, Some(0), "every case ran, so the exit code is 0\n{stderr}");
+    // The transport floor against the anchor (iceoryx2's own loop) of the same run.
+    let anchor = cases.iter().find(|c| c["kind"] == "anchor").unwrap();
+    assert_eq!(anchor["wait"], "spin");
+    let anchor_p50 = anchor["roundtrip_ns"]["p50"].as_f64().unwrap();
+    assert!(anchor_p50 > 0.0, "{anchor}");
+    for t in cases.iter().filter(|c| c["kind"] == "transport") {
+        let x = t["p50_vs_anchor"].as_f64().unwrap_or_else(|| panic!("no p50_vs_anchor: {t}"));
+        assert!(close(x, t["roundtrip_ns"]["p50"].as_f64().unwrap() / anchor_p50), "{t}");
+    }
+    assert!(stdout.contains("transport floor against the anchor"), "{stdout}");
 
     assert!(stdout.contains("p99.99") && stdout.contains("transport") && stdout.contains("hardware"), "{stdout}");
     assert!(stdout.contains("roundtrip / pair") && stdout.contains("misses / pair"), "{stdout}");

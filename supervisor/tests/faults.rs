@@ -536,8 +536,11 @@ fn a_plant_stall_is_skipped_or_caught_up() {
     let late = lateness(&rows, &header);
     let miss = header.iter().position(|h| h == "miss").unwrap();
     for (k, row) in rows.iter().enumerate().skip(50).take(skipped as usize) {
-        assert_eq!(row[miss], "no-torque", "skipped tick {k} is a miss with a row of its own");
+        assert_eq!(row[miss], "skipped", "skipped tick {k} is a miss with a row of its own, marked");
     }
+    let marked = rows.iter().filter(|r| r[miss] == "skipped").count() as u64;
+    assert_eq!(marked, sum, "trace.csv marks exactly the ticks summary.json counts as skipped");
+    summarize_gives_the_same_stalls(&out, &s);
     // The tick the plant resumed at is due at the wake-up: on time, as are the ones after it
     // (apart from any other stall the machine caused, each its own event).
     let resumed = 50 + skipped as usize;
@@ -552,13 +555,39 @@ fn a_plant_stall_is_skipped_or_caught_up() {
     check(&o, "run with a plant stall, catch-up");
     let (s, header, rows) = check_records(&out, &name);
     assert_eq!(s["overrun"], "catch-up");
-    assert_eq!((s["stall_count"].as_u64(), s["ticks_skipped"].as_u64()), (Some(0), Some(0)));
+    assert_eq!(s["ticks_skipped"].as_u64(), Some(0));
     let late = lateness(&rows, &header);
     // Ticks 50..=54 all run, back to back, each still more than a period behind.
     for (k, l) in late.iter().enumerate().take(55).skip(50) {
         assert!(*l > period_ns, "tick {k} late by {l} ns only");
     }
     assert!(late[50] >= 55_000_000, "the stall shows as the first late tick's lateness: {}", late[50]);
+    // Under catch-up the stall is an event too: its first tick, how late the plant woke, and
+    // the ticks run more than a period behind until the schedule was met again.
+    let stalls = s["stalls"].as_array().unwrap();
+    let ours: Vec<_> = stalls.iter().filter(|e| e["tick"] == 50).collect();
+    assert_eq!(ours.len(), 1, "the stall is one event: {stalls:?}");
+    assert_eq!(ours[0]["ticks_skipped"], 0);
+    assert_eq!(ours[0]["duration_ms"].as_f64().unwrap(), late[50] as f64 / 1e6);
+    let caught_up = late.iter().skip(50).take_while(|&&l| l > period_ns).count() as u64;
+    assert!(caught_up >= 5, "{caught_up}");
+    assert_eq!(ours[0]["ticks_caught_up"].as_u64(), Some(caught_up), "{stalls:?}");
+    let all_late = late.iter().filter(|&&l| l > period_ns).count() as u64;
+    assert_eq!(s["ticks_caught_up"].as_u64(), Some(all_late));
+    assert_eq!(s["stall_count"].as_u64().unwrap(), stalls.len() as u64);
+    summarize_gives_the_same_stalls(&out, &s);
+}
+
+/// `supervisor summarize` rebuilds the stalls from trace.csv (its `miss` = `skipped` and its
+/// `lateness_ns`) as the run counted them from the records.
+fn summarize_gives_the_same_stalls(out: &std::path::Path, s: &serde_json::Value) {
+    let o = supervisor().args(["summarize", "--no-figures"]).arg(out).output().unwrap();
+    check(&o, "summarize");
+    let again: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    for key in ["stalls", "stall_count", "ticks_skipped", "ticks_caught_up"] {
+        assert_eq!(again[key], s[key], "{key}");
+    }
 }
 
 /// Fields of /proc/PID/stat after the command name: (ppid, nice, policy).

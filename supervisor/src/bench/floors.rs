@@ -26,6 +26,7 @@ use std::time::Duration;
 use hdrhistogram::Histogram;
 use iceoryx2::prelude::ServiceName;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+use shared_types::preloan::Preloaned;
 use shared_types::ipc::{StateSample, TorqueSample, STATE_LAST};
 use shared_types::rt::{now_ns, setup_realtime, WaitKind, WaitStrategy};
 use shared_types::stack::{create_node, Ipc};
@@ -405,7 +406,9 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
     let result = on_plant_thread(cfg, || -> Result<PingPong, String> {
         let node = create_node(&channel, "ping").map_err(|e| e.to_string())?;
         let (state, torque) = transport_services::<N>(&node, &channel, true)?;
-        let publisher = state.publisher_builder().create().map_err(|e| format!("ping publisher: {e:?}"))?;
+        // As the plant: the next ping loaned ahead (shared_types::preloan).
+        let mut publisher =
+            Preloaned::new(state.publisher_builder().create().map_err(|e| format!("ping publisher: {e:?}"))?);
         let subscriber = torque.subscriber_builder().create().map_err(|e| format!("pong subscriber: {e:?}"))?;
         let peer = &mut peer;
 
@@ -416,6 +419,7 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
         'handshake: loop {
             seq += 1;
             publisher
+                .publisher()
                 .send_copy(StateSample { seq, t_sent_ns: now_ns(), ..StateSample::<N>::default() })
                 .map_err(|e| format!("send ping: {e:?}"))?;
             std::thread::sleep(Duration::from_millis(1));
@@ -432,10 +436,10 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
             }
         }
 
-        let round_trip = |seq: u64| -> Result<(u64, u64), String> {
+        let mut round_trip = |seq: u64| -> Result<(u64, u64), String> {
             let t_sent = now_ns();
             publisher
-                .send_copy(StateSample {
+                .send(StateSample {
                     tick: seq,
                     seq,
                     t_ideal_ns: t_sent,
@@ -443,6 +447,9 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
                     ..StateSample::<N>::default()
                 })
                 .map_err(|e| format!("send ping: {e:?}"))?;
+            // The next ping's loan, while the peer answers (iceoryx2's benchmark loans before
+            // it waits).
+            publisher.reload();
             let mut polls = 0u64;
             loop {
                 match subscriber.receive() {
@@ -477,7 +484,9 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
             measured += 1;
             now = t_received;
         }
+        drop(round_trip);
         publisher
+            .publisher()
             .send_copy(StateSample { flags: STATE_LAST, ..StateSample::<N>::default() })
             .map_err(|e| format!("send stop: {e:?}"))?;
         Ok(PingPong { roundtrip: Percentiles::of(&h), count: measured })
@@ -504,7 +513,9 @@ fn transport_peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> 
         }
     };
     let subscriber = state.subscriber_builder().create().map_err(|e| format!("ping subscriber: {e:?}"))?;
-    let publisher = torque.publisher_builder().create().map_err(|e| format!("pong publisher: {e:?}"))?;
+    // As controller-proc: the next pong loaned ahead, two clock reads per answer.
+    let mut publisher =
+        Preloaned::new(torque.publisher_builder().create().map_err(|e| format!("pong publisher: {e:?}"))?);
     let idle_limit_ns = (args.idle_timeout * 1e9) as u64;
     let mut idle = IdleWatch::new();
     loop {
@@ -518,7 +529,7 @@ fn transport_peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> 
                 }
                 idle.reset();
                 publisher
-                    .send_copy(TorqueSample {
+                    .send_and_reload(TorqueSample {
                         tick: ping.tick,
                         state_seq: ping.seq,
                         t_state_received_ns: t_received,

@@ -18,6 +18,7 @@
 //! to stdout. Exit codes: 0 every case measured, 1 some case failed (its `error` says why),
 //! 2 bad usage or bad input.
 
+pub mod anchor;
 pub mod floors;
 pub mod knee;
 pub mod machine;
@@ -415,6 +416,8 @@ fn execute(plan: &Plan) -> Result<(BenchReport, bool), BenchError> {
 
     let configured_deadline = plan.scenario.realtime.deadline_us;
     let mut cases = Vec::new();
+    // The anchor (iceoryx2's own loop) busy-polls whatever the wait strategy: once per run.
+    cases.push(measure("anchor: iceoryx2's benchmark loop", || anchor::anchor(&plan.floors, plan.amount)));
     for &wait in &plan.waits {
         let f = &plan.floors;
         cases.push(measure(&format!("hardware ping-pong, {wait}"), || floors::hardware(f, wait, plan.amount)));

@@ -16,6 +16,7 @@
 use std::time::Duration;
 
 use hdrhistogram::Histogram;
+use shared_types::preloan::Preloaned;
 use shared_types::ipc::{StateSample, TorqueSample, STATE_LAST};
 use shared_types::rt::{now_ns, WaitKind, WaitStrategy};
 use shared_types::stack::create_node;
@@ -85,7 +86,9 @@ fn block_n<const N: usize>(
     let result = on_plant_thread(cfg, || -> Result<Measured, String> {
         let node = create_node(&channel, "ping").map_err(|e| e.to_string())?;
         let (state, torque) = transport_services::<N>(&node, &channel, true)?;
-        let publisher = state.publisher_builder().create().map_err(|e| format!("ping publisher: {e:?}"))?;
+        // As the plant: the next state sample loaned ahead (shared_types::preloan).
+        let mut publisher =
+            Preloaned::new(state.publisher_builder().create().map_err(|e| format!("ping publisher: {e:?}"))?);
         let subscriber = torque.subscriber_builder().create().map_err(|e| format!("pong subscriber: {e:?}"))?;
         let peer = &mut peer;
 
@@ -97,6 +100,7 @@ fn block_n<const N: usize>(
         while warm < WARMUP_ROUND_TRIPS {
             seq += 1;
             publisher
+                .publisher()
                 .send_copy(StateSample { seq, t_sent_ns: now_ns(), ..StateSample::<N>::default() })
                 .map_err(|e| format!("send state: {e:?}"))?;
             let sent = now_ns();
@@ -136,7 +140,7 @@ fn block_n<const N: usize>(
             seq += 1;
             let t_sent = now_ns();
             publisher
-                .send_copy(StateSample {
+                .send(StateSample {
                     tick: k,
                     seq,
                     t_ideal_ns: due,
@@ -169,8 +173,10 @@ fn block_n<const N: usize>(
                 }
                 None => misses += 1,
             }
+            publisher.reload();
         }
         publisher
+            .publisher()
             .send_copy(StateSample { flags: STATE_LAST, ..StateSample::<N>::default() })
             .map_err(|e| format!("send stop: {e:?}"))?;
         if let Some(e) = peer.exited() {
@@ -213,7 +219,9 @@ fn peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> Result<(),
         }
     };
     let subscriber = state.subscriber_builder().create().map_err(|e| format!("state subscriber: {e:?}"))?;
-    let publisher = torque.publisher_builder().create().map_err(|e| format!("torque publisher: {e:?}"))?;
+    // As controller-proc: the next torque sample loaned ahead, two clock reads per answer.
+    let mut publisher =
+        Preloaned::new(torque.publisher_builder().create().map_err(|e| format!("torque publisher: {e:?}"))?);
     let period = args.period_ns.unwrap_or(0);
     let naps = strategy.kind != WaitKind::Spin && period > 0;
     let idle_limit_ns = (args.idle_timeout * 1e9) as u64;
@@ -246,7 +254,7 @@ fn peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> Result<(),
         }
         idle.reset();
         publisher
-            .send_copy(TorqueSample {
+            .send_and_reload(TorqueSample {
                 tick: state.tick,
                 state_seq: state.seq,
                 t_state_received_ns: t_received,

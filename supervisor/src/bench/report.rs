@@ -21,6 +21,9 @@ pub enum CaseKind {
     /// The miss floor: two processes on the stack's schedule, cores, scheduling and wait
     /// strategy exchanging the stack's samples each tick, with no law, records or supervisor.
     Pair,
+    /// Floor 4, the anchor: iceoryx2's own publish-subscribe benchmark loop, ported (two
+    /// threads, samples loaned ahead, one clock pair per batch; `bench::anchor`).
+    Anchor,
 }
 
 impl CaseKind {
@@ -32,6 +35,7 @@ impl CaseKind {
             CaseKind::Transport => "transport",
             CaseKind::Hardware => "hardware",
             CaseKind::Pair => "pair",
+            CaseKind::Anchor => "anchor",
         }
     }
 }
@@ -229,6 +233,10 @@ pub struct Case {
     /// Stack against its floors (stack cases).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ratios: Option<Ratios>,
+    /// Transport floor against the anchor (iceoryx2's own benchmark loop, kind `anchor`) of
+    /// the same run: p50 / the anchor's p50 (transport cases; the goal is ≤ 1.2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub p50_vs_anchor: Option<f64>,
     /// The targets (stack cases).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub targets: Option<Targets>,
@@ -275,6 +283,7 @@ impl Case {
             stalls_dropped: 0,
             blocks: Vec::new(),
             ratios: None,
+            p50_vs_anchor: None,
             targets: None,
             supervisor_cpu_s: None,
             supervisor_cpu_per_s: None,
@@ -410,6 +419,13 @@ fn find(cases: &[Case], kind: CaseKind, rate: Option<u32>, wait: WaitKind) -> Op
 /// Fills in `ratios` and `targets` of every stack case from the floors measured beside it;
 /// floors below `min_floor_ns` get the excess in µs instead of a ratio.
 pub fn add_ratios(cases: &mut [Case], min_floor_ns: u64) {
+    let anchor = cases.iter().find(|c| c.kind == CaseKind::Anchor && c.error.is_none()).and_then(|c| c.roundtrip_ns);
+    for c in cases.iter_mut().filter(|c| c.kind == CaseKind::Transport) {
+        c.p50_vs_anchor = match (c.roundtrip_ns, anchor) {
+            (Some(t), Some(a)) if a.p50 > 0 => Some(t.p50 as f64 / a.p50 as f64),
+            _ => None,
+        };
+    }
     let mut filled = Vec::new();
     for (i, c) in cases.iter().enumerate() {
         if c.kind != CaseKind::Stack || c.error.is_some() {
@@ -566,6 +582,18 @@ pub fn table(report: &BenchReport) -> String {
                 v[4],
                 v[5]
             );
+        }
+    }
+    let against_anchor: Vec<&Case> = report.cases.iter().filter(|c| c.p50_vs_anchor.is_some()).collect();
+    if !against_anchor.is_empty() {
+        let _ = writeln!(out);
+        let _ = writeln!(
+            out,
+            "transport floor against the anchor (iceoryx2's own benchmark loop, batch means), p50; goal ≤ 1.2×"
+        );
+        for c in against_anchor {
+            let x = c.p50_vs_anchor.unwrap_or(f64::NAN);
+            let _ = writeln!(out, "  {:<24} {x:>6.2}×   {}", c.label(), if x <= 1.2 { "yes" } else { "NO" });
         }
     }
     let watched: Vec<&Case> = report.cases.iter().filter(|c| c.supervisor_cpu_per_s.is_some()).collect();

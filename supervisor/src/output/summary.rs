@@ -183,13 +183,17 @@ pub struct RunStats {
     pub supervisor_sched: Option<crate::run::sched::SupervisorSched>,
     /// `realtime.overrun`: `skip` or `catch-up`.
     pub overrun: String,
-    /// The plant's stalls that skipped ticks (`overrun = "skip"`): the first
+    /// The plant's stalls (it woke more than a period late): the ticks skipped under
+    /// `overrun = "skip"` or caught up under `catch-up`; the first
     /// [`STALLS_KEPT`](crate::run::stalls::STALLS_KEPT), one event per stall.
     pub stalls: Vec<crate::run::stalls::StallEvent>,
     /// All stall events.
     pub stall_count: u64,
     /// All ticks skipped (each also a deadline miss).
     pub ticks_skipped: u64,
+    /// All ticks run more than a period behind their due time while catching up after a stall
+    /// (`catch-up`).
+    pub ticks_caught_up: u64,
 }
 
 /// Final adaptive estimates of both laws.

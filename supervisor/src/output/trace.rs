@@ -5,11 +5,13 @@
 //! velocities), `s1..sN` (sliding variable of the active law),
 //! `k1..k7` and `b0..b2` (both laws' estimates after the tick's adaptation), `branch`
 //! (`first-tick`, `otherwise`, `switching`, `boundary-layer`) and `saturated` (0/1).
-//! Numbers are printed with Rust's `{}` for f64, which round-trips. `law`, `s`, the estimates,
+//! Numbers are printed with the fewest digits that round-trip an f64 (zmij's shortest
+//! representation: `0.01`, `1.0`, `1e-7`, `NaN`; every value parses back to the same bits). `law`, `s`, the estimates,
 //! `branch` and `saturated` come from the controller's diagnostics service; for a controller
 //! that publishes none (a foreign one) they are empty. `supervisor run` adds
 //! `fallback` (`none`, `hold`, `zero`, `damping`: what the plant applied when no valid torque
-//! came in time), `miss` (`none`, `no-torque`, `non-finite`), `stale`, `duplicate` (torques
+//! came in time), `miss` (`none`, `no-torque`, `non-finite`, or `skipped`: a tick the plant
+//! skipped after a stall under `realtime.overrun = "skip"`, a miss with no torque), `stale`, `duplicate` (torques
 //! discarded at the tick), `roundtrip_ns`, `lateness_ns`, `compute_ns`. A scenario with a
 //! `[link]` adds `ua1..uaN` (the torque in effect at the tick's start; `u1..uN` stay the law's
 //! output computed from the row's state), `age` (ticks since the state of the newest torque
@@ -91,61 +93,92 @@ pub fn miss_name(code: MissCode) -> &'static str {
     }
 }
 
+/// The `miss` column of a row: the miss code's name, or `skipped` for a tick the plant skipped
+/// after a stall.
+pub fn miss_label(x: &crate::simulate::RunColumns) -> &'static str {
+    if x.skipped {
+        "skipped"
+    } else {
+        miss_name(x.miss)
+    }
+}
+
+/// Writes `,` and `x` with the fewest digits that round-trip (zmij: `NaN`, `inf`, `-inf` as
+/// std prints them; an exponent beyond ±16 or below 1e-5, e.g. `1e-7`, `1.5e+16`; integral
+/// values with `.0`). Four to five times cheaper than `{}` through `fmt` (measured in
+/// `benches/benches/trace.rs`), which was three quarters of the supervisor's CPU time at 10 kHz.
+#[inline]
+fn put_f64<W: Write>(w: &mut W, x: f64) -> std::io::Result<()> {
+    let mut b = zmij::Buffer::new();
+    w.write_all(b",")?;
+    w.write_all(b.format(x).as_bytes())
+}
+
+/// Writes `,` and the integer `x`.
+#[inline]
+fn put_int<W: Write>(w: &mut W, x: impl itoa::Integer) -> std::io::Result<()> {
+    let mut b = itoa::Buffer::new();
+    w.write_all(b",")?;
+    w.write_all(b.format(x).as_bytes())
+}
+
+/// Writes `,` and `text`.
+#[inline]
+fn put_str<W: Write>(w: &mut W, text: &str) -> std::io::Result<()> {
+    w.write_all(b",")?;
+    w.write_all(text.as_bytes())
+}
+
 /// Writes one row (without newline).
 pub fn write_row<W: Write, const N: usize>(w: &mut W, r: &TraceRow<N>) -> std::io::Result<()> {
-    write!(w, "{}", r.t)?;
+    let mut b = zmij::Buffer::new();
+    w.write_all(b.format(r.t).as_bytes())?;
     for v in [&r.qr, &r.x.q, &r.e, &r.u] {
-        for x in v.iter() {
-            write!(w, ",{x}")?;
+        for &x in v.iter() {
+            put_f64(w, x)?;
         }
+    }
+    put_str(w, if r.diagnostics { r.law.as_str() } else { "" })?;
+    for &x in r.x.qd.iter() {
+        put_f64(w, x)?;
     }
     if r.diagnostics {
-        write!(w, ",{}", r.law)?;
-    } else {
-        write!(w, ",")?;
-    }
-    for x in r.x.qd.iter() {
-        write!(w, ",{x}")?;
-    }
-    if r.diagnostics {
-        for x in r.s.iter() {
-            write!(w, ",{x}")?;
+        for &x in r.s.iter() {
+            put_f64(w, x)?;
         }
-        for k in &r.estimates.k_hat {
-            write!(w, ",{k}")?;
+        for &k in &r.estimates.k_hat {
+            put_f64(w, k)?;
         }
-        for b in &r.estimates.b_hat {
-            write!(w, ",{b}")?;
+        for &b in &r.estimates.b_hat {
+            put_f64(w, b)?;
         }
-        write!(w, ",{},{}", branch_name(r.branch), u8::from(r.saturated))?;
+        put_str(w, branch_name(r.branch))?;
+        put_int(w, u8::from(r.saturated))?;
     } else {
         // A controller without diagnostics: law, s, estimates, branch and saturated unknown.
         for _ in 0..N + 7 + 3 + 2 {
-            write!(w, ",")?;
+            w.write_all(b",")?;
         }
     }
     if let Some(x) = &r.run {
-        write!(
-            w,
-            ",{},{},{},{},{},{},{}",
-            fallback_name(x.fallback),
-            miss_name(x.miss),
-            x.stale,
-            x.duplicate,
-            x.roundtrip_ns,
-            x.lateness_ns,
-            x.compute_ns
-        )?;
+        put_str(w, fallback_name(x.fallback))?;
+        put_str(w, miss_label(x))?;
+        put_int(w, x.stale)?;
+        put_int(w, x.duplicate)?;
+        put_int(w, x.roundtrip_ns)?;
+        put_int(w, x.lateness_ns)?;
+        put_int(w, x.compute_ns)?;
     }
     if let Some(l) = &r.link {
-        for x in l.u_applied.iter() {
-            write!(w, ",{x}")?;
+        for &x in l.u_applied.iter() {
+            put_f64(w, x)?;
         }
         match l.age {
-            Some(a) => write!(w, ",{a}")?,
-            None => write!(w, ",-1")?,
+            Some(a) => put_int(w, a)?,
+            None => w.write_all(b",-1")?,
         }
-        write!(w, ",{},{}", l.lost, l.discarded)?;
+        put_int(w, l.lost)?;
+        put_int(w, l.discarded)?;
     }
     Ok(())
 }
@@ -229,15 +262,17 @@ pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool, link: b
             "damping" => FallbackCode::DAMPING,
             o => return Err(format!("field {}: unknown fallback `{o}`", at + 1)),
         };
-        let miss = match f[at + 1] {
-            "none" => MissCode::NONE,
-            "no-torque" => MissCode::NO_TORQUE,
-            "non-finite" => MissCode::NON_FINITE,
+        let (miss, skipped) = match f[at + 1] {
+            "none" => (MissCode::NONE, false),
+            "no-torque" => (MissCode::NO_TORQUE, false),
+            "non-finite" => (MissCode::NON_FINITE, false),
+            "skipped" => (MissCode::NO_TORQUE, true),
             o => return Err(format!("field {}: unknown miss `{o}`", at + 2)),
         };
         Some(crate::simulate::RunColumns {
             fallback,
             miss,
+            skipped,
             stale: int(at + 2)? as u32,
             duplicate: int(at + 3)? as u32,
             roundtrip_ns: int(at + 4)?,

@@ -14,7 +14,7 @@ use shared_types::scenario::Scenario;
 use super::{
     log_time, schemas, DiagnosticsMsg, EventMsg, StateMsg, TimingMsg, TorqueMsg, METADATA_NAME, SCENARIO_ATTACHMENT,
 };
-use crate::output::trace::{branch_name, fallback_name, miss_name};
+use crate::output::trace::{branch_name, fallback_name, miss_label};
 use crate::simulate::TraceRow;
 
 /// Why a recording could not be written.
@@ -219,7 +219,7 @@ impl<const N: usize> McapRecorder<N> {
                 roundtrip_ns: x.roundtrip_ns,
                 compute_ns: x.compute_ns,
                 lateness_ns: x.lateness_ns,
-                miss: miss_name(x.miss).to_string(),
+                miss: miss_label(x).to_string(),
                 stale: x.stale,
                 duplicate: x.duplicate,
             };
@@ -229,7 +229,7 @@ impl<const N: usize> McapRecorder<N> {
                     tick: r.tick,
                     t: r.t,
                     kind: "miss".into(),
-                    detail: format!("{} (fallback {})", miss_name(x.miss), fallback_name(x.fallback)),
+                    detail: format!("{} (fallback {})", miss_label(x), fallback_name(x.fallback)),
                     from: None,
                     to: None,
                 })?;

@@ -514,6 +514,7 @@ impl<const N: usize> Supervisor<N> {
         let stalls = std::mem::take(&mut self.ingest.stalls);
         run.stall_count = stalls.count;
         run.ticks_skipped = stalls.ticks_skipped;
+        run.ticks_caught_up = stalls.ticks_caught_up;
         run.stalls = stalls.events;
         let hist = &self.ingest.hist;
         run.latency_ns = Percentiles::of(&hist.roundtrip);
