@@ -117,9 +117,8 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
         .map_err(port_error("publisher", &names.diagnostics))?;
     let state_sub = services.state.subscriber_builder().create().map_err(port_error("subscriber", &names.state))?;
     // The next torque sample is loaned ahead, off the round trip (shared_types::preloan).
-    let mut torque_pub = Preloaned::new(
-        services.torque.publisher_builder().create().map_err(port_error("publisher", &names.torque))?,
-    );
+    let mut torque_pub =
+        Preloaned::new(services.torque.publisher_builder().create().map_err(port_error("publisher", &names.torque))?);
 
     let mut wait = WaitStrategy::new(rt.controller_wait);
     wait.spin_margin_ns = (rt.spin_margin_us * 1e3) as u64;

@@ -287,8 +287,16 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
                     sends_steady += 1;
                 }
                 let deadline = t_sent + lockstep_timeout_ns;
-                timed_out |=
-                    await_torque(&torque_sub, state_pub.publisher(), &mut pnode, deadline, true, false, &mut wait, &mut counts);
+                timed_out |= await_torque(
+                    &torque_sub,
+                    state_pub.publisher(),
+                    &mut pnode,
+                    deadline,
+                    true,
+                    false,
+                    &mut wait,
+                    &mut counts,
+                );
             }
             let (rec, ended) = pnode.finish(timed_out);
             counts.ticks += 1;
@@ -321,8 +329,16 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
 
         // Wait for the torque answering this tick, until the deadline.
         let deadline = if lockstep { t_sent + lockstep_timeout_ns } else { t_ideal + deadline_ns };
-        let timed_out =
-            await_torque(&torque_sub, state_pub.publisher(), &mut pnode, deadline, lockstep, newest, &mut wait, &mut counts);
+        let timed_out = await_torque(
+            &torque_sub,
+            state_pub.publisher(),
+            &mut pnode,
+            deadline,
+            lockstep,
+            newest,
+            &mut wait,
+            &mut counts,
+        );
         let (rec, ended) = pnode.finish(lockstep && timed_out);
         counts.ticks += 1;
         if record_pub.send_copy(rec).is_err() {
@@ -346,7 +362,11 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     }
     let steady = alloc_count::allocations() - allocations_steady.max(allocations_at_start);
     // Let the controller stop even when the loop ended early.
-    if state_pub.publisher().send_copy(StateSample { tick: u64::MAX, flags: ipc::STATE_LAST, ..StateSample::default() }).is_err() {
+    if state_pub
+        .publisher()
+        .send_copy(StateSample { tick: u64::MAX, flags: ipc::STATE_LAST, ..StateSample::default() })
+        .is_err()
+    {
         counts.send_failures += 1;
     }
     // The last record is out: wake the supervisor now rather than at its next interval.

@@ -108,6 +108,16 @@ mod tests {
         }
         p.publisher().send_copy(TorqueSample { tick: 99, ..TorqueSample::default() }).unwrap();
         let got: Vec<(u64, [f64; 2])> = std::iter::from_fn(|| sub.receive().unwrap().map(|s| (s.tick, s.u))).collect();
-        assert_eq!(got, vec![(0, [0.0, -0.0]), (1, [1.0, -1.0]), (2, [2.0, -2.0]), (3, [3.0, -3.0]), (4, [4.0, -4.0]), (99, [0.0, 0.0])]);
+        assert_eq!(
+            got,
+            vec![
+                (0, [0.0, -0.0]),
+                (1, [1.0, -1.0]),
+                (2, [2.0, -2.0]),
+                (3, [3.0, -3.0]),
+                (4, [4.0, -4.0]),
+                (99, [0.0, 0.0])
+            ]
+        );
     }
 }

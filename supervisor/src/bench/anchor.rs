@@ -47,32 +47,31 @@ fn service_name(s: &str) -> Result<ServiceName, String> {
     ServiceName::new(s).map_err(|e| format!("service name `{s}`: {e:?}"))
 }
 
+/// A service with upstream's settings: one publisher and subscriber, buffer 1, safe overflow,
+/// no history.
+fn upstream_service<T: core::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static>(
+    node: &iceoryx2::node::Node<shared_types::stack::Ipc>,
+    name: &str,
+) -> Result<shared_types::stack::PubSub<T>, String> {
+    node.service_builder(&service_name(name)?)
+        .publish_subscribe::<T>()
+        .max_publishers(1)
+        .max_subscribers(1)
+        .history_size(0)
+        .subscriber_max_buffer_size(1)
+        .enable_safe_overflow(true)
+        .create()
+        .map_err(|e| format!("create service {name}: {e:?}"))
+}
+
 fn anchor_n<const N: usize>(cfg: &FloorConfig, amount: Amount) -> Case {
     let channel = unique_name();
     let mut case = Case::new(CaseKind::Anchor, None, WaitKind::Spin);
     case.sample_bytes = Some([size_of::<StateSample<N>>(), size_of::<TorqueSample<N>>()]);
     let run = || -> Result<(Percentiles, u64, RtFacts, RtFacts), String> {
         let node = create_node(&channel, "anchor").map_err(|e| e.to_string())?;
-        let a2b = node
-            .service_builder(&service_name(&format!("tsm-rt/{channel}/a2b"))?)
-            .publish_subscribe::<StateSample<N>>()
-            .max_publishers(1)
-            .max_subscribers(1)
-            .history_size(0)
-            .subscriber_max_buffer_size(1)
-            .enable_safe_overflow(true)
-            .create()
-            .map_err(|e| format!("create service a2b: {e:?}"))?;
-        let b2a = node
-            .service_builder(&service_name(&format!("tsm-rt/{channel}/b2a"))?)
-            .publish_subscribe::<TorqueSample<N>>()
-            .max_publishers(1)
-            .max_subscribers(1)
-            .history_size(0)
-            .subscriber_max_buffer_size(1)
-            .enable_safe_overflow(true)
-            .create()
-            .map_err(|e| format!("create service b2a: {e:?}"))?;
+        let a2b = upstream_service::<StateSample<N>>(&node, &format!("tsm-rt/{channel}/a2b"))?;
+        let b2a = upstream_service::<TorqueSample<N>>(&node, &format!("tsm-rt/{channel}/b2a"))?;
         // Each thread makes its own ports (iceoryx2's ipc ports stay on their thread); both
         // sides' ports exist before either sends (upstream's start-up barrier).
         let gone = AtomicBool::new(false);
@@ -81,11 +80,10 @@ fn anchor_n<const N: usize>(cfg: &FloorConfig, amount: Amount) -> Case {
             let pong = s.spawn(|| -> Result<RtFacts, String> {
                 let setup = setup_realtime(cfg.controller_core, cfg.fifo_priority, false);
                 let facts = RtFacts::from(setup);
-                let ports = b2a
-                    .publisher_builder()
-                    .create()
-                    .map_err(|e| format!("b2a publisher: {e:?}"))
-                    .and_then(|p| Ok((p, a2b.subscriber_builder().create().map_err(|e| format!("a2b subscriber: {e:?}"))?)));
+                let ports =
+                    b2a.publisher_builder().create().map_err(|e| format!("b2a publisher: {e:?}")).and_then(|p| {
+                        Ok((p, a2b.subscriber_builder().create().map_err(|e| format!("a2b subscriber: {e:?}"))?))
+                    });
                 ready.wait();
                 let (pong_pub, pong_sub) = ports?;
                 loop {
@@ -107,11 +105,10 @@ fn anchor_n<const N: usize>(cfg: &FloorConfig, amount: Amount) -> Case {
                 }
             });
             let measured = on_plant_thread(cfg, || -> Result<(Percentiles, u64), String> {
-                let ports = a2b
-                    .publisher_builder()
-                    .create()
-                    .map_err(|e| format!("a2b publisher: {e:?}"))
-                    .and_then(|p| Ok((p, b2a.subscriber_builder().create().map_err(|e| format!("b2a subscriber: {e:?}"))?)));
+                let ports =
+                    a2b.publisher_builder().create().map_err(|e| format!("a2b publisher: {e:?}")).and_then(|p| {
+                        Ok((p, b2a.subscriber_builder().create().map_err(|e| format!("b2a subscriber: {e:?}"))?))
+                    });
                 ready.wait();
                 let (ping_pub, ping_sub) = ports?;
                 let mut h = new_histogram();

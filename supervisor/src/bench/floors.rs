@@ -26,8 +26,8 @@ use std::time::Duration;
 use hdrhistogram::Histogram;
 use iceoryx2::prelude::ServiceName;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
-use shared_types::preloan::Preloaned;
 use shared_types::ipc::{StateSample, TorqueSample, STATE_LAST};
+use shared_types::preloan::Preloaned;
 use shared_types::rt::{now_ns, setup_realtime, WaitKind, WaitStrategy};
 use shared_types::stack::{create_node, Ipc};
 
@@ -484,7 +484,6 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
             measured += 1;
             now = t_received;
         }
-        drop(round_trip);
         publisher
             .publisher()
             .send_copy(StateSample { flags: STATE_LAST, ..StateSample::<N>::default() })

@@ -16,8 +16,8 @@
 use std::time::Duration;
 
 use hdrhistogram::Histogram;
-use shared_types::preloan::Preloaned;
 use shared_types::ipc::{StateSample, TorqueSample, STATE_LAST};
+use shared_types::preloan::Preloaned;
 use shared_types::rt::{now_ns, WaitKind, WaitStrategy};
 use shared_types::stack::create_node;
 
@@ -140,13 +140,7 @@ fn block_n<const N: usize>(
             seq += 1;
             let t_sent = now_ns();
             publisher
-                .send(StateSample {
-                    tick: k,
-                    seq,
-                    t_ideal_ns: due,
-                    t_sent_ns: t_sent,
-                    ..StateSample::<N>::default()
-                })
+                .send(StateSample { tick: k, seq, t_ideal_ns: due, t_sent_ns: t_sent, ..StateSample::<N>::default() })
                 .map_err(|e| format!("send state: {e:?}"))?;
             let deadline = due + deadline_ns;
             let mut answered = None;

@@ -105,8 +105,9 @@ pub fn miss_label(x: &crate::simulate::RunColumns) -> &'static str {
 
 /// Writes `,` and `x` with the fewest digits that round-trip (zmij: `NaN`, `inf`, `-inf` as
 /// std prints them; an exponent beyond ±16 or below 1e-5, e.g. `1e-7`, `1.5e+16`; integral
-/// values with `.0`). Four to five times cheaper than `{}` through `fmt` (measured in
-/// `benches/benches/trace.rs`), which was three quarters of the supervisor's CPU time at 10 kHz.
+/// values with `.0`). A whole row costs 1.73 µs against 8.20 µs through `{}` (4.7×;
+/// `cargo bench -p tsm-benches --bench trace`, 2-vCPU VM), and `{}` was three quarters of the
+/// supervisor's CPU time at 10 kHz.
 #[inline]
 fn put_f64<W: Write>(w: &mut W, x: f64) -> std::io::Result<()> {
     let mut b = zmij::Buffer::new();

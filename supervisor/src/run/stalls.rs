@@ -156,15 +156,27 @@ mod tests {
     #[test]
     fn a_caught_up_stall_is_one_event_of_its_late_ticks() {
         let h = 1_000_000u64;
+        let lateness: Vec<u64> = (0..30u64)
+            .scan(0u64, |late, k| {
+                if k == 5 {
+                    *late = 7_500_000;
+                }
+                let now = *late;
+                *late = late.saturating_sub(h - 100_000);
+                Some(now)
+            })
+            .collect();
         let mut log = StallLog::new(0.001);
-        let mut late = 0u64;
-        for k in 0..30u64 {
-            if k == 5 {
-                late = 7_500_000;
-            }
-            let r = TickRecord::<2> { tick: k, t_ideal_ns: k * h, t_wake_ns: k * h + late, ..TickRecord::default() };
-            log.record(&r);
-            late = late.saturating_sub(h - 100_000);
+        let mut from_rows = StallLog::new(0.001);
+        for (k, &late) in (0u64..).zip(&lateness) {
+            log.record(&TickRecord::<2> {
+                tick: k,
+                t_ideal_ns: k * h,
+                t_wake_ns: k * h + late,
+                ..TickRecord::default()
+            });
+            // The same tick as trace.csv's columns give it.
+            from_rows.row(k, false, late);
         }
         // Lateness 7.5, 6.6, 5.7, 4.8, 3.9, 3.0, 2.1, 1.2 ms are > 1 ms: ticks 5..=12.
         assert_eq!(log.count, 1);
@@ -174,16 +186,6 @@ mod tests {
             log.events[0],
             StallEvent { tick: 5, t: 0.005, ticks_skipped: 0, ticks_caught_up: 8, duration_ms: 7.5 }
         );
-        // The same ticks read back from trace.csv's columns give the same log.
-        let mut from_rows = StallLog::new(0.001);
-        let mut late = 0u64;
-        for k in 0..30u64 {
-            if k == 5 {
-                late = 7_500_000;
-            }
-            from_rows.row(k, false, late);
-            late = late.saturating_sub(h - 100_000);
-        }
         assert_eq!(from_rows.events, log.events);
         assert_eq!((from_rows.count, from_rows.ticks_caught_up), (1, 8));
     }
