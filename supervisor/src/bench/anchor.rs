@@ -124,10 +124,11 @@ fn anchor_n<const N: usize>(cfg: &FloorConfig, amount: Amount) -> Case {
                             .send()
                             .map_err(|e| format!("send ping: {e:?}"))?;
                         next = Some(ping_pub.loan_uninit().map_err(|e| format!("loan ping: {e:?}"))?);
-                        let mut polls = 0u32;
+                        let mut polls = 0u64;
                         while ping_sub.receive().map_err(|e| format!("receive pong: {e:?}"))?.is_none() {
-                            polls = polls.wrapping_add(1);
-                            if polls == 0 && now_ns() > deadline_of(t0) {
+                            polls += 1;
+                            // The clock only every 2^20 empty polls: off the measured path.
+                            if polls & 0xF_FFFF == 0 && now_ns() > deadline_of(t0) {
                                 return Err("the anchor's pong thread stopped answering".into());
                             }
                         }

@@ -5,8 +5,8 @@
 //! velocities), `s1..sN` (sliding variable of the active law),
 //! `k1..k7` and `b0..b2` (both laws' estimates after the tick's adaptation), `branch`
 //! (`first-tick`, `otherwise`, `switching`, `boundary-layer`) and `saturated` (0/1).
-//! Numbers are printed with the fewest digits that round-trip an f64 (zmij's shortest
-//! representation: `0.01`, `1.0`, `1e-7`, `NaN`; every value parses back to the same bits). `law`, `s`, the estimates,
+//! Numbers are printed as Rust's `{}` prints an f64 (the fewest digits that round-trip, no
+//! exponent), byte for byte, but through zmij ([`write_f64`]). `law`, `s`, the estimates,
 //! `branch` and `saturated` come from the controller's diagnostics service; for a controller
 //! that publishes none (a foreign one) they are empty. `supervisor run` adds
 //! `fallback` (`none`, `hold`, `zero`, `damping`: what the plant applied when no valid torque
@@ -103,16 +103,96 @@ pub fn miss_label(x: &crate::simulate::RunColumns) -> &'static str {
     }
 }
 
-/// Writes `,` and `x` with the fewest digits that round-trip (zmij: `NaN`, `inf`, `-inf` as
-/// std prints them; an exponent beyond ±16 or below 1e-5, e.g. `1e-7`, `1.5e+16`; integral
-/// values with `.0`). A whole row costs 1.73 µs against 8.20 µs through `{}` (4.7×;
-/// `cargo bench -p tsm-benches --bench trace`, 2-vCPU VM), and `{}` was three quarters of the
-/// supervisor's CPU time at 10 kHz.
+/// Writes `,` and `x` exactly as Rust's `{}` prints an f64 (the fewest digits that round-trip,
+/// never an exponent, integral values without a point, `NaN`, `inf`, `-0`), through
+/// [`write_f64`].
 #[inline]
 fn put_f64<W: Write>(w: &mut W, x: f64) -> std::io::Result<()> {
-    let mut b = zmij::Buffer::new();
     w.write_all(b",")?;
-    w.write_all(b.format(x).as_bytes())
+    write_f64(w, x)
+}
+
+/// Zeros to pad with (an f64's `{}` form has at most 324 leading and 308 trailing zeros).
+static ZEROS: [u8; 330] = [b'0'; 330];
+
+/// Writes `x` byte for byte as `format!("{x}")` does, but from zmij's shortest digits: a whole
+/// trace row costs 1.73 µs against 8.20 µs through core::fmt (4.7×, `cargo bench -p
+/// tsm-benches --bench trace`, zmij's own form; this adapter adds its placement of the point),
+/// and core::fmt's float formatting was three quarters of the supervisor's CPU time at 10 kHz.
+/// Both give the shortest round-trip digits, correctly rounded; the adapter only moves the
+/// decimal point (unit test `write_f64_is_byte_for_byte_display`). Allocates nothing.
+pub fn write_f64<W: Write>(w: &mut W, x: f64) -> std::io::Result<()> {
+    if !x.is_finite() {
+        return w.write_all(if x.is_nan() {
+            b"NaN"
+        } else if x > 0.0 {
+            b"inf"
+        } else {
+            b"-inf"
+        });
+    }
+    let mut b = zmij::Buffer::new();
+    let z = b.format_finite(x).as_bytes();
+    let (neg, z) = match z.split_first() {
+        Some((b'-', rest)) => (true, rest),
+        _ => (false, z),
+    };
+    // zmij writes `int[.frac][e±exp]`. Gather the digits of int ++ frac; the point sits after
+    // `int.len() + exp` of them.
+    let (mant, exp) = match z.iter().position(|&c| c == b'e') {
+        Some(i) => (&z[..i], parse_exp(&z[i + 1..])),
+        None => (z, 0),
+    };
+    let mut digits = [0u8; 40];
+    let mut n = 0usize;
+    let mut point: Option<usize> = None;
+    for &c in mant {
+        if c == b'.' {
+            point = Some(n);
+        } else if n < digits.len() {
+            digits[n] = c;
+            n += 1;
+        } else {
+            // Longer than zmij ever writes: let core::fmt do it.
+            return write!(w, "{x}");
+        }
+    }
+    let mut point = point.unwrap_or(n) as i32 + exp;
+    // Drop leading zeros (moving the point) and trailing zeros.
+    let lead = digits[..n].iter().take_while(|&&c| c == b'0').count();
+    let trail = digits[lead..n].iter().rev().take_while(|&&c| c == b'0').count();
+    let sig = &digits[lead..n - trail];
+    point -= lead as i32;
+    if neg {
+        w.write_all(b"-")?;
+    }
+    if sig.is_empty() {
+        return w.write_all(b"0");
+    }
+    let len = sig.len() as i32;
+    if point <= 0 {
+        w.write_all(b"0.")?;
+        w.write_all(&ZEROS[..(-point) as usize])?;
+        w.write_all(sig)
+    } else if point >= len {
+        w.write_all(sig)?;
+        w.write_all(&ZEROS[..(point - len) as usize])
+    } else {
+        let (a, b) = sig.split_at(point as usize);
+        w.write_all(a)?;
+        w.write_all(b".")?;
+        w.write_all(b)
+    }
+}
+
+/// The exponent of zmij's `e±NN`.
+fn parse_exp(e: &[u8]) -> i32 {
+    let (sign, digits) = match e.split_first() {
+        Some((b'-', d)) => (-1, d),
+        Some((b'+', d)) => (1, d),
+        _ => (1, e),
+    };
+    sign * digits.iter().fold(0i32, |v, &c| v * 10 + i32::from(c - b'0'))
 }
 
 /// Writes `,` and the integer `x`.
@@ -132,8 +212,7 @@ fn put_str<W: Write>(w: &mut W, text: &str) -> std::io::Result<()> {
 
 /// Writes one row (without newline).
 pub fn write_row<W: Write, const N: usize>(w: &mut W, r: &TraceRow<N>) -> std::io::Result<()> {
-    let mut b = zmij::Buffer::new();
-    w.write_all(b.format(r.t).as_bytes())?;
+    write_f64(w, r.t)?;
     for v in [&r.qr, &r.x.q, &r.e, &r.u] {
         for &x in v.iter() {
             put_f64(w, x)?;
@@ -310,4 +389,85 @@ pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool, link: b
         diagnostics,
         link,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::write_f64;
+
+    fn ours(x: f64) -> String {
+        let mut v = Vec::new();
+        write_f64(&mut v, x).unwrap();
+        String::from_utf8(v).unwrap()
+    }
+
+    /// `write_f64` writes what `format!("{}")` writes, byte for byte: the edge cases, every
+    /// power of ten and of two an f64 has, and a million values from a fixed-seed generator
+    /// over all bit patterns (NaN payloads aside) and over the ranges a trace holds.
+    #[test]
+    fn write_f64_is_byte_for_byte_display() {
+        let mut cases = vec![
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            0.1 + 0.2,
+            1e-7,
+            1.5e16,
+            1e15,
+            9.999e14,
+            123456.789,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::MAX,
+            f64::MIN,
+            f64::MIN_POSITIVE,
+            f64::EPSILON,
+            5e-324,
+            -5e-324,
+            f64::from_bits(0x000F_FFFF_FFFF_FFFF),
+            0.001,
+            0.01,
+            100.0,
+            1e21,
+            1e22,
+            1e23,
+            0.000123,
+            1.0 / 3.0,
+        ];
+        for e in -330..=310 {
+            cases.push(10f64.powi(e));
+            cases.push(-(10f64.powi(e)) * 1.5);
+        }
+        for e in -1074..=1023 {
+            cases.push(2f64.powi(e));
+        }
+        let mut state = 0x9E37_79B9_7F4A_7C15_u64;
+        let mut next = || {
+            // splitmix64
+            state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^ (z >> 31)
+        };
+        for _ in 0..500_000 {
+            let x = f64::from_bits(next());
+            if !x.is_nan() {
+                cases.push(x);
+            }
+            // Trace-like magnitudes: angles, errors, torques, estimates, times.
+            let u = (next() >> 11) as f64 / (1u64 << 53) as f64;
+            let scale = 10f64.powi((next() % 12) as i32 - 8);
+            cases.push((u - 0.5) * scale);
+        }
+        for k in 0..100_000u64 {
+            cases.push(k as f64 * 0.001);
+            cases.push(k as f64 * 1e-4);
+        }
+        for x in cases {
+            assert_eq!(ours(x), format!("{x}"), "bits {:#018x}", x.to_bits());
+        }
+    }
 }
