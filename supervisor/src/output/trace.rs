@@ -6,7 +6,7 @@
 //! `k1..k7` and `b0..b2` (both laws' estimates after the tick's adaptation), `branch`
 //! (`first-tick`, `otherwise`, `switching`, `boundary-layer`) and `saturated` (0/1).
 //! Numbers are printed as Rust's `{}` prints an f64 (the fewest digits that round-trip, no
-//! exponent), byte for byte, but through zmij ([`write_f64`]). `law`, `s`, the estimates,
+//! exponent), through zmij ([`write_f64`]; on an exact decimal tie the last digit may differ). `law`, `s`, the estimates,
 //! `branch` and `saturated` come from the controller's diagnostics service; for a controller
 //! that publishes none (a foreign one) they are empty. `supervisor run` adds
 //! `fallback` (`none`, `hold`, `zero`, `damping`: what the plant applied when no valid torque
@@ -103,9 +103,8 @@ pub fn miss_label(x: &crate::simulate::RunColumns) -> &'static str {
     }
 }
 
-/// Writes `,` and `x` exactly as Rust's `{}` prints an f64 (the fewest digits that round-trip,
-/// never an exponent, integral values without a point, `NaN`, `inf`, `-0`), through
-/// [`write_f64`].
+/// Writes `,` and `x` as Rust's `{}` prints an f64 (the fewest digits that round-trip, never an
+/// exponent, integral values without a point, `NaN`, `inf`, `-0`), through [`write_f64`].
 #[inline]
 fn put_f64<W: Write>(w: &mut W, x: f64) -> std::io::Result<()> {
     w.write_all(b",")?;
@@ -115,12 +114,14 @@ fn put_f64<W: Write>(w: &mut W, x: f64) -> std::io::Result<()> {
 /// Zeros to pad with (an f64's `{}` form has at most 324 leading and 308 trailing zeros).
 static ZEROS: [u8; 330] = [b'0'; 330];
 
-/// Writes `x` byte for byte as `format!("{x}")` does, but from zmij's shortest digits: a whole
+/// Writes `x` as `format!("{x}")` does, from zmij's shortest digits: the same bytes but on an
+/// exact tie between the two shortest candidates (such as 2^-25 = 2.98023223876953125e-8), where
+/// zmij rounds the last digit to even and core::fmt up; both parse back to the same bits. A whole
 /// trace row costs 1.73 µs against 8.20 µs through core::fmt (4.7×, `cargo bench -p
 /// tsm-benches --bench trace`, zmij's own form; this adapter adds its placement of the point),
 /// and core::fmt's float formatting was three quarters of the supervisor's CPU time at 10 kHz.
-/// Both give the shortest round-trip digits, correctly rounded; the adapter only moves the
-/// decimal point (unit test `write_f64_is_byte_for_byte_display`). Allocates nothing.
+/// Both give the shortest round-trip digits; the adapter only moves the decimal point (unit
+/// test `write_f64_is_byte_for_byte_display`). Allocates nothing.
 pub fn write_f64<W: Write>(w: &mut W, x: f64) -> std::io::Result<()> {
     if !x.is_finite() {
         return w.write_all(if x.is_nan() {
@@ -401,9 +402,10 @@ mod tests {
         String::from_utf8(v).unwrap()
     }
 
-    /// `write_f64` writes what `format!("{}")` writes, byte for byte: the edge cases, every
-    /// power of ten and of two an f64 has, and a million values from a fixed-seed generator
-    /// over all bit patterns (NaN payloads aside) and over the ranges a trace holds.
+    /// `write_f64` writes what `format!("{}")` writes, byte for byte, but for the last digit of
+    /// an exact tie between the two shortest candidates: the edge cases, every power of ten and of
+    /// two an f64 has, and a million values from a fixed-seed generator over all bit patterns
+    /// (NaN payloads aside) and over the ranges a trace holds.
     #[test]
     fn write_f64_is_byte_for_byte_display() {
         let mut cases = vec![
@@ -466,8 +468,28 @@ mod tests {
             cases.push(k as f64 * 0.001);
             cases.push(k as f64 * 1e-4);
         }
+        let (mut ties, n) = (0usize, cases.len());
         for x in cases {
-            assert_eq!(ours(x), format!("{x}"), "bits {:#018x}", x.to_bits());
+            let (a, b) = (ours(x), format!("{x}"));
+            if a == b {
+                continue;
+            }
+            // Allowed only on an exact tie between two shortest candidates (e.g. 2^-25 =
+            // 2.98023223876953125e-8, or 928283893830342.25): zmij rounds it to even, core::fmt
+            // up. Both parse back to the same bits.
+            let exact = format!("{:.40e}", x.abs());
+            let (mant, _) = exact.split_once('e').unwrap();
+            let digits: Vec<u8> = mant.bytes().filter(u8::is_ascii_digit).collect();
+            // The candidates' significant digits: k of them; the exact value has one more, a 5.
+            let sig: Vec<u8> = b.bytes().filter(u8::is_ascii_digit).skip_while(|&d| d == b'0').collect();
+            let k = sig.len() - sig.iter().rev().take_while(|&&d| d == b'0').count();
+            let tie = digits[k] == b'5' && digits[k + 1..].iter().all(|&d| d == b'0');
+            assert!(tie, "{a} against {b} (bits {:#018x}) and not a tie: {exact}", x.to_bits());
+            assert_eq!(a.parse::<f64>().unwrap().to_bits(), x.to_bits(), "{a}");
+            assert_eq!(a.len(), b.len(), "{a} against {b}");
+            ties += 1;
         }
+        // 138 of about 2.3 million here, most of them powers of two.
+        assert!(ties * 1000 < n, "{ties} ties of {n}");
     }
 }
