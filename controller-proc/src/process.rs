@@ -120,10 +120,11 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
     let mut torque_pub =
         Preloaned::new(services.torque.publisher_builder().create().map_err(port_error("publisher", &names.torque))?);
 
-    let mut wait = WaitStrategy::new(rt.controller_wait);
-    wait.spin_margin_ns = (rt.spin_margin_us * 1e3) as u64;
     let lockstep = rt.mode == RunMode::Lockstep;
     let period_ns = (s.dt * 1e9).round() as u64;
+    let mut wait = WaitStrategy::new(rt.controller_wait);
+    wait.spin_margin_ns = (rt.spin_margin_us * 1e3) as u64;
+    let wait = wait.for_period(period_ns);
     let mut counts = LoopCounts::default();
     if life_pub.send_copy(lifecycle(LifecycleEvent::READY, &setup, "ports open")).is_err() {
         counts.send_failures += 1;

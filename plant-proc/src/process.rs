@@ -148,6 +148,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     };
     let mut wait = WaitStrategy::new(rt.plant_wait);
     wait.spin_margin_ns = (rt.spin_margin_us * 1e3) as u64;
+    let mut wait = wait.for_period(period_ns);
     let lockstep_timeout_ns = (rt.lockstep_timeout_ms * 1e6) as u64;
     let heartbeat_timeout_ns = (s.safety.heartbeat_timeout_ms * 1e6) as u64;
     let ticks = pnode.ticks();
@@ -201,7 +202,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     let mut last_heartbeat = now_ns();
     let allocations_at_start = alloc_count::allocations();
     let mut allocations_steady = 0;
-    // iceoryx2 0.10 allocates once per sample sent (see tests/tests/ipc_alloc.rs): count the
+    // iceoryx2 0.10 allocates once per sample sent (see tests/tests/cross/ipc_alloc.rs): count the
     // sends of the steady state so that the report can tell those from any of ours.
     let mut sends_steady: u64 = 0;
 

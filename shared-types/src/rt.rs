@@ -77,7 +77,8 @@ impl std::fmt::Display for WaitKind {
 pub struct WaitStrategy {
     /// Which strategy.
     pub kind: WaitKind,
-    /// `hybrid`: how long before the target to stop sleeping and spin, ns.
+    /// `hybrid`: how long before the target to stop sleeping and spin, ns (see
+    /// [`WaitStrategy::for_period`]).
     pub spin_margin_ns: u64,
     /// `sleep`: the nap between two polls of a sample, ns.
     pub poll_nap_ns: u64,
@@ -88,6 +89,21 @@ impl WaitStrategy {
     /// polls every 20 µs.
     pub const fn new(kind: WaitKind) -> Self {
         Self { kind, spin_margin_ns: 200_000, poll_nap_ns: 20_000 }
+    }
+
+    /// The strategy a loop of tick period `period_ns` uses: `hybrid`'s spin margin at most half
+    /// the period. A margin of a whole period or more never sleeps, and hybrid would be spin:
+    /// both children then fill both cores of a 2-core machine, and the supervisor's drain takes
+    /// a core from one of them for a millisecond at a time (measured, 10 kHz, default margin
+    /// 200 µs: the stack missed 4493 and 2897 of 50 000 ticks against the pair's 301 and 324;
+    /// with the margin at half the period and the supervisor at SCHED_IDLE, 258 and 378 against
+    /// 208 and 385; README "Hybrid at high rates").
+    #[must_use]
+    pub fn for_period(mut self, period_ns: u64) -> Self {
+        if period_ns > 0 {
+            self.spin_margin_ns = self.spin_margin_ns.min(period_ns / 2);
+        }
+        self
     }
 
     /// Waits until CLOCK_MONOTONIC reaches `t_ns` and returns the time of waking.
@@ -154,14 +170,29 @@ pub struct RtSetup {
     pub fifo_priority: Option<i32>,
     /// Whether mlockall took effect.
     pub mlocked: bool,
+    /// The thread's timer slack after setup, ns (PR_GET_TIMERSLACK; [`TIMER_SLACK_NS`] asked).
+    pub timer_slack_ns: Option<u64>,
     /// Warnings for what was asked and not granted.
     pub warnings: Vec<String>,
 }
 
-/// Pins the calling thread to `core`, sets SCHED_FIFO `priority` and locks memory, as asked.
+/// The timer slack [`setup_realtime`] asks for, ns. A SCHED_OTHER thread's default is 50 µs:
+/// its `clock_nanosleep` may return up to that late, which is a whole `hybrid` margin at
+/// 10 kHz (measured: with the margin at 50 µs the timer floor woke 7–11 µs late at p50).
+pub const TIMER_SLACK_NS: u64 = 1;
+
+/// Pins the calling thread to `core`, sets SCHED_FIFO `priority` and locks memory, as asked,
+/// and sets the timer slack to [`TIMER_SLACK_NS`] (threads it starts later inherit it).
 /// What is not permitted is reported in [`RtSetup::warnings`], never fatal.
 pub fn setup_realtime(core: Option<usize>, fifo_priority: Option<i32>, mlock: bool) -> RtSetup {
     let mut out = RtSetup::default();
+    // SAFETY: plain prctl calls on the calling thread.
+    if unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, TIMER_SLACK_NS as libc::c_ulong, 0, 0, 0) } != 0 {
+        out.warnings.push(format!("timer slack not set ({})", std::io::Error::last_os_error()));
+    }
+    // SAFETY: as above; PR_GET_TIMERSLACK returns the slack (ns) or -1.
+    let slack = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) };
+    out.timer_slack_ns = u64::try_from(slack).ok();
     if let Some(c) = core {
         let cores = core_affinity::get_core_ids().unwrap_or_default();
         match cores.iter().find(|id| id.id == c) {
@@ -203,6 +234,38 @@ pub fn core_count() -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_hybrid_margin_is_at_most_half_the_period() {
+        let w = WaitStrategy::new(WaitKind::Hybrid);
+        assert_eq!(w.spin_margin_ns, 200_000);
+        assert_eq!(w.for_period(1_000_000).spin_margin_ns, 200_000, "1 kHz: the configured margin");
+        assert_eq!(w.for_period(400_000).spin_margin_ns, 200_000, "2.5 kHz: exactly half");
+        assert_eq!(w.for_period(200_000).spin_margin_ns, 100_000, "5 kHz");
+        assert_eq!(w.for_period(100_000).spin_margin_ns, 50_000, "10 kHz");
+        assert_eq!(w.for_period(0), w, "no period (ping-pongs): unchanged");
+        // Kind and nap are kept.
+        let s = WaitStrategy::new(WaitKind::Sleep).for_period(100_000);
+        assert_eq!((s.kind, s.poll_nap_ns), (WaitKind::Sleep, 20_000));
+    }
+
+    /// The slack is set on the calling thread and read back; a thread it starts inherits it.
+    #[test]
+    fn setup_sets_the_timer_slack_and_threads_inherit_it() {
+        std::thread::spawn(|| {
+            let s = setup_realtime(None, None, false);
+            assert_eq!(s.timer_slack_ns, Some(TIMER_SLACK_NS), "{:?}", s.warnings);
+            let inherited = std::thread::spawn(|| {
+                // SAFETY: plain prctl.
+                unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) }
+            })
+            .join()
+            .unwrap();
+            assert_eq!(inherited, TIMER_SLACK_NS as libc::c_int);
+        })
+        .join()
+        .unwrap();
+    }
 
     #[test]
     fn clock_is_monotonic_and_waits_do_not_return_early() {

@@ -557,6 +557,16 @@ pub enum RunMode {
     Realtime,
 }
 
+impl RunMode {
+    /// The name used in scenario files.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            RunMode::Lockstep => "lockstep",
+            RunMode::Realtime => "realtime",
+        }
+    }
+}
+
 /// What the plant applies when the torque of a tick is missing, late, stale or not finite.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
@@ -608,10 +618,15 @@ pub enum SupervisorPriority {
     /// SCHED_OTHER at nice 19.
     #[serde(rename = "nice19")]
     Nice19,
-    /// Unchanged (SCHED_OTHER, the nice it was started with). The default: a lowered
-    /// supervisor starves, and its heartbeat with it, where the children keep every core busy.
-    #[default]
+    /// Unchanged (SCHED_OTHER, the nice it was started with).
     Normal,
+    /// The default: `idle` in real time where neither child spins (`hybrid` and `sleep` leave
+    /// the cores idle between ticks, and a child waking for its tick then takes the core back
+    /// at once), `normal` where one does or in lockstep, where the children never wait for a
+    /// clock (a lowered supervisor would starve beside busy children, and its heartbeat with
+    /// it). See [`SupervisorPriority::effective`].
+    #[default]
+    Auto,
 }
 
 impl SupervisorPriority {
@@ -621,6 +636,31 @@ impl SupervisorPriority {
             SupervisorPriority::Idle => "idle",
             SupervisorPriority::Nice19 => "nice19",
             SupervisorPriority::Normal => "normal",
+            SupervisorPriority::Auto => "auto",
+        }
+    }
+
+    /// What `auto` means in `mode` for children waiting with `plant` and `controller`: `idle`
+    /// in real time unless one of them spins, else `normal`. The other settings are themselves.
+    pub const fn effective(
+        self,
+        mode: RunMode,
+        plant: crate::rt::WaitKind,
+        controller: crate::rt::WaitKind,
+    ) -> SupervisorPriority {
+        use crate::rt::WaitKind;
+        match self {
+            SupervisorPriority::Auto => {
+                if matches!(mode, RunMode::Lockstep)
+                    || matches!(plant, WaitKind::Spin)
+                    || matches!(controller, WaitKind::Spin)
+                {
+                    SupervisorPriority::Normal
+                } else {
+                    SupervisorPriority::Idle
+                }
+            }
+            p => p,
         }
     }
 }
@@ -632,7 +672,8 @@ impl std::str::FromStr for SupervisorPriority {
             "idle" => Ok(SupervisorPriority::Idle),
             "nice19" => Ok(SupervisorPriority::Nice19),
             "normal" => Ok(SupervisorPriority::Normal),
-            o => Err(format!("unknown supervisor priority `{o}` (expected idle, nice19 or normal)")),
+            "auto" => Ok(SupervisorPriority::Auto),
+            o => Err(format!("unknown supervisor priority `{o}` (expected auto, idle, nice19 or normal)")),
         }
     }
 }
@@ -1450,7 +1491,23 @@ mod tests {
     fn the_overrun_policy_and_supervisor_priority_are_keys() {
         let s = parse("").unwrap();
         assert_eq!(s.realtime.overrun, OverrunPolicy::Skip);
-        assert_eq!(s.realtime.supervisor_priority, SupervisorPriority::Normal);
+        assert_eq!(s.realtime.supervisor_priority, SupervisorPriority::Auto);
+        // `auto`: idle unless a child spins.
+        use crate::rt::WaitKind::{Hybrid, Sleep, Spin};
+        use RunMode::{Lockstep, Realtime};
+        let auto = SupervisorPriority::Auto;
+        assert_eq!(auto.effective(Realtime, Hybrid, Hybrid), SupervisorPriority::Idle);
+        assert_eq!(auto.effective(Realtime, Sleep, Hybrid), SupervisorPriority::Idle);
+        assert_eq!(auto.effective(Realtime, Spin, Hybrid), SupervisorPriority::Normal);
+        assert_eq!(auto.effective(Realtime, Hybrid, Spin), SupervisorPriority::Normal);
+        assert_eq!(auto.effective(Lockstep, Hybrid, Hybrid), SupervisorPriority::Normal);
+        assert_eq!(auto.effective(Lockstep, Sleep, Sleep), SupervisorPriority::Normal);
+        for p in [SupervisorPriority::Idle, SupervisorPriority::Nice19, SupervisorPriority::Normal] {
+            assert_eq!(p.effective(Realtime, Spin, Spin), p);
+            assert_eq!(p.effective(Lockstep, Hybrid, Sleep), p);
+        }
+        let s = parse("[realtime]\nsupervisor_priority = \"auto\"\n").unwrap();
+        assert_eq!(s.realtime.supervisor_priority, SupervisorPriority::Auto);
         let s = parse("[realtime]\noverrun = \"catch-up\"\nsupervisor_priority = \"nice19\"\n").unwrap();
         assert_eq!(s.realtime.overrun, OverrunPolicy::CatchUp);
         assert_eq!(s.realtime.supervisor_priority, SupervisorPriority::Nice19);

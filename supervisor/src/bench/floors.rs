@@ -58,7 +58,8 @@ pub struct FloorConfig {
 }
 
 impl FloorConfig {
-    /// The wait strategy `kind` with this run's parameters.
+    /// The wait strategy `kind` with this run's parameters (paced loops then take
+    /// [`WaitStrategy::for_period`], as plant-proc and controller-proc do).
     pub fn strategy(&self, kind: WaitKind) -> WaitStrategy {
         WaitStrategy { kind, spin_margin_ns: self.spin_margin_ns, poll_nap_ns: self.poll_nap_ns }
     }
@@ -118,7 +119,7 @@ pub fn timer(cfg: &FloorConfig, rate_hz: u32, wait: WaitKind, amount: Amount, de
     case.deadline_ns = Some(deadline_ns);
     let n = ticks_at(amount, rate_hz);
     let period = period_ns(rate_hz);
-    let strategy = cfg.strategy(wait);
+    let strategy = cfg.strategy(wait).for_period(period);
     let result = on_plant_thread(cfg, || {
         let mut h = new_histogram();
         let mut misses = 0u64;

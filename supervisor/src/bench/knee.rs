@@ -7,8 +7,10 @@
 //!   at most [`MISS_MARGIN_PCT`] % of ticks (so the stack's highest rate is never above the
 //!   pair's).
 //!
-//! Once the stack fails, the ladder goes on with the pair alone until the pair fails too;
-//! then [`BISECT_STEPS`] bisections between the last sustained and the first failed rate
+//! Once the stack fails, the ladder goes on with the pair alone until the pair fails too.
+//! Where the default ladder's lowest rung already fails (a side sustains no rate tried), the
+//! rate is halved below it ([`below_the_ladder`]) down to [`LADDER_DOWN_MIN_HZ`], until both
+//! sides have a sustained rate; then [`BISECT_STEPS`] bisections between the last sustained and the first failed rate
 //! sharpen each knee. The highest sustainable rate of a side is the highest sustained rate
 //! below its lowest failed one. Writes `DIR/max_rate.json` ([`MaxRateReport`]) and
 //! `DIR/figures/max_rate.png`, and prints a table.
@@ -27,6 +29,9 @@ use super::{deadline_ns, interleaved, stack, Amount, Plan, Point, StackSide};
 pub const MISS_MARGIN_PCT: f64 = 0.01;
 /// The default ladder: 1 kHz doubled up to 128 kHz.
 pub const LADDER_HZ: [u32; 8] = [1000, 2000, 4000, 8000, 16_000, 32_000, 64_000, 128_000];
+/// Below the default ladder, the rate is halved down to this, Hz (at 10 000 ticks a side,
+/// 80 s each here).
+pub const LADDER_DOWN_MIN_HZ: u32 = 125;
 /// Bisections between the last sustained and the first failed rate, per side.
 pub const BISECT_STEPS: u32 = 2;
 /// Bisection stops when the two rates are this close, Hz.
@@ -210,6 +215,18 @@ pub fn knee(steps: &[Step], ok: impl Fn(&Step) -> Option<bool>) -> (Option<u32>,
     (max, failed)
 }
 
+/// The next rate below the ladder, and whether the stack runs there too: half the lowest
+/// rate tried, while a side has no sustained rate yet and the half is at least
+/// [`LADDER_DOWN_MIN_HZ`]. The stack runs until it has a sustained rate (it never has one
+/// where the pair has none).
+pub fn below_the_ladder(steps: &[Step]) -> Option<(u32, bool)> {
+    let lowest = steps.iter().map(|s| s.rate_hz).min()?;
+    let stack_sustains = steps.iter().any(|s| s.stack_ok == Some(true));
+    let pair_sustains = steps.iter().any(|s| s.pair_ok);
+    let next = lowest / 2;
+    (!(stack_sustains && pair_sustains) && next >= LADDER_DOWN_MIN_HZ).then_some((next, !stack_sustains))
+}
+
 fn search(plan: &Plan, side: &StackSide<'_>, wait: WaitKind, start: u64) -> WaitKnee {
     let given = plan.rate_duration_given;
     let ladder: Vec<u32> = if plan.rates_given {
@@ -228,6 +245,11 @@ fn search(plan: &Plan, side: &StackSide<'_>, wait: WaitKind, start: u64) -> Wait
         steps.push(s);
         if pair_failed {
             break;
+        }
+    }
+    if !plan.rates_given {
+        while let Some((rate, with_stack)) = below_the_ladder(&steps) {
+            steps.push(step(plan, if with_stack { side } else { &pair_only }, wait, rate, given, start));
         }
     }
     // Sharpen each knee: the stack's (with the stack), then the pair's (the pair alone).
@@ -403,6 +425,26 @@ mod tests {
         assert_eq!(knee(&steps, |s| Some(s.pair_ok)), (Some(4000), Some(8000)));
         assert_eq!(knee(&steps[..1], |s| s.stack_ok), (Some(1000), None));
         assert_eq!(knee(&[s(1000, false, Some(false))], |s| s.stack_ok), (None, Some(1000)));
+    }
+
+    #[test]
+    fn below_a_failed_ladder_the_rate_halves_until_both_sides_sustain_one() {
+        // Both fail at 1 kHz: halve, the stack along.
+        assert_eq!(below_the_ladder(&[s(1000, false, Some(false)), s(2000, false, None)]), Some((500, true)));
+        // The pair sustains 500 Hz, the stack does not: on down, the stack along.
+        let steps = [s(500, true, Some(false)), s(1000, false, Some(false))];
+        assert_eq!(below_the_ladder(&steps), Some((250, true)));
+        // The stack sustains 250 Hz (so the pair does): done.
+        let steps = [s(250, true, Some(true)), s(500, true, Some(false)), s(1000, false, Some(false))];
+        assert_eq!(below_the_ladder(&steps), None);
+        // The ladder itself had sustained rates: nothing below it.
+        assert_eq!(below_the_ladder(&[s(1000, true, Some(true)), s(2000, false, Some(false))]), None);
+        // The stack sustains somewhere (a stack run is never needed) but not the pair: impossible
+        // by the rule, yet the descent would go on with the pair alone.
+        assert_eq!(below_the_ladder(&[s(1000, false, Some(true))]), Some((500, false)));
+        // Never below the floor.
+        assert_eq!(below_the_ladder(&[s(125, false, Some(false))]), None);
+        assert_eq!(below_the_ladder(&[]), None);
     }
 
     #[test]

@@ -80,7 +80,7 @@ fn block_n<const N: usize>(
 ) -> Result<PairBlock, String> {
     let channel = unique_name();
     let period = period_ns(rate_hz);
-    let strategy = cfg.strategy(wait);
+    let strategy = cfg.strategy(wait).for_period(period);
     // Started from this (unpinned) thread: a child inherits the affinity of its parent thread.
     let mut peer = Peer::spawn_paced(cfg, PeerKind::Pair, &channel, wait, Some(period))?;
     let result = on_plant_thread(cfg, || -> Result<Measured, String> {
@@ -217,6 +217,7 @@ fn peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> Result<(),
     let mut publisher =
         Preloaned::new(torque.publisher_builder().create().map_err(|e| format!("torque publisher: {e:?}"))?);
     let period = args.period_ns.unwrap_or(0);
+    let strategy = strategy.for_period(period);
     let naps = strategy.kind != WaitKind::Spin && period > 0;
     let idle_limit_ns = (args.idle_timeout * 1e9) as u64;
     let mut idle = IdleWatch::new();

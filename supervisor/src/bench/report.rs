@@ -187,6 +187,11 @@ pub struct Targets {
     /// Round-trip p99 ≤ 1.2 × the paced pair's.
     #[serde(default)]
     pub roundtrip_p99_within_1_2x_pair: Option<bool>,
+    /// Round-trip p50 ≤ 1.2 × (transport floor p50 + compute p50), issue 11's form (the
+    /// older `roundtrip_within_1_2x_transport_plus_compute` scales the floor alone and also
+    /// asks it of p99).
+    #[serde(default)]
+    pub roundtrip_p50_within_1_2x_transport_and_compute: Option<bool>,
 }
 
 /// One measured case.
@@ -485,6 +490,10 @@ pub fn add_ratios(cases: &mut [Case], min_floor_ns: u64) {
                 (Some(s), Some(f)) => Some(s.p99 as f64 <= 1.2 * f.p99 as f64),
                 _ => None,
             },
+            roundtrip_p50_within_1_2x_transport_and_compute: match (c.roundtrip_ns, transport, c.compute_ns) {
+                (Some(s), Some(f), Some(k)) => Some(s.p50 as f64 <= 1.2 * (f.p50 as f64 + k.p50 as f64)),
+                _ => None,
+            },
         };
         filled.push((i, ratios, targets));
     }
@@ -675,8 +684,9 @@ pub fn table(report: &BenchReport) -> String {
                     "roundtrip / transport",
                     r.roundtrip_vs_transport,
                     format!(
-                        "roundtrip ≤ 1.2×transport + compute: {}",
-                        yes_no(t.roundtrip_within_1_2x_transport_plus_compute)
+                        "roundtrip ≤ 1.2×transport + compute: {}; p50 ≤ 1.2×(transport + compute): {}",
+                        yes_no(t.roundtrip_within_1_2x_transport_plus_compute),
+                        yes_no(t.roundtrip_p50_within_1_2x_transport_and_compute)
                     ),
                 ),
                 (

@@ -107,8 +107,42 @@ pub fn miss_label(x: &crate::simulate::RunColumns) -> &'static str {
 /// exponent, integral values without a point, `NaN`, `inf`, `-0`), through [`write_f64`].
 #[inline]
 fn put_f64<W: Write>(w: &mut W, x: f64) -> std::io::Result<()> {
-    w.write_all(b",")?;
-    write_f64(w, x)
+    put_number(w, true, x)
+}
+
+/// zmij's longest output (`-1.2345678901234567e-308`).
+const ZMIJ_MAX: usize = 24;
+
+/// zmij writes decimal exponents −5..=15 without an exponent (`int.frac`), which is `{}`'s form
+/// but for an integral value's `.0`, which `{}` leaves out. Returns that form, or `None` where
+/// zmij wrote an exponent (the point must then be placed by [`write_f64_general`]).
+#[inline]
+fn plain_form(z: &[u8]) -> Option<&[u8]> {
+    if z.contains(&b'e') {
+        return None;
+    }
+    Some(z.strip_suffix(b".0").unwrap_or(z))
+}
+
+/// `,` (with `comma`) and `x` in `{}`'s form, in one write where zmij's form is plain (every
+/// value of a trace row between 1e-5 and 1e16 in magnitude): the writes, not the digits, were
+/// most of a row's cost (perf at 10 kHz: 35 % of the supervisor in the point placement and 9 %
+/// in memmove, against 16 % in zmij).
+#[inline]
+fn put_number<W: Write>(w: &mut W, comma: bool, x: f64) -> std::io::Result<()> {
+    if x.is_finite() {
+        let mut b = zmij::Buffer::new();
+        if let Some(p) = plain_form(b.format_finite(x).as_bytes()) {
+            let mut out = [b','; 1 + ZMIJ_MAX];
+            let at = usize::from(comma);
+            out[at..at + p.len()].copy_from_slice(p);
+            return w.write_all(&out[..at + p.len()]);
+        }
+    }
+    if comma {
+        w.write_all(b",")?;
+    }
+    write_f64_general(w, x)
 }
 
 /// Zeros to pad with (an f64's `{}` form has at most 324 leading and 308 trailing zeros).
@@ -123,6 +157,12 @@ static ZEROS: [u8; 330] = [b'0'; 330];
 /// Both give the shortest round-trip digits; the adapter only moves the decimal point (unit
 /// test `write_f64_is_byte_for_byte_display`). Allocates nothing.
 pub fn write_f64<W: Write>(w: &mut W, x: f64) -> std::io::Result<()> {
+    put_number(w, false, x)
+}
+
+/// [`write_f64`] for every value: NaN and infinities, and zmij's exponent form with its point
+/// placed as `{}` places it.
+fn write_f64_general<W: Write>(w: &mut W, x: f64) -> std::io::Result<()> {
     if !x.is_finite() {
         return w.write_all(if x.is_nan() {
             b"NaN"
@@ -394,7 +434,7 @@ pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool, link: b
 
 #[cfg(test)]
 mod tests {
-    use super::write_f64;
+    use super::{put_f64, write_f64, write_f64_general};
 
     fn ours(x: f64) -> String {
         let mut v = Vec::new();
@@ -468,9 +508,19 @@ mod tests {
             cases.push(k as f64 * 0.001);
             cases.push(k as f64 * 1e-4);
         }
-        let (mut ties, n) = (0usize, cases.len());
+        let (mut ties, n, mut plain) = (0usize, cases.len(), 0usize);
         for x in cases {
             let (a, b) = (ours(x), format!("{x}"));
+            // The one-write plain path and the general path agree everywhere (so the general
+            // path is checked on the plain values too), and so does the `,`-led put_f64.
+            let mut general = Vec::new();
+            write_f64_general(&mut general, x).unwrap();
+            assert_eq!(a.as_bytes(), &general[..], "{x:e}: the plain path against the general");
+            let mut led = Vec::new();
+            put_f64(&mut led, x).unwrap();
+            assert_eq!(&led[1..], a.as_bytes(), "{x:e}");
+            assert_eq!(led[0], b',');
+            plain += usize::from(x.is_finite() && !zmij::Buffer::new().format_finite(x).contains('e'));
             if a == b {
                 continue;
             }
@@ -491,5 +541,7 @@ mod tests {
         }
         // 138 of about 2.3 million here, most of them powers of two.
         assert!(ties * 1000 < n, "{ties} ties of {n}");
+        // Both paths were taken, many times each.
+        assert!(plain > n / 4 && n - plain > n / 4, "{plain} plain of {n}");
     }
 }

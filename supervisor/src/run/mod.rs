@@ -87,9 +87,10 @@ pub struct RunArgs {
     /// mlockall in both children.
     #[arg(long)]
     pub mlock: bool,
-    /// The supervisor's own scheduling: idle (SCHED_IDLE), nice19 or normal (the children
-    /// keep theirs). Sets `realtime.supervisor_priority`.
-    #[arg(long, value_name = "idle|nice19|normal")]
+    /// The supervisor's own scheduling: auto (default: idle unless a child spins), idle
+    /// (SCHED_IDLE), nice19 or normal (the children keep theirs). Sets
+    /// `realtime.supervisor_priority`.
+    #[arg(long, value_name = "auto|idle|nice19|normal")]
     pub supervisor_priority: Option<shared_types::scenario::SupervisorPriority>,
     /// Override a scenario key (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]

@@ -4,9 +4,11 @@
 //! The supervisor watches; it must not take a core from plant-proc or controller-proc when
 //! they need it. When asked, its watch loop (the main thread, and the threads it starts later)
 //! is lowered to SCHED_IDLE (`idle`), or nice 19 (`nice19`, also where SCHED_IDLE is refused),
-//! and, where the machine has more cores than the children are pinned to, kept off theirs. The
-//! default, `normal`, changes nothing: a lowered supervisor starves (and the plant loses its
-//! heartbeat) where the children keep every core busy (measured; see the README).
+//! and, where the machine has more cores than the children are pinned to, kept off theirs.
+//! `normal` changes nothing. The default, `auto`, is `idle` unless a child spins, then
+//! `normal`: a lowered supervisor starves (and the plant loses its heartbeat) where the children
+//! keep every core busy, and leaves them alone where they sleep between ticks (measured; see the
+//! README).
 //!
 //! The children must not inherit this: a process forked by a SCHED_IDLE or nice-19 thread
 //! starts so, and an unprivileged one cannot leave it (sched(7): leaving SCHED_IDLE or lowering
@@ -18,7 +20,8 @@
 use std::sync::mpsc;
 
 use serde::Serialize;
-use shared_types::scenario::SupervisorPriority;
+use shared_types::rt::WaitKind;
+use shared_types::scenario::{RunMode, SupervisorPriority};
 
 /// The name of a scheduling policy.
 pub fn policy_name(policy: i32) -> &'static str {
@@ -55,7 +58,8 @@ pub fn read_back(tid: i32) -> Option<(i32, i32)> {
 /// What summary.json says of the supervisor's scheduling.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SupervisorSched {
-    /// `idle`, `nice19` or `normal`, as configured.
+    /// `auto`, `idle`, `nice19` or `normal`, as configured (what `auto` became is in `policy`
+    /// and `notes`).
     pub requested: String,
     /// The watch loop's policy, read back with sched_getscheduler (`idle`, `other`, ...).
     pub policy: String,
@@ -89,11 +93,35 @@ fn affinity() -> Vec<usize> {
     (0..libc::CPU_SETSIZE as usize).filter(|&c| unsafe { libc::CPU_ISSET(c, &set) }).collect()
 }
 
-/// Lowers the calling thread (the watch loop) as `priority` asks and, unless `normal`, moves
-/// it off `child_cores` where other cores are left; returns what took effect, read back.
-pub fn lower(priority: SupervisorPriority, child_cores: &[usize]) -> SupervisorSched {
+/// How the children run, for `auto`: the run mode and the plant's and controller's waits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ChildLoops {
+    /// Lockstep or real time.
+    pub mode: RunMode,
+    /// plant-proc's wait.
+    pub plant: WaitKind,
+    /// The controller's wait.
+    pub controller: WaitKind,
+}
+
+/// Lowers the calling thread (the watch loop) as `requested` asks (`auto` resolved against
+/// `children`) and, unless that is `normal`, moves it off `child_cores` where other cores are
+/// left; returns what took effect, read back.
+pub fn lower(requested: SupervisorPriority, children: ChildLoops, child_cores: &[usize]) -> SupervisorSched {
     let mut notes = Vec::new();
+    let ChildLoops { mode, plant, controller } = children;
+    let priority = requested.effective(mode, plant, controller);
+    if requested == SupervisorPriority::Auto {
+        notes.push(format!(
+            "auto: {} ({}, plant {}, controller {})",
+            priority.as_str(),
+            mode.as_str(),
+            plant.as_str(),
+            controller.as_str()
+        ));
+    }
     match priority {
+        SupervisorPriority::Auto => unreachable!("`effective` resolves auto"),
         SupervisorPriority::Normal => {}
         SupervisorPriority::Nice19 => {
             if let Err(e) = set_nice(19) {
@@ -134,7 +162,7 @@ pub fn lower(priority: SupervisorPriority, child_cores: &[usize]) -> SupervisorS
     }
     let (policy, nice) = read_back(0).unwrap_or((-1, 0));
     SupervisorSched {
-        requested: priority.as_str().into(),
+        requested: requested.as_str().into(),
         policy: policy_name(policy).into(),
         nice,
         cpus: affinity(),
@@ -196,10 +224,35 @@ impl Spawner {
 mod tests {
     use super::*;
 
+    fn realtime(plant: WaitKind, controller: WaitKind) -> ChildLoops {
+        ChildLoops { mode: RunMode::Realtime, plant, controller }
+    }
+
+    /// `auto` is idle beside children that sleep between ticks and normal beside a spinning
+    /// one or in lockstep, as read back from the kernel; summary.json keeps `auto` as the
+    /// request.
+    #[test]
+    fn auto_is_idle_unless_a_child_spins() {
+        let auto = |w| std::thread::spawn(move || lower(SupervisorPriority::Auto, w, &[])).join().unwrap();
+        let low = auto(realtime(WaitKind::Hybrid, WaitKind::Sleep));
+        assert_eq!((low.requested.as_str(), low.policy.as_str()), ("auto", "idle"), "{low:?}");
+        assert!(low.notes.iter().any(|n| n.starts_with("auto: idle")), "{low:?}");
+        let here = read_back(0).unwrap();
+        let normal = auto(realtime(WaitKind::Hybrid, WaitKind::Spin));
+        assert_eq!((normal.requested.as_str(), normal.policy.as_str()), ("auto", policy_name(here.0)), "{normal:?}");
+        assert_eq!(normal.nice, here.1, "{normal:?}");
+        assert!(normal.notes.iter().any(|n| n.starts_with("auto: normal")), "{normal:?}");
+        let lockstep = auto(ChildLoops { mode: RunMode::Lockstep, ..realtime(WaitKind::Hybrid, WaitKind::Hybrid) });
+        assert_eq!(lockstep.policy, policy_name(here.0), "{lockstep:?}");
+    }
+
     #[test]
     fn a_thread_lowered_to_idle_reads_back_idle_and_the_spawner_keeps_its_policy() {
         let spawner = Spawner::start();
-        let reported = std::thread::spawn(|| lower(SupervisorPriority::Idle, &[])).join().unwrap();
+        let reported =
+            std::thread::spawn(|| lower(SupervisorPriority::Idle, realtime(WaitKind::Spin, WaitKind::Spin), &[]))
+                .join()
+                .unwrap();
         // The lowered thread reported what the kernel says of it; this thread and the
         // spawner were left alone.
         assert_eq!(reported.policy, "idle", "{reported:?}");
@@ -211,7 +264,10 @@ mod tests {
 
     #[test]
     fn nice19_reads_back_19() {
-        let reported = std::thread::spawn(|| lower(SupervisorPriority::Nice19, &[])).join().unwrap();
+        let reported =
+            std::thread::spawn(|| lower(SupervisorPriority::Nice19, realtime(WaitKind::Spin, WaitKind::Spin), &[]))
+                .join()
+                .unwrap();
         assert_eq!((reported.policy.as_str(), reported.nice), ("other", 19), "{reported:?}");
     }
 }

@@ -166,7 +166,8 @@ impl<const N: usize> Supervisor<N> {
         let rt = &s.realtime;
         let child_cores: Vec<usize> =
             [core_for(rt.plant_core, 0), core_for(rt.controller_core, 1)].into_iter().flatten().collect();
-        let supervisor_sched = sched::lower(rt.supervisor_priority, &child_cores);
+        let loops = sched::ChildLoops { mode: rt.mode, plant: rt.plant_wait, controller: rt.controller_wait };
+        let supervisor_sched = sched::lower(rt.supervisor_priority, loops, &child_cores);
         for n in &supervisor_sched.notes {
             tracing::debug!("supervisor scheduling: {n}");
         }

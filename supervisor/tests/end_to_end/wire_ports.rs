@@ -1,13 +1,14 @@
 //! Item 5: a port that cannot be made is a set-up error (exit 2, the port and service named),
 //! not a fault of the run.
 
-mod common;
+use crate::common;
 use common::*;
 
 use std::path::PathBuf;
 
 #[test]
 fn a_port_that_cannot_be_made_exits_2() {
+    let _g = common::shared();
     let name = stack_name("ports");
     let node = shared_types::stack::create_node(&name, "supervisor").unwrap();
     let services = shared_types::stack::StackServices::<2>::create(&node, &name).unwrap();

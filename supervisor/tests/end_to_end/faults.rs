@@ -2,20 +2,13 @@
 //! answered, and leaves complete, parseable, finite records and no shared-memory files behind.
 //! The tests run one at a time (a lock): they share two cores and compare /dev/shm listings.
 
-mod common;
+use crate::common;
 use common::*;
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::{Output, Stdio};
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
-
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 /// A standard scenario with extra TOML appended (faults, safety settings).
 fn scenario_with(dir: &Path, base: &str, extra: &str) -> PathBuf {
@@ -606,7 +599,7 @@ fn children_of(pid: u32) -> Vec<u32> {
 }
 
 /// Item 1 of issue 11, the priority part: the supervisor's watch loop runs SCHED_IDLE or at
-/// nice 19 when asked, as the kernel shows it from outside (/proc) and as summary.json
+/// nice 19 when asked (and SCHED_IDLE under `auto` beside hybrid children), as the kernel shows it from outside (/proc) and as summary.json
 /// reports it; its children, the controller restarted after a crash included, are not
 /// SCHED_IDLE and keep the nice value of whoever started the supervisor.
 #[test]
@@ -617,7 +610,8 @@ fn the_supervisor_runs_low_and_its_children_do_not() {
     let dir = tmp("prio");
     let scenario =
         scenario_with(&dir, "scenarios/standard/fig3_11.toml", "[[fault]]\nkind = \"kill-controller\"\nt = 1.0\n");
-    for (priority, policy, nice) in [("idle", "idle", own_nice), ("nice19", "other", 19)] {
+    // `auto` (the default) beside hybrid children (the scenario's waits) is idle.
+    for (priority, policy, nice) in [("idle", "idle", own_nice), ("nice19", "other", 19), ("auto", "idle", own_nice)] {
         let name = stack_name(&format!("prio-{priority}"));
         let out = dir.join(priority);
         let mut child = supervisor()

@@ -7,19 +7,12 @@
 //! target/py-venv). Without it the tests say so and pass, unless `TSM_REQUIRE_PYTHON=1`, which
 //! makes them fail: CI sets it, so it cannot skip them silently.
 
-mod common;
+use crate::common;
 use common::*;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
-
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 fn python() -> Option<PathBuf> {
     if let Some(p) = std::env::var_os("TSM_PYTHON") {
@@ -121,6 +114,7 @@ fn check_complete(out: &Path, ticks: u64) -> (serde_json::Value, Vec<String>, Ve
 
 #[test]
 fn python_layouts_match_wire_json() {
+    let _g = common::shared();
     let Some(py) = python() else { return };
     for dof in 1..=7 {
         let d = dof.to_string();

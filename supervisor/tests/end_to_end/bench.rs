@@ -2,9 +2,9 @@
 //! figures, ordered percentiles), the stack's comparisons with the paced pair recomputed from
 //! the same json, the interleaved blocks and stall events, the plots, `--find-max-rate`, and
 //! exit code 2 for bad arguments. The issue's performance targets are reported by the bench,
-//! never asserted here.
+//! never asserted here. They run alone (`common::serial`): a bench spins both cores.
 
-mod common;
+use crate::common;
 use common::{check_percentiles, root, supervisor, tmp};
 
 use serde_json::Value;
@@ -76,6 +76,7 @@ fn check_stalls(c: &Value, blocks: u64, label: &str) {
 
 #[test]
 fn quick_bench_writes_all_six_kinds_with_ordered_percentiles() {
+    let _g = common::serial();
     let out = tmp("quick");
     let o = supervisor().current_dir(root()).args(["bench", "--quick", "--out"]).arg(&out).output().unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);
@@ -207,6 +208,12 @@ fn quick_bench_writes_all_six_kinds_with_ordered_percentiles() {
                 }
                 let within = c["targets"]["misses_within_pair_plus_0_01pct"].as_bool();
                 assert_eq!(within, Some(sp - pp <= 0.01 + 1e-9), "{label}: {}", c["targets"]);
+                // Issue 11's p50 target, recomputed: p50 ≤ 1.2 × (transport p50 + compute p50).
+                let transport = cases.iter().find(|f| f["kind"] == "transport" && f["wait"] == c["wait"]).unwrap();
+                let p50 = |x: &Value, q: &str| x[q]["p50"].as_f64().unwrap();
+                let want = p50(c, "roundtrip_ns") <= 1.2 * (p50(transport, "roundtrip_ns") + p50(c, "compute_ns"));
+                let got = c["targets"]["roundtrip_p50_within_1_2x_transport_and_compute"].as_bool();
+                assert_eq!(got, Some(want), "{label}: {}", c["targets"]);
             }
         }
     }
@@ -240,7 +247,8 @@ fn quick_bench_writes_all_six_kinds_with_ordered_percentiles() {
 
 #[test]
 fn bad_arguments_exit_2() {
-    let out = tmp("bad");
+    let _g = common::serial();
+    let out = tmp("bench-bad");
     for args in [
         &["--rates", "0"][..],
         &["--wait", "nap"],
@@ -261,6 +269,7 @@ fn bad_arguments_exit_2() {
 /// 7-joint state and torque, as the stack would, not the two-link's.
 #[test]
 fn the_transport_floor_carries_the_scenario_arms_samples() {
+    let _g = common::serial();
     use shared_types::ipc::{StateSample, TorqueSample};
     for (scenario, bytes) in [
         ("scenarios/default.toml", [size_of::<StateSample<2>>(), size_of::<TorqueSample<2>>()]),
@@ -294,6 +303,7 @@ fn the_transport_floor_carries_the_scenario_arms_samples() {
 /// sustainable rates read off the steps, and the stack's never above the pair's.
 #[test]
 fn find_max_rate_reports_knees_consistent_with_its_steps() {
+    let _g = common::serial();
     let out = tmp("knee");
     let o = supervisor()
         .current_dir(root())

@@ -2,18 +2,11 @@
 //! stack and against none. These tests share the machine's two cores, so they run one at a
 //! time (a lock), and they assert behaviour, never speed.
 
-mod common;
+use crate::common;
 use common::*;
 
 use std::process::{Child, Stdio};
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
-
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 fn start_realtime(scenario: &str, out: &std::path::Path, name: &str, extra: &[&str]) -> Child {
     supervisor()
@@ -241,6 +234,7 @@ fn a_second_stop_during_the_first_waits_for_it() {
 /// Aimed at a NAME with no stack, every verb says so and exits 2 within a second.
 #[test]
 fn cli_verbs_aimed_at_no_stack_exit_2_quickly() {
+    let _g = common::shared();
     let name = stack_name("nobody");
     for args in [
         vec!["status", "--name", &name],
@@ -329,9 +323,25 @@ fn realtime_link_of_three_ticks(path: &str) {
     for s in set {
         extra.extend(["--set", s]);
     }
-    let child = start_realtime("scenarios/sweeps/standard_bl_1khz.toml", &base.join("run"), &name, &extra);
-    let o = child.wait_with_output().unwrap();
-    check(&o, "real time with a link");
+    // The assertions below are about the link, not the machine: a run in which the VM held
+    // the plant off its core for more than MACHINE_STALL_TICKS ticks at once (seen here: 22 ms
+    // at t = 2.01 s, which alone triples max|e| after 2 s) is run again, at most twice more;
+    // the last attempt is judged whatever it met, and every attempt's stalls are printed.
+    const MACHINE_STALL_TICKS: u64 = 5;
+    for attempt in 1..=3 {
+        let child = start_realtime("scenarios/sweeps/standard_bl_1khz.toml", &base.join("run"), &name, &extra);
+        let o = child.wait_with_output().unwrap();
+        check(&o, "real time with a link");
+        let s = summary(&base.join("run"));
+        let long: Vec<&serde_json::Value> = s["stalls"]
+            .as_array()
+            .map(|v| v.iter().filter(|e| e["ticks_skipped"].as_u64().unwrap_or(0) > MACHINE_STALL_TICKS).collect())
+            .unwrap_or_default();
+        if long.is_empty() || attempt == 3 {
+            break;
+        }
+        eprintln!("attempt {attempt}: the machine stalled the plant (run again): {long:?}");
+    }
     let (h, run) = trace(&base.join("run"));
     let (_, sim) = trace(&base.join("sim"));
     assert_eq!(run.len(), 3000);

@@ -8,9 +8,6 @@
 use shared_types::ipc::{StateSample, TorqueSample};
 use shared_types::stack::{create_node, StackServices};
 
-#[global_allocator]
-static GLOBAL: tsm_tests::ThreadCountingAllocator = tsm_tests::ThreadCountingAllocator;
-
 use tsm_tests::count_allocations as count;
 
 #[test]

@@ -2,20 +2,12 @@
 //! crate's own reader (and, in `record_python.rs`, by PyPI `mcap`), `inspect`, open-loop
 //! `replay`, `summarize`, and what a killed supervisor leaves on disk.
 
-mod common;
+use crate::common;
 use common::*;
 
 use std::path::{Path, PathBuf};
 use std::process::{Output, Stdio};
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
-
-static SERIAL: Mutex<()> = Mutex::new(());
-
-/// The stack tests share the machine's two cores: one at a time.
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 fn simulate_record(scenario: &str, dir: &Path, set: &[&str]) -> PathBuf {
     let file = dir.join("run.mcap");
@@ -74,6 +66,7 @@ fn f(v: &serde_json::Value) -> f64 {
 /// indexed, with the scenario attached.
 #[test]
 fn recorded_simulate_has_one_state_and_one_torque_per_tick_equal_to_trace_csv() {
+    let _g = common::shared();
     let dir = tmp("rec-sim");
     let file = simulate_record("scenarios/thesis/fig3_14.toml", &dir, &[]);
     let (head, rows) = trace(&dir);
@@ -110,6 +103,7 @@ fn recorded_simulate_has_one_state_and_one_torque_per_tick_equal_to_trace_csv() 
 /// `inspect`: channels, counts, time span, scenario name and law switches.
 #[test]
 fn inspect_shows_channels_counts_span_scenario_and_switches() {
+    let _g = common::shared();
     let dir = tmp("rec-inspect");
     let file = simulate_record("scenarios/default.toml", &dir, &["duration=5"]);
     let o = supervisor().arg("inspect").arg(&file).output().unwrap();
@@ -128,6 +122,7 @@ fn inspect_shows_channels_counts_span_scenario_and_switches() {
 /// Chapter 4 case and a run with a scheduled switch.
 #[test]
 fn replay_of_an_unchanged_scenario_is_exactly_zero_for_both_laws() {
+    let _g = common::shared();
     for (case, set) in [
         ("scenarios/thesis/fig3_11.toml", vec![]),
         ("scenarios/thesis/fig4_38.toml", vec![]),
@@ -164,6 +159,7 @@ fn replay_of_an_unchanged_scenario_is_exactly_zero_for_both_laws() {
 /// 4 s), a change of the Chapter 4 law starts exactly at the switch.
 #[test]
 fn replay_with_a_changed_parameter_differs_from_the_first_tick_it_can_affect() {
+    let _g = common::shared();
     let dir = tmp("rec-changed");
     let file = simulate_record("scenarios/thesis/fig3_14.toml", &dir.join("sim"), &[]);
     simulate(&root().join("scenarios/thesis/fig3_14.toml"), &dir.join("sim30"), &["ch3.eta=30"]);
@@ -237,6 +233,7 @@ fn replay_of_a_run_with_a_live_switch_is_exactly_zero() {
 /// DOF does not match the recording.
 #[test]
 fn bad_recordings_and_mismatched_scenarios_exit_2() {
+    let _g = common::shared();
     let dir = tmp("rec-bad");
     let file = simulate_record("scenarios/thesis/fig3_11.toml", &dir.join("sim"), &[]);
     let not_mcap = dir.join("not.mcap");

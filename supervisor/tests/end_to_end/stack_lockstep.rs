@@ -1,7 +1,7 @@
 //! The three-process stack in lockstep: bit-identical to `simulate`, scheduled switches,
 //! parallel stacks, allocation accounting, hand-started children, names in use.
 
-mod common;
+use crate::common;
 use common::*;
 
 use std::path::PathBuf;
@@ -27,6 +27,7 @@ fn thesis_files() -> Vec<PathBuf> {
 /// for byte. This is also the "stacks in parallel under different names" test.
 #[test]
 fn lockstep_over_ipc_is_bit_identical_to_simulate() {
+    let _g = common::shared();
     let files = thesis_files();
     assert_eq!(files.len(), 14);
     let base = tmp("bitident");
@@ -59,6 +60,7 @@ fn lockstep_over_ipc_is_bit_identical_to_simulate() {
 /// Eight stacks at once under different names do not interfere: each trace is its own case's.
 #[test]
 fn eight_stacks_in_parallel() {
+    let _g = common::shared();
     let files = thesis_files();
     let base = tmp("eight");
     let handles: Vec<_> = files
@@ -85,6 +87,7 @@ fn eight_stacks_in_parallel() {
 /// identically run after run (and equals `simulate`).
 #[test]
 fn scheduled_switch_reproduces() {
+    let _g = common::shared();
     let base = tmp("sched");
     let scenario = root().join("scenarios/default.toml");
     let set = ["--set", "duration=5.0"];
@@ -107,9 +110,10 @@ fn scheduled_switch_reproduces() {
 }
 
 /// The children's steady-state loops allocate nothing of their own: every allocation they
-/// counted is iceoryx2's one per sample sent (tests/tests/ipc_alloc.rs).
+/// counted is iceoryx2's one per sample sent (tests/tests/cross/ipc_alloc.rs).
 #[test]
 fn steady_state_loops_allocate_nothing_of_their_own() {
+    let _g = common::shared();
     let base = tmp("alloc");
     let f = root().join("scenarios/thesis/fig4_44.toml");
     check(&run_lockstep(&f, &base.join("run"), &stack_name("alloc"), &[]), "run");
@@ -125,6 +129,7 @@ fn steady_state_loops_allocate_nothing_of_their_own() {
 /// A controller started by hand (`--external controller`) joins the stack.
 #[test]
 fn a_hand_started_controller_joins() {
+    let _g = common::shared();
     let base = tmp("external");
     let name = stack_name("ext");
     let f = root().join("scenarios/thesis/fig3_26.toml");
@@ -168,6 +173,7 @@ fn a_hand_started_controller_joins() {
 /// A second stack under a NAME in use is refused with exit 2.
 #[test]
 fn a_name_in_use_is_refused() {
+    let _g = common::shared();
     let base = tmp("inuse");
     let name = stack_name("inuse");
     let f = root().join("scenarios/standard/fig3_11.toml");
@@ -207,6 +213,9 @@ fn a_name_in_use_is_refused() {
 /// every tick is in trace.csv.
 #[test]
 fn no_record_is_lost_at_20_khz_with_the_longest_drain_interval() {
+    // Alone: its real-time half runs the supervisor at SCHED_IDLE (`auto` beside hybrid
+    // children), which other stacks' busy children would starve of its heartbeat.
+    let _g = common::serial();
     let out = tmp("realtime-20khz");
     let f = root().join("scenarios/default.toml");
     let mut c = supervisor();
@@ -242,6 +251,7 @@ fn no_record_is_lost_at_20_khz_with_the_longest_drain_interval() {
 /// virtual time as `simulate`, so the whole trace, link columns included, matches byte for byte.
 #[test]
 fn a_link_in_lockstep_is_bit_identical_to_simulate() {
+    let _g = common::shared();
     let f = root().join("scenarios/sweeps/thesis_bl.toml");
     let base = tmp("link-lockstep");
     let set = [
@@ -285,6 +295,7 @@ fn a_link_in_lockstep_is_bit_identical_to_simulate() {
 /// the rows whose state never reached the law included.
 #[test]
 fn a_state_link_in_lockstep_is_bit_identical_to_simulate() {
+    let _g = common::shared();
     let f = root().join("scenarios/sweeps/thesis_bl.toml");
     for path in ["state", "both"] {
         let base = tmp(&format!("state-link-lockstep-{path}"));

@@ -1,7 +1,7 @@
 //! Any arm through the stack: URDF arms of 6 and 7 joints in lockstep (≡ `simulate` byte for
 //! byte) and in real time, and sample types that carry the DOF.
 
-mod common;
+use crate::common;
 use common::*;
 
 use std::path::{Path, PathBuf};
@@ -145,6 +145,7 @@ fn faults_on_a_six_joint_arm() {
 /// names both type names, exit 2.
 #[test]
 fn a_two_joint_controller_and_a_seven_joint_plant_refuse_each_other() {
+    let _g = common::shared();
     let name = stack_name("dof");
     let node = shared_types::stack::create_node(&name, "supervisor").unwrap();
     let _services = shared_types::stack::StackServices::<7>::create(&node, &name).unwrap();

@@ -1,5 +1,6 @@
 //! `supervisor model`: printing a chain, `--eval` against the golden records, bad URDFs.
 
+use crate::common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -31,6 +32,7 @@ fn floats(v: &serde_json::Value) -> Vec<f64> {
 
 #[test]
 fn model_prints_the_chain() {
+    let _g = common::shared();
     let o = supervisor().arg("model").arg(root().join("robots/ur5/ur5_robot.urdf")).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let text = String::from_utf8_lossy(&o.stdout);
@@ -50,6 +52,7 @@ fn model_prints_the_chain() {
 /// `--eval` on the inputs of ur5.json and twolink.json reproduces their references.
 #[test]
 fn model_eval_round_trip_matches_the_references() {
+    let _g = common::shared();
     let dir = tmp("eval");
     for (name, urdf, extra) in [
         ("ur5", "robots/ur5/ur5_robot.urdf", vec![]),
@@ -106,7 +109,8 @@ fn model_eval_round_trip_matches_the_references() {
 
 #[test]
 fn bad_urdfs_and_options_exit_2_with_a_message() {
-    let dir = tmp("bad");
+    let _g = common::shared();
+    let dir = tmp("cli_model-bad");
     let branching = dir.join("branching.urdf");
     std::fs::write(
         &branching,

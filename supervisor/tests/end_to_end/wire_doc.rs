@@ -1,7 +1,7 @@
 //! docs/WIRE.md against the Rust types: the tables of the page are parsed and compared with
 //! `supervisor wire --json --dof 2`, so a layout change that forgets the page fails.
 
-mod common;
+use crate::common;
 use common::*;
 
 fn wire_json(dof: usize) -> serde_json::Value {
@@ -16,6 +16,7 @@ fn cells(line: &str) -> Vec<String> {
 
 #[test]
 fn wire_doc_matches_the_types() {
+    let _g = common::shared();
     let doc = std::fs::read_to_string(root().join("docs/WIRE.md")).unwrap();
     let w = wire_json(2);
     assert!(doc.contains(&format!("Layout version {}, 2 joints.", w["layout_version"])), "layout version line");
@@ -94,6 +95,7 @@ fn wire_doc_matches_the_types() {
 
 #[test]
 fn wire_json_covers_every_dof() {
+    let _g = common::shared();
     for dof in 1..=7 {
         let w = wire_json(dof);
         let torque = &w["types"][1];

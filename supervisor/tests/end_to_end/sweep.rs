@@ -1,6 +1,6 @@
 //! `supervisor sweep`: the grid, its margins, determinism and input validation.
 
-mod common;
+use crate::common;
 
 use common::{check, root, supervisor, tmp};
 
@@ -27,6 +27,7 @@ fn csv(dir: &std::path::Path) -> (Vec<String>, Vec<Vec<String>>) {
 
 #[test]
 fn two_laws_by_five_delays_give_ten_rows_the_margins_they_imply_and_the_same_files_twice() {
+    let _g = common::shared();
     let dir = tmp("sweep-grid");
     let vary = ["--vary", "link.delay_us=0:80000:20000", "--vary", "law=ch3,ch4"];
     let (a, b) = (dir.join("a"), dir.join("b"));
@@ -83,6 +84,7 @@ fn two_laws_by_five_delays_give_ten_rows_the_margins_they_imply_and_the_same_fil
 
 #[test]
 fn the_zero_delay_case_of_a_sweep_is_the_thesis_case() {
+    let _g = common::shared();
     // Row `link.delay_us = 0, law = ch3` is fig3_26: its metrics equal simulate's summary.
     let dir = tmp("sweep-zero");
     check(&sweep(&dir.join("s"), &["--vary", "link.delay_us=0", "--vary", "law=ch3", "--keep-traces"]), "sweep");
@@ -100,6 +102,7 @@ fn the_zero_delay_case_of_a_sweep_is_the_thesis_case() {
 
 #[test]
 fn bad_input_exits_2_with_a_clear_message_before_any_case_runs() {
+    let _g = common::shared();
     let dir = tmp("sweep-bad");
     for (i, (vary, needle)) in [
         ("link.dely_us=0,10", "dely_us"),

@@ -10,9 +10,6 @@ use shared_types::urdf_arm::rigid_arm_for;
 use supervisor::output::summary::Summary;
 use tsm_tests::{root, scenario};
 
-#[global_allocator]
-static GLOBAL: tsm_tests::ThreadCountingAllocator = tsm_tests::ThreadCountingAllocator;
-
 fn summary<const N: usize>(s: &Scenario, name: &str) -> Summary {
     let trace = supervisor::simulate::run::<N>(s);
     Summary::of(&trace, name, "simulate")

@@ -1,18 +1,32 @@
-//! Helpers for the supervisor's tests (`mod common;` in each): run the built binaries, read
+//! Helpers for the supervisor's end-to-end tests (`use crate::common;` in each module): run the built binaries, read
 //! their outputs.
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-/// The supervisor binary under test (plant-proc and controller-proc sit beside it).
-/// One stack at a time within a test binary, for tests whose timing another stack's spinning
-/// children would disturb (two cores).
-pub fn serial() -> std::sync::MutexGuard<'static, ()> {
-    static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+/// Who runs beside whom. All the supervisor's end-to-end tests are one test binary (one
+/// thin-LTO link instead of thirteen), so the harness may run any two of them at once. Every
+/// test takes one of these two guards first:
+/// - [`serial`] (exclusive): tests whose timing another stack's spinning children would
+///   disturb on two cores, or that compare /dev/shm listings, run with no other test at all;
+/// - [`shared`]: every other test; these run beside each other, as the harness schedules them.
+///
+/// The lock prefers a waiting `serial` test over new `shared` ones (std's RwLock on Linux), so
+/// the exclusive tests are not starved.
+static STACKS: std::sync::RwLock<()> = std::sync::RwLock::new(());
+
+/// The calling test runs alone (see [`STACKS`]).
+pub fn serial() -> std::sync::RwLockWriteGuard<'static, ()> {
+    STACKS.write().unwrap_or_else(|e| e.into_inner())
 }
 
+/// The calling test may run beside other `shared` tests, never beside a `serial` one.
+pub fn shared() -> std::sync::RwLockReadGuard<'static, ()> {
+    STACKS.read().unwrap_or_else(|e| e.into_inner())
+}
+
+/// The supervisor binary under test (plant-proc and controller-proc sit beside it).
 pub fn supervisor() -> Command {
     Command::new(env!("CARGO_BIN_EXE_supervisor"))
 }

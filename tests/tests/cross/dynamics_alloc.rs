@@ -6,9 +6,6 @@ use shared_types::arm::ArmDynamics;
 use shared_types::dynamics::{ChainOptions, RigidArm};
 use tsm_tests::{count_allocations as count, root};
 
-#[global_allocator]
-static GLOBAL: tsm_tests::ThreadCountingAllocator = tsm_tests::ThreadCountingAllocator;
-
 fn calls_allocate_nothing<const N: usize>(urdf: &str, lock: &[&str]) {
     let opts = ChainOptions { lock: lock.iter().map(|n| (n.to_string(), 0.0)).collect(), ..Default::default() };
     let arm = RigidArm::<N>::from_urdf_file(root().join(urdf), &opts).unwrap();

@@ -1,10 +1,11 @@
 //! `supervisor simulate` as a user runs it: files written, exit codes, error messages.
 
-mod common;
+use crate::common;
 use common::{root, supervisor, tmp};
 
 #[test]
 fn simulate_writes_trace_summary_and_figures() {
+    let _g = common::shared();
     let out = tmp("sim");
     let o = supervisor()
         .args(["simulate", "--scenario"])
@@ -56,6 +57,7 @@ fn simulate_writes_trace_summary_and_figures() {
 
 #[test]
 fn set_overrides_a_key() {
+    let _g = common::shared();
     let out = tmp("set");
     let o = supervisor()
         .args(["simulate", "--no-figures", "--set", "plant.q0=[0.4, 1.8]", "--set", "ticks=10", "--scenario"])
@@ -73,7 +75,8 @@ fn set_overrides_a_key() {
 
 #[test]
 fn bad_input_exits_2_naming_file_key_and_reason() {
-    let dir = tmp("bad");
+    let _g = common::shared();
+    let dir = tmp("cli_simulate-bad");
     std::fs::create_dir_all(&dir).unwrap();
     for (text, needle) in [
         ("[ch3]\ndelta = -0.5\n", "bad.toml:2:9: key `ch3.delta`: the boundary layer δ must be ≥ 0"),
@@ -100,6 +103,7 @@ fn bad_input_exits_2_naming_file_key_and_reason() {
 
 #[test]
 fn help_works() {
+    let _g = common::shared();
     for args in [vec!["--help"], vec!["simulate", "--help"]] {
         let o = supervisor().args(&args).output().unwrap();
         assert!(o.status.success(), "{args:?}");

@@ -5,7 +5,7 @@
 //! `TSM_PY_VENV` the test looks for `target/py-venv`; when neither has a Python with `mcap`, it
 //! is skipped with a note, unless `TSM_REQUIRE_PYTHON=1`, when it fails.
 
-mod common;
+use crate::common;
 use common::*;
 
 use std::path::PathBuf;
@@ -23,6 +23,7 @@ fn venv_python() -> Option<PathBuf> {
 /// switch, decodes every message, and the counts and a sample of values match trace.csv.
 #[test]
 fn pypi_mcap_reads_a_recording() {
+    let _g = common::shared();
     let Some(py) = venv_python() else {
         let required = std::env::var("TSM_REQUIRE_PYTHON").is_ok_and(|v| v == "1");
         assert!(!required, "TSM_REQUIRE_PYTHON=1 but no Python with PyPI `mcap` at TSM_PY_VENV or target/py-venv");

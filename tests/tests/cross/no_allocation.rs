@@ -6,9 +6,6 @@ use plant_proc::{Plant, PlantModel};
 use shared_types::scenario::Scenario;
 use tsm_tests::scenario;
 
-#[global_allocator]
-static GLOBAL: tsm_tests::ThreadCountingAllocator = tsm_tests::ThreadCountingAllocator;
-
 use tsm_tests::count_allocations as count;
 
 fn steps(s: &Scenario, ticks: u64) -> usize {
