@@ -21,6 +21,9 @@ use crate::simulate::{LawSwitch, TraceRow};
 /// Longest time between two flushes of trace.csv and the recording.
 pub const FLUSH_EVERY: Duration = Duration::from_millis(500);
 
+/// trace.csv's write buffer: each write(2) hands the kernel this much.
+pub const WRITE_CHUNK: usize = 1 << 16;
+
 /// Why the streamed outputs failed.
 #[derive(Debug, thiserror::Error)]
 pub enum StreamError {
@@ -61,7 +64,7 @@ impl<const N: usize> TraceSink<N> {
     ) -> Result<Self, StreamError> {
         let csv_path = out.join("trace.csv");
         let file = File::create(&csv_path).map_err(io_err(&csv_path))?;
-        let mut csv = BufWriter::with_capacity(1 << 16, file);
+        let mut csv = BufWriter::with_capacity(WRITE_CHUNK, file);
         let link = if link { trace::link_header(N) } else { String::new() };
         writeln!(csv, "{}{}{link}", trace::header(N), if run_columns { trace::RUN_HEADER } else { "" })
             .and_then(|()| csv.flush())
@@ -86,6 +89,21 @@ impl<const N: usize> TraceSink<N> {
             if self.error.is_none() {
                 tracing::error!("{e}");
                 self.error = Some(e);
+            }
+        }
+    }
+
+    /// Makes trace.csv's writes `bytes` long from now on (the buffer is flushed first). A
+    /// write(2) into the page cache is not preempted on this kernel (PREEMPT_NONE), so a
+    /// supervisor that shares a core with a spinning child writes in small pieces.
+    pub fn set_write_chunk(&mut self, bytes: usize) {
+        let res = self.csv.flush().map_err(io_err(&self.csv_path)).map_err(StreamError::from);
+        self.keep(res);
+        if self.csv.capacity() != bytes {
+            let file = self.csv.get_ref().try_clone();
+            match file {
+                Ok(f) => self.csv = BufWriter::with_capacity(bytes, f),
+                Err(e) => self.keep(Err(StreamError::from(io_err(&self.csv_path)(e)))),
             }
         }
     }

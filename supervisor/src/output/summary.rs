@@ -181,6 +181,8 @@ pub struct RunStats {
     pub drain_interval_ms: f64,
     /// The supervisor's own scheduling (`realtime.supervisor_priority`), read back.
     pub supervisor_sched: Option<crate::run::sched::SupervisorSched>,
+    /// The watch loop's slices where it can preempt a child, and its stretches of work.
+    pub supervisor_slicing: Option<crate::run::slicing::SlicingReport>,
     /// `realtime.overrun`: `skip` or `catch-up`.
     pub overrun: String,
     /// The plant's stalls (it woke more than a period late): the ticks skipped under

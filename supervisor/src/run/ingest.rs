@@ -211,6 +211,9 @@ pub struct RecordIngest<const N: usize> {
     pub active_law: LawId,
     /// The last tick taken.
     pub tick: Option<u64>,
+    /// When the last tick taken was due on the plant's schedule (`t_ideal_ns`), ns; 0 before
+    /// the first.
+    pub last_due_ns: u64,
 }
 
 impl<const N: usize> RecordIngest<N> {
@@ -228,6 +231,17 @@ impl<const N: usize> RecordIngest<N> {
             last_record_ns: 0,
             active_law: law,
             tick: None,
+            last_due_ns: 0,
+        }
+    }
+
+    /// A time at which some tick was due on the plant's schedule: the last tick taken's, else
+    /// tick 0's (`t0`), ns.
+    pub fn schedule_anchor_ns(&self) -> u64 {
+        if self.last_due_ns > 0 {
+            self.last_due_ns
+        } else {
+            self.t0_ns
         }
     }
 
@@ -305,6 +319,9 @@ impl<const N: usize> RecordIngest<N> {
             self.last_torque_sent_ns = r.t_torque_sent_ns;
         }
         self.last_record_ns = r.t_state_sent_ns.max(r.t_wake_ns);
+        if r.t_ideal_ns > 0 {
+            self.last_due_ns = r.t_ideal_ns;
+        }
         let reaction = policy.react(StackEvent::Record(r));
         self.tick = Some(r.tick);
         // Publish times of the recording, on the log-time base (tick 0 ideally at t0).

@@ -16,6 +16,7 @@ pub mod policy;
 pub mod ports;
 pub mod restart;
 pub mod sched;
+pub mod slicing;
 pub mod stalls;
 pub mod stats;
 pub mod supervisor;

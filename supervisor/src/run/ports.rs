@@ -119,11 +119,14 @@ impl<const N: usize> Ports<N> {
     }
 
     /// Moves the records waiting in the record service into `join`, up to [`JOIN_BACKLOG`]
-    /// held; true when it stopped there (more may wait).
-    pub fn drain_records(&self, join: &mut DiagnosticsJoin<N>) -> bool {
+    /// held and at most `max` of them; true when it stopped at either bound (more may wait).
+    pub fn drain_records(&self, join: &mut DiagnosticsJoin<N>, max: usize) -> bool {
         let now = now_ns();
         // Bounded: what the writer has not taken yet stays in iceoryx2's record buffer.
-        while join.backlog() < JOIN_BACKLOG {
+        for _ in 0..max {
+            if join.backlog() >= JOIN_BACKLOG {
+                return true;
+            }
             match self.record.receive() {
                 Ok(Some(sample)) => join.record(*sample, now),
                 Ok(None) => return false,
@@ -136,9 +139,9 @@ impl<const N: usize> Ports<N> {
         true
     }
 
-    /// Moves every diagnostics sample waiting into `join`.
-    pub fn drain_diagnostics(&self, join: &mut DiagnosticsJoin<N>) {
-        loop {
+    /// Moves the diagnostics samples waiting into `join`, at most `max` of them.
+    pub fn drain_diagnostics(&self, join: &mut DiagnosticsJoin<N>, max: usize) {
+        for _ in 0..max {
             match self.diagnostics.receive() {
                 Ok(Some(sample)) => join.diagnostics(*sample),
                 Ok(None) => break,

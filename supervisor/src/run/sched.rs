@@ -93,6 +93,19 @@ fn affinity() -> Vec<usize> {
     (0..libc::CPU_SETSIZE as usize).filter(|&c| unsafe { libc::CPU_ISSET(c, &set) }).collect()
 }
 
+/// Sets the calling thread's timer slack to [`shared_types::rt::TIMER_SLACK_NS`] (as the
+/// children do) and returns it read back, or `None` where the kernel refused.
+pub fn set_timer_slack() -> Option<u64> {
+    let ns = shared_types::rt::TIMER_SLACK_NS as libc::c_ulong;
+    // SAFETY: plain prctl calls on the calling thread.
+    if unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, ns, 0, 0, 0) } != 0 {
+        return None;
+    }
+    // SAFETY: as above; PR_GET_TIMERSLACK returns the slack (ns) or -1.
+    let slack = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) };
+    u64::try_from(slack).ok()
+}
+
 /// How the children run, for `auto`: the run mode and the plant's and controller's waits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ChildLoops {

@@ -14,6 +14,9 @@
 //! running, the supervisor sleeps in an iceoryx2 WaitSet: it wakes on the plant's "records
 //! waiting" event (every [`RECORDS_NOTIFY_EVERY`] ticks and after the last record), on its
 //! drain interval ([`drain_interval_ns`]), or on a signal (a child's SIGCHLD, SIGINT, SIGTERM).
+//! Where it can take a core from a child (real time, not SCHED_IDLE), it works only inside each
+//! tick's window, a quarter to three quarters of the period after the tick is due, and sleeps
+//! to a window's start instead ([`slicing`](super::slicing)).
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -32,7 +35,8 @@ use super::children::{ChildSet, Which};
 use super::control::{ControlServer, Live};
 use super::ingest::{RecordIngest, Taken};
 use super::policy::{FaultPolicy, Reaction, StackEvent};
-use super::ports::{Ports, RecordsListener};
+use super::ports::{Ports, RecordsListener, JOIN_BACKLOG};
+use super::slicing::{Slicing, SlicingReport, WorkMeter};
 use super::{drain_interval_ns, restart, sched, stats, RunArgs};
 use crate::output::stream::TraceSink;
 use crate::output::summary::{ChildRt, Percentiles, RunStats};
@@ -42,6 +46,18 @@ use crate::record::EventMsg;
 /// Longest stretch the supervisor drains (and writes) records before it serves the CLI and
 /// sends a heartbeat again.
 const DRAIN_BUDGET: Duration = Duration::from_millis(50);
+const DRAIN_BUDGET_NS: u64 = DRAIN_BUDGET.as_nanos() as u64;
+
+/// Records (and diagnostics) moved into the join per pass of a drain in windows: a few, so
+/// that the window's close is checked every few records.
+const SLICE_BATCH: usize = 4;
+const _: () = assert!(SLICE_BATCH < JOIN_BACKLOG);
+
+/// trace.csv's write(2) size where the loop works in windows: one page. A write into the page
+/// cache is not preempted on this PREEMPT_NONE kernel, and its time is not known ahead, so it
+/// goes out in small pieces (`perf trace` of a 10 kHz spin run here: 8 KiB writes took 24 µs
+/// at p50 and 68 µs at p99, tracing included; the default is 64 KiB).
+const SLICE_WRITE_CHUNK: usize = 4 * 1024;
 
 /// How often the supervisor tells the plant it is alive.
 const HEARTBEAT: Duration = Duration::from_millis(100);
@@ -70,6 +86,12 @@ pub struct Supervisor<const N: usize> {
     ended_by: Option<String>,
     /// The plant's last record is in (or the plant is gone).
     done: bool,
+    /// The tick windows the watch loop works in, where it can preempt a child (`None`
+    /// elsewhere).
+    slicing: Option<Slicing>,
+    slicing_report: SlicingReport,
+    /// The watch loop's stretches of work between sleeps.
+    meter: WorkMeter,
 }
 
 impl<const N: usize> Supervisor<N> {
@@ -120,6 +142,13 @@ impl<const N: usize> Supervisor<N> {
             rate_hz: scenario.rate_hz(),
             ..RunStats::default()
         };
+        let rt = &scenario.realtime;
+        let effective = rt.supervisor_priority.effective(rt.mode, rt.plant_wait, rt.controller_wait);
+        let slicing = Slicing::for_run(rt.mode, effective, (scenario.dt * 1e9).round() as u64);
+        let mut sink = sink;
+        if slicing.is_some() {
+            sink.set_write_chunk(SLICE_WRITE_CHUNK);
+        }
         let mut ingest = RecordIngest::new(scenario.dt, scenario.law, realtime);
         if let Some(l) = scenario.link.as_ref().filter(|l| l.path.states()) {
             // The state's diagnostics come after the state path's delay (and the jitter's tail).
@@ -139,6 +168,9 @@ impl<const N: usize> Supervisor<N> {
             run,
             ended_by: None,
             done: false,
+            slicing,
+            slicing_report: SlicingReport::default(),
+            meter: WorkMeter::new(now_ns()),
             scenario,
         })
     }
@@ -172,6 +204,16 @@ impl<const N: usize> Supervisor<N> {
             tracing::debug!("supervisor scheduling: {n}");
         }
         self.run.supervisor_sched = Some(supervisor_sched);
+        if let Some(sl) = self.slicing {
+            // The loop sleeps to a window's start, a fraction of a period away: without this,
+            // the default 50 µs slack of a SCHED_OTHER thread would move each wake-up.
+            self.slicing_report = SlicingReport {
+                on: true,
+                window_us: [sl.open_ns as f64 / 1e3, sl.close_ns as f64 / 1e3],
+                timer_slack_ns: sched::set_timer_slack(),
+                ..SlicingReport::default()
+            };
+        }
         self.run.drain_interval_ms = drain_ns as f64 / 1e6;
 
         // Starting.
@@ -193,6 +235,8 @@ impl<const N: usize> Supervisor<N> {
         self.children.leave(Duration::from_secs(3), |children| drain_lifecycle(ports, children, run));
         self.sync_live();
         self.control.finish(&self.ports, &self.live, &self.ingest.hist);
+        self.slicing_report.work_ns = self.meter.percentiles();
+        self.run.supervisor_slicing = Some(self.slicing_report.clone());
         self.write()
     }
 
@@ -273,12 +317,13 @@ impl<const N: usize> Supervisor<N> {
         let mut last_heartbeat = Instant::now();
         let mut last_liveness_check = Instant::now();
         let mut last_progress = Instant::now();
+        self.meter.woke(now_ns());
         while !self.done {
             // Records, then the diagnostics (sent after their torque, so before the record of
             // the next tick), joined by tick; at most DRAIN_BUDGET of them at a time, so that
             // heartbeats, the CLI and the liveness checks keep their pace however far behind
             // the writing is.
-            let behind = self.drain(false);
+            let behind = self.drain_sliced();
             self.sink.maybe_flush();
             drain_lifecycle(&self.ports, &mut self.children, &mut self.run);
             self.serve();
@@ -321,7 +366,9 @@ impl<const N: usize> Supervisor<N> {
                 ));
             }
             if !self.done && !behind {
+                self.meter.sleeps(now_ns());
                 self.wait(waker.as_ref().map(|(ws, l, records, _)| (*ws, *l, records)), drain_ns);
+                self.meter.woke(now_ns());
             }
         }
     }
@@ -330,6 +377,14 @@ impl<const N: usize> Supervisor<N> {
     /// dead child, SIGINT, SIGTERM interrupt the wait: `WaitSetRunResult::Interrupt`); without
     /// a WaitSet, or should a wait fail, for the interval or until a signal.
     fn wait(&self, waker: Option<(&WaitSet<Ipc>, &RecordsListener, &WaitSetGuard<'_, '_, Ipc>)>, drain_ns: u64) {
+        if let Some(sl) = self.slicing {
+            // In windows: wake at a window's start, about an interval from now (a signal cuts
+            // it short). The records event is not waited for: it would wake the loop at any
+            // phase; the plant's buffer holds far more than an interval.
+            let (start, _) = sl.window(self.ingest.schedule_anchor_ns(), now_ns() + drain_ns);
+            signals::sleep_until_ns_or_signal(start);
+            return;
+        }
         if let Some((ws, listener, records)) = waker {
             let mut failed_takes = 0;
             let woke = ws.wait_and_process_once_with_timeout(
@@ -355,25 +410,88 @@ impl<const N: usize> Supervisor<N> {
         signals::sleep_until_ns_or_signal(now_ns() + drain_ns);
     }
 
+    /// Drains as [`Self::drain`] does; where the loop works in windows ([`Slicing`]), only
+    /// inside them, sleeping to the next window's start while records wait, for at most
+    /// [`DRAIN_BUDGET`]. A loop whose records waiting pass half the record buffer drains in
+    /// one go instead, so that none is lost. Returns whether records were left waiting.
+    fn drain_sliced(&mut self) -> bool {
+        let Some(sl) = self.slicing else { return self.drain(false, None) };
+        let started = now_ns();
+        loop {
+            let now = now_ns();
+            // The ticks since the last record taken was made: about the records waiting (a
+            // plant that stopped making records counts too).
+            let since = if self.ingest.last_record_ns > 0 { self.ingest.last_record_ns } else { started };
+            if now.saturating_sub(since) / sl.period_ns > shared_types::ipc::RECORD_BUFFER as u64 / 2 {
+                self.slicing_report.unsliced_drains += 1;
+                return self.drain(false, None);
+            }
+            let (start, end) = sl.window(self.ingest.schedule_anchor_ns(), now);
+            if start > now {
+                self.nap_until(start);
+                continue;
+            }
+            let behind = self.drain(false, Some(end));
+            let after = now_ns();
+            if after > end + sl.period_ns / 10 {
+                self.slicing_report.overruns += 1;
+            }
+            if !behind || self.done || after.saturating_sub(started) >= DRAIN_BUDGET_NS {
+                return behind;
+            }
+            let (next, _) = sl.window(self.ingest.schedule_anchor_ns(), after.max(end));
+            self.nap_until(next);
+        }
+    }
+
+    /// Sleeps (a signal cuts it short) until `t_ns`, a window's start.
+    fn nap_until(&mut self, t_ns: u64) {
+        self.meter.sleeps(now_ns());
+        signals::sleep_until_ns_or_signal(t_ns);
+        self.meter.woke(now_ns());
+        self.slicing_report.naps += 1;
+    }
+
     /// Takes the records the join releases, through the one ingest path, and carries out what
-    /// each asks for. `flush`: the plant is gone (release everything; no budget). Returns
-    /// whether records were left waiting (the budget ran out or the join is full).
-    fn drain(&mut self, flush: bool) -> bool {
-        let mut behind = self.ports.drain_records(self.ingest.join_mut());
-        self.ports.drain_diagnostics(self.ingest.join_mut());
+    /// each asks for. `flush`: the plant is gone (release everything; no budget). `until`: stop
+    /// at this time (the window's close; records are then moved [`SLICE_BATCH`] at a time, in
+    /// passes until none waits), else after [`DRAIN_BUDGET`]. Returns whether records were left
+    /// waiting (the time ran out or the join is full).
+    fn drain(&mut self, flush: bool, until: Option<u64>) -> bool {
+        let batch = if until.is_some() { SLICE_BATCH } else { usize::MAX };
         let published = !flush && self.services.diagnostics_published();
         let started = Instant::now();
         let mut taken = 0_u64;
-        while let Some(t) = self.ingest.take_next(now_ns(), published, flush, &mut self.sink, &mut self.policy) {
-            self.after_record(t);
-            taken += 1;
-            if !flush && taken.is_multiple_of(256) && started.elapsed() > DRAIN_BUDGET {
-                behind = true;
-                break;
+        loop {
+            if until.is_some_and(|end| now_ns() >= end) {
+                self.record_new_faults();
+                return true;
+            }
+            let more = self.ports.drain_records(self.ingest.join_mut(), batch);
+            self.ports.drain_diagnostics(self.ingest.join_mut(), batch);
+            loop {
+                let now = now_ns();
+                if until.is_some_and(|end| now >= end) {
+                    self.record_new_faults();
+                    return true;
+                }
+                let Some(t) = self.ingest.take_next(now, published, flush, &mut self.sink, &mut self.policy) else {
+                    break;
+                };
+                self.after_record(t);
+                taken += 1;
+                if until.is_none() && !flush && taken.is_multiple_of(256) && started.elapsed() > DRAIN_BUDGET {
+                    self.record_new_faults();
+                    return true;
+                }
+            }
+            // One pass without a window (the join holds up to JOIN_BACKLOG); in one, passes
+            // until the records are taken or the window closes.
+            if until.is_none() || !more || self.done {
+                self.record_new_faults();
+                return more;
             }
         }
-        self.record_new_faults();
-        behind
     }
 
     /// The faults the policy reported since the last call, as events of the recording.
@@ -463,7 +581,7 @@ impl<const N: usize> Supervisor<N> {
     /// The plant is gone before its last record: take what it left (the same ingest path,
     /// flushing), then end.
     fn on_plant_death(&mut self) {
-        self.drain(true);
+        self.drain(true, None);
         drain_lifecycle(&self.ports, &mut self.children, &mut self.run);
         let why = self.children.plant.exit.clone().unwrap_or_else(|| "vanished".into());
         let detail = self.children.plant.detail.clone();

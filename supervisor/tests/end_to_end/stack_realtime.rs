@@ -59,6 +59,9 @@ fn realtime_1khz_run_reports_and_keeps_the_math() {
     }
     assert!(s["latency_ns"]["p50"].as_u64().unwrap() > 0);
     assert!(s["safety_stop"].is_null());
+    // Hybrid children (the scenario's waits) and `auto`: an idle supervisor, no windows.
+    assert_eq!(s["supervisor_sched"]["policy"], "idle");
+    assert_eq!(s["supervisor_slicing"]["on"], false, "{}", s["supervisor_slicing"]);
     let misses = s["deadline_misses"].as_u64().unwrap();
     let (header, rows) = trace(&base.join("run"));
     let fb = header.iter().position(|h| h == "fallback").unwrap();
@@ -88,6 +91,53 @@ fn realtime_1khz_run_reports_and_keeps_the_math() {
 
 /// `supervisor switch` during a real-time run takes effect at exactly one tick, which it
 /// prints, and which shows in the law column and in summary.json's law_switches.
+/// Beside spinning children `auto` keeps the supervisor at normal priority, so it works only
+/// in each tick's window (a quarter to three quarters of the period after the tick is due):
+/// summary.json says so, the loop napped between windows (200 records of a 20 ms interval at
+/// 10 kHz take longer than one 50 µs window), its stretches of work are window-sized (without
+/// windows each would be a whole interval's records, hundreds of µs), and no record is lost.
+#[test]
+fn beside_spinning_children_the_supervisor_works_in_tick_windows_and_loses_no_record() {
+    let _g = serial();
+    let base = tmp("rtwin");
+    let name = stack_name("rtwin");
+    let out = base.join("run");
+    let child = start_realtime(
+        "scenarios/default.toml",
+        &out,
+        &name,
+        &["--rate", "10000", "--duration", "1", "--wait", "spin"],
+    );
+    let o = child.wait_with_output().unwrap();
+    check(&o, "10 kHz spin run");
+    let s = summary(&out);
+    assert_eq!(s["ticks"], 10_000);
+    assert_eq!(s["records_lost"], 0);
+    assert_eq!(s["supervisor_sched"]["notes"][0], "auto: normal (realtime, plant spin, controller spin)");
+    let w = &s["supervisor_slicing"];
+    assert_eq!(w["on"], true, "{w}");
+    assert_eq!((w["window_us"][0].as_f64(), w["window_us"][1].as_f64()), (Some(25.0), Some(75.0)), "{w}");
+    assert_eq!(w["timer_slack_ns"], 1, "{w}");
+    assert!(w["naps"].as_u64().unwrap() > 0, "{w}");
+    check_percentiles(w, "work_ns", "supervisor_slicing");
+    let work = &w["work_ns"];
+    assert!(work["count"].as_u64().unwrap() > 100, "{w}");
+    // Half a period is the window; twice it is room for a loaded machine, far below the
+    // hundreds of µs of a whole interval's records.
+    assert!(work["p50"].as_u64().unwrap() <= 100_000, "{w}");
+    let (header, rows) = trace(&out);
+    assert_eq!(rows.len(), 10_000, "every tick's row is in trace.csv");
+    let t = header.iter().position(|h| h == "t").unwrap();
+    for (k, r) in rows.iter().enumerate() {
+        let tk = r[t].parse::<f64>().unwrap();
+        assert!((tk - k as f64 * 1e-4).abs() < 1e-9, "row {k} is tick {tk} s: rows in tick order, none missing");
+    }
+    let miss = header.iter().position(|h| h == "miss").unwrap();
+    let miss_rows = rows.iter().filter(|r| r[miss] != "none").count() as u64;
+    assert_eq!(miss_rows, s["deadline_misses"].as_u64().unwrap(), "every miss shows in the trace");
+    eprintln!("10 kHz spin: {} misses; windows {w}", s["deadline_misses"]);
+}
+
 #[test]
 fn live_switch_takes_effect_at_one_tick() {
     let _g = serial();
