@@ -122,9 +122,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
 
     let lockstep = rt.mode == RunMode::Lockstep;
     let period_ns = (s.dt * 1e9).round() as u64;
-    let mut wait = WaitStrategy::new(rt.controller_wait);
-    wait.spin_margin_ns = (rt.spin_margin_us * 1e3) as u64;
-    let wait = wait.for_period(period_ns);
+    let wait = WaitStrategy::for_realtime(rt.controller_wait, rt.spin_margin_us, period_ns);
     let mut counts = LoopCounts::default();
     if life_pub.send_copy(lifecycle(LifecycleEvent::READY, &setup, "ports open")).is_err() {
         counts.send_failures += 1;

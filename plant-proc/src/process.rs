@@ -146,9 +146,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
         Some(us) => (us * 1e3).round() as u64,
         None => period_ns.saturating_sub(overhead_ns).max(period_ns / 2),
     };
-    let mut wait = WaitStrategy::new(rt.plant_wait);
-    wait.spin_margin_ns = (rt.spin_margin_us * 1e3) as u64;
-    let mut wait = wait.for_period(period_ns);
+    let mut wait = WaitStrategy::for_realtime(rt.plant_wait, rt.spin_margin_us, period_ns);
     let lockstep_timeout_ns = (rt.lockstep_timeout_ms * 1e6) as u64;
     let heartbeat_timeout_ns = (s.safety.heartbeat_timeout_ms * 1e6) as u64;
     let ticks = pnode.ticks();

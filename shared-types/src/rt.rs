@@ -106,6 +106,15 @@ impl WaitStrategy {
         self
     }
 
+    /// The wait of a real-time loop of period `period_ns`: `kind` with a spin margin of
+    /// `spin_margin_us` (`[realtime] spin_margin_us`, to the nearest ns), capped by
+    /// [`Self::for_period`]. plant-proc, controller-proc and the bench's floors make theirs from
+    /// the same scenario keys, so the floors wait as the stack does.
+    #[must_use]
+    pub fn for_realtime(kind: WaitKind, spin_margin_us: f64, period_ns: u64) -> Self {
+        Self { spin_margin_ns: (spin_margin_us * 1e3).round() as u64, ..Self::new(kind) }.for_period(period_ns)
+    }
+
     /// Waits until CLOCK_MONOTONIC reaches `t_ns` and returns the time of waking.
     #[inline]
     pub fn wait_until(&self, t_ns: u64) -> u64 {
@@ -181,18 +190,27 @@ pub struct RtSetup {
 /// 10 kHz (measured: with the margin at 50 µs the timer floor woke 7–11 µs late at p50).
 pub const TIMER_SLACK_NS: u64 = 1;
 
+/// Sets the calling thread's timer slack to [`TIMER_SLACK_NS`] (threads it starts later
+/// inherit it) and returns the slack read back (PR_GET_TIMERSLACK; `None` where unreadable).
+pub fn set_timer_slack() -> std::io::Result<Option<u64>> {
+    // SAFETY: plain prctl calls on the calling thread.
+    if unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, TIMER_SLACK_NS as libc::c_ulong, 0, 0, 0) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    // SAFETY: as above; PR_GET_TIMERSLACK returns the slack (ns) or -1.
+    let slack = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) };
+    Ok(u64::try_from(slack).ok())
+}
+
 /// Pins the calling thread to `core`, sets SCHED_FIFO `priority` and locks memory, as asked,
 /// and sets the timer slack to [`TIMER_SLACK_NS`] (threads it starts later inherit it).
 /// What is not permitted is reported in [`RtSetup::warnings`], never fatal.
 pub fn setup_realtime(core: Option<usize>, fifo_priority: Option<i32>, mlock: bool) -> RtSetup {
     let mut out = RtSetup::default();
-    // SAFETY: plain prctl calls on the calling thread.
-    if unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, TIMER_SLACK_NS as libc::c_ulong, 0, 0, 0) } != 0 {
-        out.warnings.push(format!("timer slack not set ({})", std::io::Error::last_os_error()));
+    match set_timer_slack() {
+        Ok(slack) => out.timer_slack_ns = slack,
+        Err(e) => out.warnings.push(format!("timer slack not set ({e})")),
     }
-    // SAFETY: as above; PR_GET_TIMERSLACK returns the slack (ns) or -1.
-    let slack = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) };
-    out.timer_slack_ns = u64::try_from(slack).ok();
     if let Some(c) = core {
         let cores = core_affinity::get_core_ids().unwrap_or_default();
         match cores.iter().find(|id| id.id == c) {
@@ -245,6 +263,9 @@ mod tests {
         assert_eq!(w.for_period(100_000).spin_margin_ns, 50_000, "10 kHz");
         assert_eq!(w.for_period(0), w, "no period (ping-pongs): unchanged");
         // Kind and nap are kept.
+        let r = WaitStrategy::for_realtime(WaitKind::Hybrid, 200.0, 100_000);
+        assert_eq!((r.kind, r.spin_margin_ns), (WaitKind::Hybrid, 50_000), "the scenario's margin, capped");
+        assert_eq!(WaitStrategy::for_realtime(WaitKind::Spin, 12.3456, 1_000_000).spin_margin_ns, 12_346, "to the ns");
         let s = WaitStrategy::new(WaitKind::Sleep).for_period(100_000);
         assert_eq!((s.kind, s.poll_nap_ns), (WaitKind::Sleep, 20_000));
     }

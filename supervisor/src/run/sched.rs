@@ -5,10 +5,12 @@
 //! they need it. When asked, its watch loop (the main thread, and the threads it starts later)
 //! is lowered to SCHED_IDLE (`idle`), or nice 19 (`nice19`, also where SCHED_IDLE is refused),
 //! and, where the machine has more cores than the children are pinned to, kept off theirs.
-//! `normal` changes nothing. The default, `auto`, is `idle` unless a child spins, then
-//! `normal`: a lowered supervisor starves (and the plant loses its heartbeat) where the children
-//! keep every core busy, and leaves them alone where they sleep between ticks (measured; see the
-//! README).
+//! `normal` changes nothing. The default, `auto`, is `idle` in real time unless a child spins,
+//! and `normal` where one spins or in lockstep (whose children never wait for a clock): a
+//! lowered supervisor starves (and the plant loses its heartbeat) where the children keep every
+//! core busy, and leaves them alone where they sleep between ticks (measured; see the README).
+//! Where it stays able to preempt a child in real time, it works only in each tick's window
+//! ([`slicing`](super::slicing)).
 //!
 //! The children must not inherit this: a process forked by a SCHED_IDLE or nice-19 thread
 //! starts so, and an unprivileged one cannot leave it (sched(7): leaving SCHED_IDLE or lowering
@@ -91,19 +93,6 @@ fn affinity() -> Vec<usize> {
         return Vec::new();
     }
     (0..libc::CPU_SETSIZE as usize).filter(|&c| unsafe { libc::CPU_ISSET(c, &set) }).collect()
-}
-
-/// Sets the calling thread's timer slack to [`shared_types::rt::TIMER_SLACK_NS`] (as the
-/// children do) and returns it read back, or `None` where the kernel refused.
-pub fn set_timer_slack() -> Option<u64> {
-    let ns = shared_types::rt::TIMER_SLACK_NS as libc::c_ulong;
-    // SAFETY: plain prctl calls on the calling thread.
-    if unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, ns, 0, 0, 0) } != 0 {
-        return None;
-    }
-    // SAFETY: as above; PR_GET_TIMERSLACK returns the slack (ns) or -1.
-    let slack = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) };
-    u64::try_from(slack).ok()
 }
 
 /// How the children run, for `auto`: the run mode and the plant's and controller's waits.

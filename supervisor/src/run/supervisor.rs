@@ -210,7 +210,7 @@ impl<const N: usize> Supervisor<N> {
             self.slicing_report = SlicingReport {
                 on: true,
                 window_us: [sl.open_ns as f64 / 1e3, sl.close_ns as f64 / 1e3],
-                timer_slack_ns: sched::set_timer_slack(),
+                timer_slack_ns: shared_types::rt::set_timer_slack().ok().flatten(),
                 ..SlicingReport::default()
             };
         }

@@ -330,6 +330,9 @@ fn find_max_rate_reports_knees_consistent_with_its_steps() {
     assert!(rates.windows(2).all(|r| r[0] < r[1]), "{rates:?}");
     assert!(rates.iter().all(|&r| (1000..=2000).contains(&r)), "{rates:?}");
     let (mut stack_fail, mut pair_fail) = (None::<u64>, None::<u64>);
+    let stack_rates = |ok: bool| steps.iter().filter(move |s| s["stack_ok"].as_bool() == Some(ok));
+    let stack_sustained = stack_rates(true).map(|s| s["rate_hz"].as_u64().unwrap()).max();
+    let stack_failed_somewhere = stack_rates(false).next().is_some();
     for s in steps {
         assert!(s.get("error").is_none(), "{s}");
         let rate = s["rate_hz"].as_u64().unwrap();
@@ -353,8 +356,12 @@ fn find_max_rate_reports_knees_consistent_with_its_steps() {
                 stack_fail = Some(rate);
             }
         } else {
-            // The stack is left out only above a rate it already failed.
-            assert!(s["stack_ok"].is_null() && stack_fail.is_some_and(|f| f < rate), "{s}");
+            // The stack is left out only where its knee is already bracketed below: above the
+            // highest rate it sustained, once it has failed at some rate (above its first failure
+            // as the ladder goes on with the pair alone, or between its knee's two rates when the
+            // pair's knee is bisected there, with the pair alone).
+            assert!(s["stack_ok"].is_null() && stack_failed_somewhere, "{s}");
+            assert!(stack_sustained.is_none_or(|m| m < rate), "{s} (the stack sustained {stack_sustained:?})");
         }
     }
     let highest_ok = |key: &str, fail: Option<u64>| {
