@@ -458,13 +458,19 @@ impl<const N: usize> Supervisor<N> {
     /// passes until none waits), else after [`DRAIN_BUDGET`]. Returns whether records were left
     /// waiting (the time ran out or the join is full).
     fn drain(&mut self, flush: bool, until: Option<u64>) -> bool {
+        let behind = self.take_records(flush, until);
+        self.record_new_faults();
+        behind
+    }
+
+    /// [`Self::drain`] without the faults' events.
+    fn take_records(&mut self, flush: bool, until: Option<u64>) -> bool {
         let batch = if until.is_some() { SLICE_BATCH } else { usize::MAX };
         let published = !flush && self.services.diagnostics_published();
         let started = Instant::now();
         let mut taken = 0_u64;
         loop {
             if until.is_some_and(|end| now_ns() >= end) {
-                self.record_new_faults();
                 return true;
             }
             let more = self.ports.drain_records(self.ingest.join_mut(), batch);
@@ -472,7 +478,6 @@ impl<const N: usize> Supervisor<N> {
             loop {
                 let now = now_ns();
                 if until.is_some_and(|end| now >= end) {
-                    self.record_new_faults();
                     return true;
                 }
                 let Some(t) = self.ingest.take_next(now, published, flush, &mut self.sink, &mut self.policy) else {
@@ -481,14 +486,12 @@ impl<const N: usize> Supervisor<N> {
                 self.after_record(t);
                 taken += 1;
                 if until.is_none() && !flush && taken.is_multiple_of(256) && started.elapsed() > DRAIN_BUDGET {
-                    self.record_new_faults();
                     return true;
                 }
             }
             // One pass without a window (the join holds up to JOIN_BACKLOG); in one, passes
             // until the records are taken or the window closes.
             if until.is_none() || !more || self.done {
-                self.record_new_faults();
                 return more;
             }
         }
