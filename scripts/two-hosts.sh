@@ -26,7 +26,7 @@ bin=${TSM_RT_BIN_DIR:-$here/../target/release}
 [ $# -ge 2 ] || { echo "usage: scripts/two-hosts.sh SCENARIO OUT [--mode lockstep|realtime] [supervisor run flags]" >&2; exit 2; }
 scenario=$1; out=$2; shift 2
 for b in supervisor plant-proc controller-proc link-proc; do
-    [ -x "$bin/$b" ] || { echo "two-hosts.sh: no $bin/$b (cargo build --release)" >&2; exit 2; }
+    [ -x "$bin/$b" ] || { echo "two-hosts.sh: no $bin/$b (cargo build --release --features link-proc/zenoh)" >&2; exit 2; }
 done
 for t in ip unshare mount; do
     command -v $t >/dev/null || { echo "two-hosts.sh: $t is needed (iproute2, util-linux)" >&2; exit 2; }

@@ -13,6 +13,12 @@
 //! answering later states; the diagnostics go out at once and say what the link did
 //! (`link_lost`, `link_discarded`). In simulate and lockstep the plant emulates the link in
 //! virtual time instead.
+//!
+//! With `path = "state"` or `"both"` the received states wait in a second queue until they
+//! are due (the plant's send time plus the delay and a draw, or lost); the loop answers the
+//! newest due state (older due ones are discarded and counted), and its torque goes out at once
+//! (`state`) or through the torque queue (`both`). A state the link lost gets diagnostics of
+//! its own (`branch` none, `link_lost` 1), so that its row says so.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -22,7 +28,8 @@ use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use shared_types::child::{core_for, LoopCounts, RunError};
 use shared_types::ipc::{self, Heartbeat, Lifecycle, LifecycleEvent, StateSample, TorqueSample};
 use shared_types::link::{Link, Sent};
-use shared_types::rt::{now_ns, setup_realtime, RtSetup, WaitStrategy};
+use shared_types::preloan::Preloaned;
+use shared_types::rt::{now_ns, setup_realtime, RtSetup, WaitKind, WaitStrategy};
 use shared_types::scenario::{RunMode, Scenario};
 use shared_types::stack::{create_node, link_wake_notifier, port_error, ControllerServices, StackServices};
 use shared_types::{alloc_count, signals};
@@ -139,12 +146,23 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
         .create()
         .map_err(port_error("publisher", &names.diagnostics))?;
     let state_sub = services.state.subscriber_builder().create().map_err(port_error("subscriber", &names.state))?;
-    let torque_pub = services.torque.publisher_builder().create().map_err(port_error("publisher", &names.torque))?;
+    // The next torque sample is loaned ahead, off the round trip (shared_types::preloan).
+    let mut torque_pub =
+        Preloaned::new(services.torque.publisher_builder().create().map_err(port_error("publisher", &names.torque))?);
 
-    let mut wait = WaitStrategy::new(rt.controller_wait);
-    wait.spin_margin_ns = (rt.spin_margin_us * 1e3) as u64;
     let lockstep = rt.mode == RunMode::Lockstep;
     let period_ns = (s.dt * 1e9).round() as u64;
+    // Across two hosts a state comes when the network brings it, not on this host's clock:
+    // hybrid (sleep to the next state's time, then spin) would spin through most of each tick
+    // on a core the link's processes need (measured: controller-proc 84 % of a core at 1 kHz).
+    // It naps between polls there, as `sleep` does; `spin` stays spin.
+    let wait_kind = if args.remote && rt.controller_wait == WaitKind::Hybrid {
+        tracing::info!("controller-proc {}: remote: hybrid polls for states as sleep does", args.name);
+        WaitKind::Sleep
+    } else {
+        rt.controller_wait
+    };
+    let wait = WaitStrategy::for_realtime(wait_kind, rt.spin_margin_us, period_ns);
     let mut counts = LoopCounts::default();
     if life_pub.send_copy(lifecycle(LifecycleEvent::READY, &setup, "ports open")).is_err() {
         counts.send_failures += 1;
@@ -170,7 +188,15 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
     let mut answered: u64 = 0;
     let mut allocations_steady: Option<u64> = None;
     let mut link: Option<Link<TorqueSample<N>>> =
-        if lockstep { None } else { s.link.as_ref().map(|c| Link::new(c, period_ns)) };
+        if lockstep { None } else { s.link.as_ref().filter(|c| c.path.torques()).map(|c| Link::new(c, period_ns)) };
+    // The state path (`path = "state" | "both"`), and the states it discarded since the last
+    // answer (counted on the next answer's diagnostics).
+    let mut state_link: Option<Link<StateSample<N>>> = if lockstep {
+        None
+    } else {
+        s.link.as_ref().filter(|c| c.path.states()).map(|c| Link::new(&c.for_states(), period_ns))
+    };
+    let mut states_discarded: u32 = 0;
     let mut last_ideal: u64 = 0;
     let mut last_torque: Option<TorqueSample<N>> = None;
 
@@ -198,6 +224,10 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
         // Real-time hybrid/sleep: nap until shortly before the next tick is due (or the next
         // torque held by the link is).
         let due = link.as_ref().and_then(|l| l.next_arrival_before(u64::MAX));
+        let due = match (due, state_link.as_ref().and_then(|l| l.next_arrival_before(u64::MAX))) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        };
         let nap = match (next_ideal, due) {
             (Some(t), Some(d)) => Some(t.min(d)),
             (t, d) => t.or(d.filter(|_| wait.kind != shared_types::rt::WaitKind::Spin)),
@@ -208,20 +238,45 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
             }
         }
         if let Some(l) = &mut link {
-            if release_due(l, now_ns(), &torque_pub, &mut counts) > 0 {
+            if release_due(l, now_ns(), torque_pub.publisher(), &mut counts) > 0 {
                 wake_link();
             }
         }
         // Take the newest state; older ones are stale (the plant would refuse their torque).
+        // Behind a state link every state enters the link's queue instead, and the newest one
+        // due by now is answered (older due ones are discarded, counted on its diagnostics).
         let mut newest: Option<StateSample<N>> = None;
         loop {
             match state_sub.receive() {
-                Ok(Some(sample)) => newest = Some(*sample),
+                Ok(Some(sample)) => match &mut state_link {
+                    // The plant's end bypasses the link.
+                    Some(sl) if sample.tick != u64::MAX => {
+                        let st = *sample;
+                        last_state_at = Some(now_ns());
+                        let sent_at = if st.t_sent_ns != 0 { st.t_sent_ns } else { now_ns() };
+                        match sl.send(st.tick, sent_at, st) {
+                            Sent::Lost => {
+                                if diag_pub.send_copy(lost_state(&st)).is_err() {
+                                    counts.send_failures += 1;
+                                }
+                            }
+                            Sent::Queued { discarded, .. } => states_discarded += discarded,
+                        }
+                    }
+                    _ => newest = Some(*sample),
+                },
                 Ok(None) => break,
                 Err(_) => {
                     counts.receive_failures += 1;
                     break;
                 }
+            }
+        }
+        if let (Some(sl), false) = (&mut state_link, newest.is_some_and(|st| st.tick == u64::MAX)) {
+            let now = now_ns();
+            while let Some((_, _, st)) = sl.pop_arrival_before(now + 1) {
+                states_discarded += u32::from(newest.is_some());
+                newest = Some(st);
             }
         }
         let Some(state) = newest else {
@@ -236,8 +291,6 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
             wait.between_polls();
             continue;
         };
-        let t_recv = now_ns();
-        last_state_at = Some(t_recv);
         if state.tick == u64::MAX {
             break Ok("plant finished");
         }
@@ -246,9 +299,11 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
         // addressed to the repeat. Stepping the law again would advance its adaptation twice
         // and lose the run's determinism.
         if let Some(prev) = last_torque.filter(|p| p.tick == state.tick) {
+            let t_recv = now_ns();
+            last_state_at = Some(t_recv);
             let again =
                 TorqueSample { state_seq: state.seq, t_state_received_ns: t_recv, t_torque_sent_ns: now_ns(), ..prev };
-            if torque_pub.send_copy(again).is_err() {
+            if torque_pub.send_and_reload(again).is_err() {
                 counts.send_failures += 1;
             }
             wake_link();
@@ -265,6 +320,10 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
                 }
             }
         }
+        // Two clock reads per answer: here (the state taken, the law step's start) and after
+        // the step (its end, and the torque's send time). See `ControllerNode::answer`.
+        let t_recv = now_ns();
+        last_state_at = Some(t_recv);
         match cnode.answer(&state, t_recv, now_ns) {
             Answer::Kill => {
                 // SAFETY: raise(2) on ourselves; SIGKILL is the point (a crash, no clean-up).
@@ -279,6 +338,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
             }
             Answer::Drop => {}
             Answer::Send { torque, mut diagnostics, twice, delay_ns } if link.is_some() => {
+                diagnostics.link_discarded += std::mem::take(&mut states_discarded);
                 if delay_ns > 0 {
                     shared_types::rt::sleep_until_ns(now_ns() + delay_ns);
                 }
@@ -291,29 +351,35 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
                     }
                 }
                 // A zero delay is due now.
-                release_due(l, now_ns(), &torque_pub, &mut counts);
+                release_due(l, now_ns(), torque_pub.publisher(), &mut counts);
                 if diag_pub.send_copy(diagnostics).is_err() {
                     counts.send_failures += 1;
                 }
                 wake_link();
             }
-            Answer::Send { torque, diagnostics, twice, delay_ns } => {
-                if delay_ns > 0 {
+            Answer::Send { torque, mut diagnostics, twice, delay_ns } => {
+                diagnostics.link_discarded += std::mem::take(&mut states_discarded);
+                let torque = if delay_ns > 0 {
+                    // An injected delay: the torque leaves after it.
                     shared_types::rt::sleep_until_ns(now_ns() + delay_ns);
-                }
+                    TorqueSample { t_torque_sent_ns: now_ns(), ..torque }
+                } else {
+                    torque
+                };
                 last_torque = Some(torque);
-                if torque_pub.send_copy(TorqueSample { t_torque_sent_ns: now_ns(), ..torque }).is_err() {
+                if torque_pub.send(torque).is_err() {
                     counts.send_failures += 1;
                 }
-                if twice && torque_pub.send_copy(TorqueSample { t_torque_sent_ns: now_ns(), ..torque }).is_err() {
+                if twice && torque_pub.publisher().send_copy(torque).is_err() {
                     counts.send_failures += 1;
                 }
-                // After the torque, so that the round trip does not wait for it (the link is
-                // woken once, after both).
+                // After the torque, so that the round trip waits for neither (the link is woken
+                // once, after both).
                 if diag_pub.send_copy(diagnostics).is_err() {
                     counts.send_failures += 1;
                 }
                 wake_link();
+                torque_pub.reload();
             }
         }
         answered += 1;
@@ -334,7 +400,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
     if let (Some(l), Ok(_)) = (&mut link, &outcome) {
         while let Some(a) = l.next_arrival_before(last_ideal + period_ns) {
             wait.wait_until(a);
-            release_due(l, now_ns(), &torque_pub, &mut counts);
+            release_due(l, now_ns(), torque_pub.publisher(), &mut counts);
             wake_link();
         }
     }
@@ -353,6 +419,19 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
     // Across a link the relay needs a moment more to carry the last messages.
     std::thread::sleep(Duration::from_millis(if args.remote { 200 } else { 20 }));
     outcome.map(|_| ()).map_err(RunError::Fault)
+}
+
+/// The diagnostics of a state the state link lost: it never reached the law.
+fn lost_state<const N: usize>(st: &StateSample<N>) -> ipc::Diagnostics<N> {
+    ipc::Diagnostics {
+        tick: st.tick,
+        state_seq: st.seq,
+        s: [f64::NAN; N],
+        branch: ipc::BranchCode::NONE,
+        link_lost: 1,
+        u: [f64::NAN; N],
+        ..ipc::Diagnostics::default()
+    }
 }
 
 /// Sends every torque the link holds that is due by `now`, one by one in the order they

@@ -125,6 +125,7 @@ pub fn zenoh_json(endpoints: &Endpoints, tls: Option<&TlsFiles>) -> Result<Strin
 }
 
 /// The Zenoh configuration of a link, parsed.
+#[cfg(feature = "zenoh")]
 pub fn zenoh_config(endpoints: &Endpoints, tls: Option<&TlsFiles>) -> Result<zenoh::Config, ConfigError> {
     let text = zenoh_json(endpoints, tls)?;
     zenoh::Config::from_json5(&text).map_err(|e| ConfigError::Zenoh(e.to_string()))
@@ -146,6 +147,7 @@ mod tests {
         assert!(matches!(endpoint("tcp/:7447", false), Err(ConfigError::BadEndpoint(_))));
     }
 
+    #[cfg(feature = "zenoh")]
     #[test]
     fn the_configuration_parses_and_has_no_scouting() {
         let c = zenoh_config(&Endpoints::Listen(vec!["tcp/127.0.0.1:7447".into()]), None).unwrap();

@@ -9,8 +9,12 @@
 //! The Zenoh session uses the given endpoints only (no multicast scouting, no gossip), and with
 //! `--tls DIR` TLS with mutual authentication: a peer without a certificate signed by DIR's CA
 //! is refused during the handshake, before any offer or sample is exchanged.
+//!
+//! The link needs the cargo feature `zenoh` (`cargo build --release --features link-proc/zenoh`);
+//! without it only the configuration's checks are built, and no binary.
 
 pub mod config;
+#[cfg(feature = "zenoh")]
 pub mod pump;
 
 /// The services of a stack that cross the link (after `tsm-rt/NAME/`). The plant's records,

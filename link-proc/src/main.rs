@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use link_proc::config::{zenoh_config, Endpoints, TlsFiles};
-use link_proc::pump::{LinkError, Pump, Wake};
+use link_proc::pump::{DiscoveryClock, LinkError, Pump, Wake};
 use shared_types::exit::Exit;
 
 /// Command line of `link-proc`.
@@ -39,9 +39,14 @@ struct Args {
     /// The period of `--wake poll`, µs.
     #[arg(long, default_value_t = 50)]
     poll_us: u64,
-    /// How often the link looks for new or gone services and peers, ms.
+    /// How often the link looks for new or gone services and peers while nothing is bridged
+    /// and for 2 s after the first bridge, ms.
     #[arg(long, default_value_t = 20)]
     discover_ms: u64,
+    /// How often it looks once bridged and settled, ms (a discovery round costs several ms
+    /// of CPU: it reads every node's files).
+    #[arg(long, default_value_t = 250)]
+    discover_idle_ms: u64,
 }
 
 fn main() -> ExitCode {
@@ -96,7 +101,10 @@ fn main() -> ExitCode {
     let r = pump.run(
         args.wake,
         Duration::from_micros(args.poll_us),
-        Duration::from_millis(args.discover_ms.max(1)),
+        DiscoveryClock::new(
+            Duration::from_millis(args.discover_ms.max(1)),
+            Duration::from_millis(args.discover_idle_ms),
+        ),
         shared_types::signals::stop_requested,
     );
     tracing::info!(

@@ -54,6 +54,44 @@ fn port(what: &'static str) -> impl FnOnce(String) -> LinkError {
     move |detail| LinkError::Port { what, detail }
 }
 
+/// When the next discovery round is due. Discovery lists every local service with its nodes'
+/// details (upstream's `Service::list`: a file and a TOML parse per node), which cost this link
+/// about 9 ms a round, i.e. 45 % of a core at one round every 20 ms (measured with `perf` on
+/// the plant's side at 1 kHz). So it runs every `fast` while nothing is bridged and for
+/// [`DiscoveryClock::SETTLE_NS`] after the first bridge (start-up, a peer that comes back), and
+/// every `idle` after that. Samples do not wait for discovery: they move on every wake.
+#[derive(Debug, Clone, Copy)]
+pub struct DiscoveryClock {
+    fast_ns: u64,
+    idle_ns: u64,
+    /// Since when something is bridged (`None`: nothing is).
+    bridged_since: Option<u64>,
+    next: u64,
+}
+
+impl DiscoveryClock {
+    /// How long discovery stays fast after the first bridge, ns.
+    pub const SETTLE_NS: u64 = 2_000_000_000;
+
+    /// A clock whose first round is due at once.
+    pub fn new(fast: Duration, idle: Duration) -> Self {
+        let fast_ns = fast.as_nanos().max(1) as u64;
+        Self { fast_ns, idle_ns: (idle.as_nanos() as u64).max(fast_ns), bridged_since: None, next: 0 }
+    }
+
+    /// Whether a round is due at `now`.
+    pub fn due(&self, now: u64) -> bool {
+        now >= self.next
+    }
+
+    /// A round ran at `now`, after which something is bridged or not: sets the next one.
+    pub fn ran(&mut self, now: u64, bridged: bool) {
+        self.bridged_since = if bridged { Some(self.bridged_since.unwrap_or(now)) } else { None };
+        let settled = self.bridged_since.is_some_and(|t| now - t >= Self::SETTLE_NS);
+        self.next = now + if settled { self.idle_ns } else { self.fast_ns };
+    }
+}
+
 /// A running link for one stack.
 pub struct Pump {
     link: Link<Ipc, Tunnel<ZenohCarrier>>,
@@ -108,31 +146,42 @@ impl Pump {
         !self.link.bridges().empty()
     }
 
-    /// Runs until `stop()` says so: discovery every `discover_every`, propagation on the wake.
+    /// One discovery round if `clock` says one is due.
+    fn discover_if_due(&mut self, clock: &mut DiscoveryClock) -> Result<bool, LinkError> {
+        let now = now_ns();
+        if !clock.due(now) {
+            return Ok(false);
+        }
+        self.discover()?;
+        clock.ran(now_ns(), self.bridged());
+        Ok(true)
+    }
+
+    /// Runs until `stop()` says so: discovery as `clock` says, propagation on the wake.
     pub fn run(
         &mut self,
         wake: Wake,
         poll: Duration,
-        discover_every: Duration,
+        clock: DiscoveryClock,
         stop: impl Fn() -> bool,
     ) -> Result<(), LinkError> {
         match wake {
-            Wake::Poll => self.run_poll(poll, discover_every, stop),
-            Wake::Event => self.run_event(discover_every, stop),
+            Wake::Poll => self.run_poll(poll, clock, stop),
+            Wake::Event => self.run_event(clock, stop),
         }
     }
 
-    fn run_poll(&mut self, poll: Duration, discover_every: Duration, stop: impl Fn() -> bool) -> Result<(), LinkError> {
+    fn run_poll(
+        &mut self,
+        poll: Duration,
+        mut clock: DiscoveryClock,
+        stop: impl Fn() -> bool,
+    ) -> Result<(), LinkError> {
         let poll_ns = poll.as_nanos().max(1) as u64;
-        let discover_ns = discover_every.as_nanos() as u64;
-        let mut next_discover = 0;
         let mut next = now_ns();
         while !stop() {
+            self.discover_if_due(&mut clock)?;
             let now = now_ns();
-            if now >= next_discover {
-                self.discover()?;
-                next_discover = now + discover_ns;
-            }
             self.propagate();
             next += poll_ns;
             if next < now {
@@ -143,7 +192,7 @@ impl Pump {
         Ok(())
     }
 
-    fn run_event(&mut self, discover_every: Duration, stop: impl Fn() -> bool) -> Result<(), LinkError> {
+    fn run_event(&mut self, mut clock: DiscoveryClock, stop: impl Fn() -> bool) -> Result<(), LinkError> {
         // The stack's processes wake us through this event after each publish.
         let node = create_node(&self.stack, "link-wake")?;
         let name =
@@ -197,20 +246,17 @@ impl Pump {
         };
         let waitset = WaitSetBuilder::new().create::<Ipc>().map_err(|e| port("wait set")(format!("{e:?}")))?;
         let _g1 = waitset.attach_notification(&local).map_err(|e| port("wait set attach")(format!("{e:?}")))?;
-        // Discovery on its interval; the interval also bounds how late a stop is seen.
-        let _g3 = waitset.attach_interval(discover_every).map_err(|e| port("wait set interval")(format!("{e:?}")))?;
-        self.discover()?;
-        let discover_ns = discover_every.as_nanos() as u64;
-        let mut next_discover = now_ns() + discover_ns;
+        // Wakes for discovery's fast interval; it also bounds how late a stop is seen.
+        let _g3 = waitset
+            .attach_interval(Duration::from_nanos(clock.fast_ns))
+            .map_err(|e| port("wait set interval")(format!("{e:?}")))?;
+        self.discover_if_due(&mut clock)?;
         while !stop() {
             let r = waitset.wait_and_process_once(|_| CallbackProgression::Continue);
             // Drain both wakes, then move what is there (one round covers every wake-up).
             let _ = local.try_wait(|_| {});
             self.propagate();
-            let now = now_ns();
-            if now >= next_discover {
-                self.discover()?;
-                next_discover = now + discover_ns;
+            if self.discover_if_due(&mut clock)? {
                 // Offers that arrived during discovery may carry frames: move them now.
                 self.propagate();
             }
@@ -227,5 +273,30 @@ impl Pump {
         stop_relay.store(true, std::sync::atomic::Ordering::Relaxed);
         let _ = relay_thread.join();
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn discovery_is_fast_until_bridged_and_settled_then_idle() {
+        let ms = |n: u64| n * 1_000_000;
+        let mut c = DiscoveryClock::new(Duration::from_millis(20), Duration::from_millis(250));
+        assert!(c.due(0));
+        c.ran(ms(10), false);
+        assert!(!c.due(ms(29)) && c.due(ms(30)), "nothing bridged: fast");
+        c.ran(ms(30), true);
+        assert!(c.due(ms(50)), "just bridged: fast");
+        c.ran(ms(30) + DiscoveryClock::SETTLE_NS - 1, true);
+        assert!(c.due(ms(30) + DiscoveryClock::SETTLE_NS - 1 + ms(20)), "settling: fast");
+        let t = ms(30) + DiscoveryClock::SETTLE_NS;
+        c.ran(t, true);
+        assert!(!c.due(t + ms(249)) && c.due(t + ms(250)), "settled: idle");
+        c.ran(t + ms(250), false);
+        assert!(c.due(t + ms(270)), "the bridges gone (a peer lost): fast again");
+        c.ran(t + ms(270), true);
+        assert!(c.due(t + ms(290)), "bridged anew: it settles again");
     }
 }

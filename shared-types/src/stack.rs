@@ -149,12 +149,26 @@ pub fn check_shm_space<const N: usize>() -> Result<(), StackError> {
 pub fn create_node(stack: &str, role: &str) -> Result<Node<Ipc>, StackError> {
     init_global_config();
     let name = NodeName::new(&format!("tsm-rt/{stack}/{role}")).map_err(|e| iox("node name")(format!("{e:?}")))?;
-    NodeBuilder::new()
-        .name(&name)
-        .config(&iox_config())
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Ipc>()
-        .map_err(|e| iox("create node")(format!("{e:?}")))
+    // Two processes that make the first nodes of a fresh iceoryx2 root at once (a host's
+    // link-proc and controller-proc started together on an empty /tmp/iceoryx2) can race in
+    // creating its directories; the loser sees `InternalError` (seen in the two-host stranger
+    // test). Such a failure is retried a few times; every other failure is final.
+    let mut attempts = 0;
+    loop {
+        match NodeBuilder::new()
+            .name(&name)
+            .config(&iox_config())
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Ipc>()
+        {
+            Ok(node) => return Ok(node),
+            Err(iceoryx2::node::NodeCreationFailure::InternalError) if attempts < 5 => {
+                attempts += 1;
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+            Err(e) => return Err(iox("create node")(format!("{e:?}"))),
+        }
+    }
 }
 
 fn service_name(s: &str) -> Result<ServiceName, StackError> {

@@ -27,6 +27,7 @@ use hdrhistogram::Histogram;
 use iceoryx2::prelude::ServiceName;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use shared_types::ipc::{StateSample, TorqueSample, STATE_LAST};
+use shared_types::preloan::Preloaned;
 use shared_types::rt::{now_ns, setup_realtime, WaitKind, WaitStrategy};
 use shared_types::stack::{create_node, Ipc};
 
@@ -57,7 +58,8 @@ pub struct FloorConfig {
 }
 
 impl FloorConfig {
-    /// The wait strategy `kind` with this run's parameters.
+    /// The wait strategy `kind` with this run's parameters (paced loops then take
+    /// [`WaitStrategy::for_period`], as plant-proc and controller-proc do).
     pub fn strategy(&self, kind: WaitKind) -> WaitStrategy {
         WaitStrategy { kind, spin_margin_ns: self.spin_margin_ns, poll_nap_ns: self.poll_nap_ns }
     }
@@ -117,7 +119,7 @@ pub fn timer(cfg: &FloorConfig, rate_hz: u32, wait: WaitKind, amount: Amount, de
     case.deadline_ns = Some(deadline_ns);
     let n = ticks_at(amount, rate_hz);
     let period = period_ns(rate_hz);
-    let strategy = cfg.strategy(wait);
+    let strategy = cfg.strategy(wait).for_period(period);
     let result = on_plant_thread(cfg, || {
         let mut h = new_histogram();
         let mut misses = 0u64;
@@ -405,7 +407,9 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
     let result = on_plant_thread(cfg, || -> Result<PingPong, String> {
         let node = create_node(&channel, "ping").map_err(|e| e.to_string())?;
         let (state, torque) = transport_services::<N>(&node, &channel, true)?;
-        let publisher = state.publisher_builder().create().map_err(|e| format!("ping publisher: {e:?}"))?;
+        // As the plant: the next ping loaned ahead (shared_types::preloan).
+        let mut publisher =
+            Preloaned::new(state.publisher_builder().create().map_err(|e| format!("ping publisher: {e:?}"))?);
         let subscriber = torque.subscriber_builder().create().map_err(|e| format!("pong subscriber: {e:?}"))?;
         let peer = &mut peer;
 
@@ -416,6 +420,7 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
         'handshake: loop {
             seq += 1;
             publisher
+                .publisher()
                 .send_copy(StateSample { seq, t_sent_ns: now_ns(), ..StateSample::<N>::default() })
                 .map_err(|e| format!("send ping: {e:?}"))?;
             std::thread::sleep(Duration::from_millis(1));
@@ -432,10 +437,10 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
             }
         }
 
-        let round_trip = |seq: u64| -> Result<(u64, u64), String> {
+        let mut round_trip = |seq: u64| -> Result<(u64, u64), String> {
             let t_sent = now_ns();
             publisher
-                .send_copy(StateSample {
+                .send(StateSample {
                     tick: seq,
                     seq,
                     t_ideal_ns: t_sent,
@@ -443,6 +448,9 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
                     ..StateSample::<N>::default()
                 })
                 .map_err(|e| format!("send ping: {e:?}"))?;
+            // The next ping's loan, while the peer answers (iceoryx2's benchmark loans before
+            // it waits).
+            publisher.reload();
             let mut polls = 0u64;
             loop {
                 match subscriber.receive() {
@@ -478,6 +486,7 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
             now = t_received;
         }
         publisher
+            .publisher()
             .send_copy(StateSample { flags: STATE_LAST, ..StateSample::<N>::default() })
             .map_err(|e| format!("send stop: {e:?}"))?;
         Ok(PingPong { roundtrip: Percentiles::of(&h), count: measured })
@@ -504,7 +513,9 @@ fn transport_peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> 
         }
     };
     let subscriber = state.subscriber_builder().create().map_err(|e| format!("ping subscriber: {e:?}"))?;
-    let publisher = torque.publisher_builder().create().map_err(|e| format!("pong publisher: {e:?}"))?;
+    // As controller-proc: the next pong loaned ahead, two clock reads per answer.
+    let mut publisher =
+        Preloaned::new(torque.publisher_builder().create().map_err(|e| format!("pong publisher: {e:?}"))?);
     let idle_limit_ns = (args.idle_timeout * 1e9) as u64;
     let mut idle = IdleWatch::new();
     loop {
@@ -518,7 +529,7 @@ fn transport_peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> 
                 }
                 idle.reset();
                 publisher
-                    .send_copy(TorqueSample {
+                    .send_and_reload(TorqueSample {
                         tick: ping.tick,
                         state_seq: ping.seq,
                         t_state_received_ns: t_received,

@@ -21,6 +21,9 @@ pub enum CaseKind {
     /// The miss floor: two processes on the stack's schedule, cores, scheduling and wait
     /// strategy exchanging the stack's samples each tick, with no law, records or supervisor.
     Pair,
+    /// Floor 4, the anchor: iceoryx2's own publish-subscribe benchmark loop, ported (two
+    /// threads, samples loaned ahead, one clock pair per batch; `bench::anchor`).
+    Anchor,
 }
 
 impl CaseKind {
@@ -32,6 +35,7 @@ impl CaseKind {
             CaseKind::Transport => "transport",
             CaseKind::Hardware => "hardware",
             CaseKind::Pair => "pair",
+            CaseKind::Anchor => "anchor",
         }
     }
 }
@@ -183,6 +187,11 @@ pub struct Targets {
     /// Round-trip p99 ≤ 1.2 × the paced pair's.
     #[serde(default)]
     pub roundtrip_p99_within_1_2x_pair: Option<bool>,
+    /// Round-trip p50 ≤ 1.2 × (transport floor p50 + compute p50), issue 11's form (the
+    /// older `roundtrip_within_1_2x_transport_plus_compute` scales the floor alone and also
+    /// asks it of p99).
+    #[serde(default)]
+    pub roundtrip_p50_within_1_2x_transport_and_compute: Option<bool>,
 }
 
 /// One measured case.
@@ -229,6 +238,10 @@ pub struct Case {
     /// Stack against its floors (stack cases).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ratios: Option<Ratios>,
+    /// Transport floor against the anchor (iceoryx2's own benchmark loop, kind `anchor`) of
+    /// the same run: p50 / the anchor's p50 (transport cases; the issue's goal is ≤ 1.2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub p50_vs_anchor: Option<f64>,
     /// The issue's targets (stack cases).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub targets: Option<Targets>,
@@ -275,6 +288,7 @@ impl Case {
             stalls_dropped: 0,
             blocks: Vec::new(),
             ratios: None,
+            p50_vs_anchor: None,
             targets: None,
             supervisor_cpu_s: None,
             supervisor_cpu_per_s: None,
@@ -410,6 +424,13 @@ fn find(cases: &[Case], kind: CaseKind, rate: Option<u32>, wait: WaitKind) -> Op
 /// Fills in `ratios` and `targets` of every stack case from the floors measured beside it;
 /// floors below `min_floor_ns` get the excess in µs instead of a ratio.
 pub fn add_ratios(cases: &mut [Case], min_floor_ns: u64) {
+    let anchor = cases.iter().find(|c| c.kind == CaseKind::Anchor && c.error.is_none()).and_then(|c| c.roundtrip_ns);
+    for c in cases.iter_mut().filter(|c| c.kind == CaseKind::Transport) {
+        c.p50_vs_anchor = match (c.roundtrip_ns, anchor) {
+            (Some(t), Some(a)) if a.p50 > 0 => Some(t.p50 as f64 / a.p50 as f64),
+            _ => None,
+        };
+    }
     let mut filled = Vec::new();
     for (i, c) in cases.iter().enumerate() {
         if c.kind != CaseKind::Stack || c.error.is_some() {
@@ -467,6 +488,10 @@ pub fn add_ratios(cases: &mut [Case], min_floor_ns: u64) {
             misses_within_pair_plus_0_01pct: misses_vs_pair.filter(|_| up_to_10k).map(|m| m.excess_pct <= 0.01),
             roundtrip_p99_within_1_2x_pair: match (c.roundtrip_ns, pair.and_then(|p| p.roundtrip_ns)) {
                 (Some(s), Some(f)) => Some(s.p99 as f64 <= 1.2 * f.p99 as f64),
+                _ => None,
+            },
+            roundtrip_p50_within_1_2x_transport_and_compute: match (c.roundtrip_ns, transport, c.compute_ns) {
+                (Some(s), Some(f), Some(k)) => Some(s.p50 as f64 <= 1.2 * (f.p50 as f64 + k.p50 as f64)),
                 _ => None,
             },
         };
@@ -568,6 +593,18 @@ pub fn table(report: &BenchReport) -> String {
             );
         }
     }
+    let against_anchor: Vec<&Case> = report.cases.iter().filter(|c| c.p50_vs_anchor.is_some()).collect();
+    if !against_anchor.is_empty() {
+        let _ = writeln!(out);
+        let _ = writeln!(
+            out,
+            "transport floor against the anchor (iceoryx2's own benchmark loop, batch means), p50; goal ≤ 1.2×"
+        );
+        for c in against_anchor {
+            let x = c.p50_vs_anchor.unwrap_or(f64::NAN);
+            let _ = writeln!(out, "  {:<24} {x:>6.2}×   {}", c.label(), if x <= 1.2 { "yes" } else { "NO" });
+        }
+    }
     let watched: Vec<&Case> = report.cases.iter().filter(|c| c.supervisor_cpu_per_s.is_some()).collect();
     if !watched.is_empty() {
         let _ = writeln!(out);
@@ -647,8 +684,9 @@ pub fn table(report: &BenchReport) -> String {
                     "roundtrip / transport",
                     r.roundtrip_vs_transport,
                     format!(
-                        "roundtrip ≤ 1.2×transport + compute: {}",
-                        yes_no(t.roundtrip_within_1_2x_transport_plus_compute)
+                        "roundtrip ≤ 1.2×transport + compute: {}; p50 ≤ 1.2×(transport + compute): {}",
+                        yes_no(t.roundtrip_within_1_2x_transport_plus_compute),
+                        yes_no(t.roundtrip_p50_within_1_2x_transport_and_compute)
                     ),
                 ),
                 (

@@ -181,15 +181,21 @@ pub struct RunStats {
     pub drain_interval_ms: f64,
     /// The supervisor's own scheduling (`realtime.supervisor_priority`), read back.
     pub supervisor_sched: Option<crate::run::sched::SupervisorSched>,
+    /// The watch loop's slices where it can preempt a child, and its stretches of work.
+    pub supervisor_slicing: Option<crate::run::slicing::SlicingReport>,
     /// `realtime.overrun`: `skip` or `catch-up`.
     pub overrun: String,
-    /// The plant's stalls that skipped ticks (`overrun = "skip"`): the first
+    /// The plant's stalls (it woke more than a period late): the ticks skipped under
+    /// `overrun = "skip"` or caught up under `catch-up`; the first
     /// [`STALLS_KEPT`](crate::run::stalls::STALLS_KEPT), one event per stall.
     pub stalls: Vec<crate::run::stalls::StallEvent>,
     /// All stall events.
     pub stall_count: u64,
     /// All ticks skipped (each also a deadline miss).
     pub ticks_skipped: u64,
+    /// All ticks run more than a period behind their due time while catching up after a stall
+    /// (`catch-up`).
+    pub ticks_caught_up: u64,
 }
 
 /// Final adaptive estimates of both laws.

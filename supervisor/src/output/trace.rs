@@ -5,11 +5,13 @@
 //! velocities), `s1..sN` (sliding variable of the active law),
 //! `k1..k7` and `b0..b2` (both laws' estimates after the tick's adaptation), `branch`
 //! (`first-tick`, `otherwise`, `switching`, `boundary-layer`) and `saturated` (0/1).
-//! Numbers are printed with Rust's `{}` for f64, which round-trips. `law`, `s`, the estimates,
+//! Numbers are printed as Rust's `{}` prints an f64 (the fewest digits that round-trip, no
+//! exponent), through zmij ([`write_f64`]; on an exact decimal tie the last digit may differ). `law`, `s`, the estimates,
 //! `branch` and `saturated` come from the controller's diagnostics service; for a controller
 //! that publishes none (a foreign one) they are empty. `supervisor run` adds
 //! `fallback` (`none`, `hold`, `zero`, `damping`: what the plant applied when no valid torque
-//! came in time), `miss` (`none`, `no-torque`, `non-finite`), `stale`, `duplicate` (torques
+//! came in time), `miss` (`none`, `no-torque`, `non-finite`, or `skipped`: a tick the plant
+//! skipped after a stall under `realtime.overrun = "skip"`, a miss with no torque), `stale`, `duplicate` (torques
 //! discarded at the tick), `roundtrip_ns`, `lateness_ns`, `compute_ns`. A scenario with a
 //! `[link]` adds `ua1..uaN` (the torque in effect at the tick's start; `u1..uN` stay the law's
 //! output computed from the row's state), `age` (ticks since the state of the newest torque
@@ -91,61 +93,214 @@ pub fn miss_name(code: MissCode) -> &'static str {
     }
 }
 
+/// The `miss` column of a row: the miss code's name, or `skipped` for a tick the plant skipped
+/// after a stall.
+pub fn miss_label(x: &crate::simulate::RunColumns) -> &'static str {
+    if x.skipped {
+        "skipped"
+    } else {
+        miss_name(x.miss)
+    }
+}
+
+/// Writes `,` and `x` as Rust's `{}` prints an f64 (the fewest digits that round-trip, never an
+/// exponent, integral values without a point, `NaN`, `inf`, `-0`), through [`write_f64`].
+#[inline]
+fn put_f64<W: Write>(w: &mut W, x: f64) -> std::io::Result<()> {
+    put_number(w, true, x)
+}
+
+/// zmij's longest output (`-1.2345678901234567e-308`).
+const ZMIJ_MAX: usize = 24;
+
+/// zmij writes decimal exponents −5..=15 without an exponent (`int.frac`), which is `{}`'s form
+/// but for an integral value's `.0`, which `{}` leaves out. Returns that form, or `None` where
+/// zmij wrote an exponent (the point must then be placed by [`write_f64_general`]).
+#[inline]
+fn plain_form(z: &[u8]) -> Option<&[u8]> {
+    if z.contains(&b'e') {
+        return None;
+    }
+    Some(z.strip_suffix(b".0").unwrap_or(z))
+}
+
+/// `,` (with `comma`) and `x` in `{}`'s form, in one write where zmij's form is plain (every
+/// value of a trace row between 1e-5 and 1e16 in magnitude): the writes, not the digits, were
+/// most of a row's cost (perf at 10 kHz: 35 % of the supervisor in the point placement and 9 %
+/// in memmove, against 16 % in zmij).
+#[inline]
+fn put_number<W: Write>(w: &mut W, comma: bool, x: f64) -> std::io::Result<()> {
+    if x.is_finite() {
+        let mut b = zmij::Buffer::new();
+        if let Some(p) = plain_form(b.format_finite(x).as_bytes()) {
+            let mut out = [b','; 1 + ZMIJ_MAX];
+            let at = usize::from(comma);
+            out[at..at + p.len()].copy_from_slice(p);
+            return w.write_all(&out[..at + p.len()]);
+        }
+    }
+    if comma {
+        w.write_all(b",")?;
+    }
+    write_f64_general(w, x)
+}
+
+/// Zeros to pad with (an f64's `{}` form has at most 324 leading and 308 trailing zeros).
+static ZEROS: [u8; 330] = [b'0'; 330];
+
+/// Writes `x` as `format!("{x}")` does, from zmij's shortest digits: the same bytes but on an
+/// exact tie between the two shortest candidates (such as 2^-25 = 2.98023223876953125e-8), where
+/// zmij rounds the last digit to even and core::fmt up; both parse back to the same bits. A whole
+/// trace row cost 1.79 µs through this (with `put_number`'s one-write plain form) against
+/// 6.73 µs through core::fmt (`cargo bench -p tsm-benches --bench trace`, 2026-12-17 on the
+/// development VM; 2.65 µs before the plain form), and core::fmt's float formatting was three
+/// quarters of the supervisor's CPU time at 10 kHz.
+/// Both give the shortest round-trip digits; the adapter only moves the decimal point (unit
+/// test `write_f64_is_byte_for_byte_display`). Allocates nothing.
+pub fn write_f64<W: Write>(w: &mut W, x: f64) -> std::io::Result<()> {
+    put_number(w, false, x)
+}
+
+/// [`write_f64`] for every value: NaN and infinities, and zmij's exponent form with its point
+/// placed as `{}` places it.
+fn write_f64_general<W: Write>(w: &mut W, x: f64) -> std::io::Result<()> {
+    if !x.is_finite() {
+        return w.write_all(if x.is_nan() {
+            b"NaN"
+        } else if x > 0.0 {
+            b"inf"
+        } else {
+            b"-inf"
+        });
+    }
+    let mut b = zmij::Buffer::new();
+    let z = b.format_finite(x).as_bytes();
+    let (neg, z) = match z.split_first() {
+        Some((b'-', rest)) => (true, rest),
+        _ => (false, z),
+    };
+    // zmij writes `int[.frac][e±exp]`. Gather the digits of int ++ frac; the point sits after
+    // `int.len() + exp` of them.
+    let (mant, exp) = match z.iter().position(|&c| c == b'e') {
+        Some(i) => (&z[..i], parse_exp(&z[i + 1..])),
+        None => (z, 0),
+    };
+    let mut digits = [0u8; 40];
+    let mut n = 0usize;
+    let mut point: Option<usize> = None;
+    for &c in mant {
+        if c == b'.' {
+            point = Some(n);
+        } else if n < digits.len() {
+            digits[n] = c;
+            n += 1;
+        } else {
+            // Longer than zmij ever writes: let core::fmt do it.
+            return write!(w, "{x}");
+        }
+    }
+    let mut point = point.unwrap_or(n) as i32 + exp;
+    // Drop leading zeros (moving the point) and trailing zeros.
+    let lead = digits[..n].iter().take_while(|&&c| c == b'0').count();
+    let trail = digits[lead..n].iter().rev().take_while(|&&c| c == b'0').count();
+    let sig = &digits[lead..n - trail];
+    point -= lead as i32;
+    if neg {
+        w.write_all(b"-")?;
+    }
+    if sig.is_empty() {
+        return w.write_all(b"0");
+    }
+    let len = sig.len() as i32;
+    if point <= 0 {
+        w.write_all(b"0.")?;
+        w.write_all(&ZEROS[..(-point) as usize])?;
+        w.write_all(sig)
+    } else if point >= len {
+        w.write_all(sig)?;
+        w.write_all(&ZEROS[..(point - len) as usize])
+    } else {
+        let (a, b) = sig.split_at(point as usize);
+        w.write_all(a)?;
+        w.write_all(b".")?;
+        w.write_all(b)
+    }
+}
+
+/// The exponent of zmij's `e±NN`.
+fn parse_exp(e: &[u8]) -> i32 {
+    let (sign, digits) = match e.split_first() {
+        Some((b'-', d)) => (-1, d),
+        Some((b'+', d)) => (1, d),
+        _ => (1, e),
+    };
+    sign * digits.iter().fold(0i32, |v, &c| v * 10 + i32::from(c - b'0'))
+}
+
+/// Writes `,` and the integer `x`.
+#[inline]
+fn put_int<W: Write>(w: &mut W, x: impl itoa::Integer) -> std::io::Result<()> {
+    let mut b = itoa::Buffer::new();
+    w.write_all(b",")?;
+    w.write_all(b.format(x).as_bytes())
+}
+
+/// Writes `,` and `text`.
+#[inline]
+fn put_str<W: Write>(w: &mut W, text: &str) -> std::io::Result<()> {
+    w.write_all(b",")?;
+    w.write_all(text.as_bytes())
+}
+
 /// Writes one row (without newline).
 pub fn write_row<W: Write, const N: usize>(w: &mut W, r: &TraceRow<N>) -> std::io::Result<()> {
-    write!(w, "{}", r.t)?;
+    write_f64(w, r.t)?;
     for v in [&r.qr, &r.x.q, &r.e, &r.u] {
-        for x in v.iter() {
-            write!(w, ",{x}")?;
+        for &x in v.iter() {
+            put_f64(w, x)?;
         }
+    }
+    put_str(w, if r.diagnostics { r.law.as_str() } else { "" })?;
+    for &x in r.x.qd.iter() {
+        put_f64(w, x)?;
     }
     if r.diagnostics {
-        write!(w, ",{}", r.law)?;
-    } else {
-        write!(w, ",")?;
-    }
-    for x in r.x.qd.iter() {
-        write!(w, ",{x}")?;
-    }
-    if r.diagnostics {
-        for x in r.s.iter() {
-            write!(w, ",{x}")?;
+        for &x in r.s.iter() {
+            put_f64(w, x)?;
         }
-        for k in &r.estimates.k_hat {
-            write!(w, ",{k}")?;
+        for &k in &r.estimates.k_hat {
+            put_f64(w, k)?;
         }
-        for b in &r.estimates.b_hat {
-            write!(w, ",{b}")?;
+        for &b in &r.estimates.b_hat {
+            put_f64(w, b)?;
         }
-        write!(w, ",{},{}", branch_name(r.branch), u8::from(r.saturated))?;
+        put_str(w, branch_name(r.branch))?;
+        put_int(w, u8::from(r.saturated))?;
     } else {
         // A controller without diagnostics: law, s, estimates, branch and saturated unknown.
         for _ in 0..N + 7 + 3 + 2 {
-            write!(w, ",")?;
+            w.write_all(b",")?;
         }
     }
     if let Some(x) = &r.run {
-        write!(
-            w,
-            ",{},{},{},{},{},{},{}",
-            fallback_name(x.fallback),
-            miss_name(x.miss),
-            x.stale,
-            x.duplicate,
-            x.roundtrip_ns,
-            x.lateness_ns,
-            x.compute_ns
-        )?;
+        put_str(w, fallback_name(x.fallback))?;
+        put_str(w, miss_label(x))?;
+        put_int(w, x.stale)?;
+        put_int(w, x.duplicate)?;
+        put_int(w, x.roundtrip_ns)?;
+        put_int(w, x.lateness_ns)?;
+        put_int(w, x.compute_ns)?;
     }
     if let Some(l) = &r.link {
-        for x in l.u_applied.iter() {
-            write!(w, ",{x}")?;
+        for &x in l.u_applied.iter() {
+            put_f64(w, x)?;
         }
         match l.age {
-            Some(a) => write!(w, ",{a}")?,
-            None => write!(w, ",-1")?,
+            Some(a) => put_int(w, a)?,
+            None => w.write_all(b",-1")?,
         }
-        write!(w, ",{},{}", u8::from(l.lost), l.discarded)?;
+        put_int(w, l.lost)?;
+        put_int(w, l.discarded)?;
     }
     Ok(())
 }
@@ -229,15 +384,17 @@ pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool, link: b
             "damping" => FallbackCode::DAMPING,
             o => return Err(format!("field {}: unknown fallback `{o}`", at + 1)),
         };
-        let miss = match f[at + 1] {
-            "none" => MissCode::NONE,
-            "no-torque" => MissCode::NO_TORQUE,
-            "non-finite" => MissCode::NON_FINITE,
+        let (miss, skipped) = match f[at + 1] {
+            "none" => (MissCode::NONE, false),
+            "no-torque" => (MissCode::NO_TORQUE, false),
+            "non-finite" => (MissCode::NON_FINITE, false),
+            "skipped" => (MissCode::NO_TORQUE, true),
             o => return Err(format!("field {}: unknown miss `{o}`", at + 2)),
         };
         Some(crate::simulate::RunColumns {
             fallback,
             miss,
+            skipped,
             stale: int(at + 2)? as u32,
             duplicate: int(at + 3)? as u32,
             roundtrip_ns: int(at + 4)?,
@@ -252,7 +409,7 @@ pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool, link: b
         Some(crate::simulate::LinkColumns {
             u_applied: vec(base)?,
             age: u32::try_from(age).ok(),
-            lost: f[base + N + 1] == "1",
+            lost: int(base + N + 1)? as u32,
             discarded: int(base + N + 2)? as u32,
         })
     } else {
@@ -274,4 +431,118 @@ pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool, link: b
         diagnostics,
         link,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{put_f64, write_f64, write_f64_general};
+
+    fn ours(x: f64) -> String {
+        let mut v = Vec::new();
+        write_f64(&mut v, x).unwrap();
+        String::from_utf8(v).unwrap()
+    }
+
+    /// `write_f64` writes what `format!("{}")` writes, byte for byte, but for the last digit of
+    /// an exact tie between the two shortest candidates: the edge cases, every power of ten and of
+    /// two an f64 has, and a million values from a fixed-seed generator over all bit patterns
+    /// (NaN payloads aside) and over the ranges a trace holds.
+    #[test]
+    fn write_f64_is_byte_for_byte_display() {
+        let mut cases = vec![
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            0.1 + 0.2,
+            1e-7,
+            1.5e16,
+            1e15,
+            9.999e14,
+            123456.789,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::MAX,
+            f64::MIN,
+            f64::MIN_POSITIVE,
+            f64::EPSILON,
+            5e-324,
+            -5e-324,
+            f64::from_bits(0x000F_FFFF_FFFF_FFFF),
+            0.001,
+            0.01,
+            100.0,
+            1e21,
+            1e22,
+            1e23,
+            0.000123,
+            1.0 / 3.0,
+        ];
+        for e in -330..=310 {
+            cases.push(10f64.powi(e));
+            cases.push(-(10f64.powi(e)) * 1.5);
+        }
+        for e in -1074..=1023 {
+            cases.push(2f64.powi(e));
+        }
+        let mut state = 0x9E37_79B9_7F4A_7C15_u64;
+        let mut next = || {
+            // splitmix64
+            state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^ (z >> 31)
+        };
+        for _ in 0..500_000 {
+            let x = f64::from_bits(next());
+            if !x.is_nan() {
+                cases.push(x);
+            }
+            // Trace-like magnitudes: angles, errors, torques, estimates, times.
+            let u = (next() >> 11) as f64 / (1u64 << 53) as f64;
+            let scale = 10f64.powi((next() % 12) as i32 - 8);
+            cases.push((u - 0.5) * scale);
+        }
+        for k in 0..100_000u64 {
+            cases.push(k as f64 * 0.001);
+            cases.push(k as f64 * 1e-4);
+        }
+        let (mut ties, n, mut plain) = (0usize, cases.len(), 0usize);
+        for x in cases {
+            let (a, b) = (ours(x), format!("{x}"));
+            // The one-write plain path and the general path agree everywhere (so the general
+            // path is checked on the plain values too), and so does the `,`-led put_f64.
+            let mut general = Vec::new();
+            write_f64_general(&mut general, x).unwrap();
+            assert_eq!(a.as_bytes(), &general[..], "{x:e}: the plain path against the general");
+            let mut led = Vec::new();
+            put_f64(&mut led, x).unwrap();
+            assert_eq!(&led[1..], a.as_bytes(), "{x:e}");
+            assert_eq!(led[0], b',');
+            plain += usize::from(x.is_finite() && !zmij::Buffer::new().format_finite(x).contains('e'));
+            if a == b {
+                continue;
+            }
+            // Allowed only on an exact tie between two shortest candidates (e.g. 2^-25 =
+            // 2.98023223876953125e-8, or 928283893830342.25): zmij rounds it to even, core::fmt
+            // up. Both parse back to the same bits.
+            let exact = format!("{:.40e}", x.abs());
+            let (mant, _) = exact.split_once('e').unwrap();
+            let digits: Vec<u8> = mant.bytes().filter(u8::is_ascii_digit).collect();
+            // The candidates' significant digits: k of them; the exact value has one more, a 5.
+            let sig: Vec<u8> = b.bytes().filter(u8::is_ascii_digit).skip_while(|&d| d == b'0').collect();
+            let k = sig.len() - sig.iter().rev().take_while(|&&d| d == b'0').count();
+            let tie = digits[k] == b'5' && digits[k + 1..].iter().all(|&d| d == b'0');
+            assert!(tie, "{a} against {b} (bits {:#018x}) and not a tie: {exact}", x.to_bits());
+            assert_eq!(a.parse::<f64>().unwrap().to_bits(), x.to_bits(), "{a}");
+            assert_eq!(a.len(), b.len(), "{a} against {b}");
+            ties += 1;
+        }
+        // 138 of about 2.3 million here, most of them powers of two.
+        assert!(ties * 1000 < n, "{ties} ties of {n}");
+        // Both paths were taken, many times each.
+        assert!(plain > n / 4 && n - plain > n / 4, "{plain} plain of {n}");
+    }
 }

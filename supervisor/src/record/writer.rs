@@ -14,7 +14,7 @@ use shared_types::scenario::Scenario;
 use super::{
     log_time, schemas, DiagnosticsMsg, EventMsg, StateMsg, TimingMsg, TorqueMsg, METADATA_NAME, SCENARIO_ATTACHMENT,
 };
-use crate::output::trace::{branch_name, fallback_name, miss_name};
+use crate::output::trace::{branch_name, fallback_name, miss_label};
 use crate::simulate::TraceRow;
 
 /// Why a recording could not be written.
@@ -191,11 +191,15 @@ impl<const N: usize> McapRecorder<N> {
         self.put(0, log, p_state, &state)?;
         let fallback = r.run.map_or(shared_types::ipc::FallbackCode::NONE, |x| x.fallback);
         let law = r.law.to_string();
+        // Behind a state link a row whose state never reached the law has no law output (NaN
+        // in trace.csv): `u` is then what acted and `u_law` null, as under a fallback.
+        let law_output = r.u.iter().all(|v| v.is_finite());
+        let u = if law_output { r.u } else { r.link.map_or(r.u, |l| l.u_applied) };
         let torque = TorqueMsg {
             tick: r.tick,
             law: law.clone(),
-            u: r.u.as_slice(),
-            u_law: (fallback == shared_types::ipc::FallbackCode::NONE).then_some(r.u.as_slice()),
+            u: u.as_slice(),
+            u_law: (fallback == shared_types::ipc::FallbackCode::NONE && law_output).then_some(r.u.as_slice()),
             fallback: fallback_name(fallback).to_string(),
             saturated: r.saturated,
         };
@@ -215,7 +219,7 @@ impl<const N: usize> McapRecorder<N> {
                 roundtrip_ns: x.roundtrip_ns,
                 compute_ns: x.compute_ns,
                 lateness_ns: x.lateness_ns,
-                miss: miss_name(x.miss).to_string(),
+                miss: miss_label(x).to_string(),
                 stale: x.stale,
                 duplicate: x.duplicate,
             };
@@ -225,7 +229,7 @@ impl<const N: usize> McapRecorder<N> {
                     tick: r.tick,
                     t: r.t,
                     kind: "miss".into(),
-                    detail: format!("{} (fallback {})", miss_name(x.miss), fallback_name(x.fallback)),
+                    detail: format!("{} (fallback {})", miss_label(x), fallback_name(x.fallback)),
                     from: None,
                     to: None,
                 })?;

@@ -17,6 +17,7 @@ pub mod ports;
 pub mod remote;
 pub mod restart;
 pub mod sched;
+pub mod slicing;
 pub mod stalls;
 pub mod stats;
 pub mod supervisor;
@@ -88,9 +89,10 @@ pub struct RunArgs {
     /// mlockall in both children.
     #[arg(long)]
     pub mlock: bool,
-    /// The supervisor's own scheduling: idle (SCHED_IDLE), nice19 or normal (the children
-    /// keep theirs). Sets `realtime.supervisor_priority`.
-    #[arg(long, value_name = "idle|nice19|normal")]
+    /// The supervisor's own scheduling: auto (default: idle unless a child spins), idle
+    /// (SCHED_IDLE), nice19 or normal (the children keep theirs). Sets
+    /// `realtime.supervisor_priority`.
+    #[arg(long, value_name = "auto|idle|nice19|normal")]
     pub supervisor_priority: Option<shared_types::scenario::SupervisorPriority>,
     /// Override a scenario key (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
@@ -207,10 +209,13 @@ pub fn child_binary(name: &str) -> Result<PathBuf, String> {
     if path.is_file() {
         Ok(path)
     } else {
-        Err(format!(
-            "cannot find `{name}` in {} (build the workspace: cargo build --release, or set TSM_RT_BIN_DIR)",
-            dir.display()
-        ))
+        // The link is behind the cargo feature `zenoh` of link-proc (its build time).
+        let build = if name == "link-proc" {
+            "cargo build --release --features link-proc/zenoh"
+        } else {
+            "cargo build --release"
+        };
+        Err(format!("cannot find `{name}` in {} (build the workspace: {build}, or set TSM_RT_BIN_DIR)", dir.display()))
     }
 }
 

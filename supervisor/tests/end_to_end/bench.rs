@@ -1,10 +1,10 @@
-//! `supervisor bench --quick` as a user runs it: bench.json's shape (all five kinds, finite
+//! `supervisor bench --quick` as a user runs it: bench.json's shape (all six kinds, finite
 //! figures, ordered percentiles), the stack's comparisons with the paced pair recomputed from
 //! the same json, the interleaved blocks and stall events, the plots, `--find-max-rate`, and
 //! exit code 2 for bad arguments. The issue's performance targets are reported by the bench,
-//! never asserted here.
+//! never asserted here. They run alone (`common::serial`): a bench spins both cores.
 
-mod common;
+use crate::common;
 use common::{check_percentiles, root, supervisor, tmp};
 
 use serde_json::Value;
@@ -75,7 +75,8 @@ fn check_stalls(c: &Value, blocks: u64, label: &str) {
 }
 
 #[test]
-fn quick_bench_writes_all_five_kinds_with_ordered_percentiles() {
+fn quick_bench_writes_all_six_kinds_with_ordered_percentiles() {
+    let _g = common::serial();
     let out = tmp("quick");
     let o = supervisor().current_dir(root()).args(["bench", "--quick", "--out"]).arg(&out).output().unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);
@@ -102,10 +103,14 @@ fn quick_bench_writes_all_five_kinds_with_ordered_percentiles() {
     let min_floor = m["ratio_floor_min_ns"].as_u64().unwrap();
     let resolution = m["clock_resolution_ns"].as_u64().unwrap();
     assert!(resolution >= 1 && min_floor >= 1000 && min_floor >= 20 * resolution, "{m}");
-    for kind in ["stack", "timer", "transport", "hardware", "pair"] {
+    for kind in ["stack", "timer", "transport", "hardware", "pair", "anchor"] {
         let of_kind: Vec<&Value> = cases.iter().filter(|c| c["kind"] == kind).collect();
-        // --quick: rates 1000 and 5000, waits spin and hybrid.
-        let expected = if matches!(kind, "stack" | "timer" | "pair") { 4 } else { 2 };
+        // --quick: rates 1000 and 5000, waits spin and hybrid; the anchor once per run.
+        let expected = match kind {
+            "stack" | "timer" | "pair" => 4,
+            "anchor" => 1,
+            _ => 2,
+        };
         assert_eq!(of_kind.len(), expected, "{kind} cases: {of_kind:?}");
         for c in of_kind {
             let label = format!("{kind} {} {}", c["rate_hz"], c["wait"]);
@@ -203,10 +208,26 @@ fn quick_bench_writes_all_five_kinds_with_ordered_percentiles() {
                 }
                 let within = c["targets"]["misses_within_pair_plus_0_01pct"].as_bool();
                 assert_eq!(within, Some(sp - pp <= 0.01 + 1e-9), "{label}: {}", c["targets"]);
+                // Issue 11's p50 target, recomputed: p50 ≤ 1.2 × (transport p50 + compute p50).
+                let transport = cases.iter().find(|f| f["kind"] == "transport" && f["wait"] == c["wait"]).unwrap();
+                let p50 = |x: &Value, q: &str| x[q]["p50"].as_f64().unwrap();
+                let want = p50(c, "roundtrip_ns") <= 1.2 * (p50(transport, "roundtrip_ns") + p50(c, "compute_ns"));
+                let got = c["targets"]["roundtrip_p50_within_1_2x_transport_and_compute"].as_bool();
+                assert_eq!(got, Some(want), "{label}: {}", c["targets"]);
             }
         }
     }
     assert_eq!(code, Some(0), "every case ran, so the exit code is 0\n{stderr}");
+    // The transport floor against the anchor (iceoryx2's own loop) of the same run.
+    let anchor = cases.iter().find(|c| c["kind"] == "anchor").unwrap();
+    assert_eq!(anchor["wait"], "spin");
+    let anchor_p50 = anchor["roundtrip_ns"]["p50"].as_f64().unwrap();
+    assert!(anchor_p50 > 0.0, "{anchor}");
+    for t in cases.iter().filter(|c| c["kind"] == "transport") {
+        let x = t["p50_vs_anchor"].as_f64().unwrap_or_else(|| panic!("no p50_vs_anchor: {t}"));
+        assert!(close(x, t["roundtrip_ns"]["p50"].as_f64().unwrap() / anchor_p50), "{t}");
+    }
+    assert!(stdout.contains("transport floor against the anchor"), "{stdout}");
 
     assert!(stdout.contains("p99.99") && stdout.contains("transport") && stdout.contains("hardware"), "{stdout}");
     assert!(stdout.contains("roundtrip / pair") && stdout.contains("misses / pair"), "{stdout}");
@@ -226,7 +247,8 @@ fn quick_bench_writes_all_five_kinds_with_ordered_percentiles() {
 
 #[test]
 fn bad_arguments_exit_2() {
-    let out = tmp("bad");
+    let _g = common::serial();
+    let out = tmp("bench-bad");
     for args in [
         &["--rates", "0"][..],
         &["--wait", "nap"],
@@ -247,6 +269,7 @@ fn bad_arguments_exit_2() {
 /// 7-joint state and torque, as the stack would, not the two-link's.
 #[test]
 fn the_transport_floor_carries_the_scenario_arms_samples() {
+    let _g = common::serial();
     use shared_types::ipc::{StateSample, TorqueSample};
     for (scenario, bytes) in [
         ("scenarios/default.toml", [size_of::<StateSample<2>>(), size_of::<TorqueSample<2>>()]),
@@ -280,6 +303,7 @@ fn the_transport_floor_carries_the_scenario_arms_samples() {
 /// sustainable rates read off the steps, and the stack's never above the pair's.
 #[test]
 fn find_max_rate_reports_knees_consistent_with_its_steps() {
+    let _g = common::serial();
     let out = tmp("knee");
     let o = supervisor()
         .current_dir(root())
@@ -306,6 +330,9 @@ fn find_max_rate_reports_knees_consistent_with_its_steps() {
     assert!(rates.windows(2).all(|r| r[0] < r[1]), "{rates:?}");
     assert!(rates.iter().all(|&r| (1000..=2000).contains(&r)), "{rates:?}");
     let (mut stack_fail, mut pair_fail) = (None::<u64>, None::<u64>);
+    let stack_rates = |ok: bool| steps.iter().filter(move |s| s["stack_ok"].as_bool() == Some(ok));
+    let stack_sustained = stack_rates(true).map(|s| s["rate_hz"].as_u64().unwrap()).max();
+    let stack_failed_somewhere = stack_rates(false).next().is_some();
     for s in steps {
         assert!(s.get("error").is_none(), "{s}");
         let rate = s["rate_hz"].as_u64().unwrap();
@@ -329,8 +356,12 @@ fn find_max_rate_reports_knees_consistent_with_its_steps() {
                 stack_fail = Some(rate);
             }
         } else {
-            // The stack is left out only above a rate it already failed.
-            assert!(s["stack_ok"].is_null() && stack_fail.is_some_and(|f| f < rate), "{s}");
+            // The stack is left out only where its knee is already bracketed below: above the
+            // highest rate it sustained, once it has failed at some rate (above its first failure
+            // as the ladder goes on with the pair alone, or between its knee's two rates when the
+            // pair's knee is bisected there, with the pair alone).
+            assert!(s["stack_ok"].is_null() && stack_failed_somewhere, "{s}");
+            assert!(stack_sustained.is_none_or(|m| m < rate), "{s} (the stack sustained {stack_sustained:?})");
         }
     }
     let highest_ok = |key: &str, fail: Option<u64>| {

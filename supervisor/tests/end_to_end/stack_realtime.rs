@@ -2,18 +2,11 @@
 //! stack and against none. These tests share the machine's two cores, so they run one at a
 //! time (a lock), and they assert behaviour, never speed.
 
-mod common;
+use crate::common;
 use common::*;
 
 use std::process::{Child, Stdio};
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
-
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 fn start_realtime(scenario: &str, out: &std::path::Path, name: &str, extra: &[&str]) -> Child {
     supervisor()
@@ -66,6 +59,9 @@ fn realtime_1khz_run_reports_and_keeps_the_math() {
     }
     assert!(s["latency_ns"]["p50"].as_u64().unwrap() > 0);
     assert!(s["safety_stop"].is_null());
+    // Hybrid children (the scenario's waits) and `auto`: an idle supervisor, no windows.
+    assert_eq!(s["supervisor_sched"]["policy"], "idle");
+    assert_eq!(s["supervisor_slicing"]["on"], false, "{}", s["supervisor_slicing"]);
     let misses = s["deadline_misses"].as_u64().unwrap();
     let (header, rows) = trace(&base.join("run"));
     let fb = header.iter().position(|h| h == "fallback").unwrap();
@@ -95,6 +91,53 @@ fn realtime_1khz_run_reports_and_keeps_the_math() {
 
 /// `supervisor switch` during a real-time run takes effect at exactly one tick, which it
 /// prints, and which shows in the law column and in summary.json's law_switches.
+/// Beside spinning children `auto` keeps the supervisor at normal priority, so it works only
+/// in each tick's window (a quarter to three quarters of the period after the tick is due):
+/// summary.json says so, the loop napped between windows (200 records of a 20 ms interval at
+/// 10 kHz take longer than one 50 µs window), its stretches of work are window-sized (without
+/// windows each would be a whole interval's records, hundreds of µs), and no record is lost.
+#[test]
+fn beside_spinning_children_the_supervisor_works_in_tick_windows_and_loses_no_record() {
+    let _g = serial();
+    let base = tmp("rtwin");
+    let name = stack_name("rtwin");
+    let out = base.join("run");
+    let child = start_realtime(
+        "scenarios/default.toml",
+        &out,
+        &name,
+        &["--rate", "10000", "--duration", "1", "--wait", "spin"],
+    );
+    let o = child.wait_with_output().unwrap();
+    check(&o, "10 kHz spin run");
+    let s = summary(&out);
+    assert_eq!(s["ticks"], 10_000);
+    assert_eq!(s["records_lost"], 0);
+    assert_eq!(s["supervisor_sched"]["notes"][0], "auto: normal (realtime, plant spin, controller spin)");
+    let w = &s["supervisor_slicing"];
+    assert_eq!(w["on"], true, "{w}");
+    assert_eq!((w["window_us"][0].as_f64(), w["window_us"][1].as_f64()), (Some(25.0), Some(75.0)), "{w}");
+    assert_eq!(w["timer_slack_ns"], 1, "{w}");
+    assert!(w["naps"].as_u64().unwrap() > 0, "{w}");
+    check_percentiles(w, "work_ns", "supervisor_slicing");
+    let work = &w["work_ns"];
+    assert!(work["count"].as_u64().unwrap() > 100, "{w}");
+    // Half a period is the window; twice it is room for a loaded machine, far below the
+    // hundreds of µs of a whole interval's records.
+    assert!(work["p50"].as_u64().unwrap() <= 100_000, "{w}");
+    let (header, rows) = trace(&out);
+    assert_eq!(rows.len(), 10_000, "every tick's row is in trace.csv");
+    let t = header.iter().position(|h| h == "t").unwrap();
+    for (k, r) in rows.iter().enumerate() {
+        let tk = r[t].parse::<f64>().unwrap();
+        assert!((tk - k as f64 * 1e-4).abs() < 1e-9, "row {k} is tick {tk} s: rows in tick order, none missing");
+    }
+    let miss = header.iter().position(|h| h == "miss").unwrap();
+    let miss_rows = rows.iter().filter(|r| r[miss] != "none").count() as u64;
+    assert_eq!(miss_rows, s["deadline_misses"].as_u64().unwrap(), "every miss shows in the trace");
+    eprintln!("10 kHz spin: {} misses; windows {w}", s["deadline_misses"]);
+}
+
 #[test]
 fn live_switch_takes_effect_at_one_tick() {
     let _g = serial();
@@ -241,6 +284,7 @@ fn a_second_stop_during_the_first_waits_for_it() {
 /// Aimed at a NAME with no stack, every verb says so and exits 2 within a second.
 #[test]
 fn cli_verbs_aimed_at_no_stack_exit_2_quickly() {
+    let _g = common::shared();
     let name = stack_name("nobody");
     for args in [
         vec!["status", "--name", &name],
@@ -306,19 +350,48 @@ fn sigint_stops_in_order() {
 ///   equal to `simulate`'s at the rows where the state matches exactly (tick 0).
 #[test]
 fn a_realtime_link_of_three_ticks_applies_torques_of_age_three_and_tracks_like_simulate() {
+    realtime_link_of_three_ticks("torque");
+}
+
+/// The same on the state path (sensor delay): controller-proc holds each state 3 ms before
+/// the law sees it, then answers at once; the plant's round trip runs from the applied
+/// torque's own state, so it includes the sensor delay.
+#[test]
+fn a_realtime_state_link_of_three_ticks_applies_torques_of_age_three_and_tracks_like_simulate() {
+    realtime_link_of_three_ticks("state");
+}
+
+fn realtime_link_of_three_ticks(path: &str) {
     let _g = serial();
-    let base = tmp("rt-link");
+    let base = tmp(&format!("rt-link-{path}"));
     let f = root().join("scenarios/sweeps/standard_bl_1khz.toml");
-    let set = ["link.delay_us=3000", "ticks=3000"];
+    let p = format!("link.path={path}");
+    let set = ["link.delay_us=3000", "ticks=3000", &p];
     simulate(&f, &base.join("sim"), &set);
     let name = stack_name("rtlink");
     let mut extra = vec!["--rate", "1000", "--set", "realtime.accept=newest"];
-    for s in ["link.delay_us=3000", "ticks=3000"] {
+    for s in set {
         extra.extend(["--set", s]);
     }
-    let child = start_realtime("scenarios/sweeps/standard_bl_1khz.toml", &base.join("run"), &name, &extra);
-    let o = child.wait_with_output().unwrap();
-    check(&o, "real time with a link");
+    // The assertions below are about the link, not the machine: a run in which the VM held
+    // the plant off its core for more than MACHINE_STALL_TICKS ticks at once (seen here: 22 ms
+    // at t = 2.01 s, which alone triples max|e| after 2 s) is run again, at most twice more;
+    // the last attempt is judged whatever it met, and every attempt's stalls are printed.
+    const MACHINE_STALL_TICKS: u64 = 5;
+    for attempt in 1..=3 {
+        let child = start_realtime("scenarios/sweeps/standard_bl_1khz.toml", &base.join("run"), &name, &extra);
+        let o = child.wait_with_output().unwrap();
+        check(&o, "real time with a link");
+        let s = summary(&base.join("run"));
+        let long: Vec<&serde_json::Value> = s["stalls"]
+            .as_array()
+            .map(|v| v.iter().filter(|e| e["ticks_skipped"].as_u64().unwrap_or(0) > MACHINE_STALL_TICKS).collect())
+            .unwrap_or_default();
+        if long.is_empty() || attempt == 3 {
+            break;
+        }
+        eprintln!("attempt {attempt}: the machine stalled the plant (run again): {long:?}");
+    }
     let (h, run) = trace(&base.join("run"));
     let (_, sim) = trace(&base.join("sim"));
     assert_eq!(run.len(), 3000);
@@ -357,4 +430,12 @@ fn a_realtime_link_of_three_ticks_applies_torques_of_age_three_and_tracks_like_s
     }
     let u1 = col("u1");
     assert_eq!(run[0][u1], sim[0][u1], "the law's output for the first state");
+    if path == "state" {
+        // A row whose state reached the law has its output. The last rows' states were still
+        // on their way at the end; elsewhere a state is passed over only when the controller
+        // woke late and found a newer one due as well (counted as discarded): at most 1 %.
+        let nan = run.iter().filter(|r| r[u1] == "NaN").count();
+        assert!((1..=30).contains(&nan), "{nan} rows without a law output");
+        assert_eq!(run.last().unwrap()[u1], "NaN", "the last state cannot have reached the law");
+    }
 }

@@ -1,0 +1,59 @@
+//! `link-proc` and `zenoh-pingpong` refuse bad input with exit 2 and a message that says what
+//! to fix, before any session is opened. (This test binary also makes `cargo test
+//! --features link-proc/zenoh` build the two binaries, which the supervisor's two-host tests
+//! start.)
+
+use std::process::{Command, Output};
+
+fn link_proc(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_link-proc")).args(args).output().unwrap()
+}
+
+fn pingpong(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_zenoh-pingpong")).args(args).output().unwrap()
+}
+
+fn refused(o: &Output, needle: &str) {
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "expected exit 2, got {:?}; stderr:\n{err}", o.status);
+    assert!(err.contains(needle), "stderr lacks `{needle}`:\n{err}");
+}
+
+#[test]
+fn a_link_without_a_side_is_a_usage_error() {
+    refused(&link_proc(&["--name", "a"]), "--listen");
+}
+
+#[test]
+fn a_bad_stack_name_is_refused() {
+    refused(&link_proc(&["--name", "no spaces", "--listen", "tcp/127.0.0.1:7447"]), "link-proc: error:");
+}
+
+#[test]
+fn an_endpoint_of_another_protocol_is_refused() {
+    refused(&link_proc(&["--name", "a", "--listen", "udp/127.0.0.1:7447"]), "expected tcp/HOST:PORT");
+    refused(&link_proc(&["--name", "a", "--peer", "127.0.0.1:7447"]), "expected tcp/HOST:PORT");
+}
+
+#[test]
+fn tls_without_its_certificates_is_refused() {
+    refused(&link_proc(&["--name", "a", "--listen", "tls/127.0.0.1:7447"]), "no --tls DIR");
+    let dir = std::env::temp_dir().join(format!("link-proc-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let d = dir.to_str().unwrap();
+    refused(&link_proc(&["--name", "a", "--listen", "tcp/127.0.0.1:7447", "--tls", d]), "missing ca.pem");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_poll_of_zero_is_refused() {
+    refused(
+        &link_proc(&["--name", "a", "--listen", "tcp/127.0.0.1:7447", "--wake", "poll", "--poll-us", "0"]),
+        "--poll-us",
+    );
+}
+
+#[test]
+fn the_ping_pong_floor_refuses_a_bad_endpoint() {
+    refused(&pingpong(&["pong", "--listen", "udp/127.0.0.1:7447"]), "expected tcp/HOST:PORT");
+}
