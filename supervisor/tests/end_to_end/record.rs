@@ -188,7 +188,10 @@ fn replay_of_a_run_with_a_live_switch_is_exactly_zero() {
     let name = stack_name("rec-live");
     let file = dir.join("run.mcap");
     let child = supervisor()
-        .args(["run", "--mode", "lockstep", "--wait", "sleep", "--no-figures", "--quiet", "--duration", "15"])
+        // Long enough that the run cannot end before the switch below takes effect: lockstep runs
+        // unpaced, and 15 s (1500 ticks) once ended first in .ci/run ("the run ended before the
+        // switch took effect").
+        .args(["run", "--mode", "lockstep", "--wait", "sleep", "--no-figures", "--quiet", "--duration", "120"])
         .args(["--name", &name, "--scenario"])
         .arg(root().join("scenarios/standard/fig3_11.toml"))
         .arg("--out")
