@@ -32,6 +32,9 @@ fn replay_stats(out: &Path) -> serde_json::Value {
 /// (topic → messages as JSON values) of a recording, read with the `mcap` crate's reader.
 fn messages(file: &Path) -> std::collections::BTreeMap<String, Vec<serde_json::Value>> {
     let buf = std::fs::read(file).unwrap();
+    // Read once: reading it per message made this quadratic, and a 120 000-tick recording took
+    // longer than .ci/run's hour and a half.
+    let dt = v_dt(&buf);
     let mut out = std::collections::BTreeMap::<String, Vec<serde_json::Value>>::new();
     for m in mcap::MessageStream::new(&buf).unwrap() {
         let m = m.unwrap();
@@ -42,7 +45,7 @@ fn messages(file: &Path) -> std::collections::BTreeMap<String, Vec<serde_json::V
         // Log time is the tick's ideal time.
         if let Some(k) = v["tick"].as_u64() {
             if m.channel.topic != "/events" {
-                assert_eq!(m.log_time, (k as f64 * v_dt(file) * 1e9).round() as u64, "{}", m.channel.topic);
+                assert_eq!(m.log_time, (k as f64 * dt * 1e9).round() as u64, "{}", m.channel.topic);
             }
         }
         out.entry(m.channel.topic.clone()).or_default().push(v);
@@ -50,11 +53,11 @@ fn messages(file: &Path) -> std::collections::BTreeMap<String, Vec<serde_json::V
     out
 }
 
-fn v_dt(file: &Path) -> f64 {
-    let buf = std::fs::read(file).unwrap();
-    let s = mcap::Summary::read(&buf).unwrap().expect("summary");
+/// The recording's tick period (s), from its `tsm-rt` metadata.
+fn v_dt(buf: &[u8]) -> f64 {
+    let s = mcap::Summary::read(buf).unwrap().expect("summary");
     let idx = s.metadata_indexes.iter().find(|i| i.name == "tsm-rt").expect("tsm-rt metadata");
-    mcap::read::metadata(&buf, idx).unwrap().metadata["dt"].parse().unwrap()
+    mcap::read::metadata(buf, idx).unwrap().metadata["dt"].parse().unwrap()
 }
 
 fn f(v: &serde_json::Value) -> f64 {
