@@ -1,12 +1,16 @@
 #!/usr/bin/env bash
-# scripts/link-certs.sh DIR: the certificates of a two-host link (TLS with mutual
-# authentication, link-proc --tls), made with openssl.
+# scripts/link-certs.sh DIR: the secrets of a two-host link, made with openssl: certificates
+# for TLS with mutual authentication (link-proc --tls DIR/SIDE) and user-password files for
+# Zenoh's usrpwd authentication (link-proc --users DIR/SIDE/users).
 #
 #   DIR/ca/                 the link's CA (ca.pem, ca.key: keep the key off the hosts)
-#   DIR/plant/              the plant host's:       ca.pem, cert.pem, key.pem
-#   DIR/controller/         the controller host's:  ca.pem, cert.pem, key.pem
-#   DIR/stranger/           signed by ANOTHER CA (for the stranger test): refused by both sides
+#   DIR/plant/              the plant host's:       ca.pem, cert.pem, key.pem, users
+#   DIR/controller/         the controller host's:  ca.pem, cert.pem, key.pem, users
+#   DIR/stranger/           signed by ANOTHER CA, and a users file with the controller's user
+#                           but another password (for the stranger tests): refused by both sides
 #
+# A users file has one user:password a line: the first is the side's own (what it presents
+# when it connects), and every line is a user it lets in. Passwords are 32 random hex digits.
 # Each host gets only its own directory. Certificates are valid for 825 days, EC P-256.
 set -euo pipefail
 dir=${1:?usage: scripts/link-certs.sh DIR}
@@ -41,4 +45,13 @@ leaf ca controller tsm-rt-controller
 # A stranger: its own CA, which it trusts, and a certificate from it.
 ca stranger-ca "not the tsm-rt link CA"
 leaf stranger-ca stranger tsm-rt-stranger
-echo "link-certs.sh: wrote $dir/{plant,controller,stranger}/ (ca.pem cert.pem key.pem)"
+# The users files (mode 600): each side's own line first, then the other's.
+users() { # users OUT_DIR LINE...
+    local out=$1; shift
+    (umask 077; printf '%s\n' "$@" > "$out/users")
+}
+plant_pw=$(openssl rand -hex 16); controller_pw=$(openssl rand -hex 16)
+users plant "plant:$plant_pw" "controller:$controller_pw"
+users controller "controller:$controller_pw" "plant:$plant_pw"
+users stranger "controller:$(openssl rand -hex 16)"
+echo "link-certs.sh: wrote $dir/{plant,controller,stranger}/ (ca.pem cert.pem key.pem users)"

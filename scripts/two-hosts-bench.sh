@@ -1,17 +1,32 @@
 #!/usr/bin/env bash
-# scripts/two-hosts-bench.sh OUT [SECONDS]: the round trip of a stack across two hosts
+# scripts/two-hosts-bench.sh OUT [SECONDS] [AUTH]: the round trip of a stack across two hosts
 # (network namespaces, scripts/two-hosts.sh), against the same stack on one host's shared
 # memory and against plain Zenoh ping-pong of the same payloads between the namespaces (the
 # floor), all in the same run: 1 kHz real time on scenarios/default.toml, SECONDS each
-# (default 5). Writes OUT/<case>/ (each run's output) and OUT/bench.json, and prints a table
-# of p50 / p99 / p99.9 in µs. Needs root.
+# (default 5). AUTH is the link's authentication, for the link cases and the floor alike:
+# none (default), tls (--link-tls) or users (--link-users), with secrets made by
+# scripts/link-certs.sh in OUT/certs. Writes OUT/<case>/ (each run's output) and
+# OUT/bench.json, and prints a table of p50 / p99 / p99.9 in µs. Needs root.
 set -uo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 bin=${TSM_RT_BIN_DIR:-$here/../target/release}
-out=${1:?usage: scripts/two-hosts-bench.sh OUT [SECONDS]}
-secs=${2:-5}
-scenario=$here/../scenarios/default.toml
+out=${1:?usage: scripts/two-hosts-bench.sh OUT [SECONDS] [none|tls|users]}
 mkdir -p "$out"
+secs=${2:-5}
+auth=${3:-none}
+link_auth=(); pong_auth=(); ping_auth=()
+case $auth in
+    none) ;;
+    tls|users)
+        "$here/link-certs.sh" "$out/certs" >/dev/null 2>&1 || { echo "two-hosts-bench.sh: link-certs.sh failed" >&2; exit 2; }
+        if [ "$auth" = tls ]; then
+            link_auth=(--link-tls "$out/certs"); pong_auth=(--tls "$out/certs/controller"); ping_auth=(--tls "$out/certs/plant")
+        else
+            link_auth=(--link-users "$out/certs"); pong_auth=(--users "$out/certs/controller/users"); ping_auth=(--users "$out/certs/plant/users")
+        fi ;;
+    *) echo "two-hosts-bench.sh: AUTH is none, tls or users" >&2; exit 2 ;;
+esac
+scenario=$here/../scenarios/default.toml
 flags=(--mode realtime --rate 1000 --duration "$secs" --no-figures --quiet --set safety.max_consecutive_misses=1000000 --set realtime.accept=newest)
 id0=$(( ($$ % 500) * 100 + 50 ))
 
@@ -21,12 +36,12 @@ rm -rf "$out/shm"
 
 echo "== two hosts, link woken by events" >&2
 rm -rf "$out/link-event"
-TSM_TWO_HOSTS_ID=$((id0 + 1)) "$here/two-hosts.sh" "$scenario" "$out/link-event" "${flags[@]}" --link-wake event >/dev/null \
+TSM_TWO_HOSTS_ID=$((id0 + 1)) "$here/two-hosts.sh" "$scenario" "$out/link-event" "${flags[@]}" "${link_auth[@]}" --link-wake event >/dev/null \
     || echo "link-event run failed" >&2
 
 echo "== two hosts, link polling every 50 µs" >&2
 rm -rf "$out/link-poll"
-TSM_TWO_HOSTS_ID=$((id0 + 2)) "$here/two-hosts.sh" "$scenario" "$out/link-poll" "${flags[@]}" --link-wake poll --link-poll-us 50 >/dev/null \
+TSM_TWO_HOSTS_ID=$((id0 + 2)) "$here/two-hosts.sh" "$scenario" "$out/link-poll" "${flags[@]}" "${link_auth[@]}" --link-wake poll --link-poll-us 50 >/dev/null \
     || echo "link-poll run failed" >&2
 
 echo "== Zenoh ping-pong floor (144 B out, 64 B back, 1 kHz)" >&2
@@ -48,13 +63,13 @@ ip netns add "$nsp" && ip netns add "$nsc" && ip link add "$vp" type veth peer n
     && ip -n "$nsp" link set lo up && ip -n "$nsc" link set lo up \
     && ip -n "$nsp" link set "$vp" up && ip -n "$nsc" link set "$vc" up \
     || { echo "two-hosts-bench.sh: cannot make the namespaces" >&2; exit 2; }
-ip netns exec "$nsc" "$bin/zenoh-pingpong" pong --listen "tcp/$ipc:7448" & pong=$!
-ip netns exec "$nsp" "$bin/zenoh-pingpong" ping --peer "tcp/$ipc:7448" --count $((secs * 1000)) --period-us 1000 \
+ip netns exec "$nsc" "$bin/zenoh-pingpong" pong --listen "tcp/$ipc:7448" "${pong_auth[@]}" & pong=$!
+ip netns exec "$nsp" "$bin/zenoh-pingpong" ping --peer "tcp/$ipc:7448" "${ping_auth[@]}" --count $((secs * 1000)) --period-us 1000 \
     > "$out/zenoh-pingpong.json" || echo "ping-pong failed" >&2
 
-python3 - "$out" <<'PY'
+python3 - "$out" "$auth" <<'PY'
 import json, os, sys, platform
-out = sys.argv[1]
+out, auth = sys.argv[1], sys.argv[2]
 def stack(case):
     try:
         s = json.load(open(os.path.join(out, case, "summary.json")))
@@ -69,9 +84,9 @@ try:
 except Exception as e:
     cases["zenoh-floor"] = {"error": str(e)}
 load = open("/proc/loadavg").read().split()[:3]
-json.dump({"machine": {"host": platform.node(), "cpus": os.cpu_count(), "loadavg": load}, "cases": cases},
+json.dump({"machine": {"host": platform.node(), "cpus": os.cpu_count(), "loadavg": load}, "auth": auth, "cases": cases},
           open(os.path.join(out, "bench.json"), "w"), indent=2)
-print(f"round trip, µs (load average {' '.join(load)}):")
+print(f"round trip, µs (link authentication: {auth}; load average {' '.join(load)}):")
 print(f"{'case':<12} {'p50':>9} {'p99':>9} {'p99.9':>9} {'max':>9}")
 for c, v in cases.items():
     if "error" in v:

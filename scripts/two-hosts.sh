@@ -10,6 +10,8 @@
 #
 # Flags of `supervisor run` pass through to the plant side; the link's go to both sides:
 #   --link-tls DIR        DIR as made by scripts/link-certs.sh: DIR/plant here, DIR/controller there
+#   --link-users DIR      user-password authentication: DIR/plant/users here, DIR/controller/users
+#                         there (also made by scripts/link-certs.sh)
 #   --link-wake event|poll, --link-poll-us N
 # Environment:
 #   TSM_RT_BIN_DIR        the binaries (default: target/release beside this script)
@@ -42,11 +44,12 @@ port=7447
 name=two-hosts-$id
 state=${TSM_TWO_HOSTS_STATE:-}
 
-# The flags: the link's go to both sides (TLS: each its own directory).
+# The flags: the link's go to both sides (TLS and users: each its own files).
 plant_flags=(); link_side=(); ctl_wake=(--link-wake)
 while [ $# -gt 0 ]; do
     case $1 in
         --link-tls) plant_flags+=(--link-tls "$2/plant"); link_side+=(--tls "$2/controller"); shift 2 ;;
+        --link-users) plant_flags+=(--link-users "$2/plant/users"); link_side+=(--users "$2/controller/users"); shift 2 ;;
         --link-wake) plant_flags+=(--link-wake "$2"); link_side+=(--wake "$2"); [ "$2" = poll ] && ctl_wake=(); shift 2 ;;
         --link-poll-us) plant_flags+=(--link-poll-us "$2"); link_side+=(--poll-us "$2"); shift 2 ;;
         --name) name=$2; shift 2 ;;

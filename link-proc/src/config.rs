@@ -1,4 +1,6 @@
-//! The Zenoh configuration of a link: the given endpoints only, no scouting, TLS when asked.
+//! The Zenoh configuration of a link: the given endpoints only, no scouting, and the link's
+//! authentication when asked: TLS with mutual authentication (`--tls DIR`), Zenoh's
+//! user-password authentication against an allow-list (`--users FILE`), or both.
 
 use std::path::{Path, PathBuf};
 
@@ -27,6 +29,24 @@ pub enum ConfigError {
         dir: String,
         /// The file.
         file: &'static str,
+    },
+    /// A `--users` file that cannot be read.
+    #[error("--users {file}: {reason}")]
+    UsersUnreadable {
+        /// The file.
+        file: String,
+        /// The operating system's reason.
+        reason: String,
+    },
+    /// A `--users` file with a line that is not `user:password`, or with no line at all.
+    #[error("--users {file}:{line}: {reason} (expected one user:password a line; scripts/link-certs.sh makes them)")]
+    BadUsers {
+        /// The file.
+        file: String,
+        /// The line (1-based; the line after the last for an empty file).
+        line: usize,
+        /// What is wrong.
+        reason: &'static str,
     },
     /// Zenoh refused the configuration.
     #[error("zenoh configuration: {0}")]
@@ -59,6 +79,124 @@ impl TlsFiles {
     }
 }
 
+/// `--users FILE`: Zenoh's user-password authentication. Every line of FILE is a
+/// `user:password` that this side lets in (its allow-list: a connecting peer must prove, by an
+/// HMAC of a fresh nonce, that it knows one of them); the first line is this side's own, which
+/// it presents when it connects. The password never crosses the network.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Users {
+    /// The file (Zenoh reads it again as its dictionary).
+    pub file: PathBuf,
+    /// This side's user (the first line's).
+    pub user: String,
+    /// This side's password.
+    pub password: String,
+    /// How many users the file lets in.
+    pub allowed: usize,
+}
+
+impl Users {
+    /// Reads and checks `file` with Zenoh's own rules (trimmed lines, blank lines skipped,
+    /// neither part empty).
+    pub fn read(file: &Path) -> Result<Self, ConfigError> {
+        let name = file.display().to_string();
+        let text = std::fs::read_to_string(file)
+            .map_err(|e| ConfigError::UsersUnreadable { file: name.clone(), reason: e.to_string() })?;
+        let bad = |line: usize, reason: &'static str| ConfigError::BadUsers { file: name.clone(), line, reason };
+        let mut own: Option<(String, String)> = None;
+        let mut allowed = 0;
+        for (i, l) in text.lines().enumerate() {
+            let l = l.trim();
+            if l.is_empty() {
+                continue;
+            }
+            let (user, password) = l.split_once(':').ok_or_else(|| bad(i + 1, "no ':'"))?;
+            let (user, password) = (user.trim(), password.trim());
+            if user.is_empty() {
+                return Err(bad(i + 1, "empty user"));
+            }
+            if password.is_empty() {
+                return Err(bad(i + 1, "empty password"));
+            }
+            own.get_or_insert_with(|| (user.to_string(), password.to_string()));
+            allowed += 1;
+        }
+        let (user, password) = own.ok_or_else(|| bad(text.lines().count() + 1, "no user"))?;
+        Ok(Self { file: file.to_path_buf(), user, password, allowed })
+    }
+}
+
+/// How a link authenticates its peer.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Security {
+    /// TLS with mutual authentication.
+    pub tls: Option<TlsFiles>,
+    /// User-password authentication against an allow-list.
+    pub users: Option<Users>,
+}
+
+impl Security {
+    /// In words, for the log.
+    pub fn describe(&self) -> String {
+        match (&self.tls, &self.users) {
+            (None, None) => "plain TCP, no authentication".into(),
+            (Some(_), None) => "TLS (mutual)".into(),
+            (None, Some(u)) => format!("TCP, user-password ({} allowed, as `{}`)", u.allowed, u.user),
+            (Some(_), Some(u)) => format!("TLS (mutual) and user-password ({} allowed, as `{}`)", u.allowed, u.user),
+        }
+    }
+}
+
+/// The side, endpoints and authentication of a link, as `link-proc` and `zenoh-pingpong` take
+/// them.
+#[derive(clap::Args, Debug, Clone)]
+// The side is one of --listen and --peer (a `#[group]` here would take every field in).
+#[command(group(clap::ArgGroup::new("side").required(true).args(["listen", "peer"])))]
+pub struct LinkOptions {
+    /// Listen on this endpoint (repeatable): the side the other connects to.
+    #[arg(long, value_name = "tcp/ADDR:PORT")]
+    pub listen: Vec<String>,
+    /// Connect to this endpoint (repeatable); retried until the other side is there.
+    #[arg(long, value_name = "tcp/HOST:PORT")]
+    pub peer: Vec<String>,
+    /// TLS with mutual authentication: DIR holds ca.pem, cert.pem and key.pem
+    /// (scripts/link-certs.sh makes them); a peer whose certificate the CA did not sign is
+    /// refused.
+    #[arg(long, value_name = "DIR")]
+    pub tls: Option<PathBuf>,
+    /// User-password authentication (Zenoh's usrpwd): FILE has one `user:password` a line,
+    /// the users this side lets in; the first is this side's own (scripts/link-certs.sh makes
+    /// DIR/{plant,controller}/users). A peer that knows none of them is refused.
+    #[arg(long, value_name = "FILE")]
+    pub users: Option<PathBuf>,
+}
+
+impl LinkOptions {
+    /// The endpoints, by side.
+    pub fn endpoints(&self) -> Endpoints {
+        if self.listen.is_empty() {
+            Endpoints::Peer(self.peer.clone())
+        } else {
+            Endpoints::Listen(self.listen.clone())
+        }
+    }
+
+    /// The authentication, its files read and checked.
+    pub fn security(&self) -> Result<Security, ConfigError> {
+        Ok(Security {
+            tls: self.tls.as_deref().map(TlsFiles::in_dir).transpose()?,
+            users: self.users.as_deref().map(Users::read).transpose()?,
+        })
+    }
+
+    /// The checked Zenoh configuration, and the authentication it uses.
+    #[cfg(feature = "zenoh")]
+    pub fn zenoh(&self) -> Result<(zenoh::Config, Security), ConfigError> {
+        let security = self.security()?;
+        Ok((zenoh_config(&self.endpoints(), &security)?, security))
+    }
+}
+
 /// Checks an endpoint and gives it the protocol the link runs: `tls/` with TLS (a `tcp/` one
 /// is turned into `tls/` on the same address), `tcp/` without.
 pub fn endpoint(given: &str, tls: bool) -> Result<String, ConfigError> {
@@ -79,11 +217,16 @@ fn json_str(s: &str) -> String {
     serde_json::Value::String(s.to_string()).to_string()
 }
 
+fn json_path(p: &Path) -> String {
+    json_str(&p.display().to_string())
+}
+
 /// The Zenoh configuration (JSON5 text) of a link: a peer that listens on or connects to the
-/// given endpoints only, multicast scouting and gossip off, no timestamps or admin space, and
-/// with `tls` TLS with mutual authentication (the peer's certificate must be signed by the CA;
-/// names are not checked, the CA is the trust domain).
-pub fn zenoh_json(endpoints: &Endpoints, tls: Option<&TlsFiles>) -> Result<String, ConfigError> {
+/// given endpoints only, multicast scouting and gossip off, no timestamps or admin space;
+/// with TLS, mutual authentication (the peer's certificate must be signed by the CA; names
+/// are not checked, the CA is the trust domain); with users, user-password authentication.
+pub fn zenoh_json(endpoints: &Endpoints, security: &Security) -> Result<String, ConfigError> {
+    let tls = security.tls.as_ref();
     let fix = |list: &[String]| -> Result<Vec<String>, ConfigError> {
         list.iter().map(|e| endpoint(e, tls.is_some())).collect()
     };
@@ -92,20 +235,25 @@ pub fn zenoh_json(endpoints: &Endpoints, tls: Option<&TlsFiles>) -> Result<Strin
         Endpoints::Peer(p) => (Vec::new(), fix(p)?),
     };
     let list = |v: &[String]| v.iter().map(|s| json_str(s)).collect::<Vec<_>>().join(", ");
-    let tls_block = match tls {
-        None => String::new(),
-        Some(f) => {
-            let p = |p: &Path| json_str(&p.display().to_string());
-            format!(
-                r#", tls: {{ root_ca_certificate: {ca}, listen_private_key: {key}, listen_certificate: {cert},
+    let tls_block = tls.map_or_else(String::new, |f| {
+        format!(
+            r#", tls: {{ root_ca_certificate: {ca}, listen_private_key: {key}, listen_certificate: {cert},
                    connect_private_key: {key}, connect_certificate: {cert}, enable_mtls: true,
                    verify_name_on_connect: false }}"#,
-                ca = p(&f.ca),
-                key = p(&f.key),
-                cert = p(&f.cert)
-            )
-        }
-    };
+            ca = json_path(&f.ca),
+            key = json_path(&f.key),
+            cert = json_path(&f.cert)
+        )
+    });
+    let auth_block = security.users.as_ref().map_or_else(String::new, |u| {
+        format!(
+            r#",
+               auth: {{ usrpwd: {{ user: {user}, password: {password}, dictionary_file: {file} }} }}"#,
+            user = json_str(&u.user),
+            password = json_str(&u.password),
+            file = json_path(&u.file)
+        )
+    });
     // A connecting side retries for ever (the other side may start later); the listening side
     // takes what comes.
     Ok(format!(
@@ -117,7 +265,7 @@ pub fn zenoh_json(endpoints: &Endpoints, tls: Option<&TlsFiles>) -> Result<Strin
   scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }},
   timestamping: {{ enabled: {{ router: false, peer: false, client: false }} }},
   adminspace: {{ enabled: false }},
-  transport: {{ link: {{ tx: {{ queue: {{ batching: {{ enabled: false }} }} }}{tls_block} }} }}
+  transport: {{ link: {{ tx: {{ queue: {{ batching: {{ enabled: false }} }} }}{tls_block} }}{auth_block} }}
 }}"#,
         listen = list(&listen),
         connect = list(&connect),
@@ -126,8 +274,8 @@ pub fn zenoh_json(endpoints: &Endpoints, tls: Option<&TlsFiles>) -> Result<Strin
 
 /// The Zenoh configuration of a link, parsed.
 #[cfg(feature = "zenoh")]
-pub fn zenoh_config(endpoints: &Endpoints, tls: Option<&TlsFiles>) -> Result<zenoh::Config, ConfigError> {
-    let text = zenoh_json(endpoints, tls)?;
+pub fn zenoh_config(endpoints: &Endpoints, security: &Security) -> Result<zenoh::Config, ConfigError> {
+    let text = zenoh_json(endpoints, security)?;
     zenoh::Config::from_json5(&text).map_err(|e| ConfigError::Zenoh(e.to_string()))
 }
 
@@ -147,22 +295,62 @@ mod tests {
         assert!(matches!(endpoint("tcp/:7447", false), Err(ConfigError::BadEndpoint(_))));
     }
 
+    fn scratch(tag: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("link-proc-cfg-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    #[test]
+    fn a_users_file_is_an_allow_list_whose_first_line_is_ours() {
+        let dir = scratch("users");
+        let f = dir.join("users");
+        std::fs::write(&f, "\n  plant : p1 \ncontroller:c:2\n\n").unwrap();
+        let u = Users::read(&f).unwrap();
+        assert_eq!((u.user.as_str(), u.password.as_str(), u.allowed), ("plant", "p1", 2));
+        let cases: [(&str, usize, &str); 4] = [
+            ("plant:p\nnocolon\n", 2, "no ':'"),
+            (":p\n", 1, "empty user"),
+            ("a:p\nb: \n", 2, "empty password"),
+            ("\n\n", 3, "no user"),
+        ];
+        for (text, line, reason) in cases {
+            std::fs::write(&f, text).unwrap();
+            assert_eq!(
+                Users::read(&f),
+                Err(ConfigError::BadUsers { file: f.display().to_string(), line, reason }),
+                "{text:?}"
+            );
+        }
+        assert!(matches!(Users::read(&dir.join("absent")), Err(ConfigError::UsersUnreadable { .. })));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
     #[cfg(feature = "zenoh")]
     #[test]
     fn the_configuration_parses_and_has_no_scouting() {
-        let c = zenoh_config(&Endpoints::Listen(vec!["tcp/127.0.0.1:7447".into()]), None).unwrap();
+        let none = Security::default();
+        let c = zenoh_config(&Endpoints::Listen(vec!["tcp/127.0.0.1:7447".into()]), &none).unwrap();
         assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "false");
         assert_eq!(c.get_json("scouting/gossip/enabled").unwrap(), "false");
-        let dir = std::env::temp_dir().join(format!("link-proc-cfg-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        assert_eq!(c.get_json("transport/auth/usrpwd/user").unwrap(), "null");
+        let dir = scratch("tls");
         for f in ["ca.pem", "cert.pem", "key.pem"] {
             std::fs::write(dir.join(f), "x").unwrap();
         }
-        let files = TlsFiles::in_dir(&dir).unwrap();
-        let text = zenoh_json(&Endpoints::Peer(vec!["tcp/127.0.0.1:7447".into()]), Some(&files)).unwrap();
+        std::fs::write(dir.join("users"), "controller:s3cr\"et\nplant:p\n").unwrap();
+        let security = Security {
+            tls: Some(TlsFiles::in_dir(&dir).unwrap()),
+            users: Some(Users::read(&dir.join("users")).unwrap()),
+        };
+        let text = zenoh_json(&Endpoints::Peer(vec!["tcp/127.0.0.1:7447".into()]), &security).unwrap();
         assert!(text.contains("\"tls/127.0.0.1:7447\""), "{text}");
         assert!(text.contains("enable_mtls: true"), "{text}");
-        zenoh::Config::from_json5(&text).unwrap();
+        let c = zenoh::Config::from_json5(&text).unwrap();
+        assert_eq!(c.get_json("transport/auth/usrpwd/user").unwrap(), "\"controller\"");
+        assert_eq!(c.get_json("transport/auth/usrpwd/password").unwrap(), "\"s3cr\\\"et\"");
+        assert_eq!(c.get_json("transport/auth/usrpwd/dictionary_file").unwrap(), json_path(&dir.join("users")));
         std::fs::remove_file(dir.join("key.pem")).unwrap();
         assert!(matches!(TlsFiles::in_dir(&dir), Err(ConfigError::MissingCertificate { file: "key.pem", .. })));
         std::fs::remove_dir_all(&dir).unwrap();

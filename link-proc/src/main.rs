@@ -1,11 +1,11 @@
 //! `link-proc --name NAME (--listen tcp/ADDR:PORT | --peer tcp/HOST:PORT) [--tls DIR]
-//! [--wake event|poll] [--poll-us N]`: the tunnel of one stack on one host (see the crate doc).
+//! [--users FILE] [--wake event|poll] [--poll-us N]`: the tunnel of one stack on one host
+//! (see the crate doc).
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use link_proc::config::{zenoh_config, Endpoints, TlsFiles};
+use link_proc::config::LinkOptions;
 use link_proc::pump::{DiscoveryClock, LinkError, Pump, Wake};
 use shared_types::exit::Exit;
 
@@ -16,23 +16,13 @@ use shared_types::exit::Exit;
     version,
     about = "tsm-rt link: one stack's services across two hosts over Zenoh (upstream's iceoryx2 tunnel and carrier)"
 )]
-#[command(group(clap::ArgGroup::new("side").required(true).args(["listen", "peer"])))]
 struct Args {
     /// Stack name (the services `tsm-rt/NAME/*` that cross: state, torque, controller-cmd,
     /// diagnostics, lifecycle, heartbeat).
     #[arg(long)]
     name: String,
-    /// Listen on this endpoint (repeatable): the side the other connects to.
-    #[arg(long, value_name = "tcp/ADDR:PORT")]
-    listen: Vec<String>,
-    /// Connect to this endpoint (repeatable); retried until the other side is there.
-    #[arg(long, value_name = "tcp/HOST:PORT")]
-    peer: Vec<String>,
-    /// TLS with mutual authentication: DIR holds ca.pem, cert.pem and key.pem
-    /// (scripts/link-certs.sh makes them); a peer whose certificate the CA did not sign is
-    /// refused.
-    #[arg(long, value_name = "DIR")]
-    tls: Option<PathBuf>,
+    #[command(flatten)]
+    link: LinkOptions,
     /// How the link learns of new samples.
     #[arg(long, value_enum, default_value_t = Wake::Event)]
     wake: Wake,
@@ -61,19 +51,7 @@ fn main() -> ExitCode {
         eprintln!("link-proc: error: --poll-us must be > 0");
         return ExitCode::from(Exit::Usage);
     }
-    let tls = match args.tls.as_deref().map(TlsFiles::in_dir).transpose() {
-        Ok(t) => t,
-        Err(e) => {
-            eprintln!("link-proc: error: {e}");
-            return ExitCode::from(Exit::Usage);
-        }
-    };
-    let endpoints = if args.listen.is_empty() {
-        Endpoints::Peer(args.peer.clone())
-    } else {
-        Endpoints::Listen(args.listen.clone())
-    };
-    let zenoh = match zenoh_config(&endpoints, tls.as_ref()) {
+    let (zenoh, security) = match args.link.zenoh() {
         Ok(z) => z,
         Err(e) => {
             eprintln!("link-proc: error: {e}");
@@ -93,8 +71,8 @@ fn main() -> ExitCode {
     tracing::info!(
         "link-proc {}: {:?} {}, wake {:?}{}",
         args.name,
-        endpoints,
-        if tls.is_some() { "TLS (mutual)" } else { "plain TCP" },
+        args.link.endpoints(),
+        security.describe(),
         args.wake,
         if args.wake == Wake::Poll { format!(" every {} µs", args.poll_us) } else { String::new() }
     );

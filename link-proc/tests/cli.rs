@@ -57,3 +57,20 @@ fn a_poll_of_zero_is_refused() {
 fn the_ping_pong_floor_refuses_a_bad_endpoint() {
     refused(&pingpong(&["pong", "--listen", "udp/127.0.0.1:7447"]), "expected tcp/HOST:PORT");
 }
+
+#[test]
+fn a_bad_users_file_is_refused_with_its_line() {
+    let dir = std::env::temp_dir().join(format!("link-proc-cli-users-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let f = dir.join("users");
+    std::fs::write(&f, "plant:p1\ncontroller\n").unwrap();
+    let fs = f.to_str().unwrap();
+    refused(&link_proc(&["--name", "a", "--listen", "tcp/127.0.0.1:7447", "--users", fs]), "users:2: no ':'");
+    refused(&pingpong(&["pong", "--listen", "tcp/127.0.0.1:7447", "--users", fs]), "users:2: no ':'");
+    let absent = dir.join("absent");
+    refused(
+        &link_proc(&["--name", "a", "--peer", "tcp/127.0.0.1:7447", "--users", absent.to_str().unwrap()]),
+        "--users",
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

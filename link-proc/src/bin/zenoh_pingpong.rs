@@ -6,11 +6,10 @@
 //! tcp/HOST:PORT --count N --period-us P` sends one ping every P µs (the stack's tick), waits
 //! for its pong and prints the round trip percentiles as one JSON line.
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use link_proc::config::{zenoh_config, Endpoints, TlsFiles};
+use link_proc::config::LinkOptions;
 use shared_types::exit::Exit;
 use shared_types::rt::{now_ns, sleep_until_ns};
 use zenoh::Wait;
@@ -28,20 +27,13 @@ enum Role {
     version,
     about = "plain Zenoh ping-pong of a tsm-rt round trip's payloads (the link's floor)"
 )]
-#[command(group(clap::ArgGroup::new("side").required(true).args(["listen", "peer"])))]
 struct Args {
     /// ping (measures) or pong (answers).
     #[arg(value_enum)]
     role: Role,
-    /// Listen on this endpoint.
-    #[arg(long)]
-    listen: Vec<String>,
-    /// Connect to this endpoint.
-    #[arg(long)]
-    peer: Vec<String>,
-    /// TLS with mutual authentication (DIR as for link-proc).
-    #[arg(long)]
-    tls: Option<PathBuf>,
+    /// The link's endpoints and authentication, as for link-proc.
+    #[command(flatten)]
+    link: LinkOptions,
     /// Pings measured (after the warm-up).
     #[arg(long, default_value_t = 3000)]
     count: u64,
@@ -68,20 +60,8 @@ const PONG: &str = "tsm-rt-pingpong/pong";
 fn main() -> ExitCode {
     let args: Args = clap::Parser::parse();
     shared_types::signals::install();
-    let tls = match args.tls.as_deref().map(TlsFiles::in_dir).transpose() {
-        Ok(t) => t,
-        Err(e) => {
-            eprintln!("zenoh-pingpong: error: {e}");
-            return ExitCode::from(Exit::Usage);
-        }
-    };
-    let endpoints = if args.listen.is_empty() {
-        Endpoints::Peer(args.peer.clone())
-    } else {
-        Endpoints::Listen(args.listen.clone())
-    };
-    let config = match zenoh_config(&endpoints, tls.as_ref()) {
-        Ok(c) => c,
+    let config = match args.link.zenoh() {
+        Ok((c, _)) => c,
         Err(e) => {
             eprintln!("zenoh-pingpong: error: {e}");
             return ExitCode::from(Exit::Usage);

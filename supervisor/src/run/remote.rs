@@ -43,6 +43,11 @@ pub struct LinkArgs {
     /// (scripts/link-certs.sh).
     #[arg(long, value_name = "DIR")]
     pub link_tls: Option<PathBuf>,
+    /// User-password authentication against an allow-list (Zenoh's usrpwd): FILE has one
+    /// `user:password` a line, the first this host's own (scripts/link-certs.sh makes
+    /// DIR/{plant,controller}/users). Alone, or beside --link-tls.
+    #[arg(long, value_name = "FILE")]
+    pub link_users: Option<PathBuf>,
     /// How the link learns of new samples: event (default) or poll.
     #[arg(long, value_enum)]
     pub link_wake: Option<LinkWake>,
@@ -55,11 +60,14 @@ impl LinkArgs {
     /// Checks the combination (exit 2 when bad).
     pub fn check(&self) -> Result<(), String> {
         let side = self.link_listen.is_some() || self.link_peer.is_some();
-        let others = self.link_tls.is_some() || self.link_wake.is_some() || self.link_poll_us.is_some();
+        let others = self.link_tls.is_some()
+            || self.link_users.is_some()
+            || self.link_wake.is_some()
+            || self.link_poll_us.is_some();
         if !self.remote_controller {
             if side || others {
                 return Err(
-                    "--link-listen, --link-peer, --link-tls, --link-wake and --link-poll-us need --remote-controller"
+                    "--link-listen, --link-peer, --link-tls, --link-users, --link-wake and --link-poll-us need --remote-controller"
                         .into(),
                 );
             }
@@ -93,6 +101,9 @@ impl LinkArgs {
         }
         if let Some(d) = &self.link_tls {
             a.extend(["--tls".to_string(), d.display().to_string()]);
+        }
+        if let Some(f) = &self.link_users {
+            a.extend(["--users".to_string(), f.display().to_string()]);
         }
         match self.link_wake.unwrap_or(LinkWake::Event) {
             LinkWake::Event => a.extend(["--wake".to_string(), "event".to_string()]),
@@ -188,6 +199,8 @@ mod tests {
         a.remote_controller = false;
         a.link_listen = Some("tcp/1.2.3.4:7447".into());
         assert!(a.check().unwrap_err().contains("need --remote-controller"));
+        let lone_users = LinkArgs { link_users: Some("/u".into()), ..LinkArgs::default() };
+        assert!(lone_users.check().unwrap_err().contains("need --remote-controller"));
         let mut a = args(Some("tcp/1.2.3.4:7447"), None);
         assert!(a.check().is_ok());
         a.link_poll_us = Some(20);
@@ -205,9 +218,23 @@ mod tests {
         let mut a = args(Some("tcp/0.0.0.0:7447"), None);
         a.link_wake = Some(LinkWake::Poll);
         a.link_tls = Some("/c".into());
+        a.link_users = Some("/c/users".into());
         assert_eq!(
             a.link_proc_args("s"),
-            ["--name", "s", "--listen", "tcp/0.0.0.0:7447", "--tls", "/c", "--wake", "poll", "--poll-us", "50"]
+            [
+                "--name",
+                "s",
+                "--listen",
+                "tcp/0.0.0.0:7447",
+                "--tls",
+                "/c",
+                "--users",
+                "/c/users",
+                "--wake",
+                "poll",
+                "--poll-us",
+                "50"
+            ]
         );
         assert!(!a.event_wake());
     }

@@ -427,26 +427,30 @@ fn a_peer_with_other_sample_types_is_refused() {
     assert!(all.contains("start-up timed out waiting for controller"), "{all}");
 }
 
-/// No stranger gets in: the link runs over TLS with mutual authentication (certificates from
-/// `scripts/link-certs.sh`). A third namespace, wired to the plant's, runs a link-proc and a
-/// `controller-proc --remote` for the same stack twice over: once with a certificate of
-/// another CA, once over plain TCP without one. Both are refused in the handshake: no mirror
-/// of the plant's services ever appears on their side (their controller-proc gives up with
-/// "no stack named …"), so none of their samples can reach the plant; the real controller, with
-/// the link's certificate, runs the stack to its end meanwhile.
-#[test]
-fn a_stranger_without_the_links_certificate_is_refused() {
-    let _g = serial();
-    if !namespaces_possible() {
-        return;
-    }
-    let base = tmp("2h-stranger");
+/// A stack across two namespaces, run for 12 s at 1 kHz with the link's authentication
+/// `link_flag` (`--link-tls` or `--link-users`, given the directory of `scripts/link-certs.sh`),
+/// while a third namespace, wired to the plant's, tries to join it: for each of `strangers`
+/// (what, and its link-proc's authentication flags given that directory) a link-proc and a
+/// `controller-proc --remote` for the same stack, one after the other.
+struct BesideStrangers {
+    out: PathBuf,
+    stack: Output,
+    attempts: Vec<(&'static str, Output)>,
+}
+
+fn beside_strangers(
+    tag: &str,
+    id_tag: u32,
+    link_flag: &str,
+    strangers: impl Fn(&Path) -> Vec<(&'static str, String)>,
+) -> BesideStrangers {
+    let base = tmp(tag);
     let certs = base.join("certs");
     let o = Command::new(root().join("scripts/link-certs.sh")).arg(&certs).output().unwrap();
     check(&o, "link-certs.sh");
     let out = base.join("run");
     let state = base.join("state");
-    let id = unique_id(9);
+    let id = unique_id(id_tag);
     let f = root().join("scenarios/default.toml");
     let certs_s = certs.display().to_string();
     let args = [
@@ -460,7 +464,7 @@ fn a_stranger_without_the_links_certificate_is_refused() {
         "realtime.accept=newest",
         "--no-figures",
         "--quiet",
-        "--link-tls",
+        link_flag,
         &certs_s,
     ];
     let child = two_hosts(id, &f, &out, &state, &args, &[]);
@@ -470,11 +474,18 @@ fn a_stranger_without_the_links_certificate_is_refused() {
     let bin = bin_dir();
     let endpoint = format!("tcp/{}:{}", st["IP_PLANT"], st["PORT"]);
     let scenario = out.join("scenario.toml");
-    let attempt = |tls: Option<PathBuf>| {
-        let tls_arg = tls.map(|d| format!("--tls {}", d.display())).unwrap_or_default();
+    // The control: the stranger reaches the plant's link port, so a refusal below is the
+    // authentication's and not the network's.
+    let reach = Command::new("ip")
+        .args(["netns", "exec", &stranger.ns, "bash", "-c"])
+        .arg(format!("exec 3<>/dev/tcp/{}/{}", st["IP_PLANT"], st["PORT"]))
+        .status()
+        .unwrap();
+    assert!(reach.success(), "the stranger's namespace cannot reach {endpoint}: its refusals would prove nothing");
+    let attempt = |auth: &str| {
         let script = format!(
             "mount -t tmpfs tmpfs /dev/shm && mount -t tmpfs tmpfs /tmp/iceoryx2 && \
-             {bin}/link-proc --name {name} --peer {endpoint} {tls_arg} & link=$!; \
+             {bin}/link-proc --name {name} --peer {endpoint} {auth} & link=$!; \
              {bin}/controller-proc --name {name} --scenario {sc} --remote --start-timeout 5; rc=$?; \
              kill -TERM $link; wait $link; exit $rc",
             bin = bin.display(),
@@ -486,20 +497,49 @@ fn a_stranger_without_the_links_certificate_is_refused() {
             .output()
             .unwrap()
     };
-    let wrong_ca = attempt(Some(certs.join("stranger")));
-    let no_cert = attempt(None);
-    let o = child.wait_with_output().unwrap();
+    let attempts = strangers(&certs).into_iter().map(|(what, auth)| (what, attempt(&auth))).collect();
+    let stack = child.wait_with_output().unwrap();
     drop(stranger);
-    for (what, a) in [("a certificate of another CA", &wrong_ca), ("no certificate", &no_cert)] {
-        assert_eq!(a.status.code(), Some(2), "the stranger with {what}:\n{}", text(a));
-        assert!(
-            String::from_utf8_lossy(&a.stderr).contains("no stack named"),
-            "the stranger with {what} saw the plant's services:\n{}",
-            text(a)
-        );
+    BesideStrangers { out, stack, attempts }
+}
+
+impl BesideStrangers {
+    /// Every stranger was refused in the handshake: no mirror of the plant's services ever
+    /// appeared on its side (its controller-proc gave up with "no stack named …"), so none of
+    /// its samples could reach the plant; and no second controller's torques came.
+    fn assert_refused(&self) -> serde_json::Value {
+        for (what, a) in &self.attempts {
+            assert_eq!(a.status.code(), Some(2), "the stranger with {what}:\n{}", text(a));
+            assert!(
+                String::from_utf8_lossy(&a.stderr).contains("no stack named"),
+                "the stranger with {what} saw the plant's services:\n{}",
+                text(a)
+            );
+        }
+        let s = summary(&self.out);
+        assert_eq!(s["duplicate_torques"], 0, "torques from a second controller:\n{}", text(&self.stack));
+        s
     }
-    let s = summary(&out);
-    assert_eq!(s["duplicate_torques"], 0, "torques from a second controller:\n{}", text(&o));
+}
+
+/// No stranger gets in: the link runs over TLS with mutual authentication (certificates from
+/// `scripts/link-certs.sh`). The strangers come with a certificate of another CA and over plain
+/// TCP without one; both are refused, and the real controller, with the link's certificate,
+/// runs the stack meanwhile.
+#[test]
+fn a_stranger_without_the_links_certificate_is_refused() {
+    let _g = serial();
+    if !namespaces_possible() {
+        return;
+    }
+    let r = beside_strangers("2h-stranger", 9, "--link-tls", |certs| {
+        vec![
+            ("a certificate of another CA", format!("--tls {}", certs.join("stranger").display())),
+            ("no certificate", String::new()),
+        ]
+    });
+    let s = r.assert_refused();
+    let o = &r.stack;
     // Upstream's TLS link is unsound (zenoh issue #2557: its TlsStream is read and written from
     // two tasks at once, which rustls does not support). A stranger's failed handshake can then
     // abort the listening link-proc: seen once in three runs here, "memory allocation of
@@ -508,21 +548,49 @@ fn a_stranger_without_the_links_certificate_is_refused() {
     // must then stop safely, by whichever comes first: the N-miss policy (the link is dead
     // while the aborting process prints its backtrace) or `remote-lost` (its exit). Otherwise
     // the stack runs to its end. The abort is known by its message in the link's stderr.
-    let link_died = text(&o).contains("memory allocation of");
+    // (`--link-users`, below, has no such branch.)
+    let link_died = text(o).contains("memory allocation of");
     if link_died {
-        assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+        assert_eq!(o.status.code(), Some(1), "{}", text(o));
         let stop = s["safety_stop"].as_str().unwrap_or_default();
         assert!(
             stop.contains("consecutive deadline misses") || stop.contains("remote controller was lost"),
             "the plant's side did not stop safely after its link died: {stop}"
         );
-        assert_complete_records(&out);
+        assert_complete_records(&r.out);
         eprintln!("note: the plant's link-proc died beside the strangers (zenoh #2557); the stack stopped safely");
     } else {
-        check(&o, "the stack beside the strangers");
+        check(o, "the stack beside the strangers");
         assert_eq!(s["ticks"], 12000);
         assert_eq!(s["safety_stop"], serde_json::Value::Null);
     }
+}
+
+/// The allow-list beside TLS: Zenoh's user-password authentication (`--link-users`, files from
+/// `scripts/link-certs.sh`; a connecting peer proves with an HMAC of a fresh nonce that it knows
+/// a listed user's password). A stranger that presents the controller's user with another
+/// password, and one that presents no user, are refused in the handshake; no TLS is involved,
+/// so the stack must run to its end beside them.
+#[test]
+fn a_stranger_without_the_links_password_is_refused_and_the_run_goes_on() {
+    let _g = serial();
+    if !namespaces_possible() {
+        return;
+    }
+    let r = beside_strangers("2h-stranger-users", 10, "--link-users", |certs| {
+        vec![
+            (
+                "the controller's user and another password",
+                format!("--users {}", certs.join("stranger/users").display()),
+            ),
+            ("no user", String::new()),
+        ]
+    });
+    let s = r.assert_refused();
+    check(&r.stack, "the stack beside the strangers");
+    assert_eq!(s["ticks"], 12000);
+    assert_eq!(s["safety_stop"], serde_json::Value::Null);
+    assert_eq!(faults_of(&s, "remote-lost"), Vec::<serde_json::Value>::new(), "{}", s["faults"]);
 }
 
 /// A third namespace wired to the plant's by a veth pair of its own (removed on drop).
