@@ -31,7 +31,7 @@ use shared_types::link::{Link, Sent};
 use shared_types::preloan::Preloaned;
 use shared_types::rt::{now_ns, setup_realtime, RtSetup, WaitKind, WaitStrategy};
 use shared_types::scenario::{RunMode, Scenario};
-use shared_types::stack::{create_node, link_wake_notifier, port_error, ControllerServices, StackServices};
+use shared_types::stack::{create_node, port_error, ControllerServices, LinkWake, StackServices};
 use shared_types::{alloc_count, signals};
 
 use crate::node::{Answer, ControllerNode};
@@ -110,7 +110,8 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
     } else {
         StackServices::<N>::open(&node, &args.name, start_timeout)?.into()
     };
-    let link_wake = if args.link_wake { Some(link_wake_notifier(&node, &args.name, start_timeout)?) } else { None };
+    // One syscall after a publish that should cross to the plant's host.
+    let link_wake = LinkWake::open(&node, &args.name, args.link_wake, start_timeout)?;
     let hb_pub = match &services.heartbeat {
         Some(h) => Some(
             h.publisher_builder()
@@ -119,11 +120,6 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
                 .map_err(port_error("publisher", &services.names.heartbeat))?,
         ),
         None => None,
-    };
-    let wake_link = || {
-        if let Some(w) = &link_wake {
-            let _ = w.notify();
-        }
     };
     // The torque publisher comes last: the supervisor sees the controller ready when the state
     // has a subscriber and the torque a publisher, so everything else must exist by then.
@@ -167,7 +163,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
     if life_pub.send_copy(lifecycle(LifecycleEvent::READY, &setup, "ports open")).is_err() {
         counts.send_failures += 1;
     }
-    wake_link();
+    link_wake.notify();
 
     let default_idle_s = if args.remote { 30.0 } else { s.safety.heartbeat_timeout_ms * 1e-3 };
     let idle_ns = (args.idle_timeout.unwrap_or(default_idle_s) * 1e9) as u64;
@@ -218,7 +214,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
                     hb_sends_steady += 1;
                 }
                 hb.seq += 1;
-                wake_link();
+                link_wake.notify();
             }
         }
         // Real-time hybrid/sleep: nap until shortly before the next tick is due (or the next
@@ -239,7 +235,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
         }
         if let Some(l) = &mut link {
             if release_due(l, now_ns(), torque_pub.publisher(), &mut counts) > 0 {
-                wake_link();
+                link_wake.notify();
             }
         }
         // Take the newest state; older ones are stale (the plant would refuse their torque).
@@ -306,7 +302,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
             if torque_pub.send_and_reload(again).is_err() {
                 counts.send_failures += 1;
             }
-            wake_link();
+            link_wake.notify();
             continue;
         }
         // Commands: switches for the next tick boundary or a given tick.
@@ -355,7 +351,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
                 if diag_pub.send_copy(diagnostics).is_err() {
                     counts.send_failures += 1;
                 }
-                wake_link();
+                link_wake.notify();
             }
             Answer::Send { torque, mut diagnostics, twice, delay_ns } => {
                 diagnostics.link_discarded += std::mem::take(&mut states_discarded);
@@ -378,7 +374,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
                 if diag_pub.send_copy(diagnostics).is_err() {
                     counts.send_failures += 1;
                 }
-                wake_link();
+                link_wake.notify();
                 torque_pub.reload();
             }
         }
@@ -401,13 +397,14 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
         while let Some(a) = l.next_arrival_before(last_ideal + period_ns) {
             wait.wait_until(a);
             release_due(l, now_ns(), torque_pub.publisher(), &mut counts);
-            wake_link();
+            link_wake.notify();
         }
     }
     let steady = allocations_steady.map_or(0, |a| alloc_count::allocations() - a);
     // A torque and its diagnostics per answered tick after the second (iceoryx2 allocates once
     // per send).
     counts.ticks = answered;
+    counts.send_failures += link_wake.failed();
     counts.iceoryx2_sends = 2 * answered.saturating_sub(2) + hb_sends_steady;
     counts.steady_state_allocations = steady;
     let (event, detail) = match &outcome {
@@ -415,7 +412,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
         Err(e) => (LifecycleEvent::FAILED, e.clone()),
     };
     let _ = life_pub.send_copy(counts.into_lifecycle(lifecycle(event, &setup, &detail)));
-    wake_link();
+    link_wake.notify();
     // Across a link the relay needs a moment more to carry the last messages.
     std::thread::sleep(Duration::from_millis(if args.remote { 200 } else { 20 }));
     outcome.map(|_| ()).map_err(RunError::Fault)

@@ -1,14 +1,18 @@
 //! The link's loop: discovery on an interval, propagation when woken (event) or on a period
 //! (poll).
 
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 
 use iceoryx2::config::Config;
 use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::{CallbackProgression, ServiceName, WaitSetBuilder};
 use iceoryx2::waitset::WaitSetRunResult;
 use iceoryx2_integrations_zenoh_link_carrier::ZenohCarrier;
 use iceoryx2_link::Link;
+use iceoryx2_link_backend::WakeService;
 use iceoryx2_link_tunnel::Tunnel;
 use shared_types::rt::{now_ns, sleep_until_ns};
 use shared_types::stack::{create_node, iox_config, Ipc};
@@ -213,37 +217,7 @@ impl Pump {
         // discovery round); a thread waits on it and passes each wake on to the link-wake
         // event, so one WaitSet hears both.
         let remote = self.link.listener().map_err(|e| port("the tunnel's wake listener")(format!("{e:?}")))?;
-        let stop_relay = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-        let relay_thread = {
-            let stop_relay = stop_relay.clone();
-            let stack = self.stack.clone();
-            std::thread::Builder::new()
-                .name("carrier-wake".into())
-                .spawn(move || {
-                    // iceoryx2's inter-process ports stay on the thread that made them.
-                    let relay = match create_node(&stack, "link-relay").map(|n| {
-                        let r = ServiceName::new(&self::wake_service(&stack))
-                            .ok()
-                            .and_then(|sn| n.service_builder(&sn).event().open().ok())
-                            .and_then(|s| s.notifier_builder().create().ok());
-                        (n, r)
-                    }) {
-                        Ok((n, Some(r))) => (n, r),
-                        _ => {
-                            tracing::error!("link-proc {stack}: cannot pass the carrier's wake on; frames from the peer wait for the next local wake or discovery round");
-                            return;
-                        }
-                    };
-                    while !stop_relay.load(std::sync::atomic::Ordering::Relaxed) {
-                        let mut woke = false;
-                        let _ = remote.timed_wait(|_| woke = true, Duration::from_millis(50));
-                        if woke {
-                            let _ = relay.1.notify();
-                        }
-                    }
-                })
-                .map_err(|e| port("carrier wake thread")(e.to_string()))?
-        };
+        let _relay = CarrierWakeRelay::start(&self.stack, remote)?;
         let waitset = WaitSetBuilder::new().create::<Ipc>().map_err(|e| port("wait set")(format!("{e:?}")))?;
         let _g1 = waitset.attach_notification(&local).map_err(|e| port("wait set attach")(format!("{e:?}")))?;
         // Wakes for discovery's fast interval; it also bounds how late a stop is seen.
@@ -263,17 +237,77 @@ impl Pump {
             match r {
                 Ok(WaitSetRunResult::TerminationRequest) | Ok(WaitSetRunResult::StopRequest) => break,
                 Ok(_) => {}
-                Err(e) => {
-                    stop_relay.store(true, std::sync::atomic::Ordering::Relaxed);
-                    let _ = relay_thread.join();
-                    return Err(port("wait set wait")(format!("{e:?}")));
-                }
+                Err(e) => return Err(port("wait set wait")(format!("{e:?}"))),
             }
         }
-        stop_relay.store(true, std::sync::atomic::Ordering::Relaxed);
-        let _ = relay_thread.join();
         Ok(())
     }
+}
+
+/// The thread that passes each wake of the carrier's listener (`remote`) on to the link-wake
+/// event (see [`Pump::run_event`]); stopped and joined on drop.
+struct CarrierWakeRelay {
+    stop: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl CarrierWakeRelay {
+    /// Starts the thread and waits until its notifier is open (or returns why it is not).
+    fn start(stack: &str, remote: Listener<WakeService>) -> Result<Self, LinkError> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel::<Result<(), LinkError>>(1);
+        let thread = {
+            let (stop, stack) = (stop.clone(), stack.to_string());
+            std::thread::Builder::new()
+                .name("carrier-wake".into())
+                .spawn(move || {
+                    // iceoryx2's inter-process ports stay on the thread that made them.
+                    let (_node, notifier) = match relay_notifier(&stack) {
+                        Ok(r) => {
+                            let _ = ready_tx.send(Ok(()));
+                            r
+                        }
+                        Err(e) => {
+                            let _ = ready_tx.send(Err(e));
+                            return;
+                        }
+                    };
+                    while !stop.load(Ordering::Relaxed) {
+                        let mut woke = false;
+                        let _ = remote.timed_wait(|_| woke = true, Duration::from_millis(50));
+                        if woke {
+                            let _ = notifier.notify();
+                        }
+                    }
+                })
+                .map_err(|e| port("carrier wake thread")(e.to_string()))?
+        };
+        let relay = Self { stop, thread: Some(thread) };
+        match ready_rx.recv() {
+            Ok(Ok(())) => Ok(relay),
+            Ok(Err(e)) => Err(e),
+            Err(_) => Err(port("carrier wake thread")("it ended before its notifier was open".into())),
+        }
+    }
+}
+
+impl Drop for CarrierWakeRelay {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// A node and a notifier of the link-wake event of stack `stack`, on the calling thread.
+fn relay_notifier(stack: &str) -> Result<(iceoryx2::node::Node<Ipc>, Notifier<Ipc>), LinkError> {
+    let node = create_node(stack, "link-relay")?;
+    let name = ServiceName::new(&wake_service(stack)).map_err(|e| port("wake service name")(format!("{e:?}")))?;
+    let service =
+        node.service_builder(&name).event().open().map_err(|e| port("link-wake event service")(format!("{e:?}")))?;
+    let notifier = service.notifier_builder().create().map_err(|e| port("link-wake notifier")(format!("{e:?}")))?;
+    Ok((node, notifier))
 }
 
 #[cfg(test)]

@@ -38,7 +38,7 @@ use shared_types::ipc::{self, Lifecycle, LifecycleEvent, PlantCmd, StateSample, 
 use shared_types::preloan::Preloaned;
 use shared_types::rt::{now_ns, setup_realtime, RtSetup, WaitStrategy};
 use shared_types::scenario::{RunMode, Scenario};
-use shared_types::stack::{create_node, link_wake_notifier, port_error, Ipc, StackServices, RECORDS_NOTIFY_EVERY};
+use shared_types::stack::{create_node, port_error, Ipc, LinkWake, StackServices, RECORDS_NOTIFY_EVERY};
 use shared_types::{alloc_count, signals};
 
 use crate::{JointState, Plant, PlantModel, PlantNode, Schedule};
@@ -98,17 +98,8 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     // The next state sample is loaned ahead, off the round trip (shared_types::preloan).
     let mut state_pub =
         Preloaned::new(services.state.publisher_builder().create().map_err(port_error("publisher", &names.state))?);
-    let link_wake = if args.link_wake {
-        Some(link_wake_notifier(&node, &args.name, Duration::from_secs_f64(args.start_timeout))?)
-    } else {
-        None
-    };
     // One syscall after a state that should cross to another host.
-    let wake_link = || {
-        if let Some(w) = &link_wake {
-            let _ = w.notify();
-        }
-    };
+    let link_wake = LinkWake::open(&node, &args.name, args.link_wake, Duration::from_secs_f64(args.start_timeout))?;
     let torque_sub = services.torque.subscriber_builder().create().map_err(port_error("subscriber", &names.torque))?;
     let lockstep = rt.mode == RunMode::Lockstep;
     let record_pub = services.record.publisher_builder().backpressure_strategy(BackpressureStrategy::DiscardData);
@@ -297,7 +288,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
                 if state_pub.send_and_reload(StateSample { t_sent_ns: t_sent, ..delivered }).is_err() {
                     counts.send_failures += 1;
                 }
-                wake_link();
+                link_wake.notify();
                 if k >= 1 {
                     sends_steady += 1;
                 }
@@ -311,7 +302,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
                     false,
                     &mut wait,
                     &mut counts,
-                    &wake_link,
+                    &link_wake,
                 );
             }
             let (rec, ended) = pnode.finish(timed_out);
@@ -338,7 +329,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
         if state_pub.send(StateSample { t_sent_ns: t_sent, ..state }).is_err() {
             counts.send_failures += 1;
         }
-        wake_link();
+        link_wake.notify();
         pnode.sent(t_sent);
         if k >= 1 {
             sends_steady += 2; // this state and this tick's record
@@ -355,7 +346,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
             newest,
             &mut wait,
             &mut counts,
-            &wake_link,
+            &link_wake,
         );
         let (rec, ended) = pnode.finish(lockstep && timed_out);
         counts.ticks += 1;
@@ -387,11 +378,12 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     {
         counts.send_failures += 1;
     }
-    wake_link();
+    link_wake.notify();
     // The last record is out: wake the supervisor now rather than at its next interval.
     if records_notifier.notify().is_err() {
         counts.send_failures += 1;
     }
+    counts.send_failures += link_wake.failed();
     counts.iceoryx2_sends = sends_steady;
     counts.steady_state_allocations = steady;
     let (event, detail) = match &outcome {
@@ -418,7 +410,7 @@ fn await_torque<const N: usize>(
     newest: bool,
     wait: &mut WaitStrategy,
     counts: &mut LoopCounts,
-    wake_link: &impl Fn(),
+    link_wake: &LinkWake,
 ) -> bool {
     let mut last_send = now_ns();
     loop {
@@ -444,7 +436,7 @@ fn await_torque<const N: usize>(
             if state_pub.send_copy(pnode.repeat_state(now)).is_err() {
                 counts.send_failures += 1;
             }
-            wake_link();
+            link_wake.notify();
         }
         if newest {
             wait.between_long_polls();

@@ -262,10 +262,11 @@ mod tests {
         assert_eq!(w.for_period(200_000).spin_margin_ns, 100_000, "5 kHz");
         assert_eq!(w.for_period(100_000).spin_margin_ns, 50_000, "10 kHz");
         assert_eq!(w.for_period(0), w, "no period (ping-pongs): unchanged");
-        // Kind and nap are kept.
+        // A scenario's margin (µs) is capped at half the period as well, and rounded to the ns.
         let r = WaitStrategy::for_realtime(WaitKind::Hybrid, 200.0, 100_000);
         assert_eq!((r.kind, r.spin_margin_ns), (WaitKind::Hybrid, 50_000), "the scenario's margin, capped");
         assert_eq!(WaitStrategy::for_realtime(WaitKind::Spin, 12.3456, 1_000_000).spin_margin_ns, 12_346, "to the ns");
+        // Kind and nap are kept.
         let s = WaitStrategy::new(WaitKind::Sleep).for_period(100_000);
         assert_eq!((s.kind, s.poll_nap_ns), (WaitKind::Sleep, 20_000));
     }

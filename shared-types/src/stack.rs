@@ -353,27 +353,29 @@ fn classify(stack: &str, service: &str, ours: &str, e: &impl ServiceError) -> St
     }
 }
 
-macro_rules! pubsub {
-    ($node:expr, $stack:expr, $name:expr, $ty:ty, $service:literal, $create:expr) => {{
-        let sn = service_name($name)?;
-        let builder = $node.service_builder(&sn).publish_subscribe::<$ty>();
-        // SAFETY: `type_name` is only unsafe to implement; calling it is fine.
-        let ours = unsafe { <$ty as iceoryx2::prelude::ZeroCopySend>::type_name() };
-        if $create {
-            let q = qos_of($service);
-            builder
-                .max_publishers(q.max_publishers)
-                .max_subscribers(q.max_subscribers)
-                .max_nodes(q.max_nodes)
-                .history_size(q.history_size)
-                .subscriber_max_buffer_size(q.subscriber_max_buffer_size)
-                .enable_safe_overflow(q.safe_overflow)
-                .create()
-                .map_err(|e| classify($stack, $name, ours, &e))?
-        } else {
-            builder.open().map_err(|e| classify($stack, $name, ours, &e))?
-        }
-    }};
+/// Creates (`create`) or opens the publish-subscribe service `name` of stack `stack` with
+/// payload `T` and the settings `q` (a create only; an open takes the creator's).
+fn pubsub<T>(node: &Node<Ipc>, stack: &str, name: &str, q: ServiceQos, create: bool) -> Result<PubSub<T>, StackError>
+where
+    T: core::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static,
+{
+    let sn = service_name(name)?;
+    let builder = node.service_builder(&sn).publish_subscribe::<T>();
+    // SAFETY: `type_name` is only unsafe to implement; calling it is fine.
+    let ours = unsafe { <T as iceoryx2::prelude::ZeroCopySend>::type_name() };
+    if create {
+        builder
+            .max_publishers(q.max_publishers)
+            .max_subscribers(q.max_subscribers)
+            .max_nodes(q.max_nodes)
+            .history_size(q.history_size)
+            .subscriber_max_buffer_size(q.subscriber_max_buffer_size)
+            .enable_safe_overflow(q.safe_overflow)
+            .create()
+            .map_err(|e| classify(stack, name, ours, &e))
+    } else {
+        builder.open().map_err(|e| classify(stack, name, ours, &e))
+    }
 }
 
 impl<const N: usize> StackServices<N> {
@@ -397,13 +399,14 @@ impl<const N: usize> StackServices<N> {
         } else {
             None
         };
-        let state = pubsub!(node, stack, &names.state, StateSample<N>, "state", create);
-        let torque = pubsub!(node, stack, &names.torque, TorqueSample<N>, "torque", create);
-        let diagnostics = pubsub!(node, stack, &names.diagnostics, Diagnostics<N>, "diagnostics", create);
-        let record = pubsub!(node, stack, &names.record, TickRecord<N>, "record", create);
-        let plant_cmd = pubsub!(node, stack, &names.plant_cmd, PlantCommand, "plant-cmd", create);
-        let controller_cmd = pubsub!(node, stack, &names.controller_cmd, ControllerCommand, "controller-cmd", create);
-        let lifecycle = pubsub!(node, stack, &names.lifecycle, Lifecycle, "lifecycle", create);
+        let state = pubsub::<StateSample<N>>(node, stack, &names.state, qos_of("state"), create)?;
+        let torque = pubsub::<TorqueSample<N>>(node, stack, &names.torque, qos_of("torque"), create)?;
+        let diagnostics = pubsub::<Diagnostics<N>>(node, stack, &names.diagnostics, qos_of("diagnostics"), create)?;
+        let record = pubsub::<TickRecord<N>>(node, stack, &names.record, qos_of("record"), create)?;
+        let plant_cmd = pubsub::<PlantCommand>(node, stack, &names.plant_cmd, qos_of("plant-cmd"), create)?;
+        let controller_cmd =
+            pubsub::<ControllerCommand>(node, stack, &names.controller_cmd, qos_of("controller-cmd"), create)?;
+        let lifecycle = pubsub::<Lifecycle>(node, stack, &names.lifecycle, qos_of("lifecycle"), create)?;
         let records_event = {
             let sn = service_name(&names.record)?;
             let b = node.service_builder(&sn).event();
@@ -510,25 +513,7 @@ pub const HEARTBEAT_QOS: ServiceQos = qos(16, true);
 
 /// Creates (the supervisor, `create`) or opens the heartbeat service of stack `stack`.
 pub fn heartbeat_service(node: &Node<Ipc>, stack: &str, create: bool) -> Result<PubSub<Heartbeat>, StackError> {
-    let names = ServiceNames::of(stack);
-    let sn = service_name(&names.heartbeat)?;
-    let builder = node.service_builder(&sn).publish_subscribe::<Heartbeat>();
-    // SAFETY: reading a type name.
-    let ours = unsafe { <Heartbeat as iceoryx2::prelude::ZeroCopySend>::type_name() };
-    let q = HEARTBEAT_QOS;
-    if create {
-        builder
-            .max_publishers(q.max_publishers)
-            .max_subscribers(q.max_subscribers)
-            .max_nodes(q.max_nodes)
-            .history_size(q.history_size)
-            .subscriber_max_buffer_size(q.subscriber_max_buffer_size)
-            .enable_safe_overflow(q.safe_overflow)
-            .create()
-            .map_err(|e| classify(stack, &names.heartbeat, ours, &e))
-    } else {
-        builder.open().map_err(|e| classify(stack, &names.heartbeat, ours, &e))
-    }
+    pubsub::<Heartbeat>(node, stack, &ServiceNames::of(stack).heartbeat, HEARTBEAT_QOS, create)
 }
 
 /// The services a controller uses, opened on its own host: there all of the stack's, or, on
@@ -568,11 +553,12 @@ impl<const N: usize> From<StackServices<N>> for ControllerServices<N> {
 impl<const N: usize> ControllerServices<N> {
     fn build_remote(node: &Node<Ipc>, stack: &str) -> Result<Self, StackError> {
         let names = ServiceNames::of(stack);
-        let state = pubsub!(node, stack, &names.state, StateSample<N>, "state", false);
-        let torque = pubsub!(node, stack, &names.torque, TorqueSample<N>, "torque", false);
-        let diagnostics = pubsub!(node, stack, &names.diagnostics, Diagnostics<N>, "diagnostics", false);
-        let controller_cmd = pubsub!(node, stack, &names.controller_cmd, ControllerCommand, "controller-cmd", false);
-        let lifecycle = pubsub!(node, stack, &names.lifecycle, Lifecycle, "lifecycle", false);
+        let state = pubsub::<StateSample<N>>(node, stack, &names.state, qos_of("state"), false)?;
+        let torque = pubsub::<TorqueSample<N>>(node, stack, &names.torque, qos_of("torque"), false)?;
+        let diagnostics = pubsub::<Diagnostics<N>>(node, stack, &names.diagnostics, qos_of("diagnostics"), false)?;
+        let controller_cmd =
+            pubsub::<ControllerCommand>(node, stack, &names.controller_cmd, qos_of("controller-cmd"), false)?;
+        let lifecycle = pubsub::<Lifecycle>(node, stack, &names.lifecycle, qos_of("lifecycle"), false)?;
         let heartbeat = Some(heartbeat_service(node, stack, false)?);
         Ok(Self { names, state, torque, controller_cmd, lifecycle, diagnostics, heartbeat })
     }
@@ -621,6 +607,38 @@ pub fn link_wake_notifier(
         }
     };
     service.notifier_builder().create().map_err(port_error("notifier", &names.link_wake))
+}
+
+/// The wake-up of this host's `link-proc` as a child process holds it: the notifier when the
+/// process was started with `--link-wake`, nothing otherwise. A notify is one syscall after a
+/// publish that should cross; one that fails (a link-proc gone) is counted, not lost.
+pub struct LinkWake {
+    notifier: Option<iceoryx2::port::notifier::Notifier<Ipc>>,
+    failed: core::cell::Cell<u64>,
+}
+
+impl LinkWake {
+    /// With `enabled`, the notifier of stack `stack`'s link-wake event (see
+    /// [`link_wake_notifier`]); without, a wake that does nothing.
+    pub fn open(node: &Node<Ipc>, stack: &str, enabled: bool, timeout: Duration) -> Result<Self, StackError> {
+        let notifier = if enabled { Some(link_wake_notifier(node, stack, timeout)?) } else { None };
+        Ok(Self { notifier, failed: core::cell::Cell::new(0) })
+    }
+
+    /// Wakes the link, if there is one.
+    #[inline]
+    pub fn notify(&self) {
+        if let Some(n) = &self.notifier {
+            if n.notify().is_err() {
+                self.failed.set(self.failed.get() + 1);
+            }
+        }
+    }
+
+    /// Notifies that iceoryx2 refused.
+    pub fn failed(&self) -> u64 {
+        self.failed.get()
+    }
 }
 
 /// Opens the control service of stack `stack` for a CLI verb.

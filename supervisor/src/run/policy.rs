@@ -195,15 +195,13 @@ impl FaultPolicy {
                 Reaction::SafeStop
             }
             StackEvent::RemoteLost { tick, why, detection_ms } => {
-                self.tracker.push(FaultReport {
+                self.push_event(
                     tick,
-                    t: tick as f64 * self.dt,
-                    kind: "remote-lost".into(),
-                    detail: format!("the remote controller is lost: {why}"),
-                    reaction: "safe stop: arm brought to rest, run ended (a controller on another host is not restarted from here)".into(),
+                    "remote-lost",
+                    format!("the remote controller is lost: {why}"),
+                    "safe stop: arm brought to rest, run ended (a controller on another host is not restarted from here)".into(),
                     detection_ms,
-                    ticks: 1,
-                });
+                );
                 self.fault.get_or_insert_with(|| format!("the remote controller was lost at tick {tick}: {why}"));
                 // Sent even after an earlier safe stop: the loss ends the run.
                 self.safe_stop_sent = true;
@@ -212,15 +210,13 @@ impl FaultPolicy {
             StackEvent::PlantDied { tick, why, detail, detection_ms } => {
                 let detail = if detail.is_empty() { String::new() } else { format!(": {detail}") };
                 if self.fault.is_none() {
-                    self.tracker.push(FaultReport {
+                    self.push_event(
                         tick,
-                        t: tick as f64 * self.dt,
-                        kind: "plant-died".into(),
-                        detail: format!("plant-proc exited ({why}){detail}"),
-                        reaction: "controller stopped; records written up to the last tick".into(),
+                        "plant-died",
+                        format!("plant-proc exited ({why}){detail}"),
+                        "controller stopped; records written up to the last tick".into(),
                         detection_ms,
-                        ticks: 1,
-                    });
+                    );
                 }
                 self.fault.get_or_insert_with(|| format!("plant-proc ended before the last tick ({why}){detail}"));
                 Reaction::EndRun
@@ -230,13 +226,18 @@ impl FaultPolicy {
 
     fn push_death(&mut self, d: Death, reaction: String) {
         let who = if self.external_controller { "the external controller" } else { "controller-proc" };
+        self.push_event(d.tick, "controller-died", format!("{who} exited: {}", d.status), reaction, d.detection_ms);
+    }
+
+    /// Reports a one-tick stack event (a death or a loss) at `tick`.
+    fn push_event(&mut self, tick: u64, kind: &str, detail: String, reaction: String, detection_ms: Option<f64>) {
         self.tracker.push(FaultReport {
-            tick: d.tick,
-            t: d.tick as f64 * self.dt,
-            kind: "controller-died".into(),
-            detail: format!("{who} exited: {}", d.status),
+            tick,
+            t: tick as f64 * self.dt,
+            kind: kind.into(),
+            detail,
             reaction,
-            detection_ms: d.detection_ms,
+            detection_ms,
             ticks: 1,
         });
     }
