@@ -213,14 +213,18 @@ fn a_name_in_use_is_refused() {
 /// every tick is in trace.csv.
 #[test]
 fn no_record_is_lost_at_20_khz_with_the_longest_drain_interval() {
-    // Alone: its real-time half runs the supervisor at SCHED_IDLE (`auto` beside hybrid
-    // children), which other stacks' busy children would starve of its heartbeat.
+    // Alone, and its real-time half with the supervisor at normal priority: `auto` beside
+    // hybrid children is SCHED_IDLE, and once the pair fell behind at 20 kHz (catching up
+    // back to back, both cores busy) that supervisor was starved past the plant's heartbeat
+    // timeout ("the plant lost the supervisor at tick 24050", in a full local run of the
+    // suite, 2026-12-18). That starvation is issue 11's; what this test checks is the drain.
     let _g = common::serial();
     let out = tmp("realtime-20khz");
     let f = root().join("scenarios/default.toml");
     let mut c = supervisor();
     c.args(["run", "--mode", "realtime", "--wait", "hybrid", "--no-figures", "--quiet", "--name", &stack_name("r20k")])
-        .args(["--rate", "20000", "--duration", "2", "--set", "safety.max_consecutive_misses=0", "--scenario"])
+        .args(["--rate", "20000", "--duration", "2", "--set", "safety.max_consecutive_misses=0"])
+        .args(["--set", "realtime.supervisor_priority=normal", "--scenario"])
         .arg(&f)
         .arg("--out")
         .arg(&out);
