@@ -10,14 +10,6 @@ use std::path::{Path, PathBuf};
 use std::process::{Output, Stdio};
 use std::time::{Duration, Instant};
 
-/// A standard scenario with extra TOML appended (faults, safety settings).
-fn scenario_with(dir: &Path, base: &str, extra: &str) -> PathBuf {
-    let text = std::fs::read_to_string(root().join(base)).unwrap();
-    let path = dir.join("scenario-in.toml");
-    std::fs::write(&path, format!("{text}\n{extra}\n")).unwrap();
-    path
-}
-
 fn run(scenario: &Path, out: &Path, name: &str, extra: &[&str]) -> Output {
     supervisor()
         .args(["run", "--no-figures", "--quiet", "--name", name, "--scenario"])

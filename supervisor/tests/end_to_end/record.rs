@@ -276,13 +276,6 @@ fn bad_recordings_and_mismatched_scenarios_exit_2() {
     }
 }
 
-fn scenario_with(dir: &Path, base: &str, extra: &str) -> PathBuf {
-    let text = std::fs::read_to_string(root().join(base)).unwrap();
-    let path = dir.join("scenario-in.toml");
-    std::fs::write(&path, format!("{text}\n{extra}\n")).unwrap();
-    path
-}
-
 /// kill -9 of the supervisor mid-run (the `kill-supervisor` fault: SIGKILL to itself while it
 /// drains tick 2500 of a 1 kHz real-time run): trace.csv holds every tick from 0 up to at most
 /// 1 s before the kill, ending in a whole row; the unfinished MCAP file is recovered up to its

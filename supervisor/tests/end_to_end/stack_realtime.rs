@@ -138,6 +138,41 @@ fn beside_spinning_children_the_supervisor_works_in_tick_windows_and_loses_no_re
     eprintln!("10 kHz spin: {} misses; windows {w}", s["deadline_misses"]);
 }
 
+/// The supervisor in windows drains in one go once the last record it took was made more than
+/// half the record buffer's ticks ago (`unsliced_drains`). Here the plant stalls 3.5 s at
+/// 10 kHz (35 000 ticks, over half of the 65 536-record buffer) and then skips those ticks with
+/// the damping fallback: their records come in one burst, and none is lost.
+#[test]
+fn after_a_long_silence_the_windowed_supervisor_drains_in_one_go_and_loses_no_record() {
+    let _g = serial();
+    let base = tmp("rtwin-burst");
+    let scenario =
+        scenario_with(&base, "scenarios/default.toml", "[[fault]]\nkind = \"stall-plant\"\nt = 0.5\nms = 3500\n");
+    let out = base.join("run");
+    let o = supervisor()
+        .args(["run", "--mode", "realtime", "--no-figures", "--quiet", "--name", &stack_name("rtburst"), "--scenario"])
+        .arg(&scenario)
+        .arg("--out")
+        .arg(&out)
+        .args(["--rate", "10000", "--duration", "5", "--wait", "spin", "--set", "safety.max_consecutive_misses=0"])
+        .args(["--set", "realtime.overrun=skip", "--set", "realtime.fallback=damping"])
+        .output()
+        .unwrap();
+    check(&o, "10 kHz spin run with a 3.5 s plant stall");
+    let s = summary(&out);
+    let w = &s["supervisor_slicing"];
+    assert_eq!(w["on"], true, "{w}");
+    assert!(w["unsliced_drains"].as_u64().unwrap() >= 1, "{w}");
+    assert_eq!(s["records_lost"], 0);
+    assert_eq!(s["ticks"], 50_000);
+    let stall: Vec<_> = s["stalls"].as_array().unwrap().iter().filter(|e| e["tick"] == 5000).collect();
+    assert_eq!(stall.len(), 1, "{}", s["stalls"]);
+    let skipped = stall[0]["ticks_skipped"].as_u64().unwrap();
+    assert!(skipped >= 35_000 - 1, "{stall:?}");
+    assert_eq!(trace(&out).1.len(), 50_000, "every tick's row is in trace.csv");
+    eprintln!("a 3.5 s stall at 10 kHz: {skipped} ticks skipped; windows {w}");
+}
+
 #[test]
 fn live_switch_takes_effect_at_one_tick() {
     let _g = serial();

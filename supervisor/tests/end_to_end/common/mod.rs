@@ -102,3 +102,12 @@ pub fn check_percentiles(v: &serde_json::Value, key: &str, label: &str) {
         .collect();
     assert!(vals.windows(2).all(|w| w[0] <= w[1]), "{label}: {key} percentiles out of order: {p}");
 }
+
+/// A scenario of the repository (`base`, from the workspace root) with extra TOML appended
+/// (faults, safety settings), written into `dir`.
+pub fn scenario_with(dir: &Path, base: &str, extra: &str) -> PathBuf {
+    let text = std::fs::read_to_string(root().join(base)).unwrap();
+    let path = dir.join("scenario-in.toml");
+    std::fs::write(&path, format!("{text}\n{extra}\n")).unwrap();
+    path
+}
