@@ -149,15 +149,25 @@ fn after_a_long_silence_the_windowed_supervisor_drains_in_one_go_and_loses_no_re
     let scenario =
         scenario_with(&base, "scenarios/default.toml", "[[fault]]\nkind = \"stall-plant\"\nt = 0.5\nms = 3500\n");
     let out = base.join("run");
-    let o = supervisor()
-        .args(["run", "--mode", "realtime", "--no-figures", "--quiet", "--name", &stack_name("rtburst"), "--scenario"])
-        .arg(&scenario)
-        .arg("--out")
-        .arg(&out)
-        .args(["--rate", "10000", "--duration", "5", "--wait", "spin", "--set", "safety.max_consecutive_misses=0"])
-        .args(["--set", "realtime.overrun=skip", "--set", "realtime.fallback=damping"])
-        .output()
-        .unwrap();
+    // start_realtime joins the path to the root: an absolute one stays as it is.
+    let child = start_realtime(
+        scenario.to_str().unwrap(),
+        &out,
+        &stack_name("rtburst"),
+        &[
+            "--rate",
+            "10000",
+            "--duration",
+            "5",
+            "--wait",
+            "spin",
+            "--set",
+            "realtime.overrun=skip",
+            "--set",
+            "realtime.fallback=damping",
+        ],
+    );
+    let o = child.wait_with_output().unwrap();
     check(&o, "10 kHz spin run with a 3.5 s plant stall");
     let s = summary(&out);
     let w = &s["supervisor_slicing"];
