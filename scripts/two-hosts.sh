@@ -13,6 +13,8 @@
 #   --link-users DIR      user-password authentication: DIR/plant/users here, DIR/controller/users
 #                         there (also made by scripts/link-certs.sh)
 #   --link-wake event|poll, --link-poll-us N
+#   --link-proto tcp|udp  the link's transport (default tcp); with --link-tls, TCP runs TLS and
+#                         UDP runs QUIC
 # Environment:
 #   TSM_RT_BIN_DIR        the binaries (default: target/release beside this script)
 #   TSM_TWO_HOSTS_ID      a number that makes the namespace, veth and stack names unique (default: $$)
@@ -45,13 +47,16 @@ name=two-hosts-$id
 state=${TSM_TWO_HOSTS_STATE:-}
 
 # The flags: the link's go to both sides (TLS and users: each its own files).
-plant_flags=(); link_side=(); ctl_wake=(--link-wake)
+plant_flags=(); link_side=(); ctl_wake=(--link-wake); proto=tcp
 while [ $# -gt 0 ]; do
     case $1 in
         --link-tls) plant_flags+=(--link-tls "$2/plant"); link_side+=(--tls "$2/controller"); shift 2 ;;
         --link-users) plant_flags+=(--link-users "$2/plant/users"); link_side+=(--users "$2/controller/users"); shift 2 ;;
         --link-wake) plant_flags+=(--link-wake "$2"); link_side+=(--wake "$2"); [ "$2" = poll ] && ctl_wake=(); shift 2 ;;
         --link-poll-us) plant_flags+=(--link-poll-us "$2"); link_side+=(--poll-us "$2"); shift 2 ;;
+        --link-proto)
+            case $2 in tcp|udp) proto=$2 ;; *) echo "two-hosts.sh: --link-proto is tcp or udp, not '$2'" >&2; exit 2 ;; esac
+            shift 2 ;;
         --name) name=$2; shift 2 ;;
         *) plant_flags+=("$1"); shift ;;
     esac
@@ -82,8 +87,8 @@ ip -n "$nsp" link set "$vp" up && ip -n "$nsc" link set "$vc" up || fail_ns "ip 
 mkdir -p /tmp/iceoryx2
 
 if [ -n "$state" ]; then
-    printf 'NS_PLANT=%s\nNS_CONTROLLER=%s\nVETH_PLANT=%s\nVETH_CONTROLLER=%s\nIP_PLANT=%s\nIP_CONTROLLER=%s\nPORT=%s\nNAME=%s\n' \
-        "$nsp" "$nsc" "$vp" "$vc" "$ipp" "$ipc" "$port" "$name" > "$state"
+    printf 'NS_PLANT=%s\nNS_CONTROLLER=%s\nVETH_PLANT=%s\nVETH_CONTROLLER=%s\nIP_PLANT=%s\nIP_CONTROLLER=%s\nPORT=%s\nPROTO=%s\nNAME=%s\n' \
+        "$nsp" "$nsc" "$vp" "$vc" "$ipp" "$ipc" "$port" "$proto" "$name" > "$state"
 fi
 
 # A side: its own mount namespace with a private /dev/shm and /tmp/iceoryx2.
@@ -96,7 +101,7 @@ side() { # side NS COMMAND...
 
 rm -f "$out/scenario.toml" 2>/dev/null
 side "$nsp" "$bin/supervisor" run --scenario "$scenario" --out "$out" --name "$name" \
-    --remote-controller --link-listen "tcp/$ipp:$port" "${plant_flags[@]}" &
+    --remote-controller --link-listen "$proto/$ipp:$port" "${plant_flags[@]}" &
 sup=$!; pids+=("$sup")
 
 # The controller side starts once the supervisor has written the resolved scenario.
@@ -117,7 +122,7 @@ if [ -s "$ctl_scenario" ]; then
         [ -n "$6" ] && echo "CONTROLLER_PID=$ctl" >> "$6"
         wait $ctl; rc=$?
         sleep 0.5; kill -TERM $link 2>/dev/null; wait $link
-        exit $rc' controller-side "$bin" "$name" "tcp/$ipp:$port" "${link_side[*]:-}" "$ctl_scenario" "$state" \
+        exit $rc' controller-side "$bin" "$name" "$proto/$ipp:$port" "${link_side[*]:-}" "$ctl_scenario" "$state" \
         "${ctl_wake[*]:-}" "${TSM_TWO_HOSTS_CONTROLLER_ARGS:-}" &
     ctl=$!; pids+=("$ctl")
     [ -n "$state" ] && echo "CONTROLLER_SIDE_PID=$ctl" >> "$state"

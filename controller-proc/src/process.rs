@@ -412,7 +412,15 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
         Err(e) => (LifecycleEvent::FAILED, e.clone()),
     };
     let _ = life_pub.send_copy(counts.into_lifecycle(lifecycle(event, &setup, &detail)));
+    // This wake cannot be counted in the lifecycle message it carries: a failure is said here.
+    let failed_before = link_wake.failed();
     link_wake.notify();
+    if link_wake.failed() > failed_before {
+        tracing::warn!(
+            "controller-proc {}: the wake of link-proc after the last lifecycle message failed (is link-proc gone?)",
+            args.name
+        );
+    }
     // Across a link the relay needs a moment more to carry the last messages.
     std::thread::sleep(Duration::from_millis(if args.remote { 200 } else { 20 }));
     outcome.map(|_| ()).map_err(RunError::Fault)

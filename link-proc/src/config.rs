@@ -1,6 +1,7 @@
-//! The Zenoh configuration of a link: the given endpoints only, no scouting, and the link's
-//! authentication when asked: TLS with mutual authentication (`--tls DIR`), Zenoh's
-//! user-password authentication against an allow-list (`--users FILE`), or both.
+//! The Zenoh configuration of a link: the given endpoints only (TCP or UDP), no scouting, and
+//! the link's authentication when asked: TLS with mutual authentication (`--tls DIR`: TLS over
+//! TCP, or QUIC over UDP), Zenoh's user-password authentication against an allow-list
+//! (`--users FILE`), or both.
 
 use std::path::{Path, PathBuf};
 
@@ -16,10 +17,11 @@ pub enum Endpoints {
 /// What is wrong with a link's configuration (exit 2).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum ConfigError {
-    /// An endpoint that is not `tcp/HOST:PORT` (or `tls/HOST:PORT`).
-    #[error("endpoint `{0}`: expected tcp/HOST:PORT (or tls/HOST:PORT with --tls)")]
+    /// An endpoint that is not `tcp/HOST:PORT` or `udp/HOST:PORT` (or, with `--tls`,
+    /// `tls/HOST:PORT` or `quic/HOST:PORT`).
+    #[error("endpoint `{0}`: expected tcp/HOST:PORT or udp/HOST:PORT (tls/ or quic/ with --tls)")]
     BadEndpoint(String),
-    /// A `tls/` endpoint without a certificate directory.
+    /// A `tls/` or `quic/` endpoint without a certificate directory.
     #[error("endpoint `{0}` is TLS but no --tls DIR was given")]
     TlsWithoutCertificates(String),
     /// A certificate file that is missing.
@@ -139,9 +141,9 @@ impl Security {
     /// In words, for the log.
     pub fn describe(&self) -> String {
         match (&self.tls, &self.users) {
-            (None, None) => "plain TCP, no authentication".into(),
+            (None, None) => "no authentication".into(),
             (Some(_), None) => "TLS (mutual)".into(),
-            (None, Some(u)) => format!("TCP, user-password ({} allowed, as `{}`)", u.allowed, u.user),
+            (None, Some(u)) => format!("user-password ({} allowed, as `{}`)", u.allowed, u.user),
             (Some(_), Some(u)) => format!("TLS (mutual) and user-password ({} allowed, as `{}`)", u.allowed, u.user),
         }
     }
@@ -153,15 +155,17 @@ impl Security {
 // The side is one of --listen and --peer (a `#[group]` here would take every field in).
 #[command(group(clap::ArgGroup::new("side").required(true).args(["listen", "peer"])))]
 pub struct LinkOptions {
-    /// Listen on this endpoint (repeatable): the side the other connects to.
-    #[arg(long, value_name = "tcp/ADDR:PORT")]
+    /// Listen on this endpoint (repeatable): the side the other connects to. tcp/ or udp/
+    /// (Zenoh's UDP link: no retransmission, a lost datagram is a lost sample).
+    #[arg(long, value_name = "tcp|udp/ADDR:PORT")]
     pub listen: Vec<String>,
     /// Connect to this endpoint (repeatable); retried until the other side is there.
-    #[arg(long, value_name = "tcp/HOST:PORT")]
+    #[arg(long, value_name = "tcp|udp/HOST:PORT")]
     pub peer: Vec<String>,
     /// TLS with mutual authentication: DIR holds ca.pem, cert.pem and key.pem
     /// (scripts/link-certs.sh makes them); a peer whose certificate the CA did not sign is
-    /// refused.
+    /// refused. tcp/ endpoints become tls/ (TLS over TCP), udp/ ones quic/ (QUIC: TLS 1.3
+    /// over UDP, reliable streams).
     #[arg(long, value_name = "DIR")]
     pub tls: Option<PathBuf>,
     /// User-password authentication (Zenoh's usrpwd): FILE has one `user:password` a line,
@@ -197,8 +201,9 @@ impl LinkOptions {
     }
 }
 
-/// Checks an endpoint and gives it the protocol the link runs: `tls/` with TLS (a `tcp/` one
-/// is turned into `tls/` on the same address), `tcp/` without.
+/// Checks an endpoint and gives it the protocol the link runs. Without TLS, `tcp/` or `udp/`
+/// as given. With TLS, over TCP `tls/` (a `tcp/` one is turned into `tls/` on the same
+/// address) and over UDP `quic/` (a `udp/` one is turned into `quic/`).
 pub fn endpoint(given: &str, tls: bool) -> Result<String, ConfigError> {
     let (proto, addr) = given.split_once('/').ok_or_else(|| ConfigError::BadEndpoint(given.to_string()))?;
     let (host, port) = addr.rsplit_once(':').ok_or_else(|| ConfigError::BadEndpoint(given.to_string()))?;
@@ -206,9 +211,10 @@ pub fn endpoint(given: &str, tls: bool) -> Result<String, ConfigError> {
         return Err(ConfigError::BadEndpoint(given.to_string()));
     }
     match (proto, tls) {
-        ("tcp", false) => Ok(given.to_string()),
+        ("tcp" | "udp", false) => Ok(given.to_string()),
         ("tcp" | "tls", true) => Ok(format!("tls/{addr}")),
-        ("tls", false) => Err(ConfigError::TlsWithoutCertificates(given.to_string())),
+        ("udp" | "quic", true) => Ok(format!("quic/{addr}")),
+        ("tls" | "quic", false) => Err(ConfigError::TlsWithoutCertificates(given.to_string())),
         _ => Err(ConfigError::BadEndpoint(given.to_string())),
     }
 }
@@ -289,7 +295,12 @@ mod tests {
         assert_eq!(endpoint("tcp/10.0.0.1:7447", true).unwrap(), "tls/10.0.0.1:7447");
         assert_eq!(endpoint("tls/10.0.0.1:7447", true).unwrap(), "tls/10.0.0.1:7447");
         assert!(matches!(endpoint("tls/10.0.0.1:7447", false), Err(ConfigError::TlsWithoutCertificates(_))));
-        assert!(matches!(endpoint("udp/10.0.0.1:7447", false), Err(ConfigError::BadEndpoint(_))));
+        assert_eq!(endpoint("udp/10.0.0.1:7447", false).unwrap(), "udp/10.0.0.1:7447");
+        assert_eq!(endpoint("udp/10.0.0.1:7447", true).unwrap(), "quic/10.0.0.1:7447");
+        assert_eq!(endpoint("quic/10.0.0.1:7447", true).unwrap(), "quic/10.0.0.1:7447");
+        assert!(matches!(endpoint("quic/10.0.0.1:7447", false), Err(ConfigError::TlsWithoutCertificates(_))));
+        assert!(matches!(endpoint("ws/10.0.0.1:7447", false), Err(ConfigError::BadEndpoint(_))));
+        assert!(matches!(endpoint("udp/10.0.0.1:x", false), Err(ConfigError::BadEndpoint(_))));
         assert!(matches!(endpoint("tcp/10.0.0.1", false), Err(ConfigError::BadEndpoint(_))));
         assert!(matches!(endpoint("10.0.0.1:7447", false), Err(ConfigError::BadEndpoint(_))));
         assert!(matches!(endpoint("tcp/:7447", false), Err(ConfigError::BadEndpoint(_))));
@@ -335,6 +346,9 @@ mod tests {
         assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "false");
         assert_eq!(c.get_json("scouting/gossip/enabled").unwrap(), "false");
         assert_eq!(c.get_json("transport/auth/usrpwd/user").unwrap(), "null");
+        let c = zenoh_config(&Endpoints::Peer(vec!["udp/127.0.0.1:7447".into()]), &none).unwrap();
+        let connect = c.get_json("connect/endpoints").unwrap();
+        assert!(connect.contains("\"udp/127.0.0.1:7447\""), "{connect}");
         let dir = scratch("tls");
         for f in ["ca.pem", "cert.pem", "key.pem"] {
             std::fs::write(dir.join(f), "x").unwrap();
@@ -347,6 +361,9 @@ mod tests {
         let text = zenoh_json(&Endpoints::Peer(vec!["tcp/127.0.0.1:7447".into()]), &security).unwrap();
         assert!(text.contains("\"tls/127.0.0.1:7447\""), "{text}");
         assert!(text.contains("enable_mtls: true"), "{text}");
+        let quic = zenoh_json(&Endpoints::Listen(vec!["udp/127.0.0.1:7447".into()]), &security).unwrap();
+        assert!(quic.contains("\"quic/127.0.0.1:7447\""), "{quic}");
+        zenoh::Config::from_json5(&quic).unwrap();
         let c = zenoh::Config::from_json5(&text).unwrap();
         assert_eq!(c.get_json("transport/auth/usrpwd/user").unwrap(), "\"controller\"");
         assert_eq!(c.get_json("transport/auth/usrpwd/password").unwrap(), "\"s3cr\\\"et\"");

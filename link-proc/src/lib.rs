@@ -14,6 +14,7 @@
 //! without it only the configuration's checks are built, and no binary.
 
 pub mod config;
+pub mod pingpong;
 #[cfg(feature = "zenoh")]
 pub mod pump;
 

@@ -1,4 +1,4 @@
-//! `link-proc --name NAME (--listen tcp/ADDR:PORT | --peer tcp/HOST:PORT) [--tls DIR]
+//! `link-proc --name NAME (--listen tcp|udp/ADDR:PORT | --peer tcp|udp/HOST:PORT) [--tls DIR]
 //! [--users FILE] [--wake event|poll] [--poll-us N]`: the tunnel of one stack on one host
 //! (see the crate doc).
 
@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use link_proc::config::LinkOptions;
-use link_proc::pump::{DiscoveryClock, LinkError, Pump, Wake};
+use link_proc::pump::{DiscoveryArgs, LinkError, Pump, Wake};
 use shared_types::exit::Exit;
 
 /// Command line of `link-proc`.
@@ -29,14 +29,8 @@ struct Args {
     /// The period of `--wake poll`, µs.
     #[arg(long, default_value_t = 50)]
     poll_us: u64,
-    /// How often the link looks for new or gone services and peers while nothing is bridged
-    /// and for 2 s after the first bridge, ms.
-    #[arg(long, default_value_t = 20)]
-    discover_ms: u64,
-    /// How often it looks once bridged and settled, ms (a discovery round costs several ms
-    /// of CPU: it reads every node's files).
-    #[arg(long, default_value_t = 250)]
-    discover_idle_ms: u64,
+    #[command(flatten)]
+    discovery: DiscoveryArgs,
 }
 
 fn main() -> ExitCode {
@@ -79,10 +73,7 @@ fn main() -> ExitCode {
     let r = pump.run(
         args.wake,
         Duration::from_micros(args.poll_us),
-        DiscoveryClock::new(
-            Duration::from_millis(args.discover_ms.max(1)),
-            Duration::from_millis(args.discover_idle_ms),
-        ),
+        args.discovery.clock(),
         shared_types::signals::stop_requested,
     );
     tracing::info!(

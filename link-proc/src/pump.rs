@@ -96,6 +96,29 @@ impl DiscoveryClock {
     }
 }
 
+/// The discovery flags of `link-proc` and `tunnel-pingpong`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct DiscoveryArgs {
+    /// How often the link looks for new or gone services and peers while nothing is bridged
+    /// and for 2 s after the first bridge, ms.
+    #[arg(long, default_value_t = 20)]
+    pub discover_ms: u64,
+    /// How often it looks once bridged and settled, ms (a discovery round costs several ms
+    /// of CPU: it reads every node's files).
+    #[arg(long, default_value_t = 250)]
+    pub discover_idle_ms: u64,
+}
+
+impl DiscoveryArgs {
+    /// The clock these flags set.
+    pub fn clock(&self) -> DiscoveryClock {
+        DiscoveryClock::new(
+            Duration::from_millis(self.discover_ms.max(1)),
+            Duration::from_millis(self.discover_idle_ms),
+        )
+    }
+}
+
 /// A running link for one stack.
 pub struct Pump {
     link: Link<Ipc, Tunnel<ZenohCarrier>>,
@@ -145,13 +168,19 @@ impl Pump {
         }
     }
 
+    /// A listener that the carrier wakes when a frame or an offer arrives from the peer (a
+    /// process-local event: a thread of this process waits on it).
+    pub fn carrier_listener(&mut self) -> Result<Listener<WakeService>, LinkError> {
+        self.link.listener().map_err(|e| port("the tunnel's wake listener")(format!("{e:?}")))
+    }
+
     /// Whether any service is bridged yet.
     pub fn bridged(&self) -> bool {
         !self.link.bridges().empty()
     }
 
     /// One discovery round if `clock` says one is due.
-    fn discover_if_due(&mut self, clock: &mut DiscoveryClock) -> Result<bool, LinkError> {
+    pub fn discover_if_due(&mut self, clock: &mut DiscoveryClock) -> Result<bool, LinkError> {
         let now = now_ns();
         if !clock.due(now) {
             return Ok(false);
@@ -216,7 +245,7 @@ impl Pump {
         // does not see (measured: attached, it never fired, and each hop waited for the next
         // discovery round); a thread waits on it and passes each wake on to the link-wake
         // event, so one WaitSet hears both.
-        let remote = self.link.listener().map_err(|e| port("the tunnel's wake listener")(format!("{e:?}")))?;
+        let remote = self.carrier_listener()?;
         let _relay = CarrierWakeRelay::start(&self.stack, remote)?;
         let waitset = WaitSetBuilder::new().create::<Ipc>().map_err(|e| port("wait set")(format!("{e:?}")))?;
         let _g1 = waitset.attach_notification(&local).map_err(|e| port("wait set attach")(format!("{e:?}")))?;

@@ -31,13 +31,16 @@ fn a_bad_stack_name_is_refused() {
 
 #[test]
 fn an_endpoint_of_another_protocol_is_refused() {
-    refused(&link_proc(&["--name", "a", "--listen", "udp/127.0.0.1:7447"]), "expected tcp/HOST:PORT");
-    refused(&link_proc(&["--name", "a", "--peer", "127.0.0.1:7447"]), "expected tcp/HOST:PORT");
+    let expected = "expected tcp/HOST:PORT or udp/HOST:PORT";
+    refused(&link_proc(&["--name", "a", "--listen", "ws/127.0.0.1:7447"]), expected);
+    refused(&link_proc(&["--name", "a", "--peer", "127.0.0.1:7447"]), expected);
+    refused(&link_proc(&["--name", "a", "--peer", "udp/127.0.0.1"]), expected);
 }
 
 #[test]
 fn tls_without_its_certificates_is_refused() {
     refused(&link_proc(&["--name", "a", "--listen", "tls/127.0.0.1:7447"]), "no --tls DIR");
+    refused(&link_proc(&["--name", "a", "--listen", "quic/127.0.0.1:7447"]), "no --tls DIR");
     let dir = std::env::temp_dir().join(format!("link-proc-cli-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let d = dir.to_str().unwrap();
@@ -55,7 +58,8 @@ fn a_poll_of_zero_is_refused() {
 
 #[test]
 fn the_ping_pong_floor_refuses_a_bad_endpoint() {
-    refused(&pingpong(&["pong", "--listen", "udp/127.0.0.1:7447"]), "expected tcp/HOST:PORT");
+    refused(&pingpong(&["pong", "--listen", "ws/127.0.0.1:7447"]), "expected tcp/HOST:PORT or udp/HOST:PORT");
+    refused(&pingpong(&["pong", "--listen", "quic/127.0.0.1:7447"]), "no --tls DIR");
 }
 
 #[test]

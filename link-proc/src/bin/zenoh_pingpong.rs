@@ -2,23 +2,18 @@
 //! tsm-rt round trip (a state out, a torque back), on the link's own Zenoh configuration: the
 //! floor that the stack across the link is compared with (`scripts/two-hosts-bench.sh`).
 //!
-//! `zenoh-pingpong pong --listen tcp/ADDR:PORT` answers every ping; `zenoh-pingpong ping --peer
-//! tcp/HOST:PORT --count N --period-us P` sends one ping every P µs (the stack's tick), waits
+//! `zenoh-pingpong pong --listen tcp|udp/ADDR:PORT` answers every ping; `zenoh-pingpong ping --peer
+//! tcp|udp/HOST:PORT --count N --period-us P` sends one ping every P µs (the stack's tick), waits
 //! for its pong and prints the round trip percentiles as one JSON line.
 
 use std::process::ExitCode;
 use std::time::Duration;
 
 use link_proc::config::LinkOptions;
+use link_proc::pingpong::{PingArgs, Role, RoundTrips};
 use shared_types::exit::Exit;
-use shared_types::rt::{now_ns, sleep_until_ns};
+use shared_types::rt::now_ns;
 use zenoh::Wait;
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum Role {
-    Ping,
-    Pong,
-}
 
 /// Command line of `zenoh-pingpong`.
 #[derive(clap::Parser, Debug)]
@@ -34,24 +29,14 @@ struct Args {
     /// The link's endpoints and authentication, as for link-proc.
     #[command(flatten)]
     link: LinkOptions,
-    /// Pings measured (after the warm-up).
-    #[arg(long, default_value_t = 3000)]
-    count: u64,
-    /// Pings sent first and not measured.
-    #[arg(long, default_value_t = 200)]
-    warmup: u64,
-    /// One ping every this many µs.
-    #[arg(long, default_value_t = 1000)]
-    period_us: u64,
+    #[command(flatten)]
+    ping: PingArgs,
     /// Ping payload, bytes (StateSample<2>).
     #[arg(long, default_value_t = 144)]
     ping_bytes: usize,
     /// Pong payload, bytes (TorqueSample<2>).
     #[arg(long, default_value_t = 64)]
     pong_bytes: usize,
-    /// Ping: how long to wait for the pong side, s.
-    #[arg(long, default_value_t = 20.0)]
-    connect_timeout: f64,
 }
 
 const PING: &str = "tsm-rt-pingpong/ping";
@@ -106,27 +91,23 @@ fn ping(session: &zenoh::Session, args: &Args) -> ExitCode {
     let sub = session.declare_subscriber(PONG).wait().expect("declare the pong subscriber");
     let mut payload = vec![0u8; args.ping_bytes.max(8)];
     // Wait for the pong side: ping until one answer comes.
-    let deadline = now_ns() + (args.connect_timeout * 1e9) as u64;
+    let deadline = now_ns() + (args.ping.connect_timeout * 1e9) as u64;
     loop {
         let _ = publisher.put(payload.clone()).wait();
         if sub.recv_timeout(Duration::from_millis(100)).ok().flatten().is_some() {
             break;
         }
         if now_ns() > deadline || shared_types::signals::stop_requested() {
-            eprintln!("zenoh-pingpong: error: no pong within {} s", args.connect_timeout);
+            eprintln!("zenoh-pingpong: error: no pong within {} s", args.ping.connect_timeout);
             return ExitCode::from(Exit::Fault);
         }
     }
     while let Ok(Some(_)) = sub.try_recv() {}
-    let mut hist = hdrhistogram::Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("bounds");
-    let period = args.period_us * 1000;
-    let mut next = now_ns();
-    let mut lost = 0u64;
-    for seq in 0..args.warmup + args.count {
+    let mut trips = RoundTrips::new(&args.ping);
+    for seq in 0..args.ping.warmup + args.ping.count {
         if shared_types::signals::stop_requested() {
             break;
         }
-        next += period;
         payload[..8].copy_from_slice(&seq.to_le_bytes());
         let t0 = now_ns();
         let _ = publisher.put(payload.clone()).wait();
@@ -142,30 +123,9 @@ fn ping(session: &zenoh::Session, args: &Args) -> ExitCode {
                 _ => break false,
             }
         };
-        let rtt = now_ns() - t0;
-        if !got {
-            lost += 1;
-        } else if seq >= args.warmup {
-            let _ = hist.record(rtt.max(1));
-        }
-        if now_ns() < next {
-            sleep_until_ns(next);
-        } else {
-            next = now_ns();
-        }
+        trips.record(seq, got.then(|| now_ns() - t0));
+        trips.pace();
     }
-    let p = |q: f64| hist.value_at_quantile(q);
-    println!(
-        "{}",
-        serde_json::json!({
-            "kind": "zenoh-pingpong",
-            "ping_bytes": args.ping_bytes,
-            "pong_bytes": args.pong_bytes,
-            "period_us": args.period_us,
-            "count": hist.len(),
-            "lost": lost,
-            "roundtrip_ns": {"p50": p(0.5), "p90": p(0.9), "p99": p(0.99), "p999": p(0.999), "max": hist.max()},
-        })
-    );
+    println!("{}", trips.json("zenoh-pingpong", args.ping_bytes, args.pong_bytes));
     ExitCode::from(Exit::Success)
 }

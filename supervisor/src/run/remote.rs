@@ -33,14 +33,16 @@ pub struct LinkArgs {
     /// wait for `controller-proc --remote` there (see "Two hosts" in the README).
     #[arg(long)]
     pub remote_controller: bool,
-    /// This host's link listens on this endpoint (tcp/ADDR:PORT); the other host connects.
-    #[arg(long, value_name = "tcp/ADDR:PORT", conflicts_with = "link_peer")]
+    /// This host's link listens on this endpoint (tcp/ADDR:PORT or udp/ADDR:PORT); the other
+    /// host connects.
+    #[arg(long, value_name = "tcp|udp/ADDR:PORT", conflicts_with = "link_peer")]
     pub link_listen: Option<String>,
-    /// This host's link connects to this endpoint (tcp/HOST:PORT) of the other host's.
-    #[arg(long, value_name = "tcp/HOST:PORT")]
+    /// This host's link connects to this endpoint (tcp/HOST:PORT or udp/HOST:PORT) of the
+    /// other host's.
+    #[arg(long, value_name = "tcp|udp/HOST:PORT")]
     pub link_peer: Option<String>,
     /// TLS with mutual authentication; DIR holds ca.pem, cert.pem, key.pem
-    /// (scripts/link-certs.sh).
+    /// (scripts/link-certs.sh). Over TCP as tls/, over UDP as QUIC (quic/).
     #[arg(long, value_name = "DIR")]
     pub link_tls: Option<PathBuf>,
     /// User-password authentication against an allow-list (Zenoh's usrpwd): FILE has one

@@ -6,7 +6,7 @@ use crate::common;
 use common::*;
 
 use std::collections::BTreeSet;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Output, Stdio};
 use std::time::{Duration, Instant};
 
@@ -38,14 +38,7 @@ fn leftovers(name: &str) -> Vec<String> {
     use iceoryx2::prelude::*;
     let cfg = shared_types::stack::iox_config();
     let prefix = format!("tsm-rt/{name}/");
-    let mut out = Vec::new();
-    let _ = shared_types::stack::Ipc::list(&cfg, |d| {
-        let n = d.static_details.name().to_string();
-        if n.starts_with(&prefix) {
-            out.push(format!("service {n}"));
-        }
-        CallbackProgression::Continue
-    });
+    let mut out = leftover_services(name);
     let _ = iceoryx2::node::Node::<shared_types::stack::Ipc>::list(&cfg, |state| {
         use iceoryx2::node::NodeView;
         let details = match &state {
@@ -61,6 +54,24 @@ fn leftovers(name: &str) -> Vec<String> {
         CallbackProgression::Continue
     });
     out
+}
+
+/// `supervisor run` of a scenario whose fault kills the supervisor, with `extra` flags; returns
+/// when the run ended, after asserting that a signal ended it. Not `output()`: the children
+/// inherit the supervisor's stdio, and a pipe would make us wait for them too.
+fn run_until_killed(scenario: &Path, out: &Path, name: &str, extra: &[&str]) -> Instant {
+    let status = supervisor()
+        .args(["run", "--no-figures", "--quiet", "--name", name, "--scenario"])
+        .arg(scenario)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert_eq!(status.code(), None, "the supervisor was killed by a signal");
+    Instant::now()
 }
 
 /// After every fault run: complete and parseable records, nothing non-finite, no leftovers.
@@ -184,19 +195,7 @@ fn supervisor_death_and_cleanup() {
         scenario_with(&dir, "scenarios/standard/fig3_11.toml", "[[fault]]\nkind = \"kill-supervisor\"\nt = 0.5\n");
     let name = stack_name("ks");
     let start = Instant::now();
-    // Not `output()`: the children inherit the supervisor's stdio, and a pipe would make us
-    // wait for them too.
-    let status = supervisor()
-        .args(["run", "--no-figures", "--quiet", "--rate", "200", "--duration", "10", "--name", &name, "--scenario"])
-        .arg(&scenario)
-        .arg("--out")
-        .arg(dir.join("run"))
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .unwrap();
-    assert_eq!(status.code(), None, "the supervisor was killed by a signal");
-    let killed_at = Instant::now();
+    let killed_at = run_until_killed(&scenario, &dir.join("run"), &name, &["--rate", "200", "--duration", "10"]);
     // The children notice and leave.
     let gone_after = children_gone(&name, killed_at, Duration::from_secs(5));
     eprintln!("children left {gone_after:?} after the supervisor's death (run started {:?} before)", killed_at - start);
@@ -242,18 +241,8 @@ fn a_lockstep_plant_does_not_wait_for_a_dead_supervisor() {
     let scenario =
         scenario_with(&dir, "scenarios/standard/fig3_11.toml", "[[fault]]\nkind = \"kill-supervisor\"\nt = 0.5\n");
     let name = stack_name("ksl");
-    let status = supervisor()
-        .args(["run", "--mode", "lockstep", "--wait", "spin", "--no-figures", "--quiet", "--rate", "10000"])
-        .args(["--duration", "600", "--name", &name, "--scenario"])
-        .arg(&scenario)
-        .arg("--out")
-        .arg(dir.join("run"))
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .unwrap();
-    assert_eq!(status.code(), None, "the supervisor was killed by a signal");
-    let killed_at = Instant::now();
+    let lockstep = ["--mode", "lockstep", "--wait", "spin", "--rate", "10000", "--duration", "600"];
+    let killed_at = run_until_killed(&scenario, &dir.join("run"), &name, &lockstep);
     let gone_after = children_gone(&name, killed_at, Duration::from_secs(10));
     eprintln!("lockstep: children left {gone_after:?} after the supervisor's death");
     // Buffer fill (< 1 s at this pace) + the 1 s wait + the 1 s heartbeat timeout + the safe stop.
@@ -445,13 +434,7 @@ fn different_sample_types_are_refused() {
         .publish_subscribe::<OldState>()
         .create()
         .unwrap();
-    let plant = PathBuf::from(env!("CARGO_BIN_EXE_supervisor")).with_file_name("plant-proc");
-    let o = std::process::Command::new(plant)
-        .args(["--name", &name, "--start-timeout", "2", "--scenario"])
-        .arg(root().join("scenarios/default.toml"))
-        .stderr(Stdio::piped())
-        .output()
-        .unwrap();
+    let o = start_alone("plant-proc", &name);
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("tsm-rt/StateSample/v0") && err.contains("tsm-rt/StateSample/v5/dof2"), "{err}");

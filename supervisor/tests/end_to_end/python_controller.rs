@@ -74,22 +74,6 @@ fn wait_bounded(mut c: Child, limit: Duration) -> Output {
     c.wait_with_output().unwrap()
 }
 
-/// Services and nodes of stack `name` that iceoryx2 still lists.
-fn leftovers(name: &str) -> Vec<String> {
-    use iceoryx2::prelude::*;
-    let cfg = shared_types::stack::iox_config();
-    let prefix = format!("tsm-rt/{name}/");
-    let mut out = Vec::new();
-    let _ = shared_types::stack::Ipc::list(&cfg, |d| {
-        let n = d.static_details.name().to_string();
-        if n.starts_with(&prefix) {
-            out.push(format!("service {n}"));
-        }
-        CallbackProgression::Continue
-    });
-    out
-}
-
 /// trace.csv and summary.json are complete: one row per tick, every column present.
 fn check_complete(out: &Path, ticks: u64) -> (serde_json::Value, Vec<String>, Vec<Vec<String>>) {
     let s = summary(out);
@@ -154,7 +138,7 @@ fn python_pd_controller_in_lockstep_answers_every_tick() {
     let fallback = header.iter().position(|h| h == "fallback").unwrap();
     assert!(rows.iter().all(|r| r[fallback] == "none"), "every tick answered and applied");
     assert!(String::from_utf8_lossy(&c.stderr).contains("answered 2000 states"));
-    assert_eq!(leftovers(&name), Vec::<String>::new());
+    assert_eq!(leftover_services(&name), Vec::<String>::new());
 }
 
 #[test]
@@ -181,7 +165,7 @@ fn python_pd_controller_in_real_time_has_its_misses_counted() {
     assert_eq!(sum["fallback_ticks"], rows.iter().filter(|r| r[fallback] != "none").count() as u64);
     assert!(missed < 2000, "most ticks are answered in time: {sum}");
     check_percentiles(&sum, "tick_jitter_ns", "real time");
-    assert_eq!(leftovers(&name), Vec::<String>::new());
+    assert_eq!(leftover_services(&name), Vec::<String>::new());
 }
 
 #[test]
@@ -217,7 +201,7 @@ fn a_foreign_controller_that_never_answers_meets_the_miss_policy() {
     let stop = sum["safety_stop"].as_str().unwrap_or_default();
     assert!(stop.contains("50 consecutive deadline misses"), "{sum}");
     assert!(sum["misses_no_torque"].as_u64().unwrap() >= 50);
-    assert_eq!(leftovers(&name), Vec::<String>::new());
+    assert_eq!(leftover_services(&name), Vec::<String>::new());
 }
 
 #[test]

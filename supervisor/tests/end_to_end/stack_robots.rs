@@ -4,8 +4,7 @@
 use crate::common;
 use common::*;
 
-use std::path::{Path, PathBuf};
-use std::process::Stdio;
+use std::path::Path;
 
 fn run(scenario: &Path, out: &Path, name: &str, extra: &[&str]) -> std::process::Output {
     let mut c = supervisor();
@@ -149,13 +148,7 @@ fn a_two_joint_controller_and_a_seven_joint_plant_refuse_each_other() {
     let name = stack_name("dof");
     let node = shared_types::stack::create_node(&name, "supervisor").unwrap();
     let _services = shared_types::stack::StackServices::<7>::create(&node, &name).unwrap();
-    let controller = PathBuf::from(env!("CARGO_BIN_EXE_supervisor")).with_file_name("controller-proc");
-    let o = std::process::Command::new(controller)
-        .args(["--name", &name, "--start-timeout", "2", "--scenario"])
-        .arg(root().join("scenarios/default.toml"))
-        .stderr(Stdio::piped())
-        .output()
-        .unwrap();
+    let o = start_alone("controller-proc", &name);
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("tsm-rt/StateSample/v5/dof7") && err.contains("tsm-rt/StateSample/v5/dof2"), "{err}");

@@ -102,6 +102,23 @@ fn deterministic_columns(dir: &Path, header: &[String]) -> Vec<Vec<String>> {
     rows.iter().map(|r| idx.iter().map(|&i| r[i].clone()).collect()).collect()
 }
 
+/// The flags of a real-time run at 1 kHz for `seconds` across the two hosts: the newest torque
+/// is applied (the zero-order hold of a HIL rig; see the 3 s test), no figures, quiet.
+fn realtime_args(seconds: &'static str) -> Vec<&'static str> {
+    vec![
+        "--mode",
+        "realtime",
+        "--rate",
+        "1000",
+        "--duration",
+        seconds,
+        "--set",
+        "realtime.accept=newest",
+        "--no-figures",
+        "--quiet",
+    ]
+}
+
 fn faults_of(s: &serde_json::Value, kind: &str) -> Vec<serde_json::Value> {
     s["faults"].as_array().unwrap().iter().filter(|f| f["kind"] == kind).cloned().collect()
 }
@@ -149,30 +166,27 @@ fn lockstep_across_two_namespaces_is_byte_identical_to_simulate() {
 /// machine, and under the strict this-tick rule the N-miss policy could end the run.
 #[test]
 fn realtime_1khz_for_3s_across_two_namespaces_completes_with_its_round_trip() {
+    realtime_1khz_for_3s("2h-rt", 2, &[]);
+}
+
+/// The same over Zenoh's UDP link (`--link-proto udp`: datagrams, no retransmission; a lost
+/// one is a lost sample, which the plant counts as a miss).
+#[test]
+fn realtime_1khz_for_3s_over_udp_completes_with_its_round_trip() {
+    realtime_1khz_for_3s("2h-rt-udp", 11, &["--link-proto", "udp"]);
+}
+
+fn realtime_1khz_for_3s(tag: &str, id_tag: u32, link: &[&str]) {
     let _g = serial();
     if !namespaces_possible() {
         return;
     }
-    let base = tmp("2h-rt");
+    let base = tmp(tag);
     let f = root().join("scenarios/default.toml");
-    let o = run_two_hosts(
-        unique_id(2),
-        &f,
-        &base.join("run"),
-        &[
-            "--mode",
-            "realtime",
-            "--rate",
-            "1000",
-            "--duration",
-            "3",
-            "--set",
-            "realtime.accept=newest",
-            "--no-figures",
-            "--quiet",
-        ],
-    );
-    check(&o, "two hosts, real time");
+    let mut args = realtime_args("3");
+    args.extend(link);
+    let o = run_two_hosts(unique_id(id_tag), &f, &base.join("run"), &args);
+    check(&o, &format!("two hosts, real time {link:?}"));
     let s = summary(&base.join("run"));
     assert_eq!(s["ticks"], 3000, "{s}");
     assert_eq!(s["safety_stop"], serde_json::Value::Null);
@@ -263,18 +277,7 @@ fn realtime_with(
     let out = base.join("run");
     let state = base.join("state");
     let f = root().join("scenarios/default.toml");
-    let mut args = vec![
-        "--mode",
-        "realtime",
-        "--rate",
-        "1000",
-        "--duration",
-        "8",
-        "--set",
-        "realtime.accept=newest",
-        "--no-figures",
-        "--quiet",
-    ];
+    let mut args = realtime_args("8");
     args.extend(extra);
     let child = two_hosts(id, &f, &out, &state, &args, &[]);
     wait_for_rows(&out, after_rows, Duration::from_secs(60));
@@ -427,9 +430,9 @@ fn a_peer_with_other_sample_types_is_refused() {
     assert!(all.contains("start-up timed out waiting for controller"), "{all}");
 }
 
-/// A stack across two namespaces, run for 12 s at 1 kHz with the link's authentication
-/// `link_flag` (`--link-tls` or `--link-users`, given the directory of `scripts/link-certs.sh`),
-/// while a third namespace, wired to the plant's, tries to join it: for each of `strangers`
+/// A stack across two namespaces, run for 12 s at 1 kHz over `proto` (tcp or udp) with the
+/// link's authentication `link_flag` (`--link-tls` or `--link-users`, given the directory of
+/// `scripts/link-certs.sh`), while a third namespace, wired to the plant's, tries to join it: for each of `strangers`
 /// (what, and its link-proc's authentication flags given that directory) a link-proc and a
 /// `controller-proc --remote` for the same stack, one after the other.
 struct BesideStrangers {
@@ -441,6 +444,7 @@ struct BesideStrangers {
 fn beside_strangers(
     tag: &str,
     id_tag: u32,
+    proto: &str,
     link_flag: &str,
     strangers: impl Fn(&Path) -> Vec<(&'static str, String)>,
 ) -> BesideStrangers {
@@ -453,35 +457,34 @@ fn beside_strangers(
     let id = unique_id(id_tag);
     let f = root().join("scenarios/default.toml");
     let certs_s = certs.display().to_string();
-    let args = [
-        "--mode",
-        "realtime",
-        "--rate",
-        "1000",
-        "--duration",
-        "12",
-        "--set",
-        "realtime.accept=newest",
-        "--no-figures",
-        "--quiet",
-        link_flag,
-        &certs_s,
-    ];
+    let mut args = realtime_args("12");
+    args.extend(["--link-proto", proto, link_flag, &certs_s]);
     let child = two_hosts(id, &f, &out, &state, &args, &[]);
     wait_for_rows(&out, 500, Duration::from_secs(60));
     let st = read_state(&state);
     let stranger = Stranger::wire(id, &st["NS_PLANT"]);
     let bin = bin_dir();
-    let endpoint = format!("tcp/{}:{}", st["IP_PLANT"], st["PORT"]);
+    assert_eq!(st["PROTO"], proto);
+    let endpoint = format!("{proto}/{}:{}", st["IP_PLANT"], st["PORT"]);
     let scenario = out.join("scenario.toml");
     // The control: the stranger reaches the plant's link port, so a refusal below is the
-    // authentication's and not the network's.
+    // authentication's and not the network's. Over TCP the connection is made. Over UDP there
+    // is no handshake to see; a TCP probe of the same address and port is answered with a
+    // reset (nothing listens on TCP there), which shows that the plant's host is reached.
     let reach = Command::new("ip")
         .args(["netns", "exec", &stranger.ns, "bash", "-c"])
         .arg(format!("exec 3<>/dev/tcp/{}/{}", st["IP_PLANT"], st["PORT"]))
-        .status()
+        .output()
         .unwrap();
-    assert!(reach.success(), "the stranger's namespace cannot reach {endpoint}: its refusals would prove nothing");
+    let reached = match proto {
+        "tcp" => reach.status.success(),
+        _ => String::from_utf8_lossy(&reach.stderr).contains("Connection refused"),
+    };
+    assert!(
+        reached,
+        "the stranger's namespace cannot reach {endpoint}: its refusals would prove nothing\n{}",
+        text(&reach)
+    );
     let attempt = |auth: &str| {
         let script = format!(
             "mount -t tmpfs tmpfs /dev/shm && mount -t tmpfs tmpfs /tmp/iceoryx2 && \
@@ -520,6 +523,15 @@ impl BesideStrangers {
         assert_eq!(s["duplicate_torques"], 0, "torques from a second controller:\n{}", text(&self.stack));
         s
     }
+
+    /// The stack ran all its 12 000 ticks beside the strangers: no safety stop, no
+    /// `remote-lost` fault.
+    fn assert_ran_to_its_end(&self, s: &serde_json::Value) {
+        check(&self.stack, "the stack beside the strangers");
+        assert_eq!(s["ticks"], 12000);
+        assert_eq!(s["safety_stop"], serde_json::Value::Null);
+        assert_eq!(faults_of(s, "remote-lost"), Vec::<serde_json::Value>::new(), "{}", s["faults"]);
+    }
 }
 
 /// No stranger gets in: the link runs over TLS with mutual authentication (certificates from
@@ -532,7 +544,7 @@ fn a_stranger_without_the_links_certificate_is_refused() {
     if !namespaces_possible() {
         return;
     }
-    let r = beside_strangers("2h-stranger", 9, "--link-tls", |certs| {
+    let r = beside_strangers("2h-stranger", 9, "tcp", "--link-tls", |certs| {
         vec![
             ("a certificate of another CA", format!("--tls {}", certs.join("stranger").display())),
             ("no certificate", String::new()),
@@ -577,7 +589,7 @@ fn a_stranger_without_the_links_password_is_refused_and_the_run_goes_on() {
     if !namespaces_possible() {
         return;
     }
-    let r = beside_strangers("2h-stranger-users", 10, "--link-users", |certs| {
+    let r = beside_strangers("2h-stranger-users", 10, "tcp", "--link-users", |certs| {
         vec![
             (
                 "the controller's user and another password",
@@ -587,10 +599,28 @@ fn a_stranger_without_the_links_password_is_refused_and_the_run_goes_on() {
         ]
     });
     let s = r.assert_refused();
-    check(&r.stack, "the stack beside the strangers");
-    assert_eq!(s["ticks"], 12000);
-    assert_eq!(s["safety_stop"], serde_json::Value::Null);
-    assert_eq!(faults_of(&s, "remote-lost"), Vec::<serde_json::Value>::new(), "{}", s["faults"]);
+    r.assert_ran_to_its_end(&s);
+}
+
+/// TLS over UDP: with `--link-tls` and `--link-proto udp` the link runs QUIC (quinn, TLS 1.3,
+/// mutual authentication with the same certificates). The strangers come with a certificate of
+/// another CA over QUIC and over plain UDP without one; both are refused. QUIC's TLS state is
+/// quinn's own, not the TLS link's shared `TlsStream` of zenoh #2557, so the stack must run to
+/// its end beside them, with no safe-stop branch.
+#[test]
+fn a_stranger_without_the_links_certificate_over_quic_is_refused_and_the_run_goes_on() {
+    let _g = serial();
+    if !namespaces_possible() {
+        return;
+    }
+    let r = beside_strangers("2h-stranger-quic", 12, "udp", "--link-tls", |certs| {
+        vec![
+            ("a certificate of another CA, over QUIC", format!("--tls {}", certs.join("stranger").display())),
+            ("no certificate, over plain UDP", String::new()),
+        ]
+    });
+    let s = r.assert_refused();
+    r.assert_ran_to_its_end(&s);
 }
 
 /// A third namespace wired to the plant's by a veth pair of its own (removed on drop).
@@ -627,4 +657,37 @@ impl Drop for Stranger {
         let _ = Command::new("ip").args(["netns", "del", &self.ns]).status();
         let _ = Command::new("ip").args(["link", "del", &self.veth]).stderr(Stdio::null()).status();
     }
+}
+
+/// `scripts/two-hosts-bench.sh OUT 1` (one second a case) measures every case: the stack on
+/// shared memory, across the link woken by events and by polling, the Zenoh ping-pong floor
+/// and upstream's tunnel with ping and pong in its own processes (`tunnel-pingpong`), each
+/// with its percentiles, and no ping lost on the quiet veth.
+#[test]
+fn the_two_hosts_bench_measures_every_case() {
+    let _g = serial();
+    if !namespaces_possible() {
+        return;
+    }
+    let out = tmp("2h-bench");
+    let o = Command::new(root().join("scripts/two-hosts-bench.sh"))
+        .arg(&out)
+        .args(["1", "none", "tcp"])
+        .env("TSM_RT_BIN_DIR", bin_dir())
+        .output()
+        .unwrap();
+    check(&o, "two-hosts-bench.sh");
+    let b: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("bench.json")).unwrap()).unwrap();
+    assert_eq!(b["proto"], "tcp");
+    for case in ["shm", "link-event", "link-poll", "zenoh-floor", "tunnel-inline"] {
+        let c = &b["cases"][case];
+        let p50 = c["p50"].as_f64().unwrap_or_else(|| panic!("{case}: {c}"));
+        assert!(p50 > 1_000.0 && p50 <= c["p99"].as_f64().unwrap(), "{case}: {c}");
+    }
+    for case in ["zenoh-floor", "tunnel-inline"] {
+        assert_eq!(b["cases"][case]["ticks"], 1000, "{case}: {}", b["cases"][case]);
+        assert_eq!(b["cases"][case]["lost"], 0, "{case}: {}", b["cases"][case]);
+    }
+    let table = String::from_utf8_lossy(&o.stdout);
+    assert!(table.contains("tunnel-inline / floor"), "{table}");
 }

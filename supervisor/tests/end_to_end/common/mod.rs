@@ -111,3 +111,29 @@ pub fn scenario_with(dir: &Path, base: &str, extra: &str) -> PathBuf {
     std::fs::write(&path, format!("{text}\n{extra}\n")).unwrap();
     path
 }
+
+/// Services of stack `name` that iceoryx2 still lists, as `service NAME`.
+pub fn leftover_services(name: &str) -> Vec<String> {
+    use iceoryx2::prelude::*;
+    let prefix = format!("tsm-rt/{name}/");
+    let mut out = Vec::new();
+    let _ = shared_types::stack::Ipc::list(&shared_types::stack::iox_config(), |d| {
+        let n = d.static_details.name().to_string();
+        if n.starts_with(&prefix) {
+            out.push(format!("service {n}"));
+        }
+        CallbackProgression::Continue
+    });
+    out
+}
+
+/// `bin` (plant-proc or controller-proc, beside the supervisor binary) started on its own as
+/// stack `name` on scenarios/default.toml, with a 2 s start timeout; its output (stderr piped).
+pub fn start_alone(bin: &str, name: &str) -> Output {
+    Command::new(PathBuf::from(env!("CARGO_BIN_EXE_supervisor")).with_file_name(bin))
+        .args(["--name", name, "--start-timeout", "2", "--scenario"])
+        .arg(root().join("scenarios/default.toml"))
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .unwrap()
+}
