@@ -5,10 +5,11 @@
 use crate::common;
 use common::*;
 
+use std::path::Path;
 use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
-fn start_realtime(scenario: &str, out: &std::path::Path, name: &str, extra: &[&str]) -> Child {
+fn start_realtime(scenario: &str, out: &Path, name: &str, extra: &[&str]) -> Child {
     supervisor()
         .args(["run", "--mode", "realtime", "--no-figures", "--quiet", "--name", name, "--scenario"])
         .arg(root().join(scenario))
@@ -418,12 +419,19 @@ fn realtime_link_of_three_ticks(path: &str) {
     for s in set {
         extra.extend(["--set", s]);
     }
-    // The assertions below are about the link, not the machine: a run in which the VM held
-    // the plant off its core for more than MACHINE_STALL_TICKS ticks at once (seen here: 22 ms
-    // at t = 2.01 s, which alone triples max|e| after 2 s) is run again, at most twice more;
-    // the last attempt is judged whatever it met, and every attempt's stalls are printed.
+    // Each try is checked in two parts. What the link guarantees holds on every try, or the
+    // test fails at once: every applied torque's round trip is at least the delay, the counts
+    // agree with the trace, the law's first output is simulate's. What depends on when the
+    // machine let the processes run (the ages, the tracking, the states passed over) is a
+    // verdict: a try whose verdict fails, in which the VM held the plant off its core for more
+    // than MACHINE_STALL_TICKS ticks at once (seen here: 22 ms at t = 2.01 s, which alone
+    // triples max|e| after 2 s), or in which it took more than a tenth of the CPU time as steal
+    // (seen: 20–24 %, max|e| 5.8× simulate's), is run again, three tries in all, and the last
+    // try's verdict is the test's (`common::tries`). Measured on the quiet VM (steal 0.35 %),
+    // before the retry on a verdict: 1 of 29 tries failed it (max|e| after 2 s 5.1× simulate's
+    // on joint 1), the first run after a build.
     const MACHINE_STALL_TICKS: u64 = 5;
-    for attempt in 1..=3 {
+    let verdict = tries(3, |_| {
         let child = start_realtime("scenarios/sweeps/standard_bl_1khz.toml", &base.join("run"), &name, &extra);
         let o = child.wait_with_output().unwrap();
         check(&o, "real time with a link");
@@ -432,11 +440,23 @@ fn realtime_link_of_three_ticks(path: &str) {
             .as_array()
             .map(|v| v.iter().filter(|e| e["ticks_skipped"].as_u64().unwrap_or(0) > MACHINE_STALL_TICKS).collect())
             .unwrap_or_default();
-        if long.is_empty() || attempt == 3 {
-            break;
-        }
-        eprintln!("attempt {attempt}: the machine stalled the plant (run again): {long:?}");
+        let verdict = check_link_of_three_ticks(path, &base);
+        let spoiled = match (&verdict, long.is_empty()) {
+            (_, false) => Some(format!("the plant stalled: {long:?}")),
+            (Err(e), true) => Some(e.clone()),
+            (Ok(()), true) => None,
+        };
+        (verdict, spoiled)
+    });
+    if let Err(e) = verdict {
+        panic!("{e}");
     }
+}
+
+/// Checks a try of [`realtime_link_of_three_ticks`] (its run in `base/run`, simulate's in
+/// `base/sim`): asserts what the link guarantees, and returns the timing-dependent checks'
+/// verdict.
+fn check_link_of_three_ticks(path: &str, base: &Path) -> Result<(), String> {
     let (h, run) = trace(&base.join("run"));
     let (_, sim) = trace(&base.join("sim"));
     assert_eq!(run.len(), 3000);
@@ -452,35 +472,41 @@ fn realtime_link_of_three_ticks(path: &str) {
             assert!(rt >= 3_000_000, "a round trip of {rt} ns under a 3 ms link at t = {}", r[0]);
         }
     }
-    assert!(applied > 2000, "{applied} ticks with a torque");
-    let ages: Vec<i64> = run[3..].iter().map(|r| r[age_at].parse().unwrap()).collect();
-    let three = ages.iter().filter(|a| **a == 3).count();
-    let most = (0..40).max_by_key(|a| ages.iter().filter(|x| **x == *a).count()).unwrap();
-    assert_eq!(most, 3, "the most common age");
-    assert!(three * 2 >= ages.len(), "age 3 at {three} of {} ticks", ages.len());
     let s = summary(&base.join("run"));
     let none = run.iter().filter(|r| r[age_at] == "-1").count();
     assert_eq!(s["link"]["ticks_without_torque"], none as u64, "{}", s["link"]);
     assert!(s["latency_ns"]["p50"].as_f64().unwrap() >= 3e6, "{}", s["latency_ns"]);
+    let u1 = col("u1");
+    assert_eq!(run[0][u1], sim[0][u1], "the law's output for the first state");
+    if path == "state" {
+        assert_eq!(run.last().unwrap()[u1], "NaN", "the last state cannot have reached the law");
+    }
+    // The verdict.
+    let fail = |ok: bool, why: String| if ok { Ok(()) } else { Err(why) };
+    fail(applied > 2000, format!("{applied} ticks with a torque"))?;
+    let ages: Vec<i64> = run[3..].iter().map(|r| r[age_at].parse().unwrap()).collect();
+    let three = ages.iter().filter(|a| **a == 3).count();
+    let most = (0..40).max_by_key(|a| ages.iter().filter(|x| **x == *a).count()).unwrap();
+    fail(most == 3, format!("the most common age is {most}, not 3"))?;
+    fail(three * 2 >= ages.len(), format!("age 3 at {three} of {} ticks", ages.len()))?;
     let dq = run
         .iter()
         .zip(&sim)
         .map(|(a, b)| (f64_at(a, q1) - f64_at(b, q1)).abs().max((f64_at(a, q2) - f64_at(b, q2)).abs()))
         .fold(0.0, f64::max);
-    assert!(dq < 2e-3, "joint angles {dq} rad from simulate's");
+    fail(dq < 2e-3, format!("joint angles {dq} rad from simulate's"))?;
     let e_run = s["max_abs_error_after_2s"].as_array().unwrap().clone();
     let e_sim = summary(&base.join("sim"))["max_abs_error_after_2s"].as_array().unwrap().clone();
     for (a, b) in e_run.iter().zip(&e_sim) {
-        assert!(a.as_f64().unwrap() <= 3.0 * b.as_f64().unwrap(), "max|e| after 2 s {a} against simulate's {b}");
+        let (a, b) = (a.as_f64().unwrap(), b.as_f64().unwrap());
+        fail(a <= 3.0 * b, format!("max|e| after 2 s {a} against simulate's {b}"))?;
     }
-    let u1 = col("u1");
-    assert_eq!(run[0][u1], sim[0][u1], "the law's output for the first state");
     if path == "state" {
         // A row whose state reached the law has its output. The last rows' states were still
         // on their way at the end; elsewhere a state is passed over only when the controller
         // woke late and found a newer one due as well (counted as discarded): at most 1 %.
         let nan = run.iter().filter(|r| r[u1] == "NaN").count();
-        assert!((1..=30).contains(&nan), "{nan} rows without a law output");
-        assert_eq!(run.last().unwrap()[u1], "NaN", "the last state cannot have reached the law");
+        fail((1..=30).contains(&nan), format!("{nan} rows without a law output"))?;
     }
+    Ok(())
 }

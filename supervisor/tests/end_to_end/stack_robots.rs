@@ -132,11 +132,25 @@ fn faults_on_a_six_joint_arm() {
         .unwrap();
     assert_eq!(c.status.code(), Some(0), "{}", String::from_utf8_lossy(&c.stderr));
     let s = summary(&out);
-    assert_eq!(s["misses_non_finite"], 3, "{s}");
     let kinds: Vec<&str> = s["faults"].as_array().unwrap().iter().map(|f| f["kind"].as_str().unwrap()).collect();
     assert!(kinds.contains(&"controller-died"), "{kinds:?}");
     assert_eq!(s["ticks"], 400);
-    let (_, rows) = trace(&out);
+    let (h, rows) = trace(&out);
+    // The NaN torques answer the states of ticks 100–102 (t = 0.5 s at 200 Hz). Each of those
+    // ticks is a miss and applies the fallback: `non-finite` where its NaN torque came in
+    // time; one that came after its tick is discarded as stale, and its tick is a `no-torque`
+    // miss (seen once at 20–24 % steal: 2 of the 3 counted non-finite). The summary counts
+    // the `non-finite` rows.
+    let miss = h.iter().position(|c| c == "miss").unwrap();
+    let fallback = h.iter().position(|c| c == "fallback").unwrap();
+    for r in &rows[100..103] {
+        assert!(["non-finite", "no-torque"].contains(&r[miss].as_str()), "t = {}: miss {}", r[0], r[miss]);
+        assert_ne!(r[fallback], "none", "t = {}", r[0]);
+    }
+    let non_finite = rows.iter().filter(|r| r[miss] == "non-finite").count();
+    assert_eq!(s["misses_non_finite"], non_finite as u64, "{s}");
+    let late = rows[100..103].iter().filter(|r| r[miss] == "no-torque").count();
+    assert_eq!(non_finite + late, 3, "non-finite misses outside ticks 100–102: {non_finite} refused, {late} late");
     assert!(rows.iter().all(|r| r[1..25].iter().all(|v| v.parse::<f64>().is_ok_and(f64::is_finite))));
 }
 

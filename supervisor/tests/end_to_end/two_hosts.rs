@@ -233,13 +233,20 @@ fn a_link_delay_of_3_ticks_adds_to_the_round_trip_and_tracks_like_simulate() {
         "--no-figures",
         "--quiet",
     ];
-    let o = run_two_hosts(unique_id(3), &f, &base.join("plain"), &common);
-    check(&o, "two hosts, no [link]");
-    let mut args = common.to_vec();
-    args.extend(["--set", "link.delay_us=3000"]);
-    let o = run_two_hosts(unique_id(4), &f, &base.join("run"), &args);
-    check(&o, "two hosts with a 3-tick [link]");
-    let plain = summary(&base.join("plain"))["latency_ns"]["p50"].as_f64().unwrap();
+    // The pair of runs is about the link, not the machine: a try whose run without a [link]
+    // had a round trip p50 over 2 ms (the network's is 0.2–1 ms; seen at 20–24 % steal: 3.0 ms,
+    // which leaves no room to see the delay), or during which the VM took more than a tenth of
+    // the CPU time, is run again, three tries in all; the last is judged (`common::tries`).
+    let plain = tries(3, |_| {
+        let o = run_two_hosts(unique_id(3), &f, &base.join("plain"), &common);
+        check(&o, "two hosts, no [link]");
+        let mut args = common.to_vec();
+        args.extend(["--set", "link.delay_us=3000"]);
+        let o = run_two_hosts(unique_id(4), &f, &base.join("run"), &args);
+        check(&o, "two hosts with a 3-tick [link]");
+        let plain = summary(&base.join("plain"))["latency_ns"]["p50"].as_f64().unwrap();
+        (plain, (plain > 2e6).then(|| format!("the round trip p50 without a [link] was {plain} ns")))
+    });
     let s = summary(&base.join("run"));
     let delayed = s["latency_ns"]["p50"].as_f64().unwrap();
     let grew = delayed - plain;

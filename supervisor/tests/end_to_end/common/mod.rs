@@ -137,3 +137,35 @@ pub fn start_alone(bin: &str, name: &str) -> Output {
         .output()
         .unwrap()
 }
+
+/// A real-time run is judged on what the software did, not on what the VM's host took: a
+/// try that the machine spoiled is run again. `tries` runs `attempt` (given the try's number,
+/// from 1) until one returns no reason, or until the last try, which is judged whatever it
+/// met; each spoiled try's reason is printed. Every try gets the machine's steal time over it
+/// (/proc/stat), and a try during which more than [`SPOILING_STEAL_PCT`] of the CPU time was
+/// stolen is spoiled whatever `attempt` says.
+pub fn tries<T>(tries: u32, mut attempt: impl FnMut(u32) -> (T, Option<String>)) -> T {
+    use supervisor::bench::machine::CpuTimes;
+    for n in 1.. {
+        let before = CpuTimes::now();
+        let (t, reason) = attempt(n);
+        let steal = before.zip(CpuTimes::now()).and_then(|(a, b)| a.steal_pct_until(&b));
+        let reason = match steal {
+            Some(pct) if pct > SPOILING_STEAL_PCT => Some(format!("{pct:.1} % of the CPU time was stolen")),
+            _ => reason,
+        };
+        match reason {
+            Some(why) if n < tries => eprintln!("try {n} of {tries}: the machine spoiled it ({why}); run again"),
+            Some(why) => {
+                eprintln!("try {n} of {tries}, the last: judged although the machine spoiled it ({why})");
+                return t;
+            }
+            None => return t,
+        }
+    }
+    unreachable!()
+}
+
+/// Steal time over a try above which the try is run again, % (see [`tries`]). Measured on
+/// the 2-vCPU VM: 0–6 % on a quiet host; the real-time tests failed on timing at 20–24 %.
+pub const SPOILING_STEAL_PCT: f64 = 10.0;
