@@ -129,7 +129,7 @@ fn loadavg() -> Option<String> {
 }
 
 /// Rounding slack of the percentage comparisons.
-const PCT_EPSILON: f64 = 1e-9;
+pub(crate) const PCT_EPSILON: f64 = 1e-9;
 
 /// The amount per kind at `rate_hz`.
 fn amount_at(rate_hz: u32, given: Option<f64>) -> Amount {

@@ -548,6 +548,11 @@ fn merge(into: &mut hdrhistogram::Histogram<u64>, from: &hdrhistogram::Histogram
     into.add(from).map_err(|e| format!("merging block histograms: {e:?}"))
 }
 
+/// A block's round-trip p99, ns (none without a round trip).
+fn p99(h: &hdrhistogram::Histogram<u64>) -> Option<u64> {
+    (!h.is_empty()).then(|| report::Percentiles::of(h).p99)
+}
+
 /// The paced pair and the stack at one rate and wait, interleaved in `plan.blocks` blocks
 /// (pair, stack, pair, stack, …), each `amount / blocks` long; returns the merged pair case
 /// and the merged stack case (none with `--no-stack`).
@@ -569,6 +574,9 @@ pub(crate) fn interleaved(
     let mut pair_h = (report::new_histogram(), report::new_histogram());
     let mut pair_stalls = Vec::new();
     let mut pair_misses = 0u64;
+    // The pair against itself: its even-numbered and its odd-numbered blocks.
+    let mut halves = [report::Half::default(); 2];
+    let mut half_h = [report::new_histogram(), report::new_histogram()];
 
     let mut stack = match stack_side {
         StackSide::None => None,
@@ -598,7 +606,13 @@ pub(crate) fn interleaved(
                 Ok(b) => {
                     let wall = (now_ns() - t) as f64 * 1e-9;
                     eprintln!("{wall:.1} s, {} misses", b.misses);
-                    let merged = merge(&mut pair_h.0, &b.roundtrip).and_then(|()| merge(&mut pair_h.1, &b.lateness));
+                    let half = (index % 2) as usize;
+                    let merged = merge(&mut pair_h.0, &b.roundtrip)
+                        .and_then(|()| merge(&mut pair_h.1, &b.lateness))
+                        .and_then(|()| merge(&mut half_h[half], &b.roundtrip));
+                    halves[half].blocks += 1;
+                    halves[half].ticks += b.ticks;
+                    halves[half].misses += b.misses;
                     if let Err(e) = merged {
                         pair.error = Some(e);
                     }
@@ -609,6 +623,7 @@ pub(crate) fn interleaved(
                         ticks: b.ticks,
                         misses: b.misses,
                         stalls: b.stalls.len() as u64 + b.stalls_dropped,
+                        roundtrip_p99_ns: p99(&b.roundtrip),
                     });
                     pair.ticks += b.ticks;
                     pair.wall_s += wall;
@@ -657,6 +672,7 @@ pub(crate) fn interleaved(
                     ticks: c.ticks,
                     misses,
                     stalls: tr.stalls.len() as u64 + tr.stalls_dropped,
+                    roundtrip_p99_ns: p99(&tr.roundtrip),
                 });
                 sc.ticks += c.ticks;
                 sc.wall_s += wall;
@@ -688,6 +704,12 @@ pub(crate) fn interleaved(
         pair.lateness_ns = Some(report::Percentiles::of(&pair_h.1));
         pair.set_misses(pair_misses);
         pair.stalls = Some(pair_stalls);
+        if pair.blocks.len() >= 2 {
+            for (h, hist) in halves.iter_mut().zip(&half_h) {
+                h.roundtrip_p99_ns = p99(hist);
+            }
+            pair.halves = Some(halves);
+        }
     }
     pair.steal_pct = steal;
     if let Some(sc) = stack.as_mut() {

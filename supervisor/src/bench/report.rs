@@ -169,6 +169,83 @@ pub struct Ratios {
     pub roundtrip_vs_hardware: Option<RatioSet>,
     /// Stack tick lateness against the timer floor (same rate and wait strategy).
     pub lateness_vs_timer: Option<RatioSet>,
+    /// The paced pair against itself: how far its own blocks beside this stack disagree.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pair_self: Option<PairSelf>,
+}
+
+/// The paced pair against itself: the two halves of its blocks (even-numbered and
+/// odd-numbered), each interleaved with the stack's blocks alike, are the same software
+/// measured twice. The misses and p99 targets applied to one half against the other say what
+/// this run can resolve: a difference between stack and pair smaller than the halves' own is
+/// what the machine does from one block to the next, not what tsm-rt does.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PairSelf {
+    /// The pair's misses in each half, % of its ticks: `[even, odd]`.
+    pub misses_pct: [f64; 2],
+    /// The halves' difference, percentage points (absolute).
+    pub misses_spread_pct: f64,
+    /// Whether that is within the misses margin ([`super::knee::MISS_MARGIN_PCT`]): the pair
+    /// meets `misses ≤ pair + 0.01 %` against itself, either way round.
+    pub misses_margin_resolved: bool,
+    /// The larger over the smaller of the halves' round-trip p99s (null where a half has none).
+    pub roundtrip_p99_spread: Option<f64>,
+    /// Whether that is within 1.2×: the pair meets `roundtrip p99 ≤ 1.2×pair` against itself,
+    /// either way round (null without the spread).
+    pub roundtrip_p99_margin_resolved: Option<bool>,
+}
+
+/// One half of a pair case's blocks (`halves`: the even-numbered, then the odd-numbered).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub struct Half {
+    /// Blocks in it.
+    pub blocks: u32,
+    /// Their ticks.
+    pub ticks: u64,
+    /// Their deadline misses.
+    pub misses: u64,
+    /// Their merged round-trip p99, ns (null without a round trip).
+    pub roundtrip_p99_ns: Option<u64>,
+}
+
+impl PairSelf {
+    /// The pair against itself, from `pair`'s halves (none with fewer than two blocks).
+    pub fn of(pair: &Case) -> Option<Self> {
+        let [even, odd] = pair.halves?;
+        let pct = |h: &Half| if h.ticks == 0 { 0.0 } else { 100.0 * h.misses as f64 / h.ticks as f64 };
+        let misses_pct = [pct(&even), pct(&odd)];
+        let misses_spread_pct = (misses_pct[0] - misses_pct[1]).abs();
+        let roundtrip_p99_spread = match (even.roundtrip_p99_ns, odd.roundtrip_p99_ns) {
+            (Some(a), Some(b)) if a > 0 && b > 0 => Some(a.max(b) as f64 / a.min(b) as f64),
+            _ => None,
+        };
+        Some(Self {
+            misses_pct,
+            misses_spread_pct,
+            misses_margin_resolved: misses_spread_pct <= super::knee::MISS_MARGIN_PCT + super::knee::PCT_EPSILON,
+            roundtrip_p99_spread,
+            roundtrip_p99_margin_resolved: roundtrip_p99_spread.map(|x| x <= 1.2),
+        })
+    }
+
+    /// `pair against itself: its halves differ by 0.180 % (…)`, for the misses line.
+    fn misses_note(&self) -> String {
+        let verdict =
+            if self.misses_margin_resolved { "within the margin" } else { "wider than the margin: unresolved here" };
+        format!("pair against itself: its halves differ by {:.3} % ({verdict})", self.misses_spread_pct)
+    }
+
+    /// ` (pair against itself: its halves' p99s 1.45× apart, …)`, for the round-trip line
+    /// (empty without the spread).
+    fn p99_note(&self) -> String {
+        match (self.roundtrip_p99_spread, self.roundtrip_p99_margin_resolved) {
+            (Some(x), Some(ok)) => {
+                let verdict = if ok { "within 1.2×" } else { "over 1.2×: unresolved here" };
+                format!(" (pair against itself: its halves' p99s {x:.2}× apart, {verdict})")
+            }
+            _ => String::new(),
+        }
+    }
 }
 
 /// The issue's targets for one stack case: reported, never asserted (null where a floor is
@@ -192,6 +269,11 @@ pub struct Targets {
     /// asks it of p99).
     #[serde(default)]
     pub roundtrip_p50_within_1_2x_transport_and_compute: Option<bool>,
+    /// Round-trip p99 ≤ 1.2 × (the paced pair's p99 + compute p99): the p99 target in the p50
+    /// target's form. Not issue 11's (its p99 target is `roundtrip_p99_within_1_2x_pair`): the
+    /// pair runs no law, so this one asks whether the stack adds more than its law's step.
+    #[serde(default)]
+    pub roundtrip_p99_within_1_2x_pair_and_compute: Option<bool>,
 }
 
 /// One measured case.
@@ -235,6 +317,10 @@ pub struct Case {
     /// The interleaved blocks this case was measured in (pair and stack), in run order.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub blocks: Vec<Block>,
+    /// The pair's blocks in two halves, even-numbered then odd-numbered (pair cases of two
+    /// blocks or more): the pair measured twice, for [`PairSelf`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub halves: Option<[Half; 2]>,
     /// Stack against its floors (stack cases).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ratios: Option<Ratios>,
@@ -287,6 +373,7 @@ impl Case {
             stalls: None,
             stalls_dropped: 0,
             blocks: Vec::new(),
+            halves: None,
             ratios: None,
             p50_vs_anchor: None,
             targets: None,
@@ -335,6 +422,9 @@ pub struct Block {
     pub misses: u64,
     /// Stalls found in it.
     pub stalls: u64,
+    /// Its round-trip p99, ns (pair and stack blocks; null in files written before it was).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub roundtrip_p99_ns: Option<u64>,
 }
 
 /// Facts about the machine and the run.
@@ -463,6 +553,7 @@ pub fn add_ratios(cases: &mut [Case], min_floor_ns: u64) {
             roundtrip_vs_transport: ratio(c.roundtrip_ns, transport),
             roundtrip_vs_hardware: ratio(c.roundtrip_ns, hardware),
             lateness_vs_timer: ratio(c.lateness_ns, timer.and_then(|t| t.lateness_ns)),
+            pair_self: pair.and_then(PairSelf::of),
         };
         let rt_target = match (c.roundtrip_ns, transport, c.compute_ns) {
             (Some(s), Some(f), Some(k)) => Some(
@@ -481,17 +572,22 @@ pub fn add_ratios(cases: &mut [Case], min_floor_ns: u64) {
             (Some(s), Some(f)) if up_to_10k => Some(s <= f),
             _ => None,
         };
+        let pair_rt = pair.and_then(|p| p.roundtrip_ns);
         let targets = Targets {
             roundtrip_within_1_2x_transport_plus_compute: rt_target,
             lateness_within_1_1x_timer: late_target,
             misses_at_most_timer: miss_target,
             misses_within_pair_plus_0_01pct: misses_vs_pair.filter(|_| up_to_10k).map(|m| m.excess_pct <= 0.01),
-            roundtrip_p99_within_1_2x_pair: match (c.roundtrip_ns, pair.and_then(|p| p.roundtrip_ns)) {
+            roundtrip_p99_within_1_2x_pair: match (c.roundtrip_ns, pair_rt) {
                 (Some(s), Some(f)) => Some(s.p99 as f64 <= 1.2 * f.p99 as f64),
                 _ => None,
             },
             roundtrip_p50_within_1_2x_transport_and_compute: match (c.roundtrip_ns, transport, c.compute_ns) {
                 (Some(s), Some(f), Some(k)) => Some(s.p50 as f64 <= 1.2 * (f.p50 as f64 + k.p50 as f64)),
+                _ => None,
+            },
+            roundtrip_p99_within_1_2x_pair_and_compute: match (c.roundtrip_ns, pair_rt, c.compute_ns) {
+                (Some(s), Some(f), Some(k)) => Some(s.p99 as f64 <= 1.2 * (f.p99 as f64 + k.p99 as f64)),
                 _ => None,
             },
         };
@@ -677,9 +773,20 @@ pub fn table(report: &BenchReport) -> String {
                 (
                     "roundtrip / pair",
                     r.roundtrip_vs_pair,
-                    format!("roundtrip p99 ≤ 1.2×pair: {}", yes_no(t.roundtrip_p99_within_1_2x_pair)),
+                    format!(
+                        "roundtrip p99 ≤ 1.2×pair: {}{}",
+                        yes_no(t.roundtrip_p99_within_1_2x_pair),
+                        r.pair_self.map_or_else(String::new, |p| p.p99_note())
+                    ),
                 ),
-                ("lateness / pair", r.lateness_vs_pair, String::new()),
+                (
+                    "lateness / pair",
+                    r.lateness_vs_pair,
+                    format!(
+                        "(not issue 11's) roundtrip p99 ≤ 1.2×(pair + compute): {}",
+                        yes_no(t.roundtrip_p99_within_1_2x_pair_and_compute)
+                    ),
+                ),
                 (
                     "roundtrip / transport",
                     r.roundtrip_vs_transport,
@@ -717,7 +824,7 @@ pub fn table(report: &BenchReport) -> String {
             if let Some(mv) = r.misses_vs_pair {
                 let _ = writeln!(
                     out,
-                    "{:>6} {:<7} {:<22} stack {} ({:.3} %) vs pair {} ({:.3} %): {:+.3} % of ticks{}   misses ≤ pair + 0.01 %: {}",
+                    "{:>6} {:<7} {:<22} stack {} ({:.3} %) vs pair {} ({:.3} %): {:+.3} % of ticks{}   misses ≤ pair + 0.01 %: {}{}",
                     "",
                     "",
                     "misses / pair",
@@ -727,7 +834,8 @@ pub fn table(report: &BenchReport) -> String {
                     mv.pair_pct,
                     mv.excess_pct,
                     mv.ratio.map_or_else(String::new, |x| format!(", {x:.2}×")),
-                    yes_no(t.misses_within_pair_plus_0_01pct)
+                    yes_no(t.misses_within_pair_plus_0_01pct),
+                    r.pair_self.map_or_else(String::new, |p| format!("; {}", p.misses_note()))
                 );
             }
         }
@@ -796,7 +904,55 @@ mod tests {
         assert_eq!(t.misses_at_most_timer, Some(false));
         assert_eq!(t.misses_within_pair_plus_0_01pct, Some(true));
         assert_eq!(t.roundtrip_p99_within_1_2x_pair, Some(true));
+        // 3300 ≤ 1.2 × (3000 + 300).
+        assert_eq!(t.roundtrip_p99_within_1_2x_pair_and_compute, Some(true));
         assert_eq!(ratio_floor_min_ns(20), 1000);
         assert_eq!(ratio_floor_min_ns(80), 1600);
+    }
+
+    fn half(blocks: u32, ticks: u64, misses: u64, p99: Option<u64>) -> Half {
+        Half { blocks, ticks, misses, roundtrip_p99_ns: p99 }
+    }
+
+    #[test]
+    fn the_pair_against_itself_compares_the_halves_of_its_blocks() {
+        let mut pair = Case::new(CaseKind::Pair, Some(5000), WaitKind::Hybrid);
+        assert_eq!(PairSelf::of(&pair), None, "fewer than two blocks: no halves");
+        // 23 and 14 misses in 5000 ticks each (seen here): 0.46 % and 0.28 %, 0.18 points apart.
+        pair.halves = Some([half(1, 5000, 23, Some(30_000)), half(1, 5000, 14, Some(20_000))]);
+        let s = PairSelf::of(&pair).unwrap();
+        assert_eq!(s.misses_pct, [0.46, 0.28]);
+        assert!((s.misses_spread_pct - 0.18).abs() < 1e-12, "{s:?}");
+        assert!(!s.misses_margin_resolved);
+        assert_eq!((s.roundtrip_p99_spread, s.roundtrip_p99_margin_resolved), (Some(1.5), Some(false)));
+        assert_eq!(
+            s.misses_note(),
+            "pair against itself: its halves differ by 0.180 % (wider than the margin: unresolved here)"
+        );
+
+        // One miss more in 10 000 ticks is the margin itself, either way round; p99s 1.2× apart
+        // are within.
+        pair.halves = Some([half(3, 30_000, 6, Some(10_000)), half(2, 20_000, 6, Some(12_000))]);
+        let s = PairSelf::of(&pair).unwrap();
+        assert!((s.misses_spread_pct - 0.01).abs() < 1e-12 && s.misses_margin_resolved, "{s:?}");
+        assert_eq!(s.roundtrip_p99_margin_resolved, Some(true), "{s:?}");
+        pair.halves = Some([half(3, 30_000, 6, None), half(2, 20_000, 7, Some(12_000))]);
+        let s = PairSelf::of(&pair).unwrap();
+        assert!(!s.misses_margin_resolved, "0.015 points apart: {s:?}");
+        assert_eq!((s.roundtrip_p99_spread, s.p99_note()), (None, String::new()), "a half without a p99");
+
+        // add_ratios puts it beside the stack it alternated with.
+        pair.halves = Some([half(1, 5000, 23, Some(30_000)), half(1, 5000, 14, Some(20_000))]);
+        pair.ticks = 10_000;
+        pair.set_misses(37);
+        let mut stack = Case::new(CaseKind::Stack, Some(5000), WaitKind::Hybrid);
+        stack.ticks = 10_000;
+        stack.set_misses(40);
+        let mut cases = vec![pair, stack];
+        add_ratios(&mut cases, 1000);
+        let r = cases[1].ratios.unwrap();
+        assert_eq!(r.pair_self, PairSelf::of(&cases[0]));
+        let note = r.pair_self.unwrap().p99_note();
+        assert_eq!(note, " (pair against itself: its halves' p99s 1.50× apart, over 1.2×: unresolved here)");
     }
 }

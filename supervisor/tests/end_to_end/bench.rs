@@ -208,11 +208,49 @@ fn quick_bench_writes_all_six_kinds_with_ordered_percentiles() {
                 }
                 let within = c["targets"]["misses_within_pair_plus_0_01pct"].as_bool();
                 assert_eq!(within, Some(sp - pp <= 0.01 + 1e-9), "{label}: {}", c["targets"]);
+                // The pair against itself: its halves (even- and odd-numbered blocks) add up
+                // to its blocks, and the spread and verdicts are theirs.
+                let pb = pair["blocks"].as_array().unwrap();
+                let halves =
+                    pair["halves"].as_array().unwrap_or_else(|| panic!("{label}: pair without halves: {pair}"));
+                let mut shares = Vec::new();
+                for (h, half) in halves.iter().enumerate() {
+                    let of_half = || pb.iter().filter(|b| b["index"].as_u64().unwrap() % 2 == h as u64);
+                    let sum = |k: &str| of_half().map(|b| b[k].as_u64().unwrap()).sum::<u64>();
+                    assert_eq!(half["blocks"].as_u64(), Some(of_half().count() as u64), "{label}: {half}");
+                    assert_eq!(
+                        (half["ticks"].as_u64(), half["misses"].as_u64()),
+                        (Some(sum("ticks")), Some(sum("misses")))
+                    );
+                    assert!(half["roundtrip_p99_ns"].as_u64().is_some_and(|p| p > 0), "{label}: {half}");
+                    shares.push(100.0 * sum("misses") as f64 / sum("ticks") as f64);
+                }
+                let ps = &r["pair_self"];
+                let spread = (shares[0] - shares[1]).abs();
+                assert!(close(ps["misses_spread_pct"].as_f64().unwrap(), spread), "{label}: {ps} vs {spread}");
+                assert_eq!(ps["misses_margin_resolved"].as_bool(), Some(spread <= 0.01 + 1e-9), "{label}: {ps}");
+                let p99s: Vec<f64> = halves.iter().map(|h| h["roundtrip_p99_ns"].as_f64().unwrap()).collect();
+                let p99_spread = p99s[0].max(p99s[1]) / p99s[0].min(p99s[1]);
+                assert!(close(ps["roundtrip_p99_spread"].as_f64().unwrap(), p99_spread), "{label}: {ps}");
+                assert_eq!(ps["roundtrip_p99_margin_resolved"].as_bool(), Some(p99_spread <= 1.2), "{label}: {ps}");
+                assert!(
+                    c["blocks"]
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .all(|b| b["roundtrip_p99_ns"].as_u64().is_some_and(|p| p > 0)),
+                    "{label}: every stack block has its p99: {c}"
+                );
                 // Issue 11's p50 target, recomputed: p50 ≤ 1.2 × (transport p50 + compute p50).
                 let transport = cases.iter().find(|f| f["kind"] == "transport" && f["wait"] == c["wait"]).unwrap();
                 let p50 = |x: &Value, q: &str| x[q]["p50"].as_f64().unwrap();
                 let want = p50(c, "roundtrip_ns") <= 1.2 * (p50(transport, "roundtrip_ns") + p50(c, "compute_ns"));
                 let got = c["targets"]["roundtrip_p50_within_1_2x_transport_and_compute"].as_bool();
+                assert_eq!(got, Some(want), "{label}: {}", c["targets"]);
+                // And the p99 in that form, against the pair: p99 ≤ 1.2 × (pair p99 + compute p99).
+                let p99 = |x: &Value, q: &str| x[q]["p99"].as_f64().unwrap();
+                let want = p99(c, "roundtrip_ns") <= 1.2 * (p99(pair, "roundtrip_ns") + p99(c, "compute_ns"));
+                let got = c["targets"]["roundtrip_p99_within_1_2x_pair_and_compute"].as_bool();
                 assert_eq!(got, Some(want), "{label}: {}", c["targets"]);
             }
         }
@@ -231,12 +269,27 @@ fn quick_bench_writes_all_six_kinds_with_ordered_percentiles() {
 
     assert!(stdout.contains("p99.99") && stdout.contains("transport") && stdout.contains("hardware"), "{stdout}");
     assert!(stdout.contains("roundtrip / pair") && stdout.contains("misses / pair"), "{stdout}");
+    assert_eq!(stdout.matches("(not issue 11's) roundtrip p99 ≤ 1.2×(pair + compute): ").count(), 4, "{stdout}");
+    // Each stack's misses line says how far the pair's halves differ, and whether that is within
+    // the margin.
+    let misses_lines: Vec<&str> = stdout.lines().filter(|l| l.contains("misses / pair")).collect();
+    assert_eq!(misses_lines.len(), 4, "{stdout}");
+    for l in misses_lines {
+        let said = l.contains("(within the margin)") || l.contains("(wider than the margin: unresolved here)");
+        assert!(l.contains("; pair against itself: its halves differ by ") && said, "{l}");
+    }
     // Every comparison cell is a ratio (×) or an excess (µs), never a bare number.
     let rows: Vec<&str> = stdout.lines().filter(|l| l.contains(" / pair") && !l.contains("misses / pair")).collect();
     assert_eq!(rows.len(), 8, "{stdout}");
     for row in rows {
-        let cells: Vec<&str> = row.split_whitespace().filter(|w| w.ends_with('×') || w.ends_with("µs")).collect();
-        assert_eq!(cells.len(), 3, "p50, p99, p99.9 as ratio or excess: {row}");
+        // The three cells right after the row's name; the target column after them may quote
+        // ratios of its own.
+        let after_name = row.split_once(" / pair").map_or("", |(_, rest)| rest);
+        let cells: Vec<&str> = after_name.split_whitespace().take(3).collect();
+        assert!(
+            cells.len() == 3 && cells.iter().all(|w| w.ends_with('×') || w.ends_with("µs")),
+            "p50, p99, p99.9 as ratio or excess: {row}"
+        );
     }
     for f in ["roundtrip_spin.png", "lateness_hybrid.png", "misses.png"] {
         let bytes = std::fs::read(out.join("figures").join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
