@@ -170,34 +170,29 @@ fn a_hand_started_controller_joins() {
     assert_eq!(first_ten_columns(&base.join("sim")), first_ten_columns(&base.join("run")));
 }
 
-/// A second stack under a NAME in use is refused with exit 2.
+/// A second stack under a NAME in use is refused with exit 2, and the first runs on until its
+/// `stop`.
 #[test]
 fn a_name_in_use_is_refused() {
     let _g = common::shared();
     let base = tmp("inuse");
     let name = stack_name("inuse");
     let f = root().join("scenarios/standard/fig3_11.toml");
+    // The first stack's misses are not what this test is about: with the N-miss policy on, a
+    // stall of this VM beside the parallel tests ended it in a safety stop (exit 1) before its
+    // `stop` (CI of 7e63703, 2026-12-21), so the policy is off, and its 10 s leave room for a slow start before the `stop`. Its stderr goes to a file (not a
+    // pipe: the children inherit it, and nothing would read a pipe while the first runs).
+    let first_err = base.join("a.stderr");
+    std::fs::create_dir_all(&base).unwrap();
     let mut first = supervisor();
     first
-        .args([
-            "run",
-            "--mode",
-            "realtime",
-            "--wait",
-            "sleep",
-            "--no-figures",
-            "--quiet",
-            "--duration",
-            "3",
-            "--name",
-            &name,
-            "--scenario",
-        ])
+        .args(["run", "--mode", "realtime", "--wait", "sleep", "--no-figures", "--quiet", "--duration", "10"])
+        .args(["--set", "safety.max_consecutive_misses=0", "--name", &name, "--scenario"])
         .arg(&f)
         .arg("--out")
         .arg(base.join("a"))
         .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null());
+        .stderr(std::fs::File::create(&first_err).unwrap());
     let mut first = first.spawn().unwrap();
     std::thread::sleep(std::time::Duration::from_millis(400));
     let o = run_lockstep(&f, &base.join("b"), &name, &[]);
@@ -205,7 +200,10 @@ fn a_name_in_use_is_refused() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains(&format!("a stack named `{name}` is already running")), "{err}");
     check(&supervisor().args(["stop", "--name", &name]).output().unwrap(), "stop");
-    assert!(first.wait().unwrap().success());
+    let status = first.wait().unwrap();
+    let first_text = std::fs::read_to_string(&first_err).unwrap_or_default();
+    assert!(status.success(), "the first stack ended with {status}:\n{first_text}");
+    assert_eq!(summary(&base.join("a"))["ended_by"], "stop command", "{first_text}");
 }
 
 /// The quiet supervisor drains only every 20 ms: at 20 kHz, in lockstep (which runs as fast as
