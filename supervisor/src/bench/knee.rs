@@ -131,6 +131,13 @@ fn loadavg() -> Option<String> {
 /// Rounding slack of the percentage comparisons.
 pub(crate) const PCT_EPSILON: f64 = 1e-9;
 
+/// Whether `pct` percentage points of ticks are within [`MISS_MARGIN_PCT`], rounding slack
+/// allowed: the one test behind the knee's verdicts, issue 11's misses target and the pair
+/// against itself, so that a target and its resolvability cannot drift apart.
+pub fn within_miss_margin(pct: f64) -> bool {
+    pct <= MISS_MARGIN_PCT + PCT_EPSILON
+}
+
 /// The amount per kind at `rate_hz`.
 fn amount_at(rate_hz: u32, given: Option<f64>) -> Amount {
     Amount::Duration(given.unwrap_or_else(|| DEFAULT_RATE_SECONDS.max(DEFAULT_MIN_TICKS as f64 / f64::from(rate_hz))))
@@ -160,7 +167,7 @@ pub fn judge(rate_hz: u32, deadline_ns: u64, pair: &Case, stack: Option<&Case>) 
     }
     let pair_misses = pair.misses.unwrap_or(pair.ticks);
     let pair_miss_pct = pct(pair_misses, pair.ticks);
-    let pair_ok = pair.error.is_none() && pair_miss_pct <= MISS_MARGIN_PCT + PCT_EPSILON;
+    let pair_ok = pair.error.is_none() && within_miss_margin(pair_miss_pct);
     let stalls = |c: &Case| c.stalls.as_ref().map_or(0, |v| v.len() as u64) + c.stalls_dropped;
     let mut s = Step {
         rate_hz,
@@ -196,7 +203,7 @@ pub fn judge(rate_hz: u32, deadline_ns: u64, pair: &Case, stack: Option<&Case>) 
                 s.stack_stalls = Some(stalls(c));
                 s.stack_roundtrip_p99_ns = c.roundtrip_ns.map(|p| p.p99);
                 s.excess_pct = Some(excess);
-                s.stack_ok = Some(pair_ok && excess <= MISS_MARGIN_PCT + PCT_EPSILON);
+                s.stack_ok = Some(pair_ok && within_miss_margin(excess));
             }
         }
     }

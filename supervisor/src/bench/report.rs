@@ -6,6 +6,8 @@ use std::fmt::Write as _;
 use serde::{Deserialize, Serialize};
 use shared_types::rt::WaitKind;
 
+use super::knee::{within_miss_margin, MISS_MARGIN_PCT};
+
 /// What a case measures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -137,6 +139,15 @@ impl RatioSet {
 /// The pair's misses need at least this many for a ratio of the stack's to them.
 pub const MISS_RATIO_MIN: u64 = 10;
 
+/// Issue 11's round-trip margin: the stack's round trip within this factor of its floor (the
+/// p99 of the pair's; the p50 of transport + compute). The pair against itself resolves it when
+/// its halves' p99s are within it too; the companion target uses it alike.
+pub const ROUNDTRIP_MARGIN: f64 = 1.2;
+
+/// Issue 11's goal for the transport floor against the anchor (iceoryx2's own benchmark loop),
+/// p50.
+pub const ANCHOR_MARGIN: f64 = 1.2;
+
 /// The stack's deadline misses against the paced pair's at the same rate and wait.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct MissesVersus {
@@ -222,9 +233,9 @@ impl PairSelf {
         Some(Self {
             misses_pct,
             misses_spread_pct,
-            misses_margin_resolved: misses_spread_pct <= super::knee::MISS_MARGIN_PCT + super::knee::PCT_EPSILON,
+            misses_margin_resolved: within_miss_margin(misses_spread_pct),
             roundtrip_p99_spread,
-            roundtrip_p99_margin_resolved: roundtrip_p99_spread.map(|x| x <= 1.2),
+            roundtrip_p99_margin_resolved: roundtrip_p99_spread.map(|x| x <= ROUNDTRIP_MARGIN),
         })
     }
 
@@ -240,7 +251,8 @@ impl PairSelf {
     fn p99_note(&self) -> String {
         match (self.roundtrip_p99_spread, self.roundtrip_p99_margin_resolved) {
             (Some(x), Some(ok)) => {
-                let verdict = if ok { "within 1.2×" } else { "over 1.2×: unresolved here" };
+                let m = ROUNDTRIP_MARGIN;
+                let verdict = if ok { format!("within {m}×") } else { format!("over {m}×: unresolved here") };
                 format!(" (pair against itself: its halves' p99s {x:.2}× apart, {verdict})")
             }
             _ => String::new(),
@@ -557,7 +569,8 @@ pub fn add_ratios(cases: &mut [Case], min_floor_ns: u64) {
         };
         let rt_target = match (c.roundtrip_ns, transport, c.compute_ns) {
             (Some(s), Some(f), Some(k)) => Some(
-                s.p50 as f64 <= 1.2 * f.p50 as f64 + k.p50 as f64 && s.p99 as f64 <= 1.2 * f.p99 as f64 + k.p99 as f64,
+                s.p50 as f64 <= ROUNDTRIP_MARGIN * f.p50 as f64 + k.p50 as f64
+                    && s.p99 as f64 <= ROUNDTRIP_MARGIN * f.p99 as f64 + k.p99 as f64,
             ),
             _ => None,
         };
@@ -577,17 +590,19 @@ pub fn add_ratios(cases: &mut [Case], min_floor_ns: u64) {
             roundtrip_within_1_2x_transport_plus_compute: rt_target,
             lateness_within_1_1x_timer: late_target,
             misses_at_most_timer: miss_target,
-            misses_within_pair_plus_0_01pct: misses_vs_pair.filter(|_| up_to_10k).map(|m| m.excess_pct <= 0.01),
+            misses_within_pair_plus_0_01pct: misses_vs_pair
+                .filter(|_| up_to_10k)
+                .map(|m| within_miss_margin(m.excess_pct)),
             roundtrip_p99_within_1_2x_pair: match (c.roundtrip_ns, pair_rt) {
-                (Some(s), Some(f)) => Some(s.p99 as f64 <= 1.2 * f.p99 as f64),
+                (Some(s), Some(f)) => Some(s.p99 as f64 <= ROUNDTRIP_MARGIN * f.p99 as f64),
                 _ => None,
             },
             roundtrip_p50_within_1_2x_transport_and_compute: match (c.roundtrip_ns, transport, c.compute_ns) {
-                (Some(s), Some(f), Some(k)) => Some(s.p50 as f64 <= 1.2 * (f.p50 as f64 + k.p50 as f64)),
+                (Some(s), Some(f), Some(k)) => Some(s.p50 as f64 <= ROUNDTRIP_MARGIN * (f.p50 as f64 + k.p50 as f64)),
                 _ => None,
             },
             roundtrip_p99_within_1_2x_pair_and_compute: match (c.roundtrip_ns, pair_rt, c.compute_ns) {
-                (Some(s), Some(f), Some(k)) => Some(s.p99 as f64 <= 1.2 * (f.p99 as f64 + k.p99 as f64)),
+                (Some(s), Some(f), Some(k)) => Some(s.p99 as f64 <= ROUNDTRIP_MARGIN * (f.p99 as f64 + k.p99 as f64)),
                 _ => None,
             },
         };
@@ -694,11 +709,11 @@ pub fn table(report: &BenchReport) -> String {
         let _ = writeln!(out);
         let _ = writeln!(
             out,
-            "transport floor against the anchor (iceoryx2's own benchmark loop, batch means), p50; goal ≤ 1.2×"
+            "transport floor against the anchor (iceoryx2's own benchmark loop, batch means), p50; goal ≤ {ANCHOR_MARGIN}×"
         );
         for c in against_anchor {
             let x = c.p50_vs_anchor.unwrap_or(f64::NAN);
-            let _ = writeln!(out, "  {:<24} {x:>6.2}×   {}", c.label(), if x <= 1.2 { "yes" } else { "NO" });
+            let _ = writeln!(out, "  {:<24} {x:>6.2}×   {}", c.label(), if x <= ANCHOR_MARGIN { "yes" } else { "NO" });
         }
     }
     let watched: Vec<&Case> = report.cases.iter().filter(|c| c.supervisor_cpu_per_s.is_some()).collect();
@@ -774,7 +789,7 @@ pub fn table(report: &BenchReport) -> String {
                     "roundtrip / pair",
                     r.roundtrip_vs_pair,
                     format!(
-                        "roundtrip p99 ≤ 1.2×pair: {}{}",
+                        "roundtrip p99 ≤ {ROUNDTRIP_MARGIN}×pair: {}{}",
                         yes_no(t.roundtrip_p99_within_1_2x_pair),
                         r.pair_self.map_or_else(String::new, |p| p.p99_note())
                     ),
@@ -783,7 +798,7 @@ pub fn table(report: &BenchReport) -> String {
                     "lateness / pair",
                     r.lateness_vs_pair,
                     format!(
-                        "(not issue 11's) roundtrip p99 ≤ 1.2×(pair + compute): {}",
+                        "(not issue 11's) roundtrip p99 ≤ {ROUNDTRIP_MARGIN}×(pair + compute): {}",
                         yes_no(t.roundtrip_p99_within_1_2x_pair_and_compute)
                     ),
                 ),
@@ -791,9 +806,10 @@ pub fn table(report: &BenchReport) -> String {
                     "roundtrip / transport",
                     r.roundtrip_vs_transport,
                     format!(
-                        "roundtrip ≤ 1.2×transport + compute: {}; p50 ≤ 1.2×(transport + compute): {}",
+                        "roundtrip ≤ {m}×transport + compute: {}; p50 ≤ {m}×(transport + compute): {}",
                         yes_no(t.roundtrip_within_1_2x_transport_plus_compute),
-                        yes_no(t.roundtrip_p50_within_1_2x_transport_and_compute)
+                        yes_no(t.roundtrip_p50_within_1_2x_transport_and_compute),
+                        m = ROUNDTRIP_MARGIN
                     ),
                 ),
                 (
@@ -824,7 +840,7 @@ pub fn table(report: &BenchReport) -> String {
             if let Some(mv) = r.misses_vs_pair {
                 let _ = writeln!(
                     out,
-                    "{:>6} {:<7} {:<22} stack {} ({:.3} %) vs pair {} ({:.3} %): {:+.3} % of ticks{}   misses ≤ pair + 0.01 %: {}{}",
+                    "{:>6} {:<7} {:<22} stack {} ({:.3} %) vs pair {} ({:.3} %): {:+.3} % of ticks{}   misses ≤ pair + {MISS_MARGIN_PCT} %: {}{}",
                     "",
                     "",
                     "misses / pair",
@@ -908,6 +924,30 @@ mod tests {
         assert_eq!(t.roundtrip_p99_within_1_2x_pair_and_compute, Some(true));
         assert_eq!(ratio_floor_min_ns(20), 1000);
         assert_eq!(ratio_floor_min_ns(80), 1600);
+    }
+
+    /// One tick more than the pair in 10 000 is exactly the 0.01 % margin: within it, though
+    /// 0.07 − 0.06 is 0.010000000000000009 in f64 (the target said NO there before it shared
+    /// `within_miss_margin` with the knee and the pair against itself); two ticks are not.
+    #[test]
+    fn the_misses_target_holds_at_exactly_the_margin() {
+        let target = |stack_misses: u64| {
+            let mut stack = Case::new(CaseKind::Stack, Some(1000), WaitKind::Spin);
+            stack.ticks = 10_000;
+            stack.set_misses(stack_misses);
+            let mut pair = Case::new(CaseKind::Pair, Some(1000), WaitKind::Spin);
+            pair.ticks = 10_000;
+            pair.set_misses(6);
+            let mut cases = vec![pair, stack];
+            add_ratios(&mut cases, 1000);
+            let excess = cases[1].ratios.unwrap().misses_vs_pair.unwrap().excess_pct;
+            (excess, cases[1].targets.unwrap().misses_within_pair_plus_0_01pct)
+        };
+        let (excess, within) = target(7);
+        assert!(excess > MISS_MARGIN_PCT, "the f64 excess is over the margin's literal: {excess}");
+        assert_eq!(within, Some(true), "{excess}");
+        assert_eq!(target(8).1, Some(false));
+        assert_eq!(target(6).1, Some(true));
     }
 
     fn half(blocks: u32, ticks: u64, misses: u64, p99: Option<u64>) -> Half {
