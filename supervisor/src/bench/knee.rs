@@ -22,7 +22,7 @@ use shared_types::rt::{now_ns, WaitKind};
 use shared_types::Exit;
 
 use super::machine::{self, HostFacts};
-use super::report::Case;
+use super::report::{Case, Half, PairSelf};
 use super::{deadline_ns, interleaved, stack, Amount, Plan, Point, StackSide};
 
 /// The stack may miss at most this many percentage points of ticks more than the pair.
@@ -75,6 +75,15 @@ pub struct Step {
     pub excess_pct: Option<f64>,
     /// Whether the stack sustains the rate (`pair_ok` and `excess_pct ≤ 0.01`).
     pub stack_ok: Option<bool>,
+    /// The pair's halves at this rate (its even-numbered blocks, then its odd-numbered ones, as
+    /// in bench.json's `halves`); null with one block.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pair_halves: Option<[Half; 2]>,
+    /// The pair against itself at this rate (as bench.json's `ratios.pair_self`): where its
+    /// halves differ by more than the margin, this rate's verdicts are finer than the
+    /// machine's noise. Null with one block.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pair_self: Option<PairSelf>,
     /// Why a side could not be measured.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
@@ -185,6 +194,8 @@ pub fn judge(rate_hz: u32, deadline_ns: u64, pair: &Case, stack: Option<&Case>) 
         stack_roundtrip_p99_ns: None,
         excess_pct: None,
         stack_ok: None,
+        pair_halves: pair.halves,
+        pair_self: PairSelf::of(pair),
         error: None,
     };
     if let Some(c) = stack {
@@ -283,6 +294,17 @@ fn hz(r: Option<u32>) -> String {
     r.map_or_else(|| "none".to_string(), |r| format!("{r} Hz"))
 }
 
+/// `; the pair against itself resolved the 0.01 % margin at 1 of 3 rates`, for a knee's line
+/// (empty where no step has halves: one block).
+fn resolved_note(steps: &[Step]) -> String {
+    let judged: Vec<bool> = steps.iter().filter_map(|s| s.pair_self.map(|p| p.misses_margin_resolved)).collect();
+    if judged.is_empty() {
+        return String::new();
+    }
+    let resolved = judged.iter().filter(|&&r| r).count();
+    format!("; the pair against itself resolved the {MISS_MARGIN_PCT} % margin at {resolved} of {} rates", judged.len())
+}
+
 /// The table printed to stdout.
 pub fn table(r: &MaxRateReport) -> String {
     use std::fmt::Write as _;
@@ -313,7 +335,7 @@ pub fn table(r: &MaxRateReport) -> String {
             };
             let _ = writeln!(
                 out,
-                "{:<7} {:>7} {:>20} {:>20} {:>9} {:>6} {:>6} {:>8} {:>8}{}",
+                "{:<7} {:>7} {:>20} {:>20} {:>9} {:>6} {:>6} {:>8} {:>8}{}{}",
                 w.wait.as_str(),
                 s.rate_hz,
                 format!("{}/{} ({:.3} %)", s.pair_misses, s.pair_ticks, s.pair_miss_pct),
@@ -323,17 +345,19 @@ pub fn table(r: &MaxRateReport) -> String {
                 verdict(s.stack_ok),
                 s.pair_stalls,
                 s.stack_stalls.map_or_else(|| "-".into(), |n| n.to_string()),
+                s.pair_self.map_or_else(String::new, |p| format!("   {}", p.misses_note())),
                 s.error.as_ref().map_or_else(String::new, |e| format!("  error: {}", e.lines().next().unwrap_or("")))
             );
         }
         let _ = writeln!(
             out,
-            "{}: the stack sustains up to {} (fails at {}), the pair up to {} (fails at {})",
+            "{}: the stack sustains up to {} (fails at {}), the pair up to {} (fails at {}){}",
             w.wait,
             hz(w.stack_max_rate_hz),
             hz(w.stack_first_failed_hz),
             hz(w.pair_max_rate_hz),
-            hz(w.pair_first_failed_hz)
+            hz(w.pair_first_failed_hz),
+            resolved_note(&w.steps)
         );
     }
     out
@@ -452,6 +476,36 @@ mod tests {
         // Never below the floor.
         assert_eq!(below_the_ladder(&[s(125, false, Some(false))]), None);
         assert_eq!(below_the_ladder(&[]), None);
+    }
+
+    #[test]
+    fn a_step_carries_the_pair_against_itself_and_the_knee_counts_the_rates_it_resolves() {
+        use super::super::report::CaseKind;
+        let half = |misses: u64| Half { blocks: 1, ticks: 10_000, misses, roundtrip_p99_ns: None };
+        let step = |rate_hz: u32, odd_misses: u64| {
+            let mut pair = Case::new(CaseKind::Pair, Some(rate_hz), WaitKind::Spin);
+            pair.ticks = 20_000;
+            pair.set_misses(1 + odd_misses);
+            pair.halves = Some([half(1), half(odd_misses)]);
+            judge(rate_hz, 1, &pair, None)
+        };
+        // 0.01 % and 0.02 %: one tick apart in 10 000, within the margin.
+        let within = step(1000, 2);
+        assert_eq!(within.pair_halves, Some([half(1), half(2)]));
+        let p = within.pair_self.unwrap();
+        assert_eq!(p.misses_pct, [0.01, 0.02]);
+        assert!(p.misses_margin_resolved, "{p:?}");
+        // 0.01 % and 0.04 %: wider.
+        let wider = step(2000, 4);
+        assert!(!wider.pair_self.unwrap().misses_margin_resolved);
+        // One block: no halves, no verdict on the noise, and nothing to count.
+        let one_block = s(4000, true, None);
+        assert_eq!((one_block.pair_halves, one_block.pair_self), (None, None));
+        assert_eq!(
+            resolved_note(&[within, wider, one_block.clone()]),
+            "; the pair against itself resolved the 0.01 % margin at 1 of 2 rates"
+        );
+        assert_eq!(resolved_note(&[one_block]), "");
     }
 
     #[test]

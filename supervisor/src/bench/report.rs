@@ -240,7 +240,7 @@ impl PairSelf {
     }
 
     /// `pair against itself: its halves differ by 0.180 % (…)`, for the misses line.
-    fn misses_note(&self) -> String {
+    pub(crate) fn misses_note(&self) -> String {
         let verdict =
             if self.misses_margin_resolved { "within the margin" } else { "wider than the margin: unresolved here" };
         format!("pair against itself: its halves differ by {:.3} % ({verdict})", self.misses_spread_pct)

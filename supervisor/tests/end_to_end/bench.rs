@@ -360,7 +360,7 @@ fn find_max_rate_reports_knees_consistent_with_its_steps() {
     let out = tmp("knee");
     let o = supervisor()
         .current_dir(root())
-        .args(["bench", "--find-max-rate", "--rates", "1000,2000", "--rate-duration", "0.2", "--blocks", "1"])
+        .args(["bench", "--find-max-rate", "--rates", "1000,2000", "--rate-duration", "0.2", "--blocks", "2"])
         .args(["--wait", "spin", "--out"])
         .arg(&out)
         .output()
@@ -383,6 +383,7 @@ fn find_max_rate_reports_knees_consistent_with_its_steps() {
     assert!(rates.windows(2).all(|r| r[0] < r[1]), "{rates:?}");
     assert!(rates.iter().all(|&r| (1000..=2000).contains(&r)), "{rates:?}");
     let (mut stack_fail, mut pair_fail) = (None::<u64>, None::<u64>);
+    let mut resolved_rates = 0u64;
     let stack_rates = |ok: bool| steps.iter().filter(move |s| s["stack_ok"].as_bool() == Some(ok));
     let stack_sustained = stack_rates(true).map(|s| s["rate_hz"].as_u64().unwrap()).max();
     let stack_failed_somewhere = stack_rates(false).next().is_some();
@@ -395,6 +396,30 @@ fn find_max_rate_reports_knees_consistent_with_its_steps() {
         assert!(close(s["pair_miss_pct"].as_f64().unwrap(), pp), "{s}");
         let pair_ok = pp <= margin + 1e-9;
         assert_eq!(s["pair_ok"].as_bool(), Some(pair_ok), "{s}");
+        // The pair against itself at this rate, recomputed from its halves (one block each).
+        let halves = s["pair_halves"].as_array().unwrap_or_else(|| panic!("no pair_halves: {s}"));
+        let field = |h: &Value, k: &str| h[k].as_u64().unwrap_or_else(|| panic!("{k} of {h}"));
+        assert_eq!(halves.len(), 2, "{s}");
+        assert!(halves.iter().all(|h| field(h, "blocks") == 1), "{s}");
+        assert_eq!(halves.iter().map(|h| field(h, "ticks")).sum::<u64>(), pt, "{s}");
+        assert_eq!(halves.iter().map(|h| field(h, "misses")).sum::<u64>(), pm, "{s}");
+        let half_pct: Vec<f64> =
+            halves.iter().map(|h| 100.0 * field(h, "misses") as f64 / field(h, "ticks") as f64).collect();
+        let ps = &s["pair_self"];
+        for (i, x) in half_pct.iter().enumerate() {
+            assert!(close(ps["misses_pct"][i].as_f64().unwrap(), *x), "{s}");
+        }
+        let spread = (half_pct[0] - half_pct[1]).abs();
+        assert!(close(ps["misses_spread_pct"].as_f64().unwrap(), spread), "{s}");
+        let resolved = spread <= margin + 1e-9;
+        assert_eq!(ps["misses_margin_resolved"].as_bool(), Some(resolved), "{s}");
+        resolved_rates += u64::from(resolved);
+        let row = stdout
+            .lines()
+            .find(|l| l.split_whitespace().take(2).eq(["spin", rate.to_string().as_str()]))
+            .unwrap_or_else(|| panic!("no table row for {rate} Hz: {stdout}"));
+        let verdict = if resolved { "within the margin" } else { "wider than the margin: unresolved here" };
+        assert!(row.contains(&format!("pair against itself: its halves differ by {spread:.3} % ({verdict})")), "{row}");
         if !pair_ok && pair_fail.is_none() {
             pair_fail = Some(rate);
         }
@@ -433,6 +458,9 @@ fn find_max_rate_reports_knees_consistent_with_its_steps() {
         assert!(pair_max.is_some_and(|p| s <= p), "the stack never sustains more than the pair: {w}");
     }
     assert!(stdout.contains("the stack sustains up to") && stdout.contains("the pair up to"), "{stdout}");
+    let counted =
+        format!("the pair against itself resolved the 0.01 % margin at {resolved_rates} of {} rates", steps.len());
+    assert!(stdout.contains(&counted), "{counted}: {stdout}");
     let png = std::fs::read(out.join("figures").join("max_rate.png")).unwrap();
     assert!(png.starts_with(b"\x89PNG"));
     let _ = std::fs::remove_dir_all(&out);
