@@ -146,7 +146,8 @@ pub fn start_alone(bin: &str, name: &str) -> Output {
 /// stolen is spoiled whatever `attempt` says.
 pub fn tries<T>(tries: u32, mut attempt: impl FnMut(u32) -> (T, Option<String>)) -> T {
     use supervisor::bench::machine::CpuTimes;
-    for n in 1.. {
+    let mut n = 1;
+    loop {
         let before = CpuTimes::now();
         let (t, reason) = attempt(n);
         let steal = before.zip(CpuTimes::now()).and_then(|(a, b)| a.steal_pct_until(&b));
@@ -155,7 +156,10 @@ pub fn tries<T>(tries: u32, mut attempt: impl FnMut(u32) -> (T, Option<String>))
             _ => reason,
         };
         match reason {
-            Some(why) if n < tries => eprintln!("try {n} of {tries}: the machine spoiled it ({why}); run again"),
+            Some(why) if n < tries => {
+                eprintln!("try {n} of {tries}: the machine spoiled it ({why}); run again");
+                n += 1;
+            }
             Some(why) => {
                 eprintln!("try {n} of {tries}, the last: judged although the machine spoiled it ({why})");
                 return t;
@@ -163,7 +167,6 @@ pub fn tries<T>(tries: u32, mut attempt: impl FnMut(u32) -> (T, Option<String>))
             None => return t,
         }
     }
-    unreachable!()
 }
 
 /// Steal time over a try above which the try is run again, % (see [`tries`]). Measured on
