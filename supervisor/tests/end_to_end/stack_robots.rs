@@ -77,10 +77,11 @@ fn ur5_and_panda_realtime_1khz_complete() {
     let _g = serial();
     // A failed try that the VM stalled into the safety policy's 100 consecutive misses (seen
     // in a fresh-clone .ci/run of 7e63703: a safety stop at tick 810, 595 misses, worst tick
-    // lateness 12.6 ms; 11 and 22 misses in a quiet run), or in which the plant was held off
-    // its core for more than MACHINE_STALL_TICKS ticks at once, is the machine's, not the
-    // stack's: it is run again, three tries in all, and the last is judged (`common::tries`).
-    // Any other failure, and every check below, is judged on the first try that was not spoiled.
+    // lateness 12.6 ms; 11 and 22 misses in a quiet run) or into the plant's heartbeat
+    // timeout on the supervisor, or in which the plant was held off its core for more than
+    // MACHINE_STALL_TICKS ticks at once, is the machine's, not the stack's: it is run again,
+    // three tries in all, and the last is judged (`common::tries`). Any other failure, and
+    // every check below, is judged on the first try that was not spoiled (or the last).
     const MACHINE_STALL_TICKS: u64 = 5;
     for (stem, dof) in [("ur5_ch3_bl", 6), ("panda_ch4_bl", 7)] {
         let out = tmp(&format!("robots-rt-{stem}"));
@@ -105,11 +106,16 @@ fn ur5_and_panda_realtime_1khz_complete() {
                 .as_array()
                 .map(|v| v.iter().filter(|e| e["ticks_skipped"].as_u64().unwrap_or(0) > MACHINE_STALL_TICKS).collect())
                 .unwrap_or_default();
-            let missed_out = s["safety_stop"].as_str().is_some_and(|r| r.contains("consecutive deadline misses"));
+            // The safety stops that a starved machine causes: the N-miss policy, and the plant's
+            // heartbeat timeout on a supervisor that got no CPU (seen in a local run beside a
+            // build: "the plant lost the supervisor at tick 1636").
+            let starved = s["safety_stop"].as_str().is_some_and(|r| {
+                r.contains("consecutive deadline misses") || r.contains("the plant lost the supervisor")
+            });
             let spoiled = if c.status.success() {
                 None
-            } else if missed_out {
-                Some(format!("a safety stop on misses: {}", s["safety_stop"]))
+            } else if starved {
+                Some(format!("a safety stop of a starved machine: {}", s["safety_stop"]))
             } else if !long.is_empty() {
                 Some(format!("the plant stalled: {long:?}"))
             } else {
