@@ -64,14 +64,20 @@ enum PingPongError {
     Link(#[from] LinkError),
     #[error(transparent)]
     Stack(#[from] shared_types::stack::StackError),
-    #[error("iceoryx2: {0}")]
-    Port(String),
+    /// An iceoryx2 port of the ping-pong could not be made.
+    #[error("iceoryx2: {what}: {detail}")]
+    Port {
+        /// What was being made.
+        what: &'static str,
+        /// The iceoryx2 error.
+        detail: String,
+    },
     #[error("the peer's `{0}` did not appear within {1} s")]
     NoPeer(String, f64),
 }
 
 fn iox<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> PingPongError {
-    move |e| PingPongError::Port(format!("{what}: {e:?}"))
+    move |e| PingPongError::Port { what, detail: format!("{e:?}") }
 }
 
 fn main() -> ExitCode {

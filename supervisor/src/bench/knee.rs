@@ -302,7 +302,11 @@ fn resolved_note(steps: &[Step]) -> String {
         return String::new();
     }
     let resolved = judged.iter().filter(|&&r| r).count();
-    format!("; the pair against itself resolved the {MISS_MARGIN_PCT} % margin at {resolved} of {} rates", judged.len())
+    let rates = if judged.len() == 1 { "rate" } else { "rates" };
+    format!(
+        "; the pair against itself resolved the {MISS_MARGIN_PCT} % margin at {resolved} of {} {rates}",
+        judged.len()
+    )
 }
 
 /// The table printed to stdout.
@@ -504,6 +508,10 @@ mod tests {
         assert_eq!(
             resolved_note(&[within, wider, one_block.clone()]),
             "; the pair against itself resolved the 0.01 % margin at 1 of 2 rates"
+        );
+        assert_eq!(
+            resolved_note(&[step(1000, 1), one_block.clone()]),
+            "; the pair against itself resolved the 0.01 % margin at 1 of 1 rate"
         );
         assert_eq!(resolved_note(&[one_block]), "");
     }

@@ -458,8 +458,9 @@ fn find_max_rate_reports_knees_consistent_with_its_steps() {
         assert!(pair_max.is_some_and(|p| s <= p), "the stack never sustains more than the pair: {w}");
     }
     assert!(stdout.contains("the stack sustains up to") && stdout.contains("the pair up to"), "{stdout}");
+    let rates = if steps.len() == 1 { "rate" } else { "rates" };
     let counted =
-        format!("the pair against itself resolved the 0.01 % margin at {resolved_rates} of {} rates", steps.len());
+        format!("the pair against itself resolved the 0.01 % margin at {resolved_rates} of {} {rates}", steps.len());
     assert!(stdout.contains(&counted), "{counted}: {stdout}");
     let png = std::fs::read(out.join("figures").join("max_rate.png")).unwrap();
     assert!(png.starts_with(b"\x89PNG"));
