@@ -219,12 +219,20 @@ pub struct Half {
     pub roundtrip_p99_ns: Option<u64>,
 }
 
+/// `misses` of `ticks`, % (0 without ticks).
+fn miss_pct(misses: u64, ticks: u64) -> f64 {
+    if ticks == 0 {
+        0.0
+    } else {
+        100.0 * misses as f64 / ticks as f64
+    }
+}
+
 impl PairSelf {
     /// The pair against itself, from `pair`'s halves (none with fewer than two blocks).
     pub fn of(pair: &Case) -> Option<Self> {
         let [even, odd] = pair.halves?;
-        let pct = |h: &Half| if h.ticks == 0 { 0.0 } else { 100.0 * h.misses as f64 / h.ticks as f64 };
-        let misses_pct = [pct(&even), pct(&odd)];
+        let misses_pct = [miss_pct(even.misses, even.ticks), miss_pct(odd.misses, odd.ticks)];
         let misses_spread_pct = (misses_pct[0] - misses_pct[1]).abs();
         let roundtrip_p99_spread = match (even.roundtrip_p99_ns, odd.roundtrip_p99_ns) {
             (Some(a), Some(b)) if a > 0 && b > 0 => Some(a.max(b) as f64 / a.min(b) as f64),
@@ -545,8 +553,7 @@ pub fn add_ratios(cases: &mut [Case], min_floor_ns: u64) {
         let ratio = |s: Option<Percentiles>, f: Option<Percentiles>| Some(RatioSet::of(&s?, &f?, min_floor_ns));
         let misses_vs_pair = match (c.misses, pair.and_then(|p| p.misses)) {
             (Some(s), Some(f)) => {
-                let pct = |m: u64, n: u64| if n == 0 { 0.0 } else { 100.0 * m as f64 / n as f64 };
-                let (stack_pct, pair_pct) = (pct(s, c.ticks), pct(f, pair.map_or(0, |p| p.ticks)));
+                let (stack_pct, pair_pct) = (miss_pct(s, c.ticks), miss_pct(f, pair.map_or(0, |p| p.ticks)));
                 Some(MissesVersus {
                     stack: s,
                     pair: f,

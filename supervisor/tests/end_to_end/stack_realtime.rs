@@ -430,16 +430,12 @@ fn realtime_link_of_three_ticks(path: &str) {
     // try's verdict is the test's (`common::tries`). Measured on the quiet VM (steal 0.35 %),
     // before the retry on a verdict: 1 of 29 tries failed it (max|e| after 2 s 5.1× simulate's
     // on joint 1), the first run after a build.
-    const MACHINE_STALL_TICKS: u64 = 5;
     let verdict = tries(3, |_| {
         let child = start_realtime("scenarios/sweeps/standard_bl_1khz.toml", &base.join("run"), &name, &extra);
         let o = child.wait_with_output().unwrap();
         check(&o, "real time with a link");
         let s = summary(&base.join("run"));
-        let long: Vec<&serde_json::Value> = s["stalls"]
-            .as_array()
-            .map(|v| v.iter().filter(|e| e["ticks_skipped"].as_u64().unwrap_or(0) > MACHINE_STALL_TICKS).collect())
-            .unwrap_or_default();
+        let long = machine_stalls(&s);
         let verdict = check_link_of_three_ticks(path, &base);
         let spoiled = match (&verdict, long.is_empty()) {
             (_, false) => Some(format!("the plant stalled: {long:?}")),

@@ -82,7 +82,6 @@ fn ur5_and_panda_realtime_1khz_complete() {
     // MACHINE_STALL_TICKS ticks at once, is the machine's, not the stack's: it is run again,
     // three tries in all, and the last is judged (`common::tries`). Any other failure, and
     // every check below, is judged on the first try that was not spoiled (or the last).
-    const MACHINE_STALL_TICKS: u64 = 5;
     for (stem, dof) in [("ur5_ch3_bl", 6), ("panda_ch4_bl", 7)] {
         let out = tmp(&format!("robots-rt-{stem}"));
         let (c, s) = tries(3, |n| {
@@ -102,10 +101,7 @@ fn ur5_and_panda_realtime_1khz_complete() {
                 s["latency_ns"],
                 s["compute_ns"]
             );
-            let long: Vec<&serde_json::Value> = s["stalls"]
-                .as_array()
-                .map(|v| v.iter().filter(|e| e["ticks_skipped"].as_u64().unwrap_or(0) > MACHINE_STALL_TICKS).collect())
-                .unwrap_or_default();
+            let long = machine_stalls(&s);
             // The safety stops that a starved machine causes: the N-miss policy, and the plant's
             // heartbeat timeout on a supervisor that got no CPU (seen in a local run beside a
             // build: "the plant lost the supervisor at tick 1636").

@@ -169,6 +169,18 @@ pub fn tries<T>(tries: u32, mut attempt: impl FnMut(u32) -> (T, Option<String>))
     }
 }
 
+/// A plant stall longer than this many ticks at once is the machine holding the plant off its
+/// core, and spoils a real-time try (see [`tries`]; seen here: 22 ms at t = 2.01 s).
+pub const MACHINE_STALL_TICKS: u64 = 5;
+
+/// The stall events of a run's summary.json longer than [`MACHINE_STALL_TICKS`].
+pub fn machine_stalls(summary: &serde_json::Value) -> Vec<serde_json::Value> {
+    summary["stalls"]
+        .as_array()
+        .map(|v| v.iter().filter(|e| e["ticks_skipped"].as_u64().unwrap_or(0) > MACHINE_STALL_TICKS).cloned().collect())
+        .unwrap_or_default()
+}
+
 /// Steal time over a try above which the try is run again, % (see [`tries`]). Measured on
 /// the 2-vCPU VM: 0–6 % on a quiet host; the real-time tests failed on timing at 20–24 %.
 pub const SPOILING_STEAL_PCT: f64 = 10.0;
