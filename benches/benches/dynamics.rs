@@ -11,7 +11,7 @@ use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::SVector;
-use shared_types::dynamics::{Chain, ChainOptions, RigidArm};
+use tsm_model::dynamics::{Chain, ChainOptions, RigidArm};
 
 const STATES: usize = 1024;
 

@@ -11,9 +11,9 @@ use controller_proc::{Answer, Controller, ControllerNode};
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::SVector;
 use plant_proc::{JointState, Plant, PlantModel, PlantNode};
-use shared_types::reference::ReferenceGenerator;
-use shared_types::scenario::Scenario;
-use shared_types::LawId;
+use tsm_core::LawId;
+use tsm_model::reference::ReferenceGenerator;
+use tsm_model::scenario::Scenario;
 
 fn scenario(name: &str, overrides: &[&str]) -> Scenario {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/robots").join(format!("{name}.toml"));
@@ -38,7 +38,7 @@ fn robot_with<const N: usize>(c: &mut Criterion, name: &str, file: &str, overrid
         ctl.switch_to(law);
         // Only the active law: the reset policy steps one law per tick.
         let mut one = s.clone();
-        one.controller.switch_policy = shared_types::scenario::SwitchPolicy::Reset;
+        one.controller.switch_policy = tsm_model::scenario::SwitchPolicy::Reset;
         let mut single = Controller::<N>::from_scenario(&one);
         single.switch_to(law);
         let mut k = 500;

@@ -9,8 +9,8 @@ use controller_proc::Controller;
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::Vector2;
 use plant_proc::{Plant, PlantModel};
-use shared_types::reference::ReferencePoint;
-use shared_types::scenario::Scenario;
+use tsm_model::reference::ReferencePoint;
+use tsm_model::scenario::Scenario;
 
 fn scenario(rel: &str) -> Scenario {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios").join(format!("{rel}.toml"));
@@ -40,7 +40,7 @@ fn law_steps(c: &mut Criterion) {
     ] {
         let mut s = scenario(rel);
         // Only the active law steps (no shadow law), to time one law.
-        s.controller.switch_policy = shared_types::scenario::SwitchPolicy::Reset;
+        s.controller.switch_policy = tsm_model::scenario::SwitchPolicy::Reset;
         let mut controller = Controller::<2>::from_scenario(&s);
         let (q, qd, r) = state();
         g.bench_function(label, |b| {

@@ -9,10 +9,10 @@ use std::hint::black_box;
 use std::io::Write;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use shared_types::ipc::TickRecord;
-use shared_types::LawId;
 use supervisor::output::trace::write_row;
 use supervisor::simulate::TraceRow;
+use tsm_core::LawId;
+use tsm_wire::ipc::TickRecord;
 
 /// A row with typical values: a few digits short of 17 in most fields.
 fn row() -> TraceRow<2> {

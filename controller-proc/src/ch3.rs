@@ -1,8 +1,8 @@
 //! The Chapter 3 law: model-free adaptive terminal sliding mode (Theorem 3.1, §3.3).
 
 use nalgebra::{SMatrix, SVector};
-use shared_types::numerics::octave_norm_vec;
-use shared_types::scenario::{FirstTick, LawVariant};
+use tsm_model::numerics::octave_norm_vec;
+use tsm_model::scenario::{FirstTick, LawVariant};
 
 use crate::law::{Branch, LawInput, LawOutput};
 use crate::sliding::SlidingSurface;

@@ -2,9 +2,9 @@
 //! (Theorem 4.1, §4.3).
 
 use nalgebra::{SMatrix, SVector};
-use shared_types::arm::ArmDynamics;
-use shared_types::numerics::{induced_norm2, octave_norm_mat, octave_norm_vec, SpdSolver};
-use shared_types::scenario::{FirstTick, LawVariant, NormKind};
+use tsm_model::arm::ArmDynamics;
+use tsm_model::numerics::{induced_norm2, octave_norm_mat, octave_norm_vec, SpdSolver};
+use tsm_model::scenario::{FirstTick, LawVariant, NormKind};
 
 use crate::law::{Branch, LawInput, LawOutput};
 use crate::sliding::SlidingSurface;

@@ -1,10 +1,10 @@
 //! The controller: both laws built from one scenario, the active one chosen per tick.
 
 use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
-use shared_types::arm::{ArmDynamics, Planar2LinkArm, ThesisAppendixArm};
-use shared_types::reference::ReferencePoint;
-use shared_types::scenario::{PlantModelKind, Scenario, SwitchPolicy};
-use shared_types::LawId;
+use tsm_core::LawId;
+use tsm_model::arm::{ArmDynamics, Planar2LinkArm, ThesisAppendixArm};
+use tsm_model::reference::ReferencePoint;
+use tsm_model::scenario::{PlantModelKind, Scenario, SwitchPolicy};
 
 use crate::ch3::{Ch3Law, Ch3Params};
 use crate::ch4::{Ch4Law, Ch4Params};
@@ -20,7 +20,7 @@ pub enum NominalArm<const N: usize> {
     /// The standard two-link arm with nominal masses.
     Planar2Link(Planar2LinkArm),
     /// A URDF arm: the plant's chain with scaled masses, or a second URDF.
-    Rigid(shared_types::urdf_arm::RigidArm<N>),
+    Rigid(tsm_model::urdf_arm::RigidArm<N>),
 }
 
 /// The first two entries of `v` (the two-link models have `N = 2`).
@@ -70,10 +70,10 @@ impl<const N: usize> NominalArm<N> {
             })),
             PlantModelKind::Urdf => {
                 let arm = match &c4.nominal_urdf {
-                    Some(path) => shared_types::urdf_arm::rigid_arm_for::<N>(path, &scenario.plant)?,
+                    Some(path) => tsm_model::urdf_arm::rigid_arm_for::<N>(path, &scenario.plant)?,
                     None => {
                         let path = scenario.arm.urdf().ok_or("a URDF nominal model needs a URDF plant")?;
-                        shared_types::urdf_arm::rigid_arm_for::<N>(path, &scenario.plant)?
+                        tsm_model::urdf_arm::rigid_arm_for::<N>(path, &scenario.plant)?
                             .with_mass_scale(c4.nominal_mass_scale.unwrap_or(DEFAULT_NOMINAL_MASS_SCALE))
                     }
                 };
@@ -147,7 +147,7 @@ impl<const N: usize> Controller<N> {
             c2: j.c2,
             eps_dot_form: variant.eps_dot,
         };
-        let reference = shared_types::reference::ReferenceGenerator::new(j.reference, scenario.dt);
+        let reference = tsm_model::reference::ReferenceGenerator::new(j.reference, scenario.dt);
         let r = reference.params();
         let ch3 = Ch3Law::new(Ch3Params {
             surface,

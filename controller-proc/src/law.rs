@@ -24,7 +24,7 @@ pub struct LawInput<const N: usize> {
 /// Which branch of the law produced the torque.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Branch {
-    /// Tick 0 of a run under [`FirstTick::Zero`](shared_types::scenario::FirstTick): `u = 0`.
+    /// Tick 0 of a run under [`FirstTick::Zero`](tsm_model::scenario::FirstTick): `u = 0`.
     FirstTick,
     /// The "otherwise" branch (`‖s‖ = 0` without a boundary layer, or some `εᵢ = 0`):
     /// the switching part is zero and the adaptation is frozen (reference note 13).

@@ -7,14 +7,14 @@
 //!   (Theorem 4.1), with the boundary layer of §4.3.
 //!
 //! Each law is a value that holds its estimates; `step` allocates nothing. Where the thesis
-//! text and its code differ, [`LawVariant`](shared_types::scenario::LawVariant) selects,
+//! text and its code differ, [`LawVariant`](tsm_model::scenario::LawVariant) selects,
 //! switch by switch, what the code computes (`appendix`) or what the proofs need (`derived`).
 //!
 //! ```
 //! use controller_proc::Controller;
 //! use nalgebra::Vector2;
-//! use shared_types::reference::thesis_closed_form;
-//! use shared_types::scenario::Scenario;
+//! use tsm_model::reference::thesis_closed_form;
+//! use tsm_model::scenario::Scenario;
 //!
 //! let scenario = Scenario::default(); // the thesis case, Chapter 3 law
 //! let r = thesis_closed_form(scenario.dt, 1);

@@ -6,12 +6,10 @@
 //! It holds the [`Controller`] (both laws), the law switches waiting for their tick, and the
 //! faults the scenario injects into the controller.
 
-use shared_types::ipc::{
-    self, BranchCode, ControllerCommand, Diagnostics, LawCode, StateSample, TorqueSample, NEXT_TICK,
-};
-use shared_types::reference::ReferencePoint;
-use shared_types::scenario::{FaultKind, Scenario};
-use shared_types::LawId;
+use tsm_core::LawId;
+use tsm_model::reference::ReferencePoint;
+use tsm_model::scenario::{FaultKind, Scenario};
+use tsm_wire::ipc::{self, BranchCode, ControllerCommand, Diagnostics, LawCode, StateSample, TorqueSample, NEXT_TICK};
 
 use crate::law::Branch;
 use crate::Controller;

@@ -25,14 +25,14 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
-use shared_types::child::{core_for, LoopCounts, RunError};
-use shared_types::ipc::{self, Heartbeat, Lifecycle, LifecycleEvent, StateSample, TorqueSample};
-use shared_types::link::{Link, Sent};
-use shared_types::preloan::Preloaned;
-use shared_types::rt::{now_ns, setup_realtime, RtSetup, WaitKind, WaitStrategy};
-use shared_types::scenario::{RunMode, Scenario};
-use shared_types::stack::{create_node, port_error, ControllerServices, LinkWake, StackServices};
-use shared_types::{alloc_count, signals};
+use tsm_model::link::{Link, Sent};
+use tsm_model::scenario::{RunMode, Scenario};
+use tsm_runtime::child::{core_for, LoopCounts, RunError};
+use tsm_runtime::preloan::Preloaned;
+use tsm_runtime::rt::{now_ns, setup_realtime, RtSetup, WaitKind, WaitStrategy};
+use tsm_runtime::{alloc_count, signals};
+use tsm_wire::ipc::{self, Heartbeat, Lifecycle, LifecycleEvent, StateSample, TorqueSample};
+use tsm_wire::stack::{create_node, port_error, ControllerServices, LinkWake, StackServices};
 
 use crate::node::{Answer, ControllerNode};
 
@@ -78,16 +78,16 @@ pub struct ControllerArgs {
 }
 
 fn lifecycle(event: LifecycleEvent, setup: &RtSetup, detail: &str) -> Lifecycle {
-    shared_types::child::lifecycle(ipc::Role::CONTROLLER, event, setup, detail)
+    tsm_runtime::child::lifecycle(ipc::Role::CONTROLLER, event, setup, detail)
 }
 
 /// Runs `controller-proc` until the plant's last state or a stop.
 pub fn run(args: ControllerArgs) -> ExitCode {
-    shared_types::child::run_child("controller-proc", &args.name, &args.scenario, &args.set, |s| run_scenario(&args, s))
+    tsm_runtime::child::run_child("controller-proc", &args.name, &args.scenario, &args.set, |s| run_scenario(&args, s))
 }
 
 fn run_scenario(args: &ControllerArgs, s: &Scenario) -> Result<(), RunError> {
-    shared_types::with_dof!(s.dof(), N => run_arm::<N>(args, s), else Err(RunError::Fault(format!("{} joints: not built for this DOF", s.dof()))))
+    tsm_core::with_dof!(s.dof(), N => run_arm::<N>(args, s), else Err(RunError::Fault(format!("{} joints: not built for this DOF", s.dof()))))
 }
 
 fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), RunError> {
@@ -142,7 +142,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
         .create()
         .map_err(port_error("publisher", &names.diagnostics))?;
     let state_sub = services.state.subscriber_builder().create().map_err(port_error("subscriber", &names.state))?;
-    // The next torque sample is loaned ahead, off the round trip (shared_types::preloan).
+    // The next torque sample is loaned ahead, off the round trip (tsm_runtime::preloan).
     let mut torque_pub =
         Preloaned::new(services.torque.publisher_builder().create().map_err(port_error("publisher", &names.torque))?);
 
@@ -226,7 +226,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
         };
         let nap = match (next_ideal, due) {
             (Some(t), Some(d)) => Some(t.min(d)),
-            (t, d) => t.or(d.filter(|_| wait.kind != shared_types::rt::WaitKind::Spin)),
+            (t, d) => t.or(d.filter(|_| wait.kind != tsm_core::WaitKind::Spin)),
         };
         if let (false, Some(t)) = (lockstep, nap) {
             if now_ns() < t {
@@ -327,7 +327,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
             }
             Answer::Freeze(ns) => {
                 // Alive but silent: take no state and send nothing for the span.
-                shared_types::rt::sleep_until_ns(now_ns() + ns);
+                tsm_runtime::rt::sleep_until_ns(now_ns() + ns);
                 while let Ok(Some(_)) = state_sub.receive() {} // dropped on purpose: a freeze
                 last_state_at = Some(now_ns());
                 continue;
@@ -336,7 +336,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
             Answer::Send { torque, mut diagnostics, twice, delay_ns } if link.is_some() => {
                 diagnostics.link_discarded += std::mem::take(&mut states_discarded);
                 if delay_ns > 0 {
-                    shared_types::rt::sleep_until_ns(now_ns() + delay_ns);
+                    tsm_runtime::rt::sleep_until_ns(now_ns() + delay_ns);
                 }
                 let l = link.as_mut().expect("matched");
                 let now = now_ns();
@@ -357,7 +357,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
                 diagnostics.link_discarded += std::mem::take(&mut states_discarded);
                 let torque = if delay_ns > 0 {
                     // An injected delay: the torque leaves after it.
-                    shared_types::rt::sleep_until_ns(now_ns() + delay_ns);
+                    tsm_runtime::rt::sleep_until_ns(now_ns() + delay_ns);
                     TorqueSample { t_torque_sent_ns: now_ns(), ..torque }
                 } else {
                     torque
@@ -383,7 +383,7 @@ fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), Ru
         if answered == 2 {
             allocations_steady = Some(alloc_count::allocations());
         }
-        if !lockstep && wait.kind != shared_types::rt::WaitKind::Spin {
+        if !lockstep && wait.kind != tsm_core::WaitKind::Spin {
             next_ideal = Some((state.t_ideal_ns + period_ns).saturating_sub(wait.spin_margin_ns));
         }
         last_ideal = state.t_ideal_ns;

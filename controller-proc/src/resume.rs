@@ -17,7 +17,7 @@
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
-use shared_types::LawId;
+use tsm_core::LawId;
 
 use crate::{Controller, Estimates};
 
@@ -96,7 +96,7 @@ impl ResumeState {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shared_types::scenario::Scenario;
+    use tsm_model::scenario::Scenario;
 
     #[test]
     fn a_resume_file_round_trips_every_bit_and_restores_the_controller() {

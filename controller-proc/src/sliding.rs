@@ -1,7 +1,7 @@
 //! The terminal sliding variable shared by both laws (§2.3, eqs. 2.36–2.45).
 
 use nalgebra::{SMatrix, SVector};
-use shared_types::scenario::EpsDotForm;
+use tsm_model::scenario::EpsDotForm;
 
 /// `s = C ẽ = C1 ε̃ + C2 ε̇` with `ε̃ᵢ = εᵢ^(p1/p2)` (odd root, sign kept).
 #[derive(Debug, Clone, Copy, PartialEq)]

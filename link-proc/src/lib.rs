@@ -24,7 +24,7 @@ pub const RELAYED: [&str; 6] = ["state", "torque", "controller-cmd", "diagnostic
 
 /// Whether the service `service` belongs to stack `stack` and crosses the link.
 pub fn relayed(stack: &str, service: &str) -> bool {
-    let Some(rest) = service.strip_prefix(shared_types::ipc::SERVICE_PREFIX) else { return false };
+    let Some(rest) = service.strip_prefix(tsm_wire::ipc::SERVICE_PREFIX) else { return false };
     let Some(rest) = rest.strip_prefix(stack) else { return false };
     let Some(leaf) = rest.strip_prefix('/') else { return false };
     RELAYED.contains(&leaf)

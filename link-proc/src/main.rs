@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use link_proc::config::LinkOptions;
 use link_proc::pump::{DiscoveryArgs, LinkError, Pump, Wake};
-use shared_types::exit::Exit;
+use tsm_core::exit::Exit;
 
 /// Command line of `link-proc`.
 #[derive(clap::Parser, Debug)]
@@ -34,10 +34,10 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    shared_types::child::init_logging();
+    tsm_runtime::child::init_logging();
     let args: Args = clap::Parser::parse();
-    shared_types::signals::install();
-    if let Err(e) = shared_types::ipc::validate_stack_name(&args.name) {
+    tsm_runtime::signals::install();
+    if let Err(e) = tsm_wire::ipc::validate_stack_name(&args.name) {
         eprintln!("link-proc: error: {e}");
         return ExitCode::from(Exit::Usage);
     }
@@ -74,7 +74,7 @@ fn main() -> ExitCode {
         args.wake,
         Duration::from_micros(args.poll_us),
         args.discovery.clock(),
-        shared_types::signals::stop_requested,
+        tsm_runtime::signals::stop_requested,
     );
     tracing::info!(
         "link-proc {}: stopping after {} propagation rounds ({} failed)",

@@ -5,7 +5,7 @@
 //! - `tunnel-pingpong`: upstream's tunnel with the ping and the pong in the processes that
 //!   own the tunnel (no hop between processes on either host).
 
-use shared_types::rt::{now_ns, sleep_until_ns};
+use tsm_runtime::rt::{now_ns, sleep_until_ns};
 
 /// The side a ping-pong process plays.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

@@ -14,8 +14,8 @@ use iceoryx2_integrations_zenoh_link_carrier::ZenohCarrier;
 use iceoryx2_link::Link;
 use iceoryx2_link_backend::WakeService;
 use iceoryx2_link_tunnel::Tunnel;
-use shared_types::rt::{now_ns, sleep_until_ns};
-use shared_types::stack::{create_node, iox_config, Ipc};
+use tsm_runtime::rt::{now_ns, sleep_until_ns};
+use tsm_wire::stack::{create_node, iox_config, Ipc};
 
 /// How the link learns that there is something to propagate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -29,7 +29,7 @@ pub enum Wake {
 
 /// The name of the event service that wakes the link (created by `link-proc`).
 pub fn wake_service(stack: &str) -> String {
-    shared_types::ipc::ServiceNames::of(stack).link_wake
+    tsm_wire::ipc::ServiceNames::of(stack).link_wake
 }
 
 /// What can stop a link.
@@ -37,7 +37,7 @@ pub fn wake_service(stack: &str) -> String {
 pub enum LinkError {
     /// The iceoryx2 side could not be set up.
     #[error("iceoryx2: {0}")]
-    Stack(#[from] shared_types::stack::StackError),
+    Stack(#[from] tsm_wire::stack::StackError),
     /// The Zenoh session could not be opened (a bad or busy endpoint, a bad certificate).
     #[error("zenoh: cannot open the session: {0:?}")]
     Carrier(iceoryx2_integrations_zenoh_link_carrier::CreationError),

@@ -16,7 +16,7 @@
 //! ```
 //! use nalgebra::Vector2;
 //! use plant_proc::{Plant, PlantModel};
-//! use shared_types::scenario::Scenario;
+//! use tsm_model::scenario::Scenario;
 //!
 //! let scenario = Scenario::default();
 //! let mut plant = Plant::<2>::from_scenario(&scenario);
@@ -27,21 +27,21 @@
 
 #![warn(missing_docs)]
 
-pub use shared_types::link;
+pub use tsm_model::link;
 pub mod node;
 pub mod process;
 pub mod schedule;
 
 use nalgebra::{SVector, Vector2};
-use shared_types::arm::{ArmDynamics, Planar2LinkArm, ThesisAppendixArm, TwoLinkParams};
-use shared_types::numerics::solve_spd;
-use shared_types::scenario::{PlantModelKind, Scenario};
-use shared_types::urdf_arm::{rigid_arm_for, RigidArm};
+use tsm_model::arm::{ArmDynamics, Planar2LinkArm, ThesisAppendixArm, TwoLinkParams};
+use tsm_model::numerics::solve_spd;
+use tsm_model::scenario::{PlantModelKind, Scenario};
+use tsm_model::urdf_arm::{rigid_arm_for, RigidArm};
 
 pub use node::PlantNode;
 pub use schedule::Schedule;
 
-pub use shared_types::arm::JointState;
+pub use tsm_model::arm::JointState;
 
 /// An arm model advanced one tick at a time. `step` allocates nothing.
 pub trait PlantModel<const N: usize> {

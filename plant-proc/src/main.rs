@@ -3,9 +3,9 @@
 use clap::Parser;
 
 #[global_allocator]
-static ALLOCATOR: shared_types::alloc_count::CountingAllocator = shared_types::alloc_count::CountingAllocator;
+static ALLOCATOR: tsm_runtime::alloc_count::CountingAllocator = tsm_runtime::alloc_count::CountingAllocator;
 
 fn main() -> std::process::ExitCode {
-    shared_types::child::init_logging();
+    tsm_runtime::child::init_logging();
     plant_proc::process::run(plant_proc::process::PlantArgs::parse())
 }

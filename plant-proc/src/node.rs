@@ -28,9 +28,9 @@
 //! Nothing here allocates, locks, logs or reads a clock: the caller passes the times.
 
 use nalgebra::SVector;
-use shared_types::ipc::{self, FallbackCode, MissCode, StateSample, TickRecord, TorqueSample};
-use shared_types::reference::ReferenceGenerator;
-use shared_types::scenario::{AcceptPolicy, Fallback, LinkConfig, Scenario};
+use tsm_model::reference::ReferenceGenerator;
+use tsm_model::scenario::{AcceptPolicy, Fallback, LinkConfig, Scenario};
+use tsm_wire::ipc::{self, FallbackCode, MissCode, StateSample, TickRecord, TorqueSample};
 
 use crate::link::{Link, Sent};
 use crate::{JointState, Plant, PlantModel};
@@ -677,8 +677,8 @@ impl<const N: usize> PlantNode<N> {
 mod tests {
     use super::*;
     use crate::{PlantModel, Schedule};
-    use shared_types::ipc::{FallbackCode, MissCode};
-    use shared_types::scenario::OverrunPolicy;
+    use tsm_model::scenario::OverrunPolicy;
+    use tsm_wire::ipc::{FallbackCode, MissCode};
 
     fn torque(k: u64, seq: u64) -> TorqueSample<2> {
         TorqueSample { tick: k, state_seq: seq, u: [1.0, -0.5], ..TorqueSample::default() }
@@ -756,7 +756,7 @@ mod tests {
         let mut s = Scenario::default();
         s.realtime.fallback = Fallback::Hold;
         s.realtime.accept = AcceptPolicy::Newest;
-        s.link = Some(shared_types::scenario::LinkConfig::default());
+        s.link = Some(tsm_model::scenario::LinkConfig::default());
         s.ticks = Some(10);
         let mut node = PlantNode::<2>::new(&s).unwrap();
         node.real_time();

@@ -33,13 +33,13 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use nalgebra::SVector;
-use shared_types::child::{core_for, LoopCounts, RunError};
-use shared_types::ipc::{self, Lifecycle, LifecycleEvent, PlantCmd, StateSample, TorqueSample};
-use shared_types::preloan::Preloaned;
-use shared_types::rt::{now_ns, setup_realtime, RtSetup, WaitStrategy};
-use shared_types::scenario::{RunMode, Scenario};
-use shared_types::stack::{create_node, port_error, Ipc, LinkWake, StackServices, RECORDS_NOTIFY_EVERY};
-use shared_types::{alloc_count, signals};
+use tsm_model::scenario::{RunMode, Scenario};
+use tsm_runtime::child::{core_for, LoopCounts, RunError};
+use tsm_runtime::preloan::Preloaned;
+use tsm_runtime::rt::{now_ns, setup_realtime, RtSetup, WaitStrategy};
+use tsm_runtime::{alloc_count, signals};
+use tsm_wire::ipc::{self, Lifecycle, LifecycleEvent, PlantCmd, StateSample, TorqueSample};
+use tsm_wire::stack::{create_node, port_error, Ipc, LinkWake, StackServices, RECORDS_NOTIFY_EVERY};
 
 use crate::{JointState, Plant, PlantModel, PlantNode, Schedule};
 
@@ -70,12 +70,12 @@ pub struct PlantArgs {
 }
 
 fn lifecycle(event: LifecycleEvent, setup: &RtSetup, detail: &str) -> Lifecycle {
-    shared_types::child::lifecycle(ipc::Role::PLANT, event, setup, detail)
+    tsm_runtime::child::lifecycle(ipc::Role::PLANT, event, setup, detail)
 }
 
 /// Runs `plant-proc` to the end of the scenario or a stop.
 pub fn run(args: PlantArgs) -> ExitCode {
-    shared_types::child::run_child("plant-proc", &args.name, &args.scenario, &args.set, |s| run_scenario(&args, s))
+    tsm_runtime::child::run_child("plant-proc", &args.name, &args.scenario, &args.set, |s| run_scenario(&args, s))
 }
 
 /// Lockstep: how often the plant re-sends the state while it waits (a restarted controller
@@ -83,7 +83,7 @@ pub fn run(args: PlantArgs) -> ExitCode {
 const LOCKSTEP_RESEND_NS: u64 = 100_000_000;
 
 fn run_scenario(args: &PlantArgs, s: &Scenario) -> Result<(), RunError> {
-    shared_types::with_dof!(s.dof(), N => run_arm::<N>(args, s), else Err(RunError::Fault(format!("{} joints: not built for this DOF", s.dof()))))
+    tsm_core::with_dof!(s.dof(), N => run_arm::<N>(args, s), else Err(RunError::Fault(format!("{} joints: not built for this DOF", s.dof()))))
 }
 
 fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunError> {
@@ -95,7 +95,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     let node = create_node(&args.name, "plant")?;
     let services = StackServices::<N>::open(&node, &args.name, Duration::from_secs_f64(args.start_timeout))?;
     let names = &services.names;
-    // The next state sample is loaned ahead, off the round trip (shared_types::preloan).
+    // The next state sample is loaned ahead, off the round trip (tsm_runtime::preloan).
     let mut state_pub =
         Preloaned::new(services.state.publisher_builder().create().map_err(port_error("publisher", &names.state))?);
     // One syscall after a state that should cross to another host.
@@ -143,7 +143,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
         // Real time: the scenario's torque gate; a `[link]` is held by controller-proc.
         pnode.real_time();
     }
-    let newest = !lockstep && s.realtime.accept == shared_types::scenario::AcceptPolicy::Newest;
+    let newest = !lockstep && s.realtime.accept == tsm_model::scenario::AcceptPolicy::Newest;
     let period_ns = (s.dt * 1e9).round() as u64;
     // Default deadline: the period less the plant's own work after it (step + record),
     // measured here as the worst of 200 warm steps, with a 5 µs floor.
@@ -159,14 +159,14 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     let kill_ticks: Vec<u64> = s
         .faults
         .iter()
-        .filter(|f| f.kind == shared_types::scenario::FaultKind::KillPlant)
+        .filter(|f| f.kind == tsm_model::scenario::FaultKind::KillPlant)
         .map(|f| s.fault_tick(f))
         .collect();
     // Injected plant stalls: (tick, ns).
     let stalls: Vec<(u64, u64)> = s
         .faults
         .iter()
-        .filter(|f| f.kind == shared_types::scenario::FaultKind::StallPlant)
+        .filter(|f| f.kind == tsm_model::scenario::FaultKind::StallPlant)
         .map(|f| (s.fault_tick(f), (f.ms.unwrap_or(0.0) * 1e6) as u64))
         .collect();
     let mut counts = LoopCounts::default();
@@ -222,7 +222,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
         let mut t_ideal = if lockstep { now_ns() } else { schedule.due(k) };
         if let Some(&(_, ns)) = stalls.iter().find(|(at, _)| *at == k) {
             // The injected stall: the plant is held up past the tick's time, as by the host.
-            shared_types::rt::sleep_until_ns(t_ideal.max(now_ns()) + ns);
+            tsm_runtime::rt::sleep_until_ns(t_ideal.max(now_ns()) + ns);
         }
         let t_wake = if lockstep { t_ideal } else { wait.wait_until(t_ideal) };
         let mut stop = signals::stop_requested();

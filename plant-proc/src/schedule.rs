@@ -11,7 +11,7 @@
 //!
 //! Pure arithmetic on the times it is given: no clock, no allocation.
 
-use shared_types::scenario::OverrunPolicy;
+use tsm_model::scenario::OverrunPolicy;
 
 /// The plant's tick schedule.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

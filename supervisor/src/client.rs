@@ -7,11 +7,9 @@
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use shared_types::ipc::{
-    self, ControlRequest, ControlResponse, Health, LawCode, RequestKind, ResponseStatus, RunState,
-};
-use shared_types::stack::{create_node, list_stacks, node_alive, open_control, StackError};
-use shared_types::{Exit, LawId};
+use tsm_core::{Exit, LawId};
+use tsm_wire::ipc::{self, ControlRequest, ControlResponse, Health, LawCode, RequestKind, ResponseStatus, RunState};
+use tsm_wire::stack::{create_node, list_stacks, node_alive, open_control, StackError};
 
 use crate::run::stats::{from_wire, table};
 

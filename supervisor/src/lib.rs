@@ -17,7 +17,7 @@ pub mod wire;
 
 use std::path::Path;
 
-use shared_types::scenario::Scenario;
+use tsm_model::scenario::Scenario;
 
 /// Runs `scenario` in-process and writes `trace.csv`, `summary.json` and `figures/` into `out`.
 pub fn simulate_to_dir(
@@ -47,7 +47,7 @@ pub fn simulate_streamed(
     use output::stream::{StreamError, TraceSink};
     output::create_dir(out)?;
     let setup = |m: String| StreamError::Output(output::OutputError::Setup(m));
-    shared_types::with_dof!(scenario.dof(), N => {
+    tsm_core::with_dof!(scenario.dof(), N => {
         let facts = record::writer::RunFacts {
             mode: "simulate".into(),
             t0_unix_ns: record::writer::unix_now_ns(),
@@ -83,5 +83,5 @@ pub fn simulate_streamed(
         sink.finish(out, scenario.display_name())?;
         summary.write(&out.join("summary.json"))?;
         Ok(summary)
-    }, else Err(setup(format!("{} joints: tsm-rt is built for 1 to {}", scenario.dof(), shared_types::dof::MAX_DOF))))
+    }, else Err(setup(format!("{} joints: tsm-rt is built for 1 to {}", scenario.dof(), tsm_core::dof::MAX_DOF))))
 }

@@ -4,8 +4,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use shared_types::scenario::Scenario;
-use shared_types::Exit;
+use tsm_core::Exit;
+use tsm_model::scenario::Scenario;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -47,7 +47,7 @@ enum Command {
         name: String,
         /// Law to switch to: ch3 or ch4.
         #[arg(long)]
-        law: shared_types::LawId,
+        law: tsm_core::LawId,
     },
     /// Active law, tick, rate, deadline misses and each process's health.
     Status {

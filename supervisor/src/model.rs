@@ -13,9 +13,9 @@ use std::process::ExitCode;
 
 use nalgebra::SVector;
 use serde_json::{json, Map, Value};
-use shared_types::dof::MAX_DOF;
-use shared_types::dynamics::{Chain, ChainOptions, RigidArm, DEFAULT_GRAVITY};
-use shared_types::Exit;
+use tsm_core::dof::MAX_DOF;
+use tsm_core::Exit;
+use tsm_model::dynamics::{Chain, ChainOptions, RigidArm, DEFAULT_GRAVITY};
 
 /// Arguments of `supervisor model`.
 #[derive(clap::Args, Debug, Clone)]
@@ -115,7 +115,7 @@ pub fn eval_file(chain: &Chain, input: &Path, out: &Path) -> Result<usize, Strin
 /// DOF dispatched once to the fixed-size arm.
 pub fn eval_records(chain: &Chain, records: &[Value]) -> Result<Vec<Value>, String> {
     let dof = chain.dof();
-    shared_types::with_dof!(dof, N => eval_n::<N>(chain, records),
+    tsm_core::with_dof!(dof, N => eval_n::<N>(chain, records),
         else Err(format!("the chain has {dof} moving joints; `model --eval` handles 1 to {MAX_DOF}")))
 }
 

@@ -10,9 +10,9 @@ use controller_proc::{Answer, ControllerNode, Estimates};
 use nalgebra::SVector;
 use plant_proc::node::Ended;
 use plant_proc::{JointState, PlantNode};
-use shared_types::ipc::{self, ControllerCommand, Diagnostics, LawCode, TickRecord};
-use shared_types::scenario::Scenario;
-use shared_types::LawId;
+use tsm_core::LawId;
+use tsm_model::scenario::Scenario;
+use tsm_wire::ipc::{self, ControllerCommand, Diagnostics, LawCode, TickRecord};
 
 /// One row of `trace.csv`: the values at `t = k·h` and the torque applied over `[t, t+h)`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -334,7 +334,7 @@ fn drive_state_linked<const N: usize>(
 ) -> Result<Option<SafetyStop>, String> {
     use std::collections::VecDeque;
     let link = scenario.link.as_ref().expect("a state link");
-    let tail_ns = link.delay_ns() + shared_types::scenario::us_to_ns(40.0 * link.jitter_us);
+    let tail_ns = link.delay_ns() + tsm_model::scenario::us_to_ns(40.0 * link.jitter_us);
     let room = (tail_ns / ((scenario.dt * 1e9).round() as u64).max(1)) as usize + 8;
     // Rows waiting for their state's diagnostics, and the diagnostics not yet matched (both in
     // tick order).

@@ -9,9 +9,9 @@ use std::io::BufRead;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use shared_types::ipc::{FallbackCode, MissCode};
-use shared_types::scenario::Scenario;
-use shared_types::Exit;
+use tsm_core::Exit;
+use tsm_model::scenario::Scenario;
+use tsm_wire::ipc::{FallbackCode, MissCode};
 
 use crate::output::figures::FigureData;
 use crate::output::summary::{new_histogram, Percentiles, RunStats, Summary, SummaryBuilder};
@@ -51,7 +51,7 @@ pub enum SummarizeError {
     },
     /// scenario.toml does not load.
     #[error("{0}")]
-    Scenario(#[from] shared_types::scenario::ScenarioError),
+    Scenario(#[from] tsm_model::scenario::ScenarioError),
     /// The outputs cannot be written.
     #[error(transparent)]
     Output(#[from] crate::output::OutputError),
@@ -131,16 +131,16 @@ pub fn summarize(dir: &Path, figures: bool) -> Result<Summarized, SummarizeError
     let mut reader = open()?;
     let mut skip = String::new();
     reader.read_line(&mut skip).map_err(io(&path))?;
-    let result = shared_types::with_dof!(n, N => {
+    let result = tsm_core::with_dof!(n, N => {
         rebuild::<N>(reader, dt, (run_columns, link), &name, figures).map_err(|(line, reason)| bad(line, reason))
-    }, else Err(bad(1, format!("{n} joints: tsm-rt is built for 1 to {}", shared_types::dof::MAX_DOF))));
+    }, else Err(bad(1, format!("{n} joints: tsm-rt is built for 1 to {}", tsm_core::dof::MAX_DOF))));
     let (mut summary, dropped, data) = result?;
     if let Some(s) = &scenario {
         if let Some(run) = &mut summary.run {
             run.rate_hz = s.rate_hz();
             run.run_mode = match s.realtime.mode {
-                shared_types::scenario::RunMode::Lockstep => "lockstep".into(),
-                shared_types::scenario::RunMode::Realtime => "realtime".into(),
+                tsm_model::scenario::RunMode::Lockstep => "lockstep".into(),
+                tsm_model::scenario::RunMode::Realtime => "realtime".into(),
             };
         }
     }
@@ -166,7 +166,7 @@ fn rebuild<const N: usize>(
     let (mut rt, mut late, mut comp) = (new_histogram(), new_histogram(), new_histogram());
     let mut run = RunStats::default();
     let mut stalls = crate::run::stalls::StallLog::new(dt);
-    let mut prev: Option<shared_types::LawId> = None;
+    let mut prev: Option<tsm_core::LawId> = None;
     let mut dropped = false;
     let mut line = Vec::with_capacity(1024);
     let mut i = 1;

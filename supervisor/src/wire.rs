@@ -4,8 +4,8 @@
 
 use std::process::ExitCode;
 
-use shared_types::wire_layout::{wire_layout_for, WireLayout};
-use shared_types::Exit;
+use tsm_core::Exit;
+use tsm_wire::layout::{wire_layout_for, WireLayout};
 
 /// Arguments of `supervisor wire`.
 #[derive(clap::Args, Debug, Clone)]
@@ -55,7 +55,7 @@ pub fn markdown(w: &WireLayout) -> String {
 /// Runs `supervisor wire`.
 pub fn run(args: WireArgs) -> ExitCode {
     let Some(w) = wire_layout_for(args.dof) else {
-        eprintln!("error: --dof: {} joints: tsm-rt is built for 1 to {}", args.dof, shared_types::dof::MAX_DOF);
+        eprintln!("error: --dof: {} joints: tsm-rt is built for 1 to {}", args.dof, tsm_core::dof::MAX_DOF);
         return ExitCode::from(Exit::Usage);
     };
     if args.json {

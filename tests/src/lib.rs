@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use shared_types::scenario::Scenario;
+use tsm_model::scenario::Scenario;
 
 /// The workspace root.
 pub fn root() -> PathBuf {

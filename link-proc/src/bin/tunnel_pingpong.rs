@@ -26,10 +26,10 @@ use iceoryx2_link_backend::WakeService;
 use link_proc::config::LinkOptions;
 use link_proc::pingpong::{PingArgs, Role, RoundTrips};
 use link_proc::pump::{DiscoveryArgs, DiscoveryClock, LinkError, Pump};
-use shared_types::exit::Exit;
-use shared_types::ipc::{ServiceNames, StateSample, TorqueSample};
-use shared_types::rt::now_ns;
-use shared_types::stack::{create_node, Ipc};
+use tsm_core::exit::Exit;
+use tsm_runtime::rt::now_ns;
+use tsm_wire::ipc::{ServiceNames, StateSample, TorqueSample};
+use tsm_wire::stack::{create_node, Ipc};
 
 /// Command line of `tunnel-pingpong`.
 #[derive(clap::Parser, Debug)]
@@ -63,7 +63,7 @@ enum PingPongError {
     #[error(transparent)]
     Link(#[from] LinkError),
     #[error(transparent)]
-    Stack(#[from] shared_types::stack::StackError),
+    Stack(#[from] tsm_wire::stack::StackError),
     /// An iceoryx2 port of the ping-pong could not be made.
     #[error("iceoryx2: {what}: {detail}")]
     Port {
@@ -81,10 +81,10 @@ fn iox<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> PingPongErro
 }
 
 fn main() -> ExitCode {
-    shared_types::child::init_logging();
+    tsm_runtime::child::init_logging();
     let args: Args = clap::Parser::parse();
-    shared_types::signals::install();
-    if let Err(e) = shared_types::ipc::validate_stack_name(&args.name) {
+    tsm_runtime::signals::install();
+    if let Err(e) = tsm_wire::ipc::validate_stack_name(&args.name) {
         eprintln!("tunnel-pingpong: error: {e}");
         return ExitCode::from(Exit::Usage);
     }
@@ -129,7 +129,7 @@ fn peer_service<T: std::fmt::Debug + ZeroCopySend>(
             Ok(s) => return Ok(s),
             Err(e) => tracing::debug!("{name}: not yet ({e:?}); bridged: {}", pump.bridged()),
         }
-        if now_ns() > deadline || shared_types::signals::stop_requested() {
+        if now_ns() > deadline || tsm_runtime::signals::stop_requested() {
             return Err(PingPongError::NoPeer(name.to_string(), timeout_s));
         }
         std::thread::sleep(Duration::from_millis(10));
@@ -223,14 +223,14 @@ fn ping(mut pump: Pump, args: &Args) -> Result<(), PingPongError> {
             break;
         }
         pump.discover_if_due(&mut clock)?;
-        if now_ns() > deadline || shared_types::signals::stop_requested() {
+        if now_ns() > deadline || tsm_runtime::signals::stop_requested() {
             return Err(PingPongError::NoPeer("answer".into(), args.ping.connect_timeout));
         }
         seq += 1;
     }
     let mut trips = RoundTrips::new(&args.ping);
     for k in 0..args.ping.warmup + args.ping.count {
-        if shared_types::signals::stop_requested() {
+        if tsm_runtime::signals::stop_requested() {
             break;
         }
         seq += 1;
@@ -251,7 +251,7 @@ fn pong(mut pump: Pump, args: &Args) -> Result<(), PingPongError> {
     // The pong side waits as long as it is let: the ping side may start later.
     let Side { _node, wake, mut clock, publisher, sub } =
         Side::<Torque, State>::open(&mut pump, args, "tunnel-pong", &names.torque, &names.state, f64::INFINITY)?;
-    while !shared_types::signals::stop_requested() {
+    while !tsm_runtime::signals::stop_requested() {
         wait_and_propagate(&mut pump, &wake, Duration::from_millis(20));
         let mut answered = false;
         while let Ok(Some(s)) = sub.receive() {

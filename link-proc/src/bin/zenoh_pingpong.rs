@@ -11,8 +11,8 @@ use std::time::Duration;
 
 use link_proc::config::LinkOptions;
 use link_proc::pingpong::{PingArgs, Role, RoundTrips};
-use shared_types::exit::Exit;
-use shared_types::rt::now_ns;
+use tsm_core::exit::Exit;
+use tsm_runtime::rt::now_ns;
 use zenoh::Wait;
 
 /// Command line of `zenoh-pingpong`.
@@ -44,7 +44,7 @@ const PONG: &str = "tsm-rt-pingpong/pong";
 
 fn main() -> ExitCode {
     let args: Args = clap::Parser::parse();
-    shared_types::signals::install();
+    tsm_runtime::signals::install();
     let config = match args.link.zenoh() {
         Ok((c, _)) => c,
         Err(e) => {
@@ -80,7 +80,7 @@ fn pong(session: &zenoh::Session, args: &Args) -> ExitCode {
         })
         .wait()
         .expect("declare the ping subscriber");
-    while !shared_types::signals::stop_requested() {
+    while !tsm_runtime::signals::stop_requested() {
         std::thread::sleep(Duration::from_millis(20));
     }
     ExitCode::from(Exit::Success)
@@ -97,7 +97,7 @@ fn ping(session: &zenoh::Session, args: &Args) -> ExitCode {
         if sub.recv_timeout(Duration::from_millis(100)).ok().flatten().is_some() {
             break;
         }
-        if now_ns() > deadline || shared_types::signals::stop_requested() {
+        if now_ns() > deadline || tsm_runtime::signals::stop_requested() {
             eprintln!("zenoh-pingpong: error: no pong within {} s", args.ping.connect_timeout);
             return ExitCode::from(Exit::Fault);
         }
@@ -105,7 +105,7 @@ fn ping(session: &zenoh::Session, args: &Args) -> ExitCode {
     while let Ok(Some(_)) = sub.try_recv() {}
     let mut trips = RoundTrips::new(&args.ping);
     for seq in 0..args.ping.warmup + args.ping.count {
-        if shared_types::signals::stop_requested() {
+        if tsm_runtime::signals::stop_requested() {
             break;
         }
         payload[..8].copy_from_slice(&seq.to_le_bytes());

@@ -21,9 +21,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Barrier;
 
 use iceoryx2::prelude::ServiceName;
-use shared_types::ipc::{StateSample, TorqueSample, STATE_LAST};
-use shared_types::rt::{now_ns, setup_realtime, WaitKind};
-use shared_types::stack::create_node;
+use tsm_runtime::rt::{now_ns, setup_realtime, WaitKind};
+use tsm_wire::ipc::{StateSample, TorqueSample, STATE_LAST};
+use tsm_wire::stack::create_node;
 
 use super::floors::{failed, on_plant_thread, unique_name, FloorConfig, ROUND_TRIP_TIMEOUT_NS};
 use super::report::{new_histogram, Case, CaseKind, Percentiles, RtFacts};
@@ -36,7 +36,7 @@ const WARMUP_BATCHES: u64 = 20;
 
 /// Floor 4: iceoryx2's benchmark loop with the arm's samples (`cfg.dof` joints).
 pub fn anchor(cfg: &FloorConfig, amount: Amount) -> Case {
-    shared_types::with_dof!(cfg.dof, N => anchor_n::<N>(cfg, amount), else failed(
+    tsm_core::with_dof!(cfg.dof, N => anchor_n::<N>(cfg, amount), else failed(
         CaseKind::Anchor,
         WaitKind::Spin,
         format!("{} joints: not built for this DOF", cfg.dof),
@@ -50,9 +50,9 @@ fn service_name(s: &str) -> Result<ServiceName, String> {
 /// A service with upstream's settings: one publisher and subscriber, buffer 1, safe overflow,
 /// no history.
 fn upstream_service<T: core::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static>(
-    node: &iceoryx2::node::Node<shared_types::stack::Ipc>,
+    node: &iceoryx2::node::Node<tsm_wire::stack::Ipc>,
     name: &str,
-) -> Result<shared_types::stack::PubSub<T>, String> {
+) -> Result<tsm_wire::stack::PubSub<T>, String> {
     node.service_builder(&service_name(name)?)
         .publish_subscribe::<T>()
         .max_publishers(1)

@@ -26,10 +26,10 @@ use std::time::Duration;
 use hdrhistogram::Histogram;
 use iceoryx2::prelude::ServiceName;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
-use shared_types::ipc::{StateSample, TorqueSample, STATE_LAST};
-use shared_types::preloan::Preloaned;
-use shared_types::rt::{now_ns, setup_realtime, WaitKind, WaitStrategy};
-use shared_types::stack::{create_node, Ipc};
+use tsm_runtime::preloan::Preloaned;
+use tsm_runtime::rt::{now_ns, setup_realtime, WaitKind, WaitStrategy};
+use tsm_wire::ipc::{StateSample, TorqueSample, STATE_LAST};
+use tsm_wire::stack::{create_node, Ipc};
 
 use super::report::{new_histogram, Case, CaseKind, Percentiles, RtFacts};
 use super::stalls::StallWatch;
@@ -338,7 +338,7 @@ fn service_name(s: &str) -> Result<ServiceName, String> {
 }
 
 /// The two services of a transport ping-pong: `tsm-rt/<channel>/ping` and `.../pong`,
-/// created with the stack's settings (see `shared_types::stack`).
+/// created with the stack's settings (see `tsm_wire::stack`).
 pub(super) fn transport_services<const N: usize>(
     node: &iceoryx2::node::Node<Ipc>,
     channel: &str,
@@ -388,7 +388,7 @@ pub(super) fn transport_services<const N: usize>(
 /// Floor 2: the iceoryx2 ping-pong with `wait`'s polling on both sides, with the samples of
 /// the scenario's arm (`cfg.dof` joints).
 pub fn transport(cfg: &FloorConfig, wait: WaitKind, amount: Amount) -> Case {
-    shared_types::with_dof!(cfg.dof, N => transport_n::<N>(cfg, wait, amount), else failed(
+    tsm_core::with_dof!(cfg.dof, N => transport_n::<N>(cfg, wait, amount), else failed(
         CaseKind::Transport,
         wait,
         format!("{} joints: not built for this DOF", cfg.dof),
@@ -407,7 +407,7 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
     let result = on_plant_thread(cfg, || -> Result<PingPong, String> {
         let node = create_node(&channel, "ping").map_err(|e| e.to_string())?;
         let (state, torque) = transport_services::<N>(&node, &channel, true)?;
-        // As the plant: the next ping loaned ahead (shared_types::preloan).
+        // As the plant: the next ping loaned ahead (tsm_runtime::preloan).
         let mut publisher =
             Preloaned::new(state.publisher_builder().create().map_err(|e| format!("ping publisher: {e:?}"))?);
         let subscriber = torque.subscriber_builder().create().map_err(|e| format!("pong subscriber: {e:?}"))?;
@@ -499,7 +499,7 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
 
 /// The transport peer: answers every ping with a pong until told to stop.
 fn transport_peer(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), String> {
-    shared_types::with_dof!(args.dof, N => transport_peer_n::<N>(args, strategy), else Err(format!("{} joints: not built for this DOF", args.dof)))
+    tsm_core::with_dof!(args.dof, N => transport_peer_n::<N>(args, strategy), else Err(format!("{} joints: not built for this DOF", args.dof)))
 }
 
 fn transport_peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), String> {
@@ -787,7 +787,7 @@ pub fn peer(args: PeerArgs) -> ExitCode {
         }
         Err(e) => {
             eprintln!("bench-peer {}: error: {e}", args.kind.as_str());
-            ExitCode::from(shared_types::Exit::Fault)
+            ExitCode::from(tsm_core::Exit::Fault)
         }
     }
 }

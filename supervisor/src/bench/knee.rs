@@ -18,8 +18,8 @@
 use std::process::ExitCode;
 
 use serde::{Deserialize, Serialize};
-use shared_types::rt::{now_ns, WaitKind};
-use shared_types::Exit;
+use tsm_core::Exit;
+use tsm_runtime::rt::{now_ns, WaitKind};
 
 use super::machine::{self, HostFacts};
 use super::report::{Case, Half, PairSelf};
@@ -403,7 +403,7 @@ pub(crate) fn run(plan: &Plan) -> ExitCode {
         rate_duration_s: plan.rate_duration_given,
         blocks: plan.blocks,
         scenario: plan.scenario_path.display().to_string(),
-        cores: shared_types::rt::core_count(),
+        cores: tsm_runtime::rt::core_count(),
         kernel: machine::kernel(),
         loadavg: [load_start, loadavg()],
         host,

@@ -243,7 +243,7 @@ pub fn clock_resolution_ns() -> u64 {
     const READS: usize = 10_001;
     let mut t = Vec::with_capacity(READS);
     for _ in 0..READS {
-        t.push(shared_types::rt::now_ns());
+        t.push(tsm_runtime::rt::now_ns());
     }
     let mut steps: Vec<u64> = t.windows(2).map(|w| w[1] - w[0]).filter(|&d| d > 0).collect();
     if steps.is_empty() {

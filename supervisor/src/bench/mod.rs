@@ -31,9 +31,9 @@ pub mod stalls;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use shared_types::rt::{core_count, now_ns, WaitKind};
-use shared_types::scenario::Scenario;
-use shared_types::Exit;
+use tsm_core::Exit;
+use tsm_model::scenario::Scenario;
+use tsm_runtime::rt::{core_count, now_ns, WaitKind};
 
 use self::floors::FloorConfig;
 use self::report::{BenchReport, Case, CaseKind, Machine, RtFacts, RunSettings};
@@ -192,7 +192,7 @@ pub enum BenchError {
     NoScenario,
     /// The scenario is invalid.
     #[error("{0}")]
-    Scenario(#[from] shared_types::scenario::ScenarioError),
+    Scenario(#[from] tsm_model::scenario::ScenarioError),
     /// A file could not be read or written.
     #[error("{path}: {reason}")]
     Io {
@@ -300,7 +300,7 @@ fn plan(args: BenchArgs) -> Result<Plan, BenchError> {
         fifo_priority: rt.fifo_priority,
         mlockall: rt.mlockall,
         spin_margin_ns: (rt.spin_margin_us * 1e3).round() as u64,
-        poll_nap_ns: shared_types::rt::WaitStrategy::new(WaitKind::Sleep).poll_nap_ns,
+        poll_nap_ns: tsm_runtime::rt::WaitStrategy::new(WaitKind::Sleep).poll_nap_ns,
         dof: scenario.dof(),
     };
     Ok(Plan {
@@ -404,7 +404,7 @@ fn execute(plan: &Plan) -> Result<(BenchReport, bool), BenchError> {
     }
     if plan.floors.mlockall {
         // Process-wide; the peers lock themselves.
-        let s = shared_types::rt::setup_realtime(None, None, true);
+        let s = tsm_runtime::rt::setup_realtime(None, None, true);
         bench_rt_warnings.extend(s.warnings);
     }
     let stack_plan = if plan.no_stack {

@@ -16,10 +16,10 @@
 use std::time::Duration;
 
 use hdrhistogram::Histogram;
-use shared_types::ipc::{StateSample, TorqueSample, STATE_LAST};
-use shared_types::preloan::Preloaned;
-use shared_types::rt::{now_ns, WaitKind, WaitStrategy};
-use shared_types::stack::create_node;
+use tsm_runtime::preloan::Preloaned;
+use tsm_runtime::rt::{now_ns, WaitKind, WaitStrategy};
+use tsm_wire::ipc::{StateSample, TorqueSample, STATE_LAST};
+use tsm_wire::stack::create_node;
 
 use super::floors::{
     on_plant_thread, period_ns, transport_services, unique_name, FloorConfig, IdleWatch, Peer, HANDSHAKE_TIMEOUT_NS,
@@ -58,7 +58,7 @@ pub fn block(
     deadline_ns: u64,
     index: u32,
 ) -> Result<PairBlock, String> {
-    shared_types::with_dof!(cfg.dof, N => block_n::<N>(cfg, rate_hz, wait, ticks, deadline_ns, index),
+    tsm_core::with_dof!(cfg.dof, N => block_n::<N>(cfg, rate_hz, wait, ticks, deadline_ns, index),
         else Err(format!("{} joints: not built for this DOF", cfg.dof)))
 }
 
@@ -86,7 +86,7 @@ fn block_n<const N: usize>(
     let result = on_plant_thread(cfg, || -> Result<Measured, String> {
         let node = create_node(&channel, "ping").map_err(|e| e.to_string())?;
         let (state, torque) = transport_services::<N>(&node, &channel, true)?;
-        // As the plant: the next state sample loaned ahead (shared_types::preloan).
+        // As the plant: the next state sample loaned ahead (tsm_runtime::preloan).
         let mut publisher =
             Preloaned::new(state.publisher_builder().create().map_err(|e| format!("ping publisher: {e:?}"))?);
         let subscriber = torque.subscriber_builder().create().map_err(|e| format!("pong subscriber: {e:?}"))?;
@@ -198,7 +198,7 @@ fn block_n<const N: usize>(
 /// The pair's peer: answers the newest state at once; with `hybrid` and `sleep` then naps
 /// until `spin margin` before the next tick is due, as `controller-proc` does.
 pub(super) fn peer(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), String> {
-    shared_types::with_dof!(args.dof, N => peer_n::<N>(args, strategy),
+    tsm_core::with_dof!(args.dof, N => peer_n::<N>(args, strategy),
         else Err(format!("{} joints: not built for this DOF", args.dof)))
 }
 

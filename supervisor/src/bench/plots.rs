@@ -6,7 +6,7 @@ use std::sync::Once;
 
 use plotters::prelude::*;
 use plotters::style::FontStyle;
-use shared_types::rt::WaitKind;
+use tsm_core::WaitKind;
 
 use super::report::{BenchReport, Case, CaseKind, Percentiles, PERCENTILE_LABELS};
 

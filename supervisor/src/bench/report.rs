@@ -4,7 +4,7 @@
 use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
-use shared_types::rt::WaitKind;
+use tsm_core::WaitKind;
 
 use super::knee::{within_miss_margin, MISS_MARGIN_PCT};
 
@@ -61,8 +61,8 @@ pub struct RtFacts {
     pub warnings: Vec<String>,
 }
 
-impl From<shared_types::rt::RtSetup> for RtFacts {
-    fn from(s: shared_types::rt::RtSetup) -> Self {
+impl From<tsm_runtime::rt::RtSetup> for RtFacts {
+    fn from(s: tsm_runtime::rt::RtSetup) -> Self {
         Self { pinned_core: s.pinned_core, fifo_priority: s.fifo_priority, mlocked: s.mlocked, warnings: s.warnings }
     }
 }

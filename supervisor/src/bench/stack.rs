@@ -12,7 +12,7 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use serde::Deserialize;
-use shared_types::rt::{now_ns, WaitKind};
+use tsm_runtime::rt::{now_ns, WaitKind};
 
 use super::floors::{ticks_at, unique_name};
 use hdrhistogram::Histogram;
@@ -203,7 +203,7 @@ struct Block {
 
 /// Reads trace.csv of a run at `rate_hz` of an arm of `dof` joints.
 fn read_trace(path: &Path, dof: usize, rate_hz: u32, index: u32) -> Result<TraceStats, String> {
-    shared_types::with_dof!(dof, N => read_trace_n::<N>(path, rate_hz, index),
+    tsm_core::with_dof!(dof, N => read_trace_n::<N>(path, rate_hz, index),
         else Err(format!("{dof} joints: not built for this DOF")))
 }
 
@@ -381,7 +381,7 @@ mod tests {
         let table: toml::Table = text.parse().unwrap();
         let (derived, dropped) = derived_scenario(&table, 5000, 1.0, 195_000).unwrap();
         assert_eq!(dropped, 1, "the switch at t = 4 s is past a 1 s run");
-        let s = shared_types::scenario::Scenario::parse(&derived, Path::new("derived.toml"), &[]).unwrap();
+        let s = tsm_model::scenario::Scenario::parse(&derived, Path::new("derived.toml"), &[]).unwrap();
         assert_eq!(s.tick_count(), 5000);
         assert_eq!(s.realtime.deadline_us, Some(195.0));
         let (_, dropped) = derived_scenario(&table, 1000, 5.0, 995_000).unwrap();

@@ -160,7 +160,7 @@ impl<const N: usize> TraceSink<N> {
         if let Some(f) = &mut self.figures {
             f.row(r);
         }
-        if r.run.is_none_or(|x| x.fallback == shared_types::ipc::FallbackCode::NONE) {
+        if r.run.is_none_or(|x| x.fallback == tsm_wire::ipc::FallbackCode::NONE) {
             self.last_answered = Some(*r);
         }
         self.last = Some(*r);

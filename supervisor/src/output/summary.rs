@@ -6,7 +6,7 @@ use serde::Serialize;
 
 use super::{io_err, OutputError};
 use crate::simulate::Trace;
-use shared_types::LawId;
+use tsm_core::LawId;
 
 /// A histogram for ns values from 1 ns to 100 s at 3 significant digits (0.1 %); larger values
 /// are clamped by `saturating_record`.
@@ -103,7 +103,7 @@ pub struct ChildRt {
 
 impl ChildRt {
     /// The set-up a lifecycle message reports.
-    pub fn of(l: &shared_types::ipc::Lifecycle) -> Self {
+    pub fn of(l: &tsm_wire::ipc::Lifecycle) -> Self {
         Self {
             pid: l.pid,
             pinned_core: u32::try_from(l.pinned_core).ok(),
@@ -443,7 +443,7 @@ impl<const N: usize> SummaryBuilder<N> {
         }
         self.ring.push_back(abs_e);
         self.saturation_ticks += u64::from(r.saturated);
-        if r.run.is_some_and(|x| x.miss != shared_types::ipc::MissCode::NONE) {
+        if r.run.is_some_and(|x| x.miss != tsm_wire::ipc::MissCode::NONE) {
             self.deadline_misses += 1;
         }
         if let Some(l) = &r.link {

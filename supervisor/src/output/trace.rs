@@ -18,12 +18,12 @@
 //! applied over the tick; -1 before the first arrival), `lost` (0/1: this tick's torque was
 //! lost) and `discarded` (torques discarded at the tick because a newer one arrives no later).
 
-use shared_types::LawId;
 use std::io::Write;
 use std::path::Path;
+use tsm_core::LawId;
 
 use controller_proc::law::Branch;
-use shared_types::ipc::{FallbackCode, MissCode};
+use tsm_wire::ipc::{FallbackCode, MissCode};
 
 use super::{io_err, OutputError};
 use crate::simulate::{Trace, TraceRow};

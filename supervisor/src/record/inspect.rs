@@ -6,7 +6,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use shared_types::Exit;
+use tsm_core::Exit;
 
 use super::reader::{read, Recording};
 

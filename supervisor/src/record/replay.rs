@@ -15,9 +15,9 @@ use controller_proc::{Answer, ControllerNode, Estimates};
 use nalgebra::SVector;
 use plant_proc::JointState;
 use serde::Serialize;
-use shared_types::ipc::{ControllerCommand, LawCode, StateSample};
-use shared_types::scenario::{Scenario, ScenarioError};
-use shared_types::{Exit, LawId};
+use tsm_core::{Exit, LawId};
+use tsm_model::scenario::{Scenario, ScenarioError};
+use tsm_wire::ipc::{ControllerCommand, LawCode, StateSample};
 
 use super::reader::{read, RecordReadError, Recording};
 use crate::output::stream::{StreamError, TraceSink};
@@ -195,8 +195,8 @@ pub fn replay(args: &ReplayArgs) -> Result<ReplayStats, ReplayError> {
     let resolved = args.out.join("scenario.toml");
     std::fs::write(&resolved, toml::to_string(&scenario).unwrap_or_default())
         .map_err(|source| ReplayError::Io { path: resolved.clone(), source })?;
-    shared_types::with_dof!(scenario.dof(), N => replay_n::<N>(&rec, &scenario, &args.out, !args.no_figures),
-        else Err(ReplayError::Setup(format!("{} joints: tsm-rt is built for 1 to {}", scenario.dof(), shared_types::dof::MAX_DOF))))
+    tsm_core::with_dof!(scenario.dof(), N => replay_n::<N>(&rec, &scenario, &args.out, !args.no_figures),
+        else Err(ReplayError::Setup(format!("{} joints: tsm-rt is built for 1 to {}", scenario.dof(), tsm_core::dof::MAX_DOF))))
 }
 
 fn arr<const N: usize>(rec: &Recording, v: &[f64], what: &str, tick: u64) -> Result<[f64; N], ReplayError> {

@@ -8,8 +8,8 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
-use shared_types::reference::ReferenceGenerator;
-use shared_types::scenario::Scenario;
+use tsm_model::reference::ReferenceGenerator;
+use tsm_model::scenario::Scenario;
 
 use super::{
     log_time, schemas, DiagnosticsMsg, EventMsg, StateMsg, TimingMsg, TorqueMsg, METADATA_NAME, SCENARIO_ATTACHMENT,
@@ -189,7 +189,7 @@ impl<const N: usize> McapRecorder<N> {
             e: r.e.as_slice(),
         };
         self.put(0, log, p_state, &state)?;
-        let fallback = r.run.map_or(shared_types::ipc::FallbackCode::NONE, |x| x.fallback);
+        let fallback = r.run.map_or(tsm_wire::ipc::FallbackCode::NONE, |x| x.fallback);
         let law = r.law.to_string();
         // Behind a state link a row whose state never reached the law has no law output (NaN
         // in trace.csv): `u` is then what acted and `u_law` null, as under a fallback.
@@ -199,7 +199,7 @@ impl<const N: usize> McapRecorder<N> {
             tick: r.tick,
             law: law.clone(),
             u: u.as_slice(),
-            u_law: (fallback == shared_types::ipc::FallbackCode::NONE && law_output).then_some(r.u.as_slice()),
+            u_law: (fallback == tsm_wire::ipc::FallbackCode::NONE && law_output).then_some(r.u.as_slice()),
             fallback: fallback_name(fallback).to_string(),
             saturated: r.saturated,
         };
@@ -224,7 +224,7 @@ impl<const N: usize> McapRecorder<N> {
                 duplicate: x.duplicate,
             };
             self.put(3, log, p_torque, &timing)?;
-            if x.miss != shared_types::ipc::MissCode::NONE {
+            if x.miss != tsm_wire::ipc::MissCode::NONE {
                 self.event(&EventMsg {
                     tick: r.tick,
                     t: r.t,

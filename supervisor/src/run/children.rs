@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 use std::process::Child;
 use std::time::{Duration, Instant};
 
-use shared_types::ipc::Health;
-use shared_types::stack::ControllerPeer;
+use tsm_wire::ipc::Health;
+use tsm_wire::stack::ControllerPeer;
 
 use super::{child_binary, sched};
 

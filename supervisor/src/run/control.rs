@@ -1,9 +1,9 @@
 //! The control server: the CLI verbs (`status`, `stats`, `stop`, `switch`) over the stack's
 //! request-response service, answered from the supervisor's live view of the run.
 
-use shared_types::ipc::NEXT_TICK;
-use shared_types::ipc::{self, ControlResponse, Health, LawCode, PlantCmd, RequestKind, ResponseStatus, RunState};
-use shared_types::LawId;
+use tsm_core::LawId;
+use tsm_wire::ipc::NEXT_TICK;
+use tsm_wire::ipc::{self, ControlResponse, Health, LawCode, PlantCmd, RequestKind, ResponseStatus, RunState};
 
 use super::ports::{PendingRequest, Ports};
 use super::stats::{self, RunHistograms};

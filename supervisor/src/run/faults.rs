@@ -8,8 +8,8 @@
 //! ([`MissLog`]). Everything else (safety stops, envelope, deaths) is logged when it happens.
 
 use serde::Serialize;
-use shared_types::ipc::{self, FallbackCode, MissCode, TickRecord};
-use shared_types::scenario::{Fallback, MissReaction};
+use tsm_model::scenario::{Fallback, MissReaction};
+use tsm_wire::ipc::{self, FallbackCode, MissCode, TickRecord};
 
 /// One fault of a run.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -254,7 +254,7 @@ impl FaultTracker {
         // Detection time of a miss: the deadline passed and the record reached us; we see the
         // record when we drain, so measure from the tick's ideal time.
         let fallback = self.fallback;
-        let detect = |r: &TickRecord<N>| Some(shared_types::rt::now_ns().saturating_sub(r.t_ideal_ns) as f64 / 1e6);
+        let detect = |r: &TickRecord<N>| Some(tsm_runtime::rt::now_ns().saturating_sub(r.t_ideal_ns) as f64 / 1e6);
         match r.miss {
             MissCode::NO_TORQUE if r.flags & ipc::RECORD_LOCKSTEP_TIMEOUT != 0 => {
                 self.episode(TIMEOUT, r.tick, 1, "lockstep-timeout", fallback, detect(r))

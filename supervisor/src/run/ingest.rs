@@ -18,8 +18,8 @@
 
 use std::collections::VecDeque;
 
-use shared_types::ipc::{self, Diagnostics, FallbackCode, MissCode, TickRecord};
-use shared_types::LawId;
+use tsm_core::LawId;
+use tsm_wire::ipc::{self, Diagnostics, FallbackCode, MissCode, TickRecord};
 
 use super::policy::{FaultPolicy, Reaction, StackEvent};
 use super::stalls::StallLog;
@@ -338,7 +338,7 @@ impl<const N: usize> RecordIngest<N> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shared_types::ipc::{FallbackCode, LawCode, MissCode};
+    use tsm_wire::ipc::{FallbackCode, LawCode, MissCode};
 
     fn rec(tick: u64) -> TickRecord<2> {
         TickRecord { tick, ..TickRecord::default() }
@@ -369,7 +369,7 @@ mod tests {
     fn ingest_fixture(name: &str) -> (RecordIngest<2>, FaultPolicy, TraceSink<2>, std::path::PathBuf) {
         let dir = std::env::temp_dir().join(format!("tsm-ingest-{name}-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let s = shared_types::scenario::Scenario::default();
+        let s = tsm_model::scenario::Scenario::default();
         let sink = TraceSink::<2>::create(&dir, s.dt, true, false, false, None).unwrap();
         (RecordIngest::new(s.dt, s.law, true), FaultPolicy::new(&s, false), sink, dir)
     }

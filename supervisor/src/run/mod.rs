@@ -25,10 +25,11 @@ pub mod supervisor;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use shared_types::ipc::{self, RECORD_BUFFER};
-use shared_types::rt::{now_ns, WaitKind};
-use shared_types::scenario::{Fallback, RunMode, Scenario};
-use shared_types::{signals, Exit, LawId};
+use tsm_core::{Exit, LawId};
+use tsm_model::scenario::{Fallback, RunMode, Scenario};
+use tsm_runtime::rt::{now_ns, WaitKind};
+use tsm_runtime::signals;
+use tsm_wire::ipc::{self, RECORD_BUFFER};
 
 use self::supervisor::Supervisor;
 
@@ -93,7 +94,7 @@ pub struct RunArgs {
     /// (SCHED_IDLE), nice19 or normal (the children keep theirs). Sets
     /// `realtime.supervisor_priority`.
     #[arg(long, value_name = "auto|idle|nice19|normal")]
-    pub supervisor_priority: Option<shared_types::scenario::SupervisorPriority>,
+    pub supervisor_priority: Option<tsm_model::scenario::SupervisorPriority>,
     /// Override a scenario key (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
@@ -244,14 +245,14 @@ pub fn run(args: RunArgs) -> ExitCode {
         }
     };
     warn_if_throttled(&scenario);
-    shared_types::with_dof!(scenario.dof(), N => match Supervisor::<N>::start(&args, name, scenario) {
+    tsm_core::with_dof!(scenario.dof(), N => match Supervisor::<N>::start(&args, name, scenario) {
         Ok(sup) => sup.supervise(&args),
         Err((code, msg)) => {
             eprintln!("error: {msg}");
             ExitCode::from(code)
         }
     }, else {
-        eprintln!("error: {} joints: tsm-rt is built for 1 to {}", scenario.dof(), shared_types::dof::MAX_DOF);
+        eprintln!("error: {} joints: tsm-rt is built for 1 to {}", scenario.dof(), tsm_core::dof::MAX_DOF);
         ExitCode::from(Exit::Usage)
     })
 }
@@ -260,17 +261,16 @@ pub fn run(args: RunArgs) -> ExitCode {
 /// children spinning on a machine with no core left over.
 fn warn_if_throttled(scenario: &Scenario) {
     let rt = &scenario.realtime;
-    if rt.mode != shared_types::scenario::RunMode::Realtime {
+    if rt.mode != tsm_model::scenario::RunMode::Realtime {
         return;
     }
-    let spinning =
-        [rt.plant_wait, rt.controller_wait].iter().filter(|w| **w == shared_types::rt::WaitKind::Spin).count();
+    let spinning = [rt.plant_wait, rt.controller_wait].iter().filter(|w| **w == tsm_core::WaitKind::Spin).count();
     let host = crate::bench::machine::HostFacts::read();
     if let Some(w) = crate::bench::machine::throttle_warning(
         &host,
         rt.fifo_priority.is_some(),
         spinning,
-        shared_types::rt::core_count(),
+        tsm_runtime::rt::core_count(),
     ) {
         tracing::warn!("{w}");
     }

@@ -3,8 +3,8 @@
 //! [`Reaction`] the supervisor carries out. It owns the run's [`FaultTracker`] (the fault
 //! episodes of summary.json) and the one fault that ends the run, if any.
 
-use shared_types::ipc::{self, TickRecord};
-use shared_types::scenario::{DeathReaction, FaultKind, Scenario};
+use tsm_model::scenario::{DeathReaction, FaultKind, Scenario};
+use tsm_wire::ipc::{self, TickRecord};
 
 use super::faults::{Enforce, FaultReport, FaultTracker};
 

@@ -1,9 +1,9 @@
 //! The supervisor's iceoryx2 ports, and what they failed to send or receive.
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
-use shared_types::ipc::{self, ControlResponse, ControllerCommand, PlantCmd, PlantCommand, TickRecord, RECORD_BUFFER};
-use shared_types::rt::now_ns;
-use shared_types::stack::{port_error, Ipc, StackError, StackServices};
+use tsm_runtime::rt::now_ns;
+use tsm_wire::ipc::{self, ControlResponse, ControllerCommand, PlantCmd, PlantCommand, TickRecord, RECORD_BUFFER};
+use tsm_wire::stack::{port_error, Ipc, StackError, StackServices};
 
 use super::ingest::DiagnosticsJoin;
 
@@ -98,7 +98,7 @@ impl<const N: usize> Ports<N> {
     }
 
     /// Sends the controller a law switch to `law` at tick `at_tick` (or [`ipc::NEXT_TICK`]).
-    pub fn switch_law(&self, law: shared_types::LawId, at_tick: u64) {
+    pub fn switch_law(&self, law: tsm_core::LawId, at_tick: u64) {
         self.count(self.ctrl_cmd.send_copy(ControllerCommand {
             law: ipc::LawCode::of(law),
             reserved: 0,

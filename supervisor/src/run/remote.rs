@@ -14,8 +14,8 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use shared_types::ipc::{self, Heartbeat};
-use shared_types::stack::{heartbeat_service, port_error, Ipc, PubSub, StackError};
+use tsm_wire::ipc::{self, Heartbeat};
+use tsm_wire::stack::{heartbeat_service, port_error, Ipc, PubSub, StackError};
 
 /// How the link learns of new samples (`link-proc --wake`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

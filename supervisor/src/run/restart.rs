@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 
 use controller_proc::ResumeState;
-use shared_types::scenario::Scenario;
+use tsm_model::scenario::Scenario;
 
 use super::children::ChildSet;
 use super::ports::Ports;
@@ -59,14 +59,14 @@ pub fn restart<const N: usize>(
 mod tests {
     use super::*;
     use controller_proc::Estimates;
-    use shared_types::LawId;
+    use tsm_core::LawId;
 
     #[test]
     fn the_resume_state_is_the_last_answered_row() {
         let s = Scenario::default();
         let (tick, r) = resume_state::<2>(None, &s);
         assert_eq!((tick, r.after_tick, r.law, r.k_hat), (0, Some(0), s.law, None));
-        let rec = shared_types::ipc::TickRecord::<2> { tick: 199, ..Default::default() };
+        let rec = tsm_wire::ipc::TickRecord::<2> { tick: 199, ..Default::default() };
         let mut row = crate::simulate::TraceRow::of_record(&rec, s.dt, s.law, true, false);
         let (_, r) = resume_state(Some(&row), &s);
         assert_eq!((r.after_tick, r.k_hat), (Some(199), None), "no diagnostics, no estimates");

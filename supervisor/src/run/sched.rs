@@ -22,8 +22,8 @@
 use std::sync::mpsc;
 
 use serde::Serialize;
-use shared_types::rt::WaitKind;
-use shared_types::scenario::{RunMode, SupervisorPriority};
+use tsm_core::WaitKind;
+use tsm_model::scenario::{RunMode, SupervisorPriority};
 
 /// The name of a scheduling policy.
 pub fn policy_name(policy: i32) -> &'static str {

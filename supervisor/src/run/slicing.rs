@@ -25,7 +25,7 @@
 
 use hdrhistogram::Histogram;
 use serde::Serialize;
-use shared_types::scenario::{RunMode, SupervisorPriority};
+use tsm_model::scenario::{RunMode, SupervisorPriority};
 
 use crate::output::summary::Percentiles;
 

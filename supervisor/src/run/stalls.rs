@@ -5,7 +5,7 @@
 //! summary.json lists the first [`STALLS_KEPT`] and counts them all.
 
 use serde::Serialize;
-use shared_types::ipc::{self, TickRecord};
+use tsm_wire::ipc::{self, TickRecord};
 
 /// Stall events kept in summary.json (the count covers all).
 pub const STALLS_KEPT: usize = 1000;

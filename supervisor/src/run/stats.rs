@@ -2,7 +2,7 @@
 //! records the plant publishes).
 
 use hdrhistogram::Histogram;
-use shared_types::ipc::{TickRecord, WirePercentiles};
+use tsm_wire::ipc::{TickRecord, WirePercentiles};
 
 use crate::output::summary::Percentiles;
 

@@ -24,12 +24,14 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::{CallbackProgression, SignalHandlingMode, WaitSet, WaitSetBuilder, WaitSetGuard};
-use shared_types::child::core_for;
-use shared_types::ipc::{Health, LifecycleEvent, PlantCmd, Role, RunState, NEXT_TICK};
-use shared_types::rt::now_ns;
-use shared_types::scenario::{RunMode, Scenario};
-use shared_types::stack::{create_node, Ipc, StackError, StackServices, RECORDS_NOTIFY_EVERY};
-use shared_types::{ipc, signals, Exit};
+use tsm_core::Exit;
+use tsm_model::scenario::{RunMode, Scenario};
+use tsm_runtime::child::core_for;
+use tsm_runtime::rt::now_ns;
+use tsm_runtime::signals;
+use tsm_wire::ipc;
+use tsm_wire::ipc::{Health, LifecycleEvent, PlantCmd, Role, RunState, NEXT_TICK};
+use tsm_wire::stack::{create_node, Ipc, StackError, StackServices, RECORDS_NOTIFY_EVERY};
 
 use super::children::{ChildSet, Which};
 use super::control::{ControlServer, Live};
@@ -163,7 +165,7 @@ impl<const N: usize> Supervisor<N> {
         let mut ingest = RecordIngest::new(scenario.dt, scenario.law, realtime);
         if let Some(l) = scenario.link.as_ref().filter(|l| l.path.states()) {
             // The state's diagnostics come after the state path's delay (and the jitter's tail).
-            ingest.join_mut().hold_for_state_link(l.delay_ns() + shared_types::scenario::us_to_ns(40.0 * l.jitter_us));
+            ingest.join_mut().hold_for_state_link(l.delay_ns() + tsm_model::scenario::us_to_ns(40.0 * l.jitter_us));
         }
         Ok(Self {
             ingest,
@@ -222,7 +224,7 @@ impl<const N: usize> Supervisor<N> {
             self.slicing_report = SlicingReport {
                 on: true,
                 window_us: [sl.open_ns as f64 / 1e3, sl.close_ns as f64 / 1e3],
-                timer_slack_ns: shared_types::rt::set_timer_slack().ok().flatten(),
+                timer_slack_ns: tsm_runtime::rt::set_timer_slack().ok().flatten(),
                 ..SlicingReport::default()
             };
         }
@@ -452,7 +454,7 @@ impl<const N: usize> Supervisor<N> {
             // The ticks since the last record taken was made: about the records waiting (a
             // plant that stopped making records counts too).
             let since = if self.ingest.last_record_ns > 0 { self.ingest.last_record_ns } else { started };
-            if now.saturating_sub(since) / sl.period_ns > shared_types::ipc::RECORD_BUFFER as u64 / 2 {
+            if now.saturating_sub(since) / sl.period_ns > tsm_wire::ipc::RECORD_BUFFER as u64 / 2 {
                 self.slicing_report.unsliced_drains += 1;
                 return self.drain(false, None);
             }
@@ -691,8 +693,8 @@ impl<const N: usize> Supervisor<N> {
         let plant_seconds = self.sink.last().map_or(0.0, |r| r.t + s.dt);
         run.supervisor_cpu_per_s = if plant_seconds > 0.0 { run.supervisor_cpu_s / plant_seconds } else { f64::NAN };
         run.overrun = match s.realtime.overrun {
-            shared_types::scenario::OverrunPolicy::Skip => "skip".into(),
-            shared_types::scenario::OverrunPolicy::CatchUp => "catch-up".into(),
+            tsm_model::scenario::OverrunPolicy::Skip => "skip".into(),
+            tsm_model::scenario::OverrunPolicy::CatchUp => "catch-up".into(),
         };
         let stalls = std::mem::take(&mut self.ingest.stalls);
         run.stall_count = stalls.count;

@@ -21,8 +21,8 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use rayon::prelude::*;
-use shared_types::scenario::Scenario;
-use shared_types::Exit;
+use tsm_core::Exit;
+use tsm_model::scenario::Scenario;
 
 use grid::Axis;
 use metrics::{CaseMetrics, RoundTrip, Series};
@@ -288,7 +288,7 @@ pub fn execute(args: &SweepArgs) -> Result<SweepResult, SweepError> {
     };
     let started = Instant::now();
     let metrics = if simulate {
-        shared_types::with_dof!(plan.dof, N => simulate_all::<N>(&plan, args, jobs)?, else return Err(SweepError::Usage(format!("{} joints: tsm-rt is built for 1 to {}", plan.dof, shared_types::dof::MAX_DOF))))
+        tsm_core::with_dof!(plan.dof, N => simulate_all::<N>(&plan, args, jobs)?, else return Err(SweepError::Usage(format!("{} joints: tsm-rt is built for 1 to {}", plan.dof, tsm_core::dof::MAX_DOF))))
     } else {
         run_all(&plan, args)?
     };

@@ -323,7 +323,7 @@ fn bad_arguments_exit_2() {
 #[test]
 fn the_transport_floor_carries_the_scenario_arms_samples() {
     let _g = common::serial();
-    use shared_types::ipc::{StateSample, TorqueSample};
+    use tsm_wire::ipc::{StateSample, TorqueSample};
     for (scenario, bytes) in [
         ("scenarios/default.toml", [size_of::<StateSample<2>>(), size_of::<TorqueSample<2>>()]),
         ("scenarios/robots/panda_ch4_bl.toml", [size_of::<StateSample<7>>(), size_of::<TorqueSample<7>>()]),

@@ -36,10 +36,10 @@ fn shm_files() -> BTreeSet<String> {
 /// Services and nodes of stack `name` that iceoryx2 still lists.
 fn leftovers(name: &str) -> Vec<String> {
     use iceoryx2::prelude::*;
-    let cfg = shared_types::stack::iox_config();
+    let cfg = tsm_wire::stack::iox_config();
     let prefix = format!("tsm-rt/{name}/");
     let mut out = leftover_services(name);
-    let _ = iceoryx2::node::Node::<shared_types::stack::Ipc>::list(&cfg, |state| {
+    let _ = iceoryx2::node::Node::<tsm_wire::stack::Ipc>::list(&cfg, |state| {
         use iceoryx2::node::NodeView;
         let details = match &state {
             NodeState::Alive(v) => v.details().clone(),
@@ -427,8 +427,8 @@ fn different_sample_types_are_refused() {
         q: [f64; 2],
     }
     let name = stack_name("types");
-    let node = shared_types::stack::create_node(&name, "supervisor").unwrap();
-    let names = shared_types::ipc::ServiceNames::of(&name);
+    let node = tsm_wire::stack::create_node(&name, "supervisor").unwrap();
+    let names = tsm_wire::ipc::ServiceNames::of(&name);
     let _state = node
         .service_builder(&ServiceName::new(&names.state).unwrap())
         .publish_subscribe::<OldState>()

@@ -240,7 +240,7 @@ fn cli_verbs_answer_a_running_stack() {
         eprintln!("{verb} answered (whole CLI process) in {took:?}");
         assert!(took < Duration::from_millis(1000), "{verb} took {took:?}");
     }
-    use shared_types::ipc::{ControlRequest, LawCode, RequestKind};
+    use tsm_wire::ipc::{ControlRequest, LawCode, RequestKind};
     for (verb, kind) in [("status", RequestKind::STATUS), ("stats", RequestKind::STATS)] {
         let t = Instant::now();
         let r = supervisor::client::request(
@@ -293,8 +293,8 @@ fn cli_verbs_answer_a_running_stack() {
 /// the stack running for most of a second, so the second one lands inside it.
 #[test]
 fn a_second_stop_during_the_first_waits_for_it() {
-    use shared_types::ipc::{ControlRequest, LawCode, RequestKind};
     use supervisor::client::request;
+    use tsm_wire::ipc::{ControlRequest, LawCode, RequestKind};
     let _g = serial();
     let base = tmp("stop2");
     let name = stack_name("stop2");

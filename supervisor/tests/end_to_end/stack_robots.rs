@@ -187,8 +187,8 @@ fn faults_on_a_six_joint_arm() {
 fn a_two_joint_controller_and_a_seven_joint_plant_refuse_each_other() {
     let _g = common::shared();
     let name = stack_name("dof");
-    let node = shared_types::stack::create_node(&name, "supervisor").unwrap();
-    let _services = shared_types::stack::StackServices::<7>::create(&node, &name).unwrap();
+    let node = tsm_wire::stack::create_node(&name, "supervisor").unwrap();
+    let _services = tsm_wire::stack::StackServices::<7>::create(&node, &name).unwrap();
     let o = start_alone("controller-proc", &name);
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);

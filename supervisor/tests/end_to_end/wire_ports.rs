@@ -10,8 +10,8 @@ use std::path::PathBuf;
 fn a_port_that_cannot_be_made_exits_2() {
     let _g = common::shared();
     let name = stack_name("ports");
-    let node = shared_types::stack::create_node(&name, "supervisor").unwrap();
-    let services = shared_types::stack::StackServices::<2>::create(&node, &name).unwrap();
+    let node = tsm_wire::stack::create_node(&name, "supervisor").unwrap();
+    let services = tsm_wire::stack::StackServices::<2>::create(&node, &name).unwrap();
     // The torque service takes two publishers: take both, so controller-proc's cannot be made.
     let _a = services.torque.publisher_builder().create().unwrap();
     let _b = services.torque.publisher_builder().create().unwrap();

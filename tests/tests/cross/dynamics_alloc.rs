@@ -2,8 +2,8 @@
 //! N = 6 (UR5) and N = 7 (Panda), and for the `ArmDynamics` seam the laws and plants use.
 
 use nalgebra::SVector;
-use shared_types::arm::ArmDynamics;
-use shared_types::dynamics::{ChainOptions, RigidArm};
+use tsm_model::arm::ArmDynamics;
+use tsm_model::dynamics::{ChainOptions, RigidArm};
 use tsm_tests::{count_allocations as count, root};
 
 fn calls_allocate_nothing<const N: usize>(urdf: &str, lock: &[&str]) {

@@ -4,8 +4,8 @@
 
 use nalgebra::{SMatrix, SVector, Vector2};
 use serde_json::Value;
-use shared_types::arm::{ArmDynamics, Planar2LinkArm, TwoLinkParams};
-use shared_types::dynamics::{Chain, ChainOptions, JointKind, RigidArm, UrdfError};
+use tsm_model::arm::{ArmDynamics, Planar2LinkArm, TwoLinkParams};
+use tsm_model::dynamics::{Chain, ChainOptions, JointKind, RigidArm, UrdfError};
 use tsm_tests::root;
 
 fn golden(name: &str) -> Value {

@@ -5,8 +5,8 @@
 //! sample is sent). tsm-rt's own per-tick code allocates nothing; the stack reports its
 //! steady-state allocations next to its iceoryx2 sends so that the two can be told apart.
 
-use shared_types::ipc::{StateSample, TorqueSample};
-use shared_types::stack::{create_node, StackServices};
+use tsm_wire::ipc::{StateSample, TorqueSample};
+use tsm_wire::stack::{create_node, StackServices};
 
 use tsm_tests::count_allocations as count;
 

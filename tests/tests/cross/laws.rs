@@ -7,9 +7,9 @@ use controller_proc::sliding::SlidingSurface;
 use controller_proc::{Controller, NominalArm};
 use nalgebra::{Matrix2, Vector2};
 use plant_proc::{JointState, Planar2LinkPlant, PlantModel};
-use shared_types::arm::{ArmDynamics, Planar2LinkArm, ThesisAppendixArm, TwoLinkParams};
-use shared_types::scenario::{EpsDotForm, FirstTick, LawVariant, NormKind, Scenario};
-use shared_types::LawId;
+use tsm_core::LawId;
+use tsm_model::arm::{ArmDynamics, Planar2LinkArm, ThesisAppendixArm, TwoLinkParams};
+use tsm_model::scenario::{EpsDotForm, FirstTick, LawVariant, NormKind, Scenario};
 
 fn surface(form: EpsDotForm) -> SlidingSurface<2> {
     SlidingSurface { p: 3.0 / 5.0, c1: Matrix2::identity(), c2: Matrix2::identity(), eps_dot_form: form }
@@ -215,7 +215,7 @@ fn boundary_layer_torque_is_continuous() {
     let law4 = ch4(LawVariant::APPENDIX, delta4, 0.01, nominal.clone());
     let probe = input_with_s(dir);
     let m0 = nominal.mass_matrix(&probe.q);
-    let unit_interim = shared_types::numerics::solve_spd(&m0, &dir).unwrap().norm();
+    let unit_interim = tsm_model::numerics::solve_spd(&m0, &dir).unwrap().norm();
     let torque4 = |norm_interim: f64| {
         let mut l = law4.clone();
         let o = l.step(&input_with_s(dir * (norm_interim / unit_interim)));
@@ -234,10 +234,10 @@ fn lyapunov_series(law: LawId, ticks: usize) -> Vec<f64> {
     let params = TwoLinkParams::THESIS;
     let arm = Planar2LinkArm { params };
     let mut scenario = Scenario { dt, law, ..Scenario::default() };
-    scenario.plant.model = shared_types::scenario::PlantModelKind::Planar2Link;
-    scenario.variant.preset = shared_types::scenario::VariantPreset::Derived;
+    scenario.plant.model = tsm_model::scenario::PlantModelKind::Planar2Link;
+    scenario.variant.preset = tsm_model::scenario::VariantPreset::Derived;
     let mut controller = Controller::<2>::from_scenario(&scenario);
-    let mut reference = shared_types::reference::ReferenceGenerator::<2>::new(scenario.reference_model(), scenario.dt);
+    let mut reference = tsm_model::reference::ReferenceGenerator::<2>::new(scenario.reference_model(), scenario.dt);
     let mut plant = Planar2LinkPlant::new(params, dt, 1);
     let mut x = JointState { q: Vector2::new(0.5, 1.7), qd: Vector2::zeros() };
     // Bounds that hold for this arm near the trajectory (Assumptions 3.1–3.3; 4.11).
@@ -274,7 +274,7 @@ fn lyapunov_functions_decrease_off_the_sliding_surface() {
 fn switch_policies() {
     let mut scenario = Scenario::default();
     let x = fixed_input();
-    let r = shared_types::reference::ReferencePoint { qr: x.qr, qdr: x.qdr, qddr: x.qddr, r: x.r };
+    let r = tsm_model::reference::ReferencePoint { qr: x.qr, qdr: x.qdr, qddr: x.qddr, r: x.r };
     let mut warm = Controller::<2>::from_scenario(&scenario);
     warm.step(1, &x.q, &x.qd, &r);
     assert!(warm.estimates().b_hat[0] > 0.5, "the shadow law adapted");
@@ -282,7 +282,7 @@ fn switch_policies() {
     assert!(!warm.switch_to(LawId::Ch4));
     assert_eq!(warm.step(2, &x.q, &x.qd, &r).law, LawId::Ch4);
 
-    scenario.controller.switch_policy = shared_types::scenario::SwitchPolicy::Reset;
+    scenario.controller.switch_policy = tsm_model::scenario::SwitchPolicy::Reset;
     let mut reset = Controller::<2>::from_scenario(&scenario);
     reset.step(1, &x.q, &x.qd, &r);
     assert_eq!(reset.estimates().b_hat, [0.5; 3], "the inactive law is not stepped");
@@ -296,9 +296,9 @@ fn switch_policies() {
 #[test]
 fn torque_saturation_is_reported() {
     let mut scenario = Scenario::default();
-    scenario.limits.torque_max = Some(shared_types::scenario::PerJoint::Each(vec![5.0, 100.0]));
+    scenario.limits.torque_max = Some(tsm_model::scenario::PerJoint::Each(vec![5.0, 100.0]));
     let x = fixed_input();
-    let r = shared_types::reference::ReferencePoint { qr: x.qr, qdr: x.qdr, qddr: x.qddr, r: x.r };
+    let r = tsm_model::reference::ReferencePoint { qr: x.qr, qdr: x.qdr, qddr: x.qddr, r: x.r };
     let mut c = Controller::<2>::from_scenario(&scenario);
     let out = c.step(5, &x.q, &x.qd, &r);
     assert!(out.saturated);

@@ -14,10 +14,10 @@
 
 use nalgebra::{SVector, Vector2};
 use plant_proc::{rk4, JointState, Plant, PlantModel};
-use shared_types::arm::Planar2LinkArm;
-use shared_types::reference::ReferenceGenerator;
-use shared_types::scenario::Scenario;
 use supervisor::simulate::{self, Trace};
+use tsm_model::arm::Planar2LinkArm;
+use tsm_model::reference::ReferenceGenerator;
+use tsm_model::scenario::Scenario;
 use tsm_tests::root;
 
 fn load(rel: &str, set: &[&str]) -> Scenario {

@@ -3,7 +3,7 @@
 use controller_proc::Controller;
 use nalgebra::Vector2;
 use plant_proc::{Plant, PlantModel};
-use shared_types::scenario::Scenario;
+use tsm_model::scenario::Scenario;
 use tsm_tests::scenario;
 
 use tsm_tests::count_allocations as count;
@@ -11,7 +11,7 @@ use tsm_tests::count_allocations as count;
 fn steps(s: &Scenario, ticks: u64) -> usize {
     let mut plant = Plant::<2>::from_scenario(s);
     let mut controller = Controller::<2>::from_scenario(s);
-    let mut reference = shared_types::reference::ReferenceGenerator::<2>::new(s.reference_model(), s.dt);
+    let mut reference = tsm_model::reference::ReferenceGenerator::<2>::new(s.reference_model(), s.dt);
     let mut x = plant.initial_state();
     count(|| {
         for k in 0..ticks {
@@ -44,8 +44,7 @@ fn a_single_plant_step_allocates_nothing() {
         1
     );
     let mut s = Scenario::default();
-    for model in
-        [shared_types::scenario::PlantModelKind::ThesisAppendix, shared_types::scenario::PlantModelKind::Planar2Link]
+    for model in [tsm_model::scenario::PlantModelKind::ThesisAppendix, tsm_model::scenario::PlantModelKind::Planar2Link]
     {
         s.plant.model = model;
         let mut plant = Plant::<2>::from_scenario(&s);

@@ -4,10 +4,10 @@
 use controller_proc::{Answer, ControllerNode};
 use nalgebra::{SVector, Vector2};
 use plant_proc::{JointState, Planar2LinkPlant, PlantModel, PlantNode, UrdfPlant};
-use shared_types::arm::{ArmDynamics, Planar2LinkArm, TwoLinkParams};
-use shared_types::scenario::{Scenario, ScenarioError};
-use shared_types::urdf_arm::rigid_arm_for;
 use supervisor::output::summary::Summary;
+use tsm_model::arm::{ArmDynamics, Planar2LinkArm, TwoLinkParams};
+use tsm_model::scenario::{Scenario, ScenarioError};
+use tsm_model::urdf_arm::rigid_arm_for;
 use tsm_tests::{root, scenario};
 
 fn summary<const N: usize>(s: &Scenario, name: &str) -> Summary {
@@ -47,7 +47,7 @@ fn both_laws_track_ur5_and_panda() {
 #[test]
 fn urdf_two_link_is_planar_2link() {
     let mut s = Scenario::default();
-    s.plant.armature = Some(shared_types::scenario::PerJoint::Each(vec![5.0, 5.0]));
+    s.plant.armature = Some(tsm_model::scenario::PerJoint::Each(vec![5.0, 5.0]));
     let urdf = root().join("robots/twolink/twolink.urdf");
     let arm = rigid_arm_for::<2>(&urdf, &s.plant).unwrap();
     let planar = Planar2LinkArm { params: TwoLinkParams::THESIS };

@@ -2,9 +2,9 @@
 
 use nalgebra::{Matrix2, Vector2};
 use plant_proc::{JointState, Planar2LinkPlant, PlantModel, ThesisAppendixPlant};
-use shared_types::arm::{Planar2LinkArm, TwoLinkParams};
 use supervisor::output::summary::Summary;
 use supervisor::simulate::run;
+use tsm_model::arm::{Planar2LinkArm, TwoLinkParams};
 use tsm_tests::scenario;
 
 fn simulate_free(substeps: u32, dt: f64, seconds: f64, x0: JointState<2>) -> JointState<2> {
@@ -117,7 +117,7 @@ fn every_standard_case_runs() {
     let mut n = 0;
     for entry in std::fs::read_dir(dir).unwrap() {
         let path = entry.unwrap().path();
-        let s = shared_types::scenario::Scenario::load(&path, &[]).unwrap();
+        let s = tsm_model::scenario::Scenario::load(&path, &[]).unwrap();
         let trace = run::<2>(&s);
         assert!(trace.safety_stop.is_none(), "{}", path.display());
         assert_eq!(trace.rows.len() as u64, s.tick_count());

@@ -117,7 +117,7 @@ pub fn leftover_services(name: &str) -> Vec<String> {
     use iceoryx2::prelude::*;
     let prefix = format!("tsm-rt/{name}/");
     let mut out = Vec::new();
-    let _ = shared_types::stack::Ipc::list(&shared_types::stack::iox_config(), |d| {
+    let _ = tsm_wire::stack::Ipc::list(&tsm_wire::stack::iox_config(), |d| {
         let n = d.static_details.name().to_string();
         if n.starts_with(&prefix) {
             out.push(format!("service {n}"));

@@ -4,11 +4,11 @@
 use std::path::Path;
 use std::process::ExitCode;
 
-use crate::ipc::{put_text, validate_stack_name, Lifecycle, LifecycleEvent, Role};
 use crate::rt::RtSetup;
-use crate::scenario::Scenario;
-use crate::stack::StackError;
-use crate::Exit;
+use tsm_core::Exit;
+use tsm_model::scenario::Scenario;
+use tsm_wire::ipc::{put_text, validate_stack_name, Lifecycle, LifecycleEvent, Role};
+use tsm_wire::stack::StackError;
 
 /// Why a child process ends early.
 #[derive(Debug, thiserror::Error)]

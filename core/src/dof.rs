@@ -14,9 +14,9 @@ pub const MAX_DOF: usize = 7;
 /// ```
 /// fn zeros<const N: usize>() -> usize { nalgebra::SVector::<f64, N>::zeros().len() }
 /// let dof = 6;
-/// let n = shared_types::with_dof!(dof, N => zeros::<N>(), else 0);
+/// let n = tsm_core::with_dof!(dof, N => zeros::<N>(), else 0);
 /// assert_eq!(n, 6);
-/// assert_eq!(shared_types::with_dof!(9usize, N => zeros::<N>(), else 0), 0);
+/// assert_eq!(tsm_core::with_dof!(9usize, N => zeros::<N>(), else 0), 0);
 /// ```
 #[macro_export]
 macro_rules! with_dof {

@@ -21,7 +21,7 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::LawId;
+use tsm_core::LawId;
 
 /// Version of the per-DOF sample layouts ([`StateSample`], [`TorqueSample`], [`Diagnostics`],
 /// [`TickRecord`]); part of their type names (`tsm-rt/StateSample/v5/dof2`), so incompatible
@@ -43,7 +43,7 @@ macro_rules! zero_copy_send_per_dof {
         // numbers; its name names its layout (base, version and N).
         unsafe impl<const N: usize> ZeroCopySend for $ty<N> {
             unsafe fn type_name() -> &'static str {
-                const NAMES: [&str; crate::dof::MAX_DOF + 1] = [
+                const NAMES: [&str; tsm_core::dof::MAX_DOF + 1] = [
                     concat!($base, "/dof0"),
                     concat!($base, "/dof1"),
                     concat!($base, "/dof2"),

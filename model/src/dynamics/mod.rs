@@ -11,7 +11,7 @@
 //!   [`RigidArm::rnea`] (inverse dynamics), [`RigidArm::crba`] (`M(q)`), [`RigidArm::aba`]
 //!   (forward dynamics), [`RigidArm::bias`] (`h = C(q, v) v + g(q)`), [`RigidArm::gravity`]
 //!   (`g(q)`), [`RigidArm::kinetic_energy`], [`RigidArm::potential_energy`].
-//! * The run-time DOF is dispatched to `N` with [`with_dof!`](crate::with_dof) ([`crate::dof`]).
+//! * The run-time DOF is dispatched to `N` with [`with_dof!`](tsm_core::with_dof) ([`tsm_core::dof`]).
 //! * It implements [`crate::arm::ArmDynamics`]: `mass_matrix` is the CRBA, `bias` is `h`, and
 //!   `acceleration` is the ABA.
 //!
@@ -21,7 +21,7 @@
 //! `−Σ mᵢ gravity·cᵢ(q)` over the moving bodies, zero at the world origin.
 //!
 //! ```
-//! use shared_types::dynamics::{Chain, ChainOptions, RigidArm};
+//! use tsm_model::dynamics::{Chain, ChainOptions, RigidArm};
 //! use nalgebra::SVector;
 //! let urdf = r#"<robot name="pendulum">
 //!   <link name="base"/>
@@ -245,8 +245,8 @@ mod tests {
             N
         }
         for dof in 0..=8 {
-            let got = crate::with_dof!(dof, K => n::<K>(), else 0);
-            assert_eq!(got, if (1..=crate::dof::MAX_DOF).contains(&dof) { dof } else { 0 });
+            let got = tsm_core::with_dof!(dof, K => n::<K>(), else 0);
+            assert_eq!(got, if (1..=tsm_core::dof::MAX_DOF).contains(&dof) { dof } else { 0 });
         }
     }
 }

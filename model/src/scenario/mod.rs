@@ -13,7 +13,7 @@ use serde::de::{self, Deserializer, SeqAccess, Visitor};
 use serde::{Deserialize, Serialize};
 
 use crate::arm::TwoLinkParams;
-use crate::law_id::LawId;
+use tsm_core::law_id::LawId;
 
 mod joints;
 pub use joints::{GainMatrix, Gravity, JointMatrix, PerJoint};
@@ -645,10 +645,10 @@ impl SupervisorPriority {
     pub const fn effective(
         self,
         mode: RunMode,
-        plant: crate::rt::WaitKind,
-        controller: crate::rt::WaitKind,
+        plant: tsm_core::WaitKind,
+        controller: tsm_core::WaitKind,
     ) -> SupervisorPriority {
-        use crate::rt::WaitKind;
+        use tsm_core::WaitKind;
         match self {
             SupervisorPriority::Auto => {
                 if matches!(mode, RunMode::Lockstep)
@@ -692,9 +692,9 @@ pub struct RealtimeConfig {
     /// `D` of the damping fallback, N·m·s/rad, per joint.
     pub damping: PerJoint,
     /// Wait strategy of plant-proc: `spin`, `sleep` or `hybrid`.
-    pub plant_wait: crate::rt::WaitKind,
+    pub plant_wait: tsm_core::WaitKind,
     /// Wait strategy of controller-proc.
-    pub controller_wait: crate::rt::WaitKind,
+    pub controller_wait: tsm_core::WaitKind,
     /// `hybrid`: how long before a tick to stop sleeping and spin, µs.
     pub spin_margin_us: f64,
     /// Core to pin plant-proc to (default 0 on machines with 2+ cores; -1 = no pinning).
@@ -722,8 +722,8 @@ impl Default for RealtimeConfig {
             deadline_us: None,
             fallback: Fallback::Hold,
             damping: PerJoint::Same(5.0),
-            plant_wait: crate::rt::WaitKind::Hybrid,
-            controller_wait: crate::rt::WaitKind::Hybrid,
+            plant_wait: tsm_core::WaitKind::Hybrid,
+            controller_wait: tsm_core::WaitKind::Hybrid,
             spin_margin_us: 200.0,
             plant_core: None,
             controller_core: None,
@@ -1197,7 +1197,7 @@ impl Scenario {
             positive("limits.qd_max", t.written(), "a velocity limit")?;
         }
         per_joint("realtime.damping", &self.realtime.damping)?;
-        crate::with_dof!(dof, N => self.validate_joints::<N>()?, else return fail("plant", format!("{arm} has {dof} moving joints; tsm-rt runs arms of 1 to {} joints", crate::dof::MAX_DOF)));
+        tsm_core::with_dof!(dof, N => self.validate_joints::<N>()?, else return fail("plant", format!("{arm} has {dof} moving joints; tsm-rt runs arms of 1 to {} joints", tsm_core::dof::MAX_DOF)));
         let sf = &self.safety;
         positive("safety.heartbeat_timeout_ms", &[sf.heartbeat_timeout_ms], "the heartbeat timeout")?;
         positive("safety.safe_stop_s", &[sf.safe_stop_s], "the safe-stop time")?;
@@ -1493,7 +1493,7 @@ mod tests {
         assert_eq!(s.realtime.overrun, OverrunPolicy::Skip);
         assert_eq!(s.realtime.supervisor_priority, SupervisorPriority::Auto);
         // `auto`: idle unless a child spins.
-        use crate::rt::WaitKind::{Hybrid, Sleep, Spin};
+        use tsm_core::WaitKind::{Hybrid, Sleep, Spin};
         use RunMode::{Lockstep, Realtime};
         let auto = SupervisorPriority::Auto;
         assert_eq!(auto.effective(Realtime, Hybrid, Hybrid), SupervisorPriority::Idle);

@@ -17,7 +17,7 @@ use nalgebra::{SMatrix, SVector};
 /// rescaling, in the order given (column-major for a matrix).
 ///
 /// ```
-/// use shared_types::numerics::octave_norm;
+/// use tsm_model::numerics::octave_norm;
 /// assert_eq!(octave_norm([3.0, 4.0]), 5.0);
 /// assert_eq!(octave_norm([0.0, 0.0]), 0.0);
 /// ```

@@ -5,7 +5,7 @@
 //! Installed, it counts every allocation (this doc-test is its own binary and installs it):
 //!
 //! ```
-//! use shared_types::alloc_count::{allocations, CountingAllocator};
+//! use tsm_runtime::alloc_count::{allocations, CountingAllocator};
 //!
 //! #[global_allocator]
 //! static A: CountingAllocator = CountingAllocator;

@@ -208,9 +208,9 @@ pub fn wire_layout<const N: usize>() -> WireLayout {
     WireLayout { layout_version: LAYOUT_VERSION, dof: N, services, types: vec![state, torque, diagnostics, record] }
 }
 
-/// [`wire_layout`] for a run-time joint count (1 to [`crate::dof::MAX_DOF`]).
+/// [`wire_layout`] for a run-time joint count (1 to [`tsm_core::dof::MAX_DOF`]).
 pub fn wire_layout_for(dof: usize) -> Option<WireLayout> {
-    crate::with_dof!(dof, N => Some(wire_layout::<N>()), else None)
+    tsm_core::with_dof!(dof, N => Some(wire_layout::<N>()), else None)
 }
 
 #[cfg(test)]
@@ -219,7 +219,7 @@ mod tests {
 
     #[test]
     fn layouts_cover_every_byte() {
-        for dof in 1..=crate::dof::MAX_DOF {
+        for dof in 1..=tsm_core::dof::MAX_DOF {
             let w = wire_layout_for(dof).unwrap();
             for t in &w.types {
                 let mut end = 0;

@@ -19,7 +19,7 @@ use iceoryx2::port::SendError;
 use iceoryx2::prelude::ZeroCopySend;
 use iceoryx2::sample_mut_uninit::SampleMutUninit;
 
-use crate::stack::Ipc;
+use tsm_wire::stack::Ipc;
 
 /// A publisher and its next sample, loaned ahead.
 pub struct Preloaned<T: Debug + ZeroCopySend + 'static> {
@@ -78,15 +78,15 @@ impl<T: Debug + ZeroCopySend + 'static> Preloaned<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ipc::TorqueSample;
     use iceoryx2::prelude::*;
+    use tsm_wire::ipc::TorqueSample;
 
     /// Every value sent through the loaned-ahead sample arrives whole and in order, the next
     /// sample is loaned only on `reload`, and a send without one still works.
     #[test]
     fn preloaned_sends_arrive_in_order() {
         let stack = format!("test-preloan-{}", std::process::id());
-        let node = crate::stack::create_node(&stack, "test").unwrap();
+        let node = tsm_wire::stack::create_node(&stack, "test").unwrap();
         let name = format!("tsm-rt/{stack}/torque");
         let svc = node
             .service_builder(&ServiceName::new(&name).unwrap())

@@ -5,7 +5,7 @@
 //! no allocation and no syscall beyond reading the clock and, for `sleep`/`hybrid`, one
 //! `clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`.
 
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 /// CLOCK_MONOTONIC in ns (the same clock in every process of the machine).
 #[inline]
@@ -30,47 +30,7 @@ pub fn sleep_until_ns(t_ns: u64) {
     }
 }
 
-/// How a loop waits for a point in time or for a sample.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum WaitKind {
-    /// Busy-poll: lowest latency, burns a core.
-    Spin,
-    /// `clock_nanosleep` to absolute times (and short sleeps between polls).
-    Sleep,
-    /// Sleep until shortly before, then spin.
-    #[default]
-    Hybrid,
-}
-
-impl WaitKind {
-    /// The name used on the command line and in files.
-    pub const fn as_str(self) -> &'static str {
-        match self {
-            WaitKind::Spin => "spin",
-            WaitKind::Sleep => "sleep",
-            WaitKind::Hybrid => "hybrid",
-        }
-    }
-}
-
-impl std::str::FromStr for WaitKind {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "spin" => Ok(WaitKind::Spin),
-            "sleep" => Ok(WaitKind::Sleep),
-            "hybrid" => Ok(WaitKind::Hybrid),
-            o => Err(format!("unknown wait strategy `{o}` (expected spin, sleep or hybrid)")),
-        }
-    }
-}
-
-impl std::fmt::Display for WaitKind {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
+pub use tsm_core::WaitKind;
 
 /// A wait strategy with its parameters.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
