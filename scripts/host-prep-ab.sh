@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Host-preparation A/B runs (issue 11, item 3): each setting against the machine's default,
+# Host-preparation A/B runs: each setting against the machine's default,
 # interleaved A B A B. Prints misses, stall events and lateness p99.9 per run.
 set -u
 SUP=${SUP:-./target/release/supervisor}
