@@ -11,7 +11,7 @@ use tsm_model::scenario::Scenario;
 #[command(
     name = "supervisor",
     version,
-    about = "tsm-rt: adaptive terminal sliding mode control of a two-link arm, in one process or as a real-time multi-process stack"
+    about = "tsm-rt: adaptive terminal sliding mode control of serial arms (the thesis's two-link arm, or any URDF arm of 1 to 7 joints), simulated in one process or run as a real-time multi-process stack"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -86,6 +86,9 @@ enum Command {
     /// Internal: the far side of a benchmark ping-pong.
     #[command(hide = true)]
     BenchPeer(supervisor::bench::PeerArgs),
+    /// Internal: every verb and flag as Markdown (docs/cli.md is this output).
+    #[command(hide = true)]
+    HelpMarkdown,
 }
 
 fn init_logging() {
@@ -149,5 +152,9 @@ fn main() -> ExitCode {
         Command::Bench(args) => supervisor::bench::run(args),
         Command::BenchPeer(args) => supervisor::bench::peer(args),
         Command::Wire(args) => supervisor::wire::run(args),
+        Command::HelpMarkdown => {
+            print!("{}", clap_markdown::help_markdown::<Cli>());
+            ExitCode::SUCCESS
+        }
     }
 }

@@ -22,12 +22,12 @@ pub struct WireArgs {
 pub fn markdown(w: &WireLayout) -> String {
     let mut out = String::new();
     out.push_str(&format!("Layout version {}, {} joints.\n\n", w.layout_version, w.dof));
-    out.push_str("| service | payload | direction | max publishers | max subscribers | max nodes | history | subscriber buffer | safe overflow |\n");
-    out.push_str("|---|---|---|---|---|---|---|---|---|\n");
+    out.push_str("| service | payload | direction | max publishers | max subscribers | max nodes | history | subscriber buffer | max borrowed | safe overflow |\n");
+    out.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
     for s in &w.services {
         let q = &s.qos;
         out.push_str(&format!(
-            "| `{}` | `{}` | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| `{}` | `{}` | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             s.name,
             s.payload,
             s.direction,
@@ -36,6 +36,7 @@ pub fn markdown(w: &WireLayout) -> String {
             q.max_nodes,
             q.history_size,
             q.subscriber_max_buffer_size,
+            q.subscriber_max_borrowed_samples,
             q.safe_overflow
         ));
     }

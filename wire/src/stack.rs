@@ -189,6 +189,9 @@ pub struct ServiceQos {
     pub history_size: usize,
     /// `subscriber_max_buffer_size` (samples a subscriber holds before overflow).
     pub subscriber_max_buffer_size: usize,
+    /// `subscriber_max_borrowed_samples`: samples one subscriber may hold received and not yet
+    /// released; one more `receive()` fails with `ExceedsMaxBorrows`.
+    pub subscriber_max_borrowed_samples: usize,
     /// `enable_safe_overflow`: a full buffer drops its oldest sample (true) instead of applying
     /// the publisher's backpressure strategy (false).
     pub safe_overflow: bool,
@@ -201,6 +204,7 @@ const fn qos(subscriber_max_buffer_size: usize, safe_overflow: bool) -> ServiceQ
         max_nodes: 8,
         history_size: 0,
         subscriber_max_buffer_size,
+        subscriber_max_borrowed_samples: 2,
         safe_overflow,
     }
 }
@@ -370,6 +374,7 @@ where
             .max_nodes(q.max_nodes)
             .history_size(q.history_size)
             .subscriber_max_buffer_size(q.subscriber_max_buffer_size)
+            .subscriber_max_borrowed_samples(q.subscriber_max_borrowed_samples)
             .enable_safe_overflow(q.safe_overflow)
             .create()
             .map_err(|e| classify(stack, name, ours, &e))

@@ -10,6 +10,7 @@
 mod common;
 
 mod bench;
+mod cli_docs;
 mod cli_model;
 mod cli_simulate;
 mod faults;

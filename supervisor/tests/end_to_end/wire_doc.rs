@@ -37,6 +37,7 @@ fn wire_doc_matches_the_types() {
                 "max_nodes",
                 "history_size",
                 "subscriber_max_buffer_size",
+                "subscriber_max_borrowed_samples",
                 "safe_overflow",
             ]
             .iter()
