@@ -30,7 +30,7 @@ pub enum LinkWake {
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct LinkArgs {
     /// The controller runs on another host: start the plant and this host's link-proc, and
-    /// wait for `controller-proc --remote` there (see "Two hosts" in the README).
+    /// wait for `controller-proc --remote` there (see docs/two-hosts.md).
     #[arg(long)]
     pub remote_controller: bool,
     /// This host's link listens on this endpoint (tcp/ADDR:PORT or udp/ADDR:PORT); the other
