@@ -1,7 +1,7 @@
 //! The model of a tsm-rt run, with no IPC in it: the scenario (its schema, loading and
 //! validation), the arms' dynamics (the thesis's two-link arm and URDF chains), the reference
-//! model, the numerical kernels that reproduce the thesis code's arithmetic, and the emulated
-//! link of `[link]`.
+//! model, the numerical kernels that reproduce the thesis code's arithmetic, the emulated
+//! link of `[link]`, and the column layout of trace.csv ([`trace`]).
 
 #![warn(missing_docs)]
 
@@ -11,4 +11,5 @@ pub mod link;
 pub mod numerics;
 pub mod reference;
 pub mod scenario;
+pub mod trace;
 pub mod urdf_arm;

@@ -3,7 +3,6 @@
 
 #![warn(missing_docs)]
 
-pub mod bench;
 pub mod client;
 pub mod model;
 pub mod output;

@@ -80,12 +80,12 @@ enum Command {
     /// A grid of runs over scenario keys, with latency margins.
     Sweep(supervisor::sweep::SweepArgs),
     /// The deadline-miss benchmark.
-    Bench(supervisor::bench::BenchArgs),
+    Bench(tsm_bench::BenchArgs),
     /// The wire layouts a foreign process writes against (services, QoS, sample fields).
     Wire(supervisor::wire::WireArgs),
     /// Internal: the far side of a benchmark ping-pong.
     #[command(hide = true)]
-    BenchPeer(supervisor::bench::PeerArgs),
+    BenchPeer(tsm_bench::PeerArgs),
 }
 
 fn init_logging() {
@@ -146,8 +146,8 @@ fn main() -> ExitCode {
         Command::Summarize(args) => supervisor::summarize::run(args),
         Command::Model(args) => supervisor::model::run(args),
         Command::Sweep(args) => supervisor::sweep::run(args),
-        Command::Bench(args) => supervisor::bench::run(args),
-        Command::BenchPeer(args) => supervisor::bench::peer(args),
+        Command::Bench(args) => tsm_bench::run(args),
+        Command::BenchPeer(args) => tsm_bench::peer(args),
         Command::Wire(args) => supervisor::wire::run(args),
     }
 }

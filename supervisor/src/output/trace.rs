@@ -338,8 +338,9 @@ pub fn parse_branch(s: &str) -> Option<Option<Branch>> {
 pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool, link: bool) -> Result<TraceRow<N>, String> {
     use nalgebra::SVector;
     let f: Vec<&str> = line.split(',').collect();
-    let base = 1 + 6 * N + 1 + 7 + 3 + 2 + if run_columns { 7 } else { 0 };
-    let want = base + if link { N + 3 } else { 0 };
+    let cols = tsm_model::trace::Columns { dof: N, run: run_columns, link };
+    let base = cols.link();
+    let want = cols.count();
     if f.len() != want {
         return Err(format!("{} fields, expected {want}", f.len()));
     }
@@ -353,7 +354,7 @@ pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool, link: b
         Ok(v)
     };
     let t = num(0)?;
-    let law_at = 1 + 4 * N;
+    let law_at = cols.law();
     // A controller without diagnostics leaves the law's columns empty (docs/WIRE.md).
     let diagnostics = !f[law_at].is_empty();
     let law = if diagnostics {
@@ -361,10 +362,10 @@ pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool, link: b
     } else {
         LawId::default()
     };
-    let est_at = law_at + 1 + 2 * N;
+    let est_at = cols.estimates();
     let mut k_hat = [0.0; 7];
     let mut b_hat = [0.0; 3];
-    let br_at = est_at + 10;
+    let br_at = cols.branch();
     let mut branch = None;
     if diagnostics {
         for (i, k) in k_hat.iter_mut().enumerate() {
@@ -376,7 +377,7 @@ pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool, link: b
         branch = parse_branch(f[br_at]).ok_or_else(|| format!("field {}: unknown branch `{}`", br_at + 1, f[br_at]))?;
     }
     let run = if run_columns {
-        let at = br_at + 2;
+        let at = cols.run();
         let fallback = match f[at] {
             "none" => FallbackCode::NONE,
             "hold" => FallbackCode::HOLD,

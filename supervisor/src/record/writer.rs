@@ -73,7 +73,7 @@ pub struct McapRecorder<const N: usize> {
 
 /// The facts of this machine, for the metadata record.
 pub fn machine_facts() -> BTreeMap<String, String> {
-    use crate::bench::machine;
+    use tsm_runtime::machine;
     let mut m = BTreeMap::new();
     m.insert("machine.kernel".into(), machine::kernel());
     m.insert("machine.cpu".into(), machine::cpu_model());

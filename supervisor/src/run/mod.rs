@@ -265,8 +265,8 @@ fn warn_if_throttled(scenario: &Scenario) {
         return;
     }
     let spinning = [rt.plant_wait, rt.controller_wait].iter().filter(|w| **w == tsm_core::WaitKind::Spin).count();
-    let host = crate::bench::machine::HostFacts::read();
-    if let Some(w) = crate::bench::machine::throttle_warning(
+    let host = tsm_runtime::machine::HostFacts::read();
+    if let Some(w) = tsm_runtime::machine::throttle_warning(
         &host,
         rt.fifo_priority.is_some(),
         spinning,

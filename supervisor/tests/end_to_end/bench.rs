@@ -269,7 +269,7 @@ fn quick_bench_writes_all_six_kinds_with_ordered_percentiles() {
 
     assert!(stdout.contains("p99.99") && stdout.contains("transport") && stdout.contains("hardware"), "{stdout}");
     assert!(stdout.contains("roundtrip / pair") && stdout.contains("misses / pair"), "{stdout}");
-    assert_eq!(stdout.matches("(not issue 11's) roundtrip p99 ≤ 1.2×(pair + compute): ").count(), 4, "{stdout}");
+    assert_eq!(stdout.matches("roundtrip p99 ≤ 1.2×(pair + compute): ").count(), 4, "{stdout}");
     // Each stack's misses line says how far the pair's halves differ, and whether that is within
     // the margin.
     let misses_lines: Vec<&str> = stdout.lines().filter(|l| l.contains("misses / pair")).collect();

@@ -145,7 +145,7 @@ pub fn start_alone(bin: &str, name: &str) -> Output {
 /// (/proc/stat), and a try during which more than [`SPOILING_STEAL_PCT`] of the CPU time was
 /// stolen is spoiled whatever `attempt` says.
 pub fn tries<T>(tries: u32, mut attempt: impl FnMut(u32) -> (T, Option<String>)) -> T {
-    use supervisor::bench::machine::CpuTimes;
+    use tsm_runtime::machine::CpuTimes;
     let mut n = 1;
     loop {
         let before = CpuTimes::now();

@@ -18,16 +18,16 @@ use std::time::Duration;
 use hdrhistogram::Histogram;
 use tsm_runtime::preloan::Preloaned;
 use tsm_runtime::rt::{now_ns, WaitKind, WaitStrategy};
+use tsm_runtime::stats::new_histogram;
 use tsm_wire::ipc::{StateSample, TorqueSample, STATE_LAST};
 use tsm_wire::stack::create_node;
 
-use super::floors::{
-    on_plant_thread, period_ns, transport_services, unique_name, FloorConfig, IdleWatch, Peer, HANDSHAKE_TIMEOUT_NS,
-    WARMUP_ROUND_TRIPS,
+use crate::pingpong::{
+    ipc, ipc_answer, on_plant_thread, transport_services, unique_name, AnswerError, FloorConfig, FloorError, IdleWatch,
+    Peer, PeerArgs, PeerKind, HANDSHAKE_TIMEOUT_NS, WARMUP_ROUND_TRIPS,
 };
-use super::report::new_histogram;
-use super::stalls::{StallEvent, StallWatch};
-use super::{PeerArgs, PeerKind};
+use crate::stalls::{StallEvent, StallWatch};
+use crate::timing::period_ns;
 
 /// What one block of the pair measured.
 pub struct PairBlock {
@@ -57,9 +57,9 @@ pub fn block(
     ticks: u64,
     deadline_ns: u64,
     index: u32,
-) -> Result<PairBlock, String> {
+) -> Result<PairBlock, FloorError> {
     tsm_core::with_dof!(cfg.dof, N => block_n::<N>(cfg, rate_hz, wait, ticks, deadline_ns, index),
-        else Err(format!("{} joints: not built for this DOF", cfg.dof)))
+        else Err(FloorError::Dof { dof: cfg.dof }))
 }
 
 /// The measuring loop's result before the peer is collected.
@@ -77,19 +77,18 @@ fn block_n<const N: usize>(
     ticks: u64,
     deadline_ns: u64,
     index: u32,
-) -> Result<PairBlock, String> {
+) -> Result<PairBlock, FloorError> {
     let channel = unique_name();
     let period = period_ns(rate_hz);
     let strategy = cfg.strategy(wait).for_period(period);
     // Started from this (unpinned) thread: a child inherits the affinity of its parent thread.
     let mut peer = Peer::spawn_paced(cfg, PeerKind::Pair, &channel, wait, Some(period))?;
-    let result = on_plant_thread(cfg, || -> Result<Measured, String> {
-        let node = create_node(&channel, "ping").map_err(|e| e.to_string())?;
+    let result = on_plant_thread(cfg, || -> Result<Measured, FloorError> {
+        let node = create_node(&channel, "ping")?;
         let (state, torque) = transport_services::<N>(&node, &channel, true)?;
         // As the plant: the next state sample loaned ahead (tsm_runtime::preloan).
-        let mut publisher =
-            Preloaned::new(state.publisher_builder().create().map_err(|e| format!("ping publisher: {e:?}"))?);
-        let subscriber = torque.subscriber_builder().create().map_err(|e| format!("pong subscriber: {e:?}"))?;
+        let mut publisher = Preloaned::new(state.publisher_builder().create().map_err(ipc("ping publisher"))?);
+        let subscriber = torque.subscriber_builder().create().map_err(ipc("pong subscriber"))?;
         let peer = &mut peer;
 
         // Handshake, then warm-up round trips unpaced (`t_ideal_ns = 0`: the peer does not
@@ -102,10 +101,10 @@ fn block_n<const N: usize>(
             publisher
                 .publisher()
                 .send_copy(StateSample { seq, t_sent_ns: now_ns(), ..StateSample::<N>::default() })
-                .map_err(|e| format!("send state: {e:?}"))?;
+                .map_err(ipc("send state"))?;
             let sent = now_ns();
             let answered = loop {
-                match subscriber.receive().map_err(|e| format!("receive torque: {e:?}"))? {
+                match subscriber.receive().map_err(ipc("receive torque"))? {
                     Some(s) if s.state_seq == seq => break true,
                     Some(_) => {}
                     None if now_ns() - sent > 1_000_000 => break false,
@@ -117,10 +116,10 @@ fn block_n<const N: usize>(
                 continue;
             }
             if let Some(e) = peer.exited() {
-                return Err(e);
+                return Err(e.into());
             }
             if now_ns() - start > HANDSHAKE_TIMEOUT_NS {
-                return Err("the pair's peer did not answer within 15 s".into());
+                return Err(FloorError::NoAnswer { who: "the pair's peer" });
             }
             std::thread::sleep(Duration::from_millis(1));
         }
@@ -141,7 +140,7 @@ fn block_n<const N: usize>(
             let t_sent = now_ns();
             publisher
                 .send(StateSample { tick: k, seq, t_ideal_ns: due, t_sent_ns: t_sent, ..StateSample::<N>::default() })
-                .map_err(|e| format!("send state: {e:?}"))?;
+                .map_err(ipc("send state"))?;
             let deadline = due + deadline_ns;
             let mut answered = None;
             loop {
@@ -158,7 +157,7 @@ fn block_n<const N: usize>(
                         }
                         strategy.between_polls();
                     }
-                    Err(e) => return Err(format!("receive torque: {e:?}")),
+                    Err(e) => return Err(ipc("receive torque")(e)),
                 }
             }
             match answered {
@@ -172,9 +171,9 @@ fn block_n<const N: usize>(
         publisher
             .publisher()
             .send_copy(StateSample { flags: STATE_LAST, ..StateSample::<N>::default() })
-            .map_err(|e| format!("send stop: {e:?}"))?;
+            .map_err(ipc("send stop"))?;
         if let Some(e) = peer.exited() {
-            return Err(format!("the pair's peer died during the block: {e}"));
+            return Err(FloorError::PeerDied(e));
         }
         Ok(Measured { roundtrip, lateness, misses, stalls: stalls.finish() })
     });
@@ -197,25 +196,24 @@ fn block_n<const N: usize>(
 
 /// The pair's peer: answers the newest state at once; with `hybrid` and `sleep` then naps
 /// until `spin margin` before the next tick is due, as `controller-proc` does.
-pub(super) fn peer(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), String> {
+pub(crate) fn peer(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), AnswerError> {
     tsm_core::with_dof!(args.dof, N => peer_n::<N>(args, strategy),
-        else Err(format!("{} joints: not built for this DOF", args.dof)))
+        else Err(AnswerError::Dof { dof: args.dof }))
 }
 
-fn peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), String> {
-    let node = create_node(&args.channel, "pong").map_err(|e| e.to_string())?;
+fn peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), AnswerError> {
+    let node = create_node(&args.channel, "pong")?;
     let start = now_ns();
     let (state, torque) = loop {
         match transport_services::<N>(&node, &args.channel, false) {
             Ok(s) => break s,
-            Err(e) if now_ns() - start > HANDSHAKE_TIMEOUT_NS => return Err(e),
+            Err(e) if now_ns() - start > HANDSHAKE_TIMEOUT_NS => return Err(e.into()),
             Err(_) => std::thread::sleep(Duration::from_millis(5)),
         }
     };
-    let subscriber = state.subscriber_builder().create().map_err(|e| format!("state subscriber: {e:?}"))?;
+    let subscriber = state.subscriber_builder().create().map_err(ipc_answer("state subscriber"))?;
     // As controller-proc: the next torque sample loaned ahead, two clock reads per answer.
-    let mut publisher =
-        Preloaned::new(torque.publisher_builder().create().map_err(|e| format!("torque publisher: {e:?}"))?);
+    let mut publisher = Preloaned::new(torque.publisher_builder().create().map_err(ipc_answer("torque publisher"))?);
     let period = args.period_ns.unwrap_or(0);
     let strategy = strategy.for_period(period);
     let naps = strategy.kind != WaitKind::Spin && period > 0;
@@ -233,12 +231,12 @@ fn peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> Result<(),
             match subscriber.receive() {
                 Ok(Some(sample)) => newest = Some(*sample),
                 Ok(None) => break,
-                Err(e) => return Err(format!("receive state: {e:?}")),
+                Err(e) => return Err(ipc_answer("receive state")(e)),
             }
         }
         let Some(state) = newest else {
             if idle.idle_too_long(idle_limit_ns) {
-                return Err(format!("no state for {} s; giving up", args.idle_timeout));
+                return Err(AnswerError::Idle { what: "state", secs: args.idle_timeout });
             }
             strategy.between_polls();
             continue;
@@ -256,7 +254,7 @@ fn peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> Result<(),
                 t_torque_sent_ns: now_ns(),
                 ..TorqueSample::<N>::default()
             })
-            .map_err(|e| format!("send torque: {e:?}"))?;
+            .map_err(ipc_answer("send torque"))?;
         if naps && state.t_ideal_ns != 0 {
             next_due = Some((state.t_ideal_ns + period).saturating_sub(strategy.spin_margin_ns));
         }

@@ -1,25 +1,27 @@
 //! The stack case: the real plant ⇄ controller loop, run through the public CLI
-//! (`<exe> run ... --mode realtime`) as a subprocess, read back from its `summary.json`.
+//! (`<exe> run ... --mode realtime`) as a subprocess, read back from its `summary.json` and
+//! the timing columns of its `trace.csv`.
 //!
 //! The bench does not reimplement the stack. It only writes a derived copy of the scenario so
 //! that the run is valid and comparable at every rate: `dt = 1/rate`, the bench's duration,
 //! the deadline the timer floor is judged by (`[realtime] deadline_us`), no enforcement of
-//! consecutive misses (`[safety] max_consecutive_misses = 0`: the bench counts them), and no scheduled law
-//! switch at or past the end of the (shorter) run.
+//! consecutive misses (`[safety] max_consecutive_misses = 0`: the bench counts them), and no
+//! scheduled law switch at or past the end of the (shorter) run.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::{Command, ExitStatus, Stdio};
 use std::time::Duration;
 
-use serde::Deserialize;
-use tsm_runtime::rt::{now_ns, WaitKind};
-
-use super::floors::{ticks_at, unique_name};
 use hdrhistogram::Histogram;
+use serde::Deserialize;
+use tsm_model::trace::{Columns, RowError};
+use tsm_runtime::rt::{now_ns, WaitKind};
+use tsm_runtime::stats::{new_histogram, Percentiles};
 
-use super::report::{new_histogram, Case, CaseKind, Percentiles};
-use super::stalls::{StallEvent, StallWatch};
-use super::Amount;
+use crate::pingpong::unique_name;
+use crate::report::{Case, CaseKind};
+use crate::stalls::{StallEvent, StallWatch};
+use crate::timing::{period_ns, ticks_at, Amount};
 
 /// Where and how to run the stack.
 #[derive(Debug, Clone)]
@@ -38,19 +40,172 @@ pub struct StackPlan {
     pub dof: usize,
 }
 
+/// Why this build cannot run the stack case.
+#[derive(Debug, thiserror::Error)]
+pub enum ProbeError {
+    /// `<exe> run --help` could not be started.
+    #[error("cannot start `{} run --help`: {source}", exe.display())]
+    Start {
+        /// This executable.
+        exe: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// `<exe> run --help` failed.
+    #[error("`supervisor run` is not available in this build ({status}: {first}); the stack case needs it")]
+    NoRun {
+        /// How it exited.
+        status: ExitStatus,
+        /// The first line of its stderr.
+        first: String,
+    },
+}
+
 /// Checks that this build has the `run` subcommand (`<exe> run --help` succeeds).
-pub fn probe(exe: &Path) -> Result<(), String> {
+pub fn probe(exe: &Path) -> Result<(), ProbeError> {
     let out = Command::new(exe)
         .args(["run", "--help"])
         .stdin(Stdio::null())
         .output()
-        .map_err(|e| format!("cannot start `{} run --help`: {e}", exe.display()))?;
+        .map_err(|source| ProbeError::Start { exe: exe.to_path_buf(), source })?;
     if out.status.success() {
         return Ok(());
     }
     let err = String::from_utf8_lossy(&out.stderr);
     let first = err.lines().find(|l| !l.trim().is_empty()).unwrap_or("").trim().to_string();
-    Err(format!("`supervisor run` is not available in this build ({}: {first}); the stack case needs it", out.status))
+    Err(ProbeError::NoRun { status: out.status, first })
+}
+
+/// What stopped one block of the stack.
+#[derive(Debug, thiserror::Error)]
+pub enum StackError {
+    /// A directory could not be created.
+    #[error("cannot create {}: {source}", path.display())]
+    CreateDir {
+        /// The directory.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A table the derived scenario sets a key in is something else in the scenario.
+    #[error("scenario: `{0}` is not a table")]
+    NotATable(&'static str),
+    /// The derived scenario could not be serialized.
+    #[error("cannot write the derived scenario: {0}")]
+    Derive(toml::ser::Error),
+    /// A file could not be written.
+    #[error("cannot write {}: {source}", path.display())]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A log file could not be created.
+    #[error("cannot create a log in {}: {source}", dir.display())]
+    Log {
+        /// The block's temporary directory.
+        dir: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// `supervisor run` could not be started.
+    #[error("cannot start `{shown}`: {source}")]
+    Start {
+        /// The command line.
+        shown: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The `--controller-cmd` controller could not be started.
+    #[error("cannot start the controller `{line}`: {source}")]
+    Controller {
+        /// Its command line.
+        line: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The run did not finish within a minute past its duration, and was killed.
+    #[error("`{shown}` did not finish within {secs:.0} s (killed)")]
+    Timeout {
+        /// The command line.
+        shown: String,
+        /// The limit, s.
+        secs: f64,
+    },
+    /// Waiting for the run failed.
+    #[error("cannot wait for the stack: {0}")]
+    Wait(std::io::Error),
+    /// The run failed without writing a summary.
+    #[error("`{shown}` failed ({status}): {tail}")]
+    Failed {
+        /// The command line.
+        shown: String,
+        /// How it exited.
+        status: ExitStatus,
+        /// The last lines of its stderr.
+        tail: String,
+    },
+    /// The run succeeded but its summary.json cannot be read.
+    #[error("`{shown}` wrote no {}: {source}", path.display())]
+    NoSummary {
+        /// The command line.
+        shown: String,
+        /// summary.json.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// summary.json is not what `supervisor run` writes.
+    #[error("{}: not the expected summary: {source}", path.display())]
+    Summary {
+        /// summary.json.
+        path: PathBuf,
+        /// The parser's error.
+        source: serde_json::Error,
+    },
+    /// summary.json has no real-time percentiles.
+    #[error("{}: no `{key}` (was the run in real-time mode?)", path.display())]
+    Missing {
+        /// summary.json.
+        path: PathBuf,
+        /// The key.
+        key: &'static str,
+    },
+    /// A percentile of summary.json is negative or not finite.
+    #[error("summary.json: `{key}` has a value that is not a finite ns count: {values:?}")]
+    NotFinite {
+        /// The key.
+        key: &'static str,
+        /// Its six values.
+        values: [f64; 6],
+    },
+    /// trace.csv could not be read.
+    #[error(transparent)]
+    Trace(#[from] TraceError),
+}
+
+/// Why a stack run's trace.csv could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum TraceError {
+    /// The file could not be read.
+    #[error("{}: {source}", path.display())]
+    Read {
+        /// trace.csv.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A row is not a `supervisor run` row of the arm.
+    #[error("{} line {line}: {source}", path.display())]
+    Row {
+        /// trace.csv.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong with it.
+        source: RowError,
+    },
 }
 
 /// The percentile objects of summary.json, lenient about integers written as floats.
@@ -67,10 +222,10 @@ struct WirePercentiles {
 }
 
 impl WirePercentiles {
-    fn to_ns(&self, what: &str) -> Result<Percentiles, String> {
-        let vals = [self.p50, self.p90, self.p99, self.p999, self.p9999, self.max];
-        if vals.iter().any(|v| !v.is_finite() || *v < 0.0) {
-            return Err(format!("summary.json: `{what}` has a value that is not a finite ns count: {vals:?}"));
+    fn to_ns(&self, key: &'static str) -> Result<Percentiles, StackError> {
+        let values = [self.p50, self.p90, self.p99, self.p999, self.p9999, self.max];
+        if values.iter().any(|v| !v.is_finite() || *v < 0.0) {
+            return Err(StackError::NotFinite { key, values });
         }
         let ns = |v: f64| v.round() as u64;
         Ok(Percentiles {
@@ -113,7 +268,12 @@ fn seconds(amount: Amount, rate_hz: u32) -> f64 {
 }
 
 /// The derived scenario for one case; returns its text and how many switches were dropped.
-fn derived_scenario(table: &toml::Table, rate_hz: u32, secs: f64, deadline_ns: u64) -> Result<(String, usize), String> {
+fn derived_scenario(
+    table: &toml::Table,
+    rate_hz: u32,
+    secs: f64,
+    deadline_ns: u64,
+) -> Result<(String, usize), StackError> {
     let mut t = table.clone();
     let dt = 1.0 / f64::from(rate_hz);
     let ticks = ticks_at(Amount::Duration(secs), rate_hz);
@@ -121,11 +281,11 @@ fn derived_scenario(table: &toml::Table, rate_hz: u32, secs: f64, deadline_ns: u
     t.remove("ticks");
     t.insert("duration".into(), toml::Value::Float(secs));
     let rt = t.entry("realtime").or_insert_with(|| toml::Value::Table(toml::Table::new()));
-    let toml::Value::Table(rt) = rt else { return Err("scenario: `realtime` is not a table".into()) };
+    let toml::Value::Table(rt) = rt else { return Err(StackError::NotATable("realtime")) };
     rt.insert("deadline_us".into(), toml::Value::Float(deadline_ns as f64 / 1e3));
     // The bench counts misses; it must not end the run when they pile up.
     let safety = t.entry("safety").or_insert_with(|| toml::Value::Table(toml::Table::new()));
-    let toml::Value::Table(safety) = safety else { return Err("scenario: `safety` is not a table".into()) };
+    let toml::Value::Table(safety) = safety else { return Err(StackError::NotATable("safety")) };
     safety.insert("max_consecutive_misses".into(), toml::Value::Integer(0));
     let mut dropped = 0;
     if let Some(toml::Value::Array(switches)) = t.get_mut("switch") {
@@ -143,7 +303,7 @@ fn derived_scenario(table: &toml::Table, rate_hz: u32, secs: f64, deadline_ns: u
             t.remove("switch");
         }
     }
-    toml::to_string(&t).map(|s| (s, dropped)).map_err(|e| format!("cannot write the derived scenario: {e}"))
+    toml::to_string(&t).map(|s| (s, dropped)).map_err(StackError::Derive)
 }
 
 /// The per-tick figures of one stack run, read back from its trace.csv: what lets blocks of
@@ -161,6 +321,14 @@ pub struct TraceStats {
     pub stalls_dropped: u64,
 }
 
+/// One block of the stack: its summary.json as a case, and its trace.csv's figures.
+pub struct StackBlock {
+    /// The case, from summary.json.
+    pub case: Case,
+    /// The per-tick figures, from trace.csv.
+    pub trace: TraceStats,
+}
+
 /// Runs the stack at `rate_hz` with `wait` for `amount` as block `index` and reads its
 /// summary.json (into the case) and trace.csv (into the [`TraceStats`]).
 pub fn run_block(
@@ -170,26 +338,17 @@ pub fn run_block(
     amount: Amount,
     deadline_ns: u64,
     index: u32,
-) -> (Case, Option<TraceStats>) {
+) -> Result<StackBlock, StackError> {
     let mut case = Case::new(CaseKind::Stack, Some(rate_hz), wait);
     case.deadline_ns = Some(deadline_ns);
     let name = unique_name();
     let tmp = std::env::temp_dir().join(format!("tsm-rt-{name}"));
     let _ = std::fs::remove_dir_all(&tmp);
-    if let Err(e) = std::fs::create_dir_all(&tmp) {
-        case.error = Some(format!("cannot create {}: {e}", tmp.display()));
-        return (case, None);
-    }
+    std::fs::create_dir_all(&tmp).map_err(|source| StackError::CreateDir { path: tmp.clone(), source })?;
     let block = Block { rate_hz, wait, amount, deadline_ns, index };
     let result = run_in(plan, &block, &mut case, &name, &tmp);
     let _ = std::fs::remove_dir_all(&tmp);
-    match result {
-        Ok(t) => (case, Some(t)),
-        Err(e) => {
-            case.error = Some(e);
-            (case, None)
-        }
-    }
+    Ok(StackBlock { case, trace: result? })
 }
 
 /// What one stack block runs.
@@ -201,15 +360,12 @@ struct Block {
     index: u32,
 }
 
-/// Reads trace.csv of a run at `rate_hz` of an arm of `dof` joints.
-fn read_trace(path: &Path, dof: usize, rate_hz: u32, index: u32) -> Result<TraceStats, String> {
-    tsm_core::with_dof!(dof, N => read_trace_n::<N>(path, rate_hz, index),
-        else Err(format!("{dof} joints: not built for this DOF")))
-}
-
-fn read_trace_n<const N: usize>(path: &Path, rate_hz: u32, index: u32) -> Result<TraceStats, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+/// Reads trace.csv of a `supervisor run` at `rate_hz` of an arm of `dof` joints: the timing
+/// columns of every row ([`tsm_model::trace::run_timing`]).
+fn read_trace(path: &Path, dof: usize, rate_hz: u32, index: u32) -> Result<TraceStats, TraceError> {
+    let text = std::fs::read_to_string(path).map_err(|source| TraceError::Read { path: path.to_path_buf(), source })?;
     let dt = 1.0 / f64::from(rate_hz);
+    let cols = Columns { dof, run: true, link: false };
     let mut stats = TraceStats {
         roundtrip: new_histogram(),
         lateness: new_histogram(),
@@ -217,13 +373,15 @@ fn read_trace_n<const N: usize>(path: &Path, rate_hz: u32, index: u32) -> Result
         stalls: Vec::new(),
         stalls_dropped: 0,
     };
-    let mut watch = StallWatch::new(super::floors::period_ns(rate_hz), index);
+    let mut watch = StallWatch::new(period_ns(rate_hz), index);
     for (i, line) in text.lines().enumerate().skip(1) {
-        let row = crate::output::trace::parse_row::<N>(line, dt, true, false)
-            .map_err(|e| format!("{} line {}: {e}", path.display(), i + 1))?;
-        let Some(x) = row.run else { return Err(format!("{} line {}: no run columns", path.display(), i + 1)) };
+        let x = tsm_model::trace::run_timing(line, cols, dt).map_err(|source| TraceError::Row {
+            path: path.to_path_buf(),
+            line: i + 1,
+            source,
+        })?;
         stats.lateness.saturating_record(x.lateness_ns);
-        watch.observe(row.tick, x.lateness_ns);
+        watch.observe(x.tick, x.lateness_ns);
         if x.roundtrip_ns > 0 {
             stats.roundtrip.saturating_record(x.roundtrip_ns);
             stats.compute.saturating_record(x.compute_ns.max(1));
@@ -233,17 +391,18 @@ fn read_trace_n<const N: usize>(path: &Path, rate_hz: u32, index: u32) -> Result
     Ok(stats)
 }
 
-fn run_in(plan: &StackPlan, block: &Block, case: &mut Case, name: &str, tmp: &Path) -> Result<TraceStats, String> {
+fn run_in(plan: &StackPlan, block: &Block, case: &mut Case, name: &str, tmp: &Path) -> Result<TraceStats, StackError> {
     let Block { rate_hz, wait, amount, deadline_ns, index } = *block;
     let secs = seconds(amount, rate_hz);
     let (text, dropped) = derived_scenario(&plan.table, rate_hz, secs, deadline_ns)?;
     // Kept beside bench.json, so that the command in an error can be run again by hand.
-    std::fs::create_dir_all(&plan.keep_dir).map_err(|e| format!("cannot create {}: {e}", plan.keep_dir.display()))?;
+    std::fs::create_dir_all(&plan.keep_dir)
+        .map_err(|source| StackError::CreateDir { path: plan.keep_dir.clone(), source })?;
     let scenario = plan.keep_dir.join(format!("{rate_hz}hz-{wait}.scenario.toml"));
-    std::fs::write(&scenario, text).map_err(|e| format!("cannot write {}: {e}", scenario.display()))?;
+    std::fs::write(&scenario, text).map_err(|source| StackError::Write { path: scenario.clone(), source })?;
     let out = tmp.join("out");
     let log = |n: &str| {
-        std::fs::File::create(tmp.join(n)).map_err(|e| format!("cannot create a log in {}: {e}", tmp.display()))
+        std::fs::File::create(tmp.join(n)).map_err(|source| StackError::Log { dir: tmp.to_path_buf(), source })
     };
     let mut cmd = Command::new(&plan.exe);
     cmd.arg("run")
@@ -266,7 +425,10 @@ fn run_in(plan: &StackPlan, block: &Block, case: &mut Case, name: &str, tmp: &Pa
         scenario.display(),
         out.display()
     );
-    let mut child = cmd.spawn().map_err(|e| format!("cannot start `{shown}`: {e}"))?;
+    let mut child = match cmd.spawn() {
+        Ok(c) => c,
+        Err(source) => return Err(StackError::Start { shown, source }),
+    };
     // The foreign controller beside it: it opens the services with retry, and the supervisor
     // sees it ready when its torque publisher appears.
     let mut foreign = match &plan.controller_cmd {
@@ -283,10 +445,10 @@ fn run_in(plan: &StackPlan, block: &Block, case: &mut Case, name: &str, tmp: &Pa
                 .spawn()
             {
                 Ok(c) => Some(c),
-                Err(e) => {
+                Err(source) => {
                     let _ = child.kill();
                     let _ = child.wait();
-                    return Err(format!("cannot start the controller `{line}`: {e}"));
+                    return Err(StackError::Controller { line, source });
                 }
             }
         }
@@ -301,9 +463,9 @@ fn run_in(plan: &StackPlan, block: &Block, case: &mut Case, name: &str, tmp: &Pa
             Ok(None) => {
                 let _ = child.kill();
                 let _ = child.wait();
-                return Err(format!("`{shown}` did not finish within {:.0} s (killed)", secs + 60.0));
+                return Err(StackError::Timeout { shown, secs: secs + 60.0 });
             }
-            Err(e) => return Err(format!("cannot wait for the stack: {e}")),
+            Err(e) => return Err(StackError::Wait(e)),
         }
     };
     if let Some(c) = &mut foreign {
@@ -325,18 +487,16 @@ fn run_in(plan: &StackPlan, block: &Block, case: &mut Case, name: &str, tmp: &Pa
     let summary_path = out.join("summary.json");
     let text = match std::fs::read_to_string(&summary_path) {
         Ok(t) => t,
-        Err(_) if !status.success() => return Err(format!("`{shown}` failed ({status}): {}", tail())),
-        Err(e) => return Err(format!("`{shown}` wrote no {}: {e}", summary_path.display())),
+        Err(_) if !status.success() => return Err(StackError::Failed { shown, status, tail: tail() }),
+        Err(source) => return Err(StackError::NoSummary { shown, path: summary_path, source }),
     };
     // Keep the summary beside bench.json (the trace of every case would be large).
     let kept = plan.keep_dir.join(format!("{rate_hz}hz-{wait}-block{index}.summary.json"));
     let _ = std::fs::write(&kept, &text);
-    let summary: StackSummary = serde_json::from_str(&text)
-        .map_err(|e| format!("{}: not the expected summary: {e}", summary_path.display()))?;
-    let need = |p: &Option<WirePercentiles>, key: &str| -> Result<Percentiles, String> {
-        p.as_ref()
-            .ok_or_else(|| format!("{}: no `{key}` (was the run in real-time mode?)", summary_path.display()))?
-            .to_ns(key)
+    let summary: StackSummary =
+        serde_json::from_str(&text).map_err(|source| StackError::Summary { path: summary_path.clone(), source })?;
+    let need = |p: &Option<WirePercentiles>, key: &'static str| -> Result<Percentiles, StackError> {
+        p.as_ref().ok_or_else(|| StackError::Missing { path: summary_path.clone(), key })?.to_ns(key)
     };
     case.ticks = summary.ticks;
     case.roundtrip_ns = Some(need(&summary.latency_ns, "latency_ns")?);
@@ -367,7 +527,7 @@ fn run_in(plan: &StackPlan, block: &Block, case: &mut Case, name: &str, tmp: &Pa
     if !notes.is_empty() {
         case.note = Some(notes.join("; "));
     }
-    read_trace(&out.join("trace.csv"), plan.dof, rate_hz, index)
+    Ok(read_trace(&out.join("trace.csv"), plan.dof, rate_hz, index)?)
 }
 
 #[cfg(test)]

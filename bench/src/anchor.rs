@@ -20,14 +20,16 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Barrier;
 
-use iceoryx2::prelude::ServiceName;
 use tsm_runtime::rt::{now_ns, setup_realtime, WaitKind};
+use tsm_runtime::stats::{new_histogram, Percentiles};
 use tsm_wire::ipc::{StateSample, TorqueSample, STATE_LAST};
 use tsm_wire::stack::create_node;
 
-use super::floors::{failed, on_plant_thread, unique_name, FloorConfig, ROUND_TRIP_TIMEOUT_NS};
-use super::report::{new_histogram, Case, CaseKind, Percentiles, RtFacts};
-use super::Amount;
+use crate::pingpong::{
+    ipc, on_plant_thread, service_name, unique_name, FloorConfig, FloorError, ServiceError, ROUND_TRIP_TIMEOUT_NS,
+};
+use crate::report::{Case, CaseKind, RtFacts};
+use crate::timing::Amount;
 
 /// Round trips per clock pair.
 pub const BATCH: u64 = 1000;
@@ -36,15 +38,11 @@ const WARMUP_BATCHES: u64 = 20;
 
 /// Floor 4: iceoryx2's benchmark loop with the arm's samples (`cfg.dof` joints).
 pub fn anchor(cfg: &FloorConfig, amount: Amount) -> Case {
-    tsm_core::with_dof!(cfg.dof, N => anchor_n::<N>(cfg, amount), else failed(
+    tsm_core::with_dof!(cfg.dof, N => anchor_n::<N>(cfg, amount), else Case::failed(
         CaseKind::Anchor,
         WaitKind::Spin,
-        format!("{} joints: not built for this DOF", cfg.dof),
+        &FloorError::Dof { dof: cfg.dof },
     ))
-}
-
-fn service_name(s: &str) -> Result<ServiceName, String> {
-    ServiceName::new(s).map_err(|e| format!("service name `{s}`: {e:?}"))
 }
 
 /// A service with upstream's settings: one publisher and subscriber, buffer 1, safe overflow,
@@ -52,7 +50,7 @@ fn service_name(s: &str) -> Result<ServiceName, String> {
 fn upstream_service<T: core::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static>(
     node: &iceoryx2::node::Node<tsm_wire::stack::Ipc>,
     name: &str,
-) -> Result<tsm_wire::stack::PubSub<T>, String> {
+) -> Result<tsm_wire::stack::PubSub<T>, ServiceError> {
     node.service_builder(&service_name(name)?)
         .publish_subscribe::<T>()
         .max_publishers(1)
@@ -61,15 +59,15 @@ fn upstream_service<T: core::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'sta
         .subscriber_max_buffer_size(1)
         .enable_safe_overflow(true)
         .create()
-        .map_err(|e| format!("create service {name}: {e:?}"))
+        .map_err(|e| ServiceError::Create { name: name.to_string(), detail: format!("{e:?}") })
 }
 
 fn anchor_n<const N: usize>(cfg: &FloorConfig, amount: Amount) -> Case {
     let channel = unique_name();
     let mut case = Case::new(CaseKind::Anchor, None, WaitKind::Spin);
     case.sample_bytes = Some([size_of::<StateSample<N>>(), size_of::<TorqueSample<N>>()]);
-    let run = || -> Result<(Percentiles, u64, RtFacts, RtFacts), String> {
-        let node = create_node(&channel, "anchor").map_err(|e| e.to_string())?;
+    let run = || -> Result<(Percentiles, u64, RtFacts, RtFacts), FloorError> {
+        let node = create_node(&channel, "anchor")?;
         let a2b = upstream_service::<StateSample<N>>(&node, &format!("tsm-rt/{channel}/a2b"))?;
         let b2a = upstream_service::<TorqueSample<N>>(&node, &format!("tsm-rt/{channel}/b2a"))?;
         // Each thread makes its own ports (iceoryx2's ipc ports stay on their thread); both
@@ -77,19 +75,20 @@ fn anchor_n<const N: usize>(cfg: &FloorConfig, amount: Amount) -> Case {
         let gone = AtomicBool::new(false);
         let ready = Barrier::new(2);
         std::thread::scope(|s| {
-            let pong = s.spawn(|| -> Result<RtFacts, String> {
+            let pong = s.spawn(|| -> Result<RtFacts, FloorError> {
                 let setup = setup_realtime(cfg.controller_core, cfg.fifo_priority, false);
                 let facts = RtFacts::from(setup);
-                let ports =
-                    b2a.publisher_builder().create().map_err(|e| format!("b2a publisher: {e:?}")).and_then(|p| {
-                        Ok((p, a2b.subscriber_builder().create().map_err(|e| format!("a2b subscriber: {e:?}"))?))
-                    });
+                let ports = b2a
+                    .publisher_builder()
+                    .create()
+                    .map_err(ipc("b2a publisher"))
+                    .and_then(|p| Ok((p, a2b.subscriber_builder().create().map_err(ipc("a2b subscriber"))?)));
                 ready.wait();
                 let (pong_pub, pong_sub) = ports?;
                 loop {
-                    let next = pong_pub.loan_uninit().map_err(|e| format!("loan pong: {e:?}"))?;
+                    let next = pong_pub.loan_uninit().map_err(ipc("loan pong"))?;
                     let ping = loop {
-                        if let Some(s) = pong_sub.receive().map_err(|e| format!("receive ping: {e:?}"))? {
+                        if let Some(s) = pong_sub.receive().map_err(ipc("receive ping"))? {
                             break s;
                         }
                         if gone.load(Ordering::Relaxed) {
@@ -98,23 +97,24 @@ fn anchor_n<const N: usize>(cfg: &FloorConfig, amount: Amount) -> Case {
                     };
                     let last = ping.flags & STATE_LAST != 0;
                     drop(ping);
-                    next.write_payload(TorqueSample::<N>::default()).send().map_err(|e| format!("send pong: {e:?}"))?;
+                    next.write_payload(TorqueSample::<N>::default()).send().map_err(ipc("send pong"))?;
                     if last {
                         return Ok(facts);
                     }
                 }
             });
-            let measured = on_plant_thread(cfg, || -> Result<(Percentiles, u64), String> {
-                let ports =
-                    a2b.publisher_builder().create().map_err(|e| format!("a2b publisher: {e:?}")).and_then(|p| {
-                        Ok((p, b2a.subscriber_builder().create().map_err(|e| format!("b2a subscriber: {e:?}"))?))
-                    });
+            let measured = on_plant_thread(cfg, || -> Result<(Percentiles, u64), FloorError> {
+                let ports = a2b
+                    .publisher_builder()
+                    .create()
+                    .map_err(ipc("a2b publisher"))
+                    .and_then(|p| Ok((p, b2a.subscriber_builder().create().map_err(ipc("b2a subscriber"))?)));
                 ready.wait();
                 let (ping_pub, ping_sub) = ports?;
                 let mut h = new_histogram();
-                let mut next = Some(ping_pub.loan_uninit().map_err(|e| format!("loan ping: {e:?}"))?);
+                let mut next = Some(ping_pub.loan_uninit().map_err(ipc("loan ping"))?);
                 let deadline_of = |start: u64| start + ROUND_TRIP_TIMEOUT_NS;
-                let mut batch = |last: bool| -> Result<u64, String> {
+                let mut batch = |last: bool| -> Result<u64, FloorError> {
                     let t0 = now_ns();
                     for i in 0..BATCH {
                         let flags = if last && i + 1 == BATCH { STATE_LAST } else { 0 };
@@ -122,14 +122,14 @@ fn anchor_n<const N: usize>(cfg: &FloorConfig, amount: Amount) -> Case {
                         sample
                             .write_payload(StateSample::<N> { flags, ..StateSample::default() })
                             .send()
-                            .map_err(|e| format!("send ping: {e:?}"))?;
-                        next = Some(ping_pub.loan_uninit().map_err(|e| format!("loan ping: {e:?}"))?);
+                            .map_err(ipc("send ping"))?;
+                        next = Some(ping_pub.loan_uninit().map_err(ipc("loan ping"))?);
                         let mut polls = 0u64;
-                        while ping_sub.receive().map_err(|e| format!("receive pong: {e:?}"))?.is_none() {
+                        while ping_sub.receive().map_err(ipc("receive pong"))?.is_none() {
                             polls += 1;
                             // The clock only every 2^20 empty polls: off the measured path.
                             if polls & 0xF_FFFF == 0 && now_ns() > deadline_of(t0) {
-                                return Err("the anchor's pong thread stopped answering".into());
+                                return Err(FloorError::PongStopped);
                             }
                         }
                     }
@@ -154,7 +154,7 @@ fn anchor_n<const N: usize>(cfg: &FloorConfig, amount: Amount) -> Case {
             if !matches!(measured, Ok((Ok(_), _))) {
                 gone.store(true, Ordering::Relaxed);
             }
-            let pong_facts = pong.join().map_err(|_| "the anchor's pong thread panicked".to_string())?;
+            let pong_facts = pong.join().map_err(|_| FloorError::PongPanicked)?;
             let ((p, n), ping_facts) = match measured {
                 Ok((Ok(v), f)) => (v, f),
                 Ok((Err(e), _)) | Err(e) => return Err(e),
@@ -171,7 +171,7 @@ fn anchor_n<const N: usize>(cfg: &FloorConfig, amount: Amount) -> Case {
                 "iceoryx2's publish-subscribe benchmark loop, two threads; roundtrip_ns = percentiles of the means of batches of {BATCH} round trips"
             ));
         }
-        Err(e) => case.error = Some(e),
+        Err(e) => case.error = Some(e.to_string()),
     }
     case
 }

@@ -80,7 +80,7 @@ impl CpuTimes {
     }
 }
 
-/// Host settings that decide how a real-time loop fares, read once per bench (and by `run`).
+/// Host settings that decide how a real-time loop fares, read once per run or bench.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct HostFacts {
     /// `/proc/sys/kernel/sched_rt_runtime_us` (−1: RT throttling off).
@@ -243,7 +243,7 @@ pub fn clock_resolution_ns() -> u64 {
     const READS: usize = 10_001;
     let mut t = Vec::with_capacity(READS);
     for _ in 0..READS {
-        t.push(tsm_runtime::rt::now_ns());
+        t.push(crate::rt::now_ns());
     }
     let mut steps: Vec<u64> = t.windows(2).map(|w| w[1] - w[0]).filter(|&d| d > 0).collect();
     if steps.is_empty() {

@@ -1,6 +1,7 @@
-//! `supervisor bench --find-max-rate`: the knee. Per wait strategy the rate is raised along a
-//! ladder (1, 2, 4, … 128 kHz, or `--rates`) and, at each rate, the paced pair and the stack
-//! run interleaved in blocks ([`super::interleaved`]). A rate is sustainable
+//! `max_rate.json` and its verdicts: the knee of `supervisor bench --find-max-rate`. Per wait
+//! strategy the rate is raised along a ladder (1, 2, 4, … 128 kHz, or `--rates`) and, at each
+//! rate, the paced pair and the stack run interleaved in blocks (the `search` module runs
+//! them). A rate is sustainable
 //!
 //! * for the **pair** when its misses are at most [`MISS_MARGIN_PCT`] % of its ticks;
 //! * for the **stack** when the pair sustains it and the stack's misses exceed the pair's by
@@ -10,27 +11,21 @@
 //! Once the stack fails, the ladder goes on with the pair alone until the pair fails too.
 //! Where the default ladder's lowest rung already fails (a side sustains no rate tried), the
 //! rate is halved below it ([`below_the_ladder`]) down to [`LADDER_DOWN_MIN_HZ`], until both
-//! sides have a sustained rate; then [`BISECT_STEPS`] bisections between the last sustained and the first failed rate
-//! sharpen each knee. The highest sustainable rate of a side is the highest sustained rate
-//! below its lowest failed one. Writes `DIR/max_rate.json` ([`MaxRateReport`]) and
-//! `DIR/figures/max_rate.png`, and prints a table.
-
-use std::process::ExitCode;
+//! sides have a sustained rate; then [`BISECT_STEPS`] bisections between the last sustained
+//! and the first failed rate sharpen each knee. The highest sustainable rate of a side is the
+//! highest sustained rate below its lowest failed one ([`knee`]). This module holds the
+//! report ([`MaxRateReport`]), the verdicts and the table; it measures nothing.
 
 use serde::{Deserialize, Serialize};
-use tsm_core::Exit;
-use tsm_runtime::rt::{now_ns, WaitKind};
+use tsm_core::WaitKind;
+use tsm_runtime::machine::HostFacts;
 
-use super::machine::{self, HostFacts};
-use super::report::{Case, Half, PairSelf};
-use super::{deadline_ns, interleaved, stack, Amount, Plan, Point, StackSide};
+use crate::report::{within_miss_margin, Case, Half, PairSelf, MISS_MARGIN_PCT};
 
-/// The stack may miss at most this many percentage points of ticks more than the pair.
-pub const MISS_MARGIN_PCT: f64 = 0.01;
 /// The default ladder: 1 kHz doubled up to 128 kHz.
 pub const LADDER_HZ: [u32; 8] = [1000, 2000, 4000, 8000, 16_000, 32_000, 64_000, 128_000];
 /// Below the default ladder, the rate is halved down to this, Hz (at 10 000 ticks a side,
-/// 80 s each here).
+/// 80 s each).
 pub const LADDER_DOWN_MIN_HZ: u32 = 125;
 /// Bisections between the last sustained and the first failed rate, per side.
 pub const BISECT_STEPS: u32 = 2;
@@ -133,39 +128,12 @@ pub struct MaxRateReport {
     pub wall_s: f64,
 }
 
-fn loadavg() -> Option<String> {
-    std::fs::read_to_string("/proc/loadavg").ok().map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
-}
-
-/// Rounding slack of the percentage comparisons.
-pub(crate) const PCT_EPSILON: f64 = 1e-9;
-
-/// Whether `pct` percentage points of ticks are within [`MISS_MARGIN_PCT`], rounding slack
-/// allowed: the one test behind the knee's verdicts, issue 11's misses target and the pair
-/// against itself, so that a target and its resolvability cannot drift apart.
-pub fn within_miss_margin(pct: f64) -> bool {
-    pct <= MISS_MARGIN_PCT + PCT_EPSILON
-}
-
-/// The amount per kind at `rate_hz`.
-fn amount_at(rate_hz: u32, given: Option<f64>) -> Amount {
-    Amount::Duration(given.unwrap_or_else(|| DEFAULT_RATE_SECONDS.max(DEFAULT_MIN_TICKS as f64 / f64::from(rate_hz))))
-}
-
 fn pct(m: u64, n: u64) -> f64 {
     if n == 0 {
         100.0
     } else {
         100.0 * m as f64 / n as f64
     }
-}
-
-/// Measures one rate; with `with_stack` false the pair alone.
-fn step(plan: &Plan, side: &StackSide<'_>, wait: WaitKind, rate_hz: u32, given: Option<f64>, start: u64) -> Step {
-    let deadline = deadline_ns(rate_hz, plan.scenario.realtime.deadline_us);
-    let (pair, stack) =
-        interleaved(plan, side, Point { rate_hz, wait, deadline_ns: deadline }, amount_at(rate_hz, given), start);
-    judge(rate_hz, deadline, &pair, stack.as_ref())
 }
 
 /// A step from the pair's and the stack's cases.
@@ -245,51 +213,6 @@ pub fn below_the_ladder(steps: &[Step]) -> Option<(u32, bool)> {
     (!(stack_sustains && pair_sustains) && next >= LADDER_DOWN_MIN_HZ).then_some((next, !stack_sustains))
 }
 
-fn search(plan: &Plan, side: &StackSide<'_>, wait: WaitKind, start: u64) -> WaitKnee {
-    let given = plan.rate_duration_given;
-    let ladder: Vec<u32> = if plan.rates_given {
-        let mut r = plan.rates.clone();
-        r.sort_unstable();
-        r
-    } else {
-        LADDER_HZ.to_vec()
-    };
-    let mut steps: Vec<Step> = Vec::new();
-    let pair_only = StackSide::None;
-    for &rate in &ladder {
-        let stack_failed = knee(&steps, |s| s.stack_ok).1.is_some();
-        let s = step(plan, if stack_failed { &pair_only } else { side }, wait, rate, given, start);
-        let pair_failed = !s.pair_ok;
-        steps.push(s);
-        if pair_failed {
-            break;
-        }
-    }
-    if !plan.rates_given {
-        while let Some((rate, with_stack)) = below_the_ladder(&steps) {
-            steps.push(step(plan, if with_stack { side } else { &pair_only }, wait, rate, given, start));
-        }
-    }
-    // Sharpen each knee: the stack's (with the stack), then the pair's (the pair alone).
-    for stack_side in [true, false] {
-        for _ in 0..BISECT_STEPS {
-            let (ok, failed) =
-                if stack_side { knee(&steps, |s| s.stack_ok) } else { knee(&steps, |s| Some(s.pair_ok)) };
-            let (Some(lo), Some(hi)) = (ok, failed) else { break };
-            let mid = ((lo / 2 + hi / 2) / BISECT_RESOLUTION_HZ) * BISECT_RESOLUTION_HZ;
-            if mid <= lo || mid >= hi || hi - lo <= BISECT_RESOLUTION_HZ {
-                break;
-            }
-            let s = step(plan, if stack_side { side } else { &pair_only }, wait, mid, given, start);
-            steps.push(s);
-        }
-    }
-    steps.sort_by_key(|s| s.rate_hz);
-    let (stack_max_rate_hz, stack_first_failed_hz) = knee(&steps, |s| s.stack_ok);
-    let (pair_max_rate_hz, pair_first_failed_hz) = knee(&steps, |s| Some(s.pair_ok));
-    WaitKnee { wait, stack_max_rate_hz, stack_first_failed_hz, pair_max_rate_hz, pair_first_failed_hz, steps }
-}
-
 fn hz(r: Option<u32>) -> String {
     r.map_or_else(|| "none".to_string(), |r| format!("{r} Hz"))
 }
@@ -367,84 +290,12 @@ pub fn table(r: &MaxRateReport) -> String {
     out
 }
 
-/// Runs `supervisor bench --find-max-rate`.
-pub(crate) fn run(plan: &Plan) -> ExitCode {
-    let started = now_ns();
-    if let Err(e) = std::fs::create_dir_all(&plan.out) {
-        eprintln!("error: {}: {e}", plan.out.display());
-        return ExitCode::from(Exit::Usage);
-    }
-    let load_start = loadavg();
-    let mut host = HostFacts::read();
-    let sp = if plan.no_stack {
-        None
-    } else {
-        match super::stack_plan(plan) {
-            Ok(sp) => Some((stack::probe(&sp.exe), sp)),
-            Err(e) => {
-                eprintln!("error: {e}");
-                return ExitCode::from(Exit::Usage);
-            }
-        }
-    };
-    let side = match &sp {
-        None => StackSide::None,
-        Some((Err(why), _)) => StackSide::Unavailable(why.clone()),
-        Some((Ok(()), sp)) => StackSide::Run(sp),
-    };
-    let waits = if plan.waits_given { plan.waits.clone() } else { vec![WaitKind::Spin, WaitKind::Hybrid] };
-    let waits: Vec<WaitKnee> = waits.iter().map(|&w| search(plan, &side, w, started)).collect();
-    host.finish();
-    let report = MaxRateReport {
-        criterion: format!(
-            "pair: misses ≤ {MISS_MARGIN_PCT} % of ticks; stack: the pair sustains the rate and the stack's misses ≤ the pair's + {MISS_MARGIN_PCT} % of ticks"
-        ),
-        margin_pct: MISS_MARGIN_PCT,
-        rate_duration_s: plan.rate_duration_given,
-        blocks: plan.blocks,
-        scenario: plan.scenario_path.display().to_string(),
-        cores: tsm_runtime::rt::core_count(),
-        kernel: machine::kernel(),
-        loadavg: [load_start, loadavg()],
-        host,
-        waits,
-        wall_s: (now_ns() - started) as f64 * 1e-9,
-    };
-    let json = plan.out.join("max_rate.json");
-    let text = match serde_json::to_string_pretty(&report) {
-        Ok(t) => t,
-        Err(e) => {
-            eprintln!("error: {}: {e}", json.display());
-            return ExitCode::from(Exit::Fault);
-        }
-    };
-    if let Err(e) = std::fs::write(&json, text + "\n") {
-        eprintln!("error: {}: {e}", json.display());
-        return ExitCode::from(Exit::Fault);
-    }
-    let mut failed = report.waits.iter().flat_map(|w| &w.steps).any(|s| s.error.is_some());
-    if !plan.no_figures {
-        if let Err(e) = super::plots::max_rate(&plan.out.join("figures").join("max_rate.png"), &report) {
-            eprintln!("error: figures: {e}");
-            failed = true;
-        }
-    }
-    print!("{}", table(&report));
-    println!("wrote {}", json.display());
-    if failed {
-        eprintln!("bench: some rates could not be measured; see their `error` in max_rate.json");
-        ExitCode::from(Exit::Fault)
-    } else {
-        ExitCode::SUCCESS
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn s(rate_hz: u32, pair_ok: bool, stack_ok: Option<bool>) -> Step {
-        let mut pair = Case::new(super::super::report::CaseKind::Pair, Some(rate_hz), WaitKind::Spin);
+        let mut pair = Case::new(crate::report::CaseKind::Pair, Some(rate_hz), WaitKind::Spin);
         pair.ticks = 10_000;
         pair.set_misses(if pair_ok { 1 } else { 2 });
         let mut st = judge(rate_hz, 1, &pair, None);
@@ -484,7 +335,7 @@ mod tests {
 
     #[test]
     fn a_step_carries_the_pair_against_itself_and_the_knee_counts_the_rates_it_resolves() {
-        use super::super::report::CaseKind;
+        use crate::report::CaseKind;
         let half = |misses: u64| Half { blocks: 1, ticks: 10_000, misses, roundtrip_p99_ns: None };
         let step = |rate_hz: u32, odd_misses: u64| {
             let mut pair = Case::new(CaseKind::Pair, Some(rate_hz), WaitKind::Spin);
@@ -518,7 +369,7 @@ mod tests {
 
     #[test]
     fn a_step_judges_the_stack_against_the_pair() {
-        use super::super::report::CaseKind;
+        use crate::report::CaseKind;
         let mut pair = Case::new(CaseKind::Pair, Some(1000), WaitKind::Spin);
         pair.ticks = 10_000;
         pair.set_misses(1); // 0.01 %: sustained

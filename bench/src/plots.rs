@@ -8,7 +8,35 @@ use plotters::prelude::*;
 use plotters::style::FontStyle;
 use tsm_core::WaitKind;
 
-use super::report::{BenchReport, Case, CaseKind, Percentiles, PERCENTILE_LABELS};
+use tsm_runtime::stats::Percentiles;
+
+use crate::knee::MaxRateReport;
+use crate::report::{BenchReport, Case, CaseKind, MISS_MARGIN_PCT, PERCENTILE_LABELS};
+
+/// Why a figure could not be drawn.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    /// The figures' directory could not be created.
+    #[error("cannot create {}: {source}", dir.display())]
+    CreateDir {
+        /// The directory.
+        dir: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// plotters failed to draw or write a figure.
+    #[error("{}: {detail}", path.display())]
+    Draw {
+        /// The figure.
+        path: PathBuf,
+        /// plotters' error.
+        detail: String,
+    },
+}
+
+fn create_dir(dir: &Path) -> Result<(), PlotError> {
+    std::fs::create_dir_all(dir).map_err(|source| PlotError::CreateDir { dir: dir.to_path_buf(), source })
+}
 
 static FONT: Once = Once::new();
 
@@ -58,18 +86,20 @@ fn fmt_us(v: f64) -> String {
     }
 }
 
-type Fail = Box<dyn Fn(&dyn std::fmt::Display) -> String>;
+/// The figure being drawn, for its errors.
+struct Figure<'a>(&'a Path);
 
-fn fail(path: &Path) -> Fail {
-    let p = path.display().to_string();
-    Box::new(move |e| format!("{p}: {e}"))
+impl Figure<'_> {
+    fn err(&self, e: impl std::fmt::Display) -> PlotError {
+        PlotError::Draw { path: self.0.to_path_buf(), detail: e.to_string() }
+    }
 }
 
 fn draw_series<'a, DB: DrawingBackend + 'a, CT>(
     chart: &mut ChartContext<'a, DB, CT>,
     curves: &[Curve],
-    err: &Fail,
-) -> Result<(), String>
+    fig: &Figure<'_>,
+) -> Result<(), PlotError>
 where
     CT: CoordTranslate<From = (f64, f64)>,
 {
@@ -79,7 +109,7 @@ where
         if c.dashed {
             chart
                 .draw_series(DashedLineSeries::new(c.points.iter().copied(), 6, 4, style))
-                .map_err(|e| err(&e))?
+                .map_err(|e| fig.err(e))?
                 .label(c.label.as_str())
                 .legend(move |(x, y)| {
                     EmptyElement::at((x, y))
@@ -89,17 +119,17 @@ where
         } else {
             chart
                 .draw_series(LineSeries::new(c.points.iter().copied(), style))
-                .map_err(|e| err(&e))?
+                .map_err(|e| fig.err(e))?
                 .label(c.label.as_str())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
         }
-        chart.draw_series(c.points.iter().map(|&p| Circle::new(p, 3, marker))).map_err(|e| err(&e))?;
+        chart.draw_series(c.points.iter().map(|&p| Circle::new(p, 3, marker))).map_err(|e| fig.err(e))?;
     }
     Ok(())
 }
 
-fn draw_percentiles(path: &Path, caption: &str, y_desc: &str, curves: &[Curve]) -> Result<(), String> {
-    let err = fail(path);
+fn draw_percentiles(path: &Path, caption: &str, y_desc: &str, curves: &[Curve]) -> Result<(), PlotError> {
+    let fig = Figure(path);
     let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
     for c in curves {
         for &(_, y) in &c.points {
@@ -112,14 +142,14 @@ fn draw_percentiles(path: &Path, caption: &str, y_desc: &str, curves: &[Curve]) 
     }
     let (lo, hi) = (lo / 1.5, (hi * 1.5).max(lo * 10.0));
     let root = BitMapBackend::new(path, (1000, 650)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(&e))?;
+    root.fill(&WHITE).map_err(|e| fig.err(e))?;
     let mut chart = ChartBuilder::on(&root)
         .caption(caption, ("sans-serif", 22))
         .margin(15)
         .x_label_area_size(45)
         .y_label_area_size(80)
         .build_cartesian_2d(-0.15f64..5.15f64, (lo..hi).log_scale())
-        .map_err(|e| err(&e))?;
+        .map_err(|e| fig.err(e))?;
     chart
         .configure_mesh()
         .x_labels(PERCENTILE_LABELS.len())
@@ -136,8 +166,8 @@ fn draw_percentiles(path: &Path, caption: &str, y_desc: &str, curves: &[Curve]) 
         .y_desc(y_desc)
         .label_style(("sans-serif", 15))
         .draw()
-        .map_err(|e| err(&e))?;
-    draw_series(&mut chart, curves, &err)?;
+        .map_err(|e| fig.err(e))?;
+    draw_series(&mut chart, curves, &fig)?;
     chart
         .configure_series_labels()
         .position(SeriesLabelPosition::UpperLeft)
@@ -145,8 +175,8 @@ fn draw_percentiles(path: &Path, caption: &str, y_desc: &str, curves: &[Curve]) 
         .border_style(BLACK)
         .label_font(("sans-serif", 14))
         .draw()
-        .map_err(|e| err(&e))?;
-    root.present().map_err(|e| err(&e))
+        .map_err(|e| fig.err(e))?;
+    root.present().map_err(|e| fig.err(e))
 }
 
 fn ok_cases(r: &BenchReport, kind: CaseKind, wait: WaitKind) -> impl Iterator<Item = &Case> {
@@ -154,7 +184,7 @@ fn ok_cases(r: &BenchReport, kind: CaseKind, wait: WaitKind) -> impl Iterator<It
 }
 
 /// Round trip of the stack at every rate against the transport and hardware floors.
-fn roundtrip_figure(r: &BenchReport, wait: WaitKind, rates: &[u32], path: &Path) -> Result<(), String> {
+fn roundtrip_figure(r: &BenchReport, wait: WaitKind, rates: &[u32], path: &Path) -> Result<(), PlotError> {
     let mut curves = Vec::new();
     for c in ok_cases(r, CaseKind::Stack, wait) {
         let (Some(p), Some(rate)) = (c.roundtrip_ns, c.rate_hz) else { continue };
@@ -196,7 +226,7 @@ fn roundtrip_figure(r: &BenchReport, wait: WaitKind, rates: &[u32], path: &Path)
 }
 
 /// Tick lateness of the stack at every rate against the timer floor at the same rate.
-fn lateness_figure(r: &BenchReport, wait: WaitKind, rates: &[u32], path: &Path) -> Result<(), String> {
+fn lateness_figure(r: &BenchReport, wait: WaitKind, rates: &[u32], path: &Path) -> Result<(), PlotError> {
     let mut curves = Vec::new();
     for (kind, dashed, what) in [
         (CaseKind::Stack, false, "stack"),
@@ -224,8 +254,8 @@ fn lateness_figure(r: &BenchReport, wait: WaitKind, rates: &[u32], path: &Path) 
 }
 
 /// Deadline misses (% of ticks) against rate: the stack solid, the pair and timer dashed.
-fn misses_figure(r: &BenchReport, waits: &[WaitKind], path: &Path) -> Result<(), String> {
-    let err = fail(path);
+fn misses_figure(r: &BenchReport, waits: &[WaitKind], path: &Path) -> Result<(), PlotError> {
+    let fig = Figure(path);
     let mut curves = Vec::new();
     for (i, &wait) in waits.iter().enumerate() {
         for (kind, dashed, what) in [
@@ -248,14 +278,14 @@ fn misses_figure(r: &BenchReport, waits: &[WaitKind], path: &Path) -> Result<(),
     let y_hi = curves.iter().flat_map(|c| c.points.iter().map(|p| p.1)).fold(0.0f64, f64::max);
     let y_hi = if y_hi > 0.0 { y_hi * 1.15 } else { 1.0 };
     let root = BitMapBackend::new(path, (1000, 650)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(&e))?;
+    root.fill(&WHITE).map_err(|e| fig.err(e))?;
     let mut chart = ChartBuilder::on(&root)
         .caption("Deadline misses against rate: stack vs paced pair and timer", ("sans-serif", 22))
         .margin(15)
         .x_label_area_size(45)
         .y_label_area_size(80)
         .build_cartesian_2d((x_lo..x_hi).log_scale(), 0.0..y_hi)
-        .map_err(|e| err(&e))?;
+        .map_err(|e| fig.err(e))?;
     chart
         .configure_mesh()
         .x_desc("tick rate (Hz, log)")
@@ -263,8 +293,8 @@ fn misses_figure(r: &BenchReport, waits: &[WaitKind], path: &Path) -> Result<(),
         .x_label_formatter(&|x| format!("{x:.0}"))
         .label_style(("sans-serif", 15))
         .draw()
-        .map_err(|e| err(&e))?;
-    draw_series(&mut chart, &curves, &err)?;
+        .map_err(|e| fig.err(e))?;
+    draw_series(&mut chart, &curves, &fig)?;
     if !curves.is_empty() {
         chart
             .configure_series_labels()
@@ -273,16 +303,16 @@ fn misses_figure(r: &BenchReport, waits: &[WaitKind], path: &Path) -> Result<(),
             .border_style(BLACK)
             .label_font(("sans-serif", 14))
             .draw()
-            .map_err(|e| err(&e))?;
+            .map_err(|e| fig.err(e))?;
     }
-    root.present().map_err(|e| err(&e))
+    root.present().map_err(|e| fig.err(e))
 }
 
 /// Draws every plot into `dir`: `roundtrip_<wait>.png`, `lateness_<wait>.png` per wait
 /// strategy and `misses.png`; returns their paths.
-pub fn write_all(dir: &Path, report: &BenchReport) -> Result<Vec<PathBuf>, String> {
+pub fn write_all(dir: &Path, report: &BenchReport) -> Result<Vec<PathBuf>, PlotError> {
     register_font();
-    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    create_dir(dir)?;
     let rates = &report.settings.rates_hz;
     let mut written = Vec::new();
     for &wait in &report.settings.waits {
@@ -311,12 +341,12 @@ const MISS_PCT_FLOOR: f64 = 1e-4;
 /// `--find-max-rate`: misses (% of ticks, log) against rate (log) per wait strategy, the stack
 /// solid and the pair dashed, the threshold of the criterion (pair + 0.01 %) dotted, and each
 /// side's highest sustainable rate marked by a vertical line.
-pub fn max_rate(path: &Path, r: &super::knee::MaxRateReport) -> Result<(), String> {
+pub fn max_rate(path: &Path, r: &MaxRateReport) -> Result<(), PlotError> {
     register_font();
     if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+        create_dir(dir)?;
     }
-    let err = fail(path);
+    let fig = Figure(path);
     let mut curves = Vec::new();
     let mut marks: Vec<(String, f64, RGBColor, bool)> = Vec::new();
     for (i, w) in r.waits.iter().enumerate() {
@@ -331,14 +361,14 @@ pub fn max_rate(path: &Path, r: &super::knee::MaxRateReport) -> Result<(), Strin
         let limit: Vec<(f64, f64)> = w
             .steps
             .iter()
-            .map(|s| (f64::from(s.rate_hz), (s.pair_miss_pct + super::knee::MISS_MARGIN_PCT).max(MISS_PCT_FLOOR)))
+            .map(|s| (f64::from(s.rate_hz), (s.pair_miss_pct + MISS_MARGIN_PCT).max(MISS_PCT_FLOOR)))
             .collect();
         if !stack.is_empty() {
             curves.push(Curve { label: format!("stack, {}", w.wait), points: stack, color, dashed: false });
         }
         curves.push(Curve { label: format!("paced pair, {}", w.wait), points: pair, color, dashed: true });
         curves.push(Curve {
-            label: format!("pair + {} %, {}", super::knee::MISS_MARGIN_PCT, w.wait),
+            label: format!("pair + {} %, {}", MISS_MARGIN_PCT, w.wait),
             points: limit,
             color: lighter(color),
             dashed: true,
@@ -356,14 +386,14 @@ pub fn max_rate(path: &Path, r: &super::knee::MaxRateReport) -> Result<(), Strin
     let y_hi = curves.iter().flat_map(|c| c.points.iter().map(|p| p.1)).fold(0.1f64, f64::max) * 2.0;
     let y_lo = MISS_PCT_FLOOR / 2.0;
     let root = BitMapBackend::new(path, (1000, 650)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(&e))?;
+    root.fill(&WHITE).map_err(|e| fig.err(e))?;
     let mut chart = ChartBuilder::on(&root)
         .caption("The knee: deadline misses against rate, stack vs paced pair", ("sans-serif", 22))
         .margin(15)
         .x_label_area_size(45)
         .y_label_area_size(80)
         .build_cartesian_2d((x_lo..x_hi).log_scale(), (y_lo..y_hi).log_scale())
-        .map_err(|e| err(&e))?;
+        .map_err(|e| fig.err(e))?;
     chart
         .configure_mesh()
         .x_desc("tick rate (Hz, log)")
@@ -372,13 +402,13 @@ pub fn max_rate(path: &Path, r: &super::knee::MaxRateReport) -> Result<(), Strin
         .y_label_formatter(&|y| format!("{y}"))
         .label_style(("sans-serif", 15))
         .draw()
-        .map_err(|e| err(&e))?;
-    draw_series(&mut chart, &curves, &err)?;
+        .map_err(|e| fig.err(e))?;
+    draw_series(&mut chart, &curves, &fig)?;
     for (label, x, color, dashed) in marks {
         let style = ShapeStyle { color: color.to_rgba(), filled: false, stroke_width: if dashed { 1 } else { 3 } };
         chart
             .draw_series(LineSeries::new([(x, y_lo), (x, y_hi)], style))
-            .map_err(|e| err(&e))?
+            .map_err(|e| fig.err(e))?
             .label(label)
             .legend(move |(x, y)| PathElement::new(vec![(x + 10, y - 6), (x + 10, y + 6)], style));
     }
@@ -389,6 +419,6 @@ pub fn max_rate(path: &Path, r: &super::knee::MaxRateReport) -> Result<(), Strin
         .border_style(BLACK)
         .label_font(("sans-serif", 13))
         .draw()
-        .map_err(|e| err(&e))?;
-    root.present().map_err(|e| err(&e))
+        .map_err(|e| fig.err(e))?;
+    root.present().map_err(|e| fig.err(e))
 }

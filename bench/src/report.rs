@@ -5,8 +5,10 @@ use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
 use tsm_core::WaitKind;
+use tsm_runtime::machine::HostFacts;
+use tsm_runtime::stats::Percentiles;
 
-use super::knee::{within_miss_margin, MISS_MARGIN_PCT};
+use crate::stalls::StallEvent;
 
 /// What a case measures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -24,7 +26,7 @@ pub enum CaseKind {
     /// strategy exchanging the stack's samples each tick, with no law, records or supervisor.
     Pair,
     /// Floor 4, the anchor: iceoryx2's own publish-subscribe benchmark loop, ported (two
-    /// threads, samples loaned ahead, one clock pair per batch; `bench::anchor`).
+    /// threads, samples loaned ahead, one clock pair per batch; the `anchor` module).
     Anchor,
 }
 
@@ -41,8 +43,6 @@ impl CaseKind {
         }
     }
 }
-
-pub use crate::output::summary::{new_histogram, Percentiles};
 
 /// Labels of [`Percentiles::values`].
 pub const PERCENTILE_LABELS: [&str; 6] = ["p50", "p90", "p99", "p99.9", "p99.99", "max"];
@@ -139,14 +139,27 @@ impl RatioSet {
 /// The pair's misses need at least this many for a ratio of the stack's to them.
 pub const MISS_RATIO_MIN: u64 = 10;
 
-/// Issue 11's round-trip margin: the stack's round trip within this factor of its floor (the
-/// p99 of the pair's; the p50 of transport + compute). The pair against itself resolves it when
-/// its halves' p99s are within it too; the companion target uses it alike.
+/// The round-trip margin: the stack's round trip within this factor of its floor (the p99 of
+/// the pair's; the p50 of transport + compute; the p99 of pair + compute). The pair against
+/// itself resolves it when its halves' p99s are within it too.
 pub const ROUNDTRIP_MARGIN: f64 = 1.2;
 
-/// Issue 11's goal for the transport floor against the anchor (iceoryx2's own benchmark loop),
-/// p50.
+/// The goal for the transport floor against the anchor (iceoryx2's own benchmark loop), p50.
 pub const ANCHOR_MARGIN: f64 = 1.2;
+
+/// The misses margin: the stack may miss at most this many percentage points of ticks more
+/// than the pair (the misses target, the knee's verdicts, the pair against itself).
+pub const MISS_MARGIN_PCT: f64 = 0.01;
+
+/// Rounding slack of the percentage comparisons.
+const PCT_EPSILON: f64 = 1e-9;
+
+/// Whether `pct` percentage points of ticks are within [`MISS_MARGIN_PCT`], rounding slack
+/// allowed: the one test behind the misses target, the knee's verdicts and the pair against
+/// itself, so that a target and its resolvability cannot drift apart.
+pub fn within_miss_margin(pct: f64) -> bool {
+    pct <= MISS_MARGIN_PCT + PCT_EPSILON
+}
 
 /// The stack's deadline misses against the paced pair's at the same rate and wait.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -196,7 +209,7 @@ pub struct PairSelf {
     pub misses_pct: [f64; 2],
     /// The halves' difference, percentage points (absolute).
     pub misses_spread_pct: f64,
-    /// Whether that is within the misses margin ([`super::knee::MISS_MARGIN_PCT`]): the pair
+    /// Whether that is within the misses margin ([`MISS_MARGIN_PCT`]): the pair
     /// meets `misses ≤ pair + 0.01 %` against itself, either way round.
     pub misses_margin_resolved: bool,
     /// The larger over the smaller of the halves' round-trip p99s (null where a half has none).
@@ -268,8 +281,8 @@ impl PairSelf {
     }
 }
 
-/// The issue's targets for one stack case: reported, never asserted (null where a floor is
-/// missing or the target does not apply).
+/// The performance targets for one stack case: reported, never asserted (null where a floor
+/// is missing or the target does not apply).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 pub struct Targets {
     /// Round trip ≤ 1.2 × transport + compute, at p50 and at p99.
@@ -284,14 +297,14 @@ pub struct Targets {
     /// Round-trip p99 ≤ 1.2 × the paced pair's.
     #[serde(default)]
     pub roundtrip_p99_within_1_2x_pair: Option<bool>,
-    /// Round-trip p50 ≤ 1.2 × (transport floor p50 + compute p50), issue 11's form (the
-    /// older `roundtrip_within_1_2x_transport_plus_compute` scales the floor alone and also
-    /// asks it of p99).
+    /// Round-trip p50 ≤ 1.2 × (transport floor p50 + compute p50): the margin over the floor
+    /// and the law's step together (`roundtrip_within_1_2x_transport_plus_compute` scales the
+    /// floor alone and also asks it of p99).
     #[serde(default)]
     pub roundtrip_p50_within_1_2x_transport_and_compute: Option<bool>,
     /// Round-trip p99 ≤ 1.2 × (the paced pair's p99 + compute p99): the p99 target in the p50
-    /// target's form. Not issue 11's (its p99 target is `roundtrip_p99_within_1_2x_pair`): the
-    /// pair runs no law, so this one asks whether the stack adds more than its law's step.
+    /// target's form, beside `roundtrip_p99_within_1_2x_pair`: the pair runs no law, so this
+    /// one asks whether the stack adds more than its law's step.
     #[serde(default)]
     pub roundtrip_p99_within_1_2x_pair_and_compute: Option<bool>,
 }
@@ -330,7 +343,7 @@ pub struct Case {
     /// Stalls (gaps between wake-ups longer than 10 periods) as events (timer, pair, stack),
     /// apart from the percentiles.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub stalls: Option<Vec<super::stalls::StallEvent>>,
+    pub stalls: Option<Vec<StallEvent>>,
     /// Stalls beyond the kept events (more than 256 in a block).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub stalls_dropped: u64,
@@ -345,10 +358,10 @@ pub struct Case {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ratios: Option<Ratios>,
     /// Transport floor against the anchor (iceoryx2's own benchmark loop, kind `anchor`) of
-    /// the same run: p50 / the anchor's p50 (transport cases; the issue's goal is ≤ 1.2).
+    /// the same run: p50 / the anchor's p50 (transport cases; the goal is ≤ [`ANCHOR_MARGIN`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub p50_vs_anchor: Option<f64>,
-    /// The issue's targets (stack cases).
+    /// The performance targets (stack cases).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub targets: Option<Targets>,
     /// CPU time the supervisor itself used (getrusage of `supervisor run`, its children
@@ -407,6 +420,13 @@ impl Case {
         }
     }
 
+    /// A case of `kind` that could not be measured, and why.
+    pub fn failed(kind: CaseKind, wait: WaitKind, error: &dyn std::fmt::Display) -> Self {
+        let mut case = Self::new(kind, None, wait);
+        case.error = Some(error.to_string());
+        case
+    }
+
     /// Sets `misses` and `miss_rate`.
     pub fn set_misses(&mut self, misses: u64) {
         self.misses = Some(misses);
@@ -442,7 +462,7 @@ pub struct Block {
     pub misses: u64,
     /// Stalls found in it.
     pub stalls: u64,
-    /// Its round-trip p99, ns (pair and stack blocks; null in files written before it was).
+    /// Its round-trip p99, ns (pair and stack blocks; null without a round trip).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub roundtrip_p99_ns: Option<u64>,
 }
@@ -482,7 +502,7 @@ pub struct Machine {
     /// Host settings: RT throttling, isolated cores, clock source, governor, CONFIG_HZ,
     /// preemption model, steal time before and after.
     #[serde(default)]
-    pub host: Option<super::machine::HostFacts>,
+    pub host: Option<HostFacts>,
 }
 
 /// The settings of the run.
@@ -805,7 +825,7 @@ pub fn table(report: &BenchReport) -> String {
                     "lateness / pair",
                     r.lateness_vs_pair,
                     format!(
-                        "(not issue 11's) roundtrip p99 ≤ {ROUNDTRIP_MARGIN}×(pair + compute): {}",
+                        "roundtrip p99 ≤ {ROUNDTRIP_MARGIN}×(pair + compute): {}",
                         yes_no(t.roundtrip_p99_within_1_2x_pair_and_compute)
                     ),
                 ),
@@ -875,18 +895,6 @@ mod tests {
     }
 
     #[test]
-    fn percentiles_of_a_histogram_are_ordered() {
-        let mut h = new_histogram();
-        for v in 0..100_000u64 {
-            h.saturating_record(v * 7 % 10_007);
-        }
-        h.saturating_record(u64::MAX);
-        let q = Percentiles::of(&h);
-        assert!(q.ordered(), "{q:?}");
-        assert_eq!(q.count, 100_001);
-    }
-
-    #[test]
     fn ratios_and_targets_come_from_the_matching_floors() {
         let mut stack = Case::new(CaseKind::Stack, Some(1000), WaitKind::Spin);
         stack.ticks = 100;
@@ -934,8 +942,8 @@ mod tests {
     }
 
     /// One tick more than the pair in 10 000 is exactly the 0.01 % margin: within it, though
-    /// 0.07 − 0.06 is 0.010000000000000009 in f64 (the target said NO there before it shared
-    /// `within_miss_margin` with the knee and the pair against itself); two ticks are not.
+    /// 0.07 − 0.06 is 0.010000000000000009 in f64 (`within_miss_margin`'s rounding slack);
+    /// two ticks are not.
     #[test]
     fn the_misses_target_holds_at_exactly_the_margin() {
         let target = |stack_misses: u64| {
@@ -965,7 +973,7 @@ mod tests {
     fn the_pair_against_itself_compares_the_halves_of_its_blocks() {
         let mut pair = Case::new(CaseKind::Pair, Some(5000), WaitKind::Hybrid);
         assert_eq!(PairSelf::of(&pair), None, "fewer than two blocks: no halves");
-        // 23 and 14 misses in 5000 ticks each (seen here): 0.46 % and 0.28 %, 0.18 points apart.
+        // 23 and 14 misses in 5000 ticks each: 0.46 % and 0.28 %, 0.18 points apart.
         pair.halves = Some([half(1, 5000, 23, Some(30_000)), half(1, 5000, 14, Some(20_000))]);
         let s = PairSelf::of(&pair).unwrap();
         assert_eq!(s.misses_pct, [0.46, 0.28]);

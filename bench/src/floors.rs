@@ -11,106 +11,32 @@
 //!
 //! The measuring side runs on its own thread, pinned like `plant-proc` (the bench's main
 //! thread and the stack it spawns stay unpinned); the peer is pinned like `controller-proc`.
-//! The hot loops make no allocation, take no lock of ours and log nothing.
+//! Both sides of the two ping-pongs are here: the measuring one ([`transport`], [`hardware`])
+//! and the answering one (`transport_peer`, `hardware_peer`). The hot loops make no
+//! allocation, take no lock of ours and log nothing.
 
 use std::fs::{File, OpenOptions};
-use std::io::Read as _;
 use std::os::fd::AsRawFd as _;
 use std::os::unix::fs::OpenOptionsExt as _;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitCode, Stdio};
 use std::ptr::NonNull;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use hdrhistogram::Histogram;
-use iceoryx2::prelude::ServiceName;
-use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use tsm_runtime::preloan::Preloaned;
-use tsm_runtime::rt::{now_ns, setup_realtime, WaitKind, WaitStrategy};
+use tsm_runtime::rt::{now_ns, WaitKind, WaitStrategy};
+use tsm_runtime::stats::{new_histogram, Percentiles};
 use tsm_wire::ipc::{StateSample, TorqueSample, STATE_LAST};
-use tsm_wire::stack::{create_node, Ipc};
+use tsm_wire::stack::create_node;
 
-use super::report::{new_histogram, Case, CaseKind, Percentiles, RtFacts};
-use super::stalls::StallWatch;
-use super::{Amount, PeerArgs, PeerKind};
-
-/// How the floors run: cores, scheduler and wait parameters, mirroring the scenario's
-/// `[realtime]` table so that the floors and the stack get the same treatment.
-#[derive(Debug, Clone)]
-pub struct FloorConfig {
-    /// This executable (the peer is `<exe> bench-peer ...`).
-    pub exe: PathBuf,
-    /// Core of the measuring side (the plant's), if pinned.
-    pub plant_core: Option<usize>,
-    /// Core of the peer (the controller's), if pinned.
-    pub controller_core: Option<usize>,
-    /// SCHED_FIFO priority, if wanted.
-    pub fifo_priority: Option<i32>,
-    /// mlockall in the peer (the bench process locks itself once).
-    pub mlockall: bool,
-    /// `hybrid`: spin margin, ns.
-    pub spin_margin_ns: u64,
-    /// `sleep`: nap between polls, ns.
-    pub poll_nap_ns: u64,
-    /// Joints of the scenario's arm: the transport floor sends its samples.
-    pub dof: usize,
-}
-
-impl FloorConfig {
-    /// The wait strategy `kind` with this run's parameters (paced loops then take
-    /// [`WaitStrategy::for_period`], as plant-proc and controller-proc do).
-    pub fn strategy(&self, kind: WaitKind) -> WaitStrategy {
-        WaitStrategy { kind, spin_margin_ns: self.spin_margin_ns, poll_nap_ns: self.poll_nap_ns }
-    }
-}
-
-/// Round trips run before measuring (mapping segments, warming caches and branch predictors).
-pub(super) const WARMUP_ROUND_TRIPS: u64 = 200;
-/// How long the handshake with a starting peer may take.
-pub(super) const HANDSHAKE_TIMEOUT_NS: u64 = 15_000_000_000;
-/// A round trip that takes longer than this means the peer is gone.
-pub(super) const ROUND_TRIP_TIMEOUT_NS: u64 = 2_000_000_000;
-/// Polls between two clock reads of a loop's timeout check (a power of two).
-const POLLS_PER_CHECK: u64 = 1024;
-/// `polls & CHECK_MASK == 0` every [`POLLS_PER_CHECK`] polls.
-pub(super) const CHECK_MASK: u64 = POLLS_PER_CHECK - 1;
-
-static CHANNEL_COUNTER: AtomicU64 = AtomicU64::new(0);
-
-/// A name unique on this machine for this process's next channel: `bench-<pid>-<n>`.
-pub fn unique_name() -> String {
-    format!("bench-{}-{}", std::process::id(), CHANNEL_COUNTER.fetch_add(1, Ordering::Relaxed))
-}
-
-/// Runs `f` on a new thread pinned (and scheduled) like the plant, returning its result and
-/// what the scheduler granted.
-pub(super) fn on_plant_thread<T: Send>(
-    cfg: &FloorConfig,
-    f: impl FnOnce() -> T + Send,
-) -> Result<(T, RtFacts), String> {
-    std::thread::scope(|s| {
-        s.spawn(|| {
-            let setup = setup_realtime(cfg.plant_core, cfg.fifo_priority, false);
-            (f(), RtFacts::from(setup))
-        })
-        .join()
-        .map_err(|_| "the measuring thread panicked".to_string())
-    })
-}
-
-/// Ticks of a timer case at `rate_hz`.
-pub fn ticks_at(amount: Amount, rate_hz: u32) -> u64 {
-    match amount {
-        Amount::Ticks(n) => n,
-        Amount::Duration(s) => ((s * f64::from(rate_hz)).round() as u64).max(1),
-    }
-}
-
-/// The tick period at `rate_hz`, ns (as `plant-proc` rounds it).
-pub fn period_ns(rate_hz: u32) -> u64 {
-    (1e9 / f64::from(rate_hz)).round() as u64
-}
+use crate::pingpong::{
+    ipc, ipc_answer, on_plant_thread, transport_services, unique_name, AnswerError, FloorConfig, FloorError, IdleWatch,
+    Peer, PeerArgs, PeerError, PeerKind, CHECK_MASK, HANDSHAKE_TIMEOUT_NS, ROUND_TRIP_TIMEOUT_NS, WARMUP_ROUND_TRIPS,
+};
+use crate::report::{Case, CaseKind, RtFacts};
+use crate::stalls::StallWatch;
+use crate::timing::{period_ns, ticks_at, Amount};
 
 /// Floor 1: waits for `t0 + k·h` with `wait` for every tick; lateness = woke − target, a miss
 /// when the lateness alone exceeds `deadline_ns`.
@@ -145,114 +71,9 @@ pub fn timer(cfg: &FloorConfig, rate_hz: u32, wait: WaitKind, amount: Amount, de
             case.stalls_dropped = dropped;
             case.rt = Some(serde_json::json!({ "timer": facts }));
         }
-        Err(e) => case.error = Some(e),
+        Err(e) => case.error = Some(e.to_string()),
     }
     case
-}
-
-/// The peer process of a ping-pong; killed if still running when dropped.
-pub(super) struct Peer {
-    child: Option<Child>,
-}
-
-impl Peer {
-    pub(super) fn spawn(cfg: &FloorConfig, kind: PeerKind, channel: &str, wait: WaitKind) -> Result<Self, String> {
-        Self::spawn_paced(cfg, kind, channel, wait, None)
-    }
-
-    /// A peer that, like `controller-proc`, naps between ticks of period `period_ns` with
-    /// `hybrid` and `sleep`.
-    pub(super) fn spawn_paced(
-        cfg: &FloorConfig,
-        kind: PeerKind,
-        channel: &str,
-        wait: WaitKind,
-        period_ns: Option<u64>,
-    ) -> Result<Self, String> {
-        let mut cmd = Command::new(&cfg.exe);
-        cmd.arg("bench-peer")
-            .args(["--kind", kind.as_str(), "--channel", channel, "--wait", wait.as_str()])
-            .args(["--spin-margin-ns", &cfg.spin_margin_ns.to_string()])
-            .args(["--poll-nap-ns", &cfg.poll_nap_ns.to_string()])
-            .args(["--dof", &cfg.dof.to_string()]);
-        if let Some(h) = period_ns {
-            cmd.args(["--period-ns", &h.to_string()]);
-        }
-        if let Some(c) = cfg.controller_core {
-            cmd.args(["--core", &c.to_string()]);
-        }
-        if let Some(p) = cfg.fifo_priority {
-            cmd.args(["--fifo-priority", &p.to_string()]);
-        }
-        if cfg.mlockall {
-            cmd.arg("--mlockall");
-        }
-        cmd.stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped());
-        let child =
-            cmd.spawn().map_err(|e| format!("cannot start the peer `{} bench-peer`: {e}", cfg.exe.display()))?;
-        Ok(Self { child: Some(child) })
-    }
-
-    /// `Some(description)` once the peer has exited.
-    pub(super) fn exited(&mut self) -> Option<String> {
-        let child = self.child.as_mut()?;
-        match child.try_wait() {
-            Ok(Some(status)) => Some(format!("the peer exited early ({status}){}", stderr_tail(child))),
-            Ok(None) => None,
-            Err(e) => Some(format!("cannot watch the peer: {e}")),
-        }
-    }
-
-    /// Waits for the peer to exit (it was told to) and returns what it says about its
-    /// scheduler setup.
-    pub(super) fn finish(mut self) -> Result<RtFacts, String> {
-        let Some(mut child) = self.child.take() else { return Err("no peer".into()) };
-        let deadline = now_ns() + 5_000_000_000;
-        let status = loop {
-            match child.try_wait() {
-                Ok(Some(s)) => break s,
-                Ok(None) if now_ns() < deadline => std::thread::sleep(Duration::from_millis(2)),
-                Ok(None) => {
-                    let _ = child.kill();
-                    let _ = child.wait();
-                    return Err("the peer did not stop within 5 s of being told to (killed)".into());
-                }
-                Err(e) => return Err(format!("cannot wait for the peer: {e}")),
-            }
-        };
-        let mut out = String::new();
-        if let Some(mut s) = child.stdout.take() {
-            let _ = s.read_to_string(&mut out);
-        }
-        if !status.success() {
-            return Err(format!("the peer failed ({status}){}", stderr_tail(&mut child)));
-        }
-        let line = out.lines().rev().find(|l| l.trim_start().starts_with('{')).unwrap_or("");
-        serde_json::from_str(line).map_err(|e| format!("the peer's report `{line}` is not understood: {e}"))
-    }
-}
-
-impl Drop for Peer {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-fn stderr_tail(child: &mut Child) -> String {
-    let mut err = String::new();
-    if let Some(mut s) = child.stderr.take() {
-        let _ = s.read_to_string(&mut err);
-    }
-    let tail: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
-    let tail = tail[tail.len().saturating_sub(3)..].join(" | ");
-    if tail.is_empty() {
-        String::new()
-    } else {
-        format!(": {tail}")
-    }
 }
 
 /// How long a ping-pong runs: a number of round trips or until a point in time.
@@ -285,29 +106,27 @@ struct PingPong {
     count: u64,
 }
 
+/// What the measuring thread of a ping-pong returns: its loop's result and the scheduler's
+/// grant, or why the thread itself failed.
+type Measured<T> = Result<(Result<T, FloorError>, RtFacts), FloorError>;
+
 /// Collects the peer after a ping-pong: told to stop when the loop succeeded, killed at once
 /// otherwise.
-fn finish_peer<T>(peer: Peer, result: &Result<(Result<T, String>, RtFacts), String>) -> Result<RtFacts, String> {
+fn finish_peer<T>(peer: Peer, result: &Measured<T>) -> Result<RtFacts, PeerError> {
     match result {
         Ok((Ok(_), _)) => peer.finish(),
         _ => {
             drop(peer);
-            Err("the peer was stopped".into())
+            Err(PeerError::Stopped)
         }
     }
-}
-
-pub(super) fn failed(kind: CaseKind, wait: WaitKind, error: String) -> Case {
-    let mut case = Case::new(kind, None, wait);
-    case.error = Some(error);
-    case
 }
 
 fn ping_pong_case(
     kind: CaseKind,
     wait: WaitKind,
-    result: Result<(Result<PingPong, String>, RtFacts), String>,
-    peer: Result<RtFacts, String>,
+    result: Measured<PingPong>,
+    peer: Result<RtFacts, PeerError>,
 ) -> Case {
     let mut case = Case::new(kind, None, wait);
     match result {
@@ -318,11 +137,11 @@ fn ping_pong_case(
                 Ok(pong_facts) => case.rt = Some(serde_json::json!({ "ping": ping_facts, "pong": pong_facts })),
                 Err(e) => {
                     case.rt = Some(serde_json::json!({ "ping": ping_facts }));
-                    case.note = Some(e);
+                    case.note = Some(e.to_string());
                 }
             }
         }
-        Ok((Err(e), _)) | Err(e) => case.error = Some(e),
+        Ok((Err(e), _)) | Err(e) => case.error = Some(e.to_string()),
     }
     case
 }
@@ -330,68 +149,13 @@ fn ping_pong_case(
 // ---------------------------------------------------------------------------------------------
 // Floor 2: iceoryx2 transport.
 
-type StatePubSub<const N: usize> = PortFactory<Ipc, StateSample<N>, ()>;
-type TorquePubSub<const N: usize> = PortFactory<Ipc, TorqueSample<N>, ()>;
-
-fn service_name(s: &str) -> Result<ServiceName, String> {
-    ServiceName::new(s).map_err(|e| format!("service name `{s}`: {e:?}"))
-}
-
-/// The two services of a transport ping-pong: `tsm-rt/<channel>/ping` and `.../pong`,
-/// created with the stack's settings (see `tsm_wire::stack`).
-pub(super) fn transport_services<const N: usize>(
-    node: &iceoryx2::node::Node<Ipc>,
-    channel: &str,
-    create: bool,
-) -> Result<(StatePubSub<N>, TorquePubSub<N>), String> {
-    let ping = service_name(&format!("tsm-rt/{channel}/ping"))?;
-    let pong = service_name(&format!("tsm-rt/{channel}/pong"))?;
-    if create {
-        let state = node
-            .service_builder(&ping)
-            .publish_subscribe::<StateSample<N>>()
-            .max_publishers(2)
-            .max_subscribers(4)
-            .max_nodes(8)
-            .history_size(0)
-            .subscriber_max_buffer_size(4)
-            .enable_safe_overflow(true)
-            .create()
-            .map_err(|e| format!("create service {ping}: {e:?}"))?;
-        let torque = node
-            .service_builder(&pong)
-            .publish_subscribe::<TorqueSample<N>>()
-            .max_publishers(2)
-            .max_subscribers(4)
-            .max_nodes(8)
-            .history_size(0)
-            .subscriber_max_buffer_size(4)
-            .enable_safe_overflow(true)
-            .create()
-            .map_err(|e| format!("create service {pong}: {e:?}"))?;
-        Ok((state, torque))
-    } else {
-        let state = node
-            .service_builder(&ping)
-            .publish_subscribe::<StateSample<N>>()
-            .open()
-            .map_err(|e| format!("open service {ping}: {e:?}"))?;
-        let torque = node
-            .service_builder(&pong)
-            .publish_subscribe::<TorqueSample<N>>()
-            .open()
-            .map_err(|e| format!("open service {pong}: {e:?}"))?;
-        Ok((state, torque))
-    }
-}
-
 /// Floor 2: the iceoryx2 ping-pong with `wait`'s polling on both sides, with the samples of
 /// the scenario's arm (`cfg.dof` joints).
 pub fn transport(cfg: &FloorConfig, wait: WaitKind, amount: Amount) -> Case {
-    tsm_core::with_dof!(cfg.dof, N => transport_n::<N>(cfg, wait, amount), else failed(
+    tsm_core::with_dof!(cfg.dof, N => transport_n::<N>(cfg, wait, amount), else Case::failed(
         CaseKind::Transport,
         wait,
-        format!("{} joints: not built for this DOF", cfg.dof),
+        &FloorError::Dof { dof: cfg.dof },
     ))
 }
 
@@ -402,15 +166,14 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
     // thread that starts it. It retries opening the services until they exist.
     let mut peer = match Peer::spawn(cfg, PeerKind::Transport, &channel, wait) {
         Ok(p) => p,
-        Err(e) => return failed(CaseKind::Transport, wait, e),
+        Err(e) => return Case::failed(CaseKind::Transport, wait, &e),
     };
-    let result = on_plant_thread(cfg, || -> Result<PingPong, String> {
-        let node = create_node(&channel, "ping").map_err(|e| e.to_string())?;
+    let result = on_plant_thread(cfg, || -> Result<PingPong, FloorError> {
+        let node = create_node(&channel, "ping")?;
         let (state, torque) = transport_services::<N>(&node, &channel, true)?;
         // As the plant: the next ping loaned ahead (tsm_runtime::preloan).
-        let mut publisher =
-            Preloaned::new(state.publisher_builder().create().map_err(|e| format!("ping publisher: {e:?}"))?);
-        let subscriber = torque.subscriber_builder().create().map_err(|e| format!("pong subscriber: {e:?}"))?;
+        let mut publisher = Preloaned::new(state.publisher_builder().create().map_err(ipc("ping publisher"))?);
+        let subscriber = torque.subscriber_builder().create().map_err(ipc("pong subscriber"))?;
         let peer = &mut peer;
 
         // Handshake: samples sent before the peer's subscriber exists are lost, so ping until
@@ -422,22 +185,22 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
             publisher
                 .publisher()
                 .send_copy(StateSample { seq, t_sent_ns: now_ns(), ..StateSample::<N>::default() })
-                .map_err(|e| format!("send ping: {e:?}"))?;
+                .map_err(ipc("send ping"))?;
             std::thread::sleep(Duration::from_millis(1));
-            while let Some(s) = subscriber.receive().map_err(|e| format!("receive pong: {e:?}"))? {
+            while let Some(s) = subscriber.receive().map_err(ipc("receive pong"))? {
                 if s.state_seq == seq {
                     break 'handshake;
                 }
             }
             if let Some(e) = peer.exited() {
-                return Err(e);
+                return Err(e.into());
             }
             if now_ns() - start > HANDSHAKE_TIMEOUT_NS {
-                return Err("the transport peer did not answer within 15 s".into());
+                return Err(FloorError::NoAnswer { who: "the transport peer" });
             }
         }
 
-        let mut round_trip = |seq: u64| -> Result<(u64, u64), String> {
+        let mut round_trip = |seq: u64| -> Result<(u64, u64), FloorError> {
             let t_sent = now_ns();
             publisher
                 .send(StateSample {
@@ -447,7 +210,7 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
                     t_sent_ns: t_sent,
                     ..StateSample::<N>::default()
                 })
-                .map_err(|e| format!("send ping: {e:?}"))?;
+                .map_err(ipc("send ping"))?;
             // The next ping's loan, while the peer answers (iceoryx2's benchmark loans before
             // it waits).
             publisher.reload();
@@ -462,11 +225,11 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
                     Ok(None) => {
                         polls += 1;
                         if polls & CHECK_MASK == 0 && now_ns() - t_sent > ROUND_TRIP_TIMEOUT_NS {
-                            return Err(format!("the transport peer stopped answering at ping {seq}"));
+                            return Err(FloorError::StoppedAnswering { who: "the transport peer", ping: seq });
                         }
                         strategy.between_polls();
                     }
-                    Err(e) => return Err(format!("receive pong: {e:?}")),
+                    Err(e) => return Err(ipc("receive pong")(e)),
                 }
             }
         };
@@ -488,7 +251,7 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
         publisher
             .publisher()
             .send_copy(StateSample { flags: STATE_LAST, ..StateSample::<N>::default() })
-            .map_err(|e| format!("send stop: {e:?}"))?;
+            .map_err(ipc("send stop"))?;
         Ok(PingPong { roundtrip: Percentiles::of(&h), count: measured })
     });
     let peer = finish_peer(peer, &result);
@@ -498,24 +261,23 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
 }
 
 /// The transport peer: answers every ping with a pong until told to stop.
-fn transport_peer(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), String> {
-    tsm_core::with_dof!(args.dof, N => transport_peer_n::<N>(args, strategy), else Err(format!("{} joints: not built for this DOF", args.dof)))
+pub(crate) fn transport_peer(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), AnswerError> {
+    tsm_core::with_dof!(args.dof, N => transport_peer_n::<N>(args, strategy), else Err(AnswerError::Dof { dof: args.dof }))
 }
 
-fn transport_peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), String> {
-    let node = create_node(&args.channel, "pong").map_err(|e| e.to_string())?;
+fn transport_peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), AnswerError> {
+    let node = create_node(&args.channel, "pong")?;
     let start = now_ns();
     let (state, torque) = loop {
         match transport_services::<N>(&node, &args.channel, false) {
             Ok(s) => break s,
-            Err(e) if now_ns() - start > HANDSHAKE_TIMEOUT_NS => return Err(e),
+            Err(e) if now_ns() - start > HANDSHAKE_TIMEOUT_NS => return Err(e.into()),
             Err(_) => std::thread::sleep(Duration::from_millis(5)),
         }
     };
-    let subscriber = state.subscriber_builder().create().map_err(|e| format!("ping subscriber: {e:?}"))?;
+    let subscriber = state.subscriber_builder().create().map_err(ipc_answer("ping subscriber"))?;
     // As controller-proc: the next pong loaned ahead, two clock reads per answer.
-    let mut publisher =
-        Preloaned::new(torque.publisher_builder().create().map_err(|e| format!("pong publisher: {e:?}"))?);
+    let mut publisher = Preloaned::new(torque.publisher_builder().create().map_err(ipc_answer("pong publisher"))?);
     let idle_limit_ns = (args.idle_timeout * 1e9) as u64;
     let mut idle = IdleWatch::new();
     loop {
@@ -536,48 +298,16 @@ fn transport_peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> 
                         t_torque_sent_ns: now_ns(),
                         ..TorqueSample::<N>::default()
                     })
-                    .map_err(|e| format!("send pong: {e:?}"))?;
+                    .map_err(ipc_answer("send pong"))?;
             }
             Ok(None) => {
                 if idle.idle_too_long(idle_limit_ns) {
-                    return Err(format!("no ping for {} s; giving up", args.idle_timeout));
+                    return Err(AnswerError::Idle { what: "ping", secs: args.idle_timeout });
                 }
                 strategy.between_polls();
             }
-            Err(e) => return Err(format!("receive ping: {e:?}")),
+            Err(e) => return Err(ipc_answer("receive ping")(e)),
         }
-    }
-}
-
-/// Detects a vanished parent without reading the clock on the fast path: the clock is read
-/// only every [`POLLS_PER_CHECK`] idle polls.
-pub(super) struct IdleWatch {
-    polls: u64,
-    since: u64,
-}
-
-impl IdleWatch {
-    pub(super) fn new() -> Self {
-        Self { polls: 0, since: now_ns() }
-    }
-
-    #[inline]
-    pub(super) fn reset(&mut self) {
-        self.polls = 0;
-    }
-
-    #[inline]
-    pub(super) fn idle_too_long(&mut self, limit_ns: u64) -> bool {
-        self.polls += 1;
-        if self.polls & CHECK_MASK != 0 {
-            return false;
-        }
-        let now = now_ns();
-        if self.polls == POLLS_PER_CHECK {
-            self.since = now;
-            return false;
-        }
-        now - self.since > limit_ns
     }
 }
 
@@ -675,24 +405,24 @@ pub fn hardware(cfg: &FloorConfig, wait: WaitKind, amount: Amount) -> Case {
     let strategy = cfg.strategy(wait);
     let mut line = match SharedLine::create(&path) {
         Ok(l) => l,
-        Err(e) => return failed(CaseKind::Hardware, wait, format!("cannot create {}: {e}", path.display())),
+        Err(source) => return Case::failed(CaseKind::Hardware, wait, &FloorError::SharedFile { path, source }),
     };
     // Started from this (unpinned) thread: a child inherits the affinity of its parent thread.
     let mut peer = match Peer::spawn(cfg, PeerKind::Hardware, &path.to_string_lossy(), wait) {
         Ok(p) => p,
-        Err(e) => return failed(CaseKind::Hardware, wait, e),
+        Err(e) => return Case::failed(CaseKind::Hardware, wait, &e),
     };
-    let result = on_plant_thread(cfg, || -> Result<PingPong, String> {
+    let result = on_plant_thread(cfg, || -> Result<PingPong, FloorError> {
         let peer = &mut peer;
         let word = line.word();
         word.store(1, Ordering::Release);
         let start = now_ns();
         while word.load(Ordering::Acquire) != 2 {
             if let Some(e) = peer.exited() {
-                return Err(e);
+                return Err(e.into());
             }
             if now_ns() - start > HANDSHAKE_TIMEOUT_NS {
-                return Err("the hardware peer did not answer within 15 s".into());
+                return Err(FloorError::NoAnswer { who: "the hardware peer" });
             }
             std::thread::sleep(Duration::from_millis(1));
         }
@@ -701,7 +431,7 @@ pub fn hardware(cfg: &FloorConfig, wait: WaitKind, amount: Amount) -> Case {
         let word = line.word();
 
         let mut k = 1u64;
-        let mut round_trip = || -> Result<(u64, u64), String> {
+        let mut round_trip = || -> Result<(u64, u64), FloorError> {
             let ping = 2 * k + 1;
             k += 1;
             let t_sent = now_ns();
@@ -710,7 +440,7 @@ pub fn hardware(cfg: &FloorConfig, wait: WaitKind, amount: Amount) -> Case {
             while word.load(Ordering::Acquire) != ping + 1 {
                 polls += 1;
                 if polls & CHECK_MASK == 0 && now_ns() - t_sent > ROUND_TRIP_TIMEOUT_NS {
-                    return Err(format!("the hardware peer stopped answering at ping {}", k - 1));
+                    return Err(FloorError::StoppedAnswering { who: "the hardware peer", ping: k - 1 });
                 }
                 strategy.between_polls();
             }
@@ -738,9 +468,9 @@ pub fn hardware(cfg: &FloorConfig, wait: WaitKind, amount: Amount) -> Case {
 }
 
 /// The hardware peer: answers every odd value with the next even one until [`STOP`].
-fn hardware_peer(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), String> {
+pub(crate) fn hardware_peer(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), AnswerError> {
     let path = Path::new(&args.channel);
-    let line = SharedLine::open(path).map_err(|e| format!("cannot map {}: {e}", path.display()))?;
+    let line = SharedLine::open(path).map_err(|source| AnswerError::Map { path: path.to_path_buf(), source })?;
     let word = line.word();
     let idle_limit_ns = (args.idle_timeout * 1e9) as u64;
     let mut idle = IdleWatch::new();
@@ -756,38 +486,9 @@ fn hardware_peer(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), String> 
             idle.reset();
         } else {
             if idle.idle_too_long(idle_limit_ns) {
-                return Err(format!("no ping for {} s; giving up", args.idle_timeout));
+                return Err(AnswerError::Idle { what: "ping", secs: args.idle_timeout });
             }
             strategy.between_polls();
-        }
-    }
-}
-
-/// `supervisor bench-peer`: the far side of a ping-pong. Prints its scheduler facts as one
-/// JSON line on stdout when it stops.
-pub fn peer(args: PeerArgs) -> ExitCode {
-    let setup = setup_realtime(args.core, args.fifo_priority, args.mlockall);
-    let mut strategy = WaitStrategy::new(args.wait);
-    if let Some(m) = args.spin_margin_ns {
-        strategy.spin_margin_ns = m;
-    }
-    if let Some(n) = args.poll_nap_ns {
-        strategy.poll_nap_ns = n;
-    }
-    let result = match args.kind {
-        PeerKind::Transport => transport_peer(&args, strategy),
-        PeerKind::Hardware => hardware_peer(&args, strategy),
-        PeerKind::Pair => super::pair::peer(&args, strategy),
-    };
-    match result {
-        Ok(()) => {
-            let facts = RtFacts::from(setup);
-            println!("{}", serde_json::to_string(&facts).unwrap_or_default());
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("bench-peer {}: error: {e}", args.kind.as_str());
-            ExitCode::from(tsm_core::Exit::Fault)
         }
     }
 }
@@ -795,13 +496,6 @@ pub fn peer(args: PeerArgs) -> ExitCode {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn ticks_and_periods() {
-        assert_eq!(ticks_at(Amount::Duration(0.5), 1000), 500);
-        assert_eq!(ticks_at(Amount::Ticks(7), 1000), 7);
-        assert_eq!(period_ns(3000), 333_333);
-    }
 
     #[test]
     fn a_shared_line_is_shared_between_two_mappings() {
