@@ -70,10 +70,13 @@ impl<const N: usize> NominalArm<N> {
             })),
             PlantModelKind::Urdf => {
                 let arm = match &c4.nominal_urdf {
-                    Some(path) => tsm_model::urdf_arm::rigid_arm_for::<N>(path, &scenario.plant)?,
+                    Some(path) => {
+                        tsm_model::urdf_arm::rigid_arm_for::<N>(path, &scenario.plant).map_err(|e| e.to_string())?
+                    }
                     None => {
                         let path = scenario.arm.urdf().ok_or("a URDF nominal model needs a URDF plant")?;
-                        tsm_model::urdf_arm::rigid_arm_for::<N>(path, &scenario.plant)?
+                        tsm_model::urdf_arm::rigid_arm_for::<N>(path, &scenario.plant)
+                            .map_err(|e| e.to_string())?
                             .with_mass_scale(c4.nominal_mass_scale.unwrap_or(DEFAULT_NOMINAL_MASS_SCALE))
                     }
                 };

@@ -38,13 +38,13 @@ pub fn branch_of(code: BranchCode) -> Option<Branch> {
 /// Pending scheduled switches, kept sorted by tick in a fixed array (no allocation).
 #[derive(Debug, Clone)]
 struct Pending {
-    items: [(u64, LawId); 64],
+    items: [(u64, LawId); tsm_model::scenario::MAX_LAW_SWITCHES],
     len: usize,
 }
 
 impl Pending {
     fn new() -> Self {
-        Self { items: [(0, LawId::Ch3); 64], len: 0 }
+        Self { items: [(0, LawId::Ch3); tsm_model::scenario::MAX_LAW_SWITCHES], len: 0 }
     }
 
     fn push(&mut self, tick: u64, law: LawId) {

@@ -219,7 +219,8 @@ impl<const N: usize> Plant<N> {
             }
             PlantModelKind::Urdf => {
                 let path = scenario.arm.urdf().ok_or("a URDF plant without its URDF")?;
-                PlantKind::Urdf(UrdfPlant::new(rigid_arm_for::<N>(path, p)?, scenario.dt, p.substeps))
+                let arm = rigid_arm_for::<N>(path, p).map_err(|e| e.to_string())?;
+                PlantKind::Urdf(UrdfPlant::new(arm, scenario.dt, p.substeps))
             }
         };
         let j = scenario.joints::<N>();

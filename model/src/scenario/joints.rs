@@ -2,9 +2,9 @@
 //! reference model, for an arm of any joint count.
 //!
 //! A scenario is read before the arm's DOF is known (a URDF plant tells it), so these types
-//! keep what the file said; [`Scenario::validate`](super::Scenario::validate) checks their
-//! lengths against the DOF, and the per-tick code reads them resolved to nalgebra static types
-//! for its `N`.
+//! keep what the file said; their `check_len` and `check_shape` give the [`ShapeError`] that
+//! [`Scenario::validate`](super::Scenario::validate) reports, and the per-tick code reads them
+//! resolved to nalgebra static types for its `N`.
 
 use std::fmt;
 
@@ -12,6 +12,41 @@ use nalgebra::{SMatrix, SVector};
 use serde::de::{self, Deserializer, SeqAccess, Visitor};
 use serde::ser::SerializeSeq;
 use serde::{Deserialize, Serialize, Serializer};
+
+/// A per-joint value or matrix whose shape does not fit the arm's `dof` joints.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum ShapeError {
+    /// A [`PerJoint`] array of the wrong length.
+    #[error("expected {dof} values (one per joint), got {got}")]
+    Values {
+        /// The arm's joint count.
+        dof: usize,
+        /// The entries given.
+        got: usize,
+    },
+    /// A [`JointMatrix`] diagonal of the wrong length.
+    #[error("expected a diagonal of {dof} values (one per joint), got {got}")]
+    Diagonal {
+        /// The arm's joint count.
+        dof: usize,
+        /// The entries given.
+        got: usize,
+    },
+    /// [`JointMatrix`] rows that are not `dof × dof`.
+    #[error("expected {dof} rows of {dof} values, got {rows} rows")]
+    Rows {
+        /// The arm's joint count.
+        dof: usize,
+        /// The rows given.
+        rows: usize,
+    },
+    /// [`GainMatrix`] rows that are not `dof × 2·dof`.
+    #[error("expected [k1, k2] or {dof} rows of {cols} values ([K1 K2])", cols = 2 * .dof)]
+    Gain {
+        /// The arm's joint count.
+        dof: usize,
+    },
+}
 
 /// A number (the same for every joint) or an array with one number per joint.
 #[derive(Debug, Clone, PartialEq)]
@@ -48,12 +83,10 @@ impl PerJoint {
         }
     }
 
-    /// `Err(reason)` when an array does not have `dof` entries.
-    pub fn check_len(&self, dof: usize) -> Result<(), String> {
+    /// Whether an array has `dof` entries (a number fits any arm).
+    pub fn check_len(&self, dof: usize) -> Result<(), ShapeError> {
         match self {
-            PerJoint::Each(v) if v.len() != dof => {
-                Err(format!("expected {dof} values (one per joint), got {}", v.len()))
-            }
+            PerJoint::Each(v) if v.len() != dof => Err(ShapeError::Values { dof, got: v.len() }),
             _ => Ok(()),
         }
     }
@@ -211,15 +244,13 @@ impl JointMatrix {
         }
     }
 
-    /// `Err(reason)` when the shape does not fit `dof` joints.
-    pub fn check_shape(&self, dof: usize) -> Result<(), String> {
+    /// Whether the shape fits `dof` joints.
+    pub fn check_shape(&self, dof: usize) -> Result<(), ShapeError> {
         match self {
             JointMatrix::Scaled(_) => Ok(()),
-            JointMatrix::Diagonal(d) if d.len() != dof => {
-                Err(format!("expected a diagonal of {dof} values (one per joint), got {}", d.len()))
-            }
+            JointMatrix::Diagonal(d) if d.len() != dof => Err(ShapeError::Diagonal { dof, got: d.len() }),
             JointMatrix::Rows(r) if r.len() != dof || r.iter().any(|row| row.len() != dof) => {
-                Err(format!("expected {dof} rows of {dof} values, got {} rows", r.len()))
+                Err(ShapeError::Rows { dof, rows: r.len() })
             }
             _ => Ok(()),
         }
@@ -299,11 +330,11 @@ impl GainMatrix {
         }
     }
 
-    /// `Err(reason)` when the shape does not fit `dof` joints.
-    pub fn check_shape(&self, dof: usize) -> Result<(), String> {
+    /// Whether the shape fits `dof` joints.
+    pub fn check_shape(&self, dof: usize) -> Result<(), ShapeError> {
         match self {
             GainMatrix::Rows(r) if r.len() != dof || r.iter().any(|row| row.len() != 2 * dof) => {
-                Err(format!("expected [k1, k2] or {dof} rows of {} values ([K1 K2])", 2 * dof))
+                Err(ShapeError::Gain { dof })
             }
             _ => Ok(()),
         }
@@ -415,9 +446,11 @@ mod tests {
         let (k1, k2) = t.k.to_matrices::<2>();
         assert_eq!((k1[(0, 0)], k2[(1, 1)], k2[(0, 1)]), (1.0, 2.0, 0.0));
         assert_eq!(t.p.to_vector::<3>(), SVector::<f64, 3>::repeat(3.0));
-        assert!(t.m.check_shape(3).is_err());
-        assert!(t.k.check_shape(3).is_err());
-        assert!(PerJoint::Each(vec![1.0; 6]).check_len(7).is_err());
+        assert_eq!(t.m.check_shape(3), Err(ShapeError::Rows { dof: 3, rows: 2 }));
+        assert_eq!(t.k.check_shape(3), Err(ShapeError::Gain { dof: 3 }));
+        assert_eq!(t.k.check_shape(2), Ok(()));
+        assert_eq!(PerJoint::Each(vec![1.0; 6]).check_len(7), Err(ShapeError::Values { dof: 7, got: 6 }));
+        assert_eq!(PerJoint::Same(1.0).check_len(7), Ok(()));
         assert!(toml::from_str::<T>("m = [1, [2]]\nk = [1, 2]\np = 1\n").is_err());
     }
 }

@@ -116,31 +116,4 @@ impl LinkConfig {
         let seed = if self.path == LinkPath::Both { self.seed ^ 0x5157_a7e5_0f5e_75a7 } else { self.seed };
         LinkConfig { seed, ..self.clone() }
     }
-
-    /// Checks the values the types alone do not; returns the offending key and why.
-    pub fn validate(&self) -> Result<(), (String, String)> {
-        let fail = |key: &str, reason: String| Err((format!("link.{key}"), reason));
-        if !(self.delay_us.is_finite() && self.delay_us >= 0.0) {
-            return fail("delay_us", format!("must be a finite delay ≥ 0 µs, got {}", self.delay_us));
-        }
-        if self.delay_us > 60e6 {
-            return fail("delay_us", format!("more than 60 s, got {} µs", self.delay_us));
-        }
-        if !(self.jitter_us.is_finite() && self.jitter_us >= 0.0) {
-            return fail("jitter_us", format!("must be a finite scale ≥ 0 µs, got {}", self.jitter_us));
-        }
-        if self.jitter_us > 60e6 {
-            return fail("jitter_us", format!("more than 60 s, got {} µs", self.jitter_us));
-        }
-        if self.jitter_us > 0.0 && self.jitter == JitterKind::None {
-            return fail(
-                "jitter",
-                "`jitter_us` > 0 needs a distribution: `jitter = \"uniform\" | \"normal\" | \"exponential\"`".into(),
-            );
-        }
-        if !(self.loss.is_finite() && (0.0..=1.0).contains(&self.loss)) {
-            return fail("loss", format!("must be a probability in [0, 1], got {}", self.loss));
-        }
-        Ok(())
-    }
 }

@@ -190,8 +190,8 @@ pub fn resolve_scenario(args: &RunArgs) -> Result<Scenario, String> {
     let n = s.tick_count();
     let keep: Vec<_> = s.switches.iter().filter(|sw| s.switch_tick(sw) < n).cloned().collect();
     s.switches = keep;
-    s.validate().map_err(|(key, reason)| {
-        format!("{}: key `{key}` (after the command-line flags): {reason}", args.scenario.display())
+    s.validate().map_err(|e| {
+        format!("{}: key `{}` (after the command-line flags): {}", args.scenario.display(), e.key, e.reason)
     })?;
     Ok(s)
 }
