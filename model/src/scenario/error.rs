@@ -108,7 +108,7 @@ pub enum OverrideError {
 
 /// One step of a [`KeyPath`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Segment {
+pub enum KeySegment {
     /// A table's key.
     Key(&'static str),
     /// An array's element.
@@ -118,28 +118,28 @@ pub enum Segment {
 /// A key in a scenario file, as its steps: `ch3.eta[3]` is `[Key("ch3"), Key("eta"),
 /// Index(3)]`, `fault[0].ms` is `[Key("fault"), Index(0), Key("ms")]`. It displays dotted.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct KeyPath(Vec<Segment>);
+pub struct KeyPath(Vec<KeySegment>);
 
 impl KeyPath {
     /// A top-level key.
     pub fn new(key: &'static str) -> Self {
-        Self(vec![Segment::Key(key)])
+        Self(vec![KeySegment::Key(key)])
     }
 
     /// `self.key`.
     pub fn key(mut self, key: &'static str) -> Self {
-        self.0.push(Segment::Key(key));
+        self.0.push(KeySegment::Key(key));
         self
     }
 
     /// `self[index]`.
     pub fn index(mut self, index: usize) -> Self {
-        self.0.push(Segment::Index(index));
+        self.0.push(KeySegment::Index(index));
         self
     }
 
     /// The steps, from the top.
-    pub fn segments(&self) -> &[Segment] {
+    pub fn segments(&self) -> &[KeySegment] {
         &self.0
     }
 }
@@ -148,9 +148,9 @@ impl fmt::Display for KeyPath {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         for (i, s) in self.0.iter().enumerate() {
             match s {
-                Segment::Key(k) if i == 0 => f.write_str(k)?,
-                Segment::Key(k) => write!(f, ".{k}")?,
-                Segment::Index(n) => write!(f, "[{n}]")?,
+                KeySegment::Key(k) if i == 0 => f.write_str(k)?,
+                KeySegment::Key(k) => write!(f, ".{k}")?,
+                KeySegment::Index(n) => write!(f, "[{n}]")?,
             }
         }
         Ok(())
@@ -176,18 +176,18 @@ impl ValidationError {
 
 /// Which scheduled entry a time is missing from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Entry {
+pub enum ScheduledEntry {
     /// A `[[fault]]`.
     Fault,
     /// A `[[switch]]`.
     Switch,
 }
 
-impl fmt::Display for Entry {
+impl fmt::Display for ScheduledEntry {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(match self {
-            Entry::Fault => "fault",
-            Entry::Switch => "switch",
+            ScheduledEntry::Fault => "fault",
+            ScheduledEntry::Switch => "switch",
         })
     }
 }
@@ -304,7 +304,7 @@ pub enum Reason {
     #[error("a {entry} needs `t` (s) or `tick`")]
     NoTime {
         /// Which.
-        entry: Entry,
+        entry: ScheduledEntry,
     },
     /// A negative or non-finite time.
     #[error("must be a finite time ≥ 0")]

@@ -6,7 +6,7 @@ use std::ops::Range;
 use std::path::{Path, PathBuf};
 
 use super::arm::ArmInfo;
-use super::error::{KeyPath, OverrideError, Reason, ScenarioError, Segment, ValidationError};
+use super::error::{KeyPath, KeySegment, OverrideError, Reason, ScenarioError, ValidationError};
 use super::joints::PerJoint;
 use super::schema::{PlantConfig, PlantModelKind, Scenario};
 use crate::dynamics::{Chain, ChainOptions, UrdfError};
@@ -156,9 +156,9 @@ fn key_span(text: &str, key: &KeyPath) -> Option<Range<usize>> {
     let mut table = root.get_ref();
     let mut steps = key.segments().iter().peekable();
     while let Some(step) = steps.next() {
-        let Segment::Key(name) = step else { return None };
+        let KeySegment::Key(name) = step else { return None };
         let (k, mut value) = table.iter().find(|(k, _)| k.get_ref().as_ref() == *name)?;
-        if let Some(&&Segment::Index(i)) = steps.peek() {
+        if let Some(&&KeySegment::Index(i)) = steps.peek() {
             steps.next();
             if let DeValue::Array(a) = value.get_ref() {
                 value = a.get(i)?;

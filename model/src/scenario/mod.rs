@@ -27,7 +27,7 @@ mod setup;
 mod validate;
 
 pub use arm::{ArmInfo, ArmSource};
-pub use error::{Entry, KeyPath, OverrideError, Reason, ScenarioError, Segment, ValidationError};
+pub use error::{KeyPath, KeySegment, OverrideError, Reason, ScenarioError, ScheduledEntry, ValidationError};
 pub use joints::{GainMatrix, Gravity, JointMatrix, PerJoint, ShapeError};
 pub use link::{us_to_ns, JitterKind, LinkConfig, LinkPath};
 pub use schema::{

@@ -3,7 +3,7 @@
 //! fixed order and reports the first refusal.
 
 use super::arm::ArmInfo;
-use super::error::{Entry, KeyPath, Reason, ValidationError};
+use super::error::{KeyPath, Reason, ScheduledEntry, ValidationError};
 use super::joints::{Gravity, JointMatrix, PerJoint, ShapeError};
 use super::link::{JitterKind, LinkConfig};
 use super::schema::{
@@ -79,7 +79,7 @@ fn boundary_layer(key: KeyPath, delta: f64) -> Checked {
 }
 
 /// The time of a scheduled `entry` (`key`): `t` (s, finite, ≥ 0) or `tick`, not both.
-fn scheduled_time(key: &KeyPath, entry: Entry, t: Option<f64>, tick: Option<u64>) -> Checked {
+fn scheduled_time(key: &KeyPath, entry: ScheduledEntry, t: Option<f64>, tick: Option<u64>) -> Checked {
     match (t, tick) {
         (Some(_), Some(_)) => fail(key.clone().key("t"), Reason::NotBoth { given: "t", other: "tick" }),
         (None, None) => fail(key.clone(), Reason::NoTime { entry }),
@@ -355,7 +355,7 @@ impl FaultSpec {
     fn validate(&self, index: usize) -> Checked {
         let entry = KeyPath::new("fault").index(index);
         let key = |k: &'static str| entry.clone().key(k);
-        scheduled_time(&entry, Entry::Fault, self.t, self.tick)?;
+        scheduled_time(&entry, ScheduledEntry::Fault, self.t, self.tick)?;
         if self.ticks == Some(0) {
             return fail(key("ticks"), Reason::Zero);
         }
@@ -441,6 +441,6 @@ impl ScheduledSwitch {
     /// `[[switch]]` number `index` on its own (its tick against the run:
     /// [`Scenario::validate`]).
     fn validate(&self, index: usize) -> Checked {
-        scheduled_time(&KeyPath::new("switch").index(index), Entry::Switch, self.t, self.tick)
+        scheduled_time(&KeyPath::new("switch").index(index), ScheduledEntry::Switch, self.t, self.tick)
     }
 }
