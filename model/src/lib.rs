@@ -1,7 +1,7 @@
 //! The model of a tsm-rt run, with no IPC in it: the scenario (its schema, loading and
 //! validation), the arms' dynamics (the thesis's two-link arm and URDF chains), the reference
-//! model, the numerical kernels that reproduce the thesis code's arithmetic, and the emulated
-//! link of `[link]`.
+//! model, the numerical kernels that reproduce the thesis code's arithmetic, the emulated link
+//! of `[link]`, and the typed outcome of a run ([`outcome`]).
 
 #![warn(missing_docs)]
 
@@ -9,6 +9,7 @@ pub mod arm;
 pub mod dynamics;
 pub mod link;
 pub mod numerics;
+pub mod outcome;
 pub mod reference;
 pub mod scenario;
 pub mod urdf_arm;
