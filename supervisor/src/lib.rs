@@ -46,7 +46,6 @@ pub fn simulate_streamed(
 ) -> Result<output::summary::Summary, output::stream::StreamError> {
     use output::stream::{StreamError, TraceSink};
     output::create_dir(out)?;
-    let setup = |m: String| StreamError::Output(output::OutputError::Setup(m));
     tsm_core::with_dof!(scenario.dof(), N => {
         let facts = record::writer::RunFacts {
             mode: "simulate".into(),
@@ -68,20 +67,14 @@ pub fn simulate_streamed(
             }
             sink.row(&row, None);
         })
-        .map_err(setup)?;
+        .map_err(|e| StreamError::Output(e.into()))?;
         if let Some(s) = &stop {
-            sink.event(record::EventMsg {
-                tick: s.tick,
-                t: 0.0,
-                kind: "safety-stop".into(),
-                detail: s.reason.clone(),
-                from: None,
-                to: None,
-            });
+            sink.event(record::EventMsg::safety_stop(s.tick, &s.fault));
         }
-        let summary = sink.summary(scenario.display_name(), "simulate", stop.map(|s| s.reason));
+        let outcome = tsm_model::outcome::Outcome::of(None, stop.map(|s| s.fault));
+        let summary = sink.summary(scenario.display_name(), "simulate", outcome);
         sink.finish(out, scenario.display_name())?;
         summary.write(&out.join("summary.json"))?;
         Ok(summary)
-    }, else Err(setup(format!("{} joints: tsm-rt is built for 1 to {}", scenario.dof(), tsm_core::dof::MAX_DOF))))
+    }, else Err(StreamError::Output(output::OutputError::Dof(scenario.dof()))))
 }

@@ -115,11 +115,10 @@ fn simulate(scenario: PathBuf, out: PathBuf, set: Vec<String>, no_figures: bool,
             if let Some(r) = &record {
                 println!("recorded {}", r.display());
             }
-            if let Some(reason) = &summary.safety_stop {
-                eprintln!("safety stop: {reason}");
-                return ExitCode::from(Exit::Fault);
+            if let Some(fault) = &summary.outcome.fault {
+                eprintln!("safety stop: {fault}");
             }
-            ExitCode::SUCCESS
+            ExitCode::from(summary.outcome.exit())
         }
         Err(e) => {
             eprintln!("error: {e}");

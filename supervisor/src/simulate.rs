@@ -11,6 +11,7 @@ use nalgebra::SVector;
 use plant_proc::node::Ended;
 use plant_proc::{JointState, PlantNode};
 use tsm_core::LawId;
+use tsm_model::outcome::{Fault, SafeStopCause};
 use tsm_model::scenario::Scenario;
 use tsm_wire::ipc::{self, ControllerCommand, Diagnostics, LawCode, TickRecord};
 
@@ -101,8 +102,39 @@ pub struct LawSwitch {
 pub struct SafetyStop {
     /// Tick at which it was detected.
     pub tick: u64,
-    /// Why.
-    pub reason: String,
+    /// Why (summary.json's `safety_stop` is its text).
+    pub fault: Fault,
+}
+
+impl SafetyStop {
+    /// The stop of a plant that ended as `ended` says (none where it has not ended, or ended
+    /// normally).
+    fn of_plant(ended: Option<Ended>) -> Option<Self> {
+        match ended? {
+            Ended::Normally => None,
+            Ended::NotFinite(k) => Some(Self { tick: k + 1, fault: Fault::NonFiniteState { tick: k } }),
+            Ended::SafeStop { from, reason, at } => {
+                let cause = match reason {
+                    ipc::RECORD_SUPERVISOR_LOST => SafeStopCause::SupervisorSilent,
+                    ipc::RECORD_ENVELOPE => SafeStopCause::Envelope,
+                    _ => SafeStopCause::Requested,
+                };
+                Some(Self { tick: at, fault: Fault::PlantSafeStop { cause, from_tick: from, at_tick: at } })
+            }
+        }
+    }
+}
+
+/// Why the plant or the controller of a scenario cannot be built (a URDF that cannot be read,
+/// say): their own message.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct BuildError(pub String);
+
+impl From<String> for BuildError {
+    fn from(message: String) -> Self {
+        Self(message)
+    }
 }
 
 /// The result of a run.
@@ -249,7 +281,7 @@ pub fn run<const N: usize>(scenario: &Scenario) -> Trace<N> {
 }
 
 /// [`run`], or why the plant or controller cannot be built.
-pub fn try_run<const N: usize>(scenario: &Scenario) -> Result<Trace<N>, String> {
+pub fn try_run<const N: usize>(scenario: &Scenario) -> Result<Trace<N>, BuildError> {
     let mut trace = Trace::with_capacity(scenario.dt, scenario.tick_count(), false);
     trace.safety_stop = drive::<N>(scenario, |row, sw| {
         if let Some(sw) = sw {
@@ -266,7 +298,7 @@ pub fn try_run<const N: usize>(scenario: &Scenario) -> Result<Trace<N>, String> 
 pub fn drive<const N: usize>(
     scenario: &Scenario,
     mut on_row: impl FnMut(TraceRow<N>, Option<LawSwitch>),
-) -> Result<Option<SafetyStop>, String> {
+) -> Result<Option<SafetyStop>, BuildError> {
     let n = scenario.tick_count();
     let mut plant = PlantNode::<N>::new(scenario)?;
     let mut controller = ControllerNode::<N>::new(scenario, false, None)?;
@@ -294,7 +326,7 @@ pub fn drive<const N: usize>(
                     .with_diagnostics(&last_applied, false);
                 row.u = SVector::from(torque.u);
                 push(row);
-                return Ok(Some(SafetyStop { tick: k, reason: format!("non-finite torque at tick {k}") }));
+                return Ok(Some(SafetyStop { tick: k, fault: Fault::NonFiniteTorque { tick: k } }));
             }
             plant.offer(&torque, 0);
             diagnostics = Some(d);
@@ -309,14 +341,8 @@ pub fn drive<const N: usize>(
             _ => row.with_diagnostics(&last_applied, false),
         };
         push(row);
-        match ended {
-            None | Some(Ended::Normally) => {}
-            Some(Ended::NotFinite(k)) => {
-                return Ok(Some(SafetyStop { tick: k + 1, reason: format!("plant state not finite after tick {k}") }));
-            }
-            Some(e @ Ended::SafeStop { at, .. }) => {
-                return Ok(Some(SafetyStop { tick: at, reason: e.describe().unwrap_or_default() }));
-            }
+        if let Some(stop) = SafetyStop::of_plant(ended) {
+            return Ok(Some(stop));
         }
     }
     Ok(None)
@@ -331,7 +357,7 @@ fn drive_state_linked<const N: usize>(
     mut plant: PlantNode<N>,
     mut controller: ControllerNode<N>,
     mut push: impl FnMut(TraceRow<N>),
-) -> Result<Option<SafetyStop>, String> {
+) -> Result<Option<SafetyStop>, BuildError> {
     use std::collections::VecDeque;
     let link = scenario.link.as_ref().expect("a state link");
     let tail_ns = link.delay_ns() + tsm_model::scenario::us_to_ns(40.0 * link.jitter_us);
@@ -368,15 +394,9 @@ fn drive_state_linked<const N: usize>(
         }
         let (rec, ended) = plant.finish(false);
         rows.push_back(TraceRow::of_record(&rec, scenario.dt, scenario.law, false, false));
-        let stop = match (ended, non_finite) {
-            (_, Some(j)) => Some(SafetyStop { tick: k, reason: format!("non-finite torque at tick {j}") }),
-            (None | Some(Ended::Normally), None) => None,
-            (Some(Ended::NotFinite(k)), None) => {
-                Some(SafetyStop { tick: k + 1, reason: format!("plant state not finite after tick {k}") })
-            }
-            (Some(e @ Ended::SafeStop { at, .. }), None) => {
-                Some(SafetyStop { tick: at, reason: e.describe().unwrap_or_default() })
-            }
+        let stop = match non_finite {
+            Some(j) => Some(SafetyStop { tick: k, fault: Fault::NonFiniteTorque { tick: j } }),
+            None => SafetyStop::of_plant(ended),
         };
         let last_tick = stop.is_some() || k + 1 == scenario.tick_count();
         release(&mut rows, &mut answers, if last_tick { u64::MAX } else { plant.states_settled_before() });
@@ -385,4 +405,25 @@ fn drive_state_linked<const N: usize>(
         }
     }
     Ok(None)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A plant's end reads as plant-proc itself describes it.
+    #[test]
+    fn a_plants_stop_reads_as_the_plant_says() {
+        assert_eq!(SafetyStop::of_plant(None), None);
+        assert_eq!(SafetyStop::of_plant(Some(Ended::Normally)), None);
+        for reason in [ipc::RECORD_SUPERVISOR_LOST, ipc::RECORD_ENVELOPE, ipc::RECORD_SAFE_STOP] {
+            let ended = Ended::SafeStop { from: 20, reason, at: 80 };
+            let stop = SafetyStop::of_plant(Some(ended.clone())).unwrap();
+            assert_eq!((stop.tick, Some(stop.fault.to_string())), (80, ended.describe()));
+            assert_eq!(stop.fault.is_divergence(), reason == ipc::RECORD_ENVELOPE);
+        }
+        let ended = Ended::NotFinite(41);
+        let stop = SafetyStop::of_plant(Some(ended.clone())).unwrap();
+        assert_eq!((stop.tick, Some(stop.fault.to_string())), (42, ended.describe()));
+    }
 }

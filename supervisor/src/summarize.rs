@@ -3,19 +3,20 @@
 //! a last row that was cut off (no newline, or the wrong number of fields) is dropped and said
 //! so. The run's timing percentiles are rebuilt from trace.csv's `roundtrip_ns`,
 //! `lateness_ns` and `compute_ns`; what only the supervisor knew (one-way latencies, the
-//! children's reports, faults) is missing.
+//! children's reports, faults, how the run ended: `outcome.end` is `unknown`) is missing.
 
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use tsm_core::Exit;
+use tsm_model::outcome::Outcome;
 use tsm_model::scenario::Scenario;
 use tsm_wire::ipc::{FallbackCode, MissCode};
 
 use crate::output::figures::FigureData;
 use crate::output::summary::{new_histogram, Percentiles, RunStats, Summary, SummaryBuilder};
-use crate::output::trace::{header, link_header, parse_row, RUN_HEADER};
+use crate::output::trace::{header, link_header, parse_row, RowError, RUN_HEADER};
 use crate::simulate::LawSwitch;
 
 /// Arguments of `supervisor summarize`.
@@ -47,7 +48,7 @@ pub enum SummarizeError {
         /// Line number (1-based).
         line: usize,
         /// Why.
-        reason: String,
+        reason: TraceError,
     },
     /// scenario.toml does not load.
     #[error("{0}")]
@@ -55,6 +56,23 @@ pub enum SummarizeError {
     /// The outputs cannot be written.
     #[error(transparent)]
     Output(#[from] crate::output::OutputError),
+}
+
+/// Why a line of trace.csv cannot be taken.
+#[derive(Debug, thiserror::Error)]
+pub enum TraceError {
+    /// The header is not one tsm-rt writes.
+    #[error("not a tsm-rt trace.csv header")]
+    Header,
+    /// The header names more joints than this build handles.
+    #[error("{0} joints: tsm-rt is built for 1 to {max}", max = tsm_core::dof::MAX_DOF)]
+    Dof(usize),
+    /// The line cannot be read.
+    #[error(transparent)]
+    Read(#[from] std::io::Error),
+    /// The row does not parse.
+    #[error(transparent)]
+    Row(#[from] RowError),
 }
 
 /// What summarize did.
@@ -99,13 +117,13 @@ pub fn summarize(dir: &Path, figures: bool) -> Result<Summarized, SummarizeError
     let mut head = String::new();
     first.read_line(&mut head).map_err(io(&path))?;
     let head = head.trim_end().to_string();
-    let bad = |line: usize, reason: String| SummarizeError::BadTrace { path: path.clone(), line, reason };
+    let bad = |line: usize, reason: TraceError| SummarizeError::BadTrace { path: path.clone(), line, reason };
     let n = head.split(',').filter(|c| c.starts_with("qr")).count();
     let link = n > 0 && head.ends_with(&link_header(n));
     let bare = if link { &head[..head.len() - link_header(n).len()] } else { &head[..] };
     let run_columns = bare.ends_with(RUN_HEADER);
     if n == 0 || bare != format!("{}{}", header(n), if run_columns { RUN_HEADER } else { "" }) {
-        return Err(bad(1, "not a tsm-rt trace.csv header".into()));
+        return Err(bad(1, TraceError::Header));
     }
     let dt = match &scenario {
         Some(s) => s.dt,
@@ -133,7 +151,7 @@ pub fn summarize(dir: &Path, figures: bool) -> Result<Summarized, SummarizeError
     reader.read_line(&mut skip).map_err(io(&path))?;
     let result = tsm_core::with_dof!(n, N => {
         rebuild::<N>(reader, dt, (run_columns, link), &name, figures).map_err(|(line, reason)| bad(line, reason))
-    }, else Err(bad(1, format!("{n} joints: tsm-rt is built for 1 to {}", tsm_core::dof::MAX_DOF))));
+    }, else Err(bad(1, TraceError::Dof(n))));
     let (mut summary, dropped, data) = result?;
     if let Some(s) = &scenario {
         if let Some(run) = &mut summary.run {
@@ -160,7 +178,7 @@ fn rebuild<const N: usize>(
     (run_columns, link): (bool, bool),
     name: &str,
     figures: bool,
-) -> Result<(Summary, bool, Option<Draw>), (usize, String)> {
+) -> Result<(Summary, bool, Option<Draw>), (usize, TraceError)> {
     let mut b = SummaryBuilder::<N>::new(dt);
     let mut fig = figures.then(|| FigureData::<N>::new(dt));
     let (mut rt, mut late, mut comp) = (new_histogram(), new_histogram(), new_histogram());
@@ -172,7 +190,7 @@ fn rebuild<const N: usize>(
     let mut i = 1;
     loop {
         line.clear();
-        let got = reader.read_until(b'\n', &mut line).map_err(|e| (i + 1, e.to_string()))?;
+        let got = reader.read_until(b'\n', &mut line).map_err(|e| (i + 1, e.into()))?;
         i += 1;
         if got == 0 {
             break;
@@ -188,7 +206,7 @@ fn rebuild<const N: usize>(
             dropped = true;
             break;
         }
-        let row = parse_row::<N>(text, dt, run_columns, link).map_err(|e| (i, e))?;
+        let row = parse_row::<N>(text, dt, run_columns, link).map_err(|e| (i, e.into()))?;
         let answered = row.run.is_none_or(|x| x.fallback == FallbackCode::NONE);
         match prev {
             Some(p) if p != row.law && answered => b.switch(LawSwitch { tick: row.tick, from: p, to: row.law }),
@@ -217,7 +235,7 @@ fn rebuild<const N: usize>(
             f.row(&row);
         }
     }
-    let mut s = b.finish(name, if run_columns { "run" } else { "simulate" }, None);
+    let mut s = b.finish(name, if run_columns { "run" } else { "simulate" }, Outcome::unknown());
     if run_columns {
         run.latency_ns = Percentiles::of(&rt);
         run.tick_jitter_ns = Percentiles::of(&late);

@@ -1,6 +1,7 @@
 //! What a run leaves in its output directory: `trace.csv`, `summary.json`, `figures/`.
 
 pub mod figures;
+pub mod nan;
 pub mod stream;
 pub mod summary;
 pub mod trace;
@@ -27,8 +28,11 @@ pub enum OutputError {
         reason: String,
     },
     /// The plant or the controller could not be built (a URDF that cannot be read, say).
-    #[error("{0}")]
-    Setup(String),
+    #[error(transparent)]
+    Setup(#[from] crate::simulate::BuildError),
+    /// The scenario's arm has a joint count this build does not handle.
+    #[error("{0} joints: tsm-rt is built for 1 to {max}", max = tsm_core::dof::MAX_DOF)]
+    Dof(usize),
     /// The summary could not be serialised.
     #[error("{path}: {source}")]
     Json {

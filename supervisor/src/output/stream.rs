@@ -11,11 +11,13 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use tsm_model::outcome::Outcome;
+
 use super::figures::FigureData;
 use super::summary::{Summary, SummaryBuilder};
 use super::{io_err, trace, OutputError};
 use crate::record::writer::{McapRecorder, RecordWriteError, Stamps};
-use crate::record::EventMsg;
+use crate::record::{EventKind, EventMsg};
 use crate::simulate::{LawSwitch, TraceRow};
 
 /// Longest time between two flushes of trace.csv and the recording.
@@ -121,12 +123,9 @@ impl<const N: usize> TraceSink<N> {
         self.summary.switch(sw);
         self.switches.push(sw);
         let ev = EventMsg {
-            tick: sw.tick,
-            t: 0.0,
-            kind: "law-switch".into(),
-            detail: format!("{} -> {}", sw.from, sw.to),
             from: Some(sw.from.to_string()),
             to: Some(sw.to.to_string()),
+            ..EventMsg::new(sw.tick, EventKind::LawSwitch, format!("{} -> {}", sw.from, sw.to))
         };
         self.event(ev);
     }
@@ -205,8 +204,8 @@ impl<const N: usize> TraceSink<N> {
     }
 
     /// The summary of the rows so far.
-    pub fn summary(&self, scenario: &str, mode: &str, safety_stop: Option<String>) -> Summary {
-        self.summary.finish(scenario, mode, safety_stop)
+    pub fn summary(&self, scenario: &str, mode: &str, outcome: Outcome) -> Summary {
+        self.summary.finish(scenario, mode, outcome)
     }
 
     /// Flushes trace.csv, finishes the recording (summary section and index) and draws the

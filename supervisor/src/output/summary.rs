@@ -2,11 +2,13 @@
 
 use std::path::Path;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
+use super::nan::lossy;
 use super::{io_err, OutputError};
 use crate::simulate::Trace;
 use tsm_core::LawId;
+use tsm_model::outcome::{Fault, Outcome};
 
 /// A histogram for ns values from 1 ns to 100 s at 3 significant digits (0.1 %); larger values
 /// are clamped by `saturating_record`.
@@ -63,7 +65,7 @@ impl Percentiles {
 }
 
 /// A law switch and its transient.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SwitchReport {
     /// First tick of the new law.
     pub tick: u64,
@@ -74,15 +76,18 @@ pub struct SwitchReport {
     /// Law after.
     pub to: LawId,
     /// |u(k) − u(k−1)| at the switch tick, N·m.
+    #[serde(deserialize_with = "lossy")]
     pub torque_jump: Vec<f64>,
     /// max |eᵢ| over the second after the switch, rad.
+    #[serde(deserialize_with = "lossy")]
     pub max_abs_error_next_1s: Vec<f64>,
     /// max |eᵢ| over the second before the switch, rad (for comparison).
+    #[serde(deserialize_with = "lossy")]
     pub max_abs_error_prev_1s: Vec<f64>,
 }
 
 /// A child's real-time set-up, from its typed ready message.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ChildRt {
     /// Process id.
     pub pid: u32,
@@ -126,13 +131,14 @@ impl ChildRt {
 }
 
 /// What only `supervisor run` measures.
-#[derive(Debug, Clone, PartialEq, Serialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct RunStats {
     /// `lockstep` or `realtime`.
     pub run_mode: String,
     /// Stack name.
     pub name: String,
     /// Tick rate, Hz.
+    #[serde(deserialize_with = "lossy")]
     pub rate_hz: f64,
     /// Deadline used by the plant, ns after the tick start (real-time).
     pub deadline_ns: Option<u64>,
@@ -170,14 +176,18 @@ pub struct RunStats {
     pub send_failures: std::collections::BTreeMap<String, u64>,
     /// Receives iceoryx2 refused, per process.
     pub receive_failures: std::collections::BTreeMap<String, u64>,
-    /// Why the run ended: `completed`, `stop command`, `signal`, or a fault.
+    /// Why the run ended: `completed`, `stop command`, `signal` or `fault` (the text of
+    /// [`Summary::outcome`]'s `end`); a summary rebuilt by `supervisor summarize` says so.
     pub ended_by: String,
     /// CPU time of the supervisor process itself (user + system, its children excluded, from
     /// getrusage(RUSAGE_SELF), to the µs), s.
+    #[serde(deserialize_with = "lossy")]
     pub supervisor_cpu_s: f64,
     /// The same per second of plant time.
+    #[serde(deserialize_with = "lossy")]
     pub supervisor_cpu_per_s: f64,
     /// How often the supervisor woke to drain records, ms (it sleeps between).
+    #[serde(deserialize_with = "lossy")]
     pub drain_interval_ms: f64,
     /// The supervisor's own scheduling (`realtime.supervisor_priority`), read back.
     pub supervisor_sched: Option<crate::run::sched::SupervisorSched>,
@@ -199,16 +209,19 @@ pub struct RunStats {
 }
 
 /// Final adaptive estimates of both laws.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct FinalEstimates {
     /// `k̂1..k̂7`.
+    #[serde(deserialize_with = "lossy")]
     pub k_hat: [f64; 7],
     /// `b̂0..b̂2`.
+    #[serde(deserialize_with = "lossy")]
     pub b_hat: [f64; 3],
 }
 
-/// The contents of `summary.json`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// The contents of `summary.json`. It reads back with serde as well (a number that was not
+/// finite, written as `null`, reads as NaN).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
     /// Scenario name.
     pub scenario: String,
@@ -223,11 +236,14 @@ pub struct Summary {
     /// Joints of the arm (the length of every per-joint array).
     pub dof: usize,
     /// max |eᵢ| over t ≥ 2 s, rad, per joint (null when the run is shorter).
+    #[serde(deserialize_with = "lossy")]
     pub max_abs_error_after_2s: Option<Vec<f64>>,
     /// max |uᵢ| over the run, N·m, per joint.
+    #[serde(deserialize_with = "lossy")]
     pub max_abs_torque: Vec<f64>,
     /// 99th percentile of |uᵢ| over t ≥ 2 s, N·m (robust against the single-tick spikes of
     /// the terminal-sliding singularity).
+    #[serde(deserialize_with = "lossy")]
     pub p99_abs_torque_after_2s: Option<Vec<f64>>,
     /// First time after which |eᵢ| < 0.01 rad for the rest of the run, s, per joint.
     pub settling_time_s: Vec<Option<f64>>,
@@ -237,8 +253,10 @@ pub struct Summary {
     pub deadline_misses: u64,
     /// Adaptive estimates after the last tick.
     pub final_estimates: FinalEstimates,
-    /// Null, or why the run stopped early.
+    /// Null, or why the run stopped early: the text of `outcome.fault`.
     pub safety_stop: Option<String>,
+    /// How the run ended, typed: what ended it and the fault that stopped it early.
+    pub outcome: Outcome,
     /// Every fault of the run: tick, kind, detail, reaction, detection time.
     pub faults: Vec<crate::run::faults::FaultReport>,
     /// `supervisor run` only.
@@ -253,7 +271,7 @@ pub struct Summary {
 }
 
 /// What the emulated `[link]` did over the run.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct LinkSummary {
     /// Torques lost.
     pub lost: u64,
@@ -302,7 +320,7 @@ impl Summary {
         for sw in switches {
             b.switch(*sw);
         }
-        b.finish(scenario, mode, trace.safety_stop.as_ref().map(|s| s.reason.clone()))
+        b.finish(scenario, mode, Outcome::of(None, trace.safety_stop.as_ref().map(|s| s.fault.clone())))
     }
 
     /// Writes `summary.json` (pretty-printed).
@@ -465,8 +483,8 @@ impl<const N: usize> SummaryBuilder<N> {
         self.ticks
     }
 
-    /// The summary of the rows so far.
-    pub fn finish(&self, scenario: &str, mode: &str, safety_stop: Option<String>) -> Summary {
+    /// The summary of the rows so far, of a run that ended as `outcome` says.
+    pub fn finish(&self, scenario: &str, mode: &str, outcome: Outcome) -> Summary {
         let mut switches = self.done.clone();
         switches.extend(self.open.iter().map(|o| o.report.clone()));
         // Switches after the last row (none in practice) still count.
@@ -499,7 +517,8 @@ impl<const N: usize> SummaryBuilder<N> {
             saturation_ticks: self.saturation_ticks,
             deadline_misses: self.deadline_misses,
             final_estimates: FinalEstimates { k_hat: est.k_hat, b_hat: est.b_hat },
-            safety_stop,
+            safety_stop: outcome.fault.as_ref().map(Fault::to_string),
+            outcome,
             faults: Vec::new(),
             run: None,
             replay: None,
@@ -524,4 +543,52 @@ pub fn one_line(s: &Summary) -> String {
         list(&s.max_abs_torque, 2, false),
         s.law_switches.len()
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::run::faults::FaultReport;
+    use tsm_model::outcome::{EpisodeKind, RunEnd};
+
+    /// A run's summary.json reads back into the struct that wrote it, its run figures (with
+    /// the numbers that were not finite) and its typed outcome included.
+    #[test]
+    fn a_run_summary_reads_back() {
+        let mut b = SummaryBuilder::<2>::new(0.01);
+        for k in 0..300 {
+            let rec = tsm_wire::ipc::TickRecord::<2> { tick: k, q: [0.1, f64::NAN], ..Default::default() };
+            b.row(&crate::simulate::TraceRow::of_record(&rec, 0.01, LawId::Ch3, true, false));
+        }
+        let fault = Fault::ConsecutiveMisses { max: 5, from_tick: 120 };
+        let mut s = b.finish("fig", "run", Outcome::of(Some(RunEnd::StopCommand), Some(fault.clone())));
+        s.run = Some(RunStats {
+            run_mode: "lockstep".into(),
+            ended_by: RunEnd::StopCommand.to_string(),
+            supervisor_cpu_s: f64::NAN,
+            supervisor_cpu_per_s: f64::INFINITY,
+            ..RunStats::default()
+        });
+        s.faults.push(FaultReport {
+            tick: 120,
+            t: 1.2,
+            kind: EpisodeKind::ConsecutiveMisses,
+            detail: "5 consecutive deadline misses (limit 5)".into(),
+            reaction: "safety stop: arm brought to rest, run ended".into(),
+            detection_ms: Some(50.0),
+            ticks: 5,
+        });
+        let text = serde_json::to_string_pretty(&s).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(v["safety_stop"], "5 consecutive deadline misses from tick 120");
+        assert_eq!(v["ended_by"], "stop command");
+        assert_eq!(v["outcome"]["end"], "stop-command");
+        assert_eq!(v["outcome"]["fault"]["kind"], "consecutive-misses");
+        assert_eq!(v["faults"][0]["kind"], "consecutive-misses");
+        let back: Summary = serde_json::from_str(&text).unwrap();
+        let run = back.run.as_ref().expect("the run's figures read back");
+        assert!(run.supervisor_cpu_s.is_nan() && run.supervisor_cpu_per_s.is_nan());
+        assert_eq!((back.outcome.fault.as_ref(), back.faults[0].kind), (Some(&fault), EpisodeKind::ConsecutiveMisses));
+        assert_eq!(serde_json::to_string_pretty(&back).unwrap(), text);
+    }
 }

@@ -333,19 +333,93 @@ pub fn parse_branch(s: &str) -> Option<Option<Branch>> {
     })
 }
 
+/// Why a line of trace.csv does not parse ([`parse_row`]); fields count from 1.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RowError {
+    /// The line has the wrong number of fields.
+    #[error("{got} fields, expected {want}")]
+    FieldCount {
+        /// Fields on the line.
+        got: usize,
+        /// Fields of the header.
+        want: usize,
+    },
+    /// A field that should be a number is not one.
+    #[error("field {field}: `{text}`: {reason}")]
+    Number {
+        /// The field.
+        field: usize,
+        /// Its text.
+        text: String,
+        /// The parser's error.
+        reason: NumberError,
+    },
+    /// The law field is neither `ch3` nor `ch4`.
+    #[error("field {field}: unknown law `{text}` (expected `ch3` or `ch4`)")]
+    Law {
+        /// The field.
+        field: usize,
+        /// Its text.
+        text: String,
+    },
+    /// An unknown branch name.
+    #[error("field {field}: unknown branch `{text}`")]
+    Branch {
+        /// The field.
+        field: usize,
+        /// Its text.
+        text: String,
+    },
+    /// An unknown fallback name.
+    #[error("field {field}: unknown fallback `{text}`")]
+    Fallback {
+        /// The field.
+        field: usize,
+        /// Its text.
+        text: String,
+    },
+    /// An unknown miss name.
+    #[error("field {field}: unknown miss `{text}`")]
+    Miss {
+        /// The field.
+        field: usize,
+        /// Its text.
+        text: String,
+    },
+}
+
+/// Why a field is not the number it should be.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum NumberError {
+    /// Not a float.
+    #[error(transparent)]
+    Float(#[from] std::num::ParseFloatError),
+    /// Not an integer.
+    #[error(transparent)]
+    Int(#[from] std::num::ParseIntError),
+}
+
+/// Field `i` (from 0) of `f` as a number.
+fn number<T: std::str::FromStr>(f: &[&str], i: usize) -> Result<T, RowError>
+where
+    NumberError: From<T::Err>,
+{
+    f[i].parse::<T>().map_err(|e| RowError::Number { field: i + 1, text: f[i].to_string(), reason: e.into() })
+}
+
 /// Parses one line written by [`write_row`] (`run_columns`: with the columns of `run`;
 /// `link`: with those of a `[link]`).
-pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool, link: bool) -> Result<TraceRow<N>, String> {
+pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool, link: bool) -> Result<TraceRow<N>, RowError> {
     use nalgebra::SVector;
     let f: Vec<&str> = line.split(',').collect();
     let base = 1 + 6 * N + 1 + 7 + 3 + 2 + if run_columns { 7 } else { 0 };
     let want = base + if link { N + 3 } else { 0 };
     if f.len() != want {
-        return Err(format!("{} fields, expected {want}", f.len()));
+        return Err(RowError::FieldCount { got: f.len(), want });
     }
-    let num = |i: usize| f[i].parse::<f64>().map_err(|e| format!("field {}: `{}`: {e}", i + 1, f[i]));
-    let int = |i: usize| f[i].parse::<u64>().map_err(|e| format!("field {}: `{}`: {e}", i + 1, f[i]));
-    let vec = |from: usize| -> Result<SVector<f64, N>, String> {
+    let num = |i: usize| number::<f64>(&f, i);
+    let int = |i: usize| number::<u64>(&f, i);
+    let vec = |from: usize| -> Result<SVector<f64, N>, RowError> {
         let mut v = SVector::zeros();
         for j in 0..N {
             v[j] = num(from + j)?;
@@ -357,7 +431,7 @@ pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool, link: b
     // A controller without diagnostics leaves the law's columns empty (docs/WIRE.md).
     let diagnostics = !f[law_at].is_empty();
     let law = if diagnostics {
-        f[law_at].parse().map_err(|e| format!("field {}: {e}", law_at + 1))?
+        f[law_at].parse().map_err(|_| RowError::Law { field: law_at + 1, text: f[law_at].to_string() })?
     } else {
         LawId::default()
     };
@@ -373,7 +447,8 @@ pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool, link: b
         for (i, b) in b_hat.iter_mut().enumerate() {
             *b = num(est_at + 7 + i)?;
         }
-        branch = parse_branch(f[br_at]).ok_or_else(|| format!("field {}: unknown branch `{}`", br_at + 1, f[br_at]))?;
+        branch =
+            parse_branch(f[br_at]).ok_or_else(|| RowError::Branch { field: br_at + 1, text: f[br_at].to_string() })?;
     }
     let run = if run_columns {
         let at = br_at + 2;
@@ -382,14 +457,14 @@ pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool, link: b
             "hold" => FallbackCode::HOLD,
             "zero" => FallbackCode::ZERO,
             "damping" => FallbackCode::DAMPING,
-            o => return Err(format!("field {}: unknown fallback `{o}`", at + 1)),
+            o => return Err(RowError::Fallback { field: at + 1, text: o.to_string() }),
         };
         let (miss, skipped) = match f[at + 1] {
             "none" => (MissCode::NONE, false),
             "no-torque" => (MissCode::NO_TORQUE, false),
             "non-finite" => (MissCode::NON_FINITE, false),
             "skipped" => (MissCode::NO_TORQUE, true),
-            o => return Err(format!("field {}: unknown miss `{o}`", at + 2)),
+            o => return Err(RowError::Miss { field: at + 2, text: o.to_string() }),
         };
         Some(crate::simulate::RunColumns {
             fallback,
@@ -405,7 +480,7 @@ pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool, link: b
         None
     };
     let link = if link {
-        let age = f[base + N].parse::<i64>().map_err(|e| format!("field {}: `{}`: {e}", base + N + 1, f[base + N]))?;
+        let age = number::<i64>(&f, base + N)?;
         Some(crate::simulate::LinkColumns {
             u_applied: vec(base)?,
             age: u32::try_from(age).ok(),

@@ -9,6 +9,7 @@ use std::process::ExitCode;
 use tsm_core::Exit;
 
 use super::reader::{read, Recording};
+use super::EventKind;
 
 /// Arguments of `supervisor inspect`.
 #[derive(clap::Args, Debug, Clone)]
@@ -85,15 +86,15 @@ pub fn report(rec: &Recording) -> String {
             let _ = writeln!(o, "  {s}");
         }
     }
-    let count = |k: &str| rec.events.iter().filter(|e| e.kind == k).count();
+    let count = |k: EventKind| rec.events.iter().filter(|e| e.kind == k).count();
     let _ = writeln!(
         o,
         "events: {} faults, {} misses, {} safety stops",
-        count("fault"),
-        count("miss"),
-        count("safety-stop")
+        count(EventKind::Fault),
+        count(EventKind::Miss),
+        count(EventKind::SafetyStop)
     );
-    for e in rec.events.iter().filter(|e| e.kind == "fault" || e.kind == "safety-stop") {
+    for e in rec.events.iter().filter(|e| matches!(e.kind, EventKind::Fault | EventKind::SafetyStop)) {
         let _ = writeln!(o, "  tick {}: {}: {}", e.tick, e.kind, e.detail);
     }
     o

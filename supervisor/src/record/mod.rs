@@ -14,6 +14,7 @@ pub mod replay;
 pub mod writer;
 
 use serde::{Deserialize, Serialize};
+use tsm_model::outcome::{EpisodeKind, Fault};
 
 /// Topic of the per-tick state: q, q̇ and the reference.
 pub const TOPIC_STATE: &str = "/state";
@@ -106,6 +107,38 @@ pub struct TimingMsg {
     pub duplicate: u32,
 }
 
+/// What an `/events` message reports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EventKind {
+    /// A law switch took effect.
+    LawSwitch,
+    /// A fault episode began (summary.json's `faults`).
+    Fault,
+    /// A tick without a usable torque (`run` only).
+    Miss,
+    /// The fault that stopped the run.
+    SafetyStop,
+}
+
+impl EventKind {
+    /// Its name in the recording.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            EventKind::LawSwitch => "law-switch",
+            EventKind::Fault => "fault",
+            EventKind::Miss => "miss",
+            EventKind::SafetyStop => "safety-stop",
+        }
+    }
+}
+
+impl std::fmt::Display for EventKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
 /// `/events`: something that happened at a tick.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EventMsg {
@@ -114,15 +147,38 @@ pub struct EventMsg {
     /// Its time, s.
     pub t: f64,
     /// `law-switch`, `fault`, `miss` or `safety-stop`.
-    pub kind: String,
-    /// Free text (the fault's kind and reaction, the miss's kind, the stop's reason).
+    pub kind: EventKind,
+    /// Free text (the fault's kind, details and reaction, the miss's kind, the stop's reason).
     pub detail: String,
+    /// `fault`: the episode's kind (summary.json's `faults[].kind`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub episode: Option<EpisodeKind>,
+    /// `safety-stop`: the fault that stopped the run (summary.json's `outcome.fault`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stop: Option<Fault>,
     /// `law-switch`: the law before.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub from: Option<String>,
     /// `law-switch`: the law after.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub to: Option<String>,
+}
+
+impl EventMsg {
+    /// An event of `kind` at `tick` (its time 0 until the sink fills it in).
+    pub fn new(tick: u64, kind: EventKind, detail: String) -> Self {
+        Self { tick, t: 0.0, kind, detail, episode: None, stop: None, from: None, to: None }
+    }
+
+    /// A fault episode of `episode` that began at `tick`.
+    pub fn fault(tick: u64, episode: EpisodeKind, detail: String) -> Self {
+        Self { episode: Some(episode), ..Self::new(tick, EventKind::Fault, detail) }
+    }
+
+    /// The fault that stopped the run, at `tick`; its detail is the fault's text.
+    pub fn safety_stop(tick: u64, fault: &Fault) -> Self {
+        Self { stop: Some(fault.clone()), ..Self::new(tick, EventKind::SafetyStop, fault.to_string()) }
+    }
 }
 
 fn array(len: usize, what: &str) -> serde_json::Value {
@@ -211,7 +267,10 @@ pub fn schemas(n: usize) -> Vec<(&'static str, &'static str, Vec<u8>)> {
                 "tsm_rt.Event",
                 serde_json::json!({
                     "tick": int("tick"), "t": num("s"), "kind": text("law-switch, fault, miss or safety-stop"),
-                    "detail": text("details"), "from": text("law before (law-switch)"), "to": text("law after (law-switch)"),
+                    "detail": text("details"),
+                    "episode": text("fault: the episode's kind (summary.json's faults[].kind)"),
+                    "stop": {"type": "object", "description": "safety-stop: the fault that stopped the run (summary.json's outcome.fault), tagged by its kind"},
+                    "from": text("law before (law-switch)"), "to": text("law after (law-switch)"),
                 }),
                 &["tick", "t", "kind", "detail"],
             ),

@@ -5,8 +5,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use super::{
-    DiagnosticsMsg, EventMsg, StateMsg, TorqueMsg, METADATA_NAME, SCENARIO_ATTACHMENT, TOPIC_DIAGNOSTICS, TOPIC_EVENTS,
-    TOPIC_STATE, TOPIC_TIMING, TOPIC_TORQUE,
+    DiagnosticsMsg, EventKind, EventMsg, StateMsg, TorqueMsg, METADATA_NAME, SCENARIO_ATTACHMENT, TOPIC_DIAGNOSTICS,
+    TOPIC_EVENTS, TOPIC_STATE, TOPIC_TIMING, TOPIC_TORQUE,
 };
 
 /// Why a recording cannot be read.
@@ -113,7 +113,7 @@ impl Recording {
 
     /// The law switches (`/events` of kind `law-switch`).
     pub fn switches(&self) -> impl Iterator<Item = &EventMsg> {
-        self.events.iter().filter(|e| e.kind == "law-switch")
+        self.events.iter().filter(|e| e.kind == EventKind::LawSwitch)
     }
 }
 
@@ -122,8 +122,40 @@ struct Scan {
     schemas: BTreeMap<u16, (String, String)>,
 }
 
+/// Where a recording stops making sense (its [`Recording::damage`]).
+#[derive(Debug, thiserror::Error)]
+enum Damage {
+    /// The MCAP reader refused a record.
+    #[error(transparent)]
+    Record(#[from] mcap::McapError),
+    /// A message names a channel never declared.
+    #[error("message {sequence} on unknown channel {channel}")]
+    UnknownChannel {
+        /// The message's sequence number.
+        sequence: u32,
+        /// The channel id it names.
+        channel: u16,
+    },
+    /// A message of a tsm-rt channel is not its JSON.
+    #[error("{topic} message {sequence}: {source}")]
+    Message {
+        /// The channel's topic.
+        topic: String,
+        /// The message's sequence number.
+        sequence: u32,
+        /// The decoder's error.
+        source: serde_json::Error,
+    },
+    /// A chunk cannot be opened.
+    #[error("chunk: {0}")]
+    Chunk(mcap::McapError),
+    /// A record inside a chunk cannot be read.
+    #[error("inside a chunk: {0}")]
+    InChunk(mcap::McapError),
+}
+
 impl Scan {
-    fn record(&mut self, r: mcap::records::Record<'_>) -> Result<(), String> {
+    fn record(&mut self, r: mcap::records::Record<'_>) -> Result<(), Damage> {
         use mcap::records::Record;
         match r {
             Record::Schema { header, .. } => {
@@ -141,16 +173,17 @@ impl Scan {
                 });
             }
             Record::Message { header, data } => {
-                let ch =
-                    self.rec.channels.get_mut(&header.channel_id).ok_or_else(|| {
-                        format!("message {} on unknown channel {}", header.sequence, header.channel_id)
-                    })?;
+                let ch = self
+                    .rec
+                    .channels
+                    .get_mut(&header.channel_id)
+                    .ok_or(Damage::UnknownChannel { sequence: header.sequence, channel: header.channel_id })?;
                 ch.count += 1;
                 ch.span = Some(ch.span.map_or((header.log_time, header.log_time), |(a, b)| {
                     (a.min(header.log_time), b.max(header.log_time))
                 }));
                 let topic = ch.topic.as_str();
-                let bad = |e: serde_json::Error| format!("{topic} message {}: {e}", header.sequence);
+                let bad = |source| Damage::Message { topic: topic.to_string(), sequence: header.sequence, source };
                 match topic {
                     TOPIC_STATE => self.rec.states.push(serde_json::from_slice(&data).map_err(bad)?),
                     TOPIC_TORQUE => self.rec.torques.push(serde_json::from_slice(&data).map_err(bad)?),
@@ -161,8 +194,8 @@ impl Scan {
                 }
             }
             Record::Chunk { header, data } => {
-                for r in mcap::read::ChunkReader::new(header, &data).map_err(|e| format!("chunk: {e}"))? {
-                    self.record(r.map_err(|e| format!("inside a chunk: {e}"))?)?;
+                for r in mcap::read::ChunkReader::new(header, &data).map_err(Damage::Chunk)? {
+                    self.record(r.map_err(Damage::InChunk)?)?;
                 }
             }
             Record::Metadata(m) if m.name == METADATA_NAME => self.rec.metadata = m.metadata,
@@ -207,9 +240,9 @@ pub fn read(path: &Path, recover: bool) -> Result<Recording, RecordReadError> {
     }
     .map_err(|e| RecordReadError::Damaged { path: path.to_path_buf(), detail: e.to_string() })?;
     for r in reader {
-        let step = r.map_err(|e| e.to_string()).and_then(|r| scan.record(r));
-        if let Err(detail) = step {
-            scan.rec.damage = Some(detail);
+        let step = r.map_err(Damage::from).and_then(|r| scan.record(r));
+        if let Err(damage) = step {
+            scan.rec.damage = Some(damage.to_string());
             break;
         }
     }

@@ -115,7 +115,7 @@ impl ReplayError {
 }
 
 /// The comparison of replayed and recorded torques (summary.json's `replay`).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct ReplayStats {
     /// The recording replayed.
     pub recording: String,
@@ -128,8 +128,10 @@ pub struct ReplayStats {
     /// Ticks on which the recorded run applied a fallback (not compared).
     pub fallback_ticks: u64,
     /// max |u_replayed − u_recorded| per joint, N·m.
+    #[serde(deserialize_with = "crate::output::nan::lossy")]
     pub max_abs_diff: Vec<f64>,
     /// RMS of the difference per joint, N·m.
+    #[serde(deserialize_with = "crate::output::nan::lossy")]
     pub rms_diff: Vec<f64>,
     /// The first tick whose torque differs in any bit (null: none).
     pub first_differing_tick: Option<u64>,
@@ -323,7 +325,7 @@ fn replay_n<const N: usize>(
         first_differing_tick: first.map(|f| f.0),
         first_differing_t: first.map(|f| f.1),
     };
-    let mut summary = sink.summary(scenario.display_name(), "replay", None);
+    let mut summary = sink.summary(scenario.display_name(), "replay", tsm_model::outcome::Outcome::of(None, None));
     summary.replay = Some(stats.clone());
     sink.finish(out, &format!("{} (replay)", scenario.display_name()))?;
     summary.write(&out.join("summary.json")).map_err(StreamError::from)?;

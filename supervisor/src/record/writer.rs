@@ -12,7 +12,8 @@ use tsm_model::reference::ReferenceGenerator;
 use tsm_model::scenario::Scenario;
 
 use super::{
-    log_time, schemas, DiagnosticsMsg, EventMsg, StateMsg, TimingMsg, TorqueMsg, METADATA_NAME, SCENARIO_ATTACHMENT,
+    log_time, schemas, DiagnosticsMsg, EventKind, EventMsg, StateMsg, TimingMsg, TorqueMsg, METADATA_NAME,
+    SCENARIO_ATTACHMENT,
 };
 use crate::output::trace::{branch_name, fallback_name, miss_label};
 use crate::simulate::TraceRow;
@@ -225,14 +226,8 @@ impl<const N: usize> McapRecorder<N> {
             };
             self.put(3, log, p_torque, &timing)?;
             if x.miss != tsm_wire::ipc::MissCode::NONE {
-                self.event(&EventMsg {
-                    tick: r.tick,
-                    t: r.t,
-                    kind: "miss".into(),
-                    detail: format!("{} (fallback {})", miss_label(x), fallback_name(x.fallback)),
-                    from: None,
-                    to: None,
-                })?;
+                let detail = format!("{} (fallback {})", miss_label(x), fallback_name(x.fallback));
+                self.event(&EventMsg { t: r.t, ..EventMsg::new(r.tick, EventKind::Miss, detail) })?;
             }
         }
         Ok(())

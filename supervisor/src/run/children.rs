@@ -6,10 +6,50 @@ use std::path::{Path, PathBuf};
 use std::process::Child;
 use std::time::{Duration, Instant};
 
+use tsm_core::Exit;
 use tsm_wire::ipc::Health;
 use tsm_wire::stack::ControllerPeer;
 
 use super::{child_binary, sched};
+
+/// Why a child process could not be started.
+#[derive(Debug, thiserror::Error)]
+pub enum ChildError {
+    /// The supervisor's own executable cannot be located (the children are looked for beside
+    /// it).
+    #[error("cannot locate the supervisor executable: {0}")]
+    OwnExecutable(std::io::Error),
+    /// The child's binary is not where it is looked for.
+    #[error("cannot find `{name}` in {} (build the workspace: {build}, or set TSM_RT_BIN_DIR)", dir.display())]
+    NotFound {
+        /// The binary's name.
+        name: String,
+        /// Where it was looked for.
+        dir: PathBuf,
+        /// The build command that makes it.
+        build: &'static str,
+    },
+    /// The OS refused to start it.
+    #[error("cannot start {}: {source}", path.display())]
+    Spawn {
+        /// The binary.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+}
+
+impl ChildError {
+    /// The exit code: a binary that is not there is the installation's set-up (build it or
+    /// point `TSM_RT_BIN_DIR` at it), bad input (2); a binary the OS does not start, or a
+    /// supervisor that cannot find itself, is a failure of the machine (1).
+    pub fn exit(&self) -> Exit {
+        match self {
+            ChildError::NotFound { .. } => Exit::Usage,
+            ChildError::OwnExecutable(_) | ChildError::Spawn { .. } => Exit::Fault,
+        }
+    }
+}
 
 /// One child process and what the supervisor knows of it.
 #[derive(Debug)]
@@ -25,15 +65,33 @@ pub struct ChildProc {
     pub detail: String,
     /// Its exit status, once reaped.
     pub exit: Option<String>,
+    /// Started by hand (or on another host): the supervisor waits for it and never spawns it.
+    pub by_hand: bool,
 }
 
 impl ChildProc {
     fn spawned(role: &'static str, child: Child) -> Self {
-        Self { role, child: Some(child), health: Health::STARTING, ready: false, detail: String::new(), exit: None }
+        Self {
+            role,
+            child: Some(child),
+            health: Health::STARTING,
+            ready: false,
+            detail: String::new(),
+            exit: None,
+            by_hand: false,
+        }
     }
 
     fn external(role: &'static str) -> Self {
-        Self { role, child: None, health: Health::STARTING, ready: false, detail: "external".into(), exit: None }
+        Self {
+            role,
+            child: None,
+            health: Health::STARTING,
+            ready: false,
+            detail: "external".into(),
+            exit: None,
+            by_hand: true,
+        }
     }
 
     /// Reaps the process if it ended.
@@ -103,7 +161,7 @@ impl ChildSet {
         scenario: &Path,
         external: &[String],
         remote: Option<&super::remote::LinkArgs>,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, ChildError> {
         let spawner = sched::Spawner::start();
         let is_external = |role: &str| external.iter().any(|e| e == role);
         // The link first: the plant notifies its wake event, which link-proc creates.
@@ -187,6 +245,11 @@ impl ChildSet {
         [&self.plant, &self.controller].into_iter().filter(|c| !c.ready).map(|c| c.role).collect()
     }
 
+    /// Whether every child not ready yet is one started by hand (or on another host).
+    pub fn waiting_by_hand(&self) -> bool {
+        [&self.plant, &self.controller].into_iter().filter(|c| !c.ready).all(|c| c.by_hand)
+    }
+
     /// The first child that is neither starting nor alive.
     pub fn ended(&self) -> Option<&ChildProc> {
         [&self.plant, &self.controller].into_iter().chain(self.link.as_ref()).find(|c| !c.alive())
@@ -254,7 +317,7 @@ impl ChildSet {
     }
 
     /// Starts a new controller-proc with the extra arguments `extra` in place of the dead one.
-    pub fn restart_controller(&mut self, extra: &[String]) -> Result<(), String> {
+    pub fn restart_controller(&mut self, extra: &[String]) -> Result<(), ChildError> {
         let c = spawn(&self.spawner, "controller-proc", &self.name, &self.scenario, extra)?;
         self.controller = ChildProc::spawned("controller", c);
         Ok(())
@@ -296,7 +359,7 @@ impl ChildSet {
 }
 
 /// Starts this host's link-proc (from the spawner thread, as the children).
-fn spawn_link(spawner: &sched::Spawner, args: &[String]) -> Result<Child, String> {
+fn spawn_link(spawner: &sched::Spawner, args: &[String]) -> Result<Child, ChildError> {
     let path = child_binary("link-proc")?;
     let args = args.to_vec();
     spawner.run(move || {
@@ -304,7 +367,7 @@ fn spawn_link(spawner: &sched::Spawner, args: &[String]) -> Result<Child, String
             .args(args)
             .process_group(0)
             .spawn()
-            .map_err(|e| format!("cannot start {}: {e}", path.display()))
+            .map_err(|source| ChildError::Spawn { path, source })
     })
 }
 
@@ -316,7 +379,7 @@ fn spawn(
     name: &str,
     scenario: &Path,
     extra: &[String],
-) -> Result<Child, String> {
+) -> Result<Child, ChildError> {
     let path = child_binary(binary)?;
     let (name, scenario, extra) = (name.to_string(), scenario.to_path_buf(), extra.to_vec());
     spawner.run(move || {
@@ -330,6 +393,6 @@ fn spawn(
             // the children in order.
             .process_group(0)
             .spawn()
-            .map_err(|e| format!("cannot start {}: {e}", path.display()))
+            .map_err(|source| ChildError::Spawn { path, source })
     })
 }

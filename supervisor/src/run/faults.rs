@@ -7,20 +7,22 @@
 //! summed into at most one WARN line per second with their counts and the worst tick lateness
 //! ([`MissLog`]). Everything else (safety stops, envelope, deaths) is logged when it happens.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+use tsm_model::outcome::EpisodeKind;
 use tsm_model::scenario::{Fallback, MissReaction};
 use tsm_wire::ipc::{self, FallbackCode, MissCode, TickRecord};
 
 /// One fault of a run.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FaultReport {
     /// First tick of the fault.
     pub tick: u64,
     /// Its plant time, s.
     pub t: f64,
-    /// What: `deadline-miss`, `non-finite-torque`, `stale-torque`, `duplicate-torque`,
-    /// `controller-died`, `plant-died`, `consecutive-misses`, `envelope`, `safe-stop`.
-    pub kind: String,
+    /// What: `deadline-miss`, `lockstep-timeout`, `non-finite-torque`, `stale-torque`,
+    /// `duplicate-torque`, `consecutive-misses`, `envelope`, `supervisor-lost`, `safe-stop`,
+    /// `controller-died`, `remote-lost` or `plant-died`.
+    pub kind: EpisodeKind,
     /// Details (ticks affected, counts, exit status).
     pub detail: String,
     /// What the stack did about it.
@@ -226,7 +228,15 @@ impl FaultTracker {
         )
     }
 
-    fn episode(&mut self, slot: usize, tick: u64, n: u64, kind: &str, reaction: &str, detection_ms: Option<f64>) {
+    fn episode(
+        &mut self,
+        slot: usize,
+        tick: u64,
+        n: u64,
+        kind: EpisodeKind,
+        reaction: &str,
+        detection_ms: Option<f64>,
+    ) {
         if let Some(o) = &mut self.open[slot] {
             if tick <= o.last_tick + 1 {
                 o.last_tick = tick;
@@ -240,7 +250,7 @@ impl FaultTracker {
         let index = self.push_quiet(FaultReport {
             tick,
             t: tick as f64 * self.dt,
-            kind: kind.into(),
+            kind,
             detail: format!("{n} over 1 tick(s)"),
             reaction: reaction.into(),
             detection_ms,
@@ -257,26 +267,28 @@ impl FaultTracker {
         let detect = |r: &TickRecord<N>| Some(tsm_runtime::rt::now_ns().saturating_sub(r.t_ideal_ns) as f64 / 1e6);
         match r.miss {
             MissCode::NO_TORQUE if r.flags & ipc::RECORD_LOCKSTEP_TIMEOUT != 0 => {
-                self.episode(TIMEOUT, r.tick, 1, "lockstep-timeout", fallback, detect(r))
+                self.episode(TIMEOUT, r.tick, 1, EpisodeKind::LockstepTimeout, fallback, detect(r))
             }
-            MissCode::NO_TORQUE => self.episode(MISS, r.tick, 1, "deadline-miss", fallback, detect(r)),
+            MissCode::NO_TORQUE => self.episode(MISS, r.tick, 1, EpisodeKind::DeadlineMiss, fallback, detect(r)),
             MissCode::NON_FINITE => {
-                self.episode(NON_FINITE, r.tick, 1, "non-finite-torque", &format!("refused; {fallback}"), detect(r))
+                let reaction = format!("refused; {fallback}");
+                self.episode(NON_FINITE, r.tick, 1, EpisodeKind::NonFiniteTorque, &reaction, detect(r))
             }
             _ => {}
         }
         if r.stale > 0 {
-            self.episode(STALE, r.tick, u64::from(r.stale), "stale-torque", "discarded, never applied", None);
+            let n = u64::from(r.stale);
+            self.episode(STALE, r.tick, n, EpisodeKind::StaleTorque, "discarded, never applied", None);
         }
         if r.duplicate > 0 {
-            self.episode(DUPLICATE, r.tick, u64::from(r.duplicate), "duplicate-torque", "discarded", None);
+            self.episode(DUPLICATE, r.tick, u64::from(r.duplicate), EpisodeKind::DuplicateTorque, "discarded", None);
         }
         let faults = &self.faults;
         self.miss_log.count(r, || faults.last().map(Self::text).unwrap_or_default());
         for (flag, kind, reaction) in [
-            (ipc::RECORD_ENVELOPE, "envelope", "safe stop: arm brought to rest, run ended"),
-            (ipc::RECORD_SUPERVISOR_LOST, "supervisor-lost", "plant brought the arm to rest and exited"),
-            (ipc::RECORD_SAFE_STOP, "safe-stop", "damping torque until at rest, then end"),
+            (ipc::RECORD_ENVELOPE, EpisodeKind::Envelope, "safe stop: arm brought to rest, run ended"),
+            (ipc::RECORD_SUPERVISOR_LOST, EpisodeKind::SupervisorLost, "plant brought the arm to rest and exited"),
+            (ipc::RECORD_SAFE_STOP, EpisodeKind::SafeStop, "damping torque until at rest, then end"),
         ] {
             if r.flags & flag != 0 && self.flags_seen & flag == 0 {
                 self.flags_seen |= flag;
@@ -289,7 +301,7 @@ impl FaultTracker {
                 self.push(FaultReport {
                     tick: r.tick,
                     t: r.tick as f64 * self.dt,
-                    kind: kind.into(),
+                    kind,
                     detail,
                     reaction: reaction.into(),
                     detection_ms: None,
@@ -313,7 +325,7 @@ impl FaultTracker {
             self.push(FaultReport {
                 tick: first,
                 t: first as f64 * self.dt,
-                kind: "consecutive-misses".into(),
+                kind: EpisodeKind::ConsecutiveMisses,
                 detail: format!(
                     "{} consecutive deadline misses (limit {})",
                     self.consecutive_misses, self.max_consecutive

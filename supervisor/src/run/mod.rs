@@ -31,6 +31,7 @@ use tsm_runtime::rt::{now_ns, WaitKind};
 use tsm_runtime::signals;
 use tsm_wire::ipc::{self, RECORD_BUFFER};
 
+use self::children::ChildError;
 use self::supervisor::Supervisor;
 
 /// The interval of the supervisor's WaitSet while a run goes on (it drains records, serves the
@@ -119,21 +120,56 @@ pub struct RunArgs {
     pub link: remote::LinkArgs,
 }
 
-fn parse_mode(s: &str) -> Result<RunMode, String> {
+/// A flag value `supervisor run` does not know.
+#[derive(Debug, thiserror::Error)]
+pub enum FlagError {
+    /// `--mode`.
+    #[error("unknown mode `{0}` (expected lockstep or realtime)")]
+    Mode(String),
+    /// `--fallback`.
+    #[error("unknown fallback `{0}` (expected hold, zero or damping)")]
+    Fallback(String),
+}
+
+fn parse_mode(s: &str) -> Result<RunMode, FlagError> {
     match s {
         "lockstep" => Ok(RunMode::Lockstep),
         "realtime" => Ok(RunMode::Realtime),
-        o => Err(format!("unknown mode `{o}` (expected lockstep or realtime)")),
+        o => Err(FlagError::Mode(o.to_string())),
     }
 }
 
-fn parse_fallback(s: &str) -> Result<Fallback, String> {
+fn parse_fallback(s: &str) -> Result<Fallback, FlagError> {
     match s {
         "hold" => Ok(Fallback::Hold),
         "zero" => Ok(Fallback::Zero),
         "damping" => Ok(Fallback::Damping),
-        o => Err(format!("unknown fallback `{o}` (expected hold, zero or damping)")),
+        o => Err(FlagError::Fallback(o.to_string())),
     }
+}
+
+/// Why the scenario of a run is refused (all bad input, exit 2).
+#[derive(Debug, thiserror::Error)]
+pub enum ResolveError {
+    /// The file does not load.
+    #[error(transparent)]
+    Load(#[from] tsm_model::scenario::ScenarioError),
+    /// `--rate` is not a positive number.
+    #[error("--rate: must be a positive number of Hz, got {0}")]
+    Rate(f64),
+    /// `--duration` is not a positive number.
+    #[error("--duration: must be a positive number of seconds, got {0}")]
+    Duration(f64),
+    /// The scenario with the flags applied does not validate.
+    #[error("{}: key `{key}` (after the command-line flags): {reason}", file.display())]
+    Invalid {
+        /// The scenario file.
+        file: PathBuf,
+        /// The key.
+        key: String,
+        /// Why.
+        reason: String,
+    },
 }
 
 /// A fresh stack name: `run-<pid>-<time>`.
@@ -142,17 +178,17 @@ pub fn fresh_name() -> String {
 }
 
 /// The scenario of a run: the file, `--set`, then the dedicated flags.
-pub fn resolve_scenario(args: &RunArgs) -> Result<Scenario, String> {
-    let mut s = Scenario::load(&args.scenario, &args.set).map_err(|e| e.to_string())?;
+pub fn resolve_scenario(args: &RunArgs) -> Result<Scenario, ResolveError> {
+    let mut s = Scenario::load(&args.scenario, &args.set)?;
     if let Some(rate) = args.rate {
         if !(rate.is_finite() && rate > 0.0) {
-            return Err(format!("--rate: must be a positive number of Hz, got {rate}"));
+            return Err(ResolveError::Rate(rate));
         }
         s.with_rate(rate);
     }
     if let Some(d) = args.duration {
         if !(d.is_finite() && d > 0.0) {
-            return Err(format!("--duration: must be a positive number of seconds, got {d}"));
+            return Err(ResolveError::Duration(d));
         }
         s.with_duration(d);
     }
@@ -190,18 +226,16 @@ pub fn resolve_scenario(args: &RunArgs) -> Result<Scenario, String> {
     let n = s.tick_count();
     let keep: Vec<_> = s.switches.iter().filter(|sw| s.switch_tick(sw) < n).cloned().collect();
     s.switches = keep;
-    s.validate().map_err(|(key, reason)| {
-        format!("{}: key `{key}` (after the command-line flags): {reason}", args.scenario.display())
-    })?;
+    s.validate().map_err(|(key, reason)| ResolveError::Invalid { file: args.scenario.clone(), key, reason })?;
     Ok(s)
 }
 
 /// Where the child binaries are: `$TSM_RT_BIN_DIR`, else beside this executable.
-pub fn child_binary(name: &str) -> Result<PathBuf, String> {
+pub fn child_binary(name: &str) -> Result<PathBuf, ChildError> {
     let dir = match std::env::var_os("TSM_RT_BIN_DIR") {
         Some(d) => PathBuf::from(d),
         None => std::env::current_exe()
-            .map_err(|e| format!("cannot locate the supervisor executable: {e}"))?
+            .map_err(ChildError::OwnExecutable)?
             .parent()
             .map(Path::to_path_buf)
             .unwrap_or_default(),
@@ -216,7 +250,7 @@ pub fn child_binary(name: &str) -> Result<PathBuf, String> {
         } else {
             "cargo build --release"
         };
-        Err(format!("cannot find `{name}` in {} (build the workspace: {build}, or set TSM_RT_BIN_DIR)", dir.display()))
+        Err(ChildError::NotFound { name: name.to_string(), dir, build })
     }
 }
 
@@ -247,9 +281,9 @@ pub fn run(args: RunArgs) -> ExitCode {
     warn_if_throttled(&scenario);
     tsm_core::with_dof!(scenario.dof(), N => match Supervisor::<N>::start(&args, name, scenario) {
         Ok(sup) => sup.supervise(&args),
-        Err((code, msg)) => {
-            eprintln!("error: {msg}");
-            ExitCode::from(code)
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(e.exit())
         }
     }, else {
         eprintln!("error: {} joints: tsm-rt is built for 1 to {}", scenario.dof(), tsm_core::dof::MAX_DOF);

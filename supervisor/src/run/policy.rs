@@ -3,10 +3,12 @@
 //! [`Reaction`] the supervisor carries out. It owns the run's [`FaultTracker`] (the fault
 //! episodes of summary.json) and the one fault that ends the run, if any.
 
+use tsm_model::outcome::{EpisodeKind, Fault, RemoteLoss};
 use tsm_model::scenario::{DeathReaction, FaultKind, Scenario};
 use tsm_wire::ipc::{self, TickRecord};
 
 use super::faults::{Enforce, FaultReport, FaultTracker};
+use super::restart::RestartError;
 
 /// What happened in the stack.
 #[derive(Debug)]
@@ -25,14 +27,14 @@ pub enum StackEvent<'a, const N: usize> {
     /// The new controller-proc started.
     Restarted,
     /// The new controller-proc could not be started.
-    RestartFailed(String),
+    RestartFailed(RestartError),
     /// The remote controller (on another host) is lost: its heartbeat went silent or this
     /// host's link-proc died.
     RemoteLost {
         /// The first tick not answered.
         tick: u64,
         /// How it was seen.
-        why: String,
+        why: RemoteLoss,
         /// Last torque sent → loss noticed, ms.
         detection_ms: Option<f64>,
     },
@@ -79,8 +81,8 @@ struct Death {
 pub struct FaultPolicy {
     /// The fault episodes (summary.json's `faults`).
     pub tracker: FaultTracker,
-    /// The fault that ends the run (summary.json's `safety_stop`), if any.
-    pub fault: Option<String>,
+    /// The fault that ends the run (summary.json's `safety_stop` and `outcome.fault`), if any.
+    pub fault: Option<Fault>,
     dt: f64,
     max_consecutive: u64,
     on_controller_death: DeathReaction,
@@ -140,8 +142,8 @@ impl FaultPolicy {
         &self.tracker.faults[from..]
     }
 
-    fn safe_stop(&mut self, fault: impl FnOnce() -> String) -> Reaction {
-        self.fault.get_or_insert_with(fault);
+    fn safe_stop(&mut self, fault: Fault) -> Reaction {
+        self.fault.get_or_insert(fault);
         if self.safe_stop_sent {
             return Reaction::Nothing;
         }
@@ -161,17 +163,14 @@ impl FaultPolicy {
                     self.death = Some(Death { tick, status, detection_ms });
                     return Reaction::RestartController;
                 }
-                let (reaction, fault) = if self.external_controller {
-                    (
-                        "safe stop: arm brought to rest, run ended (no restart: tsm-rt cannot restart a controller it did not start)",
-                        format!("the external controller died at tick {tick}"),
-                    )
+                let reaction = if self.external_controller {
+                    "safe stop: arm brought to rest, run ended (no restart: tsm-rt cannot restart a controller it did not start)"
                 } else {
-                    ("safe stop: arm brought to rest, run ended", format!("controller-proc died at tick {tick}"))
+                    "safe stop: arm brought to rest, run ended"
                 };
                 self.push_death(Death { tick, status, detection_ms }, reaction.into());
                 // Sent even after an earlier safe stop: the controller's death ends the run.
-                self.fault.get_or_insert(fault);
+                self.fault.get_or_insert(Fault::ControllerDied { tick, external: self.external_controller });
                 self.safe_stop_sent = true;
                 Reaction::SafeStop
             }
@@ -188,37 +187,35 @@ impl FaultPolicy {
                 if let Some(d) = self.death.take() {
                     self.push_death(d, "restart failed; safe stop".into());
                 }
-                self.fault.get_or_insert_with(|| {
-                    format!("controller-proc died at tick {tick} and could not be restarted: {e}")
-                });
+                self.fault.get_or_insert_with(|| Fault::RestartFailed { tick, error: e.to_string() });
                 self.safe_stop_sent = true;
                 Reaction::SafeStop
             }
             StackEvent::RemoteLost { tick, why, detection_ms } => {
                 self.push_event(
                     tick,
-                    "remote-lost",
+                    EpisodeKind::RemoteLost,
                     format!("the remote controller is lost: {why}"),
                     "safe stop: arm brought to rest, run ended (a controller on another host is not restarted from here)".into(),
                     detection_ms,
                 );
-                self.fault.get_or_insert_with(|| format!("the remote controller was lost at tick {tick}: {why}"));
+                self.fault.get_or_insert(Fault::RemoteLost { tick, why });
                 // Sent even after an earlier safe stop: the loss ends the run.
                 self.safe_stop_sent = true;
                 Reaction::SafeStop
             }
             StackEvent::PlantDied { tick, why, detail, detection_ms } => {
-                let detail = if detail.is_empty() { String::new() } else { format!(": {detail}") };
                 if self.fault.is_none() {
+                    let reported = if detail.is_empty() { String::new() } else { format!(": {detail}") };
                     self.push_event(
                         tick,
-                        "plant-died",
-                        format!("plant-proc exited ({why}){detail}"),
+                        EpisodeKind::PlantDied,
+                        format!("plant-proc exited ({why}){reported}"),
                         "controller stopped; records written up to the last tick".into(),
                         detection_ms,
                     );
                 }
-                self.fault.get_or_insert_with(|| format!("plant-proc ended before the last tick ({why}){detail}"));
+                self.fault.get_or_insert(Fault::PlantDied { tick, exit: why, detail });
                 Reaction::EndRun
             }
         }
@@ -226,15 +223,28 @@ impl FaultPolicy {
 
     fn push_death(&mut self, d: Death, reaction: String) {
         let who = if self.external_controller { "the external controller" } else { "controller-proc" };
-        self.push_event(d.tick, "controller-died", format!("{who} exited: {}", d.status), reaction, d.detection_ms);
+        self.push_event(
+            d.tick,
+            EpisodeKind::ControllerDied,
+            format!("{who} exited: {}", d.status),
+            reaction,
+            d.detection_ms,
+        );
     }
 
     /// Reports a one-tick stack event (a death or a loss) at `tick`.
-    fn push_event(&mut self, tick: u64, kind: &str, detail: String, reaction: String, detection_ms: Option<f64>) {
+    fn push_event(
+        &mut self,
+        tick: u64,
+        kind: EpisodeKind,
+        detail: String,
+        reaction: String,
+        detection_ms: Option<f64>,
+    ) {
         self.tracker.push(FaultReport {
             tick,
             t: tick as f64 * self.dt,
-            kind: kind.into(),
+            kind,
             detail,
             reaction,
             detection_ms,
@@ -245,19 +255,17 @@ impl FaultPolicy {
     fn record<const N: usize>(&mut self, r: &TickRecord<N>) -> Reaction {
         let reaction = match self.tracker.record(r) {
             Enforce::SafetyStop if !self.safe_stop_sent => {
-                let (max, tick) = (self.max_consecutive, r.tick);
-                self.safe_stop(|| format!("{max} consecutive deadline misses from tick {}", tick + 1 - max))
+                let max = self.max_consecutive;
+                self.safe_stop(Fault::ConsecutiveMisses { max, from_tick: r.tick + 1 - max })
             }
             Enforce::SwitchLaw => Reaction::SwitchLaw,
             _ => Reaction::Nothing,
         };
         if r.flags & (ipc::RECORD_ENVELOPE | ipc::RECORD_SUPERVISOR_LOST) != 0 {
-            self.fault.get_or_insert_with(|| {
-                if r.flags & ipc::RECORD_ENVELOPE != 0 {
-                    format!("the arm left its envelope at tick {}", r.tick)
-                } else {
-                    format!("the plant lost the supervisor at tick {}", r.tick)
-                }
+            self.fault.get_or_insert(if r.flags & ipc::RECORD_ENVELOPE != 0 {
+                Fault::EnvelopeLeft { tick: r.tick }
+            } else {
+                Fault::SupervisorLost { tick: r.tick }
             });
         }
         // A record that also needs a stop or a switch kills on the next one.
@@ -265,5 +273,47 @@ impl FaultPolicy {
             return Reaction::KillSelf;
         }
         reaction
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn death(policy: &mut FaultPolicy) -> Reaction {
+        policy.react::<2>(StackEvent::ControllerDied { tick: 40, status: "signal: 9".into(), detection_ms: None })
+    }
+
+    #[test]
+    fn the_fault_that_ends_the_run_is_the_first_and_typed() {
+        let mut s = Scenario::default();
+        s.safety.on_controller_death = DeathReaction::SafeStop;
+        let mut p = FaultPolicy::new(&s, true);
+        assert_eq!(death(&mut p), Reaction::SafeStop);
+        assert_eq!(p.fault, Some(Fault::ControllerDied { tick: 40, external: true }));
+        assert_eq!(p.tracker.faults[0].kind, EpisodeKind::ControllerDied);
+        let why = "exit status: 1".to_string();
+        let r = p.react::<2>(StackEvent::PlantDied { tick: 41, why, detail: String::new(), detection_ms: None });
+        assert_eq!(
+            (r, p.fault.as_ref().map(Fault::to_string).as_deref()),
+            (Reaction::EndRun, Some("the external controller died at tick 40"))
+        );
+
+        let mut p = FaultPolicy::new(&s, false);
+        let why = "exit status: 1".to_string();
+        p.react::<2>(StackEvent::PlantDied { tick: 7, why, detail: "boom".into(), detection_ms: None });
+        let fault = p.fault.clone().unwrap();
+        assert_eq!(fault, Fault::PlantDied { tick: 7, exit: "exit status: 1".into(), detail: "boom".into() });
+        assert_eq!(p.tracker.faults[0].detail, "plant-proc exited (exit status: 1): boom");
+    }
+
+    #[test]
+    fn a_record_out_of_the_envelope_ends_the_run_there() {
+        let mut p = FaultPolicy::new(&Scenario::default(), false);
+        let r = TickRecord::<2> { tick: 12, flags: ipc::RECORD_ENVELOPE, ..Default::default() };
+        p.react(StackEvent::Record(&r));
+        assert_eq!(p.fault, Some(Fault::EnvelopeLeft { tick: 12 }));
+        assert!(p.fault.as_ref().is_some_and(Fault::is_divergence));
+        assert_eq!(p.tracker.faults[0].kind, EpisodeKind::Envelope);
     }
 }

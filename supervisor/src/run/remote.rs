@@ -58,9 +58,28 @@ pub struct LinkArgs {
     pub link_poll_us: Option<u64>,
 }
 
+/// A combination of link flags `supervisor run` refuses (bad usage, exit 2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum LinkFlagsError {
+    /// A link flag without `--remote-controller`.
+    #[error(
+        "--link-listen, --link-peer, --link-tls, --link-users, --link-wake and --link-poll-us need --remote-controller"
+    )]
+    NeedsRemote,
+    /// `--remote-controller` without a side of the link.
+    #[error("--remote-controller needs --link-listen tcp/ADDR:PORT or --link-peer tcp/HOST:PORT")]
+    NoSide,
+    /// `--link-poll-us` without `--link-wake poll`.
+    #[error("--link-poll-us needs --link-wake poll")]
+    PollWithoutPollWake,
+    /// `--link-poll-us 0`.
+    #[error("--link-poll-us must be > 0")]
+    ZeroPoll,
+}
+
 impl LinkArgs {
     /// Checks the combination (exit 2 when bad).
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), LinkFlagsError> {
         let side = self.link_listen.is_some() || self.link_peer.is_some();
         let others = self.link_tls.is_some()
             || self.link_users.is_some()
@@ -68,21 +87,18 @@ impl LinkArgs {
             || self.link_poll_us.is_some();
         if !self.remote_controller {
             if side || others {
-                return Err(
-                    "--link-listen, --link-peer, --link-tls, --link-users, --link-wake and --link-poll-us need --remote-controller"
-                        .into(),
-                );
+                return Err(LinkFlagsError::NeedsRemote);
             }
             return Ok(());
         }
         if !side {
-            return Err("--remote-controller needs --link-listen tcp/ADDR:PORT or --link-peer tcp/HOST:PORT".into());
+            return Err(LinkFlagsError::NoSide);
         }
         if self.link_poll_us.is_some() && self.link_wake != Some(LinkWake::Poll) {
-            return Err("--link-poll-us needs --link-wake poll".into());
+            return Err(LinkFlagsError::PollWithoutPollWake);
         }
         if self.link_poll_us == Some(0) {
-            return Err("--link-poll-us must be > 0".into());
+            return Err(LinkFlagsError::ZeroPoll);
         }
         Ok(())
     }
@@ -195,22 +211,22 @@ mod tests {
 
     #[test]
     fn link_flags_need_remote_and_a_side() {
-        assert!(LinkArgs::default().check().is_ok());
+        assert_eq!(LinkArgs::default().check(), Ok(()));
         let mut a = args(None, None);
-        assert!(a.check().unwrap_err().contains("--link-listen"));
+        assert_eq!(a.check(), Err(LinkFlagsError::NoSide));
         a.remote_controller = false;
         a.link_listen = Some("tcp/1.2.3.4:7447".into());
-        assert!(a.check().unwrap_err().contains("need --remote-controller"));
+        assert_eq!(a.check(), Err(LinkFlagsError::NeedsRemote));
         let lone_users = LinkArgs { link_users: Some("/u".into()), ..LinkArgs::default() };
-        assert!(lone_users.check().unwrap_err().contains("need --remote-controller"));
+        assert_eq!(lone_users.check(), Err(LinkFlagsError::NeedsRemote));
         let mut a = args(Some("tcp/1.2.3.4:7447"), None);
-        assert!(a.check().is_ok());
+        assert_eq!(a.check(), Ok(()));
         a.link_poll_us = Some(20);
-        assert!(a.check().unwrap_err().contains("--link-wake poll"));
+        assert_eq!(a.check(), Err(LinkFlagsError::PollWithoutPollWake));
         a.link_wake = Some(LinkWake::Poll);
-        assert!(a.check().is_ok());
+        assert_eq!(a.check(), Ok(()));
         a.link_poll_us = Some(0);
-        assert!(a.check().is_err());
+        assert_eq!(a.check(), Err(LinkFlagsError::ZeroPoll));
     }
 
     #[test]

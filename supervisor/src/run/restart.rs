@@ -9,9 +9,20 @@ use std::path::{Path, PathBuf};
 use controller_proc::ResumeState;
 use tsm_model::scenario::Scenario;
 
-use super::children::ChildSet;
+use super::children::{ChildError, ChildSet};
 use super::ports::Ports;
 use crate::simulate::TraceRow;
+
+/// Why a dead controller could not be restarted.
+#[derive(Debug, thiserror::Error)]
+pub enum RestartError {
+    /// The state to resume from cannot be written.
+    #[error(transparent)]
+    State(#[from] controller_proc::resume::ResumeError),
+    /// The new controller-proc cannot be started.
+    #[error(transparent)]
+    Start(#[from] ChildError),
+}
 
 /// The state to resume from after the last row answered by the law (`None`: none was), and the
 /// first tick the dead controller did not answer.
@@ -43,9 +54,9 @@ pub fn restart<const N: usize>(
     n: u32,
     tick: u64,
     state: &ResumeState,
-) -> Result<(), String> {
+) -> Result<(), RestartError> {
     let path = resume_path(out, n);
-    state.write(&path).map_err(|e| e.to_string())?;
+    state.write(&path)?;
     children.restart_controller(&["--resume".to_string(), path.display().to_string()])?;
     for (at, law) in crate::simulate::scheduled_switches(s) {
         if at > tick {

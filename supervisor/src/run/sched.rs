@@ -58,7 +58,7 @@ pub fn read_back(tid: i32) -> Option<(i32, i32)> {
 }
 
 /// What summary.json says of the supervisor's scheduling.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct SupervisorSched {
     /// `auto`, `idle`, `nice19` or `normal`, as configured (what `auto` became is in `policy`
     /// and `notes`).
@@ -73,11 +73,11 @@ pub struct SupervisorSched {
     pub notes: Vec<String>,
 }
 
-fn last_error() -> String {
-    std::io::Error::last_os_error().to_string()
+fn last_error() -> std::io::Error {
+    std::io::Error::last_os_error()
 }
 
-fn set_nice(nice: i32) -> Result<(), String> {
+fn set_nice(nice: i32) -> std::io::Result<()> {
     // SAFETY: plain syscall on the calling thread.
     if unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, nice) } == 0 {
         Ok(())

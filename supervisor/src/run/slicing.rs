@@ -68,7 +68,7 @@ impl Slicing {
 }
 
 /// What summary.json says of the slicing (`run.supervisor_slicing`).
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct SlicingReport {
     /// Slicing was on (real time, a supervisor that can preempt a child).
     pub on: bool,

@@ -11,7 +11,7 @@ use tsm_wire::ipc::{self, TickRecord};
 pub const STALLS_KEPT: usize = 1000;
 
 /// One stall of the plant.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct StallEvent {
     /// The first tick skipped (`skip`) or woken more than a period late (`catch-up`).
     pub tick: u64,

@@ -4,7 +4,7 @@
 //!  Starting ──ready──▶ Running ──last record / stop / plant gone──▶ Stopping ──▶ written
 //!     │ child exits, timeout, Ctrl-C                                    (children leave,
 //!     ▼                                                                  outputs written)
-//!   exit 2
+//!   exit 1 or 2 (StartError::exit)
 //! ```
 //!
 //! The parts: the [`ChildSet`] (plant and controller processes), the [`Ports`], the
@@ -25,6 +25,7 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::{CallbackProgression, SignalHandlingMode, WaitSet, WaitSetBuilder, WaitSetGuard};
 use tsm_core::Exit;
+use tsm_model::outcome::{Outcome, RemoteLoss, RunEnd};
 use tsm_model::scenario::{RunMode, Scenario};
 use tsm_runtime::child::core_for;
 use tsm_runtime::rt::now_ns;
@@ -33,7 +34,7 @@ use tsm_wire::ipc;
 use tsm_wire::ipc::{Health, LifecycleEvent, PlantCmd, Role, RunState, NEXT_TICK};
 use tsm_wire::stack::{create_node, Ipc, StackError, StackServices, RECORDS_NOTIFY_EVERY};
 
-use super::children::{ChildSet, Which};
+use super::children::{ChildError, ChildSet, Which};
 use super::control::{ControlServer, Live};
 use super::ingest::{RecordIngest, Taken};
 use super::policy::{FaultPolicy, Reaction, StackEvent};
@@ -41,10 +42,85 @@ use super::ports::{Ports, RecordsListener, JOIN_BACKLOG};
 use super::remote::RemoteWatch;
 use super::slicing::{Slicing, SlicingReport, WorkMeter};
 use super::{drain_interval_ns, restart, sched, stats, RunArgs};
-use crate::output::stream::TraceSink;
+use crate::output::stream::{StreamError, TraceSink};
 use crate::output::summary::{ChildRt, Percentiles, RunStats};
+use crate::output::OutputError;
 use crate::record::writer::{McapRecorder, RunFacts};
 use crate::record::EventMsg;
+
+/// Why a stack did not start; [`StartError::exit`] gives its exit code.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    /// An output (the directory, scenario.toml, trace.csv, the recording) cannot be made.
+    #[error(transparent)]
+    Output(#[from] StreamError),
+    /// The resolved scenario does not serialise as TOML.
+    #[error("cannot write the resolved scenario: {0}")]
+    ResolvedScenario(#[from] toml::ser::Error),
+    /// The stack's node, services or ports cannot be made.
+    #[error(transparent)]
+    Stack(#[from] StackError),
+    /// A child cannot be started.
+    #[error(transparent)]
+    Child(#[from] ChildError),
+    /// A child exited before it said it was ready.
+    #[error("{role} exited during start-up ({status})")]
+    ChildExited {
+        /// `plant`, `controller` or `link-proc`.
+        role: &'static str,
+        /// Its exit status.
+        status: String,
+    },
+    /// The children were not all ready within `--ready-timeout`.
+    #[error("start-up timed out waiting for {}", waiting.join(" and "))]
+    TimedOut {
+        /// The roles not ready.
+        waiting: Vec<&'static str>,
+        /// Every one of them is started by hand or on another host.
+        by_hand: bool,
+    },
+    /// SIGINT or SIGTERM came before the children were ready.
+    #[error("start-up interrupted waiting for {}", waiting.join(" and "))]
+    Interrupted {
+        /// The roles not ready.
+        waiting: Vec<&'static str>,
+    },
+}
+
+impl StartError {
+    /// The exit code. Bad input (2): an output path that cannot be written (the outputs are
+    /// opened before any child starts), a name in use, a process of other sample types under
+    /// the name, a /dev/shm without room for a stack (refused by its statvfs check before any
+    /// segment is made), a child binary that is not built, and a hand-started or remote
+    /// process that did not come within the timeout. A failure (1): a child that exits or
+    /// never gets ready during start-up, a start-up interrupted by a signal, iceoryx2
+    /// refusing a node, service or port for another reason, and the OS refusing to start a
+    /// child.
+    pub fn exit(&self) -> Exit {
+        match self {
+            StartError::Output(_) => Exit::Usage,
+            StartError::Stack(e) => stack_exit(e),
+            StartError::Child(e) => e.exit(),
+            StartError::TimedOut { by_hand: true, .. } => Exit::Usage,
+            StartError::ResolvedScenario(_)
+            | StartError::ChildExited { .. }
+            | StartError::TimedOut { by_hand: false, .. }
+            | StartError::Interrupted { .. } => Exit::Fault,
+        }
+    }
+}
+
+/// The exit code of a stack that iceoryx2 would not set up: the set-ups the stack refuses are
+/// bad input (2), any other iceoryx2 failure is a failure (1).
+fn stack_exit(e: &StackError) -> Exit {
+    match e {
+        StackError::NameInUse(_)
+        | StackError::NoSuchStack(_)
+        | StackError::IncompatibleTypes { .. }
+        | StackError::OutOfMemory { .. } => Exit::Usage,
+        StackError::Port { .. } | StackError::Iox { .. } => Exit::Fault,
+    }
+}
 
 /// Longest stretch the supervisor drains (and writes) records before it serves the CLI and
 /// sends a heartbeat again.
@@ -86,7 +162,8 @@ pub struct Supervisor<const N: usize> {
     control: ControlServer,
     policy: FaultPolicy,
     run: RunStats,
-    ended_by: Option<String>,
+    /// A stop command or a signal ended the run.
+    ended_by: Option<RunEnd>,
     /// The plant's last record is in (or the plant is gone).
     done: bool,
     /// Two hosts: the remote controller's heartbeat.
@@ -101,40 +178,34 @@ pub struct Supervisor<const N: usize> {
 
 impl<const N: usize> Supervisor<N> {
     /// Creates the outputs, the services and the ports, then starts the children.
-    pub fn start(args: &RunArgs, name: String, scenario: Scenario) -> Result<Self, (Exit, String)> {
-        let usage = |m: String| (Exit::Usage, m);
-        crate::output::create_dir(&args.out).map_err(|e| usage(e.to_string()))?;
+    pub fn start(args: &RunArgs, name: String, scenario: Scenario) -> Result<Self, StartError> {
+        let output = |e: OutputError| StartError::Output(e.into());
+        crate::output::create_dir(&args.out).map_err(output)?;
         let resolved = args.out.join("scenario.toml");
-        let text = toml::to_string(&scenario).map_err(|e| usage(format!("cannot write the resolved scenario: {e}")))?;
-        std::fs::write(&resolved, text).map_err(|e| usage(format!("{}: {e}", resolved.display())))?;
+        let text = toml::to_string(&scenario)?;
+        std::fs::write(&resolved, text).map_err(|e| output(crate::output::io_err(&resolved)(e)))?;
         // The outputs are opened before any child starts, so a bad path is bad input.
         let record = args.record.clone().or_else(|| scenario.record.mcap.as_ref().map(|p| args.out.join(p)));
         let mcap = match &record {
-            Some(p) => Some(McapRecorder::<N>::create(p, &scenario).map_err(|e| usage(e.to_string()))?),
+            Some(p) => Some(McapRecorder::<N>::create(p, &scenario).map_err(StreamError::from)?),
             None => None,
         };
         let sink =
-            TraceSink::<N>::create(&args.out, scenario.dt, true, scenario.link.is_some(), !args.no_figures, mcap)
-                .map_err(|e| usage(e.to_string()))?;
+            TraceSink::<N>::create(&args.out, scenario.dt, true, scenario.link.is_some(), !args.no_figures, mcap)?;
 
-        let node = create_node(&name, "supervisor").map_err(|e| usage(e.to_string()))?;
-        let services = match StackServices::create(&node, &name) {
-            Ok(s) => s,
-            Err(e @ StackError::NameInUse(_)) => return Err(usage(e.to_string())),
-            Err(e) => return Err(usage(e.to_string())),
-        };
+        let node = create_node(&name, "supervisor")?;
+        let services = StackServices::create(&node, &name)?;
         // The supervisor's ports exist before any child starts, so that no ready message is
         // sent before its receiver exists.
-        let ports = Ports::new(&services).map_err(|e| usage(e.to_string()))?;
+        let ports = Ports::new(&services)?;
         let remote = if args.link.remote_controller {
             let timeout = Duration::from_secs_f64(scenario.safety.heartbeat_timeout_ms / 1e3);
-            Some(RemoteWatch::create(&node, &name, timeout).map_err(|e| usage(e.to_string()))?)
+            Some(RemoteWatch::create(&node, &name, timeout)?)
         } else {
             None
         };
         let children =
-            ChildSet::start(&name, &resolved, &args.external, args.link.remote_controller.then_some(&args.link))
-                .map_err(usage)?;
+            ChildSet::start(&name, &resolved, &args.external, args.link.remote_controller.then_some(&args.link))?;
         let realtime = scenario.realtime.mode == RunMode::Realtime;
         let live = Live {
             name: name.clone(),
@@ -231,10 +302,10 @@ impl<const N: usize> Supervisor<N> {
         self.run.drain_interval_ms = drain_ns as f64 / 1e6;
 
         // Starting.
-        if let Err(msg) = self.start_up(args) {
+        if let Err(e) = self.start_up(args) {
             self.children.kill_all();
-            eprintln!("error: {msg}");
-            return ExitCode::from(Exit::Usage);
+            eprintln!("error: {e}");
+            return ExitCode::from(e.exit());
         }
         self.begin();
         // Running.
@@ -254,8 +325,8 @@ impl<const N: usize> Supervisor<N> {
         self.write()
     }
 
-    /// The ready handshake: both children ready, or an error (exit 2).
-    fn start_up(&mut self, args: &RunArgs) -> Result<(), String> {
+    /// The ready handshake: both children ready, or why not.
+    fn start_up(&mut self, args: &RunArgs) -> Result<(), StartError> {
         let waits_for_other = !args.external.is_empty() || args.link.remote_controller;
         let ready_timeout =
             Duration::from_secs_f64(args.ready_timeout.unwrap_or(if waits_for_other { 120.0 } else { 10.0 }));
@@ -282,11 +353,14 @@ impl<const N: usize> Supervisor<N> {
                 self.children.note_external_controller_ready(self.services.controller_peer());
             }
             if let Some(c) = self.children.ended() {
-                return Err(format!("{} exited during start-up ({})", c.role, c.exit.clone().unwrap_or_default()));
+                return Err(StartError::ChildExited { role: c.role, status: c.exit.clone().unwrap_or_default() });
             }
-            if signals::stop_requested() || t_start.elapsed() > ready_timeout {
-                let why = if signals::stop_requested() { "interrupted" } else { "timed out" };
-                return Err(format!("start-up {why} waiting for {}", self.children.waiting().join(" and ")));
+            if signals::stop_requested() {
+                return Err(StartError::Interrupted { waiting: self.children.waiting() });
+            }
+            if t_start.elapsed() > ready_timeout {
+                let by_hand = self.children.waiting_by_hand();
+                return Err(StartError::TimedOut { waiting: self.children.waiting(), by_hand });
             }
             self.serve();
             std::thread::sleep(Duration::from_millis(1));
@@ -358,11 +432,11 @@ impl<const N: usize> Supervisor<N> {
             drain_lifecycle(&self.ports, &mut self.children, &mut self.run);
             self.serve();
             if self.control.stop_sent() && self.ended_by.is_none() {
-                self.ended_by = Some("stop command".into());
+                self.ended_by = Some(RunEnd::StopCommand);
             }
             if signals::stop_requested() && !self.control.stop_sent() {
                 self.control.stop(&self.ports);
-                self.ended_by = Some("signal".into());
+                self.ended_by = Some(RunEnd::Signal);
             }
             if last_heartbeat.elapsed() >= HEARTBEAT {
                 last_heartbeat = Instant::now();
@@ -533,14 +607,11 @@ impl<const N: usize> Supervisor<N> {
     fn record_new_faults(&mut self) {
         let new: Vec<_> = self.policy.new_faults().to_vec();
         for f in new {
-            self.sink.event(EventMsg {
-                tick: f.tick,
-                t: 0.0,
-                kind: "fault".into(),
-                detail: format!("{}: {}; reaction: {}", f.kind, f.detail, f.reaction),
-                from: None,
-                to: None,
-            });
+            self.sink.event(EventMsg::fault(
+                f.tick,
+                f.kind,
+                format!("{}: {}; reaction: {}", f.kind, f.detail, f.reaction),
+            ));
         }
     }
 
@@ -610,17 +681,16 @@ impl<const N: usize> Supervisor<N> {
             return;
         }
         let why = match (self.children.link_ended(), r.silent_for()) {
-            (Some(status), _) => format!("this host's link-proc exited ({status})"),
-            (None, Some(d)) => format!(
-                "no heartbeat for {:.0} ms (timeout {} ms; the controller, its host or the network is gone)",
-                d.as_secs_f64() * 1e3,
-                self.scenario.safety.heartbeat_timeout_ms
-            ),
+            (Some(status), _) => RemoteLoss::LinkProcExited { status },
+            (None, Some(d)) => RemoteLoss::HeartbeatSilent {
+                silent_ms: d.as_secs_f64() * 1e3,
+                timeout_ms: self.scenario.safety.heartbeat_timeout_ms,
+            },
             (None, None) => return,
         };
         r.lost_reported = true;
         self.children.controller.health = Health::DEAD;
-        self.children.controller.exit = Some(why.clone());
+        self.children.controller.exit = Some(why.to_string());
         let tick = self.sink.last_answered().map_or(0, |r| r.tick + 1);
         let sent = self.ingest.last_torque_sent_ns;
         let detection_ms = (sent > 0).then(|| now_ns().saturating_sub(sent) as f64 / 1e6);
@@ -674,21 +744,13 @@ impl<const N: usize> Supervisor<N> {
         run.send_failures.insert("supervisor".into(), self.ports.send_failures.get());
         run.receive_failures.insert("supervisor".into(), self.ports.receive_failures.get());
 
-        let fault = self.policy.fault.clone();
-        if let Some(f) = &fault {
+        let outcome = Outcome::of(self.ended_by, self.policy.fault.clone());
+        if let Some(f) = &outcome.fault {
             let tick = self.sink.last().map_or(0, |r| r.tick + 1);
-            self.sink.event(EventMsg {
-                tick,
-                t: 0.0,
-                kind: "safety-stop".into(),
-                detail: f.clone(),
-                from: None,
-                to: None,
-            });
+            self.sink.event(EventMsg::safety_stop(tick, f));
         }
         let run = &mut self.run;
-        run.ended_by =
-            self.ended_by.take().unwrap_or_else(|| if fault.is_some() { "fault".into() } else { "completed".into() });
+        run.ended_by = outcome.end.to_string();
         run.supervisor_cpu_s = stats::own_cpu_seconds().unwrap_or(f64::NAN);
         let plant_seconds = self.sink.last().map_or(0.0, |r| r.t + s.dt);
         run.supervisor_cpu_per_s = if plant_seconds > 0.0 { run.supervisor_cpu_s / plant_seconds } else { f64::NAN };
@@ -707,7 +769,7 @@ impl<const N: usize> Supervisor<N> {
         run.compute_ns = Percentiles::of(&hist.compute);
         run.state_oneway_ns = Percentiles::of(&hist.state_oneway);
         run.torque_oneway_ns = Percentiles::of(&hist.torque_oneway);
-        let mut summary = self.sink.summary(s.display_name(), "run", fault.clone());
+        let mut summary = self.sink.summary(s.display_name(), "run", outcome.clone());
         summary.run = Some(run.clone());
         self.policy.tracker.miss_log.flush();
         summary.faults = self.policy.tracker.faults.clone();
@@ -740,13 +802,10 @@ impl<const N: usize> Supervisor<N> {
             ])
         );
         println!("wrote {}", self.out.display());
-        match &fault {
-            Some(f) => {
-                eprintln!("safety stop: {f}");
-                ExitCode::from(Exit::Fault)
-            }
-            None => ExitCode::SUCCESS,
+        if let Some(f) = &outcome.fault {
+            eprintln!("safety stop: {f}");
         }
+        ExitCode::from(outcome.exit())
     }
 }
 
@@ -795,3 +854,37 @@ fn drain_lifecycle<const N: usize>(ports: &Ports<N>, children: &mut ChildSet, ru
 
 // The plant's notification cadence is part of this file's contract (see the module text).
 const _: () = assert!(RECORDS_NOTIFY_EVERY > 0);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn start_errors_exit_by_their_variant() {
+        let exited = StartError::ChildExited { role: "plant", status: "exit status: 3".into() };
+        assert_eq!(
+            (exited.exit(), exited.to_string().as_str()),
+            (Exit::Fault, "plant exited during start-up (exit status: 3)")
+        );
+        let ours = StartError::TimedOut { waiting: vec!["plant", "controller"], by_hand: false };
+        assert_eq!(
+            (ours.exit(), ours.to_string().as_str()),
+            (Exit::Fault, "start-up timed out waiting for plant and controller")
+        );
+        assert_eq!(StartError::TimedOut { waiting: vec!["controller"], by_hand: true }.exit(), Exit::Usage);
+        assert_eq!(StartError::Interrupted { waiting: vec!["controller"] }.exit(), Exit::Fault);
+        assert_eq!(StartError::Stack(StackError::NameInUse("a".into())).exit(), Exit::Usage);
+        let full = StackError::OutOfMemory { service: "the stack".into(), detail: "0.2 MiB free".into() };
+        assert_eq!(StartError::Stack(full).exit(), Exit::Usage);
+        let iox = StackError::Iox { what: "node".into(), detail: "InternalError".into() };
+        assert_eq!(StartError::Stack(iox).exit(), Exit::Fault);
+        let missing =
+            ChildError::NotFound { name: "plant-proc".into(), dir: "/x".into(), build: "cargo build --release" };
+        assert_eq!(StartError::Child(missing).exit(), Exit::Usage);
+        let refused =
+            ChildError::Spawn { path: "/x/plant-proc".into(), source: std::io::ErrorKind::PermissionDenied.into() };
+        assert_eq!(StartError::Child(refused).exit(), Exit::Fault);
+        let out = OutputError::Io { path: "/x".into(), source: std::io::ErrorKind::NotFound.into() };
+        assert_eq!(StartError::Output(out.into()).exit(), Exit::Usage);
+    }
+}

@@ -61,21 +61,65 @@ fn split_list(s: &str) -> Vec<&str> {
     out
 }
 
+/// Why a `--vary` argument is refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum VaryError {
+    /// No `=`.
+    #[error("expected KEY=VALUES")]
+    NoEquals,
+    /// The key, or a part of it, is empty.
+    #[error("empty key")]
+    EmptyKey,
+    /// Nothing after `=`.
+    #[error("no values")]
+    NoValues,
+    /// A range without three parts.
+    #[error("a range is start:stop:step, got `{0}`")]
+    RangeParts(String),
+    /// A part of a range that is not a finite number.
+    #[error("the range's {what} `{text}` is not a number")]
+    RangeNumber {
+        /// `start`, `stop` or `step`.
+        what: &'static str,
+        /// Its text.
+        text: String,
+    },
+    /// A range whose step is 0.
+    #[error("the range's step is 0")]
+    ZeroStep,
+    /// A range that holds no value.
+    #[error("empty range: {start} to {stop} by {step}")]
+    EmptyRange {
+        /// Its start.
+        start: f64,
+        /// Its stop.
+        stop: f64,
+        /// Its step.
+        step: f64,
+    },
+    /// More values than [`MAX_VALUES`].
+    #[error("{0} values, more than {MAX_VALUES}")]
+    TooMany(usize),
+    /// An empty item in a list.
+    #[error("an empty value in `{0}`")]
+    EmptyValue(String),
+}
+
 /// Parses `KEY=VALUES`.
-pub fn parse_vary(arg: &str) -> Result<Axis, String> {
-    let (key, values) = arg.split_once('=').ok_or("expected KEY=VALUES")?;
+pub fn parse_vary(arg: &str) -> Result<Axis, VaryError> {
+    let (key, values) = arg.split_once('=').ok_or(VaryError::NoEquals)?;
     let key = key.trim();
     if key.is_empty() || key.split('.').any(str::is_empty) {
-        return Err("empty key".into());
+        return Err(VaryError::EmptyKey);
     }
     let values = values.trim();
     if values.is_empty() {
-        return Err("no values".into());
+        return Err(VaryError::NoValues);
     }
     let parts: Vec<&str> = values.split(':').collect();
     if parts.len() > 1 && !values.starts_with('"') && !values.contains('[') {
         if parts.len() != 3 {
-            return Err(format!("a range is start:stop:step, got `{values}`"));
+            return Err(VaryError::RangeParts(values.to_string()));
         }
         let mut n = [0.0; 3];
         for (slot, (p, what)) in n.iter_mut().zip(parts.iter().zip(["start", "stop", "step"])) {
@@ -84,19 +128,19 @@ pub fn parse_vary(arg: &str) -> Result<Axis, String> {
                 .parse::<f64>()
                 .ok()
                 .filter(|v| v.is_finite())
-                .ok_or_else(|| format!("the range's {what} `{}` is not a number", p.trim()))?;
+                .ok_or_else(|| VaryError::RangeNumber { what, text: p.trim().to_string() })?;
         }
         let [start, stop, step] = n;
         if step == 0.0 {
-            return Err("the range's step is 0".into());
+            return Err(VaryError::ZeroStep);
         }
         let span = (stop - start) / step;
         if span < -1e-9 {
-            return Err(format!("empty range: {start} to {stop} by {step}"));
+            return Err(VaryError::EmptyRange { start, stop, step });
         }
         let count = (span + 1e-9).floor() as usize + 1;
         if count > MAX_VALUES {
-            return Err(format!("{count} values, more than {MAX_VALUES}"));
+            return Err(VaryError::TooMany(count));
         }
         let (values, numbers) = (0..count)
             .map(|i| {
@@ -110,14 +154,14 @@ pub fn parse_vary(arg: &str) -> Result<Axis, String> {
     for item in split_list(values) {
         let item = item.trim();
         if item.is_empty() {
-            return Err(format!("an empty value in `{values}`"));
+            return Err(VaryError::EmptyValue(values.to_string()));
         }
         let number = item.parse::<f64>().ok().filter(|v| v.is_finite());
         out.values.push(item.to_string());
         out.numbers.push(number);
     }
     if out.values.len() > MAX_VALUES {
-        return Err(format!("{} values, more than {MAX_VALUES}", out.values.len()));
+        return Err(VaryError::TooMany(out.values.len()));
     }
     Ok(out)
 }
@@ -156,8 +200,18 @@ mod tests {
         assert!(!a.numeric());
         let a = parse_vary("plant.q0=[0.4, 1.8],[0.2,2.0]").unwrap();
         assert_eq!(a.values, ["[0.4, 1.8]", "[0.2,2.0]"]);
-        for bad in ["x=1:0:1", "x=0:1:0", "x=a:1:1", "x=", "=1", "x=1,,2", "x=1:2"] {
-            assert!(parse_vary(bad).is_err(), "{bad}");
+        let refused = [
+            ("x=1:0:1", VaryError::EmptyRange { start: 1.0, stop: 0.0, step: 1.0 }),
+            ("x=0:1:0", VaryError::ZeroStep),
+            ("x=a:1:1", VaryError::RangeNumber { what: "start", text: "a".into() }),
+            ("x=", VaryError::NoValues),
+            ("=1", VaryError::EmptyKey),
+            ("x=1,,2", VaryError::EmptyValue("1,,2".into())),
+            ("x=1:2", VaryError::RangeParts("1:2".into())),
+            ("x", VaryError::NoEquals),
+        ];
+        for (bad, why) in refused {
+            assert_eq!(parse_vary(bad), Err(why), "{bad}");
         }
         let p = product(&[parse_vary("a=1,2").unwrap(), parse_vary("b=1,2,3").unwrap()]);
         assert_eq!(p.len(), 6);

@@ -2,7 +2,7 @@
 //! margin key (a delay or a jitter) up to which every case tracks within the tolerance, and the
 //! smallest at which the run diverges.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::grid::Axis;
 use super::metrics::{CaseMetrics, Outcome};
@@ -11,7 +11,7 @@ use super::metrics::{CaseMetrics, Outcome};
 pub const MARGIN_KEYS: [&str; 2] = ["link.delay_us", "link.jitter_us"];
 
 /// Where a group's tolerance came from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ToleranceBasis {
     /// `--tolerance-rad`.
@@ -25,7 +25,7 @@ pub enum ToleranceBasis {
 }
 
 /// The margin of one combination of the other keys.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Margin {
     /// The other keys and their values.
     pub others: Vec<(String, String)>,

@@ -22,10 +22,13 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 use tsm_core::Exit;
-use tsm_model::scenario::Scenario;
+use tsm_model::scenario::{Scenario, ScenarioError};
 
-use grid::Axis;
-use metrics::{CaseMetrics, RoundTrip, Series};
+use crate::output::summary::Summary;
+use crate::output::OutputError;
+use crate::simulate::BuildError;
+use grid::{Axis, VaryError};
+use metrics::{CaseMetrics, RoundTrip, Series, SeriesError};
 use report::{CaseReport, SweepReport};
 
 /// The arguments of `supervisor sweep`.
@@ -65,15 +68,155 @@ pub struct SweepArgs {
     pub quiet: bool,
 }
 
-/// Why a sweep did not complete.
+/// Why a sweep did not complete; [`SweepError::exit`] gives its exit code.
 #[derive(Debug, thiserror::Error)]
 pub enum SweepError {
-    /// Bad input, found before any case ran (exit 2).
-    #[error("{0}")]
-    Usage(String),
-    /// A case or an output failed (exit 1).
-    #[error("{0}")]
-    Failed(String),
+    /// A `--vary` that does not parse.
+    #[error("--vary {arg}: {source}")]
+    Vary {
+        /// The argument.
+        arg: String,
+        /// Why.
+        source: VaryError,
+    },
+    /// A key varied by two `--vary`s.
+    #[error("--vary {arg}: `{key}` is varied twice")]
+    VariedTwice {
+        /// The second argument.
+        arg: String,
+        /// The key.
+        key: String,
+    },
+    /// A varied rate that is not a number > 0.
+    #[error("--vary {arg}: the rate `{value}` is not a number > 0 (Hz)")]
+    Rate {
+        /// The argument.
+        arg: String,
+        /// The value.
+        value: String,
+    },
+    /// `--jobs 0`.
+    #[error("--jobs: must be at least 1")]
+    NoJobs,
+    /// A `--tolerance-rad` that is not a number > 0.
+    #[error("--tolerance-rad: must be a number > 0, got {0}")]
+    Tolerance(f64),
+    /// A case whose scenario does not load.
+    #[error("case {case}: {source}")]
+    Case {
+        /// The case's values (`KEY=VALUE ...`).
+        case: String,
+        /// Why.
+        source: ScenarioError,
+    },
+    /// Cases of different joint counts.
+    #[error("the cases have different joint counts")]
+    MixedDof,
+    /// A joint count this build does not handle.
+    #[error("{0} joints: tsm-rt is built for 1 to {max}", max = tsm_core::dof::MAX_DOF)]
+    Dof(usize),
+    /// The output directory cannot be made.
+    #[error(transparent)]
+    OutDir(OutputError),
+    /// The simulate pool cannot be made.
+    #[error("thread pool: {0}")]
+    ThreadPool(#[from] rayon::ThreadPoolBuildError),
+    /// A simulate case failed.
+    #[error("case {case}: {source}")]
+    Simulate {
+        /// The case's index.
+        case: usize,
+        /// Why.
+        source: CaseError,
+    },
+    /// The supervisor's own binary cannot be found (to run the cases).
+    #[error("cannot find the supervisor binary: {0}")]
+    OwnExecutable(std::io::Error),
+    /// A `supervisor run` case cannot be started.
+    #[error("case {case}: cannot start supervisor run: {source}")]
+    StartRun {
+        /// The case's index.
+        case: usize,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A `supervisor run` case exited with neither 0 nor 1.
+    #[error("case {case}: supervisor run exited with {status}: {stderr}")]
+    RunFailed {
+        /// The case's index.
+        case: usize,
+        /// Its exit status.
+        status: std::process::ExitStatus,
+        /// What it wrote on stderr.
+        stderr: String,
+    },
+    /// An output of a `supervisor run` case cannot be read.
+    #[error("case {case}: {}: {source}", path.display())]
+    Read {
+        /// The case's index.
+        case: usize,
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A case's summary.json does not read as a [`Summary`].
+    #[error("case {case}: summary.json: {source}")]
+    Summary {
+        /// The case's index.
+        case: usize,
+        /// The decoder's error.
+        source: serde_json::Error,
+    },
+    /// A case's trace.csv gives no series.
+    #[error("case {case}: {source}")]
+    Trace {
+        /// The case's index.
+        case: usize,
+        /// Why.
+        source: SeriesError,
+    },
+    /// sweep.csv, sweep.json or a figure cannot be written.
+    #[error(transparent)]
+    Output(OutputError),
+}
+
+impl SweepError {
+    /// The exit code: bad input, found before any case ran (2); a case or an output that
+    /// failed (1).
+    pub fn exit(&self) -> Exit {
+        match self {
+            SweepError::Vary { .. }
+            | SweepError::VariedTwice { .. }
+            | SweepError::Rate { .. }
+            | SweepError::NoJobs
+            | SweepError::Tolerance(_)
+            | SweepError::Case { .. }
+            | SweepError::MixedDof
+            | SweepError::Dof(_)
+            | SweepError::OutDir(_) => Exit::Usage,
+            SweepError::ThreadPool(_)
+            | SweepError::Simulate { .. }
+            | SweepError::OwnExecutable(_)
+            | SweepError::StartRun { .. }
+            | SweepError::RunFailed { .. }
+            | SweepError::Read { .. }
+            | SweepError::Summary { .. }
+            | SweepError::Trace { .. }
+            | SweepError::Output(_) => Exit::Fault,
+        }
+    }
+}
+
+/// Why a simulate case failed.
+#[derive(Debug, thiserror::Error)]
+pub enum CaseError {
+    /// Its plant or controller cannot be built.
+    #[error(transparent)]
+    Build(#[from] BuildError),
+    /// Its kept outputs (`--keep-traces`) cannot be written.
+    #[error(transparent)]
+    Output(#[from] OutputError),
 }
 
 /// Every case of a sweep, loaded and validated.
@@ -95,28 +238,25 @@ pub struct Plan {
 
 /// Parses the axes and loads every case (nothing runs).
 pub fn plan(args: &SweepArgs) -> Result<Plan, SweepError> {
-    let usage = SweepError::Usage;
     let mut axes: Vec<Axis> = Vec::new();
     for v in &args.vary {
-        let axis = grid::parse_vary(v).map_err(|e| usage(format!("--vary {v}: {e}")))?;
+        let axis = grid::parse_vary(v).map_err(|source| SweepError::Vary { arg: v.clone(), source })?;
         if axes.iter().any(|a| a.key == axis.key || (a.is_rate() && axis.is_rate())) {
-            return Err(usage(format!("--vary {v}: `{}` is varied twice", axis.key)));
+            return Err(SweepError::VariedTwice { arg: v.clone(), key: axis.key });
         }
         if axis.is_rate() {
             if let Some(bad) = axis.values.iter().zip(&axis.numbers).find(|(_, n)| !n.is_some_and(|r| r > 0.0)) {
-                return Err(usage(format!("--vary {v}: the rate `{}` is not a number > 0 (Hz)", bad.0)));
+                return Err(SweepError::Rate { arg: v.clone(), value: bad.0.clone() });
             }
         }
         axes.push(axis);
     }
-    if let Some(j) = args.jobs {
-        if j == 0 {
-            return Err(usage("--jobs: must be at least 1".into()));
-        }
+    if args.jobs == Some(0) {
+        return Err(SweepError::NoJobs);
     }
     if let Some(t) = args.tolerance_rad {
         if !(t.is_finite() && t > 0.0) {
-            return Err(usage(format!("--tolerance-rad: must be a number > 0, got {t}")));
+            return Err(SweepError::Tolerance(t));
         }
     }
     let cases = grid::product(&axes);
@@ -131,10 +271,10 @@ pub fn plan(args: &SweepArgs) -> Result<Plan, SweepError> {
                 sets.push(format!("{}={}", a.key, a.values[i]));
             }
         }
-        let mut s = Scenario::load(&args.scenario, &sets).map_err(|e| {
+        let mut s = Scenario::load(&args.scenario, &sets).map_err(|source| {
             let what: Vec<String> =
                 plan.axes.iter().zip(c).map(|(a, &i)| format!("{}={}", a.key, a.values[i])).collect();
-            usage(format!("case {}: {e}", what.join(" ")))
+            SweepError::Case { case: what.join(" "), source }
         })?;
         if let Some(r) = rate {
             s.with_rate(r);
@@ -142,7 +282,7 @@ pub fn plan(args: &SweepArgs) -> Result<Plan, SweepError> {
         if plan.scenarios.is_empty() {
             plan.dof = s.dof();
         } else if s.dof() != plan.dof {
-            return Err(usage("the cases have different joint counts".into()));
+            return Err(SweepError::MixedDof);
         }
         plan.scenarios.push(s);
         plan.sets.push(sets);
@@ -179,24 +319,21 @@ fn case_dir(out: &Path, i: usize) -> PathBuf {
     out.join("cases").join(format!("{i:04}"))
 }
 
-fn simulate_case<const N: usize>(s: &Scenario, keep: Option<&Path>) -> Result<CaseMetrics, String> {
+fn simulate_case<const N: usize>(s: &Scenario, keep: Option<&Path>) -> Result<CaseMetrics, CaseError> {
     let trace = crate::simulate::try_run::<N>(s)?;
     if let Some(dir) = keep {
-        crate::output::create_dir(dir).map_err(|e| e.to_string())?;
-        crate::output::write_all(dir, &trace, s.display_name(), "simulate", false).map_err(|e| e.to_string())?;
+        crate::output::create_dir(dir)?;
+        crate::output::write_all(dir, &trace, s.display_name(), "simulate", false)?;
     }
     let series = Series::of(&trace);
-    Ok(CaseMetrics::of(&series, trace.safety_stop.map(|s| s.reason), 0, None))
+    Ok(CaseMetrics::of(&series, trace.safety_stop.map(|s| s.fault), 0, None))
 }
 
 fn simulate_all<const N: usize>(plan: &Plan, args: &SweepArgs, jobs: usize) -> Result<Vec<CaseMetrics>, SweepError> {
     keep_freed_memory();
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(jobs)
-        .build()
-        .map_err(|e| SweepError::Failed(format!("thread pool: {e}")))?;
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(jobs).build()?;
     let pb = progress(plan.cases.len(), args.quiet);
-    let results: Vec<Result<CaseMetrics, String>> = pool.install(|| {
+    let results: Vec<Result<CaseMetrics, CaseError>> = pool.install(|| {
         (0..plan.cases.len())
             .into_par_iter()
             .map(|i| {
@@ -208,7 +345,7 @@ fn simulate_all<const N: usize>(plan: &Plan, args: &SweepArgs, jobs: usize) -> R
             .collect()
     });
     pb.finish_and_clear();
-    results.into_iter().enumerate().map(|(i, r)| r.map_err(|e| SweepError::Failed(format!("case {i}: {e}")))).collect()
+    results.into_iter().enumerate().map(|(case, r)| r.map_err(|source| SweepError::Simulate { case, source })).collect()
 }
 
 /// Keeps freed heap memory in the process instead of returning it to the kernel: each case's
@@ -226,8 +363,7 @@ fn keep_freed_memory() {
 
 /// One `supervisor run` child per case, one at a time.
 fn run_all(plan: &Plan, args: &SweepArgs) -> Result<Vec<CaseMetrics>, SweepError> {
-    let fail = SweepError::Failed;
-    let exe = std::env::current_exe().map_err(|e| fail(format!("cannot find the supervisor binary: {e}")))?;
+    let exe = std::env::current_exe().map_err(SweepError::OwnExecutable)?;
     let pb = progress(plan.cases.len(), args.quiet);
     let mut out = Vec::with_capacity(plan.cases.len());
     for i in 0..plan.cases.len() {
@@ -241,29 +377,27 @@ fn run_all(plan: &Plan, args: &SweepArgs) -> Result<Vec<CaseMetrics>, SweepError
         if let Some(r) = plan.rates[i] {
             cmd.arg("--rate").arg(format!("{r}"));
         }
-        let output = cmd.output().map_err(|e| fail(format!("case {i}: cannot start supervisor run: {e}")))?;
+        let output = cmd.output().map_err(|source| SweepError::StartRun { case: i, source })?;
         if !matches!(output.status.code(), Some(0 | 1)) {
-            return Err(fail(format!(
-                "case {i}: supervisor run exited with {}: {}",
-                output.status,
-                String::from_utf8_lossy(&output.stderr).trim()
-            )));
+            return Err(SweepError::RunFailed {
+                case: i,
+                status: output.status,
+                stderr: String::from_utf8_lossy(&output.stderr).trim().to_string(),
+            });
         }
         let read = |name: &str| {
-            std::fs::read_to_string(dir.join(name))
-                .map_err(|e| fail(format!("case {i}: {}: {e}", dir.join(name).display())))
+            let path = dir.join(name);
+            std::fs::read_to_string(&path).map_err(|source| SweepError::Read { case: i, path, source })
         };
-        let summary: serde_json::Value =
-            serde_json::from_str(&read("summary.json")?).map_err(|e| fail(format!("case {i}: summary.json: {e}")))?;
-        let series = Series::parse_csv(&read("trace.csv")?).map_err(|e| fail(format!("case {i}: {e}")))?;
-        let lat = &summary["latency_ns"];
-        let roundtrip = lat["p50"].as_u64().map(|p50| RoundTrip {
-            p50,
-            p99: lat["p99"].as_u64().unwrap_or(0),
-            max: lat["max"].as_u64().unwrap_or(0),
+        let summary: Summary =
+            serde_json::from_str(&read("summary.json")?).map_err(|source| SweepError::Summary { case: i, source })?;
+        let series = Series::parse_csv(&read("trace.csv")?).map_err(|source| SweepError::Trace { case: i, source })?;
+        let roundtrip = summary.run.as_ref().map(|r| RoundTrip {
+            p50: r.latency_ns.p50,
+            p99: r.latency_ns.p99,
+            max: r.latency_ns.max,
         });
-        let stop = summary["safety_stop"].as_str().map(str::to_string);
-        out.push(CaseMetrics::of(&series, stop, summary["deadline_misses"].as_u64().unwrap_or(0), roundtrip));
+        out.push(CaseMetrics::of(&series, summary.outcome.fault, summary.deadline_misses, roundtrip));
         if !args.keep_traces {
             let _ = std::fs::remove_dir_all(&dir);
         }
@@ -279,7 +413,7 @@ fn run_all(plan: &Plan, args: &SweepArgs) -> Result<Vec<CaseMetrics>, SweepError
 /// Plans, runs every case and writes the outputs.
 pub fn execute(args: &SweepArgs) -> Result<SweepResult, SweepError> {
     let plan = plan(args)?;
-    crate::output::create_dir(&args.out).map_err(|e| SweepError::Usage(e.to_string()))?;
+    crate::output::create_dir(&args.out).map_err(SweepError::OutDir)?;
     let simulate = args.mode == "simulate";
     let jobs = if simulate {
         args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
@@ -288,7 +422,7 @@ pub fn execute(args: &SweepArgs) -> Result<SweepResult, SweepError> {
     };
     let started = Instant::now();
     let metrics = if simulate {
-        tsm_core::with_dof!(plan.dof, N => simulate_all::<N>(&plan, args, jobs)?, else return Err(SweepError::Usage(format!("{} joints: tsm-rt is built for 1 to {}", plan.dof, tsm_core::dof::MAX_DOF))))
+        tsm_core::with_dof!(plan.dof, N => simulate_all::<N>(&plan, args, jobs)?, else return Err(SweepError::Dof(plan.dof)))
     } else {
         run_all(&plan, args)?
     };
@@ -316,10 +450,10 @@ pub fn execute(args: &SweepArgs) -> Result<SweepResult, SweepError> {
         margins,
     };
     let realtime = args.mode == "realtime";
-    report.write(&args.out, plan.dof, realtime).map_err(|e| SweepError::Failed(e.to_string()))?;
+    report.write(&args.out, plan.dof, realtime).map_err(SweepError::Output)?;
     if !args.no_figures {
         report::figures(&args.out.join("figures"), &plan.axes, &plan.cases, &report, realtime)
-            .map_err(|e| SweepError::Failed(e.to_string()))?;
+            .map_err(SweepError::Output)?;
     }
     Ok(SweepResult { report, wall_s, jobs })
 }
@@ -342,13 +476,9 @@ pub fn run(args: SweepArgs) -> ExitCode {
             );
             ExitCode::SUCCESS
         }
-        Err(e @ SweepError::Usage(_)) => {
-            eprintln!("error: {e}");
-            ExitCode::from(Exit::Usage)
-        }
         Err(e) => {
             eprintln!("error: {e}");
-            ExitCode::from(Exit::Fault)
+            ExitCode::from(e.exit())
         }
     }
 }

@@ -1,18 +1,18 @@
 //! A sweep's outputs: `sweep.csv`, `sweep.json`, `figures/*.png` and the terminal table.
 
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::grid::Axis;
 use super::margins::Margin;
 use super::metrics::{CaseMetrics, Outcome};
 use crate::output::{io_err, OutputError};
 
-/// `sweep.json`.
-#[derive(Debug, Clone, Serialize)]
+/// `sweep.json`; it reads back with serde as well.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SweepReport {
     /// The scenario file as given.
     pub scenario: String,
@@ -29,7 +29,7 @@ pub struct SweepReport {
 }
 
 /// One case of `sweep.json`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CaseReport {
     /// Its index (the directory under `cases/` with `--keep-traces`).
     pub index: usize,
@@ -155,14 +155,15 @@ const COLORS: [RGBColor; 8] = [
 
 /// One figure per metric against the first varied key, one curve per combination of the
 /// others, log y axis (diverged cases, and points ≤ 0 or not finite, are left out: the table
-/// and sweep.csv give where the runs diverge). Returns the files written.
+/// and sweep.csv give where the runs diverge). Returns the files written, relative to the
+/// sweep's output directory (`figures/NAME.png`).
 pub fn figures(
     dir: &Path,
     axes: &[Axis],
     cases: &[Vec<usize>],
     report: &SweepReport,
     realtime: bool,
-) -> Result<Vec<String>, OutputError> {
+) -> Result<Vec<PathBuf>, OutputError> {
     crate::output::figures::register_font();
     crate::output::create_dir(dir)?;
     type Pick = fn(&CaseMetrics) -> Option<f64>;
@@ -261,7 +262,7 @@ pub fn figures(
                 .map_err(|e| err(&e))?;
             root.present().map_err(|e| err(&e))?;
         }
-        written.push(format!("figures/{name}.png"));
+        written.push(Path::new("figures").join(format!("{name}.png")));
     }
     Ok(written)
 }
