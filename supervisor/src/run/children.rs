@@ -65,6 +65,8 @@ pub struct ChildProc {
     pub detail: String,
     /// Its exit status, once reaped.
     pub exit: Option<String>,
+    /// Its exit code, once reaped, if it exited (not killed by a signal).
+    pub exit_code: Option<i32>,
     /// Started by hand (or on another host): the supervisor waits for it and never spawns it.
     pub by_hand: bool,
 }
@@ -78,6 +80,7 @@ impl ChildProc {
             ready: false,
             detail: String::new(),
             exit: None,
+            exit_code: None,
             by_hand: false,
         }
     }
@@ -90,6 +93,7 @@ impl ChildProc {
             ready: false,
             detail: "external".into(),
             exit: None,
+            exit_code: None,
             by_hand: true,
         }
     }
@@ -99,6 +103,7 @@ impl ChildProc {
         if let Some(c) = &mut self.child {
             if let Ok(Some(status)) = c.try_wait() {
                 self.exit = Some(status.to_string());
+                self.exit_code = status.code();
                 self.health = if status.success() { Health::EXITED } else { Health::DEAD };
                 self.child = None;
             }

@@ -70,6 +70,9 @@ pub enum StartError {
         role: &'static str,
         /// Its exit status.
         status: String,
+        /// It exited with [`Exit::Usage`]: it refused its input (link-proc an endpoint it does
+        /// not take, say), as it said before exiting.
+        refused_input: bool,
     },
     /// The children were not all ready within `--ready-timeout`.
     #[error("start-up timed out waiting for {}", waiting.join(" and "))]
@@ -91,19 +94,21 @@ impl StartError {
     /// The exit code. Bad input (2): an output path that cannot be written (the outputs are
     /// opened before any child starts), a name in use, a process of other sample types under
     /// the name, a /dev/shm without room for a stack (refused by its statvfs check before any
-    /// segment is made), a child binary that is not built, and a hand-started or remote
-    /// process that did not come within the timeout. A failure (1): a child that exits or
-    /// never gets ready during start-up, a start-up interrupted by a signal, iceoryx2
-    /// refusing a node, service or port for another reason, and the OS refusing to start a
-    /// child.
+    /// segment is made), a child binary that is not built, a child that exits refusing its
+    /// input (its own exit 2), and a hand-started or remote process that did not come within
+    /// the timeout. A failure (1): a child that dies (any other exit, or a signal) or never
+    /// gets ready during start-up, a start-up interrupted by a signal, iceoryx2 refusing a
+    /// node, service or port for another reason, and the OS refusing to start a child.
     pub fn exit(&self) -> Exit {
         match self {
             StartError::Output(_) => Exit::Usage,
             StartError::Stack(e) => stack_exit(e),
             StartError::Child(e) => e.exit(),
-            StartError::TimedOut { by_hand: true, .. } => Exit::Usage,
+            StartError::ChildExited { refused_input: true, .. } | StartError::TimedOut { by_hand: true, .. } => {
+                Exit::Usage
+            }
             StartError::ResolvedScenario(_)
-            | StartError::ChildExited { .. }
+            | StartError::ChildExited { refused_input: false, .. }
             | StartError::TimedOut { by_hand: false, .. }
             | StartError::Interrupted { .. } => Exit::Fault,
         }
@@ -353,7 +358,11 @@ impl<const N: usize> Supervisor<N> {
                 self.children.note_external_controller_ready(self.services.controller_peer());
             }
             if let Some(c) = self.children.ended() {
-                return Err(StartError::ChildExited { role: c.role, status: c.exit.clone().unwrap_or_default() });
+                return Err(StartError::ChildExited {
+                    role: c.role,
+                    status: c.exit.clone().unwrap_or_default(),
+                    refused_input: c.exit_code == Some(i32::from(Exit::Usage.code())),
+                });
             }
             if signals::stop_requested() {
                 return Err(StartError::Interrupted { waiting: self.children.waiting() });
@@ -861,7 +870,7 @@ mod tests {
 
     #[test]
     fn start_errors_exit_by_their_variant() {
-        let exited = StartError::ChildExited { role: "plant", status: "exit status: 3".into() };
+        let exited = StartError::ChildExited { role: "plant", status: "exit status: 3".into(), refused_input: false };
         assert_eq!(
             (exited.exit(), exited.to_string().as_str()),
             (Exit::Fault, "plant exited during start-up (exit status: 3)")
@@ -873,6 +882,8 @@ mod tests {
         );
         assert_eq!(StartError::TimedOut { waiting: vec!["controller"], by_hand: true }.exit(), Exit::Usage);
         assert_eq!(StartError::Interrupted { waiting: vec!["controller"] }.exit(), Exit::Fault);
+        let refused = StartError::ChildExited { role: "link-proc", status: "exit status: 2".into(), refused_input: true };
+        assert_eq!(refused.exit(), Exit::Usage);
         assert_eq!(StartError::Stack(StackError::NameInUse("a".into())).exit(), Exit::Usage);
         let full = StackError::OutOfMemory { service: "the stack".into(), detail: "0.2 MiB free".into() };
         assert_eq!(StartError::Stack(full).exit(), Exit::Usage);
