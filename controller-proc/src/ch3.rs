@@ -102,8 +102,9 @@ impl<const N: usize> Ch3Law<N> {
         k[4] += h * eta[4] * norm_s; // eq. 3.6
         k[5] += h * eta[5] * norm_s * nq; // eq. 3.7
         k[6] += h * eta[6] * norm_s * nqd.powi(2); // eq. 3.8
-                                                   // `adapt_first`: u(n) from k̂(n+1), the code's order (reference note 8); otherwise from
-                                                   // k̂(n), the zero-order hold of the continuous law.
+
+        // `adapt_first`: u(n) from k̂(n+1), the code's order (reference note 8); otherwise from
+        // k̂(n), the zero-order hold of the continuous law.
         let k_used = if p.variant.adapt_first { &*k } else { &k_before };
         let w = Self::w(k_used, nt, norm_s, nq, nqd);
         if !bounded || norm_s >= p.delta {

@@ -1,5 +1,7 @@
 //! The controller: both laws built from one scenario, the active one chosen per tick.
 
+use std::path::{Path, PathBuf};
+
 use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
 use tsm_core::LawId;
 use tsm_model::arm::{ArmDynamics, Planar2LinkArm, ThesisAppendixArm};
@@ -57,10 +59,30 @@ impl<const N: usize> ArmDynamics<N> for NominalArm<N> {
     }
 }
 
+/// Building Chapter 4's nominal model failed.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum NominalError {
+    /// `nominal_model = "urdf"` without `nominal_urdf`, and the plant is not a URDF arm.
+    #[error("a URDF nominal model needs a URDF plant")]
+    NoUrdfPlant,
+    /// The URDF cannot be read as an arm of the scenario's joints.
+    #[error("{reason}")]
+    Urdf {
+        /// The URDF file.
+        path: PathBuf,
+        /// Why (the URDF reader's message).
+        reason: String,
+    },
+}
+
 impl<const N: usize> NominalArm<N> {
     /// The nominal model `scenario` describes (`[ch4] nominal_*`, the plant's form by default).
-    pub fn from_scenario(scenario: &Scenario) -> Result<Self, String> {
+    pub fn from_scenario(scenario: &Scenario) -> Result<Self, NominalError> {
         let c4 = &scenario.ch4;
+        let rigid = |path: &Path| {
+            tsm_model::urdf_arm::rigid_arm_for::<N>(path, &scenario.plant)
+                .map_err(|e| NominalError::Urdf { path: path.to_path_buf(), reason: e.to_string() })
+        };
         match c4.nominal_model.unwrap_or(scenario.plant.model) {
             PlantModelKind::ThesisAppendix => Ok(NominalArm::ThesisAppendix(ThesisAppendixArm::nominal(
                 scenario.plant.params().with_masses(c4.nominal_masses),
@@ -70,12 +92,9 @@ impl<const N: usize> NominalArm<N> {
             })),
             PlantModelKind::Urdf => {
                 let arm = match &c4.nominal_urdf {
-                    Some(path) => tsm_model::urdf_arm::rigid_arm_for::<N>(path, &scenario.plant)?,
-                    None => {
-                        let path = scenario.arm.urdf().ok_or("a URDF nominal model needs a URDF plant")?;
-                        tsm_model::urdf_arm::rigid_arm_for::<N>(path, &scenario.plant)?
-                            .with_mass_scale(c4.nominal_mass_scale.unwrap_or(DEFAULT_NOMINAL_MASS_SCALE))
-                    }
+                    Some(path) => rigid(path)?,
+                    None => rigid(scenario.arm.urdf().ok_or(NominalError::NoUrdfPlant)?)?
+                        .with_mass_scale(c4.nominal_mass_scale.unwrap_or(DEFAULT_NOMINAL_MASS_SCALE)),
                 };
                 Ok(NominalArm::Rigid(arm))
             }
@@ -111,6 +130,29 @@ pub struct Estimates {
     pub b_hat: [f64; 3],
 }
 
+/// Building the [`Controller`] of a scenario failed.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ControllerError {
+    /// The scenario's arm has another number of joints than the controller is built for.
+    #[error("the scenario's arm has {scenario} joints, the controller is built for {built}")]
+    Dof {
+        /// The scenario's joints.
+        scenario: usize,
+        /// The controller's `N`.
+        built: usize,
+    },
+    /// Chapter 4's nominal model cannot be built.
+    #[error(transparent)]
+    Nominal(#[from] NominalError),
+}
+
+/// Text for callers whose own errors are still text.
+impl From<ControllerError> for String {
+    fn from(e: ControllerError) -> Self {
+        e.to_string()
+    }
+}
+
 /// Both laws of a scenario and the active one.
 ///
 /// Switch policy (`[controller] switch_policy`): `warm` steps the inactive law in the shadow
@@ -136,8 +178,11 @@ impl<const N: usize> Controller<N> {
         Self::try_from_scenario(scenario).unwrap_or_else(|e| panic!("{e}"))
     }
 
-    /// Both laws of `scenario`, or why the nominal model cannot be built.
-    pub fn try_from_scenario(scenario: &Scenario) -> Result<Self, String> {
+    /// Both laws of `scenario`, or why they cannot be built.
+    pub fn try_from_scenario(scenario: &Scenario) -> Result<Self, ControllerError> {
+        if scenario.dof() != N {
+            return Err(ControllerError::Dof { scenario: scenario.dof(), built: N });
+        }
         let variant = scenario.law_variant();
         let j = scenario.joints::<N>();
         let sl = &scenario.sliding;

@@ -29,11 +29,13 @@ pub mod ch3;
 pub mod ch4;
 pub mod controller;
 pub mod law;
+pub mod link_queues;
 pub mod node;
 pub mod process;
 pub mod resume;
+pub mod run_loop;
 pub mod sliding;
 
-pub use controller::{ControlOutput, Controller, Estimates, NominalArm};
+pub use controller::{ControlOutput, Controller, ControllerError, Estimates, NominalArm, NominalError};
 pub use node::{Answer, ControllerNode};
 pub use resume::ResumeState;

@@ -1,7 +1,8 @@
 //! The controller's per-tick logic, free of ports and waiting: [`ControllerNode::answer`] turns
-//! the state of tick `k` into the torque that answers it. `controller-proc` drives it from its
-//! iceoryx2 ports; `supervisor simulate` drives it directly, so that simulate, lockstep and
-//! real time run the same code.
+//! the state of tick `k` into the torque that answers it. `controller-proc` drives it through
+//! its [`RunLoop`](crate::run_loop::RunLoop) (which adds the link queues and the repeat answer)
+//! from its iceoryx2 ports; `supervisor simulate` drives it directly, so that simulate,
+//! lockstep and real time run the same code.
 //!
 //! It holds the [`Controller`] (both laws), the law switches waiting for their tick, and the
 //! faults the scenario injects into the controller.
@@ -11,6 +12,7 @@ use tsm_model::reference::ReferencePoint;
 use tsm_model::scenario::{FaultKind, Scenario};
 use tsm_wire::ipc::{self, BranchCode, ControllerCommand, Diagnostics, LawCode, StateSample, TorqueSample, NEXT_TICK};
 
+use crate::controller::ControllerError;
 use crate::law::Branch;
 use crate::Controller;
 
@@ -119,7 +121,8 @@ pub enum Answer<const N: usize> {
     /// Send `torque` (`twice`: an injected duplicate) after waiting `delay_ns` (an injected
     /// delay; 0 normally), then its `diagnostics`.
     Send {
-        /// The torque (its `t_torque_sent_ns` is set when it is sent).
+        /// The torque, its `t_torque_sent_ns` the clock read after the law step (a torque that
+        /// leaves later, after an injected delay or through the link, is stamped anew).
         torque: TorqueSample<N>,
         /// The law's internals behind it (the optional diagnostics service).
         diagnostics: Diagnostics<N>,
@@ -150,7 +153,7 @@ impl<const N: usize> ControllerNode<N> {
     /// The node of `scenario` (without injected faults: `faults = false`, as `simulate`).
     /// `resume_after`: this node replaces a controller that answered up to that tick, so
     /// faults at or before it are not repeated.
-    pub fn new(scenario: &Scenario, faults: bool, resume_after: Option<u64>) -> Result<Self, String> {
+    pub fn new(scenario: &Scenario, faults: bool, resume_after: Option<u64>) -> Result<Self, ControllerError> {
         Ok(Self {
             controller: Controller::try_from_scenario(scenario)?,
             pending: Pending::new(),

@@ -212,7 +212,7 @@ fn replay_n<const N: usize>(
     out: &Path,
     figures: bool,
 ) -> Result<ReplayStats, ReplayError> {
-    let mut ctl = ControllerNode::<N>::new(scenario, false, None).map_err(ReplayError::Setup)?;
+    let mut ctl = ControllerNode::<N>::new(scenario, false, None).map_err(|e| ReplayError::Setup(e.to_string()))?;
     for sw in rec.switches() {
         if let Some(law) = sw.to.as_deref().and_then(|l| l.parse::<LawId>().ok()) {
             ctl.command(&ControllerCommand { law: LawCode::of(law), reserved: 0, at_tick: sw.tick, id: 0 });
