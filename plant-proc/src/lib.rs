@@ -1,7 +1,7 @@
 //! The plant side of tsm-rt: models of the arm that `plant-proc` emulates.
 //!
 //! A [`PlantModel`] advances the arm's [`JointState`] by one tick under a torque held over the
-//! tick. Two models are provided (see the README for why two):
+//! tick. Three models are provided, picked by `[plant] model`:
 //!
 //! * [`ThesisAppendixPlant`]: exactly the thesis code's plant (appendices B and C): one
 //!   semi-implicit Euler step per tick, `q̈ = M\f + M\g + M\u` as three solves, the code's `f`
@@ -10,8 +10,9 @@
 //!   `q̈ = M(q)⁻¹ (u − C(q, q̇) q̇ − G(q))`, classic RK4 with a configurable number of substeps.
 //! * [`UrdfPlant`]: any serial arm from a URDF, rigid-body dynamics (ABA), classic RK4.
 //!
-//! [`PlantNode`] holds the plant's per-tick logic (torque gate, fallback, safe stop, envelope)
-//! that `plant-proc` and `supervisor simulate` both drive.
+//! [`PlantNode`] holds the plant's per-tick logic (torque gate, fallback, safe stop, envelope,
+//! the emulated link, the injected process faults as [`TickAction`]s) that `plant-proc` and
+//! `supervisor simulate` both drive.
 //!
 //! ```
 //! use nalgebra::Vector2;
@@ -38,7 +39,7 @@ use tsm_model::numerics::solve_spd;
 use tsm_model::scenario::{PlantModelKind, Scenario};
 use tsm_model::urdf_arm::{rigid_arm_for, RigidArm};
 
-pub use node::PlantNode;
+pub use node::{PlantNode, TickAction};
 pub use schedule::Schedule;
 
 pub use tsm_model::arm::JointState;

@@ -1,26 +1,27 @@
 //! The `plant-proc` process: owns the tick, publishes the state, applies the torque.
 //!
 //! Per tick `k` (see the README, "The stack"):
-//! 1. wait for the tick (real-time: the absolute CLOCK_MONOTONIC schedule `t0 + k·h`;
+//! 1. carry out the injected process faults of the tick ([`PlantNode::action`]: a stall, a
+//!    kill);
+//! 2. wait for the tick (real time: the absolute CLOCK_MONOTONIC schedule `t0 + k·h`;
 //!    lockstep: at once); a wake-up more than a period late is an overrun, handled by
 //!    `realtime.overrun` ([`Schedule`]): `catch-up` runs the missed ticks back to back, `skip`
 //!    advances the arm over them with the fallback torque (records flagged skipped) and
 //!    re-anchors the schedule;
-//! 2. publish the state of tick `k` with the reference;
-//! 3. poll the torque service until the torque answering tick `k` arrives or the deadline
-//!    passes; torques for other ticks are stale (counted, never applied), repeats are
-//!    duplicates (counted), non-finite torques are refused;
-//! 4. apply it over the tick, or the configured fallback (hold, zero, damping) and count a
-//!    deadline miss;
-//! 5. publish the tick's record to the supervisor, step the arm.
+//! 3. publish the state of tick `k` with the reference;
+//! 4. poll the torque service, offering each torque to the node's gate, until the tick is
+//!    settled or the deadline passes (lockstep: the lockstep timeout, re-sending the state
+//!    every [`LOCKSTEP_RESEND_NS`]);
+//! 5. finish the tick in the node (the torque or the fallback, the arm stepped) and publish
+//!    its record to the supervisor.
 //!
-//! Lockstep behind a state link (`[link] path = "state" | "both"`): step 2 publishes, instead
+//! Lockstep behind a state link (`[link] path = "state" | "both"`): step 3 publishes, instead
 //! of the tick's own state, each state that reaches the controller within the tick (the
-//! node's virtual link), and step 3 waits for the torque of each in turn.
+//! node's virtual link), and step 4 waits for the torque of each in turn.
 //!
-//! Steps 2–5 are [`PlantNode`]'s; this file holds only the ports, the schedule and the waiting.
-//! The loop allocates nothing, takes no lock, logs nothing and makes no syscall beyond the
-//! clock reads and the wait.
+//! Every decision of a tick is [`PlantNode`]'s; this file holds only the ports, the schedule,
+//! the waits and the signals. The loop allocates nothing, takes no lock, logs nothing and makes
+//! no syscall beyond the clock reads and the wait.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -28,19 +29,22 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
+use iceoryx2::node::Node;
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
+use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use nalgebra::SVector;
-use tsm_model::scenario::{RunMode, Scenario};
+use tsm_model::scenario::{AcceptPolicy, RealtimeConfig, RunMode, Scenario};
 use tsm_runtime::child::{core_for, LoopCounts, RunError};
 use tsm_runtime::preloan::Preloaned;
-use tsm_runtime::rt::{now_ns, setup_realtime, RtSetup, WaitStrategy};
+use tsm_runtime::rt::{now_ns, setup_realtime, sleep_until_ns, RtSetup, WaitStrategy};
 use tsm_runtime::{alloc_count, signals};
-use tsm_wire::ipc::{self, Lifecycle, LifecycleEvent, PlantCmd, StateSample, TorqueSample};
+use tsm_wire::ipc::{self, Lifecycle, LifecycleEvent, PlantCmd, PlantCommand, StateSample, TickRecord, TorqueSample};
 use tsm_wire::stack::{create_node, port_error, Ipc, LinkWake, StackServices, RECORDS_NOTIFY_EVERY};
 
+use crate::node::{Ended, TickAction, LOCKSTEP_RESEND_NS};
 use crate::{JointState, Plant, PlantModel, PlantNode, Schedule};
 
 /// Command line of `plant-proc`.
@@ -78,10 +82,6 @@ pub fn run(args: PlantArgs) -> ExitCode {
     tsm_runtime::child::run_child("plant-proc", &args.name, &args.scenario, &args.set, |s| run_scenario(&args, s))
 }
 
-/// Lockstep: how often the plant re-sends the state while it waits (a restarted controller
-/// that missed the first one picks up the repeat).
-const LOCKSTEP_RESEND_NS: u64 = 100_000_000;
-
 fn run_scenario(args: &PlantArgs, s: &Scenario) -> Result<(), RunError> {
     tsm_core::with_dof!(s.dof(), N => run_arm::<N>(args, s), else Err(RunError::Fault(format!("{} joints: not built for this DOF", s.dof()))))
 }
@@ -92,356 +92,375 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     for w in &setup.warnings {
         tracing::warn!("plant-proc {}: {w}", args.name);
     }
-    let node = create_node(&args.name, "plant")?;
-    let services = StackServices::<N>::open(&node, &args.name, Duration::from_secs_f64(args.start_timeout))?;
-    let names = &services.names;
-    // The next state sample is loaned ahead, off the round trip (tsm_runtime::preloan).
-    let mut state_pub =
-        Preloaned::new(services.state.publisher_builder().create().map_err(port_error("publisher", &names.state))?);
-    // One syscall after a state that should cross to another host.
-    let link_wake = LinkWake::open(&node, &args.name, args.link_wake, Duration::from_secs_f64(args.start_timeout))?;
-    let torque_sub = services.torque.subscriber_builder().create().map_err(port_error("subscriber", &names.torque))?;
     let lockstep = rt.mode == RunMode::Lockstep;
-    let record_pub = services.record.publisher_builder().backpressure_strategy(BackpressureStrategy::DiscardData);
-    let record_pub = if lockstep {
-        // A lockstep run keeps no clock and its records are its result: when the supervisor's
-        // record buffer is full, the plant waits for room (iceoryx2's adaptive wait) rather than
-        // drop a record, for at most the heartbeat timeout. A supervisor that takes no record
-        // for that long is taken as gone; from then on records that find the buffer full are
-        // dropped at once (the supervisor, if it comes back, counts them as lost).
-        let limit = Duration::from_secs_f64(s.safety.heartbeat_timeout_ms / 1e3);
-        let given_up = Arc::new(AtomicBool::new(false));
-        record_pub.set_backpressure_handler(move |info: &BackpressureInfo| {
-            if given_up.load(Ordering::Relaxed) {
-                BackpressureAction::DiscardData
-            } else if info.elapsed_time >= limit {
-                given_up.store(true, Ordering::Relaxed);
-                BackpressureAction::DiscardData
-            } else {
-                BackpressureAction::Retry
-            }
-        })
-    } else {
-        // Real time: the plant never waits for the recorder; a full buffer loses the record,
-        // which the supervisor counts (`records_lost`).
-        record_pub
-    };
-    let record_pub = record_pub.create().map_err(port_error("publisher", &names.record))?;
-    let cmd_sub =
-        services.plant_cmd.subscriber_builder().create().map_err(port_error("subscriber", &names.plant_cmd))?;
-    let records_notifier =
-        services.records_event.notifier_builder().create().map_err(port_error("notifier", &names.record))?;
-    let life_pub = services
-        .lifecycle
-        .publisher_builder()
-        .backpressure_strategy(BackpressureStrategy::DiscardData)
-        .create()
-        .map_err(port_error("publisher", &names.lifecycle))?;
-
+    let node = create_node(&args.name, "plant")?;
+    let ports = Ports::<N>::open(&node, args, s, lockstep)?;
     let mut pnode = PlantNode::<N>::new(s).map_err(RunError::Fault)?;
     if !lockstep {
         // Real time: the scenario's torque gate; a `[link]` is held by controller-proc.
         pnode.real_time();
     }
-    let newest = !lockstep && s.realtime.accept == tsm_model::scenario::AcceptPolicy::Newest;
     let period_ns = (s.dt * 1e9).round() as u64;
-    // Default deadline: the period less the plant's own work after it (step + record),
-    // measured here as the worst of 200 warm steps, with a 5 µs floor.
-    let overhead_ns = measure_step_ns(pnode.plant_mut()).max(5_000);
-    let deadline_ns = match rt.deadline_us {
-        Some(us) => (us * 1e3).round() as u64,
-        None => period_ns.saturating_sub(overhead_ns).max(period_ns / 2),
+    let deadline_ns = deadline_ns(rt, period_ns, pnode.plant_mut());
+    let mut l = TickLoop {
+        ports,
+        newest: !lockstep && rt.accept == AcceptPolicy::Newest,
+        node: pnode,
+        counts: LoopCounts::default(),
+        wait: WaitStrategy::for_realtime(rt.plant_wait, rt.spin_margin_us, period_ns),
+        lockstep,
+        period_ns,
+        deadline_ns,
+        lockstep_timeout_ns: (rt.lockstep_timeout_ms * 1e6) as u64,
+        heartbeat_timeout_ns: (s.safety.heartbeat_timeout_ms * 1e6) as u64,
+        last_heartbeat: 0,
+        sends_steady: 0,
     };
-    let mut wait = WaitStrategy::for_realtime(rt.plant_wait, rt.spin_margin_us, period_ns);
-    let lockstep_timeout_ns = (rt.lockstep_timeout_ms * 1e6) as u64;
-    let heartbeat_timeout_ns = (s.safety.heartbeat_timeout_ms * 1e6) as u64;
-    let ticks = pnode.ticks();
-    let kill_ticks: Vec<u64> = s
-        .faults
-        .iter()
-        .filter(|f| f.kind == tsm_model::scenario::FaultKind::KillPlant)
-        .map(|f| s.fault_tick(f))
-        .collect();
-    // Injected plant stalls: (tick, ns).
-    let stalls: Vec<(u64, u64)> = s
-        .faults
-        .iter()
-        .filter(|f| f.kind == tsm_model::scenario::FaultKind::StallPlant)
-        .map(|f| (s.fault_tick(f), (f.ms.unwrap_or(0.0) * 1e6) as u64))
-        .collect();
-    let mut counts = LoopCounts::default();
     let ready = Lifecycle { deadline_ns, ..lifecycle(LifecycleEvent::READY, &setup, "ports open") };
-    if life_pub.send_copy(ready).is_err() {
-        counts.send_failures += 1;
-    }
-
-    // Wait for START (the supervisor sends it once both children are ready).
-    let start_deadline = now_ns() + (args.start_timeout * 1e9) as u64;
-    let t0 = loop {
-        if signals::stop_requested() {
-            let _ = life_pub.send_copy(lifecycle(LifecycleEvent::EXITING, &setup, "stopped before start"));
-            return Ok(());
-        }
-        match cmd_sub.receive() {
-            Ok(Some(cmd)) => match cmd.kind {
-                PlantCmd::START => break if cmd.t0_ns == 0 { now_ns() } else { cmd.t0_ns },
-                PlantCmd::STOP => {
-                    let _ = life_pub.send_copy(lifecycle(LifecycleEvent::EXITING, &setup, "stopped before start"));
-                    return Ok(());
-                }
-                _ => {}
-            },
-            Ok(None) => {}
-            Err(_) => counts.receive_failures += 1,
-        }
-        if now_ns() > start_deadline {
-            let msg = "no START from the supervisor";
-            let _ = life_pub.send_copy(lifecycle(LifecycleEvent::FAILED, &setup, msg));
-            return Err(RunError::Fault(msg.into()));
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    };
-
-    let mut outcome: Result<(), String> = Ok(());
-    let mut last_heartbeat = now_ns();
+    l.announce(ready);
+    let Some(t0) = l.await_start(args.start_timeout, &setup)? else { return Ok(()) };
     let allocations_at_start = alloc_count::allocations();
-    let mut allocations_steady = 0;
-    // iceoryx2 0.10 allocates once per sample sent (see tests/tests/cross/ipc_alloc.rs): count the
-    // sends of the steady state so that the report can tell those from any of ours.
-    let mut sends_steady: u64 = 0;
-
-    let mut schedule = Schedule::new(t0, period_ns, rt.overrun);
-    let mut k: u64 = 0;
-    let mut steady = false;
-    'run: while k < ticks {
-        if k >= 1 && !steady {
-            // The first tick may still map the peers' segments; steady state starts after it.
-            steady = true;
-            allocations_steady = alloc_count::allocations();
-        }
-        let mut t_ideal = if lockstep { now_ns() } else { schedule.due(k) };
-        if let Some(&(_, ns)) = stalls.iter().find(|(at, _)| *at == k) {
-            // The injected stall: the plant is held up past the tick's time, as by the host.
-            tsm_runtime::rt::sleep_until_ns(t_ideal.max(now_ns()) + ns);
-        }
-        let t_wake = if lockstep { t_ideal } else { wait.wait_until(t_ideal) };
-        let mut stop = signals::stop_requested();
-        loop {
-            match cmd_sub.receive() {
-                Ok(Some(cmd)) => {
-                    last_heartbeat = now_ns();
-                    match cmd.kind {
-                        PlantCmd::STOP => stop = true,
-                        PlantCmd::SAFE_STOP => pnode.request_safe_stop(k, ipc::RECORD_SAFE_STOP),
-                        _ => {}
-                    }
-                }
-                Ok(None) => break,
-                Err(_) => {
-                    counts.receive_failures += 1;
-                    break;
-                }
-            }
-        }
-        if now_ns().saturating_sub(last_heartbeat) > heartbeat_timeout_ns {
-            pnode.request_safe_stop(k, ipc::RECORD_SUPERVISOR_LOST);
-        }
-        if !lockstep && !stop {
-            let skipped = schedule.overrun(k, t_wake, ticks - 1);
-            for j in k..k + skipped {
-                if kill_ticks.contains(&j) {
-                    // SAFETY: raise(2) on ourselves; the injected crash of a tick a stall
-                    // made the plant skip still happens at that tick.
-                    unsafe { libc::raise(libc::SIGKILL) };
-                }
-                let (rec, ended) = pnode.skip(j, t_ideal + (j - k) * period_ns, t_wake);
-                counts.ticks += 1;
-                if j >= 1 {
-                    sends_steady += 1; // this tick's record
-                }
-                if record_pub.send_copy(rec).is_err() {
-                    counts.send_failures += 1;
-                }
-                if let Some(ended) = ended {
-                    if let Some(why) = ended.describe() {
-                        outcome = Err(why);
-                    }
-                    break 'run;
-                }
-            }
-            if skipped > 0 {
-                k += skipped;
-                t_ideal = schedule.due(k);
-            }
-        }
-        if kill_ticks.contains(&k) {
-            // SAFETY: raise(2) on ourselves; an injected crash.
-            unsafe { libc::raise(libc::SIGKILL) };
-        }
-        let state = pnode.begin(k, t_ideal, t_wake, stop);
-        if pnode.emulates_state_link() {
-            // Lockstep behind a state link: the controller gets the states that reach it in
-            // this tick, one by one, each answered (or timed out) before the next.
-            let mut timed_out = false;
-            while let Some(delivered) = pnode.next_delivery() {
-                let t_sent = now_ns();
-                if state_pub.send_and_reload(StateSample { t_sent_ns: t_sent, ..delivered }).is_err() {
-                    counts.send_failures += 1;
-                }
-                link_wake.notify();
-                if k >= 1 {
-                    sends_steady += 1;
-                }
-                let deadline = t_sent + lockstep_timeout_ns;
-                timed_out |= await_torque(
-                    &torque_sub,
-                    state_pub.publisher(),
-                    &mut pnode,
-                    deadline,
-                    true,
-                    false,
-                    &mut wait,
-                    &mut counts,
-                    &link_wake,
-                );
-            }
-            let (rec, ended) = pnode.finish(timed_out);
-            counts.ticks += 1;
-            if record_pub.send_copy(rec).is_err() {
-                counts.send_failures += 1;
-            }
-            if k >= 1 {
-                sends_steady += 1; // this tick's record
-            }
-            if (k + 1).is_multiple_of(RECORDS_NOTIFY_EVERY) && records_notifier.notify().is_err() {
-                counts.send_failures += 1;
-            }
-            if let Some(ended) = ended {
-                if let Some(why) = ended.describe() {
-                    outcome = Err(why);
-                }
-                break;
-            }
-            k += 1;
-            continue;
-        }
-        let t_sent = now_ns();
-        if state_pub.send(StateSample { t_sent_ns: t_sent, ..state }).is_err() {
-            counts.send_failures += 1;
-        }
-        link_wake.notify();
-        pnode.sent(t_sent);
-        if k >= 1 {
-            sends_steady += 2; // this state and this tick's record
-        }
-
-        // Wait for the torque answering this tick, until the deadline.
-        let deadline = if lockstep { t_sent + lockstep_timeout_ns } else { t_ideal + deadline_ns };
-        let timed_out = await_torque(
-            &torque_sub,
-            state_pub.publisher(),
-            &mut pnode,
-            deadline,
-            lockstep,
-            newest,
-            &mut wait,
-            &mut counts,
-            &link_wake,
-        );
-        let (rec, ended) = pnode.finish(lockstep && timed_out);
-        counts.ticks += 1;
-        if record_pub.send_copy(rec).is_err() {
-            counts.send_failures += 1;
-        }
-        // The next tick's state sample, loaned while nothing waits on this process.
-        state_pub.reload();
-        // One notify (a syscall) per RECORDS_NOTIFY_EVERY ticks, a quarter of the record buffer:
-        // rare enough to cost nothing per tick, often enough that the supervisor never sleeps
-        // past a full buffer. Its drain interval does the rest.
-        if (k + 1).is_multiple_of(RECORDS_NOTIFY_EVERY) && records_notifier.notify().is_err() {
-            counts.send_failures += 1;
-        }
-        if let Some(ended) = ended {
-            if let Some(why) = ended.describe() {
-                outcome = Err(why);
-            }
-            break;
-        }
-        k += 1;
-    }
-    let steady = alloc_count::allocations() - allocations_steady.max(allocations_at_start);
+    let (outcome, allocations_steady) = l.run(Schedule::new(t0, period_ns, rt.overrun));
+    let steady = alloc_count::allocations() - allocations_steady.unwrap_or(0).max(allocations_at_start);
     // Let the controller stop even when the loop ended early.
-    if state_pub
-        .publisher()
-        .send_copy(StateSample { tick: u64::MAX, flags: ipc::STATE_LAST, ..StateSample::default() })
-        .is_err()
-    {
-        counts.send_failures += 1;
+    let end = StateSample { tick: u64::MAX, flags: ipc::STATE_LAST, ..StateSample::default() };
+    if l.ports.state.publisher().send_copy(end).is_err() {
+        l.counts.send_failures += 1;
     }
-    link_wake.notify();
+    l.ports.link_wake.notify();
     // The last record is out: wake the supervisor now rather than at its next interval.
-    if records_notifier.notify().is_err() {
-        counts.send_failures += 1;
+    if l.ports.records_event.notify().is_err() {
+        l.counts.send_failures += 1;
     }
-    counts.send_failures += link_wake.failed();
-    counts.iceoryx2_sends = sends_steady;
-    counts.steady_state_allocations = steady;
+    l.counts.send_failures += l.ports.link_wake.failed();
+    l.counts.iceoryx2_sends = l.sends_steady;
+    l.counts.steady_state_allocations = steady;
     let (event, detail) = match &outcome {
         Ok(()) => (LifecycleEvent::EXITING, "done"),
         Err(e) => (LifecycleEvent::FAILED, e.as_str()),
     };
-    let _ = life_pub.send_copy(counts.into_lifecycle(Lifecycle { deadline_ns, ..lifecycle(event, &setup, detail) }));
+    let last = l.counts.into_lifecycle(Lifecycle { deadline_ns, ..lifecycle(event, &setup, detail) });
+    let _ = l.ports.lifecycle.send_copy(last);
     // Give the subscribers a moment to take the last samples before the ports go away.
     std::thread::sleep(Duration::from_millis(20));
     outcome.map_err(RunError::Fault)
 }
 
-/// Polls the torque service, offering every torque to the node's gate, until the tick is
-/// settled (returns false) or `deadline` passes (returns true). Lockstep re-sends the state
-/// every [`LOCKSTEP_RESEND_NS`] (a restarted controller picks up the repeat); `newest` naps
-/// longer between polls (the plant holds out until the deadline).
-#[allow(clippy::too_many_arguments)]
-fn await_torque<const N: usize>(
-    torque_sub: &Subscriber<Ipc, TorqueSample<N>, ()>,
-    state_pub: &Publisher<Ipc, StateSample<N>, ()>,
-    pnode: &mut PlantNode<N>,
-    deadline: u64,
+/// The default deadline: the period less the plant's own work after it (step + record),
+/// measured here as the worst of 200 warm steps, with a 5 µs floor; or `realtime.deadline_us`.
+fn deadline_ns<const N: usize>(rt: &RealtimeConfig, period_ns: u64, plant: &mut Plant<N>) -> u64 {
+    match rt.deadline_us {
+        Some(us) => (us * 1e3).round() as u64,
+        None => period_ns.saturating_sub(measure_step_ns(plant).max(5_000)).max(period_ns / 2),
+    }
+}
+
+/// The ports of the plant.
+struct Ports<const N: usize> {
+    /// The next state sample is loaned ahead, off the round trip (tsm_runtime::preloan).
+    state: Preloaned<StateSample<N>>,
+    torque: Subscriber<Ipc, TorqueSample<N>, ()>,
+    record: Publisher<Ipc, TickRecord<N>, ()>,
+    cmd: Subscriber<Ipc, PlantCommand, ()>,
+    records_event: Notifier<Ipc>,
+    lifecycle: Publisher<Ipc, Lifecycle, ()>,
+    /// One syscall after a state that should cross to another host.
+    link_wake: LinkWake,
+}
+
+impl<const N: usize> Ports<N> {
+    fn open(node: &Node<Ipc>, args: &PlantArgs, s: &Scenario, lockstep: bool) -> Result<Self, RunError> {
+        let timeout = Duration::from_secs_f64(args.start_timeout);
+        let services = StackServices::<N>::open(node, &args.name, timeout)?;
+        let names = &services.names;
+        let state =
+            Preloaned::new(services.state.publisher_builder().create().map_err(port_error("publisher", &names.state))?);
+        let link_wake = LinkWake::open(node, &args.name, args.link_wake, timeout)?;
+        let torque = services.torque.subscriber_builder().create().map_err(port_error("subscriber", &names.torque))?;
+        let record = services.record.publisher_builder().backpressure_strategy(BackpressureStrategy::DiscardData);
+        let record = if lockstep {
+            // A lockstep run keeps no clock and its records are its result: when the
+            // supervisor's record buffer is full, the plant waits for room (iceoryx2's adaptive
+            // wait) rather than drop a record, for at most the heartbeat timeout. A supervisor
+            // that takes no record for that long is taken as gone; from then on records that
+            // find the buffer full are dropped at once (the supervisor, if it comes back, counts
+            // them as lost).
+            let limit = Duration::from_secs_f64(s.safety.heartbeat_timeout_ms / 1e3);
+            let given_up = Arc::new(AtomicBool::new(false));
+            record.set_backpressure_handler(move |info: &BackpressureInfo| {
+                if given_up.load(Ordering::Relaxed) {
+                    BackpressureAction::DiscardData
+                } else if info.elapsed_time >= limit {
+                    given_up.store(true, Ordering::Relaxed);
+                    BackpressureAction::DiscardData
+                } else {
+                    BackpressureAction::Retry
+                }
+            })
+        } else {
+            // Real time: the plant never waits for the recorder; a full buffer loses the record,
+            // which the supervisor counts (`records_lost`).
+            record
+        };
+        Ok(Self {
+            state,
+            torque,
+            record: record.create().map_err(port_error("publisher", &names.record))?,
+            cmd: services
+                .plant_cmd
+                .subscriber_builder()
+                .create()
+                .map_err(port_error("subscriber", &names.plant_cmd))?,
+            records_event: services
+                .records_event
+                .notifier_builder()
+                .create()
+                .map_err(port_error("notifier", &names.record))?,
+            lifecycle: services
+                .lifecycle
+                .publisher_builder()
+                .backpressure_strategy(BackpressureStrategy::DiscardData)
+                .create()
+                .map_err(port_error("publisher", &names.lifecycle))?,
+            link_wake,
+        })
+    }
+}
+
+/// The plant's tick loop: the ports, the node and the loop's times and counts.
+struct TickLoop<const N: usize> {
+    ports: Ports<N>,
+    node: PlantNode<N>,
+    counts: LoopCounts,
+    wait: WaitStrategy,
     lockstep: bool,
+    /// `accept = "newest"` in real time: the plant holds out until the deadline, napping
+    /// longer between polls.
     newest: bool,
-    wait: &mut WaitStrategy,
-    counts: &mut LoopCounts,
-    link_wake: &LinkWake,
-) -> bool {
-    let mut last_send = now_ns();
-    loop {
+    period_ns: u64,
+    deadline_ns: u64,
+    lockstep_timeout_ns: u64,
+    heartbeat_timeout_ns: u64,
+    last_heartbeat: u64,
+    /// iceoryx2 0.10 allocates once per sample sent (see tests/tests/cross/ipc_alloc.rs): the
+    /// sends of the steady state (tick 1 on), so that the report can tell those from any of ours.
+    sends_steady: u64,
+}
+
+impl<const N: usize> TickLoop<N> {
+    /// Sends a lifecycle message (a failed one is counted).
+    fn announce(&mut self, l: Lifecycle) {
+        if self.ports.lifecycle.send_copy(l).is_err() {
+            self.counts.send_failures += 1;
+        }
+    }
+
+    /// Waits for START (the supervisor sends it once both children are ready): tick 0's time,
+    /// or `None` when a stop came first.
+    fn await_start(&mut self, timeout_s: f64, setup: &RtSetup) -> Result<Option<u64>, RunError> {
+        let deadline = now_ns() + (timeout_s * 1e9) as u64;
+        let stopped = lifecycle(LifecycleEvent::EXITING, setup, "stopped before start");
         loop {
-            match torque_sub.receive() {
-                Ok(Some(sample)) => pnode.offer(&sample, now_ns()),
+            if signals::stop_requested() {
+                let _ = self.ports.lifecycle.send_copy(stopped);
+                return Ok(None);
+            }
+            match self.ports.cmd.receive() {
+                Ok(Some(cmd)) => match cmd.kind {
+                    PlantCmd::START => {
+                        self.last_heartbeat = now_ns();
+                        return Ok(Some(if cmd.t0_ns == 0 { now_ns() } else { cmd.t0_ns }));
+                    }
+                    PlantCmd::STOP => {
+                        let _ = self.ports.lifecycle.send_copy(stopped);
+                        return Ok(None);
+                    }
+                    _ => {}
+                },
+                Ok(None) => {}
+                Err(_) => self.counts.receive_failures += 1,
+            }
+            if now_ns() > deadline {
+                let msg = "no START from the supervisor";
+                let _ = self.ports.lifecycle.send_copy(lifecycle(LifecycleEvent::FAILED, setup, msg));
+                return Err(RunError::Fault(msg.into()));
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// Runs the ticks on `schedule` to the end of the run; returns how it ended (why, if not
+    /// normally) and the allocation count when the steady state began (after tick 0, which may
+    /// still map the peers' segments).
+    fn run(&mut self, mut schedule: Schedule) -> (Result<(), String>, Option<u64>) {
+        let ticks = self.node.ticks();
+        let mut allocations_steady = None;
+        let mut k: u64 = 0;
+        while k < ticks {
+            if k >= 1 && allocations_steady.is_none() {
+                allocations_steady = Some(alloc_count::allocations());
+            }
+            let due = if self.lockstep { now_ns() } else { schedule.due(k) };
+            self.carry_out(k, due);
+            let t_wake = if self.lockstep { due } else { self.wait.wait_until(due) };
+            let stop = self.commands(k);
+            let skipped = if self.lockstep || stop { 0 } else { schedule.overrun(k, t_wake, ticks - 1) };
+            for j in k..k + skipped {
+                if j > k {
+                    self.carry_out(j, due + (j - k) * self.period_ns);
+                }
+                let (rec, ended) = self.node.skip(j, due + (j - k) * self.period_ns, t_wake);
+                if let Some(end) = self.end_tick(rec, ended) {
+                    return (end, allocations_steady);
+                }
+            }
+            if skipped > 0 {
+                // The tick after the skipped ones is due at the wake-up (the schedule was
+                // re-anchored there): it goes through the top of the loop like any other.
+                k += skipped;
+                continue;
+            }
+            let (rec, ended) = self.tick(k, due, t_wake, stop);
+            if let Some(end) = self.end_tick(rec, ended) {
+                return (end, allocations_steady);
+            }
+            k += 1;
+        }
+        (Ok(()), allocations_steady)
+    }
+
+    /// The injected process faults due before tick `k` (due at `due`): a stall holds the
+    /// plant up past the tick's time, as the host would; a kill is a crash.
+    fn carry_out(&mut self, k: u64, due: u64) {
+        loop {
+            match self.node.action(k) {
+                TickAction::Run => return,
+                TickAction::Stall { ns } => sleep_until_ns(due.max(now_ns()) + ns),
+                // SAFETY: raise(2) on ourselves; SIGKILL is the point (a crash, no clean-up).
+                TickAction::Kill => unsafe {
+                    libc::raise(libc::SIGKILL);
+                },
+            }
+        }
+    }
+
+    /// Takes the supervisor's commands (each is also its heartbeat); returns whether a stop was
+    /// asked for. A safe stop is asked for of the node, and begins at tick `k` when the
+    /// supervisor has been silent for the heartbeat timeout.
+    fn commands(&mut self, k: u64) -> bool {
+        let mut stop = signals::stop_requested();
+        loop {
+            match self.ports.cmd.receive() {
+                Ok(Some(cmd)) => {
+                    self.last_heartbeat = now_ns();
+                    match cmd.kind {
+                        PlantCmd::STOP => stop = true,
+                        PlantCmd::SAFE_STOP => self.node.request_safe_stop(k, ipc::RECORD_SAFE_STOP),
+                        _ => {}
+                    }
+                }
                 Ok(None) => break,
                 Err(_) => {
-                    counts.receive_failures += 1;
+                    self.counts.receive_failures += 1;
                     break;
                 }
             }
         }
-        let now = now_ns();
-        if pnode.settled() {
-            return false;
+        if now_ns().saturating_sub(self.last_heartbeat) > self.heartbeat_timeout_ns {
+            self.node.request_safe_stop(k, ipc::RECORD_SUPERVISOR_LOST);
         }
-        if now >= deadline {
-            return true;
-        }
-        if lockstep && now - last_send > LOCKSTEP_RESEND_NS {
-            last_send = now;
-            if state_pub.send_copy(pnode.repeat_state(now)).is_err() {
-                counts.send_failures += 1;
+        stop
+    }
+
+    /// Tick `k` (due at `t_ideal`, woken at `t_wake`): its state out, the torques in until the
+    /// tick is settled or its deadline passes, the tick finished. Behind an emulated state link
+    /// (lockstep) the controller gets the states that reach it in this tick, one by one, each
+    /// answered (or timed out) before the next.
+    fn tick(&mut self, k: u64, t_ideal: u64, t_wake: u64, stop: bool) -> (TickRecord<N>, Option<Ended>) {
+        let state = self.node.begin(k, t_ideal, t_wake, stop);
+        if self.node.emulates_state_link() {
+            let mut timed_out = false;
+            while let Some(delivered) = self.node.next_delivery() {
+                let t_sent = self.send_state(k, delivered);
+                timed_out |= self.await_torque(k, t_sent + self.lockstep_timeout_ns);
+                self.ports.state.reload();
             }
-            link_wake.notify();
+            return self.node.finish(timed_out);
         }
-        if newest {
-            wait.between_long_polls();
-        } else {
-            wait.between_polls();
+        let t_sent = self.send_state(k, state);
+        self.node.sent(t_sent);
+        let deadline = if self.lockstep { t_sent + self.lockstep_timeout_ns } else { t_ideal + self.deadline_ns };
+        let timed_out = self.await_torque(k, deadline);
+        self.node.finish(self.lockstep && timed_out)
+    }
+
+    /// Publishes a state of tick `k`; returns its send time.
+    fn send_state(&mut self, k: u64, state: StateSample<N>) -> u64 {
+        let t_sent = now_ns();
+        if self.ports.state.send(StateSample { t_sent_ns: t_sent, ..state }).is_err() {
+            self.counts.send_failures += 1;
+        }
+        self.ports.link_wake.notify();
+        self.sends_steady += u64::from(k >= 1);
+        t_sent
+    }
+
+    /// The end of every tick, run or skipped: its record out, the next state sample loaned,
+    /// the supervisor woken every [`RECORDS_NOTIFY_EVERY`] ticks; how the run ended, if it did.
+    fn end_tick(&mut self, rec: TickRecord<N>, ended: Option<Ended>) -> Option<Result<(), String>> {
+        self.counts.ticks += 1;
+        if self.ports.record.send_copy(rec).is_err() {
+            self.counts.send_failures += 1;
+        }
+        self.sends_steady += u64::from(rec.tick >= 1);
+        // The next tick's state sample, loaned while nothing waits on this process.
+        self.ports.state.reload();
+        // One notify (a syscall) per RECORDS_NOTIFY_EVERY ticks, a quarter of the record
+        // buffer: rare enough to cost nothing per tick, often enough that the supervisor never
+        // sleeps past a full buffer. Its drain interval does the rest.
+        if (rec.tick + 1).is_multiple_of(RECORDS_NOTIFY_EVERY) && self.ports.records_event.notify().is_err() {
+            self.counts.send_failures += 1;
+        }
+        ended.map(|e| e.describe().map_or(Ok(()), Err))
+    }
+
+    /// Polls the torque service of tick `k`, offering every torque to the node's gate, until
+    /// the tick is settled (returns false) or `deadline` passes (returns true). Lockstep
+    /// re-sends the state every [`LOCKSTEP_RESEND_NS`] (a restarted controller picks up the
+    /// repeat); `newest` naps longer between polls (the plant holds out until the deadline).
+    fn await_torque(&mut self, k: u64, deadline: u64) -> bool {
+        let mut last_send = now_ns();
+        loop {
+            loop {
+                match self.ports.torque.receive() {
+                    Ok(Some(sample)) => self.node.offer(&sample, now_ns()),
+                    Ok(None) => break,
+                    Err(_) => {
+                        self.counts.receive_failures += 1;
+                        break;
+                    }
+                }
+            }
+            let now = now_ns();
+            if self.node.settled() {
+                return false;
+            }
+            if now >= deadline {
+                return true;
+            }
+            if self.lockstep && now - last_send > LOCKSTEP_RESEND_NS {
+                last_send = now;
+                if self.ports.state.publisher().send_copy(self.node.repeat_state(now)).is_err() {
+                    self.counts.send_failures += 1;
+                }
+                self.ports.link_wake.notify();
+                self.sends_steady += u64::from(k >= 1);
+            }
+            if self.newest {
+                self.wait.between_long_polls();
+            } else {
+                self.wait.between_polls();
+            }
         }
     }
 }
