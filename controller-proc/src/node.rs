@@ -12,7 +12,7 @@ use tsm_model::scenario::{FaultKind, Scenario};
 use tsm_wire::ipc::{self, BranchCode, ControllerCommand, Diagnostics, LawCode, StateSample, TorqueSample, NEXT_TICK};
 
 use crate::law::Branch;
-use crate::Controller;
+use crate::{ControlOutput, Controller};
 
 /// The wire code of a branch.
 pub fn branch_code(b: Branch) -> BranchCode {
@@ -144,10 +144,14 @@ pub struct ControllerNode<const N: usize> {
     next_tick_switch: Option<LawId>,
     faults: Vec<Injected>,
     period_ns: u64,
+    /// The tick the law last stepped on, and its output: another state of that tick (lockstep
+    /// re-sends a state it has no torque for) gets the same output, not a second adaptation.
+    stepped: Option<(u64, ControlOutput<N>)>,
 }
 
 impl<const N: usize> ControllerNode<N> {
-    /// The node of `scenario` (without injected faults: `faults = false`, as `simulate`).
+    /// The node of `scenario`; `faults`: with the scenario's injected controller faults
+    /// (controller-proc and `simulate`; a replay runs without them).
     /// `resume_after`: this node replaces a controller that answered up to that tick, so
     /// faults at or before it are not repeated.
     pub fn new(scenario: &Scenario, faults: bool, resume_after: Option<u64>) -> Result<Self, String> {
@@ -157,6 +161,7 @@ impl<const N: usize> ControllerNode<N> {
             next_tick_switch: None,
             faults: if faults { controller_faults(scenario, resume_after) } else { Vec::new() },
             period_ns: (scenario.dt * 1e9).round() as u64,
+            stepped: None,
         })
     }
 
@@ -212,9 +217,20 @@ impl<const N: usize> ControllerNode<N> {
                 _ => {}
             }
         }
-        let reference =
-            ReferencePoint { qr: state.qr.into(), qdr: state.qdr.into(), qddr: state.qddr.into(), r: state.r.into() };
-        let out = self.controller.step(state.tick, &state.q.into(), &state.qd.into(), &reference);
+        let out = match self.stepped {
+            Some((tick, out)) if tick == k => out,
+            _ => {
+                let reference = ReferencePoint {
+                    qr: state.qr.into(),
+                    qdr: state.qdr.into(),
+                    qddr: state.qddr.into(),
+                    r: state.r.into(),
+                };
+                let out = self.controller.step(k, &state.q.into(), &state.qd.into(), &reference);
+                self.stepped = Some((k, out));
+                out
+            }
+        };
         let t_done = clock();
         let compute_ns = t_done.saturating_sub(t_recv_ns);
         if drop_it {
@@ -258,6 +274,31 @@ impl<const N: usize> ControllerNode<N> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A repeat of a state the law answered (lockstep re-sends a state it got no torque for,
+    /// e.g. under an injected drop) is answered again without a second adaptation step.
+    #[test]
+    fn a_repeated_state_is_not_stepped_twice() {
+        let mut s = Scenario::default();
+        s.faults = vec![tsm_model::scenario::FaultSpec {
+            kind: FaultKind::DropTorque,
+            t: None,
+            tick: Some(1),
+            ticks: Some(1),
+            delay_us: None,
+            ms: None,
+        }];
+        let mut node = ControllerNode::<2>::new(&s, true, None).unwrap();
+        let state = |tick, seq| StateSample::<2> { tick, seq, q: [0.3, 1.9], ..StateSample::default() };
+        assert!(matches!(node.answer(&state(0, 1), 0, || 0), Answer::Send { .. }));
+        assert_eq!(node.answer(&state(1, 2), 0, || 0), Answer::Drop);
+        let once = node.controller().estimates();
+        assert_eq!(node.answer(&state(1, 3), 0, || 0), Answer::Drop, "the drop spans the tick");
+        assert_eq!(node.controller().estimates(), once, "no second step for tick 1");
+        let Answer::Send { torque, .. } = node.answer(&state(2, 4), 0, || 0) else { panic!("tick 2 is answered") };
+        assert_eq!((torque.tick, torque.state_seq), (2, 4));
+        assert_ne!(node.controller().estimates(), once, "tick 2 steps");
+    }
 
     #[test]
     fn pending_switches_fire_in_tick_order() {
