@@ -45,8 +45,12 @@ pub fn simulate_streamed(
     record: Option<&Path>,
 ) -> Result<output::summary::Summary, output::stream::StreamError> {
     use output::stream::{StreamError, TraceSink};
-    output::create_dir(out)?;
     let setup = |m: String| StreamError::Output(output::OutputError::Setup(m));
+    // A fault simulate refuses leaves no output behind.
+    if let Some(why) = simulate::refused_fault(scenario) {
+        return Err(setup(why));
+    }
+    output::create_dir(out)?;
     tsm_core::with_dof!(scenario.dof(), N => {
         let facts = record::writer::RunFacts {
             mode: "simulate".into(),
@@ -61,7 +65,8 @@ pub fn simulate_streamed(
             }
             None => None,
         };
-        let mut sink = TraceSink::<N>::create(out, scenario.dt, false, scenario.link.is_some(), figures, mcap)?;
+        let run_columns = simulate::has_run_columns(scenario);
+        let mut sink = TraceSink::<N>::create(out, scenario.dt, run_columns, scenario.link.is_some(), figures, mcap)?;
         let stop = simulate::drive::<N>(scenario, |row, sw| {
             if let Some(sw) = sw {
                 sink.switch(sw);

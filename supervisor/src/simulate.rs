@@ -3,16 +3,49 @@
 //! This is the fast, deterministic path that reproduces the thesis. It drives the same
 //! per-tick nodes as the IPC stack, [`PlantNode`] and [`ControllerNode`], without ports or
 //! clocks, so that lockstep over IPC produces the same trace byte for byte.
+//!
+//! The scenario's injected faults mean what they mean in lockstep: the controller node runs
+//! with them, and every state is exchanged for its torque as lockstep exchanges it, in virtual
+//! time ([`exchange`]): each torque goes through the plant's gate, a missing, stale or
+//! non-finite one is a counted miss with the fallback (a non-finite torque from the law too),
+//! and the plant waits out `realtime.lockstep_timeout_ms`, re-sending the state, where
+//! lockstep waits. Per kind:
+//!
+//! * `nan-torque`: refused by the gate, a `non-finite` miss with the fallback;
+//! * `drop-torque`: no torque; the tick times out, a `no-torque` miss with the fallback (the
+//!   law stepped once on the tick's state);
+//! * `stale-torque`: each torque, to the state and to each re-send of it, is stale; the tick
+//!   times out as for a drop;
+//! * `duplicate-torque`: the copy is counted as a duplicate at its tick;
+//! * `freeze-controller`: the controller drops the states sent while it is frozen and answers
+//!   the first one after (a re-send); what it never answered before the timeout is a miss;
+//! * `delay-controller`: the torque arrives `delay_us` after its state; lockstep waits for it,
+//!   so a delay shorter than a re-send changes nothing, a longer one makes the torque answer a
+//!   superseded state (stale, then the re-sent state's answer acts), one past the timeout is
+//!   a miss, its torque stale when it arrives;
+//! * `stall-plant`: the plant pauses in virtual time before the tick; nothing waits on its
+//!   clock, so the rows do not change (a stall of `safety.heartbeat_timeout_ms` or more, after
+//!   which lockstep's controller gives the plant up, is refused);
+//! * `kill-controller`, `kill-plant`, `kill-supervisor`: refused (exit 2), [`refused_fault`]:
+//!   simulate runs no processes, and what follows a death (a restart, the records a dead
+//!   plant leaves) is the supervisor's.
+//!
+//! The supervisor's reactions to the records (the consecutive-miss policy, restarts) are not
+//! part of the per-tick core; simulate applies none.
+
+mod exchange;
 
 use controller_proc::law::Branch;
 use controller_proc::node::branch_of;
-use controller_proc::{Answer, ControllerNode, Estimates};
+use controller_proc::{ControllerNode, Estimates};
 use nalgebra::SVector;
 use plant_proc::node::Ended;
-use plant_proc::{JointState, PlantNode};
+use plant_proc::{JointState, PlantNode, TickAction};
 use tsm_core::LawId;
-use tsm_model::scenario::Scenario;
+use tsm_model::scenario::{FaultKind, Scenario};
 use tsm_wire::ipc::{self, ControllerCommand, Diagnostics, LawCode, TickRecord};
+
+use exchange::Exchange;
 
 /// One row of `trace.csv`: the values at `t = k·h` and the torque applied over `[t, t+h)`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -238,19 +271,52 @@ pub fn scheduled_switches(scenario: &Scenario) -> Vec<(u64, LawId)> {
     v
 }
 
-/// Steps the whole scenario in lockstep through the plant and controller nodes. The per-tick
-/// work allocates nothing beyond the preallocated trace. Injected faults are the stack's:
-/// `simulate` runs without them.
+/// Why `simulate` refuses one of `scenario`'s injected faults, if it does: the kinds that kill
+/// a process (simulate runs none, and what follows a death is the supervisor's), and a plant
+/// stall long enough for lockstep's controller to give the plant up
+/// (`safety.heartbeat_timeout_ms`).
+pub fn refused_fault(scenario: &Scenario) -> Option<String> {
+    scenario.faults.iter().enumerate().find_map(|(i, f)| {
+        let kind = match f.kind {
+            FaultKind::KillController => "kill-controller",
+            FaultKind::KillPlant => "kill-plant",
+            FaultKind::KillSupervisor => "kill-supervisor",
+            FaultKind::StallPlant => {
+                let (ms, limit) = (f.ms.unwrap_or(0.0), scenario.safety.heartbeat_timeout_ms);
+                return (ms >= limit).then(|| {
+                    format!(
+                        "fault[{i}]: a stall-plant of {ms} ms: simulate cannot run it: the controller gives the plant up after safety.heartbeat_timeout_ms = {limit} ms without a state, and its restart is the supervisor's; run it with `supervisor run --mode lockstep`"
+                    )
+                });
+            }
+            _ => return None,
+        };
+        Some(format!(
+            "fault[{i}]: simulate cannot run a {kind} fault: it runs no processes, and what follows a death is the supervisor's; run it with `supervisor run --mode lockstep`"
+        ))
+    })
+}
+
+/// Whether `simulate`'s rows carry the plant gate's columns (fallback, miss, stale, duplicate;
+/// the timing columns 0): for a scenario with injected faults, as `supervisor run`'s do.
+pub fn has_run_columns(scenario: &Scenario) -> bool {
+    !scenario.faults.is_empty()
+}
+
+/// Steps the whole scenario in lockstep through the plant and controller nodes, with its
+/// injected faults as lockstep runs them (see the module). The per-tick work allocates nothing
+/// beyond the preallocated trace.
 ///
 /// # Panics
-/// When `N` is not the scenario's DOF or a URDF cannot be read (see [`try_run`]).
+/// When `N` is not the scenario's DOF, a URDF cannot be read or a fault is refused (see
+/// [`try_run`]).
 pub fn run<const N: usize>(scenario: &Scenario) -> Trace<N> {
     try_run(scenario).unwrap_or_else(|e| panic!("{e}"))
 }
 
-/// [`run`], or why the plant or controller cannot be built.
+/// [`run`], or why the plant or controller cannot be built or a fault cannot be simulated.
 pub fn try_run<const N: usize>(scenario: &Scenario) -> Result<Trace<N>, String> {
-    let mut trace = Trace::with_capacity(scenario.dt, scenario.tick_count(), false);
+    let mut trace = Trace::with_capacity(scenario.dt, scenario.tick_count(), has_run_columns(scenario));
     trace.safety_stop = drive::<N>(scenario, |row, sw| {
         if let Some(sw) = sw {
             trace.switches.push(sw);
@@ -267,40 +333,38 @@ pub fn drive<const N: usize>(
     scenario: &Scenario,
     mut on_row: impl FnMut(TraceRow<N>, Option<LawSwitch>),
 ) -> Result<Option<SafetyStop>, String> {
-    let n = scenario.tick_count();
+    if let Some(why) = refused_fault(scenario) {
+        return Err(why);
+    }
     let mut plant = PlantNode::<N>::new(scenario)?;
-    let mut controller = ControllerNode::<N>::new(scenario, false, None)?;
+    let mut controller = ControllerNode::<N>::new(scenario, true, None)?;
     // Scheduled switches take the path of the stack's: commands to the controller.
     for (tick, law) in scheduled_switches(scenario) {
         controller.command(&ControllerCommand { law: LawCode::of(law), reserved: 0, at_tick: tick, id: 0 });
     }
-    // The law's internals of the last applied torque (carried through fallback rows).
-    let mut last_applied = Diagnostics::<N> { law: LawCode::of(scenario.law), ..Diagnostics::default() };
     let mut prev_law = scenario.law;
     let mut push = |row: TraceRow<N>| {
         let sw = (row.law != prev_law).then_some(LawSwitch { tick: row.tick, from: prev_law, to: row.law });
         prev_law = row.law;
         on_row(row, sw);
     };
+    let mut ticks = Ticks { scenario, exchange: Exchange::new(scenario), run_columns: has_run_columns(scenario) };
     if plant.emulates_state_link() {
-        return drive_state_linked(scenario, plant, controller, push);
+        return ticks.state_linked(plant, controller, push);
     }
-    for k in 0..n {
+    // The law's internals of the last applied torque (carried through fallback rows).
+    let mut last_applied = Diagnostics::<N> { law: LawCode::of(scenario.law), ..Diagnostics::default() };
+    for k in 0..scenario.tick_count() {
+        ticks.actions(&mut plant, k)?;
         let state = plant.begin(k, 0, 0, false);
         let mut diagnostics = None;
-        if let Answer::Send { torque, diagnostics: d, .. } = controller.answer(&state, 0, || 0) {
-            if !torque.u.iter().all(|v| v.is_finite()) {
-                let mut row = TraceRow::of_record(&plant.finish(false).0, scenario.dt, scenario.law, false, false)
-                    .with_diagnostics(&last_applied, false);
-                row.u = SVector::from(torque.u);
-                push(row);
-                return Ok(Some(SafetyStop { tick: k, reason: format!("non-finite torque at tick {k}") }));
+        let timed_out = ticks.exchange.offer(&mut plant, &mut controller, state, |d| {
+            if d.tick == k {
+                diagnostics = Some(*d);
             }
-            plant.offer(&torque, 0);
-            diagnostics = Some(d);
-        }
-        let (rec, ended) = plant.finish(false);
-        let row = TraceRow::of_record(&rec, scenario.dt, scenario.law, false, false);
+        });
+        let (rec, ended) = plant.finish(timed_out);
+        let row = ticks.row(&rec);
         let row = match diagnostics {
             Some(d) if rec.fallback == ipc::FallbackCode::NONE => {
                 last_applied = d;
@@ -309,80 +373,99 @@ pub fn drive<const N: usize>(
             _ => row.with_diagnostics(&last_applied, false),
         };
         push(row);
-        match ended {
-            None | Some(Ended::Normally) => {}
-            Some(Ended::NotFinite(k)) => {
-                return Ok(Some(SafetyStop { tick: k + 1, reason: format!("plant state not finite after tick {k}") }));
-            }
-            Some(e @ Ended::SafeStop { at, .. }) => {
-                return Ok(Some(SafetyStop { tick: at, reason: e.describe().unwrap_or_default() }));
-            }
+        if let Some(stop) = ended.and_then(stop_of) {
+            return Ok(Some(stop));
         }
     }
     Ok(None)
 }
 
-/// [`drive`] behind a state link: each tick the controller answers the states that reach it
-/// in that tick; a row waits until its own state's fate is settled (answered, lost or
-/// discarded), then takes the law's output of its state ([`state_linked_row`]). Rows leave in
-/// tick order, as the stack's join releases them.
-fn drive_state_linked<const N: usize>(
-    scenario: &Scenario,
-    mut plant: PlantNode<N>,
-    mut controller: ControllerNode<N>,
-    mut push: impl FnMut(TraceRow<N>),
-) -> Result<Option<SafetyStop>, String> {
-    use std::collections::VecDeque;
-    let link = scenario.link.as_ref().expect("a state link");
-    let tail_ns = link.delay_ns() + tsm_model::scenario::us_to_ns(40.0 * link.jitter_us);
-    let room = (tail_ns / ((scenario.dt * 1e9).round() as u64).max(1)) as usize + 8;
-    // Rows waiting for their state's diagnostics, and the diagnostics not yet matched (both in
-    // tick order).
-    let mut rows: VecDeque<TraceRow<N>> = VecDeque::with_capacity(room);
-    let mut answers: VecDeque<Diagnostics<N>> = VecDeque::with_capacity(room);
-    let mut last: Option<Diagnostics<N>> = None;
-    let mut release = |rows: &mut VecDeque<TraceRow<N>>, answers: &mut VecDeque<Diagnostics<N>>, before: u64| {
-        while let Some(row) = rows.front().filter(|r| r.tick < before).copied() {
-            rows.pop_front();
-            while answers.front().is_some_and(|d| d.tick < row.tick) {
-                answers.pop_front();
-            }
-            let found = answers.front().filter(|d| d.tick == row.tick).copied();
-            if found.is_some() {
-                answers.pop_front();
-            }
-            push(state_linked_row(row, found.as_ref(), &mut last));
+/// Why a run that ended this way stopped early, if it did.
+fn stop_of(ended: Ended) -> Option<SafetyStop> {
+    match ended {
+        Ended::Normally => None,
+        Ended::NotFinite(k) => {
+            Some(SafetyStop { tick: k + 1, reason: format!("plant state not finite after tick {k}") })
         }
-    };
-    let mut non_finite = None;
-    for k in 0..scenario.tick_count() {
-        plant.begin(k, 0, 0, false);
-        while let Some(state) = plant.next_delivery() {
-            if let Answer::Send { torque, diagnostics, .. } = controller.answer(&state, 0, || 0) {
-                if !torque.u.iter().all(|v| v.is_finite()) {
-                    non_finite.get_or_insert(state.tick);
-                }
-                plant.offer(&torque, 0);
-                answers.push_back(diagnostics);
+        e @ Ended::SafeStop { at, .. } => Some(SafetyStop { tick: at, reason: e.describe().unwrap_or_default() }),
+    }
+}
+
+/// What every tick of [`drive`] shares: the scenario, lockstep's exchange in virtual time and
+/// the rows' columns.
+struct Ticks<'a, const N: usize> {
+    scenario: &'a Scenario,
+    exchange: Exchange<N>,
+    run_columns: bool,
+}
+
+impl<const N: usize> Ticks<'_, N> {
+    /// Carries out the injected process faults before tick `k` (a stall pauses the plant in
+    /// virtual time; a kill is refused before the run).
+    fn actions(&mut self, plant: &mut PlantNode<N>, k: u64) -> Result<(), String> {
+        loop {
+            match plant.action(k) {
+                TickAction::Run => return Ok(()),
+                TickAction::Stall { ns } => self.exchange.pause(ns),
+                TickAction::Kill => return Err(refused_fault(self.scenario).unwrap_or_default()),
             }
-        }
-        let (rec, ended) = plant.finish(false);
-        rows.push_back(TraceRow::of_record(&rec, scenario.dt, scenario.law, false, false));
-        let stop = match (ended, non_finite) {
-            (_, Some(j)) => Some(SafetyStop { tick: k, reason: format!("non-finite torque at tick {j}") }),
-            (None | Some(Ended::Normally), None) => None,
-            (Some(Ended::NotFinite(k)), None) => {
-                Some(SafetyStop { tick: k + 1, reason: format!("plant state not finite after tick {k}") })
-            }
-            (Some(e @ Ended::SafeStop { at, .. }), None) => {
-                Some(SafetyStop { tick: at, reason: e.describe().unwrap_or_default() })
-            }
-        };
-        let last_tick = stop.is_some() || k + 1 == scenario.tick_count();
-        release(&mut rows, &mut answers, if last_tick { u64::MAX } else { plant.states_settled_before() });
-        if stop.is_some() {
-            return Ok(stop);
         }
     }
-    Ok(None)
+
+    /// The row of a record, without the law's internals.
+    fn row(&self, rec: &TickRecord<N>) -> TraceRow<N> {
+        TraceRow::of_record(rec, self.scenario.dt, self.scenario.law, self.run_columns, false)
+    }
+
+    /// [`drive`] behind a state link: each tick the controller answers the states that reach
+    /// it in that tick; a row waits until its own state's fate is settled (answered, lost or
+    /// discarded), then takes the law's output of its state ([`state_linked_row`]). Rows leave
+    /// in tick order, as the stack's join releases them.
+    fn state_linked(
+        &mut self,
+        mut plant: PlantNode<N>,
+        mut controller: ControllerNode<N>,
+        mut push: impl FnMut(TraceRow<N>),
+    ) -> Result<Option<SafetyStop>, String> {
+        use std::collections::VecDeque;
+        let scenario = self.scenario;
+        let link = scenario.link.as_ref().expect("a state link");
+        let tail_ns = link.delay_ns() + tsm_model::scenario::us_to_ns(40.0 * link.jitter_us);
+        let room = (tail_ns / ((scenario.dt * 1e9).round() as u64).max(1)) as usize + 8;
+        // Rows waiting for their state's diagnostics, and the diagnostics not yet matched
+        // (both in tick order).
+        let mut rows: VecDeque<TraceRow<N>> = VecDeque::with_capacity(room);
+        let mut answers: VecDeque<Diagnostics<N>> = VecDeque::with_capacity(room);
+        let mut last: Option<Diagnostics<N>> = None;
+        let mut release = |rows: &mut VecDeque<TraceRow<N>>, answers: &mut VecDeque<Diagnostics<N>>, before: u64| {
+            while let Some(row) = rows.front().filter(|r| r.tick < before).copied() {
+                rows.pop_front();
+                while answers.front().is_some_and(|d| d.tick < row.tick) {
+                    answers.pop_front();
+                }
+                let found = answers.front().filter(|d| d.tick == row.tick).copied();
+                if found.is_some() {
+                    answers.pop_front();
+                }
+                push(state_linked_row(row, found.as_ref(), &mut last));
+            }
+        };
+        for k in 0..scenario.tick_count() {
+            self.actions(&mut plant, k)?;
+            plant.begin(k, 0, 0, false);
+            let mut timed_out = false;
+            while let Some(state) = plant.next_delivery() {
+                timed_out |= self.exchange.offer(&mut plant, &mut controller, state, |d| answers.push_back(*d));
+            }
+            let (rec, ended) = plant.finish(timed_out);
+            rows.push_back(self.row(&rec));
+            let stop = ended.and_then(stop_of);
+            let last_tick = stop.is_some() || k + 1 == scenario.tick_count();
+            release(&mut rows, &mut answers, if last_tick { u64::MAX } else { plant.states_settled_before() });
+            if stop.is_some() {
+                return Ok(stop);
+            }
+        }
+        Ok(None)
+    }
 }

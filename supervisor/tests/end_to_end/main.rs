@@ -12,6 +12,7 @@ mod common;
 mod bench;
 mod cli_model;
 mod cli_simulate;
+mod fault_semantics;
 mod faults;
 mod python_controller;
 mod record;
