@@ -45,6 +45,8 @@ fn compared(dir: &std::path::Path) -> (Vec<String>, Vec<Vec<String>>) {
 fn each_injected_fault_gives_simulate_the_rows_of_lockstep() {
     let _g = serial();
     let base = tmp("fault-semantics");
+    // Every case runs; the failures are reported together.
+    let mut failures = Vec::new();
     for (i, (fault, shows)) in CASES.iter().enumerate() {
         let dir = base.join(format!("case{i}"));
         std::fs::create_dir_all(&dir).unwrap();
@@ -62,15 +64,20 @@ fn each_injected_fault_gives_simulate_the_rows_of_lockstep() {
         check(&o, &format!("lockstep run with {fault:?}"));
         let (names, sim) = compared(&dir.join("sim"));
         let (_, run) = compared(&dir.join("run"));
-        assert_eq!(sim.len(), run.len(), "{fault:?}: row count");
-        for (k, (a, b)) in sim.iter().zip(&run).enumerate() {
-            assert_eq!(a, b, "{fault:?}: tick {k} differs (simulate, lockstep) in columns {names:?}");
+        if sim.len() != run.len() {
+            failures.push(format!("{fault:?}: {} rows in simulate, {} in lockstep", sim.len(), run.len()));
+        }
+        if let Some((k, (a, b))) = sim.iter().zip(&run).enumerate().find(|(_, (a, b))| a != b) {
+            failures.push(format!("{fault:?}: tick {k} differs in {names:?}:\n  simulate {a:?}\n  lockstep {b:?}"));
         }
         for &(k, col, want) in *shows {
             let c = names.iter().position(|n| n == col).unwrap();
-            assert_eq!(run[k][c], want, "{fault:?}: lockstep's {col} at tick {k}");
+            if run[k][c] != want {
+                failures.push(format!("{fault:?}: lockstep's {col} at tick {k} is {}, not {want}", run[k][c]));
+            }
         }
     }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
 /// The faults that act on a process have no meaning without processes: simulate refuses them
