@@ -44,6 +44,10 @@ pub fn simulate_streamed(
     record: Option<&Path>,
 ) -> Result<output::summary::Summary, output::stream::StreamError> {
     use output::stream::{StreamError, TraceSink};
+    // A fault simulate refuses leaves no output behind.
+    if let Some(why) = simulate::refused_fault(scenario) {
+        return Err(StreamError::Output(output::OutputError::Setup(why.into())));
+    }
     output::create_dir(out)?;
     tsm_core::with_dof!(scenario.dof(), N => {
         let facts = record::writer::RunFacts {
@@ -59,7 +63,8 @@ pub fn simulate_streamed(
             }
             None => None,
         };
-        let mut sink = TraceSink::<N>::create(out, scenario.dt, false, scenario.link.is_some(), figures, mcap)?;
+        let run_columns = simulate::has_run_columns(scenario);
+        let mut sink = TraceSink::<N>::create(out, scenario.dt, run_columns, scenario.link.is_some(), figures, mcap)?;
         let stop = simulate::drive::<N>(scenario, |row, sw| {
             if let Some(sw) = sw {
                 sink.switch(sw);

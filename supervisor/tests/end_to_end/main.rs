@@ -13,6 +13,7 @@ mod bench;
 mod cli_docs;
 mod cli_model;
 mod cli_simulate;
+mod fault_semantics;
 mod faults;
 mod python_controller;
 mod record;
