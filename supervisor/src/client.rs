@@ -3,14 +3,20 @@
 //! Each opens the stack's control service (request-response) and waits for the supervisor's
 //! answer. A NAME with no stack behind it is an error (exit 2) at once; a stack whose supervisor
 //! does not answer within a second (it died) is an error too. Nothing here can hang.
+//!
+//! `status` and `stats` answer as text for people, or (`--json`) as a [`StatusReport`] or
+//! [`StatsReport`] for tests and scripts, built from the same typed [`ControlResponse`].
 
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
+use serde::{Deserialize, Serialize};
 use tsm_core::{Exit, LawId};
+use tsm_model::scenario::RunMode;
 use tsm_wire::ipc::{self, ControlRequest, ControlResponse, Health, LawCode, RequestKind, ResponseStatus, RunState};
 use tsm_wire::stack::{create_node, list_stacks, node_alive, open_control, StackError};
 
+use crate::output::summary::Percentiles;
 use crate::run::stats::{from_wire, table};
 
 /// Why a request got no answer.
@@ -71,25 +77,253 @@ fn fail(e: ClientError) -> ExitCode {
     ExitCode::from(Exit::Usage)
 }
 
-fn health_name(h: Health) -> &'static str {
-    match h {
-        Health::STARTING => "starting",
-        Health::ALIVE => "alive",
-        Health::EXITED => "exited",
-        _ => "dead",
+/// The state of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StackState {
+    /// The children are starting (the ready handshake).
+    Starting,
+    /// Ticking.
+    Running,
+    /// Finished or stopping.
+    Stopping,
+}
+
+impl From<RunState> for StackState {
+    /// A code this build does not know is read as stopping.
+    fn from(s: RunState) -> Self {
+        match s {
+            RunState::STARTING => Self::Starting,
+            RunState::RUNNING => Self::Running,
+            _ => Self::Stopping,
+        }
+    }
+}
+
+impl StackState {
+    /// The word `status` prints.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            Self::Starting => "starting",
+            Self::Running => "running",
+            Self::Stopping => "stopping",
+        }
+    }
+}
+
+/// The health of one child process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ProcessHealth {
+    /// Not started, or not ready yet.
+    Starting,
+    /// Running.
+    Alive,
+    /// Exited normally.
+    Exited,
+    /// Died or failed.
+    Dead,
+}
+
+impl From<Health> for ProcessHealth {
+    /// A code this build does not know is read as dead.
+    fn from(h: Health) -> Self {
+        match h {
+            Health::STARTING => Self::Starting,
+            Health::ALIVE => Self::Alive,
+            Health::EXITED => Self::Exited,
+            _ => Self::Dead,
+        }
+    }
+}
+
+impl ProcessHealth {
+    /// The word `status` prints.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            Self::Starting => "starting",
+            Self::Alive => "alive",
+            Self::Exited => "exited",
+            Self::Dead => "dead",
+        }
+    }
+}
+
+/// The health of the stack's two children.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct StackHealth {
+    /// `plant-proc`.
+    pub plant: ProcessHealth,
+    /// `controller-proc` (or the foreign or remote controller in its place).
+    pub controller: ProcessHealth,
+}
+
+/// What `supervisor status --name NAME --json` prints: the state of a running stack.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StatusReport {
+    /// The stack's name.
+    pub name: String,
+    /// The supervisor's description of the stack, for people (its name and scenario).
+    pub description: String,
+    /// Starting, running or stopping.
+    pub state: StackState,
+    /// Lockstep or real time.
+    pub mode: RunMode,
+    /// The active law (`None` for a code this build does not know).
+    pub active_law: Option<LawId>,
+    /// The last tick the supervisor drained (0 before the first).
+    pub tick: u64,
+    /// The ticks of the run.
+    pub ticks_total: u64,
+    /// The tick rate, Hz.
+    pub rate_hz: f64,
+    /// Deadline misses so far.
+    pub deadline_misses: u64,
+    /// Each child's health.
+    pub health: StackHealth,
+}
+
+impl StatusReport {
+    /// The report of the answer `r` of stack `name` to a STATUS request.
+    pub fn of(name: &str, r: &ControlResponse) -> Self {
+        Self {
+            name: name.to_string(),
+            description: ipc::get_text(&r.message),
+            state: r.state.into(),
+            mode: if r.realtime == 1 { RunMode::Realtime } else { RunMode::Lockstep },
+            active_law: r.active_law.law(),
+            tick: r.tick,
+            ticks_total: r.ticks_total,
+            rate_hz: r.rate_hz,
+            deadline_misses: r.deadline_misses,
+            health: StackHealth { plant: r.plant_health.into(), controller: r.controller_health.into() },
+        }
+    }
+
+    /// The text `supervisor status` prints.
+    pub fn text(&self) -> String {
+        let mode = if self.mode == RunMode::Realtime { "realtime" } else { "lockstep" };
+        [
+            format!("stack       {}: {}", self.name, self.description),
+            format!("state       {}", self.state.as_str()),
+            format!("mode        {mode}"),
+            format!("active law  {}", law_name(self.active_law)),
+            format!("tick        {} of {}", self.tick, self.ticks_total),
+            format!("rate        {} Hz", self.rate_hz),
+            format!("misses      {}", self.deadline_misses),
+            format!("plant-proc       {}", self.health.plant.as_str()),
+            format!("controller-proc  {}", self.health.controller.as_str()),
+        ]
+        .into_iter()
+        .map(|l| l + "\n")
+        .collect()
+    }
+}
+
+/// What `supervisor stats --name NAME --json` prints: the latency and jitter percentiles of a
+/// running stack so far, ns.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StatsReport {
+    /// The stack's name.
+    pub name: String,
+    /// The last tick the supervisor drained (0 before the first).
+    pub tick: u64,
+    /// The ticks of the run.
+    pub ticks_total: u64,
+    /// Deadline misses so far.
+    pub deadline_misses: u64,
+    /// Round trip, state sent to torque received.
+    pub roundtrip_ns: Percentiles,
+    /// Tick lateness against the ideal schedule (real time only).
+    pub lateness_ns: Percentiles,
+    /// The controller's compute time.
+    pub compute_ns: Percentiles,
+    /// The state's one-way latency.
+    pub state_oneway_ns: Percentiles,
+    /// The torque's one-way latency.
+    pub torque_oneway_ns: Percentiles,
+}
+
+impl StatsReport {
+    /// The report of the answer `r` of stack `name` to a STATS request.
+    pub fn of(name: &str, r: &ControlResponse) -> Self {
+        Self {
+            name: name.to_string(),
+            tick: r.tick,
+            ticks_total: r.ticks_total,
+            deadline_misses: r.deadline_misses,
+            roundtrip_ns: from_wire(&r.roundtrip),
+            lateness_ns: from_wire(&r.lateness),
+            compute_ns: from_wire(&r.compute),
+            state_oneway_ns: from_wire(&r.state_oneway),
+            torque_oneway_ns: from_wire(&r.torque_oneway),
+        }
+    }
+
+    /// The text `supervisor stats` prints.
+    pub fn text(&self) -> String {
+        format!(
+            "stack {}: tick {} of {}, {} deadline misses\n{}",
+            self.name,
+            self.tick,
+            self.ticks_total,
+            self.deadline_misses,
+            table(&[
+                ("round trip", self.roundtrip_ns),
+                ("tick lateness", self.lateness_ns),
+                ("compute", self.compute_ns),
+                ("state one-way", self.state_oneway_ns),
+                ("torque one-way", self.torque_oneway_ns),
+            ])
+        )
+    }
+}
+
+/// How `status` and `stats` print their answer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    /// Aligned text for people.
+    Text,
+    /// One JSON object ([`StatusReport`], [`StatsReport`]).
+    Json,
+}
+
+impl Format {
+    /// [`Format::Json`] when `json`, else [`Format::Text`].
+    pub const fn json_if(json: bool) -> Self {
+        if json {
+            Self::Json
+        } else {
+            Self::Text
+        }
+    }
+}
+
+/// The status of stack `name`, waiting up to `timeout` for its answer.
+pub fn status_report(name: &str, timeout: Duration) -> Result<StatusReport, ClientError> {
+    let r = request(name, ControlRequest { kind: RequestKind::STATUS, law: LawCode::default() }, timeout)?;
+    Ok(StatusReport::of(name, &r))
+}
+
+/// The percentiles of stack `name` so far, waiting up to `timeout` for its answer.
+pub fn stats_report(name: &str, timeout: Duration) -> Result<StatsReport, ClientError> {
+    let r = request(name, ControlRequest { kind: RequestKind::STATS, law: LawCode::default() }, timeout)?;
+    Ok(StatsReport::of(name, &r))
+}
+
+fn print_report<T: Serialize>(report: &T, text: impl FnOnce(&T) -> String, format: Format) {
+    match format {
+        Format::Text => print!("{}", text(report)),
+        Format::Json => println!("{}", serde_json::to_string_pretty(report).expect("a report serializes")),
     }
 }
 
 fn state_name(s: RunState) -> &'static str {
-    match s {
-        RunState::STARTING => "starting",
-        RunState::RUNNING => "running",
-        _ => "stopping",
-    }
+    StackState::from(s).as_str()
 }
 
-fn law_name(code: LawCode) -> String {
-    code.law().map_or("?".into(), |l| l.to_string())
+fn law_name(law: Option<LawId>) -> String {
+    law.map_or("?".into(), |l| l.to_string())
 }
 
 /// `supervisor switch --name NAME --law LAW`: prints the tick at which the law took effect.
@@ -112,40 +346,22 @@ pub fn switch(name: &str, law: LawId) -> ExitCode {
     }
 }
 
-/// `supervisor status --name NAME`.
-pub fn status(name: &str) -> ExitCode {
-    match request(name, ControlRequest { kind: RequestKind::STATUS, law: LawCode::default() }, Duration::from_secs(1)) {
+/// `supervisor status --name NAME [--json]`.
+pub fn status(name: &str, format: Format) -> ExitCode {
+    match status_report(name, Duration::from_secs(1)) {
         Ok(r) => {
-            println!("stack       {name}: {}", ipc::get_text(&r.message));
-            println!("state       {}", state_name(r.state));
-            println!("mode        {}", if r.realtime == 1 { "realtime" } else { "lockstep" });
-            println!("active law  {}", law_name(r.active_law));
-            println!("tick        {} of {}", r.tick, r.ticks_total);
-            println!("rate        {} Hz", r.rate_hz);
-            println!("misses      {}", r.deadline_misses);
-            println!("plant-proc       {}", health_name(r.plant_health));
-            println!("controller-proc  {}", health_name(r.controller_health));
+            print_report(&r, StatusReport::text, format);
             ExitCode::SUCCESS
         }
         Err(e) => fail(e),
     }
 }
 
-/// `supervisor stats --name NAME`.
-pub fn stats(name: &str) -> ExitCode {
-    match request(name, ControlRequest { kind: RequestKind::STATS, law: LawCode::default() }, Duration::from_secs(1)) {
+/// `supervisor stats --name NAME [--json]`.
+pub fn stats(name: &str, format: Format) -> ExitCode {
+    match stats_report(name, Duration::from_secs(1)) {
         Ok(r) => {
-            println!("stack {name}: tick {} of {}, {} deadline misses", r.tick, r.ticks_total, r.deadline_misses);
-            print!(
-                "{}",
-                table(&[
-                    ("round trip", from_wire(&r.roundtrip)),
-                    ("tick lateness", from_wire(&r.lateness)),
-                    ("compute", from_wire(&r.compute)),
-                    ("state one-way", from_wire(&r.state_oneway)),
-                    ("torque one-way", from_wire(&r.torque_oneway)),
-                ])
-            );
+            print_report(&r, StatsReport::text, format);
             ExitCode::SUCCESS
         }
         Err(e) => fail(e),
@@ -194,7 +410,7 @@ pub fn list() -> ExitCode {
                 "{:<32} {:<10} {:<6} {:>10} {:>8}",
                 name,
                 state_name(r.state),
-                law_name(r.active_law),
+                law_name(r.active_law.law()),
                 r.tick,
                 r.deadline_misses
             ),

@@ -54,12 +54,18 @@ enum Command {
         /// Stack name.
         #[arg(long)]
         name: String,
+        /// Print one JSON object (state, mode, active_law, tick, health, ...) instead of text.
+        #[arg(long)]
+        json: bool,
     },
     /// Latency and jitter percentiles so far.
     Stats {
         /// Stack name.
         #[arg(long)]
         name: String,
+        /// Print one JSON object (the percentiles in ns) instead of text.
+        #[arg(long)]
+        json: bool,
     },
     /// Orderly stop; the run's output directory is complete afterwards.
     Stop {
@@ -137,8 +143,8 @@ fn main() -> ExitCode {
         }
         Command::Run(args) => supervisor::run::run(args),
         Command::Switch { name, law } => supervisor::client::switch(&name, law),
-        Command::Status { name } => supervisor::client::status(&name),
-        Command::Stats { name } => supervisor::client::stats(&name),
+        Command::Status { name, json } => supervisor::client::status(&name, supervisor::client::Format::json_if(json)),
+        Command::Stats { name, json } => supervisor::client::stats(&name, supervisor::client::Format::json_if(json)),
         Command::Stop { name } => supervisor::client::stop(&name),
         Command::List => supervisor::client::list(),
         Command::Inspect(args) => supervisor::record::inspect::run(args),
