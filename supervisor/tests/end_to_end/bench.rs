@@ -1,7 +1,7 @@
 //! `supervisor bench --quick` as a user runs it: bench.json's shape (all six kinds, finite
 //! figures, ordered percentiles), the stack's comparisons with the paced pair recomputed from
 //! the same json, the interleaved blocks and stall events, the plots, `--find-max-rate`, and
-//! exit code 2 for bad arguments. The issue's performance targets are reported by the bench,
+//! exit code 2 for bad arguments. The performance targets are reported by the bench,
 //! never asserted here. They run alone (`common::serial`): a bench spins both cores.
 
 use crate::common;
@@ -241,7 +241,7 @@ fn quick_bench_writes_all_six_kinds_with_ordered_percentiles() {
                         .all(|b| b["roundtrip_p99_ns"].as_u64().is_some_and(|p| p > 0)),
                     "{label}: every stack block has its p99: {c}"
                 );
-                // Issue 11's p50 target, recomputed: p50 ≤ 1.2 × (transport p50 + compute p50).
+                // The p50 target, recomputed: p50 ≤ 1.2 × (transport p50 + compute p50).
                 let transport = cases.iter().find(|f| f["kind"] == "transport" && f["wait"] == c["wait"]).unwrap();
                 let p50 = |x: &Value, q: &str| x[q]["p50"].as_f64().unwrap();
                 let want = p50(c, "roundtrip_ns") <= 1.2 * (p50(transport, "roundtrip_ns") + p50(c, "compute_ns"));

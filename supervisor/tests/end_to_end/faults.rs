@@ -7,19 +7,7 @@ use common::*;
 
 use std::collections::BTreeSet;
 use std::path::Path;
-use std::process::{Output, Stdio};
 use std::time::{Duration, Instant};
-
-fn run(scenario: &Path, out: &Path, name: &str, extra: &[&str]) -> Output {
-    supervisor()
-        .args(["run", "--no-figures", "--quiet", "--name", name, "--scenario"])
-        .arg(scenario)
-        .arg("--out")
-        .arg(out)
-        .args(extra)
-        .output()
-        .unwrap()
-}
 
 /// /dev/shm entries of iceoryx2.
 fn shm_files() -> BTreeSet<String> {
@@ -56,20 +44,11 @@ fn leftovers(name: &str) -> Vec<String> {
     out
 }
 
-/// `supervisor run` of a scenario whose fault kills the supervisor, with `extra` flags; returns
-/// when the run ended, after asserting that a signal ended it. Not `output()`: the children
-/// inherit the supervisor's stdio, and a pipe would make us wait for them too.
-fn run_until_killed(scenario: &Path, out: &Path, name: &str, extra: &[&str]) -> Instant {
-    let status = supervisor()
-        .args(["run", "--no-figures", "--quiet", "--name", name, "--scenario"])
-        .arg(scenario)
-        .arg("--out")
-        .arg(out)
-        .args(extra)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .unwrap();
+/// A run whose fault kills the supervisor, to its end; returns when it ended, after asserting
+/// that a signal ended it. Its stdio goes nowhere: the children inherit it, and a pipe would
+/// make us wait for them too.
+fn run_until_killed(run: Run) -> Instant {
+    let status = run.stdio_null().status();
     assert_eq!(status.code(), None, "the supervisor was killed by a signal");
     Instant::now()
 }
@@ -94,7 +73,7 @@ fn faults_of(s: &serde_json::Value, kind: &str) -> Vec<serde_json::Value> {
     s["faults"].as_array().unwrap().iter().filter(|f| f["kind"] == kind).cloned().collect()
 }
 
-/// Item 1: The controller dies (kill -9) mid-run: the plant holds from the first missed tick, the
+/// The controller dies (kill -9) mid-run: the plant holds from the first missed tick, the
 /// supervisor detects the death and restarts the controller, which resumes from the last
 /// published estimates; with `safe-stop` the arm is brought to rest and the run ends (exit 1).
 #[test]
@@ -104,7 +83,7 @@ fn controller_death_restart_and_safe_stop() {
     let scenario =
         scenario_with(&dir, "scenarios/standard/fig3_11.toml", "[[fault]]\nkind = \"kill-controller\"\nt = 1.0\n");
     let name = stack_name("kc");
-    let o = run(&scenario, &dir.join("restart"), &name, &["--rate", "200", "--duration", "3"]);
+    let o = Run::new(&scenario, dir.join("restart"), &name).rate(200).duration(3.0).output();
     check(&o, "run with a controller death and restart");
     let (s, header, rows) = check_records(&dir.join("restart"), &name);
     let died = faults_of(&s, "controller-died");
@@ -124,12 +103,11 @@ fn controller_death_restart_and_safe_stop() {
     );
 
     let name = stack_name("kc2");
-    let o = run(
-        &scenario,
-        &dir.join("safe"),
-        &name,
-        &["--rate", "200", "--duration", "3", "--set", "safety.on_controller_death=\"safe-stop\""],
-    );
+    let o = Run::new(&scenario, dir.join("safe"), &name)
+        .rate(200)
+        .duration(3.0)
+        .set("safety.on_controller_death=\"safe-stop\"")
+        .output();
     assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
     let (s, header, rows) = check_records(&dir.join("safe"), &name);
     assert!(s["safety_stop"].as_str().unwrap().contains("controller-proc died"));
@@ -138,7 +116,7 @@ fn controller_death_restart_and_safe_stop() {
     assert_eq!(rows.last().unwrap()[fb], "damping", "the arm is brought to rest");
 }
 
-/// Item 2: The plant dies: the supervisor stops the controller, writes everything up to the last
+/// The plant dies: the supervisor stops the controller, writes everything up to the last
 /// tick and exits 1 with the reason.
 #[test]
 fn plant_death() {
@@ -147,7 +125,7 @@ fn plant_death() {
     let scenario =
         scenario_with(&dir, "scenarios/standard/fig3_11.toml", "[[fault]]\nkind = \"kill-plant\"\nt = 0.5\n");
     let name = stack_name("kp");
-    let o = run(&scenario, &dir.join("run"), &name, &["--rate", "200", "--duration", "3"]);
+    let o = Run::new(&scenario, dir.join("run"), &name).rate(200).duration(3.0).output();
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("plant-proc ended before the last tick"), "{err}");
@@ -156,34 +134,7 @@ fn plant_death() {
     assert_eq!(faults_of(&s, "plant-died").len(), 1);
 }
 
-fn pids_of_stack(name: &str) -> Vec<i32> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else { continue };
-        if let Ok(cmd) = std::fs::read(e.path().join("cmdline")) {
-            let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
-            if cmd.contains(&format!("--name {name} "))
-                && (cmd.contains("plant-proc") || cmd.contains("controller-proc"))
-            {
-                out.push(pid);
-            }
-        }
-    }
-    out
-}
-
-/// How long after `since` the last process of stack `name` was gone; panics after `limit`.
-fn children_gone(name: &str, since: Instant, limit: Duration) -> Duration {
-    while since.elapsed() < limit {
-        if pids_of_stack(name).is_empty() {
-            return since.elapsed();
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    panic!("children of `{name}` still alive after {limit:?}: {:?}", pids_of_stack(name));
-}
-
-/// Item 3: The supervisor dies (kill -9): plant and controller notice within about a second, bring
+/// The supervisor dies (kill -9): plant and controller notice within about a second, bring
 /// the arm to rest and exit; the next stack started on the machine removes the stale
 /// resources, after which no /dev/shm or iceoryx2 files of the dead stack remain.
 #[test]
@@ -195,33 +146,18 @@ fn supervisor_death_and_cleanup() {
         scenario_with(&dir, "scenarios/standard/fig3_11.toml", "[[fault]]\nkind = \"kill-supervisor\"\nt = 0.5\n");
     let name = stack_name("ks");
     let start = Instant::now();
-    let killed_at = run_until_killed(&scenario, &dir.join("run"), &name, &["--rate", "200", "--duration", "10"]);
+    let killed_at = run_until_killed(Run::new(&scenario, dir.join("run"), &name).rate(200).duration(10.0));
     // The children notice and leave.
     let gone_after = children_gone(&name, killed_at, Duration::from_secs(5));
     eprintln!("children left {gone_after:?} after the supervisor's death (run started {:?} before)", killed_at - start);
     assert!(gone_after < Duration::from_millis(2500), "{gone_after:?}");
     // The dead supervisor's resources are stale until the next stack cleans them up.
     let other = stack_name("ks-next");
-    let o = supervisor()
-        .args([
-            "run",
-            "--mode",
-            "lockstep",
-            "--wait",
-            "sleep",
-            "--no-figures",
-            "--quiet",
-            "--duration",
-            "0.1",
-            "--name",
-            &other,
-            "--scenario",
-        ])
-        .arg(root().join("scenarios/standard/fig3_11.toml"))
-        .arg("--out")
-        .arg(dir.join("next"))
-        .output()
-        .unwrap();
+    let o = Run::new("scenarios/standard/fig3_11.toml", dir.join("next"), &other)
+        .lockstep()
+        .wait("sleep")
+        .duration(0.1)
+        .output();
     check(&o, "the next stack");
     let left = leftovers(&name);
     assert!(left.is_empty(), "left behind: {left:?}");
@@ -241,15 +177,16 @@ fn a_lockstep_plant_does_not_wait_for_a_dead_supervisor() {
     let scenario =
         scenario_with(&dir, "scenarios/standard/fig3_11.toml", "[[fault]]\nkind = \"kill-supervisor\"\nt = 0.5\n");
     let name = stack_name("ksl");
-    let lockstep = ["--mode", "lockstep", "--wait", "spin", "--rate", "10000", "--duration", "600"];
-    let killed_at = run_until_killed(&scenario, &dir.join("run"), &name, &lockstep);
+    // Far longer than the test: the run ends by the kill, never by its last tick.
+    let run = Run::new(&scenario, dir.join("run"), &name).lockstep().wait("spin").rate(10_000).duration(600.0);
+    let killed_at = run_until_killed(run);
     let gone_after = children_gone(&name, killed_at, Duration::from_secs(10));
     eprintln!("lockstep: children left {gone_after:?} after the supervisor's death");
     // Buffer fill (< 1 s at this pace) + the 1 s wait + the 1 s heartbeat timeout + the safe stop.
     assert!(gone_after < Duration::from_secs(5), "{gone_after:?}");
 }
 
-/// Item 4: Late, stale, duplicated and non-finite torques and a hung controller: each counted and
+/// Late, stale, duplicated and non-finite torques and a hung controller: each counted and
 /// answered by the deadline policy; after N consecutive misses the supervisor enforces
 /// (switch law here, a safety stop below).
 #[test]
@@ -289,7 +226,7 @@ ticks = 40
 "#;
     let scenario = scenario_with(&dir, "scenarios/standard/fig3_11.toml", faults);
     let name = stack_name("bt");
-    let o = run(&scenario, &dir.join("run"), &name, &["--rate", "200", "--duration", "4"]);
+    let o = Run::new(&scenario, dir.join("run"), &name).rate(200).duration(4.0).output();
     check(&o, "run with bad torques");
     let (s, header, rows) = check_records(&dir.join("run"), &name);
     for kind in ["deadline-miss", "stale-torque", "duplicate-torque", "non-finite-torque", "consecutive-misses"] {
@@ -340,14 +277,14 @@ ticks = 40
         "[safety]\nmax_consecutive_misses = 10\n[[fault]]\nkind = \"freeze-controller\"\nt = 1.0\nticks = 60\n",
     );
     let name = stack_name("bt2");
-    let o = run(&scenario, &dir.join("stop"), &name, &["--rate", "200", "--duration", "4"]);
+    let o = Run::new(&scenario, dir.join("stop"), &name).rate(200).duration(4.0).output();
     assert_eq!(o.status.code(), Some(1));
     let (s, _, _) = check_records(&dir.join("stop"), &name);
     assert!(s["safety_stop"].as_str().unwrap().contains("consecutive deadline misses"));
     assert_eq!(faults_of(&s, "consecutive-misses")[0]["tick"], 200);
 }
 
-/// Item 6: Envelopes: leaving the joint-velocity limit triggers the safe stop (exit 1).
+/// Envelopes: leaving the joint-velocity limit triggers the safe stop (exit 1).
 #[test]
 fn leaving_the_envelope_stops_safely() {
     let _g = serial();
@@ -355,7 +292,7 @@ fn leaving_the_envelope_stops_safely() {
     // Starting off the reference, the arm moves faster than 0.3 rad/s within the first second.
     let scenario = scenario_with(&dir, "scenarios/standard/fig3_14.toml", "[limits]\nqd_max = 0.3\n");
     let name = stack_name("env");
-    let o = run(&scenario, &dir.join("run"), &name, &["--rate", "200", "--duration", "4"]);
+    let o = Run::new(&scenario, dir.join("run"), &name).rate(200).duration(4.0).output();
     assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
     let (s, header, rows) = check_records(&dir.join("run"), &name);
     let env = faults_of(&s, "envelope");
@@ -369,7 +306,7 @@ fn leaving_the_envelope_stops_safely() {
     let scenario =
         scenario_with(&dir, "scenarios/standard/fig3_14.toml", "[limits]\nq_min = [-1.0, -1.0]\nq_max = [0.6, 3.0]\n");
     let name = stack_name("env-q");
-    let o = run(&scenario, &dir.join("q"), &name, &["--rate", "200", "--duration", "4"]);
+    let o = Run::new(&scenario, dir.join("q"), &name).rate(200).duration(4.0).output();
     assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
     let (s, header, rows) = check_records(&dir.join("q"), &name);
     let env = faults_of(&s, "envelope");
@@ -380,7 +317,7 @@ fn leaving_the_envelope_stops_safely() {
     assert!(rows[k - 1][q1].parse::<f64>().unwrap() <= 0.6);
 }
 
-/// Item 5: Bad input: contradictory scenarios, a second stack under a used NAME (see
+/// Bad input: contradictory scenarios, a second stack under a used NAME (see
 /// stack_lockstep.rs), CLI verbs aimed at no stack (stack_realtime.rs), processes built with
 /// different sample types, and a full /dev/shm: exit 2 (or 1 for a child) with a message that
 /// names what and where.
@@ -401,19 +338,19 @@ fn bad_input_is_refused_clearly() {
         ("[[fault]]\nkind = \"explode\"\nt = 1.0\n", "unknown variant `explode`"),
     ] {
         let scenario = scenario_with(&dir, "scenarios/standard/fig3_11.toml", extra);
-        let o = run(&scenario, &dir.join("o"), &stack_name("bad"), &[]);
+        let o = Run::new(&scenario, dir.join("o"), &stack_name("bad")).output();
         assert_eq!(o.status.code(), Some(2), "{extra}");
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(err.contains("scenario-in.toml") && err.contains(needle), "{extra}: {err}");
     }
-    let o = run(&root().join("scenarios/default.toml"), &dir.join("o"), "bad/name", &[]);
+    let o = Run::new("scenarios/default.toml", dir.join("o"), "bad/name").output();
     assert_eq!(o.status.code(), Some(2));
-    let o = run(&root().join("scenarios/default.toml"), &dir.join("o"), &stack_name("rate"), &["--rate", "0"]);
+    let o = Run::new("scenarios/default.toml", dir.join("o"), &stack_name("rate")).rate(0).output();
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--rate"));
 }
 
-/// Item 5: A peer built with different sample types is refused with a message naming both.
+/// A peer built with different sample types is refused with a message naming both.
 #[test]
 fn different_sample_types_are_refused() {
     use iceoryx2::prelude::*;
@@ -441,7 +378,7 @@ fn different_sample_types_are_refused() {
     assert!(err.contains(&names.state), "{err}");
 }
 
-/// Item 5: A full /dev/shm: inside a private mount namespace with a 256 KiB tmpfs on /dev/shm the
+/// A full /dev/shm: inside a private mount namespace with a 256 KiB tmpfs on /dev/shm the
 /// stack cannot create its services, and says so (exit 2), instead of crashing.
 #[test]
 fn a_full_dev_shm_is_reported() {
@@ -452,13 +389,8 @@ fn a_full_dev_shm_is_reported() {
         "this test needs `unshare -m` (util-linux, root): {probe:?}"
     );
     let dir = tmp("fullshm");
-    let script = format!(
-        "mount -t tmpfs -o size=256k tmpfs /dev/shm && exec {} run --no-figures --quiet --name {} --scenario {} --out {}",
-        env!("CARGO_BIN_EXE_supervisor"),
-        stack_name("shm"),
-        root().join("scenarios/default.toml").display(),
-        dir.join("o").display()
-    );
+    let run = Run::new("scenarios/default.toml", dir.join("o"), &stack_name("shm")).command();
+    let script = format!("mount -t tmpfs -o size=256k tmpfs /dev/shm && exec {}", shell_line(&run));
     let o = std::process::Command::new("unshare").args(["-m", "sh", "-c", &script]).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
@@ -468,7 +400,7 @@ fn a_full_dev_shm_is_reported() {
     assert!(err.contains(" MiB free, a stack needs about ") && err.contains(" MiB"), "{err}");
 }
 
-/// Item 6 of issue 11, the overrun policy: the plant stalls 55 ms at tick 50 of a 100 Hz run
+/// The overrun policy: the plant stalls 55 ms at tick 50 of a 100 Hz run
 /// (5.5 periods). `skip`: the missed ticks are advanced with the fallback, counted as misses
 /// and as one stall event, and the ticks after it are on time again. `catch-up`: no tick is
 /// skipped; the missed ones run back to back, each late by more than a period.
@@ -486,7 +418,7 @@ fn a_plant_stall_is_skipped_or_caught_up() {
 
     let name = stack_name("skip");
     let out = dir.join("skip");
-    let o = run(&scenario, &out, &name, &["--rate", "100", "--duration", "1.5", "--set", "realtime.overrun=skip"]);
+    let o = Run::new(&scenario, &out, &name).rate(100).duration(1.5).set("realtime.overrun=skip").output();
     check(&o, "run with a plant stall, skip");
     let (s, header, rows) = check_records(&out, &name);
     assert_eq!(s["overrun"], "skip");
@@ -519,7 +451,7 @@ fn a_plant_stall_is_skipped_or_caught_up() {
 
     let name = stack_name("catchup");
     let out = dir.join("catch-up");
-    let o = run(&scenario, &out, &name, &["--rate", "100", "--duration", "1.5", "--set", "realtime.overrun=catch-up"]);
+    let o = Run::new(&scenario, &out, &name).rate(100).duration(1.5).set("realtime.overrun=catch-up").output();
     check(&o, "run with a plant stall, catch-up");
     let (s, header, rows) = check_records(&out, &name);
     assert_eq!(s["overrun"], "catch-up");
@@ -565,6 +497,15 @@ fn proc_sched(pid: u32) -> Option<(u32, i64, u32)> {
     Some((f.get(1)?.parse().ok()?, f.get(16)?.parse().ok()?, f.get(38)?.parse().ok()?))
 }
 
+/// A command as one `sh` line, each word in single quotes.
+fn shell_line(c: &std::process::Command) -> String {
+    std::iter::once(c.get_program())
+        .chain(c.get_args())
+        .map(|w| format!("'{}'", w.to_string_lossy().replace('\'', "'\\''")))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 fn children_of(pid: u32) -> Vec<u32> {
     std::fs::read_dir("/proc")
         .unwrap()
@@ -573,10 +514,10 @@ fn children_of(pid: u32) -> Vec<u32> {
         .collect()
 }
 
-/// Item 1 of issue 11, the priority part: the supervisor's watch loop runs SCHED_IDLE or at
-/// nice 19 when asked (and SCHED_IDLE under `auto` beside hybrid children), as the kernel shows it from outside (/proc) and as summary.json
-/// reports it; its children, the controller restarted after a crash included, are not
-/// SCHED_IDLE and keep the nice value of whoever started the supervisor.
+/// The supervisor's priority: its watch loop runs SCHED_IDLE or at nice 19 when asked (and
+/// SCHED_IDLE under `auto` beside hybrid children), as the kernel shows it from outside (/proc)
+/// and as summary.json reports it; its children, the controller restarted after a crash
+/// included, are not SCHED_IDLE and keep the nice value of whoever started the supervisor.
 #[test]
 fn the_supervisor_runs_low_and_its_children_do_not() {
     let _g = serial();
@@ -589,32 +530,27 @@ fn the_supervisor_runs_low_and_its_children_do_not() {
     for (priority, policy, nice) in [("idle", "idle", own_nice), ("nice19", "other", 19), ("auto", "idle", own_nice)] {
         let name = stack_name(&format!("prio-{priority}"));
         let out = dir.join(priority);
-        let mut child = supervisor()
-            .args(["run", "--no-figures", "--quiet", "--name", &name, "--rate", "200", "--duration", "3"])
-            .args(["--supervisor-priority", priority, "--scenario"])
-            .arg(&scenario)
-            .arg("--out")
-            .arg(&out)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
+        let mut child = Run::new(&scenario, &out, &name)
+            .rate(200)
+            .duration(3.0)
+            .args(["--supervisor-priority", priority])
+            .stdio_null()
+            .spawn();
         let pid = child.id();
         let mut seen_supervisor = None;
         let mut seen_children = std::collections::BTreeMap::new();
-        let mut first_child_at = None;
+        // The children are sampled every 100 ms (a sampling interval, not a wait) until the run
+        // ends, which catches the controller killed at 1 s and its replacement. The watch loop
+        // lowers itself before the ready handshake: once the stack says it runs, the
+        // supervisor's scheduling is the one it keeps, and it is sampled then.
         while child.try_wait().unwrap().is_none() {
             for c in children_of(pid) {
                 if let Some((_, n, p)) = proc_sched(c) {
                     seen_children.insert(c, (n, p));
-                    first_child_at.get_or_insert_with(Instant::now);
                 }
             }
-            // The watch loop lowers itself right after the children start.
-            if first_child_at.is_some_and(|t| t.elapsed() > Duration::from_millis(500)) {
-                if let Some((_, n, p)) = proc_sched(pid) {
-                    seen_supervisor.get_or_insert((n, p));
-                }
+            if seen_supervisor.is_none() && status(&name).is_ok_and(|s| s.state == StackState::Running) {
+                seen_supervisor = proc_sched(pid).map(|(_, n, p)| (n, p));
             }
             std::thread::sleep(Duration::from_millis(100));
         }

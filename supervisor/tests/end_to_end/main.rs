@@ -1,9 +1,15 @@
 //! The supervisor's end-to-end tests: the built `supervisor`, `plant-proc` and `controller-proc`
 //! binaries (and foreign controllers in Python) run as a user runs them.
 //!
-//! One test binary with a module per subject, so that `cargo test --release` links one
-//! thin-LTO binary here instead of thirteen (the link, not the tests, was most of `.ci/run`).
-//! Run one subject with `cargo test --release -p supervisor --test end_to_end faults::`.
+//! One test binary with a module per subject, so that a release build links one thin-LTO
+//! binary here instead of one per subject.
+//!
+//! Run one test (or one subject, `faults::`) with the test command's own flags and
+//! `--test end_to_end NAME`:
+//! `cargo test --workspace --release --locked --features link-proc/zenoh --test end_to_end faults::`.
+//! Not with `-p supervisor`: cargo then resolves the features for that package alone, which
+//! differ from the workspace's, and rebuilds the dependencies.
+//!
 //! Every test first takes `common::serial()` (runs alone) or `common::shared()` (runs beside
 //! other shared tests), see `common`.
 

@@ -31,18 +31,10 @@ fn client(script: &str) -> PathBuf {
     root().join("clients/python").join(script)
 }
 
-fn start_supervisor(name: &str, out: &Path, scenario: &Path, extra: &[&str]) -> Child {
-    supervisor()
-        .args(["run", "--no-figures", "--quiet", "--external", "controller", "--ready-timeout", "30", "--name", name])
-        .arg("--scenario")
-        .arg(scenario)
-        .arg("--out")
-        .arg(out)
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
+/// `run` with its controller left to a foreign process (`--external controller`), which may
+/// take a while to start (a Python interpreter importing iceoryx2).
+fn foreign(run: Run) -> Run {
+    run.args(["--external", "controller", "--ready-timeout", "30"])
 }
 
 fn start_python(py: &Path, script: &str, args: &[&str]) -> Child {
@@ -50,12 +42,19 @@ fn start_python(py: &Path, script: &str, args: &[&str]) -> Child {
 }
 
 /// A wide envelope, so that an arm under fallback torques falls without a safe stop.
-const WIDE: [&str; 6] = ["--set", "limits.q_min=-1000", "--set", "limits.q_max=1000", "--set", "limits.qd_max=100000"];
+const WIDE: [&str; 3] = ["limits.q_min=-1000", "limits.q_max=1000", "limits.qd_max=100000"];
 
-/// Runs the stack with a Python controller; returns the outputs of (supervisor, controller).
-fn run_pair(py: &Path, name: &str, out: &Path, sup_args: &[&str], script: &str, args: &[&str]) -> (Output, Output) {
-    let sup = start_supervisor(name, out, &root().join("scenarios/default.toml"), sup_args);
-    let mut a = vec!["--name", name];
+/// The default scenario into `out` under stack `name`.
+fn default_run(out: &Path, name: &str) -> Run {
+    Run::new("scenarios/default.toml", out, name)
+}
+
+/// Runs the stack `run` with a Python controller; returns the outputs of (supervisor,
+/// controller).
+fn run_pair(py: &Path, run: Run, script: &str, args: &[&str]) -> (Output, Output) {
+    let name = run.name().to_string();
+    let sup = foreign(run).spawn();
+    let mut a = vec!["--name", name.as_str()];
     a.extend_from_slice(args);
     let ctl = start_python(py, script, &a);
     let s = sup.wait_with_output().unwrap();
@@ -63,10 +62,12 @@ fn run_pair(py: &Path, name: &str, out: &Path, sup_args: &[&str], script: &str, 
     (s, c)
 }
 
+/// The output of `c` once it ended, or of its kill after `limit`.
 fn wait_bounded(mut c: Child, limit: Duration) -> Output {
     let t = Instant::now();
     while matches!(c.try_wait(), Ok(None)) && t.elapsed() < limit {
-        std::thread::sleep(Duration::from_millis(20));
+        // The poll interval of this wait for the process's end.
+        std::thread::sleep(POLL_INTERVAL);
     }
     if matches!(c.try_wait(), Ok(None)) {
         let _ = c.kill();
@@ -122,14 +123,8 @@ fn python_pd_controller_in_lockstep_answers_every_tick() {
     let _g = serial();
     let base = tmp("py-lockstep");
     let name = stack_name("pyls");
-    let (s, c) = run_pair(
-        &py,
-        &name,
-        &base.join("out"),
-        &["--mode", "lockstep", "--rate", "1000", "--duration", "2"],
-        "pd_controller.py",
-        &[],
-    );
+    let run = default_run(&base.join("out"), &name).lockstep().rate(1000).duration(2.0);
+    let (s, c) = run_pair(&py, run, "pd_controller.py", &[]);
     check(&s, "supervisor run --external controller (lockstep)");
     check(&c, "pd_controller.py");
     let (sum, header, rows) = check_complete(&base.join("out"), 2000);
@@ -147,14 +142,8 @@ fn python_pd_controller_in_real_time_has_its_misses_counted() {
     let _g = serial();
     let base = tmp("py-realtime");
     let name = stack_name("pyrt");
-    let (s, c) = run_pair(
-        &py,
-        &name,
-        &base.join("out"),
-        &["--mode", "realtime", "--rate", "1000", "--duration", "2", "--set", "safety.max_consecutive_misses=0"],
-        "pd_controller.py",
-        &[],
-    );
+    let run = default_run(&base.join("out"), &name).realtime().rate(1000).duration(2.0).without_miss_policy();
+    let (s, c) = run_pair(&py, run, "pd_controller.py", &[]);
     check(&s, "supervisor run --external controller (real time)");
     check(&c, "pd_controller.py");
     let (sum, header, rows) = check_complete(&base.join("out"), 2000);
@@ -174,28 +163,13 @@ fn a_foreign_controller_that_never_answers_meets_the_miss_policy() {
     let _g = serial();
     let base = tmp("py-silent");
     let name = stack_name("pysilent");
-    let (s, _c) =
-        run_pair(
-            &py,
-            &name,
-            &base.join("out"),
-            &[
-                &[
-                    "--mode",
-                    "realtime",
-                    "--rate",
-                    "1000",
-                    "--duration",
-                    "2",
-                    "--set",
-                    "safety.max_consecutive_misses=50",
-                ][..],
-                &WIDE,
-            ]
-            .concat(),
-            "misbehaving_controller.py",
-            &["--mode", "silent", "--max-s", "10"],
-        );
+    let run = default_run(&base.join("out"), &name)
+        .realtime()
+        .rate(1000)
+        .duration(2.0)
+        .set("safety.max_consecutive_misses=50")
+        .sets(&WIDE);
+    let (s, _c) = run_pair(&py, run, "misbehaving_controller.py", &["--mode", "silent", "--max-s", "10"]);
     assert_eq!(s.status.code(), Some(1), "{}", String::from_utf8_lossy(&s.stderr));
     let sum = summary(&base.join("out"));
     let stop = sum["safety_stop"].as_str().unwrap_or_default();
@@ -210,19 +184,9 @@ fn a_foreign_controller_that_answers_the_wrong_tick_is_stale_and_never_applied()
     let _g = serial();
     let base = tmp("py-wrong");
     let name = stack_name("pywrong");
-    let (s, c) = run_pair(
-        &py,
-        &name,
-        &base.join("out"),
-        &[
-            &["--mode", "realtime", "--rate", "1000", "--duration", "0.5", "--set", "safety.max_consecutive_misses=0"]
-                [..],
-            &WIDE,
-        ]
-        .concat(),
-        "misbehaving_controller.py",
-        &["--mode", "wrong-tick"],
-    );
+    let run =
+        default_run(&base.join("out"), &name).realtime().rate(1000).duration(0.5).without_miss_policy().sets(&WIDE);
+    let (s, c) = run_pair(&py, run, "misbehaving_controller.py", &["--mode", "wrong-tick"]);
     check(&s, "supervisor run with a wrong-tick controller");
     check(&c, "misbehaving_controller.py --mode wrong-tick");
     let sum = summary(&base.join("out"));
@@ -239,14 +203,8 @@ fn a_foreign_controller_that_dies_is_reported_and_not_restarted() {
     let _g = serial();
     let base = tmp("py-die");
     let name = stack_name("pydie");
-    let (s, _c) = run_pair(
-        &py,
-        &name,
-        &base.join("out"),
-        &[&["--mode", "realtime", "--rate", "1000", "--duration", "2"][..], &WIDE].concat(),
-        "misbehaving_controller.py",
-        &["--mode", "die", "--at", "300"],
-    );
+    let run = default_run(&base.join("out"), &name).realtime().rate(1000).duration(2.0).sets(&WIDE);
+    let (s, _c) = run_pair(&py, run, "misbehaving_controller.py", &["--mode", "die", "--at", "300"]);
     assert_eq!(s.status.code(), Some(1), "{}", String::from_utf8_lossy(&s.stderr));
     let sum = summary(&base.join("out"));
     let died: Vec<&serde_json::Value> =
@@ -266,12 +224,8 @@ fn a_seven_joint_plant_refuses_a_two_joint_python_layout() {
     let _g = serial();
     let base = tmp("py-dof");
     let name = stack_name("pydof");
-    let mut sup = start_supervisor(
-        &name,
-        &base.join("out"),
-        &root().join("scenarios/robots/panda_ch3.toml"),
-        &["--mode", "lockstep", "--duration", "0.1"],
-    );
+    let mut sup =
+        foreign(Run::new("scenarios/robots/panda_ch3.toml", base.join("out"), &name).lockstep().duration(0.1)).spawn();
     let c = wait_bounded(
         start_python(&py, "pd_controller.py", &["--name", &name, "--dof", "2", "--open-timeout", "30"]),
         Duration::from_secs(40),

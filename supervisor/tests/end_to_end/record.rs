@@ -1,4 +1,4 @@
-//! Record and replay (issue 12): MCAP recordings of `simulate` and `run`, read by the `mcap`
+//! Record and replay: MCAP recordings of `simulate` and `run`, read by the `mcap`
 //! crate's own reader (and, in `record_python.rs`, by PyPI `mcap`), `inspect`, open-loop
 //! `replay`, `summarize`, and what a killed supervisor leaves on disk.
 
@@ -32,8 +32,7 @@ fn replay_stats(out: &Path) -> serde_json::Value {
 /// (topic → messages as JSON values) of a recording, read with the `mcap` crate's reader.
 fn messages(file: &Path) -> std::collections::BTreeMap<String, Vec<serde_json::Value>> {
     let buf = std::fs::read(file).unwrap();
-    // Read once: reading it per message made this quadratic, and a 120 000-tick recording took
-    // longer than .ci/run's hour and a half.
+    // Read once: reading it per message would make this quadratic in the recording's length.
     let dt = v_dt(&buf);
     let mut out = std::collections::BTreeMap::<String, Vec<serde_json::Value>>::new();
     for m in mcap::MessageStream::new(&buf).unwrap() {
@@ -190,31 +189,16 @@ fn replay_of_a_run_with_a_live_switch_is_exactly_zero() {
     let dir = tmp("rec-live");
     let name = stack_name("rec-live");
     let file = dir.join("run.mcap");
-    let child = supervisor()
-        // Long enough that the run cannot end before the switch below takes effect: lockstep runs
-        // unpaced, and 15 s (1500 ticks) once ended first in .ci/run ("the run ended before the
-        // switch took effect").
-        .args(["run", "--mode", "lockstep", "--wait", "sleep", "--no-figures", "--quiet", "--duration", "120"])
-        .args(["--name", &name, "--scenario"])
-        .arg(root().join("scenarios/standard/fig3_11.toml"))
-        .arg("--out")
-        .arg(dir.join("run"))
-        .arg("--record")
-        .arg(&file)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let start = Instant::now();
-    loop {
-        let o = supervisor().args(["status", "--name", &name]).output().unwrap();
-        if o.status.success() && String::from_utf8_lossy(&o.stdout).contains("state       running") {
-            break;
-        }
-        assert!(start.elapsed() < Duration::from_secs(10), "stack did not start");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    std::thread::sleep(Duration::from_millis(300));
+    // Lockstep runs unpaced: the run must last longer than the `switch` command takes to start
+    // and be served, or the switch cannot take effect ("the run ended before the switch took
+    // effect").
+    let child = Run::new("scenarios/standard/fig3_11.toml", dir.join("run"), &name)
+        .lockstep()
+        .wait("sleep")
+        .duration(60.0)
+        .record(&file)
+        .spawn();
+    wait_until_tick(&name, 1);
     let o = supervisor().args(["switch", "--name", &name, "--law", "ch4"]).output().unwrap();
     check(&o, "switch");
     let o = child.wait_with_output().unwrap();
@@ -289,21 +273,16 @@ fn a_killed_supervisor_leaves_trace_csv_and_a_recoverable_mcap() {
         scenario_with(&dir, "scenarios/standard/fig3_11.toml", "[[fault]]\nkind = \"kill-supervisor\"\nt = 2.5\n");
     let name = stack_name("rec-kill");
     let out = dir.join("run");
-    let status = supervisor()
-        .args(["run", "--mode", "realtime", "--no-figures", "--quiet", "--duration", "6", "--name", &name])
-        .args(["--set", "safety.max_consecutive_misses=0", "--scenario"])
-        .arg(&scenario)
-        .arg("--out")
-        .arg(&out)
-        .arg("--record")
-        .arg(out.join("run.mcap"))
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .unwrap();
+    let status = Run::new(&scenario, &out, &name)
+        .realtime()
+        .duration(6.0)
+        .without_miss_policy()
+        .record(out.join("run.mcap"))
+        .stdio_null()
+        .status();
     assert_eq!(status.code(), None, "the supervisor was killed by a signal");
-    // The children notice the lost heartbeat and leave (faults.rs tests that); let them.
-    std::thread::sleep(Duration::from_millis(2500));
+    // The children notice the lost heartbeat and leave (faults.rs tests how fast).
+    children_gone(&name, Instant::now(), Duration::from_secs(10));
     let text = std::fs::read_to_string(out.join("trace.csv")).unwrap();
     assert!(text.ends_with('\n'), "trace.csv ends in a whole row");
     let (head, rows) = trace(&out);
@@ -353,16 +332,12 @@ fn a_kill_plant_fault_leaves_a_complete_mcap() {
     let scenario =
         scenario_with(&dir, "scenarios/standard/fig3_11.toml", "[[fault]]\nkind = \"kill-plant\"\nt = 1.0\n");
     let out = dir.join("run");
-    let o = supervisor()
-        .args(["run", "--mode", "realtime", "--no-figures", "--quiet", "--duration", "3"])
-        .args(["--name", &stack_name("rec-kp"), "--set", "safety.max_consecutive_misses=0", "--scenario"])
-        .arg(&scenario)
-        .arg("--out")
-        .arg(&out)
-        .arg("--record")
-        .arg(out.join("run.mcap"))
-        .output()
-        .unwrap();
+    let o = Run::new(&scenario, &out, &stack_name("rec-kp"))
+        .realtime()
+        .duration(3.0)
+        .without_miss_policy()
+        .record(out.join("run.mcap"))
+        .output();
     assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
     let (_, rows) = trace(&out);
     assert_eq!(rows.len(), 1000, "records up to the last tick before the death");
@@ -398,6 +373,7 @@ fn peak_anon_kib(mut c: std::process::Command) -> (u64, u64, std::process::ExitS
             assert!(peak > 0, "no RssAnon read from {status_file}");
             return (peak, hwm, status);
         }
+        // The sampling interval of the measurement, not a wait.
         std::thread::sleep(Duration::from_millis(5));
     }
 }
@@ -409,20 +385,20 @@ fn memory_of_a_60_s_run_is_that_of_a_6_s_run() {
     let _g = serial();
     let dir = tmp("rec-mem");
     let mut rss = Vec::new();
-    for d in ["6", "60"] {
+    for d in [6_u64, 60] {
         let out = dir.join(format!("run{d}"));
-        let mut c = supervisor();
-        c.args(["run", "--mode", "lockstep", "--wait", "spin", "--rate", "10000", "--duration", d, "--quiet"])
-            .args(["--name", &stack_name(&format!("mem{d}")), "--scenario"])
-            .arg(root().join("scenarios/standard/fig3_11.toml"))
-            .arg("--out")
-            .arg(&out)
-            .arg("--record")
-            .arg(out.join("run.mcap"));
+        let c = Run::new("scenarios/standard/fig3_11.toml", &out, &stack_name(&format!("mem{d}")))
+            .lockstep()
+            .wait("spin")
+            .rate(10_000)
+            .duration(d as f64)
+            .record(out.join("run.mcap"))
+            .figures()
+            .command();
         let (kib, hwm, status) = peak_anon_kib(c);
         assert!(status.success(), "{d} s run: {status}");
         let s = summary(&out);
-        assert_eq!(s["ticks"].as_u64().unwrap(), d.parse::<u64>().unwrap() * 10_000);
+        assert_eq!(s["ticks"].as_u64().unwrap(), d * 10_000);
         assert_eq!(s["records_lost"], 0);
         eprintln!("{d} s at 10 kHz, lockstep, recorded: supervisor's peak RssAnon {kib} KiB (VmHWM {hwm} KiB)");
         rss.push(kib as f64);

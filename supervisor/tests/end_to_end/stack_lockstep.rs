@@ -4,16 +4,11 @@
 use crate::common;
 use common::*;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-fn run_lockstep(scenario: &std::path::Path, out: &std::path::Path, name: &str, extra: &[&str]) -> std::process::Output {
-    let mut c = supervisor();
-    c.args(["run", "--mode", "lockstep", "--wait", "sleep", "--no-figures", "--quiet", "--name", name, "--scenario"])
-        .arg(scenario)
-        .arg("--out")
-        .arg(out)
-        .args(extra);
-    c.output().unwrap()
+/// A lockstep run whose children sleep while they wait (they share two cores with other tests).
+fn lockstep(scenario: &Path, out: &Path, name: &str) -> Run {
+    Run::new(scenario, out, name).lockstep().wait("sleep")
 }
 
 fn thesis_files() -> Vec<PathBuf> {
@@ -41,7 +36,7 @@ fn lockstep_over_ipc_is_bit_identical_to_simulate() {
                     let stem = f.file_stem().unwrap().to_string_lossy().into_owned();
                     let (sim, run) = (base.join(format!("sim-{stem}")), base.join(format!("run-{stem}")));
                     simulate(&f, &sim, &[]);
-                    let o = run_lockstep(&f, &run, &stack_name(&stem), &[]);
+                    let o = lockstep(&f, &run, &stack_name(&stem)).output();
                     check(&o, &format!("run {stem}"));
                     assert_eq!(first_ten_columns(&sim), first_ten_columns(&run), "{stem}: trace differs from simulate");
                     let s = summary(&run);
@@ -73,7 +68,7 @@ fn eight_stacks_in_parallel() {
             std::thread::spawn(move || {
                 let (sim, run) = (base.join(format!("sim{i}")), base.join(format!("run{i}")));
                 simulate(&f, &sim, &[]);
-                check(&run_lockstep(&f, &run, &stack_name(&format!("p{i}")), &[]), "run");
+                check(&lockstep(&f, &run, &stack_name(&format!("p{i}"))).output(), "run");
                 assert_eq!(first_ten_columns(&sim), first_ten_columns(&run), "{}", f.display());
             })
         })
@@ -90,10 +85,9 @@ fn scheduled_switch_reproduces() {
     let _g = common::shared();
     let base = tmp("sched");
     let scenario = root().join("scenarios/default.toml");
-    let set = ["--set", "duration=5.0"];
     simulate(&scenario, &base.join("sim"), &["duration=5.0"]);
-    check(&run_lockstep(&scenario, &base.join("a"), &stack_name("sa"), &set), "run a");
-    check(&run_lockstep(&scenario, &base.join("b"), &stack_name("sb"), &set), "run b");
+    check(&lockstep(&scenario, &base.join("a"), &stack_name("sa")).set("duration=5.0").output(), "run a");
+    check(&lockstep(&scenario, &base.join("b"), &stack_name("sb")).set("duration=5.0").output(), "run b");
     let a = first_ten_columns(&base.join("a"));
     assert_eq!(a, first_ten_columns(&base.join("b")));
     assert_eq!(a, first_ten_columns(&base.join("sim")));
@@ -116,7 +110,7 @@ fn steady_state_loops_allocate_nothing_of_their_own() {
     let _g = common::shared();
     let base = tmp("alloc");
     let f = root().join("scenarios/thesis/fig4_44.toml");
-    check(&run_lockstep(&f, &base.join("run"), &stack_name("alloc"), &[]), "run");
+    check(&lockstep(&f, &base.join("run"), &stack_name("alloc")).output(), "run");
     let s = summary(&base.join("run"));
     for role in ["plant", "controller"] {
         let allocs = s["steady_state_allocations"][role].as_u64().unwrap();
@@ -133,33 +127,15 @@ fn a_hand_started_controller_joins() {
     let base = tmp("external");
     let name = stack_name("ext");
     let f = root().join("scenarios/thesis/fig3_26.toml");
-    let mut sup = supervisor();
-    sup.args([
-        "run",
-        "--mode",
-        "lockstep",
-        "--wait",
-        "sleep",
-        "--no-figures",
-        "--quiet",
-        "--external",
-        "controller",
-        "--name",
-        &name,
-        "--scenario",
-    ])
-    .arg(&f)
-    .arg("--out")
-    .arg(base.join("run"));
-    let child = sup.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
-    // The resolved scenario appears in the output directory once the services exist.
+    let child = lockstep(&f, &base.join("run"), &name).args(["--external", "controller"]).spawn();
+    // Until its controller comes, the stack answers as starting, its controller's health
+    // `starting`. The resolved scenario is in the output directory by then: the supervisor
+    // writes it before it creates the services.
+    wait_until(&name, "starting, waiting for its hand-started controller", |s| {
+        s.state == StackState::Starting && s.health.controller == ProcessHealth::Starting
+    });
     let resolved = base.join("run/scenario.toml");
-    for _ in 0..500 {
-        if resolved.exists() {
-            break;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    }
+    assert!(resolved.is_file(), "{} is written before the stack answers", resolved.display());
     let controller = PathBuf::from(env!("CARGO_BIN_EXE_supervisor")).with_file_name("controller-proc");
     let c =
         std::process::Command::new(controller).args(["--name", &name, "--scenario"]).arg(&resolved).output().unwrap();
@@ -179,23 +155,20 @@ fn a_name_in_use_is_refused() {
     let name = stack_name("inuse");
     let f = root().join("scenarios/standard/fig3_11.toml");
     // The first stack's misses are not what this test is about: with the N-miss policy on, a
-    // stall of this VM beside the parallel tests ended it in a safety stop (exit 1) before its
-    // `stop` (CI of 7e63703, 2026-12-21), so the policy is off, and its 10 s leave room for a slow start before the `stop`. Its stderr goes to a file (not a
-    // pipe: the children inherit it, and nothing would read a pipe while the first runs).
+    // stall of the machine beside the parallel tests could end it in a safety stop (exit 1)
+    // before its `stop`, so the policy is off; its 10 s leave room for the second stack's
+    // refusal and the `stop`. Its stderr goes to a file (see `Run::stderr_to`).
     let first_err = base.join("a.stderr");
-    std::fs::create_dir_all(&base).unwrap();
-    let mut first = supervisor();
-    first
-        .args(["run", "--mode", "realtime", "--wait", "sleep", "--no-figures", "--quiet", "--duration", "10"])
-        .args(["--set", "safety.max_consecutive_misses=0", "--name", &name, "--scenario"])
-        .arg(&f)
-        .arg("--out")
-        .arg(base.join("a"))
-        .stdout(std::process::Stdio::null())
-        .stderr(std::fs::File::create(&first_err).unwrap());
-    let mut first = first.spawn().unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(400));
-    let o = run_lockstep(&f, &base.join("b"), &name, &[]);
+    let mut first = Run::new(&f, base.join("a"), &name)
+        .realtime()
+        .wait("sleep")
+        .duration(10.0)
+        .without_miss_policy()
+        .stdio_null()
+        .stderr_to(&first_err)
+        .spawn();
+    wait_until_running(&name);
+    let o = lockstep(&f, &base.join("b"), &name).output();
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains(&format!("a stack named `{name}` is already running")), "{err}");
@@ -212,21 +185,21 @@ fn a_name_in_use_is_refused() {
 #[test]
 fn no_record_is_lost_at_20_khz_with_the_longest_drain_interval() {
     // Alone, and its real-time half with the supervisor at normal priority: `auto` beside
-    // hybrid children is SCHED_IDLE, and once the pair fell behind at 20 kHz (catching up
-    // back to back, both cores busy) that supervisor was starved past the plant's heartbeat
-    // timeout ("the plant lost the supervisor at tick 24050", in a full local run of the
-    // suite, 2026-12-18). That starvation is issue 11's; what this test checks is the drain.
+    // hybrid children is SCHED_IDLE, and when the pair falls behind at 20 kHz (catching up
+    // back to back, both cores busy) an idle supervisor can be starved past the plant's
+    // heartbeat timeout ("the plant lost the supervisor"). That is the scheduling's concern;
+    // what this test checks is the drain.
     let _g = common::serial();
     let out = tmp("realtime-20khz");
     let f = root().join("scenarios/default.toml");
-    let mut c = supervisor();
-    c.args(["run", "--mode", "realtime", "--wait", "hybrid", "--no-figures", "--quiet", "--name", &stack_name("r20k")])
-        .args(["--rate", "20000", "--duration", "2", "--set", "safety.max_consecutive_misses=0"])
-        .args(["--set", "realtime.supervisor_priority=normal", "--scenario"])
-        .arg(&f)
-        .arg("--out")
-        .arg(&out);
-    let o = c.output().unwrap();
+    let o = Run::new(&f, &out, &stack_name("r20k"))
+        .realtime()
+        .wait("hybrid")
+        .rate(20_000)
+        .duration(2.0)
+        .without_miss_policy()
+        .set("realtime.supervisor_priority=normal")
+        .output();
     check(&o, "20 kHz real time");
     let s = summary(&out);
     assert_eq!(s["drain_interval_ms"], 20.0, "{s}");
@@ -236,7 +209,7 @@ fn no_record_is_lost_at_20_khz_with_the_longest_drain_interval() {
 
     let out = tmp("lockstep-20khz");
     let f = root().join("scenarios/default.toml");
-    let o = run_lockstep(&f, &out, &stack_name("l20k"), &["--rate", "20000", "--duration", "3"]);
+    let o = lockstep(&f, &out, &stack_name("l20k")).rate(20_000).duration(3.0).output();
     check(&o, "20 kHz lockstep");
     let s = summary(&out);
     assert_eq!(s["drain_interval_ms"], 20.0, "{s}");
@@ -265,11 +238,7 @@ fn a_link_in_lockstep_is_bit_identical_to_simulate() {
         "link.seed=4",
     ];
     simulate(&f, &base.join("sim"), &set);
-    let mut extra = Vec::new();
-    for s in set {
-        extra.extend(["--set", s]);
-    }
-    let o = run_lockstep(&f, &base.join("run"), &stack_name("link"), &extra);
+    let o = lockstep(&f, &base.join("run"), &stack_name("link")).sets(&set).output();
     check(&o, "run with a link");
     let (h_sim, sim) = trace(&base.join("sim"));
     let (h_run, run) = trace(&base.join("run"));
@@ -312,11 +281,7 @@ fn a_state_link_in_lockstep_is_bit_identical_to_simulate() {
             &p,
         ];
         simulate(&f, &base.join("sim"), &set);
-        let mut extra = Vec::new();
-        for s in set {
-            extra.extend(["--set", s]);
-        }
-        let o = run_lockstep(&f, &base.join("run"), &stack_name("slink"), &extra);
+        let o = lockstep(&f, &base.join("run"), &stack_name("slink")).sets(&set).output();
         check(&o, "run with a state link");
         let (h_sim, sim) = trace(&base.join("sim"));
         let (h_run, run) = trace(&base.join("run"));

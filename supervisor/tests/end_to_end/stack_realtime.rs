@@ -6,35 +6,12 @@ use crate::common;
 use common::*;
 
 use std::path::Path;
-use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
-fn start_realtime(scenario: &str, out: &Path, name: &str, extra: &[&str]) -> Child {
-    supervisor()
-        .args(["run", "--mode", "realtime", "--no-figures", "--quiet", "--name", name, "--scenario"])
-        .arg(root().join(scenario))
-        .arg("--out")
-        .arg(out)
-        // These tests look at misses, not at their enforcement (tests/faults.rs does): a VM
-        // stall must not end the run.
-        .args(["--set", "safety.max_consecutive_misses=0"])
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
-}
-
-fn wait_until_running(name: &str) {
-    let start = Instant::now();
-    while start.elapsed() < Duration::from_secs(10) {
-        let o = supervisor().args(["status", "--name", name]).output().unwrap();
-        if o.status.success() && String::from_utf8_lossy(&o.stdout).contains("state       running") {
-            return;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    panic!("stack {name} did not start");
+/// A real-time run. These tests look at misses, not at their enforcement (faults.rs does): a
+/// stall of the machine must not end the run, so the N-miss policy is off.
+fn realtime(scenario: impl AsRef<Path>, out: &Path, name: &str) -> Run {
+    Run::new(scenario, out, name).realtime().without_miss_policy()
 }
 
 /// 1 kHz for 3 s on the standard arm: it finishes and reports its percentiles; without misses
@@ -45,13 +22,7 @@ fn realtime_1khz_run_reports_and_keeps_the_math() {
     let _g = serial();
     let base = tmp("rt1k");
     let name = stack_name("rt1k");
-    let child = start_realtime(
-        "scenarios/standard/fig3_11.toml",
-        &base.join("run"),
-        &name,
-        &["--rate", "1000", "--duration", "3"],
-    );
-    let o = child.wait_with_output().unwrap();
+    let o = realtime("scenarios/standard/fig3_11.toml", &base.join("run"), &name).rate(1000).duration(3.0).output();
     check(&o, "realtime run");
     let s = summary(&base.join("run"));
     assert_eq!(s["ticks"], 3000);
@@ -103,13 +74,7 @@ fn beside_spinning_children_the_supervisor_works_in_tick_windows_and_loses_no_re
     let base = tmp("rtwin");
     let name = stack_name("rtwin");
     let out = base.join("run");
-    let child = start_realtime(
-        "scenarios/default.toml",
-        &out,
-        &name,
-        &["--rate", "10000", "--duration", "1", "--wait", "spin"],
-    );
-    let o = child.wait_with_output().unwrap();
+    let o = realtime("scenarios/default.toml", &out, &name).rate(10_000).duration(1.0).wait("spin").output();
     check(&o, "10 kHz spin run");
     let s = summary(&out);
     assert_eq!(s["ticks"], 10_000);
@@ -150,25 +115,12 @@ fn after_a_long_silence_the_windowed_supervisor_drains_in_one_go_and_loses_no_re
     let scenario =
         scenario_with(&base, "scenarios/default.toml", "[[fault]]\nkind = \"stall-plant\"\nt = 0.5\nms = 3500\n");
     let out = base.join("run");
-    // start_realtime joins the path to the root: an absolute one stays as it is.
-    let child = start_realtime(
-        scenario.to_str().unwrap(),
-        &out,
-        &stack_name("rtburst"),
-        &[
-            "--rate",
-            "10000",
-            "--duration",
-            "5",
-            "--wait",
-            "spin",
-            "--set",
-            "realtime.overrun=skip",
-            "--set",
-            "realtime.fallback=damping",
-        ],
-    );
-    let o = child.wait_with_output().unwrap();
+    let o = realtime(&scenario, &out, &stack_name("rtburst"))
+        .rate(10_000)
+        .duration(5.0)
+        .wait("spin")
+        .sets(&["realtime.overrun=skip", "realtime.fallback=damping"])
+        .output();
     check(&o, "10 kHz spin run with a 3.5 s plant stall");
     let s = summary(&out);
     let w = &s["supervisor_slicing"];
@@ -189,18 +141,15 @@ fn live_switch_takes_effect_at_one_tick() {
     let _g = serial();
     let base = tmp("switch");
     let name = stack_name("switch");
-    let child = start_realtime(
-        "scenarios/standard/fig3_11.toml",
-        &base.join("run"),
-        &name,
-        &["--rate", "500", "--duration", "3"],
-    );
-    wait_until_running(&name);
-    std::thread::sleep(Duration::from_millis(500));
+    let child = realtime("scenarios/standard/fig3_11.toml", &base.join("run"), &name).rate(500).duration(3.0).spawn();
+    // Some ticks of Chapter 3 first, so that the switch's tick is well inside the run.
+    wait_until_tick(&name, 100);
     let o = supervisor().args(["switch", "--name", &name, "--law", "ch4"]).output().unwrap();
     check(&o, "switch");
     let text = String::from_utf8_lossy(&o.stdout).into_owned();
     let tick: usize = text.trim().rsplit(' ').next().unwrap().parse().unwrap_or_else(|_| panic!("{text}"));
+    let st = wait_until(&name, "on ch4", |s| s.active_law == Some(LawId::Ch4));
+    assert!(st.tick >= tick as u64, "the stack reports ch4 from tick {tick} on: {st:?}");
     check(&child.wait_with_output().unwrap(), "run");
     let (header, rows) = trace(&base.join("run"));
     let fb = header.iter().position(|h| h == "fallback").unwrap();
@@ -217,20 +166,33 @@ fn live_switch_takes_effect_at_one_tick() {
     eprintln!("switch ch3 → ch4 at tick {tick}: {}", s["law_switches"][0]);
 }
 
-/// status, stats and stop answer within 100 ms while a run goes on; list shows the stack; the
-/// output directory is complete after stop.
+/// status, stats and stop answer within 100 ms while a run goes on, as text and as JSON (the
+/// typed reports: the run's mode, rate, law, ticks and the children's health); list shows the
+/// stack; the output directory is complete after stop.
 #[test]
 fn cli_verbs_answer_a_running_stack() {
     let _g = serial();
     let base = tmp("cli");
     let name = stack_name("cli");
-    let child = start_realtime(
-        "scenarios/standard/fig3_11.toml",
-        &base.join("run"),
-        &name,
-        &["--rate", "200", "--duration", "30"],
-    );
-    wait_until_running(&name);
+    let child = realtime("scenarios/standard/fig3_11.toml", &base.join("run"), &name).rate(200).duration(30.0).spawn();
+    let st = wait_until_running(&name);
+    assert_eq!(st.name, name);
+    assert_eq!(st.mode, RunMode::Realtime, "{st:?}");
+    assert_eq!(st.active_law, Some(LawId::Ch3), "{st:?}");
+    assert_eq!((st.rate_hz, st.ticks_total), (200.0, 6000), "{st:?}");
+    assert_eq!(st.health.plant, ProcessHealth::Alive, "{st:?}");
+    assert_eq!(st.health.controller, ProcessHealth::Alive, "{st:?}");
+    let text = supervisor().args(["status", "--name", &name]).output().unwrap();
+    check(&text, "status");
+    let text = String::from_utf8_lossy(&text.stdout);
+    for line in ["state       running", "mode        realtime", "active law  ch3", "rate        200 Hz"] {
+        assert!(text.contains(line), "`{line}` missing from the text status:\n{text}");
+    }
+    wait_until_tick(&name, 10);
+    let later = stats(&name);
+    assert_eq!((later.name.as_str(), later.ticks_total), (name.as_str(), 6000), "{later:?}");
+    assert!(later.tick >= st.tick, "{later:?} after {st:?}");
+    assert!(later.roundtrip_ns.count > 0 && later.roundtrip_ns.p50 > 0, "{later:?}");
     for verb in ["status", "stats"] {
         // The verb's own process start is not the stack's answer time: time the request itself.
         let t = Instant::now();
@@ -299,16 +261,10 @@ fn a_second_stop_during_the_first_waits_for_it() {
     let base = tmp("stop2");
     let name = stack_name("stop2");
     let out = base.join("run");
-    let child = start_realtime("scenarios/standard/fig3_11.toml", &out, &name, &["--rate", "1", "--duration", "30"]);
-    wait_until_running(&name);
-    let status = ControlRequest { kind: RequestKind::STATUS, law: LawCode::default() };
-    let tick = |what: &str| request(&name, status, Duration::from_millis(500)).expect(what).tick;
-    let k = tick("status");
-    let start = Instant::now();
-    while tick("status") == k {
-        assert!(start.elapsed() < Duration::from_secs(3), "no new tick");
-        std::thread::sleep(Duration::from_millis(2));
-    }
+    let child = realtime("scenarios/standard/fig3_11.toml", &out, &name).rate(1).duration(30.0).spawn();
+    // Just after a tick: the first drained tick after the one seen running.
+    let k = wait_until_running(&name).tick;
+    wait_until(&name, &format!("past tick {k}"), |s| s.tick > k);
     let first =
         request(&name, ControlRequest { kind: RequestKind::STOP, law: LawCode::default() }, Duration::from_millis(500));
     let stopped_after = first.expect("the first stop is answered").tick;
@@ -334,7 +290,9 @@ fn cli_verbs_aimed_at_no_stack_exit_2_quickly() {
     let name = stack_name("nobody");
     for args in [
         vec!["status", "--name", &name],
+        vec!["status", "--name", &name, "--json"],
         vec!["stats", "--name", &name],
+        vec!["stats", "--name", &name, "--json"],
         vec!["stop", "--name", &name],
         vec!["switch", "--name", &name, "--law", "ch4"],
     ] {
@@ -358,14 +316,9 @@ fn sigint_stops_in_order() {
     let _g = serial();
     let base = tmp("sigint");
     let name = stack_name("sigint");
-    let child = start_realtime(
-        "scenarios/standard/fig4_32.toml",
-        &base.join("run"),
-        &name,
-        &["--rate", "200", "--duration", "30"],
-    );
-    wait_until_running(&name);
-    std::thread::sleep(Duration::from_millis(300));
+    let child = realtime("scenarios/standard/fig4_32.toml", &base.join("run"), &name).rate(200).duration(30.0).spawn();
+    // Some ticks in, so that the files the stop completes hold rows.
+    wait_until_tick(&name, 20);
     // SAFETY: plain kill(2) on our own child.
     unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
     let o = child.wait_with_output().unwrap();
@@ -415,10 +368,6 @@ fn realtime_link_of_three_ticks(path: &str) {
     let set = ["link.delay_us=3000", "ticks=3000", &p];
     simulate(&f, &base.join("sim"), &set);
     let name = stack_name("rtlink");
-    let mut extra = vec!["--rate", "1000", "--set", "realtime.accept=newest"];
-    for s in set {
-        extra.extend(["--set", s]);
-    }
     // Each try is checked in two parts. What the link guarantees holds on every try, or the
     // test fails at once: every applied torque's round trip is at least the delay, the counts
     // agree with the trace, the law's first output is simulate's. What depends on when the
@@ -431,8 +380,7 @@ fn realtime_link_of_three_ticks(path: &str) {
     // before the retry on a verdict: 1 of 29 tries failed it (max|e| after 2 s 5.1× simulate's
     // on joint 1), the first run after a build.
     let verdict = tries(3, |_| {
-        let child = start_realtime("scenarios/sweeps/standard_bl_1khz.toml", &base.join("run"), &name, &extra);
-        let o = child.wait_with_output().unwrap();
+        let o = realtime(&f, &base.join("run"), &name).rate(1000).set("realtime.accept=newest").sets(&set).output();
         check(&o, "real time with a link");
         let s = summary(&base.join("run"));
         let long = machine_stalls(&s);

@@ -6,16 +6,6 @@ use common::*;
 
 use std::path::Path;
 
-fn run(scenario: &Path, out: &Path, name: &str, extra: &[&str]) -> std::process::Output {
-    let mut c = supervisor();
-    c.args(["run", "--no-figures", "--quiet", "--name", name, "--scenario"])
-        .arg(scenario)
-        .arg("--out")
-        .arg(out)
-        .args(extra);
-    c.output().unwrap()
-}
-
 /// The columns `simulate` writes (t, qr, q, e, u, law, qd, s, estimates, branch, saturated),
 /// as text lines.
 fn simulate_columns(dir: &Path, n: usize) -> Vec<String> {
@@ -37,7 +27,7 @@ fn urdf_arms_in_lockstep() {
                 let f = root().join(format!("scenarios/robots/{stem}.toml"));
                 let (sim, out) = (base.join(format!("sim-{stem}")), base.join(format!("run-{stem}")));
                 simulate(&f, &sim, &["duration=2.0"]);
-                let o = run(&f, &out, &stack_name(stem), &["--mode", "lockstep", "--wait", "sleep", "--duration", "2"]);
+                let o = Run::new(&f, &out, &stack_name(stem)).lockstep().wait("sleep").duration(2.0).output();
                 check(&o, stem);
                 let dof = if stem.starts_with("ur5") { 6 } else { 7 };
                 let (header, _) = trace(&sim);
@@ -75,9 +65,9 @@ fn urdf_arms_in_lockstep() {
 fn ur5_and_panda_realtime_1khz_complete() {
     // Not beside the lockstep runs of this file, whose spinning children take both cores.
     let _g = serial();
-    // A failed try that the VM stalled into the safety policy's 100 consecutive misses (seen
-    // in a fresh-clone .ci/run of 7e63703: a safety stop at tick 810, 595 misses, worst tick
-    // lateness 12.6 ms; 11 and 22 misses in a quiet run) or into the plant's heartbeat
+    // A failed try that the VM stalled into the safety policy's 100 consecutive misses (a
+    // starved machine has given a safety stop at tick 810 after 595 misses, worst tick
+    // lateness 12.6 ms, where a quiet run misses 11 to 22 ticks) or into the plant's heartbeat
     // timeout on the supervisor, or in which the plant was held off its core for more than
     // MACHINE_STALL_TICKS ticks at once, is the machine's, not the stack's: it is run again,
     // three tries in all, and the last is judged (`common::tries`). Any other failure, and
@@ -85,14 +75,10 @@ fn ur5_and_panda_realtime_1khz_complete() {
     for (stem, dof) in [("ur5_ch3_bl", 6), ("panda_ch4_bl", 7)] {
         let out = tmp(&format!("robots-rt-{stem}"));
         let (c, s) = tries(3, |n| {
-            let c = supervisor()
-                .args(["run", "--quiet", "--name", &stack_name(&format!("rt-{stem}-{n}")), "--duration", "3"])
-                .arg("--scenario")
-                .arg(root().join(format!("scenarios/robots/{stem}.toml")))
-                .arg("--out")
-                .arg(&out)
-                .output()
-                .unwrap();
+            let c = Run::new(format!("scenarios/robots/{stem}.toml"), &out, &stack_name(&format!("rt-{stem}-{n}")))
+                .duration(3.0)
+                .figures()
+                .output();
             let s = summary(&out);
             eprintln!(
                 "{stem} 1 kHz real time, try {n}: exit {:?}, misses {}, round trip {}, compute {}",
@@ -103,8 +89,8 @@ fn ur5_and_panda_realtime_1khz_complete() {
             );
             let long = machine_stalls(&s);
             // The safety stops that a starved machine causes: the N-miss policy, and the plant's
-            // heartbeat timeout on a supervisor that got no CPU (seen in a local run beside a
-            // build: "the plant lost the supervisor at tick 1636").
+            // heartbeat timeout on a supervisor that got no CPU (beside a build: "the plant lost
+            // the supervisor at tick 1636").
             let starved = s["safety_stop"].as_str().is_some_and(|r| {
                 r.contains("consecutive deadline misses") || r.contains("the plant lost the supervisor")
             });
@@ -149,14 +135,7 @@ fn faults_on_a_six_joint_arm() {
     )
     .unwrap();
     let out = dir.join("run");
-    let c = supervisor()
-        .args(["run", "--quiet", "--no-figures", "--name", &stack_name("ur5f"), "--rate", "200", "--duration", "2"])
-        .args(["--scenario"])
-        .arg(&f)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let c = Run::new(&f, &out, &stack_name("ur5f")).rate(200).duration(2.0).output();
     assert_eq!(c.status.code(), Some(0), "{}", String::from_utf8_lossy(&c.stderr));
     let s = summary(&out);
     let kinds: Vec<&str> = s["faults"].as_array().unwrap().iter().map(|f| f["kind"].as_str().unwrap()).collect();

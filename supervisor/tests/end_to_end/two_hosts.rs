@@ -12,7 +12,7 @@ use crate::common::*;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// Whether network namespaces can be made here; panics instead of skipping when
 /// `TSM_REQUIRE_TWO_HOSTS=1`.
@@ -79,15 +79,11 @@ fn read_state(state: &Path) -> HashMap<String, String> {
 /// Waits until trace.csv in `out` has more than `rows` rows (the supervisor writes it as it
 /// drains; `supervisor status` would have to run inside the plant's namespace).
 fn wait_for_rows(out: &Path, rows: usize, timeout: Duration) {
-    let t = Instant::now();
-    while t.elapsed() < timeout {
+    let what = format!("{} to reach {rows} rows", out.join("trace.csv").display());
+    poll(&what, timeout, || {
         let n = std::fs::read_to_string(out.join("trace.csv")).map_or(0, |s| s.lines().count());
-        if n > rows {
-            return;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    panic!("{} did not reach {rows} rows in {timeout:?}", out.display());
+        (n > rows).then_some(())
+    });
 }
 
 fn text(o: &Output) -> String {
@@ -318,6 +314,7 @@ fn a_partition_of_2_s_falls_back_counts_misses_and_stops_safely() {
         let (ns, veth) = (&st["NS_PLANT"], &st["VETH_PLANT"]);
         let down = Command::new("ip").args(["-n", ns, "link", "set", veth, "down"]).status().unwrap();
         assert!(down.success());
+        // The partition itself: the link stays down this long (the fault injected, not a wait).
         std::thread::sleep(Duration::from_secs(2));
         let _ = Command::new("ip").args(["-n", ns, "link", "set", veth, "up"]).status();
     });

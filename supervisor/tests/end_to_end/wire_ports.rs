@@ -1,4 +1,4 @@
-//! Item 5: a port that cannot be made is a set-up error (exit 2, the port and service named),
+//! A port that cannot be made is a set-up error (exit 2, the port and service named),
 //! not a fault of the run.
 
 use crate::common;

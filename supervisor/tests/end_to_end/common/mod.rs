@@ -1,9 +1,16 @@
-//! Helpers for the supervisor's end-to-end tests (`use crate::common;` in each module): run the built binaries, read
-//! their outputs.
+//! Helpers for the supervisor's end-to-end tests (`use crate::common;` in each module): run the
+//! built binaries ([`Run`] for `supervisor run`), wait on a running stack's typed status
+//! ([`wait_until`]) or on a file or process ([`poll`]), and read their outputs.
 #![allow(dead_code)]
 
+use std::ffi::OsString;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use std::time::{Duration, Instant};
+
+pub use supervisor::client::{ProcessHealth, StackState, StatsReport, StatusReport};
+pub use tsm_core::LawId;
+pub use tsm_model::scenario::RunMode;
 
 /// Who runs beside whom. All the supervisor's end-to-end tests are one test binary (one
 /// thin-LTO link instead of thirteen), so the harness may run any two of them at once. Every
@@ -184,3 +191,312 @@ pub fn machine_stalls(summary: &serde_json::Value) -> Vec<serde_json::Value> {
 /// Steal time over a try above which the try is run again, % (see [`tries`]). Measured on
 /// the 2-vCPU VM: 0–6 % on a quiet host; the real-time tests failed on timing at 20–24 %.
 pub const SPOILING_STEAL_PCT: f64 = 10.0;
+
+/// `supervisor run` as a test starts it: `Run::new(scenario, out, name)` with the run's flags
+/// added by the methods below, then [`Run::spawn`], [`Run::output`] or [`Run::status`]. It
+/// always passes `--quiet`, and `--no-figures` unless [`Run::figures`] is called. A relative
+/// scenario path is taken from the workspace root.
+pub struct Run {
+    scenario: PathBuf,
+    out: PathBuf,
+    name: String,
+    mode: Option<&'static str>,
+    wait: Option<String>,
+    rate: Option<String>,
+    duration: Option<String>,
+    sets: Vec<String>,
+    args: Vec<OsString>,
+    figures: bool,
+    stdout: Option<Stdio>,
+    stderr: Option<Stdio>,
+}
+
+impl Run {
+    /// A run of `scenario` (from the workspace root unless absolute) into `out` under stack
+    /// NAME `name`.
+    pub fn new(scenario: impl AsRef<Path>, out: impl AsRef<Path>, name: &str) -> Self {
+        Self {
+            scenario: root().join(scenario),
+            out: out.as_ref().to_path_buf(),
+            name: name.to_string(),
+            mode: None,
+            wait: None,
+            rate: None,
+            duration: None,
+            sets: Vec::new(),
+            args: Vec::new(),
+            figures: false,
+            stdout: None,
+            stderr: None,
+        }
+    }
+
+    /// The stack's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// `--mode lockstep`.
+    pub fn lockstep(mut self) -> Self {
+        self.mode = Some("lockstep");
+        self
+    }
+
+    /// `--mode realtime`.
+    pub fn realtime(mut self) -> Self {
+        self.mode = Some("realtime");
+        self
+    }
+
+    /// `--wait KIND` (spin, sleep or hybrid).
+    pub fn wait(mut self, kind: &str) -> Self {
+        self.wait = Some(kind.to_string());
+        self
+    }
+
+    /// `--rate HZ`.
+    pub fn rate(mut self, hz: u32) -> Self {
+        self.rate = Some(hz.to_string());
+        self
+    }
+
+    /// `--duration S`.
+    pub fn duration(mut self, seconds: f64) -> Self {
+        self.duration = Some(seconds.to_string());
+        self
+    }
+
+    /// `--set KEY=VALUE`.
+    pub fn set(mut self, key_value: &str) -> Self {
+        self.sets.push(key_value.to_string());
+        self
+    }
+
+    /// `--set KEY=VALUE` for each.
+    pub fn sets(mut self, key_values: &[&str]) -> Self {
+        self.sets.extend(key_values.iter().map(|s| s.to_string()));
+        self
+    }
+
+    /// `--set safety.max_consecutive_misses=0`: misses are counted, never enforced (for tests
+    /// that look at misses, not at the N-miss policy, so that a stall of the machine cannot end
+    /// the run).
+    pub fn without_miss_policy(self) -> Self {
+        self.set("safety.max_consecutive_misses=0")
+    }
+
+    /// `--record FILE`.
+    pub fn record(self, file: impl AsRef<Path>) -> Self {
+        self.arg("--record").arg(file.as_ref())
+    }
+
+    /// Draw figures/ (no `--no-figures`).
+    pub fn figures(mut self) -> Self {
+        self.figures = true;
+        self
+    }
+
+    /// Any other argument of `supervisor run`.
+    pub fn arg(mut self, a: impl Into<OsString>) -> Self {
+        self.args.push(a.into());
+        self
+    }
+
+    /// Other arguments of `supervisor run`.
+    pub fn args<A: Into<OsString>>(mut self, args: impl IntoIterator<Item = A>) -> Self {
+        self.args.extend(args.into_iter().map(Into::into));
+        self
+    }
+
+    /// The supervisor's stdout goes to `file` (created). A file, not a pipe, for a run that
+    /// goes on while the test does other things: the children inherit it, and nothing would
+    /// read a pipe meanwhile.
+    pub fn stdout_to(mut self, file: impl AsRef<Path>) -> Self {
+        self.stdout = Some(create_file(file.as_ref()).into());
+        self
+    }
+
+    /// The supervisor's stderr goes to `file` (created); see [`Run::stdout_to`].
+    pub fn stderr_to(mut self, file: impl AsRef<Path>) -> Self {
+        self.stderr = Some(create_file(file.as_ref()).into());
+        self
+    }
+
+    /// The supervisor's stdout and stderr go nowhere: for a run whose end the test takes from
+    /// the supervisor's exit alone, while its children (which inherit them) may live on.
+    pub fn stdio_null(mut self) -> Self {
+        self.stdout = Some(Stdio::null());
+        self.stderr = Some(Stdio::null());
+        self
+    }
+
+    /// The command line, stdio not set.
+    pub fn command(&self) -> Command {
+        let mut c = supervisor();
+        c.arg("run").arg("--quiet").arg("--name").arg(&self.name);
+        if !self.figures {
+            c.arg("--no-figures");
+        }
+        if let Some(m) = self.mode {
+            c.args(["--mode", m]);
+        }
+        if let Some(w) = &self.wait {
+            c.args(["--wait", w]);
+        }
+        if let Some(r) = &self.rate {
+            c.args(["--rate", r]);
+        }
+        if let Some(d) = &self.duration {
+            c.args(["--duration", d]);
+        }
+        for s in &self.sets {
+            c.args(["--set", s]);
+        }
+        c.arg("--scenario").arg(&self.scenario).arg("--out").arg(&self.out).args(&self.args);
+        c
+    }
+
+    fn command_with_stdio(&mut self, default: fn() -> Stdio) -> Command {
+        let mut c = self.command();
+        c.stdout(self.stdout.take().unwrap_or_else(default));
+        c.stderr(self.stderr.take().unwrap_or_else(default));
+        c
+    }
+
+    /// Starts the run; stdout and stderr are piped unless sent elsewhere.
+    pub fn spawn(mut self) -> Child {
+        self.command_with_stdio(Stdio::piped).spawn().expect("supervisor run starts")
+    }
+
+    /// Runs it to its end; stdout and stderr are captured unless sent elsewhere.
+    pub fn output(mut self) -> Output {
+        self.command_with_stdio(Stdio::piped).output().expect("supervisor run starts")
+    }
+
+    /// Runs it to its end and gives its exit status only; stdout and stderr are inherited
+    /// unless sent elsewhere.
+    pub fn status(mut self) -> ExitStatus {
+        self.command_with_stdio(Stdio::inherit).status().expect("supervisor run starts")
+    }
+}
+
+fn create_file(path: &Path) -> std::fs::File {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).unwrap();
+    }
+    std::fs::File::create(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// How long [`wait_until`] and the waits built on [`poll`] wait by default before they fail: far
+/// beyond any start-up here (a debug build beside other stacks starts in a few seconds).
+pub const WAIT_DEADLINE: Duration = Duration::from_secs(30);
+
+/// How often [`poll`] looks again: the poll interval inside a wait loop, not a wait of its own.
+pub const POLL_INTERVAL: Duration = Duration::from_millis(10);
+
+/// Calls `check` every [`POLL_INTERVAL`] until it returns `Some`, and returns that; panics
+/// naming `what` after `deadline`.
+pub fn poll<T>(what: &str, deadline: Duration, mut check: impl FnMut() -> Option<T>) -> T {
+    let start = Instant::now();
+    loop {
+        if let Some(t) = check() {
+            return t;
+        }
+        assert!(start.elapsed() < deadline, "timed out after {deadline:?} waiting for {what}");
+        std::thread::sleep(POLL_INTERVAL);
+    }
+}
+
+/// Why [`status`] has no report.
+#[derive(Debug)]
+pub enum NoStatus {
+    /// `supervisor status` failed (no such stack, or no answer): its exit code and stderr.
+    Failed(Option<i32>, String),
+    /// Its JSON did not parse as a [`StatusReport`].
+    Unreadable(String, String),
+}
+
+/// `supervisor status --name NAME --json`, deserialized.
+pub fn status(name: &str) -> Result<StatusReport, NoStatus> {
+    let o = supervisor().args(["status", "--name", name, "--json"]).output().unwrap();
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    if !o.status.success() {
+        return Err(NoStatus::Failed(o.status.code(), String::from_utf8_lossy(&o.stderr).into_owned()));
+    }
+    serde_json::from_str(&out).map_err(|e| NoStatus::Unreadable(e.to_string(), out))
+}
+
+/// `supervisor stats --name NAME --json`, deserialized; panics if the stack does not answer.
+pub fn stats(name: &str) -> StatsReport {
+    let o = supervisor().args(["stats", "--name", name, "--json"]).output().unwrap();
+    check(&o, "stats --json");
+    serde_json::from_slice(&o.stdout)
+        .unwrap_or_else(|e| panic!("stats --json: {e}: {}", String::from_utf8_lossy(&o.stdout)))
+}
+
+/// Polls `supervisor status --name NAME --json` until its typed status satisfies `cond`, and
+/// returns that status; panics after [`WAIT_DEADLINE`] naming `what` was awaited and the last
+/// status (or failure) seen. A stack that does not exist yet is waited for.
+pub fn wait_until(name: &str, what: &str, cond: impl Fn(&StatusReport) -> bool) -> StatusReport {
+    wait_until_within(name, what, WAIT_DEADLINE, cond)
+}
+
+/// [`wait_until`] with its own deadline.
+pub fn wait_until_within(
+    name: &str,
+    what: &str,
+    deadline: Duration,
+    cond: impl Fn(&StatusReport) -> bool,
+) -> StatusReport {
+    let start = Instant::now();
+    loop {
+        let last = status(name);
+        if let Ok(s) = &last {
+            if cond(s) {
+                return s.clone();
+            }
+        }
+        assert!(start.elapsed() < deadline, "stack `{name}`: not {what} after {deadline:?}; last status: {last:?}");
+        std::thread::sleep(POLL_INTERVAL);
+    }
+}
+
+/// Waits until stack `name` runs (its children are ready and START was sent).
+pub fn wait_until_running(name: &str) -> StatusReport {
+    wait_until(name, "running", |s| s.state == StackState::Running)
+}
+
+/// Waits until stack `name` runs and its supervisor has drained tick `k` or a later one.
+pub fn wait_until_tick(name: &str, k: u64) -> StatusReport {
+    wait_until(name, &format!("running past tick {k}"), |s| s.state == StackState::Running && s.tick >= k)
+}
+
+/// The pids of the plant-proc and controller-proc of stack `name`.
+pub fn pids_of_stack(name: &str) -> Vec<i32> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else { continue };
+        if let Ok(cmd) = std::fs::read(e.path().join("cmdline")) {
+            let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
+            if cmd.contains(&format!("--name {name} "))
+                && (cmd.contains("plant-proc") || cmd.contains("controller-proc"))
+            {
+                out.push(pid);
+            }
+        }
+    }
+    out
+}
+
+/// Waits until no process of stack `name` is left; returns how long after `since` that was.
+/// Panics after `limit` (from `since`), naming the processes left.
+pub fn children_gone(name: &str, since: Instant, limit: Duration) -> Duration {
+    loop {
+        let left = pids_of_stack(name);
+        if left.is_empty() {
+            return since.elapsed();
+        }
+        assert!(since.elapsed() < limit, "children of `{name}` still alive after {limit:?}: {left:?}");
+        std::thread::sleep(POLL_INTERVAL);
+    }
+}
