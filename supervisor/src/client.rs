@@ -425,3 +425,80 @@ pub fn list() -> ExitCode {
     }
     ExitCode::SUCCESS
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn response() -> ControlResponse {
+        let mut r = ControlResponse {
+            status: ResponseStatus::OK,
+            state: RunState::RUNNING,
+            active_law: LawCode::CH4,
+            plant_health: Health::ALIVE,
+            controller_health: Health::DEAD,
+            realtime: 1,
+            tick: 41,
+            ticks_total: 3000,
+            deadline_misses: 2,
+            rate_hz: 1000.0,
+            ..ControlResponse::default()
+        };
+        r.roundtrip.values = [1, 2, 3, 4, 5, 6];
+        r.roundtrip.count = 40;
+        ipc::put_text(&mut r.message, "s1 (fig3_11)");
+        r
+    }
+
+    #[test]
+    fn the_status_report_is_the_response_in_json_and_in_text() {
+        let report = StatusReport::of("s1", &response());
+        let json = serde_json::to_value(&report).unwrap();
+        assert_eq!(
+            json,
+            serde_json::json!({
+                "name": "s1",
+                "description": "s1 (fig3_11)",
+                "state": "running",
+                "mode": "realtime",
+                "active_law": "ch4",
+                "tick": 41,
+                "ticks_total": 3000,
+                "rate_hz": 1000.0,
+                "deadline_misses": 2,
+                "health": { "plant": "alive", "controller": "dead" }
+            })
+        );
+        assert_eq!(serde_json::from_value::<StatusReport>(json).unwrap(), report);
+        assert_eq!(
+            report.text(),
+            "stack       s1: s1 (fig3_11)\nstate       running\nmode        realtime\nactive law  ch4\n\
+             tick        41 of 3000\nrate        1000 Hz\nmisses      2\nplant-proc       alive\n\
+             controller-proc  dead\n"
+        );
+    }
+
+    #[test]
+    fn a_response_before_the_first_tick_reads_as_starting_with_no_law_code() {
+        let report = StatusReport::of("s", &ControlResponse::default());
+        assert_eq!(report.state, StackState::Starting);
+        assert_eq!(report.active_law, None);
+        assert_eq!(report.health, StackHealth { plant: ProcessHealth::Starting, controller: ProcessHealth::Starting });
+        assert_eq!(report.mode, RunMode::Lockstep);
+        assert!(report.text().contains("\nactive law  ?\n"), "{}", report.text());
+    }
+
+    #[test]
+    fn the_stats_report_carries_the_percentiles_in_ns() {
+        let report = StatsReport::of("s1", &response());
+        assert_eq!(report.roundtrip_ns.values(), [1, 2, 3, 4, 5, 6]);
+        assert_eq!(report.roundtrip_ns.count, 40);
+        let back: StatsReport = serde_json::from_str(&serde_json::to_string(&report).unwrap()).unwrap();
+        assert_eq!(back, report);
+        assert!(
+            report.text().starts_with("stack s1: tick 41 of 3000, 2 deadline misses\nmetric (µs)"),
+            "{}",
+            report.text()
+        );
+    }
+}

@@ -189,9 +189,10 @@ fn replay_of_a_run_with_a_live_switch_is_exactly_zero() {
     let dir = tmp("rec-live");
     let name = stack_name("rec-live");
     let file = dir.join("run.mcap");
-    // Lockstep runs unpaced: the run must last longer than the `switch` command takes to start
-    // and be served, or the switch cannot take effect ("the run ended before the switch took
-    // effect").
+    // Lockstep runs unpaced, as fast as the pair can: the run must outlast the `switch`
+    // command's start and answer, or the switch cannot take effect ("the run ended before the
+    // switch took effect"). It is sent once the stack has drained its first tick; 60 000 ticks
+    // (60 s at 1 kHz) leave it more than a second even at 50 000 ticks a second.
     let child = Run::new("scenarios/standard/fig3_11.toml", dir.join("run"), &name)
         .lockstep()
         .wait("sleep")

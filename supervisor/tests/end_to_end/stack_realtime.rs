@@ -61,8 +61,6 @@ fn realtime_1khz_run_reports_and_keeps_the_math() {
     }
 }
 
-/// `supervisor switch` during a real-time run takes effect at exactly one tick, which it
-/// prints, and which shows in the law column and in summary.json's law_switches.
 /// Beside spinning children `auto` keeps the supervisor at normal priority, so it works only
 /// in each tick's window (a quarter to three quarters of the period after the tick is due):
 /// summary.json says so, the loop napped between windows (200 records of a 20 ms interval at
@@ -136,12 +134,16 @@ fn after_a_long_silence_the_windowed_supervisor_drains_in_one_go_and_loses_no_re
     eprintln!("a 3.5 s stall at 10 kHz: {skipped} ticks skipped; windows {w}");
 }
 
+/// `supervisor switch` during a real-time run takes effect at exactly one tick, which it
+/// prints, and which shows in the law column, in summary.json's law_switches and in the
+/// stack's status.
 #[test]
 fn live_switch_takes_effect_at_one_tick() {
     let _g = serial();
     let base = tmp("switch");
     let name = stack_name("switch");
-    let child = realtime("scenarios/standard/fig3_11.toml", &base.join("run"), &name).rate(500).duration(3.0).spawn();
+    // 1000 ticks: the switch is sent from tick 100 on, and takes effect within the run.
+    let child = realtime("scenarios/standard/fig3_11.toml", &base.join("run"), &name).rate(500).duration(2.0).spawn();
     // Some ticks of Chapter 3 first, so that the switch's tick is well inside the run.
     wait_until_tick(&name, 100);
     let o = supervisor().args(["switch", "--name", &name, "--law", "ch4"]).output().unwrap();
@@ -262,9 +264,12 @@ fn a_second_stop_during_the_first_waits_for_it() {
     let name = stack_name("stop2");
     let out = base.join("run");
     let child = realtime("scenarios/standard/fig3_11.toml", &out, &name).rate(1).duration(30.0).spawn();
-    // Just after a tick: the first drained tick after the one seen running.
     let k = wait_until_running(&name).tick;
-    wait_until(&name, &format!("past tick {k}"), |s| s.tick > k);
+    // Just after a tick: the first tick drained after `k`. The typed status is asked for
+    // in-process here, every POLL_INTERVAL: a `status --json` process per poll, and its start,
+    // would come too late after the tick for both stops to land within the second.
+    let tick = || supervisor::client::status_report(&name, Duration::from_millis(500)).expect("status").tick;
+    poll(&format!("`{name}` past tick {k}"), Duration::from_secs(3), || (tick() > k).then_some(()));
     let first =
         request(&name, ControlRequest { kind: RequestKind::STOP, law: LawCode::default() }, Duration::from_millis(500));
     let stopped_after = first.expect("the first stop is answered").tick;
