@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # scripts/two-hosts.sh SCENARIO OUT [--mode lockstep|realtime] [supervisor run flags]
 #
-# Two hosts on one machine: the plant side (supervisor, plant-proc, link-proc) in one fresh
-# network namespace, the controller side (controller-proc --remote, link-proc) in another,
-# joined by a veth pair. Each side has its own /dev/shm and /tmp/iceoryx2 (unshare -m and
+# Two hosts on one machine: the plant side (supervisor, plant-proc, link-proc --plant) in one
+# fresh network namespace, the controller side (controller-proc --remote, link-proc) in
+# another, joined by a veth pair. Each side has its own /dev/shm and /tmp/iceoryx2 (unshare -m and
 # tmpfs), so nothing crosses through shared memory: only through the link, over the
 # namespaces' own addresses. OUT is written as `supervisor run` writes it. The namespaces are
 # removed on every exit path. Needs root (ip netns, mount).
@@ -12,7 +12,6 @@
 #   --link-tls DIR        DIR as made by scripts/link-certs.sh: DIR/plant here, DIR/controller there
 #   --link-users DIR      user-password authentication: DIR/plant/users here, DIR/controller/users
 #                         there (also made by scripts/link-certs.sh)
-#   --link-wake event|poll, --link-poll-us N
 #   --link-proto tcp|udp  the link's transport (default tcp); with --link-tls, TCP runs TLS and
 #                         UDP runs QUIC
 # Environment:
@@ -23,6 +22,9 @@
 #   TSM_TWO_HOSTS_CONTROLLER_ARGS  extra arguments of the remote controller-proc
 #   TSM_TWO_HOSTS_CONTROLLER_SCENARIO  the controller side's scenario (default: OUT/scenario.toml,
 #                         the resolved one the supervisor writes)
+#   TSM_TWO_HOSTS_NETNS_MADE=1  the namespaces and veth of this id exist already (made by the
+#                         caller with these names and addresses, as scripts/two-hosts-bench.sh
+#                         does); use them and leave them
 # Exit code: the supervisor's (2 when the namespaces cannot be made).
 set -uo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
@@ -47,13 +49,11 @@ name=two-hosts-$id
 state=${TSM_TWO_HOSTS_STATE:-}
 
 # The flags: the link's go to both sides (TLS and users: each its own files).
-plant_flags=(); link_side=(); ctl_wake=(--link-wake); proto=tcp
+plant_flags=(); link_side=(); proto=tcp
 while [ $# -gt 0 ]; do
     case $1 in
         --link-tls) plant_flags+=(--link-tls "$2/plant"); link_side+=(--tls "$2/controller"); shift 2 ;;
         --link-users) plant_flags+=(--link-users "$2/plant/users"); link_side+=(--users "$2/controller/users"); shift 2 ;;
-        --link-wake) plant_flags+=(--link-wake "$2"); link_side+=(--wake "$2"); [ "$2" = poll ] && ctl_wake=(); shift 2 ;;
-        --link-poll-us) plant_flags+=(--link-poll-us "$2"); link_side+=(--poll-us "$2"); shift 2 ;;
         --link-proto)
             case $2 in tcp|udp) proto=$2 ;; *) echo "two-hosts.sh: --link-proto is tcp or udp, not '$2'" >&2; exit 2 ;; esac
             shift 2 ;;
@@ -62,14 +62,17 @@ while [ $# -gt 0 ]; do
     esac
 done
 
+made=${TSM_TWO_HOSTS_NETNS_MADE:-0}
 pids=()
 cleanup() {
     for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null; done
     sleep 0.3
     for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null; done
-    ip netns del "$nsp" 2>/dev/null
-    ip netns del "$nsc" 2>/dev/null
-    ip link del "$vp" 2>/dev/null
+    if [ "$made" != 1 ]; then
+        ip netns del "$nsp" 2>/dev/null
+        ip netns del "$nsc" 2>/dev/null
+        ip link del "$vp" 2>/dev/null
+    fi
     return 0
 }
 trap cleanup EXIT
@@ -77,13 +80,18 @@ trap 'exit 130' INT
 trap 'exit 143' TERM
 
 fail_ns() { echo "two-hosts.sh: cannot make the network namespaces: $1" >&2; exit 2; }
-ip netns add "$nsp" || fail_ns "ip netns add $nsp"
-ip netns add "$nsc" || fail_ns "ip netns add $nsc"
-ip link add "$vp" type veth peer name "$vc" || fail_ns "ip link add $vp type veth"
-ip link set "$vp" netns "$nsp" && ip link set "$vc" netns "$nsc" || fail_ns "ip link set netns"
-ip -n "$nsp" addr add "$ipp/24" dev "$vp" && ip -n "$nsc" addr add "$ipc/24" dev "$vc" || fail_ns "ip addr add"
-ip -n "$nsp" link set lo up; ip -n "$nsc" link set lo up
-ip -n "$nsp" link set "$vp" up && ip -n "$nsc" link set "$vc" up || fail_ns "ip link set up"
+if [ "$made" = 1 ]; then
+    ip -n "$nsp" link show "$vp" >/dev/null 2>&1 && ip -n "$nsc" link show "$vc" >/dev/null 2>&1 \
+        || { echo "two-hosts.sh: TSM_TWO_HOSTS_NETNS_MADE=1 but there is no $vp in $nsp or no $vc in $nsc" >&2; exit 2; }
+else
+    ip netns add "$nsp" || fail_ns "ip netns add $nsp"
+    ip netns add "$nsc" || fail_ns "ip netns add $nsc"
+    ip link add "$vp" type veth peer name "$vc" || fail_ns "ip link add $vp type veth"
+    ip link set "$vp" netns "$nsp" && ip link set "$vc" netns "$nsc" || fail_ns "ip link set netns"
+    ip -n "$nsp" addr add "$ipp/24" dev "$vp" && ip -n "$nsc" addr add "$ipc/24" dev "$vc" || fail_ns "ip addr add"
+    ip -n "$nsp" link set lo up; ip -n "$nsc" link set lo up
+    ip -n "$nsp" link set "$vp" up && ip -n "$nsc" link set "$vc" up || fail_ns "ip link set up"
+fi
 mkdir -p /tmp/iceoryx2
 
 if [ -n "$state" ]; then
@@ -118,12 +126,12 @@ if [ -s "$ctl_scenario" ]; then
         trap '"'"'kill -TERM $ctl $link 2>/dev/null; sleep 0.3; kill -KILL $ctl $link 2>/dev/null; exit 143'"'"' TERM INT
         "$1/link-proc" --name "$2" --peer "$3" $4 & link=$!
         [ -n "$6" ] && echo "LINK_PID=$link" >> "$6"
-        "$1/controller-proc" --name "$2" --scenario "$5" --remote $7 $8 & ctl=$!
+        "$1/controller-proc" --name "$2" --scenario "$5" --remote --link-wake $7 & ctl=$!
         [ -n "$6" ] && echo "CONTROLLER_PID=$ctl" >> "$6"
         wait $ctl; rc=$?
         sleep 0.5; kill -TERM $link 2>/dev/null; wait $link
         exit $rc' controller-side "$bin" "$name" "$proto/$ipp:$port" "${link_side[*]:-}" "$ctl_scenario" "$state" \
-        "${ctl_wake[*]:-}" "${TSM_TWO_HOSTS_CONTROLLER_ARGS:-}" &
+        "${TSM_TWO_HOSTS_CONTROLLER_ARGS:-}" &
     ctl=$!; pids+=("$ctl")
     [ -n "$state" ] && echo "CONTROLLER_SIDE_PID=$ctl" >> "$state"
 fi

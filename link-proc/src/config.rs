@@ -227,8 +227,15 @@ fn json_path(p: &Path) -> String {
     json_str(&p.display().to_string())
 }
 
+/// Batches in Zenoh's real-time queue (its most; the default is 2): every sample of the link
+/// is one batch (batching off), and a torque, its diagnostics and a heartbeat can be waiting at
+/// once while Zenoh's sending task is not running, on a loaded machine for more than the
+/// `wait_before_drop` after which a dropping sample is dropped.
+pub const REAL_TIME_QUEUE: usize = 16;
+
 /// The Zenoh configuration (JSON5 text) of a link: a peer that listens on or connects to the
-/// given endpoints only, multicast scouting and gossip off, no timestamps or admin space;
+/// given endpoints only, multicast scouting and gossip off, no timestamps or admin space,
+/// batching off and room for [`REAL_TIME_QUEUE`] samples at real-time priority;
 /// with TLS, mutual authentication (the peer's certificate must be signed by the CA; names
 /// are not checked, the CA is the trust domain); with users, user-password authentication.
 pub fn zenoh_json(endpoints: &Endpoints, security: &Security) -> Result<String, ConfigError> {
@@ -271,7 +278,7 @@ pub fn zenoh_json(endpoints: &Endpoints, security: &Security) -> Result<String, 
   scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }},
   timestamping: {{ enabled: {{ router: false, peer: false, client: false }} }},
   adminspace: {{ enabled: false }},
-  transport: {{ link: {{ tx: {{ queue: {{ batching: {{ enabled: false }} }} }}{tls_block} }}{auth_block} }}
+  transport: {{ link: {{ tx: {{ queue: {{ size: {{ real_time: {REAL_TIME_QUEUE} }}, batching: {{ enabled: false }} }} }}{tls_block} }}{auth_block} }}
 }}"#,
         listen = list(&listen),
         connect = list(&connect),
@@ -346,6 +353,8 @@ mod tests {
         assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "false");
         assert_eq!(c.get_json("scouting/gossip/enabled").unwrap(), "false");
         assert_eq!(c.get_json("transport/auth/usrpwd/user").unwrap(), "null");
+        assert_eq!(c.get_json("transport/link/tx/queue/batching/enabled").unwrap(), "false");
+        assert_eq!(c.get_json("transport/link/tx/queue/size/real_time").unwrap(), REAL_TIME_QUEUE.to_string());
         let c = zenoh_config(&Endpoints::Peer(vec!["udp/127.0.0.1:7447".into()]), &none).unwrap();
         let connect = c.get_json("connect/endpoints").unwrap();
         assert!(connect.contains("\"udp/127.0.0.1:7447\""), "{connect}");

@@ -1,5 +1,5 @@
 //! `link-proc` and `zenoh-pingpong` refuse bad input with exit 2 and a message that says what
-//! to fix, before any session is opened. (This test binary also makes `cargo test
+//! to fix (before any session is opened, but for a plant's side with no stack to bridge). (This test binary also makes `cargo test
 //! --features link-proc/zenoh` build the two binaries, which the supervisor's two-host tests
 //! start.)
 
@@ -49,17 +49,17 @@ fn tls_without_its_certificates_is_refused() {
 }
 
 #[test]
-fn a_poll_of_zero_is_refused() {
-    refused(
-        &link_proc(&["--name", "a", "--listen", "tcp/127.0.0.1:7447", "--wake", "poll", "--poll-us", "0"]),
-        "--poll-us",
-    );
+fn a_plant_side_without_the_stacks_services_is_refused() {
+    // No supervisor made `tsm-rt/<name>/*` here: the plant's side has nothing to bridge.
+    let name = format!("link-cli-absent-{}", std::process::id());
+    refused(&link_proc(&["--name", &name, "--plant", "--listen", "tcp/127.0.0.1:0"]), "does not exist on this host");
 }
 
 #[test]
-fn the_ping_pong_floor_refuses_a_bad_endpoint() {
+fn the_paced_pair_refuses_a_bad_endpoint_or_rate() {
     refused(&pingpong(&["pong", "--listen", "ws/127.0.0.1:7447"]), "expected tcp/HOST:PORT or udp/HOST:PORT");
     refused(&pingpong(&["pong", "--listen", "quic/127.0.0.1:7447"]), "no --tls DIR");
+    refused(&pingpong(&["ping", "--peer", "tcp/127.0.0.1:7447", "--rate", "0"]), "--rate must be > 0");
 }
 
 #[test]

@@ -147,6 +147,12 @@ pub fn check_shm_space<const N: usize>() -> Result<(), StackError> {
 /// Creates a node named `tsm-rt/<stack>/<role>` (dead nodes of crashed processes are cleaned
 /// up on the way). Signal handling is left to the process.
 pub fn create_node(stack: &str, role: &str) -> Result<Node<Ipc>, StackError> {
+    create_node_of::<Ipc>(stack, role)
+}
+
+/// [`create_node`] of another iceoryx2 service flavour (`ipc_threadsafe`, whose ports may be
+/// used from several threads; it meets [`Ipc`] processes on the same services).
+pub fn create_node_of<S: iceoryx2::service::Service>(stack: &str, role: &str) -> Result<Node<S>, StackError> {
     init_global_config();
     let name = NodeName::new(&format!("tsm-rt/{stack}/{role}")).map_err(|e| iox("node name")(format!("{e:?}")))?;
     // Two processes that make the first nodes of a fresh iceoryx2 root at once (a host's
@@ -159,7 +165,7 @@ pub fn create_node(stack: &str, role: &str) -> Result<Node<Ipc>, StackError> {
             .name(&name)
             .config(&iox_config())
             .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<Ipc>()
+            .create::<S>()
         {
             Ok(node) => return Ok(node),
             Err(iceoryx2::node::NodeCreationFailure::InternalError) if attempts < 5 => {
@@ -496,11 +502,12 @@ fn existing_payload_type(service: &str) -> Option<String> {
     use iceoryx2::service::static_config::messaging_pattern::MessagingPattern;
     let mut found = None;
     let _ = Ipc::list(&iox_config(), |details| {
+        // An event service may have the same name (a link's notification beside its samples).
         if details.static_details.name().as_str() == service {
             if let MessagingPattern::PublishSubscribe(p) = details.static_details.messaging_pattern() {
                 found = Some(p.message_type_details().payload.type_name().to_string());
+                return CallbackProgression::Stop;
             }
-            return CallbackProgression::Stop;
         }
         CallbackProgression::Continue
     });

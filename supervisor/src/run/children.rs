@@ -111,8 +111,7 @@ impl ChildSet {
             Some(l) => Some(ChildProc::spawned("link-proc", spawn_link(&spawner, &l.link_proc_args(name))?)),
             None => None,
         };
-        let plant_extra: Vec<String> =
-            if remote.is_some_and(|l| l.event_wake()) { vec!["--link-wake".into()] } else { vec![] };
+        let plant_extra: Vec<String> = if remote.is_some() { vec!["--link-wake".into()] } else { vec![] };
         let plant = if is_external("plant") {
             ChildProc::external("plant")
         } else {

@@ -1,10 +1,10 @@
 //! Two hosts: `supervisor run --remote-controller --link-listen ADDR | --link-peer ADDR`.
 //!
 //! The plant and its supervisor run on this host, the controller on another, joined by a
-//! `link-proc` on each host (upstream's iceoryx2 tunnel over Zenoh). The supervisor starts the
-//! plant and this host's `link-proc` and waits for a controller on the other host
+//! `link-proc` on each host (the stack's services bridged over Zenoh). The supervisor starts
+//! the plant and this host's `link-proc --plant` and waits for a controller on the other host
 //! (`controller-proc --remote --name NAME` beside a `link-proc --name NAME` there). It cannot
-//! see that process, and the tunnel carries no request-response: it watches the remote
+//! see that process, and the link carries no request-response: it watches the remote
 //! controller through its lifecycle messages and its heartbeat (`tsm-rt/NAME/heartbeat`,
 //! every [`ipc::HEARTBEAT_PERIOD_MS`] ms), and the plant watches the torque flow (deadline
 //! misses, the N-miss policy). A silent heartbeat or a dead `link-proc` is a
@@ -16,15 +16,6 @@ use std::time::{Duration, Instant};
 
 use tsm_wire::ipc::{self, Heartbeat};
 use tsm_wire::stack::{heartbeat_service, port_error, Ipc, PubSub, StackError};
-
-/// How the link learns of new samples (`link-proc --wake`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum LinkWake {
-    /// The stack's processes notify the link's event after each publish.
-    Event,
-    /// The link polls every `--link-poll-us` µs.
-    Poll,
-}
 
 /// The link flags of `supervisor run`.
 #[derive(clap::Args, Debug, Clone, Default)]
@@ -50,51 +41,36 @@ pub struct LinkArgs {
     /// DIR/{plant,controller}/users). Alone, or beside --link-tls.
     #[arg(long, value_name = "FILE")]
     pub link_users: Option<PathBuf>,
-    /// How the link learns of new samples: event (default) or poll.
-    #[arg(long, value_enum)]
-    pub link_wake: Option<LinkWake>,
-    /// The period of `--link-wake poll`, µs (default 50).
-    #[arg(long)]
-    pub link_poll_us: Option<u64>,
+}
+
+/// A combination of link flags that does not work (exit 2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum LinkArgsError {
+    /// A link flag without `--remote-controller`.
+    #[error("--link-listen, --link-peer, --link-tls and --link-users need --remote-controller")]
+    NotRemote,
+    /// `--remote-controller` without a side.
+    #[error("--remote-controller needs --link-listen tcp/ADDR:PORT or --link-peer tcp/HOST:PORT")]
+    NoSide,
 }
 
 impl LinkArgs {
     /// Checks the combination (exit 2 when bad).
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), LinkArgsError> {
         let side = self.link_listen.is_some() || self.link_peer.is_some();
-        let others = self.link_tls.is_some()
-            || self.link_users.is_some()
-            || self.link_wake.is_some()
-            || self.link_poll_us.is_some();
-        if !self.remote_controller {
-            if side || others {
-                return Err(
-                    "--link-listen, --link-peer, --link-tls, --link-users, --link-wake and --link-poll-us need --remote-controller"
-                        .into(),
-                );
-            }
-            return Ok(());
+        let others = self.link_tls.is_some() || self.link_users.is_some();
+        match (self.remote_controller, side) {
+            (false, _) if side || others => Err(LinkArgsError::NotRemote),
+            (true, false) => Err(LinkArgsError::NoSide),
+            _ => Ok(()),
         }
-        if !side {
-            return Err("--remote-controller needs --link-listen tcp/ADDR:PORT or --link-peer tcp/HOST:PORT".into());
-        }
-        if self.link_poll_us.is_some() && self.link_wake != Some(LinkWake::Poll) {
-            return Err("--link-poll-us needs --link-wake poll".into());
-        }
-        if self.link_poll_us == Some(0) {
-            return Err("--link-poll-us must be > 0".into());
-        }
-        Ok(())
     }
 
-    /// Whether the stack's processes on this host notify the link.
-    pub fn event_wake(&self) -> bool {
-        self.link_wake.unwrap_or(LinkWake::Event) == LinkWake::Event
-    }
-
-    /// The arguments of this host's `link-proc` for stack `name`.
+    /// The arguments of this host's `link-proc` for stack `name` (the plant's side). The
+    /// stack's processes here are started with `--link-wake`: the link's sender waits for
+    /// their notifications.
     pub fn link_proc_args(&self, name: &str) -> Vec<String> {
-        let mut a = vec!["--name".to_string(), name.to_string()];
+        let mut a = vec!["--name".to_string(), name.to_string(), "--plant".to_string()];
         if let Some(l) = &self.link_listen {
             a.extend(["--listen".to_string(), l.clone()]);
         }
@@ -106,13 +82,6 @@ impl LinkArgs {
         }
         if let Some(f) = &self.link_users {
             a.extend(["--users".to_string(), f.display().to_string()]);
-        }
-        match self.link_wake.unwrap_or(LinkWake::Event) {
-            LinkWake::Event => a.extend(["--wake".to_string(), "event".to_string()]),
-            LinkWake::Poll => {
-                a.extend(["--wake".to_string(), "poll".to_string()]);
-                a.extend(["--poll-us".to_string(), self.link_poll_us.unwrap_or(50).to_string()]);
-            }
         }
         a
     }
@@ -195,49 +164,27 @@ mod tests {
 
     #[test]
     fn link_flags_need_remote_and_a_side() {
-        assert!(LinkArgs::default().check().is_ok());
+        assert_eq!(LinkArgs::default().check(), Ok(()));
         let mut a = args(None, None);
-        assert!(a.check().unwrap_err().contains("--link-listen"));
+        assert_eq!(a.check(), Err(LinkArgsError::NoSide));
         a.remote_controller = false;
         a.link_listen = Some("tcp/1.2.3.4:7447".into());
-        assert!(a.check().unwrap_err().contains("need --remote-controller"));
+        assert_eq!(a.check(), Err(LinkArgsError::NotRemote));
         let lone_users = LinkArgs { link_users: Some("/u".into()), ..LinkArgs::default() };
-        assert!(lone_users.check().unwrap_err().contains("need --remote-controller"));
-        let mut a = args(Some("tcp/1.2.3.4:7447"), None);
-        assert!(a.check().is_ok());
-        a.link_poll_us = Some(20);
-        assert!(a.check().unwrap_err().contains("--link-wake poll"));
-        a.link_wake = Some(LinkWake::Poll);
-        assert!(a.check().is_ok());
-        a.link_poll_us = Some(0);
-        assert!(a.check().is_err());
+        assert_eq!(lone_users.check(), Err(LinkArgsError::NotRemote));
+        assert_eq!(args(Some("tcp/1.2.3.4:7447"), None).check(), Ok(()));
     }
 
     #[test]
-    fn link_proc_gets_the_sides_endpoint_and_its_wake() {
+    fn link_proc_gets_the_plants_side_and_its_endpoint() {
         let a = args(None, Some("tcp/10.0.0.2:7447"));
-        assert_eq!(a.link_proc_args("s"), ["--name", "s", "--peer", "tcp/10.0.0.2:7447", "--wake", "event"]);
+        assert_eq!(a.link_proc_args("s"), ["--name", "s", "--plant", "--peer", "tcp/10.0.0.2:7447"]);
         let mut a = args(Some("tcp/0.0.0.0:7447"), None);
-        a.link_wake = Some(LinkWake::Poll);
         a.link_tls = Some("/c".into());
         a.link_users = Some("/c/users".into());
         assert_eq!(
             a.link_proc_args("s"),
-            [
-                "--name",
-                "s",
-                "--listen",
-                "tcp/0.0.0.0:7447",
-                "--tls",
-                "/c",
-                "--users",
-                "/c/users",
-                "--wake",
-                "poll",
-                "--poll-us",
-                "50"
-            ]
+            ["--name", "s", "--plant", "--listen", "tcp/0.0.0.0:7447", "--tls", "/c", "--users", "/c/users"]
         );
-        assert!(!a.event_wake());
     }
 }
