@@ -1,61 +1,90 @@
 #!/usr/bin/env bash
-# scripts/two-hosts-bench.sh OUT [SECONDS] [AUTH] [PROTO]: the round trip of a stack across two hosts
-# (network namespaces, scripts/two-hosts.sh), against the same stack on one host's shared
-# memory, against plain Zenoh ping-pong of the same payloads between the namespaces (the
-# floor), and against ping-pong through upstream's tunnel in the tunnel's own processes
-# (tunnel-inline: the stack's samples, no hop between processes), all in the same run: 1 kHz
-# real time on scenarios/default.toml, SECONDS each (default 5). AUTH is the link's authentication, for the link cases and the floor alike:
-# none (default), tls (--link-tls) or users (--link-users), with secrets made by
-# scripts/link-certs.sh in OUT/certs. PROTO is the link's transport, for the link cases and the
-# floor alike: tcp (default) or udp (QUIC with tls). Writes OUT/<case>/ (each run's output) and
-# OUT/bench.json, and prints a table of p50 / p99 / p99.9 in µs. Needs root.
+# scripts/two-hosts-bench.sh OUT [SECONDS] [AUTH] [PROTO] [--rate HZ] [--wait W] [--blocks N]:
+# the round trip of a stack across two hosts (network namespaces, scripts/two-hosts.sh) against
+# the paced Zenoh pair in the same namespaces, and against the same stack on one host's shared
+# memory, all in the same run.
+#
+#   shm         the stack on one host (scenarios/default.toml), SECONDS
+#   bridge      the stack across the namespaces through link-proc's bridge
+#   zenoh-pair  the paced Zenoh pair (zenoh-pingpong): two processes with the stack's pinning,
+#               wait, rate, deadline and torque gate, joined by plain Zenoh (the link's own
+#               configuration and QoS), and nothing else
+#
+# bridge and zenoh-pair run interleaved in BLOCKS blocks each (pair, stack, pair, stack, …;
+# default 4), SECONDS / BLOCKS long, so that a stall of the machine falls on both alike; the
+# pair's even and odd blocks are its two halves, whose spread is the margin the stack's misses
+# are judged with (as the one-host `supervisor bench` does). Real time at HZ (default 1000),
+# the newest torque applied (`realtime.accept = newest`, the zero-order hold of a HIL rig), the
+# N-miss policy off; W is the plant's and the controller's wait (spin, sleep or hybrid, the
+# default; across the link a controller's hybrid polls as sleep does). AUTH is the link's
+# authentication, for the stack and the pair alike: none (default), tls (--link-tls) or users
+# (--link-users), with secrets made by scripts/link-certs.sh in OUT/certs. PROTO: tcp (default)
+# or udp (QUIC with tls).
+#
+# Writes OUT/<case>/ (each run's output; OUT/bridge/N and OUT/zenoh-pair/N per block) and
+# OUT/bench.json: {"machine": {..}, "rate_hz", "wait", "auth", "proto", "blocks", "cases": {NAME:
+# {p50, p99, p999, max (round trip, ns), ticks, misses, steal_pct}}}, zenoh-pair with its
+# "halves"; prints a table in µs and the stack against the pair. Needs root.
 set -uo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 bin=${TSM_RT_BIN_DIR:-$here/../target/release}
-out=${1:?usage: scripts/two-hosts-bench.sh OUT [SECONDS] [none|tls|users] [tcp|udp]}
-mkdir -p "$out"
-secs=${2:-5}
-auth=${3:-none}
-proto=${4:-tcp}
+usage="usage: scripts/two-hosts-bench.sh OUT [SECONDS] [none|tls|users] [tcp|udp] [--rate HZ] [--wait spin|sleep|hybrid] [--blocks N]"
+pos=(); rate=1000; wait=hybrid; blocks=4
+while [ $# -gt 0 ]; do
+    case $1 in
+        --rate) rate=${2:?$usage}; shift 2 ;;
+        --wait) wait=${2:?$usage}; shift 2 ;;
+        --blocks) blocks=${2:?$usage}; shift 2 ;;
+        -*) echo "$usage" >&2; exit 2 ;;
+        *) pos+=("$1"); shift ;;
+    esac
+done
+out=${pos[0]:?$usage}
+secs=${pos[1]:-5}
+auth=${pos[2]:-none}
+proto=${pos[3]:-tcp}
 case $proto in tcp|udp) ;; *) echo "two-hosts-bench.sh: PROTO is tcp or udp" >&2; exit 2 ;; esac
-link_auth=(); pong_auth=(); ping_auth=()
+case $wait in spin|sleep|hybrid) ;; *) echo "two-hosts-bench.sh: --wait is spin, sleep or hybrid" >&2; exit 2 ;; esac
+[[ $rate =~ ^[1-9][0-9]*$ ]] || { echo "two-hosts-bench.sh: --rate is a number of Hz" >&2; exit 2; }
+[[ $blocks =~ ^[1-9][0-9]*$ ]] || { echo "two-hosts-bench.sh: --blocks is a number > 0" >&2; exit 2; }
+for b in supervisor plant-proc controller-proc link-proc zenoh-pingpong; do
+    [ -x "$bin/$b" ] || { echo "two-hosts-bench.sh: no $bin/$b (cargo build --release --features link-proc/zenoh)" >&2; exit 2; }
+done
+mkdir -p "$out"
+link_auth=(); plant_auth=(); ctl_auth=()
 case $auth in
     none) ;;
     tls|users)
         "$here/link-certs.sh" "$out/certs" >/dev/null 2>&1 || { echo "two-hosts-bench.sh: link-certs.sh failed" >&2; exit 2; }
         if [ "$auth" = tls ]; then
-            link_auth=(--link-tls "$out/certs"); pong_auth=(--tls "$out/certs/controller"); ping_auth=(--tls "$out/certs/plant")
+            link_auth=(--link-tls "$out/certs"); plant_auth=(--tls "$out/certs/plant"); ctl_auth=(--tls "$out/certs/controller")
         else
-            link_auth=(--link-users "$out/certs"); pong_auth=(--users "$out/certs/controller/users"); ping_auth=(--users "$out/certs/plant/users")
+            link_auth=(--link-users "$out/certs"); plant_auth=(--users "$out/certs/plant/users"); ctl_auth=(--users "$out/certs/controller/users")
         fi ;;
     *) echo "two-hosts-bench.sh: AUTH is none, tls or users" >&2; exit 2 ;;
 esac
 scenario=$here/../scenarios/default.toml
-flags=(--mode realtime --rate 1000 --duration "$secs" --no-figures --quiet --set safety.max_consecutive_misses=1000000 --set realtime.accept=newest)
-id0=$(( ($$ % 500) * 100 + 50 ))
+# A block's length in ticks and seconds (at least one tick).
+block_ticks=$(( secs * rate / blocks )); [ "$block_ticks" -ge 1 ] || block_ticks=1
+block_s=$(python3 -c "print($block_ticks / $rate)")
+flags=(--mode realtime --rate "$rate" --no-figures --quiet --set safety.max_consecutive_misses=1000000
+       --set realtime.accept=newest --set realtime.plant_wait="$wait" --set realtime.controller_wait="$wait")
+steal() { head -1 /proc/stat; } # the aggregate cpu line: user nice system idle iowait irq softirq steal ...
 
-echo "== one host, shared memory" >&2
+echo "== one host, shared memory ($secs s at $rate Hz, wait $wait)" >&2
 rm -rf "$out/shm"
-"$bin/supervisor" run --scenario "$scenario" --out "$out/shm" "${flags[@]}" >/dev/null || echo "shm run failed" >&2
+steal > "$out/shm.steal0"
+"$bin/supervisor" run --scenario "$scenario" --out "$out/shm" "${flags[@]}" --duration "$secs" >/dev/null || echo "shm run failed" >&2
+steal > "$out/shm.steal1"
 
-echo "== two hosts, link woken by events" >&2
-rm -rf "$out/link-event"
-TSM_TWO_HOSTS_ID=$((id0 + 1)) "$here/two-hosts.sh" "$scenario" "$out/link-event" "${flags[@]}" "${link_auth[@]}" --link-proto "$proto" --link-wake event >/dev/null \
-    || echo "link-event run failed" >&2
-
-echo "== two hosts, link polling every 50 µs" >&2
-rm -rf "$out/link-poll"
-TSM_TWO_HOSTS_ID=$((id0 + 2)) "$here/two-hosts.sh" "$scenario" "$out/link-poll" "${flags[@]}" "${link_auth[@]}" --link-proto "$proto" --link-wake poll --link-poll-us 50 >/dev/null \
-    || echo "link-poll run failed" >&2
-
-echo "== Zenoh ping-pong floor (144 B out, 64 B back, 1 kHz)" >&2
-id=$((id0 + 3)); nsp=tsmP$id; nsc=tsmC$id; vp=tvP$id; vc=tvC$id
+# The two hosts, made once for every block (named as scripts/two-hosts.sh names them).
+id=$(( ($$ % 500) * 100 + 50 ))
+nsp=tsmP$id; nsc=tsmC$id; vp=tvP$id; vc=tvC$id
 a=$((id / 250 % 250)); b=$((id % 250))
 ipp=10.$((100 + a % 100)).$b.1; ipc=10.$((100 + a % 100)).$b.2
-pong=; tpong=
+pong=
 cleanup() {
     [ -n "$pong" ] && kill -TERM "$pong" 2>/dev/null
-    [ -n "$tpong" ] && kill -TERM "$tpong" 2>/dev/null && wait "$tpong" 2>/dev/null
     ip netns del "$nsp" 2>/dev/null; ip netns del "$nsc" 2>/dev/null; ip link del "$vp" 2>/dev/null
     return 0
 }
@@ -68,58 +97,127 @@ ip netns add "$nsp" && ip netns add "$nsc" && ip link add "$vp" type veth peer n
     && ip -n "$nsp" link set lo up && ip -n "$nsc" link set lo up \
     && ip -n "$nsp" link set "$vp" up && ip -n "$nsc" link set "$vc" up \
     || { echo "two-hosts-bench.sh: cannot make the namespaces" >&2; exit 2; }
-ip netns exec "$nsc" "$bin/zenoh-pingpong" pong --listen "$proto/$ipc:7448" "${pong_auth[@]}" & pong=$!
-ip netns exec "$nsp" "$bin/zenoh-pingpong" ping --peer "$proto/$ipc:7448" "${ping_auth[@]}" --count $((secs * 1000)) --period-us 1000 \
-    > "$out/zenoh-pingpong.json" || echo "ping-pong failed" >&2
-kill -TERM "$pong" 2>/dev/null; wait "$pong" 2>/dev/null; pong=
 
-echo "== upstream's tunnel, ping and pong in the tunnel's processes (StateSample<2> out, TorqueSample<2> back)" >&2
-# Each side its own /dev/shm and /tmp/iceoryx2, as in two-hosts.sh: only the link joins them.
-side() { # side NS COMMAND...
-    local ns=$1; shift
-    exec ip netns exec "$ns" unshare -m --propagation private sh -c \
-        'mount -t tmpfs -o size=64m tmpfs /dev/shm && mkdir -p /tmp/iceoryx2 && mount -t tmpfs tmpfs /tmp/iceoryx2 && exec "$@"' side "$@"
-}
-mkdir -p /tmp/iceoryx2
-side "$nsc" "$bin/tunnel-pingpong" pong --name "tunnel-pp-$id" --listen "$proto/$ipc:7449" "${pong_auth[@]}" & tpong=$!
-(side "$nsp" "$bin/tunnel-pingpong" ping --name "tunnel-pp-$id" --peer "$proto/$ipc:7449" "${ping_auth[@]}" \
-    --count $((secs * 1000)) --period-us 1000) > "$out/tunnel-pingpong.json" || echo "tunnel ping-pong failed" >&2
+rm -rf "$out/bridge" "$out/zenoh-pair"
+mkdir -p "$out/bridge" "$out/zenoh-pair"
+for ((k = 0; k < blocks; k++)); do
+    # Each block listens on a port of its own: the last block's may still be in TIME_WAIT.
+    pp=$((7500 + 2 * k)); sp=$((7501 + 2 * k))
+    echo "== block $((k + 1))/$blocks: the paced Zenoh pair ($block_ticks ticks)" >&2
+    steal > "$out/zenoh-pair/$k.steal0"
+    ip netns exec "$nsc" "$bin/zenoh-pingpong" pong --peer "$proto/$ipp:$pp" "${ctl_auth[@]}" --rate "$rate" --wait "$wait" \
+        2> "$out/zenoh-pair/$k.pong.log" & pong=$!
+    ip netns exec "$nsp" "$bin/zenoh-pingpong" ping --listen "$proto/$ipp:$pp" "${plant_auth[@]}" --rate "$rate" --wait "$wait" \
+        --ticks "$block_ticks" --accept newest --roundtrips "$out/zenoh-pair/$k.roundtrips" \
+        > "$out/zenoh-pair/$k.json" 2> "$out/zenoh-pair/$k.ping.log" || echo "pair block $k failed" >&2
+    kill -TERM "$pong" 2>/dev/null; wait "$pong" 2>/dev/null; pong=
+    steal > "$out/zenoh-pair/$k.steal1"
+    echo "== block $((k + 1))/$blocks: the stack through the bridge ($block_s s)" >&2
+    steal > "$out/bridge/$k.steal0"
+    TSM_TWO_HOSTS_ID=$id TSM_TWO_HOSTS_NETNS_MADE=1 TSM_TWO_HOSTS_PORT=$sp TSM_RT_BIN_DIR="$bin" \
+        "$here/two-hosts.sh" "$scenario" "$out/bridge/$k" "${flags[@]}" --duration "$block_s" "${link_auth[@]}" \
+        --link-proto "$proto" > "$out/bridge/$k.log" 2>&1 || echo "bridge block $k failed (see $out/bridge/$k.log)" >&2
+    steal > "$out/bridge/$k.steal1"
+done
 
-python3 - "$out" "$auth" "$proto" <<'PY'
-import json, os, sys, platform
-out, auth, proto = sys.argv[1], sys.argv[2], sys.argv[3]
-def stack(case):
-    try:
-        s = json.load(open(os.path.join(out, case, "summary.json")))
-        l = s["latency_ns"]
-        return {"p50": l["p50"], "p99": l["p99"], "p999": l["p999"], "max": l["max"], "ticks": s["ticks"], "misses": s["deadline_misses"]}
-    except Exception as e:
-        return {"error": str(e)}
-cases = {c: stack(c) for c in ["shm", "link-event", "link-poll"]}
+python3 - "$out" "$auth" "$proto" "$rate" "$wait" "$blocks" "$secs" <<'PY'
+import csv, json, math, os, sys, platform
+out, auth, proto, rate, wait, blocks, secs = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5], int(sys.argv[6]), sys.argv[7]
+
+def quantile(v, q):
+    # Nearest rank, as zenoh-pingpong's.
+    if not v:
+        return 0
+    r = math.ceil(q * len(v))
+    return v[min(max(r, 1), len(v)) - 1]
+
+def pct(v):
+    v = sorted(v)
+    return {"p50": quantile(v, 0.5), "p90": quantile(v, 0.9), "p99": quantile(v, 0.99), "p999": quantile(v, 0.999), "max": v[-1] if v else 0}
+
+def cpu(path):
+    f = open(path).read().split()
+    n = [int(x) for x in f[1:]]
+    return n[7], sum(n[:8])
+
+def steal_pct(pairs):
+    s = t = 0
+    for a, b in pairs:
+        (s0, t0), (s1, t1) = cpu(a), cpu(b)
+        s += s1 - s0; t += t1 - t0
+    return round(100.0 * s / t, 2) if t > 0 else None
+
+def stack_roundtrips(d):
+    with open(os.path.join(d, "trace.csv")) as f:
+        r = csv.reader(f)
+        h = next(r)
+        at = h.index("roundtrip_ns")
+        return [int(row[at]) for row in r if row[at] not in ("", "0")]
+
+def stack(dirs, steals):
+    rts, ticks, misses, errors = [], 0, 0, []
+    for d in dirs:
+        try:
+            s = json.load(open(os.path.join(d, "summary.json")))
+            ticks += s["ticks"]; misses += s["deadline_misses"]
+            rts += stack_roundtrips(d)
+        except Exception as e:
+            errors.append(f"{d}: {e}")
+    if errors:
+        return {"error": "; ".join(errors)}
+    return dict(pct(rts), ticks=ticks, misses=misses, steal_pct=steal_pct(steals), blocks=len(dirs))
+
+cases = {}
+cases["shm"] = stack([os.path.join(out, "shm")], [(os.path.join(out, "shm.steal0"), os.path.join(out, "shm.steal1"))])
+bdir = os.path.join(out, "bridge")
+cases["bridge"] = stack([os.path.join(bdir, str(k)) for k in range(blocks)],
+                        [(os.path.join(bdir, f"{k}.steal0"), os.path.join(bdir, f"{k}.steal1")) for k in range(blocks)])
+pdir = os.path.join(out, "zenoh-pair")
 try:
-    z = json.load(open(os.path.join(out, "zenoh-pingpong.json")))
-    cases["zenoh-floor"] = dict(z["roundtrip_ns"], ticks=z["count"], misses=None, lost=z["lost"])
+    rts, ticks, misses = [], 0, 0
+    halves = [{"blocks": 0, "ticks": 0, "misses": 0, "rts": []} for _ in range(2)]
+    for k in range(blocks):
+        j = json.load(open(os.path.join(pdir, f"{k}.json")))
+        v = [int(x) for x in open(os.path.join(pdir, f"{k}.roundtrips")).read().split()]
+        rts += v; ticks += j["ticks"]; misses += j["misses"]
+        h = halves[k % 2]
+        h["blocks"] += 1; h["ticks"] += j["ticks"]; h["misses"] += j["misses"]; h["rts"] += v
+    pair = dict(pct(rts), ticks=ticks, misses=misses, blocks=blocks,
+                steal_pct=steal_pct([(os.path.join(pdir, f"{k}.steal0"), os.path.join(pdir, f"{k}.steal1")) for k in range(blocks)]))
+    if blocks >= 2:
+        pair["halves"] = []
+        for h in halves:
+            p = pct(h["rts"])
+            pair["halves"].append({"blocks": h["blocks"], "ticks": h["ticks"], "misses": h["misses"],
+                                   "misses_pct": round(100.0 * h["misses"] / h["ticks"], 4) if h["ticks"] else 0.0,
+                                   "p50": p["p50"], "p99": p["p99"]})
+    cases["zenoh-pair"] = pair
 except Exception as e:
-    cases["zenoh-floor"] = {"error": str(e)}
-try:
-    z = json.load(open(os.path.join(out, "tunnel-pingpong.json")))
-    cases["tunnel-inline"] = dict(z["roundtrip_ns"], ticks=z["count"], misses=None, lost=z["lost"])
-except Exception as e:
-    cases["tunnel-inline"] = {"error": str(e)}
+    cases["zenoh-pair"] = {"error": str(e)}
+
 load = open("/proc/loadavg").read().split()[:3]
-json.dump({"machine": {"host": platform.node(), "cpus": os.cpu_count(), "loadavg": load}, "auth": auth, "proto": proto, "cases": cases},
-          open(os.path.join(out, "bench.json"), "w"), indent=2)
-print(f"round trip, µs (link over {proto}, authentication: {auth}; load average {' '.join(load)}):")
-print(f"{'case':<14} {'p50':>9} {'p99':>9} {'p99.9':>9} {'max':>9} {'misses':>7}")
+every = [(os.path.join(out, "shm.steal0"), os.path.join(out, "shm.steal1"))] + \
+    [(os.path.join(d, f"{k}.steal0"), os.path.join(d, f"{k}.steal1")) for d in (bdir, pdir) for k in range(blocks)]
+bench = {"machine": {"host": platform.node(), "cpus": os.cpu_count(), "loadavg": load, "steal_pct": steal_pct(every)},
+         "rate_hz": rate, "wait": wait, "auth": auth, "proto": proto, "blocks": blocks, "seconds": float(secs), "cases": cases}
+json.dump(bench, open(os.path.join(out, "bench.json"), "w"), indent=2)
+
+print(f"round trip, µs, at {rate} Hz, wait {wait} (link over {proto}, authentication: {auth}; {blocks} blocks; "
+      f"load average {' '.join(load)}; steal {bench['machine']['steal_pct']} %):")
+print(f"{'case':<11} {'p50':>8} {'p99':>8} {'p99.9':>8} {'max':>9} {'misses':>7} {'ticks':>7} {'steal %':>7}")
 for c, v in cases.items():
     if "error" in v:
-        print(f"{c:<14} {v['error']}")
-    else:
-        m = v.get("misses")
-        print(f"{c:<14} " + " ".join(f"{v[k]/1e3:>9.1f}" for k in ["p50", "p99", "p999", "max"]) + f" {'' if m is None else m:>7}")
-f = cases.get("zenoh-floor", {})
-for c in ["link-event", "link-poll", "tunnel-inline"]:
-    e = cases.get(c, {})
-    if "p50" in f and "p50" in e:
-        print(f"{c} / floor: p50 {e['p50']/f['p50']:.2f}x, p99 {e['p99']/f['p99']:.2f}x")
+        print(f"{c:<11} {v['error']}")
+        continue
+    print(f"{c:<11} " + " ".join(f"{v[k] / 1e3:>8.1f}" for k in ["p50", "p99", "p999"]) + f" {v['max'] / 1e3:>9.1f}"
+          + f" {v['misses']:>7} {v['ticks']:>7} {'' if v['steal_pct'] is None else v['steal_pct']:>7}")
+p, s = cases.get("zenoh-pair", {}), cases.get("bridge", {})
+if "p50" in p and "p50" in s and p["p50"] and p["p99"]:
+    print(f"bridge / zenoh-pair: p50 {s['p50'] / p['p50']:.2f}x, p99 {s['p99'] / p['p99']:.2f}x, p99.9 {s['p999'] / max(p['p999'], 1):.2f}x")
+    share = lambda m, t: 100.0 * m / t if t else 0.0
+    line = f"misses: bridge {share(s['misses'], s['ticks']):.3f} %, zenoh-pair {share(p['misses'], p['ticks']):.3f} %"
+    if "halves" in p:
+        a, b = (h["misses_pct"] for h in p["halves"])
+        line += f" (halves {a:.3f} % and {b:.3f} %, spread {abs(a - b):.3f} %)"
+    print(line)
 PY

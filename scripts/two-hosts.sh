@@ -17,6 +17,7 @@
 # Environment:
 #   TSM_RT_BIN_DIR        the binaries (default: target/release beside this script)
 #   TSM_TWO_HOSTS_ID      a number that makes the namespace, veth and stack names unique (default: $$)
+#   TSM_TWO_HOSTS_PORT    the port the plant side's link listens on (default 7447)
 #   TSM_TWO_HOSTS_STATE   a file this script writes KEY=VALUE lines to (namespaces, veth, pids),
 #                         for tests that cut the link or kill a side
 #   TSM_TWO_HOSTS_CONTROLLER_ARGS  extra arguments of the remote controller-proc
@@ -44,7 +45,7 @@ nsp=tsmP$id; nsc=tsmC$id
 vp=tvP$id; vc=tvC$id
 a=$((id / 250 % 250)); b=$((id % 250))
 ipp=10.$((100 + a % 100)).$b.1; ipc=10.$((100 + a % 100)).$b.2
-port=7447
+port=${TSM_TWO_HOSTS_PORT:-7447}
 name=two-hosts-$id
 state=${TSM_TWO_HOSTS_STATE:-}
 

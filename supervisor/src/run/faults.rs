@@ -29,6 +29,8 @@ pub struct FaultReport {
     pub detection_ms: Option<f64>,
     /// Ticks the episode lasted.
     pub ticks: u64,
+    /// Last tick of the episode (`tick + ticks − 1`).
+    pub end_tick: u64,
 }
 
 /// An episode of one kind that is still going on.
@@ -233,6 +235,7 @@ impl FaultTracker {
                 o.count += n;
                 let f = &mut self.faults[o.index];
                 f.ticks = tick - f.tick + 1;
+                f.end_tick = tick;
                 f.detail = format!("{} over {} tick(s)", o.count, f.ticks);
                 return;
             }
@@ -245,6 +248,7 @@ impl FaultTracker {
             reaction: reaction.into(),
             detection_ms,
             ticks: 1,
+            end_tick: tick,
         });
         self.open[slot] = Some(Open { index, last_tick: tick, count: n });
     }
@@ -294,6 +298,7 @@ impl FaultTracker {
                     reaction: reaction.into(),
                     detection_ms: None,
                     ticks: 1,
+                    end_tick: r.tick,
                 });
             }
         }
@@ -321,6 +326,7 @@ impl FaultTracker {
                 reaction: reaction.into(),
                 detection_ms: Some((r.tick + 1 - first) as f64 * self.dt * 1e3),
                 ticks: self.consecutive_misses,
+                end_tick: r.tick,
             });
             return enforce;
         }

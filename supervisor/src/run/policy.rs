@@ -239,6 +239,7 @@ impl FaultPolicy {
             reaction,
             detection_ms,
             ticks: 1,
+            end_tick: tick,
         });
     }
 

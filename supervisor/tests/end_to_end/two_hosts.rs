@@ -1,6 +1,6 @@
 //! Two hosts on one machine (`scripts/two-hosts.sh`): the plant side and the controller side
 //! in two network namespaces joined by a veth pair, each with its own /dev/shm and
-//! /tmp/iceoryx2, joined only by `link-proc` (upstream's iceoryx2 tunnel over Zenoh).
+//! /tmp/iceoryx2, joined only by `link-proc` (the stack's services bridged over Zenoh).
 //!
 //! They need root (network namespaces, mounts); CI runs as root. Without the means to make
 //! namespaces they are skipped with a note, or fail when `TSM_REQUIRE_TWO_HOSTS=1` (as
@@ -162,8 +162,8 @@ fn lockstep_across_two_namespaces_is_byte_identical_to_simulate() {
 /// Real time at 1 kHz for 3 s across the two namespaces completes, with its round trip
 /// reported (state sent → torque received, both on the plant's host). The plant applies the
 /// newest torque (`realtime.accept = "newest"`, the zero-order hold of a HIL rig): a round
-/// trip through two relays and TCP does not always answer within the tick on a loaded 2-vCPU
-/// machine, and under the strict this-tick rule the N-miss policy could end the run.
+/// trip through the two links and TCP does not always answer within the tick on a loaded
+/// 2-vCPU machine, and under the strict this-tick rule the N-miss policy could end the run.
 #[test]
 fn realtime_1khz_for_3s_across_two_namespaces_completes_with_its_round_trip() {
     realtime_1khz_for_3s("2h-rt", 2, &[]);
@@ -280,16 +280,37 @@ fn realtime_with(
     after_rows: usize,
     act: impl FnOnce(&HashMap<String, String>),
 ) -> (Output, PathBuf) {
+    let mut args = realtime_args("8");
+    args.extend(extra);
+    realtime_with_args(id, tag, &args, after_rows, act)
+}
+
+/// [`realtime_with`] with the whole of `supervisor run`'s flags given.
+fn realtime_with_args(
+    id: u32,
+    tag: &str,
+    args: &[&str],
+    after_rows: usize,
+    act: impl FnOnce(&HashMap<String, String>),
+) -> (Output, PathBuf) {
     let base = tmp(tag);
     let out = base.join("run");
     let state = base.join("state");
     let f = root().join("scenarios/default.toml");
-    let mut args = realtime_args("8");
-    args.extend(extra);
-    let child = two_hosts(id, &f, &out, &state, &args, &[]);
+    let child = two_hosts(id, &f, &out, &state, args, &[]);
     wait_for_rows(&out, after_rows, Duration::from_secs(60));
     act(&read_state(&state));
     (child.wait_with_output().unwrap(), out)
+}
+
+/// The plant's side of the veth down for 2 s, then up again.
+fn cut_for_2_s(st: &HashMap<String, String>) {
+    let (ns, veth) = (&st["NS_PLANT"], &st["VETH_PLANT"]);
+    let down = Command::new("ip").args(["-n", ns, "link", "set", veth, "down"]).status().unwrap();
+    assert!(down.success());
+    std::thread::sleep(Duration::from_secs(2));
+    let up = Command::new("ip").args(["-n", ns, "link", "set", veth, "up"]).status().unwrap();
+    assert!(up.success());
 }
 
 /// Every row from tick 0 to the last one, in order, and summary.json's ticks agree.
@@ -314,13 +335,7 @@ fn a_partition_of_2_s_falls_back_counts_misses_and_stops_safely() {
     if !namespaces_possible() {
         return;
     }
-    let (o, out) = realtime_with(unique_id(5), "2h-partition", &[], 1500, |st| {
-        let (ns, veth) = (&st["NS_PLANT"], &st["VETH_PLANT"]);
-        let down = Command::new("ip").args(["-n", ns, "link", "set", veth, "down"]).status().unwrap();
-        assert!(down.success());
-        std::thread::sleep(Duration::from_secs(2));
-        let _ = Command::new("ip").args(["-n", ns, "link", "set", veth, "up"]).status();
-    });
+    let (o, out) = realtime_with(unique_id(5), "2h-partition", &[], 1500, cut_for_2_s);
     assert_eq!(o.status.code(), Some(1), "a safety stop exits 1\n{}", text(&o));
     let s = summary(&out);
     assert!(s["deadline_misses"].as_u64().unwrap() >= 500, "{}", s["deadline_misses"]);
@@ -330,6 +345,66 @@ fn a_partition_of_2_s_falls_back_counts_misses_and_stops_safely() {
     let fb = h.iter().position(|c| c == "fallback").unwrap();
     let marked = rows.iter().filter(|r| !r[fb].is_empty() && r[fb] != "none" && r[fb] != "0").count();
     assert!(marked >= 500, "{marked} rows on the fallback");
+    assert_complete_records(&out);
+}
+
+/// A partition of 2 s that heals, under a policy that lets the run go on (the N-miss limit
+/// and the heartbeat timeout beyond the partition) and the strict torque gate
+/// (`realtime.accept = "this-tick"`): the plant falls back at once and counts the misses,
+/// summary.json has the partition as one deadline-miss episode (its first tick, its last and
+/// the ticks it covered, at least 1.9 s of them), torques act again after it, and the run
+/// completes. No torque older than the gate allows acts after the heal: every row that applied
+/// one got its own tick's, within the tick (the samples the partition held back reach the
+/// plant as stale torques, which are discarded and counted).
+#[test]
+fn a_partition_of_2_s_that_heals_is_one_episode_and_the_run_resumes() {
+    let _g = serial();
+    if !namespaces_possible() {
+        return;
+    }
+    let args = [
+        "--mode",
+        "realtime",
+        "--rate",
+        "1000",
+        "--duration",
+        "8",
+        "--set",
+        "realtime.accept=this-tick",
+        "--set",
+        "safety.max_consecutive_misses=100000",
+        "--set",
+        "safety.heartbeat_timeout_ms=10000",
+        "--no-figures",
+        "--quiet",
+    ];
+    let (o, out) = realtime_with_args(unique_id(13), "2h-heal", &args, 1500, cut_for_2_s);
+    check(&o, "two hosts, a partition that heals");
+    let s = summary(&out);
+    assert_eq!(s["ticks"], 8000, "{s}");
+    assert_eq!(s["safety_stop"], serde_json::Value::Null);
+    assert_eq!(faults_of(&s, "remote-lost"), Vec::<serde_json::Value>::new(), "{}", s["faults"]);
+    let long: Vec<_> =
+        faults_of(&s, "deadline-miss").into_iter().filter(|f| f["ticks"].as_u64().unwrap() >= 1000).collect();
+    assert_eq!(long.len(), 1, "the partition is one episode: {long:?}");
+    let e = &long[0];
+    let (first, ticks, last) =
+        (e["tick"].as_u64().unwrap(), e["ticks"].as_u64().unwrap(), e["end_tick"].as_u64().unwrap());
+    assert_eq!(last, first + ticks - 1, "{e}");
+    assert!(ticks >= 1900, "the episode covers the 2 s partition: {e}");
+    assert!(last < 8000 - 500, "the episode ends well before the run: {e}");
+    let (h, rows) = trace(&out);
+    let col = |c: &str| h.iter().position(|x| x == c).unwrap();
+    let (fb, rt, stale) = (col("fallback"), col("roundtrip_ns"), col("stale"));
+    let applied = |r: &Vec<String>| r[fb] == "none";
+    let resumed = rows[last as usize + 1..].iter().filter(|r| applied(r)).count();
+    assert!(resumed >= 300, "{resumed} ticks after the partition applied a torque");
+    for (k, r) in rows.iter().enumerate().filter(|(_, r)| applied(r)) {
+        let rtt: u64 = r[rt].parse().unwrap();
+        assert!(rtt > 0 && rtt < 1_000_000, "tick {k} applied a torque with a round trip of {rtt} ns");
+    }
+    let stale_after: u64 = rows[first as usize..].iter().map(|r| r[stale].parse::<u64>().unwrap_or(0)).sum();
+    eprintln!("the partition: ticks {first}..={last}; {stale_after} stale torques discarded from its start");
     assert_complete_records(&out);
 }
 
@@ -666,10 +741,10 @@ impl Drop for Stranger {
     }
 }
 
-/// `scripts/two-hosts-bench.sh OUT 1` (one second a case) measures every case: the stack on
-/// shared memory, across the link woken by events and by polling, the Zenoh ping-pong floor
-/// and upstream's tunnel with ping and pong in its own processes (`tunnel-pingpong`), each
-/// with its percentiles, and no ping lost on the quiet veth.
+/// `scripts/two-hosts-bench.sh OUT 1 none tcp --blocks 2` measures every case: the stack on
+/// shared memory, the stack across the namespaces through the bridge and the paced Zenoh pair
+/// in the same namespaces, interleaved in two blocks each; each case has its percentiles,
+/// ticks, misses and the machine's steal, the pair its two halves.
 #[test]
 fn the_two_hosts_bench_measures_every_case() {
     let _g = serial();
@@ -679,22 +754,31 @@ fn the_two_hosts_bench_measures_every_case() {
     let out = tmp("2h-bench");
     let o = Command::new(root().join("scripts/two-hosts-bench.sh"))
         .arg(&out)
-        .args(["1", "none", "tcp"])
+        .args(["1", "none", "tcp", "--blocks", "2"])
         .env("TSM_RT_BIN_DIR", bin_dir())
         .output()
         .unwrap();
     check(&o, "two-hosts-bench.sh");
     let b: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("bench.json")).unwrap()).unwrap();
-    assert_eq!(b["proto"], "tcp");
-    for case in ["shm", "link-event", "link-poll", "zenoh-floor", "tunnel-inline"] {
+    assert_eq!((b["proto"].as_str(), b["rate_hz"].as_u64(), b["blocks"].as_u64()), (Some("tcp"), Some(1000), Some(2)));
+    for case in ["shm", "bridge", "zenoh-pair"] {
         let c = &b["cases"][case];
         let p50 = c["p50"].as_f64().unwrap_or_else(|| panic!("{case}: {c}"));
         assert!(p50 > 1_000.0 && p50 <= c["p99"].as_f64().unwrap(), "{case}: {c}");
+        assert!(c["p99"].as_f64().unwrap() <= c["p999"].as_f64().unwrap(), "{case}: {c}");
+        assert!(c["misses"].is_u64(), "{case}: {c}");
+        assert!(c["steal_pct"].is_number() || c["steal_pct"].is_null(), "{case}: {c}");
     }
-    for case in ["zenoh-floor", "tunnel-inline"] {
-        assert_eq!(b["cases"][case]["ticks"], 1000, "{case}: {}", b["cases"][case]);
-        assert_eq!(b["cases"][case]["lost"], 0, "{case}: {}", b["cases"][case]);
+    assert_eq!(b["cases"]["shm"]["ticks"], 1000);
+    for case in ["bridge", "zenoh-pair"] {
+        assert_eq!(b["cases"][case]["ticks"], 1000, "{case}: two blocks of 500 ticks");
+    }
+    let halves = b["cases"]["zenoh-pair"]["halves"].as_array().unwrap();
+    assert_eq!(halves.len(), 2);
+    for h in halves {
+        assert_eq!((h["blocks"].as_u64(), h["ticks"].as_u64()), (Some(1), Some(500)), "{h}");
+        assert!(h["misses"].is_u64() && h["p99"].as_u64().unwrap() >= h["p50"].as_u64().unwrap(), "{h}");
     }
     let table = String::from_utf8_lossy(&o.stdout);
-    assert!(table.contains("tunnel-inline / floor"), "{table}");
+    assert!(table.contains("bridge / zenoh-pair"), "{table}");
 }
