@@ -31,6 +31,8 @@ pub struct FaultReport {
     pub detection_ms: Option<f64>,
     /// Ticks the episode lasted.
     pub ticks: u64,
+    /// Last tick of the episode (`tick + ticks − 1`).
+    pub end_tick: u64,
 }
 
 /// An episode of one kind that is still going on.
@@ -243,6 +245,7 @@ impl FaultTracker {
                 o.count += n;
                 let f = &mut self.faults[o.index];
                 f.ticks = tick - f.tick + 1;
+                f.end_tick = tick;
                 f.detail = format!("{} over {} tick(s)", o.count, f.ticks);
                 return;
             }
@@ -255,6 +258,7 @@ impl FaultTracker {
             reaction: reaction.into(),
             detection_ms,
             ticks: 1,
+            end_tick: tick,
         });
         self.open[slot] = Some(Open { index, last_tick: tick, count: n });
     }
@@ -306,6 +310,7 @@ impl FaultTracker {
                     reaction: reaction.into(),
                     detection_ms: None,
                     ticks: 1,
+                    end_tick: r.tick,
                 });
             }
         }
@@ -333,6 +338,7 @@ impl FaultTracker {
                 reaction: reaction.into(),
                 detection_ms: Some((r.tick + 1 - first) as f64 * self.dt * 1e3),
                 ticks: self.consecutive_misses,
+                end_tick: r.tick,
             });
             return enforce;
         }
