@@ -167,7 +167,7 @@ pub enum BuildError {
     Plant(String),
     /// The controller node refused the scenario.
     #[error(transparent)]
-    Controller(#[from] controller_proc::node::ControllerError),
+    Controller(#[from] controller_proc::ControllerError),
     /// A fault simulate does not run.
     #[error(transparent)]
     Refused(#[from] RefusedFault),

@@ -525,6 +525,7 @@ mod tests {
             reaction: "safety stop: arm brought to rest, run ended".into(),
             detection_ms: Some(50.0),
             ticks: 5,
+            end_tick: 124,
         });
         let text = serde_json::to_string_pretty(&s).unwrap();
         let v: serde_json::Value = serde_json::from_str(&text).unwrap();
