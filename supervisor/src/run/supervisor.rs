@@ -149,6 +149,10 @@ const HEARTBEAT: Duration = Duration::from_millis(100);
 /// How often a hand-started controller's liveness is read from its ports.
 const LIVENESS_CHECK: Duration = Duration::from_millis(100);
 
+/// Longest a controller's end waits for its verdict while the records made before it was seen
+/// are still being taken (a drain that far behind): after it, the end is a death.
+const CONTROLLER_END_GRACE_NS: u64 = 1_000_000_000;
+
 /// The supervisor of one stack of an `N`-joint arm.
 pub struct Supervisor<const N: usize> {
     scenario: Scenario,
@@ -171,6 +175,9 @@ pub struct Supervisor<const N: usize> {
     ended_by: Option<RunEnd>,
     /// The plant's last record is in (or the plant is gone).
     done: bool,
+    /// When the controller was first seen gone, ns, while its end waits for its verdict
+    /// ([`Self::judge_controller_end`]).
+    controller_gone_ns: Option<u64>,
     /// Two hosts: the remote controller's heartbeat.
     remote: Option<RemoteWatch>,
     /// The tick windows the watch loop works in, where it can preempt a child (`None`
@@ -257,6 +264,7 @@ impl<const N: usize> Supervisor<N> {
             run,
             ended_by: None,
             done: false,
+            controller_gone_ns: None,
             remote,
             slicing,
             slicing_report: SlicingReport::default(),
@@ -458,13 +466,13 @@ impl<const N: usize> Supervisor<N> {
                 last_liveness_check = Instant::now();
                 self.children.check_external_controller(self.services.controller_peer());
             }
+            let records_waiting = self.ingest.backlog() > 0 || self.ports.records_waiting();
             let ending = self.done || self.control.stop_sent() || self.policy.safe_stop_sent();
             if !self.done && self.children.controller_died(ending) {
-                self.on_controller_death();
+                self.judge_controller_end(records_waiting);
             }
             // A plant that ran ahead of the writer may have ended normally: first take every
             // record it left (the drain above sees its last-tick flag), then judge.
-            let records_waiting = self.ingest.backlog() > 0 || self.ports.records_waiting();
             if self.children.plant_gone() && !self.done && !records_waiting {
                 self.on_plant_death();
             }
@@ -709,6 +717,23 @@ impl<const N: usize> Supervisor<N> {
         self.carry_out(reaction);
     }
 
+    /// The controller is gone while the plant runs and its last record is not taken. A
+    /// controller that answered the last state and left ended normally, but its end can be
+    /// seen before the writer takes the last tick's records: so, as for the plant, the verdict
+    /// waits while records wait. It waits only for the records made before the end was seen:
+    /// once one made after it is taken and the run goes on, once none waits, or after
+    /// [`CONTROLLER_END_GRACE_NS`], the end is a death ([`Self::on_controller_death`]). The
+    /// last record, taken first, ends the run instead (`done`), and no death is reported.
+    fn judge_controller_end(&mut self, records_waiting: bool) {
+        let now = now_ns();
+        let seen = *self.controller_gone_ns.get_or_insert(now);
+        let past_it = self.ingest.last_record_ns > seen;
+        if !records_waiting || past_it || now.saturating_sub(seen) >= CONTROLLER_END_GRACE_NS {
+            self.controller_gone_ns = None;
+            self.on_controller_death();
+        }
+    }
+
     /// The controller died while the plant runs: restart it or bring the arm to rest.
     fn on_controller_death(&mut self) {
         let detected = now_ns();
@@ -882,7 +907,8 @@ mod tests {
         );
         assert_eq!(StartError::TimedOut { waiting: vec!["controller"], by_hand: true }.exit(), Exit::Usage);
         assert_eq!(StartError::Interrupted { waiting: vec!["controller"] }.exit(), Exit::Fault);
-        let refused = StartError::ChildExited { role: "link-proc", status: "exit status: 2".into(), refused_input: true };
+        let refused =
+            StartError::ChildExited { role: "link-proc", status: "exit status: 2".into(), refused_input: true };
         assert_eq!(refused.exit(), Exit::Usage);
         assert_eq!(StartError::Stack(StackError::NameInUse("a".into())).exit(), Exit::Usage);
         let full = StackError::OutOfMemory { service: "the stack".into(), detail: "0.2 MiB free".into() };

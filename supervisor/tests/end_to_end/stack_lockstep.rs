@@ -146,6 +146,56 @@ fn a_hand_started_controller_joins() {
     assert_eq!(first_ten_columns(&base.join("sim")), first_ten_columns(&base.join("run")));
 }
 
+/// A hand-started controller that leaves right after answering the last state, while the
+/// supervisor's drain is far behind, ended normally: the run completes without a
+/// `controller-died`. The supervisor is held (SIGSTOP) while the plant, stalled for 3 s before
+/// tick 100, and the controller run the other 9 900 ticks and exit; when it goes on, more
+/// records wait than one drain takes (the join holds 8192), and the controller's ports are
+/// gone. Plant and controller are both started by hand, so that the supervisor has no child
+/// to reap: the plant counts as running until its last record is taken.
+#[test]
+fn a_controller_that_leaves_after_the_last_state_while_the_drain_lags_is_no_fault() {
+    let _g = common::shared();
+    let base = tmp("leaves");
+    let name = stack_name("leaves");
+    let scenario =
+        scenario_with(&base, "scenarios/default.toml", "[[fault]]\nkind = \"stall-plant\"\ntick = 100\nms = 3000.0\n");
+    let out = base.join("run");
+    let sup = lockstep(&scenario, &out, &name)
+        .duration(10.0)
+        .set("safety.heartbeat_timeout_ms=120000")
+        .args(["--external", "plant", "--external", "controller"])
+        .spawn();
+    wait_until(&name, "starting, waiting for its hand-started children", |s| s.state == StackState::Starting);
+    let resolved = out.join("scenario.toml");
+    let by_hand = |bin: &str| {
+        std::process::Command::new(PathBuf::from(env!("CARGO_BIN_EXE_supervisor")).with_file_name(bin))
+            .args(["--name", &name, "--scenario"])
+            .arg(&resolved)
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let controller = by_hand("controller-proc");
+    let plant = by_hand("plant-proc");
+    // Records 0..=99 are taken; the plant is in its stall before tick 100.
+    wait_until_tick(&name, 99);
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(sup.id() as i32, libc::SIGSTOP) };
+    let c = controller.wait_with_output().unwrap();
+    check(&c, "controller-proc by hand");
+    let p = plant.wait_with_output().unwrap();
+    check(&p, "plant-proc by hand");
+    // SAFETY: as above.
+    unsafe { libc::kill(sup.id() as i32, libc::SIGCONT) };
+    let o = sup.wait_with_output().unwrap();
+    let s = typed_summary(&out);
+    assert_eq!(s.ticks, 10_000, "{:?}", s.outcome);
+    assert!(faults_of_kind(&s, EpisodeKind::ControllerDied).is_empty(), "{:?}", s.faults);
+    assert_eq!((s.outcome.end, s.outcome.fault), (RunEnd::Completed, None));
+    check(&o, "supervisor whose controller left after the last state");
+}
+
 /// A second stack under a NAME in use is refused with exit 2, and the first runs on until its
 /// `stop`.
 #[test]

@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 
 pub use supervisor::client::{ProcessHealth, StackState, StatsReport, StatusReport};
 pub use tsm_core::LawId;
+pub use tsm_model::outcome::{EpisodeKind, Fault, RunEnd};
 pub use tsm_model::scenario::RunMode;
 
 /// Who runs beside whom. All the supervisor's end-to-end tests are one test binary (one
@@ -94,6 +95,19 @@ pub fn trace(dir: &Path) -> (Vec<String>, Vec<Vec<String>>) {
 /// summary.json.
 pub fn summary(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+/// summary.json, typed: its `outcome` and `faults[].kind` are what tests decide on.
+pub fn typed_summary(dir: &Path) -> supervisor::output::summary::Summary {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+/// The faults of kind `kind` in `s`.
+pub fn faults_of_kind(
+    s: &supervisor::output::summary::Summary,
+    kind: EpisodeKind,
+) -> Vec<&supervisor::run::faults::FaultReport> {
+    s.faults.iter().filter(|f| f.kind == kind).collect()
 }
 
 /// The keys of a percentile object (summary.json's `*_ns`, bench.json's cases), in order.
