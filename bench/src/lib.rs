@@ -1,5 +1,5 @@
 //! `supervisor bench`: the deadline-miss benchmark with this machine's floors measured in the
-//! same run (see the README, "Performance").
+//! same run (docs/performance.md).
 //!
 //! For each wait strategy, in this order, side by side:
 //! 1. floor 3, **hardware**: a ping-pong over one shared cache line between two processes;

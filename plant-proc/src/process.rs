@@ -1,6 +1,6 @@
 //! The `plant-proc` process: owns the tick, publishes the state, applies the torque.
 //!
-//! Per tick `k` (see the README, "The stack"):
+//! Per tick `k` (docs/WIRE.md, "What the plant does with each torque", from the outside):
 //! 1. carry out the injected process faults of the tick ([`PlantNode::action`]: a stall, a
 //!    kill);
 //! 2. wait for the tick (real time: the absolute CLOCK_MONOTONIC schedule `t0 + k·h`;
@@ -52,7 +52,7 @@ use crate::{JointState, Plant, PlantModel, PlantNode, Schedule};
 #[command(
     name = "plant-proc",
     version,
-    about = "tsm-rt plant emulator: the two-link arm, ticking and exchanging state and torque over iceoryx2"
+    about = "tsm-rt plant emulator: the scenario's arm (`[plant] model`: a two-link arm or any URDF arm), ticking and exchanging state and torque over iceoryx2"
 )]
 pub struct PlantArgs {
     /// Stack name (the services `tsm-rt/NAME/*`, created by `supervisor run`).

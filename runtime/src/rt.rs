@@ -57,7 +57,7 @@ impl WaitStrategy {
     /// a core from one of them for a millisecond at a time (measured, 10 kHz, default margin
     /// 200 µs: the stack missed 4493 and 2897 of 50 000 ticks against the pair's 301 and 324;
     /// with the margin at half the period and the supervisor at SCHED_IDLE, 258 and 378 against
-    /// 208 and 385; README "Hybrid at high rates").
+    /// 208 and 385; docs/performance.md, "How to read the numbers").
     #[must_use]
     pub fn for_period(mut self, period_ns: u64) -> Self {
         if period_ns > 0 {

@@ -35,8 +35,8 @@ use tsm_core::LawId;
 pub const LAYOUT_VERSION: u32 = 5;
 
 /// Implements `ZeroCopySend` for a sample generic over the joint count `N`, with a type name
-/// that carries the DOF (`tsm-rt/StateSample/v2/dof6`), so that a 2-joint controller and a
-/// 7-joint plant refuse each other with `IncompatibleTypes`.
+/// that carries the version and the DOF (`tsm-rt/StateSample/v5/dof6`), so that a 2-joint
+/// controller and a 7-joint plant refuse each other with `IncompatibleTypes`.
 macro_rules! zero_copy_send_per_dof {
     ($ty:ident, $base:literal) => {
         // SAFETY: `$ty<N>` is `#[repr(C)]`, `Copy`, and holds only numbers and arrays of

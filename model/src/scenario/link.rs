@@ -1,5 +1,6 @@
 //! `[link]`: an emulated link (delay, jitter, loss) on the torque path, the state path (sensor
-//! delay) or both, for HIL latency testing. The semantics are the README's ("Latency margins"):
+//! delay) or both, for HIL latency testing. The semantics are docs/latency-margins.md's
+//! ("The link's semantics"):
 //!
 //! - the torque computed from the state of tick k arrives at `a_k = t_k + c_k + d_k`
 //!   (`c_k`, the compute time, is 0 in `simulate` and lockstep; `d_k` is `delay_us` plus a

@@ -3,7 +3,7 @@
 //! A scenario is a TOML file; every key has a default (the thesis's two-link case of §3.4), so
 //! an empty file is a valid scenario. Unknown keys, wrong types and values that make no sense
 //! are refused with a [`ScenarioError`] that names the file, the key, the reason and, where the
-//! parser knows it, the line and column. The README documents every key.
+//! parser knows it, the line and column. docs/scenarios.md documents every key.
 //!
 //! The parts, each using only those listed before it:
 //! - `joints`, `link`, `arm`: the per-joint value types ([`PerJoint`], [`JointMatrix`],

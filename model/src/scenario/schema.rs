@@ -314,7 +314,8 @@ impl LawVariant {
         first_tick: FirstTick::Zero,
         adapt_first: true,
     };
-    /// The equations as the proofs need them (the README says why `adapt_first` is `true`).
+    /// The equations as the proofs need them (docs/thesis.md, "`variant.adapt_first`", says
+    /// why `adapt_first` is `true`).
     pub const DERIVED: Self =
         Self { eps_dot: EpsDotForm::True, norm: NormKind::Induced2, first_tick: FirstTick::Law, adapt_first: true };
 }

@@ -152,8 +152,8 @@ static ZEROS: [u8; 330] = [b'0'; 330];
 /// exact tie between the two shortest candidates (such as 2^-25 = 2.98023223876953125e-8), where
 /// zmij rounds the last digit to even and core::fmt up; both parse back to the same bits. A whole
 /// trace row cost 1.79 µs through this (with `put_number`'s one-write plain form) against
-/// 6.73 µs through core::fmt (`cargo bench -p tsm-benches --bench trace`, 2026-12-17 on the
-/// development VM; 2.65 µs before the plain form), and core::fmt's float formatting was three
+/// 6.73 µs through core::fmt (`cargo bench -p tsm-benches --bench trace` on the development VM, 2 vCPUs; 2.65 µs
+/// without the plain form), and core::fmt's float formatting was three
 /// quarters of the supervisor's CPU time at 10 kHz.
 /// Both give the shortest round-trip digits; the adapter only moves the decimal point (unit
 /// test `write_f64_is_byte_for_byte_display`). Allocates nothing.

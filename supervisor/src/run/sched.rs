@@ -8,7 +8,8 @@
 //! `normal` changes nothing. The default, `auto`, is `idle` in real time unless a child spins,
 //! and `normal` where one spins or in lockstep (whose children never wait for a clock): a
 //! lowered supervisor starves (and the plant loses its heartbeat) where the children keep every
-//! core busy, and leaves them alone where they sleep between ticks (measured; see the README).
+//! core busy, and leaves them alone where they sleep between ticks (measured: docs/performance.md,
+//! "The supervisor's priority, measured").
 //! Where it stays able to preempt a child in real time, it works only in each tick's window
 //! ([`slicing`](super::slicing)).
 //!

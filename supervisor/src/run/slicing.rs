@@ -5,7 +5,7 @@
 //! that is always one of them. Drained in one go, the 200 records of a 20 ms interval at
 //! 10 kHz held that child off its core for half a millisecond or more: five ticks or more
 //! missed at once, the bulk of the stack's misses above the paced pair's with `spin` at 5 and
-//! 10 kHz (issue 11: 413 stalls of 10 kHz ticks in 8 s, about one per wake-up).
+//! 10 kHz (413 stalls of 10 kHz ticks in 8 s, about one per wake-up).
 //!
 //! So there, the loop works only inside a window of each tick: from a quarter to three
 //! quarters of the period after the tick is due ([`Slicing::window`]). By then the tick's

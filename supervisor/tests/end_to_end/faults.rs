@@ -109,8 +109,9 @@ fn controller_death_restart_and_safe_stop() {
         .set("safety.on_controller_death=\"safe-stop\"")
         .output();
     assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
-    let (s, header, rows) = check_records(&dir.join("safe"), &name);
-    assert!(s["safety_stop"].as_str().unwrap().contains("controller-proc died"));
+    let (_, header, rows) = check_records(&dir.join("safe"), &name);
+    let fault = typed_summary(&dir.join("safe")).outcome.fault;
+    assert!(matches!(fault, Some(Fault::ControllerDied { external: false, .. })), "{fault:?}");
     assert!(rows.len() < 600 && rows.len() > 200);
     let fb = header.iter().position(|h| h == "fallback").unwrap();
     assert_eq!(rows.last().unwrap()[fb], "damping", "the arm is brought to rest");
@@ -127,11 +128,15 @@ fn plant_death() {
     let name = stack_name("kp");
     let o = Run::new(&scenario, dir.join("run"), &name).rate(200).duration(3.0).output();
     assert_eq!(o.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("plant-proc ended before the last tick"), "{err}");
     let (s, _, rows) = check_records(&dir.join("run"), &name);
     assert_eq!(rows.len(), 100, "records up to the last tick before the death");
     assert_eq!(faults_of(&s, "plant-died").len(), 1);
+    let fault = typed_summary(&dir.join("run")).outcome.fault;
+    assert!(matches!(fault, Some(Fault::PlantDied { tick: 100, .. })), "{fault:?}");
+    // The reason, as the terminal gives it: the typed fault's text on a line of its own.
+    let err = String::from_utf8_lossy(&o.stderr);
+    let said = format!("safety stop: {}", fault.unwrap());
+    assert!(err.lines().any(|l| l == said), "no line `{said}` in {err}");
 }
 
 /// The supervisor dies (kill -9): plant and controller notice within about a second, bring
@@ -234,15 +239,22 @@ ticks = 40
     }
     let nf = &faults_of(&s, "non-finite-torque")[0];
     assert_eq!(nf["tick"], 400);
-    assert!(nf["reaction"].as_str().unwrap().contains("refused"));
+    // Refused: the ticks are misses of kind `non-finite`, on the fallback.
     let miss = header.iter().position(|h| h == "miss").unwrap();
-    assert_eq!(rows[400][miss], "non-finite");
-    assert_eq!(rows[401][miss], "non-finite");
+    let fallback = header.iter().position(|h| h == "fallback").unwrap();
+    for k in [400, 401] {
+        assert_eq!((rows[k][miss].as_str(), rows[k][fallback].as_str()), ("non-finite", "hold"), "row {k}");
+    }
     let stale = header.iter().position(|h| h == "stale").unwrap();
     assert!(rows[200..205].iter().any(|r| r[stale] != "0"), "stale torques counted at the ticks they arrived");
+    // Switched, not stopped: the run completed, and its first law switch, to ch4, came after
+    // the streak began.
     let cm = &faults_of(&s, "consecutive-misses")[0];
-    assert!(cm["reaction"].as_str().unwrap().contains("switched"));
-    assert_eq!(s["law_switches"][0]["to"], "ch4", "the supervisor enforced the switch");
+    let typed = typed_summary(&dir.join("run"));
+    assert_eq!((typed.outcome.end, &typed.outcome.fault), (RunEnd::Completed, &None));
+    let first = &typed.law_switches[0];
+    assert_eq!(first.to, LawId::Ch4, "the supervisor enforced the switch");
+    assert!(first.tick > cm["tick"].as_u64().unwrap(), "{first:?} after {cm}");
     assert!(s["deadline_misses"].as_u64().unwrap() >= 40);
     // The terminal: per-tick faults in at most one WARN line per second (the first at once),
     // whose counts add up to exactly what summary.json counts.
@@ -280,7 +292,8 @@ ticks = 40
     let o = Run::new(&scenario, dir.join("stop"), &name).rate(200).duration(4.0).output();
     assert_eq!(o.status.code(), Some(1));
     let (s, _, _) = check_records(&dir.join("stop"), &name);
-    assert!(s["safety_stop"].as_str().unwrap().contains("consecutive deadline misses"));
+    let fault = typed_summary(&dir.join("stop")).outcome.fault;
+    assert_eq!(fault, Some(Fault::ConsecutiveMisses { max: 10, from_tick: 200 }));
     assert_eq!(faults_of(&s, "consecutive-misses")[0]["tick"], 200);
 }
 
@@ -297,7 +310,8 @@ fn leaving_the_envelope_stops_safely() {
     let (s, header, rows) = check_records(&dir.join("run"), &name);
     let env = faults_of(&s, "envelope");
     assert_eq!(env.len(), 1, "{}", s["faults"]);
-    assert!(s["safety_stop"].as_str().unwrap().contains("envelope"));
+    let fault = typed_summary(&dir.join("run")).outcome.fault;
+    assert!(matches!(fault, Some(Fault::EnvelopeLeft { .. })), "{fault:?}");
     let fb = header.iter().position(|h| h == "fallback").unwrap();
     assert_eq!(rows.last().unwrap()[fb], "damping");
     assert!(rows.len() < 800);
@@ -394,7 +408,7 @@ fn a_full_dev_shm_is_reported() {
     let o = std::process::Command::new("unshare").args(["-m", "sh", "-c", &script]).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
-    // The README quotes this message: `not enough shared memory for the stack: /dev/shm has 0.2
+    // docs/faults.md quotes this message: `not enough shared memory for the stack: /dev/shm has 0.2
     // MiB free, a stack needs about 38.1 MiB`.
     assert!(err.contains("not enough shared memory for the stack: /dev/shm has "), "{err}");
     assert!(err.contains(" MiB free, a stack needs about ") && err.contains(" MiB"), "{err}");

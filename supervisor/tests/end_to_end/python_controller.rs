@@ -172,8 +172,8 @@ fn a_foreign_controller_that_never_answers_meets_the_miss_policy() {
     let (s, _c) = run_pair(&py, run, "misbehaving_controller.py", &["--mode", "silent", "--max-s", "10"]);
     assert_eq!(s.status.code(), Some(1), "{}", String::from_utf8_lossy(&s.stderr));
     let sum = summary(&base.join("out"));
-    let stop = sum["safety_stop"].as_str().unwrap_or_default();
-    assert!(stop.contains("50 consecutive deadline misses"), "{sum}");
+    let fault = typed_summary(&base.join("out")).outcome.fault;
+    assert!(matches!(fault, Some(Fault::ConsecutiveMisses { max: 50, .. })), "{fault:?}");
     assert!(sum["misses_no_torque"].as_u64().unwrap() >= 50);
     assert_eq!(leftover_services(&name), Vec::<String>::new());
 }
@@ -206,16 +206,17 @@ fn a_foreign_controller_that_dies_is_reported_and_not_restarted() {
     let run = default_run(&base.join("out"), &name).realtime().rate(1000).duration(2.0).sets(&WIDE);
     let (s, _c) = run_pair(&py, run, "misbehaving_controller.py", &["--mode", "die", "--at", "300"]);
     assert_eq!(s.status.code(), Some(1), "{}", String::from_utf8_lossy(&s.stderr));
-    let sum = summary(&base.join("out"));
-    let died: Vec<&serde_json::Value> =
-        sum["faults"].as_array().unwrap().iter().filter(|f| f["kind"] == "controller-died").collect();
-    assert_eq!(died.len(), 1, "{sum}");
-    let reaction = died[0]["reaction"].as_str().unwrap();
-    assert!(reaction.contains("cannot restart"), "{reaction}");
-    assert!(died[0]["detail"].as_str().unwrap().contains("external controller"), "{}", died[0]);
-    let tick = died[0]["tick"].as_u64().unwrap();
+    let sum = typed_summary(&base.join("out"));
+    let died = faults_of_kind(&sum, EpisodeKind::ControllerDied);
+    assert_eq!(died.len(), 1, "{:?}", sum.faults);
+    let tick = died[0].tick;
     assert!((295..=305).contains(&tick), "died at about tick 300: {tick}");
-    assert!(sum["safety_stop"].as_str().unwrap().contains("external controller died"));
+    // Not restarted: the death of the external controller stopped the run, at that tick; no
+    // controller answered after it.
+    assert_eq!(sum.outcome.fault, Some(Fault::ControllerDied { tick, external: true }));
+    let (header, rows) = trace(&base.join("out"));
+    let fallback = header.iter().position(|h| h == "fallback").unwrap();
+    assert!(rows[tick as usize..].iter().all(|r| r[fallback] != "none"), "a torque applied after the death");
 }
 
 #[test]

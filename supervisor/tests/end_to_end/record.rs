@@ -348,8 +348,8 @@ fn a_kill_plant_fault_leaves_a_complete_mcap() {
     let m = messages(&out.join("run.mcap"));
     assert_eq!(m["/state"].len(), 1000);
     let events = &m["/events"];
-    assert!(events.iter().any(|e| e["kind"] == "fault" && e["detail"].as_str().unwrap().contains("plant-died")));
-    assert!(events.iter().any(|e| e["kind"] == "safety-stop"));
+    assert!(events.iter().any(|e| e["kind"] == "fault" && e["episode"] == "plant-died"), "{events:?}");
+    assert!(events.iter().any(|e| e["kind"] == "safety-stop" && e["stop"]["kind"] == "plant-died"), "{events:?}");
 }
 
 /// The supervisor's peak private memory (RssAnon, sampled every 5 ms while it runs), KiB. Not

@@ -91,9 +91,10 @@ fn ur5_and_panda_realtime_1khz_complete() {
             // The safety stops that a starved machine causes: the N-miss policy, and the plant's
             // heartbeat timeout on a supervisor that got no CPU (beside a build: "the plant lost
             // the supervisor at tick 1636").
-            let starved = s["safety_stop"].as_str().is_some_and(|r| {
-                r.contains("consecutive deadline misses") || r.contains("the plant lost the supervisor")
-            });
+            let starved = matches!(
+                typed_summary(&out).outcome.fault,
+                Some(Fault::ConsecutiveMisses { .. } | Fault::SupervisorLost { .. })
+            );
             let spoiled = if c.status.success() {
                 None
             } else if starved {

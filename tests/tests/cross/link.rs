@@ -1,4 +1,4 @@
-//! `[link]`: the emulated torque link of the HIL latency-testing issue, in `simulate`.
+//! `[link]`: the emulated torque link (docs/latency-margins.md), in `simulate`.
 //!
 //! - `delay_us = 0` is bit-identical to no link;
 //! - thesis-appendix with `delay_us = m·dt` follows a delay line of the law outputs built here

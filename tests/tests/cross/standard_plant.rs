@@ -102,7 +102,7 @@ fn derived_laws_track_the_standard_arm() {
 }
 
 /// The poor initial estimate b̂(0) = 0.05 on the standard arm adapts more slowly than on the
-/// thesis plant: it tracks to 1e-3 rad from 4 s on (see the README).
+/// thesis plant: it tracks to 1e-3 rad from 4 s on (docs/thesis.md, "The standard scenarios").
 #[test]
 fn standard_fig4_35_tracks_after_four_seconds() {
     let trace = run::<2>(&scenario("standard/fig4_35"));

@@ -1,7 +1,7 @@
 //! `scenarios/thesis/` against the traces of the thesis code itself (tests/data, made by
 //! appendices B and C run in Octave; see tests/data/REFERENCE.md).
 //!
-//! `*_is_bit_identical_to_the_reference` asserts the README's claim, every bit of every row;
+//! `*_is_bit_identical_to_the_reference` asserts docs/thesis.md's claim, every bit of every row;
 //! the tolerance tests below are the portable fallback for platforms where it is not run.
 
 use tsm_tests::{mean_abs_du, quantile, reference_trace, scenario, settling_time, RefRow};
