@@ -201,19 +201,37 @@ impl LinkOptions {
     }
 }
 
+/// A checked Zenoh endpoint in the protocol the link runs: `PROTO/HOST:PORT` with PROTO one of
+/// `tcp`, `udp` (no TLS), `tls`, `quic` (TLS), made by [`endpoint`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Endpoint(String);
+
+impl Endpoint {
+    /// Its text, as Zenoh's configuration takes it.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl std::fmt::Display for Endpoint {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
 /// Checks an endpoint and gives it the protocol the link runs. Without TLS, `tcp/` or `udp/`
 /// as given. With TLS, over TCP `tls/` (a `tcp/` one is turned into `tls/` on the same
 /// address) and over UDP `quic/` (a `udp/` one is turned into `quic/`).
-pub fn endpoint(given: &str, tls: bool) -> Result<String, ConfigError> {
+pub fn endpoint(given: &str, tls: bool) -> Result<Endpoint, ConfigError> {
     let (proto, addr) = given.split_once('/').ok_or_else(|| ConfigError::BadEndpoint(given.to_string()))?;
     let (host, port) = addr.rsplit_once(':').ok_or_else(|| ConfigError::BadEndpoint(given.to_string()))?;
     if host.is_empty() || port.parse::<u16>().is_err() {
         return Err(ConfigError::BadEndpoint(given.to_string()));
     }
     match (proto, tls) {
-        ("tcp" | "udp", false) => Ok(given.to_string()),
-        ("tcp" | "tls", true) => Ok(format!("tls/{addr}")),
-        ("udp" | "quic", true) => Ok(format!("quic/{addr}")),
+        ("tcp" | "udp", false) => Ok(Endpoint(given.to_string())),
+        ("tcp" | "tls", true) => Ok(Endpoint(format!("tls/{addr}"))),
+        ("udp" | "quic", true) => Ok(Endpoint(format!("quic/{addr}"))),
         ("tls" | "quic", false) => Err(ConfigError::TlsWithoutCertificates(given.to_string())),
         _ => Err(ConfigError::BadEndpoint(given.to_string())),
     }
@@ -240,14 +258,14 @@ pub const REAL_TIME_QUEUE: usize = 16;
 /// are not checked, the CA is the trust domain); with users, user-password authentication.
 pub fn zenoh_json(endpoints: &Endpoints, security: &Security) -> Result<String, ConfigError> {
     let tls = security.tls.as_ref();
-    let fix = |list: &[String]| -> Result<Vec<String>, ConfigError> {
+    let fix = |list: &[String]| -> Result<Vec<Endpoint>, ConfigError> {
         list.iter().map(|e| endpoint(e, tls.is_some())).collect()
     };
     let (listen, connect) = match endpoints {
         Endpoints::Listen(l) => (fix(l)?, Vec::new()),
         Endpoints::Peer(p) => (Vec::new(), fix(p)?),
     };
-    let list = |v: &[String]| v.iter().map(|s| json_str(s)).collect::<Vec<_>>().join(", ");
+    let list = |v: &[Endpoint]| v.iter().map(|e| json_str(e.as_str())).collect::<Vec<_>>().join(", ");
     let tls_block = tls.map_or_else(String::new, |f| {
         format!(
             r#", tls: {{ root_ca_certificate: {ca}, listen_private_key: {key}, listen_certificate: {cert},
@@ -298,13 +316,13 @@ mod tests {
 
     #[test]
     fn endpoints_are_checked_and_take_the_links_protocol() {
-        assert_eq!(endpoint("tcp/10.0.0.1:7447", false).unwrap(), "tcp/10.0.0.1:7447");
-        assert_eq!(endpoint("tcp/10.0.0.1:7447", true).unwrap(), "tls/10.0.0.1:7447");
-        assert_eq!(endpoint("tls/10.0.0.1:7447", true).unwrap(), "tls/10.0.0.1:7447");
+        assert_eq!(endpoint("tcp/10.0.0.1:7447", false).unwrap().as_str(), "tcp/10.0.0.1:7447");
+        assert_eq!(endpoint("tcp/10.0.0.1:7447", true).unwrap().as_str(), "tls/10.0.0.1:7447");
+        assert_eq!(endpoint("tls/10.0.0.1:7447", true).unwrap().as_str(), "tls/10.0.0.1:7447");
         assert!(matches!(endpoint("tls/10.0.0.1:7447", false), Err(ConfigError::TlsWithoutCertificates(_))));
-        assert_eq!(endpoint("udp/10.0.0.1:7447", false).unwrap(), "udp/10.0.0.1:7447");
-        assert_eq!(endpoint("udp/10.0.0.1:7447", true).unwrap(), "quic/10.0.0.1:7447");
-        assert_eq!(endpoint("quic/10.0.0.1:7447", true).unwrap(), "quic/10.0.0.1:7447");
+        assert_eq!(endpoint("udp/10.0.0.1:7447", false).unwrap().as_str(), "udp/10.0.0.1:7447");
+        assert_eq!(endpoint("udp/10.0.0.1:7447", true).unwrap().as_str(), "quic/10.0.0.1:7447");
+        assert_eq!(endpoint("quic/10.0.0.1:7447", true).unwrap().as_str(), "quic/10.0.0.1:7447");
         assert!(matches!(endpoint("quic/10.0.0.1:7447", false), Err(ConfigError::TlsWithoutCertificates(_))));
         assert!(matches!(endpoint("ws/10.0.0.1:7447", false), Err(ConfigError::BadEndpoint(_))));
         assert!(matches!(endpoint("udp/10.0.0.1:x", false), Err(ConfigError::BadEndpoint(_))));

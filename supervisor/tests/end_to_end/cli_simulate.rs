@@ -78,24 +78,34 @@ fn bad_input_exits_2_naming_file_key_and_reason() {
     let _g = common::shared();
     let dir = tmp("cli_simulate-bad");
     std::fs::create_dir_all(&dir).unwrap();
-    for (text, needle) in [
-        ("[ch3]\ndelta = -0.5\n", "bad.toml:2:9: key `ch3.delta`: the boundary layer δ must be ≥ 0"),
-        ("[sliding]\np1 = 4\n", "key `sliding.p1`: must be a positive odd integer"),
-        ("law = \"ch7\"\n", "bad.toml:1:7: key `law`: unknown variant `ch7`"),
-        ("[plant]\nmodell = \"x\"\n", "bad.toml:2:1: key `plant.modell`: unknown field `modell`"),
-        ("dt = [1\n", "bad.toml:1:"),
+    // The message, exactly: `error: FILE:LINE:COL: key `KEY`: REASON` (`…` ends one whose rest
+    // is serde's list of the section's fields).
+    let file = dir.join("bad.toml");
+    for (text, message) in [
+        ("[ch3]\ndelta = -0.5\n", "2:9: key `ch3.delta`: the boundary layer δ must be ≥ 0 (0 = none), got -0.5"),
+        ("[sliding]\np1 = 4\n", "2:6: key `sliding.p1`: must be a positive odd integer (eq. 2.41), got 4"),
+        ("law = \"ch7\"\n", "1:7: key `law`: unknown variant `ch7`, expected `ch3` or `ch4`"),
+        ("[plant]\nmodell = \"x\"\n", "2:1: key `plant.modell`: unknown field `modell`, …"),
+        ("dt = [1\n", "1:8: unclosed array, expected `]`"),
     ] {
-        let file = dir.join("bad.toml");
         std::fs::write(&file, text).unwrap();
         let o =
             supervisor().arg("simulate").arg("--scenario").arg(&file).arg("--out").arg(dir.join("o")).output().unwrap();
         assert_eq!(o.status.code(), Some(2), "{text}");
         let err = String::from_utf8_lossy(&o.stderr);
-        assert!(err.contains(needle), "{text}: stderr was {err}");
+        let said = err.trim_end();
+        let message = format!("error: {}:{message}", file.display());
+        match message.strip_suffix('…') {
+            Some(head) => assert!(said.starts_with(head) && said.lines().count() == 1, "{text}: stderr was {err}"),
+            None => assert_eq!(said, message, "{text}"),
+        }
     }
     let o = supervisor().args(["simulate", "--scenario", "/nonexistent.toml", "--out", "/tmp/x"]).output().unwrap();
     assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent.toml: cannot read"));
+    assert_eq!(
+        String::from_utf8_lossy(&o.stderr).trim_end(),
+        "error: /nonexistent.toml: cannot read: No such file or directory (os error 2)"
+    );
     let o = supervisor().args(["simulate"]).output().unwrap();
     assert_eq!(o.status.code(), Some(2));
     let _ = std::fs::remove_dir_all(&dir);

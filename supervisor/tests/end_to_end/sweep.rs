@@ -104,25 +104,43 @@ fn the_zero_delay_case_of_a_sweep_is_the_thesis_case() {
 fn bad_input_exits_2_with_a_clear_message_before_any_case_runs() {
     let _g = common::shared();
     let dir = tmp("sweep-bad");
-    for (i, (vary, needle)) in [
-        ("link.dely_us=0,10", "dely_us"),
-        ("link.delay_us=10:0:1", "empty range"),
-        ("link.delay_us=0:10:0", "step is 0"),
-        ("link.delay_us=0,abc", "link.delay_us"),
-        ("ch3.delta=0:x:1", "not a number"),
-        ("realtime.rate=fast", "not a number"),
-        ("law=ch3,ch5", "law"),
+    // The message, exactly (`…` ends one whose rest is serde's list of the section's fields).
+    let file = root().join("scenarios/sweeps/thesis_bl.toml");
+    let file = file.display();
+    let unknown_field =
+        format!("error: case law=ch3 link.dely_us=0: {file}: key `link.dely_us`: unknown field `dely_us`, …");
+    let not_a_float =
+        format!("error: case law=ch3 link.delay_us=abc: {file}: key `link.delay_us`: invalid type: string \"abc\", expected f64");
+    let unknown_law = format!("error: case law=ch5: {file}: key `law`: unknown variant `ch5`, expected `ch3` or `ch4`");
+    for (i, (varies, message)) in [
+        (&["law=ch3,ch4", "link.dely_us=0,10"][..], unknown_field.as_str()),
+        (&["law=ch3,ch4", "link.delay_us=10:0:1"], "error: --vary link.delay_us=10:0:1: empty range: 10 to 0 by 1"),
+        (&["law=ch3,ch4", "link.delay_us=0:10:0"], "error: --vary link.delay_us=0:10:0: the range's step is 0"),
+        (&["law=ch3,ch4", "link.delay_us=0,abc"], not_a_float.as_str()),
+        (&["law=ch3,ch4", "ch3.delta=0:x:1"], "error: --vary ch3.delta=0:x:1: the range's stop `x` is not a number"),
+        (
+            &["law=ch3,ch4", "realtime.rate=fast"],
+            "error: --vary realtime.rate=fast: the rate `fast` is not a number > 0 (Hz)",
+        ),
+        (&["law=ch3,ch4", "law=ch3,ch5"], "error: --vary law=ch3,ch5: `law` is varied twice"),
+        (&["law=ch3,ch5"], unknown_law.as_str()),
     ]
     .into_iter()
     .enumerate()
     {
         let out = dir.join(format!("o{i}"));
-        let o = sweep(&out, &["--vary", "law=ch3,ch4", "--vary", vary]);
+        let args: Vec<&str> = varies.iter().flat_map(|v| ["--vary", v]).collect();
+        let o = sweep(&out, &args);
         let stderr = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{vary}: {stderr}");
-        assert!(stderr.contains(needle), "{vary}: {stderr}");
-        assert!(!out.join("sweep.csv").exists(), "{vary}: a case ran");
+        assert_eq!(o.status.code(), Some(2), "{varies:?}: {stderr}");
+        let said = stderr.trim_end();
+        match message.strip_suffix('…') {
+            Some(head) => assert!(said.starts_with(head) && said.lines().count() == 1, "{varies:?}: {said}"),
+            None => assert_eq!(said, message, "{varies:?}"),
+        }
+        assert!(!out.join("sweep.csv").exists(), "{varies:?}: a case ran");
     }
     let o = sweep(&dir.join("j"), &["--vary", "law=ch3", "--jobs", "0"]);
     assert_eq!(o.status.code(), Some(2));
+    assert_eq!(String::from_utf8_lossy(&o.stderr).trim_end(), "error: --jobs: must be at least 1");
 }
