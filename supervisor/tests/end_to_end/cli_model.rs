@@ -123,16 +123,32 @@ fn bad_urdfs_and_options_exit_2_with_a_message() {
     )
     .unwrap();
     let ur5 = root().join("robots/ur5/ur5_robot.urdf");
-    for (args, want) in [
-        (vec![branching.to_str().unwrap()], "not a serial chain"),
-        (vec![ur5.to_str().unwrap(), "--lock", "nope=0"], "nope"),
-        (vec![ur5.to_str().unwrap(), "--armature", "1,2"], "armature"),
-        (vec![ur5.to_str().unwrap(), "--gravity", "0,-9.81"], "--gravity"),
-        (vec!["/nonexistent/robot.urdf"], "/nonexistent/robot.urdf"),
+    let (b, u) = (branching.display(), ur5.display());
+    let ur5_joints = "shoulder_pan_joint, shoulder_lift_joint, elbow_joint, wrist_1_joint, wrist_2_joint, \
+                      wrist_3_joint, ee_fixed_joint, base_link-base_fixed_joint, wrist_3_link-tool0_fixed_joint, world_joint";
+    for (args, message) in [
+        (
+            vec![branching.to_str().unwrap()],
+            format!(
+                "error: {b}: not a serial chain: link `base` has moving joints in more than one branch (ja, jc); \
+                 lock all but one branch's joints at a value"
+            ),
+        ),
+        (
+            vec![ur5.to_str().unwrap(), "--lock", "nope=0"],
+            format!("error: {u}: cannot lock joint `nope`: no such joint (joints: {ur5_joints})"),
+        ),
+        (
+            vec![ur5.to_str().unwrap(), "--armature", "1,2"],
+            format!("error: {u}: armature has 2 values, the chain has 6 moving joints"),
+        ),
+        (vec![ur5.to_str().unwrap(), "--gravity", "0,-9.81"], "error: --gravity takes 3 values, got 2".into()),
+        (
+            vec!["/nonexistent/robot.urdf"],
+            "error: /nonexistent/robot.urdf: cannot read the URDF: No such file or directory (os error 2)".into(),
+        ),
     ] {
         let o = supervisor().arg("model").args(&args).output().unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
-        assert!(err.contains(want), "{args:?}: no `{want}` in {err}");
+        common::refused_with(&o, &message);
     }
 }

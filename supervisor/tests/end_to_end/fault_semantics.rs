@@ -86,11 +86,13 @@ fn each_injected_fault_gives_simulate_the_rows_of_lockstep() {
 fn simulate_refuses_the_process_faults() {
     let _g = shared();
     let base = tmp("fault-refused");
-    for (i, fault) in [
-        "kind = \"kill-controller\"",
-        "kind = \"kill-plant\"",
-        "kind = \"kill-supervisor\"",
-        "kind = \"stall-plant\"\nms = 1500",
+    use supervisor::simulate::RefusedFault;
+    let process = |kind| RefusedFault::Process { index: 0, kind };
+    for (i, (fault, refused)) in [
+        ("kind = \"kill-controller\"", process("kill-controller")),
+        ("kind = \"kill-plant\"", process("kill-plant")),
+        ("kind = \"kill-supervisor\"", process("kill-supervisor")),
+        ("kind = \"stall-plant\"\nms = 1500", RefusedFault::LongStall { index: 0, ms: 1500.0, limit: 1000.0 }),
     ]
     .iter()
     .enumerate()
@@ -107,9 +109,7 @@ fn simulate_refuses_the_process_faults() {
             .arg(&out)
             .output()
             .unwrap();
-        assert_eq!(o.status.code(), Some(2), "{fault}");
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert!(err.contains("fault[0]") && err.contains("supervisor run"), "{fault}: {err}");
+        refused_with(&o, &format!("error: {refused}"));
         assert!(!out.join("trace.csv").exists(), "{fault}: output written");
     }
     // A short plant stall pauses the plant in virtual time: the rows are those without it.

@@ -339,7 +339,9 @@ fn leaving_the_envelope_stops_safely() {
 fn bad_input_is_refused_clearly() {
     let _g = serial();
     let dir = tmp("badinput");
-    for (extra, needle) in [
+    // Exactly `error: FILE:LINE:COL: key `KEY`: REASON` (the position where the key has one; a
+    // trailing `…` stands for serde's list of the variants).
+    for (extra, message) in [
         (
             "[realtime]\ndeadline_us = 5000.0\n",
             "key `realtime.deadline_us`: the deadline (5000 µs) is longer than the tick (1000 µs)",
@@ -349,19 +351,31 @@ fn bad_input_is_refused_clearly() {
             "[[fault]]\nkind = \"delay-controller\"\nt = 1.0\n",
             "key `fault[0].delay_us`: delay-controller needs `delay_us`",
         ),
-        ("[[fault]]\nkind = \"explode\"\nt = 1.0\n", "unknown variant `explode`"),
+        ("[[fault]]\nkind = \"explode\"\nt = 1.0\n", "key `fault[0].kind`: unknown variant `explode`, …"),
     ] {
         let scenario = scenario_with(&dir, "scenarios/standard/fig3_11.toml", extra);
         let o = Run::new(&scenario, dir.join("o"), &stack_name("bad")).output();
         assert_eq!(o.status.code(), Some(2), "{extra}");
         let err = String::from_utf8_lossy(&o.stderr);
-        assert!(err.contains("scenario-in.toml") && err.contains(needle), "{extra}: {err}");
+        let said = err.trim_end();
+        let rest = said.strip_prefix(&format!("error: {}", scenario.display())).unwrap_or_else(|| panic!("{said}"));
+        // `:LINE:COL` where the key has a position.
+        let position = rest.split(": ").next().unwrap_or_default();
+        let numbers: Vec<&str> = position.split(':').skip(1).collect();
+        assert!(
+            position.is_empty() || (numbers.len() == 2 && numbers.iter().all(|n| n.parse::<u32>().is_ok())),
+            "{extra}: {said}"
+        );
+        let reason = &rest[position.len()..];
+        match message.strip_suffix('…') {
+            Some(head) => assert!(reason.starts_with(&format!(": {head}")), "{extra}: {said}"),
+            None => assert_eq!(reason, format!(": {message}"), "{extra}"),
+        }
     }
     let o = Run::new("scenarios/default.toml", dir.join("o"), "bad/name").output();
     assert_eq!(o.status.code(), Some(2));
     let o = Run::new("scenarios/default.toml", dir.join("o"), &stack_name("rate")).rate(0).output();
-    assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--rate"));
+    refused_with(&o, "error: --rate: must be a positive number of Hz, got 0");
 }
 
 /// A peer built with different sample types is refused with a message naming both.
@@ -386,10 +400,12 @@ fn different_sample_types_are_refused() {
         .create()
         .unwrap();
     let o = start_alone("plant-proc", &name);
-    assert_eq!(o.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("tsm-rt/StateSample/v0") && err.contains("tsm-rt/StateSample/v5/dof2"), "{err}");
-    assert!(err.contains(&names.state), "{err}");
+    let refused = tsm_wire::stack::StackError::IncompatibleTypes {
+        service: names.state.clone(),
+        ours: "tsm-rt/StateSample/v5/dof2".into(),
+        theirs: "tsm-rt/StateSample/v0".into(),
+    };
+    refused_with(&o, &format!("plant-proc: error: {refused}"));
 }
 
 /// A full /dev/shm: inside a private mount namespace with a 256 KiB tmpfs on /dev/shm the

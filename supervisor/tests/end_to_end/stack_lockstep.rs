@@ -219,9 +219,7 @@ fn a_name_in_use_is_refused() {
         .spawn();
     wait_until_running(&name);
     let o = lockstep(&f, &base.join("b"), &name).output();
-    assert_eq!(o.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains(&format!("a stack named `{name}` is already running")), "{err}");
+    refused_with(&o, &format!("error: {}", tsm_wire::stack::StackError::NameInUse(name.clone())));
     check(&supervisor().args(["stop", "--name", &name]).output().unwrap(), "stop");
     let status = first.wait().unwrap();
     let first_text = std::fs::read_to_string(&first_err).unwrap_or_default();

@@ -236,9 +236,7 @@ fn cli_verbs_answer_a_running_stack() {
     // while the first is still under way: `a_second_stop_during_the_first_waits_for_it`.)
     let t = Instant::now();
     let o = supervisor().args(["stop", "--name", &name]).output().unwrap();
-    assert_eq!(o.status.code(), Some(2), "a second stop after the stack is gone");
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains(&format!("no stack named `{name}` is running")), "{err}");
+    refused_with(&o, &no_stack_message(&name));
     assert!(t.elapsed() < Duration::from_secs(1), "took {:?}", t.elapsed());
     let s = summary(&base.join("run"));
     assert_eq!(s["ended_by"], "stop command");
@@ -304,11 +302,7 @@ fn cli_verbs_aimed_at_no_stack_exit_2_quickly() {
         let t = Instant::now();
         let o = supervisor().args(&args).output().unwrap();
         let took = t.elapsed();
-        assert_eq!(o.status.code(), Some(2), "{args:?}");
-        assert!(
-            String::from_utf8_lossy(&o.stderr).contains(&format!("no stack named `{name}` is running")),
-            "{args:?}"
-        );
+        refused_with(&o, &no_stack_message(&name));
         assert!(took < Duration::from_secs(1), "{args:?} took {took:?}");
     }
     let o = supervisor().args(["switch", "--name", &name, "--law", "ch5"]).output().unwrap();

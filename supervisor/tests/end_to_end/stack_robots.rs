@@ -170,7 +170,10 @@ fn a_two_joint_controller_and_a_seven_joint_plant_refuse_each_other() {
     let node = tsm_wire::stack::create_node(&name, "supervisor").unwrap();
     let _services = tsm_wire::stack::StackServices::<7>::create(&node, &name).unwrap();
     let o = start_alone("controller-proc", &name);
-    assert_eq!(o.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("tsm-rt/StateSample/v5/dof7") && err.contains("tsm-rt/StateSample/v5/dof2"), "{err}");
+    let refused = tsm_wire::stack::StackError::IncompatibleTypes {
+        service: tsm_wire::ipc::ServiceNames::of(&name).state,
+        ours: "tsm-rt/StateSample/v5/dof2".into(),
+        theirs: "tsm-rt/StateSample/v5/dof7".into(),
+    };
+    refused_with(&o, &format!("controller-proc: error: {refused}"));
 }

@@ -21,7 +21,10 @@ fn a_port_that_cannot_be_made_exits_2() {
         .arg(root().join("scenarios/default.toml"))
         .output()
         .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(err.contains(&format!("cannot create the publisher of `tsm-rt/{name}/torque`")), "{err}");
+    refused_with(
+        &o,
+        &format!(
+            "controller-proc: error: cannot create the publisher of `tsm-rt/{name}/torque`: ExceedsMaxSupportedPublishers"
+        ),
+    );
 }

@@ -97,6 +97,18 @@ pub fn summary(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
 
+/// `o` exited 2 (bad usage or input) with exactly `message` on stderr, its one line.
+pub fn refused_with(o: &Output, message: &str) {
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert_eq!(err.trim_end(), message);
+}
+
+/// What a verb aimed at no stack named `name` says (exit 2).
+pub fn no_stack_message(name: &str) -> String {
+    format!("error: {}", tsm_wire::stack::StackError::NoSuchStack(name.to_string()))
+}
+
 /// summary.json, typed: its `outcome` and `faults[].kind` are what tests decide on.
 pub fn typed_summary(dir: &Path) -> supervisor::output::summary::Summary {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
