@@ -32,8 +32,7 @@ fn errors_name_the_key_and_position() {
     let e = parse("dt = 0.01\n[ch3]\netaa = 3\n").unwrap_err();
     assert_eq!(e.key(), "ch3.etaa");
     let msg = e.to_string();
-    assert!(msg.starts_with("s.toml:3:"), "{msg}");
-    assert!(msg.contains("etaa"), "{msg}");
+    assert_eq!(msg, "s.toml:3:1: key `ch3.etaa`: unknown field `etaa`, expected one of `k_hat0`, `eta`, `delta`");
 
     let e = parse("dt = \"fast\"\n").unwrap_err();
     assert_eq!(e.key(), "dt");
@@ -109,8 +108,7 @@ fn the_overrun_policy_and_supervisor_priority_are_keys() {
     let e = parse("dt = 0.001\n[realtime]\noverrun = \"later\"\n").unwrap_err();
     assert!(matches!(e, ScenarioError::Invalid { .. }), "{e:?}");
     let msg = e.to_string();
-    assert!(msg.starts_with("s.toml:3:11: key `realtime.overrun`"), "{msg}");
-    assert!(msg.contains("catch-up") && msg.contains("skip"), "{msg}");
+    assert_eq!(msg, "s.toml:3:11: key `realtime.overrun`: unknown variant `later`, expected `catch-up` or `skip`");
     let e = Scenario::parse("", Path::new("s.toml"), &["realtime.overrun=later".into()]).unwrap_err();
     assert_eq!(e.key(), "realtime.overrun");
     let s = parse("[[fault]]\nkind = \"stall-plant\"\nt = 0.5\nms = 40\n").unwrap();

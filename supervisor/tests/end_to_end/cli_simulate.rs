@@ -1,7 +1,7 @@
 //! `supervisor simulate` as a user runs it: files written, exit codes, error messages.
 
 use crate::common;
-use common::{root, supervisor, tmp};
+use common::{refused_like, root, supervisor, tmp};
 
 #[test]
 fn simulate_writes_trace_summary_and_figures() {
@@ -91,14 +91,7 @@ fn bad_input_exits_2_naming_file_key_and_reason() {
         std::fs::write(&file, text).unwrap();
         let o =
             supervisor().arg("simulate").arg("--scenario").arg(&file).arg("--out").arg(dir.join("o")).output().unwrap();
-        assert_eq!(o.status.code(), Some(2), "{text}");
-        let err = String::from_utf8_lossy(&o.stderr);
-        let said = err.trim_end();
-        let message = format!("error: {}:{message}", file.display());
-        match message.strip_suffix('…') {
-            Some(head) => assert!(said.starts_with(head) && said.lines().count() == 1, "{text}: stderr was {err}"),
-            None => assert_eq!(said, message, "{text}"),
-        }
+        refused_like(&o, &format!("error: {}:{message}", file.display()));
     }
     let o = supervisor().args(["simulate", "--scenario", "/nonexistent.toml", "--out", "/tmp/x"]).output().unwrap();
     assert_eq!(o.status.code(), Some(2));

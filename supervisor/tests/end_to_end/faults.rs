@@ -422,12 +422,16 @@ fn a_full_dev_shm_is_reported() {
     let run = Run::new("scenarios/default.toml", dir.join("o"), &stack_name("shm")).command();
     let script = format!("mount -t tmpfs -o size=256k tmpfs /dev/shm && exec {}", shell_line(&run));
     let o = std::process::Command::new("unshare").args(["-m", "sh", "-c", &script]).output().unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
     // docs/faults.md quotes this message: `not enough shared memory for the stack: /dev/shm has 0.2
-    // MiB free, a stack needs about 38.1 MiB`.
-    assert!(err.contains("not enough shared memory for the stack: /dev/shm has "), "{err}");
-    assert!(err.contains(" MiB free, a stack needs about ") && err.contains(" MiB"), "{err}");
+    // MiB free, a stack needs about 38.1 MiB (free some: `df -h /dev/shm`)`.
+    let (head, tail) =
+        ("error: not enough shared memory for the stack: /dev/shm has ", " MiB (free some: `df -h /dev/shm`)");
+    refused_like(&o, &format!("{head}…{tail}"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    let sizes = err.trim_end().strip_prefix(head).and_then(|m| m.strip_suffix(tail)).unwrap();
+    let (free, need) = sizes.split_once(" MiB free, a stack needs about ").unwrap_or_else(|| panic!("{err}"));
+    let (free, need): (f64, f64) = (free.parse().unwrap(), need.parse().unwrap());
+    assert!(free < need, "{err}");
 }
 
 /// The overrun policy: the plant stalls 55 ms at tick 50 of a 100 Hz run

@@ -233,12 +233,17 @@ fn a_seven_joint_plant_refuses_a_two_joint_python_layout() {
     );
     let _ = sup.kill();
     let so = sup.wait_with_output().unwrap();
+    eprintln!("supervisor {}: {}", so.status, String::from_utf8_lossy(&so.stderr));
+    // Exit 2, the message its last line (iceoryx2's Python binding may note its configuration
+    // before it).
+    let message = format!(
+        "pd_controller: error: incompatible types: service `tsm-rt/{name}/state` carries \
+             `tsm-rt/StateSample/v5/dof7` but this client sends `tsm-rt/StateSample/v5/dof2` (check --dof and the \
+             layout version)"
+    );
     let err = String::from_utf8_lossy(&c.stderr);
-    let sup_err = format!("supervisor {}: {}", so.status, String::from_utf8_lossy(&so.stderr));
-    assert_eq!(c.status.code(), Some(2), "{err}\n{sup_err}");
-    assert!(err.contains("incompatible types"), "{err}\n{sup_err}");
-    assert!(err.contains("tsm-rt/StateSample/v5/dof7") && err.contains("tsm-rt/StateSample/v5/dof2"), "{err}");
-    assert!(err.contains(&format!("tsm-rt/{name}/state")), "{err}");
+    assert_eq!(c.status.code(), Some(2), "{err}");
+    assert_eq!(err.lines().last(), Some(message.as_str()), "{err}");
 }
 
 #[test]

@@ -232,20 +232,28 @@ fn bad_recordings_and_mismatched_scenarios_exit_2() {
     let truncated = dir.join("truncated.mcap");
     let bytes = std::fs::read(&file).unwrap();
     std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
-    let cases: Vec<(Vec<String>, &str)> = vec![
-        (vec!["replay".into(), not_mcap.display().to_string()], "not an MCAP file"),
-        (vec!["inspect".into(), not_mcap.display().to_string()], "not an MCAP file"),
-        (vec!["replay".into(), truncated.display().to_string()], "truncated"),
+    // The messages, exactly (`…`: where the file breaks off and what of it is readable).
+    let (not_mcap_s, truncated_s, file_s) = (not_mcap.display(), truncated.display(), file.display());
+    let ur5 = root().join("scenarios/robots/ur5_ch3.toml");
+    let not_an_mcap = format!("error: {not_mcap_s}: not an MCAP file (it does not start with the MCAP magic bytes)");
+    let cases: Vec<(Vec<String>, String)> = vec![
+        (vec!["replay".into(), not_mcap.display().to_string()], not_an_mcap.clone()),
+        (vec!["inspect".into(), not_mcap.display().to_string()], not_an_mcap),
         (
-            vec![
-                "replay".into(),
-                file.display().to_string(),
-                "--scenario".into(),
-                root().join("scenarios/robots/ur5_ch3.toml").display().to_string(),
-            ],
-            "6 joints",
+            vec!["replay".into(), truncated.display().to_string()],
+            format!(
+                "error: {truncated_s}: truncated MCAP file (…, are readable (`supervisor inspect` shows them, \
+                 `replay --recover` replays them)"
+            ),
         ),
-        (vec!["replay".into(), file.display().to_string(), "--set".into(), "ch3.eta=-1".into()], "ch3.eta"),
+        (
+            vec!["replay".into(), file.display().to_string(), "--scenario".into(), ur5.display().to_string()],
+            format!("error: {}: the scenario's arm has 6 joints but the recording {file_s} has 2", ur5.display()),
+        ),
+        (
+            vec!["replay".into(), file.display().to_string(), "--set".into(), "ch3.eta=-1".into()],
+            format!("error: {file_s}:scenario.toml: key `ch3.eta`: an adaptive constant η must be > 0, got -1"),
+        ),
     ];
     for (args, want) in cases {
         let mut c = supervisor();
@@ -254,10 +262,7 @@ fn bad_recordings_and_mismatched_scenarios_exit_2() {
             c.arg("--out").arg(dir.join("o"));
         }
         let o = c.output().unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
-        assert!(err.contains(want), "{args:?}: `{want}` not in: {err}");
-        eprintln!("{args:?}: {}", err.trim());
+        refused_like(&o, &want);
     }
 }
 

@@ -2,7 +2,7 @@
 
 use crate::common;
 
-use common::{check, root, supervisor, tmp};
+use common::{check, refused_like, root, supervisor, tmp};
 
 /// Equal up to the last bit serde_json's default float parser may lose (it is not correctly
 /// rounded without its `float_roundtrip` feature); sweep.csv itself round-trips.
@@ -131,13 +131,7 @@ fn bad_input_exits_2_with_a_clear_message_before_any_case_runs() {
         let out = dir.join(format!("o{i}"));
         let args: Vec<&str> = varies.iter().flat_map(|v| ["--vary", v]).collect();
         let o = sweep(&out, &args);
-        let stderr = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{varies:?}: {stderr}");
-        let said = stderr.trim_end();
-        match message.strip_suffix('…') {
-            Some(head) => assert!(said.starts_with(head) && said.lines().count() == 1, "{varies:?}: {said}"),
-            None => assert_eq!(said, message, "{varies:?}"),
-        }
+        refused_like(&o, message);
         assert!(!out.join("sweep.csv").exists(), "{varies:?}: a case ran");
     }
     let o = sweep(&dir.join("j"), &["--vary", "law=ch3", "--jobs", "0"]);

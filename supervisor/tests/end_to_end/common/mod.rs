@@ -104,6 +104,16 @@ pub fn refused_with(o: &Output, message: &str) {
     assert_eq!(err.trim_end(), message);
 }
 
+/// [`refused_with`] where one part of the message may vary, written `…` in `pattern`: stderr
+/// is then one line that starts with what precedes it and ends with what follows it.
+pub fn refused_like(o: &Output, pattern: &str) {
+    let Some((head, tail)) = pattern.split_once('…') else { return refused_with(o, pattern) };
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    let said = err.trim_end();
+    assert!(said.lines().count() == 1 && said.starts_with(head) && said.ends_with(tail), "`{said}` is not `{pattern}`");
+}
+
 /// What a verb aimed at no stack named `name` says (exit 2).
 pub fn no_stack_message(name: &str) -> String {
     format!("error: {}", tsm_wire::stack::StackError::NoSuchStack(name.to_string()))
