@@ -245,6 +245,11 @@ impl<const N: usize> RecordIngest<N> {
         }
     }
 
+    /// When tick 0 was due, ns (0 before the start).
+    pub fn t0_ns(&self) -> u64 {
+        self.t0_ns
+    }
+
     /// Tick 0 is due at `t0_ns` (the recording's publish times count from it).
     pub fn started(&mut self, t0_ns: u64) {
         self.t0_ns = t0_ns;

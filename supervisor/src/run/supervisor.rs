@@ -723,15 +723,28 @@ impl<const N: usize> Supervisor<N> {
     /// waits while records wait. It waits only for the records made before the end was seen:
     /// once one made after it is taken and the run goes on, once none waits, or after
     /// [`CONTROLLER_END_GRACE_NS`], the end is a death ([`Self::on_controller_death`]). The
-    /// last record, taken first, ends the run instead (`done`), and no death is reported.
+    /// last record, taken first, ends the run instead (`done`), and no death is reported. In
+    /// real time an end seen before the last tick can be due is a death at once.
     fn judge_controller_end(&mut self, records_waiting: bool) {
         let now = now_ns();
         let seen = *self.controller_gone_ns.get_or_insert(now);
         let past_it = self.ingest.last_record_ns > seen;
-        if !records_waiting || past_it || now.saturating_sub(seen) >= CONTROLLER_END_GRACE_NS {
+        let before_the_last_tick = self.last_tick_due_earliest_ns().is_some_and(|due| seen < due);
+        if !records_waiting || past_it || before_the_last_tick || now.saturating_sub(seen) >= CONTROLLER_END_GRACE_NS {
             self.controller_gone_ns = None;
             self.on_controller_death();
         }
+    }
+
+    /// Real time: the earliest the last tick can be due, t0 + (N − 1)·h (a stall only delays
+    /// it), ns. `None` in lockstep, which keeps no clock, and before the start.
+    fn last_tick_due_earliest_ns(&self) -> Option<u64> {
+        let t0 = self.ingest.t0_ns();
+        if !self.realtime() || t0 == 0 {
+            return None;
+        }
+        let period_ns = (self.scenario.dt * 1e9).round() as u64;
+        Some(t0 + self.live.ticks_total.saturating_sub(1) * period_ns)
     }
 
     /// The controller died while the plant runs: restart it or bring the arm to rest.
