@@ -282,15 +282,17 @@ mod tests {
     /// e.g. under an injected drop) is answered again without a second adaptation step.
     #[test]
     fn a_repeated_state_is_not_stepped_twice() {
-        let mut s = Scenario::default();
-        s.faults = vec![tsm_model::scenario::FaultSpec {
-            kind: FaultKind::DropTorque,
-            t: None,
-            tick: Some(1),
-            ticks: Some(1),
-            delay_us: None,
-            ms: None,
-        }];
+        let s = Scenario {
+            faults: vec![tsm_model::scenario::FaultSpec {
+                kind: FaultKind::DropTorque,
+                t: None,
+                tick: Some(1),
+                ticks: Some(1),
+                delay_us: None,
+                ms: None,
+            }],
+            ..Scenario::default()
+        };
         let mut node = ControllerNode::<2>::new(&s, true, None).unwrap();
         let state = |tick, seq| StateSample::<2> { tick, seq, q: [0.3, 1.9], ..StateSample::default() };
         assert!(matches!(node.answer(&state(0, 1), 0, || 0), Answer::Send { .. }));

@@ -882,7 +882,8 @@ mod tests {
         );
         assert_eq!(StartError::TimedOut { waiting: vec!["controller"], by_hand: true }.exit(), Exit::Usage);
         assert_eq!(StartError::Interrupted { waiting: vec!["controller"] }.exit(), Exit::Fault);
-        let refused = StartError::ChildExited { role: "link-proc", status: "exit status: 2".into(), refused_input: true };
+        let refused =
+            StartError::ChildExited { role: "link-proc", status: "exit status: 2".into(), refused_input: true };
         assert_eq!(refused.exit(), Exit::Usage);
         assert_eq!(StartError::Stack(StackError::NameInUse("a".into())).exit(), Exit::Usage);
         let full = StackError::OutOfMemory { service: "the stack".into(), detail: "0.2 MiB free".into() };

@@ -10,9 +10,12 @@
 use crate::common;
 use common::*;
 
-/// The faults, each with what lockstep shows for it at ticks 300–302 (row, column, value),
-/// so that a fault without effect cannot pass unnoticed.
-const CASES: &[(&str, &[(usize, &str, &str)])] = &[
+/// A value lockstep shows: (row, column, value).
+type Shows = (usize, &'static str, &'static str);
+
+/// The faults, each with what lockstep shows for it at ticks 300–302, so that a fault without
+/// effect cannot pass unnoticed.
+const CASES: &[(&str, &[Shows])] = &[
     // Refused by the gate: a non-finite miss with the fallback.
     ("kind = \"nan-torque\"\nticks = 3", &[(300, "miss", "non-finite"), (302, "fallback", "hold")]),
     // No torque: the tick times out.
