@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 /// One of the two adaptive terminal-sliding-mode tracking laws.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 #[repr(u8)]
 pub enum LawId {

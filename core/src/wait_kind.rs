@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 /// How a loop waits for a point in time or for a sample.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum WaitKind {
     /// Busy-poll: lowest latency, burns a core.

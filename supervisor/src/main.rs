@@ -89,6 +89,8 @@ enum Command {
     Bench(tsm_bench::BenchArgs),
     /// The wire layouts a foreign process writes against (services, QoS, sample fields).
     Wire(supervisor::wire::WireArgs),
+    /// The JSON Schema of the scenario file (docs/scenario.schema.json is this output).
+    Schema,
     /// Internal: the far side of a benchmark ping-pong.
     #[command(hide = true)]
     BenchPeer(tsm_bench::PeerArgs),
@@ -157,6 +159,10 @@ fn main() -> ExitCode {
         Command::Bench(args) => tsm_bench::run(args),
         Command::BenchPeer(args) => tsm_bench::peer(args),
         Command::Wire(args) => supervisor::wire::run(args),
+        Command::Schema => {
+            print!("{}", tsm_model::scenario::scenario_schema_text());
+            ExitCode::SUCCESS
+        }
         Command::HelpMarkdown => {
             print!("{}", clap_markdown::help_markdown::<Cli>());
             ExitCode::SUCCESS

@@ -8,10 +8,11 @@
 //!   earlier than a newer one is discarded (counted); before the first arrival it applies zero;
 //! - times are integer nanoseconds, so `delay_us = m·dt` lands exactly on a tick.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// The distribution of the extra per-tick delay (all non-negative, scale `jitter_us`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum JitterKind {
     /// No jitter.
@@ -38,7 +39,7 @@ impl JitterKind {
 }
 
 /// Which samples go through the emulated link.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum LinkPath {
     /// Controller → plant: the torque of tick k arrives at `t_k + c_k + d_k`.
@@ -75,18 +76,21 @@ impl LinkPath {
 
 /// `[link]`: present = the link is emulated (even with every value 0, so that a sweep's
 /// zero-delay case runs the same code as the others).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct LinkConfig {
     /// Constant delay on the torque path, µs (≥ 0).
+    #[schemars(range(min = 0, max = super::validate::MAX_LINK_US))]
     pub delay_us: f64,
     /// Scale of the extra per-tick delay, µs (≥ 0; needs `jitter` other than `none`).
+    #[schemars(range(min = 0, max = super::validate::MAX_LINK_US))]
     pub jitter_us: f64,
     /// `none`, `uniform`, `normal` or `exponential`.
     pub jitter: JitterKind,
     /// Seed of the jitter and loss generators.
     pub seed: u64,
     /// Probability that a sample is lost, `[0, 1]`.
+    #[schemars(range(min = 0, max = 1))]
     pub loss: f64,
     /// `torque` (default), `state` or `both`.
     pub path: LinkPath,

@@ -14,12 +14,14 @@
 //! - `error`: [`ScenarioError`], and the [`ValidationError`] of a refused value (a
 //!   [`KeyPath`] and a [`Reason`]);
 //! - `validate`: each section's checks, run by [`Scenario::validate`];
+//! - `json_schema`: the JSON Schema of the file ([`scenario_schema`]);
 //! - `load`: reading the file, the `--set` overrides, the URDF arm, and the line and column of
 //!   a refused key ([`Scenario::load`], [`Scenario::parse`]).
 
 mod arm;
 mod error;
 mod joints;
+mod json_schema;
 mod link;
 mod load;
 mod schema;
@@ -29,6 +31,7 @@ mod validate;
 pub use arm::{ArmInfo, ArmSource};
 pub use error::{KeyPath, KeySegment, OverrideError, Reason, ScenarioError, ScheduledEntry, ValidationError};
 pub use joints::{GainMatrix, Gravity, JointMatrix, PerJoint, ShapeError};
+pub use json_schema::{scenario_schema, scenario_schema_text};
 pub use link::{us_to_ns, JitterKind, LinkConfig, LinkPath};
 pub use schema::{
     AcceptPolicy, Ch3Config, Ch4Config, ControllerConfig, DeathReaction, EpsDotForm, Fallback, FaultKind, FaultSpec,

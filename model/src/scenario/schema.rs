@@ -7,6 +7,7 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::path::PathBuf;
 
+use schemars::JsonSchema;
 use serde::de::{self, Deserializer, SeqAccess, Visitor};
 use serde::{Deserialize, Serialize};
 
@@ -71,7 +72,7 @@ impl<'de, const N: usize> Deserialize<'de> for PerElement<N> {
 }
 
 /// Plant models `plant-proc` can emulate.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum PlantModelKind {
     /// The two-link arm exactly as the thesis code computes it (semi-implicit Euler, one step per tick).
@@ -95,16 +96,19 @@ impl PlantModelKind {
 }
 
 /// `[plant]`: the arm and its initial state.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlantConfig {
     /// `thesis-appendix`, `planar-2link` or `urdf`.
     pub model: PlantModelKind,
     /// Link masses, kg (two-link models).
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub masses: [f64; 2],
     /// Link lengths, m (two-link models).
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub lengths: [f64; 2],
     /// Joint inertias, kg·m² (two-link models).
+    #[schemars(extend("minimum" = 0))]
     pub inertias: [f64; 2],
     /// Gravity: `G`, m/s², or (URDF) a world-frame vector.
     pub gravity: Gravity,
@@ -114,10 +118,12 @@ pub struct PlantConfig {
     /// Initial joint velocities `q̇(0)`, rad/s (default 0).
     pub qd0: Option<PerJoint>,
     /// RK4 substeps per tick (`planar-2link` and `urdf`; the torque is held over the tick).
+    #[schemars(range(min = 1))]
     pub substeps: u32,
     /// `urdf`: the URDF file, relative to the scenario file (resolved to an absolute path).
     pub urdf: Option<PathBuf>,
     /// `urdf`: rotor inertia reflected through each joint, kg·m² (default 0).
+    #[schemars(extend("minimum" = 0))]
     pub armature: Option<PerJoint>,
     /// `urdf`: joints locked at a value (`lock = { panda_finger_joint1 = 0.0 }`), merged into
     /// their parent body as Pinocchio does.
@@ -160,7 +166,7 @@ impl PlantConfig {
 }
 
 /// Reference trajectory kinds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum ReferenceKind {
     /// The closed form of §3.4 (two joints).
@@ -171,7 +177,7 @@ pub enum ReferenceKind {
 
 /// `[reference]`: the reference model `q̈_r = Ar1 q_r + Ar2 q̇_r + Br1 r` (eq. 2.5), per joint
 /// for an arm of any joint count.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ReferenceConfig {
     /// `thesis` (closed form, two joints, needs the defaults below) or `linear`; default
@@ -210,12 +216,14 @@ impl Default for ReferenceConfig {
 }
 
 /// `[sliding]`: the terminal sliding variable `s = C1 ε̃ + C2 ε̇` (eqs. 2.37–2.41).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SlidingConfig {
     /// Numerator of the power `p1/p2` (odd, `p1 < p2`).
+    #[schemars(extend("not" = { "multipleOf": 2 }))]
     pub p1: u32,
     /// Denominator of the power `p1/p2` (odd).
+    #[schemars(extend("not" = { "multipleOf": 2 }))]
     pub p2: u32,
     /// `C1`: a number (times I), the diagonal, or rows.
     pub c1: JointMatrix,
@@ -230,7 +238,7 @@ impl Default for SlidingConfig {
 }
 
 /// Named presets of the law variant switches.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum VariantPreset {
     /// What the thesis code computes (used by `scenarios/thesis/`).
@@ -240,7 +248,7 @@ pub enum VariantPreset {
 }
 
 /// How `ε̃̇` (eq. 2.45) is computed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum EpsDotForm {
     /// The code's `p·sign(ε)·|ε|^(p−1)·ε̇`, with the extra `sign(ε)` (reference note 6).
@@ -250,7 +258,7 @@ pub enum EpsDotForm {
 }
 
 /// Which matrix norm the laws use.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum NormKind {
     /// Frobenius everywhere, as the code (reference note 12).
@@ -260,7 +268,7 @@ pub enum NormKind {
 }
 
 /// What the law does at tick 0.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum FirstTick {
     /// `u = 0` and no adaptation at tick 0, as the code (reference note 13).
@@ -270,7 +278,7 @@ pub enum FirstTick {
 }
 
 /// `[variant]`: where the thesis code and the derivations differ, one switch each.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct VariantConfig {
     /// `appendix` or `derived`: sets every switch below that is not given.
@@ -336,14 +344,16 @@ impl VariantConfig {
 }
 
 /// `[ch3]`: the Chapter 3 law (Theorem 3.1).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Ch3Config {
     /// Initial estimates `k̂1(0)..k̂7(0)`.
     pub k_hat0: PerElement<7>,
     /// Adaptive constants `η1..η7` (> 0).
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub eta: PerElement<7>,
     /// Boundary layer `δ` (eq. 3.20); 0 = none.
+    #[schemars(range(min = 0))]
     pub delta: f64,
 }
 
@@ -354,21 +364,25 @@ impl Default for Ch3Config {
 }
 
 /// `[ch4]`: the Chapter 4 law (Theorem 4.1).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Ch4Config {
     /// Initial estimates `b̂0(0)..b̂2(0)`.
     pub b_hat0: PerElement<3>,
     /// Adaptive constants `κ0..κ2` (> 0).
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub kappa: PerElement<3>,
     /// Boundary layer `δ` (eq. 4.26); 0 = none.
+    #[schemars(range(min = 0))]
     pub delta: f64,
     /// Masses of the nominal model `M0, h0`, kg (two-link models; the rest is the plant's).
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub nominal_masses: [f64; 2],
     /// Form of the nominal model; default: the plant's.
     pub nominal_model: Option<PlantModelKind>,
     /// URDF arm: the nominal model is the plant's URDF with every mass and inertia scaled by
     /// this factor (default 0.8, the thesis's 20 % mass error).
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub nominal_mass_scale: Option<f64>,
     /// URDF arm: a second URDF for the nominal model (same joints), relative to the scenario.
     pub nominal_urdf: Option<PathBuf>,
@@ -392,11 +406,12 @@ impl Default for Ch4Config {
 }
 
 /// `[limits]`: the safety envelope.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct LimitsConfig {
     /// Torque saturation `|uᵢ| ≤ torque_max`, N·m; absent = none (a URDF arm: its effort
     /// limits). Counted when it acts.
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub torque_max: Option<PerJoint>,
     /// Lower joint-angle limits, rad; leaving them triggers a safe stop (a URDF arm: its
     /// joint limits).
@@ -404,11 +419,12 @@ pub struct LimitsConfig {
     /// Upper joint-angle limits, rad.
     pub q_max: Option<PerJoint>,
     /// Joint-velocity limits `|q̇ᵢ| ≤ qd_max`, rad/s (a URDF arm: its velocity limits).
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub qd_max: Option<PerJoint>,
 }
 
 /// What the supervisor does after too many consecutive deadline misses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum MissReaction {
     /// Bring the arm to rest and end the run (exit 1).
@@ -419,7 +435,7 @@ pub enum MissReaction {
 }
 
 /// What the supervisor does when controller-proc dies.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum DeathReaction {
     /// Start a new controller-proc that resumes from the last published estimates.
@@ -430,7 +446,7 @@ pub enum DeathReaction {
 }
 
 /// `[safety]`: how the stack reacts to faults.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SafetyConfig {
     /// Consecutive deadline misses that the supervisor enforces (0 = never).
@@ -443,8 +459,10 @@ pub struct SafetyConfig {
     pub max_restarts: u32,
     /// A child that hears nothing from the supervisor for this long puts the plant in a safe
     /// state and exits, ms.
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub heartbeat_timeout_ms: f64,
     /// How long a safe stop damps the arm (or until ‖q̇‖ < 1e-3 rad/s), s.
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub safe_stop_s: f64,
 }
 
@@ -462,7 +480,7 @@ impl Default for SafetyConfig {
 }
 
 /// Faults the stack can inject into itself (`[[fault]]`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum FaultKind {
     /// controller-proc kills itself (SIGKILL) at the tick.
@@ -507,21 +525,25 @@ impl FaultKind {
 }
 
 /// `[[fault]]`: a fault injected at a time or tick.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FaultSpec {
     /// What.
     pub kind: FaultKind,
     /// When, s (rounded to the nearest tick).
+    #[schemars(range(min = 0))]
     pub t: Option<f64>,
     /// When, tick (instead of `t`).
     pub tick: Option<u64>,
     /// For how many ticks (span faults; default 1).
+    #[schemars(range(min = 1))]
     pub ticks: Option<u64>,
     /// `delay-controller`: the delay, µs.
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub delay_us: Option<f64>,
     /// `stall-plant`: how long the plant stalls, ms.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(extend("exclusiveMinimum" = 0, "maximum" = super::validate::MAX_STALL_MS))]
     pub ms: Option<f64>,
 }
 
@@ -532,10 +554,11 @@ pub struct FaultSpec {
 pub const MAX_LAW_SWITCHES: usize = 64;
 
 /// `[[switch]]`: a law switch scheduled at a time or tick.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ScheduledSwitch {
     /// Time of the switch, s (rounded to the nearest tick).
+    #[schemars(range(min = 0))]
     pub t: Option<f64>,
     /// Tick of the switch (instead of `t`).
     pub tick: Option<u64>,
@@ -544,7 +567,7 @@ pub struct ScheduledSwitch {
 }
 
 /// How the law that is switched in starts.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum SwitchPolicy {
     /// Both laws step every tick; the inactive one in the shadow, so its estimates are warm.
@@ -555,7 +578,7 @@ pub enum SwitchPolicy {
 }
 
 /// `[controller]`: how the controller runs its two laws.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ControllerConfig {
     /// `warm` or `reset`.
@@ -563,7 +586,7 @@ pub struct ControllerConfig {
 }
 
 /// How the stack runs: lockstep or on the wall clock.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum RunMode {
     /// The plant steps only when the torque for the current tick has arrived.
@@ -584,7 +607,7 @@ impl RunMode {
 }
 
 /// What the plant applies when the torque of a tick is missing, late, stale or not finite.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum Fallback {
     /// The last torque applied.
@@ -597,7 +620,7 @@ pub enum Fallback {
 }
 
 /// What the plant does when it wakes more than one period behind its schedule (a stall).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum OverrunPolicy {
     /// Run the missed ticks back to back until the schedule is met again (each late, each
@@ -611,7 +634,7 @@ pub enum OverrunPolicy {
 }
 
 /// Which torque the plant applies in real time (`realtime.accept`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum AcceptPolicy {
     /// Only the torque answering this tick's state, by the deadline (a strict deadline: any
@@ -625,7 +648,7 @@ pub enum AcceptPolicy {
 }
 
 /// How the supervisor's watch loop is scheduled (the children are not affected).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum SupervisorPriority {
     /// SCHED_IDLE: runs only when no normal task wants the core; never preempts a child.
@@ -700,13 +723,14 @@ impl std::str::FromStr for SupervisorPriority {
 }
 
 /// `[realtime]`: how `supervisor run` runs the stack (ignored by `simulate`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct RealtimeConfig {
     /// `lockstep` or `realtime`.
     pub mode: RunMode,
     /// Deadline for the torque after the tick start, µs; default: the period less the plant's
     /// own work (its step and record, measured at start-up).
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub deadline_us: Option<f64>,
     /// `hold`, `zero` or `damping`.
     pub fallback: Fallback,
@@ -717,16 +741,19 @@ pub struct RealtimeConfig {
     /// Wait strategy of controller-proc.
     pub controller_wait: tsm_core::WaitKind,
     /// `hybrid`: how long before a tick to stop sleeping and spin, µs.
+    #[schemars(range(min = 0))]
     pub spin_margin_us: f64,
     /// Core to pin plant-proc to (default 0 on machines with 2+ cores; -1 = no pinning).
     pub plant_core: Option<i64>,
     /// Core to pin controller-proc to (default 1 on machines with 2+ cores; -1 = no pinning).
     pub controller_core: Option<i64>,
     /// SCHED_FIFO priority for both children (1–99), if wanted and permitted.
+    #[schemars(range(min = 1, max = 99))]
     pub fifo_priority: Option<i32>,
     /// mlockall in both children.
     pub mlockall: bool,
     /// Lockstep: how long the plant waits for a torque before it declares the controller lost, ms.
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub lockstep_timeout_ms: f64,
     /// `skip` or `catch-up`: what the plant does with the ticks a stall made it miss.
     pub overrun: OverrunPolicy,
@@ -759,7 +786,7 @@ impl Default for RealtimeConfig {
 }
 
 /// `[record]`: recordings of a run.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct RecordConfig {
     /// An MCAP file to record the run into (a relative path is taken in the output directory;
@@ -769,7 +796,7 @@ pub struct RecordConfig {
 }
 
 /// A whole scenario file.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Scenario {
     /// A short name (default: the file stem).
@@ -779,10 +806,13 @@ pub struct Scenario {
     /// The law active at tick 0: `ch3` or `ch4`.
     pub law: LawId,
     /// Tick length `h`, s.
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub dt: f64,
-    /// Number of ticks `N` (rows of trace.csv).
+    /// Number of ticks `N` (rows of trace.csv; default 800).
+    #[schemars(range(min = 1, max = super::validate::MAX_TICKS))]
     pub ticks: Option<u64>,
     /// Run length, s, instead of `ticks` (`ticks = round(duration / dt)`).
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub duration: Option<f64>,
     /// The plant.
     pub plant: PlantConfig,
@@ -809,6 +839,7 @@ pub struct Scenario {
     pub faults: Vec<FaultSpec>,
     /// Scheduled law switches.
     #[serde(rename = "switch")]
+    #[schemars(length(max = MAX_LAW_SWITCHES))]
     pub switches: Vec<ScheduledSwitch>,
     /// `[record]`: what `run` and `simulate` record beside trace.csv.
     pub record: RecordConfig,

@@ -13,13 +13,13 @@ use super::schema::{
 use crate::reference::ReferenceModel;
 
 /// The longest run, ticks.
-const MAX_TICKS: u64 = 100_000_000;
+pub(super) const MAX_TICKS: u64 = 100_000_000;
 
 /// The longest link delay and jitter scale, µs (60 s).
-const MAX_LINK_US: f64 = 60e6;
+pub(super) const MAX_LINK_US: f64 = 60e6;
 
 /// The longest plant stall, ms (60 s).
-const MAX_STALL_MS: f64 = 60_000.0;
+pub(super) const MAX_STALL_MS: f64 = 60_000.0;
 
 /// A section's verdict.
 type Checked = Result<(), ValidationError>;
