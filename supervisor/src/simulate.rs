@@ -399,7 +399,7 @@ pub fn drive<const N: usize>(
         return Err(why.into());
     }
     let mut plant = PlantNode::<N>::new(scenario)?;
-    let mut controller = ControllerNode::<N>::new(scenario, false, None)?;
+    let mut controller = ControllerNode::<N>::new(scenario, true, None)?;
     // Scheduled switches take the path of the stack's: commands to the controller.
     for (tick, law) in scheduled_switches(scenario) {
         controller.command(&ControllerCommand { law: LawCode::of(law), reserved: 0, at_tick: tick, id: 0 });

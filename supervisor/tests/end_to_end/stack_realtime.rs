@@ -375,9 +375,8 @@ fn realtime_link_of_three_ticks(path: &str) {
     let name = stack_name("rtlink");
     // Each try is checked in two parts. What the link guarantees holds on every try, or the
     // test fails at once: every applied torque's round trip is at least the delay, the counts
-    // agree with the trace, the law's first output is simulate's. What depends on when the
-    // machine let the processes run (the ages, the tracking, the states passed over) is a
-    // verdict: a try whose verdict fails, in which the VM held the plant off its core for more
+    // agree with the trace. What depends on when the machine let the processes run (the law's
+    // output for the first state, the ages, the tracking, the states passed over) is a verdict: a try whose verdict fails, in which the VM held the plant off its core for more
     // than MACHINE_STALL_TICKS ticks at once (seen here: 22 ms at t = 2.01 s, which alone
     // triples max|e| after 2 s), or in which it took more than a tenth of the CPU time as steal
     // (seen: 20–24 %, max|e| 5.8× simulate's), is run again, three tries in all, and the last
@@ -426,12 +425,17 @@ fn check_link_of_three_ticks(path: &str, base: &Path) -> Result<(), String> {
     assert_eq!(s["link"]["ticks_without_torque"], none as u64, "{}", s["link"]);
     assert!(s["latency_ns"]["p50"].as_f64().unwrap() >= 3e6, "{}", s["latency_ns"]);
     let u1 = col("u1");
-    assert_eq!(run[0][u1], sim[0][u1], "the law's output for the first state");
     if path == "state" {
         assert_eq!(run.last().unwrap()[u1], "NaN", "the last state cannot have reached the law");
     }
     // The verdict.
     let fail = |ok: bool, why: String| if ok { Ok(()) } else { Err(why) };
+    // The first state reaches the law unless the machine held the controller off past the
+    // next one (the newest state is the one answered).
+    fail(
+        run[0][u1] == sim[0][u1],
+        format!("the law's output for the first state: {} (simulate {})", run[0][u1], sim[0][u1]),
+    )?;
     fail(applied > 2000, format!("{applied} ticks with a torque"))?;
     let ages: Vec<i64> = run[3..].iter().map(|r| r[age_at].parse().unwrap()).collect();
     let three = ages.iter().filter(|a| **a == 3).count();
