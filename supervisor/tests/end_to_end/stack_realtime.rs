@@ -268,7 +268,8 @@ fn a_second_stop_during_the_first_waits_for_it() {
     // Just after a tick: the first tick drained after `k`. The typed status is asked for
     // in-process here, every POLL_INTERVAL: a `status --json` process per poll, and its start,
     // would come too late after the tick for both stops to land within the second.
-    let tick = || supervisor::client::status_report(&name, Duration::from_millis(500)).expect("status").tick;
+    // Answered in the supervisor's next window, at most half a period (500 ms) away.
+    let tick = || supervisor::client::status_report(&name, Duration::from_secs(2)).expect("status").tick;
     poll(&format!("`{name}` past tick {k}"), Duration::from_secs(3), || (tick() > k).then_some(()));
     let first =
         request(&name, ControlRequest { kind: RequestKind::STOP, law: LawCode::default() }, Duration::from_millis(500));
