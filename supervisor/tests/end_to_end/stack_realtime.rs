@@ -126,10 +126,17 @@ fn after_a_long_silence_the_windowed_supervisor_drains_in_one_go_and_loses_no_re
     assert!(w["unsliced_drains"].as_u64().unwrap() >= 1, "{w}");
     assert_eq!(s["records_lost"], 0);
     assert_eq!(s["ticks"], 50_000);
-    let stall: Vec<_> = s["stalls"].as_array().unwrap().iter().filter(|e| e["tick"] == 5000).collect();
+    // The injected stall, at tick 5000, or at a stall of the machine's just before it that
+    // runs into it (the ticks skipped then count both).
+    let at = |e: &&serde_json::Value| (4_900..=5_000).contains(&e["tick"].as_u64().unwrap());
+    let stall: Vec<_> = s["stalls"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| at(e) && e["ticks_skipped"].as_u64().unwrap() >= 35_000 - 1)
+        .collect();
     assert_eq!(stall.len(), 1, "{}", s["stalls"]);
     let skipped = stall[0]["ticks_skipped"].as_u64().unwrap();
-    assert!(skipped >= 35_000 - 1, "{stall:?}");
     assert_eq!(trace(&out).1.len(), 50_000, "every tick's row is in trace.csv");
     eprintln!("a 3.5 s stall at 10 kHz: {skipped} ticks skipped; windows {w}");
 }
