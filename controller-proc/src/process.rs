@@ -73,8 +73,8 @@ pub struct ControllerArgs {
     /// states after a gap (a partition of the network is not the plant's end).
     #[arg(long)]
     pub remote: bool,
-    /// Notify this host's `link-proc` (its `link-wake` event) after each publish, so that a
-    /// link run with `--wake event` relays at once.
+    /// Notify this host's `link-proc` (its `link-wake` event) after each publish, which wakes
+    /// the link's sender to relay it at once (the plant is on another host).
     #[arg(long)]
     pub link_wake: bool,
 }

@@ -67,8 +67,8 @@ pub struct PlantArgs {
     /// How long to wait for the supervisor's services and START, s.
     #[arg(long, default_value_t = 30.0)]
     pub start_timeout: f64,
-    /// Notify this host's `link-proc` (its `link-wake` event) after each state, so that a link
-    /// run with `--wake event` relays it at once (the controller is on another host).
+    /// Notify this host's `link-proc` (its `link-wake` event) after each state, which wakes the
+    /// link's sender to relay it at once (the controller is on another host).
     #[arg(long)]
     pub link_wake: bool,
 }
