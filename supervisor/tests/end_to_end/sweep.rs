@@ -47,12 +47,11 @@ fn two_laws_by_five_delays_give_ten_rows_the_margins_they_imply_and_the_same_fil
     assert_eq!(&header[..2], ["link.delay_us", "law"]);
     let col = |name: &str| header.iter().position(|h| h == name).unwrap();
     let (err, outcome) = (col("max_e_norm_after_2s"), col("outcome"));
-    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(a.join("sweep.json")).unwrap()).unwrap();
-    assert_eq!(json["margin_key"], "link.delay_us");
-    let margins = json["margins"].as_array().unwrap();
-    assert_eq!(margins.len(), 2);
-    for (m, law) in margins.iter().zip(["ch3", "ch4"]) {
-        assert_eq!(m["others"][0], serde_json::json!(["law", law]));
+    let report = common::sweep_report(&a);
+    assert_eq!(report.margin_key.as_deref(), Some("link.delay_us"));
+    assert_eq!(report.margins.len(), 2);
+    for (m, law) in report.margins.iter().zip(["ch3", "ch4"]) {
+        assert_eq!(m.others[0], ("law".to_string(), law.to_string()));
         // The margins the rows imply: tolerance 10x the zero-delay error; the largest delay up
         // to which every row is ok and within it; the smallest delay that diverged.
         let mine: Vec<&Vec<String>> = rows.iter().filter(|r| r[1] == law).collect();
@@ -60,7 +59,7 @@ fn two_laws_by_five_delays_give_ten_rows_the_margins_they_imply_and_the_same_fil
         let zero: f64 = mine[0][err].parse().unwrap();
         assert_eq!(mine[0][0], "0");
         let tol = 10.0 * zero;
-        assert!(close(m["tolerance_rad"].as_f64().unwrap(), tol), "{law}: {} vs {tol}", m["tolerance_rad"]);
+        assert!(close(m.tolerance_rad.unwrap(), tol), "{law}: {:?} vs {tol}", m.tolerance_rad);
         let mut largest = None;
         for r in &mine {
             let e: f64 = r[err].parse().unwrap_or(f64::INFINITY);
@@ -70,16 +69,16 @@ fn two_laws_by_five_delays_give_ten_rows_the_margins_they_imply_and_the_same_fil
             largest = Some(r[0].parse::<f64>().unwrap());
         }
         let diverged = mine.iter().find(|r| r[outcome] == "diverged").map(|r| r[0].parse::<f64>().unwrap());
-        assert_eq!(m["largest_within_tolerance"].as_f64(), largest, "{law}");
-        assert_eq!(m["smallest_diverged"].as_f64(), diverged, "{law}");
+        assert_eq!(m.largest_within_tolerance, largest, "{law}");
+        assert_eq!(m.smallest_diverged, diverged, "{law}");
         eprintln!("{law}: tolerance {tol:e} rad, within up to {largest:?} µs, diverges from {diverged:?} µs");
     }
     // An absolute tolerance is used as given.
     let c = dir.join("c");
     check(&sweep(&c, &[&vary[..], &["--tolerance-rad", "0.05", "--no-figures"]].concat()), "sweep c");
-    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(c.join("sweep.json")).unwrap()).unwrap();
-    assert_eq!(json["margins"][0]["tolerance_rad"].as_f64(), Some(0.05));
-    assert_eq!(json["margins"][0]["tolerance_basis"], "absolute");
+    let report = common::sweep_report(&c);
+    assert_eq!(report.margins[0].tolerance_rad, Some(0.05));
+    assert_eq!(report.margins[0].tolerance_basis, supervisor::sweep::margins::ToleranceBasis::Absolute);
 }
 
 #[test]

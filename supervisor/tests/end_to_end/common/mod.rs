@@ -93,7 +93,25 @@ pub fn trace(dir: &Path) -> (Vec<String>, Vec<Vec<String>>) {
 
 /// summary.json.
 pub fn summary(dir: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+    let text = std::fs::read_to_string(dir.join("summary.json")).unwrap();
+    // Every summary a test reads is also read as the typed struct: a key that drifts from it fails.
+    typed_summary_of(&text, dir);
+    serde_json::from_str(&text).unwrap()
+}
+
+/// `dir/summary.json` as the typed [`Summary`](supervisor::output::summary::Summary).
+pub fn typed_summary(dir: &Path) -> supervisor::output::summary::Summary {
+    typed_summary_of(&std::fs::read_to_string(dir.join("summary.json")).unwrap(), dir)
+}
+
+fn typed_summary_of(text: &str, dir: &Path) -> supervisor::output::summary::Summary {
+    serde_json::from_str(text).unwrap_or_else(|e| panic!("{}/summary.json as the typed Summary: {e}", dir.display()))
+}
+
+/// `dir/sweep.json` as the typed [`SweepReport`](supervisor::sweep::report::SweepReport).
+pub fn sweep_report(dir: &Path) -> supervisor::sweep::report::SweepReport {
+    let text = std::fs::read_to_string(dir.join("sweep.json")).unwrap();
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}/sweep.json as the typed SweepReport: {e}", dir.display()))
 }
 
 /// The keys of a percentile object (summary.json's `*_ns`, bench.json's cases), in order.
