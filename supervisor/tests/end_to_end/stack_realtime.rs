@@ -126,10 +126,17 @@ fn after_a_long_silence_the_windowed_supervisor_drains_in_one_go_and_loses_no_re
     assert!(w["unsliced_drains"].as_u64().unwrap() >= 1, "{w}");
     assert_eq!(s["records_lost"], 0);
     assert_eq!(s["ticks"], 50_000);
-    let stall: Vec<_> = s["stalls"].as_array().unwrap().iter().filter(|e| e["tick"] == 5000).collect();
+    // The injected stall, at tick 5000, or at a stall of the machine's just before it that
+    // runs into it (the ticks skipped then count both).
+    let at = |e: &&serde_json::Value| (4_900..=5_000).contains(&e["tick"].as_u64().unwrap());
+    let stall: Vec<_> = s["stalls"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| at(e) && e["ticks_skipped"].as_u64().unwrap() >= 35_000 - 1)
+        .collect();
     assert_eq!(stall.len(), 1, "{}", s["stalls"]);
     let skipped = stall[0]["ticks_skipped"].as_u64().unwrap();
-    assert!(skipped >= 35_000 - 1, "{stall:?}");
     assert_eq!(trace(&out).1.len(), 50_000, "every tick's row is in trace.csv");
     eprintln!("a 3.5 s stall at 10 kHz: {skipped} ticks skipped; windows {w}");
 }
@@ -266,7 +273,8 @@ fn a_second_stop_during_the_first_waits_for_it() {
     // Just after a tick: the first tick drained after `k`. The typed status is asked for
     // in-process here, every POLL_INTERVAL: a `status --json` process per poll, and its start,
     // would come too late after the tick for both stops to land within the second.
-    let tick = || supervisor::client::status_report(&name, Duration::from_millis(500)).expect("status").tick;
+    // Answered in the supervisor's next window, at most half a period (500 ms) away.
+    let tick = || supervisor::client::status_report(&name, Duration::from_secs(2)).expect("status").tick;
     poll(&format!("`{name}` past tick {k}"), Duration::from_secs(3), || (tick() > k).then_some(()));
     let first =
         request(&name, ControlRequest { kind: RequestKind::STOP, law: LawCode::default() }, Duration::from_millis(500));
@@ -369,9 +377,8 @@ fn realtime_link_of_three_ticks(path: &str) {
     let name = stack_name("rtlink");
     // Each try is checked in two parts. What the link guarantees holds on every try, or the
     // test fails at once: every applied torque's round trip is at least the delay, the counts
-    // agree with the trace, the law's first output is simulate's. What depends on when the
-    // machine let the processes run (the ages, the tracking, the states passed over) is a
-    // verdict: a try whose verdict fails, in which the VM held the plant off its core for more
+    // agree with the trace. What depends on when the machine let the processes run (the law's
+    // output for the first state, the ages, the tracking, the states passed over) is a verdict: a try whose verdict fails, in which the VM held the plant off its core for more
     // than MACHINE_STALL_TICKS ticks at once (seen here: 22 ms at t = 2.01 s, which alone
     // triples max|e| after 2 s), or in which it took more than a tenth of the CPU time as steal
     // (seen: 20–24 %, max|e| 5.8× simulate's), is run again, three tries in all, and the last
@@ -420,12 +427,17 @@ fn check_link_of_three_ticks(path: &str, base: &Path) -> Result<(), String> {
     assert_eq!(s["link"]["ticks_without_torque"], none as u64, "{}", s["link"]);
     assert!(s["latency_ns"]["p50"].as_f64().unwrap() >= 3e6, "{}", s["latency_ns"]);
     let u1 = col("u1");
-    assert_eq!(run[0][u1], sim[0][u1], "the law's output for the first state");
     if path == "state" {
         assert_eq!(run.last().unwrap()[u1], "NaN", "the last state cannot have reached the law");
     }
     // The verdict.
     let fail = |ok: bool, why: String| if ok { Ok(()) } else { Err(why) };
+    // The first state reaches the law unless the machine held the controller off past the
+    // next one (the newest state is the one answered).
+    fail(
+        run[0][u1] == sim[0][u1],
+        format!("the law's output for the first state: {} (simulate {})", run[0][u1], sim[0][u1]),
+    )?;
     fail(applied > 2000, format!("{applied} ticks with a torque"))?;
     let ages: Vec<i64> = run[3..].iter().map(|r| r[age_at].parse().unwrap()).collect();
     let three = ages.iter().filter(|a| **a == 3).count();
