@@ -137,11 +137,6 @@ pub fn no_stack_message(name: &str) -> String {
     format!("error: {}", tsm_wire::stack::StackError::NoSuchStack(name.to_string()))
 }
 
-/// summary.json, typed: its `outcome` and `faults[].kind` are what tests decide on.
-pub fn typed_summary(dir: &Path) -> supervisor::output::summary::Summary {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
-}
-
 /// The faults of kind `kind` in `s`.
 pub fn faults_of_kind(
     s: &supervisor::output::summary::Summary,
