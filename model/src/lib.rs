@@ -12,6 +12,7 @@ pub mod link;
 pub mod numerics;
 pub mod outcome;
 pub mod reference;
+pub mod robustness;
 pub mod scenario;
 pub mod trace;
 pub mod urdf_arm;

@@ -33,9 +33,13 @@ pub mod node;
 pub mod process;
 pub mod schedule;
 
+#[cfg(test)]
+mod robustness_tests;
+
 use nalgebra::{SVector, Vector2};
 use tsm_model::arm::{ArmDynamics, Planar2LinkArm, ThesisAppendixArm, TwoLinkParams};
 use tsm_model::numerics::solve_spd;
+use tsm_model::robustness::Friction;
 use tsm_model::scenario::{PlantModelKind, Scenario};
 use tsm_model::urdf_arm::{rigid_arm_for, RigidArm};
 
@@ -68,6 +72,8 @@ impl ThesisAppendixPlant {
 
 impl PlantModel<2> for ThesisAppendixPlant {
     /// `q̇ ← q̇ + h (M\f + M\g + M\u)`, then `q ← q + h q̇` with the new `q̇` (reference note 1).
+    /// With a disturbance or friction, `u` is the sum `u + d − τ_f(q̇)` the caller formed: the
+    /// code's `Mmatrix\control_input` term takes it in place of `u`.
     fn step(&mut self, x: &JointState<2>, u: &Vector2<f64>) -> JointState<2> {
         let m = self.arm.params.mass_matrix(x.q[1]);
         let f = self.arm.coriolis(&x.q, &x.qd);
@@ -96,8 +102,25 @@ pub fn rk4<const N: usize, A: ArmDynamics<N>>(
     dt: f64,
     substeps: u32,
 ) -> JointState<N> {
+    rk4_with(arm, x, u, None, dt, substeps)
+}
+
+/// [`rk4`] with `friction`'s torque `τ_f(q̇)` taken from `u` at every stage (none: exactly
+/// [`rk4`]). Allocates nothing.
+#[inline]
+pub fn rk4_with<const N: usize, A: ArmDynamics<N>>(
+    arm: &A,
+    x: &JointState<N>,
+    u: &SVector<f64, N>,
+    friction: Option<&Friction<N>>,
+    dt: f64,
+    substeps: u32,
+) -> JointState<N> {
     let h = dt / f64::from(substeps);
-    let acc = |q: &SVector<f64, N>, qd: &SVector<f64, N>| arm.acceleration(q, qd, u);
+    let acc = |q: &SVector<f64, N>, qd: &SVector<f64, N>| match friction {
+        None => arm.acceleration(q, qd, u),
+        Some(f) => arm.acceleration(q, qd, &(u - f.torque(qd))),
+    };
     let (mut q, mut qd) = (x.q, x.qd);
     for _ in 0..substeps {
         let k1q = qd;
@@ -187,12 +210,17 @@ pub enum PlantKind<const N: usize> {
     Urdf(UrdfPlant<N>),
 }
 
-/// The plant a scenario names, with its initial state.
+/// The plant a scenario names, with its initial state, the disturbance `d` of (4.4) in effect
+/// and its friction.
 #[derive(Debug, Clone)]
 pub struct Plant<const N: usize> {
     /// The model.
     pub model: PlantKind<N>,
     x0: JointState<N>,
+    /// `d(t_n)`, added to the torque of every step while set (`None`: no `[[disturbance]]`).
+    disturbance: Option<SVector<f64, N>>,
+    /// `[plant.friction]`.
+    friction: Option<Friction<N>>,
 }
 
 impl<const N: usize> Plant<N> {
@@ -225,7 +253,47 @@ impl<const N: usize> Plant<N> {
             }
         };
         let j = scenario.joints::<N>();
-        Ok(Self { model, x0: JointState { q: j.q0, qd: j.qd0 } })
+        let friction = p.friction.as_ref().map(Friction::of_config);
+        let disturbance = (!scenario.disturbances.is_empty()).then(SVector::zeros);
+        Ok(Self { model, x0: JointState { q: j.q0, qd: j.qd0 }, disturbance, friction })
+    }
+
+    /// Sets `d(t_n)` for the steps that follow (a plant built without `[[disturbance]]`
+    /// ignores it).
+    #[inline]
+    pub fn set_disturbance(&mut self, d: SVector<f64, N>) {
+        if let Some(slot) = &mut self.disturbance {
+            *slot = d;
+        }
+    }
+
+    /// `d(t_n)` in effect (`None`: no `[[disturbance]]`).
+    pub fn disturbance(&self) -> Option<&SVector<f64, N>> {
+        self.disturbance.as_ref()
+    }
+
+    /// The friction of `[plant.friction]`.
+    pub fn friction(&self) -> Option<&Friction<N>> {
+        self.friction.as_ref()
+    }
+
+    /// The torque acting on the joints from `u`: `u + d` with a disturbance, else `u` itself.
+    #[inline]
+    fn with_disturbance(&self, u: &SVector<f64, N>) -> SVector<f64, N> {
+        match &self.disturbance {
+            Some(d) => u + d,
+            None => *u,
+        }
+    }
+
+    /// The thesis-appendix model's torque: `u + d − τ_f(q̇)` at the step's start.
+    #[inline]
+    fn euler_torque(&self, x: &JointState<N>, u: &SVector<f64, N>) -> Vector2<f64> {
+        let mut u = self.with_disturbance(u);
+        if let Some(f) = &self.friction {
+            u -= f.torque(&x.qd);
+        }
+        Vector2::new(u[0], u[1])
     }
 
     /// `q(0)`, `q̇(0)` of the scenario.
@@ -243,13 +311,29 @@ impl<const N: usize> Plant<N> {
     /// The state `tau` seconds after `x` with `u` held: one RK4 step of the plant's substeps
     /// over `tau` (a piece of a tick); the thesis-appendix model, one Euler step of `tau`.
     pub fn step_for(&mut self, x: &JointState<N>, u: &SVector<f64, N>, tau: f64) -> JointState<N> {
+        self.advance(x, u, tau)
+    }
+
+    /// The state `tau` after `x` under `u` (with `d` and friction).
+    #[inline]
+    fn advance(&self, x: &JointState<N>, u: &SVector<f64, N>, tau: f64) -> JointState<N> {
         match &self.model {
             PlantKind::ThesisAppendix(p) => {
                 let mut piece = ThesisAppendixPlant { arm: p.arm, dt: tau };
-                widen(&piece.step(&narrow(x), &Vector2::new(u[0], u[1])))
+                widen(&piece.step(&narrow(x), &self.euler_torque(x, u)))
             }
-            PlantKind::Planar2Link(p) => widen(&rk4(&p.arm, &narrow(x), &Vector2::new(u[0], u[1]), tau, p.substeps)),
-            PlantKind::Urdf(p) => rk4(&p.arm, x, u, tau, p.substeps),
+            PlantKind::Planar2Link(p) => {
+                let u = self.with_disturbance(u);
+                let f = self.friction.as_ref().map(|f| Friction {
+                    viscous: Vector2::new(f.viscous[0], f.viscous[1]),
+                    coulomb: Vector2::new(f.coulomb[0], f.coulomb[1]),
+                    velocity_scale: f.velocity_scale,
+                });
+                widen(&rk4_with(&p.arm, &narrow(x), &Vector2::new(u[0], u[1]), f.as_ref(), tau, p.substeps))
+            }
+            PlantKind::Urdf(p) => {
+                rk4_with(&p.arm, x, &self.with_disturbance(u), self.friction.as_ref(), tau, p.substeps)
+            }
         }
     }
 }
@@ -268,11 +352,8 @@ fn widen<const N: usize>(x: &JointState<2>) -> JointState<N> {
 impl<const N: usize> PlantModel<N> for Plant<N> {
     #[inline]
     fn step(&mut self, x: &JointState<N>, u: &SVector<f64, N>) -> JointState<N> {
-        match &mut self.model {
-            PlantKind::ThesisAppendix(p) => widen(&p.step(&narrow(x), &Vector2::new(u[0], u[1]))),
-            PlantKind::Planar2Link(p) => widen(&p.step(&narrow(x), &Vector2::new(u[0], u[1]))),
-            PlantKind::Urdf(p) => p.step(x, u),
-        }
+        let dt = self.dt();
+        self.advance(x, u, dt)
     }
 
     fn dt(&self) -> f64 {

@@ -38,6 +38,7 @@
 
 use nalgebra::SVector;
 use tsm_model::reference::ReferenceGenerator;
+use tsm_model::robustness::{Disturbance, Sensor};
 use tsm_model::scenario::{AcceptPolicy, Fallback, FaultKind, LinkConfig, Scenario};
 use tsm_wire::ipc::{self, FallbackCode, MissCode, StateSample, TickRecord, TorqueSample};
 
@@ -217,6 +218,10 @@ pub struct PlantNode<const N: usize> {
     /// The injected process faults (tick, action), in tick order, and the next one due.
     actions: Vec<(u64, TickAction)>,
     next_action: usize,
+    /// `[[disturbance]]`: `d(t)` of (4.4), evaluated at each tick's start.
+    disturbance: Option<Disturbance<N>>,
+    /// `[sensor]`: what the state sent to the controller holds.
+    sensor: Option<Sensor<N>>,
 }
 
 /// Ticks back an `accept = "newest"` plant can take a torque from (older ones are stale).
@@ -289,6 +294,8 @@ impl<const N: usize> PlantNode<N> {
             tick: InProgress::default(),
             actions: process_faults(scenario),
             next_action: 0,
+            disturbance: Disturbance::of_scenario(scenario),
+            sensor: Sensor::of_scenario(scenario),
         })
     }
 
@@ -389,6 +396,11 @@ impl<const N: usize> PlantNode<N> {
         }
     }
 
+    /// `d(t_k)` of the tick in progress (`None`: no `[[disturbance]]`).
+    pub fn disturbance(&self) -> Option<&SVector<f64, N>> {
+        self.plant.disturbance()
+    }
+
     /// The plant model (for its start-up timing, say).
     pub fn plant_mut(&mut self) -> &mut Plant<N> {
         &mut self.plant
@@ -426,14 +438,23 @@ impl<const N: usize> PlantNode<N> {
         let r = self.reference.at(k);
         self.seq += 1;
         let x = self.x;
+        if let Some(d) = &mut self.disturbance {
+            // d(t_k), held over the step from tick k to k + 1.
+            self.plant.set_disturbance(d.at(k));
+        }
+        // What the controller sees: the measured state (the true one without a `[sensor]`).
+        let seen = match &mut self.sensor {
+            Some(s) => s.measure(k, &x),
+            None => x,
+        };
         let state = StateSample {
             tick: k,
             seq: self.seq,
             t_ideal_ns,
             t_sent_ns: 0,
             plant_time: k as f64 * self.dt,
-            q: x.q.into(),
-            qd: x.qd.into(),
+            q: seen.q.into(),
+            qd: seen.qd.into(),
             qr: r.qr.into(),
             qdr: r.qdr.into(),
             qddr: r.qddr.into(),

@@ -64,7 +64,15 @@ pub fn simulate_streamed(
             None => None,
         };
         let run_columns = simulate::has_run_columns(scenario);
-        let mut sink = TraceSink::<N>::create(out, scenario.dt, run_columns, scenario.link.is_some(), figures, mcap)?;
+        let mut sink = TraceSink::<N>::create(
+            out,
+            scenario.dt,
+            run_columns,
+            scenario.link.is_some(),
+            crate::output::robust::RobustColumns::of_scenario(scenario),
+            figures,
+            mcap,
+        )?;
         let stop = simulate::drive::<N>(scenario, |row, sw| {
             if let Some(sw) = sw {
                 sink.switch(sw);

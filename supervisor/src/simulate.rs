@@ -80,6 +80,10 @@ pub struct TraceRow<const N: usize> {
     pub run: Option<RunColumns>,
     /// What acted on the plant through an emulated `[link]` (scenarios with one).
     pub link: Option<LinkColumns<N>>,
+    /// `d(t_k)` of (4.4) applied over the row's step (scenarios with `[[disturbance]]`).
+    pub d: Option<SVector<f64, N>>,
+    /// The measured state the law saw (scenarios with a `[sensor]`).
+    pub measured: Option<JointState<N>>,
 }
 
 /// The columns a `[link]` adds to a trace row.
@@ -277,7 +281,16 @@ impl<const N: usize> TraceRow<N> {
                 lost: r.link_lost,
                 discarded: r.link_discarded,
             }),
+            d: None,
+            measured: None,
         }
+    }
+
+    /// The row with the disturbance and measured state the plant node had at its tick.
+    fn with_robustness(mut self, d: Option<&SVector<f64, N>>, measured: Option<JointState<N>>) -> Self {
+        self.d = d.copied();
+        self.measured = measured;
+        self
     }
 }
 
@@ -419,6 +432,7 @@ pub fn drive<const N: usize>(
     for k in 0..scenario.tick_count() {
         ticks.actions(&mut plant, k)?;
         let state = plant.begin(k, 0, 0, false);
+        let (d, seen) = (plant.disturbance().copied(), ticks.sensed(&state));
         let mut diagnostics = None;
         let timed_out = ticks.exchange.offer(&mut plant, &mut controller, state, |d| {
             if d.tick == k {
@@ -426,7 +440,7 @@ pub fn drive<const N: usize>(
             }
         });
         let (rec, ended) = plant.finish(timed_out);
-        let row = ticks.row(&rec);
+        let row = ticks.row(&rec).with_robustness(d.as_ref(), seen);
         let row = match diagnostics {
             Some(d) if rec.fallback == ipc::FallbackCode::NONE => {
                 last_applied = d;
@@ -464,6 +478,11 @@ impl<const N: usize> Ticks<'_, N> {
                 }
             }
         }
+    }
+
+    /// The measured state in `state` (what the law sees), for a scenario with a `[sensor]`.
+    fn sensed(&self, state: &ipc::StateSample<N>) -> Option<JointState<N>> {
+        self.scenario.sensor.is_some().then(|| crate::output::robust::measured(state.q, state.qd))
     }
 
     /// The row of a record, without the law's internals.
@@ -506,13 +525,14 @@ impl<const N: usize> Ticks<'_, N> {
         };
         for k in 0..scenario.tick_count() {
             self.actions(&mut plant, k)?;
-            plant.begin(k, 0, 0, false);
+            let state = plant.begin(k, 0, 0, false);
+            let (d, seen) = (plant.disturbance().copied(), self.sensed(&state));
             let mut timed_out = false;
             while let Some(state) = plant.next_delivery() {
                 timed_out |= self.exchange.offer(&mut plant, &mut controller, state, |d| answers.push_back(*d));
             }
             let (rec, ended) = plant.finish(timed_out);
-            rows.push_back(self.row(&rec));
+            rows.push_back(self.row(&rec).with_robustness(d.as_ref(), seen));
             let stop = SafetyStop::of_plant(ended);
             let last_tick = stop.is_some() || k + 1 == scenario.tick_count();
             release(&mut rows, &mut answers, if last_tick { u64::MAX } else { plant.states_settled_before() });

@@ -409,4 +409,7 @@ pub enum Reason {
         /// Its joint count.
         plant_dof: usize,
     },
+    /// A `[[disturbance]]`, `[plant.friction]`, `[sensor]` or `[[payload]]` value.
+    #[error(transparent)]
+    Robustness(#[from] super::robustness::RobustnessReason),
 }

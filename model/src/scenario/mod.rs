@@ -13,6 +13,8 @@
 //! - `setup`: every per-joint value resolved for the arm's `N` ([`JointSetup`]);
 //! - `error`: [`ScenarioError`], and the [`ValidationError`] of a refused value (a
 //!   [`KeyPath`] and a [`Reason`]);
+//! - `robustness`: `[[disturbance]]`, `[plant.friction]`, `[sensor]` and `[[payload]]`, with
+//!   their checks;
 //! - `validate`: each section's checks, run by [`Scenario::validate`];
 //! - `load`: reading the file, the `--set` overrides, the URDF arm, and the line and column of
 //!   a refused key ([`Scenario::load`], [`Scenario::parse`]).
@@ -22,6 +24,7 @@ mod error;
 mod joints;
 mod link;
 mod load;
+mod robustness;
 mod schema;
 mod setup;
 mod validate;
@@ -30,6 +33,10 @@ pub use arm::{ArmInfo, ArmSource};
 pub use error::{KeyPath, KeySegment, OverrideError, Reason, ScenarioError, ScheduledEntry, ValidationError};
 pub use joints::{GainMatrix, Gravity, JointMatrix, PerJoint, ShapeError};
 pub use link::{us_to_ns, JitterKind, LinkConfig, LinkPath};
+pub use robustness::{
+    inertia_matrix, window_ticks, DisturbanceKind, DisturbanceSpec, FrictionConfig, PayloadSpec, RobustnessReason,
+    SensorConfig, VelocityMeasurement,
+};
 pub use schema::{
     AcceptPolicy, Ch3Config, Ch4Config, ControllerConfig, DeathReaction, EpsDotForm, Fallback, FaultKind, FaultSpec,
     FirstTick, LawVariant, LimitsConfig, MissReaction, NormKind, OverrunPolicy, PerElement, PlantConfig,

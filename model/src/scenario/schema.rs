@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use super::arm::ArmInfo;
 use super::joints::{GainMatrix, Gravity, JointMatrix, PerJoint};
 use super::link::LinkConfig;
+use super::robustness::{DisturbanceSpec, FrictionConfig, PayloadSpec, SensorConfig};
 use crate::arm::TwoLinkParams;
 use tsm_core::law_id::LawId;
 
@@ -122,6 +123,9 @@ pub struct PlantConfig {
     /// `urdf`: joints locked at a value (`lock = { panda_finger_joint1 = 0.0 }`), merged into
     /// their parent body as Pinocchio does.
     pub lock: BTreeMap<String, f64>,
+    /// `[plant.friction]`: viscous and smooth Coulomb friction per joint (absent: none).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub friction: Option<FrictionConfig>,
 }
 
 impl Default for PlantConfig {
@@ -139,6 +143,7 @@ impl Default for PlantConfig {
             urdf: None,
             armature: None,
             lock: BTreeMap::new(),
+            friction: None,
         }
     }
 }
@@ -814,6 +819,15 @@ pub struct Scenario {
     pub record: RecordConfig,
     /// An emulated link on the torque path, the state path or both (absent: none).
     pub link: Option<LinkConfig>,
+    /// `[[disturbance]]`: the disturbance `d(t)` of (4.4), the sum of these terms.
+    #[serde(rename = "disturbance", skip_serializing_if = "Vec::is_empty")]
+    pub disturbances: Vec<DisturbanceSpec>,
+    /// `[sensor]`: what the controller sees of the state (absent: the true state).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sensor: Option<SensorConfig>,
+    /// `[[payload]]`: masses held by the last link over a time window.
+    #[serde(rename = "payload", skip_serializing_if = "Vec::is_empty")]
+    pub payloads: Vec<PayloadSpec>,
     /// The arm the plant model describes: its DOF and joint limits (resolved on load; a URDF
     /// arm is read from its file).
     #[serde(skip)]
@@ -843,6 +857,9 @@ impl Default for Scenario {
             switches: Vec::new(),
             record: RecordConfig::default(),
             link: None,
+            disturbances: Vec::new(),
+            sensor: None,
+            payloads: Vec::new(),
             arm: ArmInfo::two_link(),
         }
     }

@@ -92,7 +92,8 @@ impl Scenario {
     /// Checks the values that the types alone do not, in this order: the run's length,
     /// `[plant]`, `[reference]`, `[sliding]`, `[ch3]`, `[ch4]`, `[limits]`,
     /// `realtime.damping`, the values resolved for the arm's joint count, `[safety]`,
-    /// `[[fault]]`, `[realtime]`, `[link]`, `[[switch]]`. The first refusal is the error.
+    /// `[[fault]]`, `[realtime]`, `[link]`, `[plant.friction]`, `[[disturbance]]`, `[sensor]`,
+    /// `[[payload]]`, `[[switch]]`. The first refusal is the error.
     pub fn validate(&self) -> Result<(), ValidationError> {
         let arm = &self.arm;
         self.validate_length()?;
@@ -114,6 +115,7 @@ impl Scenario {
         if let Some(link) = &self.link {
             link.validate()?;
         }
+        self.validate_robustness()?;
         self.validate_switches()
     }
 
@@ -149,6 +151,23 @@ impl Scenario {
             if !r.r.iter().all(|v| v.is_finite()) {
                 return fail(KeyPath::new("reference").key("br1"), Reason::SingularBr1);
             }
+        }
+        Ok(())
+    }
+
+    /// `[plant.friction]`, `[[disturbance]]`, `[sensor]` and `[[payload]]`.
+    fn validate_robustness(&self) -> Checked {
+        if let Some(f) = &self.plant.friction {
+            f.validate(&self.arm)?;
+        }
+        for (i, d) in self.disturbances.iter().enumerate() {
+            d.validate(i, &self.arm, self.dt)?;
+        }
+        if let Some(s) = &self.sensor {
+            s.validate(&self.arm)?;
+        }
+        for (i, p) in self.payloads.iter().enumerate() {
+            p.validate(i, self.plant.model)?;
         }
         Ok(())
     }

@@ -2,6 +2,7 @@
 
 pub mod figures;
 pub mod nan;
+pub mod robust;
 pub mod stream;
 pub mod summary;
 pub mod trace;

@@ -14,6 +14,7 @@ use std::time::{Duration, Instant};
 use tsm_model::outcome::Outcome;
 
 use super::figures::FigureData;
+use super::robust::RobustColumns;
 use super::summary::{Summary, SummaryBuilder};
 use super::{io_err, trace, OutputError};
 use crate::record::writer::{McapRecorder, RecordWriteError, Stamps};
@@ -50,17 +51,20 @@ pub struct TraceSink<const N: usize> {
     last_answered: Option<TraceRow<N>>,
     switches: Vec<LawSwitch>,
     error: Option<StreamError>,
+    robust: RobustColumns<N>,
 }
 
 impl<const N: usize> TraceSink<N> {
     /// Creates `out/trace.csv` and writes its header (`run_columns`: the columns of `run`;
-    /// `link`: those of a `[link]`). `figures`: keep the points for figures/. `mcap`: a
-    /// recording to write beside it.
+    /// `link`: those of a `[link]`; `robust`: those of `[[disturbance]]` and `[sensor]`, and
+    /// what fills them in rows that lack them). `figures`: keep the points for figures/.
+    /// `mcap`: a recording to write beside it.
     pub fn create(
         out: &Path,
         dt: f64,
         run_columns: bool,
         link: bool,
+        robust: RobustColumns<N>,
         figures: bool,
         mcap: Option<McapRecorder<N>>,
     ) -> Result<Self, StreamError> {
@@ -68,7 +72,8 @@ impl<const N: usize> TraceSink<N> {
         let file = File::create(&csv_path).map_err(io_err(&csv_path))?;
         let mut csv = BufWriter::with_capacity(WRITE_CHUNK, file);
         let link = if link { trace::link_header(N) } else { String::new() };
-        writeln!(csv, "{}{}{link}", trace::header(N), if run_columns { trace::RUN_HEADER } else { "" })
+        let extra = robust.header();
+        writeln!(csv, "{}{}{link}{extra}", trace::header(N), if run_columns { trace::RUN_HEADER } else { "" })
             .and_then(|()| csv.flush())
             .map_err(io_err(&csv_path))?;
         Ok(Self {
@@ -83,6 +88,7 @@ impl<const N: usize> TraceSink<N> {
             last_answered: None,
             switches: Vec::new(),
             error: None,
+            robust,
         })
     }
 
@@ -145,6 +151,9 @@ impl<const N: usize> TraceSink<N> {
 
     /// Appends one row (`stamps`: when `run` measured it).
     pub fn row(&mut self, r: &TraceRow<N>, stamps: Option<Stamps>) {
+        let mut filled = *r;
+        self.robust.fill(&mut filled);
+        let r = &filled;
         self.line.clear();
         let _ = trace::write_row(&mut self.line, r);
         self.line.push(b'\n');

@@ -302,6 +302,16 @@ pub fn write_row<W: Write, const N: usize>(w: &mut W, r: &TraceRow<N>) -> std::i
         put_int(w, l.lost)?;
         put_int(w, l.discarded)?;
     }
+    if let Some(d) = &r.d {
+        for &x in d.iter() {
+            put_f64(w, x)?;
+        }
+    }
+    if let Some(m) = &r.measured {
+        for &x in m.q.iter().chain(m.qd.iter()) {
+            put_f64(w, x)?;
+        }
+    }
     Ok(())
 }
 
@@ -310,8 +320,11 @@ pub fn write<const N: usize>(path: &Path, trace: &Trace<N>) -> Result<(), Output
     let file = std::fs::File::create(path).map_err(io_err(path))?;
     let mut w = std::io::BufWriter::new(file);
     let mut body = || -> std::io::Result<()> {
-        let link = if trace.rows.first().is_some_and(|r| r.link.is_some()) { link_header(N) } else { String::new() };
-        writeln!(w, "{}{}{link}", header(N), if trace.has_run_columns { RUN_HEADER } else { "" })?;
+        let first = trace.rows.first();
+        let link = if first.is_some_and(|r| r.link.is_some()) { link_header(N) } else { String::new() };
+        let extra =
+            super::robust::header(N, first.is_some_and(|r| r.d.is_some()), first.is_some_and(|r| r.measured.is_some()));
+        writeln!(w, "{}{}{link}{extra}", header(N), if trace.has_run_columns { RUN_HEADER } else { "" })?;
         for r in &trace.rows {
             write_row(&mut w, r)?;
             writeln!(w)?;
@@ -506,6 +519,8 @@ pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool, link: b
         run,
         diagnostics,
         link,
+        d: None,
+        measured: None,
     })
 }
 

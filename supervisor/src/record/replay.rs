@@ -20,6 +20,7 @@ use tsm_model::scenario::{Scenario, ScenarioError};
 use tsm_wire::ipc::{ControllerCommand, LawCode, StateSample};
 
 use super::reader::{read, RecordReadError, Recording};
+use crate::output::robust::RobustColumns;
 use crate::output::stream::{StreamError, TraceSink};
 use crate::simulate::{LawSwitch, TraceRow};
 
@@ -220,7 +221,7 @@ fn replay_n<const N: usize>(
             ctl.command(&ControllerCommand { law: LawCode::of(law), reserved: 0, at_tick: sw.tick, id: 0 });
         }
     }
-    let mut sink = TraceSink::<N>::create(out, scenario.dt, false, false, figures, None)?;
+    let mut sink = TraceSink::<N>::create(out, scenario.dt, false, false, RobustColumns::none(), figures, None)?;
     let diff_path = out.join("replay_diff.csv");
     let io = |source| ReplayError::Io { path: diff_path.clone(), source };
     let mut diff = std::io::BufWriter::new(std::fs::File::create(&diff_path).map_err(io)?);
@@ -283,6 +284,8 @@ fn replay_n<const N: usize>(
             run: None,
             diagnostics: true,
             link: None,
+            d: None,
+            measured: None,
         };
         sink.row(&row, None);
         let Some(recorded) = torques.get(&k) else { continue };

@@ -370,7 +370,9 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("tsm-ingest-{name}-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let s = tsm_model::scenario::Scenario::default();
-        let sink = TraceSink::<2>::create(&dir, s.dt, true, false, false, None).unwrap();
+        let sink =
+            TraceSink::<2>::create(&dir, s.dt, true, false, crate::output::robust::RobustColumns::none(), false, None)
+                .unwrap();
         (RecordIngest::new(s.dt, s.law, true), FaultPolicy::new(&s, false), sink, dir)
     }
 

@@ -47,9 +47,7 @@ pub struct LinkArgs {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum LinkFlagsError {
     /// A link flag without `--remote-controller`.
-    #[error(
-        "--link-listen, --link-peer, --link-tls and --link-users need --remote-controller"
-    )]
+    #[error("--link-listen, --link-peer, --link-tls and --link-users need --remote-controller")]
     NeedsRemote,
     /// `--remote-controller` without a side of the link.
     #[error("--remote-controller needs --link-listen tcp/ADDR:PORT or --link-peer tcp/HOST:PORT")]

@@ -195,8 +195,15 @@ impl<const N: usize> Supervisor<N> {
             Some(p) => Some(McapRecorder::<N>::create(p, &scenario).map_err(StreamError::from)?),
             None => None,
         };
-        let sink =
-            TraceSink::<N>::create(&args.out, scenario.dt, true, scenario.link.is_some(), !args.no_figures, mcap)?;
+        let sink = TraceSink::<N>::create(
+            &args.out,
+            scenario.dt,
+            true,
+            scenario.link.is_some(),
+            crate::output::robust::RobustColumns::of_scenario(&scenario),
+            !args.no_figures,
+            mcap,
+        )?;
 
         let node = create_node(&name, "supervisor")?;
         let services = StackServices::create(&node, &name)?;
@@ -882,7 +889,8 @@ mod tests {
         );
         assert_eq!(StartError::TimedOut { waiting: vec!["controller"], by_hand: true }.exit(), Exit::Usage);
         assert_eq!(StartError::Interrupted { waiting: vec!["controller"] }.exit(), Exit::Fault);
-        let refused = StartError::ChildExited { role: "link-proc", status: "exit status: 2".into(), refused_input: true };
+        let refused =
+            StartError::ChildExited { role: "link-proc", status: "exit status: 2".into(), refused_input: true };
         assert_eq!(refused.exit(), Exit::Usage);
         assert_eq!(StartError::Stack(StackError::NameInUse("a".into())).exit(), Exit::Usage);
         let full = StackError::OutOfMemory { service: "the stack".into(), detail: "0.2 MiB free".into() };
