@@ -24,6 +24,7 @@ mod faults;
 mod python_controller;
 mod record;
 mod record_python;
+mod robustness;
 mod stack_lockstep;
 mod stack_realtime;
 mod stack_robots;
