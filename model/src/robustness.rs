@@ -23,7 +23,19 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::arm::JointState;
-use crate::scenario::{window_ticks, DisturbanceKind, FrictionConfig, Scenario, SensorConfig, VelocityMeasurement};
+use crate::dynamics::spatial::RigidInertia;
+use crate::scenario::{
+    inertia_matrix, window_ticks, DisturbanceKind, FrictionConfig, PayloadSpec, Scenario, SensorConfig,
+    VelocityMeasurement,
+};
+
+/// A `[[payload]]`'s spatial inertia about the last link's frame origin, in its coordinates:
+/// `mass` at `xyz` with `inertia` about its centre of mass.
+pub fn payload_inertia(p: &PayloadSpec) -> RigidInertia {
+    let c = p.xyz.unwrap_or([0.0; 3]);
+    let i = p.inertia.map_or(nalgebra::Matrix3::zeros(), |i| inertia_matrix(&i));
+    RigidInertia::from_com(p.mass, nalgebra::Vector3::new(c[0], c[1], c[2]), i)
+}
 
 /// One term of `d(t)`, resolved for the arm and the tick.
 #[derive(Debug, Clone)]

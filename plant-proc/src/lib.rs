@@ -38,6 +38,7 @@ mod robustness_tests;
 
 use nalgebra::{SVector, Vector2};
 use tsm_model::arm::{ArmDynamics, Planar2LinkArm, ThesisAppendixArm, TwoLinkParams};
+use tsm_model::dynamics::spatial::RigidInertia;
 use tsm_model::numerics::solve_spd;
 use tsm_model::robustness::Friction;
 use tsm_model::scenario::{PlantModelKind, Scenario};
@@ -221,6 +222,9 @@ pub struct Plant<const N: usize> {
     disturbance: Option<SVector<f64, N>>,
     /// `[plant.friction]`.
     friction: Option<Friction<N>>,
+    /// The last body as the model has it without a payload: link 2's mass (two-link models)
+    /// or the last body's spatial inertia (URDF).
+    bare: RigidInertia,
 }
 
 impl<const N: usize> Plant<N> {
@@ -255,7 +259,27 @@ impl<const N: usize> Plant<N> {
         let j = scenario.joints::<N>();
         let friction = p.friction.as_ref().map(Friction::of_config);
         let disturbance = (!scenario.disturbances.is_empty()).then(SVector::zeros);
-        Ok(Self { model, x0: JointState { q: j.q0, qd: j.qd0 }, disturbance, friction })
+        let bare = match &model {
+            PlantKind::ThesisAppendix(p) => RigidInertia { m: p.arm.params.masses[1], ..RigidInertia::ZERO },
+            PlantKind::Planar2Link(p) => RigidInertia { m: p.arm.params.masses[1], ..RigidInertia::ZERO },
+            PlantKind::Urdf(p) => p.arm.bodies[N - 1].inertia,
+        };
+        Ok(Self { model, x0: JointState { q: j.q0, qd: j.qd0 }, disturbance, friction, bare })
+    }
+
+    /// Makes the last link carry `load` (a spatial inertia about the last link's frame origin,
+    /// in its coordinates; [`RigidInertia::ZERO`]: nothing) in place of what it carried: a
+    /// URDF arm's last body becomes its own inertia plus `load`, so M, h and g change through
+    /// the dynamics; a two-link arm's link-2 point mass `m2` at the tip becomes `m2 + load.m`
+    /// (validation allows a two-link payload only there). Not on the tick's path: called
+    /// when a payload is picked up or released.
+    pub fn carry(&mut self, load: &RigidInertia) {
+        let bare = self.bare;
+        match &mut self.model {
+            PlantKind::ThesisAppendix(p) => p.arm.params.masses[1] = bare.m + load.m,
+            PlantKind::Planar2Link(p) => p.arm.params.masses[1] = bare.m + load.m,
+            PlantKind::Urdf(p) => p.arm.bodies[N - 1].inertia = if load.m == 0.0 { bare } else { bare + *load },
+        }
     }
 
     /// Sets `d(t_n)` for the steps that follow (a plant built without `[[disturbance]]`

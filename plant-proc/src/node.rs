@@ -37,8 +37,9 @@
 //! Nothing here allocates per tick, locks, logs or reads a clock: the caller passes the times.
 
 use nalgebra::SVector;
+use tsm_model::dynamics::spatial::RigidInertia;
 use tsm_model::reference::ReferenceGenerator;
-use tsm_model::robustness::{Disturbance, Sensor};
+use tsm_model::robustness::{payload_inertia, Disturbance, Sensor};
 use tsm_model::scenario::{AcceptPolicy, Fallback, FaultKind, LinkConfig, Scenario};
 use tsm_wire::ipc::{self, FallbackCode, MissCode, StateSample, TickRecord, TorqueSample};
 
@@ -222,6 +223,9 @@ pub struct PlantNode<const N: usize> {
     disturbance: Option<Disturbance<N>>,
     /// `[sensor]`: what the state sent to the controller holds.
     sensor: Option<Sensor<N>>,
+    /// `[[payload]]`: (first tick held, first tick released, inertia about the last link's
+    /// frame origin).
+    payloads: Vec<(u64, u64, RigidInertia)>,
 }
 
 /// Ticks back an `accept = "newest"` plant can take a torque from (older ones are stale).
@@ -296,6 +300,14 @@ impl<const N: usize> PlantNode<N> {
             next_action: 0,
             disturbance: Disturbance::of_scenario(scenario),
             sensor: Sensor::of_scenario(scenario),
+            payloads: scenario
+                .payloads
+                .iter()
+                .map(|p| {
+                    let (start, end) = tsm_model::scenario::window_ticks(p.t, p.until, scenario.dt);
+                    (start, end, payload_inertia(p))
+                })
+                .collect(),
         })
     }
 
@@ -441,6 +453,15 @@ impl<const N: usize> PlantNode<N> {
         if let Some(d) = &mut self.disturbance {
             // d(t_k), held over the step from tick k to k + 1.
             self.plant.set_disturbance(d.at(k));
+        }
+        if self.payloads.iter().any(|&(a, b, _)| a == k || b == k) {
+            // A payload picked up or released: the last link carries those held from tick k.
+            let load = self
+                .payloads
+                .iter()
+                .filter(|&&(a, b, _)| a <= k && k < b)
+                .fold(RigidInertia::ZERO, |sum, (_, _, i)| sum + *i);
+            self.plant.carry(&load);
         }
         // What the controller sees: the measured state (the true one without a `[sensor]`).
         let seen = match &mut self.sensor {

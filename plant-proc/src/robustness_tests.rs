@@ -29,7 +29,10 @@ const I: f64 = 0.25;
 
 /// The scenario `body` for the one-joint arm (gravity off, at rest at 0, 1 kHz, 1000 ticks).
 fn one_joint(body: &str) -> Scenario {
-    let dir = std::env::temp_dir().join(format!("tsm-rt-robust-{}", std::process::id()));
+    // One directory per call: the tests run in parallel.
+    static CALLS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let dir = std::env::temp_dir().join(format!("tsm-rt-robust-{}-{n}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(dir.join("one.urdf"), ONE_JOINT).unwrap();
     let text = format!(
@@ -164,4 +167,101 @@ fn a_neutral_sensor_changes_nothing() {
     };
     assert_eq!(bits(&a), bits(&b));
     let _ = SVector::<f64, 1>::zeros();
+}
+
+/// A payload on the UR5: the plant's M(q), h(q, q̇) equal those of the dynamics module for the
+/// URDF with the payload added as a fixed child link of the last link (merged by the URDF
+/// reader, an independent path), on a handful of states; after its release they are the bare
+/// arm's again, bit for bit.
+#[test]
+fn a_payload_changes_the_urdf_arms_dynamics_as_an_added_link() {
+    use tsm_model::arm::ArmDynamics;
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    let urdf = std::fs::read_to_string(root.join("robots/ur5/ur5_robot.urdf")).unwrap();
+    let (m, xyz) = (2.5, [0.05, -0.02, 0.1]);
+    let extra = format!(
+        r#"<joint name="payload_joint" type="fixed"><parent link="wrist_3_link"/><child link="payload"/>
+<origin xyz="{} {} {}" rpy="0 0 0"/></joint>
+<link name="payload"><inertial><origin xyz="0 0 0"/><mass value="{m}"/>
+<inertia ixx="0.01" ixy="0.001" ixz="0" iyy="0.02" iyz="0" izz="0.03"/></inertial></link>
+</robot>"#,
+        xyz[0], xyz[1], xyz[2]
+    );
+    let dir = std::env::temp_dir().join(format!("tsm-rt-payload-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // Meshes are not read; the inertials are.
+    std::fs::write(dir.join("ur5.urdf"), &urdf).unwrap();
+    std::fs::write(dir.join("ur5_payload.urdf"), urdf.replace("</robot>", &extra)).unwrap();
+    let scenario = |file: &str, payload: &str| {
+        let text = format!("dt = 0.001\nticks = 100\n[plant]\nmodel = \"urdf\"\nurdf = \"{file}\"\n{payload}");
+        Scenario::parse(&text, &dir.join("s.toml"), &[]).unwrap_or_else(|e| panic!("{e}"))
+    };
+    let payload = format!(
+        "[[payload]]\nmass = {m}\nxyz = [{}, {}, {}]\ninertia = [0.01, 0.001, 0.0, 0.02, 0.0, 0.03]\nt = 0.01\nuntil = 0.02\n",
+        xyz[0], xyz[1], xyz[2]
+    );
+    let mut node = PlantNode::<6>::new(&scenario("ur5.urdf", &payload)).unwrap();
+    let bare = PlantNode::<6>::new(&scenario("ur5.urdf", "")).unwrap();
+    let with = PlantNode::<6>::new(&scenario("ur5_payload.urdf", "")).unwrap();
+    let arm = |n: &mut PlantNode<6>| match &n.plant_mut().model {
+        crate::PlantKind::Urdf(p) => p.arm().clone(),
+        _ => unreachable!(),
+    };
+    let (bare, with) = (arm(&mut bare.clone()), arm(&mut with.clone()));
+    let states = [
+        ([0.0, -1.2, 1.2, -1.57, -1.57, 0.0], [0.0; 6]),
+        ([0.3, -0.9, 0.9, -1.27, -1.27, 0.3], [0.5, -0.2, 0.1, 0.4, -0.3, 0.2]),
+        ([-1.0, 0.4, 2.0, 0.7, 1.1, -2.5], [1.0, 1.0, -1.0, 0.5, 0.5, -0.5]),
+    ];
+    let step = |node: &mut PlantNode<6>, k: u64| {
+        let st = node.begin(k, 0, 0, false);
+        node.offer(&TorqueSample { tick: k, state_seq: st.seq, u: [0.0; 6], ..TorqueSample::default() }, 0);
+        node.finish(false);
+    };
+    for k in 0..10 {
+        step(&mut node, k);
+    }
+    let before = arm(&mut node);
+    step(&mut node, 10);
+    let held = arm(&mut node);
+    for k in 11..21 {
+        step(&mut node, k);
+    }
+    let after = arm(&mut node);
+    for (q, qd) in states {
+        let (q, qd) = (SVector::<f64, 6>::from(q), SVector::<f64, 6>::from(qd));
+        let (mh, mw) = (held.mass_matrix(&q), with.mass_matrix(&q));
+        assert!((mh - mw).abs().max() < 1e-12 * mw.abs().max(), "M(q) held {mh} against the URDF's {mw}");
+        let (hh, hw) = (held.bias(&q, &qd), with.bias(&q, &qd));
+        assert!((hh - hw).abs().max() < 1e-12 * (1.0 + hw.abs().max()), "h {hh} against {hw}");
+        assert_ne!(held.mass_matrix(&q), bare.mass_matrix(&q), "the payload changes M");
+        assert_eq!(before.mass_matrix(&q), bare.mass_matrix(&q), "not yet picked up at tick 9");
+        assert_eq!(after.mass_matrix(&q), bare.mass_matrix(&q), "released at tick 20");
+        assert_eq!(after.bias(&q, &qd), bare.bias(&q, &qd));
+    }
+}
+
+/// A two-link plant carries a payload as link 2's tip mass `m2 + m` over its window.
+#[test]
+fn a_two_link_payload_is_link_twos_mass() {
+    let s = |body: &str| Scenario::parse(&format!("ticks = 60\n{body}"), std::path::Path::new("a.toml"), &[]).unwrap();
+    let run = |s: &Scenario| {
+        let mut node = PlantNode::<2>::new(s).unwrap();
+        (0..60)
+            .map(|k| {
+                let st = node.begin(k, 0, 0, false);
+                node.offer(&TorqueSample { tick: k, state_seq: st.seq, u: [1.0, 0.5], ..TorqueSample::default() }, 0);
+                node.finish(false).0.q
+            })
+            .collect::<Vec<_>>()
+    };
+    let held = run(&s("[[payload]]\nmass = 0.7\nt = 0.2\nuntil = 0.4\n"));
+    let bare = run(&s(""));
+    assert_eq!(held[..21], bare[..21], "no change up to tick 20's state");
+    assert_ne!(held[21], bare[21], "the step from tick 20 carries it");
+    assert_ne!(held[59], bare[59]);
+    // Held from the start and never released, it is the arm with m2 = 1.5 + 0.7.
+    let always = run(&s("[[payload]]\nmass = 0.7\n"));
+    let heavy = run(&s("[plant]\nmasses = [0.5, 2.2]\n"));
+    assert_eq!(always, heavy);
 }

@@ -16,22 +16,39 @@ use tsm_model::scenario::Scenario;
 
 use crate::simulate::TraceRow;
 
-/// What fills the columns of rows that do not carry them.
+/// What fills the columns of rows that do not carry them, and the payload events whose
+/// transients summary.json reports.
 #[derive(Debug, Clone)]
 pub struct RobustColumns<const N: usize> {
     disturbance: Option<Disturbance<N>>,
     sensor: Option<Sensor<N>>,
+    /// (payload index, attach, tick), in tick order.
+    payload_events: Vec<(usize, bool, u64)>,
 }
 
 impl<const N: usize> RobustColumns<N> {
     /// The columns of `scenario` (none without `[[disturbance]]` and `[sensor]`).
     pub fn of_scenario(scenario: &Scenario) -> Self {
-        Self { disturbance: Disturbance::of_scenario(scenario), sensor: Sensor::of_scenario(scenario) }
+        let mut payload_events = Vec::new();
+        for (i, p) in scenario.payloads.iter().enumerate() {
+            let (start, end) = tsm_model::scenario::window_ticks(p.t, p.until, scenario.dt);
+            payload_events.push((i, true, start));
+            if end < scenario.tick_count() {
+                payload_events.push((i, false, end));
+            }
+        }
+        payload_events.sort_by_key(|&(i, _, k)| (k, i));
+        Self { disturbance: Disturbance::of_scenario(scenario), sensor: Sensor::of_scenario(scenario), payload_events }
     }
 
     /// No columns.
     pub fn none() -> Self {
-        Self { disturbance: None, sensor: None }
+        Self { disturbance: None, sensor: None, payload_events: Vec::new() }
+    }
+
+    /// The payload events, as (payload index, attach, tick) in tick order.
+    pub fn payload_events(&self) -> &[(usize, bool, u64)] {
+        &self.payload_events
     }
 
     /// The header's part (`,d1..,dN`, `,qm1..,qmN,qdm1..,qdmN`).

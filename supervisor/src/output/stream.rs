@@ -73,6 +73,8 @@ impl<const N: usize> TraceSink<N> {
         let mut csv = BufWriter::with_capacity(WRITE_CHUNK, file);
         let link = if link { trace::link_header(N) } else { String::new() };
         let extra = robust.header();
+        let mut summary = SummaryBuilder::new(dt);
+        summary.payload_events(robust.payload_events());
         writeln!(csv, "{}{}{link}{extra}", trace::header(N), if run_columns { trace::RUN_HEADER } else { "" })
             .and_then(|()| csv.flush())
             .map_err(io_err(&csv_path))?;
@@ -80,7 +82,7 @@ impl<const N: usize> TraceSink<N> {
             csv,
             csv_path,
             line: Vec::with_capacity(1024),
-            summary: SummaryBuilder::new(dt),
+            summary,
             figures: figures.then(|| FigureData::new(dt)),
             mcap,
             last_flush: Instant::now(),

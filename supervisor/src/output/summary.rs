@@ -12,6 +12,22 @@ use tsm_model::outcome::{Fault, Outcome};
 
 pub use tsm_runtime::stats::{new_histogram, Percentiles};
 
+/// A `[[payload]]` picked up or released, and the tracking error in the second after it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PayloadReport {
+    /// The payload's index in `[[payload]]`.
+    pub payload: usize,
+    /// `attach` or `release`.
+    pub event: String,
+    /// The first tick it is held (attach) or no longer held (release).
+    pub tick: u64,
+    /// Its time, s.
+    pub t: f64,
+    /// max |e| per joint over the ticks `[tick, tick + 1 s)`, rad.
+    #[serde(deserialize_with = "lossy")]
+    pub max_abs_error_next_1s: Vec<f64>,
+}
+
 /// A law switch and its transient.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SwitchReport {
@@ -216,6 +232,9 @@ pub struct Summary {
     /// Scenarios with a `[link]` only.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub link: Option<LinkSummary>,
+    /// Scenarios with `[[payload]]` only: each pick-up and release, in tick order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub payload_events: Vec<PayloadReport>,
 }
 
 /// What the emulated `[link]` did over the run.
@@ -311,6 +330,7 @@ pub struct SummaryBuilder<const N: usize> {
     pending: Vec<crate::simulate::LawSwitch>,
     done: Vec<SwitchReport>,
     link: Option<LinkSummary>,
+    payloads: Vec<PayloadReport>,
 }
 
 impl<const N: usize> SummaryBuilder<N> {
@@ -335,7 +355,23 @@ impl<const N: usize> SummaryBuilder<N> {
             pending: Vec::new(),
             done: Vec::new(),
             link: None,
+            payloads: Vec::new(),
         }
+    }
+
+    /// The payload events of the run, as (payload index, attach, tick): the error after each
+    /// is tracked for a second.
+    pub fn payload_events(&mut self, events: &[(usize, bool, u64)]) {
+        self.payloads = events
+            .iter()
+            .map(|&(payload, attach, tick)| PayloadReport {
+                payload,
+                event: if attach { "attach" } else { "release" }.into(),
+                tick,
+                t: tick as f64 * self.dt,
+                max_abs_error_next_1s: vec![0.0; N],
+            })
+            .collect();
     }
 
     /// Notes a law switch; its row follows (or has just been given).
@@ -386,6 +422,13 @@ impl<const N: usize> SummaryBuilder<N> {
                 self.settled_since[j].get_or_insert(r.t);
             } else {
                 self.settled_since[j] = None;
+            }
+        }
+        for p in &mut self.payloads {
+            if r.tick >= p.tick && r.tick < p.tick + self.second as u64 {
+                for (m, e) in p.max_abs_error_next_1s.iter_mut().zip(abs_e) {
+                    *m = m.max(e);
+                }
             }
         }
         for o in &mut self.open {
@@ -471,6 +514,7 @@ impl<const N: usize> SummaryBuilder<N> {
             run: None,
             replay: None,
             link: self.link,
+            payload_events: self.payloads.clone(),
         }
     }
 }
