@@ -191,8 +191,17 @@ fn apply_override(table: &mut toml::Table, arg: &str) -> Result<(), ScenarioErro
     let mut parts: Vec<&str> = key.split('.').collect();
     let last = parts.pop().expect("non-empty key");
     let mut cur = table;
-    for p in parts {
+    let mut steps = parts.into_iter().peekable();
+    while let Some(p) = steps.next() {
         let entry = cur.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        // `disturbance.0.amplitude`: a number after an array of tables picks its element.
+        let entry = match (entry, steps.peek().and_then(|n| n.parse::<usize>().ok())) {
+            (toml::Value::Array(a), Some(i)) => {
+                steps.next();
+                a.get_mut(i).ok_or_else(|| err(OverrideError::NotATable(format!("{p}.{i}"))))?
+            }
+            (entry, _) => entry,
+        };
         cur = match entry {
             toml::Value::Table(t) => t,
             _ => return Err(err(OverrideError::NotATable(p.to_string()))),
@@ -200,4 +209,18 @@ fn apply_override(table: &mut toml::Table, arg: &str) -> Result<(), ScenarioErro
     }
     cur.insert(last.to_string(), parsed);
     Ok(())
+}
+
+/// The value at dotted `key` of a TOML table (a number after an array picks its element).
+pub fn lookup<'a>(table: &'a toml::Table, key: &str) -> Option<&'a toml::Value> {
+    let mut steps = key.split('.');
+    let mut value = table.get(steps.next()?)?;
+    for step in steps {
+        value = match value {
+            toml::Value::Table(t) => t.get(step)?,
+            toml::Value::Array(a) => a.get(step.parse::<usize>().ok()?)?,
+            _ => return None,
+        };
+    }
+    Some(value)
 }

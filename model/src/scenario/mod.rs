@@ -24,6 +24,7 @@ mod error;
 mod joints;
 mod link;
 mod load;
+pub use load::lookup as lookup_key;
 mod robustness;
 mod schema;
 mod setup;

@@ -161,7 +161,7 @@ pub struct SensorConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PayloadSpec {
-    /// Its mass, kg.
+    /// Its mass, kg (≥ 0; 0 carries nothing).
     pub mass: f64,
     /// Its centre of mass in the last link's frame, m (default the frame's origin). Two-link
     /// plants: at the tip of link 2, where the model's point mass `m2` sits.
@@ -432,7 +432,13 @@ impl PayloadSpec {
     pub(super) fn validate(&self, i: usize, model: PlantModelKind) -> Checked {
         let key = KeyPath::new("payload").index(i);
         window(&key, self.t, self.until)?;
-        positive(key.clone().key("mass"), self.mass, "a mass")?;
+        if !self.mass.is_finite() {
+            return not_finite(key.clone().key("mass"));
+        }
+        if self.mass < 0.0 {
+            // 0 carries nothing (a sweep's first value).
+            return Err(ValidationError::new(key.clone().key("mass"), Reason::Negative { what: "a payload's mass" }));
+        }
         if let Some(p) = self.xyz {
             if let Some(j) = p.iter().position(|v| !v.is_finite()) {
                 return not_finite(key.clone().key("xyz").index(j));

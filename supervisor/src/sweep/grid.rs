@@ -33,6 +33,23 @@ impl Axis {
     }
 }
 
+/// A vector key varied by a scalar: where the scenario gives `key` as an array of numbers
+/// (`disturbance.0.amplitude = [2.0, 1.0]`), the value `v` scales it (`[2v, v]`, as TOML);
+/// `None` where it does not (the value then replaces the key as written).
+pub fn scaled_vector(base: &toml::Table, key: &str, v: Option<f64>) -> Option<String> {
+    let v = v?;
+    let toml::Value::Array(a) = tsm_model::scenario::lookup_key(base, key)? else { return None };
+    let scaled: Option<Vec<String>> = a
+        .iter()
+        .map(|x| match x {
+            toml::Value::Float(f) => Some(format!("{:?}", f * v)),
+            toml::Value::Integer(n) => Some(format!("{:?}", *n as f64 * v)),
+            _ => None,
+        })
+        .collect();
+    Some(format!("[{}]", scaled?.join(", ")))
+}
+
 /// A number as a value: rounded to 12 significant digits (so that `0:0.3:0.1` gives 0.3, not
 /// 0.30000000000000004) and printed by Rust's `{}`, which round-trips.
 fn number_text(v: f64) -> (String, f64) {
@@ -216,5 +233,20 @@ mod tests {
         let p = product(&[parse_vary("a=1,2").unwrap(), parse_vary("b=1,2,3").unwrap()]);
         assert_eq!(p.len(), 6);
         assert_eq!(p[1], [0, 1]);
+    }
+}
+
+#[cfg(test)]
+mod vector_tests {
+    /// A scalar scales a vector key as written, indexes pick `[[…]]` elements, and a scalar key
+    /// is replaced (None).
+    #[test]
+    fn a_scalar_scales_a_vector_key() {
+        let t: toml::Table =
+            "[[disturbance]]\namplitude = [2.0, 1]\n[[disturbance]]\namplitude = 3.0\n".parse().unwrap();
+        assert_eq!(super::scaled_vector(&t, "disturbance.0.amplitude", Some(1.5)).as_deref(), Some("[3.0, 1.5]"));
+        assert_eq!(super::scaled_vector(&t, "disturbance.1.amplitude", Some(1.5)), None);
+        assert_eq!(super::scaled_vector(&t, "disturbance.0.amplitude", None), None);
+        assert_eq!(super::scaled_vector(&t, "payload.0.mass", Some(1.0)), None);
     }
 }

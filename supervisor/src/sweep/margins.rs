@@ -10,6 +10,10 @@ use super::metrics::{CaseMetrics, Outcome};
 /// The keys a margin is taken over, in order of preference.
 pub const MARGIN_KEYS: [&str; 2] = ["link.delay_us", "link.jitter_us"];
 
+/// Keys whose smaller values are the harder cases (a coarser encoder): their margin is taken
+/// from the largest value down ([`Margin::descending`]).
+pub const DESCENDING_KEYS: [&str; 1] = ["sensor.counts_per_rev"];
+
 /// Where a group's tolerance came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -20,6 +24,8 @@ pub enum ToleranceBasis {
     TenTimesZero,
     /// 10× that of the group's smallest margin value (the group has no 0).
     TenTimesSmallest,
+    /// 10× that of the group's largest value (a [`DESCENDING_KEYS`] key).
+    TenTimesLargest,
     /// The reference case has no error after 2 s (it ended early or is shorter than 2 s).
     Undefined,
 }
@@ -43,6 +49,18 @@ pub struct Margin {
     pub smallest_diverged: Option<f64>,
     /// Values swept in this group.
     pub values: usize,
+    /// A [`DESCENDING_KEYS`] key: the cases are taken from the largest value down, and the
+    /// margin is `smallest_within_tolerance` and `largest_diverged` instead (the two above
+    /// are then absent).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub descending: bool,
+    /// Descending: the smallest value down to which every case (from the largest) is within
+    /// the tolerance.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub smallest_within_tolerance: Option<f64>,
+    /// Descending: the largest value at which the run diverged.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub largest_diverged: Option<f64>,
 }
 
 /// Which axis margins are taken over: the first varied delay or jitter, else the first
@@ -72,10 +90,14 @@ pub fn margins(
         }
     }
     let value = |i: usize| axes[m].numbers[cases[i][m]].expect("numeric margin axis");
+    let descending = DESCENDING_KEYS.contains(&axes[m].key.as_str());
     groups
         .into_iter()
         .map(|(_, mut members)| {
             members.sort_by(|a, b| value(*a).total_cmp(&value(*b)));
+            if descending {
+                members.reverse();
+            }
             let first = members[0];
             let others = axes
                 .iter()
@@ -86,6 +108,7 @@ pub fn margins(
             let reference_error = metrics[first].max_e_norm_after_2s.filter(|_| metrics[first].outcome == Outcome::Ok);
             let (tolerance, basis) = match (tolerance_rad, reference_error) {
                 (Some(t), _) => (Some(t), ToleranceBasis::Absolute),
+                (None, Some(e)) if descending => (Some(10.0 * e), ToleranceBasis::TenTimesLargest),
                 (None, Some(e)) if value(first) == 0.0 => (Some(10.0 * e), ToleranceBasis::TenTimesZero),
                 (None, Some(e)) => (Some(10.0 * e), ToleranceBasis::TenTimesSmallest),
                 (None, None) => (None, ToleranceBasis::Undefined),
@@ -101,15 +124,21 @@ pub fn margins(
             }
             let smallest_diverged =
                 members.iter().find(|&&i| metrics[i].outcome == Outcome::Diverged).map(|&i| value(i));
+            let (up, down) = if descending { (None, largest) } else { (largest, None) };
+            let (up_diverged, down_diverged) =
+                if descending { (None, smallest_diverged) } else { (smallest_diverged, None) };
             Margin {
                 others,
                 key: axes[m].key.clone(),
                 tolerance_rad: tolerance,
                 tolerance_basis: basis,
                 reference_error_rad: reference_error,
-                largest_within_tolerance: largest,
-                smallest_diverged,
+                largest_within_tolerance: up,
+                smallest_diverged: up_diverged,
                 values: members.len(),
+                descending,
+                smallest_within_tolerance: down,
+                largest_diverged: down_diverged,
             }
         })
         .collect()

@@ -260,6 +260,8 @@ pub fn plan(args: &SweepArgs) -> Result<Plan, SweepError> {
         }
     }
     let cases = grid::product(&axes);
+    // The scenario as written, for the vector keys a scalar scales.
+    let base: Option<toml::Table> = std::fs::read_to_string(&args.scenario).ok().and_then(|t| t.parse().ok());
     let mut plan = Plan { axes, cases, scenarios: Vec::new(), sets: Vec::new(), rates: Vec::new(), dof: 0 };
     for c in &plan.cases {
         let mut sets = args.set.clone();
@@ -268,7 +270,8 @@ pub fn plan(args: &SweepArgs) -> Result<Plan, SweepError> {
             if a.is_rate() {
                 rate = a.numbers[i];
             } else {
-                sets.push(format!("{}={}", a.key, a.values[i]));
+                let scaled = base.as_ref().and_then(|b| grid::scaled_vector(b, &a.key, a.numbers[i]));
+                sets.push(format!("{}={}", a.key, scaled.as_deref().unwrap_or(&a.values[i])));
             }
         }
         let mut s = Scenario::load(&args.scenario, &sets).map_err(|source| {

@@ -110,18 +110,24 @@ pub fn table(report: &SweepReport) -> String {
                 super::margins::ToleranceBasis::Absolute => "abs",
                 super::margins::ToleranceBasis::TenTimesZero => "10x@0",
                 super::margins::ToleranceBasis::TenTimesSmallest => "10x@min",
+                super::margins::ToleranceBasis::TenTimesLargest => "10x@max",
                 super::margins::ToleranceBasis::Undefined => "-",
             };
             [
                 others,
                 m.reference_error_rad.map_or("-".into(), |e| format!("{e:.3e}")),
                 m.tolerance_rad.map_or("-".into(), |t| format!("{t:.3e} ({basis})")),
-                m.largest_within_tolerance.map_or("none".into(), |v| format!("{v}")),
-                m.smallest_diverged.map_or("none".into(), |v| format!("{v}")),
+                m.largest_within_tolerance.or(m.smallest_within_tolerance).map_or("none".into(), |v| format!("{v}")),
+                m.smallest_diverged.or(m.largest_diverged).map_or("none".into(), |v| format!("{v}")),
             ]
         })
         .collect();
-    let head = ["case", "error at ref (rad)", "tolerance (rad)", "largest within", "smallest diverged"];
+    let descending = report.margins.first().is_some_and(|m| m.descending);
+    let head = if descending {
+        ["case", "error at ref (rad)", "tolerance (rad)", "smallest within", "largest diverged"]
+    } else {
+        ["case", "error at ref (rad)", "tolerance (rad)", "largest within", "smallest diverged"]
+    };
     let mut w = head.map(str::len);
     for r in &rows {
         for (w, c) in w.iter_mut().zip(r) {

@@ -90,3 +90,67 @@ fn disturbances_friction_and_sensor_give_simulate_the_rows_of_lockstep() {
     assert!(num(505, "d1") - num(495, "d1") > 3.0, "the impulse is in d1");
     assert!((0..1000).filter(|&k| num(k, "qm1") != num(k, "q1")).count() > 900, "qm is measured, not q");
 }
+
+/// The shipped robustness sweep, in simulate mode: Chapter 3 and Chapter 4 under a constant
+/// disturbance, a payload and an encoder's resolution, each with its margins per law.
+#[test]
+fn the_robustness_sweep_gives_both_laws_their_margins() {
+    let _g = shared();
+    let base = tmp("robustness-sweep");
+    let sweep = |vary: &str, tag: &str| -> serde_json::Value {
+        let out = base.join(tag);
+        let o = supervisor()
+            .args(["sweep", "--scenario"])
+            .arg(root().join("scenarios/sweeps/robustness.toml"))
+            .args(["--mode", "simulate", "--quiet", "--vary", vary, "--vary", "law=ch3,ch4", "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        check(&o, &format!("sweep over {vary}"));
+        serde_json::from_slice(&std::fs::read(out.join("sweep.json")).unwrap()).unwrap()
+    };
+    let margin = |j: &serde_json::Value, law: &str, field: &str| -> Option<f64> {
+        let m = j["margins"].as_array().unwrap();
+        let m = m.iter().find(|m| m["others"][0][1] == law).unwrap_or_else(|| panic!("no {law} margin: {j}"));
+        m[field].as_f64()
+    };
+    // A constant disturbance from 2 s: Chapter 4 (fig4_44's case at 100 Hz) leaves the
+    // tolerance first and diverges within the range; Chapter 3 holds further.
+    let d = sweep("disturbance.0.amplitude=0,5,10,25,40", "d");
+    assert_eq!(d["cases"].as_array().unwrap().len(), 10);
+    let (d3, d4) = (margin(&d, "ch3", "largest_within_tolerance"), margin(&d, "ch4", "largest_within_tolerance"));
+    assert!(d3.unwrap() >= d4.unwrap(), "ch3 {d3:?} against ch4 {d4:?}");
+    assert_eq!(margin(&d, "ch4", "smallest_diverged"), Some(25.0));
+    // A payload at link 2's tip.
+    let p = sweep("payload.0.mass=0,1,3", "payload");
+    assert!(margin(&p, "ch4", "smallest_diverged").is_some_and(|m| m <= 3.0), "{p}");
+    // The encoder: a descending margin, from the finest encoder down.
+    let e = sweep("sensor.counts_per_rev=256,4096,65536", "encoder");
+    for law in ["ch3", "ch4"] {
+        assert_eq!(margin(&e, law, "smallest_within_tolerance"), Some(256.0), "{e}");
+        assert_eq!(margin(&e, law, "largest_within_tolerance"), None);
+    }
+}
+
+/// As the encoder's counts per revolution grow (2^12 … 2^24), the tracking error converges to
+/// the unquantised run's.
+#[test]
+fn the_tracking_error_converges_to_the_unquantised_as_counts_grow() {
+    let _g = shared();
+    let dir = tmp("robustness-counts");
+    let scenario = root().join("scenarios/thesis/fig4_44.toml");
+    let err = |out: &str, set: &[&str]| {
+        let d = dir.join(out);
+        simulate(&scenario, &d, set);
+        let s = summary(&d);
+        s["max_abs_error_after_2s"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect::<Vec<_>>()
+    };
+    let exact = err("exact", &[]);
+    let mut gaps = Vec::new();
+    for bits in [12, 16, 20, 24] {
+        let e = err(&format!("b{bits}"), &[&format!("sensor.counts_per_rev={}", 1u64 << bits)]);
+        gaps.push(e.iter().zip(&exact).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max));
+    }
+    assert!(gaps[3] < 1e-5 * exact.iter().cloned().fold(0.0, f64::max).max(1e-3), "{gaps:?}");
+    assert!(gaps[3] <= gaps[0], "{gaps:?}");
+}
