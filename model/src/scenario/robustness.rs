@@ -476,3 +476,91 @@ pub fn window_ticks(t: Option<f64>, until: Option<f64>, dt: f64) -> (u64, u64) {
     let end = until.map_or(u64::MAX, |u| (u / dt).round() as u64);
     (start, end)
 }
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use crate::scenario::Scenario;
+
+    fn refused(text: &str) -> (String, String) {
+        let e = Scenario::parse(text, Path::new("s.toml"), &[]).map(|_| ()).unwrap_err();
+        (e.key(), e.to_string())
+    }
+
+    /// Each refusal names the file, the line and column of the value, the key and the reason.
+    #[test]
+    fn bad_values_are_refused_with_their_key_and_position() {
+        for (text, key, at, why) in [
+            (
+                "[[disturbance]]\nkind = \"noise\"\namplitude = -1\nbandwidth_hz = 5\n",
+                "disturbance[0].amplitude",
+                "s.toml:3:13",
+                "RMS must be ≥ 0",
+            ),
+            (
+                "[[disturbance]]\nkind = \"noise\"\namplitude = 1\nbandwidth_hz = -5\n",
+                "disturbance[0].bandwidth_hz",
+                "s.toml:4:16",
+                "bandwidth must be > 0",
+            ),
+            (
+                "[[disturbance]]\nkind = \"noise\"\namplitude = 1\nbandwidth_hz = 60\n",
+                "disturbance[0].bandwidth_hz",
+                "s.toml:4:16",
+                "Nyquist",
+            ),
+            (
+                "[[disturbance]]\nkind = \"constant\"\nt = 2.0\nuntil = 1.0\namplitude = 1\n",
+                "disturbance[0].until",
+                "s.toml:4:9",
+                "must be after `t`",
+            ),
+            (
+                "[[disturbance]]\nkind = \"constant\"\namplitude = [1, 2, 3]\n",
+                "disturbance[0].amplitude",
+                "s.toml:3:13",
+                "expected 2 values",
+            ),
+            ("[[disturbance]]\nkind = \"sine\"\namplitude = 1\n", "disturbance[0]", "s.toml:", "needs `frequency_hz`"),
+            (
+                "[[disturbance]]\nkind = \"constant\"\namplitude = 1\nseed = 3\n",
+                "disturbance[0].seed",
+                "s.toml:4:8",
+                "does not take `seed`",
+            ),
+            ("[sensor]\ncounts_per_rev = 0\n", "sensor.counts_per_rev", "s.toml:2:18", "whole number ≥ 1"),
+            ("[sensor]\ncounts_per_rev = [4096, 10.5]\n", "sensor.counts_per_rev[1]", "s.toml:2:", "10.5"),
+            ("[sensor]\nnoise_rms = -0.1\n", "sensor.noise_rms", "s.toml:2:13", "RMS must be ≥ 0"),
+            ("[sensor]\nvelocity = \"filtered\"\n", "sensor.velocity", "s.toml:2:12", "needs `cutoff_hz`"),
+            ("[plant.friction]\nviscous = [-1, 0]\n", "plant.friction.viscous[0]", "s.toml:2:", "≥ 0"),
+            ("[plant.friction]\nvelocity_scale = 0\n", "plant.friction.velocity_scale", "s.toml:2:18", "> 0"),
+            ("[[payload]]\nmass = -1\n", "payload[0].mass", "s.toml:2:8", "≥ 0"),
+            ("[[payload]]\nmass = 1\nxyz = [0.1, 0, 0]\n", "payload[0].xyz", "s.toml:3:7", "link 2's tip"),
+            ("[[payload]]\nmass = 1\nt = 3\nuntil = 2\n", "payload[0].until", "s.toml:4:9", "must be after"),
+        ] {
+            let (k, msg) = refused(text);
+            assert_eq!(k, key, "{text:?}: {msg}");
+            assert!(msg.starts_with(at), "{text:?}: {msg}");
+            assert!(msg.contains(&format!("key `{key}`")) && msg.contains(why), "{text:?}: {msg}");
+        }
+    }
+
+    /// A payload inertia that is not positive definite is refused (on a URDF arm; a two-link
+    /// arm refuses any inertia, tested above through `xyz`).
+    #[test]
+    fn a_payload_inertia_must_be_positive_definite() {
+        let spec = super::PayloadSpec {
+            mass: 1.0,
+            xyz: None,
+            inertia: Some([1.0, 2.0, 0.0, 1.0, 0.0, 1.0]),
+            t: None,
+            until: None,
+        };
+        let e = spec.validate(0, super::PlantModelKind::Urdf).unwrap_err();
+        assert_eq!(e.key.to_string(), "payload[0].inertia");
+        assert!(e.to_string().contains("positive definite"), "{e}");
+        let ok = super::PayloadSpec { inertia: Some([1.0, 0.1, 0.0, 1.0, 0.0, 1.0]), ..spec };
+        assert!(ok.validate(0, super::PlantModelKind::Urdf).is_ok());
+    }
+}
