@@ -48,8 +48,10 @@ struct Term<const N: usize> {
     shape: Shape<N>,
 }
 
-/// A term's time course.
+/// A term's time course. The noise's generator makes its variant the largest; there is one
+/// per term, made once.
 #[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)]
 enum Shape<const N: usize> {
     Constant,
     /// `sin(ω·(t_n − t_start) + φ)`.
@@ -253,8 +255,7 @@ mod tests {
     /// round(until/dt), overlapping terms add.
     #[test]
     fn the_terms_follow_their_kinds_and_add() {
-        let mut s = Scenario::default();
-        s.dt = 0.01;
+        let mut s = Scenario { dt: 0.01, ..Scenario::default() };
         let sine = DisturbanceSpec {
             frequency_hz: Some(5.0),
             phase: Some(0.5),
@@ -285,8 +286,7 @@ mod tests {
     /// seed gives the same draws.
     #[test]
     fn the_noise_has_its_rms_and_bandwidth_and_repeats_from_its_seed() {
-        let mut s = Scenario::default();
-        s.dt = 0.001;
+        let mut s = Scenario { dt: 0.001, ..Scenario::default() };
         let noise = DisturbanceSpec {
             t: Some(0.0),
             bandwidth_hz: Some(10.0),

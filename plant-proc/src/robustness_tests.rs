@@ -116,9 +116,9 @@ fn viscous_friction_damps_the_free_joint_as_its_closed_form() {
 /// velocity pole `c/(I·v_s)` = 800 /s inside RK4's stability region at h = 1 ms: `λh` = 0.8.)
 #[test]
 fn coulomb_friction_holds_the_joint_below_breakaway() {
-    let (c, vs) = (2.0, 1e-2);
+    let (c, vs) = (2.0_f64, 1e-2);
     let below = 0.5 * c;
-    let creep = vs * (below / c as f64).atanh();
+    let creep = vs * (below / c).atanh();
     let s = one_joint(&format!(
         "[plant.friction]\ncoulomb = [{c}]\nvelocity_scale = {vs}\n[[disturbance]]\nkind = \"constant\"\namplitude = [{below}]\n"
     ));

@@ -411,5 +411,5 @@ pub enum Reason {
     },
     /// A `[[disturbance]]`, `[plant.friction]`, `[sensor]` or `[[payload]]` value.
     #[error(transparent)]
-    Robustness(#[from] super::robustness::RobustnessReason),
+    Robustness(Box<super::robustness::RobustnessReason>),
 }

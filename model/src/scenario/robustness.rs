@@ -243,7 +243,7 @@ pub enum RobustnessReason {
 type Checked = Result<(), ValidationError>;
 
 fn fail(key: KeyPath, reason: RobustnessReason) -> Checked {
-    Err(ValidationError::new(key, Reason::Robustness(reason)))
+    Err(ValidationError::new(key, Reason::Robustness(Box::new(reason))))
 }
 
 fn not_finite(key: KeyPath) -> Checked {
