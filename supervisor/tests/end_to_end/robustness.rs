@@ -154,3 +154,26 @@ fn the_tracking_error_converges_to_the_unquantised_as_counts_grow() {
     assert!(gaps[3] < 1e-5 * exact.iter().cloned().fold(0.0, f64::max).max(1e-3), "{gaps:?}");
     assert!(gaps[3] <= gaps[0], "{gaps:?}");
 }
+
+/// The thesis's claim (Theorem 4.1 with a bounded d): on the standard arm at 1 kHz,
+/// Chapter 4 with a 1 N·m, 1 Hz sine disturbance on both joints still converges: max|e| after
+/// 2 s stays within twice the undisturbed run's boundary-layer band, and below 1 mrad.
+/// Chapter 3 on the same case is run and must end normally; its figure is in the docs.
+#[test]
+fn chapter_4_converges_under_a_bounded_sine_disturbance() {
+    let _g = shared();
+    let dir = tmp("robustness-claim");
+    let sine = "disturbance=[{kind=\"sine\",amplitude=1.0,frequency_hz=1.0}]";
+    let err = |fig: &str, set: &[&str], out: &str| {
+        let d = dir.join(out);
+        simulate(&root().join(format!("scenarios/standard/{fig}.toml")), &d, set);
+        let s = summary(&d);
+        assert_eq!(s["safety_stop"], serde_json::Value::Null, "{out}: {s}");
+        s["max_abs_error_after_2s"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).fold(0.0, f64::max)
+    };
+    let (bare, disturbed) = (err("fig4_44", &[], "ch4"), err("fig4_44", &[sine], "ch4-d"));
+    assert!(disturbed > bare, "the disturbance acts: {disturbed} against {bare}");
+    assert!(disturbed < 2.0 * bare && disturbed < 1e-3, "ch4 under d: {disturbed} rad against {bare} undisturbed");
+    let ch3 = err("fig3_26", &[sine], "ch3-d");
+    assert!(ch3.is_finite());
+}
