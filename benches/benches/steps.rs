@@ -73,6 +73,34 @@ fn plant_steps(c: &mut Criterion) {
     g.finish();
 }
 
+/// One plant tick through the node (state out, a zero torque in, the arm stepped) on the
+/// standard arm, bare and with every robustness key: two disturbance terms (a seeded noise and
+/// a sine), viscous and Coulomb friction, and an encoder with noise and a filtered velocity.
+fn plant_ticks(c: &mut Criterion) {
+    let mut g = c.benchmark_group("plant_tick");
+    let extra = "[plant.friction]\nviscous = 0.2\ncoulomb = 0.3\nvelocity_scale = 0.05\n\
+        [[disturbance]]\nkind = \"noise\"\namplitude = 1.0\nbandwidth_hz = 20.0\nseed = 1\n\
+        [[disturbance]]\nkind = \"sine\"\namplitude = 2.0\nfrequency_hz = 1.0\n\
+        [sensor]\ncounts_per_rev = 4096\nnoise_rms = 0.0005\nvelocity = \"filtered\"\ncutoff_hz = 40.0\n";
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/standard/fig3_11.toml");
+    let text = std::fs::read_to_string(&path).expect("scenario").replace("ticks = 8000", "ticks = 100000000");
+    for (label, body) in [("bare", text.clone()), ("disturbance_friction_sensor", format!("{text}\n{extra}"))] {
+        let s = Scenario::parse(&body, &path, &[]).expect("scenario");
+        let mut node = plant_proc::PlantNode::<2>::new(&s).expect("node");
+        let mut k = 0u64;
+        g.bench_function(label, |b| {
+            b.iter(|| {
+                let st = node.begin(k, 0, 0, false);
+                let u = tsm_wire::ipc::TorqueSample { tick: k, state_seq: st.seq, ..Default::default() };
+                node.offer(&u, 0);
+                k += 1;
+                black_box(node.finish(false).0)
+            })
+        });
+    }
+    g.finish();
+}
+
 fn whole_runs(c: &mut Criterion) {
     let mut g = c.benchmark_group("thesis_run_800_ticks");
     for name in ["fig3_11", "fig3_26", "fig4_32", "fig4_44"] {
@@ -82,5 +110,5 @@ fn whole_runs(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, law_steps, plant_steps, whole_runs);
+criterion_group!(benches, law_steps, plant_steps, plant_ticks, whole_runs);
 criterion_main!(benches);
