@@ -119,6 +119,14 @@ pub fn summarize(dir: &Path, figures: bool) -> Result<Summarized, SummarizeError
     let head = head.trim_end().to_string();
     let bad = |line: usize, reason: TraceError| SummarizeError::BadTrace { path: path.clone(), line, reason };
     let n = head.split(',').filter(|c| c.starts_with("qr")).count();
+    // The columns of `[[disturbance]]` and `[sensor]` come last (`d`, then `qm`, `qdm`).
+    let robust = [(true, true), (true, false), (false, true)]
+        .into_iter()
+        .map(|(d, m)| crate::output::robust::header(n, d, m))
+        .find(|h| n > 0 && head.ends_with(h.as_str()))
+        .unwrap_or_default();
+    let extra = robust.matches(',').count();
+    let head = head[..head.len() - robust.len()].to_string();
     let link = n > 0 && head.ends_with(&link_header(n));
     let bare = if link { &head[..head.len() - link_header(n).len()] } else { &head[..] };
     let run_columns = bare.ends_with(RUN_HEADER);
@@ -150,7 +158,12 @@ pub fn summarize(dir: &Path, figures: bool) -> Result<Summarized, SummarizeError
     let mut skip = String::new();
     reader.read_line(&mut skip).map_err(io(&path))?;
     let result = tsm_core::with_dof!(n, N => {
-        rebuild::<N>(reader, dt, (run_columns, link), &name, figures).map_err(|(line, reason)| bad(line, reason))
+        let payloads = scenario
+            .as_ref()
+            .map(|s| crate::output::robust::RobustColumns::<N>::of_scenario(s).payload_events().to_vec())
+            .unwrap_or_default();
+        rebuild::<N>(reader, dt, (run_columns, link, extra), &payloads, &name, figures)
+            .map_err(|(line, reason)| bad(line, reason))
     }, else Err(bad(1, TraceError::Dof(n))));
     let (mut summary, dropped, data) = result?;
     if let Some(s) = &scenario {
@@ -175,11 +188,13 @@ type Draw = Box<dyn FnOnce(&Path, &str) -> Result<(), crate::output::OutputError
 fn rebuild<const N: usize>(
     mut reader: impl BufRead,
     dt: f64,
-    (run_columns, link): (bool, bool),
+    (run_columns, link, extra): (bool, bool, usize),
+    payloads: &[(usize, bool, u64)],
     name: &str,
     figures: bool,
 ) -> Result<(Summary, bool, Option<Draw>), (usize, TraceError)> {
     let mut b = SummaryBuilder::<N>::new(dt);
+    b.payload_events(payloads);
     let mut fig = figures.then(|| FigureData::<N>::new(dt));
     let (mut rt, mut late, mut comp) = (new_histogram(), new_histogram(), new_histogram());
     let mut run = RunStats::default();
@@ -206,6 +221,11 @@ fn rebuild<const N: usize>(
             dropped = true;
             break;
         }
+        // The disturbance's and the sensor's columns (the last `extra`) are not the summary's.
+        let text = match extra {
+            0 => text,
+            _ => text.rsplitn(extra + 1, ',').last().unwrap_or(""),
+        };
         let row = parse_row::<N>(text, dt, run_columns, link).map_err(|e| (i, e.into()))?;
         let answered = row.run.is_none_or(|x| x.fallback == FallbackCode::NONE);
         match prev {

@@ -177,3 +177,29 @@ fn chapter_4_converges_under_a_bounded_sine_disturbance() {
     let ch3 = err("fig3_26", &[sine], "ch3-d");
     assert!(ch3.is_finite());
 }
+
+/// `supervisor summarize` reads a trace with the `d`, `qm`, `qdm` columns and rebuilds the
+/// same summary, the payload events included.
+#[test]
+fn summarize_rebuilds_a_robustness_runs_summary() {
+    let _g = shared();
+    let dir = tmp("robustness-summarize");
+    std::fs::create_dir_all(&dir).unwrap();
+    let scenario = dir.join("s.toml");
+    std::fs::write(
+        &scenario,
+        "law = \"ch4\"\n[[disturbance]]\nkind = \"sine\"\namplitude = [2.0, 1.0]\nfrequency_hz = 1.0\n\
+         [sensor]\ncounts_per_rev = 4096\n[[payload]]\nmass = 0.5\nt = 3.0\nuntil = 5.0\n",
+    )
+    .unwrap();
+    let out = dir.join("out");
+    simulate(&scenario, &out, &[]);
+    let before = summary(&out);
+    assert_eq!(before["payload_events"].as_array().map(Vec::len), Some(2), "{before}");
+    std::fs::copy(&scenario, out.join("scenario.toml")).unwrap();
+    check(&supervisor().arg("summarize").arg(&out).output().unwrap(), "summarize");
+    let after = summary(&out);
+    for k in ["ticks", "max_abs_error_after_2s", "max_abs_torque", "payload_events"] {
+        assert_eq!(before[k], after[k], "{k}");
+    }
+}
