@@ -6,8 +6,8 @@ use crate::common;
 use common::*;
 
 /// Every new key at once on fig4_44's standard arm, 1 s: a seeded noise, a sine, an impulse
-/// and a ramp; viscous and Coulomb friction; a quantised, noisy encoder with a filtered
-/// velocity.
+/// and a ramp; viscous and Coulomb friction; a payload held from 0.3 s to 0.7 s; a quantised,
+/// noisy encoder with a filtered velocity.
 const ROBUST: &str = r#"
 [plant.friction]
 viscous = [0.2, 0.1]
@@ -39,6 +39,11 @@ kind = "ramp"
 t = 0.6
 amplitude = [0.0, 3.0]
 duration = 0.1
+
+[[payload]]
+mass = 0.8
+t = 0.3
+until = 0.7
 
 [sensor]
 counts_per_rev = [4096, 16384]
