@@ -17,6 +17,8 @@
 //! output computed from the row's state), `age` (ticks since the state of the newest torque
 //! applied over the tick; -1 before the first arrival), `lost` (0/1: this tick's torque was
 //! lost) and `discarded` (torques discarded at the tick because a newer one arrives no later).
+//! Last come the columns of [`robust`](super::robust): `d1..dN` with a `[[disturbance]]`,
+//! `qm1..qmN`, `qdm1..qdmN` with a `[sensor]`.
 
 use std::io::Write;
 use std::path::Path;
