@@ -13,6 +13,8 @@
 //! - `setup`: every per-joint value resolved for the arm's `N` ([`JointSetup`]);
 //! - `error`: [`ScenarioError`], and the [`ValidationError`] of a refused value (a
 //!   [`KeyPath`] and a [`Reason`]);
+//! - `robustness`: `[[disturbance]]`, `[plant.friction]`, `[sensor]` and `[[payload]]`, with
+//!   their checks;
 //! - `validate`: each section's checks, run by [`Scenario::validate`];
 //! - `json_schema`: the JSON Schema of the file ([`scenario_schema`]);
 //! - `load`: reading the file, the `--set` overrides, the URDF arm, and the line and column of
@@ -24,6 +26,8 @@ mod joints;
 mod json_schema;
 mod link;
 mod load;
+pub use load::lookup as lookup_key;
+mod robustness;
 mod schema;
 mod setup;
 mod validate;
@@ -33,6 +37,10 @@ pub use error::{KeyPath, KeySegment, OverrideError, Reason, ScenarioError, Sched
 pub use joints::{GainMatrix, Gravity, JointMatrix, PerJoint, ShapeError};
 pub use json_schema::{scenario_schema, scenario_schema_text};
 pub use link::{us_to_ns, JitterKind, LinkConfig, LinkPath};
+pub use robustness::{
+    inertia_matrix, window_ticks, DisturbanceKind, DisturbanceSpec, FrictionConfig, PayloadSpec, RobustnessReason,
+    SensorConfig, VelocityMeasurement,
+};
 pub use schema::{
     AcceptPolicy, Ch3Config, Ch4Config, ControllerConfig, DeathReaction, EpsDotForm, Fallback, FaultKind, FaultSpec,
     FirstTick, LawVariant, LimitsConfig, MissReaction, NormKind, OverrunPolicy, PerElement, PlantConfig,

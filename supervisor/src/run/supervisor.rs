@@ -202,8 +202,15 @@ impl<const N: usize> Supervisor<N> {
             Some(p) => Some(McapRecorder::<N>::create(p, &scenario).map_err(StreamError::from)?),
             None => None,
         };
-        let sink =
-            TraceSink::<N>::create(&args.out, scenario.dt, true, scenario.link.is_some(), !args.no_figures, mcap)?;
+        let sink = TraceSink::<N>::create(
+            &args.out,
+            scenario.dt,
+            true,
+            scenario.link.is_some(),
+            crate::output::robust::RobustColumns::of_scenario(&scenario),
+            !args.no_figures,
+            mcap,
+        )?;
 
         let node = create_node(&name, "supervisor")?;
         let services = StackServices::create(&node, &name)?;
