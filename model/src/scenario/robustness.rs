@@ -10,6 +10,7 @@
 //!
 //! Their validation is here too; [`Scenario::validate`](super::Scenario::validate) runs it.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use super::arm::ArmInfo;
@@ -18,7 +19,7 @@ use super::joints::PerJoint;
 use super::schema::PlantModelKind;
 
 /// The shape of a disturbance `d(t)` over its window `[t, until)`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum DisturbanceKind {
     /// A step: `d = amplitude` from `t`.
@@ -47,34 +48,39 @@ impl DisturbanceKind {
 }
 
 /// `[[disturbance]]`: one term of `d(t)` in (4.4). Several add.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct DisturbanceSpec {
     /// `constant`, `sine`, `noise`, `impulse` or `ramp`.
     pub kind: DisturbanceKind,
     /// Start, s (tick `round(t/dt)`; default 0).
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(range(min = 0))]
     pub t: Option<f64>,
     /// End, s (tick `round(until/dt)`, exclusive; default: the run's end).
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(range(min = 0))]
     pub until: Option<f64>,
     /// Per joint, N·m (N for a prismatic joint): the level, the sine's amplitude, the noise's
     /// RMS, the impulse's magnitude, the ramp's final value.
     pub amplitude: PerJoint,
     /// `sine`: the frequency, Hz.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub frequency_hz: Option<f64>,
     /// `sine`: the phase at `t`, rad (default 0).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub phase: Option<f64>,
     /// `noise`: the −3 dB bandwidth of the first-order shaping filter, Hz.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub bandwidth_hz: Option<f64>,
     /// `noise`: the generator's seed (default 0).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub seed: Option<u64>,
     /// `impulse`: how long it lasts, s; `ramp`: how long it takes to rise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub duration: Option<f64>,
 }
 
@@ -98,14 +104,17 @@ impl DisturbanceSpec {
 /// `[plant.friction]`: per joint, `τ_f = viscous·q̇ + coulomb·tanh(q̇ / velocity_scale)`,
 /// opposing the motion. The tanh makes the Coulomb term smooth, so that RK4 stays well-posed.
 /// The thesis's laws do not model friction (§1.3).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct FrictionConfig {
     /// Viscous coefficient, N·m·s/rad, per joint.
+    #[schemars(range(min = 0))]
     pub viscous: PerJoint,
     /// Coulomb level, N·m, per joint.
+    #[schemars(range(min = 0))]
     pub coulomb: PerJoint,
     /// The tanh's velocity scale, rad/s: the Coulomb term is 76 % of its level at this speed.
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub velocity_scale: f64,
 }
 
@@ -116,7 +125,7 @@ impl Default for FrictionConfig {
 }
 
 /// How the controller's `q̇` is obtained.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum VelocityMeasurement {
     /// The true `q̇`.
@@ -138,14 +147,16 @@ impl VelocityMeasurement {
 
 /// `[sensor]`: what the controller sees. The measured position is
 /// `qm = Δ·round((q + n)/Δ)`, `Δ = 2π / counts_per_rev`, `n ~ N(0, noise_rms²)`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorConfig {
     /// Encoder counts per revolution, per joint (absent: no quantisation).
     #[serde(skip_serializing_if = "Option::is_none")]
+    #[schemars(range(min = 1))]
     pub counts_per_rev: Option<PerJoint>,
     /// RMS of the additive position noise, rad, per joint (absent or 0: none).
     #[serde(skip_serializing_if = "Option::is_none")]
+    #[schemars(range(min = 0))]
     pub noise_rms: Option<PerJoint>,
     /// The noise generator's seed.
     pub seed: u64,
@@ -153,15 +164,17 @@ pub struct SensorConfig {
     pub velocity: VelocityMeasurement,
     /// `filtered`: the cut-off of the difference's first-order filter, Hz.
     #[serde(skip_serializing_if = "Option::is_none")]
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub cutoff_hz: Option<f64>,
 }
 
 /// `[[payload]]`: a rigid body held by the last link from `t` (picked up) to `until`
 /// (released). The controller is not told.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PayloadSpec {
     /// Its mass, kg (≥ 0; 0 carries nothing).
+    #[schemars(range(min = 0))]
     pub mass: f64,
     /// Its centre of mass in the last link's frame, m (default the frame's origin). Two-link
     /// plants: at the tip of link 2, where the model's point mass `m2` sits.
@@ -173,9 +186,11 @@ pub struct PayloadSpec {
     pub inertia: Option<[f64; 6]>,
     /// Picked up, s (default 0).
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(range(min = 0))]
     pub t: Option<f64>,
     /// Released, s (default: never).
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(range(min = 0))]
     pub until: Option<f64>,
 }
 
