@@ -13,6 +13,7 @@ pub mod simulate;
 pub mod summarize;
 pub mod sweep;
 pub mod terminal;
+pub mod top;
 pub mod wire;
 
 use std::path::Path;

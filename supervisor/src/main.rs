@@ -69,6 +69,9 @@ enum Command {
     },
     /// The stacks running on this machine.
     List,
+    /// A live terminal monitor of a running stack: state, timing, joints, faults; keys switch
+    /// its law (`l`) and stop it (`s`).
+    Top(supervisor::top::TopArgs),
     /// A recording at a glance: channels, message counts, time span, scenario, law switches.
     Inspect(supervisor::record::inspect::InspectArgs),
     /// Open-loop replay of a recording's states into a (changed) controller; diff of the torques.
@@ -144,6 +147,7 @@ fn main() -> ExitCode {
         Command::Stats { name } => supervisor::client::stats(&name),
         Command::Stop { name } => supervisor::client::stop(&name),
         Command::List => supervisor::client::list(),
+        Command::Top(args) => supervisor::top::run(args),
         Command::Inspect(args) => supervisor::record::inspect::run(args),
         Command::Replay(args) => supervisor::record::replay::run(args),
         Command::Summarize(args) => supervisor::summarize::run(args),

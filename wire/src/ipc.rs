@@ -598,9 +598,9 @@ impl Default for Lifecycle {
 }
 
 /// Copies `text` into a fixed NUL-padded field (truncating at a char boundary).
-pub fn put_text(field: &mut [u8; TEXT_LEN], text: &str) {
-    *field = [0; TEXT_LEN];
-    let mut end = text.len().min(TEXT_LEN);
+pub fn put_text<const L: usize>(field: &mut [u8; L], text: &str) {
+    *field = [0; L];
+    let mut end = text.len().min(L);
     while !text.is_char_boundary(end) {
         end -= 1;
     }
@@ -608,8 +608,8 @@ pub fn put_text(field: &mut [u8; TEXT_LEN], text: &str) {
 }
 
 /// The text of a fixed NUL-padded field.
-pub fn get_text(field: &[u8; TEXT_LEN]) -> String {
-    let end = field.iter().position(|b| *b == 0).unwrap_or(TEXT_LEN);
+pub fn get_text<const L: usize>(field: &[u8; L]) -> String {
+    let end = field.iter().position(|b| *b == 0).unwrap_or(L);
     String::from_utf8_lossy(&field[..end]).into_owned()
 }
 
@@ -624,6 +624,9 @@ wire_code! {
         SWITCH = 3,
         /// `stop`.
         STOP = 4,
+        /// `top`: STATUS and STATS with the last second's figures ([`ControlResponse`]'s
+        /// `recent_*`).
+        WATCH = 5,
     }
 }
 
@@ -700,9 +703,51 @@ impl ResponseStatus {
     }
 }
 
+/// Length of a [`WatchEvent`]'s text.
+pub const EVENT_TEXT_LEN: usize = 120;
+
+/// Events a [`ControlResponse`] carries (the newest).
+pub const WATCH_EVENTS: usize = 8;
+
+/// Length of [`ControlResponse::out_dir`].
+pub const PATH_LEN: usize = 512;
+
+wire_code! {
+    /// What a [`WatchEvent`] reports.
+    WatchEventKind, "watch event" {
+        /// No event (an empty slot).
+        NONE = 0,
+        /// A law switch took effect.
+        LAW_SWITCH = 1,
+        /// The fault policy saw a fault (its reaction in the text).
+        FAULT = 2,
+    }
+}
+
+/// Something that happened in a run, for `top`: a law switch or a fault.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("tsm-rt/WatchEvent/v1")]
+#[repr(C)]
+pub struct WatchEvent {
+    /// The tick it happened at.
+    pub tick: u64,
+    /// What it is.
+    pub kind: WatchEventKind,
+    /// Padding.
+    pub reserved: u32,
+    /// UTF-8 description for people, NUL-padded; never parsed.
+    pub text: [u8; EVENT_TEXT_LEN],
+}
+
+impl Default for WatchEvent {
+    fn default() -> Self {
+        Self { tick: 0, kind: WatchEventKind::NONE, reserved: 0, text: [0; EVENT_TEXT_LEN] }
+    }
+}
+
 /// The supervisor's answer to a [`ControlRequest`].
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("tsm-rt/ControlResponse/v2")]
+#[type_name("tsm-rt/ControlResponse/v3")]
 #[repr(C)]
 pub struct ControlResponse {
     /// How the request was answered.
@@ -739,6 +784,31 @@ pub struct ControlResponse {
     pub torque_oneway: WirePercentiles,
     /// UTF-8 message, NUL-padded (errors, scenario name).
     pub message: [u8; TEXT_LEN],
+    /// WATCH: round trip over the last second of ticks drained (at most one second's worth).
+    pub recent_roundtrip: WirePercentiles,
+    /// WATCH: tick lateness over the same ticks.
+    pub recent_lateness: WirePercentiles,
+    /// WATCH: controller compute time over the same ticks.
+    pub recent_compute: WirePercentiles,
+    /// WATCH: ticks in that window.
+    pub recent_ticks: u64,
+    /// WATCH: deadline misses among them.
+    pub recent_misses: u64,
+    /// Joints of the arm (the entries of `abs_e` and `abs_u` that count).
+    pub dof: u32,
+    /// Padding.
+    pub reserved: u32,
+    /// `|e| = |q − q_r|` per joint at the last tick drained, rad.
+    pub abs_e: [f64; tsm_core::dof::MAX_DOF],
+    /// `|u|` per joint at the last tick drained (the torque that acted), N·m.
+    pub abs_u: [f64; tsm_core::dof::MAX_DOF],
+    /// Events of the run so far (law switches, faults).
+    pub events_total: u64,
+    /// The newest of them, oldest first: `min(events_total, WATCH_EVENTS)` entries.
+    pub events: [WatchEvent; WATCH_EVENTS],
+    /// The run's output directory (absolute, UTF-8, NUL-padded): summary.json says how the run
+    /// ended once the stack is gone.
+    pub out_dir: [u8; PATH_LEN],
 }
 
 impl Default for ControlResponse {
@@ -761,6 +831,18 @@ impl Default for ControlResponse {
             state_oneway: WirePercentiles::default(),
             torque_oneway: WirePercentiles::default(),
             message: [0; TEXT_LEN],
+            recent_roundtrip: WirePercentiles::default(),
+            recent_lateness: WirePercentiles::default(),
+            recent_compute: WirePercentiles::default(),
+            recent_ticks: 0,
+            recent_misses: 0,
+            dof: 0,
+            reserved: 0,
+            abs_e: [0.0; tsm_core::dof::MAX_DOF],
+            abs_u: [0.0; tsm_core::dof::MAX_DOF],
+            events_total: 0,
+            events: [WatchEvent::default(); WATCH_EVENTS],
+            out_dir: [0; PATH_LEN],
         }
     }
 }

@@ -1,9 +1,15 @@
 //! The control server: the CLI verbs (`status`, `stats`, `stop`, `switch`) over the stack's
 //! request-response service, answered from the supervisor's live view of the run.
 
+use std::collections::VecDeque;
+use std::path::Path;
+
 use tsm_core::LawId;
 use tsm_wire::ipc::NEXT_TICK;
-use tsm_wire::ipc::{self, ControlResponse, Health, LawCode, PlantCmd, RequestKind, ResponseStatus, RunState};
+use tsm_wire::ipc::{
+    self, ControlResponse, Health, LawCode, PlantCmd, RequestKind, ResponseStatus, RunState, WatchEvent, WatchEventKind,
+    WATCH_EVENTS,
+};
 
 use super::ports::{PendingRequest, Ports};
 use super::stats::{self, RunHistograms};
@@ -58,6 +64,9 @@ impl Live {
             ..ControlResponse::default()
         };
         ipc::put_text(&mut r.message, &format!("{} ({})", self.name, self.scenario));
+        r.dof = hist.recent.dof() as u32;
+        r.abs_e = hist.recent.abs_e();
+        r.abs_u = hist.recent.abs_u();
         r
     }
 }
@@ -67,12 +76,45 @@ impl Live {
 pub struct ControlServer {
     pending: Vec<(PendingRequest, LawId)>,
     stop_sent: bool,
+    /// The newest events (law switches, faults), oldest first.
+    events: VecDeque<WatchEvent>,
+    events_total: u64,
+    out_dir: String,
 }
 
 impl ControlServer {
     /// A server with nothing pending.
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// The same, naming the run's output directory `out` in its answers (absolute).
+    pub fn with_out_dir(mut self, out: &Path) -> Self {
+        let abs = std::path::absolute(out).unwrap_or_else(|_| out.to_path_buf());
+        self.out_dir = abs.display().to_string();
+        self
+    }
+
+    /// Notes an event of the run for `top` (the newest [`WATCH_EVENTS`] are kept).
+    pub fn event(&mut self, tick: u64, kind: WatchEventKind, text: &str) {
+        let mut e = WatchEvent { tick, kind, ..WatchEvent::default() };
+        ipc::put_text(&mut e.text, text);
+        if self.events.len() == WATCH_EVENTS {
+            self.events.pop_front();
+        }
+        self.events.push_back(e);
+        self.events_total += 1;
+    }
+
+    /// `live`'s answer with this server's events and output directory.
+    fn response(&self, live: &Live, hist: &RunHistograms) -> ControlResponse {
+        let mut r = live.response(hist);
+        r.events_total = self.events_total;
+        for (slot, e) in r.events.iter_mut().zip(&self.events) {
+            *slot = *e;
+        }
+        ipc::put_text(&mut r.out_dir, &self.out_dir);
+        r
     }
 
     /// Whether the plant was told to stop (by `stop` or by [`ControlServer::stop`]).
@@ -101,9 +143,18 @@ impl ControlServer {
             };
             let kind = req.kind;
             let law = req.law.law();
-            let mut resp = live.response(hist);
+            let mut resp = self.response(live, hist);
             match kind {
                 RequestKind::STATUS | RequestKind::STATS => ports.count(req.send_copy(resp)),
+                RequestKind::WATCH => {
+                    let f = hist.recent.figures();
+                    resp.recent_roundtrip = f.roundtrip;
+                    resp.recent_lateness = f.lateness;
+                    resp.recent_compute = f.compute;
+                    resp.recent_ticks = f.ticks;
+                    resp.recent_misses = f.misses;
+                    ports.count(req.send_copy(resp));
+                }
                 RequestKind::STOP => {
                     self.stop(ports);
                     ports.count(req.send_copy(resp));
@@ -148,11 +199,12 @@ impl ControlServer {
         live: &Live,
         hist: &RunHistograms,
     ) {
+        self.event(tick, WatchEventKind::LAW_SWITCH, &format!("switched to {law}"));
         let mut i = 0;
         while i < self.pending.len() {
             if self.pending[i].1 == law {
                 let (req, _) = self.pending.swap_remove(i);
-                let mut resp = live.response(hist);
+                let mut resp = self.response(live, hist);
                 resp.status = ResponseStatus::OK;
                 resp.switch_tick = tick;
                 ports.count(req.send_copy(resp));
@@ -164,8 +216,9 @@ impl ControlServer {
 
     /// The run ended: the `switch` requests still held get RUN_ENDED.
     pub fn finish<const N: usize>(&mut self, ports: &Ports<N>, live: &Live, hist: &RunHistograms) {
-        for (req, _) in self.pending.drain(..) {
-            let mut resp = live.response(hist);
+        let pending = std::mem::take(&mut self.pending);
+        for (req, _) in pending {
+            let mut resp = self.response(live, hist);
             resp.status = ResponseStatus::RUN_ENDED;
             ipc::put_text(&mut resp.message, "the run ended before the switch took effect");
             ports.count(req.send_copy(resp));

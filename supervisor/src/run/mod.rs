@@ -14,6 +14,7 @@ pub mod faults;
 pub mod ingest;
 pub mod policy;
 pub mod ports;
+pub mod recent;
 pub mod remote;
 pub mod restart;
 pub mod sched;

@@ -4,6 +4,7 @@
 use hdrhistogram::Histogram;
 use tsm_wire::ipc::{TickRecord, WirePercentiles};
 
+use super::recent::RecentWindow;
 use crate::output::summary::Percentiles;
 
 /// The histograms of one run, ns.
@@ -18,19 +19,29 @@ pub struct RunHistograms {
     pub state_oneway: Histogram<u64>,
     /// Torque sent → received by the plant.
     pub torque_oneway: Histogram<u64>,
+    /// The last second of ticks and the last tick's |e|, |u| (`supervisor top`).
+    pub recent: RecentWindow,
 }
 
 use crate::output::summary::new_histogram as hist;
 
 impl Default for RunHistograms {
     fn default() -> Self {
-        Self { roundtrip: hist(), lateness: hist(), compute: hist(), state_oneway: hist(), torque_oneway: hist() }
+        Self {
+            roundtrip: hist(),
+            lateness: hist(),
+            compute: hist(),
+            state_oneway: hist(),
+            torque_oneway: hist(),
+            recent: RecentWindow::default(),
+        }
     }
 }
 
 impl RunHistograms {
     /// Adds one tick's timings (`realtime`: whether lateness applies).
     pub fn add<const N: usize>(&mut self, r: &TickRecord<N>, realtime: bool) {
+        self.recent.push(r, realtime);
         if realtime {
             self.lateness.saturating_record(r.t_wake_ns.saturating_sub(r.t_ideal_ns).max(1));
         }

@@ -170,7 +170,7 @@ impl<const N: usize> Supervisor<N> {
         Ok(Self {
             ingest,
             policy: FaultPolicy::new(&scenario, children.external_controller),
-            control: ControlServer::new(),
+            control: ControlServer::new().with_out_dir(&args.out),
             out: args.out.clone(),
             _node: node,
             services,
@@ -533,6 +533,8 @@ impl<const N: usize> Supervisor<N> {
     fn record_new_faults(&mut self) {
         let new: Vec<_> = self.policy.new_faults().to_vec();
         for f in new {
+            let text = format!("{}: {}; reaction: {}", f.kind, f.detail, f.reaction);
+            self.control.event(f.tick, ipc::WatchEventKind::FAULT, &text);
             self.sink.event(EventMsg {
                 tick: f.tick,
                 t: 0.0,
