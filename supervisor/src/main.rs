@@ -54,12 +54,18 @@ enum Command {
         /// Stack name.
         #[arg(long)]
         name: String,
+        /// Print one JSON object (state, mode, active_law, tick, health, ...) instead of text.
+        #[arg(long)]
+        json: bool,
     },
     /// Latency and jitter percentiles so far.
     Stats {
         /// Stack name.
         #[arg(long)]
         name: String,
+        /// Print one JSON object (the percentiles in ns) instead of text.
+        #[arg(long)]
+        json: bool,
     },
     /// Orderly stop; the run's output directory is complete afterwards.
     Stop {
@@ -83,12 +89,12 @@ enum Command {
     /// A grid of runs over scenario keys, with latency margins.
     Sweep(supervisor::sweep::SweepArgs),
     /// The deadline-miss benchmark.
-    Bench(supervisor::bench::BenchArgs),
+    Bench(tsm_bench::BenchArgs),
     /// The wire layouts a foreign process writes against (services, QoS, sample fields).
     Wire(supervisor::wire::WireArgs),
     /// Internal: the far side of a benchmark ping-pong.
     #[command(hide = true)]
-    BenchPeer(supervisor::bench::PeerArgs),
+    BenchPeer(tsm_bench::PeerArgs),
     /// Internal: every verb and flag as Markdown (docs/cli.md is this output).
     #[command(hide = true)]
     HelpMarkdown,
@@ -121,11 +127,10 @@ fn simulate(scenario: PathBuf, out: PathBuf, set: Vec<String>, no_figures: bool,
             if let Some(r) = &record {
                 println!("recorded {}", r.display());
             }
-            if let Some(reason) = &summary.safety_stop {
-                eprintln!("safety stop: {reason}");
-                return ExitCode::from(Exit::Fault);
+            if let Some(fault) = &summary.outcome.fault {
+                eprintln!("safety stop: {fault}");
             }
-            ExitCode::SUCCESS
+            ExitCode::from(summary.outcome.exit())
         }
         Err(e) => {
             eprintln!("error: {e}");
@@ -143,8 +148,8 @@ fn main() -> ExitCode {
         }
         Command::Run(args) => supervisor::run::run(args),
         Command::Switch { name, law } => supervisor::client::switch(&name, law),
-        Command::Status { name } => supervisor::client::status(&name),
-        Command::Stats { name } => supervisor::client::stats(&name),
+        Command::Status { name, json } => supervisor::client::status(&name, supervisor::client::Format::json_if(json)),
+        Command::Stats { name, json } => supervisor::client::stats(&name, supervisor::client::Format::json_if(json)),
         Command::Stop { name } => supervisor::client::stop(&name),
         Command::List => supervisor::client::list(),
         Command::Top(args) => supervisor::top::run(args),
@@ -153,8 +158,8 @@ fn main() -> ExitCode {
         Command::Summarize(args) => supervisor::summarize::run(args),
         Command::Model(args) => supervisor::model::run(args),
         Command::Sweep(args) => supervisor::sweep::run(args),
-        Command::Bench(args) => supervisor::bench::run(args),
-        Command::BenchPeer(args) => supervisor::bench::peer(args),
+        Command::Bench(args) => tsm_bench::run(args),
+        Command::BenchPeer(args) => tsm_bench::peer(args),
         Command::Wire(args) => supervisor::wire::run(args),
         Command::HelpMarkdown => {
             print!("{}", clap_markdown::help_markdown::<Cli>());
