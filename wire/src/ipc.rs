@@ -733,15 +733,15 @@ pub struct WatchEvent {
     pub tick: u64,
     /// What it is.
     pub kind: WatchEventKind,
-    /// Padding.
-    pub reserved: u32,
+    /// LAW_SWITCH: the law switched to (else NONE).
+    pub law: LawCode,
     /// UTF-8 description for people, NUL-padded; never parsed.
     pub text: [u8; EVENT_TEXT_LEN],
 }
 
 impl Default for WatchEvent {
     fn default() -> Self {
-        Self { tick: 0, kind: WatchEventKind::NONE, reserved: 0, text: [0; EVENT_TEXT_LEN] }
+        Self { tick: 0, kind: WatchEventKind::NONE, law: LawCode::default(), text: [0; EVENT_TEXT_LEN] }
     }
 }
 
@@ -806,6 +806,9 @@ pub struct ControlResponse {
     pub events_total: u64,
     /// The newest of them, oldest first: `min(events_total, WATCH_EVENTS)` entries.
     pub events: [WatchEvent; WATCH_EVENTS],
+    /// The last law switch of the run (kind NONE before the first), kept apart from `events`
+    /// so that a flood of faults does not hide it.
+    pub last_switch: WatchEvent,
     /// The run's output directory (absolute, UTF-8, NUL-padded): summary.json says how the run
     /// ended once the stack is gone.
     pub out_dir: [u8; PATH_LEN],
@@ -842,6 +845,7 @@ impl Default for ControlResponse {
             abs_u: [0.0; tsm_core::dof::MAX_DOF],
             events_total: 0,
             events: [WatchEvent::default(); WATCH_EVENTS],
+            last_switch: WatchEvent::default(),
             out_dir: [0; PATH_LEN],
         }
     }

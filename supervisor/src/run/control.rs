@@ -7,8 +7,8 @@ use std::path::Path;
 use tsm_core::LawId;
 use tsm_wire::ipc::NEXT_TICK;
 use tsm_wire::ipc::{
-    self, ControlResponse, Health, LawCode, PlantCmd, RequestKind, ResponseStatus, RunState, WatchEvent, WatchEventKind,
-    WATCH_EVENTS,
+    self, ControlResponse, Health, LawCode, PlantCmd, RequestKind, ResponseStatus, RunState, WatchEvent,
+    WatchEventKind, WATCH_EVENTS,
 };
 
 use super::ports::{PendingRequest, Ports};
@@ -79,6 +79,7 @@ pub struct ControlServer {
     /// The newest events (law switches, faults), oldest first.
     events: VecDeque<WatchEvent>,
     events_total: u64,
+    last_switch: WatchEvent,
     out_dir: String,
 }
 
@@ -96,11 +97,14 @@ impl ControlServer {
     }
 
     /// Notes an event of the run for `top` (the newest [`WATCH_EVENTS`] are kept).
-    pub fn event(&mut self, tick: u64, kind: WatchEventKind, text: &str) {
-        let mut e = WatchEvent { tick, kind, ..WatchEvent::default() };
+    pub fn event(&mut self, tick: u64, kind: WatchEventKind, law: LawCode, text: &str) {
+        let mut e = WatchEvent { tick, kind, law, ..WatchEvent::default() };
         ipc::put_text(&mut e.text, text);
         if self.events.len() == WATCH_EVENTS {
             self.events.pop_front();
+        }
+        if kind == WatchEventKind::LAW_SWITCH {
+            self.last_switch = e;
         }
         self.events.push_back(e);
         self.events_total += 1;
@@ -110,6 +114,7 @@ impl ControlServer {
     fn response(&self, live: &Live, hist: &RunHistograms) -> ControlResponse {
         let mut r = live.response(hist);
         r.events_total = self.events_total;
+        r.last_switch = self.last_switch;
         for (slot, e) in r.events.iter_mut().zip(&self.events) {
             *slot = *e;
         }
@@ -131,7 +136,7 @@ impl ControlServer {
     }
 
     /// Answers every request waiting.
-    pub fn serve<const N: usize>(&mut self, ports: &Ports<N>, live: &Live, hist: &RunHistograms) {
+    pub fn serve<const N: usize>(&mut self, ports: &Ports<N>, live: &Live, hist: &mut RunHistograms) {
         loop {
             let req = match ports.server.receive() {
                 Ok(Some(req)) => req,
@@ -199,7 +204,7 @@ impl ControlServer {
         live: &Live,
         hist: &RunHistograms,
     ) {
-        self.event(tick, WatchEventKind::LAW_SWITCH, &format!("switched to {law}"));
+        self.event(tick, WatchEventKind::LAW_SWITCH, LawCode::of(law), &format!("switched to {law}"));
         let mut i = 0;
         while i < self.pending.len() {
             if self.pending[i].1 == law {

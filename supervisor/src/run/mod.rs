@@ -227,7 +227,11 @@ pub fn resolve_scenario(args: &RunArgs) -> Result<Scenario, ResolveError> {
     let n = s.tick_count();
     let keep: Vec<_> = s.switches.iter().filter(|sw| s.switch_tick(sw) < n).cloned().collect();
     s.switches = keep;
-    s.validate().map_err(|e| ResolveError::Invalid { file: args.scenario.clone(), key: e.key, reason: Box::new(e.reason) })?;
+    s.validate().map_err(|e| ResolveError::Invalid {
+        file: args.scenario.clone(),
+        key: e.key,
+        reason: Box::new(e.reason),
+    })?;
     Ok(s)
 }
 

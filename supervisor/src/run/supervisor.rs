@@ -617,7 +617,7 @@ impl<const N: usize> Supervisor<N> {
         let new: Vec<_> = self.policy.new_faults().to_vec();
         for f in new {
             let text = format!("{}: {}; reaction: {}", f.kind, f.detail, f.reaction);
-            self.control.event(f.tick, ipc::WatchEventKind::FAULT, &text);
+            self.control.event(f.tick, ipc::WatchEventKind::FAULT, ipc::LawCode::default(), &text);
             self.sink.event(EventMsg::fault(f.tick, f.kind, text));
         }
     }
@@ -632,7 +632,7 @@ impl<const N: usize> Supervisor<N> {
 
     fn serve(&mut self) {
         self.sync_live();
-        self.control.serve(&self.ports, &self.live, &self.ingest.hist);
+        self.control.serve(&self.ports, &self.live, &mut self.ingest.hist);
     }
 
     /// What a taken record asks for.

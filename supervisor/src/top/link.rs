@@ -75,7 +75,10 @@ impl Link {
             Err(StackError::NoSuchStack(_)) => return Err(absent(name)),
             Err(e) => return Err(other(e)),
         };
-        let client = service.client_builder().create().map_err(|e| TopError::Send { name: name.into(), detail: format!("{e:?}") })?;
+        let client = service
+            .client_builder()
+            .create()
+            .map_err(|e| TopError::Send { name: name.into(), detail: format!("{e:?}") })?;
         Ok(Self { name: name.to_string(), client, _service: service, _node: node })
     }
 

@@ -4,8 +4,9 @@
 //! every `--interval` (the supervisor answers from the records it drains, so the children's
 //! loops do no more work), and the same SWITCH and STOP requests as `supervisor switch` and
 //! `supervisor stop` for the keys `l` and `s`. Without `--name` it first lists the stacks of
-//! the machine. When the stack ends it shows how (from the run's summary.json). The terminal is
-//! restored on every exit: `q`, Ctrl-C, SIGINT, SIGTERM, a panic.
+//! the machine. When the stack ends, top leaves and says how the run ended: the typed outcome
+//! of its summary.json, with the run's exit code. The terminal is restored on every exit: `q`,
+//! Ctrl-C, SIGINT, SIGTERM, the stack ending, a panic.
 
 pub mod link;
 pub mod state;
@@ -23,7 +24,7 @@ use tsm_wire::ipc::{self, ControlRequest, LawCode, RequestKind, ResponseStatus};
 use tsm_wire::stack::list_stacks;
 
 use self::link::{Gone, Link, TopError};
-use self::state::{History, Outcome, Snapshot};
+use self::state::{Ending, History, Snapshot};
 use self::view::{StackLine, WatchView};
 use crate::client::{self, ClientError};
 
@@ -61,7 +62,9 @@ pub fn run(args: TopArgs) -> ExitCode {
 
 /// The stacks on this machine with their status.
 fn stack_lines() -> Result<Vec<StackLine>, TopError> {
-    let names = list_stacks().map_err(|e| link::owner_of("").map_or(TopError::Stack(e), |uid| TopError::OtherUser { name: "*".into(), uid }))?;
+    let names = list_stacks().map_err(|e| {
+        link::owner_of("").map_or(TopError::Stack(e), |uid| TopError::OtherUser { name: "*".into(), uid })
+    })?;
     Ok(names
         .into_iter()
         .map(|name| {
@@ -90,7 +93,7 @@ fn once(args: &TopArgs) -> Result<ExitCode, TopError> {
             let snap = Snapshot::of(&r);
             let mut history = History::default();
             history.push(&snap);
-            let v = WatchView { name, snap: Some(&snap), history: Some(&history), note: None, ended: None };
+            let v = WatchView { name, snap: Some(&snap), history: Some(&history), note: None };
             render(ONCE_WIDTH, view::watch_height(snap.abs_e.len()), |f| view::draw_watch(f, &v))
         }
     };
@@ -126,7 +129,7 @@ enum Left {
     /// `q` with the stack still running.
     Running(String),
     /// The stack ended under top.
-    Ended(String, Outcome),
+    Ended(String, Ending),
     /// Quit from the list.
     List,
 }
@@ -143,31 +146,30 @@ fn interactive(args: &TopArgs) -> Result<ExitCode, TopError> {
     let left = session(&mut terminal, first, interval);
     ratatui::restore();
     match left? {
-        Left::Running(name) => println!("top: left `{name}` running"),
-        Left::Ended(name, o) => println!("top: stack `{name}` ended: {}", o.describe()),
-        Left::List => {}
+        Left::Running(name) => {
+            println!("top: left `{name}` running");
+            Ok(ExitCode::SUCCESS)
+        }
+        Left::Ended(name, e) => {
+            println!("top: stack `{name}` ended: {}", e.describe());
+            Ok(ExitCode::from(e.exit()))
+        }
+        Left::List => Ok(ExitCode::SUCCESS),
     }
-    Ok(ExitCode::SUCCESS)
 }
 
 fn session<B: Backend>(t: &mut Terminal<B>, first: Option<Link>, interval: Duration) -> Result<Left, TopError> {
-    let mut link = match first {
+    let link = match first {
         Some(l) => l,
         None => match pick(t)? {
             Some(l) => l,
             None => return Ok(Left::List),
         },
     };
-    loop {
-        match watch(t, &link, interval)? {
-            WatchEnd::Quit => return Ok(Left::Running(link.name().to_string())),
-            WatchEnd::Ended(o) => return Ok(Left::Ended(link.name().to_string(), o)),
-            WatchEnd::Back => match pick(t)? {
-                Some(l) => link = l,
-                None => return Ok(Left::List),
-            },
-        }
-    }
+    Ok(match watch(t, &link, interval)? {
+        WatchEnd::Quit => Left::Running(link.name().to_string()),
+        WatchEnd::Ended(e) => Left::Ended(link.name().to_string(), e),
+    })
 }
 
 /// The stack list until one is chosen (`None`: quit).
@@ -204,10 +206,10 @@ fn pick<B: Backend>(t: &mut Terminal<B>) -> Result<Option<Link>, TopError> {
 }
 
 enum WatchEnd {
+    /// `q` or Ctrl-C: the stack runs on.
     Quit,
-    Ended(Outcome),
-    /// Back to the list (the stack ended and the user chose another).
-    Back,
+    /// The stack ended.
+    Ended(Ending),
 }
 
 /// A request running in its own thread (a switch waits for its tick; a stop for its answer).
@@ -216,7 +218,11 @@ enum Job {
     Stop(Receiver<Result<ipc::ControlResponse, ClientError>>),
 }
 
-fn spawn_request(name: &str, req: ControlRequest, timeout: Duration) -> Receiver<Result<ipc::ControlResponse, ClientError>> {
+fn spawn_request(
+    name: &str,
+    req: ControlRequest,
+    timeout: Duration,
+) -> Receiver<Result<ipc::ControlResponse, ClientError>> {
     let (tx, rx) = channel();
     let name = name.to_string();
     std::thread::spawn(move || {
@@ -231,13 +237,12 @@ fn watch<B: Backend>(t: &mut Terminal<B>, link: &Link, interval: Duration) -> Re
     let mut note: Option<String> = None;
     let mut confirm_stop = false;
     let mut job: Option<Job> = None;
-    let mut ended: Option<Outcome> = None;
     let mut next_poll = Instant::now();
     loop {
         if tsm_runtime::signals::stop_requested() {
-            return Ok(ended.map_or(WatchEnd::Quit, WatchEnd::Ended));
+            return Ok(WatchEnd::Quit);
         }
-        if ended.is_none() && Instant::now() >= next_poll {
+        if Instant::now() >= next_poll {
             next_poll = Instant::now() + interval;
             match link.ask(RequestKind::WATCH, LawCode::default(), ANSWER) {
                 Ok(r) => {
@@ -247,8 +252,10 @@ fn watch<B: Backend>(t: &mut Terminal<B>, link: &Link, interval: Duration) -> Re
                 }
                 Err(TopError::NoAnswer(_)) | Err(TopError::Send { .. }) => match link.gone() {
                     Gone::Busy => note = Some("the stack does not answer (writing its outputs?)".into()),
-                    Gone::Ended => ended = Some(snap.as_ref().map_or(Outcome::Died, |s| Outcome::read(&s.out_dir))),
-                    Gone::Died => ended = Some(Outcome::Died),
+                    Gone::Ended => {
+                        return Ok(WatchEnd::Ended(snap.as_ref().map_or(Ending::Died, |s| Ending::read(&s.out_dir))))
+                    }
+                    Gone::Died => return Ok(WatchEnd::Ended(Ending::Died)),
                 },
                 Err(e) => return Err(e),
             }
@@ -256,8 +263,12 @@ fn watch<B: Backend>(t: &mut Terminal<B>, link: &Link, interval: Duration) -> Re
         if let Some(j) = &job {
             let (done, text) = match j {
                 Job::Switch(law, rx) => match rx.try_recv() {
-                    Ok(Ok(r)) if r.status == ResponseStatus::ALREADY_ACTIVE => (true, format!("{law} is already active")),
-                    Ok(Ok(r)) if r.status.is_success() => (true, format!("switched to {law} at tick {}", r.switch_tick)),
+                    Ok(Ok(r)) if r.status == ResponseStatus::ALREADY_ACTIVE => {
+                        (true, format!("{law} is already active"))
+                    }
+                    Ok(Ok(r)) if r.status.is_success() => {
+                        (true, format!("switched to {law} at tick {}", r.switch_tick))
+                    }
                     Ok(Ok(r)) => (true, format!("switch to {law} refused: {}", ipc::get_text(&r.message))),
                     Ok(Err(e)) => (true, format!("switch to {law} failed: {e}")),
                     Err(TryRecvError::Empty) => (false, format!("switching to {law}…")),
@@ -275,9 +286,9 @@ fn watch<B: Backend>(t: &mut Terminal<B>, link: &Link, interval: Duration) -> Re
                 job = None;
             }
         }
-        let v = WatchView { name: link.name(), snap: snap.as_ref(), history: Some(&history), note: note.as_deref(), ended: ended.as_ref() };
+        let v = WatchView { name: link.name(), snap: snap.as_ref(), history: Some(&history), note: note.as_deref() };
         let _ = t.draw(|f| view::draw_watch(f, &v));
-        let wait = if ended.is_some() { Duration::from_millis(200) } else { next_poll.saturating_duration_since(Instant::now()) };
+        let wait = next_poll.saturating_duration_since(Instant::now());
         let Some(k) = key_within(wait.max(Duration::from_millis(1))) else { continue };
         if confirm_stop {
             confirm_stop = false;
@@ -291,18 +302,17 @@ fn watch<B: Backend>(t: &mut Terminal<B>, link: &Link, interval: Duration) -> Re
             continue;
         }
         match k.code {
-            _ if is_quit(&k) => return Ok(ended.map_or(WatchEnd::Quit, WatchEnd::Ended)),
-            KeyCode::Char('l') if ended.is_none() && job.is_none() => {
+            _ if is_quit(&k) => return Ok(WatchEnd::Quit),
+            KeyCode::Char('l') if job.is_none() => {
                 let Some(law) = snap.as_ref().and_then(|s| s.law).map(LawId::other) else { continue };
                 let req = ControlRequest { kind: RequestKind::SWITCH, law: LawCode::of(law) };
                 job = Some(Job::Switch(law, spawn_request(link.name(), req, Duration::from_secs(5))));
                 note = Some(format!("switching to {law}…"));
             }
-            KeyCode::Char('s') if ended.is_none() && job.is_none() => {
+            KeyCode::Char('s') if job.is_none() => {
                 confirm_stop = true;
                 note = Some(format!("stop stack `{}`? y stops it, any other key cancels", link.name()));
             }
-            KeyCode::Char('b') if ended.is_some() => return Ok(WatchEnd::Back),
             _ => {}
         }
     }

@@ -1,11 +1,12 @@
 //! What top shows of a stack, from the supervisor's WATCH answers: the latest [`Snapshot`], the
 //! round trip's recent history for the sparkline, and, once the stack is gone, how its run
-//! ended ([`Outcome`], from its summary.json).
+//! ended ([`Ending`]: the typed outcome of its summary.json).
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 
-use tsm_core::LawId;
+use tsm_core::{Exit, LawId};
+use tsm_model::outcome::{Outcome, RunEnd};
 use tsm_wire::ipc::{self, ControlResponse, Health, RunState, WatchEventKind, WirePercentiles};
 
 /// Polls whose round trip the sparkline keeps.
@@ -87,6 +88,8 @@ pub struct Snapshot {
     pub events: Vec<Event>,
     /// Events of the run so far.
     pub events_total: u64,
+    /// The last law switch (its tick and the law switched to), if there was one.
+    pub last_switch: Option<(u64, Option<LawId>)>,
     /// plant-proc's health.
     pub plant: Health,
     /// controller-proc's health.
@@ -102,7 +105,11 @@ impl Snapshot {
         let shown = (r.events_total as usize).min(r.events.len());
         let events = r.events[..shown]
             .iter()
-            .map(|e| Event { tick: e.tick, law_switch: e.kind == WatchEventKind::LAW_SWITCH, text: ipc::get_text(&e.text) })
+            .map(|e| Event {
+                tick: e.tick,
+                law_switch: e.kind == WatchEventKind::LAW_SWITCH,
+                text: ipc::get_text(&e.text),
+            })
             .collect();
         Self {
             title: ipc::get_text(&r.message),
@@ -122,6 +129,8 @@ impl Snapshot {
             abs_u: r.abs_u[..dof].to_vec(),
             events,
             events_total: r.events_total,
+            last_switch: (r.last_switch.kind == WatchEventKind::LAW_SWITCH)
+                .then(|| (r.last_switch.tick, r.last_switch.law.law())),
             plant: r.plant_health,
             controller: r.controller_health,
             out_dir: PathBuf::from(ipc::get_text(&r.out_dir)),
@@ -151,39 +160,18 @@ impl History {
     }
 }
 
-/// How a run ended, from its summary.json.
+/// How a stack that top watched ended: the typed outcome of its summary.json, or why there is
+/// none.
 #[derive(Debug, Clone, PartialEq)]
-pub enum Outcome {
-    /// It ran all its ticks.
-    Completed {
+pub enum Ending {
+    /// The run's summary.json: its outcome, its ticks and its deadline misses.
+    Ran {
+        /// What ended it and the fault that stopped it, if one did.
+        outcome: Outcome,
         /// Ticks.
         ticks: u64,
         /// Deadline misses.
         misses: u64,
-    },
-    /// `supervisor stop` (or top's `s`).
-    Stopped {
-        /// Ticks.
-        ticks: u64,
-    },
-    /// SIGINT or SIGTERM.
-    Signal {
-        /// Ticks.
-        ticks: u64,
-    },
-    /// A safety stop.
-    Fault {
-        /// Why.
-        reason: String,
-        /// Ticks.
-        ticks: u64,
-    },
-    /// Another ending the summary names.
-    Other {
-        /// The summary's `ended_by`.
-        ended_by: String,
-        /// Ticks.
-        ticks: u64,
     },
     /// The supervisor died: no summary.json.
     Died,
@@ -191,15 +179,12 @@ pub enum Outcome {
     Unreadable(String),
 }
 
-impl Outcome {
-    /// The outcome the summary.json in `out_dir` records; `Died` without one.
+impl Ending {
+    /// The ending the summary.json in `out_dir` records; `Died` without one.
     pub fn read(out_dir: &Path) -> Self {
         #[derive(serde::Deserialize)]
         struct Ended {
-            #[serde(default)]
-            ended_by: String,
-            #[serde(default)]
-            safety_stop: Option<String>,
+            outcome: Outcome,
             #[serde(default)]
             ticks: u64,
             #[serde(default)]
@@ -211,28 +196,31 @@ impl Outcome {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Self::Died,
             Err(e) => return Self::Unreadable(format!("{}: {e}", path.display())),
         };
-        let s: Ended = match serde_json::from_str(&text) {
-            Ok(s) => s,
-            Err(e) => return Self::Unreadable(format!("{}: {e}", path.display())),
-        };
-        let ticks = s.ticks;
-        match (s.safety_stop, s.ended_by.as_str()) {
-            (Some(reason), _) => Self::Fault { reason, ticks },
-            (None, "completed") => Self::Completed { ticks, misses: s.deadline_misses },
-            (None, "stop command") => Self::Stopped { ticks },
-            (None, "signal") => Self::Signal { ticks },
-            (None, other) => Self::Other { ended_by: other.to_string(), ticks },
+        match serde_json::from_str::<Ended>(&text) {
+            Ok(s) => Self::Ran { outcome: s.outcome, ticks: s.ticks, misses: s.deadline_misses },
+            Err(e) => Self::Unreadable(format!("{}: {e}", path.display())),
+        }
+    }
+
+    /// The exit code top gives after it: the run's ([`Outcome::exit`]: 1 after a fault);
+    /// 1 when its supervisor died or its summary cannot be read.
+    pub fn exit(&self) -> Exit {
+        match self {
+            Self::Ran { outcome, .. } => outcome.exit(),
+            Self::Died | Self::Unreadable(_) => Exit::Fault,
         }
     }
 
     /// One line for people.
     pub fn describe(&self) -> String {
         match self {
-            Self::Completed { ticks, misses } => format!("completed: {ticks} ticks, {misses} deadline misses"),
-            Self::Stopped { ticks } => format!("stopped by a stop command after {ticks} ticks"),
-            Self::Signal { ticks } => format!("stopped by a signal after {ticks} ticks"),
-            Self::Fault { reason, ticks } => format!("safety stop after {ticks} ticks: {reason}"),
-            Self::Other { ended_by, ticks } => format!("ended ({ended_by}) after {ticks} ticks"),
+            Self::Ran { outcome, ticks, misses } => match (&outcome.fault, outcome.end) {
+                (Some(f), _) => format!("safety stop after {ticks} ticks: {f}"),
+                (None, RunEnd::Completed) => format!("completed: {ticks} ticks, {misses} deadline misses"),
+                (None, RunEnd::StopCommand) => format!("stopped by a stop command after {ticks} ticks"),
+                (None, RunEnd::Signal) => format!("stopped by a signal after {ticks} ticks"),
+                (None, end) => format!("ended ({end}) after {ticks} ticks"),
+            },
             Self::Died => "its supervisor died: no summary.json".to_string(),
             Self::Unreadable(why) => format!("ended; its summary is unreadable: {why}"),
         }
@@ -261,6 +249,7 @@ pub fn state_name(s: RunState) -> &'static str {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use tsm_model::outcome::Fault;
 
     #[test]
     fn a_watch_answer_becomes_a_snapshot() {
@@ -287,19 +276,28 @@ mod tests {
     }
 
     #[test]
-    fn the_outcome_comes_from_summary_json() {
+    fn the_ending_is_the_typed_outcome_of_summary_json() {
         let dir = std::env::temp_dir().join(format!("tsm-top-outcome-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        assert_eq!(Outcome::read(&dir), Outcome::Died);
-        let write = |v: serde_json::Value| std::fs::write(dir.join("summary.json"), v.to_string()).unwrap();
-        write(serde_json::json!({"ended_by": "completed", "ticks": 10, "deadline_misses": 1, "safety_stop": null}));
-        assert_eq!(Outcome::read(&dir), Outcome::Completed { ticks: 10, misses: 1 });
-        write(serde_json::json!({"ended_by": "stop command", "ticks": 5}));
-        assert_eq!(Outcome::read(&dir), Outcome::Stopped { ticks: 5 });
-        write(serde_json::json!({"ended_by": "fault", "ticks": 3, "safety_stop": "envelope"}));
-        assert_eq!(Outcome::read(&dir), Outcome::Fault { reason: "envelope".into(), ticks: 3 });
+        assert_eq!(Ending::read(&dir), Ending::Died);
+        let write = |o: &Outcome, ticks: u64| {
+            let v = serde_json::json!({"outcome": o, "ticks": ticks, "deadline_misses": 1, "ended_by": "ignored"});
+            std::fs::write(dir.join("summary.json"), v.to_string()).unwrap();
+        };
+        let completed = Outcome::of(None, None);
+        write(&completed, 10);
+        let e = Ending::read(&dir);
+        assert_eq!(e, Ending::Ran { outcome: completed, ticks: 10, misses: 1 });
+        assert_eq!((e.describe().as_str(), e.exit()), ("completed: 10 ticks, 1 deadline misses", Exit::Success));
+        write(&Outcome::of(Some(RunEnd::StopCommand), None), 5);
+        assert_eq!(Ending::read(&dir).describe(), "stopped by a stop command after 5 ticks");
+        let fault = Fault::EnvelopeLeft { tick: 3 };
+        write(&Outcome::of(None, Some(fault.clone())), 3);
+        let e = Ending::read(&dir);
+        assert_eq!(e.describe(), format!("safety stop after 3 ticks: {fault}"));
+        assert_eq!(e.exit(), Exit::Fault);
         std::fs::write(dir.join("summary.json"), "{").unwrap();
-        assert!(matches!(Outcome::read(&dir), Outcome::Unreadable(_)));
+        assert!(matches!(Ending::read(&dir), Ending::Unreadable(_)));
         std::fs::remove_dir_all(&dir).ok();
     }
 }

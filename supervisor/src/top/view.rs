@@ -8,7 +8,7 @@ use ratatui::text::Line;
 use ratatui::widgets::{Block, Borders, Cell, List, ListItem, ListState, Paragraph, Row, Sparkline, Table};
 use ratatui::Frame;
 
-use super::state::{health_name, state_name, History, Outcome, Snapshot, Spread};
+use super::state::{health_name, state_name, History, Snapshot, Spread};
 use tsm_wire::ipc::WATCH_EVENTS;
 
 /// One stack of the list.
@@ -31,8 +31,6 @@ pub struct WatchView<'a> {
     pub history: Option<&'a History>,
     /// The result of the last key's action, or a question.
     pub note: Option<&'a str>,
-    /// How the run ended, once it did.
-    pub ended: Option<&'a Outcome>,
 }
 
 /// Rows the stack view needs for an arm of `dof` joints.
@@ -74,12 +72,8 @@ pub fn draw_watch(f: &mut Frame, v: &WatchView) {
         None => format!(" tsm-rt top: stack {} ", v.name),
     };
     let head_block = Block::default().borders(Borders::ALL).title(title);
-    let lines: Vec<Line> = match (v.snap, v.ended) {
-        (_, Some(o)) => vec![
-            Line::from(format!("stack ended: {}", o.describe())).style(Style::default().add_modifier(Modifier::BOLD)),
-            Line::from(v.snap.map_or(String::new(), |s| format!("last seen at tick {} of {}", s.tick, s.ticks_total))),
-        ],
-        (Some(s), None) => vec![
+    let lines: Vec<Line> = match v.snap {
+        Some(s) => vec![
             Line::from(format!(
                 "state {}   mode {}   law {}   rate {} Hz",
                 state_name(s.state),
@@ -88,11 +82,19 @@ pub fn draw_watch(f: &mut Frame, v: &WatchView) {
                 s.rate_hz
             )),
             Line::from(format!(
-                "tick {} of {}   misses {} total, {} in the last second",
-                s.tick, s.ticks_total, s.misses, s.misses_recent
+                "tick {} of {}   misses {} total, {} in the last second{}",
+                s.tick,
+                s.ticks_total,
+                s.misses,
+                s.misses_recent,
+                match s.last_switch {
+                    Some((k, law)) =>
+                        format!("   last switch: to {} at tick {k}", law.map_or("?".to_string(), |l| l.to_string())),
+                    None => String::new(),
+                }
             )),
         ],
-        (None, None) => vec![Line::from("waiting for the stack's first answer")],
+        None => vec![Line::from("waiting for the stack's first answer")],
     };
     f.render_widget(Paragraph::new(lines).block(head_block), head);
 
@@ -110,7 +112,15 @@ pub fn draw_watch(f: &mut Frame, v: &WatchView) {
             .collect(),
         None => Vec::new(),
     };
-    let widths = [Constraint::Length(14), Constraint::Length(10), Constraint::Length(10), Constraint::Length(10), Constraint::Length(10), Constraint::Length(10), Constraint::Length(10)];
+    let widths = [
+        Constraint::Length(14),
+        Constraint::Length(10),
+        Constraint::Length(10),
+        Constraint::Length(10),
+        Constraint::Length(10),
+        Constraint::Length(10),
+        Constraint::Length(10),
+    ];
     f.render_widget(
         Table::new(rows, widths).header(header).block(Block::default().borders(Borders::ALL).title(" timing, µs ")),
         timing,
@@ -119,8 +129,12 @@ pub fn draw_watch(f: &mut Frame, v: &WatchView) {
     let width = spark.width.saturating_sub(2) as usize;
     let data = v.history.map_or_else(Vec::new, |h| h.roundtrip(width));
     let peak = data.iter().copied().max().unwrap_or(0);
-    let spark_title = format!(" round trip, p99 of the last second, µs: now {}, peak {peak} ", data.last().copied().unwrap_or(0));
-    f.render_widget(Sparkline::default().data(&data).block(Block::default().borders(Borders::ALL).title(spark_title)), spark);
+    let spark_title =
+        format!(" round trip, p99 of the last second, µs: now {}, peak {peak} ", data.last().copied().unwrap_or(0));
+    f.render_widget(
+        Sparkline::default().data(&data).block(Block::default().borders(Borders::ALL).title(spark_title)),
+        spark,
+    );
 
     let [joints, procs] = Layout::horizontal([Constraint::Percentage(55), Constraint::Percentage(45)]).areas(middle);
     let joint_rows: Vec<Row> = v.snap.map_or_else(Vec::new, |s| {
@@ -163,11 +177,12 @@ pub fn draw_watch(f: &mut Frame, v: &WatchView) {
         None => (Vec::new(), 0),
     };
     f.render_widget(
-        List::new(items).block(Block::default().borders(Borders::ALL).title(format!(" faults and events ({total} so far) "))),
+        List::new(items)
+            .block(Block::default().borders(Borders::ALL).title(format!(" faults and events ({total} so far) "))),
         events,
     );
 
-    let help = if v.ended.is_some() { "b the stack list · q quit top" } else { "l switch law · s stop the stack · q quit top (the stack runs on)" };
+    let help = "l switch law · s stop the stack · q quit top (the stack runs on)";
     let text = match v.note {
         Some(n) => format!(" {help}   │ {n}"),
         None => format!(" {help}"),
@@ -180,7 +195,10 @@ pub fn draw_list(f: &mut Frame, stacks: &[StackLine], selected: Option<usize>) {
     let [list, keys] = Layout::vertical([Constraint::Min(3), Constraint::Length(1)]).areas(f.area());
     let block = Block::default().borders(Borders::ALL).title(" tsm-rt top: the stacks on this machine ");
     if stacks.is_empty() {
-        f.render_widget(Paragraph::new("no tsm-rt stacks are running (the list refreshes every second)").block(block), list);
+        f.render_widget(
+            Paragraph::new("no tsm-rt stacks are running (the list refreshes every second)").block(block),
+            list,
+        );
     } else {
         let items: Vec<ListItem> = stacks
             .iter()
@@ -200,7 +218,10 @@ pub fn draw_list(f: &mut Frame, stacks: &[StackLine], selected: Option<usize>) {
             .collect();
         let mut state = ListState::default().with_selected(selected);
         f.render_stateful_widget(
-            List::new(items).block(block).highlight_symbol("▶ ").highlight_style(Style::default().add_modifier(Modifier::REVERSED)),
+            List::new(items)
+                .block(block)
+                .highlight_symbol("▶ ")
+                .highlight_style(Style::default().add_modifier(Modifier::REVERSED)),
             list,
             &mut state,
         );

@@ -28,6 +28,7 @@ mod stack_lockstep;
 mod stack_realtime;
 mod stack_robots;
 mod sweep;
+mod top;
 mod two_hosts;
 mod wire_doc;
 mod wire_ports;
