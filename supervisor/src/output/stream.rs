@@ -18,6 +18,7 @@ use super::summary::{Summary, SummaryBuilder};
 use super::{io_err, trace, OutputError};
 use crate::record::writer::{McapRecorder, RecordWriteError, Stamps};
 use crate::record::{EventKind, EventMsg};
+use crate::run::foxglove::LiveFeed;
 use crate::simulate::{LawSwitch, TraceRow};
 
 /// Longest time between two flushes of trace.csv and the recording.
@@ -50,6 +51,7 @@ pub struct TraceSink<const N: usize> {
     last_answered: Option<TraceRow<N>>,
     switches: Vec<LawSwitch>,
     error: Option<StreamError>,
+    live: Option<LiveFeed<N>>,
 }
 
 impl<const N: usize> TraceSink<N> {
@@ -83,7 +85,18 @@ impl<const N: usize> TraceSink<N> {
             last_answered: None,
             switches: Vec::new(),
             error: None,
+            live: None,
         })
+    }
+
+    /// Offers every row and event to `feed` too (`supervisor run --foxglove`).
+    pub fn set_live(&mut self, feed: LiveFeed<N>) {
+        self.live = Some(feed);
+    }
+
+    /// The live feed, taken away (the server ends once it has the rows left).
+    pub fn take_live(&mut self) -> Option<LiveFeed<N>> {
+        self.live.take()
     }
 
     fn keep(&mut self, r: Result<(), StreamError>) {
@@ -133,6 +146,9 @@ impl<const N: usize> TraceSink<N> {
     /// Writes an event to the recording (nothing without one); `t` is filled in from the tick.
     pub fn event(&mut self, mut ev: EventMsg) {
         ev.t = ev.tick as f64 * self.summary_dt();
+        if let Some(l) = &mut self.live {
+            l.event(&ev);
+        }
         if let Some(m) = &mut self.mcap {
             let r = m.event(&ev).map_err(StreamError::from);
             self.keep(r);
@@ -154,6 +170,9 @@ impl<const N: usize> TraceSink<N> {
         if let Some(m) = &mut self.mcap {
             let res = m.row(r, stamps).map_err(StreamError::from);
             self.keep(res);
+        }
+        if let Some(l) = &mut self.live {
+            l.row(r);
         }
         self.summary.row(r);
         if let Some(f) = &mut self.figures {

@@ -100,6 +100,9 @@ pub struct RunStats {
     pub state_oneway_ns: Percentiles,
     /// Torque one-way latency (controller send → plant receive).
     pub torque_oneway_ns: Percentiles,
+    /// `--foxglove`: what the live server was offered, dropped and served (absent without).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub foxglove: Option<crate::run::foxglove::FoxgloveStats>,
     /// Misses by kind.
     pub misses_no_torque: u64,
     /// Misses by kind.

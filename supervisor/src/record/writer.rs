@@ -63,13 +63,112 @@ pub struct RunFacts {
 /// An MCAP file being written, for an arm of `N` joints.
 pub struct McapRecorder<const N: usize> {
     meta: BTreeMap<String, String>,
+    out: McapChannels,
+    dt: f64,
+    reference: ReferenceGenerator<N>,
+}
+
+/// The recording's file and its channels, in the order of [`schemas`].
+struct McapChannels {
     w: mcap::Writer<BufWriter<File>>,
     path: PathBuf,
-    dt: f64,
     channels: [u16; 5],
     seq: u32,
     buf: Vec<u8>,
-    reference: ReferenceGenerator<N>,
+}
+
+/// Where the messages of a row go: the recording, or the live Foxglove server. `ch` indexes
+/// [`schemas`]; `log` and `publish` are ns on the log-time base.
+pub trait MessageSink {
+    /// Why a message could not be put.
+    type Error;
+    /// Puts one message on channel `ch`.
+    fn put<T: serde::Serialize>(&mut self, ch: usize, log: u64, publish: u64, msg: &T) -> Result<(), Self::Error>;
+}
+
+impl MessageSink for McapChannels {
+    type Error = RecordWriteError;
+    fn put<T: serde::Serialize>(&mut self, ch: usize, log: u64, publish: u64, msg: &T) -> Result<(), RecordWriteError> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, msg).expect("the messages serialise");
+        self.seq = self.seq.wrapping_add(1);
+        let header = mcap::records::MessageHeader {
+            channel_id: self.channels[ch],
+            sequence: self.seq,
+            log_time: log,
+            publish_time: publish,
+        };
+        let res = self.w.write_to_known_channel(&header, &self.buf);
+        res.map_err(|source| RecordWriteError::Mcap { path: self.path.clone(), source })
+    }
+}
+
+/// Puts the messages of one row into `out`: state, torque, diagnostics and (`run`) timing, and
+/// a miss's event (`reference`: the scenario's, stepped to the row's tick; `dt`: the tick).
+pub fn row_messages<const N: usize, S: MessageSink>(
+    out: &mut S,
+    reference: &mut ReferenceGenerator<N>,
+    dt: f64,
+    r: &TraceRow<N>,
+    stamps: Option<Stamps>,
+) -> Result<(), S::Error> {
+    let log = log_time(r.tick, dt);
+    let (p_state, p_torque) = stamps.map_or((log, log), |s| (s.state_ns, s.torque_ns));
+    let refp = reference.at(r.tick);
+    let state = StateMsg {
+        tick: r.tick,
+        t: r.t,
+        q: r.x.q.as_slice(),
+        qd: r.x.qd.as_slice(),
+        qr: r.qr.as_slice(),
+        qdr: refp.qdr.as_slice(),
+        qddr: refp.qddr.as_slice(),
+        r: refp.r.as_slice(),
+        e: r.e.as_slice(),
+    };
+    out.put(0, log, p_state, &state)?;
+    let fallback = r.run.map_or(tsm_wire::ipc::FallbackCode::NONE, |x| x.fallback);
+    let law = r.law.to_string();
+    // Behind a state link a row whose state never reached the law has no law output (NaN
+    // in trace.csv): `u` is then what acted and `u_law` null, as under a fallback.
+    let law_output = r.u.iter().all(|v| v.is_finite());
+    let u = if law_output { r.u } else { r.link.map_or(r.u, |l| l.u_applied) };
+    let torque = TorqueMsg {
+        tick: r.tick,
+        law: law.clone(),
+        u: u.as_slice(),
+        u_law: (fallback == tsm_wire::ipc::FallbackCode::NONE && law_output).then_some(r.u.as_slice()),
+        fallback: fallback_name(fallback).to_string(),
+        saturated: r.saturated,
+    };
+    out.put(1, log, p_torque, &torque)?;
+    let diag = DiagnosticsMsg {
+        tick: r.tick,
+        law,
+        s: r.s.as_slice(),
+        k_hat: &r.estimates.k_hat[..],
+        b_hat: &r.estimates.b_hat[..],
+        branch: branch_name(r.branch).to_string(),
+    };
+    out.put(2, log, p_torque, &diag)?;
+    if let Some(x) = &r.run {
+        let timing = TimingMsg {
+            tick: r.tick,
+            roundtrip_ns: x.roundtrip_ns,
+            compute_ns: x.compute_ns,
+            lateness_ns: x.lateness_ns,
+            miss: miss_label(x).to_string(),
+            stale: x.stale,
+            duplicate: x.duplicate,
+        };
+        out.put(3, log, p_torque, &timing)?;
+        if x.miss != tsm_wire::ipc::MissCode::NONE {
+            let detail = format!("{} (fallback {})", miss_label(x), fallback_name(x.fallback));
+            let e = EventMsg { t: r.t, ..EventMsg::new(r.tick, EventKind::Miss, detail) };
+            out.put(4, log, log, &e)?;
+        }
+    }
+    Ok(())
 }
 
 /// The facts of this machine, for the metadata record.
@@ -134,12 +233,8 @@ impl<const N: usize> McapRecorder<N> {
         meta.insert("tsm_rt_version".into(), env!("CARGO_PKG_VERSION").to_string());
         Ok(Self {
             meta,
-            w,
-            path: path.to_path_buf(),
+            out: McapChannels { w, path: path.to_path_buf(), channels, seq: 0, buf: Vec::with_capacity(1024) },
             dt: scenario.dt,
-            channels,
-            seq: 0,
-            buf: Vec::with_capacity(1024),
             reference: ReferenceGenerator::new(scenario.joints::<N>().reference, scenario.dt),
         })
     }
@@ -151,103 +246,34 @@ impl<const N: usize> McapRecorder<N> {
         meta.insert("mode".into(), facts.mode.clone());
         meta.insert("t0_unix_ns".into(), facts.t0_unix_ns.to_string());
         meta.extend(facts.extra.clone());
-        let res = self.w.write_metadata(&mcap::records::Metadata { name: METADATA_NAME.into(), metadata: meta });
+        let res = self.out.w.write_metadata(&mcap::records::Metadata { name: METADATA_NAME.into(), metadata: meta });
         res.map_err(self.err())
     }
 
     fn err(&self) -> impl Fn(mcap::McapError) -> RecordWriteError + '_ {
-        move |source| RecordWriteError::Mcap { path: self.path.clone(), source }
-    }
-
-    fn put<T: serde::Serialize>(&mut self, ch: usize, log: u64, publish: u64, msg: &T) -> Result<(), RecordWriteError> {
-        self.buf.clear();
-        serde_json::to_writer(&mut self.buf, msg).expect("the messages serialise");
-        self.seq = self.seq.wrapping_add(1);
-        let header = mcap::records::MessageHeader {
-            channel_id: self.channels[ch],
-            sequence: self.seq,
-            log_time: log,
-            publish_time: publish,
-        };
-        let res = self.w.write_to_known_channel(&header, &self.buf);
-        res.map_err(self.err())
+        move |source| RecordWriteError::Mcap { path: self.out.path.clone(), source }
     }
 
     /// Writes the messages of one row: state, torque, diagnostics and (`run`) timing.
     pub fn row(&mut self, r: &TraceRow<N>, stamps: Option<Stamps>) -> Result<(), RecordWriteError> {
-        let log = log_time(r.tick, self.dt);
-        let (p_state, p_torque) = stamps.map_or((log, log), |s| (s.state_ns, s.torque_ns));
-        let refp = self.reference.at(r.tick);
-        let state = StateMsg {
-            tick: r.tick,
-            t: r.t,
-            q: r.x.q.as_slice(),
-            qd: r.x.qd.as_slice(),
-            qr: r.qr.as_slice(),
-            qdr: refp.qdr.as_slice(),
-            qddr: refp.qddr.as_slice(),
-            r: refp.r.as_slice(),
-            e: r.e.as_slice(),
-        };
-        self.put(0, log, p_state, &state)?;
-        let fallback = r.run.map_or(tsm_wire::ipc::FallbackCode::NONE, |x| x.fallback);
-        let law = r.law.to_string();
-        // Behind a state link a row whose state never reached the law has no law output (NaN
-        // in trace.csv): `u` is then what acted and `u_law` null, as under a fallback.
-        let law_output = r.u.iter().all(|v| v.is_finite());
-        let u = if law_output { r.u } else { r.link.map_or(r.u, |l| l.u_applied) };
-        let torque = TorqueMsg {
-            tick: r.tick,
-            law: law.clone(),
-            u: u.as_slice(),
-            u_law: (fallback == tsm_wire::ipc::FallbackCode::NONE && law_output).then_some(r.u.as_slice()),
-            fallback: fallback_name(fallback).to_string(),
-            saturated: r.saturated,
-        };
-        self.put(1, log, p_torque, &torque)?;
-        let diag = DiagnosticsMsg {
-            tick: r.tick,
-            law,
-            s: r.s.as_slice(),
-            k_hat: &r.estimates.k_hat[..],
-            b_hat: &r.estimates.b_hat[..],
-            branch: branch_name(r.branch).to_string(),
-        };
-        self.put(2, log, p_torque, &diag)?;
-        if let Some(x) = &r.run {
-            let timing = TimingMsg {
-                tick: r.tick,
-                roundtrip_ns: x.roundtrip_ns,
-                compute_ns: x.compute_ns,
-                lateness_ns: x.lateness_ns,
-                miss: miss_label(x).to_string(),
-                stale: x.stale,
-                duplicate: x.duplicate,
-            };
-            self.put(3, log, p_torque, &timing)?;
-            if x.miss != tsm_wire::ipc::MissCode::NONE {
-                let detail = format!("{} (fallback {})", miss_label(x), fallback_name(x.fallback));
-                self.event(&EventMsg { t: r.t, ..EventMsg::new(r.tick, EventKind::Miss, detail) })?;
-            }
-        }
-        Ok(())
+        row_messages(&mut self.out, &mut self.reference, self.dt, r, stamps)
     }
 
     /// Writes an event at its tick's log time.
     pub fn event(&mut self, e: &EventMsg) -> Result<(), RecordWriteError> {
         let log = log_time(e.tick, self.dt);
-        self.put(4, log, log, e)
+        self.out.put(4, log, log, e)
     }
 
     /// Ends the current chunk and writes it out (an unfinished file reads up to here).
     pub fn flush(&mut self) -> Result<(), RecordWriteError> {
-        let res = self.w.flush();
+        let res = self.out.w.flush();
         res.map_err(self.err())
     }
 
     /// Writes the summary section (statistics, indexes) and the footer.
     pub fn finish(mut self) -> Result<(), RecordWriteError> {
-        let res = self.w.finish();
+        let res = self.out.w.finish();
         res.map_err(self.err())?;
         Ok(())
     }

@@ -11,6 +11,7 @@
 pub mod children;
 pub mod control;
 pub mod faults;
+pub mod foxglove;
 pub mod ingest;
 pub mod policy;
 pub mod ports;
@@ -119,6 +120,9 @@ pub struct RunArgs {
     /// Two hosts (the controller on another, joined by link-proc).
     #[command(flatten)]
     pub link: remote::LinkArgs,
+    /// Foxglove, live.
+    #[command(flatten)]
+    pub foxglove: foxglove::FoxgloveArgs,
 }
 
 /// A flag value `supervisor run` does not know.

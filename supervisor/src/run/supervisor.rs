@@ -54,6 +54,9 @@ pub enum StartError {
     /// An output (the directory, scenario.toml, trace.csv, the recording) cannot be made.
     #[error(transparent)]
     Output(#[from] StreamError),
+    /// `--foxglove` cannot serve (a non-loopback address, the port in use).
+    #[error(transparent)]
+    Foxglove(#[from] super::foxglove::FoxgloveError),
     /// The resolved scenario does not serialise as TOML.
     #[error("cannot write the resolved scenario: {0}")]
     ResolvedScenario(#[from] toml::ser::Error),
@@ -102,6 +105,7 @@ impl StartError {
     pub fn exit(&self) -> Exit {
         match self {
             StartError::Output(_) => Exit::Usage,
+            StartError::Foxglove(e) => e.exit(),
             StartError::Stack(e) => stack_exit(e),
             StartError::Child(e) => e.exit(),
             StartError::ChildExited { refused_input: true, .. } | StartError::TimedOut { by_hand: true, .. } => {
@@ -173,6 +177,8 @@ pub struct Supervisor<const N: usize> {
     done: bool,
     /// Two hosts: the remote controller's heartbeat.
     remote: Option<RemoteWatch>,
+    /// `--foxglove`: the live server's thread.
+    foxglove: Option<super::foxglove::LiveServer>,
     /// The tick windows the watch loop works in, where it can preempt a child (`None`
     /// elsewhere).
     slicing: Option<Slicing>,
@@ -195,8 +201,16 @@ impl<const N: usize> Supervisor<N> {
             Some(p) => Some(McapRecorder::<N>::create(p, &scenario).map_err(StreamError::from)?),
             None => None,
         };
-        let sink =
+        let mut sink =
             TraceSink::<N>::create(&args.out, scenario.dt, true, scenario.link.is_some(), !args.no_figures, mcap)?;
+        // The server is bound before any child starts: a port in use is bad input.
+        let foxglove = match super::foxglove::start::<N>(&args.foxglove, &scenario)? {
+            Some((feed, server)) => {
+                sink.set_live(feed);
+                Some(server)
+            }
+            None => None,
+        };
 
         let node = create_node(&name, "supervisor")?;
         let services = StackServices::create(&node, &name)?;
@@ -234,7 +248,6 @@ impl<const N: usize> Supervisor<N> {
         let rt = &scenario.realtime;
         let effective = rt.supervisor_priority.effective(rt.mode, rt.plant_wait, rt.controller_wait);
         let slicing = Slicing::for_run(rt.mode, effective, (scenario.dt * 1e9).round() as u64);
-        let mut sink = sink;
         if slicing.is_some() {
             sink.set_write_chunk(SLICE_WRITE_CHUNK);
         }
@@ -258,6 +271,7 @@ impl<const N: usize> Supervisor<N> {
             ended_by: None,
             done: false,
             remote,
+            foxglove,
             slicing,
             slicing_report: SlicingReport::default(),
             meter: WorkMeter::new(now_ns()),
@@ -755,6 +769,13 @@ impl<const N: usize> Supervisor<N> {
         if let Some(f) = &outcome.fault {
             let tick = self.sink.last().map_or(0, |r| r.tick + 1);
             self.sink.event(EventMsg::safety_stop(tick, f));
+        }
+        // The live server serves what is left in its queue, then stops.
+        let live = self.sink.take_live();
+        if let Some(server) = self.foxglove.take() {
+            let f = server.finish(live);
+            println!("foxglove: {} rows served, {} dropped (queue full), {} offered", f.served, f.dropped, f.offered);
+            self.run.foxglove = Some(f);
         }
         let run = &mut self.run;
         run.ended_by = outcome.end.to_string();

@@ -21,6 +21,7 @@ mod cli_model;
 mod cli_simulate;
 mod fault_semantics;
 mod faults;
+mod foxglove;
 mod python_controller;
 mod record;
 mod record_python;
