@@ -39,7 +39,7 @@ enum Command {
         record: Option<PathBuf>,
     },
     /// Start plant-proc and controller-proc joined by iceoryx2 under NAME and supervise them.
-    Run(supervisor::run::RunArgs),
+    Run(Box<supervisor::run::RunArgs>),
     /// Ask the running stack NAME to change law at the next tick boundary.
     Switch {
         /// Stack name.
@@ -146,7 +146,7 @@ fn main() -> ExitCode {
         Command::Simulate { scenario, out, set, no_figures, record } => {
             simulate(scenario, out, set, no_figures, record)
         }
-        Command::Run(args) => supervisor::run::run(args),
+        Command::Run(args) => supervisor::run::run(*args),
         Command::Switch { name, law } => supervisor::client::switch(&name, law),
         Command::Status { name, json } => supervisor::client::status(&name, supervisor::client::Format::json_if(json)),
         Command::Stats { name, json } => supervisor::client::stats(&name, supervisor::client::Format::json_if(json)),

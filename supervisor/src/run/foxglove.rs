@@ -318,7 +318,7 @@ impl<const N: usize> Arm<N> {
                         orientation: None,
                     }),
                     size: Some(Vector3 { x: 0.06, y: 0.06, z: 0.06 }),
-                    color: Some(color.clone()),
+                    color: Some(color),
                 })
                 .collect();
             SceneEntity {

@@ -101,7 +101,8 @@ fn foxglove_serves_the_state_that_trace_csv_has() {
     assert_eq!(s["records_lost"], 0);
 }
 
-/// A viewer that stalls mid-run changes nothing in the run: every record is there.
+/// A viewer that stalls mid-run changes nothing in the run: every record is there. The server
+/// drops the frames the stalled viewer could not take (the ticks it reads jump after the stall).
 #[test]
 fn a_stalled_viewer_loses_no_record() {
     let _g = serial();
@@ -112,22 +113,27 @@ fn a_stalled_viewer_loses_no_record() {
     let mut child = Run::new("scenarios/standard/fig3_11.toml", &out, &name)
         .realtime()
         .rate(1000)
-        .duration(5.0)
+        .duration(10.0)
         .without_miss_policy()
         .args(["--foxglove", &addr, "--foxglove-rate", "1000"])
         .stdout_to(base.join("stdout.txt"))
         .stderr_to(base.join("stderr.txt"))
         .spawn();
     wait_until_tick(&name, 1);
-    // Reads one frame, stalls 3 s, then reads on for a moment.
-    let c = client(&addr, 3.5, 3.0);
+    // Reads one frame, stalls 5 s, then reads on until the run ends.
+    let c = client(&addr, 60.0, 5.0);
+    assert_eq!(c["closed"], true, "the viewer read until the run ended");
     assert!(child.wait().unwrap().success());
     let s = summary(&out);
-    assert_eq!(s["ticks"], 5000);
+    assert_eq!(s["ticks"], 10_000);
     assert_eq!(s["records_lost"], 0);
     let (_, rows) = trace(&out);
-    assert_eq!(rows.len(), 5000);
-    eprintln!("stalled viewer: {} /state frames read; server {}", c["state"].as_array().unwrap().len(), s["foxglove"]);
+    assert_eq!(rows.len(), 10_000);
+    let ticks: Vec<u64> = c["state"].as_array().unwrap().iter().map(|m| m["tick"].as_u64().unwrap()).collect();
+    let gap = ticks.windows(2).map(|w| w[1] - w[0]).max().unwrap_or(0);
+    eprintln!("stalled viewer: {} /state frames read, largest jump {gap} ticks; server {}", ticks.len(), s["foxglove"]);
+    assert!(ticks.len() >= 2, "the viewer read on after its stall: {ticks:?}");
+    assert!(gap > 1000, "the frames of the stall were dropped for the viewer: largest jump {gap} ticks");
 }
 
 /// A lockstep run with a viewer connected writes the same trace.csv as one without.
@@ -139,23 +145,20 @@ fn a_viewer_does_not_change_a_lockstep_trace() {
     let without = base.join("without");
     let addr = format!("127.0.0.1:{}", free_port());
     let name = stack_name("foxglove-ls");
-    let mut child = Run::new("scenarios/thesis/fig3_08.toml", &with, &name)
+    let mut child = Run::new("scenarios/default.toml", &with, &name)
         .lockstep()
-        .set("ticks=20000")
+        .duration(30.0)
         .args(["--foxglove", &addr])
         .stdout_to(base.join("stdout.txt"))
         .stderr_to(base.join("stderr.txt"))
         .spawn();
     wait_until_running(&name);
-    let _ = client(&addr, 0.5, 0.0);
-    assert!(child.wait().unwrap().success());
-    check(
-        &Run::new("scenarios/thesis/fig3_08.toml", &without, &stack_name("foxglove-ls2"))
-            .lockstep()
-            .set("ticks=20000")
-            .output(),
-        "run without a viewer",
-    );
+    let c = client(&addr, 0.5, 0.0);
+    assert!(!c["state"].as_array().unwrap().is_empty(), "the viewer saw the run");
+    assert!(child.wait().unwrap().success(), "{}", std::fs::read_to_string(base.join("stderr.txt")).unwrap());
+    let o =
+        Run::new("scenarios/default.toml", &without, &stack_name("foxglove-ls2")).lockstep().duration(30.0).output();
+    check(&o, "run without a viewer");
     assert_eq!(first_ten_columns(&with), first_ten_columns(&without));
 }
 

@@ -7,13 +7,14 @@ crate against itself.
 Connects to URL, reads `serverInfo` and the `advertise` messages, subscribes to /state and
 /scene, then decodes the binary Message Data frames (opcode 0x01: u32 LE subscription id, u64
 LE log time, payload) for SECONDS. With --stall it stops reading for that long after the first
-frame (a stalled viewer). Prints one JSON object: the advertised channels, the /state messages
-(tick, t, q, qr, e, the time each arrived) and the /scene messages' entities (the points of
-each line).
+frame (a stalled viewer, on a 4 KiB receive buffer). Prints one JSON object: the advertised channels, the /state messages
+(tick, t, q, qr, e, the time each arrived), the sizes of the /scene messages, and whether
+the server closed the connection (the run ended).
 """
 
 import asyncio
 import json
+import socket
 import struct
 import sys
 import time
@@ -24,8 +25,15 @@ OP_MESSAGE_DATA = 0x01
 
 
 async def main(url, seconds, stall):
-    out = {"server": None, "channels": [], "state": [], "scene": []}
-    async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
+    out = {"server": None, "channels": [], "state": [], "scene": [], "closed": False}
+    sock = None
+    if stall > 0:
+        # A stalled viewer on a small receive buffer, so that the server's side fills up.
+        host, port = url.removeprefix("ws://").rsplit(":", 1)
+        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        sock.connect((host, int(port)))
+    async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None, max_queue=1, sock=sock) as ws:
         channels = {}
         # serverInfo, then advertise (possibly several) until /state and /scene are known.
         deadline = time.monotonic() + 10
@@ -60,6 +68,10 @@ async def main(url, seconds, stall):
             try:
                 msg = await asyncio.wait_for(ws.recv(), timeout=left)
             except asyncio.TimeoutError:
+                break
+            except websockets.exceptions.ConnectionClosed:
+                # The run ended and its server with it.
+                out["closed"] = True
                 break
             if not isinstance(msg, bytes) or msg[0] != OP_MESSAGE_DATA:
                 continue
