@@ -1,5 +1,6 @@
 //! `[link]`: an emulated link (delay, jitter, loss) on the torque path, the state path (sensor
-//! delay) or both, for HIL latency testing. The semantics are the README's ("Latency margins"):
+//! delay) or both, for HIL latency testing. The semantics are docs/latency-margins.md's
+//! ("The link's semantics"):
 //!
 //! - the torque computed from the state of tick k arrives at `a_k = t_k + c_k + d_k`
 //!   (`c_k`, the compute time, is 0 in `simulate` and lockstep; `d_k` is `delay_us` plus a
@@ -8,10 +9,11 @@
 //!   earlier than a newer one is discarded (counted); before the first arrival it applies zero;
 //! - times are integer nanoseconds, so `delay_us = m·dt` lands exactly on a tick.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// The distribution of the extra per-tick delay (all non-negative, scale `jitter_us`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum JitterKind {
     /// No jitter.
@@ -38,7 +40,7 @@ impl JitterKind {
 }
 
 /// Which samples go through the emulated link.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum LinkPath {
     /// Controller → plant: the torque of tick k arrives at `t_k + c_k + d_k`.
@@ -75,18 +77,21 @@ impl LinkPath {
 
 /// `[link]`: present = the link is emulated (even with every value 0, so that a sweep's
 /// zero-delay case runs the same code as the others).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct LinkConfig {
     /// Constant delay on the torque path, µs (≥ 0).
+    #[schemars(range(min = 0, max = super::validate::MAX_LINK_US))]
     pub delay_us: f64,
     /// Scale of the extra per-tick delay, µs (≥ 0; needs `jitter` other than `none`).
+    #[schemars(range(min = 0, max = super::validate::MAX_LINK_US))]
     pub jitter_us: f64,
     /// `none`, `uniform`, `normal` or `exponential`.
     pub jitter: JitterKind,
     /// Seed of the jitter and loss generators.
     pub seed: u64,
     /// Probability that a sample is lost, `[0, 1]`.
+    #[schemars(range(min = 0, max = 1))]
     pub loss: f64,
     /// `torque` (default), `state` or `both`.
     pub path: LinkPath,

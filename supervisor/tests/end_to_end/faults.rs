@@ -94,7 +94,13 @@ fn controller_death_restart_and_safe_stop() {
     assert!(detection > 0.0 && detection < 1000.0, "detection {detection} ms");
     let fb = header.iter().position(|h| h == "fallback").unwrap();
     assert_eq!(rows[200][fb], "hold", "the plant holds from the first missed tick");
-    assert!(rows[599][fb] == "none", "the restarted controller answers again");
+    // The restarted controller answers again: the torques of the last half of the run act (a
+    // tick the machine delayed may still miss, alone).
+    let answered = rows[300..].iter().filter(|r| r[fb] == "none").count();
+    assert!(
+        answered * 10 >= (rows.len() - 300) * 9,
+        "the restarted controller answers again: {answered} of the last ticks"
+    );
     assert!(s["deadline_misses"].as_u64().unwrap() >= 1);
     assert!(s["max_abs_error_after_2s"][0].as_f64().unwrap() < 0.01, "tracking resumed");
     eprintln!(
@@ -109,8 +115,9 @@ fn controller_death_restart_and_safe_stop() {
         .set("safety.on_controller_death=\"safe-stop\"")
         .output();
     assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
-    let (s, header, rows) = check_records(&dir.join("safe"), &name);
-    assert!(s["safety_stop"].as_str().unwrap().contains("controller-proc died"));
+    let (_, header, rows) = check_records(&dir.join("safe"), &name);
+    let fault = typed_summary(&dir.join("safe")).outcome.fault;
+    assert!(matches!(fault, Some(Fault::ControllerDied { external: false, .. })), "{fault:?}");
     assert!(rows.len() < 600 && rows.len() > 200);
     let fb = header.iter().position(|h| h == "fallback").unwrap();
     assert_eq!(rows.last().unwrap()[fb], "damping", "the arm is brought to rest");
@@ -127,11 +134,15 @@ fn plant_death() {
     let name = stack_name("kp");
     let o = Run::new(&scenario, dir.join("run"), &name).rate(200).duration(3.0).output();
     assert_eq!(o.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("plant-proc ended before the last tick"), "{err}");
     let (s, _, rows) = check_records(&dir.join("run"), &name);
     assert_eq!(rows.len(), 100, "records up to the last tick before the death");
     assert_eq!(faults_of(&s, "plant-died").len(), 1);
+    let fault = typed_summary(&dir.join("run")).outcome.fault;
+    assert!(matches!(fault, Some(Fault::PlantDied { tick: 100, .. })), "{fault:?}");
+    // The reason, as the terminal gives it: the typed fault's text on a line of its own.
+    let err = String::from_utf8_lossy(&o.stderr);
+    let said = format!("safety stop: {}", fault.unwrap());
+    assert!(err.lines().any(|l| l == said), "no line `{said}` in {err}");
 }
 
 /// The supervisor dies (kill -9): plant and controller notice within about a second, bring
@@ -234,15 +245,22 @@ ticks = 40
     }
     let nf = &faults_of(&s, "non-finite-torque")[0];
     assert_eq!(nf["tick"], 400);
-    assert!(nf["reaction"].as_str().unwrap().contains("refused"));
+    // Refused: the ticks are misses of kind `non-finite`, on the fallback.
     let miss = header.iter().position(|h| h == "miss").unwrap();
-    assert_eq!(rows[400][miss], "non-finite");
-    assert_eq!(rows[401][miss], "non-finite");
+    let fallback = header.iter().position(|h| h == "fallback").unwrap();
+    for k in [400, 401] {
+        assert_eq!((rows[k][miss].as_str(), rows[k][fallback].as_str()), ("non-finite", "hold"), "row {k}");
+    }
     let stale = header.iter().position(|h| h == "stale").unwrap();
     assert!(rows[200..205].iter().any(|r| r[stale] != "0"), "stale torques counted at the ticks they arrived");
+    // Switched, not stopped: the run completed, and its first law switch, to ch4, came after
+    // the streak began.
     let cm = &faults_of(&s, "consecutive-misses")[0];
-    assert!(cm["reaction"].as_str().unwrap().contains("switched"));
-    assert_eq!(s["law_switches"][0]["to"], "ch4", "the supervisor enforced the switch");
+    let typed = typed_summary(&dir.join("run"));
+    assert_eq!((typed.outcome.end, &typed.outcome.fault), (RunEnd::Completed, &None));
+    let first = &typed.law_switches[0];
+    assert_eq!(first.to, LawId::Ch4, "the supervisor enforced the switch");
+    assert!(first.tick > cm["tick"].as_u64().unwrap(), "{first:?} after {cm}");
     assert!(s["deadline_misses"].as_u64().unwrap() >= 40);
     // The terminal: per-tick faults in at most one WARN line per second (the first at once),
     // whose counts add up to exactly what summary.json counts.
@@ -280,7 +298,8 @@ ticks = 40
     let o = Run::new(&scenario, dir.join("stop"), &name).rate(200).duration(4.0).output();
     assert_eq!(o.status.code(), Some(1));
     let (s, _, _) = check_records(&dir.join("stop"), &name);
-    assert!(s["safety_stop"].as_str().unwrap().contains("consecutive deadline misses"));
+    let fault = typed_summary(&dir.join("stop")).outcome.fault;
+    assert_eq!(fault, Some(Fault::ConsecutiveMisses { max: 10, from_tick: 200 }));
     assert_eq!(faults_of(&s, "consecutive-misses")[0]["tick"], 200);
 }
 
@@ -297,7 +316,8 @@ fn leaving_the_envelope_stops_safely() {
     let (s, header, rows) = check_records(&dir.join("run"), &name);
     let env = faults_of(&s, "envelope");
     assert_eq!(env.len(), 1, "{}", s["faults"]);
-    assert!(s["safety_stop"].as_str().unwrap().contains("envelope"));
+    let fault = typed_summary(&dir.join("run")).outcome.fault;
+    assert!(matches!(fault, Some(Fault::EnvelopeLeft { .. })), "{fault:?}");
     let fb = header.iter().position(|h| h == "fallback").unwrap();
     assert_eq!(rows.last().unwrap()[fb], "damping");
     assert!(rows.len() < 800);
@@ -325,7 +345,9 @@ fn leaving_the_envelope_stops_safely() {
 fn bad_input_is_refused_clearly() {
     let _g = serial();
     let dir = tmp("badinput");
-    for (extra, needle) in [
+    // Exactly `error: FILE:LINE:COL: key `KEY`: REASON` (the position where the key has one; a
+    // trailing `…` stands for serde's list of the variants).
+    for (extra, message) in [
         (
             "[realtime]\ndeadline_us = 5000.0\n",
             "key `realtime.deadline_us`: the deadline (5000 µs) is longer than the tick (1000 µs)",
@@ -335,19 +357,31 @@ fn bad_input_is_refused_clearly() {
             "[[fault]]\nkind = \"delay-controller\"\nt = 1.0\n",
             "key `fault[0].delay_us`: delay-controller needs `delay_us`",
         ),
-        ("[[fault]]\nkind = \"explode\"\nt = 1.0\n", "unknown variant `explode`"),
+        ("[[fault]]\nkind = \"explode\"\nt = 1.0\n", "key `fault[0].kind`: unknown variant `explode`, …"),
     ] {
         let scenario = scenario_with(&dir, "scenarios/standard/fig3_11.toml", extra);
         let o = Run::new(&scenario, dir.join("o"), &stack_name("bad")).output();
         assert_eq!(o.status.code(), Some(2), "{extra}");
         let err = String::from_utf8_lossy(&o.stderr);
-        assert!(err.contains("scenario-in.toml") && err.contains(needle), "{extra}: {err}");
+        let said = err.trim_end();
+        let rest = said.strip_prefix(&format!("error: {}", scenario.display())).unwrap_or_else(|| panic!("{said}"));
+        // `:LINE:COL` where the key has a position.
+        let position = rest.split(": ").next().unwrap_or_default();
+        let numbers: Vec<&str> = position.split(':').skip(1).collect();
+        assert!(
+            position.is_empty() || (numbers.len() == 2 && numbers.iter().all(|n| n.parse::<u32>().is_ok())),
+            "{extra}: {said}"
+        );
+        let reason = &rest[position.len()..];
+        match message.strip_suffix('…') {
+            Some(head) => assert!(reason.starts_with(&format!(": {head}")), "{extra}: {said}"),
+            None => assert_eq!(reason, format!(": {message}"), "{extra}"),
+        }
     }
     let o = Run::new("scenarios/default.toml", dir.join("o"), "bad/name").output();
     assert_eq!(o.status.code(), Some(2));
     let o = Run::new("scenarios/default.toml", dir.join("o"), &stack_name("rate")).rate(0).output();
-    assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--rate"));
+    refused_with(&o, "error: --rate: must be a positive number of Hz, got 0");
 }
 
 /// A peer built with different sample types is refused with a message naming both.
@@ -372,10 +406,12 @@ fn different_sample_types_are_refused() {
         .create()
         .unwrap();
     let o = start_alone("plant-proc", &name);
-    assert_eq!(o.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("tsm-rt/StateSample/v0") && err.contains("tsm-rt/StateSample/v5/dof2"), "{err}");
-    assert!(err.contains(&names.state), "{err}");
+    let refused = tsm_wire::stack::StackError::IncompatibleTypes {
+        service: names.state.clone(),
+        ours: "tsm-rt/StateSample/v5/dof2".into(),
+        theirs: "tsm-rt/StateSample/v0".into(),
+    };
+    refused_with(&o, &format!("plant-proc: error: {refused}"));
 }
 
 /// A full /dev/shm: inside a private mount namespace with a 256 KiB tmpfs on /dev/shm the
@@ -392,12 +428,16 @@ fn a_full_dev_shm_is_reported() {
     let run = Run::new("scenarios/default.toml", dir.join("o"), &stack_name("shm")).command();
     let script = format!("mount -t tmpfs -o size=256k tmpfs /dev/shm && exec {}", shell_line(&run));
     let o = std::process::Command::new("unshare").args(["-m", "sh", "-c", &script]).output().unwrap();
+    // docs/faults.md quotes this message: `not enough shared memory for the stack: /dev/shm has 0.2
+    // MiB free, a stack needs about 38.1 MiB (free some: `df -h /dev/shm`)`.
+    let (head, tail) =
+        ("error: not enough shared memory for the stack: /dev/shm has ", " MiB (free some: `df -h /dev/shm`)");
+    refused_like(&o, &format!("{head}…{tail}"));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
-    // The README quotes this message: `not enough shared memory for the stack: /dev/shm has 0.2
-    // MiB free, a stack needs about 38.1 MiB`.
-    assert!(err.contains("not enough shared memory for the stack: /dev/shm has "), "{err}");
-    assert!(err.contains(" MiB free, a stack needs about ") && err.contains(" MiB"), "{err}");
+    let sizes = err.trim_end().strip_prefix(head).and_then(|m| m.strip_suffix(tail)).unwrap();
+    let (free, need) = sizes.split_once(" MiB free, a stack needs about ").unwrap_or_else(|| panic!("{err}"));
+    let (free, need): (f64, f64) = (free.parse().unwrap(), need.parse().unwrap());
+    assert!(free < need, "{err}");
 }
 
 /// The overrun policy: the plant stalls 55 ms at tick 50 of a 100 Hz run

@@ -172,8 +172,8 @@ fn a_foreign_controller_that_never_answers_meets_the_miss_policy() {
     let (s, _c) = run_pair(&py, run, "misbehaving_controller.py", &["--mode", "silent", "--max-s", "10"]);
     assert_eq!(s.status.code(), Some(1), "{}", String::from_utf8_lossy(&s.stderr));
     let sum = summary(&base.join("out"));
-    let stop = sum["safety_stop"].as_str().unwrap_or_default();
-    assert!(stop.contains("50 consecutive deadline misses"), "{sum}");
+    let fault = typed_summary(&base.join("out")).outcome.fault;
+    assert!(matches!(fault, Some(Fault::ConsecutiveMisses { max: 50, .. })), "{fault:?}");
     assert!(sum["misses_no_torque"].as_u64().unwrap() >= 50);
     assert_eq!(leftover_services(&name), Vec::<String>::new());
 }
@@ -206,16 +206,17 @@ fn a_foreign_controller_that_dies_is_reported_and_not_restarted() {
     let run = default_run(&base.join("out"), &name).realtime().rate(1000).duration(2.0).sets(&WIDE);
     let (s, _c) = run_pair(&py, run, "misbehaving_controller.py", &["--mode", "die", "--at", "300"]);
     assert_eq!(s.status.code(), Some(1), "{}", String::from_utf8_lossy(&s.stderr));
-    let sum = summary(&base.join("out"));
-    let died: Vec<&serde_json::Value> =
-        sum["faults"].as_array().unwrap().iter().filter(|f| f["kind"] == "controller-died").collect();
-    assert_eq!(died.len(), 1, "{sum}");
-    let reaction = died[0]["reaction"].as_str().unwrap();
-    assert!(reaction.contains("cannot restart"), "{reaction}");
-    assert!(died[0]["detail"].as_str().unwrap().contains("external controller"), "{}", died[0]);
-    let tick = died[0]["tick"].as_u64().unwrap();
+    let sum = typed_summary(&base.join("out"));
+    let died = faults_of_kind(&sum, EpisodeKind::ControllerDied);
+    assert_eq!(died.len(), 1, "{:?}", sum.faults);
+    let tick = died[0].tick;
     assert!((295..=305).contains(&tick), "died at about tick 300: {tick}");
-    assert!(sum["safety_stop"].as_str().unwrap().contains("external controller died"));
+    // Not restarted: the death of the external controller stopped the run, at that tick; no
+    // controller answered after it.
+    assert_eq!(sum.outcome.fault, Some(Fault::ControllerDied { tick, external: true }));
+    let (header, rows) = trace(&base.join("out"));
+    let fallback = header.iter().position(|h| h == "fallback").unwrap();
+    assert!(rows[tick as usize..].iter().all(|r| r[fallback] != "none"), "a torque applied after the death");
 }
 
 #[test]
@@ -232,12 +233,17 @@ fn a_seven_joint_plant_refuses_a_two_joint_python_layout() {
     );
     let _ = sup.kill();
     let so = sup.wait_with_output().unwrap();
+    eprintln!("supervisor {}: {}", so.status, String::from_utf8_lossy(&so.stderr));
+    // Exit 2, the message its last line (iceoryx2's Python binding may note its configuration
+    // before it).
+    let message = format!(
+        "pd_controller: error: incompatible types: service `tsm-rt/{name}/state` carries \
+             `tsm-rt/StateSample/v5/dof7` but this client sends `tsm-rt/StateSample/v5/dof2` (check --dof and the \
+             layout version)"
+    );
     let err = String::from_utf8_lossy(&c.stderr);
-    let sup_err = format!("supervisor {}: {}", so.status, String::from_utf8_lossy(&so.stderr));
-    assert_eq!(c.status.code(), Some(2), "{err}\n{sup_err}");
-    assert!(err.contains("incompatible types"), "{err}\n{sup_err}");
-    assert!(err.contains("tsm-rt/StateSample/v5/dof7") && err.contains("tsm-rt/StateSample/v5/dof2"), "{err}");
-    assert!(err.contains(&format!("tsm-rt/{name}/state")), "{err}");
+    assert_eq!(c.status.code(), Some(2), "{err}");
+    assert_eq!(err.lines().last(), Some(message.as_str()), "{err}");
 }
 
 #[test]

@@ -2,7 +2,7 @@
 
 use crate::common;
 
-use common::{check, root, supervisor, tmp};
+use common::{check, refused_like, root, supervisor, tmp};
 
 /// Equal up to the last bit serde_json's default float parser may lose (it is not correctly
 /// rounded without its `float_roundtrip` feature); sweep.csv itself round-trips.
@@ -47,12 +47,11 @@ fn two_laws_by_five_delays_give_ten_rows_the_margins_they_imply_and_the_same_fil
     assert_eq!(&header[..2], ["link.delay_us", "law"]);
     let col = |name: &str| header.iter().position(|h| h == name).unwrap();
     let (err, outcome) = (col("max_e_norm_after_2s"), col("outcome"));
-    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(a.join("sweep.json")).unwrap()).unwrap();
-    assert_eq!(json["margin_key"], "link.delay_us");
-    let margins = json["margins"].as_array().unwrap();
-    assert_eq!(margins.len(), 2);
-    for (m, law) in margins.iter().zip(["ch3", "ch4"]) {
-        assert_eq!(m["others"][0], serde_json::json!(["law", law]));
+    let report = common::sweep_report(&a);
+    assert_eq!(report.margin_key.as_deref(), Some("link.delay_us"));
+    assert_eq!(report.margins.len(), 2);
+    for (m, law) in report.margins.iter().zip(["ch3", "ch4"]) {
+        assert_eq!(m.others[0], ("law".to_string(), law.to_string()));
         // The margins the rows imply: tolerance 10x the zero-delay error; the largest delay up
         // to which every row is ok and within it; the smallest delay that diverged.
         let mine: Vec<&Vec<String>> = rows.iter().filter(|r| r[1] == law).collect();
@@ -60,7 +59,7 @@ fn two_laws_by_five_delays_give_ten_rows_the_margins_they_imply_and_the_same_fil
         let zero: f64 = mine[0][err].parse().unwrap();
         assert_eq!(mine[0][0], "0");
         let tol = 10.0 * zero;
-        assert!(close(m["tolerance_rad"].as_f64().unwrap(), tol), "{law}: {} vs {tol}", m["tolerance_rad"]);
+        assert!(close(m.tolerance_rad.unwrap(), tol), "{law}: {:?} vs {tol}", m.tolerance_rad);
         let mut largest = None;
         for r in &mine {
             let e: f64 = r[err].parse().unwrap_or(f64::INFINITY);
@@ -70,16 +69,16 @@ fn two_laws_by_five_delays_give_ten_rows_the_margins_they_imply_and_the_same_fil
             largest = Some(r[0].parse::<f64>().unwrap());
         }
         let diverged = mine.iter().find(|r| r[outcome] == "diverged").map(|r| r[0].parse::<f64>().unwrap());
-        assert_eq!(m["largest_within_tolerance"].as_f64(), largest, "{law}");
-        assert_eq!(m["smallest_diverged"].as_f64(), diverged, "{law}");
+        assert_eq!(m.largest_within_tolerance, largest, "{law}");
+        assert_eq!(m.smallest_diverged, diverged, "{law}");
         eprintln!("{law}: tolerance {tol:e} rad, within up to {largest:?} µs, diverges from {diverged:?} µs");
     }
     // An absolute tolerance is used as given.
     let c = dir.join("c");
     check(&sweep(&c, &[&vary[..], &["--tolerance-rad", "0.05", "--no-figures"]].concat()), "sweep c");
-    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(c.join("sweep.json")).unwrap()).unwrap();
-    assert_eq!(json["margins"][0]["tolerance_rad"].as_f64(), Some(0.05));
-    assert_eq!(json["margins"][0]["tolerance_basis"], "absolute");
+    let report = common::sweep_report(&c);
+    assert_eq!(report.margins[0].tolerance_rad, Some(0.05));
+    assert_eq!(report.margins[0].tolerance_basis, supervisor::sweep::margins::ToleranceBasis::Absolute);
 }
 
 #[test]
@@ -104,25 +103,37 @@ fn the_zero_delay_case_of_a_sweep_is_the_thesis_case() {
 fn bad_input_exits_2_with_a_clear_message_before_any_case_runs() {
     let _g = common::shared();
     let dir = tmp("sweep-bad");
-    for (i, (vary, needle)) in [
-        ("link.dely_us=0,10", "dely_us"),
-        ("link.delay_us=10:0:1", "empty range"),
-        ("link.delay_us=0:10:0", "step is 0"),
-        ("link.delay_us=0,abc", "link.delay_us"),
-        ("ch3.delta=0:x:1", "not a number"),
-        ("realtime.rate=fast", "not a number"),
-        ("law=ch3,ch5", "law"),
+    // The message, exactly (`…` ends one whose rest is serde's list of the section's fields).
+    let file = root().join("scenarios/sweeps/thesis_bl.toml");
+    let file = file.display();
+    let unknown_field =
+        format!("error: case law=ch3 link.dely_us=0: {file}: key `link.dely_us`: unknown field `dely_us`, …");
+    let not_a_float =
+        format!("error: case law=ch3 link.delay_us=abc: {file}: key `link.delay_us`: invalid type: string \"abc\", expected f64");
+    let unknown_law = format!("error: case law=ch5: {file}: key `law`: unknown variant `ch5`, expected `ch3` or `ch4`");
+    for (i, (varies, message)) in [
+        (&["law=ch3,ch4", "link.dely_us=0,10"][..], unknown_field.as_str()),
+        (&["law=ch3,ch4", "link.delay_us=10:0:1"], "error: --vary link.delay_us=10:0:1: empty range: 10 to 0 by 1"),
+        (&["law=ch3,ch4", "link.delay_us=0:10:0"], "error: --vary link.delay_us=0:10:0: the range's step is 0"),
+        (&["law=ch3,ch4", "link.delay_us=0,abc"], not_a_float.as_str()),
+        (&["law=ch3,ch4", "ch3.delta=0:x:1"], "error: --vary ch3.delta=0:x:1: the range's stop `x` is not a number"),
+        (
+            &["law=ch3,ch4", "realtime.rate=fast"],
+            "error: --vary realtime.rate=fast: the rate `fast` is not a number > 0 (Hz)",
+        ),
+        (&["law=ch3,ch4", "law=ch3,ch5"], "error: --vary law=ch3,ch5: `law` is varied twice"),
+        (&["law=ch3,ch5"], unknown_law.as_str()),
     ]
     .into_iter()
     .enumerate()
     {
         let out = dir.join(format!("o{i}"));
-        let o = sweep(&out, &["--vary", "law=ch3,ch4", "--vary", vary]);
-        let stderr = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{vary}: {stderr}");
-        assert!(stderr.contains(needle), "{vary}: {stderr}");
-        assert!(!out.join("sweep.csv").exists(), "{vary}: a case ran");
+        let args: Vec<&str> = varies.iter().flat_map(|v| ["--vary", v]).collect();
+        let o = sweep(&out, &args);
+        refused_like(&o, message);
+        assert!(!out.join("sweep.csv").exists(), "{varies:?}: a case ran");
     }
     let o = sweep(&dir.join("j"), &["--vary", "law=ch3", "--jobs", "0"]);
     assert_eq!(o.status.code(), Some(2));
+    assert_eq!(String::from_utf8_lossy(&o.stderr).trim_end(), "error: --jobs: must be at least 1");
 }

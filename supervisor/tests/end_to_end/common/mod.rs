@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 
 pub use supervisor::client::{ProcessHealth, StackState, StatsReport, StatusReport};
 pub use tsm_core::LawId;
+pub use tsm_model::outcome::{EpisodeKind, Fault, RunEnd};
 pub use tsm_model::scenario::RunMode;
 
 /// Who runs beside whom. All the supervisor's end-to-end tests are one test binary (one
@@ -93,7 +94,55 @@ pub fn trace(dir: &Path) -> (Vec<String>, Vec<Vec<String>>) {
 
 /// summary.json.
 pub fn summary(dir: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+    let text = std::fs::read_to_string(dir.join("summary.json")).unwrap();
+    // Every summary a test reads is also read as the typed struct: a key that drifts from it fails.
+    typed_summary_of(&text, dir);
+    serde_json::from_str(&text).unwrap()
+}
+
+/// `dir/summary.json` as the typed [`Summary`](supervisor::output::summary::Summary).
+pub fn typed_summary(dir: &Path) -> supervisor::output::summary::Summary {
+    typed_summary_of(&std::fs::read_to_string(dir.join("summary.json")).unwrap(), dir)
+}
+
+fn typed_summary_of(text: &str, dir: &Path) -> supervisor::output::summary::Summary {
+    serde_json::from_str(text).unwrap_or_else(|e| panic!("{}/summary.json as the typed Summary: {e}", dir.display()))
+}
+
+/// `dir/sweep.json` as the typed [`SweepReport`](supervisor::sweep::report::SweepReport).
+pub fn sweep_report(dir: &Path) -> supervisor::sweep::report::SweepReport {
+    let text = std::fs::read_to_string(dir.join("sweep.json")).unwrap();
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}/sweep.json as the typed SweepReport: {e}", dir.display()))
+}
+
+/// `o` exited 2 (bad usage or input) with exactly `message` on stderr, its one line.
+pub fn refused_with(o: &Output, message: &str) {
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert_eq!(err.trim_end(), message);
+}
+
+/// [`refused_with`] where one part of the message may vary, written `…` in `pattern`: stderr
+/// is then one line that starts with what precedes it and ends with what follows it.
+pub fn refused_like(o: &Output, pattern: &str) {
+    let Some((head, tail)) = pattern.split_once('…') else { return refused_with(o, pattern) };
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    let said = err.trim_end();
+    assert!(said.lines().count() == 1 && said.starts_with(head) && said.ends_with(tail), "`{said}` is not `{pattern}`");
+}
+
+/// What a verb aimed at no stack named `name` says (exit 2).
+pub fn no_stack_message(name: &str) -> String {
+    format!("error: {}", tsm_wire::stack::StackError::NoSuchStack(name.to_string()))
+}
+
+/// The faults of kind `kind` in `s`.
+pub fn faults_of_kind(
+    s: &supervisor::output::summary::Summary,
+    kind: EpisodeKind,
+) -> Vec<&supervisor::run::faults::FaultReport> {
+    s.faults.iter().filter(|f| f.kind == kind).collect()
 }
 
 /// The keys of a percentile object (summary.json's `*_ns`, bench.json's cases), in order.
