@@ -12,6 +12,7 @@ pub mod simulate;
 pub mod summarize;
 pub mod sweep;
 pub mod terminal;
+pub mod top;
 pub mod wire;
 
 use std::path::Path;

@@ -39,7 +39,7 @@ enum Command {
         record: Option<PathBuf>,
     },
     /// Start plant-proc and controller-proc joined by iceoryx2 under NAME and supervise them.
-    Run(supervisor::run::RunArgs),
+    Run(Box<supervisor::run::RunArgs>),
     /// Ask the running stack NAME to change law at the next tick boundary.
     Switch {
         /// Stack name.
@@ -75,6 +75,9 @@ enum Command {
     },
     /// The stacks running on this machine.
     List,
+    /// A live terminal monitor of a running stack: state, timing, joints, faults; keys switch
+    /// its law (`l`) and stop it (`s`).
+    Top(supervisor::top::TopArgs),
     /// A recording at a glance: channels, message counts, time span, scenario, law switches.
     Inspect(supervisor::record::inspect::InspectArgs),
     /// Open-loop replay of a recording's states into a (changed) controller; diff of the torques.
@@ -145,12 +148,13 @@ fn main() -> ExitCode {
         Command::Simulate { scenario, out, set, no_figures, record } => {
             simulate(scenario, out, set, no_figures, record)
         }
-        Command::Run(args) => supervisor::run::run(args),
+        Command::Run(args) => supervisor::run::run(*args),
         Command::Switch { name, law } => supervisor::client::switch(&name, law),
         Command::Status { name, json } => supervisor::client::status(&name, supervisor::client::Format::json_if(json)),
         Command::Stats { name, json } => supervisor::client::stats(&name, supervisor::client::Format::json_if(json)),
         Command::Stop { name } => supervisor::client::stop(&name),
         Command::List => supervisor::client::list(),
+        Command::Top(args) => supervisor::top::run(args),
         Command::Inspect(args) => supervisor::record::inspect::run(args),
         Command::Replay(args) => supervisor::record::replay::run(args),
         Command::Summarize(args) => supervisor::summarize::run(args),

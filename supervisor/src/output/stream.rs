@@ -19,6 +19,7 @@ use super::summary::{Summary, SummaryBuilder};
 use super::{io_err, trace, OutputError};
 use crate::record::writer::{McapRecorder, RecordWriteError, Stamps};
 use crate::record::{EventKind, EventMsg};
+use crate::run::foxglove::LiveFeed;
 use crate::simulate::{LawSwitch, TraceRow};
 
 /// Longest time between two flushes of trace.csv and the recording.
@@ -52,6 +53,7 @@ pub struct TraceSink<const N: usize> {
     switches: Vec<LawSwitch>,
     error: Option<StreamError>,
     robust: RobustColumns<N>,
+    live: Option<LiveFeed<N>>,
 }
 
 impl<const N: usize> TraceSink<N> {
@@ -91,7 +93,18 @@ impl<const N: usize> TraceSink<N> {
             switches: Vec::new(),
             error: None,
             robust,
+            live: None,
         })
+    }
+
+    /// Offers every row and event to `feed` too (`supervisor run --foxglove`).
+    pub fn set_live(&mut self, feed: LiveFeed<N>) {
+        self.live = Some(feed);
+    }
+
+    /// The live feed, taken away (the server ends once it has the rows left).
+    pub fn take_live(&mut self) -> Option<LiveFeed<N>> {
+        self.live.take()
     }
 
     fn keep(&mut self, r: Result<(), StreamError>) {
@@ -141,6 +154,9 @@ impl<const N: usize> TraceSink<N> {
     /// Writes an event to the recording (nothing without one); `t` is filled in from the tick.
     pub fn event(&mut self, mut ev: EventMsg) {
         ev.t = ev.tick as f64 * self.summary_dt();
+        if let Some(l) = &mut self.live {
+            l.event(&ev);
+        }
         if let Some(m) = &mut self.mcap {
             let r = m.event(&ev).map_err(StreamError::from);
             self.keep(r);
@@ -165,6 +181,9 @@ impl<const N: usize> TraceSink<N> {
         if let Some(m) = &mut self.mcap {
             let res = m.row(r, stamps).map_err(StreamError::from);
             self.keep(res);
+        }
+        if let Some(l) = &mut self.live {
+            l.row(r);
         }
         self.summary.row(r);
         if let Some(f) = &mut self.figures {

@@ -54,6 +54,9 @@ pub enum StartError {
     /// An output (the directory, scenario.toml, trace.csv, the recording) cannot be made.
     #[error(transparent)]
     Output(#[from] StreamError),
+    /// `--foxglove` cannot serve (a non-loopback address, the port in use).
+    #[error(transparent)]
+    Foxglove(#[from] super::foxglove::FoxgloveError),
     /// The resolved scenario does not serialise as TOML.
     #[error("cannot write the resolved scenario: {0}")]
     ResolvedScenario(#[from] toml::ser::Error),
@@ -102,6 +105,7 @@ impl StartError {
     pub fn exit(&self) -> Exit {
         match self {
             StartError::Output(_) => Exit::Usage,
+            StartError::Foxglove(e) => e.exit(),
             StartError::Stack(e) => stack_exit(e),
             StartError::Child(e) => e.exit(),
             StartError::ChildExited { refused_input: true, .. } | StartError::TimedOut { by_hand: true, .. } => {
@@ -180,6 +184,8 @@ pub struct Supervisor<const N: usize> {
     controller_gone_ns: Option<u64>,
     /// Two hosts: the remote controller's heartbeat.
     remote: Option<RemoteWatch>,
+    /// `--foxglove`: the live server's thread.
+    foxglove: Option<super::foxglove::LiveServer>,
     /// The tick windows the watch loop works in, where it can preempt a child (`None`
     /// elsewhere).
     slicing: Option<Slicing>,
@@ -202,7 +208,7 @@ impl<const N: usize> Supervisor<N> {
             Some(p) => Some(McapRecorder::<N>::create(p, &scenario).map_err(StreamError::from)?),
             None => None,
         };
-        let sink = TraceSink::<N>::create(
+        let mut sink = TraceSink::<N>::create(
             &args.out,
             scenario.dt,
             true,
@@ -211,6 +217,14 @@ impl<const N: usize> Supervisor<N> {
             !args.no_figures,
             mcap,
         )?;
+        // The server is bound before any child starts: a port in use is bad input.
+        let foxglove = match super::foxglove::start::<N>(&args.foxglove, &scenario)? {
+            Some((feed, server)) => {
+                sink.set_live(feed);
+                Some(server)
+            }
+            None => None,
+        };
 
         let node = create_node(&name, "supervisor")?;
         let services = StackServices::create(&node, &name)?;
@@ -248,7 +262,6 @@ impl<const N: usize> Supervisor<N> {
         let rt = &scenario.realtime;
         let effective = rt.supervisor_priority.effective(rt.mode, rt.plant_wait, rt.controller_wait);
         let slicing = Slicing::for_run(rt.mode, effective, (scenario.dt * 1e9).round() as u64);
-        let mut sink = sink;
         if slicing.is_some() {
             sink.set_write_chunk(SLICE_WRITE_CHUNK);
         }
@@ -260,7 +273,7 @@ impl<const N: usize> Supervisor<N> {
         Ok(Self {
             ingest,
             policy: FaultPolicy::new(&scenario, children.external_controller),
-            control: ControlServer::new(),
+            control: ControlServer::new().with_out_dir(&args.out),
             out: args.out.clone(),
             _node: node,
             services,
@@ -273,6 +286,7 @@ impl<const N: usize> Supervisor<N> {
             done: false,
             controller_gone_ns: None,
             remote,
+            foxglove,
             slicing,
             slicing_report: SlicingReport::default(),
             meter: WorkMeter::new(now_ns()),
@@ -631,11 +645,9 @@ impl<const N: usize> Supervisor<N> {
     fn record_new_faults(&mut self) {
         let new: Vec<_> = self.policy.new_faults().to_vec();
         for f in new {
-            self.sink.event(EventMsg::fault(
-                f.tick,
-                f.kind,
-                format!("{}: {}; reaction: {}", f.kind, f.detail, f.reaction),
-            ));
+            let text = format!("{}: {}; reaction: {}", f.kind, f.detail, f.reaction);
+            self.control.event(f.tick, ipc::WatchEventKind::FAULT, ipc::LawCode::default(), &text);
+            self.sink.event(EventMsg::fault(f.tick, f.kind, text));
         }
     }
 
@@ -649,7 +661,7 @@ impl<const N: usize> Supervisor<N> {
 
     fn serve(&mut self) {
         self.sync_live();
-        self.control.serve(&self.ports, &self.live, &self.ingest.hist);
+        self.control.serve(&self.ports, &self.live, &mut self.ingest.hist);
     }
 
     /// What a taken record asks for.
@@ -802,6 +814,13 @@ impl<const N: usize> Supervisor<N> {
         if let Some(f) = &outcome.fault {
             let tick = self.sink.last().map_or(0, |r| r.tick + 1);
             self.sink.event(EventMsg::safety_stop(tick, f));
+        }
+        // The live server serves what is left in its queue, then stops.
+        let live = self.sink.take_live();
+        if let Some(server) = self.foxglove.take() {
+            let f = server.finish(live);
+            println!("foxglove: {} rows served, {} dropped (queue full), {} offered", f.served, f.dropped, f.offered);
+            self.run.foxglove = Some(f);
         }
         let run = &mut self.run;
         run.ended_by = outcome.end.to_string();
