@@ -25,7 +25,7 @@ use tsm_wire::stack::list_stacks;
 
 use self::link::{Gone, Link, TopError};
 use self::state::{Ending, History, Snapshot};
-use self::view::{StackLine, WatchView};
+use self::view::{Silent, StackLine, WatchView};
 use crate::client::{self, ClientError};
 
 /// Arguments of `supervisor top`.
@@ -72,8 +72,8 @@ fn stack_lines() -> Result<Vec<StackLine>, TopError> {
             let status = match client::request(&name, req, Duration::from_millis(300)) {
                 Ok(r) => Ok(Snapshot::of(&r)),
                 Err(_) => Err(match link::gone(&name) {
-                    Gone::Died => "stale (supervisor dead; cleaned up by the next stack)".to_string(),
-                    _ => "not answering".to_string(),
+                    Gone::Died => Silent::Stale,
+                    _ => Silent::NotAnswering,
                 }),
             };
             StackLine { name, status }

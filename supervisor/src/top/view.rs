@@ -17,7 +17,18 @@ pub struct StackLine {
     /// Its name.
     pub name: String,
     /// Its state, law, tick and misses, or why it does not answer.
-    pub status: Result<Snapshot, String>,
+    pub status: Result<Snapshot, Silent>,
+}
+
+/// Why a listed stack gives no status.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum Silent {
+    /// Its supervisor died; its files are left for the next stack to clean up.
+    #[error("stale (supervisor dead; cleaned up by the next stack)")]
+    Stale,
+    /// It did not answer in time.
+    #[error("not answering")]
+    NotAnswering,
 }
 
 /// What the stack view shows beside the snapshot.
