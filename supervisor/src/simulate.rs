@@ -482,7 +482,7 @@ impl<const N: usize> Ticks<'_, N> {
 
     /// The measured state in `state` (what the law sees), for a scenario with a `[sensor]`.
     fn sensed(&self, state: &ipc::StateSample<N>) -> Option<JointState<N>> {
-        self.scenario.sensor.is_some().then(|| crate::output::robust::measured(state.q, state.qd))
+        self.scenario.sensor.is_some().then(|| JointState { q: state.q.into(), qd: state.qd.into() })
     }
 
     /// The row of a record, without the law's internals.

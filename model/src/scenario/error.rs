@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use super::arm::ArmSource;
 use super::joints::ShapeError;
-use super::schema::{FaultKind, PlantModelKind};
+use super::kinds::{DisturbanceKind, FaultKind, PlantModelKind};
 use crate::dynamics::UrdfError;
 
 /// A scenario that cannot be used, with where and why.
@@ -411,5 +411,66 @@ pub enum Reason {
     },
     /// A `[[disturbance]]`, `[plant.friction]`, `[sensor]` or `[[payload]]` value.
     #[error(transparent)]
-    Robustness(Box<super::robustness::RobustnessReason>),
+    Robustness(Box<RobustnessReason>),
+}
+
+/// Why validation refuses a key of these sections.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RobustnessReason {
+    /// An `until` not after its `t`.
+    #[error("`until` ({until} s) must be after `t` ({t} s)")]
+    UntilBeforeStart {
+        /// The start, s.
+        t: f64,
+        /// The end, s.
+        until: f64,
+    },
+    /// A key a disturbance kind needs.
+    #[error("a {} disturbance needs `{key}`", .kind.as_str())]
+    Needs {
+        /// The kind.
+        kind: DisturbanceKind,
+        /// The key.
+        key: &'static str,
+    },
+    /// A key the disturbance kind does not take.
+    #[error("a {} disturbance does not take `{key}`", .kind.as_str())]
+    NotTaken {
+        /// The kind.
+        kind: DisturbanceKind,
+        /// The key.
+        key: &'static str,
+    },
+    /// A negative noise RMS.
+    #[error("an RMS must be ≥ 0, got {got}")]
+    NegativeRms {
+        /// The value.
+        got: f64,
+    },
+    /// A noise bandwidth at or above the Nyquist frequency.
+    #[error("{got} Hz is not below the tick's Nyquist frequency {nyquist} Hz")]
+    AboveNyquist {
+        /// The value, Hz.
+        got: f64,
+        /// `1/(2·dt)`, Hz.
+        nyquist: f64,
+    },
+    /// A count per revolution that is not a whole number ≥ 1.
+    #[error("counts per revolution must be a whole number ≥ 1, got {got}")]
+    Counts {
+        /// The value.
+        got: f64,
+    },
+    /// `cutoff_hz` without a filtered velocity, or a filtered velocity without it.
+    #[error("`velocity = \"filtered\"` needs `cutoff_hz` (Hz), and only it takes one")]
+    Cutoff,
+    /// A payload inertia that is not positive definite.
+    #[error("the inertia [ixx, ixy, ixz, iyy, iyz, izz] must be positive definite")]
+    NotPositiveDefinite,
+    /// A payload off the tip of a two-link arm, or with a rotational inertia there.
+    #[error("a two-link plant ({}) takes a point payload at link 2's tip: no `xyz` offset, no `inertia`", .model.as_str())]
+    TwoLinkPayload {
+        /// The plant's model.
+        model: PlantModelKind,
+    },
 }

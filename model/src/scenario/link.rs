@@ -81,10 +81,10 @@ impl LinkPath {
 #[serde(deny_unknown_fields, default)]
 pub struct LinkConfig {
     /// Constant delay on the torque path, µs (≥ 0).
-    #[schemars(range(min = 0, max = super::validate::MAX_LINK_US))]
+    #[schemars(range(min = 0, max = super::limits::MAX_LINK_US))]
     pub delay_us: f64,
     /// Scale of the extra per-tick delay, µs (≥ 0; needs `jitter` other than `none`).
-    #[schemars(range(min = 0, max = super::validate::MAX_LINK_US))]
+    #[schemars(range(min = 0, max = super::limits::MAX_LINK_US))]
     pub jitter_us: f64,
     /// `none`, `uniform`, `normal` or `exponential`.
     pub jitter: JitterKind,

@@ -6,15 +6,17 @@
 //! parser knows it, the line and column. docs/scenarios.md documents every key.
 //!
 //! The parts, each using only those listed before it:
+//! - `kinds`, `limits`: the kinds named by string ([`PlantModelKind`], [`FaultKind`],
+//!   [`DisturbanceKind`]) and the limits validation holds a scenario to;
 //! - `joints`, `link`, `arm`: the per-joint value types ([`PerJoint`], [`JointMatrix`],
 //!   [`GainMatrix`], [`Gravity`]), the `[link]` section ([`LinkConfig`]) and the arm
 //!   ([`ArmInfo`]);
-//! - `schema`: the serde types of the other sections and of the whole [`Scenario`];
-//! - `setup`: every per-joint value resolved for the arm's `N` ([`JointSetup`]);
 //! - `error`: [`ScenarioError`], and the [`ValidationError`] of a refused value (a
-//!   [`KeyPath`] and a [`Reason`]);
+//!   [`KeyPath`] and a [`Reason`], [`RobustnessReason`] among them);
 //! - `robustness`: `[[disturbance]]`, `[plant.friction]`, `[sensor]` and `[[payload]]`, with
 //!   their checks;
+//! - `schema`: the serde types of the other sections and of the whole [`Scenario`];
+//! - `setup`: every per-joint value resolved for the arm's `N` ([`JointSetup`]);
 //! - `validate`: each section's checks, run by [`Scenario::validate`];
 //! - `json_schema`: the JSON Schema of the file ([`scenario_schema`]);
 //! - `load`: reading the file, the `--set` overrides, the URDF arm, and the line and column of
@@ -24,6 +26,8 @@ mod arm;
 mod error;
 mod joints;
 mod json_schema;
+mod kinds;
+mod limits;
 mod link;
 mod load;
 pub use load::lookup as lookup_key;

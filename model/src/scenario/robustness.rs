@@ -14,38 +14,11 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use super::arm::ArmInfo;
+pub use super::error::RobustnessReason;
 use super::error::{KeyPath, Reason, ValidationError};
 use super::joints::PerJoint;
-use super::schema::PlantModelKind;
-
-/// The shape of a disturbance `d(t)` over its window `[t, until)`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
-#[serde(rename_all = "kebab-case")]
-pub enum DisturbanceKind {
-    /// A step: `d = amplitude` from `t`.
-    Constant,
-    /// `d = amplitude · sin(2π·frequency_hz·(t_n − t) + phase)`.
-    Sine,
-    /// Band-limited Gaussian noise of RMS `amplitude` and bandwidth `bandwidth_hz`, from `seed`.
-    Noise,
-    /// `d = amplitude` for `duration` seconds from `t`.
-    Impulse,
-    /// From 0 at `t` to `amplitude` at `t + duration`, then `amplitude`.
-    Ramp,
-}
-
-impl DisturbanceKind {
-    /// The name used in scenario files.
-    pub const fn as_str(self) -> &'static str {
-        match self {
-            DisturbanceKind::Constant => "constant",
-            DisturbanceKind::Sine => "sine",
-            DisturbanceKind::Noise => "noise",
-            DisturbanceKind::Impulse => "impulse",
-            DisturbanceKind::Ramp => "ramp",
-        }
-    }
-}
+pub use super::kinds::DisturbanceKind;
+use super::kinds::PlantModelKind;
 
 /// `[[disturbance]]`: one term of `d(t)` in (4.4). Several add.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -192,67 +165,6 @@ pub struct PayloadSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schemars(range(min = 0))]
     pub until: Option<f64>,
-}
-
-/// Why validation refuses a key of these sections.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum RobustnessReason {
-    /// An `until` not after its `t`.
-    #[error("`until` ({until} s) must be after `t` ({t} s)")]
-    UntilBeforeStart {
-        /// The start, s.
-        t: f64,
-        /// The end, s.
-        until: f64,
-    },
-    /// A key a disturbance kind needs.
-    #[error("a {} disturbance needs `{key}`", .kind.as_str())]
-    Needs {
-        /// The kind.
-        kind: DisturbanceKind,
-        /// The key.
-        key: &'static str,
-    },
-    /// A key the disturbance kind does not take.
-    #[error("a {} disturbance does not take `{key}`", .kind.as_str())]
-    NotTaken {
-        /// The kind.
-        kind: DisturbanceKind,
-        /// The key.
-        key: &'static str,
-    },
-    /// A negative noise RMS.
-    #[error("an RMS must be ≥ 0, got {got}")]
-    NegativeRms {
-        /// The value.
-        got: f64,
-    },
-    /// A noise bandwidth at or above the Nyquist frequency.
-    #[error("{got} Hz is not below the tick's Nyquist frequency {nyquist} Hz")]
-    AboveNyquist {
-        /// The value, Hz.
-        got: f64,
-        /// `1/(2·dt)`, Hz.
-        nyquist: f64,
-    },
-    /// A count per revolution that is not a whole number ≥ 1.
-    #[error("counts per revolution must be a whole number ≥ 1, got {got}")]
-    Counts {
-        /// The value.
-        got: f64,
-    },
-    /// `cutoff_hz` without a filtered velocity, or a filtered velocity without it.
-    #[error("`velocity = \"filtered\"` needs `cutoff_hz` (Hz), and only it takes one")]
-    Cutoff,
-    /// A payload inertia that is not positive definite.
-    #[error("the inertia [ixx, ixy, ixz, iyy, iyz, izz] must be positive definite")]
-    NotPositiveDefinite,
-    /// A payload off the tip of a two-link arm, or with a rotational inertia there.
-    #[error("a two-link plant ({}) takes a point payload at link 2's tip: no `xyz` offset, no `inertia`", .model.as_str())]
-    TwoLinkPayload {
-        /// The plant's model.
-        model: PlantModelKind,
-    },
 }
 
 type Checked = Result<(), ValidationError>;

@@ -13,6 +13,8 @@ use serde::{Deserialize, Serialize};
 
 use super::arm::ArmInfo;
 use super::joints::{GainMatrix, Gravity, JointMatrix, PerJoint};
+pub use super::kinds::{FaultKind, PlantModelKind};
+pub use super::limits::MAX_LAW_SWITCHES;
 use super::link::LinkConfig;
 use super::robustness::{DisturbanceSpec, FrictionConfig, PayloadSpec, SensorConfig};
 use crate::arm::TwoLinkParams;
@@ -69,30 +71,6 @@ impl<'de, const N: usize> Deserialize<'de> for PerElement<N> {
             }
         }
         d.deserialize_any(V::<N>)
-    }
-}
-
-/// Plant models `plant-proc` can emulate.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
-#[serde(rename_all = "kebab-case")]
-pub enum PlantModelKind {
-    /// The two-link arm exactly as the thesis code computes it (semi-implicit Euler, one step per tick).
-    ThesisAppendix,
-    /// The physically standard planar two-link arm, classic RK4.
-    #[serde(rename = "planar-2link")]
-    Planar2Link,
-    /// A serial chain from a URDF file (rigid-body dynamics, classic RK4).
-    Urdf,
-}
-
-impl PlantModelKind {
-    /// The name used in scenario files.
-    pub const fn as_str(self) -> &'static str {
-        match self {
-            PlantModelKind::ThesisAppendix => "thesis-appendix",
-            PlantModelKind::Planar2Link => "planar-2link",
-            PlantModelKind::Urdf => "urdf",
-        }
     }
 }
 
@@ -485,51 +463,6 @@ impl Default for SafetyConfig {
     }
 }
 
-/// Faults the stack can inject into itself (`[[fault]]`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
-#[serde(rename_all = "kebab-case")]
-pub enum FaultKind {
-    /// controller-proc kills itself (SIGKILL) at the tick.
-    KillController,
-    /// plant-proc kills itself (SIGKILL) at the tick.
-    KillPlant,
-    /// The supervisor kills itself (SIGKILL) once it has recorded the tick.
-    KillSupervisor,
-    /// controller-proc waits `delay_us` before sending each torque, for `ticks` ticks.
-    DelayController,
-    /// controller-proc sends no torque for `ticks` ticks.
-    DropTorque,
-    /// controller-proc sends NaN torques for `ticks` ticks.
-    NanTorque,
-    /// controller-proc stops answering (alive but silent) for `ticks` ticks' worth of time.
-    FreezeController,
-    /// controller-proc labels its torque with the previous tick, for `ticks` ticks.
-    StaleTorque,
-    /// controller-proc sends each torque twice, for `ticks` ticks.
-    DuplicateTorque,
-    /// plant-proc stalls for `ms` before the tick (a VM or host stall, as seen by the plant):
-    /// it wakes `ms` late, and `realtime.overrun` decides what happens to the ticks it missed.
-    StallPlant,
-}
-
-impl FaultKind {
-    /// The name used in scenario files.
-    pub const fn as_str(self) -> &'static str {
-        match self {
-            FaultKind::KillController => "kill-controller",
-            FaultKind::KillPlant => "kill-plant",
-            FaultKind::KillSupervisor => "kill-supervisor",
-            FaultKind::DelayController => "delay-controller",
-            FaultKind::DropTorque => "drop-torque",
-            FaultKind::NanTorque => "nan-torque",
-            FaultKind::FreezeController => "freeze-controller",
-            FaultKind::StaleTorque => "stale-torque",
-            FaultKind::DuplicateTorque => "duplicate-torque",
-            FaultKind::StallPlant => "stall-plant",
-        }
-    }
-}
-
 /// `[[fault]]`: a fault injected at a time or tick.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -549,15 +482,9 @@ pub struct FaultSpec {
     pub delay_us: Option<f64>,
     /// `stall-plant`: how long the plant stalls, ms.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schemars(extend("exclusiveMinimum" = 0, "maximum" = super::validate::MAX_STALL_MS))]
+    #[schemars(extend("exclusiveMinimum" = 0, "maximum" = super::limits::MAX_STALL_MS))]
     pub ms: Option<f64>,
 }
-
-/// The most law switches a scenario may schedule. Each `[[switch]]` entry is queued in
-/// controller-proc's fixed array of pending switches (sized by this constant, so that the
-/// controller allocates nothing per tick) when the run starts, and those still ahead again when
-/// a controller is restarted. Validation refuses a scenario with more.
-pub const MAX_LAW_SWITCHES: usize = 64;
 
 /// `[[switch]]`: a law switch scheduled at a time or tick.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -815,7 +742,7 @@ pub struct Scenario {
     #[schemars(extend("exclusiveMinimum" = 0))]
     pub dt: f64,
     /// Number of ticks `N` (rows of trace.csv; default 800).
-    #[schemars(range(min = 1, max = super::validate::MAX_TICKS))]
+    #[schemars(range(min = 1, max = super::limits::MAX_TICKS))]
     pub ticks: Option<u64>,
     /// Run length, s, instead of `ticks` (`ticks = round(duration / dt)`).
     #[schemars(extend("exclusiveMinimum" = 0))]

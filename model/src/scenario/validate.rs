@@ -5,21 +5,13 @@
 use super::arm::ArmInfo;
 use super::error::{KeyPath, Reason, ScheduledEntry, ValidationError};
 use super::joints::{Gravity, JointMatrix, PerJoint, ShapeError};
+use super::limits::{MAX_LINK_US, MAX_STALL_MS, MAX_TICKS};
 use super::link::{JitterKind, LinkConfig};
 use super::schema::{
     Ch3Config, Ch4Config, FaultKind, FaultSpec, LimitsConfig, PlantConfig, PlantModelKind, RealtimeConfig,
     ReferenceConfig, ReferenceKind, SafetyConfig, Scenario, ScheduledSwitch, SlidingConfig, MAX_LAW_SWITCHES,
 };
 use crate::reference::ReferenceModel;
-
-/// The longest run, ticks.
-pub(super) const MAX_TICKS: u64 = 100_000_000;
-
-/// The longest link delay and jitter scale, µs (60 s).
-pub(super) const MAX_LINK_US: f64 = 60e6;
-
-/// The longest plant stall, ms (60 s).
-pub(super) const MAX_STALL_MS: f64 = 60_000.0;
 
 /// A section's verdict.
 type Checked = Result<(), ValidationError>;

@@ -10,7 +10,6 @@
 //! true state in tick order, as the plant fed them (the seeded draws come in the same order).
 //! The lockstep-against-simulate tests check that the two agree to the bit.
 
-use plant_proc::JointState;
 use tsm_model::robustness::{Disturbance, Sensor};
 use tsm_model::scenario::Scenario;
 
@@ -84,9 +83,4 @@ pub fn header(n: usize, disturbance: bool, sensor: bool) -> String {
         group("qdm");
     }
     h
-}
-
-/// The measured state of a row, for a caller that has it (the plant node's state sample).
-pub fn measured<const N: usize>(q: [f64; N], qd: [f64; N]) -> JointState<N> {
-    JointState { q: q.into(), qd: qd.into() }
 }

@@ -159,7 +159,7 @@ pub struct RunStats {
     /// The supervisor's own scheduling (`realtime.supervisor_priority`), read back.
     pub supervisor_sched: Option<crate::run::sched::SupervisorSched>,
     /// The watch loop's slices where it can preempt a child, and its stretches of work.
-    pub supervisor_slicing: Option<crate::run::slicing::SlicingReport>,
+    pub supervisor_slicing: Option<SlicingReport>,
     /// `realtime.overrun`: `skip` or `catch-up`.
     pub overrun: String,
     /// The plant's stalls (it woke more than a period late): the ticks skipped under
@@ -231,7 +231,7 @@ pub struct Summary {
     pub run: Option<RunStats>,
     /// `supervisor replay` only: the replayed torques against the recorded ones.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub replay: Option<crate::record::replay::ReplayStats>,
+    pub replay: Option<ReplayStats>,
     /// Scenarios with a `[link]` only.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub link: Option<LinkSummary>,
@@ -538,6 +538,55 @@ pub fn one_line(s: &Summary) -> String {
         list(&s.max_abs_torque, 2, false),
         s.law_switches.len()
     )
+}
+
+/// What summary.json says of the slicing (`run.supervisor_slicing`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
+pub struct SlicingReport {
+    /// Slicing was on (real time, a supervisor that can preempt a child).
+    pub on: bool,
+    /// When a window opens and closes after its tick is due, µs (0 when off).
+    pub window_us: [f64; 2],
+    /// The watch loop's timer slack, read back after setting it to 1 ns (None when off or
+    /// refused).
+    pub timer_slack_ns: Option<u64>,
+    /// Sleeps to a window's start: after a window closed with records waiting, or a wake-up
+    /// outside the windows.
+    pub naps: u64,
+    /// Stretches of work that went on past their window's close, by more than a tenth of a
+    /// period (a VM stall, or a record that took that long).
+    pub overruns: u64,
+    /// Times the loop drained in one go because the last record taken was made more than half
+    /// the record buffer's ticks ago (records waiting, or a plant that stopped making them).
+    pub unsliced_drains: u64,
+    /// How long the loop worked between two sleeps (waits and naps), ns: every stretch of the
+    /// run, in windows or not. Its tail includes time the VM took from it.
+    pub work_ns: Percentiles,
+}
+
+/// The comparison of replayed and recorded torques (summary.json's `replay`).
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct ReplayStats {
+    /// The recording replayed.
+    pub recording: String,
+    /// Always true: the recorded states do not react to the replayed torques.
+    pub open_loop: bool,
+    /// Ticks replayed.
+    pub ticks: u64,
+    /// Ticks compared (those whose recorded torque came from the law).
+    pub compared_ticks: u64,
+    /// Ticks on which the recorded run applied a fallback (not compared).
+    pub fallback_ticks: u64,
+    /// max |u_replayed − u_recorded| per joint, N·m.
+    #[serde(deserialize_with = "super::nan::lossy")]
+    pub max_abs_diff: Vec<f64>,
+    /// RMS of the difference per joint, N·m.
+    #[serde(deserialize_with = "super::nan::lossy")]
+    pub rms_diff: Vec<f64>,
+    /// The first tick whose torque differs in any bit (null: none).
+    pub first_differing_tick: Option<u64>,
+    /// Its time, s.
+    pub first_differing_t: Option<f64>,
 }
 
 #[cfg(test)]

@@ -14,7 +14,6 @@ use controller_proc::node::branch_of;
 use controller_proc::{Answer, ControllerNode, Estimates};
 use nalgebra::SVector;
 use plant_proc::JointState;
-use serde::Serialize;
 use tsm_core::{Exit, LawId};
 use tsm_model::scenario::{Scenario, ScenarioError};
 use tsm_wire::ipc::{ControllerCommand, LawCode, StateSample};
@@ -22,6 +21,7 @@ use tsm_wire::ipc::{ControllerCommand, LawCode, StateSample};
 use super::reader::{read, RecordReadError, Recording};
 use crate::output::robust::RobustColumns;
 use crate::output::stream::{StreamError, TraceSink};
+pub use crate::output::summary::ReplayStats;
 use crate::simulate::{LawSwitch, TraceRow};
 
 /// Arguments of `supervisor replay`.
@@ -113,31 +113,6 @@ impl ReplayError {
             _ => Exit::Usage,
         }
     }
-}
-
-/// The comparison of replayed and recorded torques (summary.json's `replay`).
-#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
-pub struct ReplayStats {
-    /// The recording replayed.
-    pub recording: String,
-    /// Always true: the recorded states do not react to the replayed torques.
-    pub open_loop: bool,
-    /// Ticks replayed.
-    pub ticks: u64,
-    /// Ticks compared (those whose recorded torque came from the law).
-    pub compared_ticks: u64,
-    /// Ticks on which the recorded run applied a fallback (not compared).
-    pub fallback_ticks: u64,
-    /// max |u_replayed − u_recorded| per joint, N·m.
-    #[serde(deserialize_with = "crate::output::nan::lossy")]
-    pub max_abs_diff: Vec<f64>,
-    /// RMS of the difference per joint, N·m.
-    #[serde(deserialize_with = "crate::output::nan::lossy")]
-    pub rms_diff: Vec<f64>,
-    /// The first tick whose torque differs in any bit (null: none).
-    pub first_differing_tick: Option<u64>,
-    /// Its time, s.
-    pub first_differing_t: Option<f64>,
 }
 
 /// Runs `supervisor replay`.

@@ -13,6 +13,7 @@ pub mod control;
 pub mod faults;
 pub mod foxglove;
 pub mod ingest;
+pub mod join;
 pub mod policy;
 pub mod ports;
 pub mod recent;

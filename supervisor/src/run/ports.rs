@@ -5,7 +5,7 @@ use tsm_runtime::rt::now_ns;
 use tsm_wire::ipc::{self, ControlResponse, ControllerCommand, PlantCmd, PlantCommand, TickRecord, RECORD_BUFFER};
 use tsm_wire::stack::{port_error, Ipc, StackError, StackServices};
 
-use super::ingest::DiagnosticsJoin;
+use super::join::DiagnosticsJoin;
 
 /// Most records held in the diagnostics join at once (the rest wait in the record buffer).
 pub const JOIN_BACKLOG: usize = 8192;

@@ -24,10 +24,10 @@
 //! does. summary.json's `run.supervisor_slicing` says what was used and measured.
 
 use hdrhistogram::Histogram;
-use serde::Serialize;
 use tsm_model::scenario::{RunMode, SupervisorPriority};
+use tsm_runtime::stats::Percentiles;
 
-use crate::output::summary::Percentiles;
+pub use crate::output::summary::SlicingReport;
 
 /// The windows of the tick schedule in which the watch loop works.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -65,30 +65,6 @@ impl Slicing {
             (tick_due + self.period_ns + self.open_ns, tick_due + self.period_ns + self.close_ns)
         }
     }
-}
-
-/// What summary.json says of the slicing (`run.supervisor_slicing`).
-#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
-pub struct SlicingReport {
-    /// Slicing was on (real time, a supervisor that can preempt a child).
-    pub on: bool,
-    /// When a window opens and closes after its tick is due, µs (0 when off).
-    pub window_us: [f64; 2],
-    /// The watch loop's timer slack, read back after setting it to 1 ns (None when off or
-    /// refused).
-    pub timer_slack_ns: Option<u64>,
-    /// Sleeps to a window's start: after a window closed with records waiting, or a wake-up
-    /// outside the windows.
-    pub naps: u64,
-    /// Stretches of work that went on past their window's close, by more than a tenth of a
-    /// period (a VM stall, or a record that took that long).
-    pub overruns: u64,
-    /// Times the loop drained in one go because the last record taken was made more than half
-    /// the record buffer's ticks ago (records waiting, or a plant that stopped making them).
-    pub unsliced_drains: u64,
-    /// How long the loop worked between two sleeps (waits and naps), ns: every stretch of the
-    /// run, in windows or not. Its tail includes time the VM took from it.
-    pub work_ns: Percentiles,
 }
 
 /// Measures the loop's stretches of work (from a wake-up to the next sleep).
