@@ -153,7 +153,8 @@ fn a_viewer_does_not_change_a_lockstep_trace() {
         .stderr_to(base.join("stderr.txt"))
         .spawn();
     wait_until_running(&name);
-    let c = client(&addr, 0.5, 0.0);
+    // Reads for 3 s or until the run ends, whichever comes first.
+    let c = client(&addr, 3.0, 0.0);
     assert!(!c["state"].as_array().unwrap().is_empty(), "the viewer saw the run");
     assert!(child.wait().unwrap().success(), "{}", std::fs::read_to_string(base.join("stderr.txt")).unwrap());
     let o =
