@@ -145,20 +145,24 @@ fn a_viewer_does_not_change_a_lockstep_trace() {
     let without = base.join("without");
     let addr = format!("127.0.0.1:{}", free_port());
     let name = stack_name("foxglove-ls");
+    // 120 000 ticks: lockstep runs as fast as the processes go, some seconds in a release build.
     let mut child = Run::new("scenarios/default.toml", &with, &name)
         .lockstep()
-        .duration(30.0)
+        .duration(120.0)
         .args(["--foxglove", &addr])
         .stdout_to(base.join("stdout.txt"))
         .stderr_to(base.join("stderr.txt"))
         .spawn();
-    wait_until_running(&name);
+    // The server is bound before any child starts: the viewer connects as early as it can.
+    poll(&format!("the Foxglove server at {addr}"), Duration::from_secs(30), || {
+        std::net::TcpStream::connect(&addr).ok().map(|_| ())
+    });
     // Reads for 3 s or until the run ends, whichever comes first.
     let c = client(&addr, 3.0, 0.0);
     assert!(!c["state"].as_array().unwrap().is_empty(), "the viewer saw the run");
     assert!(child.wait().unwrap().success(), "{}", std::fs::read_to_string(base.join("stderr.txt")).unwrap());
     let o =
-        Run::new("scenarios/default.toml", &without, &stack_name("foxglove-ls2")).lockstep().duration(30.0).output();
+        Run::new("scenarios/default.toml", &without, &stack_name("foxglove-ls2")).lockstep().duration(120.0).output();
     check(&o, "run without a viewer");
     assert_eq!(first_ten_columns(&with), first_ten_columns(&without));
 }
