@@ -10,6 +10,7 @@ use common::*;
 use std::net::TcpListener;
 use std::path::PathBuf;
 use std::process::Command;
+use std::time::Duration;
 
 /// The venv's Python, which must have `websockets`.
 fn venv_python() -> PathBuf {
