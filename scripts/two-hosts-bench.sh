@@ -24,7 +24,9 @@
 # Writes OUT/<case>/ (each run's output; OUT/bridge/N and OUT/zenoh-pair/N per block) and
 # OUT/bench.json: {"machine": {..}, "rate_hz", "wait", "auth", "proto", "blocks", "cases": {NAME:
 # {p50, p99, p999, max (round trip, ns), ticks, misses, steal_pct}}}, zenoh-pair with its
-# "halves"; prints a table in µs and the stack against the pair. Needs root.
+# "halves" and the pings the pong side received of those sent (pings_sent, pings_received,
+# pings_lost); prints a table in µs and the stack against the pair. Needs root.
+# scripts/check-two-hosts-bench.py OUT/bench.json checks that file's shape.
 set -uo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 bin=${TSM_RT_BIN_DIR:-$here/../target/release}
@@ -106,7 +108,7 @@ for ((k = 0; k < blocks; k++)); do
     echo "== block $((k + 1))/$blocks: the paced Zenoh pair ($block_ticks ticks)" >&2
     steal > "$out/zenoh-pair/$k.steal0"
     ip netns exec "$nsc" "$bin/zenoh-pingpong" pong --peer "$proto/$ipp:$pp" "${ctl_auth[@]}" --rate "$rate" --wait "$wait" \
-        2> "$out/zenoh-pair/$k.pong.log" & pong=$!
+        > "$out/zenoh-pair/$k.pong.json" 2> "$out/zenoh-pair/$k.pong.log" & pong=$!
     ip netns exec "$nsp" "$bin/zenoh-pingpong" ping --listen "$proto/$ipp:$pp" "${plant_auth[@]}" --rate "$rate" --wait "$wait" \
         --ticks "$block_ticks" --accept newest --roundtrips "$out/zenoh-pair/$k.roundtrips" \
         > "$out/zenoh-pair/$k.json" 2> "$out/zenoh-pair/$k.ping.log" || echo "pair block $k failed" >&2
@@ -174,15 +176,21 @@ cases["bridge"] = stack([os.path.join(bdir, str(k)) for k in range(blocks)],
                         [(os.path.join(bdir, f"{k}.steal0"), os.path.join(bdir, f"{k}.steal1")) for k in range(blocks)])
 pdir = os.path.join(out, "zenoh-pair")
 try:
-    rts, ticks, misses = [], 0, 0
+    rts, ticks, misses, received = [], 0, 0, 0
     halves = [{"blocks": 0, "ticks": 0, "misses": 0, "rts": []} for _ in range(2)]
     for k in range(blocks):
         j = json.load(open(os.path.join(pdir, f"{k}.json")))
         v = [int(x) for x in open(os.path.join(pdir, f"{k}.roundtrips")).read().split()]
         rts += v; ticks += j["ticks"]; misses += j["misses"]
+        # The pings that reached the pong side (its line at exit; none: it saw no ping).
+        try:
+            received += json.loads(open(os.path.join(pdir, f"{k}.pong.json")).read().split("\n")[0])["pings"]
+        except (OSError, ValueError, KeyError, IndexError):
+            pass
         h = halves[k % 2]
         h["blocks"] += 1; h["ticks"] += j["ticks"]; h["misses"] += j["misses"]; h["rts"] += v
     pair = dict(pct(rts), ticks=ticks, misses=misses, blocks=blocks,
+                pings_sent=ticks, pings_received=received, pings_lost=max(ticks - received, 0),
                 steal_pct=steal_pct([(os.path.join(pdir, f"{k}.steal0"), os.path.join(pdir, f"{k}.steal1")) for k in range(blocks)]))
     if blocks >= 2:
         pair["halves"] = []

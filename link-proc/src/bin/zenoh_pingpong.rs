@@ -3,7 +3,8 @@
 //! have the sizes of a state and a torque of the two-joint arm and go as the bridge's state and
 //! torque do: express, real-time priority, dropped rather than waited for.
 //!
-//! `zenoh-pingpong pong --listen tcp|udp/ADDR:PORT [--wait W]` answers every ping;
+//! `zenoh-pingpong pong --listen tcp|udp/ADDR:PORT [--wait W]` answers every ping and, when
+//! stopped, prints one JSON line with the number of pings that reached it;
 //! `zenoh-pingpong ping --peer tcp|udp/HOST:PORT --rate HZ --ticks N [--wait W] [--accept A]
 //! [--roundtrips FILE]` runs N ticks at HZ and prints one JSON line: its ticks, misses and
 //! round-trip and lateness percentiles; FILE gets every round trip, ns, one a line (for
@@ -151,10 +152,12 @@ fn publisher(session: &zenoh::Session, key: &'static str) -> Result<zenoh::pubsu
         .map_err(z)
 }
 
-/// The newest message seen on a key: how many came, and the first two words of the last.
+/// The newest message seen on a key: how many came (and how many of them were a tick's, not
+/// a probe), and the first two words of the last.
 #[derive(Default)]
 struct Slot {
     arrivals: AtomicU64,
+    ticks: AtomicU64,
     seq: AtomicU64,
     word: AtomicU64,
 }
@@ -165,7 +168,11 @@ const PROBE: u64 = 1 << 63;
 impl Slot {
     fn store(&self, bytes: &[u8]) {
         let word = |i: usize| bytes.get(i..i + 8).map_or(0, |b| u64::from_le_bytes(b.try_into().expect("8 bytes")));
-        self.seq.store(word(0), Ordering::Relaxed);
+        let seq = word(0);
+        if seq & PROBE == 0 {
+            self.ticks.fetch_add(1, Ordering::Relaxed);
+        }
+        self.seq.store(seq, Ordering::Relaxed);
         self.word.store(word(8), Ordering::Relaxed);
         self.arrivals.fetch_add(1, Ordering::Release);
     }
@@ -229,6 +236,8 @@ fn pong(session: &zenoh::Session, args: &Args) -> Result<(), PairError> {
             }
         }
     }
+    // The pings that reached this side: against the ping side's ticks, the pings the link lost.
+    println!("{}", serde_json::json!({ "kind": "zenoh-pair-pong", "pings": slot.ticks.load(Ordering::Relaxed) }));
     Ok(())
 }
 

@@ -744,7 +744,7 @@ impl Drop for Stranger {
 /// `scripts/two-hosts-bench.sh OUT 1 none tcp --blocks 2` measures every case: the stack on
 /// shared memory, the stack across the namespaces through the bridge and the paced Zenoh pair
 /// in the same namespaces, interleaved in two blocks each; each case has its percentiles,
-/// ticks, misses and the machine's steal, the pair its two halves.
+/// ticks, misses and the machine's steal, the pair its two halves, and the pair lost no ping.
 #[test]
 fn the_two_hosts_bench_measures_every_case() {
     let _g = serial();
@@ -779,6 +779,6 @@ fn the_two_hosts_bench_measures_every_case() {
         assert_eq!((h["blocks"].as_u64(), h["ticks"].as_u64()), (Some(1), Some(500)), "{h}");
         assert!(h["misses"].is_u64() && h["p99"].as_u64().unwrap() >= h["p50"].as_u64().unwrap(), "{h}");
     }
-    let table = String::from_utf8_lossy(&o.stdout);
-    assert!(table.contains("bridge / zenoh-pair"), "{table}");
+    let pair = &b["cases"]["zenoh-pair"];
+    assert_eq!((pair["pings_sent"].as_u64(), pair["pings_lost"].as_u64()), (Some(1000), Some(0)), "{pair}");
 }
