@@ -303,11 +303,38 @@ pub fn zenoh_json(endpoints: &Endpoints, security: &Security) -> Result<String, 
     ))
 }
 
-/// The Zenoh configuration of a link, parsed.
+/// The environment variable with Zenoh settings over the link's own, for measuring transport
+/// options: `PATH=JSON5` pairs separated by `;` (`transport/unicast/lowlatency=true;
+/// transport/unicast/qos/enabled=false`), applied in order to the configuration of
+/// [`zenoh_json`] by `link-proc` and `zenoh-pingpong` alike.
+pub const ZENOH_SET_ENV: &str = "TSM_LINK_ZENOH_SET";
+
+/// The `PATH=JSON5` pairs of [`ZENOH_SET_ENV`]'s value `text`.
+pub fn zenoh_settings(text: &str) -> Result<Vec<(String, String)>, ConfigError> {
+    text.split(';')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| {
+            s.split_once('=')
+                .map(|(k, v)| (k.trim().to_string(), v.trim().to_string()))
+                .ok_or_else(|| ConfigError::Zenoh(format!("{ZENOH_SET_ENV}: `{s}` is not PATH=JSON5")))
+        })
+        .collect()
+}
+
+/// The Zenoh configuration of a link, parsed, with the settings of [`ZENOH_SET_ENV`] over it.
 #[cfg(feature = "zenoh")]
 pub fn zenoh_config(endpoints: &Endpoints, security: &Security) -> Result<zenoh::Config, ConfigError> {
     let text = zenoh_json(endpoints, security)?;
-    zenoh::Config::from_json5(&text).map_err(|e| ConfigError::Zenoh(e.to_string()))
+    let mut config = zenoh::Config::from_json5(&text).map_err(|e| ConfigError::Zenoh(e.to_string()))?;
+    if let Ok(set) = std::env::var(ZENOH_SET_ENV) {
+        for (key, value) in zenoh_settings(&set)? {
+            config
+                .insert_json5(&key, &value)
+                .map_err(|e| ConfigError::Zenoh(format!("{ZENOH_SET_ENV}: {key}={value}: {e}")))?;
+        }
+    }
+    Ok(config)
 }
 
 #[cfg(test)]
