@@ -392,6 +392,24 @@ mod tests {
 
     #[cfg(feature = "zenoh")]
     #[test]
+    fn zenoh_settings_are_path_value_pairs() {
+        assert_eq!(
+            zenoh_settings(" transport/unicast/lowlatency=true; transport/unicast/qos = {enabled: false};").unwrap(),
+            [
+                ("transport/unicast/lowlatency".to_string(), "true".to_string()),
+                ("transport/unicast/qos".to_string(), "{enabled: false}".to_string())
+            ]
+        );
+        assert!(zenoh_settings("").unwrap().is_empty());
+        assert!(matches!(zenoh_settings("a=1;lowlatency"), Err(ConfigError::Zenoh(_))));
+        let mut c = zenoh_config(&Endpoints::Listen(vec!["tcp/127.0.0.1:7447".into()]), &Security::default()).unwrap();
+        for (k, v) in zenoh_settings("transport/unicast/lowlatency=true;transport/unicast/qos/enabled=false").unwrap() {
+            c.insert_json5(&k, &v).unwrap();
+        }
+        assert_eq!(c.get_json("transport/unicast/lowlatency").unwrap(), "true");
+    }
+
+    #[test]
     fn the_configuration_parses_and_has_no_scouting() {
         let none = Security::default();
         let c = zenoh_config(&Endpoints::Listen(vec!["tcp/127.0.0.1:7447".into()]), &none).unwrap();
