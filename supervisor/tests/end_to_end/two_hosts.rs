@@ -382,16 +382,14 @@ fn a_partition_of_2_s_that_heals_is_one_episode_and_the_run_resumes() {
     // plant off its core) is spoiled and run again; the last is judged (`common::tries`).
     let (o, out) = tries(3, |n| {
         let (o, out) = realtime_with_args(unique_id(13), &format!("2h-heal-{n}"), &args, 1500, cut_for_2_s);
-        let late = (o.status.success() && out.join("trace.csv").is_file())
-            .then(|| {
-                let (h, rows) = trace(&out);
-                let (fb, rt) = (
-                    h.iter().position(|x| x == "fallback").unwrap(),
-                    h.iter().position(|x| x == "roundtrip_ns").unwrap(),
-                );
-                rows.iter().filter(|r| r[fb] == "none" && r[rt].parse::<u64>().unwrap_or(0) >= 1_000_000).count()
-            })
-            .unwrap_or(0);
+        let late = if o.status.success() && out.join("trace.csv").is_file() {
+            let (h, rows) = trace(&out);
+            let (fb, rt) =
+                (h.iter().position(|x| x == "fallback").unwrap(), h.iter().position(|x| x == "roundtrip_ns").unwrap());
+            rows.iter().filter(|r| r[fb] == "none" && r[rt].parse::<u64>().unwrap_or(0) >= 1_000_000).count()
+        } else {
+            0
+        };
         let s = summary(&out);
         let stalls = machine_stalls(&s);
         let reason = if !stalls.is_empty() {
