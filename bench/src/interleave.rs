@@ -164,6 +164,9 @@ pub fn interleaved(
                 if let Some(cpu) = c.supervisor_cpu_s {
                     sc.supervisor_cpu_s = Some(sc.supervisor_cpu_s.unwrap_or(0.0) + cpu);
                 }
+                if let Some(cpu) = c.supervisor_cpu_running_s {
+                    sc.supervisor_cpu_running_s = Some(sc.supervisor_cpu_running_s.unwrap_or(0.0) + cpu);
+                }
                 let merged = merge(&mut stack_h.0, &tr.roundtrip)
                     .and_then(|()| merge(&mut stack_h.1, &tr.lateness))
                     .and_then(|()| merge(&mut stack_h.2, &tr.compute));
@@ -223,7 +226,8 @@ pub fn interleaved(
             sc.compute_ns = Some(Percentiles::of(&stack_h.2));
             sc.set_misses(stack_misses);
             sc.stalls = Some(stack_stalls);
-            sc.supervisor_cpu_per_s = sc.supervisor_cpu_s.map(|c| c / (sc.ticks.max(1) as f64 / f64::from(rate_hz)));
+            sc.supervisor_cpu_per_s =
+                sc.supervisor_cpu_running_s.map(|c| c / (sc.ticks.max(1) as f64 / f64::from(rate_hz)));
             if !stack_notes.is_empty() {
                 sc.note = Some(stack_notes.join("; "));
             }

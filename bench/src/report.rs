@@ -368,7 +368,12 @@ pub struct Case {
     /// excluded) over all blocks, s (stack cases).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub supervisor_cpu_s: Option<f64>,
-    /// The same per simulated second (per second of plant time), s/s (stack cases).
+    /// The part of it while the loop ran (START to the last record taken; the start-up and the
+    /// outputs overlap no tick), s (stack cases).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub supervisor_cpu_running_s: Option<f64>,
+    /// That per simulated second (per second of plant time), s/s: the share of one core the
+    /// supervisor took from the loop (stack cases).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub supervisor_cpu_per_s: Option<f64>,
     /// Wall time of the measurement, s.
@@ -411,6 +416,7 @@ impl Case {
             p50_vs_anchor: None,
             targets: None,
             supervisor_cpu_s: None,
+            supervisor_cpu_running_s: None,
             supervisor_cpu_per_s: None,
             wall_s: 0.0,
             steal_pct: None,
@@ -746,15 +752,17 @@ pub fn table(report: &BenchReport) -> String {
     let watched: Vec<&Case> = report.cases.iter().filter(|c| c.supervisor_cpu_per_s.is_some()).collect();
     if !watched.is_empty() {
         let _ = writeln!(out);
-        let _ = writeln!(out, "supervisor CPU time (its own, children excluded), per simulated second");
+        let _ =
+            writeln!(out, "supervisor CPU time (its own, children excluded) while the loop ran, per simulated second");
         for c in watched {
             let _ = writeln!(
                 out,
-                "  {:<24} {:>8.3} ms/s ({:.3} s over {} ticks)",
+                "  {:<24} {:>8.3} ms/s ({:.3} s over {} ticks; {:.3} s with start-up and outputs)",
                 c.label(),
                 c.supervisor_cpu_per_s.unwrap_or(f64::NAN) * 1e3,
+                c.supervisor_cpu_running_s.unwrap_or(f64::NAN),
+                c.ticks,
                 c.supervisor_cpu_s.unwrap_or(f64::NAN),
-                c.ticks
             );
         }
     }

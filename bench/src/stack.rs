@@ -258,6 +258,9 @@ struct StackSummary {
     /// The supervisor's own CPU time, s.
     #[serde(default)]
     supervisor_cpu_s: Option<f64>,
+    /// The part of it while the loop ran, s.
+    #[serde(default)]
+    supervisor_cpu_running_s: Option<f64>,
 }
 
 fn seconds(amount: Amount, rate_hz: u32) -> f64 {
@@ -505,7 +508,9 @@ fn run_in(plan: &StackPlan, block: &Block, case: &mut Case, name: &str, tmp: &Pa
     case.set_misses(summary.deadline_misses);
     case.rt = summary.rt;
     case.supervisor_cpu_s = summary.supervisor_cpu_s.filter(|c| c.is_finite());
-    case.supervisor_cpu_per_s = case.supervisor_cpu_s.map(|c| c / (case.ticks.max(1) as f64 / f64::from(rate_hz)));
+    case.supervisor_cpu_running_s = summary.supervisor_cpu_running_s.filter(|c| c.is_finite());
+    case.supervisor_cpu_per_s =
+        case.supervisor_cpu_running_s.map(|c| c / (case.ticks.max(1) as f64 / f64::from(rate_hz)));
     let mut notes = Vec::new();
     if let Some(c) = &plan.controller_cmd {
         notes.push(format!("controller: `{c}` (in place of controller-proc)"));

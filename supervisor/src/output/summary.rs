@@ -94,6 +94,11 @@ impl ChildRt {
     }
 }
 
+/// A figure a summary written before it existed lacks.
+fn nan() -> f64 {
+    f64::NAN
+}
+
 /// What only `supervisor run` measures.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct RunStats {
@@ -150,7 +155,13 @@ pub struct RunStats {
     /// getrusage(RUSAGE_SELF), to the µs), s.
     #[serde(deserialize_with = "lossy")]
     pub supervisor_cpu_s: f64,
-    /// The same per second of plant time.
+    /// The part of [`Self::supervisor_cpu_s`] spent while the loop ran: from START to the
+    /// plant's last record taken (the start-up before it and the outputs after it overlap no
+    /// tick), s.
+    #[serde(default = "nan", deserialize_with = "lossy")]
+    pub supervisor_cpu_running_s: f64,
+    /// [`Self::supervisor_cpu_running_s`] per second of plant time: the share of one core the
+    /// supervisor took from the loop.
     #[serde(deserialize_with = "lossy")]
     pub supervisor_cpu_per_s: f64,
     /// How often the supervisor woke to drain records, ms (it sleeps between).

@@ -104,6 +104,33 @@ pub fn own_cpu_seconds() -> Option<f64> {
     Some(s(u.ru_utime) + s(u.ru_stime))
 }
 
+/// The process's CPU time over one span (from [`CpuSpan::start`] to [`CpuSpan::stop`]).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct CpuSpan {
+    started: Option<f64>,
+    stopped: Option<f64>,
+}
+
+impl CpuSpan {
+    /// The span starts now.
+    pub fn start(&mut self) {
+        self.started = own_cpu_seconds();
+    }
+
+    /// The span ends now.
+    pub fn stop(&mut self) {
+        self.stopped = own_cpu_seconds();
+    }
+
+    /// The CPU time between start and stop, s; NaN if either is unknown.
+    pub fn seconds(&self) -> f64 {
+        match (self.started, self.stopped) {
+            (Some(a), Some(b)) => (b - a).max(0.0),
+            _ => f64::NAN,
+        }
+    }
+}
+
 #[cfg(test)]
 mod cpu_tests {
     /// The figure moves in steps far finer than a 10 ms clock tick.
@@ -120,5 +147,27 @@ mod cpu_tests {
             }
         };
         assert!(b > a && b - a < 0.002, "{a} → {b}");
+    }
+
+    /// A span counts the CPU time inside it, not before it; an unfinished one is unknown.
+    #[test]
+    fn a_span_counts_only_its_own_time() {
+        let busy = |ms: u64| {
+            let t = std::time::Instant::now();
+            let mut x = 0_u64;
+            while t.elapsed() < std::time::Duration::from_millis(ms) {
+                x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+            }
+        };
+        busy(30);
+        let mut span = super::CpuSpan::default();
+        assert!(span.seconds().is_nan());
+        span.start();
+        assert!(span.seconds().is_nan());
+        busy(10);
+        span.stop();
+        let (inside, all) = (span.seconds(), super::own_cpu_seconds().unwrap());
+        assert!(inside > 0.0 && inside < all, "{inside} of {all}");
+        assert!(all - inside >= 0.01, "the 30 ms before the span are outside it: {inside} of {all}");
     }
 }

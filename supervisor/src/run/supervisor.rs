@@ -192,6 +192,8 @@ pub struct Supervisor<const N: usize> {
     slicing_report: SlicingReport,
     /// The watch loop's stretches of work between sleeps.
     meter: WorkMeter,
+    /// The supervisor's CPU time while the loop runs.
+    cpu_running: stats::CpuSpan,
 }
 
 impl<const N: usize> Supervisor<N> {
@@ -290,6 +292,7 @@ impl<const N: usize> Supervisor<N> {
             slicing,
             slicing_report: SlicingReport::default(),
             meter: WorkMeter::new(now_ns()),
+            cpu_running: stats::CpuSpan::default(),
             scenario,
         })
     }
@@ -341,10 +344,12 @@ impl<const N: usize> Supervisor<N> {
             eprintln!("error: {e}");
             return ExitCode::from(e.exit());
         }
+        self.cpu_running.start();
         self.begin();
         // Running.
         let progress = !args.quiet && std::io::stderr().is_terminal();
         self.watch(drain_ns, progress);
+        self.cpu_running.stop();
         if progress {
             crate::terminal::end_progress();
         }
@@ -826,7 +831,9 @@ impl<const N: usize> Supervisor<N> {
         run.ended_by = outcome.end.to_string();
         run.supervisor_cpu_s = stats::own_cpu_seconds().unwrap_or(f64::NAN);
         let plant_seconds = self.sink.last().map_or(0.0, |r| r.t + s.dt);
-        run.supervisor_cpu_per_s = if plant_seconds > 0.0 { run.supervisor_cpu_s / plant_seconds } else { f64::NAN };
+        run.supervisor_cpu_running_s = self.cpu_running.seconds();
+        run.supervisor_cpu_per_s =
+            if plant_seconds > 0.0 { run.supervisor_cpu_running_s / plant_seconds } else { f64::NAN };
         run.overrun = match s.realtime.overrun {
             tsm_model::scenario::OverrunPolicy::Skip => "skip".into(),
             tsm_model::scenario::OverrunPolicy::CatchUp => "catch-up".into(),
