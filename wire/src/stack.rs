@@ -114,10 +114,12 @@ fn init_global_config() {
     });
 }
 
-/// Space that one stack needs in /dev/shm, bytes (dominated by the record buffer).
+/// Space that one stack needs in /dev/shm, bytes (dominated by the record and diagnostics
+/// buffers, as deep as each other).
 pub fn shm_bytes_needed<const N: usize>() -> u64 {
     let record = std::mem::size_of::<TickRecord<N>>() as u64 + 64;
-    (RECORD_BUFFER as u64 + 64) * record + 16 * 1024 * 1024
+    let diagnostics = std::mem::size_of::<crate::ipc::Diagnostics<N>>() as u64 + 64;
+    (RECORD_BUFFER as u64 + 64) * (record + diagnostics) + 16 * 1024 * 1024
 }
 
 /// Checks that /dev/shm has room for a stack (a full /dev/shm would otherwise surface as a
@@ -220,7 +222,7 @@ const fn qos(subscriber_max_buffer_size: usize, safe_overflow: bool) -> ServiceQ
 pub const SERVICE_QOS: [(&str, &str, ServiceQos); 7] = [
     ("state", "plant-proc → controller", qos(4, true)),
     ("torque", "controller → plant-proc", qos(4, true)),
-    ("diagnostics", "controller-proc → supervisor (optional)", qos(4096, true)),
+    ("diagnostics", "controller-proc → supervisor (optional)", qos(RECORD_BUFFER, true)),
     ("record", "plant-proc → supervisor", qos(RECORD_BUFFER, false)),
     ("plant-cmd", "supervisor → plant-proc", qos(16, false)),
     ("controller-cmd", "supervisor → controller-proc", qos(64, false)),

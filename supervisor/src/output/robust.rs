@@ -55,6 +55,11 @@ impl<const N: usize> RobustColumns<N> {
         header(N, self.disturbance.is_some(), self.sensor.is_some())
     }
 
+    /// Whether [`Self::fill`] has anything to add (a disturbance or a sensor).
+    pub fn fills(&self) -> bool {
+        self.disturbance.is_some() || self.sensor.is_some()
+    }
+
     /// `row` with the columns filled where it lacks them (called for every row, in tick
     /// order).
     pub fn fill(&mut self, row: &mut TraceRow<N>) {

@@ -43,13 +43,15 @@ pub enum StreamError {
 pub struct TraceSink<const N: usize> {
     csv: BufWriter<File>,
     csv_path: PathBuf,
-    line: Vec<u8>,
+    line: trace::RowBuf,
     summary: SummaryBuilder<N>,
     figures: Option<FigureData<N>>,
     mcap: Option<McapRecorder<N>>,
     last_flush: Instant,
     last: Option<TraceRow<N>>,
     last_answered: Option<TraceRow<N>>,
+    /// Whether `last` is itself answered (then `last_answered` is stale and `last` stands for it).
+    last_is_answered: bool,
     switches: Vec<LawSwitch>,
     error: Option<StreamError>,
     robust: RobustColumns<N>,
@@ -83,13 +85,14 @@ impl<const N: usize> TraceSink<N> {
         Ok(Self {
             csv,
             csv_path,
-            line: Vec::with_capacity(1024),
+            line: trace::RowBuf::for_joints(N),
             summary,
             figures: figures.then(|| FigureData::new(dt)),
             mcap,
             last_flush: Instant::now(),
             last: None,
             last_answered: None,
+            last_is_answered: false,
             switches: Vec::new(),
             error: None,
             robust,
@@ -169,14 +172,21 @@ impl<const N: usize> TraceSink<N> {
 
     /// Appends one row (`stamps`: when `run` measured it).
     pub fn row(&mut self, r: &TraceRow<N>, stamps: Option<Stamps>) {
-        let mut filled = *r;
-        self.robust.fill(&mut filled);
-        let r = &filled;
+        // A copy only where the run's robustness columns are rebuilt here.
+        let filled;
+        let r = if self.robust.fills() {
+            let mut f = *r;
+            self.robust.fill(&mut f);
+            filled = f;
+            &filled
+        } else {
+            r
+        };
         self.line.clear();
         let _ = trace::write_row(&mut self.line, r);
-        self.line.push(b'\n');
+        let _ = self.line.write_all(b"\n");
         // One write of a whole row: the buffer goes out in whole rows.
-        let res = self.csv.write_all(&self.line).map_err(io_err(&self.csv_path)).map_err(StreamError::from);
+        let res = self.csv.write_all(self.line.as_bytes()).map_err(io_err(&self.csv_path)).map_err(StreamError::from);
         self.keep(res);
         if let Some(m) = &mut self.mcap {
             let res = m.row(r, stamps).map_err(StreamError::from);
@@ -189,10 +199,13 @@ impl<const N: usize> TraceSink<N> {
         if let Some(f) = &mut self.figures {
             f.row(r);
         }
-        if r.run.is_none_or(|x| x.fallback == tsm_wire::ipc::FallbackCode::NONE) {
-            self.last_answered = Some(*r);
+        // The last answered row is the last row until a fallback row comes: copied then only.
+        let answered = r.run.is_none_or(|x| x.fallback == tsm_wire::ipc::FallbackCode::NONE);
+        if !answered && self.last_is_answered {
+            self.last_answered = self.last;
         }
         self.last = Some(*r);
+        self.last_is_answered = answered;
     }
 
     /// Flushes when [`FLUSH_EVERY`] has passed since the last flush.
@@ -220,7 +233,11 @@ impl<const N: usize> TraceSink<N> {
 
     /// The last row whose torque came from the law (not a fallback).
     pub fn last_answered(&self) -> Option<&TraceRow<N>> {
-        self.last_answered.as_ref()
+        if self.last_is_answered {
+            self.last.as_ref()
+        } else {
+            self.last_answered.as_ref()
+        }
     }
 
     /// Rows written.

@@ -136,6 +136,10 @@ pub struct RunStats {
     pub duplicate_torques: u64,
     /// Ticks the supervisor never received a record of (counted, never silently dropped).
     pub records_lost: u64,
+    /// Rows whose diagnostics never reached the supervisor although the controller publishes
+    /// them and its torque acted: their law columns carry the last known values.
+    #[serde(default)]
+    pub diagnostics_missing: u64,
     /// What the children reported of their set-up (pinning, FIFO, mlock, deadline).
     pub rt: std::collections::BTreeMap<String, ChildRt>,
     /// Heap allocations in the steady-state loops (tick 1 on), as the children counted them.

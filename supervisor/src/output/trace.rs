@@ -105,6 +105,92 @@ pub fn miss_label(x: &crate::simulate::RunColumns) -> &'static str {
     }
 }
 
+/// One row's bytes, written in place: a buffer allocated once, whose small writes (a number,
+/// a label: at most [`RowBuf::SMALL`] bytes) are two fixed-size copies instead of a call to
+/// memcpy. Through a `Vec<u8>`, memmove and memchr were a fifth of a row's cost (perf of
+/// `cargo bench -p tsm-benches --bench ingest`).
+#[derive(Debug, Clone)]
+pub struct RowBuf {
+    bytes: Vec<u8>,
+    len: usize,
+}
+
+impl RowBuf {
+    /// The longest write copied in fixed-size pieces.
+    pub const SMALL: usize = 32;
+
+    /// A buffer for the rows of an arm of `n` joints: room for every column of
+    /// [`write_row`] at [`Self::SMALL`] bytes each, so that it never grows.
+    pub fn for_joints(n: usize) -> Self {
+        Self { bytes: vec![0; Self::SMALL * (16 * n + 48)], len: 0 }
+    }
+
+    /// Empties it (keeps its room).
+    #[inline]
+    pub fn clear(&mut self) {
+        self.len = 0;
+    }
+
+    /// The bytes written since the last [`Self::clear`].
+    #[inline]
+    pub fn as_bytes(&self) -> &[u8] {
+        &self.bytes[..self.len]
+    }
+
+    #[inline]
+    fn push(&mut self, s: &[u8]) {
+        let (at, n) = (self.len, s.len());
+        if n <= Self::SMALL && at + Self::SMALL <= self.bytes.len() {
+            copy_small(&mut self.bytes[at..at + Self::SMALL], s);
+        } else {
+            if at + n > self.bytes.len() {
+                self.bytes.resize((at + n + Self::SMALL).next_power_of_two(), 0);
+            }
+            self.bytes[at..at + n].copy_from_slice(s);
+        }
+        self.len = at + n;
+    }
+}
+
+impl Write for RowBuf {
+    #[inline]
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.push(buf);
+        Ok(buf.len())
+    }
+
+    #[inline]
+    fn write_all(&mut self, buf: &[u8]) -> std::io::Result<()> {
+        self.push(buf);
+        Ok(())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+/// Copies `s` (at most 32 bytes) to the start of `d` (32 bytes) in two fixed-size, possibly
+/// overlapping, pieces.
+#[inline(always)]
+fn copy_small(d: &mut [u8], s: &[u8]) {
+    fn two<const K: usize>(d: &mut [u8], s: &[u8]) {
+        let n = s.len();
+        let head: [u8; K] = s[..K].try_into().expect("K bytes");
+        let tail: [u8; K] = s[n - K..].try_into().expect("K bytes");
+        d[..K].copy_from_slice(&head);
+        d[n - K..n].copy_from_slice(&tail);
+    }
+    match s.len() {
+        16.. => two::<16>(d, s),
+        8..=15 => two::<8>(d, s),
+        4..=7 => two::<4>(d, s),
+        2..=3 => two::<2>(d, s),
+        1 => d[0] = s[0],
+        _ => {}
+    }
+}
+
 /// Writes `,` and `x` as Rust's `{}` prints an f64 (the fewest digits that round-trip, never an
 /// exponent, integral values without a point, `NaN`, `inf`, `-0`), through [`write_f64`].
 #[inline]
@@ -112,33 +198,31 @@ fn put_f64<W: Write>(w: &mut W, x: f64) -> std::io::Result<()> {
     put_number(w, true, x)
 }
 
-/// zmij's longest output (`-1.2345678901234567e-308`).
-const ZMIJ_MAX: usize = 24;
-
 /// zmij writes decimal exponents −5..=15 without an exponent (`int.frac`), which is `{}`'s form
 /// but for an integral value's `.0`, which `{}` leaves out. Returns that form, or `None` where
-/// zmij wrote an exponent (the point must then be placed by [`write_f64_general`]).
+/// zmij wrote an exponent (the point must then be placed by [`write_f64_general`]). An
+/// exponent ends zmij's form (`e±D` to `e±DDD`): only the last five bytes are looked at.
 #[inline]
 fn plain_form(z: &[u8]) -> Option<&[u8]> {
-    if z.contains(&b'e') {
+    if z.iter().rev().take(5).any(|&c| c == b'e') {
         return None;
     }
     Some(z.strip_suffix(b".0").unwrap_or(z))
 }
 
-/// `,` (with `comma`) and `x` in `{}`'s form, in one write where zmij's form is plain (every
+/// `,` (with `comma`) and `x` in `{}`'s form, written as is where zmij's form is plain (every
 /// value of a trace row between 1e-5 and 1e16 in magnitude): the writes, not the digits, were
 /// most of a row's cost (perf at 10 kHz: 35 % of the supervisor in the point placement and 9 %
-/// in memmove, against 16 % in zmij).
+/// in memmove, against 16 % in zmij). Into a [`RowBuf`] both writes are fixed-size copies.
 #[inline]
 fn put_number<W: Write>(w: &mut W, comma: bool, x: f64) -> std::io::Result<()> {
     if x.is_finite() {
         let mut b = zmij::Buffer::new();
         if let Some(p) = plain_form(b.format_finite(x).as_bytes()) {
-            let mut out = [b','; 1 + ZMIJ_MAX];
-            let at = usize::from(comma);
-            out[at..at + p.len()].copy_from_slice(p);
-            return w.write_all(&out[..at + p.len()]);
+            if comma {
+                w.write_all(b",")?;
+            }
+            return w.write_all(p);
         }
     }
     if comma {
@@ -528,6 +612,28 @@ pub fn parse_row<const N: usize>(line: &str, dt: f64, run_columns: bool, link: b
 
 #[cfg(test)]
 mod tests {
+    /// A RowBuf holds exactly what a Vec gets from the same writes, for every length the
+    /// fixed-size copies treat apart, and grows past its room.
+    #[test]
+    fn a_row_buffer_writes_what_a_vec_writes() {
+        use std::io::Write as _;
+        let mut row = super::RowBuf::for_joints(1);
+        let mut vec = Vec::new();
+        let text: Vec<u8> = (0..200u8).map(|k| b'a' + k % 26).collect();
+        for n in (0..=40).chain([100, 200]) {
+            row.write_all(&text[..n]).unwrap();
+            vec.write_all(&text[..n]).unwrap();
+            assert_eq!(row.as_bytes(), vec.as_slice(), "after a write of {n}");
+        }
+        for _ in 0..100 {
+            row.write_all(&text[..31]).unwrap();
+            vec.write_all(&text[..31]).unwrap();
+        }
+        assert_eq!(row.as_bytes(), vec.as_slice(), "past the first room");
+        row.clear();
+        assert!(row.as_bytes().is_empty());
+    }
+
     use super::{put_f64, write_f64, write_f64_general};
 
     fn ours(x: f64) -> String {

@@ -241,14 +241,15 @@ impl FaultTracker {
     ) {
         if let Some(o) = &mut self.open[slot] {
             if tick <= o.last_tick + 1 {
+                // The detail is written when the episode closes (no text per tick).
                 o.last_tick = tick;
                 o.count += n;
                 let f = &mut self.faults[o.index];
                 f.ticks = tick - f.tick + 1;
                 f.end_tick = tick;
-                f.detail = format!("{} over {} tick(s)", o.count, f.ticks);
                 return;
             }
+            self.close(slot);
         }
         let index = self.push_quiet(FaultReport {
             tick,
@@ -261,6 +262,24 @@ impl FaultTracker {
             end_tick: tick,
         });
         self.open[slot] = Some(Open { index, last_tick: tick, count: n });
+    }
+
+    /// Writes the detail of the episode open in `slot` ("COUNT over TICKS tick(s)").
+    fn close(&mut self, slot: usize) {
+        if let Some(o) = &self.open[slot] {
+            let f = &mut self.faults[o.index];
+            if f.ticks > 1 {
+                f.detail = format!("{} over {} tick(s)", o.count, f.ticks);
+            }
+        }
+    }
+
+    /// The faults so far, each episode's detail up to date (those still open included).
+    pub fn faults(&mut self) -> &[FaultReport] {
+        for slot in 0..self.open.len() {
+            self.close(slot);
+        }
+        &self.faults
     }
 
     /// Takes one record; returns what the supervisor must enforce.

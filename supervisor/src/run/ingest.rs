@@ -124,6 +124,12 @@ impl<const N: usize> RecordIngest<N> {
         &mut self.join
     }
 
+    /// Rows released without their diagnostics although they were published (the join's
+    /// count).
+    pub fn diagnostics_missing(&self) -> u64 {
+        self.join.diagnostics_missing
+    }
+
     /// Records waiting in the join.
     pub fn backlog(&self) -> usize {
         self.join.backlog()
@@ -298,6 +304,33 @@ mod tests {
         }
         assert_eq!((n, ingest.counts.records_lost, ingest.tick), (3, 0, Some(2)));
         std::fs::remove_dir_all(dir).ok();
+    }
+
+    /// Diagnostics further ahead of the records than the ring holds wait until the records
+    /// catch up, so that none is overwritten; a row whose diagnostics never came is counted.
+    #[test]
+    fn diagnostics_far_ahead_wait_for_the_records() {
+        const RING: u64 = 16_384;
+        let mut j = DiagnosticsJoin::<2>::new(0.001, LawId::Ch3, false);
+        let d = |tick| Diagnostics { tick, law: LawCode::CH4, ..Diagnostics::default() };
+        for k in 0..RING {
+            assert!(j.diagnostics(d(k)), "tick {k} fits");
+        }
+        assert!(!j.diagnostics(d(RING)), "one ring ahead of tick 0: held");
+        assert!(!j.has_room(), "still held while tick 0 waits");
+        j.record(rec(0), 0);
+        let (_, row) = j.next(1, true, false).unwrap();
+        assert!(row.diagnostics && row.law == LawId::Ch4, "tick 0 kept its own diagnostics");
+        assert!(j.has_room(), "tick 0 released: the held sample takes its slot");
+        j.record(rec(1), 0);
+        j.record(rec(RING), 0);
+        assert!(j.next(1, true, false).unwrap().1.diagnostics);
+        assert_eq!(j.diagnostics_missing, 0);
+        // Tick RING's own diagnostics are in; tick RING + 1's never come.
+        assert!(j.next(1, true, false).unwrap().1.diagnostics);
+        j.record(rec(RING + 1), 0);
+        assert_eq!(j.next(HOLD_NS + 1, true, false).unwrap().0.tick, RING + 1, "given up after the hold");
+        assert_eq!(j.diagnostics_missing, 1);
     }
 
     #[test]

@@ -18,7 +18,9 @@ use tsm_wire::ipc::{self, Diagnostics, FallbackCode, TickRecord};
 
 use crate::simulate::{state_linked_row, TraceRow};
 
-/// Slots of the diagnostics ring (ticks the diagnostics may run ahead of the records).
+/// Slots of the diagnostics ring (ticks the diagnostics may run ahead of the records). A
+/// sample further ahead of the oldest record waiting is held back (in the subscriber's
+/// buffer, as deep as the record buffer) until the records catch up.
 const RING: usize = 16_384;
 
 /// How long a record waits for its diagnostics at most, ns.
@@ -38,6 +40,14 @@ pub struct DiagnosticsJoin<const N: usize> {
     realtime: bool,
     /// How long a state-linked record waits for its diagnostics in real time, ns.
     state_hold_ns: u64,
+    /// A diagnostics sample taken from the subscriber too far ahead of the records to fit the
+    /// ring yet.
+    held: Option<Diagnostics<N>>,
+    /// The tick after the last record released.
+    released_next: u64,
+    /// Rows released without their tick's diagnostics although the controller publishes them
+    /// and its torque acted (their law columns carry the last known values).
+    pub diagnostics_missing: u64,
 }
 
 impl<const N: usize> DiagnosticsJoin<N> {
@@ -53,6 +63,9 @@ impl<const N: usize> DiagnosticsJoin<N> {
             default_law,
             realtime,
             state_hold_ns: HOLD_NS,
+            held: None,
+            released_next: 0,
+            diagnostics_missing: 0,
         }
     }
 
@@ -62,17 +75,34 @@ impl<const N: usize> DiagnosticsJoin<N> {
         self.state_hold_ns = HOLD_NS + delay_ns;
     }
 
-    /// A diagnostics sample arrived.
-    pub fn diagnostics(&mut self, d: Diagnostics<N>) {
+    /// Whether more diagnostics may be taken now: a sample held back (too far ahead of the
+    /// records) goes into the ring first, if it fits now.
+    pub fn has_room(&mut self) -> bool {
+        match self.held.take() {
+            Some(d) => self.diagnostics(d),
+            None => true,
+        }
+    }
+
+    /// A diagnostics sample arrived. False when it is too far ahead of the oldest record
+    /// waiting to take a ring slot yet: it is held, and taken first by [`Self::has_room`];
+    /// take no more until then.
+    pub fn diagnostics(&mut self, d: Diagnostics<N>) -> bool {
         // An injected stale torque carries tick k−1 (wrapping at 0): keep only plausible ticks.
         if d.tick == u64::MAX {
-            return;
+            return true;
+        }
+        let oldest = self.pending.front().map_or(self.released_next, |(r, _)| r.tick);
+        if d.tick >= oldest.saturating_add(RING as u64) {
+            self.held = Some(d);
+            return false;
         }
         self.ring[(d.tick % RING as u64) as usize] = Some(d);
         self.newest = Some(self.newest.map_or(d.tick, |n| n.max(d.tick)));
         if d.branch != ipc::BranchCode::NONE {
             self.newest_computed = Some(self.newest_computed.map_or(d.tick, |n| n.max(d.tick)));
         }
+        true
     }
 
     /// A record arrived at `now_ns`.
@@ -94,6 +124,7 @@ impl<const N: usize> DiagnosticsJoin<N> {
     /// diagnostics; `flush`: release everything (the run is over).
     pub fn next(&mut self, now_ns: u64, published: bool, flush: bool) -> Option<(TickRecord<N>, TraceRow<N>)> {
         let (r, at) = *self.pending.front()?;
+        self.released_next = self.released_next.max(r.tick + 1);
         let slot = (r.tick % RING as u64) as usize;
         let found = self.ring[slot].filter(|d| d.tick == r.tick);
         if r.flags & ipc::RECORD_LINK_STATE != 0 {
@@ -127,6 +158,9 @@ impl<const N: usize> DiagnosticsJoin<N> {
                 l.discarded += d.link_discarded;
             }
             return Some((r, row));
+        }
+        if found.is_none() && published && r.fallback == FallbackCode::NONE {
+            self.diagnostics_missing += 1;
         }
         let row = match found {
             Some(d) if r.fallback == FallbackCode::NONE => {

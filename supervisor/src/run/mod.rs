@@ -38,16 +38,26 @@ use self::children::ChildError;
 use self::supervisor::Supervisor;
 
 /// The interval of the supervisor's WaitSet while a run goes on (it drains records, serves the
-/// CLI, sends heartbeats): 20 ms, or less where the record buffer (65 536 ticks) would fill
-/// beyond a quarter in that time (above ~800 kHz), never below 10 ms: beyond that the plant's
-/// "records waiting" event, every quarter buffer, wakes it in time. Fewer wake-ups disturb the
-/// children less. A child's death wakes it at once (SIGCHLD interrupts the wait).
-pub fn drain_interval_ns(rate_hz: f64) -> u64 {
-    const LONGEST: u64 = 20_000_000;
+/// CLI, sends heartbeats), derived from the record buffer's headroom: a quarter of the time the
+/// record buffer (65 536 ticks) takes to fill, at most `longest`, and at most a fifth of the
+/// plant's heartbeat timeout `heartbeat_timeout_ns` (the heartbeat goes out on a wake-up);
+/// never below 10 ms: beyond that the plant's "records waiting" event, every quarter buffer,
+/// wakes it in time. Each wake-up costs the children's cores the loop's fixed work, with cold
+/// caches: fewer of them disturb the children less. A child's death wakes it at once (SIGCHLD
+/// interrupts the wait).
+pub fn drain_interval_ns(rate_hz: f64, longest: u64, heartbeat_timeout_ns: u64) -> u64 {
     const SHORTEST: u64 = 10_000_000;
     let quarter_buffer_ns = (RECORD_BUFFER as f64 / 4.0 / rate_hz.max(1.0) * 1e9) as u64;
-    LONGEST.min(quarter_buffer_ns).max(SHORTEST)
+    longest.min(quarter_buffer_ns).min(heartbeat_timeout_ns / 5).max(SHORTEST)
 }
+
+/// The longest drain interval in real time: 100 ms (10 wake-ups a second; `top` refreshes at
+/// 10 Hz, the CLI answers within it).
+pub const REALTIME_DRAIN_LONGEST_NS: u64 = 100_000_000;
+
+/// The longest drain interval in lockstep, which runs as fast as the pair can (the interval
+/// is sized for 200 000 ticks a second): 20 ms.
+pub const LOCKSTEP_DRAIN_LONGEST_NS: u64 = 20_000_000;
 
 /// Arguments of `supervisor run`.
 #[derive(clap::Args, Debug, Clone)]
@@ -317,5 +327,27 @@ fn warn_if_throttled(scenario: &Scenario) {
         tsm_runtime::rt::core_count(),
     ) {
         tracing::warn!("{w}");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The interval follows the record buffer's headroom and the heartbeat, within its bounds.
+    #[test]
+    fn the_drain_interval_follows_the_buffer_and_the_heartbeat() {
+        let second = 1_000_000_000;
+        let ms = 1_000_000;
+        // 1 kHz and 5 kHz: the buffer fills in 65 s and 13 s; the longest interval rules.
+        assert_eq!(drain_interval_ns(1000.0, REALTIME_DRAIN_LONGEST_NS, second), 100 * ms);
+        assert_eq!(drain_interval_ns(5000.0, REALTIME_DRAIN_LONGEST_NS, second), 100 * ms);
+        // 200 kHz: a quarter of the buffer is 82 ms.
+        assert_eq!(drain_interval_ns(200_000.0, REALTIME_DRAIN_LONGEST_NS, second), 81_920_000);
+        // A 250 ms heartbeat timeout: a fifth of it.
+        assert_eq!(drain_interval_ns(1000.0, REALTIME_DRAIN_LONGEST_NS, 250 * ms), 50 * ms);
+        // Never below 10 ms; lockstep at most 20 ms.
+        assert_eq!(drain_interval_ns(10_000_000.0, REALTIME_DRAIN_LONGEST_NS, second), 10 * ms);
+        assert_eq!(drain_interval_ns(200_000.0, LOCKSTEP_DRAIN_LONGEST_NS, second), 20 * ms);
     }
 }

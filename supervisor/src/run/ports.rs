@@ -48,6 +48,7 @@ impl<const N: usize> Ports<N> {
             diagnostics: s
                 .diagnostics
                 .subscriber_builder()
+                .buffer_size(RECORD_BUFFER)
                 .create()
                 .map_err(port_error("subscriber", &n.diagnostics))?,
             lifecycle: s.lifecycle.subscriber_builder().create().map_err(port_error("subscriber", &n.lifecycle))?,
@@ -139,11 +140,20 @@ impl<const N: usize> Ports<N> {
         true
     }
 
-    /// Moves the diagnostics samples waiting into `join`, at most `max` of them.
+    /// Moves the diagnostics samples waiting into `join`, at most `max` of them, and none that
+    /// is too far ahead of the records for the join to hold (those wait in the subscriber's
+    /// buffer, as deep as the record buffer).
     pub fn drain_diagnostics(&self, join: &mut DiagnosticsJoin<N>, max: usize) {
         for _ in 0..max {
+            if !join.has_room() {
+                break;
+            }
             match self.diagnostics.receive() {
-                Ok(Some(sample)) => join.diagnostics(*sample),
+                Ok(Some(sample)) => {
+                    if !join.diagnostics(*sample) {
+                        break;
+                    }
+                }
                 Ok(None) => break,
                 Err(_) => {
                     self.receive_failed();

@@ -305,7 +305,12 @@ impl<const N: usize> Supervisor<N> {
     pub fn supervise(mut self, args: &RunArgs) -> ExitCode {
         let realtime = self.realtime();
         // Lockstep runs as fast as the pair can: size the interval for 200 000 ticks a second.
-        let drain_ns = drain_interval_ns(if realtime { self.scenario.rate_hz() } else { 200_000.0 });
+        let heartbeat_timeout_ns = (self.scenario.safety.heartbeat_timeout_ms * 1e6) as u64;
+        let drain_ns = if realtime {
+            drain_interval_ns(self.scenario.rate_hz(), super::REALTIME_DRAIN_LONGEST_NS, heartbeat_timeout_ns)
+        } else {
+            drain_interval_ns(200_000.0, super::LOCKSTEP_DRAIN_LONGEST_NS, heartbeat_timeout_ns)
+        };
         let s = &self.scenario;
         eprintln!(
             "tsm-rt: stack `{}`: {} ({} ticks at {} Hz, {}), output {}",
@@ -812,6 +817,7 @@ impl<const N: usize> Supervisor<N> {
         run.stale_torques = c.stale_torques;
         run.duplicate_torques = c.duplicate_torques;
         run.records_lost = c.records_lost;
+        run.diagnostics_missing = self.ingest.diagnostics_missing();
         run.send_failures.insert("supervisor".into(), self.ports.send_failures.get());
         run.receive_failures.insert("supervisor".into(), self.ports.receive_failures.get());
 
@@ -852,7 +858,7 @@ impl<const N: usize> Supervisor<N> {
         let mut summary = self.sink.summary(s.display_name(), "run", outcome.clone());
         summary.run = Some(run.clone());
         self.policy.tracker.miss_log.flush();
-        summary.faults = self.policy.tracker.faults.clone();
+        summary.faults = self.policy.tracker.faults().to_vec();
         let title = s.display_name().to_string();
         let run = self.run.clone();
         let written =
