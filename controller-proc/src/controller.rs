@@ -146,13 +146,6 @@ pub enum ControllerError {
     Nominal(#[from] NominalError),
 }
 
-/// Text for callers whose own errors are still text.
-impl From<ControllerError> for String {
-    fn from(e: ControllerError) -> Self {
-        e.to_string()
-    }
-}
-
 /// Both laws of a scenario and the active one.
 ///
 /// Switch policy (`[controller] switch_policy`): `warm` steps the inactive law in the shadow

@@ -82,9 +82,6 @@ pub struct ControllerArgs {
 /// Why `controller-proc` stopped short of its run.
 #[derive(Debug, thiserror::Error)]
 pub enum RunFault {
-    /// The scenario's arm has a number of joints this build has no controller for.
-    #[error("{0} joints: not built for this DOF")]
-    Dof(usize),
     /// The resume file cannot be read.
     #[error(transparent)]
     Resume(#[from] ResumeError),
@@ -112,7 +109,7 @@ pub fn run(args: ControllerArgs) -> ExitCode {
 }
 
 fn run_scenario(args: &ControllerArgs, s: &Scenario) -> Result<(), RunError> {
-    tsm_core::with_dof!(s.dof(), N => run_arm::<N>(args, s), else Err(RunFault::Dof(s.dof()).into()))
+    tsm_core::with_dof!(s.dof(), N => run_arm::<N>(args, s), else Err(RunError::Dof(s.dof())))
 }
 
 fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), RunError> {

@@ -117,24 +117,11 @@ pub struct TypeInfo {
     pub alignment: usize,
 }
 
-/// The settings a publish-subscribe service was created with.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Settings {
-    /// `max_publishers`.
-    pub max_publishers: usize,
-    /// `max_subscribers`.
-    pub max_subscribers: usize,
-    /// `max_nodes`.
-    pub max_nodes: usize,
-    /// `history_size`.
-    pub history_size: usize,
-    /// `subscriber_max_buffer_size`.
-    pub subscriber_max_buffer_size: usize,
-    /// `subscriber_max_borrowed_samples`.
-    pub subscriber_max_borrowed_samples: usize,
-    /// `enable_safe_overflow`.
-    pub safe_overflow: bool,
-}
+/// The settings a publish-subscribe service was created with: wire's [`ServiceQos`], the
+/// settings the supervisor creates every service of a stack with, under the same names.
+///
+/// [`ServiceQos`]: tsm_wire::stack::ServiceQos
+pub use tsm_wire::stack::ServiceQos as Settings;
 
 /// One crossing service as the plant's host has it.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -292,14 +279,11 @@ mod tests {
 
     fn description() -> Description {
         let t = |name: &str, size| TypeInfo { slice: false, name: name.into(), size, alignment: 8 };
-        let settings = Settings {
-            max_publishers: 2,
-            max_subscribers: 4,
-            max_nodes: 8,
-            history_size: 0,
-            subscriber_max_buffer_size: 4,
-            subscriber_max_borrowed_samples: 2,
-            safe_overflow: true,
+        let settings = |leaf: &str| {
+            tsm_wire::stack::SERVICE_QOS
+                .iter()
+                .find(|(s, _, _)| *s == leaf)
+                .map_or(tsm_wire::stack::HEARTBEAT_QOS, |(_, _, q)| *q)
         };
         Description {
             version: DESCRIPTION_VERSION,
@@ -310,7 +294,7 @@ mod tests {
                     leaf: c.leaf.into(),
                     payload: t(&format!("tsm-rt/{}/v1", c.leaf), 64),
                     user_header: TypeInfo { slice: false, name: "()".into(), size: 0, alignment: 1 },
-                    settings,
+                    settings: settings(c.leaf),
                 })
                 .collect(),
         }

@@ -39,12 +39,13 @@ mod robustness_tests;
 use nalgebra::{SVector, Vector2};
 use tsm_model::arm::{ArmDynamics, Planar2LinkArm, ThesisAppendixArm, TwoLinkParams};
 use tsm_model::dynamics::spatial::RigidInertia;
+use tsm_model::dynamics::UrdfError;
 use tsm_model::numerics::solve_spd;
 use tsm_model::robustness::Friction;
 use tsm_model::scenario::{PlantModelKind, Scenario};
 use tsm_model::urdf_arm::{rigid_arm_for, RigidArm};
 
-pub use node::{PlantNode, TickAction};
+pub use node::{LoopFault, PlantNode, TickAction};
 pub use schedule::Schedule;
 
 pub use tsm_model::arm::JointState;
@@ -199,6 +200,26 @@ impl<const N: usize> PlantModel<N> for UrdfPlant<N> {
     }
 }
 
+/// Why the plant of a scenario cannot be built ([`Plant::try_from_scenario`],
+/// [`PlantNode::new`]).
+#[derive(Debug, thiserror::Error)]
+pub enum PlantError {
+    /// A two-link model (`thesis-appendix`, `planar-2link`) asked for another number of joints.
+    #[error("{model} is a two-joint model, not {dof}")]
+    TwoJointModel {
+        /// The model, as the scenario names it.
+        model: &'static str,
+        /// The joints asked for (the plant's `N`).
+        dof: usize,
+    },
+    /// `model = "urdf"` on an arm that was not read from a URDF.
+    #[error("a URDF plant without its URDF")]
+    NoUrdf,
+    /// The URDF cannot be read, or is not a serial chain of `N` moving joints.
+    #[error(transparent)]
+    Urdf(#[from] UrdfError),
+}
+
 /// The models, as an enum so that stepping needs no allocation or dynamic dispatch. The
 /// two-link models exist for `N = 2` only.
 #[derive(Debug, Clone)]
@@ -238,10 +259,10 @@ impl<const N: usize> Plant<N> {
     }
 
     /// The plant of `scenario`, or why it cannot be built.
-    pub fn try_from_scenario(scenario: &Scenario) -> Result<Self, String> {
+    pub fn try_from_scenario(scenario: &Scenario) -> Result<Self, PlantError> {
         let p = &scenario.plant;
         if p.is_two_link() && N != 2 {
-            return Err(format!("{} is a two-joint model, not {N}", p.model.as_str()));
+            return Err(PlantError::TwoJointModel { model: p.model.as_str(), dof: N });
         }
         let model = match p.model {
             PlantModelKind::ThesisAppendix => {
@@ -251,8 +272,8 @@ impl<const N: usize> Plant<N> {
                 PlantKind::Planar2Link(Planar2LinkPlant::new(p.params(), scenario.dt, p.substeps))
             }
             PlantModelKind::Urdf => {
-                let path = scenario.arm.urdf().ok_or("a URDF plant without its URDF")?;
-                let arm = rigid_arm_for::<N>(path, p).map_err(|e| e.to_string())?;
+                let path = scenario.arm.urdf().ok_or(PlantError::NoUrdf)?;
+                let arm = rigid_arm_for::<N>(path, p)?;
                 PlantKind::Urdf(UrdfPlant::new(arm, scenario.dt, p.substeps))
             }
         };
@@ -386,5 +407,70 @@ impl<const N: usize> PlantModel<N> for Plant<N> {
             PlantKind::Planar2Link(p) => p.dt(),
             PlantKind::Urdf(p) => p.dt(),
         }
+    }
+}
+
+#[cfg(test)]
+mod error_tests {
+    use std::path::{Path, PathBuf};
+
+    use tsm_model::dynamics::UrdfError;
+    use tsm_model::scenario::{ArmSource, PlantModelKind, Scenario};
+
+    use crate::{Plant, PlantError, PlantNode};
+
+    fn ur5() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots/ur5/ur5_robot.urdf").canonicalize().unwrap()
+    }
+
+    /// A scenario of the UR5 (six joints).
+    fn ur5_scenario() -> Scenario {
+        let text = format!("[plant]\nmodel = \"urdf\"\nurdf = \"{}\"\n", ur5().display());
+        Scenario::parse(&text, Path::new("s.toml"), &[]).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// A two-link model built for three joints is refused, named as the scenario names it.
+    #[test]
+    fn a_two_link_model_of_another_dof_is_a_two_joint_model() {
+        let mut s = Scenario::default();
+        for (model, name) in
+            [(PlantModelKind::ThesisAppendix, "thesis-appendix"), (PlantModelKind::Planar2Link, "planar-2link")]
+        {
+            s.plant.model = model;
+            let e = Plant::<3>::try_from_scenario(&s).unwrap_err();
+            assert!(matches!(e, PlantError::TwoJointModel { model: m, dof: 3 } if m == name), "{e:?}");
+            assert_eq!(e.to_string(), format!("{name} is a two-joint model, not 3"));
+            let e = PlantNode::<3>::new(&s).unwrap_err();
+            assert_eq!(e.to_string(), format!("{name} is a two-joint model, not 3"));
+        }
+    }
+
+    /// `model = "urdf"` on an arm not read from a URDF.
+    #[test]
+    fn a_urdf_model_of_the_two_link_arm_has_no_urdf() {
+        let mut s = Scenario::default();
+        s.plant.model = PlantModelKind::Urdf;
+        let e = Plant::<2>::try_from_scenario(&s).unwrap_err();
+        assert!(matches!(e, PlantError::NoUrdf), "{e:?}");
+        assert_eq!(e.to_string(), "a URDF plant without its URDF");
+        assert!(matches!(PlantNode::<2>::new(&s).unwrap_err(), PlantError::NoUrdf));
+    }
+
+    /// A URDF that has gone since the scenario was loaded, or that has another number of
+    /// moving joints than the plant: the URDF's own error, its text unchanged.
+    #[test]
+    fn a_urdf_that_cannot_be_read_or_has_other_joints_is_the_urdfs_error() {
+        let mut s = ur5_scenario();
+        assert!(Plant::<6>::try_from_scenario(&s).is_ok());
+        let e = Plant::<2>::try_from_scenario(&s).unwrap_err();
+        assert!(matches!(e, PlantError::Urdf(UrdfError::DofMismatch { dof: 6, expected: 2, .. })), "{e:?}");
+        assert_eq!(e.to_string(), format!("{}: the chain has 6 moving joints, expected 2", ur5().display()));
+        s.arm.source = ArmSource::Urdf("/nonexistent/robot.urdf".into());
+        let e = PlantNode::<6>::new(&s).unwrap_err();
+        assert!(matches!(e, PlantError::Urdf(UrdfError::Unreadable { .. })), "{e:?}");
+        assert_eq!(
+            e.to_string(),
+            "/nonexistent/robot.urdf: cannot read the URDF: No such file or directory (os error 2)"
+        );
     }
 }

@@ -38,13 +38,14 @@
 
 use nalgebra::SVector;
 use tsm_model::dynamics::spatial::RigidInertia;
+use tsm_model::outcome::{Fault, SafeStopCause};
 use tsm_model::reference::ReferenceGenerator;
 use tsm_model::robustness::{payload_inertia, Disturbance, Sensor};
 use tsm_model::scenario::{AcceptPolicy, Fallback, FaultKind, LinkConfig, Scenario};
 use tsm_wire::ipc::{self, FallbackCode, MissCode, StateSample, TickRecord, TorqueSample};
 
 use crate::link::{Link, Sent};
-use crate::{JointState, Plant, PlantModel};
+use crate::{JointState, Plant, PlantError, PlantModel};
 
 /// How a run ended at its last tick.
 #[derive(Debug, Clone, PartialEq)]
@@ -65,19 +66,46 @@ pub enum Ended {
 }
 
 impl Ended {
-    /// The reason, in words, for a run that did not end normally.
-    pub fn describe(&self) -> Option<String> {
-        match self {
+    /// The fault, for a run that did not end normally.
+    pub fn fault(&self) -> Option<LoopFault> {
+        match *self {
             Ended::Normally => None,
             Ended::SafeStop { from, reason, at } => {
-                let why = match *reason {
-                    ipc::RECORD_SUPERVISOR_LOST => "the supervisor went silent",
-                    ipc::RECORD_ENVELOPE => "the arm left its envelope",
-                    _ => "safe stop requested",
+                let cause = match reason {
+                    ipc::RECORD_SUPERVISOR_LOST => SafeStopCause::SupervisorSilent,
+                    ipc::RECORD_ENVELOPE => SafeStopCause::Envelope,
+                    _ => SafeStopCause::Requested,
                 };
-                Some(format!("{why} at tick {from}; arm brought to rest by tick {at}"))
+                Some(LoopFault::SafeStop { cause, from, at })
             }
-            Ended::NotFinite(k) => Some(format!("plant state not finite after tick {k}")),
+            Ended::NotFinite(k) => Some(LoopFault::NotFinite(k)),
+        }
+    }
+}
+
+/// Why the plant's loop ended before the scenario's last tick ([`Ended::fault`]). Its text is
+/// the run's [`Fault`]'s (summary.json's `safety_stop`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("{}", Fault::from(*self))]
+pub enum LoopFault {
+    /// A safe stop brought the arm to rest.
+    SafeStop {
+        /// Why.
+        cause: SafeStopCause,
+        /// Tick the safe stop began.
+        from: u64,
+        /// Tick the arm was at rest.
+        at: u64,
+    },
+    /// The plant state stopped being finite after this tick.
+    NotFinite(u64),
+}
+
+impl From<LoopFault> for Fault {
+    fn from(f: LoopFault) -> Self {
+        match f {
+            LoopFault::SafeStop { cause, from, at } => Fault::PlantSafeStop { cause, from_tick: from, at_tick: at },
+            LoopFault::NotFinite(tick) => Fault::NonFiniteState { tick },
         }
     }
 }
@@ -257,7 +285,7 @@ fn process_faults(scenario: &Scenario) -> Vec<(u64, TickAction)> {
 impl<const N: usize> PlantNode<N> {
     /// The node of `scenario` in virtual time (see [`real_time`](Self::real_time)): its
     /// plant, reference, fallback, envelope, safe-stop time and injected process faults.
-    pub fn new(scenario: &Scenario) -> Result<Self, String> {
+    pub fn new(scenario: &Scenario) -> Result<Self, PlantError> {
         let plant = Plant::<N>::try_from_scenario(scenario)?;
         let j = scenario.joints::<N>();
         let x = plant.initial_state();
@@ -878,6 +906,37 @@ mod tests {
 
     fn torque(k: u64, seq: u64) -> TorqueSample<2> {
         TorqueSample { tick: k, state_seq: seq, u: [1.0, -0.5], ..TorqueSample::default() }
+    }
+
+    /// How a run ended, as the loop's fault: each safe-stop reason and a non-finite state,
+    /// with their texts; a normal end is none.
+    #[test]
+    fn each_end_but_a_normal_one_is_a_loop_fault_with_its_text() {
+        assert_eq!(Ended::Normally.fault(), None);
+        for (reason, cause, text) in [
+            (
+                ipc::RECORD_SUPERVISOR_LOST,
+                SafeStopCause::SupervisorSilent,
+                "the supervisor went silent at tick 20; arm brought to rest by tick 80",
+            ),
+            (
+                ipc::RECORD_ENVELOPE,
+                SafeStopCause::Envelope,
+                "the arm left its envelope at tick 20; arm brought to rest by tick 80",
+            ),
+            (
+                ipc::RECORD_SAFE_STOP,
+                SafeStopCause::Requested,
+                "safe stop requested at tick 20; arm brought to rest by tick 80",
+            ),
+        ] {
+            let f = Ended::SafeStop { from: 20, reason, at: 80 }.fault().unwrap();
+            assert_eq!(f, LoopFault::SafeStop { cause, from: 20, at: 80 });
+            assert_eq!(f.to_string(), text);
+        }
+        let f = Ended::NotFinite(41).fault().unwrap();
+        assert_eq!(f, LoopFault::NotFinite(41));
+        assert_eq!(f.to_string(), "plant state not finite after tick 41");
     }
 
     /// The plant loop on a simulated clock (a controller that answers at once, 0.1 h of work a

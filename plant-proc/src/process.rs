@@ -45,7 +45,7 @@ use tsm_wire::ipc::{self, Lifecycle, LifecycleEvent, PlantCmd, PlantCommand, Sta
 use tsm_wire::stack::{create_node, port_error, Ipc, LinkWake, StackServices, RECORDS_NOTIFY_EVERY};
 
 use crate::node::{Ended, TickAction, LOCKSTEP_RESEND_NS};
-use crate::{JointState, Plant, PlantModel, PlantNode, Schedule};
+use crate::{JointState, LoopFault, Plant, PlantError, PlantModel, PlantNode, Schedule};
 
 /// Command line of `plant-proc`.
 #[derive(clap::Parser, Debug)]
@@ -73,6 +73,26 @@ pub struct PlantArgs {
     pub link_wake: bool,
 }
 
+/// Why `plant-proc` stopped short of its run.
+#[derive(Debug, thiserror::Error)]
+pub enum RunFault {
+    /// The plant cannot be built.
+    #[error(transparent)]
+    Plant(#[from] PlantError),
+    /// The supervisor sent no START within `--start-timeout`.
+    #[error("no START from the supervisor")]
+    NoStart,
+    /// The loop ended before the last tick.
+    #[error(transparent)]
+    Loop(#[from] LoopFault),
+}
+
+impl From<RunFault> for RunError {
+    fn from(e: RunFault) -> Self {
+        RunError::Fault(e.to_string())
+    }
+}
+
 fn lifecycle(event: LifecycleEvent, setup: &RtSetup, detail: &str) -> Lifecycle {
     tsm_runtime::child::lifecycle(ipc::Role::PLANT, event, setup, detail)
 }
@@ -83,7 +103,7 @@ pub fn run(args: PlantArgs) -> ExitCode {
 }
 
 fn run_scenario(args: &PlantArgs, s: &Scenario) -> Result<(), RunError> {
-    tsm_core::with_dof!(s.dof(), N => run_arm::<N>(args, s), else Err(RunError::Fault(format!("{} joints: not built for this DOF", s.dof()))))
+    tsm_core::with_dof!(s.dof(), N => run_arm::<N>(args, s), else Err(RunError::Dof(s.dof())))
 }
 
 fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunError> {
@@ -95,7 +115,7 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     let lockstep = rt.mode == RunMode::Lockstep;
     let node = create_node(&args.name, "plant")?;
     let ports = Ports::<N>::open(&node, args, s, lockstep)?;
-    let mut pnode = PlantNode::<N>::new(s).map_err(RunError::Fault)?;
+    let mut pnode = PlantNode::<N>::new(s).map_err(RunFault::from)?;
     if !lockstep {
         // Real time: the scenario's torque gate; a `[link]` is held by controller-proc.
         pnode.real_time();
@@ -136,14 +156,14 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     l.counts.iceoryx2_sends = l.sends_steady;
     l.counts.steady_state_allocations = steady;
     let (event, detail) = match &outcome {
-        Ok(()) => (LifecycleEvent::EXITING, "done"),
-        Err(e) => (LifecycleEvent::FAILED, e.as_str()),
+        Ok(()) => (LifecycleEvent::EXITING, "done".to_string()),
+        Err(e) => (LifecycleEvent::FAILED, e.to_string()),
     };
-    let last = l.counts.into_lifecycle(Lifecycle { deadline_ns, ..lifecycle(event, &setup, detail) });
+    let last = l.counts.into_lifecycle(Lifecycle { deadline_ns, ..lifecycle(event, &setup, &detail) });
     let _ = l.ports.lifecycle.send_copy(last);
     // Give the subscribers a moment to take the last samples before the ports go away.
     std::thread::sleep(Duration::from_millis(20));
-    outcome.map_err(RunError::Fault)
+    outcome.map_err(|e| RunFault::Loop(e).into())
 }
 
 /// The default deadline: the period less the plant's own work after it (step + record),
@@ -281,9 +301,9 @@ impl<const N: usize> TickLoop<N> {
                 Err(_) => self.counts.receive_failures += 1,
             }
             if now_ns() > deadline {
-                let msg = "no START from the supervisor";
-                let _ = self.ports.lifecycle.send_copy(lifecycle(LifecycleEvent::FAILED, setup, msg));
-                return Err(RunError::Fault(msg.into()));
+                let fault = RunFault::NoStart;
+                let _ = self.ports.lifecycle.send_copy(lifecycle(LifecycleEvent::FAILED, setup, &fault.to_string()));
+                return Err(fault.into());
             }
             std::thread::sleep(Duration::from_millis(1));
         }
@@ -292,7 +312,7 @@ impl<const N: usize> TickLoop<N> {
     /// Runs the ticks on `schedule` to the end of the run; returns how it ended (why, if not
     /// normally) and the allocation count when the steady state began (after tick 0, which may
     /// still map the peers' segments).
-    fn run(&mut self, mut schedule: Schedule) -> (Result<(), String>, Option<u64>) {
+    fn run(&mut self, mut schedule: Schedule) -> (Result<(), LoopFault>, Option<u64>) {
         let ticks = self.node.ticks();
         let mut allocations_steady = None;
         let mut k: u64 = 0;
@@ -407,7 +427,7 @@ impl<const N: usize> TickLoop<N> {
 
     /// The end of every tick, run or skipped: its record out, the next state sample loaned,
     /// the supervisor woken every [`RECORDS_NOTIFY_EVERY`] ticks; how the run ended, if it did.
-    fn end_tick(&mut self, rec: TickRecord<N>, ended: Option<Ended>) -> Option<Result<(), String>> {
+    fn end_tick(&mut self, rec: TickRecord<N>, ended: Option<Ended>) -> Option<Result<(), LoopFault>> {
         self.counts.ticks += 1;
         if self.ports.record.send_copy(rec).is_err() {
             self.counts.send_failures += 1;
@@ -421,7 +441,7 @@ impl<const N: usize> TickLoop<N> {
         if (rec.tick + 1).is_multiple_of(RECORDS_NOTIFY_EVERY) && self.ports.records_event.notify().is_err() {
             self.counts.send_failures += 1;
         }
-        ended.map(|e| e.describe().map_or(Ok(()), Err))
+        ended.map(|e| e.fault().map_or(Ok(()), Err))
     }
 
     /// Polls the torque service of tick `k`, offering every torque to the node's gate, until
@@ -476,4 +496,31 @@ fn measure_step_ns<const N: usize>(plant: &mut Plant<N>) -> u64 {
         worst = worst.max(now_ns() - t);
     }
     worst * 2
+}
+
+#[cfg(test)]
+mod tests {
+    use tsm_core::Exit;
+    use tsm_model::outcome::SafeStopCause;
+
+    use super::*;
+
+    /// Each way `plant-proc` stops short reads as it always has and exits 1 (a fault).
+    #[test]
+    fn each_run_fault_has_its_text_and_exits_1() {
+        assert_eq!(RunError::Dof(9).to_string(), "9 joints: not built for this DOF");
+        assert_eq!(RunError::Dof(9).exit_code(), Exit::Fault);
+        let envelope = LoopFault::SafeStop { cause: SafeStopCause::Envelope, from: 3, at: 9 };
+        for (fault, text) in [
+            (RunFault::NoStart, "no START from the supervisor"),
+            (PlantError::NoUrdf.into(), "a URDF plant without its URDF"),
+            (RunFault::from(LoopFault::NotFinite(7)), "plant state not finite after tick 7"),
+            (envelope.into(), "the arm left its envelope at tick 3; arm brought to rest by tick 9"),
+        ] {
+            assert_eq!(fault.to_string(), text);
+            let e = RunError::from(fault);
+            assert!(matches!(&e, RunError::Fault(t) if t == text), "{e:?}");
+            assert_eq!(e.exit_code(), Exit::Fault);
+        }
+    }
 }

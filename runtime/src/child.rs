@@ -17,15 +17,12 @@ pub enum RunError {
     /// cannot be made (bad input, exit 2).
     #[error("{0}")]
     Setup(#[from] StackError),
+    /// The scenario's arm has a number of joints this build has no process for.
+    #[error("{0} joints: not built for this DOF")]
+    Dof(usize),
     /// A fault during the run.
     #[error("{0}")]
     Fault(String),
-}
-
-impl From<String> for RunError {
-    fn from(s: String) -> Self {
-        RunError::Fault(s)
-    }
 }
 
 impl RunError {
@@ -33,7 +30,7 @@ impl RunError {
     pub fn exit_code(&self) -> Exit {
         match self {
             RunError::Setup(_) => Exit::Usage,
-            RunError::Fault(_) => Exit::Fault,
+            RunError::Dof(_) | RunError::Fault(_) => Exit::Fault,
         }
     }
 }

@@ -40,9 +40,9 @@ use controller_proc::node::branch_of;
 use controller_proc::{ControllerNode, Estimates};
 use nalgebra::SVector;
 use plant_proc::node::Ended;
-use plant_proc::{JointState, PlantNode, TickAction};
+use plant_proc::{JointState, LoopFault, PlantError, PlantNode, TickAction};
 use tsm_core::LawId;
-use tsm_model::outcome::{Fault, SafeStopCause};
+use tsm_model::outcome::Fault;
 use tsm_model::scenario::{FaultKind, Scenario};
 use tsm_wire::ipc::{self, ControllerCommand, Diagnostics, LawCode, TickRecord};
 
@@ -147,18 +147,12 @@ impl SafetyStop {
     /// The stop of a plant that ended as `ended` says (none where it has not ended, or ended
     /// normally).
     fn of_plant(ended: Option<Ended>) -> Option<Self> {
-        match ended? {
-            Ended::Normally => None,
-            Ended::NotFinite(k) => Some(Self { tick: k + 1, fault: Fault::NonFiniteState { tick: k } }),
-            Ended::SafeStop { from, reason, at } => {
-                let cause = match reason {
-                    ipc::RECORD_SUPERVISOR_LOST => SafeStopCause::SupervisorSilent,
-                    ipc::RECORD_ENVELOPE => SafeStopCause::Envelope,
-                    _ => SafeStopCause::Requested,
-                };
-                Some(Self { tick: at, fault: Fault::PlantSafeStop { cause, from_tick: from, at_tick: at } })
-            }
-        }
+        let fault = ended?.fault()?;
+        let tick = match fault {
+            LoopFault::NotFinite(k) => k + 1,
+            LoopFault::SafeStop { at, .. } => at,
+        };
+        Some(Self { tick, fault: fault.into() })
     }
 }
 
@@ -166,21 +160,15 @@ impl SafetyStop {
 /// cannot be read, say), or it injects a fault simulate refuses ([`refused_fault`]).
 #[derive(Debug, thiserror::Error)]
 pub enum BuildError {
-    /// The plant node refused the scenario: its own message.
-    #[error("{0}")]
-    Plant(String),
+    /// The plant node refused the scenario.
+    #[error(transparent)]
+    Plant(#[from] PlantError),
     /// The controller node refused the scenario.
     #[error(transparent)]
     Controller(#[from] controller_proc::ControllerError),
     /// A fault simulate does not run.
     #[error(transparent)]
     Refused(#[from] RefusedFault),
-}
-
-impl From<String> for BuildError {
-    fn from(message: String) -> Self {
-        Self::Plant(message)
-    }
 }
 
 /// A fault of the scenario that `simulate` does not run (see [`refused_fault`]).
@@ -548,19 +536,27 @@ impl<const N: usize> Ticks<'_, N> {
 mod tests {
     use super::*;
 
-    /// A plant's end reads as plant-proc itself describes it.
+    /// A plant's end is the run's fault: a safe stop at the tick the arm is at rest, a state
+    /// that is not finite at the tick after the last finite one; the text is plant-proc's.
     #[test]
     fn a_plants_stop_reads_as_the_plant_says() {
+        use tsm_model::outcome::SafeStopCause;
         assert_eq!(SafetyStop::of_plant(None), None);
         assert_eq!(SafetyStop::of_plant(Some(Ended::Normally)), None);
-        for reason in [ipc::RECORD_SUPERVISOR_LOST, ipc::RECORD_ENVELOPE, ipc::RECORD_SAFE_STOP] {
+        for (reason, cause) in [
+            (ipc::RECORD_SUPERVISOR_LOST, SafeStopCause::SupervisorSilent),
+            (ipc::RECORD_ENVELOPE, SafeStopCause::Envelope),
+            (ipc::RECORD_SAFE_STOP, SafeStopCause::Requested),
+        ] {
             let ended = Ended::SafeStop { from: 20, reason, at: 80 };
             let stop = SafetyStop::of_plant(Some(ended.clone())).unwrap();
-            assert_eq!((stop.tick, Some(stop.fault.to_string())), (80, ended.describe()));
+            assert_eq!((stop.tick, &stop.fault), (80, &Fault::PlantSafeStop { cause, from_tick: 20, at_tick: 80 }));
+            assert_eq!(Some(stop.fault.to_string()), ended.fault().map(|f| f.to_string()));
             assert_eq!(stop.fault.is_divergence(), reason == ipc::RECORD_ENVELOPE);
         }
         let ended = Ended::NotFinite(41);
         let stop = SafetyStop::of_plant(Some(ended.clone())).unwrap();
-        assert_eq!((stop.tick, Some(stop.fault.to_string())), (42, ended.describe()));
+        assert_eq!((stop.tick, &stop.fault), (42, &Fault::NonFiniteState { tick: 41 }));
+        assert_eq!(Some(stop.fault.to_string()), ended.fault().map(|f| f.to_string()));
     }
 }

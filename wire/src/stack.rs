@@ -183,7 +183,7 @@ fn service_name(s: &str) -> Result<ServiceName, StackError> {
 
 /// How the supervisor creates a publish-subscribe service (the first creator fixes the
 /// settings; the others open it as it is).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct ServiceQos {
     /// `max_publishers`.
     pub max_publishers: usize,

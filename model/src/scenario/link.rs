@@ -12,58 +12,39 @@
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-/// The distribution of the extra per-tick delay (all non-negative, scale `jitter_us`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
-#[serde(rename_all = "kebab-case")]
-pub enum JitterKind {
-    /// No jitter.
-    #[default]
-    None,
-    /// Uniform on `[0, jitter_us]`.
-    Uniform,
-    /// Half-normal: `|N(0, jitter_us²)|`.
-    Normal,
-    /// Exponential with mean `jitter_us`.
-    Exponential,
-}
-
-impl JitterKind {
-    /// The name used in scenario files.
-    pub const fn as_str(self) -> &'static str {
-        match self {
-            JitterKind::None => "none",
-            JitterKind::Uniform => "uniform",
-            JitterKind::Normal => "normal",
-            JitterKind::Exponential => "exponential",
-        }
+named_enum! {
+    /// The distribution of the extra per-tick delay (all non-negative, scale `jitter_us`).
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
+    pub enum JitterKind {
+        /// No jitter.
+        #[default]
+        None => "none",
+        /// Uniform on `[0, jitter_us]`.
+        Uniform => "uniform",
+        /// Half-normal: `|N(0, jitter_us²)|`.
+        Normal => "normal",
+        /// Exponential with mean `jitter_us`.
+        Exponential => "exponential",
     }
 }
 
-/// Which samples go through the emulated link.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
-#[serde(rename_all = "kebab-case")]
-pub enum LinkPath {
-    /// Controller → plant: the torque of tick k arrives at `t_k + c_k + d_k`.
-    #[default]
-    Torque,
-    /// Plant → controller (sensor delay): the state of tick k reaches the controller at
-    /// `t_k + d_k`, the controller answers it then, its torque arrives `c_k` later.
-    State,
-    /// Both, each with its own draws of the same `delay_us`, `jitter` and `loss` (the round
-    /// trip's constant part is twice `delay_us`).
-    Both,
+named_enum! {
+    /// Which samples go through the emulated link.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
+    pub enum LinkPath {
+        /// Controller → plant: the torque of tick k arrives at `t_k + c_k + d_k`.
+        #[default]
+        Torque => "torque",
+        /// Plant → controller (sensor delay): the state of tick k reaches the controller at
+        /// `t_k + d_k`, the controller answers it then, its torque arrives `c_k` later.
+        State => "state",
+        /// Both, each with its own draws of the same `delay_us`, `jitter` and `loss` (the round
+        /// trip's constant part is twice `delay_us`).
+        Both => "both",
+    }
 }
 
 impl LinkPath {
-    /// The name used in scenario files.
-    pub const fn as_str(self) -> &'static str {
-        match self {
-            LinkPath::Torque => "torque",
-            LinkPath::State => "state",
-            LinkPath::Both => "both",
-        }
-    }
-
     /// Whether the states go through the link.
     pub const fn states(self) -> bool {
         matches!(self, LinkPath::State | LinkPath::Both)

@@ -22,6 +22,43 @@
 //! - `load`: reading the file, the `--set` overrides, the URDF arm, and the line and column of
 //!   a refused key ([`Scenario::load`], [`Scenario::parse`]).
 
+/// An enum that a scenario names by string, with the name of each variant written once: serde
+/// reads and writes it (`#[serde(rename)]`, the JSON Schema's too) and `as_str` returns it, so
+/// that the two cannot disagree.
+///
+/// ```text
+/// named_enum! {
+///     #[derive(Debug, Clone, Copy, Serialize, Deserialize, JsonSchema)]
+///     pub enum RunMode {
+///         Lockstep => "lockstep",
+///         Realtime => "realtime",
+///     }
+/// }
+/// ```
+macro_rules! named_enum {
+    (
+        $(#[$meta:meta])*
+        $vis:vis enum $name:ident {
+            $( $(#[$vmeta:meta])* $variant:ident => $text:literal, )+
+        }
+    ) => {
+        $(#[$meta])*
+        $vis enum $name {
+            $( $(#[$vmeta])* #[serde(rename = $text)] $variant, )+
+        }
+
+        impl $name {
+            /// The name used in scenario files (and, where it is a flag's value, on the
+            /// command line).
+            pub const fn as_str(self) -> &'static str {
+                match self {
+                    $( $name::$variant => $text, )+
+                }
+            }
+        }
+    };
+}
+
 mod arm;
 mod error;
 mod joints;

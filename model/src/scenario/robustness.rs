@@ -97,24 +97,15 @@ impl Default for FrictionConfig {
     }
 }
 
-/// How the controller's `q̇` is obtained.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
-#[serde(rename_all = "kebab-case")]
-pub enum VelocityMeasurement {
-    /// The true `q̇`.
-    #[default]
-    True,
-    /// A first-order filtered difference of the measured positions, cut-off `cutoff_hz`.
-    Filtered,
-}
-
-impl VelocityMeasurement {
-    /// The name used in scenario files.
-    pub const fn as_str(self) -> &'static str {
-        match self {
-            VelocityMeasurement::True => "true",
-            VelocityMeasurement::Filtered => "filtered",
-        }
+named_enum! {
+    /// How the controller's `q̇` is obtained.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
+    pub enum VelocityMeasurement {
+        /// The true `q̇`.
+        #[default]
+        True => "true",
+        /// A first-order filtered difference of the measured positions, cut-off `cutoff_hz`.
+        Filtered => "filtered",
     }
 }
 

@@ -518,24 +518,15 @@ pub struct ControllerConfig {
     pub switch_policy: SwitchPolicy,
 }
 
-/// How the stack runs: lockstep or on the wall clock.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
-#[serde(rename_all = "kebab-case")]
-pub enum RunMode {
-    /// The plant steps only when the torque for the current tick has arrived.
-    Lockstep,
-    /// The plant ticks on an absolute CLOCK_MONOTONIC schedule and applies what arrived in time.
-    #[default]
-    Realtime,
-}
-
-impl RunMode {
-    /// The name used in scenario files.
-    pub const fn as_str(self) -> &'static str {
-        match self {
-            RunMode::Lockstep => "lockstep",
-            RunMode::Realtime => "realtime",
-        }
+named_enum! {
+    /// How the stack runs: lockstep or on the wall clock.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
+    pub enum RunMode {
+        /// The plant steps only when the torque for the current tick has arrived.
+        Lockstep => "lockstep",
+        /// The plant ticks on an absolute CLOCK_MONOTONIC schedule and applies what arrived in time.
+        #[default]
+        Realtime => "realtime",
     }
 }
 
@@ -580,38 +571,28 @@ pub enum AcceptPolicy {
     Newest,
 }
 
-/// How the supervisor's watch loop is scheduled (the children are not affected).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
-#[serde(rename_all = "kebab-case")]
-pub enum SupervisorPriority {
-    /// SCHED_IDLE: runs only when no normal task wants the core; never preempts a child.
-    /// Nice 19 where SCHED_IDLE is refused.
-    Idle,
-    /// SCHED_OTHER at nice 19.
-    #[serde(rename = "nice19")]
-    Nice19,
-    /// Unchanged (SCHED_OTHER, the nice it was started with).
-    Normal,
-    /// The default: `idle` in real time where neither child spins (`hybrid` and `sleep` leave
-    /// the cores idle between ticks, and a child waking for its tick then takes the core back
-    /// at once), `normal` where one does or in lockstep, where the children never wait for a
-    /// clock (a lowered supervisor would starve beside busy children, and its heartbeat with
-    /// it). See [`SupervisorPriority::effective`].
-    #[default]
-    Auto,
+named_enum! {
+    /// How the supervisor's watch loop is scheduled (the children are not affected).
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, JsonSchema)]
+    pub enum SupervisorPriority {
+        /// SCHED_IDLE: runs only when no normal task wants the core; never preempts a child.
+        /// Nice 19 where SCHED_IDLE is refused.
+        Idle => "idle",
+        /// SCHED_OTHER at nice 19.
+        Nice19 => "nice19",
+        /// Unchanged (SCHED_OTHER, the nice it was started with).
+        Normal => "normal",
+        /// The default: `idle` in real time where neither child spins (`hybrid` and `sleep` leave
+        /// the cores idle between ticks, and a child waking for its tick then takes the core back
+        /// at once), `normal` where one does or in lockstep, where the children never wait for a
+        /// clock (a lowered supervisor would starve beside busy children, and its heartbeat with
+        /// it). See [`SupervisorPriority::effective`].
+        #[default]
+        Auto => "auto",
+    }
 }
 
 impl SupervisorPriority {
-    /// The name used in scenario files and on the command line.
-    pub const fn as_str(self) -> &'static str {
-        match self {
-            SupervisorPriority::Idle => "idle",
-            SupervisorPriority::Nice19 => "nice19",
-            SupervisorPriority::Normal => "normal",
-            SupervisorPriority::Auto => "auto",
-        }
-    }
-
     /// What `auto` means in `mode` for children waiting with `plant` and `controller`: `idle`
     /// in real time unless one of them spins, else `normal`. The other settings are themselves.
     pub const fn effective(

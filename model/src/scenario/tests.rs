@@ -132,3 +132,78 @@ fn overrides_change_any_key() {
     assert!(e.to_string().starts_with("s.toml: key `ch3.delta`: "), "{e}");
     assert!(Scenario::parse("", Path::new("s.toml"), &["nokey".into()]).is_err());
 }
+
+/// Each enum named by string: its `as_str` is the name serde writes and reads, the irregular
+/// names (`planar-2link`, `nice19`, `true`) among them.
+#[test]
+fn named_enums_read_and_write_their_as_str() {
+    fn check<T: Copy + PartialEq + std::fmt::Debug + serde::Serialize + serde::de::DeserializeOwned>(
+        values: &[T],
+        as_str: fn(T) -> &'static str,
+        names: &[&str],
+    ) {
+        let got: Vec<&str> = values.iter().map(|&v| as_str(v)).collect();
+        assert_eq!(got, names);
+        for &v in values {
+            let json = format!("\"{}\"", as_str(v));
+            assert_eq!(serde_json::to_string(&v).unwrap(), json);
+            assert_eq!(serde_json::from_str::<T>(&json).unwrap(), v);
+        }
+    }
+    use DisturbanceKind as D;
+    use FaultKind as F;
+    check(
+        &[PlantModelKind::ThesisAppendix, PlantModelKind::Planar2Link, PlantModelKind::Urdf],
+        PlantModelKind::as_str,
+        &["thesis-appendix", "planar-2link", "urdf"],
+    );
+    check(
+        &[
+            F::KillController,
+            F::KillPlant,
+            F::KillSupervisor,
+            F::DelayController,
+            F::DropTorque,
+            F::NanTorque,
+            F::FreezeController,
+            F::StaleTorque,
+            F::DuplicateTorque,
+            F::StallPlant,
+        ],
+        F::as_str,
+        &[
+            "kill-controller",
+            "kill-plant",
+            "kill-supervisor",
+            "delay-controller",
+            "drop-torque",
+            "nan-torque",
+            "freeze-controller",
+            "stale-torque",
+            "duplicate-torque",
+            "stall-plant",
+        ],
+    );
+    check(
+        &[D::Constant, D::Sine, D::Noise, D::Impulse, D::Ramp],
+        D::as_str,
+        &["constant", "sine", "noise", "impulse", "ramp"],
+    );
+    check(
+        &[JitterKind::None, JitterKind::Uniform, JitterKind::Normal, JitterKind::Exponential],
+        JitterKind::as_str,
+        &["none", "uniform", "normal", "exponential"],
+    );
+    check(&[LinkPath::Torque, LinkPath::State, LinkPath::Both], LinkPath::as_str, &["torque", "state", "both"]);
+    check(
+        &[VelocityMeasurement::True, VelocityMeasurement::Filtered],
+        VelocityMeasurement::as_str,
+        &["true", "filtered"],
+    );
+    check(&[RunMode::Lockstep, RunMode::Realtime], RunMode::as_str, &["lockstep", "realtime"]);
+    check(
+        &[SupervisorPriority::Idle, SupervisorPriority::Nice19, SupervisorPriority::Normal, SupervisorPriority::Auto],
+        SupervisorPriority::as_str,
+        &["idle", "nice19", "normal", "auto"],
+    );
+}
