@@ -26,7 +26,8 @@ use tsm_wire::ipc::{StateSample, TorqueSample, STATE_LAST};
 use tsm_wire::stack::create_node;
 
 use crate::pingpong::{
-    ipc, on_plant_thread, service_name, unique_name, FloorConfig, FloorError, ServiceError, ROUND_TRIP_TIMEOUT_NS,
+    ipc, on_plant_thread, service_name, unique_name, FloorConfig, FloorError, PortsError, ServiceError,
+    ROUND_TRIP_TIMEOUT_NS,
 };
 use crate::report::{Case, CaseKind, RtFacts};
 use crate::timing::Amount;
@@ -41,7 +42,7 @@ pub fn anchor(cfg: &FloorConfig, amount: Amount) -> Case {
     tsm_core::with_dof!(cfg.dof, N => anchor_n::<N>(cfg, amount), else Case::failed(
         CaseKind::Anchor,
         WaitKind::Spin,
-        &FloorError::Dof { dof: cfg.dof },
+        &PortsError::Dof { dof: cfg.dof },
     ))
 }
 
@@ -50,8 +51,9 @@ pub fn anchor(cfg: &FloorConfig, amount: Amount) -> Case {
 fn upstream_service<T: core::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static>(
     node: &iceoryx2::node::Node<tsm_wire::stack::Ipc>,
     name: &str,
-) -> Result<tsm_wire::stack::PubSub<T>, ServiceError> {
-    node.service_builder(&service_name(name)?)
+) -> Result<tsm_wire::stack::PubSub<T>, PortsError> {
+    let service = node
+        .service_builder(&service_name(name)?)
         .publish_subscribe::<T>()
         .max_publishers(1)
         .max_subscribers(1)
@@ -59,7 +61,8 @@ fn upstream_service<T: core::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'sta
         .subscriber_max_buffer_size(1)
         .enable_safe_overflow(true)
         .create()
-        .map_err(|e| ServiceError::Create { name: name.to_string(), detail: format!("{e:?}") })
+        .map_err(|e| ServiceError::Create { name: name.to_string(), detail: format!("{e:?}") })?;
+    Ok(service)
 }
 
 fn anchor_n<const N: usize>(cfg: &FloorConfig, amount: Amount) -> Case {
@@ -67,7 +70,7 @@ fn anchor_n<const N: usize>(cfg: &FloorConfig, amount: Amount) -> Case {
     let mut case = Case::new(CaseKind::Anchor, None, WaitKind::Spin);
     case.sample_bytes = Some([size_of::<StateSample<N>>(), size_of::<TorqueSample<N>>()]);
     let run = || -> Result<(Percentiles, u64, RtFacts, RtFacts), FloorError> {
-        let node = create_node(&channel, "anchor")?;
+        let node = create_node(&channel, "anchor").map_err(PortsError::from)?;
         let a2b = upstream_service::<StateSample<N>>(&node, &format!("tsm-rt/{channel}/a2b"))?;
         let b2a = upstream_service::<TorqueSample<N>>(&node, &format!("tsm-rt/{channel}/b2a"))?;
         // Each thread makes its own ports (iceoryx2's ipc ports stay on their thread); both

@@ -24,15 +24,14 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use hdrhistogram::Histogram;
-use tsm_runtime::preloan::Preloaned;
 use tsm_runtime::rt::{now_ns, WaitKind, WaitStrategy};
 use tsm_runtime::stats::{new_histogram, Percentiles};
 use tsm_wire::ipc::{StateSample, TorqueSample, STATE_LAST};
-use tsm_wire::stack::create_node;
 
 use crate::pingpong::{
-    ipc, ipc_answer, on_plant_thread, transport_services, unique_name, AnswerError, FloorConfig, FloorError, IdleWatch,
-    Peer, PeerArgs, PeerError, PeerKind, CHECK_MASK, HANDSHAKE_TIMEOUT_NS, ROUND_TRIP_TIMEOUT_NS, WARMUP_ROUND_TRIPS,
+    answer, answering_ports, ipc, measuring_ports, on_plant_thread, send_stop, send_unpaced, unique_name, AnswerError,
+    FloorConfig, FloorError, IdleWatch, Peer, PeerArgs, PeerError, PeerKind, Ports, PortsError, CHECK_MASK,
+    HANDSHAKE_TIMEOUT_NS, ROUND_TRIP_TIMEOUT_NS, WARMUP_ROUND_TRIPS,
 };
 use crate::report::{Case, CaseKind, RtFacts};
 use crate::stalls::StallWatch;
@@ -155,7 +154,7 @@ pub fn transport(cfg: &FloorConfig, wait: WaitKind, amount: Amount) -> Case {
     tsm_core::with_dof!(cfg.dof, N => transport_n::<N>(cfg, wait, amount), else Case::failed(
         CaseKind::Transport,
         wait,
-        &FloorError::Dof { dof: cfg.dof },
+        &PortsError::Dof { dof: cfg.dof },
     ))
 }
 
@@ -169,11 +168,9 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
         Err(e) => return Case::failed(CaseKind::Transport, wait, &e),
     };
     let result = on_plant_thread(cfg, || -> Result<PingPong, FloorError> {
-        let node = create_node(&channel, "ping")?;
-        let (state, torque) = transport_services::<N>(&node, &channel, true)?;
-        // As the plant: the next ping loaned ahead (tsm_runtime::preloan).
-        let mut publisher = Preloaned::new(state.publisher_builder().create().map_err(ipc("ping publisher"))?);
-        let subscriber = torque.subscriber_builder().create().map_err(ipc("pong subscriber"))?;
+        // As the plant: the next ping loaned ahead.
+        let mut ports = measuring_ports::<N>(&channel)?;
+        let Ports { publisher, subscriber, .. } = &mut ports;
         let peer = &mut peer;
 
         // Handshake: samples sent before the peer's subscriber exists are lost, so ping until
@@ -182,10 +179,7 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
         let start = now_ns();
         'handshake: loop {
             seq += 1;
-            publisher
-                .publisher()
-                .send_copy(StateSample { seq, t_sent_ns: now_ns(), ..StateSample::<N>::default() })
-                .map_err(ipc("send ping"))?;
+            send_unpaced(publisher, seq)?;
             std::thread::sleep(Duration::from_millis(1));
             while let Some(s) = subscriber.receive().map_err(ipc("receive pong"))? {
                 if s.state_seq == seq {
@@ -229,7 +223,7 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
                         }
                         strategy.between_polls();
                     }
-                    Err(e) => return Err(ipc("receive pong")(e)),
+                    Err(e) => return Err(ipc("receive pong")(e).into()),
                 }
             }
         };
@@ -248,10 +242,7 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
             measured += 1;
             now = t_received;
         }
-        publisher
-            .publisher()
-            .send_copy(StateSample { flags: STATE_LAST, ..StateSample::<N>::default() })
-            .map_err(ipc("send stop"))?;
+        send_stop(publisher)?;
         Ok(PingPong { roundtrip: Percentiles::of(&h), count: measured })
     });
     let peer = finish_peer(peer, &result);
@@ -262,22 +253,14 @@ fn transport_n<const N: usize>(cfg: &FloorConfig, wait: WaitKind, amount: Amount
 
 /// The transport peer: answers every ping with a pong until told to stop.
 pub(crate) fn transport_peer(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), AnswerError> {
-    tsm_core::with_dof!(args.dof, N => transport_peer_n::<N>(args, strategy), else Err(AnswerError::Dof { dof: args.dof }))
+    tsm_core::with_dof!(args.dof, N => transport_peer_n::<N>(args, strategy),
+        else Err(PortsError::Dof { dof: args.dof }.into()))
 }
 
 fn transport_peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), AnswerError> {
-    let node = create_node(&args.channel, "pong")?;
-    let start = now_ns();
-    let (state, torque) = loop {
-        match transport_services::<N>(&node, &args.channel, false) {
-            Ok(s) => break s,
-            Err(e) if now_ns() - start > HANDSHAKE_TIMEOUT_NS => return Err(e.into()),
-            Err(_) => std::thread::sleep(Duration::from_millis(5)),
-        }
-    };
-    let subscriber = state.subscriber_builder().create().map_err(ipc_answer("ping subscriber"))?;
     // As controller-proc: the next pong loaned ahead, two clock reads per answer.
-    let mut publisher = Preloaned::new(torque.publisher_builder().create().map_err(ipc_answer("pong publisher"))?);
+    let mut ports = answering_ports::<N>(&args.channel)?;
+    let Ports { publisher, subscriber, .. } = &mut ports;
     let idle_limit_ns = (args.idle_timeout * 1e9) as u64;
     let mut idle = IdleWatch::new();
     loop {
@@ -290,15 +273,7 @@ fn transport_peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> 
                     return Ok(());
                 }
                 idle.reset();
-                publisher
-                    .send_and_reload(TorqueSample {
-                        tick: ping.tick,
-                        state_seq: ping.seq,
-                        t_state_received_ns: t_received,
-                        t_torque_sent_ns: now_ns(),
-                        ..TorqueSample::<N>::default()
-                    })
-                    .map_err(ipc_answer("send pong"))?;
+                answer(publisher, &ping, t_received)?;
             }
             Ok(None) => {
                 if idle.idle_too_long(idle_limit_ns) {
@@ -306,7 +281,7 @@ fn transport_peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> 
                 }
                 strategy.between_polls();
             }
-            Err(e) => return Err(ipc_answer("receive ping")(e)),
+            Err(e) => return Err(ipc("receive ping")(e).into()),
         }
     }
 }

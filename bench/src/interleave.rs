@@ -53,9 +53,14 @@ fn merge(into: &mut Histogram<u64>, from: &Histogram<u64>) -> Result<(), MergeEr
     into.add(from).map_err(MergeError)
 }
 
+/// A histogram's percentiles (none when it is empty: no round trip).
+fn percentiles(h: &Histogram<u64>) -> Option<Percentiles> {
+    (!h.is_empty()).then(|| Percentiles::of(h))
+}
+
 /// A block's round-trip p99, ns (none without a round trip).
 fn p99(h: &Histogram<u64>) -> Option<u64> {
-    (!h.is_empty()).then(|| Percentiles::of(h).p99)
+    percentiles(h).map(|p| p.p99)
 }
 
 /// The paced pair and the stack at one rate and wait, interleaved in `plan.blocks` blocks
@@ -107,7 +112,8 @@ pub fn interleaved(
         if pair.error.is_none() {
             eprint!("bench: pair {rate_hz} Hz, {wait}, block {}/{n} ... ", index + 1);
             let t = now_ns();
-            match pair::block(&plan.floors, rate_hz, wait, block_ticks, deadline_ns, index) {
+            let at = pair::BlockAt { rate_hz, wait, ticks: block_ticks, deadline_ns, index };
+            match pair::block(&plan.floors, at) {
                 Ok(b) => {
                     let wall = (now_ns() - t) as f64 * 1e-9;
                     eprintln!("{wall:.1} s, {} misses", b.misses);
@@ -213,7 +219,9 @@ pub fn interleaved(
         pair.stalls = Some(pair_stalls);
         if pair.blocks.len() >= 2 {
             for (h, hist) in halves.iter_mut().zip(&half_h) {
-                h.roundtrip_p99_ns = p99(hist);
+                let p = percentiles(hist);
+                h.roundtrip_p50_ns = p.map(|p| p.p50);
+                h.roundtrip_p99_ns = p.map(|p| p.p99);
             }
             pair.halves = Some(halves);
         }

@@ -336,7 +336,8 @@ mod tests {
     #[test]
     fn a_step_carries_the_pair_against_itself_and_the_knee_counts_the_rates_it_resolves() {
         use crate::report::CaseKind;
-        let half = |misses: u64| Half { blocks: 1, ticks: 10_000, misses, roundtrip_p99_ns: None };
+        let half =
+            |misses: u64| Half { blocks: 1, ticks: 10_000, misses, roundtrip_p50_ns: None, roundtrip_p99_ns: None };
         let step = |rate_hz: u32, odd_misses: u64| {
             let mut pair = Case::new(CaseKind::Pair, Some(rate_hz), WaitKind::Spin);
             pair.ticks = 20_000;

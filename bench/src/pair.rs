@@ -16,15 +16,14 @@
 use std::time::Duration;
 
 use hdrhistogram::Histogram;
-use tsm_runtime::preloan::Preloaned;
 use tsm_runtime::rt::{now_ns, WaitKind, WaitStrategy};
 use tsm_runtime::stats::new_histogram;
 use tsm_wire::ipc::{StateSample, TorqueSample, STATE_LAST};
-use tsm_wire::stack::create_node;
 
 use crate::pingpong::{
-    ipc, ipc_answer, on_plant_thread, transport_services, unique_name, AnswerError, FloorConfig, FloorError, IdleWatch,
-    Peer, PeerArgs, PeerKind, HANDSHAKE_TIMEOUT_NS, WARMUP_ROUND_TRIPS,
+    answer, answering_ports, ipc, measuring_ports, on_plant_thread, send_stop, send_unpaced, unique_name, AnswerError,
+    FloorConfig, FloorError, IdleWatch, Peer, PeerArgs, PeerKind, Ports, PortsError, HANDSHAKE_TIMEOUT_NS,
+    WARMUP_ROUND_TRIPS,
 };
 use crate::stalls::{StallEvent, StallWatch};
 use crate::timing::period_ns;
@@ -49,17 +48,24 @@ pub struct PairBlock {
     pub sample_bytes: [usize; 2],
 }
 
-/// Runs one block of `ticks` ticks at `rate_hz` with `wait`, judged by `deadline_ns`.
-pub fn block(
-    cfg: &FloorConfig,
-    rate_hz: u32,
-    wait: WaitKind,
-    ticks: u64,
-    deadline_ns: u64,
-    index: u32,
-) -> Result<PairBlock, FloorError> {
-    tsm_core::with_dof!(cfg.dof, N => block_n::<N>(cfg, rate_hz, wait, ticks, deadline_ns, index),
-        else Err(FloorError::Dof { dof: cfg.dof }))
+/// One block of the pair: where it runs and for how long.
+#[derive(Debug, Clone, Copy)]
+pub struct BlockAt {
+    /// Tick rate, Hz.
+    pub rate_hz: u32,
+    /// Wait strategy of both sides.
+    pub wait: WaitKind,
+    /// Ticks to run.
+    pub ticks: u64,
+    /// A torque not received this long after its tick was due is a miss, ns.
+    pub deadline_ns: u64,
+    /// The block's place among the blocks of its rate and wait.
+    pub index: u32,
+}
+
+/// Runs one block of the pair.
+pub fn block(cfg: &FloorConfig, at: BlockAt) -> Result<PairBlock, FloorError> {
+    tsm_core::with_dof!(cfg.dof, N => block_n::<N>(cfg, at), else Err(PortsError::Dof { dof: cfg.dof }.into()))
 }
 
 /// The measuring loop's result before the peer is collected.
@@ -70,25 +76,17 @@ struct Measured {
     stalls: (Vec<StallEvent>, u64),
 }
 
-fn block_n<const N: usize>(
-    cfg: &FloorConfig,
-    rate_hz: u32,
-    wait: WaitKind,
-    ticks: u64,
-    deadline_ns: u64,
-    index: u32,
-) -> Result<PairBlock, FloorError> {
+fn block_n<const N: usize>(cfg: &FloorConfig, at: BlockAt) -> Result<PairBlock, FloorError> {
+    let BlockAt { rate_hz, wait, ticks, deadline_ns, index } = at;
     let channel = unique_name();
     let period = period_ns(rate_hz);
     let strategy = cfg.strategy(wait).for_period(period);
     // Started from this (unpinned) thread: a child inherits the affinity of its parent thread.
     let mut peer = Peer::spawn_paced(cfg, PeerKind::Pair, &channel, wait, Some(period))?;
     let result = on_plant_thread(cfg, || -> Result<Measured, FloorError> {
-        let node = create_node(&channel, "ping")?;
-        let (state, torque) = transport_services::<N>(&node, &channel, true)?;
-        // As the plant: the next state sample loaned ahead (tsm_runtime::preloan).
-        let mut publisher = Preloaned::new(state.publisher_builder().create().map_err(ipc("ping publisher"))?);
-        let subscriber = torque.subscriber_builder().create().map_err(ipc("pong subscriber"))?;
+        // As the plant: the next state sample loaned ahead.
+        let mut ports = measuring_ports::<N>(&channel)?;
+        let Ports { publisher, subscriber, .. } = &mut ports;
         let peer = &mut peer;
 
         // Handshake, then warm-up round trips unpaced (`t_ideal_ns = 0`: the peer does not
@@ -98,10 +96,7 @@ fn block_n<const N: usize>(
         let mut warm = 0u64;
         while warm < WARMUP_ROUND_TRIPS {
             seq += 1;
-            publisher
-                .publisher()
-                .send_copy(StateSample { seq, t_sent_ns: now_ns(), ..StateSample::<N>::default() })
-                .map_err(ipc("send state"))?;
+            send_unpaced(publisher, seq)?;
             let sent = now_ns();
             let answered = loop {
                 match subscriber.receive().map_err(ipc("receive torque"))? {
@@ -157,7 +152,7 @@ fn block_n<const N: usize>(
                         }
                         strategy.between_polls();
                     }
-                    Err(e) => return Err(ipc("receive torque")(e)),
+                    Err(e) => return Err(ipc("receive torque")(e).into()),
                 }
             }
             match answered {
@@ -168,10 +163,7 @@ fn block_n<const N: usize>(
             }
             publisher.reload();
         }
-        publisher
-            .publisher()
-            .send_copy(StateSample { flags: STATE_LAST, ..StateSample::<N>::default() })
-            .map_err(ipc("send stop"))?;
+        send_stop(publisher)?;
         if let Some(e) = peer.exited() {
             return Err(FloorError::PeerDied(e));
         }
@@ -198,22 +190,13 @@ fn block_n<const N: usize>(
 /// until `spin margin` before the next tick is due, as `controller-proc` does.
 pub(crate) fn peer(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), AnswerError> {
     tsm_core::with_dof!(args.dof, N => peer_n::<N>(args, strategy),
-        else Err(AnswerError::Dof { dof: args.dof }))
+        else Err(PortsError::Dof { dof: args.dof }.into()))
 }
 
 fn peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> Result<(), AnswerError> {
-    let node = create_node(&args.channel, "pong")?;
-    let start = now_ns();
-    let (state, torque) = loop {
-        match transport_services::<N>(&node, &args.channel, false) {
-            Ok(s) => break s,
-            Err(e) if now_ns() - start > HANDSHAKE_TIMEOUT_NS => return Err(e.into()),
-            Err(_) => std::thread::sleep(Duration::from_millis(5)),
-        }
-    };
-    let subscriber = state.subscriber_builder().create().map_err(ipc_answer("state subscriber"))?;
     // As controller-proc: the next torque sample loaned ahead, two clock reads per answer.
-    let mut publisher = Preloaned::new(torque.publisher_builder().create().map_err(ipc_answer("torque publisher"))?);
+    let mut ports = answering_ports::<N>(&args.channel)?;
+    let Ports { publisher, subscriber, .. } = &mut ports;
     let period = args.period_ns.unwrap_or(0);
     let strategy = strategy.for_period(period);
     let naps = strategy.kind != WaitKind::Spin && period > 0;
@@ -231,7 +214,7 @@ fn peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> Result<(),
             match subscriber.receive() {
                 Ok(Some(sample)) => newest = Some(*sample),
                 Ok(None) => break,
-                Err(e) => return Err(ipc_answer("receive state")(e)),
+                Err(e) => return Err(ipc("receive state")(e).into()),
             }
         }
         let Some(state) = newest else {
@@ -246,15 +229,7 @@ fn peer_n<const N: usize>(args: &PeerArgs, strategy: WaitStrategy) -> Result<(),
             return Ok(());
         }
         idle.reset();
-        publisher
-            .send_and_reload(TorqueSample {
-                tick: state.tick,
-                state_seq: state.seq,
-                t_state_received_ns: t_received,
-                t_torque_sent_ns: now_ns(),
-                ..TorqueSample::<N>::default()
-            })
-            .map_err(ipc_answer("send torque"))?;
+        answer(publisher, &state, t_received)?;
         if naps && state.t_ideal_ns != 0 {
             next_due = Some((state.t_ideal_ns + period).saturating_sub(strategy.spin_margin_ns));
         }

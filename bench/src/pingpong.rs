@@ -11,11 +11,14 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
-use iceoryx2::prelude::ServiceName;
+use iceoryx2::node::Node;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::{ServiceName, ZeroCopySend};
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+use tsm_runtime::preloan::Preloaned;
 use tsm_runtime::rt::{now_ns, setup_realtime, WaitKind, WaitStrategy};
-use tsm_wire::ipc::{StateSample, TorqueSample};
-use tsm_wire::stack::{Ipc, StackError};
+use tsm_wire::ipc::{StateSample, TorqueSample, STATE_LAST};
+use tsm_wire::stack::{create_node, Ipc, StackError};
 
 use crate::report::RtFacts;
 
@@ -135,29 +138,6 @@ pub enum FloorError {
     /// The thread that measures panicked.
     #[error("the measuring thread panicked")]
     ThreadPanicked,
-    /// The arm's joint count has no code path.
-    #[error("{dof} joints: not built for this DOF")]
-    Dof {
-        /// The joints asked for.
-        dof: usize,
-    },
-    /// The peer process failed.
-    #[error(transparent)]
-    Peer(#[from] PeerError),
-    /// The iceoryx2 node could not be made.
-    #[error(transparent)]
-    Stack(#[from] StackError),
-    /// A service could not be named, created or opened.
-    #[error(transparent)]
-    Service(#[from] ServiceError),
-    /// An iceoryx2 port, loan, send or receive failed.
-    #[error("{what}: {detail}")]
-    Ipc {
-        /// What was being done.
-        what: &'static str,
-        /// The iceoryx2 error.
-        detail: String,
-    },
     /// The peer did not answer the handshake in time.
     #[error("{who} did not answer within 15 s")]
     NoAnswer {
@@ -172,9 +152,15 @@ pub enum FloorError {
         /// The unanswered ping.
         ping: u64,
     },
+    /// The peer process failed.
+    #[error(transparent)]
+    Peer(#[from] PeerError),
     /// The pair's peer exited while the block ran.
     #[error("the pair's peer died during the block: {0}")]
     PeerDied(PeerError),
+    /// The arm, the node, a service or a port failed.
+    #[error(transparent)]
+    Ports(#[from] PortsError),
     /// The hardware floor's shared file could not be made.
     #[error("cannot create {}: {source}", path.display())]
     SharedFile {
@@ -191,14 +177,9 @@ pub enum FloorError {
     PongPanicked,
 }
 
-/// An iceoryx2 failure of the measuring side: `what` and the error's debug form.
-pub(crate) fn ipc<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> FloorError {
-    move |e| FloorError::Ipc { what, detail: format!("{e:?}") }
-}
-
-/// What stopped a `bench-peer` answering.
+/// What either side of a two-process measurement can meet in its iceoryx2 ports.
 #[derive(Debug, thiserror::Error)]
-pub enum AnswerError {
+pub enum PortsError {
     /// The arm's joint count has no code path.
     #[error("{dof} joints: not built for this DOF")]
     Dof {
@@ -208,10 +189,10 @@ pub enum AnswerError {
     /// The iceoryx2 node could not be made.
     #[error(transparent)]
     Stack(#[from] StackError),
-    /// A service could not be named or opened.
+    /// A service could not be named, created or opened.
     #[error(transparent)]
     Service(#[from] ServiceError),
-    /// An iceoryx2 port, send or receive failed.
+    /// An iceoryx2 port, loan, send or receive failed.
     #[error("{what}: {detail}")]
     Ipc {
         /// What was being done.
@@ -219,6 +200,19 @@ pub enum AnswerError {
         /// The iceoryx2 error.
         detail: String,
     },
+}
+
+/// An iceoryx2 failure of either side: `what` and the error's debug form.
+pub(crate) fn ipc<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> PortsError {
+    move |e| PortsError::Ipc { what, detail: format!("{e:?}") }
+}
+
+/// What stopped a `bench-peer` answering.
+#[derive(Debug, thiserror::Error)]
+pub enum AnswerError {
+    /// The arm, the node, a service or a port failed.
+    #[error(transparent)]
+    Ports(#[from] PortsError),
     /// Nothing came for `--idle-timeout` seconds: the measuring side is gone.
     #[error("no {what} for {secs} s; giving up")]
     Idle {
@@ -235,11 +229,6 @@ pub enum AnswerError {
         /// The OS error.
         source: std::io::Error,
     },
-}
-
-/// An iceoryx2 failure of the answering side: `what` and the error's debug form.
-pub(crate) fn ipc_answer<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> AnswerError {
-    move |e| AnswerError::Ipc { what, detail: format!("{e:?}") }
 }
 
 /// Runs `f` on a new thread pinned (and scheduled) like the plant, returning its result and
@@ -457,45 +446,117 @@ fn opened<E: std::fmt::Debug>(name: &ServiceName) -> impl FnOnce(E) -> ServiceEr
 pub(crate) type StatePubSub<const N: usize> = PortFactory<Ipc, StateSample<N>, ()>;
 pub(crate) type TorquePubSub<const N: usize> = PortFactory<Ipc, TorqueSample<N>, ()>;
 
+/// A ping-pong's service named `name`, created with the stack's settings.
+fn create_service<T: std::fmt::Debug + ZeroCopySend + 'static>(
+    node: &Node<Ipc>,
+    name: &ServiceName,
+) -> Result<PortFactory<Ipc, T, ()>, ServiceError> {
+    node.service_builder(name)
+        .publish_subscribe::<T>()
+        .max_publishers(2)
+        .max_subscribers(4)
+        .max_nodes(8)
+        .history_size(0)
+        .subscriber_max_buffer_size(4)
+        .enable_safe_overflow(true)
+        .create()
+        .map_err(created(name))
+}
+
 /// The two services of a transport ping-pong: `tsm-rt/<channel>/ping` and `.../pong`,
 /// created with the stack's settings (see `tsm_wire::stack`).
 pub(crate) fn transport_services<const N: usize>(
-    node: &iceoryx2::node::Node<Ipc>,
+    node: &Node<Ipc>,
     channel: &str,
     create: bool,
 ) -> Result<(StatePubSub<N>, TorquePubSub<N>), ServiceError> {
     let ping = service_name(&format!("tsm-rt/{channel}/ping"))?;
     let pong = service_name(&format!("tsm-rt/{channel}/pong"))?;
     if create {
-        let state = node
-            .service_builder(&ping)
-            .publish_subscribe::<StateSample<N>>()
-            .max_publishers(2)
-            .max_subscribers(4)
-            .max_nodes(8)
-            .history_size(0)
-            .subscriber_max_buffer_size(4)
-            .enable_safe_overflow(true)
-            .create()
-            .map_err(created(&ping))?;
-        let torque = node
-            .service_builder(&pong)
-            .publish_subscribe::<TorqueSample<N>>()
-            .max_publishers(2)
-            .max_subscribers(4)
-            .max_nodes(8)
-            .history_size(0)
-            .subscriber_max_buffer_size(4)
-            .enable_safe_overflow(true)
-            .create()
-            .map_err(created(&pong))?;
-        Ok((state, torque))
+        Ok((create_service(node, &ping)?, create_service(node, &pong)?))
     } else {
         let state = node.service_builder(&ping).publish_subscribe::<StateSample<N>>().open().map_err(opened(&ping))?;
         let torque =
             node.service_builder(&pong).publish_subscribe::<TorqueSample<N>>().open().map_err(opened(&pong))?;
         Ok((state, torque))
     }
+}
+
+/// One side's ports of a transport ping-pong, with what they were made from (kept alive as
+/// long as they are): the `Out` samples it sends, the next one loaned ahead as the stack's
+/// processes do (`tsm_runtime::preloan`), and the `In` samples it receives.
+pub(crate) struct Ports<Out: std::fmt::Debug + ZeroCopySend + 'static, In: std::fmt::Debug + ZeroCopySend + 'static> {
+    pub(crate) publisher: Preloaned<Out>,
+    pub(crate) subscriber: Subscriber<Ipc, In, ()>,
+    _services: (PortFactory<Ipc, Out, ()>, PortFactory<Ipc, In, ()>),
+    _node: Node<Ipc>,
+}
+
+/// The measuring side's ports on `channel` (the plant's part): it creates the services.
+pub(crate) fn measuring_ports<const N: usize>(
+    channel: &str,
+) -> Result<Ports<StateSample<N>, TorqueSample<N>>, PortsError> {
+    let node = create_node(channel, "ping")?;
+    let (state, torque) = transport_services::<N>(&node, channel, true)?;
+    let publisher = Preloaned::new(state.publisher_builder().create().map_err(ipc("state publisher"))?);
+    let subscriber = torque.subscriber_builder().create().map_err(ipc("torque subscriber"))?;
+    Ok(Ports { publisher, subscriber, _services: (state, torque), _node: node })
+}
+
+/// The answering side's ports on `channel` (the controller's part), opened as soon as the
+/// measuring side has created the services (it retries for [`HANDSHAKE_TIMEOUT_NS`]).
+pub(crate) fn answering_ports<const N: usize>(
+    channel: &str,
+) -> Result<Ports<TorqueSample<N>, StateSample<N>>, PortsError> {
+    let node = create_node(channel, "pong")?;
+    let start = now_ns();
+    let (state, torque) = loop {
+        match transport_services::<N>(&node, channel, false) {
+            Ok(s) => break s,
+            Err(e) if now_ns() - start > HANDSHAKE_TIMEOUT_NS => return Err(e.into()),
+            Err(_) => std::thread::sleep(Duration::from_millis(5)),
+        }
+    };
+    let subscriber = state.subscriber_builder().create().map_err(ipc("state subscriber"))?;
+    let publisher = Preloaned::new(torque.publisher_builder().create().map_err(ipc("torque publisher"))?);
+    Ok(Ports { publisher, subscriber, _services: (torque, state), _node: node })
+}
+
+/// The measuring side's state sample `seq` outside the schedule (`t_ideal_ns = 0`: a paced
+/// peer does not nap after it), for the handshake and the warm-up; sent by copy, the loan
+/// ahead kept for the first tick.
+pub(crate) fn send_unpaced<const N: usize>(publisher: &Preloaned<StateSample<N>>, seq: u64) -> Result<(), PortsError> {
+    let sample = StateSample { seq, t_sent_ns: now_ns(), ..StateSample::<N>::default() };
+    publisher.publisher().send_copy(sample).map_err(ipc("send state"))?;
+    Ok(())
+}
+
+/// The measuring side's last sample: it tells the peer to stop.
+pub(crate) fn send_stop<const N: usize>(publisher: &Preloaned<StateSample<N>>) -> Result<(), PortsError> {
+    let sample = StateSample { flags: STATE_LAST, ..StateSample::<N>::default() };
+    publisher.publisher().send_copy(sample).map_err(ipc("send stop"))?;
+    Ok(())
+}
+
+/// The answering side's reply to `state`, received at `t_received`: the torque sample loaned
+/// ahead, sent with the state's tick and sequence number and the time it leaves (two clock
+/// reads per answer, as controller-proc's), and the next one loaned.
+#[inline]
+pub(crate) fn answer<const N: usize>(
+    publisher: &mut Preloaned<TorqueSample<N>>,
+    state: &StateSample<N>,
+    t_received: u64,
+) -> Result<(), PortsError> {
+    publisher
+        .send_and_reload(TorqueSample {
+            tick: state.tick,
+            state_seq: state.seq,
+            t_state_received_ns: t_received,
+            t_torque_sent_ns: now_ns(),
+            ..TorqueSample::<N>::default()
+        })
+        .map_err(ipc("send torque"))?;
+    Ok(())
 }
 
 /// Detects a vanished parent without reading the clock on the fast path: the clock is read

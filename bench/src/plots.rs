@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Once;
 
+use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 use tsm_core::WaitKind;
@@ -128,6 +129,51 @@ where
     Ok(())
 }
 
+/// A white 1000 × 650 canvas at `path`.
+fn canvas<'p>(path: &'p Path, fig: &Figure<'_>) -> Result<DrawingArea<BitMapBackend<'p>, Shift>, PlotError> {
+    let root = BitMapBackend::new(path, (1000, 650)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| fig.err(e))?;
+    Ok(root)
+}
+
+/// Every figure's chart on `root`: its caption, margin and label areas.
+fn chart_on<'a, 'b, 'p>(
+    root: &'a DrawingArea<BitMapBackend<'p>, Shift>,
+    caption: &str,
+) -> ChartBuilder<'a, 'b, BitMapBackend<'p>> {
+    let mut builder = ChartBuilder::on(root);
+    builder.caption(caption, ("sans-serif", 22)).margin(15).x_label_area_size(45).y_label_area_size(80);
+    builder
+}
+
+/// The legend, in the upper left corner, its labels in `font_size`.
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    font_size: u32,
+    fig: &Figure<'_>,
+) -> Result<(), PlotError> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", font_size))
+        .draw()
+        .map_err(|e| fig.err(e))
+}
+
+/// The rates of `curves` (their x), widened by 1.3 each way for a log axis; `otherwise`
+/// where there are none.
+fn rate_span(curves: &[Curve], otherwise: (f64, f64)) -> (f64, f64) {
+    let xs = curves.iter().flat_map(|c| c.points.iter().map(|p| p.0));
+    let (lo, hi) = xs.fold((f64::INFINITY, 0.0f64), |(lo, hi), x| (lo.min(x), hi.max(x)));
+    if lo.is_finite() {
+        (lo / 1.3, hi * 1.3)
+    } else {
+        otherwise
+    }
+}
+
 fn draw_percentiles(path: &Path, caption: &str, y_desc: &str, curves: &[Curve]) -> Result<(), PlotError> {
     let fig = Figure(path);
     let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
@@ -141,15 +187,9 @@ fn draw_percentiles(path: &Path, caption: &str, y_desc: &str, curves: &[Curve]) 
         (lo, hi) = (0.01, 10.0);
     }
     let (lo, hi) = (lo / 1.5, (hi * 1.5).max(lo * 10.0));
-    let root = BitMapBackend::new(path, (1000, 650)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| fig.err(e))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(caption, ("sans-serif", 22))
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(80)
-        .build_cartesian_2d(-0.15f64..5.15f64, (lo..hi).log_scale())
-        .map_err(|e| fig.err(e))?;
+    let root = canvas(path, &fig)?;
+    let mut chart =
+        chart_on(&root, caption).build_cartesian_2d(-0.15f64..5.15f64, (lo..hi).log_scale()).map_err(|e| fig.err(e))?;
     chart
         .configure_mesh()
         .x_labels(PERCENTILE_LABELS.len())
@@ -168,14 +208,7 @@ fn draw_percentiles(path: &Path, caption: &str, y_desc: &str, curves: &[Curve]) 
         .draw()
         .map_err(|e| fig.err(e))?;
     draw_series(&mut chart, curves, &fig)?;
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(|e| fig.err(e))?;
+    draw_legend(&mut chart, 14, &fig)?;
     root.present().map_err(|e| fig.err(e))
 }
 
@@ -272,18 +305,11 @@ fn misses_figure(r: &BenchReport, waits: &[WaitKind], path: &Path) -> Result<(),
             }
         }
     }
-    let xs = curves.iter().flat_map(|c| c.points.iter().map(|p| p.0));
-    let (x_lo, x_hi) = xs.fold((f64::INFINITY, 0.0f64), |(lo, hi), x| (lo.min(x), hi.max(x)));
-    let (x_lo, x_hi) = if x_lo.is_finite() { (x_lo / 1.3, x_hi * 1.3) } else { (100.0, 100_000.0) };
+    let (x_lo, x_hi) = rate_span(&curves, (100.0, 100_000.0));
     let y_hi = curves.iter().flat_map(|c| c.points.iter().map(|p| p.1)).fold(0.0f64, f64::max);
     let y_hi = if y_hi > 0.0 { y_hi * 1.15 } else { 1.0 };
-    let root = BitMapBackend::new(path, (1000, 650)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| fig.err(e))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption("Deadline misses against rate: stack vs paced pair and timer", ("sans-serif", 22))
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(80)
+    let root = canvas(path, &fig)?;
+    let mut chart = chart_on(&root, "Deadline misses against rate: stack vs paced pair and timer")
         .build_cartesian_2d((x_lo..x_hi).log_scale(), 0.0..y_hi)
         .map_err(|e| fig.err(e))?;
     chart
@@ -296,14 +322,7 @@ fn misses_figure(r: &BenchReport, waits: &[WaitKind], path: &Path) -> Result<(),
         .map_err(|e| fig.err(e))?;
     draw_series(&mut chart, &curves, &fig)?;
     if !curves.is_empty() {
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 14))
-            .draw()
-            .map_err(|e| fig.err(e))?;
+        draw_legend(&mut chart, 14, &fig)?;
     }
     root.present().map_err(|e| fig.err(e))
 }
@@ -380,18 +399,11 @@ pub fn max_rate(path: &Path, r: &MaxRateReport) -> Result<(), PlotError> {
             marks.push((format!("pair max {m} Hz, {}", w.wait), f64::from(m), color, true));
         }
     }
-    let xs = curves.iter().flat_map(|c| c.points.iter().map(|p| p.0));
-    let (x_lo, x_hi) = xs.fold((f64::INFINITY, 0.0f64), |(lo, hi), x| (lo.min(x), hi.max(x)));
-    let (x_lo, x_hi) = if x_lo.is_finite() { (x_lo / 1.3, x_hi * 1.3) } else { (500.0, 200_000.0) };
+    let (x_lo, x_hi) = rate_span(&curves, (500.0, 200_000.0));
     let y_hi = curves.iter().flat_map(|c| c.points.iter().map(|p| p.1)).fold(0.1f64, f64::max) * 2.0;
     let y_lo = MISS_PCT_FLOOR / 2.0;
-    let root = BitMapBackend::new(path, (1000, 650)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| fig.err(e))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption("The knee: deadline misses against rate, stack vs paced pair", ("sans-serif", 22))
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(80)
+    let root = canvas(path, &fig)?;
+    let mut chart = chart_on(&root, "The knee: deadline misses against rate, stack vs paced pair")
         .build_cartesian_2d((x_lo..x_hi).log_scale(), (y_lo..y_hi).log_scale())
         .map_err(|e| fig.err(e))?;
     chart
@@ -412,13 +424,6 @@ pub fn max_rate(path: &Path, r: &MaxRateReport) -> Result<(), PlotError> {
             .label(label)
             .legend(move |(x, y)| PathElement::new(vec![(x + 10, y - 6), (x + 10, y + 6)], style));
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 13))
-        .draw()
-        .map_err(|e| fig.err(e))?;
+    draw_legend(&mut chart, 13, &fig)?;
     root.present().map_err(|e| fig.err(e))
 }

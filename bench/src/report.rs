@@ -1,5 +1,5 @@
-//! `bench.json`: the typed report, the side-by-side ratios and targets, and the plain-text
-//! table printed to stdout.
+//! `bench.json`: the typed report, the side-by-side ratios, the floors and the targets, and
+//! the plain-text table printed to stdout.
 
 use std::fmt::Write as _;
 
@@ -139,26 +139,33 @@ impl RatioSet {
 /// The pair's misses need at least this many for a ratio of the stack's to them.
 pub const MISS_RATIO_MIN: u64 = 10;
 
-/// The round-trip margin: the stack's round trip within this factor of its floor (the p99 of
-/// the pair's; the p50 of transport + compute; the p99 of pair + compute). The pair against
-/// itself resolves it when its halves' p99s are within it too.
+/// The round-trip margin: the stack's round trip within this factor of the paced pair's plus
+/// the law's step (`1.2 × (pair + compute)`, at p50 and at p99). The pair against itself
+/// resolves it at a percentile when its halves there are within this factor of each other.
 pub const ROUNDTRIP_MARGIN: f64 = 1.2;
 
 /// The goal for the transport floor against the anchor (iceoryx2's own benchmark loop), p50.
 pub const ANCHOR_MARGIN: f64 = 1.2;
 
-/// The misses margin: the stack may miss at most this many percentage points of ticks more
-/// than the pair (the misses target, the knee's verdicts, the pair against itself).
+/// The misses margin's least value: the stack may miss this many percentage points of ticks
+/// more than the pair, or the pair's halves' spread where that is larger (the misses target);
+/// the knee's verdicts and the pair against itself use it alone.
 pub const MISS_MARGIN_PCT: f64 = 0.01;
 
 /// Rounding slack of the percentage comparisons.
 const PCT_EPSILON: f64 = 1e-9;
 
-/// Whether `pct` percentage points of ticks are within [`MISS_MARGIN_PCT`], rounding slack
-/// allowed: the one test behind the misses target, the knee's verdicts and the pair against
-/// itself, so that a target and its resolvability cannot drift apart.
+/// Whether `pct` percentage points of ticks are within `margin_pct`, rounding slack allowed:
+/// the one test behind the misses target, the knee's verdicts and the pair against itself, so
+/// that a target and its resolvability cannot drift apart.
+fn within_pct(pct: f64, margin_pct: f64) -> bool {
+    pct <= margin_pct + PCT_EPSILON
+}
+
+/// Whether `pct` percentage points of ticks are within [`MISS_MARGIN_PCT`] (see
+/// [`within_pct`]).
 pub fn within_miss_margin(pct: f64) -> bool {
-    pct <= MISS_MARGIN_PCT + PCT_EPSILON
+    within_pct(pct, MISS_MARGIN_PCT)
 }
 
 /// The stack's deadline misses against the paced pair's at the same rate and wait.
@@ -172,50 +179,84 @@ pub struct MissesVersus {
     pub stack_pct: f64,
     /// The pair's misses, % of its ticks.
     pub pair_pct: f64,
-    /// `stack_pct − pair_pct`, percentage points of ticks (what `--find-max-rate` judges).
+    /// `stack_pct − pair_pct`, percentage points of ticks (what the misses target and
+    /// `--find-max-rate` judge).
     pub excess_pct: f64,
     /// `stack / pair` (null unless the pair missed at least [`MISS_RATIO_MIN`] ticks).
     pub ratio: Option<f64>,
 }
 
-/// The side-by-side comparisons of one stack case.
+/// The side-by-side comparisons of one stack case with the paced pair (same rate and wait
+/// strategy), the comparisons the targets judge.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct Ratios {
-    /// Stack round trip against the paced pair's (same rate and wait strategy).
+    /// Stack round trip against the paced pair's.
     pub roundtrip_vs_pair: Option<RatioSet>,
-    /// Stack tick lateness against the paced pair's (same rate and wait strategy).
+    /// Stack round trip against the paced pair's plus the stack's compute (the law's step),
+    /// percentile by percentile: what the round-trip targets hold within 1.2×.
+    #[serde(default)]
+    pub roundtrip_vs_pair_plus_compute: Option<RatioSet>,
+    /// Stack tick lateness against the paced pair's.
     pub lateness_vs_pair: Option<RatioSet>,
-    /// Stack deadline misses against the paced pair's (same rate and wait strategy).
+    /// Stack deadline misses against the paced pair's.
     pub misses_vs_pair: Option<MissesVersus>,
-    /// Stack round trip against the transport floor (same wait strategy).
-    pub roundtrip_vs_transport: Option<RatioSet>,
-    /// Stack round trip against the hardware floor (same wait strategy).
-    pub roundtrip_vs_hardware: Option<RatioSet>,
-    /// Stack tick lateness against the timer floor (same rate and wait strategy).
-    pub lateness_vs_timer: Option<RatioSet>,
     /// The paced pair against itself: how far its own blocks beside this stack disagree.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pair_self: Option<PairSelf>,
 }
 
+/// The stack's deadline misses against the timer floor's (a bare loop, one process).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MissesVsTimer {
+    /// The stack's misses.
+    pub stack: u64,
+    /// The timer's misses.
+    pub timer: u64,
+    /// `stack % − timer %` of their ticks, percentage points.
+    pub excess_pct: f64,
+}
+
+/// One stack case against the floors that are not the stack's kind of loop (a back-to-back
+/// ping-pong, a bare timer): numbers and ratios only, no verdict. They say where the stack's
+/// time goes; the targets are judged against the paced pair ([`Ratios`], [`Targets`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct Floors {
+    /// Round trip against the transport floor (same wait strategy).
+    pub roundtrip_vs_transport: Option<RatioSet>,
+    /// Round trip against the transport floor plus the stack's compute, percentile by
+    /// percentile.
+    pub roundtrip_vs_transport_plus_compute: Option<RatioSet>,
+    /// Round trip against the hardware floor (same wait strategy).
+    pub roundtrip_vs_hardware: Option<RatioSet>,
+    /// Tick lateness against the timer floor (same rate and wait strategy).
+    pub lateness_vs_timer: Option<RatioSet>,
+    /// Deadline misses against the timer floor's (same rate and wait strategy).
+    pub misses_vs_timer: Option<MissesVsTimer>,
+}
+
 /// The paced pair against itself: the two halves of its blocks (even-numbered and
 /// odd-numbered), each interleaved with the stack's blocks alike, are the same software
-/// measured twice. The misses and p99 targets applied to one half against the other say what
-/// this run can resolve: a difference between stack and pair smaller than the halves' own is
-/// what the machine does from one block to the next, not what tsm-rt does.
+/// measured twice. The targets' margins applied to one half against the other say what this
+/// run can resolve: a difference between stack and pair smaller than the halves' own is what
+/// the machine does from one block to the next, not what tsm-rt does.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PairSelf {
     /// The pair's misses in each half, % of its ticks: `[even, odd]`.
     pub misses_pct: [f64; 2],
     /// The halves' difference, percentage points (absolute).
     pub misses_spread_pct: f64,
-    /// Whether that is within the misses margin ([`MISS_MARGIN_PCT`]): the pair
-    /// meets `misses ≤ pair + 0.01 %` against itself, either way round.
+    /// Whether that is within [`MISS_MARGIN_PCT`]: the pair meets `misses ≤ pair + 0.01 %`
+    /// against itself, either way round.
     pub misses_margin_resolved: bool,
+    /// The larger over the smaller of the halves' round-trip p50s (null where a half has none).
+    #[serde(default)]
+    pub roundtrip_p50_spread: Option<f64>,
+    /// Whether that is within [`ROUNDTRIP_MARGIN`] (null without the spread).
+    #[serde(default)]
+    pub roundtrip_p50_margin_resolved: Option<bool>,
     /// The larger over the smaller of the halves' round-trip p99s (null where a half has none).
     pub roundtrip_p99_spread: Option<f64>,
-    /// Whether that is within 1.2×: the pair meets `roundtrip p99 ≤ 1.2×pair` against itself,
-    /// either way round (null without the spread).
+    /// Whether that is within [`ROUNDTRIP_MARGIN`] (null without the spread).
     pub roundtrip_p99_margin_resolved: Option<bool>,
 }
 
@@ -228,6 +269,9 @@ pub struct Half {
     pub ticks: u64,
     /// Their deadline misses.
     pub misses: u64,
+    /// Their merged round-trip p50, ns (null without a round trip).
+    #[serde(default)]
+    pub roundtrip_p50_ns: Option<u64>,
     /// Their merged round-trip p99, ns (null without a round trip).
     pub roundtrip_p99_ns: Option<u64>,
 }
@@ -241,20 +285,28 @@ fn miss_pct(misses: u64, ticks: u64) -> f64 {
     }
 }
 
+/// The larger of two positive figures over the smaller (null where either is missing or 0).
+fn spread(a: Option<u64>, b: Option<u64>) -> Option<f64> {
+    match (a, b) {
+        (Some(a), Some(b)) if a > 0 && b > 0 => Some(a.max(b) as f64 / a.min(b) as f64),
+        _ => None,
+    }
+}
+
 impl PairSelf {
     /// The pair against itself, from `pair`'s halves (none with fewer than two blocks).
     pub fn of(pair: &Case) -> Option<Self> {
         let [even, odd] = pair.halves?;
         let misses_pct = [miss_pct(even.misses, even.ticks), miss_pct(odd.misses, odd.ticks)];
         let misses_spread_pct = (misses_pct[0] - misses_pct[1]).abs();
-        let roundtrip_p99_spread = match (even.roundtrip_p99_ns, odd.roundtrip_p99_ns) {
-            (Some(a), Some(b)) if a > 0 && b > 0 => Some(a.max(b) as f64 / a.min(b) as f64),
-            _ => None,
-        };
+        let roundtrip_p50_spread = spread(even.roundtrip_p50_ns, odd.roundtrip_p50_ns);
+        let roundtrip_p99_spread = spread(even.roundtrip_p99_ns, odd.roundtrip_p99_ns);
         Some(Self {
             misses_pct,
             misses_spread_pct,
             misses_margin_resolved: within_miss_margin(misses_spread_pct),
+            roundtrip_p50_spread,
+            roundtrip_p50_margin_resolved: roundtrip_p50_spread.map(|x| x <= ROUNDTRIP_MARGIN),
             roundtrip_p99_spread,
             roundtrip_p99_margin_resolved: roundtrip_p99_spread.map(|x| x <= ROUNDTRIP_MARGIN),
         })
@@ -267,46 +319,115 @@ impl PairSelf {
         format!("pair against itself: its halves differ by {:.3} % ({verdict})", self.misses_spread_pct)
     }
 
-    /// ` (pair against itself: its halves' p99s 1.45× apart, …)`, for the round-trip line
-    /// (empty without the spread).
-    fn p99_note(&self) -> String {
-        match (self.roundtrip_p99_spread, self.roundtrip_p99_margin_resolved) {
-            (Some(x), Some(ok)) => {
-                let m = ROUNDTRIP_MARGIN;
-                let verdict = if ok { format!("within {m}×") } else { format!("over {m}×: unresolved here") };
-                format!(" (pair against itself: its halves' p99s {x:.2}× apart, {verdict})")
-            }
-            _ => String::new(),
+    /// `pair against itself: its halves' p50s 1.05× apart, p99s 1.45× apart`, for the round-trip
+    /// lines (empty without either spread).
+    fn roundtrip_note(&self) -> String {
+        let parts: Vec<String> = [("p50s", self.roundtrip_p50_spread), ("p99s", self.roundtrip_p99_spread)]
+            .iter()
+            .filter_map(|&(what, x)| Some(format!("{what} {:.2}× apart", x?)))
+            .collect();
+        if parts.is_empty() {
+            String::new()
+        } else {
+            format!("pair against itself: its halves' {}", parts.join(", "))
         }
     }
 }
 
-/// The performance targets for one stack case: reported, never asserted (null where a floor
-/// is missing or the target does not apply).
+/// A target's verdict.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    /// The stack meets the target.
+    Met,
+    /// The stack does not meet it, by more than the machine's own noise.
+    Missed,
+    /// The margin is finer than this run resolves: the pair against itself (its halves) is
+    /// wider than the margin, or the pair has no halves to tell (one block).
+    Unresolved,
+    /// A figure the target needs is missing (no pair beside the stack, no compute time).
+    #[default]
+    NoFloor,
+}
+
+impl Verdict {
+    /// The word in the table.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            Verdict::Met => "met",
+            Verdict::Missed => "MISSED",
+            Verdict::Unresolved => "unresolved",
+            Verdict::NoFloor => "no floor",
+        }
+    }
+}
+
+/// A round-trip target at one percentile: `stack ≤ 1.2 × (pair + compute)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct RoundtripTarget {
+    /// The verdict: `unresolved` where the pair's halves at this percentile are more than
+    /// [`ROUNDTRIP_MARGIN`] apart or the pair has no halves.
+    pub verdict: Verdict,
+    /// The stack's round trip at the percentile, ns.
+    pub stack_ns: Option<u64>,
+    /// `1.2 × (pair + compute)` at the percentile, ns.
+    pub limit_ns: Option<f64>,
+}
+
+impl RoundtripTarget {
+    /// The target for the stack's round trip `stack`, the pair's `pair` and the stack's compute
+    /// `compute` at one percentile, where the pair against itself there is `resolved` (null:
+    /// the pair has no halves, or a half no round trip).
+    fn judge(stack: Option<u64>, pair: Option<u64>, compute: Option<u64>, resolved: Option<bool>) -> Self {
+        let (Some(s), Some(p), Some(k)) = (stack, pair, compute) else {
+            return Self { verdict: Verdict::NoFloor, stack_ns: stack, limit_ns: None };
+        };
+        let limit = ROUNDTRIP_MARGIN * (p as f64 + k as f64);
+        let verdict = match resolved {
+            Some(true) if s as f64 <= limit => Verdict::Met,
+            Some(true) => Verdict::Missed,
+            _ => Verdict::Unresolved,
+        };
+        Self { verdict, stack_ns: Some(s), limit_ns: Some(limit) }
+    }
+}
+
+/// The misses target: `stack % − pair % ≤ max(0.01 %, the pair's halves' spread)` of ticks.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct MissesTarget {
+    /// The verdict: `unresolved` where the pair has no halves (one block) and the stack is
+    /// more than 0.01 % over it, which the halves' spread might have covered.
+    pub verdict: Verdict,
+    /// `stack % − pair %` of ticks, percentage points.
+    pub excess_pct: Option<f64>,
+    /// `max(0.01, the halves' spread)`, percentage points (0.01 without halves).
+    pub margin_pct: Option<f64>,
+}
+
+impl MissesTarget {
+    /// The target for the misses `versus` the pair, with the pair against itself `pair_self`.
+    fn judge(versus: Option<MissesVersus>, pair_self: Option<PairSelf>) -> Self {
+        let Some(m) = versus else { return Self::default() };
+        let margin = pair_self.map_or(MISS_MARGIN_PCT, |p| p.misses_spread_pct.max(MISS_MARGIN_PCT));
+        let verdict = match (within_pct(m.excess_pct, margin), pair_self) {
+            (true, _) => Verdict::Met,
+            (false, Some(_)) => Verdict::Missed,
+            (false, None) => Verdict::Unresolved,
+        };
+        Self { verdict, excess_pct: Some(m.excess_pct), margin_pct: Some(margin) }
+    }
+}
+
+/// The performance targets of one stack case, judged against the paced pair at the same rate
+/// and wait with the law's step counted: reported, never asserted.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct Targets {
-    /// Round trip ≤ 1.2 × transport + compute, at p50 and at p99.
-    pub roundtrip_within_1_2x_transport_plus_compute: Option<bool>,
-    /// Tick lateness ≤ 1.1 × timer lateness at p50, p99 and p99.9.
-    pub lateness_within_1_1x_timer: Option<bool>,
-    /// Deadline misses ≤ the timer floor's (rates up to 10 kHz only).
-    pub misses_at_most_timer: Option<bool>,
-    /// Deadline misses ≤ the paced pair's + 0.01 % of ticks (rates up to 10 kHz only).
-    #[serde(default)]
-    pub misses_within_pair_plus_0_01pct: Option<bool>,
-    /// Round-trip p99 ≤ 1.2 × the paced pair's.
-    #[serde(default)]
-    pub roundtrip_p99_within_1_2x_pair: Option<bool>,
-    /// Round-trip p50 ≤ 1.2 × (transport floor p50 + compute p50): the margin over the floor
-    /// and the law's step together (`roundtrip_within_1_2x_transport_plus_compute` scales the
-    /// floor alone and also asks it of p99).
-    #[serde(default)]
-    pub roundtrip_p50_within_1_2x_transport_and_compute: Option<bool>,
-    /// Round-trip p99 ≤ 1.2 × (the paced pair's p99 + compute p99): the p99 target in the p50
-    /// target's form, beside `roundtrip_p99_within_1_2x_pair`: the pair runs no law, so this
-    /// one asks whether the stack adds more than its law's step.
-    #[serde(default)]
-    pub roundtrip_p99_within_1_2x_pair_and_compute: Option<bool>,
+    /// Round-trip p50 ≤ 1.2 × (pair p50 + compute p50).
+    pub roundtrip_p50: RoundtripTarget,
+    /// Round-trip p99 ≤ 1.2 × (pair p99 + compute p99).
+    pub roundtrip_p99: RoundtripTarget,
+    /// Misses − the pair's ≤ max(0.01 %, the pair's halves' spread) of ticks.
+    pub misses: MissesTarget,
 }
 
 /// One measured case.
@@ -354,14 +475,17 @@ pub struct Case {
     /// blocks or more): the pair measured twice, for [`PairSelf`].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub halves: Option<[Half; 2]>,
-    /// Stack against its floors (stack cases).
+    /// Stack against the paced pair (stack cases).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ratios: Option<Ratios>,
+    /// Stack against the other floors, with no verdict (stack cases).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub floors: Option<Floors>,
     /// Transport floor against the anchor (iceoryx2's own benchmark loop, kind `anchor`) of
     /// the same run: p50 / the anchor's p50 (transport cases; the goal is ≤ [`ANCHOR_MARGIN`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub p50_vs_anchor: Option<f64>,
-    /// The performance targets (stack cases).
+    /// The performance targets, judged against the paced pair (stack cases).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub targets: Option<Targets>,
     /// CPU time the supervisor itself used (getrusage of `supervisor run`, its children
@@ -413,6 +537,7 @@ impl Case {
             blocks: Vec::new(),
             halves: None,
             ratios: None,
+            floors: None,
             p50_vs_anchor: None,
             targets: None,
             supervisor_cpu_s: None,
@@ -557,8 +682,22 @@ fn find(cases: &[Case], kind: CaseKind, rate: Option<u32>, wait: WaitKind) -> Op
     cases.iter().find(|c| c.kind == kind && c.rate_hz == rate && c.wait == wait && c.error.is_none())
 }
 
-/// Fills in `ratios` and `targets` of every stack case from the floors measured beside it;
-/// floors below `min_floor_ns` get the excess in µs instead of a ratio.
+/// `a + b` percentile by percentile (the form the round-trip targets add the law's step in;
+/// not the percentiles of a sum), with `a`'s count.
+fn plus(a: &Percentiles, b: &Percentiles) -> Percentiles {
+    Percentiles {
+        p50: a.p50 + b.p50,
+        p90: a.p90 + b.p90,
+        p99: a.p99 + b.p99,
+        p999: a.p999 + b.p999,
+        p9999: a.p9999 + b.p9999,
+        max: a.max + b.max,
+        count: a.count,
+    }
+}
+
+/// Fills in `ratios`, `floors` and `targets` of every stack case from the floors measured
+/// beside it; floors below `min_floor_ns` get the excess in µs instead of a ratio.
 pub fn add_ratios(cases: &mut [Case], min_floor_ns: u64) {
     let anchor = cases.iter().find(|c| c.kind == CaseKind::Anchor && c.error.is_none()).and_then(|c| c.roundtrip_ns);
     for c in cases.iter_mut().filter(|c| c.kind == CaseKind::Transport) {
@@ -576,7 +715,9 @@ pub fn add_ratios(cases: &mut [Case], min_floor_ns: u64) {
         let hardware = find(cases, CaseKind::Hardware, None, c.wait).and_then(|f| f.roundtrip_ns);
         let timer = find(cases, CaseKind::Timer, c.rate_hz, c.wait);
         let pair = find(cases, CaseKind::Pair, c.rate_hz, c.wait);
+        let pair_rt = pair.and_then(|p| p.roundtrip_ns);
         let ratio = |s: Option<Percentiles>, f: Option<Percentiles>| Some(RatioSet::of(&s?, &f?, min_floor_ns));
+        let with_compute = |f: Option<Percentiles>| Some(plus(&f?, &c.compute_ns?));
         let misses_vs_pair = match (c.misses, pair.and_then(|p| p.misses)) {
             (Some(s), Some(f)) => {
                 let (stack_pct, pair_pct) = (miss_pct(s, c.ticks), miss_pct(f, pair.map_or(0, |p| p.ticks)));
@@ -591,58 +732,53 @@ pub fn add_ratios(cases: &mut [Case], min_floor_ns: u64) {
             }
             _ => None,
         };
+        let pair_self = pair.and_then(PairSelf::of);
         let ratios = Ratios {
-            roundtrip_vs_pair: ratio(c.roundtrip_ns, pair.and_then(|p| p.roundtrip_ns)),
+            roundtrip_vs_pair: ratio(c.roundtrip_ns, pair_rt),
+            roundtrip_vs_pair_plus_compute: ratio(c.roundtrip_ns, with_compute(pair_rt)),
             lateness_vs_pair: ratio(c.lateness_ns, pair.and_then(|p| p.lateness_ns)),
             misses_vs_pair,
+            pair_self,
+        };
+        let floors = Floors {
             roundtrip_vs_transport: ratio(c.roundtrip_ns, transport),
+            roundtrip_vs_transport_plus_compute: ratio(c.roundtrip_ns, with_compute(transport)),
             roundtrip_vs_hardware: ratio(c.roundtrip_ns, hardware),
             lateness_vs_timer: ratio(c.lateness_ns, timer.and_then(|t| t.lateness_ns)),
-            pair_self: pair.and_then(PairSelf::of),
+            misses_vs_timer: match (c.misses, timer.and_then(|t| t.misses)) {
+                (Some(s), Some(t)) => Some(MissesVsTimer {
+                    stack: s,
+                    timer: t,
+                    excess_pct: miss_pct(s, c.ticks) - miss_pct(t, timer.map_or(0, |t| t.ticks)),
+                }),
+                _ => None,
+            },
         };
-        let rt_target = match (c.roundtrip_ns, transport, c.compute_ns) {
-            (Some(s), Some(f), Some(k)) => Some(
-                s.p50 as f64 <= ROUNDTRIP_MARGIN * f.p50 as f64 + k.p50 as f64
-                    && s.p99 as f64 <= ROUNDTRIP_MARGIN * f.p99 as f64 + k.p99 as f64,
-            ),
-            _ => None,
+        let at = |f: fn(&Percentiles) -> u64| {
+            (c.roundtrip_ns.as_ref().map(f), pair_rt.as_ref().map(f), c.compute_ns.as_ref().map(f))
         };
-        let late_target = match (c.lateness_ns, timer.and_then(|t| t.lateness_ns)) {
-            (Some(s), Some(f)) => Some(
-                [(s.p50, f.p50), (s.p99, f.p99), (s.p999, f.p999)].iter().all(|&(a, b)| a as f64 <= 1.1 * b as f64),
-            ),
-            _ => None,
-        };
-        let up_to_10k = c.rate_hz.is_some_and(|r| r <= 10_000);
-        let miss_target = match (c.misses, timer.and_then(|t| t.misses)) {
-            (Some(s), Some(f)) if up_to_10k => Some(s <= f),
-            _ => None,
-        };
-        let pair_rt = pair.and_then(|p| p.roundtrip_ns);
+        let (s50, p50, k50) = at(|p| p.p50);
+        let (s99, p99, k99) = at(|p| p.p99);
         let targets = Targets {
-            roundtrip_within_1_2x_transport_plus_compute: rt_target,
-            lateness_within_1_1x_timer: late_target,
-            misses_at_most_timer: miss_target,
-            misses_within_pair_plus_0_01pct: misses_vs_pair
-                .filter(|_| up_to_10k)
-                .map(|m| within_miss_margin(m.excess_pct)),
-            roundtrip_p99_within_1_2x_pair: match (c.roundtrip_ns, pair_rt) {
-                (Some(s), Some(f)) => Some(s.p99 as f64 <= ROUNDTRIP_MARGIN * f.p99 as f64),
-                _ => None,
-            },
-            roundtrip_p50_within_1_2x_transport_and_compute: match (c.roundtrip_ns, transport, c.compute_ns) {
-                (Some(s), Some(f), Some(k)) => Some(s.p50 as f64 <= ROUNDTRIP_MARGIN * (f.p50 as f64 + k.p50 as f64)),
-                _ => None,
-            },
-            roundtrip_p99_within_1_2x_pair_and_compute: match (c.roundtrip_ns, pair_rt, c.compute_ns) {
-                (Some(s), Some(f), Some(k)) => Some(s.p99 as f64 <= ROUNDTRIP_MARGIN * (f.p99 as f64 + k.p99 as f64)),
-                _ => None,
-            },
+            roundtrip_p50: RoundtripTarget::judge(
+                s50,
+                p50,
+                k50,
+                pair_self.and_then(|p| p.roundtrip_p50_margin_resolved),
+            ),
+            roundtrip_p99: RoundtripTarget::judge(
+                s99,
+                p99,
+                k99,
+                pair_self.and_then(|p| p.roundtrip_p99_margin_resolved),
+            ),
+            misses: MissesTarget::judge(misses_vs_pair, pair_self),
         };
-        filled.push((i, ratios, targets));
+        filled.push((i, ratios, floors, targets));
     }
-    for (i, r, t) in filled {
+    for (i, r, f, t) in filled {
         cases[i].ratios = Some(r);
+        cases[i].floors = Some(f);
         cases[i].targets = Some(t);
     }
 }
@@ -659,16 +795,8 @@ fn us(ns: u64) -> String {
     }
 }
 
-fn yes_no(b: Option<bool>) -> &'static str {
-    match b {
-        Some(true) => "yes",
-        Some(false) => "NO",
-        None => "n/a",
-    }
-}
-
 /// The plain-text table printed to stdout: machine, one row per measured quantity, then the
-/// ratios and targets of the stack cases.
+/// stack cases' targets at a glance and their side-by-side lines.
 pub fn table(report: &BenchReport) -> String {
     let m = &report.machine;
     let mut out = String::new();
@@ -795,103 +923,137 @@ pub fn table(report: &BenchReport) -> String {
             );
         }
     }
-    let stacks: Vec<&Case> = report.cases.iter().filter(|c| c.kind == CaseKind::Stack && c.ratios.is_some()).collect();
+    let stacks: Vec<&Case> = report.cases.iter().filter(|c| c.kind == CaseKind::Stack && c.targets.is_some()).collect();
     if !stacks.is_empty() {
-        let _ = writeln!(out);
-        let _ = writeln!(
-            out,
-            "stack against its floors, side by side: N.NN× = stack / floor; +N.NNµs = stack − floor where the floor is below {:.2} µs (ratio threshold); targets are reported, not enforced",
-            m.ratio_floor_min_ns as f64 / 1e3
-        );
-        let _ = writeln!(
-            out,
-            "{:>6} {:<7} {:<22} {:>11} {:>11} {:>11}   target",
-            "rate", "wait", "vs", "p50", "p99", "p99.9"
-        );
-        for c in stacks {
-            let r = c.ratios.unwrap_or_default();
-            let t = c.targets.unwrap_or_default();
-            let rate = c.rate_hz.map_or_else(|| "-".to_string(), |r| r.to_string());
-            let timer_misses = report
-                .cases
-                .iter()
-                .find(|f| f.kind == CaseKind::Timer && f.rate_hz == c.rate_hz && f.wait == c.wait)
-                .and_then(|f| f.misses)
-                .map_or_else(|| "-".to_string(), |m| m.to_string());
-            let stack_misses = c.misses.map_or_else(|| "-".to_string(), |m| m.to_string());
-            let rows = [
-                (
-                    "roundtrip / pair",
-                    r.roundtrip_vs_pair,
-                    format!(
-                        "roundtrip p99 ≤ {ROUNDTRIP_MARGIN}×pair: {}{}",
-                        yes_no(t.roundtrip_p99_within_1_2x_pair),
-                        r.pair_self.map_or_else(String::new, |p| p.p99_note())
-                    ),
-                ),
-                (
-                    "lateness / pair",
-                    r.lateness_vs_pair,
-                    format!(
-                        "roundtrip p99 ≤ {ROUNDTRIP_MARGIN}×(pair + compute): {}",
-                        yes_no(t.roundtrip_p99_within_1_2x_pair_and_compute)
-                    ),
-                ),
-                (
-                    "roundtrip / transport",
-                    r.roundtrip_vs_transport,
-                    format!(
-                        "roundtrip ≤ {m}×transport + compute: {}; p50 ≤ {m}×(transport + compute): {}",
-                        yes_no(t.roundtrip_within_1_2x_transport_plus_compute),
-                        yes_no(t.roundtrip_p50_within_1_2x_transport_and_compute),
-                        m = ROUNDTRIP_MARGIN
-                    ),
-                ),
-                (
-                    "lateness / timer",
-                    r.lateness_vs_timer,
-                    format!("lateness ≤ 1.1×timer: {}", yes_no(t.lateness_within_1_1x_timer)),
-                ),
-                (
-                    "roundtrip / hardware",
-                    r.roundtrip_vs_hardware,
-                    format!("misses ≤ timer's ({stack_misses} vs {timer_misses}): {}", yes_no(t.misses_at_most_timer)),
-                ),
-            ];
-            let cell = |v: Option<Versus>| v.map_or_else(|| "-".to_string(), |v| v.show());
-            for (i, (name, set, target)) in rows.iter().enumerate() {
-                let _ = writeln!(
-                    out,
-                    "{:>6} {:<7} {:<22} {:>11} {:>11} {:>11}   {}",
-                    if i == 0 { rate.as_str() } else { "" },
-                    if i == 0 { c.wait.as_str() } else { "" },
-                    name,
-                    cell(set.map(|s| s.p50)),
-                    cell(set.map(|s| s.p99)),
-                    cell(set.map(|s| s.p999)),
-                    target
-                );
-            }
-            if let Some(mv) = r.misses_vs_pair {
-                let _ = writeln!(
-                    out,
-                    "{:>6} {:<7} {:<22} stack {} ({:.3} %) vs pair {} ({:.3} %): {:+.3} % of ticks{}   misses ≤ pair + {MISS_MARGIN_PCT} %: {}{}",
-                    "",
-                    "",
-                    "misses / pair",
-                    mv.stack,
-                    mv.stack_pct,
-                    mv.pair,
-                    mv.pair_pct,
-                    mv.excess_pct,
-                    mv.ratio.map_or_else(String::new, |x| format!(", {x:.2}×")),
-                    yes_no(t.misses_within_pair_plus_0_01pct),
-                    r.pair_self.map_or_else(String::new, |p| format!("; {}", p.misses_note()))
-                );
-            }
-        }
+        targets_at_a_glance(&mut out, report, &stacks);
+        side_by_side(&mut out, &stacks, m.ratio_floor_min_ns);
     }
     out
+}
+
+/// The targets at a glance: one line per rate × wait with the three verdicts, the supervisor's
+/// CPU share of one core, and the misses.
+fn targets_at_a_glance(out: &mut String, report: &BenchReport, stacks: &[&Case]) {
+    let _ = writeln!(out);
+    let _ = writeln!(
+        out,
+        "targets, against the paced pair with the law's step counted: round trip p50 and p99 ≤ {ROUNDTRIP_MARGIN} × (pair + compute); misses − pair's ≤ max({MISS_MARGIN_PCT} %, the pair's halves' spread) of ticks; unresolved: the margin is finer than the pair against itself resolves"
+    );
+    let _ = writeln!(
+        out,
+        "{:>6} {:<7} {:<11} {:<11} {:<11} {:>24}   misses: stack / pair",
+        "rate", "wait", "p50", "p99", "misses", "supervisor CPU, 1 core"
+    );
+    for c in stacks {
+        let t = c.targets.unwrap_or_default();
+        let cpu = c
+            .supervisor_cpu_per_s
+            .map_or_else(|| "-".to_string(), |x| format!("{:.2} % ({:.1} ms/s)", 100.0 * x, 1e3 * x));
+        let of = |m: Option<u64>, ticks: u64| m.map_or_else(|| "-".to_string(), |m| format!("{m} of {ticks}"));
+        let pair = find(&report.cases, CaseKind::Pair, c.rate_hz, c.wait);
+        let misses = match pair {
+            Some(p) if p.ticks == c.ticks => format!("{} / {} of {}", of_count(c.misses), of_count(p.misses), c.ticks),
+            Some(p) => format!("{} / {}", of(c.misses, c.ticks), of(p.misses, p.ticks)),
+            None => format!("{} / -", of(c.misses, c.ticks)),
+        };
+        let _ = writeln!(
+            out,
+            "{:>6} {:<7} {:<11} {:<11} {:<11} {:>24}   {}",
+            c.rate_hz.map_or_else(|| "-".to_string(), |r| r.to_string()),
+            c.wait.as_str(),
+            t.roundtrip_p50.verdict.as_str(),
+            t.roundtrip_p99.verdict.as_str(),
+            t.misses.verdict.as_str(),
+            cpu,
+            misses
+        );
+    }
+}
+
+/// A count or `-`.
+fn of_count(v: Option<u64>) -> String {
+    v.map_or_else(|| "-".to_string(), |v| v.to_string())
+}
+
+/// `limit 12.34 µs` or `no limit`.
+fn limit_us(t: &RoundtripTarget) -> String {
+    t.limit_ns.map_or_else(|| "no limit".to_string(), |l| format!("limit {:.2} µs", l / 1e3))
+}
+
+/// The detailed lines: each stack case against the pair (what the targets judge, with their
+/// limits and margins) and against the other floors (no verdict).
+fn side_by_side(out: &mut String, stacks: &[&Case], ratio_floor_min_ns: u64) {
+    let _ = writeln!(out);
+    let _ = writeln!(
+        out,
+        "stack against its floors, side by side: N.NN× = stack / floor; +N.NNµs = stack − floor where the floor is below {:.2} µs (ratio threshold); the targets are judged on the pair's lines, the other floors carry no verdict",
+        ratio_floor_min_ns as f64 / 1e3
+    );
+    let _ = writeln!(out, "{:>6} {:<7} {:<33} {:>11} {:>11} {:>11}", "rate", "wait", "vs", "p50", "p99", "p99.9");
+    for c in stacks {
+        let r = c.ratios.unwrap_or_default();
+        let f = c.floors.unwrap_or_default();
+        let t = c.targets.unwrap_or_default();
+        let rate = c.rate_hz.map_or_else(|| "-".to_string(), |r| r.to_string());
+        let pair_note = r.pair_self.map_or_else(String::new, |p| p.roundtrip_note());
+        let plus_compute = format!(
+            "p50 ≤ {m}×: {} ({}), p99 ≤ {m}×: {} ({}){}",
+            t.roundtrip_p50.verdict.as_str(),
+            limit_us(&t.roundtrip_p50),
+            t.roundtrip_p99.verdict.as_str(),
+            limit_us(&t.roundtrip_p99),
+            if pair_note.is_empty() { String::new() } else { format!("; {pair_note}") },
+            m = ROUNDTRIP_MARGIN
+        );
+        let rows = [
+            ("roundtrip / pair", r.roundtrip_vs_pair, String::new()),
+            ("roundtrip / (pair + compute)", r.roundtrip_vs_pair_plus_compute, plus_compute),
+            ("lateness / pair", r.lateness_vs_pair, String::new()),
+            ("roundtrip / transport", f.roundtrip_vs_transport, String::new()),
+            ("roundtrip / (transport + compute)", f.roundtrip_vs_transport_plus_compute, String::new()),
+            ("roundtrip / hardware", f.roundtrip_vs_hardware, String::new()),
+            ("lateness / timer", f.lateness_vs_timer, String::new()),
+        ];
+        let cell = |v: Option<Versus>| v.map_or_else(|| "-".to_string(), |v| v.show());
+        for (i, (name, set, note)) in rows.iter().enumerate() {
+            let line = format!(
+                "{:>6} {:<7} {:<33} {:>11} {:>11} {:>11}   {}",
+                if i == 0 { rate.as_str() } else { "" },
+                if i == 0 { c.wait.as_str() } else { "" },
+                name,
+                cell(set.map(|s| s.p50)),
+                cell(set.map(|s| s.p99)),
+                cell(set.map(|s| s.p999)),
+                note
+            );
+            let _ = writeln!(out, "{}", line.trim_end());
+        }
+        if let Some(mv) = r.misses_vs_pair {
+            let _ = writeln!(
+                out,
+                "{:>6} {:<7} {:<33} stack {} ({:.3} %) vs pair {} ({:.3} %): {:+.3} % of ticks{}, margin {}: {}{}",
+                "",
+                "",
+                "misses / pair",
+                mv.stack,
+                mv.stack_pct,
+                mv.pair,
+                mv.pair_pct,
+                mv.excess_pct,
+                mv.ratio.map_or_else(String::new, |x| format!(", {x:.2}×")),
+                t.misses.margin_pct.map_or_else(|| "-".to_string(), |m| format!("{m:.3} %")),
+                t.misses.verdict.as_str(),
+                r.pair_self.map_or_else(String::new, |p| format!("; {}", p.misses_note()))
+            );
+        }
+        if let Some(mt) = f.misses_vs_timer {
+            let _ = writeln!(
+                out,
+                "{:>6} {:<7} {:<33} stack {} vs timer {}: {:+.3} % of ticks",
+                "", "", "misses / timer", mt.stack, mt.timer, mt.excess_pct
+            );
+        }
+    }
 }
 
 #[cfg(test)]
@@ -902,120 +1064,304 @@ mod tests {
         Percentiles { p50: v, p90: 2 * v, p99: 3 * v, p999: 4 * v, p9999: 5 * v, max: 6 * v, count: 10 }
     }
 
+    fn half(blocks: u32, ticks: u64, misses: u64, p50: Option<u64>, p99: Option<u64>) -> Half {
+        Half { blocks, ticks, misses, roundtrip_p50_ns: p50, roundtrip_p99_ns: p99 }
+    }
+
+    /// A stack case at 1 kHz spin: `ticks` ticks, `misses` of them missed, round trip `p(rt)`
+    /// and compute `p(compute)`.
+    fn stack(ticks: u64, misses: u64, rt: u64, compute: Option<u64>) -> Case {
+        let mut c = Case::new(CaseKind::Stack, Some(1000), WaitKind::Spin);
+        c.ticks = ticks;
+        c.set_misses(misses);
+        c.roundtrip_ns = Some(p(rt));
+        c.lateness_ns = Some(p(100));
+        c.compute_ns = compute.map(p);
+        c
+    }
+
+    /// The pair beside [`stack`]: `ticks`, `misses`, round trip `p(rt)`, and its halves.
+    fn pair(ticks: u64, misses: u64, rt: u64, halves: Option<[Half; 2]>) -> Case {
+        let mut c = Case::new(CaseKind::Pair, Some(1000), WaitKind::Spin);
+        c.ticks = ticks;
+        c.set_misses(misses);
+        c.roundtrip_ns = Some(p(rt));
+        c.lateness_ns = Some(p(20));
+        c.halves = halves;
+        c
+    }
+
+    /// Halves that agree: no misses in either, round trips 1.1× apart at p50 and p99.
+    fn agreeing(ticks: u64) -> Option<[Half; 2]> {
+        Some([half(1, ticks / 2, 0, Some(1000), Some(3000)), half(1, ticks / 2, 0, Some(1100), Some(3300))])
+    }
+
+    /// `stack` judged beside `others`: its targets.
+    fn targets_of(stack: Case, others: Vec<Case>) -> Targets {
+        let mut cases = others;
+        cases.push(stack);
+        add_ratios(&mut cases, 1000);
+        cases.last().unwrap().targets.unwrap()
+    }
+
     #[test]
-    fn ratios_and_targets_come_from_the_matching_floors() {
-        let mut stack = Case::new(CaseKind::Stack, Some(1000), WaitKind::Spin);
-        stack.ticks = 100;
-        stack.roundtrip_ns = Some(p(1100));
-        stack.lateness_ns = Some(p(100));
-        stack.compute_ns = Some(p(100));
-        stack.set_misses(1);
+    fn ratios_floors_and_targets_come_from_the_matching_floors() {
+        let s = stack(100, 1, 1100, Some(100));
         let mut transport = Case::new(CaseKind::Transport, None, WaitKind::Spin);
         transport.roundtrip_ns = Some(p(1000));
         let mut other = Case::new(CaseKind::Transport, None, WaitKind::Hybrid);
         other.roundtrip_ns = Some(p(1));
         let mut timer = Case::new(CaseKind::Timer, Some(1000), WaitKind::Spin);
+        timer.ticks = 100;
         timer.lateness_ns = Some(p(50));
-        timer.misses = Some(0);
-        let mut pair = Case::new(CaseKind::Pair, Some(1000), WaitKind::Spin);
-        pair.ticks = 200;
-        pair.roundtrip_ns = Some(p(1000));
-        pair.lateness_ns = Some(p(20));
-        pair.set_misses(20);
-        let mut cases = vec![transport, other, timer, pair, stack];
+        timer.set_misses(0);
+        let pr = pair(200, 20, 1000, agreeing(200));
+        let mut cases = vec![transport, other, timer, pr, s];
         add_ratios(&mut cases, 1000);
         let r = cases[4].ratios.unwrap();
-        assert_eq!(r.roundtrip_vs_transport.unwrap().p50.ratio, Some(1.1));
         assert_eq!(r.roundtrip_vs_pair.unwrap().p99.ratio, Some(1.1));
-        // Timer and pair lateness floors are below 1 µs: the excess, not a ratio.
-        let late = r.lateness_vs_timer.unwrap().p99;
-        assert_eq!((late.ratio, late.excess_us), (None, Some(0.15)));
+        assert_eq!(r.roundtrip_vs_pair_plus_compute.unwrap().p50.ratio, Some(1.0));
+        // The pair's lateness floor is below 1 µs: the excess, not a ratio.
         let late = r.lateness_vs_pair.unwrap().p50;
         assert_eq!((late.ratio, late.excess_us), (None, Some(0.08)));
-        assert!(r.roundtrip_vs_hardware.is_none());
         let m = r.misses_vs_pair.unwrap();
         assert_eq!((m.stack, m.pair, m.stack_pct, m.pair_pct), (1, 20, 1.0, 10.0));
         assert_eq!(m.excess_pct, -9.0);
         assert_eq!(m.ratio, Some(0.05));
+
+        let f = cases[4].floors.unwrap();
+        assert_eq!(f.roundtrip_vs_transport.unwrap().p50.ratio, Some(1.1));
+        assert_eq!(f.roundtrip_vs_transport_plus_compute.unwrap().p99.ratio, Some(1.0));
+        assert!(f.roundtrip_vs_hardware.is_none());
+        let late = f.lateness_vs_timer.unwrap().p99;
+        assert_eq!((late.ratio, late.excess_us), (None, Some(0.15)));
+        assert_eq!(f.misses_vs_timer, Some(MissesVsTimer { stack: 1, timer: 0, excess_pct: 1.0 }));
+
         let t = cases[4].targets.unwrap();
-        assert_eq!(t.roundtrip_within_1_2x_transport_plus_compute, Some(true));
-        assert_eq!(t.lateness_within_1_1x_timer, Some(false));
-        assert_eq!(t.misses_at_most_timer, Some(false));
-        assert_eq!(t.misses_within_pair_plus_0_01pct, Some(true));
-        assert_eq!(t.roundtrip_p99_within_1_2x_pair, Some(true));
-        // 3300 ≤ 1.2 × (3000 + 300).
-        assert_eq!(t.roundtrip_p99_within_1_2x_pair_and_compute, Some(true));
+        assert_eq!(
+            t.roundtrip_p50,
+            RoundtripTarget { verdict: Verdict::Met, stack_ns: Some(1100), limit_ns: Some(1320.0) }
+        );
+        assert_eq!(t.roundtrip_p99.verdict, Verdict::Met);
+        assert_eq!(t.misses, MissesTarget { verdict: Verdict::Met, excess_pct: Some(-9.0), margin_pct: Some(0.01) });
         assert_eq!(ratio_floor_min_ns(20), 1000);
         assert_eq!(ratio_floor_min_ns(80), 1600);
     }
 
+    /// p50 and p99 each within 1.2 × (pair + compute), or not; the limits are those numbers.
+    #[test]
+    fn the_roundtrip_targets_count_the_laws_step() {
+        // Limits: p50 1.2 × (1000 + 100) = 1320, p99 1.2 × (3000 + 300) = 3960.
+        let t = targets_of(stack(10_000, 0, 1300, Some(100)), vec![pair(10_000, 0, 1000, agreeing(10_000))]);
+        assert_eq!((t.roundtrip_p50.verdict, t.roundtrip_p99.verdict), (Verdict::Met, Verdict::Met), "{t:?}");
+        assert_eq!((t.roundtrip_p50.limit_ns, t.roundtrip_p99.limit_ns), (Some(1320.0), Some(3960.0)));
+        // 1400 > 1320 and 4200 > 3960; without the step (1.2 × 1000 = 1200) 1300 would have missed.
+        let t = targets_of(stack(10_000, 0, 1400, Some(100)), vec![pair(10_000, 0, 1000, agreeing(10_000))]);
+        assert_eq!((t.roundtrip_p50.verdict, t.roundtrip_p99.verdict), (Verdict::Missed, Verdict::Missed), "{t:?}");
+        assert_eq!(t.roundtrip_p99.stack_ns, Some(4200));
+    }
+
+    /// Where the pair's halves at a percentile are more than 1.2× apart, or the pair has no
+    /// halves, the round-trip target there is unresolved, whichever way it would have fallen.
+    #[test]
+    fn a_roundtrip_target_finer_than_the_pair_against_itself_is_unresolved() {
+        let wide_p99 = Some([half(1, 5000, 0, Some(1000), Some(3000)), half(1, 5000, 0, Some(1100), Some(4000))]);
+        let t = targets_of(stack(10_000, 0, 1400, Some(100)), vec![pair(10_000, 0, 1000, wide_p99)]);
+        assert_eq!((t.roundtrip_p50.verdict, t.roundtrip_p99.verdict), (Verdict::Missed, Verdict::Unresolved));
+        assert_eq!(t.roundtrip_p99.limit_ns, Some(3960.0), "the limit is still given");
+        let t = targets_of(stack(10_000, 0, 1000, Some(100)), vec![pair(10_000, 0, 1000, wide_p99)]);
+        assert_eq!((t.roundtrip_p50.verdict, t.roundtrip_p99.verdict), (Verdict::Met, Verdict::Unresolved));
+        let t = targets_of(stack(10_000, 0, 1000, Some(100)), vec![pair(10_000, 0, 1000, None)]);
+        assert_eq!((t.roundtrip_p50.verdict, t.roundtrip_p99.verdict), (Verdict::Unresolved, Verdict::Unresolved));
+        // A half without a round trip resolves nothing either.
+        let blind = Some([half(1, 5000, 0, None, None), half(1, 5000, 0, Some(1000), Some(3000))]);
+        let t = targets_of(stack(10_000, 0, 1000, Some(100)), vec![pair(10_000, 0, 1000, blind)]);
+        assert_eq!(t.roundtrip_p50.verdict, Verdict::Unresolved);
+    }
+
     /// One tick more than the pair in 10 000 is exactly the 0.01 % margin: within it, though
-    /// 0.07 − 0.06 is 0.010000000000000009 in f64 (`within_miss_margin`'s rounding slack);
-    /// two ticks are not.
+    /// 0.07 − 0.06 is 0.010000000000000009 in f64 (the rounding slack); two ticks are not.
     #[test]
     fn the_misses_target_holds_at_exactly_the_margin() {
         let target = |stack_misses: u64| {
-            let mut stack = Case::new(CaseKind::Stack, Some(1000), WaitKind::Spin);
-            stack.ticks = 10_000;
-            stack.set_misses(stack_misses);
-            let mut pair = Case::new(CaseKind::Pair, Some(1000), WaitKind::Spin);
-            pair.ticks = 10_000;
-            pair.set_misses(6);
-            let mut cases = vec![pair, stack];
-            add_ratios(&mut cases, 1000);
-            let excess = cases[1].ratios.unwrap().misses_vs_pair.unwrap().excess_pct;
-            (excess, cases[1].targets.unwrap().misses_within_pair_plus_0_01pct)
+            let halves = Some([half(1, 5000, 3, Some(1000), Some(3000)), half(1, 5000, 3, Some(1000), Some(3000))]);
+            targets_of(stack(10_000, stack_misses, 1000, Some(100)), vec![pair(10_000, 6, 1000, halves)]).misses
         };
-        let (excess, within) = target(7);
+        let t = target(7);
+        let excess = t.excess_pct.unwrap();
         assert!(excess > MISS_MARGIN_PCT, "the f64 excess is over the margin's literal: {excess}");
-        assert_eq!(within, Some(true), "{excess}");
-        assert_eq!(target(8).1, Some(false));
-        assert_eq!(target(6).1, Some(true));
+        assert_eq!((t.verdict, t.margin_pct), (Verdict::Met, Some(MISS_MARGIN_PCT)), "{t:?}");
+        assert_eq!(target(8).verdict, Verdict::Missed);
+        assert_eq!(target(6).verdict, Verdict::Met);
+        assert_eq!(target(0).verdict, Verdict::Met);
     }
 
-    fn half(blocks: u32, ticks: u64, misses: u64, p99: Option<u64>) -> Half {
-        Half { blocks, ticks, misses, roundtrip_p99_ns: p99 }
+    /// The margin is the pair's halves' spread where that is wider than 0.01 %.
+    #[test]
+    fn the_misses_margin_widens_to_the_pair_against_itself() {
+        // Halves 0.46 % and 0.28 % of 5000 ticks: 0.18 points apart.
+        let halves = Some([half(1, 5000, 23, Some(1000), Some(3000)), half(1, 5000, 14, Some(1000), Some(3000))]);
+        let target =
+            |m: u64| targets_of(stack(10_000, m, 1000, Some(100)), vec![pair(10_000, 37, 1000, halves)]).misses;
+        // 0.37 % + 0.18 % = 0.55 %: 55 misses are within, 56 are not.
+        let t = target(55);
+        assert_eq!(t.verdict, Verdict::Met, "{t:?}");
+        assert!((t.margin_pct.unwrap() - 0.18).abs() < 1e-12, "{t:?}");
+        assert_eq!(target(56).verdict, Verdict::Missed);
+        // 0.01 % alone would have missed at 39 misses.
+        assert_eq!(target(39).verdict, Verdict::Met);
+    }
+
+    /// Without halves (one block) the spread is unknown: within 0.01 % is met whatever it is;
+    /// beyond, the spread might have covered it, so unresolved, not missed.
+    #[test]
+    fn the_misses_target_without_halves_is_unresolved_beyond_the_least_margin() {
+        let target = |m: u64| targets_of(stack(10_000, m, 1000, Some(100)), vec![pair(10_000, 6, 1000, None)]).misses;
+        assert_eq!(target(7).verdict, Verdict::Met);
+        let t = target(50);
+        assert_eq!((t.verdict, t.margin_pct), (Verdict::Unresolved, Some(MISS_MARGIN_PCT)), "{t:?}");
+    }
+
+    /// No pair beside the stack (or no compute time): no target can be judged; the other
+    /// floors are still compared.
+    #[test]
+    fn without_the_pair_no_target_is_judged() {
+        let mut transport = Case::new(CaseKind::Transport, None, WaitKind::Spin);
+        transport.roundtrip_ns = Some(p(1000));
+        // A pair at another rate is not this stack's.
+        let mut elsewhere = pair(10_000, 0, 1000, agreeing(10_000));
+        elsewhere.rate_hz = Some(2000);
+        let mut cases = vec![transport, elsewhere, stack(10_000, 3, 1100, Some(100))];
+        add_ratios(&mut cases, 1000);
+        let t = cases[2].targets.unwrap();
+        assert_eq!(
+            (t.roundtrip_p50.verdict, t.roundtrip_p99.verdict, t.misses.verdict),
+            (Verdict::NoFloor, Verdict::NoFloor, Verdict::NoFloor)
+        );
+        assert_eq!((t.roundtrip_p50.stack_ns, t.roundtrip_p50.limit_ns), (Some(1100), None));
+        assert_eq!(t.misses, MissesTarget { verdict: Verdict::NoFloor, excess_pct: None, margin_pct: None });
+        let r = cases[2].ratios.unwrap();
+        assert_eq!((r.roundtrip_vs_pair, r.misses_vs_pair, r.pair_self), (None, None, None));
+        assert!(cases[2].floors.unwrap().roundtrip_vs_transport.is_some());
+
+        let t = targets_of(stack(10_000, 0, 1000, None), vec![pair(10_000, 0, 1000, agreeing(10_000))]);
+        assert_eq!((t.roundtrip_p50.verdict, t.roundtrip_p99.verdict), (Verdict::NoFloor, Verdict::NoFloor));
+        assert_eq!(t.misses.verdict, Verdict::Met, "the misses target needs no compute time");
+    }
+
+    #[test]
+    fn verdicts_are_written_as_words() {
+        let json = serde_json::to_string(&[Verdict::Met, Verdict::Missed, Verdict::Unresolved, Verdict::NoFloor]);
+        assert_eq!(json.unwrap(), r#"["met","missed","unresolved","no_floor"]"#);
+        let t = targets_of(stack(10_000, 0, 1300, Some(100)), vec![pair(10_000, 0, 1000, None)]);
+        let v = serde_json::to_value(t).unwrap();
+        let keys: Vec<&String> = v.as_object().unwrap().keys().collect();
+        assert_eq!(keys, ["misses", "roundtrip_p50", "roundtrip_p99"], "exactly the three targets");
+        assert_eq!(v["roundtrip_p50"]["verdict"], "unresolved");
+        assert_eq!(serde_json::from_value::<Targets>(v).unwrap(), t);
+    }
+
+    fn report_of(cases: Vec<Case>) -> BenchReport {
+        let machine = Machine {
+            cores: 2,
+            kernel: "k".into(),
+            cpu_model: "cpu".into(),
+            virtualization: "none".into(),
+            sched_fifo: false,
+            mlockall: false,
+            pinned: false,
+            rt_warnings: Vec::new(),
+            clocksource: "tsc".into(),
+            steal_pct: None,
+            clock_resolution_ns: 20,
+            ratio_floor_min_ns: 1000,
+            host: None,
+        };
+        let settings = RunSettings {
+            scenario: "s.toml".into(),
+            rates_hz: vec![1000],
+            waits: vec![WaitKind::Spin],
+            duration_s: Some(10.0),
+            ticks_per_case: None,
+            spin_margin_ns: 0,
+            poll_nap_ns: 0,
+            plant_core: None,
+            controller_core: None,
+            quick: false,
+            blocks: 2,
+            wall_s: 1.0,
+        };
+        BenchReport { machine, settings, cases }
+    }
+
+    /// One line per rate × wait: the three verdicts, the supervisor's share of a core, the
+    /// misses of stack and pair.
+    #[test]
+    fn the_table_gives_each_stacks_verdicts_on_one_line() {
+        let mut s = stack(10_000, 12, 1300, Some(100));
+        s.supervisor_cpu_per_s = Some(0.0316);
+        let mut hybrid = stack(10_000, 0, 1000, Some(100));
+        hybrid.wait = WaitKind::Hybrid;
+        let mut cases = vec![pair(10_000, 6, 1000, agreeing(10_000)), s, hybrid];
+        add_ratios(&mut cases, 1000);
+        let text = table(&report_of(cases));
+        let lines: Vec<&str> = text.lines().collect();
+        let head = lines.iter().position(|l| l.starts_with("targets, against the paced pair")).expect(&text);
+        let row: Vec<&str> = lines[head + 2].split_whitespace().collect();
+        assert_eq!(row[..5], ["1000", "spin", "met", "met", "MISSED"], "{text}");
+        assert!(lines[head + 2].contains("3.16 % (31.6 ms/s)   12 / 6 of 10000"), "{text}");
+        let row: Vec<&str> = lines[head + 3].split_whitespace().collect();
+        assert_eq!(
+            row,
+            ["1000", "hybrid", "no", "floor", "no", "floor", "no", "floor", "-", "0", "of", "10000", "/", "-"],
+            "{text}"
+        );
+        let detail = lines.iter().find(|l| l.contains("misses / pair")).expect(&text);
+        assert!(detail.contains("+0.060 % of ticks, margin 0.010 %: MISSED"), "{detail}");
+        assert!(text.contains("p50 ≤ 1.2×: met (limit 1.32 µs), p99 ≤ 1.2×: met (limit 3.96 µs)"), "{text}");
     }
 
     #[test]
     fn the_pair_against_itself_compares_the_halves_of_its_blocks() {
-        let mut pair = Case::new(CaseKind::Pair, Some(5000), WaitKind::Hybrid);
-        assert_eq!(PairSelf::of(&pair), None, "fewer than two blocks: no halves");
+        let mut pr = Case::new(CaseKind::Pair, Some(5000), WaitKind::Hybrid);
+        assert_eq!(PairSelf::of(&pr), None, "fewer than two blocks: no halves");
         // 23 and 14 misses in 5000 ticks each: 0.46 % and 0.28 %, 0.18 points apart.
-        pair.halves = Some([half(1, 5000, 23, Some(30_000)), half(1, 5000, 14, Some(20_000))]);
-        let s = PairSelf::of(&pair).unwrap();
+        pr.halves =
+            Some([half(1, 5000, 23, Some(10_000), Some(30_000)), half(1, 5000, 14, Some(11_000), Some(20_000))]);
+        let s = PairSelf::of(&pr).unwrap();
         assert_eq!(s.misses_pct, [0.46, 0.28]);
         assert!((s.misses_spread_pct - 0.18).abs() < 1e-12, "{s:?}");
         assert!(!s.misses_margin_resolved);
         assert_eq!((s.roundtrip_p99_spread, s.roundtrip_p99_margin_resolved), (Some(1.5), Some(false)));
+        assert_eq!((s.roundtrip_p50_spread, s.roundtrip_p50_margin_resolved), (Some(1.1), Some(true)));
         assert_eq!(
             s.misses_note(),
             "pair against itself: its halves differ by 0.180 % (wider than the margin: unresolved here)"
         );
+        assert_eq!(s.roundtrip_note(), "pair against itself: its halves' p50s 1.10× apart, p99s 1.50× apart");
 
         // One miss more in 10 000 ticks is the margin itself, either way round; p99s 1.2× apart
         // are within.
-        pair.halves = Some([half(3, 30_000, 6, Some(10_000)), half(2, 20_000, 6, Some(12_000))]);
-        let s = PairSelf::of(&pair).unwrap();
+        pr.halves = Some([half(3, 30_000, 6, None, Some(10_000)), half(2, 20_000, 6, None, Some(12_000))]);
+        let s = PairSelf::of(&pr).unwrap();
         assert!((s.misses_spread_pct - 0.01).abs() < 1e-12 && s.misses_margin_resolved, "{s:?}");
         assert_eq!(s.roundtrip_p99_margin_resolved, Some(true), "{s:?}");
-        pair.halves = Some([half(3, 30_000, 6, None), half(2, 20_000, 7, Some(12_000))]);
-        let s = PairSelf::of(&pair).unwrap();
+        assert_eq!(s.roundtrip_note(), "pair against itself: its halves' p99s 1.20× apart");
+        pr.halves = Some([half(3, 30_000, 6, None, None), half(2, 20_000, 7, None, Some(12_000))]);
+        let s = PairSelf::of(&pr).unwrap();
         assert!(!s.misses_margin_resolved, "0.015 points apart: {s:?}");
-        assert_eq!((s.roundtrip_p99_spread, s.p99_note()), (None, String::new()), "a half without a p99");
+        assert_eq!((s.roundtrip_p99_spread, s.roundtrip_note()), (None, String::new()), "a half without a p99");
 
         // add_ratios puts it beside the stack it alternated with.
-        pair.halves = Some([half(1, 5000, 23, Some(30_000)), half(1, 5000, 14, Some(20_000))]);
-        pair.ticks = 10_000;
-        pair.set_misses(37);
-        let mut stack = Case::new(CaseKind::Stack, Some(5000), WaitKind::Hybrid);
-        stack.ticks = 10_000;
-        stack.set_misses(40);
-        let mut cases = vec![pair, stack];
+        pr.halves = Some([half(1, 5000, 23, None, Some(30_000)), half(1, 5000, 14, None, Some(20_000))]);
+        pr.ticks = 10_000;
+        pr.set_misses(37);
+        let mut s = Case::new(CaseKind::Stack, Some(5000), WaitKind::Hybrid);
+        s.ticks = 10_000;
+        s.set_misses(40);
+        let mut cases = vec![pr, s];
         add_ratios(&mut cases, 1000);
         let r = cases[1].ratios.unwrap();
         assert_eq!(r.pair_self, PairSelf::of(&cases[0]));
-        let note = r.pair_self.unwrap().p99_note();
-        assert_eq!(note, " (pair against itself: its halves' p99s 1.50× apart, over 1.2×: unresolved here)");
     }
 }

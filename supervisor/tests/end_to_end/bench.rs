@@ -1,8 +1,8 @@
 //! `supervisor bench --quick` as a user runs it: bench.json's shape (all six kinds, finite
-//! figures, ordered percentiles), the stack's comparisons with the paced pair recomputed from
-//! the same json, the interleaved blocks and stall events, the plots, `--find-max-rate`, and
-//! exit code 2 for bad arguments. The performance targets are reported by the bench,
-//! never asserted here. They run alone (`common::serial`): a bench spins both cores.
+//! figures, ordered percentiles), the stack's comparisons with the paced pair and the other
+//! floors and the three targets' verdicts recomputed from the same json, the interleaved blocks
+//! and stall events, the plots, `--find-max-rate`, and exit code 2 for bad arguments. Whether
+//! the stack meets the targets is reported by the bench, never asserted here. They run alone (`common::serial`): a bench spins both cores.
 
 use crate::common;
 use common::{check_percentiles, root, supervisor, tmp};
@@ -170,32 +170,55 @@ fn quick_bench_writes_all_six_kinds_with_ordered_percentiles() {
                     }
                 }
                 let r = &c["ratios"];
-                for (key, quantity, floor) in
-                    [("roundtrip_vs_pair", "roundtrip_ns", pair), ("lateness_vs_pair", "lateness_ns", pair)]
-                {
+                let f = &c["floors"];
+                // pair + compute and transport + compute, percentile by percentile.
+                let plus_compute = |floor: &Value| -> Value {
+                    let mut sum = serde_json::Map::new();
                     for p in ["p50", "p99", "p999"] {
-                        let at = format!("{label}: ratios.{key}.{p}");
-                        check_versus(&r[key][p], &c[quantity], &floor[quantity], p, min_floor, &at);
+                        let (a, k) = (floor["roundtrip_ns"][p].as_u64().unwrap(), c["compute_ns"][p].as_u64().unwrap());
+                        sum.insert(p.into(), (a + k).into());
                     }
-                }
-                for (key, quantity, floor_kind) in [
-                    ("roundtrip_vs_transport", "roundtrip_ns", "transport"),
-                    ("roundtrip_vs_hardware", "roundtrip_ns", "hardware"),
-                    ("lateness_vs_timer", "lateness_ns", "timer"),
-                ] {
-                    let floor = cases
+                    Value::Object(sum)
+                };
+                let transport = cases.iter().find(|f| f["kind"] == "transport" && f["wait"] == c["wait"]).unwrap();
+                let floor_of = |kind: &str| {
+                    cases
                         .iter()
                         .find(|f| {
-                            f["kind"] == floor_kind
+                            f["kind"] == kind
                                 && f["wait"] == c["wait"]
-                                && (floor_kind != "timer" || f["rate_hz"] == c["rate_hz"])
+                                && (kind != "timer" || f["rate_hz"] == c["rate_hz"])
                         })
-                        .unwrap();
+                        .unwrap()
+                };
+                let (pair_pc, transport_pc) = (plus_compute(pair), plus_compute(transport));
+                for (section, key, quantity, floor) in [
+                    (r, "roundtrip_vs_pair", "roundtrip_ns", &pair["roundtrip_ns"]),
+                    (r, "lateness_vs_pair", "lateness_ns", &pair["lateness_ns"]),
+                    (r, "roundtrip_vs_pair_plus_compute", "roundtrip_ns", &pair_pc),
+                    (f, "roundtrip_vs_transport", "roundtrip_ns", &transport["roundtrip_ns"]),
+                    (f, "roundtrip_vs_transport_plus_compute", "roundtrip_ns", &transport_pc),
+                    (f, "roundtrip_vs_hardware", "roundtrip_ns", &floor_of("hardware")["roundtrip_ns"]),
+                    (f, "lateness_vs_timer", "lateness_ns", &floor_of("timer")["lateness_ns"]),
+                ] {
                     for p in ["p50", "p99", "p999"] {
-                        let at = format!("{label}: ratios.{key}.{p}");
-                        check_versus(&r[key][p], &c[quantity], &floor[quantity], p, min_floor, &at);
+                        let at = format!("{label}: {key}.{p}");
+                        check_versus(&section[key][p], &c[quantity], floor, p, min_floor, &at);
                     }
                 }
+                let timer = floor_of("timer");
+                let mt = &f["misses_vs_timer"];
+                let (tm, tt) = (timer["misses"].as_u64().unwrap(), timer["ticks"].as_u64().unwrap());
+                assert_eq!(
+                    (mt["stack"].as_u64(), mt["timer"].as_u64()),
+                    (c["misses"].as_u64(), Some(tm)),
+                    "{label}: {mt}"
+                );
+                let stack_pct = 100.0 * c["misses"].as_f64().unwrap() / c["ticks"].as_f64().unwrap();
+                assert!(
+                    close(mt["excess_pct"].as_f64().unwrap(), stack_pct - 100.0 * tm as f64 / tt as f64),
+                    "{label}: {mt}"
+                );
                 let mv = &r["misses_vs_pair"];
                 let (sm, pm) = (c["misses"].as_u64().unwrap(), pair["misses"].as_u64().unwrap());
                 let (st, pt) = (c["ticks"].as_u64().unwrap(), pair["ticks"].as_u64().unwrap());
@@ -206,8 +229,6 @@ fn quick_bench_writes_all_six_kinds_with_ordered_percentiles() {
                     Some(x) => assert!(pm >= 10 && close(x, sm as f64 / pm as f64), "{label}: {mv}"),
                     None => assert!(pm < 10, "{label}: the pair missed {pm} ticks, so a ratio: {mv}"),
                 }
-                let within = c["targets"]["misses_within_pair_plus_0_01pct"].as_bool();
-                assert_eq!(within, Some(sp - pp <= 0.01 + 1e-9), "{label}: {}", c["targets"]);
                 // The pair against itself: its halves (even- and odd-numbered blocks) add up
                 // to its blocks, and the spread and verdicts are theirs.
                 let pb = pair["blocks"].as_array().unwrap();
@@ -222,17 +243,25 @@ fn quick_bench_writes_all_six_kinds_with_ordered_percentiles() {
                         (half["ticks"].as_u64(), half["misses"].as_u64()),
                         (Some(sum("ticks")), Some(sum("misses")))
                     );
-                    assert!(half["roundtrip_p99_ns"].as_u64().is_some_and(|p| p > 0), "{label}: {half}");
+                    for p in ["roundtrip_p50_ns", "roundtrip_p99_ns"] {
+                        assert!(half[p].as_u64().is_some_and(|p| p > 0), "{label}: {p} of {half}");
+                    }
                     shares.push(100.0 * sum("misses") as f64 / sum("ticks") as f64);
                 }
                 let ps = &r["pair_self"];
                 let spread = (shares[0] - shares[1]).abs();
                 assert!(close(ps["misses_spread_pct"].as_f64().unwrap(), spread), "{label}: {ps} vs {spread}");
                 assert_eq!(ps["misses_margin_resolved"].as_bool(), Some(spread <= 0.01 + 1e-9), "{label}: {ps}");
-                let p99s: Vec<f64> = halves.iter().map(|h| h["roundtrip_p99_ns"].as_f64().unwrap()).collect();
-                let p99_spread = p99s[0].max(p99s[1]) / p99s[0].min(p99s[1]);
-                assert!(close(ps["roundtrip_p99_spread"].as_f64().unwrap(), p99_spread), "{label}: {ps}");
-                assert_eq!(ps["roundtrip_p99_margin_resolved"].as_bool(), Some(p99_spread <= 1.2), "{label}: {ps}");
+                let mut rt_resolved = Vec::new();
+                for p in ["p50", "p99"] {
+                    let of_halves: Vec<f64> =
+                        halves.iter().map(|h| h[format!("roundtrip_{p}_ns")].as_f64().unwrap()).collect();
+                    let x = of_halves[0].max(of_halves[1]) / of_halves[0].min(of_halves[1]);
+                    assert!(close(ps[format!("roundtrip_{p}_spread")].as_f64().unwrap(), x), "{label}: {ps}");
+                    let resolved = ps[format!("roundtrip_{p}_margin_resolved")].as_bool();
+                    assert_eq!(resolved, Some(x <= 1.2), "{label}: {ps}");
+                    rt_resolved.push(x <= 1.2);
+                }
                 assert!(
                     c["blocks"]
                         .as_array()
@@ -241,17 +270,28 @@ fn quick_bench_writes_all_six_kinds_with_ordered_percentiles() {
                         .all(|b| b["roundtrip_p99_ns"].as_u64().is_some_and(|p| p > 0)),
                     "{label}: every stack block has its p99: {c}"
                 );
-                // The p50 target, recomputed: p50 ≤ 1.2 × (transport p50 + compute p50).
-                let transport = cases.iter().find(|f| f["kind"] == "transport" && f["wait"] == c["wait"]).unwrap();
-                let p50 = |x: &Value, q: &str| x[q]["p50"].as_f64().unwrap();
-                let want = p50(c, "roundtrip_ns") <= 1.2 * (p50(transport, "roundtrip_ns") + p50(c, "compute_ns"));
-                let got = c["targets"]["roundtrip_p50_within_1_2x_transport_and_compute"].as_bool();
-                assert_eq!(got, Some(want), "{label}: {}", c["targets"]);
-                // And the p99 in that form, against the pair: p99 ≤ 1.2 × (pair p99 + compute p99).
-                let p99 = |x: &Value, q: &str| x[q]["p99"].as_f64().unwrap();
-                let want = p99(c, "roundtrip_ns") <= 1.2 * (p99(pair, "roundtrip_ns") + p99(c, "compute_ns"));
-                let got = c["targets"]["roundtrip_p99_within_1_2x_pair_and_compute"].as_bool();
-                assert_eq!(got, Some(want), "{label}: {}", c["targets"]);
+                // The three targets, recomputed: round trip p50 and p99 ≤ 1.2 × (pair + compute),
+                // unresolved where the pair's halves there are more than 1.2× apart; misses −
+                // pair's ≤ max(0.01 %, the halves' spread) of ticks.
+                let t = &c["targets"];
+                let keys: Vec<&String> = t.as_object().unwrap().keys().collect();
+                assert_eq!(keys, ["misses", "roundtrip_p50", "roundtrip_p99"], "{label}: {t}");
+                for (i, p) in ["p50", "p99"].iter().enumerate() {
+                    let at = |x: &Value, q: &str| x[q][p].as_f64().unwrap();
+                    let limit = 1.2 * (at(pair, "roundtrip_ns") + at(c, "compute_ns"));
+                    let target = &t[format!("roundtrip_{p}")];
+                    assert!(close(target["limit_ns"].as_f64().unwrap(), limit), "{label}: {target}");
+                    let want = match (rt_resolved[i], at(c, "roundtrip_ns") <= limit) {
+                        (false, _) => "unresolved",
+                        (true, true) => "met",
+                        (true, false) => "missed",
+                    };
+                    assert_eq!(target["verdict"], want, "{label}: {target}");
+                }
+                let margin = spread.max(0.01);
+                assert!(close(t["misses"]["margin_pct"].as_f64().unwrap(), margin), "{label}: {t}");
+                let want = if sp - pp <= margin + 1e-9 { "met" } else { "missed" };
+                assert_eq!(t["misses"]["verdict"], want, "{label}: {t}");
             }
         }
     }
@@ -269,7 +309,37 @@ fn quick_bench_writes_all_six_kinds_with_ordered_percentiles() {
 
     assert!(stdout.contains("p99.99") && stdout.contains("transport") && stdout.contains("hardware"), "{stdout}");
     assert!(stdout.contains("roundtrip / pair") && stdout.contains("misses / pair"), "{stdout}");
-    assert_eq!(stdout.matches("roundtrip p99 ≤ 1.2×(pair + compute): ").count(), 4, "{stdout}");
+    // The targets at a glance: one line per rate × wait, its three verdicts those of bench.json,
+    // the supervisor's share of a core and the misses beside them.
+    let lines: Vec<&str> = stdout.lines().collect();
+    let head = lines
+        .iter()
+        .position(|l| l.starts_with("targets, against the paced pair"))
+        .unwrap_or_else(|| panic!("no targets section: {stdout}"));
+    let word = |v: &Value| match v.as_str() {
+        Some("missed") => "MISSED".to_string(),
+        Some(w) => w.to_string(),
+        None => panic!("a verdict is a word: {v}"),
+    };
+    let stacks: Vec<&Value> = cases.iter().filter(|c| c["kind"] == "stack").collect();
+    for (c, line) in stacks.iter().zip(&lines[head + 2..]) {
+        let t = &c["targets"];
+        let want = [
+            c["rate_hz"].to_string(),
+            word(&c["wait"]),
+            word(&t["roundtrip_p50"]["verdict"]),
+            word(&t["roundtrip_p99"]["verdict"]),
+            word(&t["misses"]["verdict"]),
+        ];
+        let got: Vec<String> = line.split_whitespace().take(5).map(str::to_string).collect();
+        assert_eq!(got, want, "{line}");
+        let cpu = c["supervisor_cpu_per_s"].as_f64().unwrap_or_else(|| panic!("no supervisor_cpu_per_s: {c}"));
+        assert!(line.contains(&format!("{:.2} % ({:.1} ms/s)", 100.0 * cpu, 1e3 * cpu)), "{line}");
+        assert!(line.contains(&format!("{} / ", c["misses"])), "{line}");
+    }
+    let plus_compute: Vec<&str> = stdout.lines().filter(|l| l.contains("roundtrip / (pair + compute)")).collect();
+    assert_eq!(plus_compute.len(), 4, "{stdout}");
+    assert!(plus_compute.iter().all(|l| l.contains("p50 ≤ 1.2×: ") && l.contains("p99 ≤ 1.2×: ")), "{stdout}");
     // Each stack's misses line says how far the pair's halves differ, and whether that is within
     // the margin.
     let misses_lines: Vec<&str> = stdout.lines().filter(|l| l.contains("misses / pair")).collect();
@@ -277,13 +347,14 @@ fn quick_bench_writes_all_six_kinds_with_ordered_percentiles() {
     for l in misses_lines {
         let said = l.contains("(within the margin)") || l.contains("(wider than the margin: unresolved here)");
         assert!(l.contains("; pair against itself: its halves differ by ") && said, "{l}");
+        assert!(l.contains(", margin ") && (l.contains(": met;") || l.contains(": MISSED;")), "{l}");
     }
     // Every comparison cell is a ratio (×) or an excess (µs), never a bare number.
     let rows: Vec<&str> = stdout.lines().filter(|l| l.contains(" / pair") && !l.contains("misses / pair")).collect();
     assert_eq!(rows.len(), 8, "{stdout}");
     for row in rows {
-        // The three cells right after the row's name; the target column after them may quote
-        // ratios of its own.
+        // The three cells right after the row's name; the note after them may quote ratios of
+        // its own.
         let after_name = row.split_once(" / pair").map_or("", |(_, rest)| rest);
         let cells: Vec<&str> = after_name.split_whitespace().take(3).collect();
         assert!(
