@@ -1029,9 +1029,13 @@ fn side_by_side(out: &mut String, stacks: &[&Case], ratio_floor_min_ns: u64) {
             let _ = writeln!(out, "{}", line.trim_end());
         }
         if let Some(mv) = r.misses_vs_pair {
+            let spread = r.pair_self.map_or_else(
+                || "the pair has no halves: one block".to_string(),
+                |p| format!("pair against itself: its halves differ by {:.3} %", p.misses_spread_pct),
+            );
             let _ = writeln!(
                 out,
-                "{:>6} {:<7} {:<33} stack {} ({:.3} %) vs pair {} ({:.3} %): {:+.3} % of ticks{}, margin {}: {}{}",
+                "{:>6} {:<7} {:<33} stack {} ({:.3} %) vs pair {} ({:.3} %): {:+.3} % of ticks{}; margin {} ({spread}): {}",
                 "",
                 "",
                 "misses / pair",
@@ -1042,8 +1046,7 @@ fn side_by_side(out: &mut String, stacks: &[&Case], ratio_floor_min_ns: u64) {
                 mv.excess_pct,
                 mv.ratio.map_or_else(String::new, |x| format!(", {x:.2}×")),
                 t.misses.margin_pct.map_or_else(|| "-".to_string(), |m| format!("{m:.3} %")),
-                t.misses.verdict.as_str(),
-                r.pair_self.map_or_else(String::new, |p| format!("; {}", p.misses_note()))
+                t.misses.verdict.as_str()
             );
         }
         if let Some(mt) = f.misses_vs_timer {
@@ -1255,7 +1258,8 @@ mod tests {
         assert_eq!(json.unwrap(), r#"["met","missed","unresolved","no_floor"]"#);
         let t = targets_of(stack(10_000, 0, 1300, Some(100)), vec![pair(10_000, 0, 1000, None)]);
         let v = serde_json::to_value(t).unwrap();
-        let keys: Vec<&String> = v.as_object().unwrap().keys().collect();
+        let mut keys: Vec<&String> = v.as_object().unwrap().keys().collect();
+        keys.sort();
         assert_eq!(keys, ["misses", "roundtrip_p50", "roundtrip_p99"], "exactly the three targets");
         assert_eq!(v["roundtrip_p50"]["verdict"], "unresolved");
         assert_eq!(serde_json::from_value::<Targets>(v).unwrap(), t);
@@ -1317,7 +1321,8 @@ mod tests {
             "{text}"
         );
         let detail = lines.iter().find(|l| l.contains("misses / pair")).expect(&text);
-        assert!(detail.contains("+0.060 % of ticks, margin 0.010 %: MISSED"), "{detail}");
+        let said = "+0.060 % of ticks; margin 0.010 % (pair against itself: its halves differ by 0.000 %): MISSED";
+        assert!(detail.ends_with(said), "{detail}");
         assert!(text.contains("p50 ≤ 1.2×: met (limit 1.32 µs), p99 ≤ 1.2×: met (limit 3.96 µs)"), "{text}");
     }
 

@@ -274,8 +274,9 @@ fn quick_bench_writes_all_six_kinds_with_ordered_percentiles() {
                 // unresolved where the pair's halves there are more than 1.2× apart; misses −
                 // pair's ≤ max(0.01 %, the halves' spread) of ticks.
                 let t = &c["targets"];
-                let keys: Vec<&String> = t.as_object().unwrap().keys().collect();
-                assert_eq!(keys, ["misses", "roundtrip_p50", "roundtrip_p99"], "{label}: {t}");
+                let mut keys: Vec<&String> = t.as_object().unwrap().keys().collect();
+                keys.sort();
+                assert_eq!(keys, ["misses", "roundtrip_p50", "roundtrip_p99"], "{label}: exactly the three: {t}");
                 for (i, p) in ["p50", "p99"].iter().enumerate() {
                     let at = |x: &Value, q: &str| x[q][p].as_f64().unwrap();
                     let limit = 1.2 * (at(pair, "roundtrip_ns") + at(c, "compute_ns"));
@@ -340,14 +341,19 @@ fn quick_bench_writes_all_six_kinds_with_ordered_percentiles() {
     let plus_compute: Vec<&str> = stdout.lines().filter(|l| l.contains("roundtrip / (pair + compute)")).collect();
     assert_eq!(plus_compute.len(), 4, "{stdout}");
     assert!(plus_compute.iter().all(|l| l.contains("p50 ≤ 1.2×: ") && l.contains("p99 ≤ 1.2×: ")), "{stdout}");
-    // Each stack's misses line says how far the pair's halves differ, and whether that is within
-    // the margin.
+    // Each stack's misses line gives the margin, how far the pair's halves differ, and the
+    // verdict.
     let misses_lines: Vec<&str> = stdout.lines().filter(|l| l.contains("misses / pair")).collect();
     assert_eq!(misses_lines.len(), 4, "{stdout}");
-    for l in misses_lines {
-        let said = l.contains("(within the margin)") || l.contains("(wider than the margin: unresolved here)");
-        assert!(l.contains("; pair against itself: its halves differ by ") && said, "{l}");
-        assert!(l.contains(", margin ") && (l.contains(": met;") || l.contains(": MISSED;")), "{l}");
+    for (c, l) in stacks.iter().zip(misses_lines) {
+        let t = &c["targets"]["misses"];
+        let spread = c["ratios"]["pair_self"]["misses_spread_pct"].as_f64().unwrap();
+        let said = format!(
+            "; margin {:.3} % (pair against itself: its halves differ by {spread:.3} %): {}",
+            t["margin_pct"].as_f64().unwrap(),
+            word(&t["verdict"])
+        );
+        assert!(l.ends_with(&said), "{l}\n{said}");
     }
     // Every comparison cell is a ratio (×) or an excess (µs), never a bare number.
     let rows: Vec<&str> = stdout.lines().filter(|l| l.contains(" / pair") && !l.contains("misses / pair")).collect();
