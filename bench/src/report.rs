@@ -162,8 +162,8 @@ fn within_pct(pct: f64, margin_pct: f64) -> bool {
     pct <= margin_pct + PCT_EPSILON
 }
 
-/// Whether `pct` percentage points of ticks are within [`MISS_MARGIN_PCT`] (see
-/// [`within_pct`]).
+/// Whether `pct` percentage points of ticks are within [`MISS_MARGIN_PCT`], with the rounding
+/// slack of the misses target.
 pub fn within_miss_margin(pct: f64) -> bool {
     within_pct(pct, MISS_MARGIN_PCT)
 }
