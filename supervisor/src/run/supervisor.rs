@@ -639,6 +639,11 @@ impl<const N: usize> Supervisor<N> {
                 };
                 self.after_record(t);
                 taken += 1;
+                // The diagnostics published while this batch is taken (a record waits for its
+                // own at most HOLD_NS from when it was drained, and a batch can take longer).
+                if taken.is_multiple_of(64) {
+                    self.ports.drain_diagnostics(self.ingest.join_mut(), batch);
+                }
                 if until.is_none() && !flush && taken.is_multiple_of(256) && started.elapsed() > DRAIN_BUDGET {
                     return true;
                 }

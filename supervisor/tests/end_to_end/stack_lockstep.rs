@@ -227,9 +227,10 @@ fn a_name_in_use_is_refused() {
     assert_eq!(summary(&base.join("a"))["ended_by"], "stop command", "{first_text}");
 }
 
-/// The quiet supervisor drains only every 20 ms: at 20 kHz, in lockstep (which runs as fast as
-/// the pair can) and in real time (misses allowed, the N-miss policy off), no record is lost, and
-/// every tick is in trace.csv.
+/// The quiet supervisor drains only every 100 ms in real time (20 ms in lockstep): at 20 kHz,
+/// in lockstep (which runs as fast as the pair can) and in real time (misses allowed, the N-miss
+/// policy off), no record is lost, and every tick is in trace.csv; in lockstep every row also
+/// has its own diagnostics (the law column), none missing.
 #[test]
 fn no_record_is_lost_at_20_khz_with_the_longest_drain_interval() {
     // Alone, and its real-time half with the supervisor at normal priority: `auto` beside
@@ -250,7 +251,7 @@ fn no_record_is_lost_at_20_khz_with_the_longest_drain_interval() {
         .output();
     check(&o, "20 kHz real time");
     let s = summary(&out);
-    assert_eq!(s["drain_interval_ms"], 20.0, "{s}");
+    assert_eq!(s["drain_interval_ms"], 100.0, "{s}");
     assert_eq!(s["records_lost"], 0);
     assert_eq!(s["ticks"], 40_000);
     assert_eq!(trace(&out).1.len(), 40_000);
@@ -263,11 +264,20 @@ fn no_record_is_lost_at_20_khz_with_the_longest_drain_interval() {
     assert_eq!(s["drain_interval_ms"], 20.0, "{s}");
     assert_eq!(s["records_lost"], 0);
     assert_eq!(s["ticks"], 60_000);
-    let (_, rows) = trace(&out);
+    assert_eq!(s["diagnostics_missing"], 0, "{s}");
+    let (header, rows) = trace(&out);
     assert_eq!(rows.len(), 60_000);
     for (k, r) in rows.iter().enumerate().step_by(997) {
         assert!((r[0].parse::<f64>().unwrap() - k as f64 / 20_000.0).abs() < 1e-9, "row {k}: {}", r[0]);
     }
+    let law = header.iter().position(|h| h == "law").unwrap();
+    let without: Vec<usize> = rows.iter().enumerate().filter(|(_, r)| r[law].is_empty()).map(|(k, _)| k).collect();
+    assert!(
+        without.is_empty(),
+        "{} rows without their law, the first {:?}",
+        without.len(),
+        &without[..without.len().min(5)]
+    );
 }
 
 /// A jittered, lossy `[link]` in lockstep over IPC: the plant node emulates it in the same
