@@ -356,7 +356,8 @@ fn quick_bench_writes_all_six_kinds_with_ordered_percentiles() {
         assert!(l.ends_with(&said), "{l}\n{said}");
     }
     // Every comparison cell is a ratio (×) or an excess (µs), never a bare number.
-    let rows: Vec<&str> = stdout.lines().filter(|l| l.contains(" / pair") && !l.contains("misses / pair")).collect();
+    let rows: Vec<&str> =
+        stdout.lines().filter(|l| l.contains("roundtrip / pair") || l.contains("lateness / pair")).collect();
     assert_eq!(rows.len(), 8, "{stdout}");
     for row in rows {
         // The three cells right after the row's name; the note after them may quote ratios of
