@@ -164,6 +164,9 @@ pub fn interleaved(
                 if let Some(cpu) = c.supervisor_cpu_s {
                     sc.supervisor_cpu_s = Some(sc.supervisor_cpu_s.unwrap_or(0.0) + cpu);
                 }
+                if let Some(v) = &c.viewer {
+                    sc.viewer.get_or_insert_with(Default::default).add(v);
+                }
                 let merged = merge(&mut stack_h.0, &tr.roundtrip)
                     .and_then(|()| merge(&mut stack_h.1, &tr.lateness))
                     .and_then(|()| merge(&mut stack_h.2, &tr.compute));

@@ -41,6 +41,7 @@ pub mod search;
 pub mod stack;
 pub mod stalls;
 pub mod timing;
+pub mod viewer;
 
 use std::process::ExitCode;
 

@@ -68,6 +68,11 @@ pub struct BenchArgs {
     /// `python3 clients/python/pd_controller.py --name {name} --wait {wait}`.
     #[arg(long, value_name = "CMD")]
     pub controller_cmd: Option<String>,
+    /// Run each stack case watched: `supervisor run --foxglove` on a free loopback port, with a
+    /// viewer connected for the whole case (subscribed to every channel, reading every frame).
+    /// Compare with the same bench without it to see what watching costs the loop.
+    #[arg(long)]
+    pub foxglove: bool,
     /// Skip the PNG plots.
     #[arg(long)]
     pub no_figures: bool,
@@ -164,6 +169,7 @@ pub struct Plan {
     pub(crate) no_stack: bool,
     pub(crate) no_figures: bool,
     pub(crate) controller_cmd: Option<String>,
+    pub(crate) foxglove: bool,
     pub(crate) out: PathBuf,
 }
 
@@ -230,6 +236,7 @@ impl Plan {
             no_stack: args.no_stack,
             no_figures: args.no_figures,
             controller_cmd: args.controller_cmd,
+            foxglove: args.foxglove,
             out: args.out,
         })
     }
@@ -246,6 +253,7 @@ impl Plan {
             table,
             keep_dir: self.out.join("stack"),
             controller_cmd: self.controller_cmd.clone(),
+            foxglove: self.foxglove,
             dof: self.scenario.dof(),
         })
     }

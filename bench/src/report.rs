@@ -371,6 +371,10 @@ pub struct Case {
     /// The same per simulated second (per second of plant time), s/s (stack cases).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub supervisor_cpu_per_s: Option<f64>,
+    /// `--foxglove`: what the viewer beside the stack read and the stack's server served,
+    /// over all blocks (stack cases).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub viewer: Option<crate::viewer::ViewerStats>,
     /// Wall time of the measurement, s.
     pub wall_s: f64,
     /// Share of the machine's CPU time stolen by the hypervisor during the case, % (from
@@ -412,6 +416,7 @@ impl Case {
             targets: None,
             supervisor_cpu_s: None,
             supervisor_cpu_per_s: None,
+            viewer: None,
             wall_s: 0.0,
             steal_pct: None,
             rt: None,

@@ -38,6 +38,9 @@ pub struct StackPlan {
     pub controller_cmd: Option<String>,
     /// Joints of the arm (for `{dof}`).
     pub dof: usize,
+    /// Run the stack with `--foxglove` on a free loopback port and a viewer connected
+    /// ([`crate::viewer`]).
+    pub foxglove: bool,
 }
 
 /// Why this build cannot run the stack case.
@@ -117,6 +120,12 @@ pub enum StackError {
         /// The OS error.
         source: std::io::Error,
     },
+    /// No free loopback port for `--foxglove`, or the viewer's thread could not start.
+    #[error("--foxglove: cannot set up the viewer: {0}")]
+    ViewerSetup(std::io::Error),
+    /// The viewer could not watch the run.
+    #[error(transparent)]
+    Viewer(#[from] crate::viewer::ViewerError),
     /// The `--controller-cmd` controller could not be started.
     #[error("cannot start the controller `{line}`: {source}")]
     Controller {
@@ -258,6 +267,20 @@ struct StackSummary {
     /// The supervisor's own CPU time, s.
     #[serde(default)]
     supervisor_cpu_s: Option<f64>,
+    /// `--foxglove`: what the live server served.
+    #[serde(default)]
+    foxglove: Option<FoxgloveSummary>,
+}
+
+/// The keys of summary.json's `foxglove` that the bench reads.
+#[derive(Debug, Deserialize)]
+struct FoxgloveSummary {
+    served: u64,
+    dropped: u64,
+    #[serde(default)]
+    client_frames: u64,
+    #[serde(default)]
+    backlog_full_reports: u64,
 }
 
 fn seconds(amount: Amount, rate_hz: u32) -> f64 {
@@ -419,15 +442,33 @@ fn run_in(plan: &StackPlan, block: &Block, case: &mut Case, name: &str, tmp: &Pa
     if plan.controller_cmd.is_some() {
         cmd.args(["--external", "controller", "--ready-timeout", "30"]);
     }
+    // Watched: the server on a loopback port free a moment ago.
+    let foxglove = if plan.foxglove {
+        let port =
+            std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map_err(StackError::ViewerSetup)?;
+        cmd.args(["--foxglove", &port.to_string()]);
+        Some(port)
+    } else {
+        None
+    };
     let shown = format!(
-        "{} run --scenario {} --mode realtime --rate {rate_hz} --duration {secs} --wait {wait} --name {name} --out {} --no-figures",
+        "{} run --scenario {} --mode realtime --rate {rate_hz} --duration {secs} --wait {wait} --name {name} --out {} --no-figures{}",
         plan.exe.display(),
         scenario.display(),
-        out.display()
+        out.display(),
+        foxglove.map_or(String::new(), |a| format!(" --foxglove {a}"))
     );
     let mut child = match cmd.spawn() {
         Ok(c) => c,
         Err(source) => return Err(StackError::Start { shown, source }),
+    };
+    let viewer = match foxglove.map(crate::viewer::Viewer::start).transpose() {
+        Ok(v) => v,
+        Err(e) => {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err(StackError::ViewerSetup(e));
+        }
     };
     // The foreign controller beside it: it opens the services with retry, and the supervisor
     // sees it ready when its torque publisher appears.
@@ -479,6 +520,7 @@ fn run_in(plan: &StackPlan, block: &Block, case: &mut Case, name: &str, tmp: &Pa
         }
         let _ = c.wait();
     }
+    let watched = viewer.map(crate::viewer::Viewer::finish).transpose()?;
     let stderr = std::fs::read_to_string(tmp.join("stderr.log")).unwrap_or_default();
     let tail = || {
         let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
@@ -507,6 +549,14 @@ fn run_in(plan: &StackPlan, block: &Block, case: &mut Case, name: &str, tmp: &Pa
     case.supervisor_cpu_s = summary.supervisor_cpu_s.filter(|c| c.is_finite());
     case.supervisor_cpu_per_s = case.supervisor_cpu_s.map(|c| c / (case.ticks.max(1) as f64 / f64::from(rate_hz)));
     let mut notes = Vec::new();
+    if let Some(mut v) = watched {
+        if let Some(f) = &summary.foxglove {
+            (v.served, v.dropped, v.client_frames, v.backlog_full_reports) =
+                (f.served, f.dropped, f.client_frames, f.backlog_full_reports);
+        }
+        notes.push("watched: `--foxglove` with a viewer subscribed to every channel".to_string());
+        case.viewer = Some(v);
+    }
     if let Some(c) = &plan.controller_cmd {
         notes.push(format!("controller: `{c}` (in place of controller-proc)"));
     }

@@ -102,10 +102,17 @@ enum Command {
     HelpMarkdown,
 }
 
+/// The log on stderr (`RUST_LOG`, default `info`), and the counter of the foxglove crate's
+/// reports of a full client backlog (`supervisor run --foxglove`'s `backlog_full_reports`),
+/// which sees those events whatever `RUST_LOG` says.
 fn init_logging() {
+    use supervisor::run::foxglove::{BacklogFullCounter, SEND_LOSSY_TARGET};
+    use tracing_subscriber::prelude::*;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(supervisor::terminal::LogWriter).try_init();
+    let log = tracing_subscriber::fmt::layer().with_writer(supervisor::terminal::LogWriter).with_filter(filter);
+    let backlog = tracing_subscriber::filter::Targets::new().with_target(SEND_LOSSY_TARGET, tracing::Level::INFO);
+    let _ = tracing_subscriber::registry().with(log).with(BacklogFullCounter.with_filter(backlog)).try_init();
 }
 
 fn load_scenario(path: &std::path::Path, set: &[String]) -> Result<Scenario, ExitCode> {

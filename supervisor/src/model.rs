@@ -4,8 +4,8 @@
 //!
 //! Without `--eval` it prints the chain (joints in order, types, axes, limits, link masses,
 //! total mass, DOF). With `--eval` it reads `{"records": [{"q", "v", "a", "tau"}, ..]}` and writes
-//! the same records, each with `M` (row-major), `h`, `g`, `rnea`, `aba`, `kinetic` and
-//! `potential`, in the conventions of the golden records (`tests/data/robots/`). A bad URDF, bad
+//! the same records, each with `M` (row-major), `h`, `g`, `rnea`, `aba`, `kinetic`,
+//! `potential` and `frames` (each joint frame's origin in the world at `q`, m), in the conventions of the golden records (`tests/data/robots/`). A bad URDF, bad
 //! options or a bad input file: a message and exit 2.
 
 use std::path::{Path, PathBuf};
@@ -210,7 +210,8 @@ pub fn eval_file(chain: &Chain, input: &Path, out: &Path) -> Result<usize, Model
     Ok(n)
 }
 
-/// Each record with `M`, `h`, `g`, `rnea`, `aba`, `kinetic` and `potential` added, the runtime
+/// Each record with `M`, `h`, `g`, `rnea`, `aba`, `kinetic`, `potential` and `frames` (the
+/// origins of the joint frames at `q`, [`RigidArm::world_poses`]) added, the runtime
 /// DOF dispatched once to the fixed-size arm.
 pub fn eval_records(chain: &Chain, records: &[Value]) -> Result<Vec<Value>, EvalError> {
     let dof = chain.dof();
@@ -254,6 +255,9 @@ fn eval_n<const N: usize>(chain: &Chain, records: &[Value]) -> Result<Vec<Value>
             out.insert("aba".into(), vec(&arm.aba(&q, &v, &tau)));
             out.insert("kinetic".into(), Value::from(arm.kinetic_energy(&q, &v)));
             out.insert("potential".into(), Value::from(arm.potential_energy(&q)));
+            let frames: Vec<Value> =
+                arm.world_poses(&q).iter().map(|p| Value::from(vec![p.p.x, p.p.y, p.p.z])).collect();
+            out.insert("frames".into(), Value::from(frames));
             Ok(Value::Object(out))
         })
         .collect()

@@ -11,6 +11,9 @@ use std::path::{Path, PathBuf};
 use tsm_model::reference::ReferenceGenerator;
 use tsm_model::scenario::Scenario;
 
+use crate::run::foxglove::{every_ticks, Arm, SceneDraw, DEFAULT_RATE_HZ, TOPIC_SCENE};
+use foxglove::Encode;
+
 use super::{
     log_time, schemas, DiagnosticsMsg, EventKind, EventMsg, StateMsg, TimingMsg, TorqueMsg, METADATA_NAME,
     SCENARIO_ATTACHMENT,
@@ -36,6 +39,14 @@ pub enum RecordWriteError {
         path: PathBuf,
         /// The writer's error.
         source: mcap::McapError,
+    },
+    /// The arm's URDF, for the scene, cannot be read.
+    #[error("{path}: the arm's URDF for the scene: {source}")]
+    Scene {
+        /// The recording.
+        path: PathBuf,
+        /// Why.
+        source: tsm_model::dynamics::UrdfError,
     },
 }
 
@@ -66,6 +77,17 @@ pub struct McapRecorder<const N: usize> {
     out: McapChannels,
     dt: f64,
     reference: ReferenceGenerator<N>,
+    scene: SceneChannel<N>,
+}
+
+/// The recording's `/scene`: the arm drawn as the live server draws it (a protobuf
+/// `foxglove.SceneUpdate`), every `every`-th tick.
+struct SceneChannel<const N: usize> {
+    id: u16,
+    every: u64,
+    rate_hz: f64,
+    draw: SceneDraw<N>,
+    buf: Vec<u8>,
 }
 
 /// The recording's file and its channels, in the order of [`schemas`].
@@ -197,7 +219,8 @@ pub fn unix_now_ns() -> u64 {
 
 impl<const N: usize> McapRecorder<N> {
     /// Creates `path` and writes its header, schemas, channels and the resolved scenario as
-    /// the `scenario.toml` attachment; [`Self::facts`] adds the `tsm-rt` metadata.
+    /// the `scenario.toml` attachment; [`Self::facts`] adds the `tsm-rt` metadata. `/scene` is
+    /// drawn at 100 Hz (`--foxglove-rate`'s default) unless [`Self::scene_rate`] says otherwise.
     pub fn create(path: &Path, scenario: &Scenario) -> Result<Self, RecordWriteError> {
         let mcap_err = |source| RecordWriteError::Mcap { path: path.to_path_buf(), source };
         let file =
@@ -215,6 +238,19 @@ impl<const N: usize> McapRecorder<N> {
             let sid = w.add_schema(name, "jsonschema", &schema).map_err(mcap_err)?;
             channels[i] = w.add_channel(sid, topic, "json", &BTreeMap::new()).map_err(mcap_err)?;
         }
+        let arm =
+            Arm::<N>::of(scenario).map_err(|source| RecordWriteError::Scene { path: path.to_path_buf(), source })?;
+        let schema = foxglove::messages::SceneUpdate::get_schema().expect("SceneUpdate has a schema");
+        let sid = w.add_schema(&schema.name, &schema.encoding, &schema.data).map_err(mcap_err)?;
+        let encoding = foxglove::messages::SceneUpdate::get_message_encoding();
+        let scene_id = w.add_channel(sid, TOPIC_SCENE, &encoding, &BTreeMap::new()).map_err(mcap_err)?;
+        let scene = SceneChannel {
+            id: scene_id,
+            every: every_ticks(scenario.rate_hz(), DEFAULT_RATE_HZ),
+            rate_hz: scenario.rate_hz(),
+            draw: SceneDraw::new(arm),
+            buf: Vec::with_capacity(4096),
+        };
         let text = toml::to_string(scenario).unwrap_or_default();
         w.attach(&mcap::Attachment {
             log_time: 0,
@@ -236,7 +272,19 @@ impl<const N: usize> McapRecorder<N> {
             out: McapChannels { w, path: path.to_path_buf(), channels, seq: 0, buf: Vec::with_capacity(1024) },
             dt: scenario.dt,
             reference: ReferenceGenerator::new(scenario.joints::<N>().reference, scenario.dt),
+            scene,
         })
+    }
+
+    /// Draws `/scene` at `hz` (every k-th tick, as `--foxglove-rate` serves it live).
+    pub fn scene_rate(mut self, hz: f64) -> Self {
+        self.scene.every = every_ticks(self.scene.rate_hz, hz);
+        self
+    }
+
+    /// Every how many ticks `/scene` is drawn.
+    pub fn scene_every(&self) -> u64 {
+        self.scene.every
     }
 
     /// Writes the `tsm-rt` metadata record: the scenario's and the machine's facts with
@@ -255,8 +303,22 @@ impl<const N: usize> McapRecorder<N> {
     }
 
     /// Writes the messages of one row: state, torque, diagnostics and (`run`) timing.
+    /// Every k-th row also draws the arm on `/scene` (in place, into a reused buffer).
     pub fn row(&mut self, r: &TraceRow<N>, stamps: Option<Stamps>) -> Result<(), RecordWriteError> {
-        row_messages(&mut self.out, &mut self.reference, self.dt, r, stamps)
+        row_messages(&mut self.out, &mut self.reference, self.dt, r, stamps)?;
+        if r.tick.is_multiple_of(self.scene.every) {
+            let sc = &mut self.scene;
+            sc.buf.clear();
+            sc.draw.at(r.tick, &r.x.q, &r.qr).encode(&mut sc.buf).expect("a Vec takes any message");
+            let log = log_time(r.tick, self.dt);
+            let o = &mut self.out;
+            o.seq = o.seq.wrapping_add(1);
+            let header =
+                mcap::records::MessageHeader { channel_id: sc.id, sequence: o.seq, log_time: log, publish_time: log };
+            let res = o.w.write_to_known_channel(&header, &sc.buf);
+            res.map_err(|source| RecordWriteError::Mcap { path: o.path.clone(), source })?;
+        }
+        Ok(())
     }
 
     /// Writes an event at its tick's log time.

@@ -10,13 +10,27 @@
 //! and the reference pose `q_r`, translucent, from forward kinematics). The server runs on a
 //! tokio runtime of one worker thread; it keeps a backlog per client and drops the oldest
 //! frames of a client that does not keep up, so that no viewer slows the run.
+//!
+//! The foxglove crate (0.30.3) does not count what it drops for a slow client: its
+//! `send_lossy` (src/websocket/connected_client/send_lossy.rs, lines 27-62) returns how many it
+//! dropped, and the client's `Sink::log` (src/websocket/connected_client.rs, line 120) discards
+//! that result; its `ServerListener` has no hook for it, and its only trace is an info event,
+//! `outbox for client ... full`, throttled to one every 30 s per process (send_lossy.rs, lines
+//! 10 and 43-53). So the supervisor counts, on its side, the frames it hands the server for its
+//! clients ([`FoxgloveStats::client_frames`], from the subscriptions a [`ServerListener`] sees)
+//! and the crate's reports of a full backlog ([`BacklogFullCounter`]). A client's dropped
+//! frames are `client_frames` less the frames that client read.
 
 use std::net::SocketAddr;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 
-use foxglove::messages::{Color, LinePrimitive, Point3, SceneEntity, SceneUpdate, SpherePrimitive, Vector3};
+use foxglove::messages::{
+    Color, KeyValuePair, LinePrimitive, Point3, SceneEntity, SceneUpdate, SpherePrimitive, Vector3,
+};
+use foxglove::websocket::{ChannelView, Client, ServerListener};
 use foxglove::{ChannelBuilder, RawChannel, Schema};
 use nalgebra::SVector;
 use tsm_model::reference::ReferenceGenerator;
@@ -39,6 +53,42 @@ pub const CLIENT_BACKLOG: usize = 1024;
 /// The scene's topic.
 pub const TOPIC_SCENE: &str = "/scene";
 
+/// The default of `--foxglove-rate`, Hz; also the rate of a recording's `/scene`.
+pub const DEFAULT_RATE_HZ: f64 = 100.0;
+
+/// Every how many ticks a row is served (or a recording's scene drawn) at `hz` for a scenario
+/// of `rate_hz`: `rate_hz / hz` rounded, at least 1.
+pub fn every_ticks(rate_hz: f64, hz: f64) -> u64 {
+    ((rate_hz / hz).round() as u64).max(1)
+}
+
+/// The target of the foxglove crate's `outbox for client ... full` event
+/// (src/websocket/connected_client/send_lossy.rs).
+pub const SEND_LOSSY_TARGET: &str = "foxglove::websocket::connected_client::send_lossy";
+
+/// How many times the foxglove crate reported a client's backlog full (it then drops that
+/// client's oldest frames). The crate reports at most once every 30 s per process.
+static BACKLOG_FULL_REPORTS: AtomicU64 = AtomicU64::new(0);
+
+/// A tracing layer that counts the foxglove crate's reports of a full client backlog: the events
+/// of [`SEND_LOSSY_TARGET`] (`supervisor`'s logging installs it, filtered to that target).
+pub struct BacklogFullCounter;
+
+impl BacklogFullCounter {
+    /// The reports so far.
+    pub fn reports() -> u64 {
+        BACKLOG_FULL_REPORTS.load(Ordering::Relaxed)
+    }
+}
+
+impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for BacklogFullCounter {
+    fn on_event(&self, event: &tracing::Event<'_>, _ctx: tracing_subscriber::layer::Context<'_, S>) {
+        if event.metadata().target() == SEND_LOSSY_TARGET {
+            BACKLOG_FULL_REPORTS.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
 /// `supervisor run`'s Foxglove flags.
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct FoxgloveArgs {
@@ -52,7 +102,7 @@ pub struct FoxgloveArgs {
     #[arg(long)]
     pub foxglove_public: bool,
     /// Rows per second served to Foxglove (every k-th tick, k = rate / HZ rounded, at least 1)
-    #[arg(long, value_name = "HZ", default_value_t = 100.0)]
+    #[arg(long, value_name = "HZ", default_value_t = DEFAULT_RATE_HZ)]
     pub foxglove_rate: f64,
 }
 
@@ -146,23 +196,78 @@ pub struct FoxgloveStats {
     pub dropped: u64,
     /// Rows served (each as its messages on the channels).
     pub served: u64,
+    /// Frames handed to the server for its clients: every message, once for each client
+    /// subscribed to its channel. What a client did not read of its frames the server dropped
+    /// for it (or still held when the run ended).
+    pub client_frames: u64,
+    /// How many times the server reported a client's backlog full, dropping that client's
+    /// oldest frames (the foxglove crate reports it at most once every 30 s and does not count
+    /// the frames): 0 when no viewer fell behind.
+    pub backlog_full_reports: u64,
     /// Clients connected at the end.
     pub clients_at_end: usize,
+}
+
+/// Subscribers per channel, in the order of [`schemas`] with the scene last, as the server's
+/// listener sees clients subscribe and unsubscribe (a client that leaves unsubscribes all).
+#[derive(Default)]
+struct Subscribers {
+    topics: Vec<&'static str>,
+    counts: Vec<AtomicUsize>,
+}
+
+impl Subscribers {
+    fn new(topics: Vec<&'static str>) -> Self {
+        let counts = topics.iter().map(|_| AtomicUsize::new(0)).collect();
+        Self { topics, counts }
+    }
+
+    fn of(&self, ch: usize) -> u64 {
+        self.counts[ch].load(Ordering::Relaxed) as u64
+    }
+
+    fn index(&self, topic: &str) -> Option<usize> {
+        self.topics.iter().position(|t| *t == topic)
+    }
+}
+
+impl ServerListener for Subscribers {
+    fn on_subscribe(&self, _client: Client, channel: ChannelView) {
+        if let Some(i) = self.index(channel.topic()) {
+            self.counts[i].fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    fn on_unsubscribe(&self, _client: Client, channel: ChannelView) {
+        if let Some(i) = self.index(channel.topic()) {
+            let _ = self.counts[i].fetch_update(Ordering::Relaxed, Ordering::Relaxed, |n| n.checked_sub(1));
+        }
+    }
 }
 
 /// The server's thread.
 pub struct LiveServer {
     addr: SocketAddr,
     every: u64,
-    thread: JoinHandle<(u64, usize)>,
+    thread: JoinHandle<(u64, u64, usize)>,
+    reports_at_start: u64,
 }
 
 impl LiveServer {
     /// Waits for the server's thread (after the feed is dropped) and stops the server.
     pub fn finish<const N: usize>(self, feed: Option<LiveFeed<N>>) -> FoxgloveStats {
         let (offered, dropped) = feed.map_or((0, 0), |f| (f.offered, f.dropped));
-        let (served, clients_at_end) = self.thread.join().unwrap_or((0, 0));
-        FoxgloveStats { addr: self.addr.to_string(), every_ticks: self.every, offered, dropped, served, clients_at_end }
+        let (served, client_frames, clients_at_end) = self.thread.join().unwrap_or((0, 0, 0));
+        FoxgloveStats {
+            addr: self.addr.to_string(),
+            every_ticks: self.every,
+            offered,
+            dropped,
+            served,
+            client_frames,
+            backlog_full_reports: BacklogFullCounter::reports() - self.reports_at_start,
+            clients_at_end,
+        }
     }
 }
 
@@ -182,7 +287,9 @@ pub fn start<const N: usize>(
         eprintln!("warning: --foxglove {addr} is not loopback: every host that reaches it can watch this run");
     }
     let arm = Arm::<N>::of(scenario)?;
-    let every = ((scenario.rate_hz() / args.foxglove_rate).round() as u64).max(1);
+    let every = every_ticks(scenario.rate_hz(), args.foxglove_rate);
+    let topics: Vec<&'static str> = schemas(N).iter().map(|(t, _, _)| *t).chain([TOPIC_SCENE]).collect();
+    let subscribers = Arc::new(Subscribers::new(topics));
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .thread_name("foxglove")
@@ -193,6 +300,7 @@ pub fn start<const N: usize>(
         .name(format!("tsm-rt {}", scenario.display_name()))
         .bind(addr.ip().to_string(), addr.port())
         .message_backlog_size(CLIENT_BACKLOG)
+        .listener(subscribers.clone())
         .tokio_runtime(runtime.handle())
         .start_blocking()
         .map_err(|e| FoxgloveError::Bind { addr, detail: e.to_string() })?;
@@ -209,19 +317,21 @@ pub fn start<const N: usize>(
     let (tx, rx) = sync_channel(QUEUE);
     let reference = ReferenceGenerator::new(scenario.joints::<N>().reference, scenario.dt);
     let dt = scenario.dt;
+    let reports_at_start = BacklogFullCounter::reports();
     let thread = std::thread::Builder::new()
         .name("foxglove-feed".into())
         .spawn(move || {
-            let mut out = LiveChannels { channels, buf: Vec::with_capacity(1024) };
-            let served = serve(rx, &mut out, reference, dt, &arm, &scene);
+            let mut out = LiveChannels { channels, buf: Vec::with_capacity(1024), subscribers, client_frames: 0 };
+            let mut draw = SceneDraw::new(arm);
+            let served = serve(rx, &mut out, reference, dt, &mut draw, &scene);
             let clients = server.client_count();
             server.stop().wait_blocking();
             drop(runtime);
-            (served, clients)
+            (served, out.client_frames, clients)
         })
         .map_err(|source| FoxgloveError::Thread { addr, source })?;
     let feed = LiveFeed { tx, every, offered: 0, dropped: 0 };
-    Ok(Some((feed, LiveServer { addr, every, thread })))
+    Ok(Some((feed, LiveServer { addr, every, thread, reports_at_start })))
 }
 
 /// The rows until the feed is dropped; how many were served.
@@ -230,16 +340,18 @@ fn serve<const N: usize>(
     out: &mut LiveChannels,
     mut reference: ReferenceGenerator<N>,
     dt: f64,
-    arm: &Arm<N>,
+    draw: &mut SceneDraw<N>,
     scene: &foxglove::Channel<SceneUpdate>,
 ) -> u64 {
     let mut served = 0;
+    let scene_ch = out.subscribers.topics.len() - 1;
     while let Ok(m) = rx.recv() {
         match m {
             LiveMsg::Row(r) => {
                 let _ = row_messages(out, &mut reference, dt, &r, None);
                 if scene.has_sinks() {
-                    scene.log(&arm.scene(&r.x.q, &r.qr));
+                    scene.log(draw.at(r.tick, &r.x.q, &r.qr));
+                    out.client_frames += out.subscribers.of(scene_ch);
                 }
                 served += 1;
             }
@@ -256,6 +368,8 @@ fn serve<const N: usize>(
 struct LiveChannels {
     channels: Vec<Arc<RawChannel>>,
     buf: Vec<u8>,
+    subscribers: Arc<Subscribers>,
+    client_frames: u64,
 }
 
 impl MessageSink for LiveChannels {
@@ -266,6 +380,7 @@ impl MessageSink for LiveChannels {
             self.buf.clear();
             serde_json::to_writer(&mut self.buf, msg).expect("the messages serialise");
             channel.log(&self.buf);
+            self.client_frames += self.subscribers.of(ch);
         }
         Ok(())
     }
@@ -289,59 +404,104 @@ impl<const N: usize> Arm<N> {
         }
     }
 
-    /// The points the links join at `q`, base first, m (the planar arm in the x–z plane, z up).
-    pub fn points(&self, q: &SVector<f64, N>) -> Vec<[f64; 3]> {
+    /// How many points [`Self::points_into`] writes: the base and each joint frame (the
+    /// planar arm: base, elbow, tip).
+    pub fn point_count(&self) -> usize {
+        match self {
+            Arm::Planar(_) => 3,
+            Arm::Urdf(_) => N + 1,
+        }
+    }
+
+    /// The points the links join at `q`, base first, m (the planar arm in the x–z plane, z up),
+    /// written into `out` (of [`Self::point_count`] points).
+    pub fn points_into(&self, q: &SVector<f64, N>, out: &mut [Point3]) {
+        out[0] = Point3 { x: 0.0, y: 0.0, z: 0.0 };
         match self {
             Arm::Planar([r1, r2]) => {
                 let (q1, q2) = (q[0], if N > 1 { q[1] } else { 0.0 });
-                let p1 = [r1 * q1.cos(), 0.0, r1 * q1.sin()];
-                let p2 = [p1[0] + r2 * (q1 + q2).cos(), 0.0, p1[2] + r2 * (q1 + q2).sin()];
-                vec![[0.0; 3], p1, p2]
+                let p1 = Point3 { x: r1 * q1.cos(), y: 0.0, z: r1 * q1.sin() };
+                out[2] = Point3 { x: p1.x + r2 * (q1 + q2).cos(), y: 0.0, z: p1.z + r2 * (q1 + q2).sin() };
+                out[1] = p1;
             }
             Arm::Urdf(a) => {
-                let mut pts = vec![[0.0; 3]];
-                pts.extend(a.world_poses(q).iter().map(|p| [p.p.x, p.p.y, p.p.z]));
-                pts
+                for (o, p) in out[1..].iter_mut().zip(a.world_poses(q).iter()) {
+                    *o = Point3 { x: p.p.x, y: p.p.y, z: p.p.z };
+                }
             }
         }
     }
 
-    /// The scene at measured `q` and reference `qr`: `arm` solid, `reference` translucent.
-    pub fn scene(&self, q: &SVector<f64, N>, qr: &SVector<f64, N>) -> SceneUpdate {
-        let entity = |id: &str, pts: Vec<[f64; 3]>, color: Color| {
-            let points: Vec<Point3> = pts.iter().map(|p| Point3 { x: p[0], y: p[1], z: p[2] }).collect();
-            let spheres = points
-                .iter()
-                .map(|p| SpherePrimitive {
-                    pose: Some(foxglove::messages::Pose {
-                        position: Some(Vector3 { x: p.x, y: p.y, z: p.z }),
-                        orientation: None,
-                    }),
+    /// The points the links join at `q`, base first (see [`Self::points_into`]).
+    pub fn points(&self, q: &SVector<f64, N>) -> Vec<[f64; 3]> {
+        let mut pts = vec![Point3::default(); self.point_count()];
+        self.points_into(q, &mut pts);
+        pts.iter().map(|p| [p.x, p.y, p.z]).collect()
+    }
+}
+
+/// The arm's scene, made once and redrawn in place for each tick: entity `arm`, the measured
+/// pose, solid; entity `reference`, the pose `q_r`, translucent. Each is a line strip through
+/// the points of [`Arm::points_into`] with a sphere at each, carrying its tick as the metadata
+/// `tick` (the message's log time says when it was drawn). Redrawing allocates nothing.
+pub struct SceneDraw<const N: usize> {
+    arm: Arm<N>,
+    msg: SceneUpdate,
+    tick: itoa::Buffer,
+}
+
+/// The measured pose's colour: solid blue.
+pub const MEASURED_COLOR: Color = Color { r: 0.2, g: 0.4, b: 0.9, a: 1.0 };
+/// The reference pose's colour: translucent orange.
+pub const REFERENCE_COLOR: Color = Color { r: 0.9, g: 0.5, b: 0.1, a: 0.35 };
+
+impl<const N: usize> SceneDraw<N> {
+    /// The scene of `arm`, its points at the origin until [`Self::at`].
+    pub fn new(arm: Arm<N>) -> Self {
+        let n = arm.point_count();
+        let entity = |id: &str, color: Color| SceneEntity {
+            frame_id: "world".into(),
+            id: id.into(),
+            metadata: vec![KeyValuePair { key: "tick".into(), value: String::with_capacity(24) }],
+            lines: vec![LinePrimitive {
+                r#type: foxglove::messages::line_primitive::Type::LineStrip as i32,
+                thickness: 0.03,
+                points: vec![Point3::default(); n],
+                color: Some(color),
+                ..LinePrimitive::default()
+            }],
+            spheres: (0..n)
+                .map(|_| SpherePrimitive {
+                    pose: Some(foxglove::messages::Pose { position: Some(Vector3::default()), orientation: None }),
                     size: Some(Vector3 { x: 0.06, y: 0.06, z: 0.06 }),
                     color: Some(color),
                 })
-                .collect();
-            SceneEntity {
-                frame_id: "world".into(),
-                id: id.into(),
-                lines: vec![LinePrimitive {
-                    r#type: foxglove::messages::line_primitive::Type::LineStrip as i32,
-                    thickness: 0.03,
-                    points,
-                    color: Some(color),
-                    ..LinePrimitive::default()
-                }],
-                spheres,
-                ..SceneEntity::default()
-            }
+                .collect(),
+            ..SceneEntity::default()
         };
-        SceneUpdate {
+        let msg = SceneUpdate {
             deletions: Vec::new(),
-            entities: vec![
-                entity("arm", self.points(q), Color { r: 0.2, g: 0.4, b: 0.9, a: 1.0 }),
-                entity("reference", self.points(qr), Color { r: 0.9, g: 0.5, b: 0.1, a: 0.35 }),
-            ],
+            entities: vec![entity("arm", MEASURED_COLOR), entity("reference", REFERENCE_COLOR)],
+        };
+        Self { arm, msg, tick: itoa::Buffer::new() }
+    }
+
+    /// The scene of tick `tick` at measured `q` and reference `qr`.
+    pub fn at(&mut self, tick: u64, q: &SVector<f64, N>, qr: &SVector<f64, N>) -> &SceneUpdate {
+        let text = self.tick.format(tick);
+        for (e, pose) in self.msg.entities.iter_mut().zip([q, qr]) {
+            let v = &mut e.metadata[0].value;
+            v.clear();
+            v.push_str(text);
+            let line = &mut e.lines[0];
+            self.arm.points_into(pose, &mut line.points);
+            for (s, p) in e.spheres.iter_mut().zip(&line.points) {
+                if let Some(foxglove::messages::Pose { position: Some(v), .. }) = &mut s.pose {
+                    *v = Vector3 { x: p.x, y: p.y, z: p.z };
+                }
+            }
         }
+        &self.msg
     }
 }
 
@@ -356,9 +516,14 @@ mod tests {
         assert_eq!(p[0], [0.0; 3]);
         assert_eq!(p[1], [1.0, 0.0, 0.0]);
         assert!((p[2][0] - 1.0).abs() < 1e-12 && (p[2][2] - 0.8).abs() < 1e-12, "{p:?}");
-        let s = arm.scene(&SVector::from([0.2, 1.8]), &SVector::from([0.2, 2.0]));
+        let mut draw = SceneDraw::new(arm);
+        let s = draw.at(7, &SVector::from([0.2, 1.8]), &SVector::from([0.2, 2.0]));
         assert_eq!(s.entities.len(), 2);
         assert_eq!(s.entities[0].lines[0].points.len(), 3);
+        assert_eq!(s.entities[0].metadata[0].value, "7");
+        assert_eq!(s.entities[1].metadata[0].value, "7");
+        let tip = &s.entities[1].lines[0].points[2];
+        assert!((tip.x - (0.2f64.cos() + 0.8 * 2.2f64.cos())).abs() < 1e-12, "the reference's tip: {tip:?}");
         assert!(s.entities[1].lines[0].color.as_ref().unwrap().a < 1.0, "the reference is a ghost");
     }
 }

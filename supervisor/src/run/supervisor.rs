@@ -205,7 +205,11 @@ impl<const N: usize> Supervisor<N> {
         // The outputs are opened before any child starts, so a bad path is bad input.
         let record = args.record.clone().or_else(|| scenario.record.mcap.as_ref().map(|p| args.out.join(p)));
         let mcap = match &record {
-            Some(p) => Some(McapRecorder::<N>::create(p, &scenario).map_err(StreamError::from)?),
+            Some(p) => Some(
+                McapRecorder::<N>::create(p, &scenario)
+                    .map_err(StreamError::from)?
+                    .scene_rate(args.foxglove.foxglove_rate),
+            ),
             None => None,
         };
         let mut sink = TraceSink::<N>::create(
@@ -819,7 +823,11 @@ impl<const N: usize> Supervisor<N> {
         let live = self.sink.take_live();
         if let Some(server) = self.foxglove.take() {
             let f = server.finish(live);
-            println!("foxglove: {} rows served, {} dropped (queue full), {} offered", f.served, f.dropped, f.offered);
+            println!(
+                "foxglove: {} rows served, {} dropped (queue full), {} offered; {} frames handed to clients, \
+                 {} reports of a client's backlog full",
+                f.served, f.dropped, f.offered, f.client_frames, f.backlog_full_reports
+            );
             self.run.foxglove = Some(f);
         }
         let run = &mut self.run;

@@ -90,8 +90,35 @@ fn foxglove_serves_the_state_that_trace_csv_has() {
     let span = at(state.last().unwrap()) - at(&state[0]);
     let rate = (state.len() - 1) as f64 / span;
     eprintln!("foxglove: {} /state messages over {span:.3} s: {rate:.1} Hz", state.len());
-    assert!((rate - 100.0).abs() <= 10.0, "delivered {rate:.1} Hz, asked 100");
-    assert!(c["scene"].as_array().unwrap().len() >= state.len() / 2, "the scene comes with the state");
+    let scenes = c["scene"].as_array().unwrap();
+    assert!(scenes.len() >= state.len() / 2, "the scene comes with the state");
+    let scene_ch = c["channels"].as_array().unwrap().iter().find(|c| c["topic"] == "/scene").unwrap();
+    assert_eq!(
+        (scene_ch["encoding"].as_str(), scene_ch["schemaName"].as_str(), scene_ch["schemaEncoding"].as_str()),
+        (Some("protobuf"), Some("foxglove.SceneUpdate"), Some("protobuf"))
+    );
+    // The thesis two-link arm by hand, at the q and q_r of each scene's tick in trace.csv: the
+    // measured pose solid, the reference a translucent ghost.
+    let r = plant_lengths(&out);
+    for sc in scenes {
+        let k = sc["tick"].as_u64().unwrap() as usize;
+        let num = |name: &str| rows[k][col(name)].parse::<f64>().unwrap();
+        let (arm, ghost) = (&sc["entities"]["arm"], &sc["entities"]["reference"]);
+        assert_entity_points(arm, &planar_arm_points(r, [num("q1"), num("q2")]), 1e-12, &format!("tick {k}: arm"));
+        let want = planar_arm_points(r, [num("qr1"), num("qr2")]);
+        assert_entity_points(ghost, &want, 1e-12, &format!("tick {k}: reference"));
+        assert_eq!(arm["color"][3], 1.0, "tick {k}: the measured arm is solid");
+        let alpha = ghost["color"][3].as_f64().unwrap();
+        assert!(alpha > 0.0 && alpha < 1.0, "tick {k}: the reference is a ghost (alpha {alpha})");
+    }
+    let e = |x: f64| x.abs() > 1e-3;
+    assert!(
+        scenes.iter().any(|sc| {
+            let k = sc["tick"].as_u64().unwrap() as usize;
+            e(rows[k][col("e1")].parse().unwrap()) || e(rows[k][col("e2")].parse().unwrap())
+        }),
+        "some scene shows a tracking error (the ghost apart from the arm)"
+    );
 
     let s = summary(&out);
     let f = &s["foxglove"];
@@ -99,7 +126,84 @@ fn foxglove_serves_the_state_that_trace_csv_has() {
     assert_eq!(f["every_ticks"], 10);
     assert_eq!(f["offered"], 800, "{f}");
     assert_eq!(f["offered"].as_u64().unwrap(), f["served"].as_u64().unwrap() + f["dropped"].as_u64().unwrap(), "{f}");
+    // A viewer that keeps up: the server reported no full backlog, and handed it at least what
+    // it read (it left after 2 s, so the server handed it no more than the run's frames).
+    assert_eq!(f["backlog_full_reports"], 0, "{f}");
+    let handed = f["client_frames"].as_u64().unwrap();
+    let read = c["frames"].as_u64().unwrap();
+    assert!(handed >= read && read > 0, "handed {handed}, read {read}: {f}");
     assert_eq!(s["records_lost"], 0);
+    assert!((rate - 100.0).abs() <= 10.0, "delivered {rate:.1} Hz, asked 100");
+}
+
+/// The UR5's scene against the dynamics module's transforms: the points of the measured and
+/// the reference arm at two ticks are the joint frames' origins that `supervisor model --eval`
+/// computes (`frames`, `RigidArm::world_poses`) at the q and q_r of those ticks in trace.csv.
+#[test]
+fn the_ur5_scene_is_its_forward_kinematics() {
+    let _g = serial();
+    let base = tmp("foxglove-ur5");
+    let name = stack_name("foxglove-ur5");
+    let addr = format!("127.0.0.1:{}", free_port());
+    let out = base.join("run");
+    // Lockstep (the arm at its own 1 kHz, as fast as the machine goes), watched for 1 s, then
+    // stopped: trace.csv has every tick up to the stop.
+    let mut child = Run::new("scenarios/robots/ur5_ch3.toml", &out, &name)
+        .lockstep()
+        .duration(60.0)
+        .args(["--foxglove", &addr])
+        .stdout_to(base.join("stdout.txt"))
+        .stderr_to(base.join("stderr.txt"))
+        .spawn();
+    wait_until_tick(&name, 1);
+    let c = client(&addr, 1.0, 0.0);
+    check(&supervisor().args(["stop", "--name", &name]).output().unwrap(), "stop");
+    assert!(child.wait().unwrap().success(), "{}", std::fs::read_to_string(base.join("stderr.txt")).unwrap());
+    let scenes = c["scene"].as_array().unwrap();
+    assert!(scenes.len() >= 2, "{} scenes", scenes.len());
+    let (header, rows) = trace(&out);
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    // The first scene and one that the arm has moved since (the reference is a ramp).
+    let picked = [&scenes[0], scenes.last().unwrap()];
+    let joints = |k: usize, prefix: &str| -> Vec<f64> {
+        (1..=6).map(|i| rows[k][col(&format!("{prefix}{i}"))].parse().unwrap()).collect()
+    };
+    let mut records = Vec::new();
+    for sc in picked {
+        let k = sc["tick"].as_u64().unwrap() as usize;
+        records.push(serde_json::json!({ "q": joints(k, "q") }));
+        records.push(serde_json::json!({ "q": joints(k, "qr") }));
+    }
+    assert_ne!(records[0], records[2], "the two poses differ");
+    let input = base.join("poses.json");
+    let fk = base.join("fk.json");
+    std::fs::write(&input, serde_json::json!({ "records": records }).to_string()).unwrap();
+    let o = supervisor()
+        .arg("model")
+        .arg(root().join("robots/ur5/ur5_robot.urdf"))
+        .arg("--eval")
+        .arg(&input)
+        .arg("--out")
+        .arg(&fk)
+        .output()
+        .unwrap();
+    check(&o, "model --eval");
+    let fk: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&fk).unwrap()).unwrap();
+    let fk = fk["records"].as_array().unwrap();
+    for (i, sc) in picked.iter().enumerate() {
+        let k = sc["tick"].as_u64().unwrap();
+        for (j, id) in ["arm", "reference"].into_iter().enumerate() {
+            let frames = fk[2 * i + j]["frames"].as_array().unwrap();
+            let mut want = vec![[0.0; 3]];
+            want.extend(frames.iter().map(|p| {
+                let p: Vec<f64> = p.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+                [p[0], p[1], p[2]]
+            }));
+            assert_eq!(want.len(), 7, "the base and six joint frames");
+            assert_entity_points(&sc["entities"][id], &want, 1e-12, &format!("UR5 tick {k}: {id}"));
+        }
+        eprintln!("UR5 tick {k}: the scene's tool-side point {}", sc["entities"]["arm"]["points"][6]);
+    }
 }
 
 /// A viewer that stalls mid-run changes nothing in the run: every record is there. The server
@@ -135,6 +239,16 @@ fn a_stalled_viewer_loses_no_record() {
     eprintln!("stalled viewer: {} /state frames read, largest jump {gap} ticks; server {}", ticks.len(), s["foxglove"]);
     assert!(ticks.len() >= 2, "the viewer read on after its stall: {ticks:?}");
     assert!(gap > 1000, "the frames of the stall were dropped for the viewer: largest jump {gap} ticks");
+    // The server's side: it reported the viewer's backlog full, and handed it more frames than
+    // it read: those it dropped for it.
+    let f = &s["foxglove"];
+    let reports = f["backlog_full_reports"].as_u64().unwrap();
+    let handed = f["client_frames"].as_u64().unwrap();
+    let read = c["frames"].as_u64().unwrap();
+    eprintln!("stalled viewer: {handed} frames handed to it, {read} read: {} dropped for it", handed - read);
+    assert!(reports > 0, "the server reported the stalled viewer's backlog full: {f}");
+    assert!(handed > read + 1000, "handed {handed}, read {read}: {f}");
+    assert_eq!(f["offered"], 10_000, "the drain offered every tick at 1000 Hz: {f}");
 }
 
 /// A lockstep run with a viewer connected writes the same trace.csv rows as one without: time,
@@ -200,4 +314,51 @@ fn foxglove_refuses_a_port_in_use_and_a_public_address() {
         err.contains("--foxglove 0.0.0.0:18765: not a loopback address") && err.contains("--foxglove-public"),
         "{err}"
     );
+}
+
+/// docs/foxglove-layout.json, the layout a user imports: a 3D panel showing /scene in the frame
+/// `world`, and plots whose every path is a field of a channel the server serves (the schemas
+/// of the recording and the live server); the layout tree places every panel it configures.
+#[test]
+fn the_layout_in_docs_plots_what_the_server_serves() {
+    let text = std::fs::read_to_string(root().join("docs/foxglove-layout.json")).unwrap();
+    let layout: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let panels = layout["configById"].as_object().unwrap();
+    let three_d = &panels["3D!arm"];
+    assert_eq!(three_d["followTf"], "world");
+    assert_eq!(three_d["topics"]["/scene"]["visible"], true);
+    let schemas: std::collections::BTreeMap<&str, serde_json::Value> = supervisor::record::schemas(2)
+        .into_iter()
+        .map(|(topic, _, schema)| (topic, serde_json::from_slice(&schema).unwrap()))
+        .collect();
+    let mut plotted = Vec::new();
+    for (id, cfg) in panels.iter().filter(|(id, _)| id.starts_with("Plot!")) {
+        for p in cfg["paths"].as_array().unwrap() {
+            let path = p["value"].as_str().unwrap();
+            let (topic, field) = path.split_once('.').unwrap_or_else(|| panic!("{id}: `{path}` names no field"));
+            let field = field.split('[').next().unwrap();
+            let schema = schemas.get(topic).unwrap_or_else(|| panic!("{id}: `{path}`: no channel {topic}"));
+            assert!(schema["properties"].get(field).is_some(), "{id}: `{path}`: {topic} has no field {field}");
+            plotted.push(path.to_string());
+        }
+    }
+    for want in ["/state.q[0]", "/state.qr[0]", "/state.e[1]", "/torque.u[1]", "/timing.roundtrip_ns"] {
+        assert!(plotted.iter().any(|p| p == want), "{want} is not plotted: {plotted:?}");
+    }
+    fn leaves(v: &serde_json::Value, out: &mut Vec<String>) {
+        match v {
+            serde_json::Value::String(s) => out.push(s.clone()),
+            serde_json::Value::Object(o) => {
+                for k in ["first", "second"] {
+                    leaves(&o[k], out);
+                }
+            }
+            other => panic!("not a layout node: {other}"),
+        }
+    }
+    let mut placed = Vec::new();
+    leaves(&layout["layout"], &mut placed);
+    placed.sort();
+    let configured: Vec<String> = panels.keys().cloned().collect();
+    assert_eq!(placed, configured, "every configured panel is placed, once");
 }

@@ -37,6 +37,13 @@ fn messages(file: &Path) -> std::collections::BTreeMap<String, Vec<serde_json::V
     let mut out = std::collections::BTreeMap::<String, Vec<serde_json::Value>>::new();
     for m in mcap::MessageStream::new(&buf).unwrap() {
         let m = m.unwrap();
+        if m.channel.topic == "/scene" {
+            // The arm drawn (protobuf; supervisor/tests/py/read_mcap.py decodes it): its log time.
+            assert_eq!(m.channel.message_encoding, "protobuf");
+            assert_eq!(m.channel.schema.as_ref().map(|s| s.name.as_str()), Some("foxglove.SceneUpdate"));
+            out.entry(m.channel.topic.clone()).or_default().push(serde_json::json!({ "log_time": m.log_time }));
+            continue;
+        }
         assert_eq!(m.channel.message_encoding, "json");
         let schema = m.channel.schema.as_ref().expect("every channel has a schema");
         assert_eq!(schema.encoding, "jsonschema");
@@ -98,7 +105,9 @@ fn recorded_simulate_has_one_state_and_one_torque_per_tick_equal_to_trace_csv() 
     let s = mcap::Summary::read(&buf).unwrap().expect("a summary section");
     assert!(!s.chunk_indexes.is_empty(), "chunked, with a chunk index");
     assert!(s.chunk_indexes.iter().all(|c| c.compression == "zstd"), "zstd chunks");
-    assert_eq!(s.stats.as_ref().unwrap().message_count, 3 * 800);
+    // At 100 Hz every tick's arm is drawn on /scene too.
+    assert_eq!(m["/scene"].len(), rows.len());
+    assert_eq!(s.stats.as_ref().unwrap().message_count, 4 * 800);
     assert!(s.attachment_indexes.iter().any(|a| a.name == "scenario.toml"));
 }
 

@@ -6,10 +6,12 @@ crate against itself.
 
 Connects to URL, reads `serverInfo` and the `advertise` messages, subscribes to /state and
 /scene, then decodes the binary Message Data frames (opcode 0x01: u32 LE subscription id, u64
-LE log time, payload) for SECONDS. With --stall it stops reading for that long after the first
-frame (a stalled viewer, on a 4 KiB receive buffer). Prints one JSON object: the advertised channels, the /state messages
-(tick, t, q, qr, e, the time each arrived), the sizes of the /scene messages, and whether
-the server closed the connection (the run ended).
+LE log time, payload) for SECONDS. /state is JSON; /scene is a protobuf `foxglove.SceneUpdate`,
+decoded by hand (scene_pb.py). With --stall it stops reading for that long after the first
+frame (a stalled viewer, on a 4 KiB receive buffer). Prints one JSON object: the advertised
+channels, the /state messages (tick, t, q, qr, e, the time each arrived), the /scene messages
+decoded (tick; per entity its points, colour and spheres), how many frames were read in all,
+and whether the server closed the connection (the run ended).
 """
 
 import asyncio
@@ -21,11 +23,13 @@ import time
 
 import websockets
 
+from scene_pb import scene_summary
+
 OP_MESSAGE_DATA = 0x01
 
 
 async def main(url, seconds, stall):
-    out = {"server": None, "channels": [], "state": [], "scene": [], "closed": False}
+    out = {"server": None, "channels": [], "state": [], "scene": [], "frames": 0, "closed": False}
     sock = None
     if stall > 0:
         # A stalled viewer on a small receive buffer, so that the server's side fills up.
@@ -50,7 +54,8 @@ async def main(url, seconds, stall):
                 for c in m["channels"]:
                     channels[c["id"]] = c
         out["channels"] = sorted(
-            ({"topic": c["topic"], "encoding": c["encoding"], "schemaName": c["schemaName"]} for c in channels.values()),
+            ({"topic": c["topic"], "encoding": c["encoding"], "schemaName": c["schemaName"],
+              "schemaEncoding": c.get("schemaEncoding")} for c in channels.values()),
             key=lambda c: c["topic"],
         )
         by_topic = {c["topic"]: cid for cid, c in channels.items()}
@@ -60,6 +65,7 @@ async def main(url, seconds, stall):
             "subscriptions": [{"id": sid, "channelId": by_topic[topic]} for sid, topic in subs.items()],
         }))
         start = None
+        scenes = []
         stalled = stall == 0
         while True:
             left = seconds - (time.monotonic() - start) if start is not None else 10
@@ -80,14 +86,17 @@ async def main(url, seconds, stall):
                 start = now
             sid, log_time = struct.unpack_from("<IQ", msg, 1)
             payload = msg[13:]
+            out["frames"] += 1
             if subs.get(sid) == "/state":
                 s = json.loads(payload)
                 out["state"].append({"tick": s["tick"], "t": s["t"], "q": s["q"], "qr": s["qr"], "e": s["e"], "at": now})
             elif subs.get(sid) == "/scene":
-                out["scene"].append(len(payload))
+                # Decoded after the reading, so that the client keeps up.
+                scenes.append(bytes(payload))
             if not stalled:
                 stalled = True
                 await asyncio.sleep(stall)
+    out["scene"] = [scene_summary(p) for p in scenes]
     print(json.dumps(out))
 
 

@@ -1,10 +1,13 @@
 """Reads a tsm-rt recording with PyPI `mcap` (a reader tsm-rt did not write) and prints, as
 JSON: the channels with their schemas, the message count per topic, and every message decoded
-(JSON) by topic, so the Rust side can compare them with trace.csv."""
+by topic (JSON; /scene's protobuf `foxglove.SceneUpdate` by hand, scene_pb.py), so the Rust
+side can compare them with trace.csv."""
 import json
 import sys
 
 from mcap.reader import make_reader
+
+from scene_pb import scene_summary
 
 
 def main(path):
@@ -14,7 +17,8 @@ def main(path):
         channels = []
         for cid, ch in sorted(summary.channels.items()):
             schema = summary.schemas[ch.schema_id]
-            json.loads(schema.data)  # every schema is a JSON Schema document
+            if schema.encoding == "jsonschema":
+                json.loads(schema.data)  # a JSON Schema document
             channels.append({
                 "id": cid,
                 "topic": ch.topic,
@@ -25,7 +29,12 @@ def main(path):
         counts = {}
         messages = {}
         for schema, channel, message in reader.iter_messages(log_time_order=True):
-            value = json.loads(message.data)
+            if channel.message_encoding == "json":
+                value = json.loads(message.data)
+            elif channel.message_encoding == "protobuf" and schema.name == "foxglove.SceneUpdate":
+                value = scene_summary(message.data)
+            else:
+                raise SystemExit(f"{channel.topic}: no decoder for {channel.message_encoding} {schema.name}")
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
             messages.setdefault(channel.topic, []).append(
                 {"log_time": message.log_time, "publish_time": message.publish_time, "value": value}

@@ -549,3 +549,40 @@ pub fn children_gone(name: &str, since: Instant, limit: Duration) -> Duration {
         std::thread::sleep(POLL_INTERVAL);
     }
 }
+
+/// The thesis two-link arm by hand: the points its links join at (q1, q2), base first, in the
+/// x–z plane (z up, q1 from the x axis, q2 relative to link 1), link lengths `r`.
+pub fn planar_arm_points(r: [f64; 2], q: [f64; 2]) -> Vec<[f64; 3]> {
+    let elbow = [r[0] * q[0].cos(), 0.0, r[0] * q[0].sin()];
+    let tip = [elbow[0] + r[1] * (q[0] + q[1]).cos(), 0.0, elbow[2] + r[1] * (q[0] + q[1]).sin()];
+    vec![[0.0; 3], elbow, tip]
+}
+
+/// One entity of a scene as supervisor/tests/py/scene_pb.py decodes it (`points`, `spheres`,
+/// `color`, `frame_id`): its line and its spheres go through `want`, within `tol` m.
+pub fn assert_entity_points(entity: &serde_json::Value, want: &[[f64; 3]], tol: f64, what: &str) {
+    assert_eq!(entity["frame_id"], "world", "{what}");
+    assert_eq!(entity["line_type"], 0, "{what}: a line strip");
+    for key in ["points", "spheres"] {
+        let got: Vec<Vec<f64>> = entity[key]
+            .as_array()
+            .unwrap_or_else(|| panic!("{what}: no {key}: {entity}"))
+            .iter()
+            .map(|p| p.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect())
+            .collect();
+        assert_eq!(got.len(), want.len(), "{what}: {key} {got:?}");
+        for (i, (g, w)) in got.iter().zip(want).enumerate() {
+            for c in 0..3 {
+                assert!((g[c] - w[c]).abs() <= tol, "{what}: {key}[{i}] = {g:?}, forward kinematics {w:?}");
+            }
+        }
+    }
+}
+
+/// The link lengths of a run's resolved scenario (`DIR/scenario.toml`, `[plant] lengths`).
+pub fn plant_lengths(dir: &Path) -> [f64; 2] {
+    let text = std::fs::read_to_string(dir.join("scenario.toml")).unwrap();
+    let t: toml::Table = text.parse().unwrap();
+    let l = t["plant"]["lengths"].as_array().unwrap();
+    [l[0].as_float().unwrap(), l[1].as_float().unwrap()]
+}
