@@ -466,3 +466,35 @@ fn find_max_rate_reports_knees_consistent_with_its_steps() {
     assert!(png.starts_with(b"\x89PNG"));
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// `bench --foxglove`: the stack case runs watched, a viewer subscribed to every channel of
+/// the stack's Foxglove server for the whole block, and its case says what the viewer read and
+/// what the server served. (What watching costs is measured on a quiet machine, never here.)
+#[test]
+fn a_watched_bench_has_a_viewer_on_every_channel() {
+    let _g = common::serial();
+    let out = tmp("bench-foxglove");
+    let o = supervisor()
+        .current_dir(root())
+        .args(["bench", "--foxglove", "--rates", "1000", "--wait", "hybrid", "--duration", "1", "--blocks", "1"])
+        .args(["--no-figures", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let v: Value = serde_json::from_str(&std::fs::read_to_string(out.join("bench.json")).unwrap()).unwrap();
+    let stack = v["cases"].as_array().unwrap().iter().find(|c| c["kind"] == "stack").expect("a stack case");
+    assert_eq!(stack["error"], Value::Null, "{stack}\n{stderr}");
+    let w = &stack["viewer"];
+    eprintln!("watched stack case: viewer {w}, misses {}, round trip {}", stack["misses"], stack["roundtrip_ns"]);
+    assert_eq!(w["channels"], 6, "/state, /torque, /diagnostics, /timing, /events, /scene: {w}");
+    assert_eq!(w["served"], 100, "1 s at 1 kHz served at 100 Hz: {w}");
+    let frames = w["frames"].as_u64().unwrap();
+    assert!(frames >= 5 * 90, "the viewer read the rows' messages on its channels: {w}");
+    assert!(w["client_frames"].as_u64().unwrap() >= frames, "{w}");
+    assert!(w["bytes"].as_u64().unwrap() > frames * 13, "each frame is more than its header: {w}");
+    assert!(stack["note"].as_str().unwrap().contains("watched: `--foxglove`"), "{}", stack["note"]);
+    // Unwatched, a stack case has no viewer.
+    let floors = v["cases"].as_array().unwrap().iter().filter(|c| c["kind"] != "stack");
+    assert!(floors.clone().all(|c| c.get("viewer").is_none()), "only the stack is watched");
+}
