@@ -251,6 +251,44 @@ fn a_stalled_viewer_loses_no_record() {
     assert_eq!(f["offered"], 10_000, "the drain offered every tick at 1000 Hz: {f}");
 }
 
+/// The server's drops for a viewer that stalls are counted on the supervisor's side, in a
+/// lockstep run (as fast as the machine goes, so that a busy machine cannot spoil it): the
+/// server reports the viewer's backlog full, and it was handed thousands of frames more for the
+/// viewer than the viewer read; the run keeps every record.
+#[test]
+fn a_stalled_viewers_lost_frames_are_counted() {
+    let _g = shared();
+    let base = tmp("foxglove-stall-ls");
+    let name = stack_name("foxglove-stall-ls");
+    let addr = format!("127.0.0.1:{}", free_port());
+    let out = base.join("run");
+    let mut child = Run::new("scenarios/standard/fig3_11.toml", &out, &name)
+        .lockstep()
+        .duration(20.0)
+        .args(["--foxglove", &addr, "--foxglove-rate", "1000"])
+        .stdout_to(base.join("stdout.txt"))
+        .stderr_to(base.join("stderr.txt"))
+        .spawn();
+    poll(&format!("the Foxglove server at {addr}"), Duration::from_secs(30), || {
+        std::net::TcpStream::connect(&addr).ok().map(|_| ())
+    });
+    // Reads one frame, stalls 3 s, then reads on until the run ends.
+    let c = client(&addr, 600.0, 3.0);
+    assert_eq!(c["closed"], true, "the viewer read until the run ended");
+    assert!(child.wait().unwrap().success(), "{}", std::fs::read_to_string(base.join("stderr.txt")).unwrap());
+    let s = summary(&out);
+    assert_eq!(s["ticks"], 20_000);
+    assert_eq!(s["records_lost"], 0);
+    assert_eq!(trace(&out).1.len(), 20_000, "every record in trace.csv");
+    let f = &s["foxglove"];
+    let handed = f["client_frames"].as_u64().unwrap();
+    let read = c["frames"].as_u64().unwrap();
+    eprintln!("stalled viewer, lockstep: {handed} frames handed to it, {read} read: {} lost; {f}", handed - read);
+    assert_eq!(f["offered"], 20_000, "{f}");
+    assert!(f["backlog_full_reports"].as_u64().unwrap() > 0, "the server reported the backlog full: {f}");
+    assert!(handed > read + 1000, "handed {handed}, read {read}: {f}");
+}
+
 /// A lockstep run with a viewer connected writes the same trace.csv rows as one without: time,
 /// reference, state, error and torque. The `law` column is left out: in a long lockstep run the
 /// supervisor's drain falls behind the controller's diagnostics, with a viewer or without, and
