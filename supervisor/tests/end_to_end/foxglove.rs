@@ -327,6 +327,20 @@ fn a_viewer_does_not_change_a_lockstep_trace() {
     let (a, b) = (physics(&with), physics(&without));
     assert_eq!(a.len(), 120_001, "a header and every tick");
     assert!(a == b, "the rows differ first at line {:?}", a.iter().zip(&b).position(|(x, y)| x != y));
+    // The scenes the viewer saw: the two-link arm by hand at each scene's tick's q and q_r.
+    let scenes = c["scene"].as_array().unwrap();
+    assert!(!scenes.is_empty(), "the viewer saw the arm");
+    let (header, rows) = trace(&with);
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    let r = plant_lengths(&with);
+    for sc in scenes {
+        let k = sc["tick"].as_u64().unwrap() as usize;
+        let num = |name: &str| rows[k][col(name)].parse::<f64>().unwrap();
+        let want = planar_arm_points(r, [num("q1"), num("q2")]);
+        assert_entity_points(&sc["entities"]["arm"], &want, 1e-12, &format!("tick {k}: arm"));
+        let want = planar_arm_points(r, [num("qr1"), num("qr2")]);
+        assert_entity_points(&sc["entities"]["reference"], &want, 1e-12, &format!("tick {k}: reference"));
+    }
 }
 
 /// A port in use exits 2 naming the address; a non-loopback address without
