@@ -101,7 +101,8 @@ pub struct FoxgloveArgs {
     /// the run)
     #[arg(long)]
     pub foxglove_public: bool,
-    /// Rows per second served to Foxglove (every k-th tick, k = rate / HZ rounded, at least 1)
+    /// Rows per second served to Foxglove (every k-th tick, k = rate / HZ rounded, at least 1);
+    /// also the rate of a recording's /scene
     #[arg(long, value_name = "HZ", default_value_t = DEFAULT_RATE_HZ)]
     pub foxglove_rate: f64,
 }
@@ -271,15 +272,23 @@ impl LiveServer {
     }
 }
 
+/// `--foxglove-rate` is a positive number of Hz (it also sets the rate of a recording's scene,
+/// with `--foxglove` or without).
+pub fn check_rate(args: &FoxgloveArgs) -> Result<(), FoxgloveError> {
+    if args.foxglove_rate.is_finite() && args.foxglove_rate > 0.0 {
+        Ok(())
+    } else {
+        Err(FoxgloveError::Rate(args.foxglove_rate))
+    }
+}
+
 /// Checks the flags, binds the server and starts its thread; `None` without `--foxglove`.
 pub fn start<const N: usize>(
     args: &FoxgloveArgs,
     scenario: &Scenario,
 ) -> Result<Option<(LiveFeed<N>, LiveServer)>, FoxgloveError> {
+    check_rate(args)?;
     let Some(addr) = args.foxglove else { return Ok(None) };
-    if !(args.foxglove_rate.is_finite() && args.foxglove_rate > 0.0) {
-        return Err(FoxgloveError::Rate(args.foxglove_rate));
-    }
     if !addr.ip().is_loopback() {
         if !args.foxglove_public {
             return Err(FoxgloveError::NotLoopback(addr));

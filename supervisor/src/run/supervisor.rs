@@ -204,6 +204,7 @@ impl<const N: usize> Supervisor<N> {
         std::fs::write(&resolved, text).map_err(|e| output(crate::output::io_err(&resolved)(e)))?;
         // The outputs are opened before any child starts, so a bad path is bad input.
         let record = args.record.clone().or_else(|| scenario.record.mcap.as_ref().map(|p| args.out.join(p)));
+        super::foxglove::check_rate(&args.foxglove)?;
         let mcap = match &record {
             Some(p) => Some(
                 McapRecorder::<N>::create(p, &scenario)
