@@ -137,7 +137,7 @@ impl RowBuf {
         &self.bytes[..self.len]
     }
 
-    #[inline]
+    #[inline(always)]
     fn push(&mut self, s: &[u8]) {
         let (at, n) = (self.len, s.len());
         if n <= Self::SMALL && at + Self::SMALL <= self.bytes.len() {
@@ -159,7 +159,7 @@ impl Write for RowBuf {
         Ok(buf.len())
     }
 
-    #[inline]
+    #[inline(always)]
     fn write_all(&mut self, buf: &[u8]) -> std::io::Result<()> {
         self.push(buf);
         Ok(())

@@ -289,11 +289,9 @@ fn a_stalled_viewers_lost_frames_are_counted() {
     assert!(handed > read + 1000, "handed {handed}, read {read}: {f}");
 }
 
-/// A lockstep run with a viewer connected writes the same trace.csv rows as one without: time,
-/// reference, state, error and torque. The `law` column is left out: in a long lockstep run the
-/// supervisor's drain falls behind the controller's diagnostics, with a viewer or without, and
-/// rows whose diagnostics were overwritten leave the law's internals empty (a known defect of the
-/// diagnostics join, not of the viewer).
+/// A lockstep run with a viewer connected writes the same trace.csv rows as one without: every
+/// column but the three timings (round trip, lateness, compute), the law's internals included,
+/// and no row lacks its diagnostics in either run.
 #[test]
 fn a_viewer_does_not_change_a_lockstep_trace() {
     let _g = shared();
@@ -321,10 +319,23 @@ fn a_viewer_does_not_change_a_lockstep_trace() {
     let o =
         Run::new("scenarios/default.toml", &without, &stack_name("foxglove-ls2")).lockstep().duration(120.0).output();
     check(&o, "run without a viewer");
-    let physics = |dir: &PathBuf| -> Vec<String> {
-        first_ten_columns(dir).iter().map(|l| l.rsplit_once(',').map_or(l.as_str(), |(a, _)| a).to_string()).collect()
+    let untimed = |dir: &PathBuf| -> Vec<String> {
+        let text = std::fs::read_to_string(dir.join("trace.csv")).unwrap();
+        let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+        assert_eq!(header[header.len() - 3..], ["roundtrip_ns", "lateness_ns", "compute_ns"], "the timings come last");
+        let keep = header.len() - 3;
+        text.lines().map(|l| l.split(',').take(keep).collect::<Vec<_>>().join(",")).collect()
     };
-    let (a, b) = (physics(&with), physics(&without));
+    for dir in [&with, &without] {
+        let s = typed_summary(dir);
+        assert_eq!(
+            s.run.as_ref().map(|r| r.diagnostics_missing),
+            Some(0),
+            "{}: no row lacks its diagnostics",
+            dir.display()
+        );
+    }
+    let (a, b) = (untimed(&with), untimed(&without));
     assert_eq!(a.len(), 120_001, "a header and every tick");
     assert!(a == b, "the rows differ first at line {:?}", a.iter().zip(&b).position(|(x, y)| x != y));
     // The scenes the viewer saw: the two-link arm by hand at each scene's tick's q and q_r.

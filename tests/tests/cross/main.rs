@@ -12,6 +12,7 @@ static GLOBAL: tsm_tests::ThreadCountingAllocator = tsm_tests::ThreadCountingAll
 
 mod dynamics_alloc;
 mod dynamics_reference;
+mod ingest_alloc;
 mod ipc_alloc;
 mod laws;
 mod link;
