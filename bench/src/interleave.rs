@@ -53,9 +53,14 @@ fn merge(into: &mut Histogram<u64>, from: &Histogram<u64>) -> Result<(), MergeEr
     into.add(from).map_err(MergeError)
 }
 
+/// A histogram's percentiles (none when it is empty: no round trip).
+fn percentiles(h: &Histogram<u64>) -> Option<Percentiles> {
+    (!h.is_empty()).then(|| Percentiles::of(h))
+}
+
 /// A block's round-trip p99, ns (none without a round trip).
 fn p99(h: &Histogram<u64>) -> Option<u64> {
-    (!h.is_empty()).then(|| Percentiles::of(h).p99)
+    percentiles(h).map(|p| p.p99)
 }
 
 /// The paced pair and the stack at one rate and wait, interleaved in `plan.blocks` blocks
@@ -107,7 +112,8 @@ pub fn interleaved(
         if pair.error.is_none() {
             eprint!("bench: pair {rate_hz} Hz, {wait}, block {}/{n} ... ", index + 1);
             let t = now_ns();
-            match pair::block(&plan.floors, rate_hz, wait, block_ticks, deadline_ns, index) {
+            let at = pair::BlockAt { rate_hz, wait, ticks: block_ticks, deadline_ns, index };
+            match pair::block(&plan.floors, at) {
                 Ok(b) => {
                     let wall = (now_ns() - t) as f64 * 1e-9;
                     eprintln!("{wall:.1} s, {} misses", b.misses);
@@ -164,6 +170,12 @@ pub fn interleaved(
                 if let Some(cpu) = c.supervisor_cpu_s {
                     sc.supervisor_cpu_s = Some(sc.supervisor_cpu_s.unwrap_or(0.0) + cpu);
                 }
+                if let Some(cpu) = c.supervisor_cpu_running_s {
+                    sc.supervisor_cpu_running_s = Some(sc.supervisor_cpu_running_s.unwrap_or(0.0) + cpu);
+                }
+                if let Some(v) = &c.viewer {
+                    sc.viewer.get_or_insert_with(Default::default).add(v);
+                }
                 let merged = merge(&mut stack_h.0, &tr.roundtrip)
                     .and_then(|()| merge(&mut stack_h.1, &tr.lateness))
                     .and_then(|()| merge(&mut stack_h.2, &tr.compute));
@@ -210,7 +222,9 @@ pub fn interleaved(
         pair.stalls = Some(pair_stalls);
         if pair.blocks.len() >= 2 {
             for (h, hist) in halves.iter_mut().zip(&half_h) {
-                h.roundtrip_p99_ns = p99(hist);
+                let p = percentiles(hist);
+                h.roundtrip_p50_ns = p.map(|p| p.p50);
+                h.roundtrip_p99_ns = p.map(|p| p.p99);
             }
             pair.halves = Some(halves);
         }
@@ -223,7 +237,8 @@ pub fn interleaved(
             sc.compute_ns = Some(Percentiles::of(&stack_h.2));
             sc.set_misses(stack_misses);
             sc.stalls = Some(stack_stalls);
-            sc.supervisor_cpu_per_s = sc.supervisor_cpu_s.map(|c| c / (sc.ticks.max(1) as f64 / f64::from(rate_hz)));
+            sc.supervisor_cpu_per_s =
+                sc.supervisor_cpu_running_s.map(|c| c / (sc.ticks.max(1) as f64 / f64::from(rate_hz)));
             if !stack_notes.is_empty() {
                 sc.note = Some(stack_notes.join("; "));
             }

@@ -94,6 +94,11 @@ impl ChildRt {
     }
 }
 
+/// A figure a summary written before it existed lacks.
+fn nan() -> f64 {
+    f64::NAN
+}
+
 /// What only `supervisor run` measures.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct RunStats {
@@ -131,6 +136,10 @@ pub struct RunStats {
     pub duplicate_torques: u64,
     /// Ticks the supervisor never received a record of (counted, never silently dropped).
     pub records_lost: u64,
+    /// Rows whose diagnostics never reached the supervisor although the controller publishes
+    /// them and its torque acted: their law columns carry the last known values.
+    #[serde(default)]
+    pub diagnostics_missing: u64,
     /// What the children reported of their set-up (pinning, FIFO, mlock, deadline).
     pub rt: std::collections::BTreeMap<String, ChildRt>,
     /// Heap allocations in the steady-state loops (tick 1 on), as the children counted them.
@@ -150,7 +159,13 @@ pub struct RunStats {
     /// getrusage(RUSAGE_SELF), to the µs), s.
     #[serde(deserialize_with = "lossy")]
     pub supervisor_cpu_s: f64,
-    /// The same per second of plant time.
+    /// The part of [`Self::supervisor_cpu_s`] spent while the loop ran: from START to the
+    /// plant's last record taken (the start-up before it and the outputs after it overlap no
+    /// tick), s.
+    #[serde(default = "nan", deserialize_with = "lossy")]
+    pub supervisor_cpu_running_s: f64,
+    /// [`Self::supervisor_cpu_running_s`] per second of plant time: the share of one core the
+    /// supervisor took from the loop.
     #[serde(deserialize_with = "lossy")]
     pub supervisor_cpu_per_s: f64,
     /// How often the supervisor woke to drain records, ms (it sleeps between).

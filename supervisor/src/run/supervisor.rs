@@ -192,6 +192,8 @@ pub struct Supervisor<const N: usize> {
     slicing_report: SlicingReport,
     /// The watch loop's stretches of work between sleeps.
     meter: WorkMeter,
+    /// The supervisor's CPU time while the loop runs.
+    cpu_running: stats::CpuSpan,
 }
 
 impl<const N: usize> Supervisor<N> {
@@ -204,8 +206,13 @@ impl<const N: usize> Supervisor<N> {
         std::fs::write(&resolved, text).map_err(|e| output(crate::output::io_err(&resolved)(e)))?;
         // The outputs are opened before any child starts, so a bad path is bad input.
         let record = args.record.clone().or_else(|| scenario.record.mcap.as_ref().map(|p| args.out.join(p)));
+        super::foxglove::check_rate(&args.foxglove)?;
         let mcap = match &record {
-            Some(p) => Some(McapRecorder::<N>::create(p, &scenario).map_err(StreamError::from)?),
+            Some(p) => Some(
+                McapRecorder::<N>::create(p, &scenario)
+                    .map_err(StreamError::from)?
+                    .scene_rate(args.foxglove.foxglove_rate),
+            ),
             None => None,
         };
         let mut sink = TraceSink::<N>::create(
@@ -290,6 +297,7 @@ impl<const N: usize> Supervisor<N> {
             slicing,
             slicing_report: SlicingReport::default(),
             meter: WorkMeter::new(now_ns()),
+            cpu_running: stats::CpuSpan::default(),
             scenario,
         })
     }
@@ -302,7 +310,12 @@ impl<const N: usize> Supervisor<N> {
     pub fn supervise(mut self, args: &RunArgs) -> ExitCode {
         let realtime = self.realtime();
         // Lockstep runs as fast as the pair can: size the interval for 200 000 ticks a second.
-        let drain_ns = drain_interval_ns(if realtime { self.scenario.rate_hz() } else { 200_000.0 });
+        let heartbeat_timeout_ns = (self.scenario.safety.heartbeat_timeout_ms * 1e6) as u64;
+        let drain_ns = if realtime {
+            drain_interval_ns(self.scenario.rate_hz(), super::REALTIME_DRAIN_LONGEST_NS, heartbeat_timeout_ns)
+        } else {
+            drain_interval_ns(200_000.0, super::LOCKSTEP_DRAIN_LONGEST_NS, heartbeat_timeout_ns)
+        };
         let s = &self.scenario;
         eprintln!(
             "tsm-rt: stack `{}`: {} ({} ticks at {} Hz, {}), output {}",
@@ -341,10 +354,12 @@ impl<const N: usize> Supervisor<N> {
             eprintln!("error: {e}");
             return ExitCode::from(e.exit());
         }
+        self.cpu_running.start();
         self.begin();
         // Running.
         let progress = !args.quiet && std::io::stderr().is_terminal();
         self.watch(drain_ns, progress);
+        self.cpu_running.stop();
         if progress {
             crate::terminal::end_progress();
         }
@@ -629,6 +644,11 @@ impl<const N: usize> Supervisor<N> {
                 };
                 self.after_record(t);
                 taken += 1;
+                // The diagnostics published while this batch is taken (a record waits for its
+                // own at most HOLD_NS from when it was drained, and a batch can take longer).
+                if taken.is_multiple_of(64) {
+                    self.ports.drain_diagnostics(self.ingest.join_mut(), batch);
+                }
                 if until.is_none() && !flush && taken.is_multiple_of(256) && started.elapsed() > DRAIN_BUDGET {
                     return true;
                 }
@@ -807,6 +827,7 @@ impl<const N: usize> Supervisor<N> {
         run.stale_torques = c.stale_torques;
         run.duplicate_torques = c.duplicate_torques;
         run.records_lost = c.records_lost;
+        run.diagnostics_missing = self.ingest.diagnostics_missing();
         run.send_failures.insert("supervisor".into(), self.ports.send_failures.get());
         run.receive_failures.insert("supervisor".into(), self.ports.receive_failures.get());
 
@@ -819,14 +840,20 @@ impl<const N: usize> Supervisor<N> {
         let live = self.sink.take_live();
         if let Some(server) = self.foxglove.take() {
             let f = server.finish(live);
-            println!("foxglove: {} rows served, {} dropped (queue full), {} offered", f.served, f.dropped, f.offered);
+            println!(
+                "foxglove: {} rows served, {} dropped (queue full), {} offered; {} frames handed to clients, \
+                 {} reports of a client's backlog full",
+                f.served, f.dropped, f.offered, f.client_frames, f.backlog_full_reports
+            );
             self.run.foxglove = Some(f);
         }
         let run = &mut self.run;
         run.ended_by = outcome.end.to_string();
         run.supervisor_cpu_s = stats::own_cpu_seconds().unwrap_or(f64::NAN);
         let plant_seconds = self.sink.last().map_or(0.0, |r| r.t + s.dt);
-        run.supervisor_cpu_per_s = if plant_seconds > 0.0 { run.supervisor_cpu_s / plant_seconds } else { f64::NAN };
+        run.supervisor_cpu_running_s = self.cpu_running.seconds();
+        run.supervisor_cpu_per_s =
+            if plant_seconds > 0.0 { run.supervisor_cpu_running_s / plant_seconds } else { f64::NAN };
         run.overrun = match s.realtime.overrun {
             tsm_model::scenario::OverrunPolicy::Skip => "skip".into(),
             tsm_model::scenario::OverrunPolicy::CatchUp => "catch-up".into(),
@@ -845,7 +872,7 @@ impl<const N: usize> Supervisor<N> {
         let mut summary = self.sink.summary(s.display_name(), "run", outcome.clone());
         summary.run = Some(run.clone());
         self.policy.tracker.miss_log.flush();
-        summary.faults = self.policy.tracker.faults.clone();
+        summary.faults = self.policy.tracker.faults().to_vec();
         let title = s.display_name().to_string();
         let run = self.run.clone();
         let written =
