@@ -147,11 +147,13 @@ fn the_ur5_scene_is_its_forward_kinematics() {
     let addr = format!("127.0.0.1:{}", free_port());
     let out = base.join("run");
     // Lockstep (the arm at its own 1 kHz, as fast as the machine goes), watched for 1 s, then
-    // stopped: trace.csv has every tick up to the stop.
+    // stopped: trace.csv has every tick up to the stop. The run is long enough (600 000 ticks)
+    // to be stopped, not ended, in a release build, and its scenes few (one every 500 ticks)
+    // so that the viewer decodes them at once and the stop comes in time.
     let mut child = Run::new("scenarios/robots/ur5_ch3.toml", &out, &name)
         .lockstep()
-        .duration(60.0)
-        .args(["--foxglove", &addr])
+        .duration(600.0)
+        .args(["--foxglove", &addr, "--foxglove-rate", "2"])
         .stdout_to(base.join("stdout.txt"))
         .stderr_to(base.join("stderr.txt"))
         .spawn();
@@ -262,9 +264,10 @@ fn a_stalled_viewers_lost_frames_are_counted() {
     let name = stack_name("foxglove-stall-ls");
     let addr = format!("127.0.0.1:{}", free_port());
     let out = base.join("run");
+    // 200 000 ticks: in a release build the run lasts past the viewer's connecting and its stall.
     let mut child = Run::new("scenarios/standard/fig3_11.toml", &out, &name)
         .lockstep()
-        .duration(20.0)
+        .duration(200.0)
         .args(["--foxglove", &addr, "--foxglove-rate", "1000"])
         .stdout_to(base.join("stdout.txt"))
         .stderr_to(base.join("stderr.txt"))
@@ -277,14 +280,14 @@ fn a_stalled_viewers_lost_frames_are_counted() {
     assert_eq!(c["closed"], true, "the viewer read until the run ended");
     assert!(child.wait().unwrap().success(), "{}", std::fs::read_to_string(base.join("stderr.txt")).unwrap());
     let s = summary(&out);
-    assert_eq!(s["ticks"], 20_000);
+    assert_eq!(s["ticks"], 200_000);
     assert_eq!(s["records_lost"], 0);
-    assert_eq!(trace(&out).1.len(), 20_000, "every record in trace.csv");
+    assert_eq!(trace(&out).1.len(), 200_000, "every record in trace.csv");
     let f = &s["foxglove"];
     let handed = f["client_frames"].as_u64().unwrap();
     let read = c["frames"].as_u64().unwrap();
     eprintln!("stalled viewer, lockstep: {handed} frames handed to it, {read} read: {} lost; {f}", handed - read);
-    assert_eq!(f["offered"], 20_000, "{f}");
+    assert_eq!(f["offered"], 200_000, "{f}");
     assert!(f["backlog_full_reports"].as_u64().unwrap() > 0, "the server reported the backlog full: {f}");
     assert!(handed > read + 1000, "handed {handed}, read {read}: {f}");
 }

@@ -354,10 +354,15 @@ fn a_partition_of_2_s_falls_back_counts_misses_and_stops_safely() {
 /// summary.json has the partition as one deadline-miss episode (its first tick, its last and
 /// the ticks it covered, at least 1.9 s of them), torques act again after it, and the run
 /// completes. No torque older than the gate allows acts after the heal: every row that applied
-/// one got its own tick's, within the tick (the samples the partition held back reach the
-/// plant as stale torques, which are discarded and counted).
+/// one got its own tick's, within the tick and the plant's last poll of it (the samples the
+/// partition held back reach the plant as stale torques, which are discarded and counted).
 #[test]
 fn a_partition_of_2_s_that_heals_is_one_episode_and_the_run_resumes() {
+    // The tick (1 ms) and the plant's last poll of it: with `hybrid` it naps 20 µs between
+    // polls, and a nap's wake-up can be late, so the torque of its own tick is taken up to
+    // ~0.1 ms past the deadline (seen on a quiet machine: 1.006–1.089 ms, five of 8000 ticks). A
+    // sample the partition held back is seconds old.
+    const WITHIN_TICK_NS: u64 = 1_200_000;
     let _g = serial();
     if !namespaces_possible() {
         return;
@@ -386,7 +391,7 @@ fn a_partition_of_2_s_that_heals_is_one_episode_and_the_run_resumes() {
             let (h, rows) = trace(&out);
             let (fb, rt) =
                 (h.iter().position(|x| x == "fallback").unwrap(), h.iter().position(|x| x == "roundtrip_ns").unwrap());
-            rows.iter().filter(|r| r[fb] == "none" && r[rt].parse::<u64>().unwrap_or(0) >= 1_000_000).count()
+            rows.iter().filter(|r| r[fb] == "none" && r[rt].parse::<u64>().unwrap_or(0) >= WITHIN_TICK_NS).count()
         } else {
             0
         };
@@ -421,7 +426,7 @@ fn a_partition_of_2_s_that_heals_is_one_episode_and_the_run_resumes() {
     assert!(resumed >= 300, "{resumed} ticks after the partition applied a torque");
     for (k, r) in rows.iter().enumerate().filter(|(_, r)| applied(r)) {
         let rtt: u64 = r[rt].parse().unwrap();
-        assert!(rtt > 0 && rtt < 1_000_000, "tick {k} applied a torque with a round trip of {rtt} ns");
+        assert!(rtt > 0 && rtt < WITHIN_TICK_NS, "tick {k} applied a torque with a round trip of {rtt} ns");
     }
     let stale_after: u64 = rows[first as usize..].iter().map(|r| r[stale].parse::<u64>().unwrap_or(0)).sum();
     eprintln!("the partition: ticks {first}..={last}; {stale_after} stale torques discarded from its start");
