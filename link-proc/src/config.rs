@@ -409,6 +409,7 @@ mod tests {
         assert_eq!(c.get_json("transport/unicast/lowlatency").unwrap(), "true");
     }
 
+    #[cfg(feature = "zenoh")]
     #[test]
     fn the_configuration_parses_and_has_no_scouting() {
         let none = Security::default();

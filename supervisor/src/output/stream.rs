@@ -119,9 +119,8 @@ impl<const N: usize> TraceSink<N> {
         }
     }
 
-    /// Makes trace.csv's writes `bytes` long from now on (the buffer is flushed first). A
-    /// write(2) into the page cache is not preempted on this kernel (PREEMPT_NONE), so a
-    /// supervisor that shares a core with a spinning child writes in small pieces.
+    /// Makes trace.csv's buffer `bytes` long from now on (the buffer is flushed first): a
+    /// write(2) goes out when a row does not fit, or on [`Self::write_csv`].
     pub fn set_write_chunk(&mut self, bytes: usize) {
         let res = self.csv.flush().map_err(io_err(&self.csv_path)).map_err(StreamError::from);
         self.keep(res);
@@ -206,6 +205,22 @@ impl<const N: usize> TraceSink<N> {
         }
         self.last = Some(*r);
         self.last_is_answered = answered;
+    }
+
+    /// Bytes of trace.csv waiting in its buffer.
+    pub fn csv_buffered(&self) -> usize {
+        self.csv.buffer().len()
+    }
+
+    /// Writes trace.csv's buffer out (one write(2); the recording's chunk stays open).
+    pub fn write_csv(&mut self) {
+        let res = self.csv.flush().map_err(io_err(&self.csv_path)).map_err(StreamError::from);
+        self.keep(res);
+    }
+
+    /// Whether [`FLUSH_EVERY`] has passed since the last flush.
+    pub fn flush_due(&self) -> bool {
+        self.last_flush.elapsed() >= FLUSH_EVERY
     }
 
     /// Flushes when [`FLUSH_EVERY`] has passed since the last flush.

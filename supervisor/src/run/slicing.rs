@@ -50,6 +50,18 @@ impl Slicing {
         Some(Self { period_ns, open_ns: period_ns / 4, close_ns: period_ns / 4 * 3 })
     }
 
+    /// The time a window must still have for the loop to write trace.csv's rows out: half a
+    /// window (50 µs at 5 kHz; a 32 KiB write into the page cache takes about 10 µs here).
+    pub fn write_room_ns(&self) -> u64 {
+        (self.close_ns - self.open_ns) / 2
+    }
+
+    /// Whether `now_ns` is inside a window with [`Self::write_room_ns`] left.
+    pub fn has_room(&self, due_ns: u64, now_ns: u64) -> bool {
+        let (start, end) = self.window(due_ns, now_ns);
+        start <= now_ns && end.saturating_sub(now_ns) >= self.write_room_ns()
+    }
+
     /// The window in which the loop may work at `now_ns`, as (start, end): `now_ns` and the
     /// end of the open window if one is open, else the next one. `due_ns`: when some tick was
     /// due (the schedule's anchor; before it, the first window is that tick's).
@@ -148,6 +160,23 @@ mod tests {
             let phase = (a - due) % (100 * US);
             assert!((25 * US..75 * US).contains(&phase), "{now}: starts at phase {phase}");
         }
+    }
+
+    #[test]
+    fn a_write_goes_out_only_from_a_window_with_half_of_it_left() {
+        let s = Slicing::for_run(RunMode::Realtime, SupervisorPriority::Normal, 200 * US).unwrap();
+        assert_eq!(s.write_room_ns(), 50 * US, "5 kHz: half of the 100 µs window");
+        let due = 77 * US;
+        // Before the window, and in its second half: no room.
+        assert!(!s.has_room(due, due + 10 * US));
+        assert!(!s.has_room(due, due + 101 * US));
+        assert!(!s.has_room(due, due + 180 * US));
+        // From its opening to its middle: room.
+        assert!(s.has_room(due, due + 50 * US));
+        assert!(s.has_room(due, due + 100 * US));
+        // Every tick alike.
+        assert!(s.has_room(due, due + 1000 * 200 * US + 60 * US));
+        assert!(!s.has_room(due, due + 1000 * 200 * US + 120 * US));
     }
 
     #[test]

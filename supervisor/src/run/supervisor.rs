@@ -141,11 +141,18 @@ const DRAIN_BUDGET_NS: u64 = DRAIN_BUDGET.as_nanos() as u64;
 const SLICE_BATCH: usize = 4;
 const _: () = assert!(SLICE_BATCH < JOIN_BACKLOG);
 
-/// trace.csv's write(2) size where the loop works in windows: one page. A write into the page
-/// cache is not preempted on this PREEMPT_NONE kernel, and its time is not known ahead, so it
-/// goes out in small pieces (`perf trace` of a 10 kHz spin run here: 8 KiB writes took 24 µs
-/// at p50 and 68 µs at p99, tracing included; the default is 64 KiB).
-const SLICE_WRITE_CHUNK: usize = 4 * 1024;
+/// trace.csv's buffer where the loop works in windows. A write(2) into the page cache is not
+/// preempted on this PREEMPT_NONE kernel, so the loop writes the rows out itself, from inside
+/// a window with room for the write, once [`SLICE_WRITE_AT`] bytes wait ([`Slicing::write_room_ns`]);
+/// the buffer fills by itself (a write wherever it happens) only if no window had the room
+/// for twice that long. Few large writes cost the kernel far less per byte than many small
+/// ones (`dd` of 40 MB into ext4's page cache here: 45 ms in 4 KiB writes, 10 ms in 64 KiB
+/// ones), and trace.csv's page-cache writes in 4 KiB pieces were a sixth of the supervisor's
+/// CPU time at 5 kHz with `spin` (perf).
+const SLICE_WRITE_BUFFER: usize = 64 * 1024;
+
+/// The bytes of trace.csv that wait before the loop writes them out in a window.
+const SLICE_WRITE_AT: usize = SLICE_WRITE_BUFFER / 2;
 
 /// How often the supervisor tells the plant it is alive.
 const HEARTBEAT: Duration = Duration::from_millis(100);
@@ -270,7 +277,7 @@ impl<const N: usize> Supervisor<N> {
         let effective = rt.supervisor_priority.effective(rt.mode, rt.plant_wait, rt.controller_wait);
         let slicing = Slicing::for_run(rt.mode, effective, (scenario.dt * 1e9).round() as u64);
         if slicing.is_some() {
-            sink.set_write_chunk(SLICE_WRITE_CHUNK);
+            sink.set_write_chunk(SLICE_WRITE_BUFFER);
         }
         let mut ingest = RecordIngest::new(scenario.dt, scenario.law, realtime);
         if let Some(l) = scenario.link.as_ref().filter(|l| l.path.states()) {
@@ -481,7 +488,10 @@ impl<const N: usize> Supervisor<N> {
             // heartbeats, the CLI and the liveness checks keep their pace however far behind
             // the writing is.
             let behind = self.drain_sliced();
-            self.sink.maybe_flush();
+            // In windows, the periodic flush waits for one with room for its write.
+            if self.slicing.is_none_or(|sl| sl.has_room(self.ingest.schedule_anchor_ns(), now_ns())) {
+                self.sink.maybe_flush();
+            }
             drain_lifecycle(&self.ports, &mut self.children, &mut self.run);
             self.serve();
             if self.control.stop_sent() && self.ended_by.is_none() {
@@ -629,21 +639,29 @@ impl<const N: usize> Supervisor<N> {
         let started = Instant::now();
         let mut taken = 0_u64;
         loop {
-            if until.is_some_and(|end| now_ns() >= end) {
+            // The clock is read once per SLICE_BATCH records: a window's close is overshot by
+            // a few records' time at most, and a record's hold for its diagnostics by as much.
+            let mut now = now_ns();
+            if until.is_some_and(|end| now >= end) {
                 return true;
             }
             let more = self.ports.drain_records(self.ingest.join_mut(), batch);
             self.ports.drain_diagnostics(self.ingest.join_mut(), batch);
             loop {
-                let now = now_ns();
-                if until.is_some_and(|end| now >= end) {
-                    return true;
-                }
                 let Some(t) = self.ingest.take_next(now, published, flush, &mut self.sink, &mut self.policy) else {
                     break;
                 };
                 self.after_record(t);
                 taken += 1;
+                if (taken as usize).is_multiple_of(SLICE_BATCH) {
+                    now = now_ns();
+                    if until.is_some_and(|end| now >= end) {
+                        return true;
+                    }
+                }
+                if let Some(end) = until {
+                    self.write_in_window(end);
+                }
                 // The diagnostics published while this batch is taken (a record waits for its
                 // own at most HOLD_NS from when it was drained, and a batch can take longer).
                 if taken.is_multiple_of(64) {
@@ -657,6 +675,23 @@ impl<const N: usize> Supervisor<N> {
             // until the records are taken or the window closes.
             if until.is_none() || !more || self.done {
                 return more;
+            }
+        }
+    }
+
+    /// In a window closing at `end`: writes trace.csv's rows out once [`SLICE_WRITE_AT`] bytes
+    /// wait (or a flush is due) and the window has room for the write.
+    fn write_in_window(&mut self, end: u64) {
+        let Some(sl) = self.slicing else { return };
+        let waiting = self.sink.csv_buffered();
+        if waiting == 0 || (waiting < SLICE_WRITE_AT && !self.sink.flush_due()) {
+            return;
+        }
+        if end.saturating_sub(now_ns()) >= sl.write_room_ns() {
+            if self.sink.flush_due() {
+                self.sink.flush();
+            } else {
+                self.sink.write_csv();
             }
         }
     }
