@@ -120,11 +120,16 @@ impl<const N: usize> DiagnosticsJoin<N> {
         self.last_applied.as_ref()
     }
 
+    /// Releases the oldest record waiting, that of tick `tick`.
+    fn release_front(&mut self, tick: u64) {
+        self.pending.pop_front();
+        self.released_next = self.released_next.max(tick + 1);
+    }
+
     /// The next record that can be released, with its row. `published`: someone publishes
     /// diagnostics; `flush`: release everything (the run is over).
     pub fn next(&mut self, now_ns: u64, published: bool, flush: bool) -> Option<(TickRecord<N>, TraceRow<N>)> {
         let (r, at) = *self.pending.front()?;
-        self.released_next = self.released_next.max(r.tick + 1);
         let slot = (r.tick % RING as u64) as usize;
         let found = self.ring[slot].filter(|d| d.tick == r.tick);
         if r.flags & ipc::RECORD_LINK_STATE != 0 {
@@ -134,7 +139,7 @@ impl<const N: usize> DiagnosticsJoin<N> {
             if found.is_none() && published && !later && !waited && !flush {
                 return None;
             }
-            self.pending.pop_front();
+            self.release_front(r.tick);
             let row = TraceRow::of_record(&r, self.dt, self.default_law, true, self.realtime);
             return Some((r, state_linked_row(row, found.as_ref(), &mut self.last_applied)));
         }
@@ -145,7 +150,7 @@ impl<const N: usize> DiagnosticsJoin<N> {
         if found.is_none() && !hopeless && !flush && (r.fallback == FallbackCode::NONE || linked) {
             return None;
         }
-        self.pending.pop_front();
+        self.release_front(r.tick);
         let row = TraceRow::of_record(&r, self.dt, self.default_law, true, self.realtime);
         if let (true, Some(d)) = (linked, found) {
             if r.fallback == FallbackCode::NONE {

@@ -393,20 +393,24 @@ fn realtime_link_of_three_ticks(path: &str) {
         let verdict = check_link_of_three_ticks(path, &base);
         let spoiled = match (&verdict, long.is_empty()) {
             (_, false) => Some(format!("the plant stalled: {long:?}")),
-            (Err(e), true) => Some(e.clone()),
+            (Err(e), true) => Some(e.0.clone()),
             (Ok(()), true) => None,
         };
         (verdict, spoiled)
     });
     if let Err(e) = verdict {
-        panic!("{e}");
+        panic!("{}", e.0);
     }
 }
+
+/// A timing-dependent check of a try that failed, and why.
+#[derive(Debug, Clone)]
+struct TimingFailed(String);
 
 /// Checks a try of [`realtime_link_of_three_ticks`] (its run in `base/run`, simulate's in
 /// `base/sim`): asserts what the link guarantees, and returns the timing-dependent checks'
 /// verdict.
-fn check_link_of_three_ticks(path: &str, base: &Path) -> Result<(), String> {
+fn check_link_of_three_ticks(path: &str, base: &Path) -> Result<(), TimingFailed> {
     let (h, run) = trace(&base.join("run"));
     let (_, sim) = trace(&base.join("sim"));
     assert_eq!(run.len(), 3000);
@@ -431,7 +435,7 @@ fn check_link_of_three_ticks(path: &str, base: &Path) -> Result<(), String> {
         assert_eq!(run.last().unwrap()[u1], "NaN", "the last state cannot have reached the law");
     }
     // The verdict.
-    let fail = |ok: bool, why: String| if ok { Ok(()) } else { Err(why) };
+    let fail = |ok: bool, why: String| if ok { Ok(()) } else { Err(TimingFailed(why)) };
     // The first state reaches the law unless the machine held the controller off past the
     // next one (the newest state is the one answered).
     fail(
