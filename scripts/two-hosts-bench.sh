@@ -6,12 +6,15 @@
 #
 #   shm         the stack on one host (scenarios/default.toml), SECONDS
 #   bridge      the stack across the namespaces through link-proc's bridge
+#   bridge-inprocess  the same with the controller host's bridge inside controller-proc
+#               (scripts/two-hosts.sh with TSM_TWO_HOSTS_INPROCESS=1: no link-proc there, the
+#               controller's loop puts its torque on Zenoh itself)
 #   zenoh-pair  the paced Zenoh pair (zenoh-pingpong): two processes with the stack's pinning,
 #               wait, rate, deadline and torque gate, joined by plain Zenoh (the link's own
 #               configuration and QoS), and nothing else
 #
-# bridge and zenoh-pair run interleaved in BLOCKS blocks each (pair, stack, pair, stack, …;
-# default 4), SECONDS / BLOCKS long, so that a stall of the machine falls on both alike; the
+# bridge, bridge-inprocess and zenoh-pair run interleaved in BLOCKS blocks each (pair, then the
+# two bridges, in turn first; default 4), SECONDS / BLOCKS long, so that a stall of the machine falls on both alike; the
 # pair's even and odd blocks are its two halves, whose spread is the margin the stack's misses
 # are judged with (as the one-host `supervisor bench` does). Real time at HZ (default 1000),
 # the newest torque applied (`realtime.accept = newest`, the zero-order hold of a HIL rig), the
@@ -21,7 +24,8 @@
 # (--link-users), with secrets made by scripts/link-certs.sh in OUT/certs. PROTO: tcp (default)
 # or udp (QUIC with tls).
 #
-# Writes OUT/<case>/ (each run's output; OUT/bridge/N and OUT/zenoh-pair/N per block) and
+# Writes OUT/<case>/ (each run's output; OUT/bridge/N, OUT/bridge-inprocess/N and
+# OUT/zenoh-pair/N per block) and
 # OUT/bench.json: {"machine": {..}, "rate_hz", "wait", "auth", "proto", "blocks", "cases": {NAME:
 # {p50, p99, p999, max (round trip, ns), ticks, misses, steal_pct}}}, zenoh-pair with its
 # "halves" and the pings the pong side received of those sent (pings_sent, pings_received,
@@ -100,11 +104,22 @@ ip netns add "$nsp" && ip netns add "$nsc" && ip link add "$vp" type veth peer n
     && ip -n "$nsp" link set "$vp" up && ip -n "$nsc" link set "$vc" up \
     || { echo "two-hosts-bench.sh: cannot make the namespaces" >&2; exit 2; }
 
-rm -rf "$out/bridge" "$out/zenoh-pair"
-mkdir -p "$out/bridge" "$out/zenoh-pair"
+# One block of a stack case: CASE PORT [environment of two-hosts.sh].
+stack_block() {
+    local c=$1 port=$2; shift 2
+    echo "== block $((k + 1))/$blocks: the stack through the $c ($block_s s)" >&2
+    steal > "$out/$c/$k.steal0"
+    env "$@" TSM_TWO_HOSTS_ID=$id TSM_TWO_HOSTS_NETNS_MADE=1 TSM_TWO_HOSTS_PORT="$port" TSM_RT_BIN_DIR="$bin" \
+        "$here/two-hosts.sh" "$scenario" "$out/$c/$k" "${flags[@]}" --duration "$block_s" "${link_auth[@]}" \
+        --link-proto "$proto" > "$out/$c/$k.log" 2>&1 || echo "$c block $k failed (see $out/$c/$k.log)" >&2
+    steal > "$out/$c/$k.steal1"
+}
+
+rm -rf "$out/bridge" "$out/bridge-inprocess" "$out/zenoh-pair"
+mkdir -p "$out/bridge" "$out/bridge-inprocess" "$out/zenoh-pair"
 for ((k = 0; k < blocks; k++)); do
-    # Each block listens on a port of its own: the last block's may still be in TIME_WAIT.
-    pp=$((7500 + 2 * k)); sp=$((7501 + 2 * k))
+    # Each block listens on ports of its own: the last block's may still be in TIME_WAIT.
+    pp=$((7500 + 3 * k)); sp=$((7501 + 3 * k)); ip_port=$((7502 + 3 * k))
     echo "== block $((k + 1))/$blocks: the paced Zenoh pair ($block_ticks ticks)" >&2
     steal > "$out/zenoh-pair/$k.steal0"
     ip netns exec "$nsc" "$bin/zenoh-pingpong" pong --peer "$proto/$ipp:$pp" "${ctl_auth[@]}" --rate "$rate" --wait "$wait" \
@@ -114,12 +129,14 @@ for ((k = 0; k < blocks; k++)); do
         > "$out/zenoh-pair/$k.json" 2> "$out/zenoh-pair/$k.ping.log" || echo "pair block $k failed" >&2
     kill -TERM "$pong" 2>/dev/null; wait "$pong" 2>/dev/null; pong=
     steal > "$out/zenoh-pair/$k.steal1"
-    echo "== block $((k + 1))/$blocks: the stack through the bridge ($block_s s)" >&2
-    steal > "$out/bridge/$k.steal0"
-    TSM_TWO_HOSTS_ID=$id TSM_TWO_HOSTS_NETNS_MADE=1 TSM_TWO_HOSTS_PORT=$sp TSM_RT_BIN_DIR="$bin" \
-        "$here/two-hosts.sh" "$scenario" "$out/bridge/$k" "${flags[@]}" --duration "$block_s" "${link_auth[@]}" \
-        --link-proto "$proto" > "$out/bridge/$k.log" 2>&1 || echo "bridge block $k failed (see $out/bridge/$k.log)" >&2
-    steal > "$out/bridge/$k.steal1"
+    # The two bridges in turn first, so that neither always follows the pair.
+    if [ $((k % 2)) = 0 ]; then
+        stack_block bridge "$sp" TSM_TWO_HOSTS_INPROCESS=0
+        stack_block bridge-inprocess "$ip_port" TSM_TWO_HOSTS_INPROCESS=1
+    else
+        stack_block bridge-inprocess "$ip_port" TSM_TWO_HOSTS_INPROCESS=1
+        stack_block bridge "$sp" TSM_TWO_HOSTS_INPROCESS=0
+    fi
 done
 
 python3 - "$out" "$auth" "$proto" "$rate" "$wait" "$blocks" "$secs" <<'PY'
@@ -174,6 +191,9 @@ cases["shm"] = stack([os.path.join(out, "shm")], [(os.path.join(out, "shm.steal0
 bdir = os.path.join(out, "bridge")
 cases["bridge"] = stack([os.path.join(bdir, str(k)) for k in range(blocks)],
                         [(os.path.join(bdir, f"{k}.steal0"), os.path.join(bdir, f"{k}.steal1")) for k in range(blocks)])
+idir = os.path.join(out, "bridge-inprocess")
+cases["bridge-inprocess"] = stack([os.path.join(idir, str(k)) for k in range(blocks)],
+                                  [(os.path.join(idir, f"{k}.steal0"), os.path.join(idir, f"{k}.steal1")) for k in range(blocks)])
 pdir = os.path.join(out, "zenoh-pair")
 try:
     rts, ticks, misses, received = [], 0, 0, 0
@@ -205,27 +225,32 @@ except Exception as e:
 
 load = open("/proc/loadavg").read().split()[:3]
 every = [(os.path.join(out, "shm.steal0"), os.path.join(out, "shm.steal1"))] + \
-    [(os.path.join(d, f"{k}.steal0"), os.path.join(d, f"{k}.steal1")) for d in (bdir, pdir) for k in range(blocks)]
+    [(os.path.join(d, f"{k}.steal0"), os.path.join(d, f"{k}.steal1")) for d in (bdir, idir, pdir) for k in range(blocks)]
 bench = {"machine": {"host": platform.node(), "cpus": os.cpu_count(), "loadavg": load, "steal_pct": steal_pct(every)},
          "rate_hz": rate, "wait": wait, "auth": auth, "proto": proto, "blocks": blocks, "seconds": float(secs), "cases": cases}
 json.dump(bench, open(os.path.join(out, "bench.json"), "w"), indent=2)
 
 print(f"round trip, µs, at {rate} Hz, wait {wait} (link over {proto}, authentication: {auth}; {blocks} blocks; "
       f"load average {' '.join(load)}; steal {bench['machine']['steal_pct']} %):")
-print(f"{'case':<11} {'p50':>8} {'p99':>8} {'p99.9':>8} {'max':>9} {'misses':>7} {'ticks':>7} {'steal %':>7}")
+print(f"{'case':<16} {'p50':>8} {'p99':>8} {'p99.9':>8} {'max':>9} {'misses':>7} {'ticks':>7} {'steal %':>7}")
 for c, v in cases.items():
     if "error" in v:
-        print(f"{c:<11} {v['error']}")
+        print(f"{c:<16} {v['error']}")
         continue
-    print(f"{c:<11} " + " ".join(f"{v[k] / 1e3:>8.1f}" for k in ["p50", "p99", "p999"]) + f" {v['max'] / 1e3:>9.1f}"
+    print(f"{c:<16} " + " ".join(f"{v[k] / 1e3:>8.1f}" for k in ["p50", "p99", "p999"]) + f" {v['max'] / 1e3:>9.1f}"
           + f" {v['misses']:>7} {v['ticks']:>7} {'' if v['steal_pct'] is None else v['steal_pct']:>7}")
-p, s = cases.get("zenoh-pair", {}), cases.get("bridge", {})
-if "p50" in p and "p50" in s and p["p50"] and p["p99"]:
-    print(f"bridge / zenoh-pair: p50 {s['p50'] / p['p50']:.2f}x, p99 {s['p99'] / p['p99']:.2f}x, p99.9 {s['p999'] / max(p['p999'], 1):.2f}x")
-    share = lambda m, t: 100.0 * m / t if t else 0.0
-    line = f"misses: bridge {share(s['misses'], s['ticks']):.3f} %, zenoh-pair {share(p['misses'], p['ticks']):.3f} %"
+p = cases.get("zenoh-pair", {})
+share = lambda m, t: 100.0 * m / t if t else 0.0
+if "p50" in p and p["p50"] and p["p99"]:
+    line = f"misses: zenoh-pair {share(p['misses'], p['ticks']):.3f} %"
     if "halves" in p:
         a, b = (h["misses_pct"] for h in p["halves"])
         line += f" (halves {a:.3f} % and {b:.3f} %, spread {abs(a - b):.3f} %)"
+    for name in ("bridge", "bridge-inprocess"):
+        s = cases.get(name, {})
+        if "p50" not in s:
+            continue
+        print(f"{name} / zenoh-pair: p50 {s['p50'] / p['p50']:.2f}x, p99 {s['p99'] / p['p99']:.2f}x, p99.9 {s['p999'] / max(p['p999'], 1):.2f}x")
+        line += f", {name} {share(s['misses'], s['ticks']):.3f} %"
     print(line)
 PY

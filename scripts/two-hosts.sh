@@ -2,8 +2,8 @@
 # scripts/two-hosts.sh SCENARIO OUT [--mode lockstep|realtime] [supervisor run flags]
 #
 # Two hosts on one machine: the plant side (supervisor, plant-proc, link-proc --plant) in one
-# fresh network namespace, the controller side (controller-proc --remote, link-proc) in
-# another, joined by a veth pair. Each side has its own /dev/shm and /tmp/iceoryx2 (unshare -m and
+# fresh network namespace, the controller side (controller-proc --remote, link-proc; or
+# controller-proc alone with the link in-process, TSM_TWO_HOSTS_INPROCESS=1) in another, joined by a veth pair. Each side has its own /dev/shm and /tmp/iceoryx2 (unshare -m and
 # tmpfs), so nothing crosses through shared memory: only through the link, over the
 # namespaces' own addresses. OUT is written as `supervisor run` writes it. The namespaces are
 # removed on every exit path. Needs root (ip netns, mount).
@@ -21,6 +21,8 @@
 #   TSM_TWO_HOSTS_STATE   a file this script writes KEY=VALUE lines to (namespaces, veth, pids),
 #                         for tests that cut the link or kill a side
 #   TSM_TWO_HOSTS_CONTROLLER_ARGS  extra arguments of the remote controller-proc
+#   TSM_TWO_HOSTS_INPROCESS=1  no link-proc on the controller side: controller-proc runs the
+#                         link itself (--link-peer, --link-tls, --link-users)
 #   TSM_TWO_HOSTS_CONTROLLER_SCENARIO  the controller side's scenario (default: OUT/scenario.toml,
 #                         the resolved one the supervisor writes)
 #   TSM_TWO_HOSTS_NETNS_MADE=1  the namespaces and veth of this id exist already (made by the
@@ -50,11 +52,13 @@ name=two-hosts-$id
 state=${TSM_TWO_HOSTS_STATE:-}
 
 # The flags: the link's go to both sides (TLS and users: each its own files).
-plant_flags=(); link_side=(); proto=tcp
+plant_flags=(); link_side=(); ctl_link=(); proto=tcp
 while [ $# -gt 0 ]; do
     case $1 in
-        --link-tls) plant_flags+=(--link-tls "$2/plant"); link_side+=(--tls "$2/controller"); shift 2 ;;
-        --link-users) plant_flags+=(--link-users "$2/plant/users"); link_side+=(--users "$2/controller/users"); shift 2 ;;
+        --link-tls) plant_flags+=(--link-tls "$2/plant"); link_side+=(--tls "$2/controller")
+            ctl_link+=(--link-tls "$2/controller"); shift 2 ;;
+        --link-users) plant_flags+=(--link-users "$2/plant/users"); link_side+=(--users "$2/controller/users")
+            ctl_link+=(--link-users "$2/controller/users"); shift 2 ;;
         --link-proto)
             case $2 in tcp|udp) proto=$2 ;; *) echo "two-hosts.sh: --link-proto is tcp or udp, not '$2'" >&2; exit 2 ;; esac
             shift 2 ;;
@@ -120,7 +124,19 @@ for _ in $(seq 1 600); do
     sleep 0.05
 done
 ctl_scenario=${TSM_TWO_HOSTS_CONTROLLER_SCENARIO:-$out/scenario.toml}
-if [ -s "$ctl_scenario" ]; then
+if [ -s "$ctl_scenario" ] && [ "${TSM_TWO_HOSTS_INPROCESS:-0}" = 1 ]; then
+    # The link in controller-proc: no link-proc on this side.
+    # shellcheck disable=SC2086
+    side "$nsc" sh -c '
+        ctl=
+        trap '"'"'kill -TERM $ctl 2>/dev/null; sleep 0.3; kill -KILL $ctl 2>/dev/null; exit 143'"'"' TERM INT
+        "$1/controller-proc" --name "$2" --scenario "$5" --remote --link-peer "$3" $4 $7 & ctl=$!
+        [ -n "$6" ] && echo "CONTROLLER_PID=$ctl" >> "$6"
+        wait $ctl' controller-side "$bin" "$name" "$proto/$ipp:$port" "${ctl_link[*]:-}" "$ctl_scenario" "$state" \
+        "${TSM_TWO_HOSTS_CONTROLLER_ARGS:-}" &
+    ctl=$!; pids+=("$ctl")
+    [ -n "$state" ] && echo "CONTROLLER_SIDE_PID=$ctl" >> "$state"
+elif [ -s "$ctl_scenario" ]; then
     # shellcheck disable=SC2086
     side "$nsc" sh -c '
         link=; ctl=

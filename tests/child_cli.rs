@@ -33,3 +33,41 @@ fn without_a_supervisor_it_gives_up_with_a_message() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains(&format!("no stack named `{name}` is running")));
 }
+
+/// controller-proc's link in-process (`--link-peer`): it needs `--remote`, its authentication
+/// needs an endpoint, and with no plant's host to answer (or in a build without the link) it
+/// gives up with exit 2 and says why.
+#[test]
+fn the_link_in_controller_proc_refuses_bad_usage_with_exit_2() {
+    if env!("CARGO_PKG_NAME") != "controller-proc" {
+        return;
+    }
+    let scenario = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/default.toml");
+    let name = format!("nolink-{}", std::process::id());
+    let run = |extra: &[&str]| {
+        let o =
+            child().args(["--name", &name, "--start-timeout", "0.5", "--scenario"]).arg(&scenario).args(extra).output();
+        let o = o.unwrap();
+        (o.status.code(), String::from_utf8_lossy(&o.stderr).to_string())
+    };
+    let (code, err) = run(&["--link-peer", "tcp/127.0.0.1:9"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--remote"), "{err}");
+    let (code, err) = run(&["--remote", "--link-peer", "tcp/127.0.0.1:9", "--link-wake"]);
+    assert_eq!(code, Some(2), "{err}");
+    let (code, err) = run(&["--remote", "--link-users", "/nonexistent"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--link-tls and --link-users need --link-peer or --link-listen"), "{err}");
+    let t = std::time::Instant::now();
+    let (code, err) = run(&["--remote", "--link-peer", "tcp/127.0.0.1:9"]);
+    assert_eq!(code, Some(2), "{err}");
+    // With the link built the plant's host is silent; without, the build says so.
+    assert!(
+        err.contains("the plant's host did not describe its services")
+            || err.contains("built without the link; cargo build --features link-proc/zenoh"),
+        "{err}"
+    );
+    assert!(t.elapsed() < std::time::Duration::from_secs(10), "gave up after {:?}", t.elapsed());
+    let (code, err) = run(&["--remote", "--link-peer", "ws/127.0.0.1:9"]);
+    assert_eq!(code, Some(2), "{err}");
+}

@@ -32,6 +32,8 @@ use tsm_wire::ipc::{
 };
 use tsm_wire::stack::{create_node, port_error, ControllerServices, Ipc, LinkWake, StackError, StackServices};
 
+use link_proc::inprocess::InProcessLink;
+
 use crate::controller::ControllerError;
 use crate::link_queues::LinkQueues;
 use crate::node::{Answer, ControllerNode};
@@ -67,16 +69,56 @@ pub struct ControllerArgs {
     /// faults at or before the last tick it answered.
     #[arg(long, value_name = "FILE")]
     pub resume: Option<PathBuf>,
-    /// The plant is on another host, joined by a `link-proc` on this one: open only the
-    /// services the link mirrors (no control service, no records), publish a heartbeat
-    /// (`tsm-rt/NAME/heartbeat`) for the plant's supervisor, and wait up to 30 s (default) for
-    /// states after a gap (a partition of the network is not the plant's end).
+    /// The plant is on another host, joined by a `link-proc` on this one (or by the link in
+    /// this process, `--link-peer`): open only the services the link mirrors (no control
+    /// service, no records), publish a heartbeat (`tsm-rt/NAME/heartbeat`) for the plant's
+    /// supervisor, and wait up to 30 s (default) for states after a gap (a partition of the
+    /// network is not the plant's end).
     #[arg(long)]
     pub remote: bool,
     /// Notify this host's `link-proc` (its `link-wake` event) after each publish, which wakes
     /// the link's sender to relay it at once (the plant is on another host).
     #[arg(long)]
     pub link_wake: bool,
+    /// The link in this process, connecting to this endpoint of the plant's host (repeatable;
+    /// tcp/HOST:PORT or udp/HOST:PORT): no `link-proc` on this host. controller-proc opens the
+    /// Zenoh session and this host's side of the bridge itself (docs/two-hosts.md), and its loop
+    /// puts each torque on Zenoh at once. Needs `--remote`; replaces `--link-wake`; needs a
+    /// build with `--features link-proc/zenoh`.
+    #[arg(long, value_name = "tcp|udp/HOST:PORT", requires = "remote", conflicts_with_all = ["link_wake", "link_listen"])]
+    pub link_peer: Vec<String>,
+    /// The link in this process, listening on this endpoint (repeatable; the plant's host
+    /// connects with `supervisor run --link-peer`). As `--link-peer` otherwise.
+    #[arg(long, value_name = "tcp|udp/ADDR:PORT", requires = "remote", conflicts_with = "link_wake")]
+    pub link_listen: Vec<String>,
+    /// The in-process link's TLS with mutual authentication: DIR holds ca.pem, cert.pem and
+    /// key.pem (scripts/link-certs.sh; link-proc's `--tls`).
+    #[arg(long, value_name = "DIR")]
+    pub link_tls: Option<PathBuf>,
+    /// The in-process link's user-password authentication: FILE has one `user:password` a
+    /// line, the first this host's own (link-proc's `--users`).
+    #[arg(long, value_name = "FILE")]
+    pub link_users: Option<PathBuf>,
+}
+
+impl ControllerArgs {
+    /// The link's options when it runs in this process (`--link-peer` or `--link-listen`).
+    pub fn in_process_link(&self) -> Option<link_proc::config::LinkOptions> {
+        (!self.link_peer.is_empty() || !self.link_listen.is_empty()).then(|| link_proc::config::LinkOptions {
+            listen: self.link_listen.clone(),
+            peer: self.link_peer.clone(),
+            tls: self.link_tls.clone(),
+            users: self.link_users.clone(),
+        })
+    }
+
+    /// Checks what clap cannot: the link's authentication only with the link in this process.
+    fn check_link(&self) -> Result<(), RunError> {
+        if (self.link_tls.is_some() || self.link_users.is_some()) && self.in_process_link().is_none() {
+            return Err(RunError::Usage("--link-tls and --link-users need --link-peer or --link-listen".into()));
+        }
+        Ok(())
+    }
 }
 
 /// Why `controller-proc` stopped short of its run.
@@ -112,15 +154,48 @@ fn run_scenario(args: &ControllerArgs, s: &Scenario) -> Result<(), RunError> {
     tsm_core::with_dof!(s.dof(), N => run_arm::<N>(args, s), else Err(RunError::Dof(s.dof())))
 }
 
+/// Where the link of a remote controller runs, as [`open_link`] found it.
+enum Link {
+    /// Not in this process: one host, or this host's `link-proc`.
+    Elsewhere,
+    /// In this process, open.
+    InProcess(Box<InProcessLink>),
+    /// A stop came while the link waited for the plant's host.
+    Stopped,
+}
+
+/// Opens the link in this process when asked (`--link-peer`/`--link-listen`): before the
+/// ports, whose services the bridge creates, and before the real-time set-up, so that Zenoh's
+/// threads do not take the loop's core and priority.
+fn open_link(args: &ControllerArgs) -> Result<Link, RunError> {
+    args.check_link()?;
+    let Some(options) = args.in_process_link() else { return Ok(Link::Elsewhere) };
+    let timeout = Duration::from_secs_f64(args.start_timeout);
+    match InProcessLink::open(&args.name, &options, timeout, signals::stop_flag()) {
+        Ok(Some(link)) => {
+            tracing::info!("controller-proc {}: bridging {}", args.name, link.describe());
+            Ok(Link::InProcess(Box::new(link)))
+        }
+        Ok(None) => Ok(Link::Stopped),
+        Err(e) if e.is_usage() => Err(RunError::Usage(e.to_string())),
+        Err(e) => Err(RunError::Fault(e.to_string())),
+    }
+}
+
 fn run_arm<const N: usize>(args: &ControllerArgs, s: &Scenario) -> Result<(), RunError> {
     let rt = &s.realtime;
+    let link = match open_link(args)? {
+        Link::Elsewhere => None,
+        Link::InProcess(l) => Some(l),
+        Link::Stopped => return Ok(()),
+    };
     let setup = setup_realtime(core_for(rt.controller_core, 1), rt.fifo_priority, rt.mlockall);
     for w in &setup.warnings {
         tracing::warn!("controller-proc {}: {w}", args.name);
     }
     // The laws first: the torque publisher (our "ready") only appears once we can answer.
     let cnode = controller_node::<N>(args, s)?;
-    let mut ports = Ports::<N>::open(args)?;
+    let mut ports = Ports::<N>::open(args, link)?;
     let lockstep = rt.mode == RunMode::Lockstep;
     let period_ns = (s.dt * 1e9).round() as u64;
     let wait = wait_strategy(args, s, period_ns);
@@ -261,7 +336,8 @@ struct Ports<const N: usize> {
     cmd_sub: Subscriber<Ipc, ControllerCommand, ()>,
     /// Remote: the heartbeat for the plant's supervisor.
     hb_pub: Option<Publisher<Ipc, Heartbeat, ()>>,
-    /// One syscall after a publish that should cross to the plant's host.
+    /// After a publish that should cross to the plant's host: one syscall (this host's
+    /// link-proc's event), or the in-process link's puts on Zenoh.
     link_wake: LinkWake,
     counts: LoopCounts,
     _services: ControllerServices<N>,
@@ -271,8 +347,9 @@ struct Ports<const N: usize> {
 impl<const N: usize> Ports<N> {
     /// Opens the services and the ports. The torque publisher comes last: the supervisor sees
     /// the controller ready when the state has a subscriber and the torque a publisher, so
-    /// everything else must exist by then.
-    fn open(args: &ControllerArgs) -> Result<Self, StackError> {
+    /// everything else must exist by then. With `link`, the link runs in this process and has
+    /// created the services already.
+    fn open(args: &ControllerArgs, link: Option<Box<InProcessLink>>) -> Result<Self, StackError> {
         let node = create_node(&args.name, "controller")?;
         let start_timeout = Duration::from_secs_f64(args.start_timeout);
         let services: ControllerServices<N> = if args.remote {
@@ -281,7 +358,12 @@ impl<const N: usize> Ports<N> {
             StackServices::<N>::open(&node, &args.name, start_timeout)?.into()
         };
         let names = &services.names;
-        let link_wake = LinkWake::open(&node, &args.name, args.link_wake, start_timeout)?;
+        let link_wake = match link {
+            // The remote link's exception to a loop that allocates nothing: the put is the
+            // link's transport (`Bridge::send_waiting`).
+            Some(link) => LinkWake::in_process(Box::new(move || link.send_waiting())),
+            None => LinkWake::open(&node, &args.name, args.link_wake, start_timeout)?,
+        };
         let hb_pub = match &services.heartbeat {
             Some(h) => Some(
                 h.publisher_builder()
@@ -333,10 +415,17 @@ impl<const N: usize> Ports<N> {
         let failed_before = self.link_wake.failed();
         self.link_wake.notify();
         if self.link_wake.failed() > failed_before {
-            tracing::warn!(
-                "controller-proc {}: the wake of link-proc after the last lifecycle message failed (is link-proc gone?)",
-                args.name
-            );
+            if self.link_wake.is_in_process() {
+                tracing::warn!(
+                    "controller-proc {}: the last lifecycle message could not be put on the link",
+                    args.name
+                );
+            } else {
+                tracing::warn!(
+                    "controller-proc {}: the wake of link-proc after the last lifecycle message failed (is link-proc gone?)",
+                    args.name
+                );
+            }
         }
         // Across a link the relay needs a moment more to carry the last messages.
         std::thread::sleep(Duration::from_millis(if args.remote { 200 } else { 20 }));

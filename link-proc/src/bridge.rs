@@ -10,7 +10,8 @@
 //! a Zenoh subscriber's callback (on Zenoh's receiving thread) loans a sample from the link's
 //! publisher on the service, copies the bytes in, sends it, and notifies the event service of
 //! the same name, so that a process may wait for it in a WaitSet instead of polling. Nothing
-//! runs on a period.
+//! runs on a period. A process that runs the bridge itself ([`crate::inprocess`]) has no
+//! sender thread: it calls [`Bridge::send_waiting`] from its own thread after each publish.
 //!
 //! The plant's host has the services already (its supervisor creates them before it starts
 //! `link-proc --plant`): the link opens them with the types and settings their static
@@ -25,7 +26,7 @@
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use iceoryx2::node::Node;
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
@@ -103,6 +104,14 @@ pub enum LinkError {
     /// The peer's description of the services cannot be used.
     #[error(transparent)]
     Description(#[from] DescriptionError),
+    /// The plant's host did not answer the query of the services' description in time.
+    #[error("stack {stack}: the plant's host did not describe its services within {waited:.1?} (is its supervisor running with --remote-controller, and the endpoint right?)")]
+    PlantHostSilent {
+        /// The stack.
+        stack: String,
+        /// How long the query was repeated.
+        waited: Duration,
+    },
 }
 
 fn port<E: core::fmt::Debug>(what: impl Into<String>) -> impl FnOnce(E) -> LinkError {
@@ -380,9 +389,10 @@ impl Outgoing {
         Ok(Self { subscriber, publisher, counts: index, _service: service })
     }
 
-    /// Puts every waiting sample on Zenoh.
-    fn drain(&self, counts: &Counts) {
+    /// Puts every waiting sample on Zenoh; returns how many could not be taken or put.
+    fn drain(&self, counts: &Counts) -> u64 {
         let n = &counts.services[self.counts];
+        let mut failed = 0;
         loop {
             match self.subscriber.receive() {
                 Ok(Some(sample)) => {
@@ -394,30 +404,39 @@ impl Outgoing {
                         n.carried.fetch_add(1, Ordering::Relaxed);
                     } else {
                         n.failed.fetch_add(1, Ordering::Relaxed);
+                        failed += 1;
                     }
                 }
                 Ok(None) => break,
                 Err(_) => {
                     n.failed.fetch_add(1, Ordering::Relaxed);
+                    failed += 1;
                     break;
                 }
             }
         }
+        failed
     }
 }
 
 /// How long one query of the plant's host's description waits for its answer.
 pub const DESCRIPTION_QUERY: Duration = Duration::from_millis(500);
 
-/// Asks the plant's host for the description of stack `stack` until it answers (or `stop`).
+/// Asks the plant's host for the description of stack `stack` until it answers (or `stop`,
+/// or `deadline` passes: [`LinkError::PlantHostSilent`]).
 fn fetch_description(
     session: &zenoh::Session,
     stack: &str,
     stop: &AtomicBool,
+    deadline: Option<Instant>,
 ) -> Result<Option<Description>, LinkError> {
     let key = description_key(stack);
     let mut waiting_logged = false;
+    let start = Instant::now();
     while !stop.load(Ordering::Relaxed) {
+        if deadline.is_some_and(|d| Instant::now() >= d) {
+            return Err(LinkError::PlantHostSilent { stack: stack.to_string(), waited: start.elapsed() });
+        }
         let replies =
             session.get(key.clone()).timeout(DESCRIPTION_QUERY).wait().map_err(zenoh_err(format!("query {key}")))?;
         let mut answered = false;
@@ -463,9 +482,22 @@ impl Bridge {
         side: Side,
         stop: &AtomicBool,
     ) -> Result<Option<Self>, LinkError> {
+        Self::open_until(node, session, stack, side, stop, None)
+    }
+
+    /// [`open`](Self::open), waiting for the plant's host's description only until
+    /// `deadline` ([`LinkError::PlantHostSilent`] after it).
+    pub fn open_until(
+        node: &Node<Flavour>,
+        session: &zenoh::Session,
+        stack: &str,
+        side: Side,
+        stop: &AtomicBool,
+        deadline: Option<Instant>,
+    ) -> Result<Option<Self>, LinkError> {
         let description = match side {
             Side::Plant => describe(stack)?,
-            Side::Controller => match fetch_description(session, stack, stop)? {
+            Side::Controller => match fetch_description(session, stack, stop, deadline)? {
                 Some(d) => d,
                 None => return Ok(None),
             },
@@ -544,10 +576,21 @@ impl Bridge {
         Ok(())
     }
 
-    fn drain(&self) {
-        for o in &self.outgoing {
-            o.drain(&self.counts);
-        }
+    fn drain(&self) -> u64 {
+        self.outgoing.iter().map(|o| o.drain(&self.counts)).sum()
+    }
+
+    /// Puts every sample waiting on the services that leave this host on Zenoh, from the
+    /// calling thread (the sender of [`send_until`](Self::send_until) without its thread: a
+    /// process that runs the bridge itself calls this after each publish that should cross);
+    /// returns how many could not be taken or put.
+    ///
+    /// Not free of allocation: Zenoh's `put` builds its message on the heap and hands it to
+    /// Zenoh's transmission task (with `transport/unicast/lowlatency` it writes to the
+    /// socket itself). That is the link's transport, the exception to a loop that allocates
+    /// nothing, taken only by a process whose link runs inside it.
+    pub fn send_waiting(&self) -> u64 {
+        self.drain()
     }
 }
 

@@ -12,12 +12,17 @@
 //! is refused during the handshake, before any sample is exchanged; with `--users FILE`
 //! Zenoh's user-password authentication against an allow-list.
 //!
+//! On the controller's host the bridge can run inside `controller-proc` instead
+//! (`controller-proc --remote --link-peer ENDPOINT`, [`inprocess`]): no `link-proc` there, and
+//! the controller's loop thread puts its own samples on Zenoh.
+//!
 //! The link needs the cargo feature `zenoh` (`cargo build --release --features link-proc/zenoh`);
-//! without it only the configuration's checks and the services' table are built, and no
-//! binary.
+//! without it only the configuration's checks and the services' table are built, no binary,
+//! and [`inprocess::InProcessLink::open`] refuses with a message that says so.
 
 #[cfg(feature = "zenoh")]
 pub mod bridge;
 pub mod config;
+pub mod inprocess;
 pub mod pingpong;
 pub mod services;

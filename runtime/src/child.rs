@@ -23,13 +23,17 @@ pub enum RunError {
     /// A fault during the run.
     #[error("{0}")]
     Fault(String),
+    /// Bad usage found after the command line was parsed (a flag this build cannot honour,
+    /// an endpoint that cannot be used): exit 2.
+    #[error("{0}")]
+    Usage(String),
 }
 
 impl RunError {
     /// The process exit code for this error.
     pub fn exit_code(&self) -> Exit {
         match self {
-            RunError::Setup(_) => Exit::Usage,
+            RunError::Setup(_) | RunError::Usage(_) => Exit::Usage,
             RunError::Dof(_) | RunError::Fault(_) => Exit::Fault,
         }
     }

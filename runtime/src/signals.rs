@@ -49,3 +49,9 @@ pub fn sleep_until_ns_or_signal(t_ns: u64) {
 pub fn stop_requested() -> bool {
     STOP.load(Ordering::Relaxed)
 }
+
+/// The flag SIGINT and SIGTERM set, for code that takes a stop as an `AtomicBool` (the
+/// in-process link's wait for the other host).
+pub fn stop_flag() -> &'static AtomicBool {
+    &STOP
+}

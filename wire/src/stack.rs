@@ -623,11 +623,31 @@ pub fn link_wake_notifier(
     service.notifier_builder().create().map_err(port_error("notifier", &names.link_wake))
 }
 
-/// The wake-up of this host's `link-proc` as a child process holds it: the notifier when the
-/// process was started with `--link-wake`, nothing otherwise. A notify is one syscall after a
-/// publish that should cross; one that fails (a link-proc gone) is counted, not lost.
+/// The link's sending in the process itself: a bridge that runs inside the process (see
+/// `controller-proc --link-peer`) puts every sample waiting on the services that cross on the
+/// network, from the calling thread, and returns how many it could not put. `tsm-wire` knows
+/// nothing of the transport; the process hands its bridge in as this.
+pub type SendWaiting = Box<dyn Fn() -> u64>;
+
+/// How a process hands what it published to the link.
+// One a process, made once: the notifier stays inline (no pointer to follow on each publish).
+#[allow(clippy::large_enum_variant)]
+enum Wake {
+    /// No link on this host (one host, or a foreign link that polls).
+    None,
+    /// This host's `link-proc`: its `link-wake` event, one syscall a publish.
+    Event(iceoryx2::port::notifier::Notifier<Ipc>),
+    /// The link inside this process: its send, on this thread.
+    InProcess(SendWaiting),
+}
+
+/// The wake-up of this host's link as a child process holds it: the notifier of
+/// `link-proc`'s event when the process was started with `--link-wake`, the in-process
+/// bridge's send when the link runs inside the process ([`LinkWake::in_process`]), nothing
+/// otherwise. Called after a publish that should cross; a notify or a put that fails (a
+/// link-proc gone, a Zenoh queue full) is counted, not lost.
 pub struct LinkWake {
-    notifier: Option<iceoryx2::port::notifier::Notifier<Ipc>>,
+    wake: Wake,
     failed: core::cell::Cell<u64>,
 }
 
@@ -635,23 +655,43 @@ impl LinkWake {
     /// With `enabled`, the notifier of stack `stack`'s link-wake event (see
     /// [`link_wake_notifier`]); without, a wake that does nothing.
     pub fn open(node: &Node<Ipc>, stack: &str, enabled: bool, timeout: Duration) -> Result<Self, StackError> {
-        let notifier = if enabled { Some(link_wake_notifier(node, stack, timeout)?) } else { None };
-        Ok(Self { notifier, failed: core::cell::Cell::new(0) })
+        let wake = if enabled { Wake::Event(link_wake_notifier(node, stack, timeout)?) } else { Wake::None };
+        Ok(Self { wake, failed: core::cell::Cell::new(0) })
     }
 
-    /// Wakes the link, if there is one.
+    /// The link inside this process: each [`notify`](Self::notify) calls `send` on the
+    /// caller's thread, which puts what waits on the network (no other thread is woken).
+    pub fn in_process(send: SendWaiting) -> Self {
+        Self { wake: Wake::InProcess(send), failed: core::cell::Cell::new(0) }
+    }
+
+    /// Wakes the link, if there is one; with the link in this process, sends what waits.
     #[inline]
     pub fn notify(&self) {
-        if let Some(n) = &self.notifier {
-            if n.notify().is_err() {
-                self.failed.set(self.failed.get() + 1);
+        match &self.wake {
+            Wake::None => {}
+            Wake::Event(n) => {
+                if n.notify().is_err() {
+                    self.failed.set(self.failed.get() + 1);
+                }
+            }
+            Wake::InProcess(send) => {
+                let failed = send();
+                if failed > 0 {
+                    self.failed.set(self.failed.get() + failed);
+                }
             }
         }
     }
 
-    /// Notifies that iceoryx2 refused.
+    /// Notifies that iceoryx2 refused, or samples the in-process link could not put.
     pub fn failed(&self) -> u64 {
         self.failed.get()
+    }
+
+    /// Whether the link runs inside this process.
+    pub fn is_in_process(&self) -> bool {
+        matches!(self.wake, Wake::InProcess(_))
     }
 }
 

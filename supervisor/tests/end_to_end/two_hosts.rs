@@ -1,6 +1,8 @@
 //! Two hosts on one machine (`scripts/two-hosts.sh`): the plant side and the controller side
 //! in two network namespaces joined by a veth pair, each with its own /dev/shm and
-//! /tmp/iceoryx2, joined only by `link-proc` (the stack's services bridged over Zenoh).
+//! /tmp/iceoryx2, joined only by `link-proc` (the stack's services bridged over Zenoh), or on
+//! the controller's side by the same bridge inside `controller-proc` (`--link-peer`,
+//! `TSM_TWO_HOSTS_INPROCESS=1`).
 //!
 //! They need root (network namespaces, mounts); CI runs as root. Without the means to make
 //! namespaces they are skipped with a note, or fail when `TSM_REQUIRE_TWO_HOSTS=1` (as
@@ -63,8 +65,25 @@ fn two_hosts(id: u32, scenario: &Path, out: &Path, state: &Path, args: &[&str], 
 }
 
 fn run_two_hosts(id: u32, scenario: &Path, out: &Path, args: &[&str]) -> Output {
+    run_two_hosts_env(id, scenario, out, args, &[])
+}
+
+/// [`run_two_hosts`] with `env` in the script's environment.
+fn run_two_hosts_env(id: u32, scenario: &Path, out: &Path, args: &[&str], env: &[(&str, &str)]) -> Output {
     let state = out.with_extension("state");
-    two_hosts(id, scenario, out, &state, args, &[]).wait_with_output().unwrap()
+    two_hosts(id, scenario, out, &state, args, env).wait_with_output().unwrap()
+}
+
+/// The script's environment for the controller host's link inside controller-proc.
+const IN_PROCESS: &[(&str, &str)] = &[("TSM_TWO_HOSTS_INPROCESS", "1")];
+
+/// The controller's side ran with its link inside controller-proc: the script started a
+/// controller-proc there and no link-proc (its state file has the one's pid, not the
+/// other's).
+fn assert_no_link_proc_on_the_controller_side(out: &Path) {
+    let st = read_state(&out.with_extension("state"));
+    assert!(st.contains_key("CONTROLLER_PID"), "{st:?}");
+    assert!(!st.contains_key("LINK_PID"), "a link-proc ran on the controller's side: {st:?}");
 }
 
 /// The KEY=VALUE lines the script writes.
@@ -128,20 +147,35 @@ fn faults_of(s: &serde_json::Value, kind: &str) -> Vec<serde_json::Value> {
 /// torques, the law and its internals), and the trace has all 800 rows.
 #[test]
 fn lockstep_across_two_namespaces_is_byte_identical_to_simulate() {
+    lockstep_like_simulate("2h-lockstep", 1, &[]);
+}
+
+/// The same with the controller host's link inside controller-proc (no link-proc there).
+#[test]
+fn lockstep_with_the_link_in_controller_proc_is_byte_identical_to_simulate() {
+    if let Some(out) = lockstep_like_simulate("2h-lockstep-inproc", 14, IN_PROCESS) {
+        assert_no_link_proc_on_the_controller_side(&out);
+    }
+}
+
+/// Lockstep on fig3_11 across the namespaces against `simulate` (see the test above); returns
+/// the run's output directory (`None`: skipped).
+fn lockstep_like_simulate(tag: &str, id_tag: u32, env: &[(&str, &str)]) -> Option<PathBuf> {
     let _g = serial();
     if !namespaces_possible() {
-        return;
+        return None;
     }
-    let base = tmp("2h-lockstep");
+    let base = tmp(tag);
     let f = root().join("scenarios/thesis/fig3_11.toml");
     simulate(&f, &base.join("sim"), &[]);
-    let o = run_two_hosts(
-        unique_id(1),
+    let o = run_two_hosts_env(
+        unique_id(id_tag),
         &f,
         &base.join("run"),
         &["--mode", "lockstep", "--wait", "sleep", "--no-figures", "--quiet"],
+        env,
     );
-    check(&o, "two hosts, lockstep");
+    check(&o, &format!("two hosts, lockstep {env:?}"));
     let (h_sim, _) = trace(&base.join("sim"));
     let (h_run, _) = trace(&base.join("run"));
     let common: Vec<String> = h_sim.iter().filter(|c| h_run.contains(c)).cloned().collect();
@@ -157,6 +191,7 @@ fn lockstep_across_two_namespaces_is_byte_identical_to_simulate() {
     assert_eq!(s["deadline_misses"], 0);
     assert_eq!(s["records_lost"], 0);
     assert_eq!(s["safety_stop"], serde_json::Value::Null);
+    Some(base.join("run"))
 }
 
 /// Real time at 1 kHz for 3 s across the two namespaces completes, with its round trip
@@ -166,27 +201,37 @@ fn lockstep_across_two_namespaces_is_byte_identical_to_simulate() {
 /// 2-vCPU machine, and under the strict this-tick rule the N-miss policy could end the run.
 #[test]
 fn realtime_1khz_for_3s_across_two_namespaces_completes_with_its_round_trip() {
-    realtime_1khz_for_3s("2h-rt", 2, &[]);
+    realtime_1khz_for_3s("2h-rt", 2, &[], &[]);
 }
 
 /// The same over Zenoh's UDP link (`--link-proto udp`: datagrams, no retransmission; a lost
 /// one is a lost sample, which the plant counts as a miss).
 #[test]
 fn realtime_1khz_for_3s_over_udp_completes_with_its_round_trip() {
-    realtime_1khz_for_3s("2h-rt-udp", 11, &["--link-proto", "udp"]);
+    realtime_1khz_for_3s("2h-rt-udp", 11, &["--link-proto", "udp"], &[]);
 }
 
-fn realtime_1khz_for_3s(tag: &str, id_tag: u32, link: &[&str]) {
+/// The same with the controller host's link inside controller-proc: its loop puts each
+/// torque on Zenoh itself, and the round trip is counted as through link-proc.
+#[test]
+fn realtime_1khz_for_3s_with_the_link_in_controller_proc_completes_with_its_round_trip() {
+    if let Some(out) = realtime_1khz_for_3s("2h-rt-inproc", 15, &[], IN_PROCESS) {
+        assert_no_link_proc_on_the_controller_side(&out);
+    }
+}
+
+/// Returns the run's output directory (`None`: skipped).
+fn realtime_1khz_for_3s(tag: &str, id_tag: u32, link: &[&str], env: &[(&str, &str)]) -> Option<PathBuf> {
     let _g = serial();
     if !namespaces_possible() {
-        return;
+        return None;
     }
     let base = tmp(tag);
     let f = root().join("scenarios/default.toml");
     let mut args = realtime_args("3");
     args.extend(link);
-    let o = run_two_hosts(unique_id(id_tag), &f, &base.join("run"), &args);
-    check(&o, &format!("two hosts, real time {link:?}"));
+    let o = run_two_hosts_env(unique_id(id_tag), &f, &base.join("run"), &args, env);
+    check(&o, &format!("two hosts, real time {link:?} {env:?}"));
     let s = summary(&base.join("run"));
     assert_eq!(s["ticks"], 3000, "{s}");
     assert_eq!(s["safety_stop"], serde_json::Value::Null);
@@ -203,6 +248,7 @@ fn realtime_1khz_for_3s(tag: &str, id_tag: u32, link: &[&str]) {
     assert!(answered > 300, "{answered} of 3000 ticks got a new torque across the link");
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(out.contains("round trip"), "{out}");
+    Some(base.join("run"))
 }
 
 /// A `[link]` delay of 3 ticks on top of the network: the round trip grows by the delay (p50
@@ -786,7 +832,7 @@ fn the_two_hosts_bench_measures_every_case() {
     check(&o, "two-hosts-bench.sh");
     let b: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("bench.json")).unwrap()).unwrap();
     assert_eq!((b["proto"].as_str(), b["rate_hz"].as_u64(), b["blocks"].as_u64()), (Some("tcp"), Some(1000), Some(2)));
-    for case in ["shm", "bridge", "zenoh-pair"] {
+    for case in ["shm", "bridge", "bridge-inprocess", "zenoh-pair"] {
         let c = &b["cases"][case];
         let p50 = c["p50"].as_f64().unwrap_or_else(|| panic!("{case}: {c}"));
         assert!(p50 > 1_000.0 && p50 <= c["p99"].as_f64().unwrap(), "{case}: {c}");
@@ -795,7 +841,7 @@ fn the_two_hosts_bench_measures_every_case() {
         assert!(c["steal_pct"].is_number() || c["steal_pct"].is_null(), "{case}: {c}");
     }
     assert_eq!(b["cases"]["shm"]["ticks"], 1000);
-    for case in ["bridge", "zenoh-pair"] {
+    for case in ["bridge", "bridge-inprocess", "zenoh-pair"] {
         assert_eq!(b["cases"][case]["ticks"], 1000, "{case}: two blocks of 500 ticks");
     }
     let halves = b["cases"]["zenoh-pair"]["halves"].as_array().unwrap();
