@@ -647,10 +647,7 @@ impl<const N: usize> Supervisor<N> {
             }
             let more = self.ports.drain_records(self.ingest.join_mut(), batch);
             self.ports.drain_diagnostics(self.ingest.join_mut(), batch);
-            loop {
-                let Some(t) = self.ingest.take_next(now, published, flush, &mut self.sink, &mut self.policy) else {
-                    break;
-                };
+            while let Some(t) = self.ingest.take_next(now, published, flush, &mut self.sink, &mut self.policy) {
                 self.after_record(t);
                 taken += 1;
                 if (taken as usize).is_multiple_of(SLICE_BATCH) {
