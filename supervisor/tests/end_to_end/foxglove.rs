@@ -111,7 +111,9 @@ fn foxglove_serves_the_state_that_trace_csv_has() {
         let alpha = ghost["color"][3].as_f64().unwrap();
         assert!(alpha > 0.0 && alpha < 1.0, "tick {k}: the reference is a ghost (alpha {alpha})");
     }
-    let e = |x: f64| x.abs() > 1e-3;
+    // Apart by far more than the points' 1e-12 check above: the error falls below 1e-3 within
+    // about 1.2 s of this run but stays near 1e-8..1e-4 after, and the viewer may connect late.
+    let e = |x: f64| x.abs() > 1e-9;
     assert!(
         scenes.iter().any(|sc| {
             let k = sc["tick"].as_u64().unwrap() as usize;
