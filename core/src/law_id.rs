@@ -38,13 +38,25 @@ impl std::fmt::Display for LawId {
     }
 }
 
+/// A law name that is neither `ch3` nor `ch4`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct UnknownLaw(pub String);
+
+impl std::fmt::Display for UnknownLaw {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "unknown law `{}` (expected `ch3` or `ch4`)", self.0)
+    }
+}
+
+impl std::error::Error for UnknownLaw {}
+
 impl std::str::FromStr for LawId {
-    type Err = String;
+    type Err = UnknownLaw;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "ch3" => Ok(LawId::Ch3),
             "ch4" => Ok(LawId::Ch4),
-            other => Err(format!("unknown law `{other}` (expected `ch3` or `ch4`)")),
+            other => Err(UnknownLaw(other.to_string())),
         }
     }
 }

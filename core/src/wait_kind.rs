@@ -26,14 +26,26 @@ impl WaitKind {
     }
 }
 
+/// A wait strategy name that is none of `spin`, `sleep`, `hybrid`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct UnknownWaitKind(pub String);
+
+impl std::fmt::Display for UnknownWaitKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "unknown wait strategy `{}` (expected spin, sleep or hybrid)", self.0)
+    }
+}
+
+impl std::error::Error for UnknownWaitKind {}
+
 impl std::str::FromStr for WaitKind {
-    type Err = String;
+    type Err = UnknownWaitKind;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "spin" => Ok(WaitKind::Spin),
             "sleep" => Ok(WaitKind::Sleep),
             "hybrid" => Ok(WaitKind::Hybrid),
-            o => Err(format!("unknown wait strategy `{o}` (expected spin, sleep or hybrid)")),
+            o => Err(UnknownWaitKind(o.to_string())),
         }
     }
 }
