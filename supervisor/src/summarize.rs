@@ -4,6 +4,8 @@
 //! so. The run's timing percentiles are rebuilt from trace.csv's `roundtrip_ns`,
 //! `lateness_ns` and `compute_ns`; what only the supervisor knew (one-way latencies, the
 //! children's reports, faults, how the run ended: `outcome.end` is `unknown`) is missing.
+//! A run whose rows were still in `trace.spool` ([`crate::output::spool`]: a supervisor killed
+//! beside spinning children) has them written to trace.csv first.
 
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
@@ -56,6 +58,9 @@ pub enum SummarizeError {
     /// The outputs cannot be written.
     #[error(transparent)]
     Output(#[from] crate::output::OutputError),
+    /// trace.spool cannot be written out.
+    #[error(transparent)]
+    Spool(#[from] crate::output::spool::SpoolError),
 }
 
 /// Why a line of trace.csv cannot be taken.
@@ -82,12 +87,20 @@ pub struct Summarized {
     pub summary: Summary,
     /// Whether a cut-off last row was dropped.
     pub dropped_torn_row: bool,
+    /// Rows written to trace.csv from a spool the run left (None: there was none).
+    pub from_spool: Option<crate::output::spool::WrittenOut>,
 }
 
 /// Runs `supervisor summarize`.
 pub fn run(args: SummarizeArgs) -> ExitCode {
     match summarize(&args.dir, !args.no_figures) {
         Ok(s) => {
+            if let Some(w) = s.from_spool {
+                eprintln!("note: {} rows written to trace.csv from trace.spool", w.rows);
+                if w.torn {
+                    eprintln!("note: the last row of trace.spool was cut off; it is left out");
+                }
+            }
             if s.dropped_torn_row {
                 eprintln!("note: the last row of trace.csv was cut off; it is left out");
             }
@@ -110,6 +123,7 @@ pub fn summarize(dir: &Path, figures: bool) -> Result<Summarized, SummarizeError
         move |source| SummarizeError::Io { path: p, source }
     };
     let open = || std::fs::File::open(&path).map(|f| std::io::BufReader::with_capacity(1 << 16, f)).map_err(io(&path));
+    let from_spool = write_out_spool(dir, &path)?;
     let scenario_path = dir.join("scenario.toml");
     let scenario = if scenario_path.is_file() { Some(Scenario::load(&scenario_path, &[])?) } else { None };
     // The header and the first two times (for dt when there is no scenario.toml).
@@ -179,7 +193,26 @@ pub fn summarize(dir: &Path, figures: bool) -> Result<Summarized, SummarizeError
     if let Some(draw) = data {
         draw(&dir.join("figures"), &name)?;
     }
-    Ok(Summarized { summary, dropped_torn_row: dropped })
+    Ok(Summarized { summary, dropped_torn_row: dropped, from_spool })
+}
+
+/// Appends the rows of `dir/trace.spool`, if the run left one, to trace.csv at `csv` (which
+/// then holds its header only), and removes the spool.
+fn write_out_spool(dir: &Path, csv: &Path) -> Result<Option<crate::output::spool::WrittenOut>, SummarizeError> {
+    use crate::output::spool::{joints, write_out, SpoolError, SPOOL_FILE};
+    let spool = dir.join(SPOOL_FILE);
+    if !spool.is_file() {
+        return Ok(None);
+    }
+    let n = joints(&spool)?;
+    let io = |source| SummarizeError::Io { path: csv.to_path_buf(), source };
+    let file = std::fs::OpenOptions::new().append(true).open(csv).map_err(io)?;
+    let mut w = std::io::BufWriter::with_capacity(1 << 16, file);
+    let written = tsm_core::with_dof!(n, N => write_out::<N>(&spool, &mut w),
+        else Err(SpoolError::Dof { path: spool.clone(), found: n, expected: tsm_core::dof::MAX_DOF }))?;
+    std::io::Write::flush(&mut w).map_err(io)?;
+    std::fs::remove_file(&spool).map_err(|source| SummarizeError::Io { path: spool.clone(), source })?;
+    Ok(Some(written))
 }
 
 type Draw = Box<dyn FnOnce(&Path, &str) -> Result<(), crate::output::OutputError>>;

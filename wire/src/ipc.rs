@@ -83,6 +83,12 @@ macro_rules! wire_code {
 
         impl $name {
             $($(#[$vmeta])* pub const $value: Self = Self($n);)+
+
+            /// The code as a sample carries it, known or not (a name of an unknown code reads
+            /// `unknown` where it is printed): for reading back what was stored from a sample.
+            pub const fn from_wire(code: u32) -> Self {
+                Self(code)
+            }
         }
 
         impl TryFrom<u32> for $name {

@@ -3,6 +3,7 @@
 pub mod figures;
 pub mod nan;
 pub mod robust;
+pub mod spool;
 pub mod stream;
 pub mod summary;
 pub mod trace;

@@ -4,7 +4,9 @@
 //! ([`FigureData`]). Nothing here grows with the run's length, so a run of any length runs in
 //! constant memory, and a supervisor killed mid-run leaves trace.csv complete up to the last
 //! flush (rows are written whole, so the file never ends in a torn row; see
-//! [`crate::summarize`] for the reader's side).
+//! [`crate::summarize`] for the reader's side). Beside spinning children the rows are spooled
+//! in binary during the loop and written as text after it ([`super::spool`]; a killed
+//! supervisor leaves the spool, which `summarize` writes out).
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -15,7 +17,8 @@ use tsm_model::outcome::Outcome;
 
 use super::figures::FigureData;
 use super::robust::RobustColumns;
-use super::summary::{Summary, SummaryBuilder};
+use super::spool::{SpoolError, SpoolWriter};
+use super::summary::{Summary, SummaryBuilder, TraceSpooled};
 use super::{io_err, trace, OutputError};
 use crate::record::writer::{McapRecorder, RecordWriteError, Stamps};
 use crate::record::{EventKind, EventMsg};
@@ -37,6 +40,9 @@ pub enum StreamError {
     /// The MCAP recording.
     #[error(transparent)]
     Record(#[from] RecordWriteError),
+    /// trace.csv's spool.
+    #[error(transparent)]
+    Spool(#[from] SpoolError),
 }
 
 /// The outputs of one run, fed row by row.
@@ -56,6 +62,8 @@ pub struct TraceSink<const N: usize> {
     error: Option<StreamError>,
     robust: RobustColumns<N>,
     live: Option<LiveFeed<N>>,
+    /// Where the rows go instead of trace.csv until the loop ends ([`Self::spool_rows`]).
+    spool: Option<SpoolWriter>,
 }
 
 impl<const N: usize> TraceSink<N> {
@@ -97,6 +105,7 @@ impl<const N: usize> TraceSink<N> {
             error: None,
             robust,
             live: None,
+            spool: None,
         })
     }
 
@@ -119,18 +128,50 @@ impl<const N: usize> TraceSink<N> {
         }
     }
 
-    /// Makes trace.csv's buffer `bytes` long from now on (the buffer is flushed first): a
-    /// write(2) goes out when a row does not fit, or on [`Self::write_csv`].
-    pub fn set_write_chunk(&mut self, bytes: usize) {
-        let res = self.csv.flush().map_err(io_err(&self.csv_path)).map_err(StreamError::from);
+    /// From now on (before the first row) the rows go to `trace.spool` beside trace.csv, in
+    /// binary through a buffer of `bytes` (a write(2) goes out when a row does not fit, or on
+    /// [`Self::write_csv`]), and become trace.csv's rows at [`Self::write_spooled`].
+    pub fn spool_rows(&mut self, bytes: usize) -> Result<(), StreamError> {
+        debug_assert_eq!(self.ticks(), 0, "spooling starts before the first row");
+        let dir = self.csv_path.parent().unwrap_or(Path::new("."));
+        self.spool = Some(SpoolWriter::create(dir, N, bytes)?);
+        Ok(())
+    }
+
+    /// Writes the spooled rows (if [`Self::spool_rows`] was called) to trace.csv, then removes
+    /// the spool: what it took. On an error the spool stays (for `supervisor summarize`) and
+    /// the error comes back from [`Self::finish`].
+    pub fn write_spooled(&mut self) -> Option<TraceSpooled> {
+        let mut spool = self.spool.take()?;
+        let started = Instant::now();
+        let cpu = crate::run::stats::own_cpu_seconds();
+        let res = spool.write_out_buffer().map_err(StreamError::from);
         self.keep(res);
-        if self.csv.capacity() != bytes {
-            let file = self.csv.get_ref().try_clone();
-            match file {
-                Ok(f) => self.csv = BufWriter::with_capacity(bytes, f),
-                Err(e) => self.keep(Err(StreamError::from(io_err(&self.csv_path)(e)))),
+        let (path, spooled) = (spool.path().to_path_buf(), spool.rows());
+        drop(spool);
+        let res = super::spool::write_out::<N>(&path, &mut self.csv).map_err(StreamError::from).and_then(|w| {
+            self.csv.flush().map_err(io_err(&self.csv_path))?;
+            Ok(w)
+        });
+        let written = match res {
+            Ok(w) => {
+                let _ = std::fs::remove_file(&path);
+                w.rows
             }
-        }
+            Err(e) => {
+                self.keep(Err(e));
+                0
+            }
+        };
+        Some(TraceSpooled {
+            rows: spooled,
+            rows_written: written,
+            written_after_s: started.elapsed().as_secs_f64(),
+            cpu_after_s: match (cpu, crate::run::stats::own_cpu_seconds()) {
+                (Some(a), Some(b)) => b - a,
+                _ => f64::NAN,
+            },
+        })
     }
 
     /// Writes the run's facts into the recording, if there is one (once, at the start).
@@ -181,11 +222,15 @@ impl<const N: usize> TraceSink<N> {
         } else {
             r
         };
-        self.line.clear();
-        let _ = trace::write_row(&mut self.line, r);
-        let _ = self.line.write_all(b"\n");
-        // One write of a whole row: the buffer goes out in whole rows.
-        let res = self.csv.write_all(self.line.as_bytes()).map_err(io_err(&self.csv_path)).map_err(StreamError::from);
+        let res = if let Some(spool) = &mut self.spool {
+            spool.row(r).map_err(StreamError::from)
+        } else {
+            self.line.clear();
+            let _ = trace::write_row(&mut self.line, r);
+            let _ = self.line.write_all(b"\n");
+            // One write of a whole row: the buffer goes out in whole rows.
+            self.csv.write_all(self.line.as_bytes()).map_err(io_err(&self.csv_path)).map_err(StreamError::from)
+        };
         self.keep(res);
         if let Some(m) = &mut self.mcap {
             let res = m.row(r, stamps).map_err(StreamError::from);
@@ -209,12 +254,16 @@ impl<const N: usize> TraceSink<N> {
 
     /// Bytes of trace.csv waiting in its buffer.
     pub fn csv_buffered(&self) -> usize {
-        self.csv.buffer().len()
+        self.spool.as_ref().map_or_else(|| self.csv.buffer().len(), SpoolWriter::buffered)
     }
 
-    /// Writes trace.csv's buffer out (one write(2); the recording's chunk stays open).
+    /// Writes trace.csv's buffer (or the spool's) out (one write(2); the recording's chunk
+    /// stays open).
     pub fn write_csv(&mut self) {
-        let res = self.csv.flush().map_err(io_err(&self.csv_path)).map_err(StreamError::from);
+        let res = match &mut self.spool {
+            Some(spool) => spool.write_out_buffer().map_err(StreamError::from),
+            None => self.csv.flush().map_err(io_err(&self.csv_path)).map_err(StreamError::from),
+        };
         self.keep(res);
     }
 
@@ -233,8 +282,7 @@ impl<const N: usize> TraceSink<N> {
     /// Writes trace.csv's buffer out and ends the recording's chunk.
     pub fn flush(&mut self) {
         self.last_flush = Instant::now();
-        let res = self.csv.flush().map_err(io_err(&self.csv_path)).map_err(StreamError::from);
-        self.keep(res);
+        self.write_csv();
         if let Some(m) = &mut self.mcap {
             let res = m.flush().map_err(StreamError::from);
             self.keep(res);
@@ -273,6 +321,7 @@ impl<const N: usize> TraceSink<N> {
     /// Flushes trace.csv, finishes the recording (summary section and index) and draws the
     /// figures (`title` in their captions). The first error of the run, if any, comes back.
     pub fn finish(mut self, out: &Path, title: &str) -> Result<(), StreamError> {
+        self.write_spooled();
         self.flush();
         if let Some(e) = self.error.take() {
             return Err(e);

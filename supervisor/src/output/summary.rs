@@ -577,6 +577,25 @@ pub struct SlicingReport {
     /// How long the loop worked between two sleeps (waits and naps), ns: every stretch of the
     /// run, in windows or not. Its tail includes time the VM took from it.
     pub work_ns: Percentiles,
+    /// trace.csv's rows, spooled in binary during the loop and written as text after it (None
+    /// when off: they were written live).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trace_spooled: Option<TraceSpooled>,
+}
+
+/// What writing trace.csv's spooled rows after the loop took (`run.supervisor_slicing.trace_spooled`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, serde::Deserialize)]
+pub struct TraceSpooled {
+    /// Rows spooled during the loop.
+    pub rows: u64,
+    /// Rows written to trace.csv after it (as many, unless an error is reported).
+    pub rows_written: u64,
+    /// Wall-clock seconds the writing took, after the loop (not in `supervisor_cpu_per_s`,
+    /// which counts the loop's CPU; in `supervisor_cpu_s`, the whole process's).
+    pub written_after_s: f64,
+    /// The supervisor's CPU seconds in it.
+    #[serde(deserialize_with = "lossy")]
+    pub cpu_after_s: f64,
 }
 
 /// The comparison of replayed and recorded torques (summary.json's `replay`).

@@ -141,7 +141,8 @@ const DRAIN_BUDGET_NS: u64 = DRAIN_BUDGET.as_nanos() as u64;
 const SLICE_BATCH: usize = 4;
 const _: () = assert!(SLICE_BATCH < JOIN_BACKLOG);
 
-/// trace.csv's buffer where the loop works in windows. A write(2) into the page cache is not
+/// The buffer of trace.csv's rows where the loop works in windows (they are spooled in binary
+/// there, [`crate::output::spool`], and the spool's bytes go out as follows). A write(2) into the page cache is not
 /// preempted on this PREEMPT_NONE kernel, so the loop writes the rows out itself, from inside
 /// a window with room for the write, once [`SLICE_WRITE_AT`] bytes wait ([`Slicing::write_room_ns`]);
 /// the buffer fills by itself (a write wherever it happens) only if no window had the room
@@ -151,7 +152,7 @@ const _: () = assert!(SLICE_BATCH < JOIN_BACKLOG);
 /// CPU time at 5 kHz with `spin` (perf).
 const SLICE_WRITE_BUFFER: usize = 64 * 1024;
 
-/// The bytes of trace.csv that wait before the loop writes them out in a window.
+/// The bytes of the spool that wait before the loop writes them out in a window.
 const SLICE_WRITE_AT: usize = SLICE_WRITE_BUFFER / 2;
 
 /// How often the supervisor tells the plant it is alive.
@@ -277,7 +278,8 @@ impl<const N: usize> Supervisor<N> {
         let effective = rt.supervisor_priority.effective(rt.mode, rt.plant_wait, rt.controller_wait);
         let slicing = Slicing::for_run(rt.mode, effective, (scenario.dt * 1e9).round() as u64);
         if slicing.is_some() {
-            sink.set_write_chunk(SLICE_WRITE_BUFFER);
+            // Beside spinning children the rows' text waits until the loop has ended.
+            sink.spool_rows(SLICE_WRITE_BUFFER)?;
         }
         let mut ingest = RecordIngest::new(scenario.dt, scenario.law, realtime);
         if let Some(l) = scenario.link.as_ref().filter(|l| l.path.states()) {
@@ -878,6 +880,12 @@ impl<const N: usize> Supervisor<N> {
                 f.served, f.dropped, f.offered, f.client_frames, f.backlog_full_reports
             );
             self.run.foxglove = Some(f);
+        }
+        // The rows spooled during the loop become trace.csv's text now, before the CPU is read.
+        if let Some(spooled) = self.sink.write_spooled() {
+            if let Some(sl) = &mut self.run.supervisor_slicing {
+                sl.trace_spooled = Some(spooled);
+            }
         }
         let run = &mut self.run;
         run.ended_by = outcome.end.to_string();

@@ -338,6 +338,69 @@ fn a_killed_supervisor_leaves_trace_csv_and_a_recoverable_mcap() {
     assert!(s["latency_ns"]["p50"].as_u64().unwrap() > 0, "{s}");
 }
 
+/// kill -9 of the supervisor mid-run beside spinning children, whose rows are spooled in
+/// binary during the loop (`trace.spool`): trace.csv holds its header only, and `summarize`
+/// writes the spooled rows out (every tick from 0, in order, up to at most 1 s before the
+/// kill), removes the spool and summarises them. A whole run of the same kind writes trace.csv
+/// itself and leaves no spool.
+#[test]
+fn a_killed_supervisor_beside_spinning_children_leaves_a_spool_that_summarize_writes_out() {
+    let _g = serial();
+    let dir = tmp("rec-kill-spin");
+    let scenario =
+        scenario_with(&dir, "scenarios/standard/fig3_11.toml", "[[fault]]\nkind = \"kill-supervisor\"\nt = 2.5\n");
+    let name = stack_name("rec-kill-spin");
+    let out = dir.join("run");
+    let status = Run::new(&scenario, &out, &name)
+        .realtime()
+        .wait("spin")
+        .duration(6.0)
+        .without_miss_policy()
+        .stdio_null()
+        .status();
+    assert_eq!(status.code(), None, "the supervisor was killed by a signal");
+    children_gone(&name, Instant::now(), Duration::from_secs(10));
+    let (head, rows) = trace(&out);
+    assert!(rows.is_empty(), "trace.csv holds its header only: {} rows", rows.len());
+    let spool = out.join("trace.spool");
+    let spooled = std::fs::metadata(&spool).expect("the killed run left trace.spool").len();
+    assert!(spooled > 16, "the spool holds rows ({spooled} bytes)");
+
+    let o = supervisor().arg("summarize").arg(&out).arg("--no-figures").output().unwrap();
+    check(&o, "summarize");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!spool.exists(), "summarize removed the spool");
+    let (head_after, rows) = trace(&out);
+    assert_eq!(head_after, head);
+    assert!(rows.iter().all(|r| r.len() == head.len()), "no torn row");
+    for (k, r) in rows.iter().enumerate() {
+        assert_eq!(r[0].parse::<f64>().unwrap(), k as f64 * 0.001, "row {k} is tick {k}");
+    }
+    eprintln!("trace.spool held {} ticks after the kill at tick 2500; {err}", rows.len());
+    assert!(rows.len() >= 1500, "only {} rows: more than 1 s before the kill is lost", rows.len());
+    assert!(rows.len() <= 2501);
+    let s = summary(&out);
+    assert_eq!(s["ticks"].as_u64().unwrap(), rows.len() as u64);
+    assert!(s["latency_ns"]["p50"].as_u64().unwrap() > 0, "{s}");
+
+    // Not killed: trace.csv is written after the loop, and no spool is left.
+    let whole = dir.join("whole");
+    let o = Run::new("scenarios/standard/fig3_11.toml", &whole, &stack_name("rec-spin-whole"))
+        .realtime()
+        .wait("spin")
+        .duration(0.5)
+        .without_miss_policy()
+        .output();
+    check(&o, "run with spin");
+    assert!(!whole.join("trace.spool").exists());
+    let (_, rows) = trace(&whole);
+    assert_eq!(rows.len(), 500);
+    let s = summary(&whole);
+    let spooled = &s["supervisor_slicing"]["trace_spooled"];
+    assert_eq!(spooled["rows"].as_u64(), Some(500), "{s}");
+    assert_eq!(spooled["rows_written"].as_u64(), Some(500), "{s}");
+}
+
 /// A real-time run ended by a `kill-plant` fault: the supervisor finishes the recording, so it
 /// has its summary section and index, holds every tick of trace.csv and the fault event.
 #[test]
