@@ -1,14 +1,15 @@
 //! trace.csv's rows kept in binary during the loop and written as text after it.
 //!
-//! Beside spinning children the watch loop works in windows of each tick
-//! ([`crate::run::slicing`]), and every microsecond of it is taken from a child. There, a
-//! trace row's text (the shortest round-trip digits of some 25 numbers, then its write into
-//! the page cache) was more than half of the supervisor's CPU at 5 kHz. So in that case the
-//! rows go to `trace.spool` in the fixed binary form of [`encode`] (about half the bytes, no
-//! digits: a copy of each field), in whole rows through the same windowed writes, and become
-//! trace.csv's rows once the loop has ended ([`write_out`]), through the same [`write_row`]:
-//! trace.csv's bytes are those the rows would have had written live (a test asserts it).
-//! Nothing is held in memory beyond the write buffer, and every row is kept.
+//! In real time every microsecond of the supervisor's is taken from the loop: beside spinning
+//! children from a child's core ([`crate::run::slicing`]). A trace row's text (the shortest
+//! round-trip digits of some 25 numbers, then its write into the page cache) was more than
+//! half of the supervisor's CPU while the loop ran at 5 kHz. So in real time the rows go to
+//! `trace.spool` in the fixed binary form of [`encode`] (about half the bytes, no digits: a
+//! copy of each field), in whole rows (beside spinning children through the windowed writes),
+//! and become trace.csv's rows once the loop has ended ([`write_out`]), through the same
+//! [`write_row`]: trace.csv's bytes are those the rows would have had written live (a test
+//! asserts it). Nothing is held in memory beyond the write buffer, and every row is kept.
+//! Lockstep writes trace.csv as it goes.
 //!
 //! A supervisor killed mid-run leaves trace.csv's header and `trace.spool` behind:
 //! `supervisor summarize` writes the spooled rows out first (a row cut off at the end is

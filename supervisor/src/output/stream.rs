@@ -4,9 +4,9 @@
 //! ([`FigureData`]). Nothing here grows with the run's length, so a run of any length runs in
 //! constant memory, and a supervisor killed mid-run leaves trace.csv complete up to the last
 //! flush (rows are written whole, so the file never ends in a torn row; see
-//! [`crate::summarize`] for the reader's side). Beside spinning children the rows are spooled
-//! in binary during the loop and written as text after it ([`super::spool`]; a killed
-//! supervisor leaves the spool, which `summarize` writes out).
+//! [`crate::summarize`] for the reader's side). In real time the rows are spooled in binary
+//! during the loop and written as text after it ([`super::spool`]; a killed supervisor leaves
+//! the spool, which `summarize` writes out).
 
 use std::fs::File;
 use std::io::{BufWriter, Write};

@@ -173,6 +173,10 @@ pub struct RunStats {
     pub drain_interval_ms: f64,
     /// The supervisor's own scheduling (`realtime.supervisor_priority`), read back.
     pub supervisor_sched: Option<crate::run::sched::SupervisorSched>,
+    /// trace.csv's rows, spooled in binary during a real-time loop and written as text after
+    /// it (None in lockstep: written as they came).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trace_spooled: Option<TraceSpooled>,
     /// The watch loop's slices where it can preempt a child, and its stretches of work.
     pub supervisor_slicing: Option<SlicingReport>,
     /// `realtime.overrun`: `skip` or `catch-up`.
@@ -577,13 +581,9 @@ pub struct SlicingReport {
     /// How long the loop worked between two sleeps (waits and naps), ns: every stretch of the
     /// run, in windows or not. Its tail includes time the VM took from it.
     pub work_ns: Percentiles,
-    /// trace.csv's rows, spooled in binary during the loop and written as text after it (None
-    /// when off: they were written live).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub trace_spooled: Option<TraceSpooled>,
 }
 
-/// What writing trace.csv's spooled rows after the loop took (`run.supervisor_slicing.trace_spooled`).
+/// What writing trace.csv's spooled rows after the loop took (summary.json's `trace_spooled`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct TraceSpooled {
     /// Rows spooled during the loop.

@@ -141,8 +141,8 @@ const DRAIN_BUDGET_NS: u64 = DRAIN_BUDGET.as_nanos() as u64;
 const SLICE_BATCH: usize = 4;
 const _: () = assert!(SLICE_BATCH < JOIN_BACKLOG);
 
-/// The buffer of trace.csv's rows where the loop works in windows (they are spooled in binary
-/// there, [`crate::output::spool`], and the spool's bytes go out as follows). A write(2) into the page cache is not
+/// The buffer of trace.csv's rows where the loop works in windows (in real time they are
+/// spooled in binary, [`crate::output::spool`], and the spool's bytes go out as follows). A write(2) into the page cache is not
 /// preempted on this PREEMPT_NONE kernel, so the loop writes the rows out itself, from inside
 /// a window with room for the write, once [`SLICE_WRITE_AT`] bytes wait ([`Slicing::write_room_ns`]);
 /// the buffer fills by itself (a write wherever it happens) only if no window had the room
@@ -277,9 +277,9 @@ impl<const N: usize> Supervisor<N> {
         let rt = &scenario.realtime;
         let effective = rt.supervisor_priority.effective(rt.mode, rt.plant_wait, rt.controller_wait);
         let slicing = Slicing::for_run(rt.mode, effective, (scenario.dt * 1e9).round() as u64);
-        if slicing.is_some() {
-            // Beside spinning children the rows' text waits until the loop has ended.
-            sink.spool_rows(SLICE_WRITE_BUFFER)?;
+        if rt.mode == RunMode::Realtime {
+            // In real time the rows' text waits until the loop has ended.
+            sink.spool_rows(if slicing.is_some() { SLICE_WRITE_BUFFER } else { crate::output::stream::WRITE_CHUNK })?;
         }
         let mut ingest = RecordIngest::new(scenario.dt, scenario.law, realtime);
         if let Some(l) = scenario.link.as_ref().filter(|l| l.path.states()) {
@@ -882,11 +882,7 @@ impl<const N: usize> Supervisor<N> {
             self.run.foxglove = Some(f);
         }
         // The rows spooled during the loop become trace.csv's text now, before the CPU is read.
-        if let Some(spooled) = self.sink.write_spooled() {
-            if let Some(sl) = &mut self.run.supervisor_slicing {
-                sl.trace_spooled = Some(spooled);
-            }
-        }
+        self.run.trace_spooled = self.sink.write_spooled();
         let run = &mut self.run;
         run.ended_by = outcome.end.to_string();
         run.supervisor_cpu_s = stats::own_cpu_seconds().unwrap_or(f64::NAN);

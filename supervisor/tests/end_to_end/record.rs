@@ -276,12 +276,13 @@ fn bad_recordings_and_mismatched_scenarios_exit_2() {
 }
 
 /// kill -9 of the supervisor mid-run (the `kill-supervisor` fault: SIGKILL to itself while it
-/// drains tick 2500 of a 1 kHz real-time run): trace.csv holds every tick from 0 up to at most
-/// 1 s before the kill, ending in a whole row; the unfinished MCAP file is recovered up to its
-/// last chunk (`inspect` says so, its states equal trace.csv's); `summarize` rebuilds
-/// summary.json from trace.csv.
+/// drains tick 2500 of a 1 kHz real-time run): the rows wait in `trace.spool` during a
+/// real-time loop, so trace.csv holds its header only and the spool the rows; `summarize`
+/// writes them out (every tick from 0 up to at most 1 s before the kill, whole rows), removes
+/// the spool and rebuilds summary.json; the unfinished MCAP file is recovered up to its last
+/// chunk (`inspect` says so, its states equal trace.csv's).
 #[test]
-fn a_killed_supervisor_leaves_trace_csv_and_a_recoverable_mcap() {
+fn a_killed_supervisor_leaves_a_spool_summarize_writes_out_and_a_recoverable_mcap() {
     let _g = serial();
     let dir = tmp("rec-kill");
     let scenario =
@@ -298,17 +299,32 @@ fn a_killed_supervisor_leaves_trace_csv_and_a_recoverable_mcap() {
     assert_eq!(status.code(), None, "the supervisor was killed by a signal");
     // The children notice the lost heartbeat and leave (faults.rs tests how fast).
     children_gone(&name, Instant::now(), Duration::from_secs(10));
+    let (head, rows) = trace(&out);
+    assert!(rows.is_empty(), "trace.csv holds its header only: {} rows", rows.len());
+    let spool = out.join("trace.spool");
+    let spooled = std::fs::metadata(&spool).expect("the killed run left trace.spool").len();
+    assert!(spooled > 16, "the spool holds rows ({spooled} bytes)");
+
+    assert!(!out.join("summary.json").exists());
+    let o = supervisor().arg("summarize").arg(&out).arg("--no-figures").output().unwrap();
+    check(&o, "summarize");
+    assert!(!spool.exists(), "summarize removed the spool");
     let text = std::fs::read_to_string(out.join("trace.csv")).unwrap();
     assert!(text.ends_with('\n'), "trace.csv ends in a whole row");
-    let (head, rows) = trace(&out);
+    let (head_after, rows) = trace(&out);
+    assert_eq!(head_after, head);
     assert!(rows.iter().all(|r| r.len() == head.len()), "no torn row");
     for (k, r) in rows.iter().enumerate() {
         assert_eq!(r[0].parse::<f64>().unwrap(), k as f64 * 0.001, "row {k} is tick {k}");
     }
     // The kill came while the supervisor drained tick 2500 (t = 2.5 s).
-    eprintln!("trace.csv holds {} ticks after the kill at tick 2500", rows.len());
+    eprintln!("trace.spool held {} ticks after the kill at tick 2500", rows.len());
     assert!(rows.len() >= 1500, "only {} rows: more than 1 s before the kill is lost", rows.len());
     assert!(rows.len() <= 2501);
+    let s = summary(&out);
+    assert_eq!(s["ticks"].as_u64().unwrap(), rows.len() as u64);
+    assert_eq!(s["mode"], "run");
+    assert!(s["latency_ns"]["p50"].as_u64().unwrap() > 0, "{s}");
 
     let o = supervisor().arg("inspect").arg(out.join("run.mcap")).output().unwrap();
     check(&o, "inspect of the unfinished file");
@@ -328,77 +344,43 @@ fn a_killed_supervisor_leaves_trace_csv_and_a_recoverable_mcap() {
     assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
     let o = replay(&out.join("run.mcap"), &dir.join("r"), &["--recover"]);
     check(&o, "replay --recover");
-
-    assert!(!out.join("summary.json").exists());
-    let o = supervisor().arg("summarize").arg(&out).arg("--no-figures").output().unwrap();
-    check(&o, "summarize");
-    let s = summary(&out);
-    assert_eq!(s["ticks"].as_u64().unwrap(), rows.len() as u64);
-    assert_eq!(s["mode"], "run");
-    assert!(s["latency_ns"]["p50"].as_u64().unwrap() > 0, "{s}");
 }
 
-/// kill -9 of the supervisor mid-run beside spinning children, whose rows are spooled in
-/// binary during the loop (`trace.spool`): trace.csv holds its header only, and `summarize`
-/// writes the spooled rows out (every tick from 0, in order, up to at most 1 s before the
-/// kill), removes the spool and summarises them. A whole run of the same kind writes trace.csv
-/// itself and leaves no spool.
+/// A whole real-time run, beside spinning children (a windowed supervisor) and hybrid ones:
+/// trace.csv is written from the spool after the loop, every tick once, summary.json says so
+/// (`trace_spooled`), and no spool is left. Lockstep writes trace.csv as it goes (no spool).
 #[test]
-fn a_killed_supervisor_beside_spinning_children_leaves_a_spool_that_summarize_writes_out() {
+fn a_real_time_run_writes_trace_csv_from_its_spool_after_the_loop() {
     let _g = serial();
-    let dir = tmp("rec-kill-spin");
-    let scenario =
-        scenario_with(&dir, "scenarios/standard/fig3_11.toml", "[[fault]]\nkind = \"kill-supervisor\"\nt = 2.5\n");
-    let name = stack_name("rec-kill-spin");
-    let out = dir.join("run");
-    let status = Run::new(&scenario, &out, &name)
-        .realtime()
-        .wait("spin")
-        .duration(6.0)
-        .without_miss_policy()
-        .stdio_null()
-        .status();
-    assert_eq!(status.code(), None, "the supervisor was killed by a signal");
-    children_gone(&name, Instant::now(), Duration::from_secs(10));
-    let (head, rows) = trace(&out);
-    assert!(rows.is_empty(), "trace.csv holds its header only: {} rows", rows.len());
-    let spool = out.join("trace.spool");
-    let spooled = std::fs::metadata(&spool).expect("the killed run left trace.spool").len();
-    assert!(spooled > 16, "the spool holds rows ({spooled} bytes)");
-
-    let o = supervisor().arg("summarize").arg(&out).arg("--no-figures").output().unwrap();
-    check(&o, "summarize");
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(!spool.exists(), "summarize removed the spool");
-    let (head_after, rows) = trace(&out);
-    assert_eq!(head_after, head);
-    assert!(rows.iter().all(|r| r.len() == head.len()), "no torn row");
-    for (k, r) in rows.iter().enumerate() {
-        assert_eq!(r[0].parse::<f64>().unwrap(), k as f64 * 0.001, "row {k} is tick {k}");
+    let dir = tmp("rec-spool");
+    for wait in ["spin", "hybrid"] {
+        let out = dir.join(wait);
+        let o = Run::new("scenarios/standard/fig3_11.toml", &out, &stack_name("rec-spool"))
+            .realtime()
+            .wait(wait)
+            .duration(0.5)
+            .without_miss_policy()
+            .output();
+        check(&o, wait);
+        assert!(!out.join("trace.spool").exists());
+        let (_, rows) = trace(&out);
+        assert_eq!(rows.len(), 500, "{wait}");
+        for (k, r) in rows.iter().enumerate() {
+            assert_eq!(r[0].parse::<f64>().unwrap(), k as f64 * 0.001, "{wait}: row {k} is tick {k}");
+        }
+        let s = summary(&out);
+        let spooled = &s["trace_spooled"];
+        assert_eq!(spooled["rows"].as_u64(), Some(500), "{wait}: {s}");
+        assert_eq!(spooled["rows_written"].as_u64(), Some(500), "{wait}: {s}");
+        assert!(spooled["written_after_s"].as_f64().unwrap() > 0.0, "{wait}: {s}");
     }
-    eprintln!("trace.spool held {} ticks after the kill at tick 2500; {err}", rows.len());
-    assert!(rows.len() >= 1500, "only {} rows: more than 1 s before the kill is lost", rows.len());
-    assert!(rows.len() <= 2501);
+    let out = dir.join("lockstep");
+    let o =
+        Run::new("scenarios/standard/fig3_11.toml", &out, &stack_name("rec-spool")).lockstep().duration(0.5).output();
+    check(&o, "lockstep");
     let s = summary(&out);
-    assert_eq!(s["ticks"].as_u64().unwrap(), rows.len() as u64);
-    assert!(s["latency_ns"]["p50"].as_u64().unwrap() > 0, "{s}");
-
-    // Not killed: trace.csv is written after the loop, and no spool is left.
-    let whole = dir.join("whole");
-    let o = Run::new("scenarios/standard/fig3_11.toml", &whole, &stack_name("rec-spin-whole"))
-        .realtime()
-        .wait("spin")
-        .duration(0.5)
-        .without_miss_policy()
-        .output();
-    check(&o, "run with spin");
-    assert!(!whole.join("trace.spool").exists());
-    let (_, rows) = trace(&whole);
-    assert_eq!(rows.len(), 500);
-    let s = summary(&whole);
-    let spooled = &s["supervisor_slicing"]["trace_spooled"];
-    assert_eq!(spooled["rows"].as_u64(), Some(500), "{s}");
-    assert_eq!(spooled["rows_written"].as_u64(), Some(500), "{s}");
+    assert!(s.get("trace_spooled").is_none(), "{s}");
+    assert_eq!(trace(&out).1.len(), 500);
 }
 
 /// A real-time run ended by a `kill-plant` fault: the supervisor finishes the recording, so it
