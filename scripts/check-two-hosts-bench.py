@@ -2,7 +2,8 @@
 """scripts/check-two-hosts-bench.py OUT/bench.json [--ticks N] [--blocks N]: checks what
 scripts/two-hosts-bench.sh wrote (python3 standard library only).
 
-Every case (shm, bridge, bridge-inprocess, zenoh-pair) has its round trip p50 <= p99 <= p99.9 (ns, > 0), its ticks
+Every case (shm, bridge, bridge-inprocess, bridge-inprocess-both, zenoh-pair) has its round
+trip p50 <= p99 <= p99.9 (ns, > 0), its ticks
 (N when --ticks is given) and misses (at most its ticks); the pair has its two halves (with two
 blocks or more) and lost no ping: the pong side received every ping the ping side sent.
 Prints one line per case; exit 0 when all hold, 1 when one does not (each failure said), 2 on
@@ -12,7 +13,7 @@ import argparse
 import json
 import sys
 
-CASES = ("shm", "bridge", "bridge-inprocess", "zenoh-pair")
+CASES = ("shm", "bridge", "bridge-inprocess", "bridge-inprocess-both", "zenoh-pair")
 
 
 def main():

@@ -9,12 +9,17 @@
 #   bridge-inprocess  the same with the controller host's bridge inside controller-proc
 #               (scripts/two-hosts.sh with TSM_TWO_HOSTS_INPROCESS=1: no link-proc there, the
 #               controller's loop puts its torque on Zenoh itself)
+#   bridge-inprocess-both  the bridge inside both processes: controller-proc as above, and the
+#               plant host's inside plant-proc (TSM_TWO_HOSTS_PLANT_INPROCESS=1, `supervisor run
+#               --link-inprocess`: no link-proc on either side, the plant's loop puts its state
+#               on Zenoh itself)
 #   zenoh-pair  the paced Zenoh pair (zenoh-pingpong): two processes with the stack's pinning,
 #               wait, rate, deadline and torque gate, joined by plain Zenoh (the link's own
 #               configuration and QoS), and nothing else
 #
-# bridge, bridge-inprocess and zenoh-pair run interleaved in BLOCKS blocks each (pair, then the
-# two bridges, in turn first; default 4), SECONDS / BLOCKS long, so that a stall of the machine falls on both alike; the
+# bridge, bridge-inprocess, bridge-inprocess-both and zenoh-pair run interleaved in BLOCKS blocks
+# each (pair, then the three bridges, each first in turn; default 4), SECONDS / BLOCKS long, so
+# that a stall of the machine falls on all alike; the
 # pair's even and odd blocks are its two halves, whose spread is the margin the stack's misses
 # are judged with (as the one-host `supervisor bench` does). Real time at HZ (default 1000),
 # the newest torque applied (`realtime.accept = newest`, the zero-order hold of a HIL rig), the
@@ -24,8 +29,8 @@
 # (--link-users), with secrets made by scripts/link-certs.sh in OUT/certs. PROTO: tcp (default)
 # or udp (QUIC with tls).
 #
-# Writes OUT/<case>/ (each run's output; OUT/bridge/N, OUT/bridge-inprocess/N and
-# OUT/zenoh-pair/N per block) and
+# Writes OUT/<case>/ (each run's output; OUT/bridge/N, OUT/bridge-inprocess/N,
+# OUT/bridge-inprocess-both/N and OUT/zenoh-pair/N per block) and
 # OUT/bench.json: {"machine": {..}, "rate_hz", "wait", "auth", "proto", "blocks", "cases": {NAME:
 # {p50, p99, p999, max (round trip, ns), ticks, misses, steal_pct}}}, zenoh-pair with its
 # "halves" and the pings the pong side received of those sent (pings_sent, pings_received,
@@ -115,11 +120,11 @@ stack_block() {
     steal > "$out/$c/$k.steal1"
 }
 
-rm -rf "$out/bridge" "$out/bridge-inprocess" "$out/zenoh-pair"
-mkdir -p "$out/bridge" "$out/bridge-inprocess" "$out/zenoh-pair"
+rm -rf "$out/bridge" "$out/bridge-inprocess" "$out/bridge-inprocess-both" "$out/zenoh-pair"
+mkdir -p "$out/bridge" "$out/bridge-inprocess" "$out/bridge-inprocess-both" "$out/zenoh-pair"
 for ((k = 0; k < blocks; k++)); do
     # Each block listens on ports of its own: the last block's may still be in TIME_WAIT.
-    pp=$((7500 + 3 * k)); sp=$((7501 + 3 * k)); ip_port=$((7502 + 3 * k))
+    pp=$((7500 + 4 * k)); sp=$((7501 + 4 * k)); ip_port=$((7502 + 4 * k)); both_port=$((7503 + 4 * k))
     echo "== block $((k + 1))/$blocks: the paced Zenoh pair ($block_ticks ticks)" >&2
     steal > "$out/zenoh-pair/$k.steal0"
     ip netns exec "$nsc" "$bin/zenoh-pingpong" pong --peer "$proto/$ipp:$pp" "${ctl_auth[@]}" --rate "$rate" --wait "$wait" \
@@ -129,14 +134,15 @@ for ((k = 0; k < blocks; k++)); do
         > "$out/zenoh-pair/$k.json" 2> "$out/zenoh-pair/$k.ping.log" || echo "pair block $k failed" >&2
     kill -TERM "$pong" 2>/dev/null; wait "$pong" 2>/dev/null; pong=
     steal > "$out/zenoh-pair/$k.steal1"
-    # The two bridges in turn first, so that neither always follows the pair.
-    if [ $((k % 2)) = 0 ]; then
-        stack_block bridge "$sp" TSM_TWO_HOSTS_INPROCESS=0
-        stack_block bridge-inprocess "$ip_port" TSM_TWO_HOSTS_INPROCESS=1
-    else
-        stack_block bridge-inprocess "$ip_port" TSM_TWO_HOSTS_INPROCESS=1
-        stack_block bridge "$sp" TSM_TWO_HOSTS_INPROCESS=0
-    fi
+    # The three bridges each first in turn, so that none always follows the pair.
+    plain() { stack_block bridge "$sp" TSM_TWO_HOSTS_INPROCESS=0 TSM_TWO_HOSTS_PLANT_INPROCESS=0; }
+    controller() { stack_block bridge-inprocess "$ip_port" TSM_TWO_HOSTS_INPROCESS=1 TSM_TWO_HOSTS_PLANT_INPROCESS=0; }
+    both() { stack_block bridge-inprocess-both "$both_port" TSM_TWO_HOSTS_INPROCESS=1 TSM_TWO_HOSTS_PLANT_INPROCESS=1; }
+    case $((k % 3)) in
+        0) plain; controller; both ;;
+        1) controller; both; plain ;;
+        *) both; plain; controller ;;
+    esac
 done
 
 python3 - "$out" "$auth" "$proto" "$rate" "$wait" "$blocks" "$secs" <<'PY'
@@ -194,6 +200,9 @@ cases["bridge"] = stack([os.path.join(bdir, str(k)) for k in range(blocks)],
 idir = os.path.join(out, "bridge-inprocess")
 cases["bridge-inprocess"] = stack([os.path.join(idir, str(k)) for k in range(blocks)],
                                   [(os.path.join(idir, f"{k}.steal0"), os.path.join(idir, f"{k}.steal1")) for k in range(blocks)])
+bothdir = os.path.join(out, "bridge-inprocess-both")
+cases["bridge-inprocess-both"] = stack([os.path.join(bothdir, str(k)) for k in range(blocks)],
+                                       [(os.path.join(bothdir, f"{k}.steal0"), os.path.join(bothdir, f"{k}.steal1")) for k in range(blocks)])
 pdir = os.path.join(out, "zenoh-pair")
 try:
     rts, ticks, misses, received = [], 0, 0, 0
@@ -225,19 +234,19 @@ except Exception as e:
 
 load = open("/proc/loadavg").read().split()[:3]
 every = [(os.path.join(out, "shm.steal0"), os.path.join(out, "shm.steal1"))] + \
-    [(os.path.join(d, f"{k}.steal0"), os.path.join(d, f"{k}.steal1")) for d in (bdir, idir, pdir) for k in range(blocks)]
+    [(os.path.join(d, f"{k}.steal0"), os.path.join(d, f"{k}.steal1")) for d in (bdir, idir, bothdir, pdir) for k in range(blocks)]
 bench = {"machine": {"host": platform.node(), "cpus": os.cpu_count(), "loadavg": load, "steal_pct": steal_pct(every)},
          "rate_hz": rate, "wait": wait, "auth": auth, "proto": proto, "blocks": blocks, "seconds": float(secs), "cases": cases}
 json.dump(bench, open(os.path.join(out, "bench.json"), "w"), indent=2)
 
 print(f"round trip, µs, at {rate} Hz, wait {wait} (link over {proto}, authentication: {auth}; {blocks} blocks; "
       f"load average {' '.join(load)}; steal {bench['machine']['steal_pct']} %):")
-print(f"{'case':<16} {'p50':>8} {'p99':>8} {'p99.9':>8} {'max':>9} {'misses':>7} {'ticks':>7} {'steal %':>7}")
+print(f"{'case':<22} {'p50':>8} {'p99':>8} {'p99.9':>8} {'max':>9} {'misses':>7} {'ticks':>7} {'steal %':>7}")
 for c, v in cases.items():
     if "error" in v:
-        print(f"{c:<16} {v['error']}")
+        print(f"{c:<22} {v['error']}")
         continue
-    print(f"{c:<16} " + " ".join(f"{v[k] / 1e3:>8.1f}" for k in ["p50", "p99", "p999"]) + f" {v['max'] / 1e3:>9.1f}"
+    print(f"{c:<22} " + " ".join(f"{v[k] / 1e3:>8.1f}" for k in ["p50", "p99", "p999"]) + f" {v['max'] / 1e3:>9.1f}"
           + f" {v['misses']:>7} {v['ticks']:>7} {'' if v['steal_pct'] is None else v['steal_pct']:>7}")
 p = cases.get("zenoh-pair", {})
 share = lambda m, t: 100.0 * m / t if t else 0.0
@@ -246,7 +255,7 @@ if "p50" in p and p["p50"] and p["p99"]:
     if "halves" in p:
         a, b = (h["misses_pct"] for h in p["halves"])
         line += f" (halves {a:.3f} % and {b:.3f} %, spread {abs(a - b):.3f} %)"
-    for name in ("bridge", "bridge-inprocess"):
+    for name in ("bridge", "bridge-inprocess", "bridge-inprocess-both"):
         s = cases.get(name, {})
         if "p50" not in s:
             continue

@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # scripts/two-hosts.sh SCENARIO OUT [--mode lockstep|realtime] [supervisor run flags]
 #
-# Two hosts on one machine: the plant side (supervisor, plant-proc, link-proc --plant) in one
-# fresh network namespace, the controller side (controller-proc --remote, link-proc; or
-# controller-proc alone with the link in-process, TSM_TWO_HOSTS_INPROCESS=1) in another, joined by a veth pair. Each side has its own /dev/shm and /tmp/iceoryx2 (unshare -m and
+# Two hosts on one machine: the plant side (supervisor, plant-proc, link-proc --plant; or
+# plant-proc with the link in-process, TSM_TWO_HOSTS_PLANT_INPROCESS=1) in one fresh network
+# namespace, the controller side (controller-proc --remote, link-proc; or controller-proc alone
+# with the link in-process, TSM_TWO_HOSTS_INPROCESS=1) in another, joined by a veth pair. Each side has its own /dev/shm and /tmp/iceoryx2 (unshare -m and
 # tmpfs), so nothing crosses through shared memory: only through the link, over the
 # namespaces' own addresses. OUT is written as `supervisor run` writes it. The namespaces are
 # removed on every exit path. Needs root (ip netns, mount).
@@ -23,6 +24,8 @@
 #   TSM_TWO_HOSTS_CONTROLLER_ARGS  extra arguments of the remote controller-proc
 #   TSM_TWO_HOSTS_INPROCESS=1  no link-proc on the controller side: controller-proc runs the
 #                         link itself (--link-peer, --link-tls, --link-users)
+#   TSM_TWO_HOSTS_PLANT_INPROCESS=1  no link-proc on the plant side: the supervisor runs with
+#                         --link-inprocess, and plant-proc runs the link itself
 #   TSM_TWO_HOSTS_CONTROLLER_SCENARIO  the controller side's scenario (default: OUT/scenario.toml,
 #                         the resolved one the supervisor writes)
 #   TSM_TWO_HOSTS_NETNS_MADE=1  the namespaces and veth of this id exist already (made by the
@@ -111,6 +114,8 @@ side() { # side NS COMMAND...
     exec ip netns exec "$ns" unshare -m --propagation private sh -c \
         'mount -t tmpfs -o size=512m tmpfs /dev/shm && mount -t tmpfs tmpfs /tmp/iceoryx2 && exec "$@"' side "$@"
 }
+
+[ "${TSM_TWO_HOSTS_PLANT_INPROCESS:-0}" = 1 ] && plant_flags+=(--link-inprocess)
 
 rm -f "$out/scenario.toml" 2>/dev/null
 side "$nsp" "$bin/supervisor" run --scenario "$scenario" --out "$out" --name "$name" \

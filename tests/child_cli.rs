@@ -71,3 +71,43 @@ fn the_link_in_controller_proc_refuses_bad_usage_with_exit_2() {
     let (code, err) = run(&["--remote", "--link-peer", "ws/127.0.0.1:9"]);
     assert_eq!(code, Some(2), "{err}");
 }
+
+/// plant-proc's link in-process (`--link-listen`/`--link-peer`): it excludes `--link-wake`
+/// and a second side, its authentication needs an endpoint, a bad endpoint is refused, and
+/// with no supervisor's services (or in a build without the link) it gives up with exit 2 and
+/// says why.
+#[test]
+fn the_link_in_plant_proc_refuses_bad_usage_with_exit_2() {
+    if env!("CARGO_PKG_NAME") != "plant-proc" {
+        return;
+    }
+    let scenario = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/default.toml");
+    let name = format!("nolink-plant-{}", std::process::id());
+    let run = |extra: &[&str]| {
+        let o =
+            child().args(["--name", &name, "--start-timeout", "0.5", "--scenario"]).arg(&scenario).args(extra).output();
+        let o = o.unwrap();
+        (o.status.code(), String::from_utf8_lossy(&o.stderr).to_string())
+    };
+    let (code, err) = run(&["--link-listen", "tcp/127.0.0.1:9", "--link-wake"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--link-wake"), "{err}");
+    let (code, err) = run(&["--link-listen", "tcp/127.0.0.1:9", "--link-peer", "tcp/127.0.0.1:10"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--link-peer"), "{err}");
+    let (code, err) = run(&["--link-tls", "/nonexistent"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--link-tls and --link-users need --link-listen or --link-peer"), "{err}");
+    let t = std::time::Instant::now();
+    let (code, err) = run(&["--link-listen", "tcp/127.0.0.1:9"]);
+    assert_eq!(code, Some(2), "{err}");
+    // The supervisor's services are waited for before the link is opened.
+    assert!(err.contains(&format!("no stack named `{name}` is running")), "{err}");
+    assert!(t.elapsed() < std::time::Duration::from_secs(10), "gave up after {:?}", t.elapsed());
+    let (code, err) = run(&["--link-listen", "ws/127.0.0.1:9"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("endpoint `ws/127.0.0.1:9`: expected tcp/HOST:PORT"), "{err}");
+    let (code, err) = run(&["--link-peer", "tcp/127.0.0.1:9", "--link-tls", "/nonexistent"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--tls /nonexistent: missing ca.pem"), "{err}");
+}

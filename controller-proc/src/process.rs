@@ -32,7 +32,7 @@ use tsm_wire::ipc::{
 };
 use tsm_wire::stack::{create_node, port_error, ControllerServices, Ipc, LinkWake, StackError, StackServices};
 
-use link_proc::inprocess::InProcessLink;
+use link_proc::inprocess::{InProcessLink, LinkSide};
 
 use crate::controller::ControllerError;
 use crate::link_queues::LinkQueues;
@@ -171,7 +171,7 @@ fn open_link(args: &ControllerArgs) -> Result<Link, RunError> {
     args.check_link()?;
     let Some(options) = args.in_process_link() else { return Ok(Link::Elsewhere) };
     let timeout = Duration::from_secs_f64(args.start_timeout);
-    match InProcessLink::open(&args.name, &options, timeout, signals::stop_flag()) {
+    match InProcessLink::open(&args.name, LinkSide::Controller, &options, timeout, signals::stop_flag()) {
         Ok(Some(link)) => {
             tracing::info!("controller-proc {}: bridging {}", args.name, link.describe());
             Ok(Link::InProcess(Box::new(link)))

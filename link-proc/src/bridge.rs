@@ -10,8 +10,10 @@
 //! a Zenoh subscriber's callback (on Zenoh's receiving thread) loans a sample from the link's
 //! publisher on the service, copies the bytes in, sends it, and notifies the event service of
 //! the same name, so that a process may wait for it in a WaitSet instead of polling. Nothing
-//! runs on a period. A process that runs the bridge itself ([`crate::inprocess`]) has no
-//! sender thread: it calls [`Bridge::send_waiting`] from its own thread after each publish.
+//! runs on a period. A process that runs the bridge itself ([`crate::inprocess`]) calls
+//! [`Bridge::send_waiting`] from its own thread after each publish; on the plant's host a
+//! sender thread of its own ([`Bridge::send_while_idle`]) carries what is published while its
+//! loop does not run.
 //!
 //! The plant's host has the services already (its supervisor creates them before it starts
 //! `link-proc --plant`): the link opens them with the types and settings their static
@@ -44,6 +46,7 @@ use tsm_wire::stack::{create_node_of, iox_config, StackError};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Wait;
 
+use crate::inprocess::Handoff;
 use crate::services::{
     description_key, key_expr, Congestion, Crossing, Description, DescriptionError, Direction, ServiceDescription,
     Settings, TypeInfo, CROSSING, DESCRIPTION_VERSION,
@@ -165,8 +168,8 @@ impl Counts {
     }
 }
 
-/// The `link-wake` event of a stack on this host: created by the link (the stack's processes
-/// open it, `--link-wake`), with the sender's listener and a notifier that wakes the sender to
+/// The `link-wake` event of a stack on this host: created by the link or by the plant host's
+/// supervisor, whichever comes first (the stack's processes open it, `--link-wake`), with the sender's listener and a notifier that wakes the sender to
 /// stop.
 pub struct Wake {
     _service: iceoryx2::service::port_factory::event::PortFactory<Flavour>,
@@ -182,9 +185,9 @@ impl Wake {
         let service = node
             .service_builder(&sn)
             .event()
-            .max_notifiers(8)
-            .max_listeners(2)
-            .max_nodes(16)
+            .max_notifiers(tsm_wire::stack::LINK_WAKE_MAX_NOTIFIERS)
+            .max_listeners(tsm_wire::stack::LINK_WAKE_MAX_LISTENERS)
+            .max_nodes(tsm_wire::stack::LINK_WAKE_MAX_NODES)
             .open_or_create()
             .map_err(port(format!("event service {name}")))?;
         let listener = service.listener_builder().create().map_err(port("link-wake listener"))?;
@@ -573,6 +576,38 @@ impl Bridge {
         }
         // What the processes published last (a controller's exiting lifecycle message).
         self.drain();
+        Ok(())
+    }
+
+    /// The sender of a process whose own loop puts what leaves this host while it runs
+    /// (plant-proc with the link in-process): as [`send_until`](Self::send_until), but each
+    /// drain only while the loop does not have the services ([`Handoff`]); a wake-up while it
+    /// has them leaves the samples to its next [`send_waiting`](Self::send_waiting).
+    pub fn send_while_idle(&self, wake: &Wake, stop: &AtomicBool, handoff: &Handoff) -> Result<(), LinkError> {
+        let waitset = WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Flavour>()
+            .map_err(port("wait set"))?;
+        let _guard = waitset.attach_notification(&wake.listener).map_err(port("wait set attach"))?;
+        handoff.drain_if_idle(|| {
+            self.drain();
+        });
+        while !stop.load(Ordering::SeqCst) {
+            let r = waitset.wait_and_process_once(|_| CallbackProgression::Continue);
+            let _ = wake.listener.try_wait(|_| {});
+            handoff.drain_if_idle(|| {
+                self.drain();
+            });
+            match r {
+                Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::StopRequest) => break,
+                Ok(_) => {}
+                Err(e) => return Err(port("wait set wait")(e)),
+            }
+        }
+        // What was published last (the process gave the services back before the stop).
+        handoff.drain_if_idle(|| {
+            self.drain();
+        });
         Ok(())
     }
 

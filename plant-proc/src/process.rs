@@ -22,9 +22,16 @@
 //! Every decision of a tick is [`PlantNode`]'s; this file holds only the ports, the schedule,
 //! the waits and the signals. The loop allocates nothing, takes no lock, logs nothing and makes
 //! no syscall beyond the clock reads and the wait.
+//!
+//! Two hosts with the plant host's link in this process (`--link-listen`/`--link-peer`):
+//! step 3 puts the state on Zenoh itself, after the controller commands waiting
+//! ([`InProcessLink::send_waiting`]): the one exception, Zenoh's put allocates. Before the first
+//! tick the loop takes those services from the link's sender thread and after the last gives
+//! them back ([`link_proc::inprocess::Handoff`]); nothing of that runs per tick.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::rc::Rc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -43,6 +50,9 @@ use tsm_runtime::rt::{now_ns, setup_realtime, sleep_until_ns, RtSetup, WaitStrat
 use tsm_runtime::{alloc_count, signals};
 use tsm_wire::ipc::{self, Lifecycle, LifecycleEvent, PlantCmd, PlantCommand, StateSample, TickRecord, TorqueSample};
 use tsm_wire::stack::{create_node, port_error, Ipc, LinkWake, StackServices, RECORDS_NOTIFY_EVERY};
+
+use link_proc::config::LinkOptions;
+use link_proc::inprocess::{InProcessLink, LinkSide};
 
 use crate::node::{Ended, TickAction, LOCKSTEP_RESEND_NS};
 use crate::{JointState, LoopFault, Plant, PlantError, PlantModel, PlantNode, Schedule};
@@ -71,6 +81,55 @@ pub struct PlantArgs {
     /// link's sender to relay it at once (the controller is on another host).
     #[arg(long)]
     pub link_wake: bool,
+    /// The plant host's side of the link in this process, listening on this endpoint
+    /// (repeatable; tcp/ADDR:PORT or udp/ADDR:PORT; the controller's host connects): no
+    /// `link-proc` on this host. plant-proc opens the Zenoh session and the plant's side of
+    /// the bridge on the supervisor's services (docs/two-hosts.md), its loop puts each state,
+    /// and the controller commands before it, on Zenoh at once, and a sender thread carries the
+    /// commands while the loop does not run. `supervisor run --remote-controller
+    /// --link-inprocess` starts it so. Replaces `--link-wake`; needs a build with `--features
+    /// link-proc/zenoh`.
+    #[arg(long, value_name = "tcp|udp/ADDR:PORT", conflicts_with_all = ["link_wake", "link_peer"])]
+    pub link_listen: Vec<String>,
+    /// The link in this process, connecting to this endpoint of the controller's host
+    /// (repeatable). As `--link-listen` otherwise.
+    #[arg(long, value_name = "tcp|udp/HOST:PORT", conflicts_with = "link_wake")]
+    pub link_peer: Vec<String>,
+    /// The in-process link's TLS with mutual authentication: DIR holds ca.pem, cert.pem and
+    /// key.pem (scripts/link-certs.sh; link-proc's `--tls`).
+    #[arg(long, value_name = "DIR")]
+    pub link_tls: Option<PathBuf>,
+    /// The in-process link's user-password authentication: FILE has one `user:password` a
+    /// line, the first this host's own (link-proc's `--users`).
+    #[arg(long, value_name = "FILE")]
+    pub link_users: Option<PathBuf>,
+}
+
+impl PlantArgs {
+    /// The link's options when it runs in this process (`--link-listen` or `--link-peer`).
+    pub fn in_process_link(&self) -> Option<LinkOptions> {
+        (!self.link_peer.is_empty() || !self.link_listen.is_empty()).then(|| LinkOptions {
+            listen: self.link_listen.clone(),
+            peer: self.link_peer.clone(),
+            tls: self.link_tls.clone(),
+            users: self.link_users.clone(),
+        })
+    }
+
+    /// Checks what clap cannot: the link's authentication only with the link in this process,
+    /// and its endpoints and files before the wait for the supervisor's services.
+    fn check_link(&self) -> Result<(), RunError> {
+        let Some(options) = self.in_process_link() else {
+            if self.link_tls.is_some() || self.link_users.is_some() {
+                return Err(RunError::Usage("--link-tls and --link-users need --link-listen or --link-peer".into()));
+            }
+            return Ok(());
+        };
+        let usage = |e: link_proc::config::ConfigError| RunError::Usage(e.to_string());
+        let security = options.security().map_err(usage)?;
+        link_proc::config::zenoh_json(&options.endpoints(), &security).map_err(usage)?;
+        Ok(())
+    }
 }
 
 /// Why `plant-proc` stopped short of its run.
@@ -106,15 +165,55 @@ fn run_scenario(args: &PlantArgs, s: &Scenario) -> Result<(), RunError> {
     tsm_core::with_dof!(s.dof(), N => run_arm::<N>(args, s), else Err(RunError::Dof(s.dof())))
 }
 
+/// How long plant-proc with the link in-process waits, after its last message, for the remote
+/// controller's last lifecycle message to cross (what `link-proc --plant` is given by the
+/// supervisor after the plant's exit).
+const LINK_LINGER: Duration = Duration::from_millis(500);
+
+/// Where the plant host's link runs, as [`open_link`] found it.
+enum Link {
+    /// Not in this process: one host, or this host's `link-proc`.
+    Elsewhere,
+    /// In this process, open.
+    InProcess(Rc<InProcessLink>),
+    /// A stop came while the link waited for the services.
+    Stopped,
+}
+
+/// Opens the link in this process when asked (`--link-listen`/`--link-peer`): on the
+/// supervisor's services (they exist: `StackServices::open` waited for them), and before the
+/// real-time set-up, so that Zenoh's threads and the link's sender do not take the loop's core
+/// and priority.
+fn open_link(args: &PlantArgs) -> Result<Link, RunError> {
+    let Some(options) = args.in_process_link() else { return Ok(Link::Elsewhere) };
+    let timeout = Duration::from_secs_f64(args.start_timeout);
+    match InProcessLink::open(&args.name, LinkSide::Plant, &options, timeout, signals::stop_flag()) {
+        Ok(Some(link)) => {
+            tracing::info!("plant-proc {}: bridging {}", args.name, link.describe());
+            Ok(Link::InProcess(Rc::new(link)))
+        }
+        Ok(None) => Ok(Link::Stopped),
+        Err(e) if e.is_usage() => Err(RunError::Usage(e.to_string())),
+        Err(e) => Err(RunError::Fault(e.to_string())),
+    }
+}
+
 fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunError> {
+    args.check_link()?;
     let rt = &s.realtime;
+    let node = create_node(&args.name, "plant")?;
+    let services = StackServices::<N>::open(&node, &args.name, Duration::from_secs_f64(args.start_timeout))?;
+    let link = match open_link(args)? {
+        Link::Elsewhere => None,
+        Link::InProcess(l) => Some(l),
+        Link::Stopped => return Ok(()),
+    };
     let setup = setup_realtime(core_for(rt.plant_core, 0), rt.fifo_priority, rt.mlockall);
     for w in &setup.warnings {
         tracing::warn!("plant-proc {}: {w}", args.name);
     }
     let lockstep = rt.mode == RunMode::Lockstep;
-    let node = create_node(&args.name, "plant")?;
-    let ports = Ports::<N>::open(&node, args, s, lockstep)?;
+    let ports = Ports::<N>::open(&node, services, args, s, lockstep, link)?;
     let mut pnode = PlantNode::<N>::new(s).map_err(RunFault::from)?;
     if !lockstep {
         // Real time: the scenario's torque gate; a `[link]` is held by controller-proc.
@@ -139,6 +238,11 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     let ready = Lifecycle { deadline_ns, ..lifecycle(LifecycleEvent::READY, &setup, "ports open") };
     l.announce(ready);
     let Some(t0) = l.await_start(args.start_timeout, &setup)? else { return Ok(()) };
+    // The link in this process: the loop puts what leaves this host from here on (once, not
+    // per tick).
+    if let Some(link) = &l.ports.link {
+        link.loop_begins();
+    }
     let allocations_at_start = alloc_count::allocations();
     let (outcome, allocations_steady) = l.run(Schedule::new(t0, period_ns, rt.overrun));
     let steady = alloc_count::allocations() - allocations_steady.unwrap_or(0).max(allocations_at_start);
@@ -148,6 +252,11 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
         l.counts.send_failures += 1;
     }
     l.ports.link_wake.notify();
+    // The link's sender thread carries what comes from now on (the supervisor's commands).
+    let lifecycles_at_end = l.ports.link.as_ref().map(|link| {
+        link.loop_ends();
+        link.carried("lifecycle")
+    });
     // The last record is out: wake the supervisor now rather than at its next interval.
     if l.ports.records_event.notify().is_err() {
         l.counts.send_failures += 1;
@@ -163,6 +272,16 @@ fn run_arm<const N: usize>(args: &PlantArgs, s: &Scenario) -> Result<(), RunErro
     let _ = l.ports.lifecycle.send_copy(last);
     // Give the subscribers a moment to take the last samples before the ports go away.
     std::thread::sleep(Duration::from_millis(20));
+    // With the link in this process it goes with it: first the remote controller's last
+    // lifecycle message (its counts, after its last diagnostics), or the linger's end.
+    if let (Some(link), Some(at_end)) = (&l.ports.link, lifecycles_at_end) {
+        let until = std::time::Instant::now() + LINK_LINGER;
+        while link.carried("lifecycle") == at_end && std::time::Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        // Its publish to the supervisor, after the count.
+        std::thread::sleep(Duration::from_millis(5));
+    }
     outcome.map_err(|e| RunFault::Loop(e).into())
 }
 
@@ -184,18 +303,37 @@ struct Ports<const N: usize> {
     cmd: Subscriber<Ipc, PlantCommand, ()>,
     records_event: Notifier<Ipc>,
     lifecycle: Publisher<Ipc, Lifecycle, ()>,
-    /// One syscall after a state that should cross to another host.
+    /// After a state that should cross to another host: one syscall (this host's link-proc's
+    /// event), or the in-process link's puts on Zenoh (the controller commands waiting, then
+    /// the state).
     link_wake: LinkWake,
+    /// The link in this process (`--link-listen`/`--link-peer`), for the handoff around the
+    /// loop; its send is `link_wake`'s.
+    link: Option<Rc<InProcessLink>>,
 }
 
 impl<const N: usize> Ports<N> {
-    fn open(node: &Node<Ipc>, args: &PlantArgs, s: &Scenario, lockstep: bool) -> Result<Self, RunError> {
+    fn open(
+        node: &Node<Ipc>,
+        services: StackServices<N>,
+        args: &PlantArgs,
+        s: &Scenario,
+        lockstep: bool,
+        link: Option<Rc<InProcessLink>>,
+    ) -> Result<Self, RunError> {
         let timeout = Duration::from_secs_f64(args.start_timeout);
-        let services = StackServices::<N>::open(node, &args.name, timeout)?;
         let names = &services.names;
         let state =
             Preloaned::new(services.state.publisher_builder().create().map_err(port_error("publisher", &names.state))?);
-        let link_wake = LinkWake::open(node, &args.name, args.link_wake, timeout)?;
+        let link_wake = match &link {
+            // The remote link's exception to a loop that allocates nothing: the put is the
+            // link's transport (`Bridge::send_waiting`).
+            Some(l) => {
+                let l = l.clone();
+                LinkWake::in_process(Box::new(move || l.send_waiting()))
+            }
+            None => LinkWake::open(node, &args.name, args.link_wake, timeout)?,
+        };
         let torque = services.torque.subscriber_builder().create().map_err(port_error("subscriber", &names.torque))?;
         let record = services.record.publisher_builder().backpressure_strategy(BackpressureStrategy::DiscardData);
         let record = if lockstep {
@@ -243,6 +381,7 @@ impl<const N: usize> Ports<N> {
                 .create()
                 .map_err(port_error("publisher", &names.lifecycle))?,
             link_wake,
+            link,
         })
     }
 }

@@ -623,6 +623,40 @@ pub fn link_wake_notifier(
     service.notifier_builder().create().map_err(port_error("notifier", &names.link_wake))
 }
 
+/// Notifiers of a stack's `link-wake` event at most (the plant's, the controller's, the
+/// supervisor's, the link's own, and restarts).
+pub const LINK_WAKE_MAX_NOTIFIERS: usize = 8;
+/// Listeners of a stack's `link-wake` event at most (the link's sender).
+pub const LINK_WAKE_MAX_LISTENERS: usize = 2;
+/// Nodes on a stack's `link-wake` event at most.
+pub const LINK_WAKE_MAX_NODES: usize = 16;
+
+/// The notifier of stack `stack`'s `link-wake` event, which it creates when it does not exist
+/// yet (with the link's own settings, so that whichever of the two comes first makes it): the
+/// plant host's supervisor notifies it after each controller command, so that this host's link
+/// carries the command at once (`link-proc --plant`'s sender, or plant-proc's own while its
+/// loop does not run).
+pub fn link_wake_event_notifier(
+    node: &Node<Ipc>,
+    stack: &str,
+) -> Result<
+    (iceoryx2::service::port_factory::event::PortFactory<Ipc>, iceoryx2::port::notifier::Notifier<Ipc>),
+    StackError,
+> {
+    let names = ServiceNames::of(stack);
+    let sn = service_name(&names.link_wake)?;
+    let service = node
+        .service_builder(&sn)
+        .event()
+        .max_notifiers(LINK_WAKE_MAX_NOTIFIERS)
+        .max_listeners(LINK_WAKE_MAX_LISTENERS)
+        .max_nodes(LINK_WAKE_MAX_NODES)
+        .open_or_create()
+        .map_err(|e| iox(format!("event service {}", names.link_wake))(format!("{e:?}")))?;
+    let notifier = service.notifier_builder().create().map_err(port_error("notifier", &names.link_wake))?;
+    Ok((service, notifier))
+}
+
 /// The link's sending in the process itself: a bridge that runs inside the process (see
 /// `controller-proc --link-peer`) puts every sample waiting on the services that cross on the
 /// network, from the calling thread, and returns how many it could not put. `tsm-wire` knows

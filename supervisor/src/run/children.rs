@@ -150,7 +150,7 @@ pub struct ChildSet {
     /// The controller is on another host (`--remote-controller`); its liveness is read from its
     /// heartbeat ([`super::remote::RemoteWatch`]), not from ports (they are the link's here).
     pub remote_controller: bool,
-    /// This host's link-proc (two hosts only).
+    /// This host's link-proc (two hosts, unless the link runs inside plant-proc).
     pub link: Option<ChildProc>,
     name: String,
     scenario: PathBuf,
@@ -169,12 +169,15 @@ impl ChildSet {
     ) -> Result<Self, ChildError> {
         let spawner = sched::Spawner::start();
         let is_external = |role: &str| external.iter().any(|e| e == role);
-        // The link first: the plant notifies its wake event, which link-proc creates.
+        // The link first (the plant notifies its wake event); none with the link inside
+        // plant-proc (`--link-inprocess`), which gets the link's flags instead.
         let mut link = match remote {
-            Some(l) => Some(ChildProc::spawned("link-proc", spawn_link(&spawner, &l.link_proc_args(name))?)),
-            None => None,
+            Some(l) if !l.link_inprocess => {
+                Some(ChildProc::spawned("link-proc", spawn_link(&spawner, &l.link_proc_args(name))?))
+            }
+            _ => None,
         };
-        let plant_extra: Vec<String> = if remote.is_some() { vec!["--link-wake".into()] } else { vec![] };
+        let plant_extra: Vec<String> = remote.map(super::remote::LinkArgs::plant_args).unwrap_or_default();
         let plant = if is_external("plant") {
             ChildProc::external("plant")
         } else {

@@ -27,9 +27,16 @@ pub struct Ports<const N: usize> {
     plant_cmd: iceoryx2::port::publisher::Publisher<Ipc, PlantCommand, ()>,
     ctrl_cmd: iceoryx2::port::publisher::Publisher<Ipc, ControllerCommand, ()>,
     pub(crate) server: iceoryx2::port::server::Server<Ipc, ipc::ControlRequest, (), ControlResponse, ()>,
+    /// Two hosts: this host's `link-wake` event, notified after each controller command so
+    /// that the link carries it at once (not only with the plant's next state).
+    link_wake: Option<LinkWakeNotifier>,
     pub(crate) send_failures: std::cell::Cell<u64>,
     pub(crate) receive_failures: std::cell::Cell<u64>,
 }
+
+/// The `link-wake` event's service (kept for the notifier's lifetime) and its notifier.
+type LinkWakeNotifier =
+    (iceoryx2::service::port_factory::event::PortFactory<Ipc>, iceoryx2::port::notifier::Notifier<Ipc>);
 
 impl<const N: usize> Ports<N> {
     /// The supervisor's ports on the services it created.
@@ -71,9 +78,21 @@ impl<const N: usize> Ports<N> {
                 .server_builder()
                 .create()
                 .map_err(port_error("server", &n.control))?,
+            link_wake: None,
             send_failures: std::cell::Cell::new(0),
             receive_failures: std::cell::Cell::new(0),
         })
+    }
+
+    /// Two hosts: opens (or creates) this host's `link-wake` event of stack `stack`, to
+    /// notify after each controller command.
+    pub fn wake_link_after_commands(
+        &mut self,
+        node: &iceoryx2::node::Node<Ipc>,
+        stack: &str,
+    ) -> Result<(), StackError> {
+        self.link_wake = Some(tsm_wire::stack::link_wake_event_notifier(node, stack)?);
+        Ok(())
     }
 
     /// Counts a failed send.
@@ -106,6 +125,9 @@ impl<const N: usize> Ports<N> {
             at_tick,
             id: 0,
         }));
+        if let Some((_, n)) = &self.link_wake {
+            self.count(n.notify());
+        }
     }
 
     /// Whether records wait in the record service.

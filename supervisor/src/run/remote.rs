@@ -1,13 +1,16 @@
 //! Two hosts: `supervisor run --remote-controller --link-listen ADDR | --link-peer ADDR`.
 //!
 //! The plant and its supervisor run on this host, the controller on another, joined by a
-//! `link-proc` on each host (the stack's services bridged over Zenoh). The supervisor starts
-//! the plant and this host's `link-proc --plant` and waits for a controller on the other host
+//! `link-proc` on each host (the stack's services bridged over Zenoh), or by the same bridge
+//! inside plant-proc here (`--link-inprocess`) and inside controller-proc there. The
+//! supervisor starts the plant and this host's `link-proc --plant` (or the plant alone, with
+//! the link's flags) and waits for a controller on the other host
 //! (`controller-proc --remote --name NAME` beside a `link-proc --name NAME` there). It cannot
 //! see that process, and the link carries no request-response: it watches the remote
 //! controller through its lifecycle messages and its heartbeat (`tsm-rt/NAME/heartbeat`,
 //! every [`ipc::HEARTBEAT_PERIOD_MS`] ms), and the plant watches the torque flow (deadline
-//! misses, the N-miss policy). A silent heartbeat or a dead `link-proc` is a
+//! misses, the N-miss policy). A silent heartbeat or a dead `link-proc` (with the link in
+//! plant-proc there is none: a dead plant is the plant's death) is a
 //! [`StackEvent::RemoteLost`](super::policy::StackEvent::RemoteLost). The CLI verbs work
 //! from this host as for any stack.
 
@@ -41,13 +44,19 @@ pub struct LinkArgs {
     /// DIR/{plant,controller}/users). Alone, or beside --link-tls.
     #[arg(long, value_name = "FILE")]
     pub link_users: Option<PathBuf>,
+    /// This host's side of the link inside plant-proc, not in a link-proc: plant-proc opens
+    /// the Zenoh session with the link flags above, and its tick loop puts each state (and the
+    /// controller commands before it) on Zenoh itself (see docs/two-hosts.md). Needs
+    /// --remote-controller and a build with `--features link-proc/zenoh`.
+    #[arg(long)]
+    pub link_inprocess: bool,
 }
 
 /// A combination of link flags `supervisor run` refuses (bad usage, exit 2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum LinkFlagsError {
     /// A link flag without `--remote-controller`.
-    #[error("--link-listen, --link-peer, --link-tls and --link-users need --remote-controller")]
+    #[error("--link-listen, --link-peer, --link-tls, --link-users and --link-inprocess need --remote-controller")]
     NeedsRemote,
     /// `--remote-controller` without a side of the link.
     #[error("--remote-controller needs --link-listen tcp/ADDR:PORT or --link-peer tcp/HOST:PORT")]
@@ -58,12 +67,35 @@ impl LinkArgs {
     /// Checks the combination (exit 2 when bad).
     pub fn check(&self) -> Result<(), LinkFlagsError> {
         let side = self.link_listen.is_some() || self.link_peer.is_some();
-        let others = self.link_tls.is_some() || self.link_users.is_some();
+        let others = self.link_tls.is_some() || self.link_users.is_some() || self.link_inprocess;
         match (self.remote_controller, side) {
             (false, _) if side || others => Err(LinkFlagsError::NeedsRemote),
             (true, false) => Err(LinkFlagsError::NoSide),
             _ => Ok(()),
         }
+    }
+
+    /// The arguments of plant-proc with this host's side of the link inside it
+    /// (`--link-inprocess`): the link's endpoint and authentication, as plant-proc spells them.
+    /// Without `--link-inprocess`, `--link-wake` (this host's link-proc carries the states).
+    pub fn plant_args(&self) -> Vec<String> {
+        if !self.link_inprocess {
+            return vec!["--link-wake".to_string()];
+        }
+        let mut a = Vec::new();
+        if let Some(l) = &self.link_listen {
+            a.extend(["--link-listen".to_string(), l.clone()]);
+        }
+        if let Some(p) = &self.link_peer {
+            a.extend(["--link-peer".to_string(), p.clone()]);
+        }
+        if let Some(d) = &self.link_tls {
+            a.extend(["--link-tls".to_string(), d.display().to_string()]);
+        }
+        if let Some(f) = &self.link_users {
+            a.extend(["--link-users".to_string(), f.display().to_string()]);
+        }
+        a
     }
 
     /// The arguments of this host's `link-proc` for stack `name` (the plant's side). The
@@ -172,7 +204,27 @@ mod tests {
         assert_eq!(a.check(), Err(LinkFlagsError::NeedsRemote));
         let lone_users = LinkArgs { link_users: Some("/u".into()), ..LinkArgs::default() };
         assert_eq!(lone_users.check(), Err(LinkFlagsError::NeedsRemote));
+        let lone_inprocess = LinkArgs { link_inprocess: true, ..LinkArgs::default() };
+        assert_eq!(lone_inprocess.check(), Err(LinkFlagsError::NeedsRemote));
+        let no_side = LinkArgs { link_inprocess: true, ..args(None, None) };
+        assert_eq!(no_side.check(), Err(LinkFlagsError::NoSide));
         assert_eq!(args(Some("tcp/1.2.3.4:7447"), None).check(), Ok(()));
+    }
+
+    #[test]
+    fn plant_proc_gets_the_links_flags_with_the_link_inprocess() {
+        let a = args(None, Some("tcp/10.0.0.2:7447"));
+        assert_eq!(a.plant_args(), ["--link-wake"]);
+        let mut a = args(Some("tcp/0.0.0.0:7447"), None);
+        a.link_inprocess = true;
+        a.link_tls = Some("/c".into());
+        a.link_users = Some("/c/users".into());
+        assert_eq!(
+            a.plant_args(),
+            ["--link-listen", "tcp/0.0.0.0:7447", "--link-tls", "/c", "--link-users", "/c/users"]
+        );
+        let a = LinkArgs { link_inprocess: true, ..args(None, Some("udp/10.0.0.2:7447")) };
+        assert_eq!(a.plant_args(), ["--link-peer", "udp/10.0.0.2:7447"]);
     }
 
     #[test]

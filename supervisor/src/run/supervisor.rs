@@ -244,7 +244,10 @@ impl<const N: usize> Supervisor<N> {
         let services = StackServices::create(&node, &name)?;
         // The supervisor's ports exist before any child starts, so that no ready message is
         // sent before its receiver exists.
-        let ports = Ports::new(&services)?;
+        let mut ports = Ports::new(&services)?;
+        if args.link.remote_controller {
+            ports.wake_link_after_commands(&node, &name)?;
+        }
         let remote = if args.link.remote_controller {
             let timeout = Duration::from_secs_f64(scenario.safety.heartbeat_timeout_ms / 1e3);
             Some(RemoteWatch::create(&node, &name, timeout)?)

@@ -2,7 +2,8 @@
 //! in two network namespaces joined by a veth pair, each with its own /dev/shm and
 //! /tmp/iceoryx2, joined only by `link-proc` (the stack's services bridged over Zenoh), or on
 //! the controller's side by the same bridge inside `controller-proc` (`--link-peer`,
-//! `TSM_TWO_HOSTS_INPROCESS=1`).
+//! `TSM_TWO_HOSTS_INPROCESS=1`), or on the plant's side inside `plant-proc` (`supervisor run
+//! --link-inprocess`, `TSM_TWO_HOSTS_PLANT_INPROCESS=1`), or both.
 //!
 //! They need root (network namespaces, mounts); CI runs as root. Without the means to make
 //! namespaces they are skipped with a note, or fail when `TSM_REQUIRE_TWO_HOSTS=1` (as
@@ -11,7 +12,9 @@
 
 use crate::common::*;
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
+use std::io::Read as _;
+use std::os::unix::fs::MetadataExt as _;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -64,11 +67,7 @@ fn two_hosts(id: u32, scenario: &Path, out: &Path, state: &Path, args: &[&str], 
     c.spawn().unwrap()
 }
 
-fn run_two_hosts(id: u32, scenario: &Path, out: &Path, args: &[&str]) -> Output {
-    run_two_hosts_env(id, scenario, out, args, &[])
-}
-
-/// [`run_two_hosts`] with `env` in the script's environment.
+/// `scripts/two-hosts.sh` run to its end, with `env` in its environment.
 fn run_two_hosts_env(id: u32, scenario: &Path, out: &Path, args: &[&str], env: &[(&str, &str)]) -> Output {
     let state = out.with_extension("state");
     two_hosts(id, scenario, out, &state, args, env).wait_with_output().unwrap()
@@ -76,6 +75,97 @@ fn run_two_hosts_env(id: u32, scenario: &Path, out: &Path, args: &[&str], env: &
 
 /// The script's environment for the controller host's link inside controller-proc.
 const IN_PROCESS: &[(&str, &str)] = &[("TSM_TWO_HOSTS_INPROCESS", "1")];
+
+/// The script's environment for the plant host's link inside plant-proc.
+const PLANT_IN_PROCESS: &[(&str, &str)] = &[("TSM_TWO_HOSTS_PLANT_INPROCESS", "1")];
+
+/// The script's environment for the link inside both processes.
+const BOTH_IN_PROCESS: &[(&str, &str)] = &[("TSM_TWO_HOSTS_INPROCESS", "1"), ("TSM_TWO_HOSTS_PLANT_INPROCESS", "1")];
+
+/// The commands (`/proc/PID/comm`) of the processes seen in each side's network namespace
+/// while a run went on.
+#[derive(Debug, Default)]
+struct Seen {
+    plant: HashSet<String>,
+    controller: HashSet<String>,
+}
+
+impl Seen {
+    /// The plant's side ran plant-proc (so the watch saw the run) and no link-proc.
+    fn assert_no_link_proc_on_the_plant_side(&self) {
+        assert!(self.plant.contains("plant-proc"), "no plant-proc seen on the plant's side: {self:?}");
+        assert!(!self.plant.contains("link-proc"), "a link-proc ran on the plant's side: {self:?}");
+    }
+
+    /// The controller's side ran controller-proc and no link-proc.
+    fn assert_no_link_proc_on_the_controller_side(&self) {
+        assert!(
+            self.controller.contains("controller-proc"),
+            "no controller-proc seen on the controller's side: {self:?}"
+        );
+        assert!(!self.controller.contains("link-proc"), "a link-proc ran on the controller's side: {self:?}");
+    }
+}
+
+/// The inode of network namespace `ns` (`ip netns` mounts it under /run/netns).
+fn netns_inode(ns: &str) -> Option<u64> {
+    std::fs::metadata(format!("/run/netns/{ns}")).ok().map(|m| m.ino())
+}
+
+/// Adds the command of every process in the network namespaces `plant` and `controller`
+/// (inodes) to `seen`.
+fn look(plant: u64, controller: u64, seen: &mut Seen) {
+    let Ok(dir) = std::fs::read_dir("/proc") else { return };
+    for e in dir.flatten() {
+        let p = e.path();
+        if !e.file_name().to_string_lossy().bytes().all(|b| b.is_ascii_digit()) {
+            continue;
+        }
+        let Ok(ns) = std::fs::metadata(p.join("ns/net")) else { continue };
+        let Ok(comm) = std::fs::read_to_string(p.join("comm")) else { continue };
+        let comm = comm.trim().to_string();
+        if ns.ino() == plant {
+            seen.plant.insert(comm);
+        } else if ns.ino() == controller {
+            seen.controller.insert(comm);
+        }
+    }
+}
+
+/// [`run_two_hosts_env`], watching which processes run on each side (every 10 ms, from the
+/// namespaces' creation to the script's end).
+fn run_two_hosts_watched(id: u32, scenario: &Path, out: &Path, args: &[&str], env: &[(&str, &str)]) -> (Output, Seen) {
+    let state = out.with_extension("state");
+    let _ = std::fs::remove_file(&state);
+    let mut child = two_hosts(id, scenario, out, &state, args, env);
+    let pipe = |mut r: Box<dyn std::io::Read + Send>| {
+        std::thread::spawn(move || {
+            let mut v = Vec::new();
+            let _ = r.read_to_end(&mut v);
+            v
+        })
+    };
+    let stdout = pipe(Box::new(child.stdout.take().unwrap()));
+    let stderr = pipe(Box::new(child.stderr.take().unwrap()));
+    let mut seen = Seen::default();
+    let mut inodes = None;
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if inodes.is_none() {
+            let st = read_state(&state);
+            if let (Some(p), Some(c)) = (st.get("NS_PLANT"), st.get("NS_CONTROLLER")) {
+                inodes = netns_inode(p).zip(netns_inode(c));
+            }
+        }
+        if let Some((p, c)) = inodes {
+            look(p, c, &mut seen);
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    (Output { status, stdout: stdout.join().unwrap(), stderr: stderr.join().unwrap() }, seen)
+}
 
 /// The controller's side ran with its link inside controller-proc: the script started a
 /// controller-proc there and no link-proc (its state file has the one's pid, not the
@@ -142,33 +232,87 @@ fn faults_of(s: &serde_json::Value, kind: &str) -> Vec<serde_json::Value> {
     s["faults"].as_array().unwrap().iter().filter(|f| f["kind"] == kind).cloned().collect()
 }
 
+/// `supervisor run --link-inprocess` needs `--remote-controller` (and that, a side of the
+/// link): bad usage, exit 2 with the reason, before any child starts. Needs no namespaces.
+#[test]
+fn the_link_inprocess_flag_without_a_remote_controller_is_bad_usage() {
+    let base = tmp("2h-inprocess-usage");
+    let f = root().join("scenarios/default.toml");
+    for (extra, says) in [
+        (&["--link-inprocess"][..], "need --remote-controller"),
+        (&["--link-inprocess", "--link-listen", "tcp/127.0.0.1:7447"][..], "need --remote-controller"),
+        (&["--remote-controller", "--link-inprocess"][..], "--remote-controller needs --link-listen"),
+    ] {
+        let o = supervisor()
+            .args(["run", "--scenario"])
+            .arg(&f)
+            .arg("--out")
+            .arg(base.join("run"))
+            .args(extra)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "{extra:?}\n{}", text(&o));
+        assert!(String::from_utf8_lossy(&o.stderr).contains(says), "{extra:?}\n{}", text(&o));
+    }
+}
+
 /// Lockstep across the two namespaces is byte-identical to `simulate` on a thesis case: every
 /// column of trace.csv that does not hold a time (the state, the reference, the error, the
 /// torques, the law and its internals), and the trace has all 800 rows.
 #[test]
 fn lockstep_across_two_namespaces_is_byte_identical_to_simulate() {
-    lockstep_like_simulate("2h-lockstep", 1, &[]);
+    lockstep_like_simulate("2h-lockstep", 1, &[], false);
 }
 
 /// The same with the controller host's link inside controller-proc (no link-proc there).
 #[test]
 fn lockstep_with_the_link_in_controller_proc_is_byte_identical_to_simulate() {
-    if let Some(out) = lockstep_like_simulate("2h-lockstep-inproc", 14, IN_PROCESS) {
+    if let Some((out, seen)) = lockstep_like_simulate("2h-lockstep-inproc", 14, IN_PROCESS, false) {
+        assert_no_link_proc_on_the_controller_side(&out);
+        seen.assert_no_link_proc_on_the_controller_side();
+    }
+}
+
+/// The same with the plant host's link inside plant-proc (`supervisor run --link-inprocess`),
+/// on fig3_11 with two scheduled switches, the first at tick 1 (its command published just
+/// before START, so that it crosses by the link's sender thread or ahead of tick 0's state
+/// from the plant's loop), the second at tick 400: no link-proc runs on the plant's side.
+#[test]
+fn lockstep_with_the_link_in_plant_proc_is_byte_identical_to_simulate() {
+    if let Some((_, seen)) = lockstep_like_simulate("2h-lockstep-plant-inproc", 16, PLANT_IN_PROCESS, true) {
+        seen.assert_no_link_proc_on_the_plant_side();
+        assert!(seen.controller.contains("link-proc"), "the controller's side ran its link-proc: {seen:?}");
+    }
+}
+
+/// The same with the link inside both processes: no link-proc on either side.
+#[test]
+fn lockstep_with_the_link_in_both_processes_is_byte_identical_to_simulate() {
+    if let Some((out, seen)) = lockstep_like_simulate("2h-lockstep-both-inproc", 17, BOTH_IN_PROCESS, true) {
+        seen.assert_no_link_proc_on_the_plant_side();
+        seen.assert_no_link_proc_on_the_controller_side();
         assert_no_link_proc_on_the_controller_side(&out);
     }
 }
 
-/// Lockstep on fig3_11 across the namespaces against `simulate` (see the test above); returns
-/// the run's output directory (`None`: skipped).
-fn lockstep_like_simulate(tag: &str, id_tag: u32, env: &[(&str, &str)]) -> Option<PathBuf> {
+/// Lockstep on fig3_11 (`switching`: with a switch to ch4 at tick 1 and back at tick 400)
+/// across the namespaces against `simulate` (see the test above); returns the run's output
+/// directory and what ran on each side (`None`: skipped).
+fn lockstep_like_simulate(tag: &str, id_tag: u32, env: &[(&str, &str)], switching: bool) -> Option<(PathBuf, Seen)> {
     let _g = serial();
     if !namespaces_possible() {
         return None;
     }
     let base = tmp(tag);
-    let f = root().join("scenarios/thesis/fig3_11.toml");
+    let mut f = root().join("scenarios/thesis/fig3_11.toml");
+    if switching {
+        let text = std::fs::read_to_string(&f).unwrap()
+            + "\n[[switch]]\nt = 0.01\nlaw = \"ch4\"\n\n[[switch]]\nt = 4.0\nlaw = \"ch3\"\n";
+        f = base.join("fig3_11_switching.toml");
+        std::fs::write(&f, text).unwrap();
+    }
     simulate(&f, &base.join("sim"), &[]);
-    let o = run_two_hosts_env(
+    let (o, seen) = run_two_hosts_watched(
         unique_id(id_tag),
         &f,
         &base.join("run"),
@@ -191,7 +335,12 @@ fn lockstep_like_simulate(tag: &str, id_tag: u32, env: &[(&str, &str)]) -> Optio
     assert_eq!(s["deadline_misses"], 0);
     assert_eq!(s["records_lost"], 0);
     assert_eq!(s["safety_stop"], serde_json::Value::Null);
-    Some(base.join("run"))
+    let ticks = |s: &serde_json::Value| -> Vec<u64> {
+        s["law_switches"].as_array().unwrap().iter().map(|w| w["tick"].as_u64().unwrap()).collect()
+    };
+    assert_eq!(ticks(&s), if switching { vec![1, 400] } else { vec![] }, "{}", s["law_switches"]);
+    assert_eq!(ticks(&s), ticks(&summary(&base.join("sim"))));
+    Some((base.join("run"), seen))
 }
 
 /// Real time at 1 kHz for 3 s across the two namespaces completes, with its round trip
@@ -215,13 +364,33 @@ fn realtime_1khz_for_3s_over_udp_completes_with_its_round_trip() {
 /// torque on Zenoh itself, and the round trip is counted as through link-proc.
 #[test]
 fn realtime_1khz_for_3s_with_the_link_in_controller_proc_completes_with_its_round_trip() {
-    if let Some(out) = realtime_1khz_for_3s("2h-rt-inproc", 15, &[], IN_PROCESS) {
+    if let Some((out, seen)) = realtime_1khz_for_3s("2h-rt-inproc", 15, &[], IN_PROCESS) {
+        assert_no_link_proc_on_the_controller_side(&out);
+        seen.assert_no_link_proc_on_the_controller_side();
+    }
+}
+
+/// The same with the plant host's link inside plant-proc: its loop puts each state on Zenoh
+/// itself, and no link-proc runs on the plant's side.
+#[test]
+fn realtime_1khz_for_3s_with_the_link_in_plant_proc_completes_with_its_round_trip() {
+    if let Some((_, seen)) = realtime_1khz_for_3s("2h-rt-plant-inproc", 18, &[], PLANT_IN_PROCESS) {
+        seen.assert_no_link_proc_on_the_plant_side();
+    }
+}
+
+/// The same with the link inside both processes: no link-proc on either side.
+#[test]
+fn realtime_1khz_for_3s_with_the_link_in_both_processes_completes_with_its_round_trip() {
+    if let Some((out, seen)) = realtime_1khz_for_3s("2h-rt-both-inproc", 19, &[], BOTH_IN_PROCESS) {
+        seen.assert_no_link_proc_on_the_plant_side();
+        seen.assert_no_link_proc_on_the_controller_side();
         assert_no_link_proc_on_the_controller_side(&out);
     }
 }
 
-/// Returns the run's output directory (`None`: skipped).
-fn realtime_1khz_for_3s(tag: &str, id_tag: u32, link: &[&str], env: &[(&str, &str)]) -> Option<PathBuf> {
+/// Returns the run's output directory and what ran on each side (`None`: skipped).
+fn realtime_1khz_for_3s(tag: &str, id_tag: u32, link: &[&str], env: &[(&str, &str)]) -> Option<(PathBuf, Seen)> {
     let _g = serial();
     if !namespaces_possible() {
         return None;
@@ -230,7 +399,7 @@ fn realtime_1khz_for_3s(tag: &str, id_tag: u32, link: &[&str], env: &[(&str, &st
     let f = root().join("scenarios/default.toml");
     let mut args = realtime_args("3");
     args.extend(link);
-    let o = run_two_hosts_env(unique_id(id_tag), &f, &base.join("run"), &args, env);
+    let (o, seen) = run_two_hosts_watched(unique_id(id_tag), &f, &base.join("run"), &args, env);
     check(&o, &format!("two hosts, real time {link:?} {env:?}"));
     let s = summary(&base.join("run"));
     assert_eq!(s["ticks"], 3000, "{s}");
@@ -248,7 +417,7 @@ fn realtime_1khz_for_3s(tag: &str, id_tag: u32, link: &[&str], env: &[(&str, &st
     assert!(answered > 300, "{answered} of 3000 ticks got a new torque across the link");
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(out.contains("round trip"), "{out}");
-    Some(base.join("run"))
+    Some((base.join("run"), seen))
 }
 
 /// A `[link]` delay of 3 ticks on top of the network: the round trip grows by the delay (p50
@@ -260,11 +429,21 @@ fn realtime_1khz_for_3s(tag: &str, id_tag: u32, link: &[&str], env: &[(&str, &st
 /// ones (measured on the 2-vCPU VM: 7.7·10⁻³ rad apart, max|e| 3.4·10⁻⁴ and 2.9·10⁻³ rad).
 #[test]
 fn a_link_delay_of_3_ticks_adds_to_the_round_trip_and_tracks_like_simulate() {
+    link_delay_of_3_ticks("2h-delay", &[]);
+}
+
+/// The same with the plant host's link inside plant-proc.
+#[test]
+fn a_link_delay_of_3_ticks_with_the_link_in_plant_proc_adds_to_the_round_trip() {
+    link_delay_of_3_ticks("2h-delay-plant-inproc", PLANT_IN_PROCESS);
+}
+
+fn link_delay_of_3_ticks(tag: &str, env: &[(&str, &str)]) {
     let _g = serial();
     if !namespaces_possible() {
         return;
     }
-    let base = tmp("2h-delay");
+    let base = tmp(tag);
     let f = root().join("scenarios/sweeps/standard_bl_1khz.toml");
     simulate(&f, &base.join("sim"), &["link.delay_us=3000", "ticks=3000"]);
     let common = [
@@ -284,11 +463,11 @@ fn a_link_delay_of_3_ticks_adds_to_the_round_trip_and_tracks_like_simulate() {
     // which leaves no room to see the delay), or during which the VM took more than a tenth of
     // the CPU time, is run again, three tries in all; the last is judged (`common::tries`).
     let plain = tries(3, |_| {
-        let o = run_two_hosts(unique_id(3), &f, &base.join("plain"), &common);
+        let o = run_two_hosts_env(unique_id(3), &f, &base.join("plain"), &common, env);
         check(&o, "two hosts, no [link]");
         let mut args = common.to_vec();
         args.extend(["--set", "link.delay_us=3000"]);
-        let o = run_two_hosts(unique_id(4), &f, &base.join("run"), &args);
+        let o = run_two_hosts_env(unique_id(4), &f, &base.join("run"), &args, env);
         check(&o, "two hosts with a 3-tick [link]");
         let plain = summary(&base.join("plain"))["latency_ns"]["p50"].as_f64().unwrap();
         (plain, (plain > 2e6).then(|| format!("the round trip p50 without a [link] was {plain} ns")))
@@ -324,11 +503,12 @@ fn realtime_with(
     tag: &str,
     extra: &[&str],
     after_rows: usize,
+    env: &[(&str, &str)],
     act: impl FnOnce(&HashMap<String, String>),
 ) -> (Output, PathBuf) {
     let mut args = realtime_args("8");
     args.extend(extra);
-    realtime_with_args(id, tag, &args, after_rows, act)
+    realtime_with_args(id, tag, &args, after_rows, env, act)
 }
 
 /// [`realtime_with`] with the whole of `supervisor run`'s flags given.
@@ -337,13 +517,14 @@ fn realtime_with_args(
     tag: &str,
     args: &[&str],
     after_rows: usize,
+    env: &[(&str, &str)],
     act: impl FnOnce(&HashMap<String, String>),
 ) -> (Output, PathBuf) {
     let base = tmp(tag);
     let out = base.join("run");
     let state = base.join("state");
     let f = root().join("scenarios/default.toml");
-    let child = two_hosts(id, &f, &out, &state, args, &[]);
+    let child = two_hosts(id, &f, &out, &state, args, env);
     wait_for_rows(&out, after_rows, Duration::from_secs(60));
     act(&read_state(&state));
     (child.wait_with_output().unwrap(), out)
@@ -381,7 +562,7 @@ fn a_partition_of_2_s_falls_back_counts_misses_and_stops_safely() {
     if !namespaces_possible() {
         return;
     }
-    let (o, out) = realtime_with(unique_id(5), "2h-partition", &[], 1500, cut_for_2_s);
+    let (o, out) = realtime_with(unique_id(5), "2h-partition", &[], 1500, &[], cut_for_2_s);
     assert_eq!(o.status.code(), Some(1), "a safety stop exits 1\n{}", text(&o));
     let s = summary(&out);
     assert!(s["deadline_misses"].as_u64().unwrap() >= 500, "{}", s["deadline_misses"]);
@@ -404,6 +585,18 @@ fn a_partition_of_2_s_falls_back_counts_misses_and_stops_safely() {
 /// partition held back reach the plant as stale torques, which are discarded and counted).
 #[test]
 fn a_partition_of_2_s_that_heals_is_one_episode_and_the_run_resumes() {
+    partition_that_heals("2h-heal", 13, &[]);
+}
+
+/// The same with the plant host's link inside plant-proc: the plant's loop puts its states
+/// into Zenoh's queue through the partition (dropped when it is full, as link-proc's sender's
+/// are) and the run resumes after it.
+#[test]
+fn a_partition_of_2_s_that_heals_with_the_link_in_plant_proc_is_one_episode_and_the_run_resumes() {
+    partition_that_heals("2h-heal-plant-inproc", 20, PLANT_IN_PROCESS);
+}
+
+fn partition_that_heals(tag: &str, id_tag: u32, env: &[(&str, &str)]) {
     // The tick (1 ms) and the plant's last poll of it: with `hybrid` it naps 20 µs between
     // polls, and a nap's wake-up can be late, so the torque of its own tick is taken up to
     // ~0.1 ms past the deadline (seen on a quiet machine: 1.006–1.089 ms, five of 8000 ticks). A
@@ -432,7 +625,7 @@ fn a_partition_of_2_s_that_heals_is_one_episode_and_the_run_resumes() {
     // A try in which the plant saw an applied torque only after its tick (the machine held the
     // plant off its core) is spoiled and run again; the last is judged (`common::tries`).
     let (o, out) = tries(3, |n| {
-        let (o, out) = realtime_with_args(unique_id(13), &format!("2h-heal-{n}"), &args, 1500, cut_for_2_s);
+        let (o, out) = realtime_with_args(unique_id(id_tag), &format!("{tag}-{n}"), &args, 1500, env, cut_for_2_s);
         let late = if o.status.success() && out.join("trace.csv").is_file() {
             let (h, rows) = trace(&out);
             let (fb, rt) =
@@ -484,12 +677,22 @@ fn a_partition_of_2_s_that_heals_is_one_episode_and_the_run_resumes() {
 /// so that the heartbeat is what detects it).
 #[test]
 fn a_killed_remote_controller_is_detected_by_its_heartbeat() {
+    killed_remote_controller("2h-kill-ctl", 6, &[]);
+}
+
+/// The same with the plant host's link inside plant-proc.
+#[test]
+fn a_killed_remote_controller_is_detected_by_its_heartbeat_with_the_link_in_plant_proc() {
+    killed_remote_controller("2h-kill-ctl-plant-inproc", 21, PLANT_IN_PROCESS);
+}
+
+fn killed_remote_controller(tag: &str, id_tag: u32, env: &[(&str, &str)]) {
     let _g = serial();
     if !namespaces_possible() {
         return;
     }
     let (o, out) =
-        realtime_with(unique_id(6), "2h-kill-ctl", &["--set", "safety.max_consecutive_misses=100000"], 1000, |st| {
+        realtime_with(unique_id(id_tag), tag, &["--set", "safety.max_consecutive_misses=100000"], 1000, env, |st| {
             let pid: i32 = st["CONTROLLER_PID"].parse().unwrap();
             // SAFETY: kill(2) on the controller-proc the script started for this test.
             assert_eq!(unsafe { libc::kill(pid, libc::SIGKILL) }, 0);
@@ -515,14 +718,20 @@ fn a_killed_link_proc_is_detected() {
     if !namespaces_possible() {
         return;
     }
-    let (o, out) =
-        realtime_with(unique_id(7), "2h-kill-link", &["--set", "safety.max_consecutive_misses=100000"], 1000, |st| {
+    let (o, out) = realtime_with(
+        unique_id(7),
+        "2h-kill-link",
+        &["--set", "safety.max_consecutive_misses=100000"],
+        1000,
+        &[],
+        |st| {
             let sup: u32 = st["SUPERVISOR_PID"].parse().unwrap();
             let link = children_named(sup, "link-proc");
             assert_eq!(link.len(), 1, "the supervisor's link-proc: {link:?}");
             // SAFETY: kill(2) on the link-proc of this test's supervisor.
             assert_eq!(unsafe { libc::kill(link[0] as i32, libc::SIGKILL) }, 0);
-        });
+        },
+    );
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
     let s = summary(&out);
     let lost = faults_of(&s, "remote-lost");
@@ -551,23 +760,36 @@ fn children_named(pid: u32, comm: &str) -> Vec<u32> {
 /// the plant's supervisor never sees it ready.
 #[test]
 fn a_peer_with_other_sample_types_is_refused() {
+    peer_with_other_sample_types("2h-types", 8, &[]);
+}
+
+/// The same with the plant host's link inside plant-proc: it describes the services as
+/// link-proc --plant does.
+#[test]
+fn a_peer_with_other_sample_types_is_refused_with_the_link_in_plant_proc() {
+    peer_with_other_sample_types("2h-types-plant-inproc", 22, PLANT_IN_PROCESS);
+}
+
+fn peer_with_other_sample_types(tag: &str, id_tag: u32, env: &[(&str, &str)]) {
     let _g = serial();
     if !namespaces_possible() {
         return;
     }
-    let base = tmp("2h-types");
+    let base = tmp(tag);
     let out = base.join("run");
     let f = root().join("scenarios/thesis/fig3_11.toml");
     let other = root().join("scenarios/robots/ur5_ch3.toml");
     assert!(other.is_file());
     let other = other.display().to_string();
+    let mut env = env.to_vec();
+    env.push(("TSM_TWO_HOSTS_CONTROLLER_SCENARIO", &other));
     let child = two_hosts(
-        unique_id(8),
+        unique_id(id_tag),
         &f,
         &out,
         &base.join("state"),
         &["--mode", "lockstep", "--no-figures", "--quiet", "--ready-timeout", "15"],
-        &[("TSM_TWO_HOSTS_CONTROLLER_SCENARIO", &other)],
+        &env,
     );
     let o = child.wait_with_output().unwrap();
     let all = text(&o);
@@ -813,7 +1035,8 @@ impl Drop for Stranger {
 }
 
 /// `scripts/two-hosts-bench.sh OUT 1 none tcp --blocks 2` measures every case: the stack on
-/// shared memory, the stack across the namespaces through the bridge and the paced Zenoh pair
+/// shared memory, the stack across the namespaces through the bridge (link-proc on both sides,
+/// the controller's inside controller-proc, both inside the processes) and the paced Zenoh pair
 /// in the same namespaces, interleaved in two blocks each; each case has its percentiles,
 /// ticks, misses and the machine's steal, the pair its two halves, and the pair lost no ping.
 #[test]
@@ -832,7 +1055,7 @@ fn the_two_hosts_bench_measures_every_case() {
     check(&o, "two-hosts-bench.sh");
     let b: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("bench.json")).unwrap()).unwrap();
     assert_eq!((b["proto"].as_str(), b["rate_hz"].as_u64(), b["blocks"].as_u64()), (Some("tcp"), Some(1000), Some(2)));
-    for case in ["shm", "bridge", "bridge-inprocess", "zenoh-pair"] {
+    for case in ["shm", "bridge", "bridge-inprocess", "bridge-inprocess-both", "zenoh-pair"] {
         let c = &b["cases"][case];
         let p50 = c["p50"].as_f64().unwrap_or_else(|| panic!("{case}: {c}"));
         assert!(p50 > 1_000.0 && p50 <= c["p99"].as_f64().unwrap(), "{case}: {c}");
@@ -841,7 +1064,7 @@ fn the_two_hosts_bench_measures_every_case() {
         assert!(c["steal_pct"].is_number() || c["steal_pct"].is_null(), "{case}: {c}");
     }
     assert_eq!(b["cases"]["shm"]["ticks"], 1000);
-    for case in ["bridge", "bridge-inprocess", "zenoh-pair"] {
+    for case in ["bridge", "bridge-inprocess", "bridge-inprocess-both", "zenoh-pair"] {
         assert_eq!(b["cases"][case]["ticks"], 1000, "{case}: two blocks of 500 ticks");
     }
     let halves = b["cases"]["zenoh-pair"]["halves"].as_array().unwrap();
