@@ -176,6 +176,18 @@ fn assert_no_link_proc_on_the_controller_side(out: &Path) {
     assert!(!st.contains_key("LINK_PID"), "a link-proc ran on the controller's side: {st:?}");
 }
 
+/// The remote controller's last lifecycle message (its loop's counts) reached the supervisor:
+/// the plant's last state crossed to it, and the link was still up when its answer crossed
+/// back (summary.json has the counts only from that message).
+fn assert_remote_controller_ended(s: &serde_json::Value) {
+    assert!(
+        s["send_failures"]["controller"].is_u64() && s["iceoryx2_sends"]["controller"].is_u64(),
+        "no last lifecycle message of the remote controller: {} {}",
+        s["send_failures"],
+        s["iceoryx2_sends"]
+    );
+}
+
 /// The KEY=VALUE lines the script writes.
 fn read_state(state: &Path) -> HashMap<String, String> {
     std::fs::read_to_string(state)
@@ -340,6 +352,7 @@ fn lockstep_like_simulate(tag: &str, id_tag: u32, env: &[(&str, &str)], switchin
     };
     assert_eq!(ticks(&s), if switching { vec![1, 400] } else { vec![] }, "{}", s["law_switches"]);
     assert_eq!(ticks(&s), ticks(&summary(&base.join("sim"))));
+    assert_remote_controller_ended(&s);
     Some((base.join("run"), seen))
 }
 
@@ -404,6 +417,7 @@ fn realtime_1khz_for_3s(tag: &str, id_tag: u32, link: &[&str], env: &[(&str, &st
     let s = summary(&base.join("run"));
     assert_eq!(s["ticks"], 3000, "{s}");
     assert_eq!(s["safety_stop"], serde_json::Value::Null);
+    assert_remote_controller_ended(&s);
     let rt = &s["latency_ns"];
     let p50 = rt["p50"].as_f64().unwrap();
     // A hop through two link-procs and Zenoh over a veth: more than shared memory's few µs;
