@@ -755,6 +755,40 @@ fn a_killed_link_proc_is_detected() {
     assert_complete_records(&out);
 }
 
+/// plant-proc killed (SIGKILL) with the plant host's link inside it: the link goes with it,
+/// the supervisor sees its child die and reports `plant-died` (no `remote-lost`: there is no
+/// link-proc to wait for), exits 1 well before the 8 s run would have ended, and the records
+/// are complete up to the death.
+#[test]
+fn a_killed_plant_proc_with_the_link_inside_it_is_the_plants_death() {
+    let _g = serial();
+    if !namespaces_possible() {
+        return;
+    }
+    let mut killed = None;
+    let (o, out) = realtime_with(unique_id(23), "2h-kill-plant-inproc", &[], 1000, PLANT_IN_PROCESS, |st| {
+        let sup: u32 = st["SUPERVISOR_PID"].parse().unwrap();
+        assert_eq!(children_named(sup, "link-proc"), Vec::<u32>::new(), "a link-proc on the plant's side");
+        let plant = children_named(sup, "plant-proc");
+        assert_eq!(plant.len(), 1, "the supervisor's plant-proc: {plant:?}");
+        // SAFETY: kill(2) on the plant-proc of this test's supervisor.
+        assert_eq!(unsafe { libc::kill(plant[0] as i32, libc::SIGKILL) }, 0);
+        killed = Some(Instant::now());
+    });
+    let after = killed.unwrap().elapsed();
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(after < Duration::from_secs(6), "the two hosts ended {after:?} after the kill");
+    let s = summary(&out);
+    assert_eq!(faults_of(&s, "plant-died").len(), 1, "{}", s["faults"]);
+    assert_eq!(faults_of(&s, "remote-lost"), Vec::<serde_json::Value>::new(), "{}", s["faults"]);
+    let (h, rows) = trace(&out);
+    let t = h.iter().position(|c| c == "t").unwrap();
+    assert!(rows.len() >= 1000 && rows.len() < 8000, "{} rows", rows.len());
+    for (k, r) in rows.iter().enumerate() {
+        assert!((r[t].parse::<f64>().unwrap() - k as f64 * 1e-3).abs() < 1e-9, "row {k}");
+    }
+}
+
 /// The child processes of `pid` (any of its threads) whose command is `comm`.
 fn children_named(pid: u32, comm: &str) -> Vec<u32> {
     let mut found = Vec::new();
