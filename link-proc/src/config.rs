@@ -196,8 +196,15 @@ impl LinkOptions {
     /// The checked Zenoh configuration, and the authentication it uses.
     #[cfg(feature = "zenoh")]
     pub fn zenoh(&self) -> Result<(zenoh::Config, Security), ConfigError> {
+        self.zenoh_with(&[])
+    }
+
+    /// [`zenoh`](Self::zenoh) with the `PATH=JSON5` settings `own` over the link's (and
+    /// [`ZENOH_SET_ENV`]'s over both).
+    #[cfg(feature = "zenoh")]
+    pub fn zenoh_with(&self, own: &[(&str, &str)]) -> Result<(zenoh::Config, Security), ConfigError> {
         let security = self.security()?;
-        Ok((zenoh_config(&self.endpoints(), &security)?, security))
+        Ok((zenoh_config_with(&self.endpoints(), &security, own)?, security))
     }
 }
 
@@ -325,8 +332,22 @@ pub fn zenoh_settings(text: &str) -> Result<Vec<(String, String)>, ConfigError> 
 /// The Zenoh configuration of a link, parsed, with the settings of [`ZENOH_SET_ENV`] over it.
 #[cfg(feature = "zenoh")]
 pub fn zenoh_config(endpoints: &Endpoints, security: &Security) -> Result<zenoh::Config, ConfigError> {
+    zenoh_config_with(endpoints, security, &[])
+}
+
+/// [`zenoh_config`] with the `PATH=JSON5` settings `own` applied before those of
+/// [`ZENOH_SET_ENV`].
+#[cfg(feature = "zenoh")]
+pub fn zenoh_config_with(
+    endpoints: &Endpoints,
+    security: &Security,
+    own: &[(&str, &str)],
+) -> Result<zenoh::Config, ConfigError> {
     let text = zenoh_json(endpoints, security)?;
     let mut config = zenoh::Config::from_json5(&text).map_err(|e| ConfigError::Zenoh(e.to_string()))?;
+    for (key, value) in own {
+        config.insert_json5(key, value).map_err(|e| ConfigError::Zenoh(format!("{key}={value}: {e}")))?;
+    }
     if let Ok(set) = std::env::var(ZENOH_SET_ENV) {
         for (key, value) in zenoh_settings(&set)? {
             config
@@ -407,6 +428,23 @@ mod tests {
             c.insert_json5(&k, &v).unwrap();
         }
         assert_eq!(c.get_json("transport/unicast/lowlatency").unwrap(), "true");
+    }
+
+    /// A side's own settings go over the link's (the plant's side in a process: no wait
+    /// before a state is dropped; Zenoh's default is 1000 µs).
+    #[cfg(feature = "zenoh")]
+    #[test]
+    fn own_settings_go_over_the_links() {
+        let key = "transport/link/tx/queue/congestion_control/drop/wait_before_drop";
+        let e = Endpoints::Listen(vec!["tcp/127.0.0.1:7447".into()]);
+        let plain = zenoh_config(&e, &Security::default()).unwrap();
+        assert_eq!(plain.get_json(key).unwrap(), "1000");
+        let own = zenoh_config_with(&e, &Security::default(), &[crate::inprocess::PLANT_WAIT_BEFORE_DROP]).unwrap();
+        assert_eq!(own.get_json(key).unwrap(), "0");
+        assert!(matches!(
+            zenoh_config_with(&e, &Security::default(), &[("no/such/key", "1")]),
+            Err(ConfigError::Zenoh(_))
+        ));
     }
 
     #[cfg(feature = "zenoh")]

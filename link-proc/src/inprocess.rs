@@ -168,6 +168,16 @@ struct Sender {
     thread: Option<std::thread::JoinHandle<Result<(), crate::bridge::LinkError>>>,
 }
 
+/// The plant host's side in a process waits for no batch of Zenoh's real-time queue before
+/// it drops a state (`wait_before_drop`, µs; Zenoh's default is 1000): the put runs on the tick
+/// loop, which must not lose up to a period per tick while the queue is full (a partition, a
+/// congested network), and a full queue holds [`REAL_TIME_QUEUE`](crate::config::REAL_TIME_QUEUE)
+/// older states already (only the newest is answered). A `controller-cmd` still waits for room (its congestion control blocks).
+/// `TSM_LINK_ZENOH_SET` goes over it.
+#[cfg(feature = "zenoh")]
+pub const PLANT_WAIT_BEFORE_DROP: (&str, &str) =
+    ("transport/link/tx/queue/congestion_control/drop/wait_before_drop", "0");
+
 /// How often the plant's side looks again for the services its supervisor creates.
 #[cfg(feature = "zenoh")]
 const SERVICES_RETRY: Duration = Duration::from_millis(5);
@@ -191,7 +201,10 @@ impl InProcessLink {
         {
             use crate::bridge::{self, Bridge, LinkError, Side};
             use zenoh::Wait as _;
-            let (config, security) = options.zenoh()?;
+            let (config, security) = match side {
+                LinkSide::Plant => options.zenoh_with(&[PLANT_WAIT_BEFORE_DROP])?,
+                LinkSide::Controller => options.zenoh()?,
+            };
             let node = bridge::node(stack)?;
             let process = side.process();
             tracing::info!("{process} {stack}: the link in-process, {:?} {}", options.endpoints(), security.describe());

@@ -572,11 +572,22 @@ fn assert_complete_records(out: &Path) {
 /// default scenario's) stops the run safely; the records are complete up to the stop.
 #[test]
 fn a_partition_of_2_s_falls_back_counts_misses_and_stops_safely() {
+    partition_stops_safely("2h-partition", 5, &[]);
+}
+
+/// The same with the plant host's link inside plant-proc: its loop's puts of the state into a
+/// full Zenoh queue drop at once, and the plant runs on to the safe stop.
+#[test]
+fn a_partition_of_2_s_with_the_link_in_plant_proc_falls_back_counts_misses_and_stops_safely() {
+    partition_stops_safely("2h-partition-plant-inproc", 24, PLANT_IN_PROCESS);
+}
+
+fn partition_stops_safely(tag: &str, id_tag: u32, env: &[(&str, &str)]) {
     let _g = serial();
     if !namespaces_possible() {
         return;
     }
-    let (o, out) = realtime_with(unique_id(5), "2h-partition", &[], 1500, &[], cut_for_2_s);
+    let (o, out) = realtime_with(unique_id(id_tag), tag, &[], 1500, env, cut_for_2_s);
     assert_eq!(o.status.code(), Some(1), "a safety stop exits 1\n{}", text(&o));
     let s = summary(&out);
     assert!(s["deadline_misses"].as_u64().unwrap() >= 500, "{}", s["deadline_misses"]);
