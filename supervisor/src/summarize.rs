@@ -199,17 +199,21 @@ pub fn summarize(dir: &Path, figures: bool) -> Result<Summarized, SummarizeError
 /// Appends the rows of `dir/trace.spool`, if the run left one, to trace.csv at `csv` (which
 /// then holds its header only), and removes the spool.
 fn write_out_spool(dir: &Path, csv: &Path) -> Result<Option<crate::output::spool::WrittenOut>, SummarizeError> {
-    use crate::output::spool::{joints, write_out, SpoolError, SPOOL_FILE};
+    use crate::output::spool::{joints, write_out, SPOOL_FILE};
     let spool = dir.join(SPOOL_FILE);
     if !spool.is_file() {
         return Ok(None);
     }
     let n = joints(&spool)?;
+    let unbuilt = || SummarizeError::BadTrace { path: spool.clone(), line: 1, reason: TraceError::Dof(n) };
+    if !(1..=tsm_core::dof::MAX_DOF).contains(&n) {
+        return Err(unbuilt());
+    }
     let io = |source| SummarizeError::Io { path: csv.to_path_buf(), source };
     let file = std::fs::OpenOptions::new().append(true).open(csv).map_err(io)?;
     let mut w = std::io::BufWriter::with_capacity(1 << 16, file);
-    let written = tsm_core::with_dof!(n, N => write_out::<N>(&spool, &mut w),
-        else Err(SpoolError::Dof { path: spool.clone(), found: n, expected: tsm_core::dof::MAX_DOF }))?;
+    let written = tsm_core::with_dof!(n, N => write_out::<N>(&spool, &mut w).map_err(SummarizeError::from),
+        else Err(unbuilt()))?;
     std::io::Write::flush(&mut w).map_err(io)?;
     std::fs::remove_file(&spool).map_err(|source| SummarizeError::Io { path: spool.clone(), source })?;
     Ok(Some(written))
